@@ -36,7 +36,7 @@ class ParameterSpec:
         SI unit the value is expressed in (``""`` for dimensionless).
     description : str
         One line saying what the parameter is.
-    lower, upper : float
+    min, max : float
         Physically admissible closed interval. Defaults to ``[0, inf)``:
         most parameters of a mechanical model are non-negative.
     default : float or None
@@ -47,8 +47,8 @@ class ParameterSpec:
     name: str
     unit: str
     description: str = ""
-    lower: float = 0.0
-    upper: float = math.inf
+    min: float = 0.0
+    max: float = math.inf
     default: float | None = None
 
 
@@ -198,10 +198,10 @@ class Parameters(Mapping[str, Parameter]):
                 raise ParameterError(
                     f"{prefix}parameter {spec.name!r} must be a number in {spec.unit or '1'}, "
                     f"got {value!r}")
-            if not math.isfinite(value) or not spec.lower <= value <= spec.upper:
+            if not math.isfinite(value) or not spec.min <= value <= spec.max:
                 raise ParameterError(
                     f"{prefix}parameter {spec.name!r} = {value:g} {spec.unit} is not physical: "
-                    f"it must lie in [{spec.lower:g}, {spec.upper:g}] ({spec.description})")
+                    f"it must lie in [{spec.min:g}, {spec.max:g}] ({spec.description})")
             if isinstance(given, Parameter):
                 if given.unit != spec.unit:
                     raise ParameterError(
@@ -210,7 +210,7 @@ class Parameters(Mapping[str, Parameter]):
                 param = replace(given, name=spec.name, description=given.description or spec.description)
             else:
                 param = Parameter(spec.name, float(given), spec.unit,
-                                  min=spec.lower, max=spec.upper, description=spec.description)
+                                  min=spec.min, max=spec.max, description=spec.description)
             out.append(param)
         return cls(out)
 

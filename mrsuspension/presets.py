@@ -147,24 +147,24 @@ def _parameters(data, path, specs) -> dict:
             unit = entry.get("unit", spec.unit)
             if not isinstance(unit, str) or unit != spec.unit:
                 raise PresetError(f"{where}: unit must be {spec.unit or '1'!r} (SI), got {unit!r}")
-            lo = _number(entry["min"], f"{where}.min") if "min" in entry else spec.lower
-            hi = _number(entry["max"], f"{where}.max") if "max" in entry else spec.upper
+            lo = _number(entry["min"], f"{where}.min") if "min" in entry else spec.min
+            hi = _number(entry["max"], f"{where}.max") if "max" in entry else spec.max
             fixed = entry.get("fixed", False)
             if not isinstance(fixed, bool):
                 raise PresetError(f"{where}.fixed must be true or false, got {fixed!r}")
-            if not spec.lower <= value <= spec.upper:
+            if not spec.min <= value <= spec.max:
                 raise PresetError(f"{where} = {value:g} {spec.unit} is not physical: it must lie in "
-                                  f"[{spec.lower:g}, {spec.upper:g}] ({spec.description})")
+                                  f"[{spec.min:g}, {spec.max:g}] ({spec.description})")
             try:
-                out[key] = Parameter(key, value, spec.unit, max(lo, spec.lower), min(hi, spec.upper),
+                out[key] = Parameter(key, value, spec.unit, max(lo, spec.min), min(hi, spec.max),
                                      fixed, entry.get("description", spec.description))
             except ParameterError as exc:
                 raise PresetError(f"{where}: {exc}") from None
         else:
             value = _number(entry, where)
-            if not spec.lower <= value <= spec.upper:
+            if not spec.min <= value <= spec.max:
                 raise PresetError(f"{where} = {value:g} {spec.unit} is not physical: it must lie in "
-                                  f"[{spec.lower:g}, {spec.upper:g}] ({spec.description})")
+                                  f"[{spec.min:g}, {spec.max:g}] ({spec.description})")
             out[key] = value
     return out
 
@@ -250,9 +250,7 @@ def load_damper(name_or_path="spencer1997", **overrides) -> Damper:
     if overrides:
         raise TypeError(f"unexpected keyword(s): {', '.join(overrides)}")
     # units of the specs depend on the command (V or A)
-    probe_specs = [s.__class__(s.name, s.unit.replace("{u}", kwargs["command"].unit or "1"), s.description,
-                               s.lower, s.upper, s.default) for s in cls.parameter_specs]
-    values = _parameters(data, path, probe_specs)
+    values = _parameters(data, path, cls.specs_for(kwargs["command"]))
     try:
         return cls(values, **kwargs)
     except ParameterError as exc:

@@ -39,10 +39,10 @@ __all__ = ["QuarterCar", "QuarterCarModel", "quarter_car", "GRAVITY"]
 GRAVITY = 9.80665  # m/s^2, standard gravity (static tyre load)
 
 VEHICLE_SPECS = (
-    ParameterSpec("m_b", "kg", "sprung (body) mass", lower=1e-9),
-    ParameterSpec("m_w", "kg", "unsprung (wheel) mass", lower=1e-9),
+    ParameterSpec("m_b", "kg", "sprung (body) mass", min=1e-9),
+    ParameterSpec("m_w", "kg", "unsprung (wheel) mass", min=1e-9),
     ParameterSpec("k_b", "N/m", "suspension spring stiffness"),
-    ParameterSpec("k_w", "N/m", "tyre stiffness", lower=1e-9),
+    ParameterSpec("k_w", "N/m", "tyre stiffness", min=1e-9),
     ParameterSpec("c_b", "N s/m", "passive suspension damping"),
     ParameterSpec("c_w", "N s/m", "tyre damping"),
 )

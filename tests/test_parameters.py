@@ -4,8 +4,8 @@ import pytest
 
 from mrsuspension.parameters import Parameter, ParameterError, Parameters, ParameterSpec
 
-SPECS = (ParameterSpec("m", "kg", "mass", lower=1e-9), ParameterSpec("c", "N s/m", "damping"),
-         ParameterSpec("x0", "m", "offset", lower=-math.inf, default=0.0))
+SPECS = (ParameterSpec("m", "kg", "mass", min=1e-9), ParameterSpec("c", "N s/m", "damping"),
+         ParameterSpec("x0", "m", "offset", min=-math.inf, default=0.0))
 
 
 def test_from_specs_orders_and_defaults():

@@ -139,6 +139,10 @@ class CommandSpec:
         return out
 
 
+def _command_unit(unit: str, command: CommandSpec) -> str:
+    return unit.replace("{u}", command.unit or "1")
+
+
 @dataclass
 class DamperEquations:
     """What :meth:`Damper.equations` returns.
@@ -201,7 +205,7 @@ class Damper:
         if isinstance(parameters, Parameters):
             parameters = dict(parameters.items())
         self.command = command or self.default_command
-        self.specs = tuple(replace(sp, unit=self._unit(sp.unit)) for sp in self.parameter_specs)
+        self.specs = self.specs_for(self.command)
         self.parameters = Parameters.from_specs(self.specs, parameters,
                                                 where=f"damper {name or self.model}")
         self.smoothing = float(smoothing)
@@ -212,10 +216,18 @@ class Damper:
     def validate(self) -> None:
         """Check relations between parameters; raise ParameterError. Default: none."""
 
+    @classmethod
+    def specs_for(cls, command: CommandSpec) -> tuple[ParameterSpec, ...]:
+        """The parameter specs with their units for a given command (V or A).
+
+        Specs write command-dependent units against ``{u}``; a current-driven
+        damper gets amperes, a voltage-driven one volts, a damper without a
+        command ``1``.
+        """
+        return tuple(replace(sp, unit=_command_unit(sp.unit, command)) for sp in cls.parameter_specs)
+
     def _unit(self, unit: str) -> str:
-        # Specs write command-dependent units against "{u}"; a current-driven
-        # damper gets amperes, a voltage-driven one volts.
-        return unit.replace("{u}", self.command.unit or "1")
+        return _command_unit(unit, self.command)
 
     @property
     def state_variables(self) -> tuple[Variable, ...]:

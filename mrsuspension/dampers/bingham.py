@@ -111,7 +111,7 @@ class Bingham(Damper):
         ParameterSpec("c0", "N s/m", "viscous damping of the dashpot"),
         ParameterSpec("fc", "N", "Coulomb (yield) force at zero command"),
         ParameterSpec("fc_b", "N/{u}", "Coulomb force per unit command", default=0.0),
-        ParameterSpec("f0", "N", "force offset (accumulator, bias)", lower=-INF, default=0.0),
+        ParameterSpec("f0", "N", "force offset (accumulator, bias)", min=-INF, default=0.0),
     )
     states = ()
     default_command = CommandSpec("none")
@@ -183,7 +183,7 @@ class ExtendedBingham(Damper):
         ParameterSpec("k2", "N/m", "series spring (pre-yield stiffness)"),
         ParameterSpec("fc", "N", "Coulomb (yield) force at zero command"),
         ParameterSpec("fc_b", "N/{u}", "Coulomb force per unit command", default=0.0),
-        ParameterSpec("f0", "N", "force offset (accumulator, bias)", lower=-INF, default=0.0),
+        ParameterSpec("f0", "N", "force offset (accumulator, bias)", min=-INF, default=0.0),
     )
     states = (
         Variable("s1", "m", "stretch of the series spring k2, x - x2"),

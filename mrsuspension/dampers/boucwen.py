@@ -48,10 +48,10 @@ def _z_eps(A, beta, gamma, n):
 
 
 _SHAPE = (
-    ParameterSpec("gamma", "m^-n", "Bouc-Wen shape parameter gamma (m^-2 for n = 2)", lower=-INF),
-    ParameterSpec("beta", "m^-n", "Bouc-Wen shape parameter beta (m^-2 for n = 2)", lower=-INF),
+    ParameterSpec("gamma", "m^-n", "Bouc-Wen shape parameter gamma (m^-2 for n = 2)", min=-INF),
+    ParameterSpec("beta", "m^-n", "Bouc-Wen shape parameter beta (m^-2 for n = 2)", min=-INF),
     ParameterSpec("A", "", "Bouc-Wen shape parameter A"),
-    ParameterSpec("n", "", "Bouc-Wen smoothness exponent n", lower=1.0),
+    ParameterSpec("n", "", "Bouc-Wen smoothness exponent n", min=1.0),
 )
 
 
@@ -74,7 +74,7 @@ class BoucWen(Damper):
         ParameterSpec("c0a", "N s/m", "viscous damping at zero command"),
         ParameterSpec("c0b", "N s/(m {u})", "viscous damping per unit command", default=0.0),
         ParameterSpec("k0", "N/m", "linear stiffness"),
-        ParameterSpec("x0", "m", "initial displacement of the accumulator spring", lower=-INF),
+        ParameterSpec("x0", "m", "initial displacement of the accumulator spring", min=-INF),
         ParameterSpec("alpha_a", "N/m", "hysteretic force scale at zero command"),
         ParameterSpec("alpha_b", "N/(m {u})", "hysteretic force scale per unit command", default=0.0),
         *_SHAPE,
@@ -128,11 +128,11 @@ class ModifiedBoucWen(Damper):
         ParameterSpec("c1b", "N s/(m {u})", "low-velocity viscous damping per unit command"),
         ParameterSpec("k0", "N/m", "stiffness controlling high-velocity behaviour"),
         ParameterSpec("k1", "N/m", "accumulator stiffness"),
-        ParameterSpec("x0", "m", "initial displacement of the accumulator spring", lower=-INF),
+        ParameterSpec("x0", "m", "initial displacement of the accumulator spring", min=-INF),
         ParameterSpec("alpha_a", "N/m", "hysteretic force scale at zero command"),
         ParameterSpec("alpha_b", "N/(m {u})", "hysteretic force scale per unit command"),
         *_SHAPE,
-        ParameterSpec("eta", "1/s", "bandwidth of the first-order command filter", lower=1e-12),
+        ParameterSpec("eta", "1/s", "bandwidth of the first-order command filter", min=1e-12),
     )
     states = (
         Variable("z", "m", "Bouc-Wen evolutionary variable"),

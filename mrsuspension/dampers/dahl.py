@@ -132,8 +132,8 @@ class ModifiedDahl(Damper):
         ParameterSpec("fc_b", "N/{u}", "Coulomb force per unit command (alpha_b)"),
         ParameterSpec("k0", "N/m", "linear stiffness"),
         ParameterSpec("sigma", "1/m", "Dahl loop shape: inverse build-up stroke of the Coulomb force"),
-        ParameterSpec("f0", "N", "seal force and measurement bias (subtracted)", lower=-INF),
-        ParameterSpec("eta", "1/s", "bandwidth of the first-order command filter", lower=1e-12),
+        ParameterSpec("f0", "N", "seal force and measurement bias (subtracted)", min=-INF),
+        ParameterSpec("eta", "1/s", "bandwidth of the first-order command filter", min=1e-12),
     )
     states = (
         Variable("z", "", "normalised Dahl friction variable, |z| <= 1"),

@@ -173,11 +173,11 @@ class LuGre(Damper):
         ParameterSpec("sigma2a", "N s/m", "viscous damping at zero command"),
         ParameterSpec("sigma2b", "N s/(m {u})", "viscous damping per unit command", default=0.0),
         ParameterSpec("g_c", "m", "steady bristle deflection at high sliding speed (Coulomb level / sigma0)",
-                      lower=_POSITIVE),
+                      min=_POSITIVE),
         ParameterSpec("g_s", "m", "steady bristle deflection as the sliding speed vanishes "
                       "(static level / sigma0)",
-                      lower=_POSITIVE),
-        ParameterSpec("v_s", "m/s", "Stribeck velocity", lower=_POSITIVE),
+                      min=_POSITIVE),
+        ParameterSpec("v_s", "m/s", "Stribeck velocity", min=_POSITIVE),
     )
     states = _Z
     default_command = _NO_RANGE_VOLTAGE
@@ -240,11 +240,11 @@ class ModifiedLuGre1(Damper):
         ParameterSpec("sigma_a", "N/m", "deflection stiffness at zero command"),
         ParameterSpec("sigma0", "N/(m {u})",
                       "deflection stiffness per unit command (also sets the deflection scale 1/(sigma0 a0))",
-                      lower=_POSITIVE),
+                      min=_POSITIVE),
         ParameterSpec("sigma1", "N s/m", "damping of the deflection rate"),
         ParameterSpec("sigma2", "N s/m", "viscous damping at zero command"),
         ParameterSpec("sigma_b", "N s/(m {u})", "viscous damping per unit command"),
-        ParameterSpec("a0", "{u}/N", "sigma0 a0 is the inverse deflection scale [1/m]", lower=_POSITIVE),
+        ParameterSpec("a0", "{u}/N", "sigma0 a0 is the inverse deflection scale [1/m]", min=_POSITIVE),
     )
     states = _Z
     default_command = _NO_RANGE_VOLTAGE
@@ -296,12 +296,12 @@ class ModifiedLuGre2(Damper):
     reference = ("thesis eq. 3.34-3.35 and 3.31; Sakai, Ohmori, Sano, Proc. 42nd IEEE CDC 2003, "
                  "3840-3845")
     parameter_specs = (
-        ParameterSpec("sigma0a", "N/m", "bristle stiffness at zero command", lower=_POSITIVE),
+        ParameterSpec("sigma0a", "N/m", "bristle stiffness at zero command", min=_POSITIVE),
         ParameterSpec("sigma0b", "N/(m {u})", "bristle stiffness per unit command"),
         ParameterSpec("sigma1", "N s/m", "bristle damping"),
         ParameterSpec("sigma2a", "N s/m", "viscous damping at zero command"),
         ParameterSpec("sigma2b", "N s/(m {u})", "viscous damping per unit command", default=0.0),
-        ParameterSpec("a0", "1/N", "inverse of the sliding (yield) force", lower=_POSITIVE),
+        ParameterSpec("a0", "1/N", "inverse of the sliding (yield) force", min=_POSITIVE),
     )
     states = _Z
     default_command = _NO_RANGE_VOLTAGE
@@ -356,8 +356,8 @@ class ModifiedLuGre3(Damper):
     reference = ("thesis eq. 3.36-3.37 (eq. 3.37 with its dot restored); "
                  "Jimenez and Alvarez-Icaza, Struct. Control Health Monit. 12:91-116, 2005")
     parameter_specs = (
-        ParameterSpec("f0", "N", "force offset", lower=-INF),
-        ParameterSpec("alpha", "1/m", "inverse deflection scale", lower=_POSITIVE),
+        ParameterSpec("f0", "N", "force offset", min=-INF),
+        ParameterSpec("alpha", "1/m", "inverse deflection scale", min=_POSITIVE),
         ParameterSpec("beta_a", "N/m", "deflection stiffness at zero command"),
         ParameterSpec("beta_b", "N/(m {u})", "deflection stiffness per unit command", default=0.0),
         ParameterSpec("gamma_a", "N s/m", "viscous damping at zero command"),
