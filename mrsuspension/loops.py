@@ -15,10 +15,15 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import trapezoid
 
-from .dae import DAE, Variable
+from .checks import finite_number, is_number, positive_integer, positive_number
+from .dae import DAE
 from .dampers.base import Damper
+from .integrate import Kernel, check_tolerances
 
 __all__ = ["damper_dae", "loop", "loops", "Loop", "sine_stroke"]
+
+#: Output samples per kernel call.
+CHUNK = 2048
 
 
 def sine_stroke(amplitude: float, frequency: float):
@@ -32,7 +37,9 @@ def sine_stroke(amplitude: float, frequency: float):
 
 
 def damper_dae(damper: Damper, stroke) -> DAE:
-    """DAE of ``damper`` driven by a prescribed stroke.
+    """DAE of ``damper`` driven by a prescribed stroke (a test rig).
+
+    The damper's own DAE (:meth:`Damper.dae`) with its stroke inputs closed.
 
     Parameters
     ----------
@@ -47,28 +54,19 @@ def damper_dae(damper: Damper, stroke) -> DAE:
         States: the damper's; algebraic: the damper's and ``force`` [N],
         ``x`` [m], ``v`` [m/s]; parameters: the damper's; input: ``command``.
     """
-    t = ca.SX.sym("t")
-    xs = ca.SX.sym("s", len(damper.states))
-    ws = ca.SX.sym("w", len(damper.algebraic))
-    out = ca.SX.sym("out", 3)
-    p = ca.SX.sym("p", len(damper.parameters))
-    u = ca.SX.sym("command")
-    x, v = stroke(t)
-    P = dict(zip(damper.parameters, ca.vertsplit(p))) if len(damper.parameters) else {}
-    S = dict(zip(damper.state_names, ca.vertsplit(xs))) if damper.states else {}
-    W = dict(zip(damper.algebraic_names, ca.vertsplit(ws))) if damper.algebraic else {}
-    eq = damper.equations(x, v, u, S, W, P)
-    alg = ca.vertcat(*eq.residuals, out[0] - eq.force, out[1] - x, out[2] - v)
-    return DAE(
-        t=t, x=xs, z=ca.vertcat(ws, out), p=p, u=u, ode=ca.vertcat(*eq.rates), alg=alg,
-        states=damper.state_variables,
-        algebraic=damper.algebraic_variables + (Variable("force", "N", "damper force"),
-                                                Variable("x", "m", "stroke"),
-                                                Variable("v", "m/s", "stroke velocity")),
-        parameters=tuple(Variable(q.name, q.unit, q.description) for q in damper.parameters.values()),
-        inputs=(Variable("command", damper.command.unit, "damper command"),),
-        parameter_values=damper.parameters.valuesdict(),
-    )
+    d = damper.dae()
+    x, v = stroke(d.t)
+    return d.close({"x": x, "v": v}).promote(["force", "x", "v"])
+
+
+def _damper(damper) -> Damper:
+    if isinstance(damper, str):
+        from .presets import load_damper
+        return load_damper(damper)
+    if not isinstance(damper, Damper):
+        raise TypeError(f"damper must be a Damper or a damper preset name (for example 'spencer1997'), "
+                        f"got {type(damper).__name__}")
+    return damper
 
 
 @dataclass
@@ -118,14 +116,15 @@ class Loop:
                 "force": self.force.tolist()}
 
 
-def loop(damper: Damper, amplitude: float = 0.015, frequency: float = 2.5, command: float = 0.0, *,
-         cycles: int = 3, points_per_cycle: int = 400, rtol: float = 1e-8,
-         atol: float = 1e-10) -> Loop:
+def loop(damper: Damper | str, amplitude: float = 0.015, frequency: float = 2.5, command: float = 0.0, *,
+         cycles: int = 3, points_per_cycle: int = 400, rtol: float = 1e-8, atol: float = 1e-10,
+         max_steps: int = 500_000) -> Loop:
     """Drive ``damper`` with ``x = a sin(2 pi f t)`` and return the last cycle.
 
     Parameters
     ----------
-    damper : Damper
+    damper : Damper or str
+        A damper, or a damper preset name.
     amplitude : float
         Stroke amplitude ``a`` [m].
     frequency : float
@@ -137,66 +136,65 @@ def loop(damper: Damper, amplitude: float = 0.015, frequency: float = 2.5, comma
     points_per_cycle : int
         Output samples per cycle.
     rtol, atol : float
-        IDAS tolerances.
+        Solver tolerances (see :func:`mrsuspension.integrate.check_tolerances`).
+    max_steps : int
+        Maximum solver steps per integrator call (a call covers at most
+        2048 output samples).
 
     Raises
     ------
     ValueError
-        Non-positive amplitude, frequency, cycles or points.
+        Non-positive amplitude, frequency, cycles or points; bad tolerances.
     SimulationError
-        IDAS failed.
+        The solver failed; the message says when and what to try.
     """
-    from .simulate import _failure
-
-    for name, val in (("amplitude", amplitude), ("frequency", frequency)):
-        if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val) or val <= 0:
-            raise ValueError(f"{name} must be a positive number ({'m' if name == 'amplitude' else 'Hz'}), "
-                             f"got {val!r}")
-    if not isinstance(cycles, int) or cycles < 2:
-        raise ValueError(f"cycles must be an integer >= 2 (the first settles the internal states), "
-                         f"got {cycles!r}")
-    if not isinstance(points_per_cycle, int) or points_per_cycle < 8:
-        raise ValueError(f"points_per_cycle must be an integer >= 8, got {points_per_cycle!r}")
-    if isinstance(command, bool) or not isinstance(command, (int, float)) or not math.isfinite(command):
-        raise ValueError(f"command must be a finite number ({damper.command.unit or 'no unit'}), got {command!r}")
+    damper = _damper(damper)
+    positive_number("amplitude", amplitude, "m")
+    positive_number("frequency", frequency, "Hz")
+    cycles = positive_integer("cycles", cycles, 2)
+    points_per_cycle = positive_integer("points_per_cycle", points_per_cycle, 8)
+    rtol, atol, max_steps = check_tolerances(rtol, atol, max_steps)
+    command = finite_number("command", command, damper.command.unit or "no unit")
+    n = cycles * points_per_cycle
+    if n > 10_000_000:
+        raise ValueError(f"cycles x points_per_cycle = {n} samples is more than a loop needs: "
+                         f"lower points_per_cycle or cycles")
     damper.command.warn_outside([command], f"damper {damper.name!r}")
     dae = damper_dae(damper, sine_stroke(amplitude, frequency))
-    period = 1.0 / frequency
-    n = cycles * points_per_cycle
-    grid = period * np.arange(1, n + 1) / points_per_cycle
+    # the force is the loop's result: keep it in IDAS's error test
+    kernel = Kernel(dae, solver="idas", rtol=rtol, atol=atol, max_steps=max_steps, suppress_algebraic=False)
+    grid = (1.0 / frequency) * np.arange(n + 1) / points_per_cycle
     rest = damper.rest_state(0.0, float(command))
-    x0 = np.array([float(rest[s]) for s in damper.state_names])
+    x = np.array([float(rest[s]) for s in damper.state_names])
     guess = damper.algebraic_guess()
-    z0 = np.r_[[guess[a] for a in damper.algebraic_names], 0.0, 0.0, amplitude * 2 * math.pi * frequency]
-    if not damper.states and not damper.algebraic:
-        # A memoryless law (passive, Bingham): nothing to integrate, and IDAS
-        # refuses a system without states. Evaluate the force on the grid.
-        # alg is "out - expression"; at out = 0 it is minus the expression
-        out = ca.Function("law", [dae.t, dae.p, dae.u], [-ca.substitute(dae.alg, dae.z, ca.DM.zeros(dae.z.shape))])
-        Z = np.asarray(out(grid.reshape(1, -1), dae.parameter_vector(), float(command)))
-        X = np.zeros((0, n))
-        stats = {}
-    else:
-        opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 500_000, "calc_ic": True}
-        F = ca.integrator("loop", "idas", dae.casadi_dict(), 0.0, grid.tolist(), opts)
-        try:
-            r = F(x0=x0, z0=z0, p=dae.parameter_vector(), u=np.full((1, n), float(command)))
-        except RuntimeError as exc:
-            raise _failure(exc, 0.0) from None
-        Z = np.asarray(r["zf"])
-        X = np.asarray(r["xf"])
-        stats = {k: v for k, v in F.stats().items() if isinstance(v, (int, float))}
-    last = slice(n - points_per_cycle - 1, n)  # the last cycle, closed (first point = last point)
+    z = np.r_[[guess[a] for a in damper.algebraic_names], 0.0, 0.0, 0.0]
+    p = np.asarray(dae.parameter_vector(), dtype=float)
+    X = np.empty((dae.x.numel(), n + 1))
+    Z = np.empty((dae.z.numel(), n + 1))
+    stats: dict = {}
+    for i in range(0, n, CHUNK):
+        j = min(n, i + CHUNK)
+        xs, zs, _ = kernel.integrate(grid[i:j + 1], x, p, [command], z, stats)
+        X[:, i + 1:j + 1], Z[:, i + 1:j + 1] = xs, zs
+        x, z = xs[:, -1], zs[:, -1]
+    last = slice(n - points_per_cycle, n + 1)  # the last cycle, closed (first point = last point)
     nw = len(damper.algebraic)
-    t = grid[last]
-    return Loop(float(command), t, Z[nw + 1, last], Z[nw + 2, last], Z[nw, last],
-                states=dict(zip(damper.state_names, X[:, last])),
-                stats=stats, unit=damper.command.unit)
+    return Loop(float(command), grid[last], Z[nw + 1, last], Z[nw + 2, last], Z[nw, last],
+                states=dict(zip(damper.state_names, X[:, last])), stats=stats, unit=damper.command.unit)
 
 
-def loops(damper: Damper, amplitude: float = 0.015, frequency: float = 2.5, commands=(0.0,), **kwargs):
-    """:func:`loop` at several commands; returns a list of :class:`Loop`."""
+def loops(damper: Damper | str, amplitude: float = 0.015, frequency: float = 2.5, commands=(0.0,), **kwargs):
+    """:func:`loop` at several commands; returns a list of :class:`Loop`.
+
+    Every argument is checked for every command before the first loop runs.
+    """
+    damper = _damper(damper)
+    if isinstance(commands, (str, bytes)) or not hasattr(commands, "__iter__"):
+        commands = [commands]
     commands = list(commands)
     if not commands:
         raise ValueError("give at least one command")
+    for c in commands:
+        if not is_number(c) or not math.isfinite(c):
+            raise ValueError(f"command must be a finite number ({damper.command.unit or 'no unit'}), got {c!r}")
     return [loop(damper, amplitude, frequency, c, **kwargs) for c in commands]

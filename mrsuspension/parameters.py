@@ -9,19 +9,136 @@ Models declare what they need with :class:`ParameterSpec`: name, unit,
 description and the physically admissible interval. Values outside that
 interval (a negative mass, stiffness or damping) are rejected when the
 parameters are built, with a message naming the parameter.
+
+Every check of a number lives in one function here: :func:`as_number` (is
+it a number at all), :func:`check_value` (is it physical for its spec) and
+:func:`check_bounds` (do bounds form an interval holding the value). The
+constructors and the preset loader call them with their own ``where``, so
+messages name a parameter or a file and key.
 """
 
 from __future__ import annotations
 
 import math
+import reprlib
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, replace
 
-__all__ = ["Parameter", "ParameterSpec", "Parameters", "ParameterError"]
+from .checks import is_number
+
+__all__ = ["Parameter", "ParameterSpec", "Parameters", "ParameterError", "as_number",
+           "check_value", "check_bounds"]
 
 
 class ParameterError(ValueError):
     """A parameter value, unit or bound is missing, unknown or non-physical."""
+
+
+# a message quotes what it was given, but a 10 kB string or a long list would bury it
+_shown = reprlib.Repr()
+_shown.maxstring = _shown.maxother = 60
+
+
+def as_number(value, what: str, *, unit: str | None = None, finite: bool = False) -> float:
+    """Return ``value`` as a Python float, or say why it is not a number.
+
+    Python and numpy integers and floats are numbers; booleans (Python
+    ``bool`` and ``numpy.bool_``) are not, although Python counts ``True``
+    as 1: a flag where a value belongs is a mistake, not a 1.
+
+    Parameters
+    ----------
+    value : object
+        What was given.
+    what : str
+        Subject of the message, for example ``"parameter 'm'"`` or
+        ``"f.toml: parameters.m_b"``.
+    unit : str, optional
+        SI unit named in the message (``"1"`` for dimensionless).
+    finite : bool
+        Also refuse ``nan`` and ``inf``.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    ParameterError
+        ``"{what} must be a [finite] number [in unit], got ..."``; an
+        integer too large for a float (past 1.8e308) included.
+    """
+    expected = f"{'a finite' if finite else 'a'} number" + (f" in {unit}" if unit is not None else "")
+    if not is_number(value):
+        raise ParameterError(f"{what} must be {expected}, got {_shown.repr(value)}")
+    try:
+        x = float(value)
+    except OverflowError:
+        # an integer beyond 1.8e308; its repr may itself be refused past 4300 digits
+        n = abs(int(value))
+        digits = int(math.log10(n)) + 1
+        if 10 ** (digits - 1) > n:  # log10 rounds 99...9 up to the next power of ten
+            digits -= 1
+        raise ParameterError(f"{what} must be {expected}, got an integer of {digits} digits, "
+                             f"too large for a float") from None
+    if finite and not math.isfinite(x):
+        raise ParameterError(f"{what} must be {expected}, got {x!r}")
+    return x
+
+
+def _quantity(x: float, unit: str) -> str:
+    return f"{x:g} {unit}".rstrip()
+
+
+def check_value(spec: ParameterSpec, value, where: str) -> float:
+    """Return ``value`` as a float if it is physical for ``spec``.
+
+    Parameters
+    ----------
+    spec : ParameterSpec
+        Gives the unit and the admissible interval ``[spec.min, spec.max]``.
+    value : object
+        A number (Python or numpy, not a boolean) in ``spec.unit``.
+    where : str
+        Subject of the message, for example ``"parameter 'm'"`` or
+        ``"f.toml: parameters.m_b"``.
+
+    Raises
+    ------
+    ParameterError
+        Not a number, or not finite, or outside the interval; the message
+        names ``where``, the unit and the interval.
+    """
+    x = as_number(value, where, unit=spec.unit or "1")
+    # a spec may be unbounded, a value may not: inf is not a mass
+    if not math.isfinite(x) or not spec.min <= x <= spec.max:
+        raise ParameterError(
+            f"{where} = {_quantity(x, spec.unit)} is not physical: "
+            f"it must lie in [{spec.min:g}, {spec.max:g}] ({spec.description})")
+    return x
+
+
+def check_bounds(value: float, lo: float, hi: float, where: str) -> None:
+    """Check that ``[lo, hi]`` is an interval and holds ``value``.
+
+    Parameters
+    ----------
+    value, lo, hi : float
+        Value and its bounds, in one unit (``-inf``/``inf`` for no bound).
+    where : str
+        Subject of the message.
+
+    Raises
+    ------
+    ParameterError
+        A bound is ``nan``, ``lo > hi``, or ``value`` lies outside.
+    """
+    if math.isnan(lo) or math.isnan(hi):
+        raise ParameterError(f"{where}: bounds must be numbers or +-inf, got [{lo}, {hi}]")
+    if lo > hi:
+        raise ParameterError(f"{where}: min ({lo:g}) is greater than max ({hi:g})")
+    if not lo <= value <= hi:
+        raise ParameterError(f"{where}: value {value:g} lies outside its bounds [{lo:g}, {hi:g}]")
 
 
 @dataclass(frozen=True)
@@ -61,11 +178,13 @@ class Parameter:
     name : str
         Identifier.
     value : float
-        Value in ``unit``.
+        Value in ``unit``: a finite Python or numpy number, stored as a
+        Python float.
     unit : str
         SI unit.
     min, max : float
-        Bounds an optimiser may move the value in (``-inf``/``inf`` for none).
+        Bounds an optimiser may move the value in (``-inf``/``inf`` for none),
+        stored as Python floats.
     fixed : bool
         Held at ``value`` by a fit.
     description : str
@@ -81,18 +200,15 @@ class Parameter:
     description: str = ""
 
     def __post_init__(self) -> None:
-        if not isinstance(self.value, (int, float)) or isinstance(self.value, bool):
-            raise ParameterError(
-                f"parameter {self.name!r}: value must be a real number, got {self.value!r}")
-        if not math.isfinite(self.value):
-            raise ParameterError(f"parameter {self.name!r}: value must be finite, got {self.value!r}")
-        if self.min > self.max:
-            raise ParameterError(
-                f"parameter {self.name!r}: min ({self.min}) is greater than max ({self.max})")
-        if not self.min <= self.value <= self.max:
-            raise ParameterError(
-                f"parameter {self.name!r}: value {self.value} lies outside its bounds "
-                f"[{self.min}, {self.max}]")
+        what = f"parameter {self.name!r}"
+        value = as_number(self.value, f"{what}: value", finite=True)
+        lo = as_number(self.min, f"{what}: min")
+        hi = as_number(self.max, f"{what}: max")
+        check_bounds(value, lo, hi, what)
+        # frozen: normalise numpy scalars and ints once, here
+        object.__setattr__(self, "value", value)
+        object.__setattr__(self, "min", lo)
+        object.__setattr__(self, "max", hi)
 
 
 class Parameters(Mapping[str, Parameter]):
@@ -134,17 +250,21 @@ class Parameters(Mapping[str, Parameter]):
     def with_values(self, **values: float) -> "Parameters":
         """Return a copy with some values replaced (bounds are kept).
 
+        Values may be Python or numpy numbers; they are stored as floats.
+
         Raises
         ------
         ParameterError
-            If a name is unknown or a value falls outside its bounds.
+            If a name is unknown, a value is not a finite number (a boolean
+            or a string is not) or falls outside its bounds.
         """
         unknown = set(values) - set(self._items)
         if unknown:
             raise ParameterError(
                 f"unknown parameter(s) {', '.join(sorted(unknown))}; known: {', '.join(self._items)}")
+        # Parameter checks and converts the value: float() here would take True and "3"
         return Parameters(
-            replace(p, value=float(values[p.name])) if p.name in values else p
+            replace(p, value=values[p.name]) if p.name in values else p
             for p in self._items.values())
 
     def with_fixed(self, **fixed: bool) -> "Parameters":
@@ -168,7 +288,9 @@ class Parameters(Mapping[str, Parameter]):
             What the model declares.
         values : mapping, optional
             ``{name: value}`` or ``{name: Parameter}``; names must be among the
-            specs. Specs with a default may be left out.
+            specs. Specs with a default may be left out. Values may be Python
+            or numpy numbers (not booleans) and are stored as floats; the
+            bounds of a given Parameter are narrowed to the spec's interval.
         where : str
             Prefix for error messages (for example a file name).
 
@@ -179,10 +301,13 @@ class Parameters(Mapping[str, Parameter]):
             physical interval of the spec, or a unit that is not the spec's.
         """
         specs = tuple(specs)
-        values = dict(values or {})
         prefix = f"{where}: " if where else ""
+        if values is not None and not isinstance(values, Mapping):
+            raise ParameterError(f"{prefix}parameter values must be a mapping of name to number, "
+                                 f"got {type(values).__name__}")
+        values = dict(values or {})
         known = {s.name for s in specs}
-        unknown = [k for k in values if k not in known]
+        unknown = [str(k) for k in values if k not in known]
         if unknown:
             raise ParameterError(
                 f"{prefix}unknown parameter(s) {', '.join(unknown)}; "
@@ -193,24 +318,19 @@ class Parameters(Mapping[str, Parameter]):
             if given is None:
                 raise ParameterError(
                     f"{prefix}missing parameter {spec.name!r} ({spec.description}, in {spec.unit or '1'})")
-            value = given.value if isinstance(given, Parameter) else given
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ParameterError(
-                    f"{prefix}parameter {spec.name!r} must be a number in {spec.unit or '1'}, "
-                    f"got {value!r}")
-            if not math.isfinite(value) or not spec.min <= value <= spec.max:
-                raise ParameterError(
-                    f"{prefix}parameter {spec.name!r} = {value:g} {spec.unit} is not physical: "
-                    f"it must lie in [{spec.min:g}, {spec.max:g}] ({spec.description})")
+            value = check_value(spec, given.value if isinstance(given, Parameter) else given,
+                                f"{prefix}parameter {spec.name!r}")
             if isinstance(given, Parameter):
                 if given.unit != spec.unit:
                     raise ParameterError(
                         f"{prefix}parameter {spec.name!r} must be in {spec.unit or '1'!r} (SI), "
                         f"got unit {given.unit!r}")
-                param = replace(given, name=spec.name, description=given.description or spec.description)
+                # the physical interval holds whatever bounds the caller chose
+                param = replace(given, name=spec.name, min=max(given.min, spec.min),
+                                max=min(given.max, spec.max),
+                                description=given.description or spec.description)
             else:
-                param = Parameter(spec.name, float(given), spec.unit,
+                param = Parameter(spec.name, value, spec.unit,
                                   min=spec.min, max=spec.max, description=spec.description)
             out.append(param)
         return cls(out)
-

@@ -21,33 +21,43 @@ A damper preset also names its catalogue model and may give its command::
     min = 0.0
     max = 2.25
 
+``min`` and ``max`` of a parameter narrow the physical interval of the
+model (for a fit); they may not widen it. ``smoothing`` (damper presets
+only) is the velocity scale of the smooth sign and abs [m/s].
+
 The loader rejects unknown and missing keys, wrong types and non-physical
-values with a message naming the file and the key.
+values with a :class:`PresetError` naming the file and the key, before any
+model is built: an unreadable, binary or non-TOML file included.
 """
 
 from __future__ import annotations
 
-import math
 import tomllib
+from collections.abc import Iterable
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 from .dampers import CATALOGUE, damper_class
 from .dampers.base import CommandSpec, Damper
-from .parameters import Parameter, ParameterError, Parameters
+from .parameters import (Parameter, ParameterError, Parameters, ParameterSpec, as_number,
+                         check_bounds, check_value)
 from .vehicle import VEHICLE_SPECS, QuarterCar
 
 __all__ = ["PresetError", "Preset", "load_vehicle", "load_damper", "list_presets", "models_dir",
-           "read_preset"]
+           "read_preset", "quarter_car"]
 
 
 class PresetError(ParameterError):
     """A preset file is missing, malformed or non-physical."""
 
 
-_TOP_KEYS = {"kind", "model", "name", "description", "source", "parameters", "command", "smoothing", "notes"}
+_COMMON_KEYS = {"kind", "model", "name", "description", "source", "parameters", "notes"}
+#: Top-level keys of each kind of preset: a command or a smoothing means nothing to a car.
+_TOP_KEYS = {"vehicle": _COMMON_KEYS, "damper": _COMMON_KEYS | {"command", "smoothing"}}
 _PARAM_KEYS = {"value", "unit", "min", "max", "fixed", "description"}
 _COMMAND_KEYS = {"kind", "min", "max"}
+_DAMPER_OVERRIDES = {"smoothing", "command"}
 
 
 def models_dir() -> Path:
@@ -83,13 +93,15 @@ def list_presets() -> list[Preset]:
     return out
 
 
+# -- reading a file ----------------------------------------------------------------
+
 def _resolve(name_or_path, sub: str) -> Path:
     s = str(name_or_path)
-    p = Path(s).expanduser()
-    if s.endswith(".toml") or p.is_file() or "/" in s or "\\" in s:
-        if not p.is_file():
-            raise PresetError(f"preset file {s!r} does not exist")
-        return p
+    if s.endswith(".toml") or Path(s).is_file() or "/" in s or "\\" in s or s.startswith("~"):
+        try:
+            return Path(s).expanduser()
+        except RuntimeError:  # ~user of a user this machine does not know
+            raise PresetError(f"preset file {s!r}: no home directory for {s.split('/')[0]!r}") from None
     f = models_dir() / sub / f"{s}.toml"
     if not f.is_file():
         known = ", ".join(sorted(x.stem for x in (models_dir() / sub).glob("*.toml")))
@@ -99,160 +111,303 @@ def _resolve(name_or_path, sub: str) -> Path:
 
 
 def _read(path: Path) -> dict:
+    """The TOML document in ``path``; each way of failing is a PresetError naming it."""
+    if path.is_dir():
+        raise PresetError(f"{path}: is a directory, not a preset file")
+    if not path.is_file():
+        # a FIFO or a device would block or never end: regular files only
+        raise PresetError(f"{path}: not a regular file" if path.exists()
+                          else f"{path}: preset file does not exist")
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise PresetError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        # -sig: some Windows editors start UTF-8 with a byte-order mark, which TOML refuses
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise PresetError(f"{path}: not UTF-8 text (byte {raw[exc.start]:#04x} at offset {exc.start}): "
+                          f"a preset is a TOML text file") from None
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise PresetError(f"{path}: not valid TOML: {exc}") from None
-    except OSError as exc:
-        raise PresetError(f"{path}: cannot read: {exc}") from None
+    except ValueError:
+        # tomllib's only other ValueError: Python reads no integer of over 4300 digits
+        raise PresetError(f"{path}: not valid TOML for a preset: an integer has over 4300 digits") from None
+    except RecursionError:
+        raise PresetError(f"{path}: not valid TOML for a preset: arrays or tables nested too deeply") from None
+    if not data:
+        raise PresetError(f"{path}: the file is empty; a preset needs kind, model, source and [parameters]")
+    return data
 
 
-def _check_str(data, key, path, required=True):
-    if key not in data:
-        if required:
-            raise PresetError(f"{path}: missing key {key!r}")
-        return ""
-    if not isinstance(data[key], str):
-        raise PresetError(f"{path}: key {key!r} must be a string, got {type(data[key]).__name__}")
-    return data[key]
+@contextmanager
+def _in_file(path: Path):
+    """Raise every ParameterError of building from ``path`` as a PresetError naming it.
 
-
-def _number(x, where):
-    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-        raise PresetError(f"{where} must be a finite number, got {x!r}")
-    return float(x)
-
-
-def _parameters(data, path, specs) -> dict:
-    table = data.get("parameters")
-    if not isinstance(table, dict):
-        raise PresetError(f"{path}: missing table [parameters]")
-    out = {}
-    spec_by_name = {s.name: s for s in specs}
-    for key, entry in table.items():
-        where = f"{path}: parameters.{key}"
-        spec = spec_by_name.get(key)
-        if spec is None:
-            raise PresetError(f"{path}: unknown parameter {key!r}; this model takes: "
-                              f"{', '.join(spec_by_name)}")
-        if isinstance(entry, dict):
-            extra = set(entry) - _PARAM_KEYS
-            if extra:
-                raise PresetError(f"{where}: unknown key(s) {', '.join(sorted(extra))}; "
-                                  f"allowed: {', '.join(sorted(_PARAM_KEYS))}")
-            if "value" not in entry:
-                raise PresetError(f"{where}: missing key 'value'")
-            value = _number(entry["value"], f"{where}.value")
-            unit = entry.get("unit", spec.unit)
-            if not isinstance(unit, str) or unit != spec.unit:
-                raise PresetError(f"{where}: unit must be {spec.unit or '1'!r} (SI), got {unit!r}")
-            lo = _number(entry["min"], f"{where}.min") if "min" in entry else spec.min
-            hi = _number(entry["max"], f"{where}.max") if "max" in entry else spec.max
-            fixed = entry.get("fixed", False)
-            if not isinstance(fixed, bool):
-                raise PresetError(f"{where}.fixed must be true or false, got {fixed!r}")
-            if not spec.min <= value <= spec.max:
-                raise PresetError(f"{where} = {value:g} {spec.unit} is not physical: it must lie in "
-                                  f"[{spec.min:g}, {spec.max:g}] ({spec.description})")
-            try:
-                out[key] = Parameter(key, value, spec.unit, max(lo, spec.min), min(hi, spec.max),
-                                     fixed, entry.get("description", spec.description))
-            except ParameterError as exc:
-                raise PresetError(f"{where}: {exc}") from None
-        else:
-            value = _number(entry, where)
-            if not spec.min <= value <= spec.max:
-                raise PresetError(f"{where} = {value:g} {spec.unit} is not physical: it must lie in "
-                                  f"[{spec.min:g}, {spec.max:g}] ({spec.description})")
-            out[key] = value
-    return out
-
-
-def read_preset(path) -> Preset:
-    """Parse and validate one preset file (vehicle or damper)."""
-    path = Path(path)
-    data = _read(path)
-    extra = set(data) - _TOP_KEYS
-    if extra:
-        raise PresetError(f"{path}: unknown key(s) {', '.join(sorted(extra))}; "
-                          f"allowed: {', '.join(sorted(_TOP_KEYS))}")
-    kind = _check_str(data, "kind", path)
-    if kind == "vehicle":
-        load_vehicle(path)
-    elif kind == "damper":
-        load_damper(path)
-    else:
-        raise PresetError(f"{path}: kind must be 'vehicle' or 'damper', got {kind!r}")
-    return Preset(path, kind, _check_str(data, "model", path), data.get("name", path.stem),
-                  _check_str(data, "description", path, False), _check_str(data, "source", path))
-
-
-def _header(data, path, kind):
-    extra = set(data) - _TOP_KEYS
-    if extra:
-        raise PresetError(f"{path}: unknown key(s) {', '.join(sorted(extra))}; "
-                          f"allowed: {', '.join(sorted(_TOP_KEYS))}")
-    got = _check_str(data, "kind", path)
-    if got != kind:
-        raise PresetError(f"{path}: kind is {got!r}, expected {kind!r}")
-    _check_str(data, "source", path)
-    _check_str(data, "description", path, required=False)
-    return _check_str(data, "model", path), data.get("name", path.stem)
-
-
-def load_vehicle(name_or_path="thesis") -> QuarterCar:
-    """Load a vehicle preset by name (``models/vehicles/NAME.toml``) or path."""
-    path = _resolve(name_or_path, "vehicles")
-    data = _read(path)
-    model, name = _header(data, path, "vehicle")
-    if model != "quarter-car":
-        raise PresetError(f"{path}: vehicle model must be 'quarter-car', got {model!r}")
-    values = _parameters(data, path, VEHICLE_SPECS)
-    try:
-        params = Parameters.from_specs(VEHICLE_SPECS, values, where=str(path))
-    except ParameterError as exc:
-        raise PresetError(str(exc)) from None
-    return QuarterCar(params, name=str(name), source=data["source"])
-
-
-def load_damper(name_or_path="spencer1997", **overrides) -> Damper:
-    """Load a damper preset by name (``models/dampers/NAME.toml``) or path.
-
-    ``overrides`` (``smoothing``, ``command``) replace the file's values.
+    The checks of :mod:`~mrsuspension.parameters`, the damper classes and
+    :class:`~mrsuspension.dampers.base.CommandSpec` raise ParameterError;
+    a caller of the loader catches one type and always learns the file.
     """
-    path = _resolve(name_or_path, "dampers")
-    data = _read(path)
-    model, name = _header(data, path, "damper")
-    if model not in CATALOGUE:
-        raise PresetError(f"{path}: unknown damper model {model!r}; the catalogue has: "
-                          f"{', '.join(CATALOGUE)}")
-    cls = damper_class(model)
-    command = cls.default_command
-    if "command" in data:
-        c = data["command"]
-        if not isinstance(c, dict):
-            raise PresetError(f"{path}: command must be a table with kind, min, max")
-        extra = set(c) - _COMMAND_KEYS
-        if extra:
-            raise PresetError(f"{path}: command: unknown key(s) {', '.join(sorted(extra))}; "
-                              f"allowed: kind, min, max")
-        try:
-            command = CommandSpec(c.get("kind", command.kind),
-                                  _number(c.get("min", command.min), f"{path}: command.min"),
-                                  _number(c.get("max", command.max), f"{path}: command.max"))
-        except ParameterError as exc:
-            raise PresetError(f"{path}: command: {exc}") from None
-    smoothing = overrides.pop("smoothing", data.get("smoothing"))
-    kwargs = {"command": overrides.pop("command", command), "name": str(name), "source": data["source"]}
-    if smoothing is not None:
-        kwargs["smoothing"] = _number(smoothing, f"{path}: smoothing")
-    if overrides:
-        raise TypeError(f"unexpected keyword(s): {', '.join(overrides)}")
-    # units of the specs depend on the command (V or A)
-    values = _parameters(data, path, cls.specs_for(kwargs["command"]))
     try:
-        return cls(values, **kwargs)
+        yield
+    except PresetError:
+        raise
     except ParameterError as exc:
         msg = str(exc)
         raise PresetError(msg if str(path) in msg else f"{path}: {msg}") from None
+
+
+# -- checking what was read ----------------------------------------------------------
+
+def _check_keys(table: dict, allowed: Iterable[str], where: str) -> None:
+    extra = sorted(set(table) - set(allowed))
+    if extra:
+        raise PresetError(f"{where}: unknown key(s) {', '.join(extra)}; "
+                          f"allowed: {', '.join(sorted(allowed))}")
+
+
+def _string(table: dict, key: str, where: str | Path, required: bool = True) -> str:
+    if key not in table:
+        if required:
+            raise PresetError(f"{where}: missing key {key!r}")
+        return ""
+    if not isinstance(table[key], str):
+        raise PresetError(f"{where}: key {key!r} must be a string, got {type(table[key]).__name__}")
+    return table[key]
+
+
+def _header(data: dict, path: Path, kind: str) -> Preset:
+    """Check the top level of a preset of ``kind``: its keys and its strings."""
+    got = _string(data, "kind", path)
+    if got != kind:
+        raise PresetError(f"{path}: kind is {got!r}, expected {kind!r}")
+    _check_keys(data, _TOP_KEYS[kind], str(path))
+    _string(data, "notes", path, required=False)
+    return Preset(path, kind, _string(data, "model", path),
+                  _string(data, "name", path, required=False) or path.stem,
+                  _string(data, "description", path, required=False), _string(data, "source", path))
+
+
+def _physical(x, spec: ParameterSpec, where: str) -> float:
+    """A number written in the file, inside the physical interval of ``spec``."""
+    return check_value(spec, as_number(x, where, finite=True), where)
+
+
+def _entry(entry: dict, spec: ParameterSpec, where: str) -> Parameter:
+    """A parameter written as a table ``{value, unit, min, max, fixed, description}``."""
+    _check_keys(entry, _PARAM_KEYS, where)
+    if "value" not in entry:
+        raise PresetError(f"{where}: missing key 'value'")
+    value = check_value(spec, as_number(entry["value"], f"{where}.value", finite=True), where)
+    unit = entry.get("unit", spec.unit)
+    if unit != spec.unit:
+        raise PresetError(f"{where}: unit must be {spec.unit or '1'!r} (SI), got {unit!r}")
+    # bounds narrow the physical interval (for a fit); below it a mass could go negative
+    lo = _physical(entry["min"], spec, f"{where}.min") if "min" in entry else spec.min
+    hi = _physical(entry["max"], spec, f"{where}.max") if "max" in entry else spec.max
+    check_bounds(value, lo, hi, where)
+    fixed = entry.get("fixed", False)
+    if not isinstance(fixed, bool):
+        raise PresetError(f"{where}.fixed must be true or false, got {fixed!r}")
+    description = _string(entry, "description", where, required=False) or spec.description
+    return Parameter(spec.name, value, spec.unit, lo, hi, fixed, description)
+
+
+def _parameters(data: dict, path: Path, specs) -> dict:
+    """``{name: float or Parameter}`` of the table [parameters], each checked."""
+    if "parameters" not in data:
+        raise PresetError(f"{path}: missing table [parameters]")
+    table = data["parameters"]
+    if not isinstance(table, dict):
+        raise PresetError(f"{path}: parameters must be a table [parameters], got {type(table).__name__}")
+    by_name = {s.name: s for s in specs}
+    out = {}
+    for key, entry in table.items():
+        spec = by_name.get(key)
+        if spec is None:
+            raise PresetError(f"{path}: unknown parameter {key!r}; this model takes: "
+                              f"{', '.join(by_name)}")
+        where = f"{path}: parameters.{key}"
+        out[key] = _entry(entry, spec, where) if isinstance(entry, dict) else _physical(entry, spec, where)
+    return out
+
+
+def _command(data: dict, path: Path, default: CommandSpec) -> CommandSpec:
+    """The table [command]; keys left out come from the model's default."""
+    if "command" not in data:
+        return default
+    table, where = data["command"], f"{path}: command"
+    if not isinstance(table, dict):
+        raise PresetError(f"{where} must be a table with kind, min, max, got {type(table).__name__}")
+    _check_keys(table, _COMMAND_KEYS, where)
+    lo = as_number(table["min"], f"{where}.min", finite=True) if "min" in table else default.min
+    hi = as_number(table["max"], f"{where}.max", finite=True) if "max" in table else default.max
+    try:
+        return CommandSpec(table.get("kind", default.kind), lo, hi)
+    except ParameterError as exc:  # its kind, or min > max: CommandSpec says which
+        raise PresetError(f"{where}: {exc}") from None
+
+
+# -- building models -------------------------------------------------------------
+
+def _vehicle(data: dict, path: Path) -> QuarterCar:
+    head = _header(data, path, "vehicle")
+    if head.model != "quarter-car":
+        raise PresetError(f"{path}: vehicle model must be 'quarter-car', got {head.model!r}")
+    values = _parameters(data, path, VEHICLE_SPECS)
+    params = Parameters.from_specs(VEHICLE_SPECS, values, where=str(path))  # missing names
+    return QuarterCar(params, name=head.name, source=head.source)
+
+
+def _damper(data: dict, path: Path, overrides: dict) -> Damper:
+    head = _header(data, path, "damper")
+    if head.model not in CATALOGUE:
+        raise PresetError(f"{path}: unknown damper model {head.model!r}; the catalogue has: "
+                          f"{', '.join(CATALOGUE)}")
+    cls = damper_class(head.model)
+    # the file is checked whole, even where an override replaces it
+    kwargs = {"command": _command(data, path, cls.default_command), "name": head.name,
+              "source": head.source}
+    if "smoothing" in data:
+        kwargs["smoothing"] = as_number(data["smoothing"], f"{path}: smoothing", unit="m/s", finite=True)
+    if overrides.get("command") is not None:
+        if not isinstance(overrides["command"], CommandSpec):
+            raise TypeError(f"load_damper: command must be a CommandSpec, got {type(overrides['command']).__name__}")
+        kwargs["command"] = overrides["command"]
+    if overrides.get("smoothing") is not None:
+        kwargs["smoothing"] = as_number(overrides["smoothing"], "smoothing", unit="m/s", finite=True)
+    # units of the specs depend on the command (V or A); the damper checks smoothing > 0
+    return cls(_parameters(data, path, cls.specs_for(kwargs["command"])), **kwargs)
+
+
+def read_preset(path) -> Preset:
+    """Parse and validate one preset file (vehicle or damper).
+
+    Parameters
+    ----------
+    path : str or path
+        A ``.toml`` preset file.
+
+    Returns
+    -------
+    Preset
+        Its kind, model, name, description and source; the model it
+        describes was built, so the file is valid.
+
+    Raises
+    ------
+    PresetError
+        Naming the file, and the key where there is one.
+    """
+    path = Path(path)
+    with _in_file(path):
+        data = _read(path)
+        kind = _string(data, "kind", path)
+        if kind == "vehicle":
+            _vehicle(data, path)
+        elif kind == "damper":
+            _damper(data, path, {})
+        else:
+            raise PresetError(f"{path}: kind must be 'vehicle' or 'damper', got {kind!r}")
+        return _header(data, path, kind)
+
+
+def load_vehicle(name_or_path="thesis") -> QuarterCar:
+    """Load a vehicle preset.
+
+    Parameters
+    ----------
+    name_or_path : str or path
+        A shipped preset name (``models/vehicles/NAME.toml``) or a path to
+        a ``.toml`` file.
+
+    Returns
+    -------
+    QuarterCar
+        SI values, with the preset's name and source.
+
+    Raises
+    ------
+    PresetError
+        Unknown name, or a file that is missing, unreadable or malformed;
+        the message names the file and the key.
+    """
+    path = _resolve(name_or_path, "vehicles")
+    with _in_file(path):
+        return _vehicle(_read(path), path)
+
+
+def load_damper(name_or_path="spencer1997", **overrides) -> Damper:
+    """Load a damper preset.
+
+    Parameters
+    ----------
+    name_or_path : str or path
+        A shipped preset name (``models/dampers/NAME.toml``) or a path to a
+        ``.toml`` file.
+    **overrides
+        ``smoothing`` (float, m/s) and ``command`` (:class:`CommandSpec`)
+        replace the file's values; ``None`` keeps them.
+
+    Returns
+    -------
+    Damper
+        The catalogue model the file names, with its SI values.
+
+    Raises
+    ------
+    PresetError
+        Unknown name, or a file that is missing, unreadable or malformed;
+        the message names the file and the key.
+    TypeError
+        An override other than ``smoothing`` and ``command``, or a
+        ``command`` that is not a :class:`CommandSpec`.
+    """
+    unexpected = set(overrides) - _DAMPER_OVERRIDES
+    if unexpected:
+        raise TypeError(f"load_damper: unexpected keyword(s): {', '.join(sorted(unexpected))}")
+    path = _resolve(name_or_path, "dampers")
+    with _in_file(path):
+        return _damper(_read(path), path, overrides)
+
+
+def quarter_car(name_or_path=None, **values) -> QuarterCar:
+    """A quarter car: a vehicle preset, or SI values.
+
+    Parameters
+    ----------
+    name_or_path : str or path, optional
+        A vehicle preset name or ``.toml`` path (see :func:`load_vehicle`).
+        Default: ``'thesis'``, the vehicle of thesis Table 3-1.
+    **values
+        Instead of a preset: ``m_b``, ``m_w`` [kg], ``k_b``, ``k_w`` [N/m],
+        ``c_b``, ``c_w`` [N s/m], and the optional keywords of
+        :meth:`QuarterCar.from_values` (``name``, ``source``...).
+
+    Returns
+    -------
+    QuarterCar
+
+    Raises
+    ------
+    PresetError
+        The preset is unknown or malformed.
+    ParameterError
+        A value is missing, unknown or non-physical.
+    TypeError
+        Both a preset and values are given.
+
+    Examples
+    --------
+    >>> quarter_car().m_b
+    380.0
+    >>> quarter_car(m_b=300.0, m_w=40.0, k_b=2e4, k_w=2e5, c_b=1e3, c_w=0.0).m_w
+    40.0
+    """
+    if not values:
+        return load_vehicle("thesis" if name_or_path is None else name_or_path)
+    if name_or_path is not None:
+        raise TypeError(f"quarter_car: give a preset ({name_or_path!r}) or SI values, not both")
+    return QuarterCar.from_values(**values)

@@ -11,21 +11,32 @@ The same road evaluates numerically (``road(t)``, numpy arrays) and
 symbolically (``road.symbolic(t)``, CasADi), so controllers and optimisers
 can use it too.
 
+A road with many sines (an ISO 8608 profile has hundreds) is expensive to
+evaluate at every solver call. :func:`sampled` turns it into a
+:class:`Sampled` road: a cubic Hermite interpolant of exact heights and
+slopes at knots a fixed step apart, which the solver reads from a lookup
+table one *page* (65536 knots) at a time, so the road never exists as one
+table for the whole run: memory stays bounded however long the run.
+
 Factories: :func:`bump`, :func:`step`, :func:`random_road` (thesis eq. 4.1),
 :func:`iso8608` (ISO 8608 classes A-H), :func:`flat`, :func:`road` (by name),
-and :func:`tabulate` (a smooth road as a spline of samples, for speed).
+:func:`sampled` (a smooth road as a windowed cubic of samples, for speed) and
+:func:`tabulate` (a spline through samples over a fixed span, for measured
+or custom profiles).
 """
 
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
-__all__ = ["Road", "SumOfSines", "Tabulated", "Bump", "Step", "Flat", "bump", "step", "flat", "random_road",
-           "iso8608", "road", "tabulate", "ISO8608_CLASSES", "ROAD_NAMES"]
+__all__ = ["Road", "SumOfSines", "Tabulated", "Sampled", "Bump", "Step", "Flat", "bump", "step", "flat",
+           "random_road", "iso8608", "iso8608_rms", "road", "tabulate", "sampled", "check_road_step", "tabulation_error", "ISO8608_CLASSES",
+           "ROAD_NAMES"]
 
 #: ISO 8608 geometric-mean displacement PSD Gd(n0) per class, n0 = 0.1 cycles/m [m^3].
 ISO8608_CLASSES = {c: 16e-6 * 4 ** i for i, c in enumerate("ABCDEFGH")}
@@ -96,6 +107,18 @@ class Road:
         """Index of the piece in effect just before ``t`` (left-continuous):
         the road a run starting at ``t`` stands on before anything happens."""
         return int(np.searchsorted(np.asarray(self.breakpoints), t, side="left"))
+
+    def height_before(self, t: float) -> float:
+        """Road height [m] just before ``t`` (the left limit at a breakpoint)."""
+        if not self.breakpoints:
+            return float(self(t)[0])
+        return float(self.pieces(ca.DM(float(t)))[self.piece_before(t)][0])
+
+    def page(self, t_start: float, t_stop: float = math.inf):
+        """The road to integrate from ``t_start`` [s] on (towards ``t_stop``),
+        and the time [s] it holds up to: the road itself, for ever, except for
+        a sampled road, which the solver reads a page at a time."""
+        return self, math.inf
 
     def jump(self, k: int) -> float:
         """Jump of ``z_r`` [m] at breakpoint ``k`` (right minus left limit)."""
@@ -267,6 +290,11 @@ class SumOfSines(Road):
         """Root-mean-square height over a long time [m]."""
         return float(np.sqrt(0.5 * np.sum(np.square(self.amplitudes))))
 
+    def rate_rms(self) -> float:
+        """Root-mean-square rate ``z_r'`` over a long time [m/s]."""
+        aw = np.asarray(self.amplitudes) * np.asarray(self.frequencies)
+        return float(np.sqrt(0.5 * np.sum(aw * aw)))
+
     def describe(self):
         return self.info or self.name
 
@@ -346,6 +374,244 @@ class Tabulated(Road):
 
     def describe(self):
         return self.info or self.name
+
+
+def _hermite(s, z0, d0, z1, d1, h):
+    """Cubic Hermite height and rate on ``[0, 1]`` (``d`` are slopes times ``h``);
+    works on numbers, numpy arrays and CasADi expressions alike."""
+    s2 = s * s
+    s3 = s2 * s
+    z = (2 * s3 - 3 * s2 + 1) * z0 + (s3 - 2 * s2 + s) * d0 + (3 * s2 - 2 * s3) * z1 + (s3 - s2) * d1
+    v = ((6 * s2 - 6 * s) * (z0 - z1) + (3 * s2 - 4 * s + 1) * d0 + (3 * s2 - 2 * s) * d1) / h
+    return z, v
+
+
+class Sampled(Road):
+    """A smooth road as a cubic Hermite interpolant of its exact samples.
+
+    Knots lie at ``t_k = k h`` (``h`` the step, anchored at ``t = 0``). On
+    each interval the height is the cubic that matches the source road's
+    exact height and slope at both knots, and ``z_r'`` is that cubic's
+    derivative: the pair is consistent and continuously differentiable. The
+    height error is at most ``h^4 / 384`` times the largest fourth
+    derivative, about ``(w h)^4 / 384`` of a component's amplitude (1.6e-6
+    at 40 knots per period).
+
+    The solver reads the road a *page* at a time (:meth:`page`): a table of
+    the cubics' coefficients over ``page_knots`` intervals, looked up in
+    constant time. Only the page in use exists, so memory does not grow with
+    the run; the interpolant is the same function of time on every page.
+
+    Parameters
+    ----------
+    source : SumOfSines
+        A road with exact vectorised sampling (``sample(t0, step, n)``).
+    step : float
+        Knot step ``h`` [s].
+    page_knots : int
+        Knot intervals per page (65536: 2 MB of coefficients).
+    """
+
+    def __init__(self, source, step: float, page_knots: int = 65536):
+        _check_positive("road step", step, "s")
+        if not hasattr(source, "sample") or source.breakpoints:
+            raise ValueError("sampled: the source must be a smooth road with exact sampling (a sum of sines)")
+        self.source, self.step, self.page_knots = source, float(step), int(page_knots)
+        self.name = source.name
+        self.error = {}  # filled by sampled(): largest interpolation error against the source road
+        self._pages: dict = {}
+
+    def __repr__(self) -> str:
+        return f"Sampled({self.source.describe()!r}, step={self.step:g})"
+
+    def describe(self) -> str:
+        return f"{self.source.describe()} (cubic through exact samples every {self.step * 1e3:.3g} ms)"
+
+    def max_frequency(self) -> float:
+        """Highest frequency of the source road [Hz]."""
+        return self.source.max_frequency()
+
+    def final_height(self):
+        return math.nan
+
+    def pieces(self, t):
+        raise TypeError("a sampled road is evaluated a page at a time: use road.page(t0)[0].symbolic(t)")
+
+    def page(self, t_start: float, t_stop: float = math.inf):
+        """The page from the knot before ``t_start`` [s], and the time [s] it
+        covers up to.
+
+        A page holds ``page_knots`` intervals, or fewer (a multiple of 1024)
+        when ``t_stop`` [s] comes sooner. The last two pages are kept, so runs
+        over the same span share one page (and the kernel built for it).
+        """
+        h = self.step
+        k0 = int(math.floor(t_start / h)) - 1
+        n = self.page_knots
+        if math.isfinite(t_stop):
+            need = int(math.ceil((t_stop - k0 * h) / h)) + 3
+            n = min(n, 1024 * max(1, -(-need // 1024)))
+        hit = self._pages.get((k0, n))
+        if hit is None:
+            hit = _SampledPage(self, k0, n)
+            if len(self._pages) >= 2:
+                self._pages.pop(next(iter(self._pages)))
+            self._pages[(k0, n)] = hit
+        return hit, hit.end
+
+    def at_knot_midpoints(self, t0: float, t1: float, count: int = 2000):
+        """Times [s] of up to ``count`` evenly spread knot midpoints in
+        ``[t0, t1]``, where the interpolant is least accurate, as
+        ``(first, stride, count)`` for :meth:`SumOfSines.sample`."""
+        h = self.step
+        k0, k1 = math.floor(t0 / h), math.floor(t1 / h)
+        every = max(1, (k1 - k0) // count)
+        n = max(1, (k1 - k0) // every)
+        return (k0 + 0.5) * h, every * h, n
+
+    def __call__(self, t):
+        """Numeric ``(z_r, z_r')``: the interpolant the solver sees."""
+        tt = np.asarray(t, dtype=float)
+        h = self.step
+        k = np.floor(tt / h)
+        z0, v0 = self.source(k * h)
+        z1, v1 = self.source((k + 1) * h)
+        c = _hermite_coefficients(z0, v0 * h, z1, v1 * h)
+        zr, zv = _cubic(c, tt / h - k, h)
+        if np.ndim(t) == 0:
+            return float(zr), float(zv)
+        return zr, zv
+
+
+def _hermite_coefficients(z0, d0, z1, d1):
+    """Coefficients ``c0 + c1 s + c2 s^2 + c3 s^3`` on ``s in [0, 1]`` of the cubic
+    with heights ``z0``, ``z1`` and slopes (times the step) ``d0``, ``d1`` at the ends."""
+    return z0, d0, 3 * (z1 - z0) - 2 * d0 - d1, 2 * (z0 - z1) + d0 + d1
+
+
+def _cubic(c, s, h):
+    """Height and rate of the cubic ``c`` at ``s`` on an interval of length ``h``;
+    works on numbers, numpy arrays and CasADi expressions alike."""
+    c0, c1, c2, c3 = c
+    return ((c3 * s + c2) * s + c1) * s + c0, ((3 * c3 * s + 2 * c2) * s + c1) / h
+
+
+class _SampledPage(Road):
+    """Knots ``k0 .. k0 + n`` of a :class:`Sampled` road as a lookup table."""
+
+    def __init__(self, road: Sampled, k0: int, n: int):
+        h = road.step
+        self.name, self.sampled, self.k0 = road.name, road, k0
+        self.start, self.end = k0 * h, (k0 + n - 1) * h
+        z, v = road.source.sample(k0 * h, h, n + 1)
+        d = v * h
+        coef = np.column_stack(_hermite_coefficients(z[:-1], d[:-1], z[1:], d[1:]))  # n x 4
+        # a linear interpolant read at whole indices returns the stored rows exactly
+        # (lists convert to CasADi four times faster than numpy arrays)
+        self._table = ca.interpolant("road_page", "linear", [np.arange(n, dtype=float).tolist()],
+                                     coef.ravel().tolist(), {"lookup_mode": ["exact"]})
+        self._n = n
+
+    def pieces(self, t):
+        h = self.sampled.step
+        x = t / h - self.k0
+        j = ca.fmin(ca.fmax(ca.floor(x), 0), self._n - 1)
+        c = self._table(j)
+        return [_cubic((c[0], c[1], c[2], c[3]), x - j, h)]
+
+    def __call__(self, t):
+        return self.sampled(t)
+
+    def final_height(self):
+        return math.nan
+
+    def max_frequency(self) -> float:
+        return self.sampled.max_frequency()
+
+    def describe(self) -> str:
+        return self.sampled.describe()
+
+
+#: Knots per period of the highest frequency for the default step of :func:`sampled`.
+KNOTS_PER_PERIOD = 40
+#: Coarsest step :func:`sampled` accepts, as a fraction of the shortest period
+#: (there the interpolant is off by about 0.6 % of that component).
+COARSEST_STEP = 1 / 8
+
+
+def tabulation_error(exact: Road, approx: Road, t0: float, t1: float, count: int = 2000) -> dict:
+    """Largest differences of ``approx`` from ``exact`` over ``[t0, t1]`` [s].
+
+    For a :class:`Sampled` road of a sum of sines, measured at up to
+    ``count`` evenly spread knot midpoints (where the interpolant is least
+    accurate), with the sines summed by :meth:`SumOfSines.sample`; else at
+    ``count`` uniform times. Returns ``height`` [m], ``rate`` [m/s] and, for
+    scale, the exact road's ``height_rms`` and ``rate_rms`` where it knows them.
+    """
+    if isinstance(approx, Sampled) and hasattr(exact, "sample"):
+        first, stride, n = approx.at_knot_midpoints(t0, t1, count)
+        h = approx.step
+        ez, ev = exact.sample(first, stride, n)
+        z0, v0 = exact.sample(first - h / 2, stride, n)
+        z1, v1 = exact.sample(first + h / 2, stride, n)
+        az, av = _cubic(_hermite_coefficients(z0, v0 * h, z1, v1 * h), 0.5, h)
+    else:
+        tm = np.linspace(t0, t1, count)
+        (ez, ev), (az, av) = exact(tm), approx(tm)
+    out = {"height": float(np.max(np.abs(az - ez))), "rate": float(np.max(np.abs(av - ev)))}
+    if hasattr(exact, "rms"):
+        out.update(height_rms=exact.rms(), rate_rms=exact.rate_rms())
+    return out
+
+
+def check_road_step(road: Road, step: float) -> float:
+    """``step`` [s] as a float, if it samples ``road`` finely enough.
+
+    Raises
+    ------
+    ValueError
+        Not a positive number of seconds, or coarser than 1/8 of the period
+        of the road's highest frequency: the sampled road would be a
+        different road.
+    """
+    _check_positive("road_step", step, "s")
+    fmax = road.max_frequency()
+    if step * fmax > COARSEST_STEP:
+        raise ValueError(f"road_step = {step:g} s is too coarse for the road's highest frequency {fmax:.4g} Hz: "
+                         f"the sampled road would be a different road. Use road_step <= "
+                         f"{COARSEST_STEP / fmax:.3g} s, or 'auto' ({1 / (KNOTS_PER_PERIOD * fmax):.3g} s)")
+    return float(step)
+
+
+def sampled(road: Road, step: float | None = None, t_check: tuple[float, float] | None = None) -> Sampled:
+    """A sum of sines as a :class:`Sampled` road: cheap to evaluate, any span.
+
+    Parameters
+    ----------
+    road : SumOfSines
+        The road to sample.
+    step : float, optional
+        Knot step [s]. Default: 1/40 of the period of the road's highest
+        frequency. A step coarser than 1/8 of that period is refused: the
+        sampled road would be a different road.
+    t_check : (float, float), optional
+        Interval [s] over which to measure the interpolation error against
+        the exact road (at up to 2000 knot midpoints); stored in ``error``
+        as ``height`` [m], ``rate`` [m/s] and the road's ``height_rms`` and
+        ``rate_rms`` for scale.
+
+    Raises
+    ------
+    ValueError
+        A step that is not a positive number of seconds, or one too coarse.
+    """
+    if step is None:
+        step = 1.0 / (KNOTS_PER_PERIOD * max(road.max_frequency(), 1e-3))
+    check_road_step(road, step)
+    out = Sampled(road, step)
+    if t_check is not None:
+        out.error = tabulation_error(road, out, *t_check)
+    return out
 
 
 def tabulate(road: Road, t0: float, t1: float, step: float | None = None) -> Tabulated:
@@ -434,7 +700,7 @@ def random_road(seed: int = 0, *, harmonics: int = 20, fundamental: float = 2 * 
         raise ValueError(f"random road: harmonics must be a positive integer, got {harmonics!r}")
     _check_positive("random road fundamental", fundamental, "rad/s")
     _check_positive("random road rms", rms, "m")
-    rng = np.random.default_rng(seed)
+    rng = _rng(seed)
     n = np.arange(1, harmonics + 1)
     a = 1.0 / n
     a *= rms / math.sqrt(0.5 * np.sum(a ** 2))
@@ -450,9 +716,14 @@ def iso8608(road_class: str = "C", speed: float = 20.0, seed: int = 0, *,
 
     Displacement PSD ``Gd(n) = Gd(n0) (n / n0)**-2``, ``n0 = 0.1`` cycles/m,
     with ``Gd(n0)`` the class's geometric mean (A: 16e-6 m^3, each next class
-    four times more). Spatial frequencies ``n_i`` are spaced ``dn`` apart over
-    ``[n_min, n_max]``; ``z(s) = sum sqrt(2 Gd(n_i) dn) cos(2 pi n_i s +
-    phi_i)`` with phases uniform from ``seed``, and ``s = speed * t``. The
+    four times more). The band ``[n_min, n_max]`` is cut into bands of width
+    ``dn`` (the last one shorter); each band carries one line at its left
+    edge ``n_i`` with the variance the spectrum has in that band, ``a_i^2 / 2
+    = integral of Gd over the band``, so the profile's variance is exactly
+    that of the spectrum over ``[n_min, n_max]`` (:func:`iso8608_rms`):
+    ``z(s) = sum a_i cos(2 pi n_i s + phi_i)``, phases uniform from ``seed``,
+    ``s = speed * t``. (Taking ``Gd(n_i) dn`` instead overstates the variance
+    on this steep spectrum: 17.1 mm RMS instead of 15.2 mm for class C.) The
     profile repeats after ``1 / gcd(n_min, dn)`` metres (1000 m by default:
     50 s at 20 m/s).
 
@@ -463,7 +734,7 @@ def iso8608(road_class: str = "C", speed: float = 20.0, seed: int = 0, *,
     speed : float
         Vehicle speed [m/s].
     seed : int
-        Phase seed.
+        Phase seed, a non-negative integer.
     n_min, n_max, dn : float
         Spatial frequency band and spacing [cycles/m].
     """
@@ -472,15 +743,34 @@ def iso8608(road_class: str = "C", speed: float = 20.0, seed: int = 0, *,
         raise ValueError(f"ISO 8608 road class must be one of A-H, got {road_class!r}")
     _check_positive("speed", speed, "m/s")
     _check_positive("ISO 8608 dn", dn, "cycles/m")
-    if not 0 < n_min < n_max:
+    _check_positive("ISO 8608 n_min", n_min, "cycles/m")
+    _check_positive("ISO 8608 n_max", n_max, "cycles/m")
+    rng = _rng(seed)
+    if not n_min < n_max:
         raise ValueError(f"ISO 8608 band must satisfy 0 < n_min < n_max, got [{n_min}, {n_max}] cycles/m")
-    n = n_min + dn * np.arange(int(math.floor((n_max - n_min) / dn * (1 + 1e-12))) + 1)
-    gd = ISO8608_CLASSES[cls] * (n / ISO8608_N0) ** -2
-    amp = np.sqrt(2 * gd * dn)
-    phi = np.random.default_rng(seed).uniform(0, 2 * math.pi, n.size)
+    count = int(math.ceil((n_max - n_min) / dn * (1 - 1e-12)))
+    edges = np.minimum(n_min + dn * np.arange(count + 1), n_max)
+    n = edges[:-1]
+    amp = np.sqrt(2 * _gd_integral(cls, edges[:-1], edges[1:]))
+    phi = rng.uniform(0, 2 * math.pi, n.size)
     # cos(x) = sin(x + pi/2): one sum-of-sines machinery for every random road.
     return SumOfSines(amp, 2 * math.pi * n * speed, phi + math.pi / 2, name=f"iso-{cls}",
                       info=f"ISO 8608 class {cls} at {speed:g} m/s, {n.size} waves, seed {seed}")
+
+
+def _gd_integral(cls: str, a, b):
+    """Integral of the class's ``Gd(n) = Gd(n0) (n / n0)^-2`` from ``a`` to ``b`` [m^2]."""
+    return ISO8608_CLASSES[cls] * ISO8608_N0 ** 2 * (1.0 / np.asarray(a) - 1.0 / np.asarray(b))
+
+
+def iso8608_rms(road_class: str = "C", n_min: float = 0.011, n_max: float = 2.83) -> float:
+    """RMS height [m] of an ISO 8608 class over a band [cycles/m], in closed form:
+    ``sqrt(Gd(n0) n0^2 (1 / n_min - 1 / n_max))``.
+    """
+    cls = str(road_class).upper()
+    if cls not in ISO8608_CLASSES:
+        raise ValueError(f"ISO 8608 road class must be one of A-H, got {road_class!r}")
+    return float(math.sqrt(_gd_integral(cls, n_min, n_max)))
 
 
 def road(name: str, *, speed: float = 20.0, seed: int = 0) -> Road:
@@ -502,8 +792,15 @@ def road(name: str, *, speed: float = 20.0, seed: int = 0) -> Road:
     raise ValueError(f"unknown road {name!r}; expected one of: {', '.join(ROAD_NAMES)}")
 
 
+def _rng(seed):
+    """The generator of a seed, refusing what numpy would take badly or not at all."""
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    return np.random.default_rng(int(seed))
+
+
 def _check_finite(what, value, unit):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real) or not math.isfinite(value):
         raise ValueError(f"{what} must be a finite number in {unit}, got {value!r}")
 
 

@@ -1,70 +1,49 @@
 """Time simulation of a quarter car with IDAS (or CVODES), through CasADi.
 
-:func:`simulate` integrates the composed DAE of
-:class:`~mrsuspension.vehicle.QuarterCarModel` over an output grid, starting
-from static equilibrium, piece by piece between the road's breakpoints, and
-returns a :class:`SimulationResult` with every named state and algebraic
-signal, the solver's statistics and the metrics of :mod:`mrsuspension.metrics`.
+:func:`simulate` runs in a few steps: validate every argument (before any
+work), build the model on its road, start from static equilibrium, integrate
+segment by segment with the one :class:`~mrsuspension.integrate.Kernel`
+(restarting exactly at road breakpoints and command changes, in chunks of
+bounded size), and assemble a :class:`SimulationResult` with every named
+state and signal, the solver's statistics and the metrics of
+:mod:`mrsuspension.metrics`, which are accumulated while the run goes.
+
+Memory is proportional to what is returned: about 150 bytes per output
+sample when the signals are kept, a few bytes when only metrics are asked
+for (``signals=False``). A run that would need more memory than the machine
+has is refused before it starts.
 """
 
 from __future__ import annotations
 
 import math
 import numbers
-import re
 import time
+import warnings
 from dataclasses import dataclass, field
 
-import casadi as ca
 import numpy as np
 
+from .checks import finite_number, positive_number
 from .dampers.base import Damper
-from .roads import SumOfSines, Tabulated, tabulate
-from .vehicle import ALGEBRAIC_SIGNALS, QuarterCar, QuarterCarModel
+from .integrate import SOLVERS, Kernel, SimulationError, check_tolerances
+from .roads import Road, SumOfSines, check_road_step, sampled, tabulation_error
+from .roads import road as road_by_name
+from .vehicle import QuarterCar, QuarterCarModel
 
-#: Sums of more sines than this are tabulated by default (see ``road_step``).
-_TABULATE_WAVES = 32
-#: Up to this many command changes, simulate restarts IDAS exactly at each.
-_MAX_RESTARTS = 200
+__all__ = ["simulate", "SimulationResult", "SimulationError", "time_grid", "command_samples", "command_at",
+           "estimate_memory"]
 
-__all__ = ["simulate", "SimulationResult", "SimulationError", "time_grid", "command_samples"]
-
-_ADVICE = {
-    "TOO_MUCH_WORK": "the solver hit max_num_steps: raise max_steps, loosen rtol/atol, or increase "
-                     "the damper's smoothing (a very small velocity scale makes the model stiff)",
-    "TOO_MUCH_ACC": "the requested accuracy is below machine precision: loosen rtol/atol",
-    "ERR_FAIL": "repeated error-test failures: the model is very stiff or non-smooth here; increase the "
-                "damper's smoothing or check the road and command for jumps",
-    "CONV_FAIL": "the Newton iteration failed repeatedly: check parameters for non-physical values, "
-                 "increase smoothing, or loosen tolerances",
-    "LSETUP_FAIL": "the linear solver setup failed: the Jacobian may be singular (a zero mass or "
-                   "c0 + c1 = 0?)",
-    "LSOLVE_FAIL": "the linear solve failed: the Jacobian may be singular",
-    "RES_FAIL": "the residual returned NaN or Inf: check parameters and the command range",
-    "RHSFUNC_FAIL": "the right-hand side returned NaN or Inf: check parameters and the command range",
-    "IC_FAIL": "consistent initial conditions could not be found: check the initial state",
-}
-
-
-class SimulationError(RuntimeError):
-    """The integrator failed; carries its status and what to try.
-
-    Attributes
-    ----------
-    status : str
-        The solver's own return flag (for example ``'IDA_TOO_MUCH_WORK'``).
-    t_failed : float
-        Start of the segment or interval in which it failed [s].
-    advice : str
-        What to try.
-    """
-
-    def __init__(self, status: str, t_failed: float, advice: str, detail: str = ""):
-        self.status, self.t_failed, self.advice = status, t_failed, advice
-        msg = f"integration failed near t = {t_failed:g} s with status {status}: {advice}"
-        if detail:
-            msg += f"\nsolver said: {detail}"
-        super().__init__(msg)
+#: Sums of more sines than this are sampled by default (see ``road_step``).
+_SAMPLE_WAVES = 32
+#: Output samples per kernel call: bounds the temporary arrays of a call.
+CHUNK = 2048
+#: A run is refused when its estimate exceeds this share of the available memory.
+_MEMORY_SHARE = 0.8
+#: Road samples a run may need (40 per period of the road's highest frequency).
+_MAX_ROAD_KNOTS = 2e8
+#: Share of the contact-loss time above which a linear-tyre run warns.
+CONTACT_LOSS_WARNING = 0.01
 
 
 @dataclass
@@ -73,8 +52,8 @@ class SimulationResult:
 
     Attributes
     ----------
-    t : ndarray
-        Output times [s].
+    t : ndarray or None
+        Output times [s] (``None`` when the run kept no signals).
     states : dict of ndarray
         Every state by name (``z_b``, ``v_b``, ``z_w``, ``v_w`` and the
         damper's own).
@@ -90,32 +69,49 @@ class SimulationResult:
     units : dict of str
         Unit of each state and signal.
     stats : dict
-        Solver statistics summed over segments (``nsteps``, ``nfevals``,
-        ...), ``solver``, ``segments`` and ``wall_time`` [s]; for tabulated
-        roads ``road_tabulation_error``; for commands outside the damper's
-        identified range, ``command_outside_range`` (also a RuntimeWarning).
-    status : str
-        ``'success'``.
+        Solver statistics summed over the run (``nsteps``, ``nfevals``, ...),
+        ``solver``, ``segments`` (pieces between restarts), ``calls``
+        (integrator calls), ``wall_time`` [s], ``rtol``, ``atol``; for
+        sampled roads ``road_tabulation_error``; for commands outside the
+        damper's identified range, ``command_outside_range`` (also a
+        RuntimeWarning).
     model : QuarterCarModel
         The model simulated.
+    road : Road
+        The road simulated (a :class:`~mrsuspension.roads.Sampled` road when
+        a many-sine road was sampled).
     equilibrium : dict
         The initial static equilibrium (``states``, ``signals``).
     parameters : dict
         Every parameter value used (SI), overrides included.
+    metrics : dict
+        Ride, handling and transient metrics (SI), see
+        :mod:`mrsuspension.metrics`, accumulated during the run.
+    status : str
+        ``'success'``.
     """
 
-    t: np.ndarray
+    t: np.ndarray | None
     states: dict
     signals: dict
     units: dict
     stats: dict
     model: QuarterCarModel
+    road: Road
     equilibrium: dict
     parameters: dict = field(default_factory=dict)
+    metrics: dict = field(default_factory=dict)
     status: str = "success"
-    _metrics: dict | None = field(default=None, repr=False)
+
+    @property
+    def kept_signals(self) -> bool:
+        """Whether the time series were kept (``simulate(..., signals=True)``)."""
+        return self.t is not None
 
     def __getitem__(self, name: str) -> np.ndarray:
+        if self.t is None:
+            raise KeyError(f"no signal {name!r}: this run kept only its metrics "
+                           f"(simulate(..., signals=True) keeps the time series)")
         if name == "t":
             return self.t
         if name in self.states:
@@ -124,22 +120,40 @@ class SimulationResult:
             return self.signals[name]
         raise KeyError(f"no signal {name!r}; available: {', '.join(['t', *self.states, *self.signals])}")
 
-    @property
-    def metrics(self) -> dict:
-        """Ride, handling and transient metrics (SI), see :mod:`mrsuspension.metrics`."""
-        if self._metrics is None:
-            from .metrics import metrics as compute
-            self._metrics = compute(self)
-        return self._metrics
+    def columns(self) -> list[tuple[str, str, np.ndarray]]:
+        """``[(name, unit, values), ...]``: time, then every state and signal."""
+        if self.t is None:
+            return []
+        return [("t", "s", self.t)] + [(k, self.units.get(k, ""), v) for k, v in {**self.states, **self.signals}.items()]
 
     def to_dict(self) -> dict:
-        """``{"metrics": {...}, "t": [...], "signals": {name: [...]}}`` (JSON-ready).
+        """``{"metrics", "units", "t", "signals"}`` with lists (JSON-ready).
 
-        ``signals`` holds the states too, so one dictionary has everything.
+        ``signals`` holds the states too. For long runs write the file with
+        :func:`mrsuspension.fileio.write_result_json` instead, which streams
+        from the arrays without building lists.
         """
         signals = {k: np.asarray(v).tolist() for k, v in {**self.states, **self.signals}.items()}
         return {"metrics": {k: _jsonable(v) for k, v in self.metrics.items()},
-                "units": dict(self.units), "t": self.t.tolist(), "signals": signals}
+                "units": dict(self.units), "t": [] if self.t is None else self.t.tolist(), "signals": signals}
+
+    def to_dataframe(self):
+        """The time series as a pandas DataFrame indexed by time [s].
+
+        Columns are the states and signals; ``df.attrs['units']`` maps each
+        to its unit. Needs pandas (``pip install 'mrsuspension[tables]'``).
+        """
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("to_dataframe needs pandas: pip install 'mrsuspension[tables]' "
+                              "(or pip install pandas)") from None
+        if self.t is None:
+            raise ValueError("this run kept only its metrics: simulate(..., signals=True) keeps the time series")
+        df = pd.DataFrame({k: v for k, v in {**self.states, **self.signals}.items()},
+                          index=pd.Index(self.t, name="t"))
+        df.attrs["units"] = {"t": "s", **self.units}
+        return df
 
 
 def _jsonable(v):
@@ -147,16 +161,28 @@ def _jsonable(v):
     return v if math.isfinite(v) else None
 
 
-def time_grid(duration: float, dt: float = 1e-3, t0: float = 0.0) -> np.ndarray:
-    """Uniform output grid ``t0, t0 + dt, ..., t0 + duration`` [s]."""
-    for name, val in (("duration", duration), ("dt", dt)):
-        if isinstance(val, bool) or not isinstance(val, numbers.Real) or not math.isfinite(val) or val <= 0:
-            raise ValueError(f"{name} must be a positive number of seconds, got {val!r}")
-    n = int(round(duration / dt))
+# -- grids and commands ---------------------------------------------------------
+
+def _steps(duration, dt) -> int:
+    """Number of output steps of ``duration`` at ``dt``, checked, without building anything."""
+    positive_number("duration", duration, "s")
+    positive_number("dt", dt, "s")
+    ratio = duration / dt
+    if not math.isfinite(ratio) or ratio > 1e15:
+        raise ValueError(f"duration / dt = {ratio:.3g} output steps is far beyond what any machine can hold: "
+                         f"use a larger dt or a shorter duration")
+    n = int(round(ratio))
     if n < 1:
         raise ValueError(f"duration ({duration} s) must be at least one dt ({dt} s)")
     if abs(n * dt - duration) > 1e-9 * max(1.0, duration):
         raise ValueError(f"duration ({duration} s) must be a whole number of output steps dt ({dt} s)")
+    return n
+
+
+def time_grid(duration: float, dt: float = 1e-3, t0: float = 0.0) -> np.ndarray:
+    """Uniform output grid ``t0, t0 + dt, ..., t0 + duration`` [s]."""
+    n = _steps(duration, dt)
+    finite_number("t0", t0, "s")
     return t0 + dt * np.arange(n + 1)
 
 
@@ -165,15 +191,26 @@ def command_samples(command, t: np.ndarray) -> np.ndarray:
 
     ``command`` is a number, an array with one value per output time, or a
     callable ``c(t)``. The value at ``t[k]`` holds over ``(t[k], t[k+1]]``.
+    A constant comes back as a read-only view (no memory per sample).
+
+    Raises
+    ------
+    ValueError
+        Not a number, array of numbers or callable; wrong length; NaN or Inf.
     """
-    if isinstance(command, (str, bytes, bool)):
-        raise ValueError(f"command must be a number, a callable of t, or an array; got {command!r}")
+    if command is None or isinstance(command, (str, bytes, bool, np.bool_, dict, set)):
+        raise ValueError(f"command must be a number, a callable of t, or an array of numbers; got {command!r}")
     if callable(command):
-        c = np.array([float(command(tk)) for tk in t])
+        c = np.array([_command_value(command(tk), tk) for tk in t], dtype=float)
+    elif isinstance(command, numbers.Real):
+        c = np.broadcast_to(np.float64(command), t.shape)
     else:
-        c = np.asarray(command, dtype=float)
+        arr = np.asarray(command)
+        if arr.dtype == bool or arr.dtype.kind not in "iuf":
+            raise ValueError(f"command must hold numbers (not booleans or {arr.dtype}), one per output time")
+        c = arr.astype(float, copy=False)
         if c.ndim == 0:
-            c = np.full(t.shape, float(c))
+            c = np.broadcast_to(c, t.shape)
         elif c.shape != t.shape:
             raise ValueError(f"command must be a number, a callable of t, or an array of {t.size} values "
                              f"(one per output time); got shape {c.shape}")
@@ -182,21 +219,107 @@ def command_samples(command, t: np.ndarray) -> np.ndarray:
     return c
 
 
+def _command_value(value, tk):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"command(t) must return a number; at t = {tk:g} s it returned {value!r}")
+    return float(value)
+
+
+def command_at(cmd: np.ndarray, grid: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Zero-order-hold command at ``times`` (the value of the last grid time at or before)."""
+    k = np.searchsorted(grid, times, side="right") - 1
+    return cmd[np.clip(k, 0, grid.size - 1)]
+
+
+def _grid(duration, dt, t) -> np.ndarray:
+    if t is None:
+        return time_grid(5.0 if duration is None else duration, dt)
+    if duration is not None:
+        raise ValueError("give either duration or t, not both")
+    try:
+        grid = np.asarray(t, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise ValueError("t must be an array of output times [s]") from None
+    if grid.size < 2 or not np.all(np.isfinite(grid)) or np.any(np.diff(grid) <= 0):
+        raise ValueError("t must hold at least two finite, strictly increasing times [s]")
+    return grid
+
+
+# -- memory -------------------------------------------------------------------
+
+def available_memory() -> float | None:
+    """Memory the machine can give this process now [bytes], or ``None`` if unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        import os
+        return float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def estimate_memory(samples: int, signals: int, keep: bool = True) -> float:
+    """Bytes a run of ``samples`` output times needs: every signal (float64)
+    when kept, else the time grid and the command only."""
+    per_sample = 8 * (signals + 1) if keep else 16
+    return float(samples) * per_sample + 50e6  # kernel, chunk buffers and the model
+
+
+def _refuse_if_too_large(samples: int, signals: int, keep: bool) -> None:
+    need = estimate_memory(samples, signals, keep)
+    have = available_memory()
+    if have is not None and need > _MEMORY_SHARE * have:
+        what = f"{signals + 1} signals" if keep else "its time grid and command"
+        raise MemoryError(
+            f"this run has {samples:.4g} output samples and would need about {need / 1e9:.3g} GB "
+            f"({what}, 8 bytes per value), but the machine has {have / 1e9:.3g} GB available: "
+            f"use a larger dt (--dt) or a shorter duration (--duration)"
+            + (", or keep only the metrics (signals=False; the CLI does so without --json)" if keep else ""))
+
+
+# -- the run ------------------------------------------------------------------
+
+@dataclass
+class _Run:
+    """Validated arguments of one run: nothing here has done any work yet."""
+
+    grid: np.ndarray
+    cmd: np.ndarray
+    rtol: float
+    atol: float
+    max_steps: int
+    solver: str
+    parameters: dict
+    initial: dict
+    road_step: object
+    keep: bool
+    on_chunk: object
+    outside: list = field(default_factory=list)
+
+
 def simulate(model, damper: Damper | None = None, road=None, *, duration: float | None = None,
              dt: float = 1e-3, t: np.ndarray | None = None, command=0.0, rtol: float = 1e-6,
              atol: float = 1e-9, solver: str = "idas", max_steps: int = 200_000,
              parameters: dict | None = None, initial: dict | None = None,
-             parallel_damping: bool | None = None, road_step="auto") -> SimulationResult:
+             parallel_damping: bool | None = None, road_step="auto", signals: bool = True,
+             on_chunk=None) -> SimulationResult:
     """Simulate a quarter car with a damper over a road.
 
     Parameters
     ----------
     model : QuarterCarModel or QuarterCar
         A composed model, or a car (then give ``damper`` and ``road``).
-    damper : Damper, optional
-        Damper, when ``model`` is a car.
-    road : Road, optional
-        Road, when ``model`` is a car.
+    damper : Damper or str, optional
+        Damper (or damper preset name), when ``model`` is a car.
+    road : Road or str, optional
+        Road, or a road name (``'bump'``, ``'iso-C'``, ... see
+        :func:`mrsuspension.roads.road`); with a model, only if the model
+        has none.
     duration : float, optional
         Length of the run [s] (default 5 s) on a grid of step ``dt``; or
         give the grid itself as ``t``.
@@ -206,21 +329,22 @@ def simulate(model, damper: Damper | None = None, road=None, *, duration: float 
         Output times [s], increasing; the run starts at ``t[0]``.
     command : float, array or callable
         Damper command (V or A as the damper declares): constant, one value
-        per output time, or ``c(t)``; held constant over each output interval.
-        The solver restarts exactly at each change of the command, up to 200
-        changes. A command that changes more often (one value per sample,
-        from a controller) is left to CasADi's internal reset, which starts
-        each interval from an inexact derivative: expect errors of about
-        100 rtol in states driven by the command (measured: 1.4e-4 V in
-        Spencer's filtered command at rtol 1e-6, 4e-7 V at rtol 1e-8).
+        per output time, or ``c(t)``; held constant over each output interval
+        (zero-order hold). The solver restarts exactly at every change of
+        the command, however many: each change costs a restart, about 10-15
+        solver steps and 0.1-0.2 ms on a current PC, so a command that
+        changes at every 1 ms sample takes several times as long as a
+        constant one (measured on the thesis car over a bump: 6x), with the
+        same accuracy.
     rtol, atol : float
         Solver tolerances (states are in m and m/s).
     solver : {'idas', 'cvodes'}
-        IDAS integrates the DAE with its algebraic signals. CVODES, allowed
-        when the damper has no algebraic variables of its own, integrates the
-        states only and evaluates the signals afterwards from them.
+        IDAS integrates the DAE with its algebraic signals. CVODES integrates
+        the states only and evaluates the signals afterwards from them
+        (possible when the damper has no algebraic variables of its own).
     max_steps : int
-        Maximum solver steps per segment.
+        Maximum solver steps per integrator call (a call covers at most
+        2048 output samples).
     parameters : dict, optional
         Parameter values overriding the model's (SI).
     initial : dict, optional
@@ -229,12 +353,19 @@ def simulate(model, damper: Damper | None = None, road=None, *, duration: float 
     parallel_damping : bool, optional
         See :class:`~mrsuspension.vehicle.QuarterCarModel`.
     road_step : 'auto', float or None
-        When ``model`` is a car and the road is a sum of many sines (random
-        and ISO roads), sample it as a cubic spline with this step [s]
-        (``'auto'``: 1/40 of the period of its highest frequency) so each
-        solver call costs one spline lookup, not hundreds of sines. The
-        spline's largest errors against the exact road are reported in
+        When the road is a sum of many sines (random and ISO roads), sample
+        it (:func:`mrsuspension.roads.sampled`) with this knot step [s]
+        (``'auto'``: 1/40 of the period of its highest frequency), so each
+        solver call costs one lookup, not hundreds of sines. The interpolant's
+        largest errors against the exact road are reported in
         ``stats['road_tabulation_error']``. ``None`` keeps the exact sum.
+    signals : bool
+        Keep every time series (default). ``False`` keeps only the metrics,
+        accumulated as the run goes: memory then does not grow with the run.
+    on_chunk : callable, optional
+        ``on_chunk(t, values)`` is called with each chunk of consecutive
+        samples as the run goes (``values``: ``{name: array}``, every state
+        and signal), for example to stream them to a file.
 
     Returns
     -------
@@ -243,203 +374,312 @@ def simulate(model, damper: Damper | None = None, road=None, *, duration: float 
     Raises
     ------
     SimulationError
-        The solver failed; the message carries its status and advice.
-    ValueError
-        Bad grid, command, tolerances or solver name (raised before any work).
+        The solver failed; the message carries its status, time and advice.
+    ValueError, ParameterError, TypeError
+        Bad arguments (raised before any work).
+    MemoryError
+        The run would need more memory than the machine has (raised before
+        any work, with the estimate and what to change).
     """
-    grid = _grid(duration, dt, t)
-    if solver not in ("idas", "cvodes"):
-        raise ValueError(f"solver must be 'idas' or 'cvodes', got {solver!r}")
-    for name, tol in (("rtol", rtol), ("atol", atol)):
-        if not (isinstance(tol, (int, float)) and math.isfinite(tol) and 0 < tol < 1):
-            raise ValueError(f"{name} must be a number in (0, 1), got {tol!r}")
-    if not isinstance(max_steps, int) or max_steps < 1:
-        raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
-    cmd = command_samples(command, grid)
-    if cmd.dtype == bool:
-        raise ValueError("command must hold numbers, not booleans")
-    tab_error = None
+    model, road = _resolve(model, damper, road, parallel_damping)
+    run = _validate(model, road, duration=duration, dt=dt, t=t, command=command, rtol=rtol, atol=atol,
+                    solver=solver, max_steps=max_steps, parameters=parameters, initial=initial,
+                    road_step=road_step, keep=signals, on_chunk=on_chunk)
+    wall = time.perf_counter()
+    road, tab_error = _sample_road(model, road, run)
+    start = _start(model, road, run)
+    store = _Store(model, road, run, start)
+    stats = _integrate(model, road, run, start, store)
+    stats.update(solver=run.solver, wall_time=time.perf_counter() - wall, rtol=run.rtol, atol=run.atol)
+    return store.result(stats, tab_error)
+
+
+def _resolve(model, damper, road, parallel_damping) -> tuple[QuarterCarModel, Road]:
+    """The model and road objects from what the caller gave (names accepted)."""
+    if isinstance(road, str):
+        road = road_by_name(road)
+    if road is not None and not isinstance(road, Road):
+        raise TypeError(f"road must be a Road (for example mrsuspension.bump()) or a road name, "
+                        f"got {type(road).__name__}")
     if isinstance(model, QuarterCar):
+        if isinstance(damper, str):
+            from .presets import load_damper
+            damper = load_damper(damper)
         if damper is None or road is None:
             raise ValueError("simulate(car, damper, road): give a damper and a road with a car")
-        if road_step is not None and isinstance(road, SumOfSines) and len(road.amplitudes) > _TABULATE_WAVES:
-            road = tabulate(road, grid[0], grid[-1], None if road_step == "auto" else road_step)
-            tab_error = road.error
-        model = QuarterCarModel(model, damper, road, parallel_damping=parallel_damping)
-    elif not isinstance(model, QuarterCarModel):
-        raise TypeError(f"model must be a QuarterCarModel or a QuarterCar, got {type(model).__name__}")
-    elif damper is not None or road is not None:
+        return QuarterCarModel(model, damper, road, parallel_damping=parallel_damping), road
+    if not isinstance(model, QuarterCarModel):
+        raise TypeError(f"model must be a QuarterCarModel or a QuarterCar (for example "
+                        f"load_vehicle('thesis')), got {type(model).__name__}")
+    if damper is not None:
         raise ValueError("give a damper and road only with a QuarterCar, not with a QuarterCarModel")
-    if isinstance(model.road, Tabulated):
-        lo, hi = model.road.span
-        if grid[0] < lo or grid[-1] > hi:
-            raise ValueError(f"the tabulated road covers [{lo:g}, {hi:g}] s but the run asks for "
-                             f"[{grid[0]:g}, {grid[-1]:g}] s")
-    dae = model.dae
-    if solver == "cvodes" and model.damper.algebraic:
-        raise ValueError(f"solver 'cvodes' needs a model without algebraic variables; "
+    if road is not None and model.road is not None:
+        raise ValueError("give a damper and road only with a QuarterCar, not with a QuarterCarModel "
+                         "that has its road")
+    road = road if road is not None else model.road
+    if road is None:
+        raise ValueError("the model has no road: give one, simulate(model, road=mrsuspension.bump())")
+    return model, road
+
+
+def _validate(model, road, *, duration, dt, t, command, rtol, atol, solver, max_steps, parameters, initial,
+              road_step, keep, on_chunk) -> _Run:
+    """Check every argument; raise before any work."""
+    if solver not in SOLVERS:
+        raise ValueError(f"solver must be 'idas' or 'cvodes', got {solver!r}")
+    rtol, atol, max_steps = check_tolerances(rtol, atol, max_steps)
+    if not isinstance(keep, (bool, np.bool_)):
+        raise ValueError(f"signals must be True or False, got {keep!r}")
+    if on_chunk is not None and not callable(on_chunk):
+        raise ValueError(f"on_chunk must be a callable on_chunk(t, values), got {on_chunk!r}")
+    if not (road_step is None or (isinstance(road_step, str) and road_step == "auto")):
+        positive_number("road_step", road_step, "s")
+    # the size of the run before its grid exists
+    samples = (_steps(5.0 if duration is None else duration, dt) + 1) if t is None else None
+    if samples is not None:
+        _refuse_if_too_large(samples, len(model.dae.state_names) + len(model.dae.algebraic_names)
+                             + len(model.dae.output_names) + 4, bool(keep))
+    grid = _grid(duration, dt, t)
+    if samples is None:
+        _refuse_if_too_large(grid.size, len(model.dae.state_names) + len(model.dae.algebraic_names)
+                             + len(model.dae.output_names) + 4, bool(keep))
+    cmd = command_samples(command, grid)
+    if solver == "cvodes" and model.dae.explicit_algebraic() is None:
+        raise ValueError(f"solver 'cvodes' needs a model without implicit algebraic variables; "
                          f"{model.damper.model} has {', '.join(model.damper.algebraic_names)}: use 'idas'")
     model.check_parameters(parameters)
+    initial = dict(initial or {})
+    unknown = set(initial) - set(model.dae.state_names)
+    if unknown:
+        raise ValueError(f"initial: unknown state(s) {', '.join(sorted(map(str, unknown)))}; "
+                         f"states are: {', '.join(model.dae.state_names)}")
+    for k, v in initial.items():
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+            raise ValueError(f"initial: state {k!r} must be a finite number ({model.dae.units()[k]}), got {v!r}")
+    if isinstance(road, SumOfSines) and road_step is not None and len(road.amplitudes) > _SAMPLE_WAVES:
+        step = None if road_step == "auto" else float(road_step)
+        fmax = road.max_frequency()
+        knots = (grid[-1] - grid[0]) * (40 * fmax if step is None else 1 / step)
+        if knots > _MAX_ROAD_KNOTS:
+            raise ValueError(f"the road's highest frequency is {fmax:.4g} Hz: sampling it over the run would take "
+                             f"{knots:.3g} samples, and the solver would need about {10 * fmax * (grid[-1] - grid[0]):.2g}"
+                             f" steps. Lower the speed (--speed), shorten the run (--duration) or narrow the road's band")
+        if step is not None:
+            check_road_step(road, step)
     outside = model.damper.command.warn_outside(np.unique(cmd), f"damper {model.damper.name!r}")
-    p_nominal = dae.parameter_vector(parameters)
-    ip = dae.parameter_names.index("road_piece")
+    return _Run(grid, cmd, rtol, atol, max_steps, solver, dict(parameters or {}), initial, road_step, bool(keep),
+                on_chunk, outside)
 
-    eq = model.equilibrium(cmd[0], grid[0], parameters)
-    # the run starts on the road as it is just before t0 (a sample at a
-    # breakpoint is the left limit)
-    start_piece = model.road.piece_before(grid[0])
+
+def _sample_road(model, road, run: _Run):
+    """A many-sine road as a sampled one (kept with the model, so a kernel
+    built for it serves the next run too), and its error over this run."""
+    if not (isinstance(road, SumOfSines) and run.road_step is not None and len(road.amplitudes) > _SAMPLE_WAVES):
+        return road, None
+    step = None if run.road_step == "auto" else float(run.road_step)
+    cache = model.__dict__.setdefault("_sampled", {})
+    hit = cache.get((id(road), step))
+    if hit is None or hit[0] is not road:
+        hit = (road, sampled(road, step))
+        cache[(id(road), step)] = hit
+    out = hit[1]
+    return out, tabulation_error(road, out, run.grid[0], run.grid[-1])
+
+
+def _kernel(model: QuarterCarModel, road: Road, run: _Run) -> Kernel:
+    """The model's kernel on this road (or page of a sampled road), built once
+    and kept with the model for the last few roads."""
+    cache = model.__dict__.setdefault("_kernels", [])
+    key = (run.solver, run.rtol, run.atol, run.max_steps)
+    for known, k, kernel in cache:
+        if known is road and k == key:
+            return kernel
+    kernel = Kernel(model.on_road(road), solver=run.solver, rtol=run.rtol, atol=run.atol, max_steps=run.max_steps)
+    model.__dict__["_kernels"] = [(road, key, kernel)] + cache[:3]
+    return kernel
+
+
+@dataclass
+class _Start:
+    x: np.ndarray
+    z: np.ndarray
+    equilibrium: dict
+    p_model: np.ndarray
+    piece: int
+
+
+def _start(model: QuarterCarModel, road: Road, run: _Run) -> _Start:
+    """Static equilibrium at the first command on the road just before ``t0``
+    (a sample at a breakpoint is the left limit), then the initial overrides."""
+    t0 = float(run.grid[0])
+    eq = model.equilibrium(float(run.cmd[0]), t0, run.parameters, road_height=road.height_before(t0))
     x = eq["x"].copy()
-    if initial:
-        unknown = set(initial) - set(dae.state_names)
-        if unknown:
-            raise ValueError(f"initial: unknown state(s) {', '.join(sorted(unknown))}; "
-                             f"states are: {', '.join(dae.state_names)}")
-        for k, v in initial.items():
-            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
-                raise ValueError(f"initial: state {k!r} must be a finite number "
-                                 f"({dae.units()[k]}), got {v!r}")
-            x[dae.state_names.index(k)] = float(v)
-    z = eq["z"].copy()
+    names = model.dae.state_names
+    for k, v in run.initial.items():
+        x[names.index(k)] = float(v)
+    p_model = np.asarray(model.dae.parameter_vector(run.parameters), dtype=float)
+    return _Start(x, eq["z"].copy(), eq, p_model, road.piece_before(t0))
 
-    opts = {"abstol": atol, "reltol": rtol, "max_num_steps": max_steps}
-    if solver == "idas":
-        opts["suppress_algebraic"] = True  # the algebraic signals follow the states: error-control those
-        # The signals are set consistently below; IDACalcIC, which scales its
-        # Newton step by the first output time, can fail on long grids for
-        # stiff dampers. Only internal damper algebraics still need it.
-        opts["calc_ic"] = bool(model.damper.algebraic)
-        daedict = dae.casadi_dict()
-    else:
-        daedict = {k: v for k, v in dae.casadi_dict().items() if k not in ("z", "alg")}
 
-    nx, nz = dae.x.numel(), dae.z.numel()
-    nsig = len(ALGEBRAIC_SIGNALS)
-    dae_fun = dae.function()
-    X = np.empty((nx, grid.size))
-    Z = np.empty((nz, grid.size))
-    X[:, 0] = x
-    nwd = len(model.damper.algebraic)
-    Y = np.empty((len(dae.outputs), grid.size))
-    p0 = np.array(p_nominal)
-    p0[ip] = start_piece
-    # every signal at t0 from the start state (initial= included) on the start piece
-    every0 = np.asarray(model._signal_function(grid[0], x, z[:nwd], p0, cmd[0])).ravel()
-    z = np.r_[z[:nwd], every0[:nsig]]
-    Z[:, 0] = z
-    Y[:, 0] = every0[nsig:]
-    out_piece = np.full(grid.size, start_piece)
-    stats: dict = {}
-    wall = time.perf_counter()
-    # a breakpoint at t0 (a step at the first output time) is crossed at once
-    bps = [b for b in model.road.breakpoints if grid[0] <= b < grid[-1]]
-    piece = start_piece
-    # Segments end at road breakpoints and where the command changes: within a
-    # segment the command is constant, and IDAS restarts from the exact state
-    # derivative (init_xdot below). CasADi's own reset at a change of u starts
-    # from a wrong derivative and fails at tight tolerances. A command that
-    # changes very often (a controller's) is left to that reset instead of
-    # building one integrator per change.
-    changes = grid[1:-1][cmd[1:-1] != cmd[:-2]]
-    if changes.size > _MAX_RESTARTS:
-        changes = changes[:1]
-    edges = sorted({grid[0], *bps, *changes.tolist(), grid[-1]})
-    for ta, tb in zip(edges[:-1], edges[1:]):
-        if ta in bps:  # crossing a road breakpoint: next piece, and the physics of a jump
-            piece += 1
-            jump = model.road.jump(piece - 1)
-            if jump != 0.0:
-                x = model.jump(x, jump, parameters)
-        idx = np.nonzero((grid > ta) & (grid <= tb + 1e-12 * max(1.0, abs(tb))))[0]
-        out_t = grid[idx]
-        extra = out_t.size == 0 or out_t[-1] < tb
-        seg_grid = np.r_[ta, out_t, tb] if extra else np.r_[ta, out_t]
-        # zero-order hold: the interval ending at seg_grid[j] carries the command of its start
-        u_seg = command_at(cmd, grid, seg_grid[:-1])
-        p = np.array(p_nominal)
-        p[ip] = piece
-        # Consistent algebraic start: the signals are explicit in (t, x), so
-        # give IDAS their exact values rather than make IDACalcIC find them.
-        z = np.r_[z[:nwd], np.asarray(model._signal_function(ta, x, z[:nwd], p, u_seg[0])).ravel()[:nsig]]
-        seg_opts = dict(opts)
-        if solver == "idas" and np.all(u_seg == u_seg[0]):
-            # CasADi starts IDAS from xdot = 0 unless told; give the true state
-            # derivative so the first steps need not fight an inconsistent yp0.
-            # Only with a constant command: CasADi re-applies init_xdot at each
-            # change of u, where it would be the wrong derivative.
-            xdot0 = dae_fun(ta, x, z, p, u_seg[0])[0]
-            seg_opts["init_xdot"] = np.asarray(xdot0).ravel().tolist()
-        F = ca.integrator("quarter_car", solver, daedict, float(ta), seg_grid[1:].tolist(), seg_opts)
+class _Store:
+    """Where the samples go: the run's arrays (if kept), the metrics, the
+    caller's ``on_chunk``."""
+
+    def __init__(self, model, road, run, start):
         try:
-            args = {"x0": x, "p": p, "u": u_seg.reshape(1, -1)}
-            if solver == "idas":
-                args["z0"] = z
-            r = F(**args)
-        except RuntimeError as exc:
-            raise _failure(exc, ta) from None
-        xs = np.asarray(r["xf"])
-        if not np.all(np.isfinite(xs)):
-            raise SimulationError("NAN_STATE", ta, "the states became NaN or Inf: check parameters and "
-                                  "the command range")
-        n_out = out_t.size
-        out_piece[idx] = piece
-        X[:, idx] = xs[:, :n_out]
-        # Outputs (for CVODES, every signal) from the states as the solver
-        # returned them, with this segment's road piece (so a breakpoint sample
-        # is the left limit) and the command of the interval ending there.
-        t_row, u_row = out_t.reshape(1, -1), u_seg[:n_out].reshape(1, -1)
-        if solver == "idas":
-            zs = np.asarray(r["zf"])
-            Z[:, idx] = zs[:, :n_out]
-            z = zs[:, -1]
-            Y[:, idx] = model.evaluate("outputs", t_row, r["xf"][:, :n_out], r["zf"][:, :n_out], p, u_row)
+            from .metrics import MetricsAccumulator
+        except ImportError:  # TEMPORARY until the accumulator lands
+            MetricsAccumulator = _PostHoc
+        dae = model.on_road(road.page(float(run.grid[0]), float(run.grid[-1]))[0])
+        self.model, self.road, self.run, self.start = model, road, run, start
+        self.names = dae.state_names + dae.algebraic_names + dae.output_names
+        n = run.grid.size
+        self.data = np.empty((len(self.names) + 1, n)) if run.keep else None
+        self.idx = {name: k for k, name in enumerate(self.names)}
+        eq = start.equilibrium
+        self.metrics = MetricsAccumulator(
+            z_b_eq=float(eq["states"]["z_b"]), d_eq=float(eq["signals"]["suspension_deflection"]), road=road,
+            z_r0=float(road.height_before(float(run.grid[0]))), t0=float(run.grid[0]),
+            static_load=_static_load(model, run.parameters), atol=run.atol, label=f"damper {model.damper.name!r}")
+
+    def put(self, i0: int, x, z, y) -> None:
+        """Samples ``i0 .. i0 + n - 1`` (columns of ``x``, ``z``, ``y``)."""
+        n = x.shape[1]
+        block = np.vstack([x, z, y]) if self.data is None else None
+        if self.data is not None:
+            nx, nz = x.shape[0], z.shape[0]
+            self.data[:nx, i0:i0 + n] = x
+            self.data[nx:nx + nz, i0:i0 + n] = z
+            self.data[nx + nz:-1, i0:i0 + n] = y
+            block = self.data[:-1, i0:i0 + n]
+        t = self.run.grid[i0:i0 + n]
+        row = self.idx
+        self.metrics.add(t, block[row["z_b"]], block[row["v_b"]], block[row["body_acceleration"]],
+                         block[row["suspension_deflection"]], block[row["tyre_force"]])
+        if self.run.on_chunk is not None:
+            values = {name: block[k] for k, name in enumerate(self.names)}
+            cmd = self.run.cmd
+            values["command"] = np.asarray(cmd[i0:i0 + n])
+            values["command_applied"] = np.asarray(cmd[np.maximum(np.arange(i0, i0 + n) - 1, 0)])
+            self.run.on_chunk(t, values)
+
+    def result(self, stats: dict, tab_error) -> SimulationResult:
+        run, model = self.run, self.model
+        if tab_error is not None:
+            stats["road_tabulation_error"] = tab_error
+        if run.outside:
+            stats["command_outside_range"] = run.outside
+        dae = model.on_road(self.road.page(float(run.grid[0]), float(run.grid[-1]))[0])
+        units = dae.units()
+        units["command"] = units["command_applied"] = model.damper.command.unit
+        states, signals = {}, {}
+        if self.data is not None:
+            nx = len(dae.state_names)
+            states = {name: self.data[k] for k, name in enumerate(self.names[:nx])}
+            signals = {name: self.data[nx + k] for k, name in enumerate(self.names[nx:])}
+            signals["command"] = run.cmd
+            # what produced the sample at t[k]: the command held over (t[k-1], t[k]]
+            applied = self.data[-1]
+            applied[0] = run.cmd[0]
+            applied[1:] = run.cmd[:-1]
+            signals["command_applied"] = applied
+        used = dict(zip(model.dae.parameter_names, self.start.p_model.tolist()))
+        if isinstance(self.metrics, _PostHoc):  # TEMPORARY
+            from .metrics import metrics as compute
+            res = SimulationResult(run.grid, states, signals, units, stats, model, self.road, self.start.equilibrium,
+                                   used)
+            res.model.road = self.road if res.model.road is None else res.model.road
+            metrics = compute(res)
         else:
-            every = model.evaluate("signals", t_row, r["xf"][:, :n_out], np.zeros((nwd, n_out)), p, u_row)
-            Z[nwd:, idx] = every[:nsig]
-            Y[:, idx] = every[nsig:]
-        x = xs[:, -1]
-        for key, val in F.stats().items():
-            if isinstance(val, (int, float)) and key.startswith("n") and not key.endswith("B"):
-                stats[key] = stats.get(key, 0) + val
-    stats.update(solver=solver, segments=len(edges) - 1, wall_time=time.perf_counter() - wall,
-                 rtol=rtol, atol=atol)
-    if tab_error is not None:
-        stats["road_tabulation_error"] = tab_error
-    if outside:
-        stats["command_outside_range"] = outside
-    units = dae.units()
-    units["command"] = units["command_applied"] = model.damper.command.unit
-    states = dict(zip(dae.state_names, X))
-    signals = {**dict(zip(dae.algebraic_names, Z)), **dict(zip(dae.output_names, Y))}
-    signals["command"] = cmd
-    # what produced the sample at t[k]: the command held over (t[k-1], t[k]]
-    signals["command_applied"] = np.r_[cmd[0], cmd[:-1]]
-    used = {k: v for k, v in zip(dae.parameter_names, p_nominal) if k != "road_piece"}
-    return SimulationResult(grid, states, signals, units, stats, model, eq, used)
+            metrics = self.metrics.result()
+        if model.car.tyre == "linear" and metrics.get("tyre_contact_loss", 0.0) > CONTACT_LOSS_WARNING:
+            warnings.warn(
+                f"damper {model.damper.name!r}: the dynamic tyre load exceeded the static load (the linear tyre "
+                f"pulled the wheel down) for {100 * metrics['tyre_contact_loss']:.1f} % of the run: the wheel "
+                f"would leave the road there. A tyre that cannot pull: QuarterCar(..., tyre='unilateral') "
+                f"(CLI: --tyre unilateral)", RuntimeWarning, stacklevel=3)
+        return SimulationResult(run.grid if self.data is not None else None, states, signals, units, stats, model,
+                                self.road, self.start.equilibrium, used, metrics)
 
 
-def _grid(duration, dt, t) -> np.ndarray:
-    if t is None:
-        return time_grid(5.0 if duration is None else duration, dt)
-    if duration is not None:
-        raise ValueError("give either duration or t, not both")
-    grid = np.asarray(t, dtype=float).ravel()
-    if grid.size < 2 or not np.all(np.isfinite(grid)) or np.any(np.diff(grid) <= 0):
-        raise ValueError("t must hold at least two finite, strictly increasing times [s]")
-    return grid
+class _PostHoc:  # TEMPORARY
+    def __init__(self, **kw):
+        pass
+
+    def add(self, *a):
+        pass
 
 
-def command_at(cmd: np.ndarray, grid: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """Zero-order-hold command at ``times`` (the value of the last grid time at or before)."""
-    k = np.searchsorted(grid, times, side="right") - 1
-    return cmd[np.clip(k, 0, grid.size - 1)]
+def _static_load(model, parameters) -> float:
+    from .vehicle import GRAVITY
+    p = {**model.car.parameters.valuesdict(), **(parameters or {})}
+    return (p["m_b"] + p["m_w"]) * GRAVITY
 
 
-def _failure(exc: Exception, t: float) -> SimulationError:
-    text = str(exc)
-    m = re.search(r'returned "?((?:IDA|CV)_[A-Z_]+)', text)
-    status = m.group(1) if m else "UNKNOWN"
-    key = status.split("_", 1)[1] if "_" in status else status
-    advice = _ADVICE.get(key, "see the solver message below; try loosening tolerances or "
-                              "increasing the damper's smoothing")
-    detail = text.strip().splitlines()[-1] if text.strip() else ""
-    return SimulationError(status, t, advice, detail)
+def _edges(grid: np.ndarray, cmd: np.ndarray, road: Road):
+    """Restart times: road breakpoints in ``[t0, t_end)`` and command changes.
+
+    A breakpoint within rounding of an output time is taken at that time.
+    Returns the sorted edges (``t0`` and ``t_end`` included) and the set of
+    breakpoint times among them.
+    """
+    t0, t1 = grid[0], grid[-1]
+    bps = []
+    for b in road.breakpoints:
+        if not (t0 - 1e-12 * max(1.0, abs(t0)) <= b < t1):
+            continue
+        k = int(np.clip(np.searchsorted(grid, b), 0, grid.size - 1))
+        near = [j for j in (k - 1, k) if 0 <= j < grid.size and abs(grid[j] - b) <= 1e-12 * max(1.0, abs(b))]
+        bps.append(float(grid[near[0]]) if near else float(b))
+    changes = grid[np.flatnonzero(cmd[1:-1] != cmd[:-2]) + 1] if grid.size > 2 else np.zeros(0)
+    edges = np.unique(np.r_[t0, bps, changes, t1])
+    return edges, set(bps)
+
+
+def _integrate(model, road, run: _Run, start: _Start, store: _Store) -> dict:
+    """Integrate segment by segment, in chunks, restarting at every edge."""
+    grid, cmd = run.grid, run.cmd
+    stats: dict = {}
+    piece = start.piece
+    page, page_end = road.page(float(grid[0]), float(grid[-1]))
+    kernel = _kernel(model, page, run)
+    x = start.x.copy()
+    z_guess = start.z.copy()
+    # the first sample: every signal at the start state, on the start piece
+    p = np.r_[start.p_model, piece]
+    z0, _ = kernel.start(float(grid[0]), x, p, [cmd[0]], z_guess)
+    z0, y0 = kernel.signals(grid[:1], x.reshape(-1, 1), z0.reshape(-1, 1), p, [cmd[0]])
+    store.put(0, x.reshape(-1, 1), z0, y0)
+    z_guess = z0[:, 0]
+    edges, bps = _edges(grid, cmd, road)
+    for ta, tb in zip(edges[:-1], edges[1:]):
+        if ta in bps:  # a road breakpoint: the next piece, and the physics of a jump
+            piece += 1
+            jump = road.jump(piece - 1)
+            if jump != 0.0:
+                x = model.jump(x, jump, run.parameters)
+        i_lo = int(np.searchsorted(grid, ta, side="right"))
+        i_hi = int(np.searchsorted(grid, tb, side="right"))
+        u = [float(cmd[i_lo - 1])]  # the command held over this segment
+        t_a, i = float(ta), i_lo
+        while True:
+            if not t_a < page_end:  # the next page of a sampled road, and its kernel
+                page, page_end = road.page(t_a, float(grid[-1]))
+                kernel = _kernel(model, page, run)
+            # the next chunk: outputs after t_a, at most CHUNK, within the page
+            j = min(i_hi, i + CHUNK, int(np.searchsorted(grid, page_end, side="right")))
+            times = grid[i:j]
+            end = None
+            if j == i_hi and (times.size == 0 or times[-1] < tb) and tb <= page_end:
+                end = float(tb)  # the segment ends between outputs (a breakpoint)
+            if times.size == 0 and end is None:
+                end = float(page_end)  # a page shorter than one output step
+            pts = np.r_[t_a, times] if end is None else np.r_[t_a, times, end]
+            xs, zs, ys = kernel.integrate(pts, x, np.r_[start.p_model, piece], u, z_guess, stats)
+            if times.size:
+                store.put(i, xs[:, :times.size], zs[:, :times.size], ys[:, :times.size])
+            x, z_guess, t_a, i = xs[:, -1], zs[:, -1], float(pts[-1]), j
+            if i >= i_hi and t_a >= tb:
+                break
+    stats["segments"] = len(edges) - 1
+    return stats

@@ -17,6 +17,15 @@ Sign conventions, once for the whole library:
   dynamic tyre load, positive when the tyre is compressed beyond its static
   load ``(M_b + M_w) g``.
 
+The road is an *input* of the model (``road_displacement`` and
+``road_velocity``), so a linearisation has a disturbance input and a
+controller can take a road preview; :meth:`QuarterCarModel.on_road` closes
+the inputs with a road profile of time for simulation.
+
+The thesis's tyre is linear: it pulls the wheel down once the dynamic load
+exceeds the static one in unloading (the wheel should leave the road). The
+``unilateral`` tyre option cannot pull (see :class:`QuarterCar`).
+
 When the damper is the ``passive`` model it *is* the suspension damping
 (eq. 3.1), so no second ``C_b`` is put in parallel unless asked for.
 """
@@ -32,11 +41,15 @@ import numpy as np
 
 from .dae import DAE, Variable
 from .dampers.base import Damper
-from .parameters import ParameterError, Parameters, ParameterSpec
+from .parameters import Parameter, ParameterError, Parameters, ParameterSpec
 
-__all__ = ["QuarterCar", "QuarterCarModel", "quarter_car", "GRAVITY"]
+__all__ = ["QuarterCar", "QuarterCarModel", "GRAVITY", "TYRES", "SIGNALS", "ALGEBRAIC_SIGNALS",
+           "OUTPUT_SIGNALS", "ROAD_SIGNALS"]
 
 GRAVITY = 9.80665  # m/s^2, standard gravity (static tyre load)
+
+#: Tyre models: the thesis's linear spring and damper, or one that cannot pull.
+TYRES = ("linear", "unilateral")
 
 VEHICLE_SPECS = (
     ParameterSpec("m_b", "kg", "sprung (body) mass", min=1e-9),
@@ -67,11 +80,15 @@ OUTPUT_SIGNALS = (
     Variable("mr_force", "N", "force of the damper component alone"),
     Variable("wheel_acceleration", "m/s^2", "wheel acceleration z_w''"),
     Variable("suspension_velocity", "m/s", "suspension velocity z_b' - z_w'"),
+)
+#: The road inputs; a model closed with a road reports them as outputs.
+ROAD_SIGNALS = (
     Variable("road_displacement", "m", "road profile z_r"),
     Variable("road_velocity", "m/s", "road profile rate z_r'"),
 )
 #: Every named signal of a quarter-car result.
-SIGNALS = ALGEBRAIC_SIGNALS + OUTPUT_SIGNALS
+SIGNALS = ALGEBRAIC_SIGNALS + OUTPUT_SIGNALS + ROAD_SIGNALS
+
 
 @dataclass(frozen=True)
 class QuarterCar:
@@ -86,16 +103,39 @@ class QuarterCar:
         Preset name.
     source : str
         Citation of the values.
+    tyre : {'linear', 'unilateral'}
+        ``'linear'`` (default, thesis eq. 3.1/3.2): the tyre force
+        ``K_w (z_r - z_w) + C_w (z_r' - z_w')`` acts in both directions, so
+        past lift-off it pulls the wheel down. ``'unilateral'``: the total
+        tyre load ``(M_b + M_w) g + K_w (z_r - z_w) + C_w (z_r' - z_w')``
+        cannot be negative; it is passed through the smooth ramp
+        ``s log(1 + exp(L / s))`` with the force scale ``s =
+        tyre_smoothing``, which differs from ``max(L, 0)`` by at most
+        ``s ln 2`` at lift-off and by less than ``s exp(-L / s)`` elsewhere
+        (nothing at the static load).
+    tyre_smoothing : float
+        Force scale ``s`` of the unilateral tyre [N] (default 10 N, 0.25 %
+        of the thesis car's static load).
     """
 
     parameters: Parameters
     name: str = "quarter-car"
     source: str = ""
+    tyre: str = "linear"
+    tyre_smoothing: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.tyre not in TYRES:
+            raise ParameterError(f"vehicle {self.name}: tyre must be one of {', '.join(TYRES)}, got {self.tyre!r}")
+        s = self.tyre_smoothing
+        if isinstance(s, bool) or not isinstance(s, numbers.Real) or not math.isfinite(s) or s <= 0:
+            raise ParameterError(f"vehicle {self.name}: tyre_smoothing must be a positive force in N, got {s!r}")
 
     @classmethod
-    def from_values(cls, name: str = "quarter-car", source: str = "", **values: float) -> "QuarterCar":
+    def from_values(cls, name: str = "quarter-car", source: str = "", tyre: str = "linear",
+                    **values: float) -> "QuarterCar":
         """Build from SI values, checked against the physical bounds."""
-        return cls(Parameters.from_specs(VEHICLE_SPECS, values, where=f"vehicle {name}"), name, source)
+        return cls(Parameters.from_specs(VEHICLE_SPECS, values, where=f"vehicle {name}"), name, source, tyre)
 
     def __getattr__(self, item):
         # car.m_b etc.: read access to the numeric values.
@@ -116,20 +156,14 @@ class QuarterCar:
         return tuple(float(math.sqrt(x) / (2 * math.pi)) for x in w2)
 
 
-def quarter_car(name_or_values=None, **values) -> QuarterCar:
-    """Short factory: a preset by name, or SI values as keywords.
-
-    ``quarter_car()`` is the thesis vehicle (Table 3-1);
-    ``quarter_car('thesis')`` the same; ``quarter_car(m_b=..., ...)`` custom.
-    """
-    if values:
-        return QuarterCar.from_values(**values)
-    from .presets import load_vehicle
-    return load_vehicle(name_or_values or "thesis")
+def _ramp(load, scale):
+    """Smooth ``max(load, 0)``: ``s log(1 + exp(L / s))``, written so that
+    neither branch overflows."""
+    return ca.fmax(load, 0) + scale * ca.log1p(ca.exp(-ca.fabs(load) / scale))
 
 
 class QuarterCarModel:
-    """A quarter car with a damper over a road: one symbolic DAE.
+    """A quarter car with a damper: one symbolic DAE.
 
     Parameters
     ----------
@@ -137,8 +171,10 @@ class QuarterCarModel:
         Vehicle parameters.
     damper : Damper
         Any catalogue damper.
-    road : Road
-        Road profile (see :mod:`mrsuspension.roads`), a function of time.
+    road : Road, optional
+        The road this model is usually run on (what :func:`simulate` uses
+        when given no other). The model's DAE does not depend on it: the
+        road is an input.
     parallel_damping : bool, optional
         Put the car's ``c_b`` in parallel with the damper (eq. 3.2c). Default:
         yes, except for the ``passive`` damper, which is the ``c_b`` itself.
@@ -148,89 +184,80 @@ class QuarterCarModel:
     dae : DAE
         States ``z_b, v_b, z_w, v_w`` and the damper's own; algebraic
         variables the damper's own and :data:`ALGEBRAIC_SIGNALS`; outputs
-        :data:`OUTPUT_SIGNALS`; parameters the car's and the damper's (and
-        ``road_piece``); input ``command``.
+        :data:`OUTPUT_SIGNALS`; parameters the car's and the damper's;
+        inputs ``command`` (the damper's unit), ``road_displacement`` [m]
+        and ``road_velocity`` [m/s].
     """
 
-    def __init__(self, car: QuarterCar, damper: Damper, road, *, parallel_damping: bool | None = None):
+    def __init__(self, car: QuarterCar, damper: Damper, road=None, *, parallel_damping: bool | None = None):
         if not isinstance(car, QuarterCar):
-            raise TypeError(f"car must be a QuarterCar, got {type(car).__name__}")
+            raise TypeError(f"car must be a QuarterCar (for example load_vehicle('thesis')), "
+                            f"got {type(car).__name__}")
         if not isinstance(damper, Damper):
-            raise TypeError(f"damper must be a Damper, got {type(damper).__name__}")
+            raise TypeError(f"damper must be a Damper (for example load_damper('spencer1997')), "
+                            f"got {type(damper).__name__}")
         self.car, self.damper, self.road = car, damper, road
         self.parallel_damping = (damper.model != "passive") if parallel_damping is None else bool(parallel_damping)
         clash = set(car.parameters) & set(damper.parameters)
         if clash:
             raise ValueError(f"vehicle and damper parameter names clash: {', '.join(sorted(clash))}")
-        self._build()
+        self.dae = self._build()
+        self._closed: list = []
 
     # -- construction ----------------------------------------------------------
-    def _build(self) -> None:
+    def _build(self) -> DAE:
         car, dmp = self.car, self.damper
-        t = ca.SX.sym("t")
+        d = dmp.dae()
+        command, stroke_x, stroke_v = ca.vertsplit(d.u)
         xv = ca.SX.sym("xv", 4)
-        xd = ca.SX.sym("xd", len(dmp.states))
-        wd = ca.SX.sym("wd", len(dmp.algebraic))
-        sig = ca.SX.sym("sig", len(ALGEBRAIC_SIGNALS))
         pv = ca.SX.sym("pv", len(car.parameters))
-        pd = ca.SX.sym("pd", len(dmp.parameters))
-        u = ca.SX.sym("command")
-        piece = ca.SX.sym("road_piece")
-        P = dict(zip(car.parameters, ca.vertsplit(pv))) if len(car.parameters) else {}
-        Pd = dict(zip(dmp.parameters, ca.vertsplit(pd))) if len(dmp.parameters) else {}
-        # The road piece is selected by a parameter, not by t: each segment
-        # between breakpoints is integrated with one smooth expression.
-        zr, zr_dot = self.road.symbolic(t, piece)
-
-        rates, residuals, forces = self._mechanics(xv, xd, wd, u, P, Pd, zr, zr_dot)
-        ode = ca.vertcat(xv[1], forces["body_acceleration"], xv[3], forces["wheel_acceleration"], *rates)
-        alg = ca.vertcat(*residuals, *[s - forces[v.name] for s, v in zip(ca.vertsplit(sig), ALGEBRAIC_SIGNALS)])
-
-        self.dae = DAE(
-            t=t, x=ca.vertcat(xv, xd), z=ca.vertcat(wd, sig), p=ca.vertcat(pv, pd, piece), u=u,
-            ode=ode, alg=alg,
-            states=VEHICLE_STATES + dmp.state_variables,
-            algebraic=dmp.algebraic_variables + ALGEBRAIC_SIGNALS,
-            parameters=tuple(Variable(q.name, q.unit, q.description)
-                             for q in (*car.parameters.values(), *dmp.parameters.values()))
-            + (Variable("road_piece", "", "index of the road piece (between breakpoints) being integrated"),),
-            inputs=(Variable("command", dmp.command.unit, f"damper command ({dmp.command.describe()})"),),
-            parameter_values={**car.parameters.valuesdict(), **dmp.parameters.valuesdict(), "road_piece": 0.0},
-            outputs=OUTPUT_SIGNALS,
-            output=ca.vertcat(*[forces[v.name] for v in OUTPUT_SIGNALS]),
-        )
-        # every signal as an explicit expression: consistent initial values, and
-        # the signals of a CVODES run
-        self._signal_function = ca.Function(
-            "signals", [t, ca.vertcat(xv, xd), wd, self.dae.p, u],
-            [ca.vertcat(*[forces[v.name] for v in SIGNALS])])
-        self._sym = dict(t=t, xv=xv, xd=xd, wd=wd, pv=pv, pd=pd, u=u, P=P, Pd=Pd)
-
-    def _mechanics(self, xv, xd, wd, u, P, Pd, zr, zr_dot):
-        dmp = self.damper
+        zr, zr_dot = ca.SX.sym("road_displacement"), ca.SX.sym("road_velocity")
+        P = dict(zip(car.parameters, ca.vertsplit(pv)))
         zb, vb, zw, vw = ca.vertsplit(xv)
-        d, dv = zb - zw, vb - vw
-        s = dict(zip(dmp.state_names, ca.vertsplit(xd))) if dmp.states else {}
-        w = dict(zip(dmp.algebraic_names, ca.vertsplit(wd))) if dmp.algebraic else {}
-        eq = dmp.equations(d, dv, u, s, w, Pd)
-        if len(eq.rates) != len(dmp.states) or len(eq.residuals) != len(dmp.algebraic):
-            raise ValueError(f"{type(dmp).__name__}.equations returned {len(eq.rates)} rates and "
-                             f"{len(eq.residuals)} residuals for {len(dmp.states)} states and "
-                             f"{len(dmp.algebraic)} algebraic variables")
-        f_mr = eq.force + (P["c_b"] * dv if self.parallel_damping else 0)
+        deflection, rate = zb - zw, vb - vw
+
+        def on_car(e):  # the damper's stroke is the suspension's deflection
+            return ca.substitute(e, ca.vertcat(stroke_x, stroke_v), ca.vertcat(deflection, rate))
+
+        f = on_car(d.output[0])
+        f_mr = f + (P["c_b"] * rate if self.parallel_damping else 0)
         tyre = P["k_w"] * (zr - zw) + P["c_w"] * (zr_dot - vw)
-        forces = {
-            "damper_force": f_mr,
-            "mr_force": eq.force,
-            "body_acceleration": (-P["k_b"] * d - f_mr) / P["m_b"],
-            "wheel_acceleration": (P["k_b"] * d + f_mr + tyre) / P["m_w"],
-            "suspension_deflection": d,
-            "suspension_velocity": dv,
-            "tyre_force": tyre,
-            "road_displacement": zr,
-            "road_velocity": zr_dot,
-        }
-        return list(eq.rates), list(eq.residuals), forces
+        if car.tyre == "unilateral":
+            static = (P["m_b"] + P["m_w"]) * GRAVITY
+            tyre = _ramp(static + tyre, car.tyre_smoothing) - static
+        body_acc = (-P["k_b"] * deflection - f_mr) / P["m_b"]
+        wheel_acc = (P["k_b"] * deflection + f_mr + tyre) / P["m_w"]
+        signals = {"damper_force": f_mr, "body_acceleration": body_acc, "suspension_deflection": deflection,
+                   "tyre_force": tyre, "mr_force": f, "wheel_acceleration": wheel_acc, "suspension_velocity": rate}
+        named = ALGEBRAIC_SIGNALS + OUTPUT_SIGNALS
+        dae = DAE(
+            t=d.t, x=ca.vertcat(xv, d.x), z=d.z, p=ca.vertcat(pv, d.p), u=ca.vertcat(command, zr, zr_dot),
+            ode=ca.vertcat(vb, body_acc, vw, wheel_acc, on_car(d.ode)), alg=on_car(d.alg),
+            states=VEHICLE_STATES + d.states, algebraic=d.algebraic,
+            parameters=tuple(car.parameters.values()) + d.parameters,
+            inputs=(d.inputs[0],) + ROAD_SIGNALS,
+            outputs=named, output=ca.vertcat(*[signals[v.name] for v in named]),
+        )
+        return dae.promote([v.name for v in ALGEBRAIC_SIGNALS])
+
+    def on_road(self, road) -> DAE:
+        """The DAE closed with a road profile: input ``command`` only.
+
+        The road's pieces are selected by the parameter ``road_piece`` (the
+        simulator integrates each piece between breakpoints separately);
+        ``road_displacement`` and ``road_velocity`` become outputs. Kept for
+        the last few roads.
+        """
+        for known, closed in self._closed:
+            if known is road:
+                return closed
+        piece = ca.SX.sym("road_piece")
+        zr, zr_dot = road.symbolic(self.dae.t, piece)
+        extra = [(piece, Parameter("road_piece", 0.0, "", min=0.0, fixed=True,
+                                   description="index of the road piece (between breakpoints) being integrated"))]
+        closed = self.dae.close({"road_displacement": zr, "road_velocity": zr_dot}, extra)
+        self._closed = [(road, closed)] + self._closed[:3]
+        return closed
 
     def check_parameters(self, overrides: dict | None) -> None:
         """Check parameter overrides by name and physical bounds.
@@ -242,97 +269,96 @@ class QuarterCarModel:
         """
         if not overrides:
             return
+        if not isinstance(overrides, dict):
+            raise ParameterError(f"parameters must be a dict {{name: value in SI}}, got {type(overrides).__name__}")
         car_keys = {k: v for k, v in overrides.items() if k in self.car.parameters}
         dmp_keys = {k: v for k, v in overrides.items() if k in self.damper.parameters}
         unknown = set(overrides) - set(car_keys) - set(dmp_keys)
         if unknown:
-            raise ParameterError(f"parameters: unknown name(s) {', '.join(sorted(unknown))}; this model has: "
-                                 f"{', '.join([*self.car.parameters, *self.damper.parameters])}")
+            raise ParameterError(f"parameters: unknown name(s) {', '.join(sorted(map(str, unknown)))}; this model "
+                                 f"has: {', '.join([*self.car.parameters, *self.damper.parameters])}")
         for group, values in ((self.car.parameters, car_keys), (self.damper.parameters, dmp_keys)):
             for k, v in values.items():
-                if isinstance(v, bool) or not isinstance(v, numbers.Real):
+                if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
                     raise ParameterError(f"parameters: {k!r} must be a number in {group[k].unit}, got {v!r}")
-        self.car.parameters.with_values(**car_keys)
+        self.car.parameters.with_values(**{k: float(v) for k, v in car_keys.items()})
         if dmp_keys:
-            self.damper.with_values(**dmp_keys)  # bounds, and the damper's own relations (validate)
+            # bounds, and the damper's own relations (validate)
+            self.damper.with_values(**{k: float(v) for k, v in dmp_keys.items()})
 
     # -- equilibrium -----------------------------------------------------------
-    def equilibrium(self, command: float = 0.0, t0: float = 0.0, parameters: dict | None = None) -> dict:
-        """Static equilibrium at ``t0``: states and algebraic variables.
+    def _rest_solver(self):
+        """Newton solve of the static balance, built once per model."""
+        cached = self.__dict__.get("_rest")
+        if cached is not None:
+            return cached
+        dae, dmp = self.dae, self.damper
+        q = ca.SX.sym("q", 2)  # z_b, z_w
+        command, height = ca.SX.sym("command"), ca.SX.sym("height")
+        rest = dmp.rest_state(q[0] - q[1], command)
+        missing = set(dmp.state_names) - set(rest)
+        if missing:
+            raise ValueError(f"{type(dmp).__name__}.rest_state lacks {', '.join(sorted(missing))}")
+        x = ca.vertcat(q[0], 0, q[1], 0, *[ca.SX(rest[n]) for n in dmp.state_names])
+        nw = len(dmp.algebraic)
+        w = ca.SX.sym("w", nw)
+        signals = dae.z.numel() - nw
+        # the signal unknowns at rest are explicit: z - (z - alg) with z the signals
+        z_sig = ca.substitute(dae.z[nw:] - dae.alg[nw:], dae.z[:nw], w) if signals else ca.SX(0, 1)
+        u = ca.vertcat(command, height, 0)
+        args = [dae.t, dae.x, dae.z, dae.p, dae.u]
+        vals = [0, x, ca.vertcat(w, ca.SX.zeros(signals)), dae.p, u]
+        resid = ca.substitute(ca.vertcat(dae.ode[1], dae.ode[3], dae.alg[:nw]), ca.vertcat(*args), ca.vertcat(*vals))
+        z_all = ca.substitute(ca.vertcat(w, z_sig), ca.vertcat(*args), ca.vertcat(*vals))
+        y = ca.substitute(dae.output, ca.vertcat(*args), ca.vertcat(dae.t, x, z_all, dae.p, u))
+        unknowns = ca.vertcat(q, w)
+        g = ca.Function("g", [unknowns, ca.vertcat(dae.p, command, height)], [resid])
+        solver = ca.rootfinder("equilibrium", "newton", g, {"abstol": 1e-12, "max_iter": 100,
+                                                            "error_on_fail": False})
+        at_rest = ca.Function("at_rest", [unknowns, dae.p, command, height], [x, z_all, y])
+        self.__dict__["_rest"] = (solver, at_rest)
+        return solver, at_rest
 
-        The car is at rest (velocities zero) on the road height just before
-        ``t0`` (a step at ``t0`` has not happened yet), with ``z_r' = 0``,
-        and the damper in its rest state (:meth:`Damper.rest_state`) at the
-        given constant command. Positions solve ``z_b'' = z_w'' = 0``; a
-        damper with a static force (Spencer's accumulator ``k1 (x - x0)``, a
-        Bingham offset ``f0``) shifts them.
+    def equilibrium(self, command: float = 0.0, t0: float = 0.0, parameters: dict | None = None, *,
+                    road_height: float | None = None) -> dict:
+        """Static equilibrium: states and algebraic variables.
+
+        The car is at rest (velocities zero) on a road at height
+        ``road_height`` [m] with ``z_r' = 0``, and the damper in its rest
+        state (:meth:`Damper.rest_state`) at the given constant command.
+        Without ``road_height`` the height is that of :attr:`road` just
+        before ``t0`` [s] (a step at ``t0`` has not happened yet), or 0.
+        Positions solve ``z_b'' = z_w'' = 0``; a damper with a static force
+        (Spencer's accumulator ``k1 (x - x0)``, a Bingham offset ``f0``)
+        shifts them.
 
         Returns
         -------
         dict
             ``{'x': ndarray, 'z': ndarray}`` in DAE order, and ``'states'``,
-            ``'signals'`` as ``{name: float}``.
+            ``'signals'`` as ``{name: float}`` (every algebraic variable,
+            output and the road).
 
         Raises
         ------
         RuntimeError
             If the Newton solve does not converge.
         """
-        dmp, S = self.damper, self._sym
-        q = ca.SX.sym("q", 2)  # z_b, z_w
-        d = q[0] - q[1]
-        rest = dmp.rest_state(d, float(command))
-        missing = set(dmp.state_names) - set(rest)
-        if missing:
-            raise ValueError(f"{type(dmp).__name__}.rest_state lacks {', '.join(sorted(missing))}")
-        xd = ca.vertcat(*[rest[n] for n in dmp.state_names]) if dmp.states else ca.SX(0, 1)
-        xv = ca.vertcat(q[0], 0, q[1], 0)
-        k0 = self.road.piece_before(t0)
-        zr0, _ = self.road.symbolic(ca.DM(t0), k0)
-        _, residuals, forces = self._mechanics(xv, xd, S["wd"], command, S["P"], S["Pd"], zr0, 0.0)
-        at_rest = ca.Function("at_rest", [q, S["wd"], self.dae.p], [ca.vertcat(*[forces[v.name] for v in SIGNALS])])
-        unknowns = ca.vertcat(q, S["wd"])
-        resid = ca.vertcat(forces["body_acceleration"], forces["wheel_acceleration"], *residuals)
-        g = ca.Function("g", [unknowns, self.dae.p], [resid])
-        solver = ca.rootfinder("equilibrium", "newton", g, {"abstol": 1e-12, "max_iter": 100,
-                                                            "error_on_fail": False})
-        p = self.dae.parameter_vector({**(parameters or {}), "road_piece": k0})
-        guess = np.r_[float(zr0), float(zr0), [dmp.algebraic_guess()[n] for n in dmp.algebraic_names]]
-        sol = np.asarray(solver(guess, p)).ravel()
+        if road_height is None:
+            road_height = 0.0 if self.road is None else self.road.height_before(t0)
+        road_height = float(road_height)
+        solver, at_rest = self._rest_solver()
+        p = self.dae.parameter_vector(parameters)
+        guess = np.r_[road_height, road_height, [self.damper.algebraic_guess()[n] for n in self.damper.algebraic_names]]
+        sol = solver(guess, np.r_[p, command, road_height])
         if not solver.stats().get("success", False):
             raise RuntimeError(
                 f"static equilibrium did not converge ({solver.stats().get('return_status')}); "
                 f"check that the damper's static force is finite and the springs are positive")
-        xfun = ca.Function("x", [q], [ca.vertcat(xv, xd)])
-        x = np.asarray(xfun(sol[:2])).ravel()
-        wd = sol[2:]
-        signals = np.asarray(at_rest(sol[:2], wd, p)).ravel()
-        z = np.r_[wd, signals[:len(ALGEBRAIC_SIGNALS)]]
-        return {"x": x, "z": z,
-                "states": dict(zip(self.dae.state_names, x.tolist())),
-                "signals": {**dict(zip(dmp.algebraic_names, wd.tolist())),
-                            **dict(zip([v.name for v in SIGNALS], signals.tolist()))}}
-
-    def evaluate(self, which: str, t, x, z, p, u) -> np.ndarray:
-        """``'outputs'`` (of the DAE) or ``'signals'`` (all, explicit) at many
-        samples: ``t``, ``x``, ``z``, ``u`` have one column per sample (numpy
-        or CasADi DM), ``p`` is one parameter vector for all of them.
-
-        One call with column-stacked arguments: CasADi evaluates it sample by
-        sample without building a map, and the parameters are not repeated.
-        """
-        cache = self.__dict__.setdefault("_functions", {})
-        if which not in cache:
-            cache[which] = self.dae.output_function() if which == "outputs" else self._signal_function
-        dm = [a if isinstance(a, ca.DM) else ca.DM(np.atleast_2d(np.asarray(a, dtype=float))) for a in (t, x, z, u)]
-        pcol = ca.DM(np.asarray(p, dtype=float).reshape(-1, 1))
-        return np.asarray(cache[which](dm[0], dm[1], dm[2], pcol, dm[3]))
-
-    def signals(self, t: float, x, command: float, parameters: dict | None = None, wd=None) -> np.ndarray:
-        """Every signal of :data:`SIGNALS` at one instant, from the states."""
-        wd = np.zeros(len(self.damper.algebraic)) if wd is None else wd
-        p = self.dae.parameter_vector({**(parameters or {}), "road_piece": self.road.piece_index(t)})
-        return np.asarray(self._signal_function(t, x, wd, p, command)).ravel()
+        x, z, y = (np.asarray(a, dtype=float).ravel() for a in at_rest(sol, p, command, road_height))
+        signals = {**dict(zip(self.dae.algebraic_names, z.tolist())), **dict(zip(self.dae.output_names, y.tolist())),
+                   "road_displacement": float(road_height), "road_velocity": 0.0}
+        return {"x": x, "z": z, "states": dict(zip(self.dae.state_names, x.tolist())), "signals": signals}
 
     def jump(self, x: np.ndarray, delta_road: float, parameters: dict | None = None) -> np.ndarray:
         """State after a step ``delta_road`` [m] in the road height.

@@ -334,8 +334,9 @@ def test_random_road_has_no_transient_metrics():
     m = res.metrics
     for k in ("settling_time", "overshoot", "steady_state_error"):
         assert math.isnan(m[k])
-    for k in set(M.METRIC_UNITS) - {"settling_time", "overshoot", "steady_state_error"}:
+    for k in set(M.METRIC_UNITS) - {"settling_time", "overshoot", "steady_state_error", "tyre_contact_loss"}:
         assert math.isfinite(m[k]) and m[k] > 0
+    assert m["tyre_contact_loss"] == 0.0     # the wheel stays on this road (a fraction, 0 when it never lifts)
     assert M.comfort_class(m["body_acceleration_wk_rms"]) in {b[2] for b in M.COMFORT_BANDS}
 
 
@@ -354,8 +355,9 @@ def test_metric_table():
     assert set(M.METRIC_UNITS) == {
         "body_displacement_peak", "body_velocity_peak", "body_acceleration_peak", "body_acceleration_rms",
         "body_acceleration_wk_rms", "suspension_travel_peak", "suspension_travel_rms", "tyre_load_rms_ratio",
-        "settling_time", "overshoot", "steady_state_error"}
+        "settling_time", "overshoot", "steady_state_error", "tyre_contact_loss"}
     assert M.METRIC_UNITS["body_acceleration_wk_rms"] == "m/s^2"
+    assert M.METRIC_UNITS["tyre_contact_loss"] == ""
     assert M.METRIC_UNITS["overshoot"] == "" and M.METRIC_UNITS["settling_time"] == "s"
     text = M.describe_metrics()
     for name in M.METRIC_UNITS:

@@ -1,10 +1,13 @@
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import mrsuspension as ms
-from mrsuspension.presets import PresetError, list_presets, load_damper, load_vehicle, models_dir
+from mrsuspension import presets
+from mrsuspension.presets import (PresetError, list_presets, load_damper, load_vehicle, models_dir, quarter_car,
+                                  read_preset)
 
 THESIS_VEHICLE = {"m_b": 380.0, "m_w": 31.0, "k_b": 29000.0, "k_w": 228000.0, "c_b": 1500.0, "c_w": 110.0}
 
@@ -130,3 +133,273 @@ def test_smoothing_override_wins_over_the_file(tmp_path):
     assert load_damper(f).smoothing == 0.002
     assert load_damper(f, smoothing=1e-5).smoothing == 1e-5
     assert load_damper("spencer1997").smoothing == 1e-3
+
+
+# --- every way a file can be wrong: PresetError naming the file (and the key) --------
+
+SPENCER = (Path(__file__).parent.parent / "models" / "dampers" / "spencer1997.toml").read_text()
+M_B = "m_b = 380.0"
+
+
+def _rejects(path, *fragments, load=load_vehicle):
+    """The loader and read_preset both raise a PresetError holding the path and each fragment."""
+    for fn in (load, read_preset):
+        with pytest.raises(PresetError) as err:
+            fn(path)
+        message = str(err.value)
+        assert str(path) in message, message
+        for fragment in fragments:
+            assert fragment in message, message
+
+
+def test_binary_file_is_named(tmp_path):
+    f = tmp_path / "bin.toml"
+    f.write_bytes(b'kind = "vehicle"\n\xff\xfe\x00\x81')
+    _rejects(f, "not UTF-8 text (byte 0xff at offset 17)")
+
+
+def test_byte_order_mark_is_accepted(tmp_path):
+    f = tmp_path / "bom.toml"
+    f.write_bytes(b"\xef\xbb\xbf" + VEH.encode())
+    assert load_vehicle(f).m_b == 380.0
+
+
+def test_text_that_is_not_toml_is_named(tmp_path):
+    _rejects(_write(tmp_path, "this is not a preset\n"), "not valid TOML")
+
+
+@pytest.mark.parametrize("key", ["value", "min", "max"])
+def test_400_digit_integer_is_a_message_not_an_overflow(tmp_path, key):
+    big = "9" * 400
+    entry = {"value": f"{{ value = {big} }}", "min": f"{{ value = 380.0, min = {big} }}",
+             "max": f"{{ value = 380.0, max = {big} }}"}[key]
+    f = _write(tmp_path, VEH.replace(M_B, f"m_b = {entry}"))
+    _rejects(f, f"parameters.m_b.{key} must be a finite number, got an integer of 400 digits")
+
+
+def test_400_digit_plain_value(tmp_path):
+    f = _write(tmp_path, VEH.replace(M_B, "m_b = -" + "1" * 400))
+    _rejects(f, "parameters.m_b must be a finite number, got an integer of 400 digits")
+
+
+def test_integer_past_pythons_digit_limit(tmp_path):
+    _rejects(_write(tmp_path, VEH.replace(M_B, "m_b = " + "7" * 5000)), "an integer has over 4300 digits")
+
+
+def test_arrays_nested_too_deeply(tmp_path):
+    _rejects(_write(tmp_path, VEH + "a = " + "[" * 5000 + "]" * 5000 + "\n"), "nested too deeply")
+
+
+def test_fixed_must_be_a_boolean(tmp_path):
+    f = _write(tmp_path, VEH.replace(M_B, "m_b = { value = 380.0, fixed = 1 }"))
+    _rejects(f, "parameters.m_b.fixed must be true or false, got 1")
+
+
+@pytest.mark.parametrize("bound", ["min", "max"])
+def test_bound_must_be_a_finite_number(tmp_path, bound):
+    for bad, shown in (('"low"', "'low'"), ("nan", "nan"), ("-inf", "-inf"), ("true", "True")):
+        f = _write(tmp_path, VEH.replace(M_B, f"m_b = {{ value = 380.0, {bound} = {bad} }}"))
+        _rejects(f, f"parameters.m_b.{bound} must be a finite number, got {shown}")
+
+
+def test_min_greater_than_max(tmp_path):
+    f = _write(tmp_path, VEH.replace(M_B, "m_b = { value = 380.0, min = 400.0, max = 300.0 }"))
+    _rejects(f, "parameters.m_b: min (400) is greater than max (300)")
+
+
+def test_value_outside_the_files_bounds(tmp_path):
+    f = _write(tmp_path, VEH.replace(M_B, "m_b = { value = 380.0, min = 400.0, max = 500.0 }"))
+    _rejects(f, "parameters.m_b: value 380 lies outside its bounds [400, 500]")
+
+
+def test_min_below_the_physical_interval_is_refused_not_clipped(tmp_path):
+    f = _write(tmp_path, VEH.replace(M_B, "m_b = { value = 380.0, min = -1.0 }"))
+    _rejects(f, "parameters.m_b.min = -1 kg is not physical: it must lie in [1e-09, inf] (sprung (body) mass)")
+
+
+def test_max_below_the_physical_interval_is_refused(tmp_path):
+    f = _write(tmp_path, VEH.replace("k_b = 29000.0", "k_b = { value = 0.0, max = -5.0 }"))
+    _rejects(f, "parameters.k_b.max = -5 N/m is not physical: it must lie in [0, inf]")
+
+
+def test_bounds_inside_the_physical_interval_are_kept(tmp_path):
+    f = _write(tmp_path, VEH.replace(M_B, "m_b = { value = 380.0, min = 300, max = 400, fixed = true }"))
+    p = load_vehicle(f).parameters["m_b"]
+    assert (p.value, p.min, p.max, p.fixed) == (380.0, 300.0, 400.0, True)
+    assert type(p.min) is float
+
+
+def test_parameter_table_needs_a_value(tmp_path):
+    _rejects(_write(tmp_path, VEH.replace(M_B, "m_b = { min = 1.0 }")), "parameters.m_b: missing key 'value'")
+
+
+def test_parameter_table_unknown_key(tmp_path):
+    f = _write(tmp_path, VEH.replace(M_B, "m_b = { value = 380.0, units = 'kg' }"))
+    _rejects(f, "parameters.m_b: unknown key(s) units; allowed:")
+
+
+def test_parameter_description_must_be_a_string(tmp_path):
+    f = _write(tmp_path, VEH.replace(M_B, "m_b = { value = 380.0, description = 3 }"))
+    _rejects(f, "parameters.m_b: key 'description' must be a string, got int")
+
+
+def test_parameter_unit_must_be_a_string(tmp_path):
+    f = _write(tmp_path, VEH.replace(M_B, "m_b = { value = 380.0, unit = 1 }"))
+    _rejects(f, "parameters.m_b: unit must be 'kg' (SI), got 1")
+
+
+@pytest.mark.parametrize("written, shown", [
+    ('"380"', "'380'"),
+    ("true", "True"),
+    ("[380.0]", "[380.0]"),
+    ("1979-05-27", "datetime.date(1979, 5, 27)"),
+    ("1979-05-27T07:32:00Z", "datetime.datetime(1979, 5, 2"),
+    ("07:32:00", "datetime.time(7, 32)"),
+    ("nan", "nan"),
+    ("inf", "inf"),
+])
+def test_a_value_that_is_not_a_finite_number(tmp_path, written, shown):
+    _rejects(_write(tmp_path, VEH.replace(M_B, f"m_b = {written}")),
+             f"parameters.m_b must be a finite number, got {shown}")
+    _rejects(_write(tmp_path, VEH.replace(M_B, f"m_b = {{ value = {written} }}")),
+             f"parameters.m_b.value must be a finite number, got {shown}")
+
+
+def test_a_nested_table_as_value(tmp_path):
+    f = _write(tmp_path, VEH.replace(M_B, "m_b = { value = { kg = 380.0 } }"))
+    _rejects(f, "parameters.m_b.value must be a finite number, got {'kg': 380.0}")
+    f = _write(tmp_path, VEH.replace(M_B, "") + "[parameters.m_b]\nvalue = 380.0\n[parameters.m_b.inner]\nx = 1\n")
+    _rejects(f, "parameters.m_b: unknown key(s) inner")
+
+
+def test_parameters_must_be_a_table(tmp_path):
+    f = _write(tmp_path, VEH.split("[parameters]")[0] + "parameters = [1, 2]\n")
+    _rejects(f, "parameters must be a table [parameters], got list")
+    _rejects(_write(tmp_path, VEH.split("[parameters]")[0]), "missing table [parameters]")
+
+
+@pytest.mark.parametrize("key", ["kind", "model", "source", "description", "name", "notes"])
+def test_top_level_strings(tmp_path, key):
+    text = "\n".join(line for line in VEH.splitlines() if not line.startswith(f"{key} ="))
+    f = _write(tmp_path, f"{key} = 3\n" + text)
+    with pytest.raises(PresetError) as err:
+        load_vehicle(f)
+    assert f"{f}: key {key!r} must be a string, got int" in str(err.value)
+
+
+def test_damper_keys_are_unknown_to_a_vehicle(tmp_path):
+    _rejects(_write(tmp_path, "smoothing = 0.001\n" + VEH), "unknown key(s) smoothing")
+
+
+def test_read_preset_names_an_unknown_kind(tmp_path):
+    f = _write(tmp_path, VEH.replace('kind = "vehicle"', 'kind = "boat"'))
+    with pytest.raises(PresetError, match="kind must be 'vehicle' or 'damper', got 'boat'") as err:
+        read_preset(f)
+    assert str(f) in str(err.value)
+
+
+def test_command_kind(tmp_path):
+    for kind in ('"watts"', "3", "[1]"):
+        f = _write(tmp_path, SPENCER.replace('kind = "voltage"', f"kind = {kind}"))
+        _rejects(f, "command: command kind must be 'voltage', 'current' or 'none'", load=load_damper)
+
+
+def test_command_min_greater_than_max(tmp_path):
+    f = _write(tmp_path, SPENCER.replace("min = 0.0\nmax = 2.25", "min = 3.0\nmax = 2.25"))
+    _rejects(f, "command: command range must be finite with min <= max, got [3.0, 2.25]", load=load_damper)
+
+
+@pytest.mark.parametrize("key", ["min", "max"])
+def test_command_bound_must_be_a_finite_number(tmp_path, key):
+    old = {"min": "min = 0.0", "max": "max = 2.25"}[key]
+    for bad, shown in (('"x"', "'x'"), ("inf", "inf"), ("false", "False"), ("9" * 400, "an integer of 400 digits")):
+        f = _write(tmp_path, SPENCER.replace(old, f"{key} = {bad}"))
+        _rejects(f, f"command.{key} must be a finite number, got {shown}", load=load_damper)
+
+
+def test_command_must_be_a_table_of_known_keys(tmp_path):
+    no_table = SPENCER.replace('[command]\nkind = "voltage"\nmin = 0.0\nmax = 2.25\n', "")
+    f = _write(tmp_path, 'command = "voltage"\n' + no_table)
+    _rejects(f, "command must be a table with kind, min, max, got str", load=load_damper)
+    f = _write(tmp_path, SPENCER.replace("max = 2.25", "max = 2.25\nunit = 'V'"))
+    _rejects(f, "command: unknown key(s) unit; allowed: kind, max, min", load=load_damper)
+
+
+def test_command_range_needs_both_bounds_when_the_model_has_none(tmp_path):
+    # the modified Dahl model ships no identified range: half a range cannot be completed
+    f = _write(tmp_path, 'kind = "damper"\nmodel = "modified-dahl"\nsource = "test"\n'
+                         '[command]\nmax = 5.0\n[parameters]\nc0a = 1.0\n')
+    _rejects(f, "command: command range: give both min and max", load=load_damper)
+
+
+@pytest.mark.parametrize("written, fragment", [
+    ("-0.001", "smoothing must be a positive velocity scale in m/s, got -0.001"),
+    ("0", "smoothing must be a positive velocity scale in m/s, got 0.0"),
+    ('"small"', "smoothing must be a finite number in m/s, got 'small'"),
+    ("inf", "smoothing must be a finite number in m/s, got inf"),
+    ("true", "smoothing must be a finite number in m/s, got True"),
+    ("[0.001]", "smoothing must be a finite number in m/s, got [0.001]"),
+])
+def test_smoothing_must_be_a_positive_finite_speed(tmp_path, written, fragment):
+    _rejects(_write(tmp_path, f"smoothing = {written}\n" + SPENCER), fragment, load=load_damper)
+
+
+def test_smoothing_override_is_checked(tmp_path):
+    f = _write(tmp_path, SPENCER)
+    with pytest.raises(PresetError, match="smoothing must be a finite number in m/s, got True") as err:
+        load_damper(f, smoothing=True)
+    assert str(f) in str(err.value)
+    assert load_damper(f, smoothing=np.float32(0.5)).smoothing == 0.5
+
+
+def test_unexpected_override_fails_before_any_file_is_read():
+    with pytest.raises(TypeError, match="unexpected keyword.s.: colour"):
+        load_damper("no/such/file.toml", colour="red")
+
+
+def test_command_override_must_be_a_command_spec():
+    with pytest.raises(TypeError, match="command must be a CommandSpec, got str"):
+        load_damper("spencer1997", command="current")
+    wider = ms.dampers.CommandSpec("voltage", 0.0, 5.0)
+    assert load_damper("spencer1997", command=wider).command.max == 5.0
+
+
+def test_directory_is_named(tmp_path):
+    d = tmp_path / "dir.toml"
+    d.mkdir()
+    _rejects(d, "is a directory, not a preset file")
+
+
+def test_unreadable_file_is_named(tmp_path, monkeypatch):
+    # chmod does not stop root (CI runs as root): make the read itself fail
+    f = _write(tmp_path, VEH)
+
+    def refuse(self):
+        raise PermissionError(13, "Permission denied", str(self))
+
+    monkeypatch.setattr(Path, "read_bytes", refuse)
+    _rejects(f, "cannot read: Permission denied")
+
+
+@pytest.mark.parametrize("text", ["", "\n\n", "# only a comment\n"])
+def test_empty_file_is_named(tmp_path, text):
+    _rejects(_write(tmp_path, text), "the file is empty")
+
+
+def test_missing_file_is_named(tmp_path):
+    _rejects(tmp_path / "gone.toml", "preset file does not exist")
+
+
+def test_presets_quarter_car():
+    assert quarter_car().parameters.valuesdict() == THESIS_VEHICLE
+    assert quarter_car("thesis").name == "thesis"
+    assert quarter_car(models_dir() / "vehicles" / "thesis.toml").m_b == 380.0
+    car = quarter_car(m_b=np.float32(300.0), m_w=np.int64(40), k_b=2e4, k_w=2e5, c_b=1e3, c_w=0, name="mine")
+    assert (car.m_w, car.name) == (40.0, "mine") and type(car.m_b) is float
+    with pytest.raises(ms.ParameterError, match="parameter 'm_w' = 0 kg is not physical"):
+        quarter_car(m_b=300.0, m_w=0.0, k_b=2e4, k_w=2e5, c_b=1e3, c_w=0.0)
+    with pytest.raises(TypeError, match="give a preset .'thesis'. or SI values, not both"):
+        quarter_car("thesis", m_b=300.0)
+    with pytest.raises(PresetError, match="no vehicle preset named 'nope'"):
+        quarter_car("nope")
+    assert "quarter_car" in presets.__all__

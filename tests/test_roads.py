@@ -143,8 +143,9 @@ def test_iso8608_class_levels():
 
 @pytest.mark.parametrize("cls", list("ABCDEFGH"))
 def test_iso8608_line_spectrum(cls):
-    # Each cosine of amplitude a_i carries a_i^2 / 2 of variance in its band dn:
-    # one-sided PSD a_i^2 / (2 dn) = Gd(n_i) = Gd(n0) (n_i / n0)^-2.
+    # The band [n_min, n_max] is cut into bands of width dn (the last one
+    # shorter); each cosine carries the variance of its band, a_i^2 / 2 =
+    # integral of Gd(n0) (n / n0)^-2 over [e_i, e_i+1], at its left edge n_i = e_i.
     speed, dn = 25.0, 0.005
     road = ms.iso8608(cls, speed=speed, seed=3)
     a = np.array(road.amplitudes)
@@ -152,18 +153,28 @@ def test_iso8608_line_spectrum(cls):
     assert n[0] == pytest.approx(0.011, rel=1e-12)
     np.testing.assert_allclose(np.diff(n), dn, rtol=1e-9)
     gd0 = 16e-6 * 4 ** "ABCDEFGH".index(cls)
-    np.testing.assert_allclose(a ** 2 / (2 * dn), gd0 * (n / 0.1) ** -2, rtol=1e-12)
+    right = np.minimum(n + dn, 2.83)
+    band_variance = gd0 * 0.1 ** 2 * (1 / n - 1 / right)
+    np.testing.assert_allclose(a ** 2 / 2, band_variance, rtol=1e-12)
+    # on the steep spectrum the band's variance is well below the left-edge value Gd(n_i) dn
+    assert np.all(band_variance[:-1] < gd0 * (n[:-1] / 0.1) ** -2 * dn)
 
 
-def test_iso8608_band_within_documented_limits():
-    # docstring: frequencies spaced dn apart over [n_min, n_max]
-    speed = 20.0
-    for n_min, n_max, dn in ((0.011, 2.83, 0.005), (0.01, 2.0, 0.01), (0.02, 1.0, 0.003)):
-        road = ms.iso8608("C", speed=speed, n_min=n_min, n_max=n_max, dn=dn)
-        n = np.array(road.frequencies) / (2 * math.pi * speed)
-        assert n[0] == pytest.approx(n_min, rel=1e-12)
-        assert n[-1] <= n_max * (1 + 1e-12), (n[-1], n_max)
-        assert n[-1] > n_max - dn
+@pytest.mark.parametrize("cls", list("ABCDEFGH"))
+def test_iso8608_rms_is_the_closed_form(cls):
+    """Variance of the profile = integral of Gd over [0.011, 2.83] cycles/m =
+    Gd(n0) n0^2 (1 / n_min - 1 / n_max), checked on the amplitudes and on the
+    profile itself, sampled over one full repeat (1000 m)."""
+    gd0 = ISO8608_CLASSES[cls]
+    closed = math.sqrt(gd0 * 0.01 * (1 / 0.011 - 1 / 2.83))
+    assert ms.roads.iso8608_rms(cls) == pytest.approx(closed, rel=1e-14)
+    road = ms.iso8608(cls, speed=20.0, seed=5)
+    assert road.rms() == pytest.approx(closed, rel=1e-12)
+    s = np.arange(0.0, 1000.0, 0.05)
+    z = road(s / 20.0)[0]
+    assert float(np.sqrt(np.mean(z * z))) == pytest.approx(closed, rel=1e-9)
+    if cls == "C":
+        assert closed == pytest.approx(15.2e-3, abs=0.05e-3)  # not the 17.1 mm of Gd(n_i) dn
 
 
 @pytest.mark.parametrize("cls", ["A", "D", "H"])

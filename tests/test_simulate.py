@@ -223,7 +223,8 @@ def test_forced_failure_reports_status_and_advice(spencer_bump):
     assert err.status == "IDA_TOO_MUCH_WORK"
     assert "IDA_TOO_MUCH_WORK" in str(err)
     assert "max_steps" in str(err) and err.advice in str(err)
-    assert err.t_failed == 0.0
+    # the time the solver stopped at, in the run's time: five steps from rest
+    assert 0.0 < err.t_failed < 1e-3 and f"t = {err.t_failed:.6g} s" in str(err)
     with pytest.raises(ms.SimulationError, match="CV_TOO_MUCH_WORK"):
         ms.simulate(spencer_bump, duration=1.0, max_steps=5, solver="cvodes")
 
@@ -301,11 +302,11 @@ def test_parameter_override(car, passive):
 
 
 def test_bad_input_with_a_car_raises_before_tabulating(car, passive, no_work, monkeypatch):
-    # With a car and a many-sine road, simulate() tabulates the road: that is
+    # With a car and a many-sine road, simulate() samples the road: that is
     # work too, and must not happen before the arguments are checked.
     def boom(*args, **kwargs):
-        raise AssertionError("road tabulated before the input was checked")
-    monkeypatch.setattr(sim_module, "tabulate", boom)
+        raise AssertionError("road sampled before the input was checked")
+    monkeypatch.setattr(sim_module, "sampled", boom)
     road = ms.iso8608("C", speed=20.0)
     for kwargs, match in ((dict(rtol=0.0), "rtol"), (dict(solver="lsoda"), "solver"),
                           (dict(max_steps=0), "max_steps"), (dict(command=np.zeros(3)), "values")):
@@ -318,8 +319,8 @@ def test_tabulated_iso_road_matches_exact_sum(car, spencer):
     kw = dict(duration=1.0, dt=1e-3, command=1.0, rtol=1e-8, atol=1e-11)
     tab = ms.simulate(car, spencer, road, **kw)
     exact = ms.simulate(car, spencer, road, road_step=None, **kw)
-    assert isinstance(tab.model.road, ms.roads.Tabulated)
-    assert isinstance(exact.model.road, ms.roads.SumOfSines)
+    assert isinstance(tab.road, ms.roads.Sampled)
+    assert isinstance(exact.road, ms.roads.SumOfSines)
     err = tab.stats["road_tabulation_error"]
     assert err["height"] < 1e-4 * err["height_rms"]
     np.testing.assert_allclose(tab["road_displacement"], road(tab.t)[0], rtol=0, atol=1e-4 * err["height_rms"])

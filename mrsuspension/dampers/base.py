@@ -10,8 +10,10 @@ A damper is a component, not a simulation. It declares
 and writes its equations once, symbolically, in :meth:`Damper.equations`:
 the force and the state rates as CasADi expressions of the relative
 displacement ``x`` [m], relative velocity ``v`` [m/s], command ``u`` and its
-own states. Quarter car, loop test and identification all build their DAE
-from that one method.
+own states. :meth:`Damper.dae` turns them into the damper's own DAE, with
+the command and the stroke (``x``, ``v``) as inputs and the force as an
+output; the quarter car, the test rig and identification all compose that
+one DAE (by substituting its stroke inputs), never the equations again.
 
 Sign convention: ``x`` is extension (``z_b - z_w`` in a vehicle), ``v`` its
 rate, and the force ``F`` is positive when it resists extension (it pulls the
@@ -41,7 +43,7 @@ from typing import ClassVar, Mapping
 
 import casadi as ca
 
-from ..dae import Variable
+from ..dae import DAE, Variable
 from ..parameters import Parameter, ParameterError, Parameters, ParameterSpec
 
 __all__ = ["CommandSpec", "Damper", "DamperEquations", "smooth_sign", "smooth_abs",
@@ -278,6 +280,52 @@ class Damper:
     def algebraic_guess(self) -> dict[str, float]:
         """Initial guesses for internal algebraic variables (default 0)."""
         return {a.name: 0.0 for a in self.algebraic}
+
+    def dae(self) -> DAE:
+        """The damper's own DAE: the symbolic set-up every consumer composes.
+
+        Returns
+        -------
+        DAE
+            States and algebraic variables: the damper's internal ones.
+            Parameters: :attr:`parameters` (values, bounds, fixed flags).
+            Inputs: ``command`` (V, A or none, as :attr:`command` says),
+            ``x`` [m] (extension) and ``v`` [m/s] (its rate). Output:
+            ``force`` [N], positive resisting extension. The time symbol
+            ``t`` appears in no equation (dampers are time-invariant).
+
+        The DAE is built once per damper and cached; damper objects are not
+        changed after construction (:meth:`with_values` returns a new one).
+        """
+        cached = self.__dict__.get("_dae")
+        if cached is not None:
+            return cached
+        t = ca.SX.sym("t")
+        xs = ca.SX.sym("s", len(self.states))
+        ws = ca.SX.sym("w", len(self.algebraic))
+        p = ca.SX.sym("p", len(self.parameters))
+        u, x, v = ca.SX.sym("command"), ca.SX.sym("x"), ca.SX.sym("v")
+        P = dict(zip(self.parameters, ca.vertsplit(p))) if len(self.parameters) else {}
+        S = dict(zip(self.state_names, ca.vertsplit(xs))) if self.states else {}
+        W = dict(zip(self.algebraic_names, ca.vertsplit(ws))) if self.algebraic else {}
+        eq = self.equations(x, v, u, S, W, P)
+        if len(eq.rates) != len(self.states) or len(eq.residuals) != len(self.algebraic):
+            raise ValueError(f"{type(self).__name__}.equations returned {len(eq.rates)} rates and "
+                             f"{len(eq.residuals)} residuals for {len(self.states)} states and "
+                             f"{len(self.algebraic)} algebraic variables")
+        column = (lambda e: ca.vertcat(*e) if e else ca.SX(0, 1))
+        dae = DAE(
+            t=t, x=xs, z=ws, p=p, u=ca.vertcat(u, x, v), ode=column(eq.rates), alg=column(eq.residuals),
+            states=self.state_variables, algebraic=self.algebraic_variables,
+            parameters=tuple(self.parameters.values()),
+            inputs=(Variable("command", self.command.unit, f"damper command ({self.command.describe()})"),
+                    Variable("x", "m", "stroke: relative displacement, positive in extension"),
+                    Variable("v", "m/s", "stroke velocity")),
+            outputs=(Variable("force", "N", "damper force, positive resisting extension"),),
+            output=ca.SX(eq.force),
+        )
+        self.__dict__["_dae"] = dae
+        return dae
 
     # -- conveniences --------------------------------------------------------
     @property

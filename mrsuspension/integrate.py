@@ -1,0 +1,432 @@
+"""The integration kernel: one IDAS/CVODES integrator per DAE, built once, reused.
+
+Every consumer that integrates a model in time (:func:`~mrsuspension.simulate`,
+:func:`~mrsuspension.loops.loop`, the closed loop and the fit) goes through a
+:class:`Kernel`. A kernel takes a :class:`~mrsuspension.dae.DAE` whose inputs
+are held constant over each call (a damper command, sampled and held) and
+integrates it from any start time over any interval, with the start time,
+the interval length, the held inputs and the parameters (road piece and road
+window included) passed as numbers: nothing is rebuilt between calls.
+
+How
+---
+Time is shifted, ``t = t_a + tau``, with the start ``t_a`` a parameter, so
+one integrator serves every interval with the same output offsets (a uniform
+grid of ``m`` steps ``dt`` is one integrator whatever ``t_a``). Time is not
+rescaled: the solver then takes the same steps over ``[t_a, t_a + 1 s]``
+whether the segment ends there or later, so a change of command at ``t_1``
+leaves every result before ``t_1`` unchanged to the last bit.
+
+Every call is an exact restart. CasADi starts IDAS from the state derivative
+``xdot = 0``, which is wrong unless the system is at rest: the first steps
+then fail the error test, and at tight tolerances repeatedly, until IDAS
+gives up. The kernel integrates instead ``s = x - phi(t - t_a) xdot_a`` with
+``phi(t) = delta tanh(t / delta)``: ``s`` starts at ``x_a`` with zero
+derivative (so IDAS's start is consistent), ``x`` is recovered exactly from
+``s``, and the shift is bounded by ``delta |xdot_a|`` (``delta`` = 20 ms), so
+IDAS's error weights, which scale with ``|s|``, stay those of ``x``.
+``xdot_a`` and consistent algebraic variables come from the model at ``t_a``
+(explicitly when each residual has the form ``z - g``, else by Newton).
+CVODES needs no derivative to restart; it integrates the states alone, and
+the algebraic variables are evaluated from them.
+
+A restart costs about 10-15 solver steps and 0.1-0.2 ms; a command that
+changes at every 1 ms sample therefore costs several times a constant one
+(see :func:`~mrsuspension.simulate.simulate`), and is as accurate.
+
+Solver failures become :class:`SimulationError` here, in one place, with the
+solver's status, the time it failed at and what to try.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import numbers
+import re
+import sys
+
+import casadi as ca
+import numpy as np
+
+from .dae import DAE
+
+__all__ = ["Kernel", "SimulationError", "SOLVERS", "check_tolerances", "RESTART_SCALE"]
+
+SOLVERS = ("idas", "cvodes")
+
+#: ``delta`` of the restart shift [s]: long against a solver step, short
+#: against the model's motion.
+RESTART_SCALE = 0.02
+
+#: Tolerances below these cannot be met in double precision by states in m,
+#: m/s and V; IDAS then fails with messages that say nothing about tolerances.
+RTOL_MIN = 1e-14
+ATOL_MIN = 1e-16
+
+_ADVICE = {
+    "TOO_MUCH_WORK": "the solver hit max_steps: raise max_steps, loosen rtol/atol, or increase "
+                     "the damper's smoothing (a very small velocity scale makes the model stiff)",
+    "TOO_MUCH_ACC": "the requested accuracy is below machine precision: loosen rtol/atol",
+    "ERR_FAIL": "repeated error-test failures: the model is very stiff or non-smooth here; increase the "
+                "damper's smoothing, loosen rtol/atol, or check the road and command for jumps",
+    "CONV_FAIL": "the Newton iteration failed repeatedly: check parameters for non-physical values, "
+                 "increase smoothing, or loosen tolerances",
+    "LSETUP_FAIL": "the linear solver setup failed: the Jacobian may be singular (a zero mass or "
+                   "c0 + c1 = 0?)",
+    "LSOLVE_FAIL": "the linear solve failed: the Jacobian may be singular",
+    "RES_FAIL": "the residual returned NaN or Inf: check parameters and the command range",
+    "RHSFUNC_FAIL": "the right-hand side returned NaN or Inf: check parameters and the command range",
+    "IC_FAIL": "consistent initial conditions could not be found: check the initial state",
+    "NAN_STATE": "the states became NaN or Inf: check parameters and the command range",
+    "START_FAIL": "no consistent algebraic variables at the start: check the initial state and parameters",
+}
+
+_STAT_KEYS = ("nsteps", "nfevals", "nlinsetups", "netfails", "nniters", "nncfails")
+
+
+class SimulationError(RuntimeError):
+    """The integrator failed; carries its status, when, and what to try.
+
+    Attributes
+    ----------
+    status : str
+        The solver's own return flag (for example ``'IDA_TOO_MUCH_WORK'``).
+    t_failed : float
+        Time at which the solver stopped [s] (the start of the interval it
+        failed in when the solver does not say).
+    advice : str
+        What to try.
+    """
+
+    def __init__(self, status: str, t_failed: float, advice: str, detail: str = ""):
+        self.status, self.t_failed, self.advice, self.detail = status, t_failed, advice, detail
+        msg = f"integration failed at t = {t_failed:.6g} s with status {status}: {advice}"
+        if detail:
+            msg += f"\nsolver said: {detail}"
+        super().__init__(msg)
+
+
+def _real(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
+def check_tolerances(rtol, atol, max_steps) -> tuple[float, float, int]:
+    """Check solver settings; return them as ``float, float, int``.
+
+    Parameters
+    ----------
+    rtol : float
+        Relative tolerance, in ``[1e-14, 1)``.
+    atol : float
+        Absolute tolerance (units of the states: m, m/s, V...), in ``[1e-16, 1)``.
+    max_steps : int
+        Maximum solver steps per integrator call, a positive integer.
+
+    Raises
+    ------
+    ValueError
+        Naming the setting and the accepted range.
+    """
+    for name, tol, low in (("rtol", rtol, RTOL_MIN), ("atol", atol, ATOL_MIN)):
+        if not (_real(tol) and math.isfinite(tol) and low <= tol < 1):
+            raise ValueError(f"{name} must be a number in [{low:g}, 1), got {tol!r}"
+                             + (": tolerances below double precision cannot be met" if _real(tol) and 0 < tol < low
+                                else ""))
+    if isinstance(max_steps, (bool, np.bool_)) or not isinstance(max_steps, numbers.Integral) or max_steps < 1:
+        raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
+    return float(rtol), float(atol), int(max_steps)
+
+
+class _SolverOutput:
+    """Catch what SUNDIALS prints during a call (CasADi sends it to Python's
+    ``sys.stderr``), to put the time of a failure into the exception instead
+    of on the user's terminal, in scaled time."""
+
+    def __enter__(self):
+        self._saved = sys.stderr
+        self._buffer = io.StringIO()
+        sys.stderr = self._buffer
+        return self
+
+    def __exit__(self, *exc):
+        sys.stderr = self._saved
+        return False
+
+    def text(self) -> str:
+        return self._buffer.getvalue()
+
+
+def _interrupted(exc: BaseException) -> bool:
+    text = str(exc)
+    return "KeyboardInterrupt" in text or "Interrupt" in text and "SIGINT" in text or \
+        isinstance(exc.__context__, KeyboardInterrupt)
+
+
+def _failure(exc: Exception, solver_text: str, t_a: float) -> SimulationError:
+    """The SimulationError of a solver exception, the solver's own report in scaled time."""
+    text = str(exc)
+    m = re.search(r'returned "?((?:IDA|CV)_[A-Z_]+)', text)
+    status = m.group(1) if m else "UNKNOWN"
+    key = status.split("_", 1)[1] if "_" in status else status
+    advice = _ADVICE.get(key, "see the solver message below; try loosening tolerances or "
+                              "increasing the damper's smoothing")
+    t_failed = t_a
+    said = " ".join(solver_text.split())
+    tm = re.search(r"t = ([-+0-9.eE]+)", said)
+    if tm:
+        t_failed = t_a + float(tm.group(1))
+        # the solver counts from the start of the call: say the run's time
+        said = said.replace(tm.group(0), f"t = {t_failed:.6g} s", 1).replace(", ,", ",")
+    detail = said or (text.strip().splitlines()[-1] if text.strip() else "")
+    return SimulationError(status, t_failed, advice, detail)
+
+
+class Kernel:
+    """Integrate a DAE with held inputs over any interval, exactly restarted.
+
+    Parameters
+    ----------
+    dae : DAE
+        The model. Its inputs are held constant over each call.
+    solver : {'idas', 'cvodes'}
+        IDAS integrates the DAE with its algebraic variables. CVODES, allowed
+        when every residual has the form ``z - g(t, x, p, u)``, integrates
+        the states and evaluates ``z`` from them.
+    rtol, atol : float
+        Solver tolerances (see :func:`check_tolerances`).
+    max_steps : int
+        Maximum solver steps per call.
+    suppress_algebraic : bool
+        IDAS: leave the algebraic variables out of the error test (default;
+        they then carry the Newton iteration's accuracy, about ``rtol``), or
+        control their error too (more steps, more accurate ``z``).
+
+    Notes
+    -----
+    Integrators are built lazily, one per grid of output offsets, and kept:
+    a uniform grid of ``m`` steps ``dt`` is one integrator for any start
+    time. Building one takes about 2 ms.
+    """
+
+    def __init__(self, dae: DAE, *, solver: str = "idas", rtol: float = 1e-6, atol: float = 1e-9,
+                 max_steps: int = 200_000, suppress_algebraic: bool = True):
+        if solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
+        self.rtol, self.atol, self.max_steps = check_tolerances(rtol, atol, max_steps)
+        self.dae, self.solver, self.suppress_algebraic = dae, solver, bool(suppress_algebraic)
+        self.nx, self.nz, self.np, self.nu = dae.x.numel(), dae.z.numel(), dae.p.numel(), dae.u.numel()
+        self.ny = dae.output.numel()
+        g = dae.explicit_algebraic()
+        if solver == "cvodes" and g is None:
+            raise ValueError("solver 'cvodes' needs algebraic variables that are explicit functions of the "
+                             "states: this model's are implicit; use 'idas'")
+        self._g = g
+        self._integrators: dict = {}
+        self._build_functions()
+
+    # -- symbolic pieces ------------------------------------------------------
+    def _build_functions(self) -> None:
+        d = self.dae
+        if self._g is not None:
+            z_start = self._g
+        else:
+            # Newton on the residuals from a guess: implicit internal algebraics
+            zg = ca.SX.sym("zg", self.nz)
+            res = ca.Function("res", [d.z, ca.vertcat(d.t, d.x, d.p, d.u)], [d.alg])
+            newton = ca.rootfinder("z_start", "newton", res, {"abstol": 1e-12, "error_on_fail": True})
+            z_start = newton(zg, ca.vertcat(d.t, d.x, d.p, d.u))
+        guess = ca.SX.sym("zg", self.nz) if self._g is not None else zg
+        xdot = ca.substitute(d.ode, d.z, z_start)
+        # dz/dt along the solution: 0 = d alg / dt = A_t + A_x xdot + A_z zdot
+        a_z = ca.jacobian(d.alg, d.z)
+        a_tx = ca.mtimes(ca.jacobian(d.alg, d.x), d.ode) + ca.jacobian(d.alg, d.t)
+        zdot = -ca.solve(a_z, a_tx) if self.nz else ca.SX(0, 1)
+        zdot = ca.substitute(zdot, d.z, z_start)
+        self._start = ca.Function("start", [d.t, d.x, guess, d.p, d.u], [z_start, xdot, zdot])
+        # explicit algebraics are evaluated from the states; implicit ones are
+        # taken as given (from the solver)
+        z = self._g if self._g is not None else d.z
+        self._signals = ca.Function("signals", [d.t, d.x, d.z, d.p, d.u], [z, ca.substitute(d.output, d.z, z)])
+
+    def _scaled(self) -> dict:
+        """The time-scaled (and, for IDAS, restart-shifted) DAE dictionary."""
+        d = self.dae
+        ta, tau, delta = ca.SX.sym("t_a"), ca.SX.sym("tau"), ca.SX.sym("delta")
+        s = ca.SX.sym("s", self.nx)
+        t = ta + tau
+        if self.solver == "cvodes":
+            ode = ca.substitute(d.ode, d.z, self._g)
+            rhs = ca.substitute(ode, ca.vertcat(d.t, d.x), ca.vertcat(t, s))
+            return {"t": tau, "x": s, "p": ca.vertcat(d.p, ta, d.u), "ode": rhs}
+        v0, w0 = ca.SX.sym("v0", self.nx), ca.SX.sym("w0", self.nz)
+        th = ca.tanh(tau / delta)
+        # the solver's unknowns are the shifted s and w (see the module notes)
+        w = ca.SX.sym("w", self.nz)
+        x, z = s + delta * th * v0, w + delta * th * w0
+        sub = (ca.vertcat(d.t, d.x, d.z), ca.vertcat(t, x, z))
+        out = {"t": tau, "x": s, "p": ca.vertcat(d.p, ta, d.u, v0, w0, delta),
+               "ode": ca.substitute(d.ode, *sub) - (1 - th * th) * v0}
+        if self.nz:
+            out["z"], out["alg"] = w, ca.substitute(d.alg, *sub)
+        return out
+
+    def _integrator(self, offsets: np.ndarray) -> tuple[ca.Function, np.ndarray]:
+        """The integrator for output times ``t_a + offsets``, and the offsets it uses.
+
+        Offsets a uniform step apart share one integrator per (count, step);
+        they are matched to 1e-9 of the step, far below any output step's
+        meaning and far above the rounding of ``t_k - t_a``.
+        """
+        m = offsets.size
+        step = offsets[-1] / m
+        uniform = np.allclose(offsets, step * np.arange(1, m + 1), rtol=0, atol=1e-9 * step)
+        key = (m, float(f"{step:.12g}")) if uniform else tuple(float(f"{o:.12g}") for o in offsets)
+        hit = self._integrators.get(key)
+        if hit is None:
+            grid = key[1] * np.arange(1, m + 1) if uniform else np.asarray(key, dtype=float)
+            opts = {"abstol": self.atol, "reltol": self.rtol, "max_num_steps": self.max_steps}
+            if self.solver == "idas":
+                # the start is consistent by construction (see the module notes)
+                opts.update(calc_ic=False, suppress_algebraic=self.suppress_algebraic)
+            if "_dict" not in self.__dict__:
+                self._dict = self._scaled()
+            hit = (ca.integrator("kernel", self.solver, self._dict, 0.0, grid.tolist(), opts), grid)
+            self._integrators[key] = hit
+        return hit
+
+    # -- numeric use ----------------------------------------------------------
+    def start(self, t: float, x, p, u, z_guess=None) -> tuple[np.ndarray, np.ndarray]:
+        """Consistent algebraic variables and the state derivative at ``(t, x)``."""
+        zg = np.zeros(self.nz) if z_guess is None else z_guess
+        try:
+            z, xdot, zdot = self._start(t, x, zg, p, u)
+        except RuntimeError as exc:
+            if _interrupted(exc):
+                raise KeyboardInterrupt from None
+            raise SimulationError("START_FAIL", t, _ADVICE["START_FAIL"], str(exc).strip().splitlines()[-1]) from None
+        self._zdot = np.asarray(zdot).ravel()
+        return np.asarray(z).ravel(), np.asarray(xdot).ravel()
+
+    def signals(self, t, x, z, p, u) -> tuple[np.ndarray, np.ndarray]:
+        """Algebraic variables (evaluated from the states where explicit) and
+        outputs at samples: ``t`` a row, ``x`` and ``z`` one column per sample."""
+        t = np.asarray(t, dtype=float).reshape(1, -1)
+        n = t.shape[1]
+        x = np.asarray(x, dtype=float).reshape(self.nx, n)
+        z = np.asarray(z, dtype=float).reshape(self.nz, n)
+        zz, y = self._signals(ca.DM(t), ca.DM(x), ca.DM(z), ca.DM(np.asarray(p, dtype=float)),
+                              ca.DM(np.asarray(u, dtype=float)))
+        # CasADi drops a dimension of empty results: give them their shape back
+        return np.asarray(zz).reshape(self.nz, n), np.asarray(y).reshape(self.ny, n)
+
+    def integrate(self, t, x0, p, u, z0=None, stats: dict | None = None):
+        """Integrate from ``t[0]`` to ``t[-1]`` with the inputs held at ``u``.
+
+        Parameters
+        ----------
+        t : array
+            ``t[0]`` is the start [s]; the states are returned at ``t[1:]``
+            (strictly increasing).
+        x0 : array
+            States at ``t[0]``.
+        p : array
+            Parameter vector (DAE order).
+        u : array
+            Held inputs.
+        z0 : array, optional
+            Guess of the algebraic variables at ``t[0]`` (used only where they
+            are implicit).
+        stats : dict, optional
+            Solver statistics are added into it (``nsteps``, ``nfevals``, ...,
+            ``calls``).
+
+        Returns
+        -------
+        x, z, y : ndarray
+            States, algebraic variables and outputs, one column per time in
+            ``t[1:]``.
+
+        Raises
+        ------
+        SimulationError
+            The solver failed, or the states became NaN.
+        """
+        t = np.asarray(t, dtype=float)
+        ta = float(t[0])
+        u = np.atleast_1d(np.asarray(u, dtype=float))
+        p = np.asarray(p, dtype=float)
+        x0 = np.asarray(x0, dtype=float)
+        za, xdot = self.start(ta, x0, p, u, z0)
+        m = t.size - 1
+        if self.nx == 0:  # memoryless: nothing to integrate, the law is evaluated
+            if self._g is None:
+                raise ValueError("a model without states needs explicit algebraic variables")
+            z, y = self.signals(t[1:], np.zeros((0, m)), np.zeros((self.nz, m)), p, u)
+            return np.zeros((0, m)), z, y
+        F, offsets = self._integrator(t[1:] - ta)
+        if self.solver == "idas":
+            zdot = self._zdot
+            args = {"x0": x0, "z0": za, "p": np.r_[p, ta, u, xdot, zdot, RESTART_SCALE]}
+        else:
+            args = {"x0": x0, "p": np.r_[p, ta, u]}
+        capture = _SolverOutput()
+        try:
+            with capture:
+                r = F(**args)
+        except (RuntimeError, SystemError) as exc:
+            if _interrupted(exc):
+                raise KeyboardInterrupt from None
+            raise _failure(exc, capture.text(), ta) from None
+        x = np.asarray(r["xf"])
+        if self.solver == "idas":
+            shift = RESTART_SCALE * np.tanh(offsets / RESTART_SCALE)
+            x = x + np.outer(xdot, shift)
+        if not np.all(np.isfinite(x)):
+            bad = int(np.argmax(~np.all(np.isfinite(x), axis=0)))
+            raise SimulationError("NAN_STATE", float(t[1 + bad]), _ADVICE["NAN_STATE"])
+        zin = np.zeros((self.nz, m))
+        if self.solver == "idas" and self.nz:
+            zin = np.asarray(r["zf"]) + np.outer(zdot, shift)
+        z, y = self.signals(t[1:], x, zin, p, u)
+        if self.solver == "idas":
+            z = zin
+        if stats is not None:
+            st = F.stats()
+            for k in _STAT_KEYS:
+                stats[k] = stats.get(k, 0) + int(st.get(k, 0))
+            stats["calls"] = stats.get("calls", 0) + 1
+        return x, z, y
+
+    def step_function(self, period: float) -> ca.Function:
+        """One exactly restarted interval of ``period`` [s] as a CasADi Function.
+
+        ``step(x, z_guess, p, t_a, u) -> (x_end, z_end)``: the states and
+        algebraic variables after holding ``u`` over ``[t_a, t_a + period]``.
+        Symbolic calls compose it with controllers, and ``step.mapaccum(n)``
+        repeats it: a sampled-data closed loop as one graph.
+        """
+        period = float(period)
+        cache = self.__dict__.setdefault("_steps", {})
+        if period in cache:
+            return cache[period]
+        F, _ = self._integrator(np.array([period]))
+        x = ca.MX.sym("x", self.nx)
+        zg = ca.MX.sym("z_guess", self.nz)
+        p = ca.MX.sym("p", self.np)
+        ta = ca.MX.sym("t_a")
+        u = ca.MX.sym("u", self.nu)
+        za, xdot, zdot = self._start(ta, x, zg, p, u)
+        if self.solver == "idas":
+            r = F(x0=x, z0=za, p=ca.vertcat(p, ta, u, xdot, zdot, RESTART_SCALE))
+            shift = RESTART_SCALE * math.tanh(period / RESTART_SCALE)
+            x_end = r["xf"] + xdot * shift
+            z_end = r["zf"] + zdot * shift if self.nz else ca.MX(0, 1)
+        else:
+            r = F(x0=x, p=ca.vertcat(p, ta, u))
+            x_end = r["xf"]
+            z_end, _ = self._signals(ta + period, x_end, ca.MX.zeros(self.nz), p, u)
+        step = ca.Function("step", [x, zg, p, ta, u], [x_end, z_end],
+                           ["x", "z_guess", "p", "t_a", "u"], ["x_end", "z_end"])
+        cache[period] = step
+        return step
