@@ -1,21 +1,29 @@
 """Command line: ``mrsuspension simulate | loops | presets``.
 
 A thin shell over the library: it parses, calls the same functions a
-notebook would, prints, and writes files atomically. Every check of the
-arguments and of output paths happens before any simulation starts.
+notebook would, prints, and writes files. Every argument and every output
+path is checked before any simulation starts; output files are written all
+or none (:func:`mrsuspension.fileio.outputs`), never over a user's file
+unless ``--overwrite`` is given. Bad input ends with exit status 2 and one
+line naming it, a solver failure with status 1, Ctrl-C with status 130.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import re
 import sys
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 from . import __version__
 
 __all__ = ["main"]
+
+_FIGURE_FORMATS = (".png", ".pdf", ".svg")
 
 
 def _number(unit, positive=False):
@@ -40,8 +48,29 @@ def _finite(unit):
     return _number(unit)
 
 
+def _seed(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return v
+
+
+def _count(minimum):
+    def parse(text):
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}") from None
+        return v
+    return parse
+
+
 def _parser() -> argparse.ArgumentParser:
     from .roads import ROAD_NAMES
+    from .vehicle import TYRES
 
     ap = argparse.ArgumentParser(prog="mrsuspension", description=(
         "Semi-active suspensions with MR dampers. All values are SI: metres, seconds, "
@@ -59,14 +88,18 @@ def _parser() -> argparse.ArgumentParser:
                         "dampers as in thesis section 5.2.1, else the top of its range)")
     s.add_argument("--duration", type=_positive("s"), default=None, help="run length [s] (default 5, ISO 10)")
     s.add_argument("--dt", type=_positive("s"), default=1e-3, help="output step [s] (default 0.001)")
-    s.add_argument("--seed", type=int, default=0, help="seed of random roads (default 0)")
-    s.add_argument("--rtol", type=_positive("1"), default=1e-6, help="solver relative tolerance")
-    s.add_argument("--atol", type=_positive("1"), default=1e-9, help="solver absolute tolerance")
+    s.add_argument("--seed", type=_seed, default=0, help="seed of random roads, an integer >= 0 (default 0)")
+    s.add_argument("--rtol", type=_positive("1"), default=1e-6, help="solver relative tolerance (default 1e-6)")
+    s.add_argument("--atol", type=_positive("m, m/s"), default=1e-9, help="solver absolute tolerance (default 1e-9)")
+    s.add_argument("--tyre", choices=TYRES, default=None,
+                   help="tyre model: 'linear' (the thesis's, default) or 'unilateral' (cannot pull the wheel down)")
     s.add_argument("--no-baseline", action="store_true", help="do not also run the passive car for comparison")
     s.add_argument("--json", metavar="PATH", help="write metrics, time and signals as JSON")
+    s.add_argument("--signals", metavar="PATH",
+                   help="write the time series as a table: .csv (headers 'name [unit]') or .npz, by the suffix")
     s.add_argument("--plot", metavar="PATH", help="figure path (default: a new simulate*.png in this folder)")
     s.add_argument("--no-plot", action="store_true", help="write no figure")
-    s.add_argument("--overwrite", action="store_true", help="replace existing --json/--plot files")
+    s.add_argument("--overwrite", action="store_true", help="replace existing output files")
 
     lp = sub.add_parser("loops", help="force-velocity and force-displacement loops of a damper")
     lp.add_argument("--damper", default="spencer1997", help="damper preset name or .toml path")
@@ -74,38 +107,31 @@ def _parser() -> argparse.ArgumentParser:
     lp.add_argument("--frequency", type=_positive("Hz"), default=2.5, help="stroke frequency [Hz] (default 2.5)")
     lp.add_argument("--command", type=_finite("V or A"), nargs="+", default=None,
                     help="commands in the damper's unit (default: 4 across its range)")
-    lp.add_argument("--cycles", type=int, default=3, help="cycles to run, the last is returned (default 3)")
+    lp.add_argument("--cycles", type=_count(2), default=3, help="cycles to run, the last is returned (default 3)")
     lp.add_argument("--json", metavar="PATH", help="write the loops as JSON")
     lp.add_argument("--plot", metavar="PATH", help="figure path (default: a new loops*.png in this folder)")
     lp.add_argument("--no-plot", action="store_true", help="write no figure")
-    lp.add_argument("--overwrite", action="store_true", help="replace existing --json/--plot files")
+    lp.add_argument("--overwrite", action="store_true", help="replace existing output files")
 
     sub.add_parser("presets", help="list the vehicle and damper presets in models/")
     return ap
 
 
-_FIGURE_FORMATS = (".png", ".pdf", ".svg")
+def _outputs(args, stem) -> dict:
+    """Check every output path before any work: writable, suffix, no clobbering, no clashes."""
+    from .fileio import TABLE_SUFFIXES, check_outputs, free_path
 
-
-def _outputs(args, stem):
-    """Check every output path before any work: format, clobbering, clashes."""
-    from .fileio import check_writable, free_path
-
-    paths = {}
-    if args.json:
-        paths["json"] = check_writable(args.json, args.overwrite)
+    paths = {"--json": args.json, "--signals": getattr(args, "signals", None)}
+    suffixes = {"--signals": TABLE_SUFFIXES, "--plot": _FIGURE_FORMATS}
     if not args.no_plot:
-        if args.plot:
-            suffix = Path(args.plot).suffix.lower()
-            if suffix not in _FIGURE_FORMATS:
-                raise ValueError(f"--plot {args.plot}: the figure format comes from the suffix, "
-                                 f"one of {', '.join(_FIGURE_FORMATS)}")
-            paths["plot"] = check_writable(args.plot, args.overwrite)
-        else:
-            paths["plot"] = free_path(stem, ".png")
-    if "json" in paths and "plot" in paths and paths["json"].resolve() == paths["plot"].resolve():
-        raise ValueError(f"--json and --plot name the same file {paths['json']}")
-    return paths
+        paths["--plot"] = args.plot if args.plot is not None else free_path(stem, ".png")
+    for flag in ("--json", "--signals", "--plot"):
+        if paths.get(flag) == "":
+            raise ValueError(f"{flag}: give a file path (an empty path names no file)")
+    if not args.no_plot and args.plot is not None and Path(args.plot).suffix.lower() not in _FIGURE_FORMATS:
+        raise ValueError(f"--plot {args.plot}: the figure format comes from the suffix, "
+                         f"one of {', '.join(_FIGURE_FORMATS)}")
+    return check_outputs(paths, args.overwrite, suffixes=suffixes)
 
 
 def _default_command(damper):
@@ -119,40 +145,103 @@ def _default_command(damper):
     return c.max
 
 
+def _label(damper, command) -> str:
+    return damper.name if damper.command.kind == "none" else f"{damper.name} {command:g} {damper.command.unit}"
+
+
 def _simulate(args) -> int:
-    from .fileio import write_atomic, write_json
+    from .fileio import outputs, write_csv, write_simulation_json, write_table
     from .metrics import METRIC_UNITS
+    from .plotting import Envelope, figure_bytes, plot_simulation
     from .presets import load_damper, load_vehicle
     from .roads import road as make_road
-    from .simulate import simulate
+    from .simulate import _steps, signal_units, simulate
+    from .vehicle import QuarterCarModel
 
     car = load_vehicle(args.vehicle)
+    if args.tyre is not None:
+        car = replace(car, tyre=args.tyre)
     damper = load_damper(args.damper)
     road = make_road(args.road, speed=args.speed, seed=args.seed)
     command = _default_command(damper) if args.command is None else args.command
     duration = args.duration or (10.0 if args.road.startswith("iso") else 5.0)
+    samples = _steps(duration, args.dt) + 1
     paths = _outputs(args, "simulate")
-
-    results = {}
-    label = damper.name if damper.command.kind == "none" else f"{damper.name} {command:g} {damper.command.unit}"
+    table = paths.get("--signals")
+    # the signals are kept where a file needs them whole; a CSV streams as the run goes
+    keep = "--json" in paths or (table is not None and table.suffix.lower() == ".npz")
     opts = dict(duration=duration, dt=args.dt, rtol=args.rtol, atol=args.atol)
-    results[label] = simulate(car, damper, road, command=command, **opts)
-    if not args.no_baseline and damper.model != "passive":
-        results["passive"] = simulate(car, load_damper("passive"), road, **opts)
+    label = _label(damper, command)
+    model = QuarterCarModel(car, damper)
+    runs = {}
+    with outputs(args.overwrite) as out, contextlib.ExitStack() as files:
+        main_sinks = []
+        if table is not None and not keep:
+            fh = files.enter_context(out.open(table))
+            main_sinks.append(_csv_stream(fh, write_csv, signal_units(model)))
+        envelopes = {}
+        if "--plot" in paths and not keep:
+            envelopes[label] = Envelope(samples)
+            main_sinks.append(envelopes[label])
+        runs[label] = simulate(model, road=road, command=command, signals=keep, on_chunk=_fan_out(main_sinks),
+                               **opts)
+        if not args.no_baseline and damper.model != "passive":
+            envelopes["passive"] = Envelope(samples) if "--plot" in paths else None
+            runs["passive"] = simulate(car, load_damper("passive"), road, signals=False,
+                                       on_chunk=envelopes["passive"], **opts)
+        main = runs[label]
+        _print_table(car, damper, road, duration, main, runs, METRIC_UNITS)
+        if "--json" in paths:
+            with out.open(paths["--json"]) as fh:
+                write_simulation_json(fh, main.metrics, main.units, main.t, {**main.states, **main.signals})
+        if table is not None and keep:
+            with out.open(table) as fh:
+                write_table(fh, table, main.columns(), "--signals")
+        if "--plot" in paths:
+            drawn = {k: (r if r.kept_signals else envelopes[k]) for k, r in runs.items()}
+            fig = plot_simulation(drawn, f"{car.name} quarter car, {road.describe()}",
+                                  equilibria={k: r.equilibrium for k, r in runs.items()})
+            out.write_bytes(paths["--plot"], figure_bytes(fig, paths["--plot"].suffix[1:].lower()))
+    for flag in ("--json", "--signals", "--plot"):
+        if flag in paths:
+            print(f"wrote {paths[flag]}")
+    return 0
 
-    main_res = results[label]
-    print(f"vehicle {car.name}, damper {damper.name} ({damper.model}), road {road.describe()}, "
-          f"{duration:g} s, IDAS {main_res.stats['nsteps']} steps in {main_res.stats['wall_time']:.3f} s")
-    names = list(METRIC_UNITS)
-    cols = list(results)
+
+def _fan_out(sinks):
+    if not sinks:
+        return None
+
+    def each(t, values):
+        for sink in sinks:
+            sink(t, values)
+    return each
+
+
+def _csv_stream(fh, write_csv, units):
+    """A chunk sink writing CSV rows as the run goes (the header with the first)."""
+    state = {"header": True}
+
+    def sink(t, values):
+        cols = [("t", "s", t)] + [(k, units.get(k, ""), v) for k, v in values.items()]
+        write_csv(fh, cols, header=state["header"])
+        state["header"] = False
+    return sink
+
+
+def _print_table(car, damper, road, duration, main, runs, units) -> None:
+    print(f"vehicle {car.name} ({car.tyre} tyre), damper {damper.name} ({damper.model}), road {road.describe()}, "
+          f"{duration:g} s, {main.stats['solver'].upper()} {main.stats.get('nsteps', 0)} steps "
+          f"in {main.stats['wall_time']:.3f} s")
+    cols = list(runs)
     head = f"{'metric':28s} {'unit':8s} " + " ".join(f"{c[:20]:>20s}" for c in cols)
     if len(cols) == 2:
         head += f" {'change':>9s}"
     print(head)
     print("-" * len(head))
-    for n in names:
-        vals = [results[c].metrics[n] for c in cols]
-        row = f"{n:28s} {METRIC_UNITS[n]:8s} " + " ".join(f"{v:20.5g}" for v in vals)
+    for n, unit in units.items():
+        vals = [runs[c].metrics[n] for c in cols]
+        row = f"{n:28s} {unit:8s} " + " ".join(f"{v:20.5g}" for v in vals)
         if len(cols) == 2:
             a, b = vals
             # a percentage change of a signed error near zero says nothing
@@ -161,22 +250,14 @@ def _simulate(args) -> int:
         print(row)
     if len(cols) == 2:
         print("change: (damper - passive) / passive; negative is a reduction")
-    if "json" in paths:
-        write_json(paths["json"], main_res.to_dict(), args.overwrite)
-        print(f"wrote {paths['json']}")
-    if "plot" in paths:
-        from .plotting import figure_bytes, plot_simulation
-        fig = plot_simulation(results, f"{car.name} quarter car, {road.describe()}")
-        write_atomic(paths["plot"], figure_bytes(fig, paths["plot"].suffix[1:].lower()), args.overwrite)
-        print(f"wrote {paths['plot']}")
-    return 0
 
 
 def _loops(args) -> int:
     import numpy as np
 
-    from .fileio import write_atomic, write_json
+    from .fileio import outputs
     from .loops import loops
+    from .plotting import figure_bytes, plot_loops
     from .presets import load_damper
 
     damper = load_damper(args.damper)
@@ -196,15 +277,18 @@ def _loops(args) -> int:
     print(f"{'command [' + unit + ']':>14s} {'force_min [N]':>14s} {'force_max [N]':>14s} {'energy/cycle [J]':>17s}")
     for lp in result:
         print(f"{lp.command:14g} {lp.force_min:14.1f} {lp.force_max:14.1f} {lp.energy():17.3f}")
-    if "json" in paths:
-        write_json(paths["json"], {"loops": [lp.to_dict() for lp in result]}, args.overwrite)
-        print(f"wrote {paths['json']}")
-    if "plot" in paths:
-        from .plotting import figure_bytes, plot_loops
-        fig = plot_loops(result, f"{damper.name} ({damper.model}), {args.amplitude * 1e3:g} mm, "
-                                 f"{args.frequency:g} Hz")
-        write_atomic(paths["plot"], figure_bytes(fig, paths["plot"].suffix[1:].lower()), args.overwrite)
-        print(f"wrote {paths['plot']}")
+    import json
+    with outputs(args.overwrite) as out:
+        if "--json" in paths:
+            out.write_bytes(paths["--json"], json.dumps({"loops": [lp.to_dict() for lp in result]},
+                                                        allow_nan=False).encode())
+        if "--plot" in paths:
+            fig = plot_loops(result, f"{damper.name} ({damper.model}), {args.amplitude * 1e3:g} mm, "
+                                     f"{args.frequency:g} Hz")
+            out.write_bytes(paths["--plot"], figure_bytes(fig, paths["--plot"].suffix[1:].lower()))
+    for flag in ("--json", "--plot"):
+        if flag in paths:
+            print(f"wrote {paths[flag]}")
     return 0
 
 
@@ -217,23 +301,50 @@ def _presets(args) -> int:
     return 0
 
 
+def _show_warnings(caught) -> None:
+    """Each warning once; one that recurs for several runs (the same message
+    with another damper's name) once, naming every run it is about."""
+    groups: dict = {}
+    for w in caught:
+        text = str(w.message)
+        labels = re.findall(r"damper '[^']*'", text)
+        key = re.sub(r"damper '[^']*'", "damper ...", text)
+        entry = groups.setdefault(key, (text, []))
+        for lab in labels:
+            if lab not in entry[1]:
+                entry[1].append(lab)
+    for key, (text, labels) in groups.items():
+        if len(labels) > 1:
+            first = re.search(r"damper '[^']*'", text).group(0)
+            text = text.replace(first, " and ".join(labels), 1)
+        print(f"warning: {text}", file=sys.stderr)
+
+
 def main(argv=None) -> int:
     """Entry point of the ``mrsuspension`` command."""
     args = _parser().parse_args(argv)
+    from .integrate import SimulationError
     from .parameters import ParameterError
-    from .simulate import SimulationError
 
-    def show(message, category, *rest, **kw):  # the library's warnings, said plainly
-        print(f"warning: {message}", file=sys.stderr)
-
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
-        warnings.showwarning = show
         try:
             return {"simulate": _simulate, "loops": _loops, "presets": _presets}[args.cmd](args)
-        except (ParameterError, FileExistsError, FileNotFoundError, ValueError, SimulationError) as exc:
+        except KeyboardInterrupt:
+            print(f"mrsuspension {args.cmd}: interrupted; no file written", file=sys.stderr)
+            return 130
+        except SimulationError as exc:
+            print(f"mrsuspension {args.cmd}: error: {exc}", file=sys.stderr)
+            return 1
+        except (ParameterError, FileExistsError, FileNotFoundError, ValueError, TypeError, MemoryError) as exc:
             print(f"mrsuspension {args.cmd}: error: {exc}", file=sys.stderr)
             return 2
+        except OSError as exc:  # writing failed after the checks (disk full, a folder removed...)
+            print(f"mrsuspension {args.cmd}: error: could not write the outputs, none was written: {exc}",
+                  file=sys.stderr)
+            return 1
+        finally:
+            _show_warnings([w for w in caught if issubclass(w.category, Warning)])
 
 
 if __name__ == "__main__":  # pragma: no cover

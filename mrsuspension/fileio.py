@@ -669,7 +669,7 @@ def _real_1d(what: str, values, length: int | None = None) -> np.ndarray:
     return arr
 
 
-def write_csv(fh, columns) -> None:
+def write_csv(fh, columns, header: bool = True) -> None:
     """Write columns as CSV to the binary file handle ``fh``, in blocks.
 
     Format: one header row, then one row per sample, ``\\n`` line ends,
@@ -687,6 +687,9 @@ def write_csv(fh, columns) -> None:
         Written from its current position; not closed.
     columns : sequence of (str, str, array_like)
         ``(name, unit, values)``: 1-D real arrays, all of one length.
+    header : bool
+        Write the header row (default). ``False`` appends rows only, to
+        stream a run chunk by chunk into one file.
 
     Raises
     ------
@@ -694,9 +697,10 @@ def write_csv(fh, columns) -> None:
         A column is malformed (the message names it); nothing is written.
     """
     cols = _columns(columns)
-    header = io.StringIO()
-    csv.writer(header, lineterminator="\n").writerow(f"{n} [{u}]" if u else n for n, u, _ in cols)
-    fh.write(header.getvalue().encode("utf-8"))
+    if header:
+        head = io.StringIO()
+        csv.writer(head, lineterminator="\n").writerow(f"{n} [{u}]" if u else n for n, u, _ in cols)
+        fh.write(head.getvalue().encode("utf-8"))
     rows = max(1, BLOCK // len(cols))
     line = ",".join(["%r"] * len(cols)) + "\n"
     arrays = [a.astype(np.uint8) if a.dtype.kind == "b" else a for _, _, a in cols]

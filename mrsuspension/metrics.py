@@ -1058,19 +1058,26 @@ class MetricsAccumulator:
             amplitude = abs(self._pk)
         self._settle.add(t, ae, amplitude)
 
-    def result(self) -> dict[str, float]:
+    def result(self, stacklevel: int = 1) -> dict[str, float]:
         """The metrics of the samples so far, ``{name: value}`` in SI, in the order of :data:`METRICS`.
 
         See :func:`metrics`. May be called at any time (it changes nothing);
         the warning for a Wk-weighted RMS that cannot be computed comes once
         per accumulator.
 
+        Parameters
+        ----------
+        stacklevel : int
+            Whose line that warning points at: 1 the caller of ``result``, 2
+            its caller, and so on (a library calling this on a user's behalf
+            points at the user's code).
+
         Raises
         ------
         ValueError
             Fewer than two samples (no time to average over).
         """
-        return self._result(stacklevel=4)
+        return self._result(stacklevel=3 + stacklevel)
 
     def _result(self, stacklevel: int) -> dict[str, float]:
         # stacklevel: of the Wk warning, counted from _wk_rms (4: the caller of result() or metrics())

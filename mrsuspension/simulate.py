@@ -32,7 +32,7 @@ from .roads import road as road_by_name
 from .vehicle import QuarterCar, QuarterCarModel
 
 __all__ = ["simulate", "SimulationResult", "SimulationError", "time_grid", "command_samples", "command_at",
-           "estimate_memory"]
+           "estimate_memory", "signal_units"]
 
 #: Sums of more sines than this are sampled by default (see ``road_step``).
 _SAMPLE_WAVES = 32
@@ -154,6 +154,19 @@ class SimulationResult:
                           index=pd.Index(self.t, name="t"))
         df.attrs["units"] = {"t": "s", **self.units}
         return df
+
+
+def signal_units(model: QuarterCarModel) -> dict[str, str]:
+    """``{name: unit}`` of every state and signal a run of ``model`` returns
+    (the keys of ``on_chunk``'s values and of a result's time series)."""
+    from .vehicle import ROAD_SIGNALS
+
+    units = model.dae.units()
+    names = model.dae.state_names + model.dae.algebraic_names + model.dae.output_names
+    out = {n: units[n] for n in names}
+    out.update({v.name: v.unit for v in ROAD_SIGNALS})
+    out["command"] = out["command_applied"] = model.damper.command.unit
+    return out
 
 
 def _jsonable(v):
@@ -526,10 +539,8 @@ class _Store:
     caller's ``on_chunk``."""
 
     def __init__(self, model, road, run, start):
-        try:
-            from .metrics import MetricsAccumulator
-        except ImportError:  # TEMPORARY until the accumulator lands
-            MetricsAccumulator = _PostHoc
+        from .metrics import MetricsAccumulator
+
         dae = model.on_road(road.page(float(run.grid[0]), float(run.grid[-1]))[0])
         self.model, self.road, self.run, self.start = model, road, run, start
         self.names = dae.state_names + dae.algebraic_names + dae.output_names
@@ -584,14 +595,7 @@ class _Store:
             applied[1:] = run.cmd[:-1]
             signals["command_applied"] = applied
         used = dict(zip(model.dae.parameter_names, self.start.p_model.tolist()))
-        if isinstance(self.metrics, _PostHoc):  # TEMPORARY
-            from .metrics import metrics as compute
-            res = SimulationResult(run.grid, states, signals, units, stats, model, self.road, self.start.equilibrium,
-                                   used)
-            res.model.road = self.road if res.model.road is None else res.model.road
-            metrics = compute(res)
-        else:
-            metrics = self.metrics.result()
+        metrics = self.metrics.result(stacklevel=3)  # the warning points at the caller of simulate
         if model.car.tyre == "linear" and metrics.get("tyre_contact_loss", 0.0) > CONTACT_LOSS_WARNING:
             warnings.warn(
                 f"damper {model.damper.name!r}: the dynamic tyre load exceeded the static load (the linear tyre "
@@ -600,14 +604,6 @@ class _Store:
                 f"(CLI: --tyre unilateral)", RuntimeWarning, stacklevel=3)
         return SimulationResult(run.grid if self.data is not None else None, states, signals, units, stats, model,
                                 self.road, self.start.equilibrium, used, metrics)
-
-
-class _PostHoc:  # TEMPORARY
-    def __init__(self, **kw):
-        pass
-
-    def add(self, *a):
-        pass
 
 
 def _static_load(model, parameters) -> float:

@@ -342,12 +342,15 @@ def test_random_road_has_no_transient_metrics():
 
 def test_non_uniform_grid_warns_and_drops_only_the_weighted_rms():
     t = np.r_[np.arange(0.0, 1.0, 1e-3), np.arange(1.0, 2.0 + 1e-9, 2e-3)]
-    res = ms.simulate(ms.quarter_car(), ms.load_damper("passive"), ms.bump(), t=t)
+    # simulate accumulates the metrics as it runs, so it warns, at the caller's line
+    with pytest.warns(RuntimeWarning, match="body_acceleration_wk_rms is nan.*uniformly") as during:
+        res = ms.simulate(ms.quarter_car(), ms.load_damper("passive"), ms.bump(), t=t)
+    assert during[0].filename == __file__
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         m = M.metrics(res)
     assert any("body_acceleration_wk_rms" in str(w.message) and "uniformly" in str(w.message) for w in caught)
-    assert math.isnan(m["body_acceleration_wk_rms"])
+    assert math.isnan(m["body_acceleration_wk_rms"]) and math.isnan(res.metrics["body_acceleration_wk_rms"])
     assert math.isfinite(m["body_acceleration_rms"]) and m["body_displacement_peak"] > 0.01
 
 
