@@ -3,7 +3,9 @@
 Compares, side by side in one process, on one machine:
 
 (a) the toolkit, ``mrsuspension.simulate`` (CasADi + IDAS/CVODES; timed as a
-    whole call, model construction, road tabulation and equilibrium included),
+    whole call, model construction, road sampling and equilibrium included;
+    many-sine roads are sampled by default, ``road_step='auto'``, as a cubic
+    Hermite interpolant read a page at a time),
 (b) ``scipy.integrate.solve_ivp`` (LSODA and Radau) on a plain-numpy
     right-hand side written here, independently of the library, from the
     equations: thesis eq. 3.2 with Spencer's modified Bouc-Wen in the corrected
@@ -20,7 +22,7 @@ the range of the toolkit's signal) and prints a table of wall times.
 
 Run::
 
-    /work/venv/bin/python benchmarks/quarter_car_iso.py [--repeats N] [--quick]
+    python benchmarks/quarter_car_iso.py [--repeats N] [--quick]
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 
 import mrsuspension as ms
-from mrsuspension.roads import tabulate
+from mrsuspension.roads import sampled
 
 DURATION = 10.0  # s
 DT = 1e-3        # s, output grid
@@ -156,6 +158,19 @@ class NumpyQuarterCar:
         J[5] = dydot
         J[6, 6] = -self.eta
         return J
+
+
+STATE_NAMES = ["z_b", "v_b", "z_w", "v_w", "z", "y", "u_filtered"]
+
+
+def numpy_setup(car, damper, road, command=COMMAND):
+    """The plain-numpy model of ``car`` and ``damper`` and its start: the
+    library's static equilibrium ``QuarterCarModel(car, damper, road).equilibrium``
+    as the state list ``[z_b, v_b, z_w, v_w, z, y, u_f]``."""
+    eq = ms.QuarterCarModel(car, damper, road).equilibrium(command)
+    x0 = [eq["states"][k] for k in STATE_NAMES]
+    model = NumpyQuarterCar(car.parameters.valuesdict(), damper.parameters.valuesdict(), damper.smoothing, command)
+    return model, x0
 
 
 def exact_road(road):
@@ -279,11 +294,7 @@ def main(argv=None):
     car = ms.load_vehicle("thesis")
     damper = ms.load_damper("spencer1997")
     road = ms.iso8608("C", SPEED, seed=args.seed)
-    eq = ms.QuarterCarModel(car, damper, road).equilibrium(COMMAND)
-    names = ["z_b", "v_b", "z_w", "v_w", "z", "y", "u_filtered"]
-    x0 = [eq["states"][k] for k in names]
-    model = NumpyQuarterCar(car.parameters.valuesdict(), damper.parameters.valuesdict(), damper.smoothing,
-                            COMMAND)
+    model, x0 = numpy_setup(car, damper, road)
     # Independent check of the starting point: at rest (z = 0, y = x, u_f = u)
     # the body balances k_b x + k1 (x - x0) = 0, and the tyre then carries no
     # dynamic load, so z_w = z_r(0) and z_b = z_w + k1 x0 / (k_b + k1).
@@ -298,29 +309,39 @@ def main(argv=None):
     # CasADi loads its solver and interpolant plugins (shared libraries) on first
     # use; do that once, untimed in the table, so every row measures the steady cost.
     t0 = time.perf_counter()
+    unavailable = {}
     for solver in ("idas", "cvodes"):
-        ms.simulate(car, damper, road, duration=0.05, dt=DT, command=COMMAND, solver=solver)
+        try:
+            ms.simulate(car, damper, road, duration=0.05, dt=DT, command=COMMAND, solver=solver)
+        except ValueError as exc:  # a solver the library refuses for this model and road
+            unavailable[solver] = str(exc)
     print(f"warm-up (first toolkit calls in this process, 0.05 s runs, plugin loading): "
           f"{time.perf_counter() - t0:.2f} s, not counted below")
+    for solver, why in unavailable.items():
+        print(f"toolkit {solver} on the default (sampled) road: refused by the library, no row: {why}")
     print(f"analytic Jacobian vs central differences: max rel. error {check_jacobian(model, x0, road):.1e}")
     print(f"timings: wall clock (time.perf_counter), median of {repeats} run(s) per method, interleaved "
           f"(a method slower than {SLOW:g} s on its first run is run once); 'runs' says how many\n")
 
     ok_all = True
     for rtol, atol in tolerances:
-        methods = [("toolkit idas, spline road (default)", {})]
+        methods = [("toolkit idas, sampled road (default)", {})]
         if not args.quick:
-            methods += [("toolkit idas, exact road (road_step=None)", {"road_step": None}),
-                        ("toolkit cvodes, spline road", {"solver": "cvodes"})]
+            methods += [("toolkit idas, exact road (road_step=None)", {"road_step": None})]
+            if "cvodes" not in unavailable:
+                methods += [("toolkit cvodes, sampled road", {"solver": "cvodes"})]
         methods = [(label, lambda kw=kw: run_toolkit(car, damper, road, rtol, atol, **kw)) for label, kw in methods]
         for method in ("LSODA", "Radau"):
             for road_kind in ("exact", "spline"):
                 methods.append((f"scipy {method}, {road_kind} road, analytic jac",
                                 lambda m=method, rk=road_kind: run_scipy(model, road, x0, m, rk, rtol, atol,
                                                                          "analytic")))
-        methods.append(("(toolkit part: roads.tabulate alone)", lambda: tabulate(road, 0.0, DURATION)))
+        # what simulate does to the road first: sample it, build the page the run
+        # reads, measure the interpolant's error over the run
+        methods.append(("(toolkit part: road sampling alone)",
+                        lambda: sampled(road, t_check=(0.0, DURATION)).page(0.0, DURATION)))
         results = timed_round_robin(methods, repeats)
-        tab_time = results.pop("(toolkit part: roads.tabulate alone)")[0]
+        tab_time = results.pop("(toolkit part: road sampling alone)")[0]
         rows = list(results.items())
         t_ref, _, ref = rows[0][1]
         tol_z, tol_a = AGREEMENT[rtol]
@@ -342,8 +363,10 @@ def main(argv=None):
               f"< {tol_a:g} of range): {'YES' if agree else 'NO'}")
         print(f"faster scipy method: {best_label}, {best_time:.3f} s = {ratio:.1f}x the toolkit's {t_ref:.3f} s; "
               f"10x target: {'MET' if ratio >= 10 and agree else 'NOT met'}")
-        print(f"toolkit default, where its time goes: road tabulation {tab_time:.3f} s (timed alone), "
-              f"integrator incl. creation {ref['integrator_time']:.3f} s (stats['wall_time'], last run)\n")
+        print(f"toolkit default, where its time goes: road sampling and its page {tab_time:.3f} s (timed alone); "
+              f"simulate's stats['wall_time'] (road sampling, equilibrium, integrator creation and run, outputs) "
+              f"{ref['integrator_time']:.3f} s (last run); the rest of the call is model construction "
+              f"and argument checks\n")
         ok_all &= agree
     return 0 if ok_all else 1
 

@@ -94,6 +94,8 @@ class DAE:
     inputs: tuple[Variable, ...]
     outputs: tuple[Variable, ...] = ()
     output: ca.SX = field(default_factory=lambda: ca.SX(0, 1))
+    #: ``g`` with ``z = g`` where known by construction (see :meth:`explicit_algebraic`).
+    explicit: ca.SX | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for label, sym, vs in (("states", self.x, self.states), ("algebraic", self.z, self.algebraic),
@@ -213,10 +215,12 @@ class DAE:
             outputs = outputs + tuple(self.inputs[k] for k in closed)
             output = ca.vertcat(output, new)
         syms = [s for s, _ in parameters]
+        g = self.explicit_algebraic()
         return DAE(t=self.t, x=self.x, z=self.z, p=ca.vertcat(self.p, *syms), u=_column([self.u[k] for k in keep]),
                    ode=sub(self.ode), alg=sub(self.alg), states=self.states, algebraic=self.algebraic,
                    parameters=self.parameters + tuple(q for _, q in parameters),
-                   inputs=tuple(self.inputs[k] for k in keep), outputs=outputs, output=sub(output))
+                   inputs=tuple(self.inputs[k] for k in keep), outputs=outputs, output=sub(output),
+                   explicit=None if g is None else sub(g))
 
     def promote(self, names) -> "DAE":
         """Make some outputs algebraic variables (``0 = z - y``), so an
@@ -228,19 +232,26 @@ class DAE:
         idx = [self.output_names.index(n) for n in names]
         rest = [k for k in range(len(self.outputs)) if k not in idx]
         zs = ca.SX.sym("signal", len(idx))
+        values = ca.vertcat(*[self.output[k] for k in idx])
+        g = self.explicit_algebraic()
         return DAE(t=self.t, x=self.x, z=ca.vertcat(self.z, zs), p=self.p, u=self.u, ode=self.ode,
-                   alg=ca.vertcat(self.alg, zs - ca.vertcat(*[self.output[k] for k in idx])),
+                   alg=ca.vertcat(self.alg, zs - values),
                    states=self.states, algebraic=self.algebraic + tuple(self.outputs[k] for k in idx),
                    parameters=self.parameters, inputs=self.inputs,
-                   outputs=tuple(self.outputs[k] for k in rest), output=_column([self.output[k] for k in rest]))
+                   outputs=tuple(self.outputs[k] for k in rest), output=_column([self.output[k] for k in rest]),
+                   explicit=None if g is None else ca.vertcat(g, ca.substitute(values, self.z, g)))
 
     def explicit_algebraic(self) -> ca.SX | None:
         """``g(t, x, p, u)`` with ``z = g`` if every residual has the form
         ``z_i - g_i`` with ``g`` free of ``z``; ``None`` otherwise.
 
         Then a consistent ``z`` needs no Newton solve, and an ODE solver can
-        integrate the states alone.
+        integrate the states alone. Known by construction for DAEs made by
+        :meth:`promote` and :meth:`close` from an explicit one (a Jacobian
+        through lookup tables is not recognisably constant).
         """
+        if self.explicit is not None:
+            return self.explicit
         nz = self.z.numel()
         if nz == 0:
             return ca.SX(0, 1)

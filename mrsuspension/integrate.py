@@ -388,9 +388,11 @@ class Kernel:
         zin = np.zeros((self.nz, m))
         if self.solver == "idas" and self.nz:
             zin = np.asarray(r["zf"]) + np.outer(zdot, shift)
+        # At output times IDAS interpolates its algebraic unknowns, which it does
+        # not error-control: near a sharp transition (a tyre lifting off) that
+        # is off by far more than rtol. Explicit ones are exact functions of the
+        # error-controlled states, so they are evaluated from them.
         z, y = self.signals(t[1:], x, zin, p, u)
-        if self.solver == "idas":
-            z = zin
         if stats is not None:
             st = F.stats()
             for k in _STAT_KEYS:

@@ -23,7 +23,10 @@ A damper preset also names its catalogue model and may give its command::
 
 ``min`` and ``max`` of a parameter narrow the physical interval of the
 model (for a fit); they may not widen it. ``smoothing`` (damper presets
-only) is the velocity scale of the smooth sign and abs [m/s].
+only) is the velocity scale of the smooth sign and abs [m/s]. A vehicle
+may set ``tyre = "unilateral"`` (a tyre that cannot pull the wheel down;
+default ``"linear"``, the thesis's) and ``tyre_smoothing`` [N] (see
+:class:`~mrsuspension.vehicle.QuarterCar`).
 
 The loader rejects unknown and missing keys, wrong types and non-physical
 values with a :class:`PresetError` naming the file and the key, before any
@@ -42,7 +45,7 @@ from .dampers import CATALOGUE, damper_class
 from .dampers.base import CommandSpec, Damper
 from .parameters import (Parameter, ParameterError, Parameters, ParameterSpec, as_number,
                          check_bounds, check_value)
-from .vehicle import VEHICLE_SPECS, QuarterCar
+from .vehicle import TYRES, VEHICLE_SPECS, QuarterCar
 
 __all__ = ["PresetError", "Preset", "load_vehicle", "load_damper", "list_presets", "models_dir",
            "read_preset", "quarter_car"]
@@ -54,7 +57,7 @@ class PresetError(ParameterError):
 
 _COMMON_KEYS = {"kind", "model", "name", "description", "source", "parameters", "notes"}
 #: Top-level keys of each kind of preset: a command or a smoothing means nothing to a car.
-_TOP_KEYS = {"vehicle": _COMMON_KEYS, "damper": _COMMON_KEYS | {"command", "smoothing"}}
+_TOP_KEYS = {"vehicle": _COMMON_KEYS | {"tyre", "tyre_smoothing"}, "damper": _COMMON_KEYS | {"command", "smoothing"}}
 _PARAM_KEYS = {"value", "unit", "min", "max", "fixed", "description"}
 _COMMAND_KEYS = {"kind", "min", "max"}
 _DAMPER_OVERRIDES = {"smoothing", "command"}
@@ -258,7 +261,13 @@ def _vehicle(data: dict, path: Path) -> QuarterCar:
         raise PresetError(f"{path}: vehicle model must be 'quarter-car', got {head.model!r}")
     values = _parameters(data, path, VEHICLE_SPECS)
     params = Parameters.from_specs(VEHICLE_SPECS, values, where=str(path))  # missing names
-    return QuarterCar(params, name=head.name, source=head.source)
+    tyre = _string(data, "tyre", path, required=False) or "linear"
+    if tyre not in TYRES:
+        raise PresetError(f"{path}: tyre must be one of {', '.join(repr(t) for t in TYRES)}, got {tyre!r}")
+    kwargs = {}
+    if "tyre_smoothing" in data:
+        kwargs["tyre_smoothing"] = as_number(data["tyre_smoothing"], f"{path}: tyre_smoothing", unit="N", finite=True)
+    return QuarterCar(params, name=head.name, source=head.source, tyre=tyre, **kwargs)
 
 
 def _damper(data: dict, path: Path, overrides: dict) -> Damper:

@@ -429,3 +429,15 @@ def test_first_sample_signals_agree_with_the_moving_road(car, spencer):
     assert abs(r["road_velocity"][0]) > 0.01
     expected = p["k_w"] * (r["road_displacement"][0] - r["z_w"][0]) + p["c_w"] * (r["road_velocity"][0] - r["v_w"][0])
     assert r["tyre_force"][0] == pytest.approx(expected, rel=1e-12, abs=1e-9)
+
+
+def test_cvodes_on_a_sampled_iso_road_agrees_with_idas(car, spencer):
+    """The algebraic signals stay explicit through the sampled road's lookup
+    tables, so CVODES can run it, and both solvers' signals agree."""
+    road = ms.iso8608("C", speed=20.0, seed=2)
+    kw = dict(duration=1.0, dt=1e-3, command=1.0, rtol=1e-8, atol=1e-11)
+    ra = ms.simulate(car, spencer, road, solver="idas", **kw)
+    rc = ms.simulate(car, spencer, road, solver="cvodes", **kw)
+    for name in ("z_b", "z_w", "damper_force", "tyre_force", "body_acceleration"):
+        scale = np.max(np.abs(ra[name]))
+        assert np.max(np.abs(ra[name] - rc[name])) < 1e-5 * scale, name

@@ -7,14 +7,19 @@ below are python-control state-space models built here from eq. 3.1
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from pathlib import Path
 
 import control
 import numpy as np
 import pytest
 
+from scipy.integrate import solve_ivp
+
 import mrsuspension as ms
-from mrsuspension.vehicle import QuarterCarModel
+import mrsuspension.presets  # noqa: F401  (ms.presets.models_dir)
+from mrsuspension.vehicle import GRAVITY, QuarterCarModel
 
 STATES = ["z_b", "v_b", "z_w", "v_w"]
 
@@ -327,3 +332,110 @@ def test_bad_vehicle_values():
         ms.quarter_car(m_b=380.0, m_w=31.0, k_b=29000.0, k_w=228000.0, c_b=1500.0)
     with pytest.raises(TypeError, match="car"):
         QuarterCarModel("thesis", ms.load_damper("passive"), ms.flat())
+
+
+# -- tyre contact -------------------------------------------------------------------------
+
+def _contact_lost_fraction(r, static):
+    """Time share with the dynamic tyre load beyond the static one in unloading
+    (each sample stands for half of each adjacent interval)."""
+    lost = (r["tyre_force"] < -static).astype(float)
+    w = np.zeros(r.t.size)
+    d = np.diff(r.t)
+    w[:-1] += d / 2
+    w[1:] += d / 2
+    return float(np.sum(w * lost) / (r.t[-1] - r.t[0]))
+
+
+def test_linear_tyre_pulls_on_a_rough_road_and_the_run_warns(car, spencer):
+    """ISO E at 20 m/s: the linear tyre of eq. 3.1/3.2 pulls the wheel down for a
+    few percent of the time; the metric measures it and the run says so."""
+    with pytest.warns(RuntimeWarning, match=r"pulled the wheel down.*tyre='unilateral'"):
+        r = ms.simulate(car, spencer, ms.iso8608("E", 20.0, seed=1), duration=4.0, command=1.0)
+    static = (car.m_b + car.m_w) * GRAVITY
+    loss = r.metrics["tyre_contact_loss"]
+    assert loss > 0.01
+    assert loss == pytest.approx(_contact_lost_fraction(r, static), abs=1e-3)
+
+
+def test_unilateral_tyre_cannot_pull_and_the_wheel_hops(car, spencer):
+    lifted = dataclasses.replace(car, tyre="unilateral")
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no contact-loss warning for a tyre that cannot pull
+        r = ms.simulate(lifted, spencer, ms.iso8608("E", 20.0, seed=1), duration=4.0, command=1.0)
+    static = (car.m_b + car.m_w) * GRAVITY
+    total = static + r["tyre_force"]
+    assert np.min(total) > -1e-6 * static  # the ramp never goes below zero
+    assert r.metrics["tyre_contact_loss"] < 1e-3
+    # the wheel leaves the road: above where the tyre would be unloaded
+    gap = r["z_w"] - r["road_displacement"] - static / car.k_w
+    assert np.max(gap) > 1e-3
+    with pytest.warns(RuntimeWarning, match="pulled the wheel down"):
+        linear = ms.simulate(car, spencer, ms.iso8608("E", 20.0, seed=1), duration=4.0, command=1.0)
+    assert np.max(np.abs(linear["z_w"] - r["z_w"])) > 1e-3  # it matters
+
+
+def test_unilateral_tyre_is_the_linear_one_while_in_contact(car, passive):
+    a = ms.simulate(car, passive, ms.bump(), duration=2.0, rtol=1e-9, atol=1e-12)
+    b = ms.simulate(dataclasses.replace(car, tyre="unilateral"), passive, ms.bump(), duration=2.0,
+                    rtol=1e-9, atol=1e-12)
+    assert a.metrics["tyre_contact_loss"] == 0.0
+    np.testing.assert_allclose(b["z_w"], a["z_w"], rtol=0, atol=1e-10)
+
+
+def test_unilateral_tyre_matches_scipy_through_lift_off(car, passive):
+    """A sharp bump (0.08 m in 0.08 s) throws the wheel off the road; the library
+    against LSODA on the same equations, with the smooth ramp s log(1 + e^(L/s))
+    written independently (numpy's logaddexp)."""
+    s_f = 10.0
+    lifted = dataclasses.replace(car, tyre="unilateral", tyre_smoothing=s_f)
+    road = ms.bump(height=0.08, duration=0.08, start=0.05)
+    res = ms.simulate(lifted, passive, road, duration=0.6, dt=1e-4, rtol=1e-9, atol=1e-12)
+    p = car.parameters.valuesdict()
+    c = passive.parameters["c"].value
+    static = (p["m_b"] + p["m_w"]) * GRAVITY
+
+    def rhs(t, y, on):
+        zb, vb, zw, vw = y
+        w = math.pi / 0.08
+        zr, zv = (0.08 * math.sin(w * (t - 0.05)), 0.08 * w * math.cos(w * (t - 0.05))) if on else (0.0, 0.0)
+        fs = p["k_b"] * (zb - zw) + c * (vb - vw)
+        load = static + p["k_w"] * (zr - zw) + p["c_w"] * (zv - vw)
+        tyre = s_f * np.logaddexp(0.0, load / s_f) - static
+        return [vb, -fs / p["m_b"], vw, (fs + tyre) / p["m_w"]]
+
+    opts = dict(method="LSODA", rtol=1e-11, atol=1e-13)
+    t = res.t
+    pieces = [(0.0, 0.05, False), (0.05, 0.13, True), (0.13, 0.6, False)]
+    y = np.zeros(4)
+    out = np.zeros((4, t.size))
+    for ta, tb, on in pieces:
+        sel = (t > ta + 1e-12) & (t <= tb + 1e-12)
+        sol = solve_ivp(rhs, (ta, tb), y, t_eval=np.r_[t[sel], tb] if t[sel][-1] < tb else t[sel], args=(on,),
+                        **opts)
+        assert sol.success
+        out[:, sel] = sol.y[:, :sel.sum()]
+        y = sol.y[:, -1]
+    lost = (static + res["tyre_force"]) < 1.0
+    assert lost.mean() > 0.05  # the wheel is really in the air for a while
+    assert np.max(np.abs(res["z_w"][1:] - out[2, 1:])) < 1e-7
+    assert np.max(np.abs(res["z_b"][1:] - out[0, 1:])) < 1e-7
+
+
+def test_tyre_option_is_checked(car):
+    with pytest.raises(ms.ParameterError, match="tyre must be one of linear, unilateral"):
+        dataclasses.replace(car, tyre="rubber")
+    with pytest.raises(ms.ParameterError, match="tyre_smoothing must be a positive force"):
+        dataclasses.replace(car, tyre="unilateral", tyre_smoothing=0.0)
+
+
+def test_tyre_from_a_preset_file(tmp_path):
+    text = (Path(ms.presets.models_dir()) / "vehicles" / "thesis.toml").read_text()
+    f = tmp_path / "v.toml"
+    f.write_text('tyre = "unilateral"\ntyre_smoothing = 5.0\n' + text)
+    car = ms.load_vehicle(f)
+    assert car.tyre == "unilateral" and car.tyre_smoothing == 5.0
+    f.write_text('tyre = "solid"\n' + text)
+    with pytest.raises(ms.PresetError, match="tyre must be one of 'linear', 'unilateral'"):
+        ms.load_vehicle(f)

@@ -1,0 +1,183 @@
+"""Speed benchmark: the command line's cost per simulated second against scipy LSODA.
+
+The case: Spencer's damper (``spencer1997``) in the ``thesis`` car over ISO
+8608 class C at 20 m/s (seed 1), constant 1.0 V, output step 1 ms, rtol 1e-6,
+atol 1e-9 (the CLI's defaults).
+
+Timed, interleaved (one round over every method per repeat), medians:
+
+* **CLI, --no-baseline**: the whole process ``python -m mrsuspension simulate
+  --road iso-C --speed 20 --seed 1 --command 1.0 --duration D --json out.json
+  --no-plot --no-baseline --overwrite`` at two durations (20 s and 120 s). The
+  cost per simulated second is the slope between them, so the fixed cost of a
+  process (interpreter start, imports, CasADi plugin loading, the model) does
+  not count; that fixed cost (the intercept) and each run's total are shown.
+  Writing the JSON (every signal) is part of the time.
+* **CLI, passive baseline on**: the same without ``--no-baseline`` (the CLI
+  then also simulates the passive car, metrics only).
+* **library**: ``simulate(car, damper, road, duration=D, command=1.0)`` in this
+  process (after a warm-up), at the same two durations.
+* **scipy LSODA**: ``solve_ivp(..., method='LSODA')`` on the plain-numpy
+  right-hand side of ``quarter_car_iso.py`` (``NumpyQuarterCar``, imported from
+  there), exact sum-of-sines road, analytic Jacobian, over 10 s in this
+  process: the 'scipy LSODA, exact road, analytic jac' row of that benchmark.
+  Its cost per simulated second is its wall time / 10 s.
+
+Ratios are LSODA's seconds per simulated second over each toolkit method's.
+The requirement: >= 10x for the CLI with JSON (``--no-baseline``, the slope).
+Wall clock is the measure; CPU time (user + sys of the process, or
+``time.process_time`` in this process) is shown beside it, as it is less
+sensitive to a busy machine.
+
+Run::
+
+    python benchmarks/cli_speed.py                 # 3 repeats, about 4 min
+    python benchmarks/cli_speed.py --repeats 5
+    python benchmarks/cli_speed.py --quick         # 1 repeat, 5 s and 20 s: a smoke test
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+from quarter_car_iso import DT, SPEED, COMMAND, machine_facts, numpy_setup, run_scipy
+import quarter_car_iso
+
+import mrsuspension as ms
+
+SEED = 1
+DURATIONS = (20.0, 120.0)
+LSODA_DURATION = quarter_car_iso.DURATION  # 10 s
+RTOL, ATOL = 1e-6, 1e-9
+TARGET = 10.0
+
+
+def cli_command(duration: float, baseline: bool) -> list[str]:
+    cmd = [sys.executable, "-m", "mrsuspension", "simulate", "--road", "iso-C", "--speed", f"{SPEED:g}",
+           "--seed", str(SEED), "--command", f"{COMMAND:g}", "--duration", f"{duration:g}",
+           "--json", "out.json", "--no-plot", "--overwrite"]
+    return cmd if baseline else cmd + ["--no-baseline"]
+
+
+def run_cli(cmd: list[str], folder: str) -> dict:
+    """One whole CLI process: wall and CPU time [s], and the simulate time it printed."""
+    out_path = os.path.join(folder, "stdout")
+    with open(out_path, "wb") as out, open(os.path.join(folder, "stderr"), "wb") as err:
+        t0 = time.perf_counter()
+        p = subprocess.Popen(cmd, cwd=folder, stdout=out, stderr=err, stdin=subprocess.DEVNULL)
+        _, status, ru = os.wait4(p.pid, 0)
+        wall = time.perf_counter() - t0
+    p.returncode = os.waitstatus_to_exitcode(status)
+    text = open(out_path, encoding="utf-8", errors="replace").read()
+    if p.returncode != 0 or not os.path.getsize(os.path.join(folder, "out.json")):
+        err = open(os.path.join(folder, "stderr"), encoding="utf-8", errors="replace").read()
+        raise RuntimeError(f"{' '.join(cmd[1:])} exited with {p.returncode}: {err.strip()[-500:]}")
+    m = re.search(r"steps in ([0-9.]+) s", text)
+    return {"wall": wall, "cpu": ru.ru_utime + ru.ru_stime, "simulate": float(m.group(1)) if m else float("nan")}
+
+
+def run_in_process(fn) -> dict:
+    c0, t0 = time.process_time(), time.perf_counter()
+    fn()
+    return {"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeats", type=int, default=3, help="rounds over every method (medians reported; >= 3)")
+    ap.add_argument("--durations", type=float, nargs=2, default=DURATIONS, metavar=("D1", "D2"),
+                    help="the two CLI / library durations [s] (default 20 120)")
+    ap.add_argument("--quick", action="store_true", help="1 repeat at 5 s and 20 s (a smoke test, not a result)")
+    args = ap.parse_args(argv)
+    d1, d2 = (5.0, 20.0) if args.quick else sorted(args.durations)
+    repeats = 1 if args.quick else max(1, args.repeats)
+    if not d2 > d1:
+        ap.error("the two durations must differ")
+
+    print("\n".join(machine_facts()))
+    with open("/proc/loadavg") as fh:
+        print(f"load average at start: {fh.read().strip()}")
+    car = ms.load_vehicle("thesis")
+    damper = ms.load_damper("spencer1997")
+    road = ms.iso8608("C", SPEED, seed=SEED)
+    model, x0 = numpy_setup(car, damper, road)
+    print(f"case: {car.name} car + {damper.name}, {road.describe()}, {COMMAND:g} V, dt {DT * 1e3:g} ms, "
+          f"rtol {RTOL:g}, atol {ATOL:g}; CLI at {d1:g} s and {d2:g} s, LSODA over {LSODA_DURATION:g} s")
+    # warm-up: CasADi plugins, numpy/scipy code paths (not timed)
+    ms.simulate(car, damper, road, duration=0.05, dt=DT, command=COMMAND)
+    run_scipy(model, road, x0, "LSODA", "exact", 1e-3, 1e-6, "analytic")
+
+    folder = tempfile.mkdtemp(prefix="mrs-cli-speed-")
+    methods = []
+    for base, tag in ((False, "cli"), (True, "cli+passive")):
+        for d in (d1, d2):
+            methods.append(((tag, d), lambda d=d, base=base: run_cli(cli_command(d, base), folder)))
+    for d in (d1, d2):
+        methods.append((("library", d), lambda d=d: run_in_process(
+            lambda: ms.simulate(car, damper, road, duration=d, dt=DT, command=COMMAND, rtol=RTOL, atol=ATOL))))
+    methods.append((("lsoda", LSODA_DURATION), lambda: run_in_process(
+        lambda: run_scipy(model, road, x0, "LSODA", "exact", RTOL, ATOL, "analytic"))))
+    times: dict = {key: [] for key, _ in methods}
+    try:
+        for rep in range(repeats):
+            for key, fn in methods:
+                times[key].append(fn())
+            print(f"  round {rep + 1}/{repeats} done (load {open('/proc/loadavg').read().split()[0]})", flush=True)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    with open("/proc/loadavg") as fh:
+        print(f"load average at end: {fh.read().strip()}\n")
+
+    def med(key, what):
+        return statistics.median(r[what] for r in times[key])
+
+    def slope(tag, what):
+        """Median over rounds of the per-round slope between the two durations [s per simulated s]."""
+        return statistics.median((b[what] - a[what]) / (d2 - d1) for a, b in zip(times[(tag, d1)], times[(tag, d2)]))
+
+    lsoda = {w: med(("lsoda", LSODA_DURATION), w) / LSODA_DURATION for w in ("wall", "cpu")}
+    labels = {"cli": "CLI --json, --no-baseline",
+              "cli+passive": "CLI --json, passive baseline on",
+              "library": "library simulate() in-process"}
+    head = (f"{'method':34s} {'total ' + format(d1, 'g') + ' s':>10s} {'total ' + format(d2, 'g') + ' s':>11s} "
+            f"{'fixed':>7s} {'per sim s':>10s} {'LSODA/it':>9s} {'total/D2':>9s} {'LSODA/it':>9s} "
+            f"{'cpu/sim s':>10s} {'LSODA/it':>9s}")
+    print(f"wall clock [s], median of {repeats}; 'per sim s' is the slope between {d1:g} s and {d2:g} s (median "
+          f"of the per-round slopes), 'fixed' its intercept;\n'total/D2' is the whole {d2:g} s run over {d2:g}; "
+          f"'cpu/sim s' is the CPU-time slope; 'LSODA/it' = LSODA's cost per simulated second over the method's")
+    print(head)
+    print("-" * len(head))
+    result = {}
+    for tag in ("cli", "cli+passive", "library"):
+        t1, t2 = med((tag, d1), "wall"), med((tag, d2), "wall")
+        s = slope(tag, "wall")
+        sc = slope(tag, "cpu")
+        result[tag] = lsoda["wall"] / s
+        print(f"{labels[tag]:34s} {t1:10.3f} {t2:11.3f} {t1 - s * d1:7.3f} {s:10.4f} {lsoda['wall'] / s:8.1f}x "
+              f"{t2 / d2:9.4f} {lsoda['wall'] / (t2 / d2):8.1f}x {sc:10.4f} {lsoda['cpu'] / sc:8.1f}x")
+    lt = med(("lsoda", LSODA_DURATION), "wall")
+    print(f"{'scipy LSODA, exact road, anal. jac':34s} {'(' + format(LSODA_DURATION, 'g') + ' s run: ' + format(lt, '.3f') + ' s)':>30s} "
+          f"{lsoda['wall']:10.4f} {1.0:8.1f}x {'':9s} {'':9s} {lsoda['cpu']:10.4f} {1.0:8.1f}x")
+    inside = med(("cli", d2), "simulate")
+    print(f"\ninside the CLI at {d2:g} s (--no-baseline): simulate's own stats['wall_time'] {inside:.3f} s of the "
+          f"process's {med(('cli', d2), 'wall'):.3f} s (the rest: start-up, imports, model, JSON writing)")
+    spread = {k: (min(r['wall'] for r in v), max(r['wall'] for r in v)) for k, v in times.items()}
+    print("min-max wall per method: " + "; ".join(f"{k[0]} {k[1]:g} s {a:.2f}-{b:.2f}" for k, (a, b) in spread.items()))
+    met = result["cli"] >= TARGET
+    print(f"\nrequirement: the CLI with JSON (--no-baseline) >= {TARGET:g}x faster than scipy LSODA per simulated "
+          f"second: {result['cli']:.1f}x, {'MET' if met else 'NOT met'}"
+          f" (with the passive baseline on: {result['cli+passive']:.1f}x; the library call alone: "
+          f"{result['library']:.1f}x)")
+    return 0 if met else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
