@@ -30,9 +30,10 @@ IDAS's error weights, which scale with ``|s|``, stay those of ``x``.
 CVODES needs no derivative to restart; it integrates the states alone, and
 the algebraic variables are evaluated from them.
 
-A restart costs about 10-15 solver steps and 0.1-0.2 ms; a command that
-changes at every 1 ms sample therefore costs several times a constant one
-(see :func:`~mrsuspension.simulate.simulate`), and is as accurate.
+A restart costs about 15 solver steps (the start of a BDF method); a command
+that changes at every 1 ms sample therefore costs about 15 times a constant
+one (see :func:`~mrsuspension.simulate.simulate`), and is as accurate.
+:meth:`Kernel.steps` runs many such intervals inside CasADi in one call.
 
 Solver failures become :class:`SimulationError` here, in one place, with the
 solver's status, the time it failed at and what to try.
@@ -279,8 +280,8 @@ class Kernel:
         meaning and far above the rounding of ``t_k - t_a``.
         """
         m = offsets.size
-        step = offsets[-1] / m
-        uniform = np.allclose(offsets, step * np.arange(1, m + 1), rtol=0, atol=1e-9 * step)
+        step = float(offsets[-1]) / m
+        uniform = m == 1 or float(np.max(np.abs(offsets - step * np.arange(1, m + 1)))) <= 1e-9 * step
         key = (m, float(f"{step:.12g}")) if uniform else tuple(float(f"{o:.12g}") for o in offsets)
         hit = self._integrators.get(key)
         if hit is None:
@@ -310,17 +311,21 @@ class Kernel:
 
     def signals(self, t, x, z, p, u) -> tuple[np.ndarray, np.ndarray]:
         """Algebraic variables (evaluated from the states where explicit) and
-        outputs at samples: ``t`` a row, ``x`` and ``z`` one column per sample."""
+        outputs at samples: ``t`` a row, ``x`` and ``z`` one column per
+        sample; ``p`` and ``u`` one column for all samples or one per sample."""
         t = np.asarray(t, dtype=float).reshape(1, -1)
         n = t.shape[1]
         x = np.asarray(x, dtype=float).reshape(self.nx, n)
         z = np.asarray(z, dtype=float).reshape(self.nz, n)
-        zz, y = self._signals(ca.DM(t), ca.DM(x), ca.DM(z), ca.DM(np.asarray(p, dtype=float)),
-                              ca.DM(np.asarray(u, dtype=float)))
+        p = np.asarray(p, dtype=float)
+        u = np.asarray(u, dtype=float)
+        p = p.reshape(self.np, -1) if p.ndim == 2 else p.reshape(self.np, 1)
+        u = u.reshape(self.nu, -1) if u.ndim == 2 else u.reshape(self.nu, 1)
+        zz, y = self._signals(ca.DM(t), ca.DM(x), ca.DM(z), ca.DM(p), ca.DM(u))
         # CasADi drops a dimension of empty results: give them their shape back
         return np.asarray(zz).reshape(self.nz, n), np.asarray(y).reshape(self.ny, n)
 
-    def integrate(self, t, x0, p, u, z0=None, stats: dict | None = None):
+    def integrate(self, t, x0, p, u, z0=None, stats: dict | None = None, signals: bool = True):
         """Integrate from ``t[0]`` to ``t[-1]`` with the inputs held at ``u``.
 
         Parameters
@@ -340,6 +345,11 @@ class Kernel:
         stats : dict, optional
             Solver statistics are added into it (``nsteps``, ``nfevals``, ...,
             ``calls``).
+        signals : bool
+            Evaluate the algebraic variables and outputs (default). Without,
+            ``z`` holds the solver's own algebraic unknowns and ``y`` is
+            empty: a caller that evaluates :meth:`signals` for many calls at
+            once saves a call each time.
 
         Returns
         -------
@@ -388,17 +398,79 @@ class Kernel:
         zin = np.zeros((self.nz, m))
         if self.solver == "idas" and self.nz:
             zin = np.asarray(r["zf"]) + np.outer(zdot, shift)
-        # At output times IDAS interpolates its algebraic unknowns, which it does
-        # not error-control: near a sharp transition (a tyre lifting off) that
-        # is off by far more than rtol. Explicit ones are exact functions of the
-        # error-controlled states, so they are evaluated from them.
-        z, y = self.signals(t[1:], x, zin, p, u)
         if stats is not None:
             st = F.stats()
             for k in _STAT_KEYS:
                 stats[k] = stats.get(k, 0) + int(st.get(k, 0))
             stats["calls"] = stats.get("calls", 0) + 1
+        if not signals:
+            return x, zin, np.zeros((self.ny, 0))
+        # At output times IDAS interpolates its algebraic unknowns, which it does
+        # not error-control: near a sharp transition (a tyre lifting off) that
+        # is off by far more than rtol. Explicit ones are exact functions of the
+        # error-controlled states, so they are evaluated from them.
+        z, y = self.signals(t[1:], x, zin, p, u)
         return x, z, y
+
+    def steps(self, t, x0, p, u, z0=None) -> tuple[np.ndarray, np.ndarray]:
+        """Many consecutive intervals of one length, each exactly restarted
+        with its own held input, in one call.
+
+        Parameters
+        ----------
+        t : array
+            ``t[0] .. t[n]``, evenly spaced [s]: interval ``k`` runs from
+            ``t[k]`` to ``t[k + 1]`` with the inputs ``u[:, k]``.
+        x0, p : array
+            States at ``t[0]``; parameters (DAE order).
+        u : array, shape (nu, n)
+            Held inputs of each interval.
+        z0 : array, optional
+            Guess of the algebraic variables at ``t[0]``.
+
+        Returns
+        -------
+        x, z : ndarray
+            States and the solver's algebraic unknowns at ``t[1:]``
+            (evaluate :meth:`signals` for the algebraic signals and outputs).
+
+        Notes
+        -----
+        The loop runs inside CasADi (:meth:`step_function` repeated with
+        ``mapaccum``), about five times faster than calling :meth:`integrate`
+        per interval; CasADi does not report the solver statistics of the
+        intervals. If the solver fails, the intervals are integrated again one
+        by one, so the error says when.
+        """
+        t = np.asarray(t, dtype=float)
+        n = t.size - 1
+        period = float(t[-1] - t[0]) / n
+        u = np.asarray(u, dtype=float).reshape(self.nu, n)
+        z0 = np.zeros(self.nz) if z0 is None else np.asarray(z0, dtype=float)
+        cache = self.__dict__.setdefault("_batches", {})
+        key = (float(f"{period:.12g}"), n)
+        many = cache.get(key)
+        if many is None:
+            many = self.step_function(key[0]).mapaccum("steps", n, [0, 1], [0, 1])
+            cache[key] = many
+        p = np.asarray(p, dtype=float).reshape(-1, 1)
+        try:
+            with _SolverOutput():
+                X, Z = many(x0, z0, p, t[:-1].reshape(1, -1), u)
+        except (RuntimeError, SystemError) as exc:
+            if _interrupted(exc):
+                raise KeyboardInterrupt from None
+            # again one by one: the failing interval raises, with its time
+            x, z = np.asarray(x0, dtype=float), z0
+            for k in range(n):
+                xs, zs, _ = self.integrate(t[k:k + 2], x, p.ravel(), u[:, k], z, signals=False)
+                x, z = xs[:, -1], zs[:, -1]
+            raise  # pragma: no cover - the batch failed where single steps did not
+        X = np.asarray(X).reshape(self.nx, n)
+        if not np.all(np.isfinite(X)):
+            bad = int(np.argmax(~np.all(np.isfinite(X), axis=0)))
+            raise SimulationError("NAN_STATE", float(t[1 + bad]), _ADVICE["NAN_STATE"])
+        return X, np.asarray(Z).reshape(self.nz, n)
 
     def step_function(self, period: float) -> ca.Function:
         """One exactly restarted interval of ``period`` [s] as a CasADi Function.

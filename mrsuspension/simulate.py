@@ -71,7 +71,10 @@ class SimulationResult:
     stats : dict
         Solver statistics summed over the run (``nsteps``, ``nfevals``, ...),
         ``solver``, ``segments`` (pieces between restarts), ``calls``
-        (integrator calls), ``wall_time`` [s], ``rtol``, ``atol``; for
+        (integrator calls), ``batched_intervals`` (one-sample segments
+        integrated in blocks inside CasADi, whose solver statistics CasADi
+        does not report; absent when none), ``wall_time`` [s], ``rtol``,
+        ``atol``; for
         sampled roads ``road_tabulation_error``; for commands outside the
         damper's identified range, ``command_outside_range`` (also a
         RuntimeWarning).
@@ -344,11 +347,12 @@ def simulate(model, damper: Damper | None = None, road=None, *, duration: float 
         Damper command (V or A as the damper declares): constant, one value
         per output time, or ``c(t)``; held constant over each output interval
         (zero-order hold). The solver restarts exactly at every change of
-        the command, however many: each change costs a restart, about 10-15
-        solver steps and 0.1-0.2 ms on a current PC, so a command that
-        changes at every 1 ms sample takes several times as long as a
-        constant one (measured on the thesis car over a bump: 6x), with the
-        same accuracy.
+        the command, however many: each change costs a restart, about 15
+        solver steps and 0.17 ms (measured on the thesis car with Spencer's
+        damper, 2-core PC), so a command that changes at every 1 ms sample
+        takes about 15 times as long as a constant one, with the same
+        accuracy. Runs of such one-sample segments are integrated inside
+        CasADi, a block at a time.
     rtol, atol : float
         Solver tolerances (states are in m and m/s).
     solver : {'idas', 'cvodes'}
@@ -632,6 +636,67 @@ def _edges(grid: np.ndarray, cmd: np.ndarray, road: Road):
     return edges, set(bps)
 
 
+class _Pending:
+    """Samples integrated but not yet evaluated: short segments (a command
+    changing at every sample) are evaluated and stored a batch at a time,
+    one call for many instead of one each."""
+
+    BATCH = 1024
+
+    def __init__(self, store: _Store):
+        self.store, self.parts, self.count = store, [], 0
+
+    def add(self, kernel, i, times, x, z, p, u) -> None:
+        """Samples ``i ..`` at ``times``: states, solver unknowns, the
+        parameters and the held inputs (one column, or one per sample)."""
+        if self.parts and self.parts[-1][0] is not kernel:
+            self.flush()
+        self.parts.append((kernel, i, times, x, z, p, u))
+        self.count += times.size
+        if self.count >= self.BATCH:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self.parts:
+            return
+        kernel, i0 = self.parts[0][0], self.parts[0][1]
+        t = np.concatenate([q[2] for q in self.parts])
+        x = np.hstack([q[3] for q in self.parts])
+        z = np.hstack([q[4] for q in self.parts])
+
+        def columns(k):  # parameters (k = 5) or inputs (k = 6), one column per sample
+            return np.hstack([q[k] if np.ndim(q[k]) == 2 and np.shape(q[k])[1] == q[2].size
+                              else np.repeat(np.reshape(q[k], (-1, 1)), q[2].size, axis=1) for q in self.parts])
+        if len(self.parts) == 1 and np.ndim(self.parts[0][6]) == 1:
+            p, u = self.parts[0][5], self.parts[0][6]
+        else:
+            p, u = columns(5), columns(6)
+        z, y = kernel.signals(t, x, z, p, u)
+        self.store.put(i0, x, z, y)
+        self.parts, self.count = [], 0
+
+
+#: Consecutive one-sample segments of one length are integrated inside CasADi
+#: in blocks of these sizes (fewer go one by one).
+_BLOCKS = (256, 64, 16)
+
+
+def _one_sample_run(segs, s, grid, bps, page_end) -> int:
+    """How many segments from ``s`` on are one output interval each, of one
+    length, with no road breakpoint and on one page of the road."""
+    ta, tb, i_lo, i_hi = segs[s]
+    if i_hi - i_lo != 1 or grid[i_lo] != tb or tb > page_end:
+        return 0
+    length = tb - ta
+    e = s
+    while e + 1 < len(segs):
+        a, b, lo, hi = segs[e + 1]
+        if a in bps or hi - lo != 1 or grid[lo] != b or b > page_end or abs((b - a) - length) > 1e-9 * length:
+            break
+        e += 1
+    return e - s + 1
+
+
 def _integrate(model, road, run: _Run, start: _Start, store: _Store) -> dict:
     """Integrate segment by segment, in chunks, restarting at every edge."""
     grid, cmd = run.grid, run.cmd
@@ -647,19 +712,38 @@ def _integrate(model, road, run: _Run, start: _Start, store: _Store) -> dict:
     z0, y0 = kernel.signals(grid[:1], x.reshape(-1, 1), z0.reshape(-1, 1), p, [cmd[0]])
     store.put(0, x.reshape(-1, 1), z0, y0)
     z_guess = z0[:, 0]
+    pending = _Pending(store)
     edges, bps = _edges(grid, cmd, road)
-    for ta, tb in zip(edges[:-1], edges[1:]):
+    segs = [(float(ta), float(tb), int(np.searchsorted(grid, ta, side="right")),
+             int(np.searchsorted(grid, tb, side="right"))) for ta, tb in zip(edges[:-1], edges[1:])]
+    s = 0
+    while s < len(segs):
+        ta, tb, i_lo, i_hi = segs[s]
         if ta in bps:  # a road breakpoint: the next piece, and the physics of a jump
             piece += 1
             jump = road.jump(piece - 1)
             if jump != 0.0:
                 x = model.jump(x, jump, run.parameters)
-        i_lo = int(np.searchsorted(grid, ta, side="right"))
-        i_hi = int(np.searchsorted(grid, tb, side="right"))
-        u = [float(cmd[i_lo - 1])]  # the command held over this segment
-        t_a, i = float(ta), i_lo
+        p = np.append(start.p_model, piece)
+        if not ta < page_end:  # the next page of a sampled road, and its kernel
+            page, page_end = road.page(ta, float(grid[-1]))
+            kernel = _kernel(model, page, run)
+        # a command changing at every sample: many restarts in one call
+        n = _one_sample_run(segs, s, grid, bps, page_end)
+        block = next((b for b in _BLOCKS if b <= n), 0)
+        if block:
+            ts = np.array([ta] + [segs[k][1] for k in range(s, s + block)])
+            u = np.asarray(cmd[i_lo - 1:i_lo - 1 + block], dtype=float).reshape(1, -1)
+            xs, zs = kernel.steps(ts, x, p, u, z_guess)
+            pending.add(kernel, i_lo, ts[1:], xs, zs, p, u)
+            x, z_guess = xs[:, -1], zs[:, -1]
+            stats["batched_intervals"] = stats.get("batched_intervals", 0) + block
+            s += block
+            continue
+        u = np.array([cmd[i_lo - 1]], dtype=float)  # the command held over this segment
+        t_a, i = ta, i_lo
         while True:
-            if not t_a < page_end:  # the next page of a sampled road, and its kernel
+            if not t_a < page_end:
                 page, page_end = road.page(t_a, float(grid[-1]))
                 kernel = _kernel(model, page, run)
             # the next chunk: outputs after t_a, at most CHUNK, within the page
@@ -667,15 +751,17 @@ def _integrate(model, road, run: _Run, start: _Start, store: _Store) -> dict:
             times = grid[i:j]
             end = None
             if j == i_hi and (times.size == 0 or times[-1] < tb) and tb <= page_end:
-                end = float(tb)  # the segment ends between outputs (a breakpoint)
+                end = tb  # the segment ends between outputs (a breakpoint)
             if times.size == 0 and end is None:
                 end = float(page_end)  # a page shorter than one output step
-            pts = np.r_[t_a, times] if end is None else np.r_[t_a, times, end]
-            xs, zs, ys = kernel.integrate(pts, x, np.r_[start.p_model, piece], u, z_guess, stats)
+            pts = np.concatenate(([t_a], times) if end is None else ([t_a], times, [end]))
+            xs, zs, _ = kernel.integrate(pts, x, p, u, z_guess, stats, signals=False)
             if times.size:
-                store.put(i, xs[:, :times.size], zs[:, :times.size], ys[:, :times.size])
+                pending.add(kernel, i, times, xs[:, :times.size], zs[:, :times.size], p, u)
             x, z_guess, t_a, i = xs[:, -1], zs[:, -1], float(pts[-1]), j
             if i >= i_hi and t_a >= tb:
                 break
+        s += 1
+    pending.flush()
     stats["segments"] = len(edges) - 1
     return stats

@@ -222,3 +222,33 @@ def test_chunked_run_matches_an_independent_scipy_integration(car, spencer):
     assert sol.success
     zb = sol.y[0]
     assert np.max(np.abs(res["z_b"] - zb)) < 1e-6 * np.ptp(zb), np.max(np.abs(res["z_b"] - zb))
+
+
+def test_batched_one_sample_segments_equal_one_by_one(car, spencer, monkeypatch):
+    """A command changing at every sample runs in blocks inside CasADi; the
+    numbers are those of integrating each interval on its own."""
+    import importlib
+    sim = importlib.import_module("mrsuspension.simulate")  # the module: ms.simulate is the function
+
+    model = QuarterCarModel(car, spencer, ms.bump(start=0.1))
+    t = time_grid(0.6, 1e-3)
+    cmd = 1.0 + np.sin(2 * math.pi * 3.0 * t)
+    batched = ms.simulate(model, t=t, command=cmd)
+    assert batched.stats["batched_intervals"] >= 500
+    monkeypatch.setattr(sim, "_BLOCKS", ())
+    single = ms.simulate(model, t=t, command=cmd)
+    assert "batched_intervals" not in single.stats and single.stats["calls"] == 600
+    for name in ("z_b", "v_w", "z", "u_filtered", "damper_force", "tyre_force", "mr_force"):
+        # the same integrator and inputs: rounding only (the shift is added in CasADi or numpy)
+        scale = np.max(np.abs(single[name]))
+        np.testing.assert_allclose(batched[name], single[name], rtol=0, atol=1e-12 * scale, err_msg=name)
+
+
+def test_a_failure_inside_a_batch_says_when(car, spencer):
+    model = QuarterCarModel(car, spencer, ms.bump(start=0.1))
+    t = time_grid(0.6, 1e-3)
+    cmd = 1.0 + np.sin(2 * math.pi * 3.0 * t)
+    with pytest.raises(SimulationError) as info:
+        ms.simulate(model, t=t, command=cmd, max_steps=4)
+    assert info.value.status.endswith("TOO_MUCH_WORK")
+    assert 0.0 < info.value.t_failed < 1e-3  # the first interval already needs more steps
