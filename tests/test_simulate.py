@@ -441,3 +441,66 @@ def test_cvodes_on_a_sampled_iso_road_agrees_with_idas(car, spencer):
     for name in ("z_b", "z_w", "damper_force", "tyre_force", "body_acceleration"):
         scale = np.max(np.abs(ra[name]))
         assert np.max(np.abs(ra[name] - rc[name])) < 1e-5 * scale, name
+
+
+# -- long runs: metrics only, streaming, tables ------------------------------------------
+
+def test_metrics_only_run_has_the_same_metrics(car, spencer):
+    road = ms.iso8608("C", speed=20.0, seed=3)
+    full = ms.simulate(car, spencer, road, duration=3.0, command=1.0)
+    lean = ms.simulate(car, spencer, road, duration=3.0, command=1.0, signals=False)
+    assert lean.metrics == full.metrics  # the same samples, accumulated the same way
+    assert not lean.kept_signals and lean.t is None
+    with pytest.raises(KeyError, match="signals=True"):
+        lean["z_b"]
+    # and the metrics of the kept signals, computed afresh, agree
+    from mrsuspension.metrics import metrics
+    again = metrics(full)
+    for k, v in full.metrics.items():
+        assert v == pytest.approx(again[k], rel=1e-12, nan_ok=True), k
+
+
+def test_on_chunk_streams_every_sample_once_in_order(car, spencer):
+    chunks = []
+    r = ms.simulate(car, spencer, ms.bump(start=0.1), duration=5.0, command=lambda t: 1.0 if t < 2 else 0.5,
+                    on_chunk=lambda t, values: chunks.append((t.copy(), {k: v.copy() for k, v in values.items()})))
+    t = np.concatenate([c[0] for c in chunks])
+    np.testing.assert_array_equal(t, r.t)
+    assert len(chunks) > 2  # a 5 s run comes in several chunks
+    for name in [*r.states, *r.signals]:
+        np.testing.assert_array_equal(np.concatenate([c[1][name] for c in chunks]), r[name], err_msg=name)
+    assert set(chunks[0][1]) == set(r.states) | set(r.signals)
+    assert set(ms.simulate.__module__ and __import__("mrsuspension.simulate", fromlist=["signal_units"])
+               .signal_units(r.model)) == set(chunks[0][1])
+
+
+def test_chunk_size_does_not_change_the_result(car, spencer, monkeypatch):
+    """Chunk boundaries are exact restarts: results agree to the tolerance."""
+    road = ms.random_road(seed=4)
+    a = ms.simulate(car, spencer, road, duration=2.0, command=1.0, rtol=1e-9, atol=1e-12)
+    monkeypatch.setattr(sim_module, "CHUNK", 97)
+    b = ms.simulate(car, spencer, road, duration=2.0, command=1.0, rtol=1e-9, atol=1e-12)
+    assert b.stats["calls"] >= 2000 // 97
+    for name in ("z_b", "z_w", "z", "damper_force"):
+        scale = np.max(np.abs(a[name]))
+        assert np.max(np.abs(a[name] - b[name])) < 1e-6 * scale, name
+
+
+def test_to_dataframe(car, spencer):
+    r = ms.simulate(car, spencer, ms.bump(), duration=0.2, command=1.0)
+    df = r.to_dataframe()
+    assert df.index.name == "t" and np.array_equal(df.index.to_numpy(), r.t)
+    assert list(df.columns) == [*r.states, *r.signals]
+    np.testing.assert_array_equal(df["damper_force"].to_numpy(), r["damper_force"])
+    assert df.attrs["units"]["damper_force"] == "N" and df.attrs["units"]["t"] == "s"
+    lean = ms.simulate(car, spencer, ms.bump(), duration=0.2, command=1.0, signals=False)
+    with pytest.raises(ValueError, match="signals=True"):
+        lean.to_dataframe()
+
+
+def test_memory_is_refused_before_work(car, spencer, no_work, monkeypatch):
+    monkeypatch.setattr(sim_module, "available_memory", lambda: 1e9)  # a 1 GB machine
+    with pytest.raises(MemoryError, match=r"would need about .* GB .* --dt .* --duration"):
+        ms.simulate(car, spencer, ms.bump(), duration=36000.0, dt=1e-3)  # ten hours at 1 kHz: 5.8 GB
+    # the same run, metrics only, fits
+    assert sim_module.estimate_memory(36_000_001, 20, keep=False) < 0.8e9
