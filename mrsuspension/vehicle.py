@@ -33,7 +33,6 @@ When the damper is the ``passive`` model it *is* the suspension damping
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 
 import casadi as ca
@@ -41,7 +40,8 @@ import numpy as np
 
 from .dae import DAE, Variable
 from .dampers.base import Damper
-from .parameters import Parameter, ParameterError, Parameters, ParameterSpec
+from .checks import is_number
+from .parameters import Parameter, ParameterError, Parameters, ParameterSpec, as_number
 
 __all__ = ["QuarterCar", "QuarterCarModel", "GRAVITY", "TYRES", "SIGNALS", "ALGEBRAIC_SIGNALS",
            "OUTPUT_SIGNALS", "ROAD_SIGNALS"]
@@ -128,7 +128,7 @@ class QuarterCar:
         if self.tyre not in TYRES:
             raise ParameterError(f"vehicle {self.name}: tyre must be one of {', '.join(TYRES)}, got {self.tyre!r}")
         s = self.tyre_smoothing
-        if isinstance(s, bool) or not isinstance(s, numbers.Real) or not math.isfinite(s) or s <= 0:
+        if not is_number(s) or not math.isfinite(s) or s <= 0:
             raise ParameterError(f"vehicle {self.name}: tyre_smoothing must be a positive force in N, got {s!r}")
 
     @classmethod
@@ -279,12 +279,10 @@ class QuarterCarModel:
                                  f"has: {', '.join([*self.car.parameters, *self.damper.parameters])}")
         for group, values in ((self.car.parameters, car_keys), (self.damper.parameters, dmp_keys)):
             for k, v in values.items():
-                if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
-                    raise ParameterError(f"parameters: {k!r} must be a number in {group[k].unit}, got {v!r}")
-        self.car.parameters.with_values(**{k: float(v) for k, v in car_keys.items()})
+                values[k] = as_number(v, f"parameters: {k!r}", unit=group[k].unit or "1")
+        self.car.parameters.with_values(**car_keys)
         if dmp_keys:
-            # bounds, and the damper's own relations (validate)
-            self.damper.with_values(**{k: float(v) for k, v in dmp_keys.items()})
+            self.damper.with_values(**dmp_keys)  # bounds, and the damper's own relations (validate)
 
     # -- equilibrium -----------------------------------------------------------
     def _rest_solver(self):

@@ -44,7 +44,7 @@ from typing import ClassVar, Mapping
 import casadi as ca
 
 from ..dae import DAE, Variable
-from ..parameters import Parameter, ParameterError, Parameters, ParameterSpec
+from ..parameters import Parameter, ParameterError, Parameters, ParameterSpec, as_number
 
 __all__ = ["CommandSpec", "Damper", "DamperEquations", "smooth_sign", "smooth_abs",
            "positive_abs", "DEFAULT_SMOOTHING"]
@@ -202,7 +202,8 @@ class Damper:
     def __init__(self, parameters: Parameters | Mapping[str, float | Parameter] | None = None, *,
                  command: CommandSpec | None = None, smoothing: float = DEFAULT_SMOOTHING,
                  name: str | None = None, source: str = ""):
-        if not (isinstance(smoothing, (int, float)) and math.isfinite(smoothing) and smoothing > 0):
+        smoothing = as_number(smoothing, "smoothing", unit="m/s", finite=True)
+        if smoothing <= 0:
             raise ParameterError(f"smoothing must be a positive velocity scale in m/s, got {smoothing!r}")
         if isinstance(parameters, Parameters):
             parameters = dict(parameters.items())
