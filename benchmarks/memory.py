@@ -137,8 +137,15 @@ def machine_facts() -> list[str]:
     versions = sh(f"{sys.executable} -c \"import platform, numpy, scipy, casadi, mrsuspension as m; "
                   f"print('python', platform.python_version(), ', numpy', numpy.__version__, ', scipy', "
                   f"scipy.__version__, ', casadi', casadi.__version__, ', mrsuspension', m.__version__)\"")
-    return [f"nproc: {sh('nproc')}, CPU: {cpu}, memory: {sh('free -g | grep Mem:').split()[1:2] or '?'} GB",
-            versions.replace(" ,", ","), f"load average at start: {sh('cat /proc/loadavg')}"]
+    pkg = sh(f"{sys.executable} -c \"import os, mrsuspension as m; print(os.path.dirname(m.__file__))\"")
+    head = sh(f"git -C {os.path.dirname(pkg)!r} rev-parse --short HEAD 2>/dev/null")
+    dirty = sh(f"git -C {os.path.dirname(pkg)!r} status --porcelain -- {pkg!r} 2>/dev/null")
+    source = (f"commit {head}" + (" with local changes" if dirty else "")) if head else "not a git checkout"
+    total = sh("grep MemTotal /proc/meminfo").split()[1:2]
+    memory = f"{int(total[0]) / 2**20:.1f} GiB" if total else "?"
+    return [f"nproc: {sh('nproc')}, CPU: {cpu}, memory: {memory}",
+            versions.replace(" ,", ","), f"mrsuspension source: {source}",
+            f"load average at start: {sh('cat /proc/loadavg')}"]
 
 
 def main(argv=None) -> int:
@@ -157,7 +164,8 @@ def main(argv=None) -> int:
     durations = sorted(set(args.durations or DURATIONS + ([LONG] if args.long else [])))
     if len(durations) < 2:
         ap.error("give at least two durations")
-    print("\n".join(machine_facts()))
+    facts = machine_facts()
+    print("\n".join(facts))
     print(f"case: thesis car + spencer1997, ISO 8608 C at {SPEED:g} m/s (seed {SEED}), {COMMAND:g} V, dt {DT * 1e3:g} ms; "
           f"peak RSS of each finished process (os.wait4), one fresh process per run, median of {args.repeats}\n")
 
@@ -169,7 +177,10 @@ def main(argv=None) -> int:
     for _ in range(max(1, args.repeats)):
         for d in durations:
             for case in args.cases:
-                peaks.setdefault((case, d), []).append(run(case, d))
+                r = run(case, d)
+                peaks.setdefault((case, d), []).append(r)
+                print(f"  ran {case} {d:g} s: peak {r['peak'] / 2**20:.1f} MiB, {r['wall']:.1f} s", file=sys.stderr,
+                      flush=True)
 
     head = (f"{'case':40s} {'duration':>8s} {'samples':>9s} {'peak':>9s} {'above imp.':>10s} "
             f"{'B/sample':>9s} {'marginal':>9s} {'wall':>7s}")
@@ -198,6 +209,11 @@ def main(argv=None) -> int:
             prev = (pk, n)
         print()
 
+    source = next(f for f in facts if f.startswith("mrsuspension source"))
+    now = next(f for f in machine_facts() if f.startswith("mrsuspension source"))
+    if now != source:
+        print(f"WARNING: the library changed during the runs ({source} at the start, {now.split(': ', 1)[1]} at the end): "
+              f"the processes did not all measure the same code\n")
     ok = True
     print(f"requirement: <= {BOUND:g} bytes per output sample above the import baseline for a run returning every "
           f"signal (worst over the durations, vs {durations[0]:g} s):")

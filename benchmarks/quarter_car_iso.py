@@ -259,11 +259,29 @@ def machine_facts() -> list[str]:
         except Exception as exc:  # the facts are informative only
             return f"({exc})"
     cpu = sh("lscpu | grep 'Model name'").split(":", 1)[-1].strip()
-    return [f"nproc: {sh('nproc')}",
+    return [source_fact(),
+            f"nproc: {sh('nproc')}",
             f"CPU: {cpu}",
             f"OPENBLAS env: {sh('env | grep OPENBLAS') or '(none)'}",
             f"python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, "
             f"casadi {casadi.__version__}, mrsuspension {ms.__version__}"]
+
+
+def source_fact() -> str:
+    """Which library source was measured: its folder and, in a git checkout, the commit
+    (read-only git queries; 'local changes' if mrsuspension/ differs from it)."""
+    import os
+    pkg = os.path.dirname(os.path.abspath(ms.__file__))
+    repo = os.path.dirname(pkg)
+    try:
+        head = subprocess.run(["git", "-C", repo, "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "-C", repo, "status", "--porcelain", "--", pkg], capture_output=True,
+                               text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        head, dirty = "", ""
+    where = f"commit {head}" + (" with local changes" if dirty else "") if head else "not a git checkout"
+    return f"mrsuspension {ms.__version__} from {os.path.basename(repo)}/{os.path.basename(pkg)}, {where}"
 
 
 def check_jacobian(model, x0, road):

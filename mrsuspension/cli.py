@@ -68,11 +68,22 @@ def _count(minimum):
     return parse
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse that reads ``--command -1e3`` and ``--command -inf`` as values:
+    its own test for a negative number knows no exponent and no inf, and would
+    take them for flags."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-inf(inity)?$",
+                                                   re.IGNORECASE)
+
+
 def _parser() -> argparse.ArgumentParser:
     from .roads import ROAD_NAMES
     from .vehicle import TYRES
 
-    ap = argparse.ArgumentParser(prog="mrsuspension", description=(
+    ap = _Parser(prog="mrsuspension", description=(
         "Semi-active suspensions with MR dampers. All values are SI: metres, seconds, "
         "metres per second, and the damper's own command unit (V or A)."))
     ap.add_argument("--version", action="version", version=f"mrsuspension {__version__}")

@@ -50,6 +50,7 @@ import sys
 import casadi as ca
 import numpy as np
 
+from .checks import _float, _shown
 from .dae import DAE
 
 __all__ = ["Kernel", "SimulationError", "SOLVERS", "check_tolerances", "RESTART_SCALE"]
@@ -59,6 +60,9 @@ SOLVERS = ("idas", "cvodes")
 #: ``delta`` of the restart shift [s]: long against a solver step, short
 #: against the model's motion.
 RESTART_SCALE = 0.02
+
+#: Largest max_steps SUNDIALS takes (a C long on every platform CasADi ships).
+MAX_STEPS = 2 ** 31 - 1
 
 #: Tolerances below these cannot be met in double precision by states in m,
 #: m/s and V; IDAS then fails with messages that say nothing about tolerances.
@@ -108,10 +112,6 @@ class SimulationError(RuntimeError):
         super().__init__(msg)
 
 
-def _real(value) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
-
-
 def check_tolerances(rtol, atol, max_steps) -> tuple[float, float, int]:
     """Check solver settings; return them as ``float, float, int``.
 
@@ -129,14 +129,18 @@ def check_tolerances(rtol, atol, max_steps) -> tuple[float, float, int]:
     ValueError
         Naming the setting and the accepted range.
     """
+    out = []
     for name, tol, low in (("rtol", rtol, RTOL_MIN), ("atol", atol, ATOL_MIN)):
-        if not (_real(tol) and math.isfinite(tol) and low <= tol < 1):
-            raise ValueError(f"{name} must be a number in [{low:g}, 1), got {tol!r}"
-                             + (": tolerances below double precision cannot be met" if _real(tol) and 0 < tol < low
+        x = _float(tol)
+        if x is None or not (math.isfinite(x) and low <= x < 1):
+            raise ValueError(f"{name} must be a number in [{low:g}, 1), got {_shown(tol)}"
+                             + (": tolerances below double precision cannot be met" if x is not None and 0 < x < low
                                 else ""))
-    if isinstance(max_steps, (bool, np.bool_)) or not isinstance(max_steps, numbers.Integral) or max_steps < 1:
-        raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
-    return float(rtol), float(atol), int(max_steps)
+        out.append(x)
+    if isinstance(max_steps, (bool, np.bool_)) or not isinstance(max_steps, numbers.Integral) or \
+            not 1 <= max_steps <= MAX_STEPS:
+        raise ValueError(f"max_steps must be an integer in [1, {MAX_STEPS}], got {_shown(max_steps)}")
+    return out[0], out[1], int(max_steps)
 
 
 class _SolverOutput:
@@ -158,10 +162,12 @@ class _SolverOutput:
         return self._buffer.getvalue()
 
 
-def _interrupted(exc: BaseException) -> bool:
-    text = str(exc)
-    return "KeyboardInterrupt" in text or "Interrupt" in text and "SIGINT" in text or \
-        isinstance(exc.__context__, KeyboardInterrupt)
+def _interrupted(exc: BaseException, solver_text: str = "") -> bool:
+    """Whether a CasADi error is Ctrl-C: CasADi checks for it inside the
+    solver's callbacks and fails the call, saying so in the error or in what
+    the callback printed."""
+    text = str(exc) + solver_text
+    return "KeyboardInterrupt" in text or isinstance(exc.__context__, KeyboardInterrupt)
 
 
 def _failure(exc: Exception, solver_text: str, t_a: float) -> SimulationError:
@@ -173,12 +179,18 @@ def _failure(exc: Exception, solver_text: str, t_a: float) -> SimulationError:
     advice = _ADVICE.get(key, "see the solver message below; try loosening tolerances or "
                               "increasing the damper's smoothing")
     t_failed = t_a
-    said = " ".join(solver_text.split())
-    tm = re.search(r"t = ([-+0-9.eE]+)", said)
+    # the solver's own report: its last distinct lines, not CasADi's repeated warnings
+    lines = [" ".join(line.split()) for line in solver_text.splitlines() if line.strip()]
+    said = next((line for line in reversed(lines) if re.search(r"\bt = [-+0-9.eE]+", line)), "")
+    tm = re.search(r"\bt = ([-+0-9.eE]+)", said)
     if tm:
         t_failed = t_a + float(tm.group(1))
         # the solver counts from the start of the call: say the run's time
         said = said.replace(tm.group(0), f"t = {t_failed:.6g} s", 1).replace(", ,", ",")
+    elif lines:
+        said = lines[-1]
+    if len(said) > 300:
+        said = said[:297] + "..."
     detail = said or (text.strip().splitlines()[-1] if text.strip() else "")
     return SimulationError(status, t_failed, advice, detail)
 
@@ -212,7 +224,7 @@ class Kernel:
 
     def __init__(self, dae: DAE, *, solver: str = "idas", rtol: float = 1e-6, atol: float = 1e-9,
                  max_steps: int = 200_000, suppress_algebraic: bool = True):
-        if solver not in SOLVERS:
+        if not isinstance(solver, str) or solver not in SOLVERS:
             raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
         self.rtol, self.atol, self.max_steps = check_tolerances(rtol, atol, max_steps)
         self.dae, self.solver, self.suppress_algebraic = dae, solver, bool(suppress_algebraic)
@@ -385,7 +397,7 @@ class Kernel:
             with capture:
                 r = F(**args)
         except (RuntimeError, SystemError) as exc:
-            if _interrupted(exc):
+            if _interrupted(exc, capture.text()):
                 raise KeyboardInterrupt from None
             raise _failure(exc, capture.text(), ta) from None
         x = np.asarray(r["xf"])
@@ -454,11 +466,12 @@ class Kernel:
             many = self.step_function(key[0]).mapaccum("steps", n, [0, 1], [0, 1])
             cache[key] = many
         p = np.asarray(p, dtype=float).reshape(-1, 1)
+        capture = _SolverOutput()
         try:
-            with _SolverOutput():
+            with capture:
                 X, Z = many(x0, z0, p, t[:-1].reshape(1, -1), u)
         except (RuntimeError, SystemError) as exc:
-            if _interrupted(exc):
+            if _interrupted(exc, capture.text()):
                 raise KeyboardInterrupt from None
             # again one by one: the failing interval raises, with its time
             x, z = np.asarray(x0, dtype=float), z0

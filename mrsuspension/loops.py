@@ -149,8 +149,10 @@ def loop(damper: Damper | str, amplitude: float = 0.015, frequency: float = 2.5,
         The solver failed; the message says when and what to try.
     """
     damper = _damper(damper)
-    positive_number("amplitude", amplitude, "m")
-    positive_number("frequency", frequency, "Hz")
+    amplitude = positive_number("amplitude", amplitude, "m")
+    frequency = positive_number("frequency", frequency, "Hz")
+    if not 1e-6 <= frequency <= 1e6:
+        raise ValueError(f"frequency must lie in [1e-6, 1e6] Hz for a damper test, got {frequency:g} Hz")
     cycles = positive_integer("cycles", cycles, 2)
     points_per_cycle = positive_integer("points_per_cycle", points_per_cycle, 8)
     rtol, atol, max_steps = check_tolerances(rtol, atol, max_steps)
@@ -189,7 +191,7 @@ def loops(damper: Damper | str, amplitude: float = 0.015, frequency: float = 2.5
     Every argument is checked for every command before the first loop runs.
     """
     damper = _damper(damper)
-    if isinstance(commands, (str, bytes)) or not hasattr(commands, "__iter__"):
+    if isinstance(commands, (str, bytes)) or not hasattr(commands, "__iter__") or np.ndim(commands) == 0:
         commands = [commands]
     commands = list(commands)
     if not commands:

@@ -20,6 +20,7 @@ import math
 import numbers
 import time
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,8 +41,10 @@ _SAMPLE_WAVES = 32
 CHUNK = 2048
 #: A run is refused when its estimate exceeds this share of the available memory.
 _MEMORY_SHARE = 0.8
-#: Road samples a run may need (40 per period of the road's highest frequency).
-_MAX_ROAD_KNOTS = 2e8
+#: Road samples times sines a run may sum to sample its road (about a minute of work).
+_MAX_ROAD_WORK = 5e10
+#: Highest road frequency a run takes, in units of its output rate 1/dt.
+_ROAD_CONTENT = 5.0
 #: Share of the contact-loss time above which a linear-tyre run warns.
 CONTACT_LOSS_WARNING = 0.01
 
@@ -180,26 +183,30 @@ def _jsonable(v):
 # -- grids and commands ---------------------------------------------------------
 
 def _steps(duration, dt) -> int:
-    """Number of output steps of ``duration`` at ``dt``, checked, without building anything."""
-    positive_number("duration", duration, "s")
-    positive_number("dt", dt, "s")
-    ratio = duration / dt
+    """Number of output steps of ``duration`` at ``dt``, checked, without building anything.
+
+    ``duration`` must be a whole number of steps to the precision of the
+    numbers given (a float32 ``dt`` is taken at float32 precision).
+    """
+    d = positive_number("duration", duration, "s")
+    h = positive_number("dt", dt, "s")
+    ratio = d / h
     if not math.isfinite(ratio) or ratio > 1e15:
         raise ValueError(f"duration / dt = {ratio:.3g} output steps is far beyond what any machine can hold: "
                          f"use a larger dt or a shorter duration")
     n = int(round(ratio))
     if n < 1:
-        raise ValueError(f"duration ({duration} s) must be at least one dt ({dt} s)")
-    if abs(n * dt - duration) > 1e-9 * max(1.0, duration):
-        raise ValueError(f"duration ({duration} s) must be a whole number of output steps dt ({dt} s)")
+        raise ValueError(f"duration ({d:g} s) must be at least one dt ({h:g} s)")
+    eps = max(np.finfo(np.result_type(v)).eps if isinstance(v, np.floating) else 2.2e-16 for v in (duration, dt))
+    if abs(n * h - d) > max(1e-9 * max(1.0, d), 8 * eps * d):
+        raise ValueError(f"duration ({d:g} s) must be a whole number of output steps dt ({h:g} s)")
     return n
 
 
 def time_grid(duration: float, dt: float = 1e-3, t0: float = 0.0) -> np.ndarray:
     """Uniform output grid ``t0, t0 + dt, ..., t0 + duration`` [s]."""
     n = _steps(duration, dt)
-    finite_number("t0", t0, "s")
-    return t0 + dt * np.arange(n + 1)
+    return finite_number("t0", t0, "s") + float(dt) * np.arange(n + 1)
 
 
 def command_samples(command, t: np.ndarray) -> np.ndarray:
@@ -219,9 +226,15 @@ def command_samples(command, t: np.ndarray) -> np.ndarray:
     if callable(command):
         c = np.array([_command_value(command(tk), tk) for tk in t], dtype=float)
     elif isinstance(command, numbers.Real):
+        if isinstance(command, int) and abs(command) > 1e300:
+            raise ValueError("command must be a finite number (V or A), got an integer too large for a float")
         c = np.broadcast_to(np.float64(command), t.shape)
     else:
-        arr = np.asarray(command)
+        try:
+            arr = np.asarray(command)
+        except (ValueError, TypeError):
+            raise ValueError("command must be a number, a callable of t, or an array of numbers, one per "
+                             "output time") from None
         if arr.dtype == bool or arr.dtype.kind not in "iuf":
             raise ValueError(f"command must hold numbers (not booleans or {arr.dtype}), one per output time")
         c = arr.astype(float, copy=False)
@@ -238,7 +251,11 @@ def command_samples(command, t: np.ndarray) -> np.ndarray:
 def _command_value(value, tk):
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise ValueError(f"command(t) must return a number; at t = {tk:g} s it returned {value!r}")
-    return float(value)
+    try:
+        return float(value)  # NaN and Inf are refused below, with the array's
+    except OverflowError:
+        raise ValueError(f"command(t) must return a number; at t = {tk:g} s it returned an integer too "
+                         f"large for a float") from None
 
 
 def command_at(cmd: np.ndarray, grid: np.ndarray, times: np.ndarray) -> np.ndarray:
@@ -442,7 +459,7 @@ def _resolve(model, damper, road, parallel_damping) -> tuple[QuarterCarModel, Ro
 def _validate(model, road, *, duration, dt, t, command, rtol, atol, solver, max_steps, parameters, initial,
               road_step, keep, on_chunk) -> _Run:
     """Check every argument; raise before any work."""
-    if solver not in SOLVERS:
+    if not isinstance(solver, str) or solver not in SOLVERS:
         raise ValueError(f"solver must be 'idas' or 'cvodes', got {solver!r}")
     rtol, atol, max_steps = check_tolerances(rtol, atol, max_steps)
     if not isinstance(keep, (bool, np.bool_)):
@@ -465,6 +482,8 @@ def _validate(model, road, *, duration, dt, t, command, rtol, atol, solver, max_
         raise ValueError(f"solver 'cvodes' needs a model without implicit algebraic variables; "
                          f"{model.damper.model} has {', '.join(model.damper.algebraic_names)}: use 'idas'")
     model.check_parameters(parameters)
+    if initial is not None and not isinstance(initial, Mapping):
+        raise ValueError(f"initial must be a dict {{state name: value}}, got {type(initial).__name__}")
     initial = dict(initial or {})
     unknown = set(initial) - set(model.dae.state_names)
     if unknown:
@@ -473,25 +492,49 @@ def _validate(model, road, *, duration, dt, t, command, rtol, atol, solver, max_
     for k, v in initial.items():
         if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) or not math.isfinite(v):
             raise ValueError(f"initial: state {k!r} must be a finite number ({model.dae.units()[k]}), got {v!r}")
-    if isinstance(road, SumOfSines) and road_step is not None and len(road.amplitudes) > _SAMPLE_WAVES:
-        step = None if road_step == "auto" else float(road_step)
-        fmax = road.max_frequency()
-        knots = (grid[-1] - grid[0]) * (40 * fmax if step is None else 1 / step)
-        if knots > _MAX_ROAD_KNOTS:
-            raise ValueError(f"the road's highest frequency is {fmax:.4g} Hz: sampling it over the run would take "
-                             f"{knots:.3g} samples, and the solver would need about {10 * fmax * (grid[-1] - grid[0]):.2g}"
-                             f" steps. Lower the speed (--speed), shorten the run (--duration) or narrow the road's band")
-        if step is not None:
-            check_road_step(road, step)
+    _check_road(road, road_step, grid)
     outside = model.damper.command.warn_outside(np.unique(cmd), f"damper {model.damper.name!r}")
     return _Run(grid, cmd, rtol, atol, max_steps, solver, dict(parameters or {}), initial, road_step, bool(keep),
                 on_chunk, outside)
 
 
+def _samples_road(road, road_step) -> bool:
+    """Whether this run samples the road: a sum of many sines by default, any
+    sum of sines when a step is given."""
+    if not isinstance(road, SumOfSines) or road_step is None:
+        return False
+    return road_step != "auto" or len(road.amplitudes) > _SAMPLE_WAVES
+
+
+def _check_road(road, road_step, grid) -> None:
+    """Refuse a road the output grid cannot follow, and a sampling step that
+    is too coarse (a different road) or absurdly fine (hours of sampling)."""
+    span = float(grid[-1] - grid[0])
+    dt = span / (grid.size - 1)
+    if road_step is not None and road_step != "auto" and not isinstance(road, SumOfSines):
+        raise ValueError(f"road_step applies to roads that are sums of sines (random, ISO 8608); "
+                         f"the {road.name} road is evaluated exactly: leave road_step at 'auto'")
+    if not isinstance(road, SumOfSines):
+        return
+    fmax = road.max_frequency()
+    if fmax * dt > _ROAD_CONTENT:
+        raise ValueError(f"the road's highest frequency, {fmax:.4g} Hz, is {fmax * dt:.3g} times the output "
+                         f"rate 1/dt: the output cannot show it and a quarter car is not a model for it. Lower "
+                         f"the speed (--speed) or the output step dt (--dt)")
+    if not _samples_road(road, road_step):
+        return
+    step = 1.0 / (40 * fmax) if road_step == "auto" else check_road_step(road, road_step)
+    knots = span / step
+    if step * fmax < 1e-3 or knots * len(road.amplitudes) > _MAX_ROAD_WORK:
+        raise ValueError(f"road_step = {step:.3g} s would sample the road {knots:.3g} times over the run "
+                         f"({1 / (step * fmax):.3g} knots per period of its highest frequency, {fmax:.4g} Hz): "
+                         f"use road_step='auto' ({1 / (40 * fmax):.3g} s)")
+
+
 def _sample_road(model, road, run: _Run):
     """A many-sine road as a sampled one (kept with the model, so a kernel
     built for it serves the next run too), and its error over this run."""
-    if not (isinstance(road, SumOfSines) and run.road_step is not None and len(road.amplitudes) > _SAMPLE_WAVES):
+    if not _samples_road(road, run.road_step):
         return road, None
     step = None if run.road_step == "auto" else float(run.road_step)
     cache = model.__dict__.setdefault("_sampled", {})
@@ -529,7 +572,11 @@ def _start(model: QuarterCarModel, road: Road, run: _Run) -> _Start:
     """Static equilibrium at the first command on the road just before ``t0``
     (a sample at a breakpoint is the left limit), then the initial overrides."""
     t0 = float(run.grid[0])
-    eq = model.equilibrium(float(run.cmd[0]), t0, run.parameters, road_height=road.height_before(t0))
+    try:
+        eq = model.equilibrium(float(run.cmd[0]), t0, run.parameters, road_height=road.height_before(t0))
+    except RuntimeError as exc:
+        raise SimulationError("EQUILIBRIUM_FAIL", t0, "check that the road height, the command and the "
+                              "parameters are physical (the springs must hold the car up)", str(exc)) from None
     x = eq["x"].copy()
     names = model.dae.state_names
     for k, v in run.initial.items():

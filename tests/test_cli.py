@@ -127,3 +127,83 @@ def test_python_dash_m_runs_the_same_cli():
                          timeout=120)
     assert out.returncode == 0, out.stderr
     assert "spencer1997" in out.stdout
+
+
+# --- interruption, warnings, solver failures ------------------------------------------------
+
+def test_ctrl_c_exits_130_with_one_line_and_no_file(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    p = subprocess.Popen([sys.executable, "-m", "mrsuspension", "simulate", "--road", "iso-C", "--duration", "400",
+                          "--json", str(tmp_path / "big.json")],
+                         cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(4)  # imports done, the run under way (400 s of ISO road take far longer than 4 s)
+        assert p.poll() is None, p.communicate()
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+    lines = err.strip().splitlines()
+    assert p.returncode == 130, err
+    assert len(lines) == 1 and "interrupted" in lines[0], err
+    assert "Traceback" not in err
+    # neither the JSON nor the default figure, and no temporary file
+    assert os.listdir(tmp_path) == []
+
+
+def test_wk_warning_is_shown_once_naming_both_runs(in_tmp, capsys):
+    assert main(["simulate", "--dt", "0.01", "--duration", "1", "--no-plot"]) == 0
+    err = capsys.readouterr().err
+    wk = [ln for ln in err.splitlines() if "body_acceleration_wk_rms" in ln]
+    assert len(wk) == 1, err
+    assert wk[0].startswith("warning: ")
+    assert "'spencer1997'" in wk[0] and "'passive'" in wk[0], wk[0]
+    assert all(ln.startswith("warning: ") for ln in err.splitlines() if ln.strip()), err
+
+
+@pytest.mark.parametrize("argv", [["simulate", "--duration", "1", "--json", "out.json"],
+                                  ["loops", "--cycles", "2", "--json", "out.json"]])
+def test_a_solver_failure_exits_1_with_its_status(in_tmp, capsys, monkeypatch, argv):
+    from mrsuspension.integrate import Kernel, SimulationError
+
+    def fail(self, *args, **kwargs):
+        raise SimulationError("IDA_TOO_MUCH_WORK", 0.25, "the solver hit max_steps: raise max_steps")
+    monkeypatch.setattr(Kernel, "integrate", fail)
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    first = err.splitlines()[0]
+    assert first.startswith(f"mrsuspension {argv[0]}: error: ")
+    assert "IDA_TOO_MUCH_WORK" in first and "t = 0.25 s" in first and "max_steps" in first, first
+    assert os.listdir(in_tmp) == []
+
+
+def test_a_real_solver_failure_from_a_preset_exits_1(in_tmp, capsys):
+    import re
+
+    from mrsuspension.presets import models_dir
+    # a wheel of a microgram: stiff beyond what IDAS can step at rtol 1e-6
+    text = (models_dir() / "vehicles" / "thesis.toml").read_text()
+    (in_tmp / "feather.toml").write_text(re.sub(r"m_w = \{ value = [0-9.]+", "m_w = { value = 1e-9", text))
+    assert main(["simulate", "--vehicle", "feather.toml", "--duration", "0.5", "--json", "out.json"]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert re.search(r"^mrsuspension simulate: error: integration failed at t = \S+ s with status (IDA|CV)_[A-Z_]+",
+                     err), err
+    assert sorted(os.listdir(in_tmp)) == ["feather.toml"]
+
+
+def test_negative_numbers_with_an_exponent_are_values(in_tmp, capsys):
+    # argparse's own test for a negative number knows no exponent: '-2e-1' would be a flag
+    assert main(["loops", "--command", "-2e-1", "1", "--cycles", "2", "--no-plot"]) == 0
+    out = capsys.readouterr()
+    assert "-0.2" in out.out and "extrapolation" in out.err
+    with pytest.raises(SystemExit) as exc:
+        main(["simulate", "--command", "-inf", "--no-plot"])
+    assert exc.value.code == 2 and "expected a finite number" in capsys.readouterr().err
