@@ -23,7 +23,9 @@ Timed, interleaved (one round over every method per repeat), medians:
   process: the 'scipy LSODA, exact road, analytic jac' row of that benchmark.
   Its cost per simulated second is its wall time / 10 s.
 
-Ratios are LSODA's seconds per simulated second over each toolkit method's.
+Ratios are LSODA's seconds per simulated second over each toolkit method's,
+taken round by round (LSODA and the method from the same round) and then the
+median, so that a machine whose speed drifts affects both sides alike.
 The requirement: >= 10x for the CLI with JSON (``--no-baseline``, the slope).
 Wall clock is the measure; CPU time (user + sys of the process, or
 ``time.process_time`` in this process) is shown beside it, as it is less
@@ -143,6 +145,15 @@ def main(argv=None) -> int:
         """Median over rounds of the per-round slope between the two durations [s per simulated s]."""
         return statistics.median((b[what] - a[what]) / (d2 - d1) for a, b in zip(times[(tag, d1)], times[(tag, d2)]))
 
+    def paired(tag, what, total=False):
+        """Median over rounds of LSODA's cost per simulated second over the method's, both from the
+        same round (so a machine whose speed drifts between rounds affects both alike)."""
+        out = []
+        for a, b, ls in zip(times[(tag, d1)], times[(tag, d2)], times[("lsoda", LSODA_DURATION)]):
+            per = b[what] / d2 if total else (b[what] - a[what]) / (d2 - d1)
+            out.append(ls[what] / LSODA_DURATION / per)
+        return statistics.median(out)
+
     lsoda = {w: med(("lsoda", LSODA_DURATION), w) / LSODA_DURATION for w in ("wall", "cpu")}
     labels = {"cli": "CLI --json, --no-baseline",
               "cli+passive": "CLI --json, passive baseline on",
@@ -152,7 +163,8 @@ def main(argv=None) -> int:
             f"{'cpu/sim s':>10s} {'LSODA/it':>9s}")
     print(f"wall clock [s], median of {repeats}; 'per sim s' is the slope between {d1:g} s and {d2:g} s (median "
           f"of the per-round slopes), 'fixed' its intercept;\n'total/D2' is the whole {d2:g} s run over {d2:g}; "
-          f"'cpu/sim s' is the CPU-time slope; 'LSODA/it' = LSODA's cost per simulated second over the method's")
+          f"'cpu/sim s' is the CPU-time slope; 'LSODA/it' = LSODA's cost per simulated second over the method's,\n"
+          f"the median of the per-round ratios (LSODA and the method timed in the same round)")
     print(head)
     print("-" * len(head))
     result = {}
@@ -160,9 +172,9 @@ def main(argv=None) -> int:
         t1, t2 = med((tag, d1), "wall"), med((tag, d2), "wall")
         s = slope(tag, "wall")
         sc = slope(tag, "cpu")
-        result[tag] = lsoda["wall"] / s
-        print(f"{labels[tag]:34s} {t1:10.3f} {t2:11.3f} {t1 - s * d1:7.3f} {s:10.4f} {lsoda['wall'] / s:8.1f}x "
-              f"{t2 / d2:9.4f} {lsoda['wall'] / (t2 / d2):8.1f}x {sc:10.4f} {lsoda['cpu'] / sc:8.1f}x")
+        result[tag] = paired(tag, "wall")
+        print(f"{labels[tag]:34s} {t1:10.3f} {t2:11.3f} {t1 - s * d1:7.3f} {s:10.4f} {result[tag]:8.1f}x "
+              f"{t2 / d2:9.4f} {paired(tag, 'wall', total=True):8.1f}x {sc:10.4f} {paired(tag, 'cpu'):8.1f}x")
     lt = med(("lsoda", LSODA_DURATION), "wall")
     print(f"{'scipy LSODA, exact road, anal. jac':34s} {'(' + format(LSODA_DURATION, 'g') + ' s run: ' + format(lt, '.3f') + ' s)':>30s} "
           f"{lsoda['wall']:10.4f} {1.0:8.1f}x {'':9s} {'':9s} {lsoda['cpu']:10.4f} {1.0:8.1f}x")

@@ -4,8 +4,10 @@ Each case runs in a fresh process, one process per (case, duration), so no
 run's peak mixes with another's. The peak is the operating system's own
 account of the finished process: its maximum resident set size, as
 ``os.wait4`` (the per-child form of ``getrusage(RUSAGE_CHILDREN)``) and
-``/usr/bin/time`` report it. This driver imports nothing but the standard
-library, so its own (small) memory cannot leak into a child's peak.
+``/usr/bin/time`` report it. On Linux a child's peak starts from its
+parent's resident size at the time it is started (500 MB in the parent gives
+a ``python -c pass`` child a 514 MB peak), so this driver imports nothing but
+the standard library and stays near 10 MB, below every child's peak.
 
 The case: Spencer's damper (``spencer1997``) in the ``thesis`` car over ISO
 8608 class C at 20 m/s (seed 1), constant 1.0 V, output step dt = 1 ms.

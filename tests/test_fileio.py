@@ -459,14 +459,20 @@ def _result(n=200):
     return metrics, units, t, signals
 
 
-def test_json_is_what_json_dumps_writes(small_blocks):
+@pytest.mark.parametrize("compiled", [True, False], ids=["orjson", "repr"])
+def test_json_is_what_json_dumps_writes(small_blocks, compiled, monkeypatch):
+    import mrsuspension.fileio as fileio
+    if not compiled:
+        monkeypatch.setattr(fileio, "_orjson", None)  # the pure-Python fallback
     metrics, units, t, signals = _result()
     fh = io.BytesIO()
     write_simulation_json(fh, metrics, units, t, signals)
     expected = {"metrics": {k: float(v) for k, v in metrics.items()}, "units": units, "t": t.tolist(),
                 "signals": {k: v.tolist() for k, v in signals.items()}}
-    assert fh.getvalue() == json.dumps(expected, allow_nan=False).encode()
+    if not compiled:
+        assert fh.getvalue() == json.dumps(expected, allow_nan=False).encode()
     back = json.loads(fh.getvalue())
+    assert back == expected
     assert _bits_equal(back["t"], t)
     for name, values in signals.items():
         assert _bits_equal(back["signals"][name], values)
@@ -564,3 +570,25 @@ def test_json_of_two_million_samples_stays_small(big):
     peak = _traced_peak(lambda: write_simulation_json(sink, {"m": 1.0}, {"t": "s"}, big[0][2], {}))
     assert peak < 30e6, f"peak {peak / 1e6:.1f} MB traced"
     assert sink.size > N * 18
+
+
+@pytest.mark.parametrize("compiled", [True, False], ids=["orjson", "repr"])
+def test_csv_of_float64_columns_round_trips_exactly(compiled, monkeypatch):
+    """The compiled formatting of float64 rows reads back bit for bit; a block
+    holding NaN or Inf is written by the fallback (nan, inf)."""
+    import mrsuspension.fileio as fileio
+    if not compiled:
+        monkeypatch.setattr(fileio, "_orjson", None)
+    monkeypatch.setattr(fileio, "BLOCK", 60)  # several blocks
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=100) * 10.0 ** rng.integers(-12, 12, size=100)
+    b = rng.random(100)
+    b[70] = np.nan
+    c = np.arange(100) * 1e-3
+    fh = io.BytesIO()
+    write_csv(fh, [("t", "s", c), ("a", "m", a), ("b", "", b)])
+    lines = fh.getvalue().decode().splitlines()
+    assert lines[0] == "t [s],a [m],b" and len(lines) == 101
+    back = np.array([[float(x) for x in line.split(",")] for line in lines[1:]])
+    assert _bits_equal(back[:, 0], c) and _bits_equal(back[:, 1], a)
+    assert np.isnan(back[70, 2]) and _bits_equal(np.delete(back[:, 2], 70), np.delete(b, 70))
