@@ -33,7 +33,7 @@ sensitive to a busy machine.
 
 Run::
 
-    python benchmarks/cli_speed.py                 # 3 repeats, about 4 min
+    python benchmarks/cli_speed.py                 # 3 rounds, about 3 min
     python benchmarks/cli_speed.py --repeats 5
     python benchmarks/cli_speed.py --quick         # 1 repeat, 5 s and 20 s: a smoke test
 """
@@ -49,9 +49,10 @@ import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
-from quarter_car_iso import DT, SPEED, COMMAND, machine_facts, numpy_setup, run_scipy
 import quarter_car_iso
+from quarter_car_iso import COMMAND, DT, SPEED, load_average, machine_facts, numpy_setup, run_scipy
 
 import mrsuspension as ms
 
@@ -78,9 +79,10 @@ def run_cli(cmd: list[str], folder: str) -> dict:
         _, status, ru = os.wait4(p.pid, 0)
         wall = time.perf_counter() - t0
     p.returncode = os.waitstatus_to_exitcode(status)
-    text = open(out_path, encoding="utf-8", errors="replace").read()
-    if p.returncode != 0 or not os.path.getsize(os.path.join(folder, "out.json")):
-        err = open(os.path.join(folder, "stderr"), encoding="utf-8", errors="replace").read()
+    text = Path(out_path).read_text(encoding="utf-8", errors="replace")
+    json_out = Path(folder, "out.json")
+    if p.returncode != 0 or not json_out.exists() or not json_out.stat().st_size:
+        err = Path(folder, "stderr").read_text(encoding="utf-8", errors="replace")
         raise RuntimeError(f"{' '.join(cmd[1:])} exited with {p.returncode}: {err.strip()[-500:]}")
     m = re.search(r"steps in ([0-9.]+) s", text)
     return {"wall": wall, "cpu": ru.ru_utime + ru.ru_stime, "simulate": float(m.group(1)) if m else float("nan")}
@@ -105,8 +107,6 @@ def main(argv=None) -> int:
         ap.error("the two durations must differ")
 
     print("\n".join(machine_facts()))
-    with open("/proc/loadavg") as fh:
-        print(f"load average at start: {fh.read().strip()}")
     car = ms.load_vehicle("thesis")
     damper = ms.load_damper("spencer1997")
     road = ms.iso8608("C", SPEED, seed=SEED)
@@ -132,11 +132,10 @@ def main(argv=None) -> int:
         for rep in range(repeats):
             for key, fn in methods:
                 times[key].append(fn())
-            print(f"  round {rep + 1}/{repeats} done (load {open('/proc/loadavg').read().split()[0]})", flush=True)
+            print(f"  round {rep + 1}/{repeats} done (load {load_average()})", flush=True)
     finally:
         shutil.rmtree(folder, ignore_errors=True)
-    with open("/proc/loadavg") as fh:
-        print(f"load average at end: {fh.read().strip()}\n")
+    print(f"load average at end: {load_average()}\n")
 
     def med(key, what):
         return statistics.median(r[what] for r in times[key])

@@ -73,7 +73,7 @@ BOUNDED = ("lib", "cli-json")
 
 
 def samples(duration: float) -> int:
-    return int(round(duration / DT)) + 1
+    return round(duration / DT) + 1
 
 
 def command(case: str, duration: float) -> list[str]:

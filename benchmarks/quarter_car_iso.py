@@ -264,7 +264,17 @@ def machine_facts() -> list[str]:
             f"CPU: {cpu}",
             f"OPENBLAS env: {sh('env | grep OPENBLAS') or '(none)'}",
             f"python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, "
-            f"casadi {casadi.__version__}, mrsuspension {ms.__version__}"]
+            f"casadi {casadi.__version__}, mrsuspension {ms.__version__}",
+            f"load average at start: {load_average()}"]
+
+
+def load_average() -> str:
+    """The 1, 5 and 15 minute load averages (a busy machine makes every time longer)."""
+    try:
+        with open("/proc/loadavg") as fh:
+            return " ".join(fh.read().split()[:3])
+    except OSError:
+        return "(unknown)"
 
 
 def source_fact() -> str:
@@ -386,6 +396,7 @@ def main(argv=None):
               f"{ref['integrator_time']:.3f} s (last run); the rest of the call is model construction "
               f"and argument checks\n")
         ok_all &= agree
+    print(f"load average at end: {load_average()}")
     return 0 if ok_all else 1
 
 

@@ -15,7 +15,7 @@ A road with many sines (an ISO 8608 profile has hundreds) is expensive to
 evaluate at every solver call. :func:`sampled` turns it into a
 :class:`Sampled` road: a cubic Hermite interpolant of exact heights and
 slopes at knots a fixed step apart, which the solver reads from a lookup
-table one *page* (65536 knots) at a time, so the road never exists as one
+table one *page* (16384 knots) at a time, so the road never exists as one
 table for the whole run: memory stays bounded however long the run.
 
 Factories: :func:`bump`, :func:`step`, :func:`random_road` (thesis eq. 4.1),
@@ -409,10 +409,11 @@ class Sampled(Road):
     step : float
         Knot step ``h`` [s].
     page_knots : int
-        Knot intervals per page (65536: 2 MB of coefficients).
+        Knot intervals per page (16384: 0.5 MB of coefficients, 7.4 s of an
+        ISO road at 20 m/s; a page costs about as much to build as to use).
     """
 
-    def __init__(self, source, step: float, page_knots: int = 65536):
+    def __init__(self, source, step: float, page_knots: int = 16384):
         _check_positive("road step", step, "s")
         if not hasattr(source, "sample") or source.breakpoints:
             raise ValueError("sampled: the source must be a smooth road with exact sampling (a sum of sines)")
@@ -442,8 +443,9 @@ class Sampled(Road):
         covers up to.
 
         A page holds ``page_knots`` intervals, or fewer (a multiple of 1024)
-        when ``t_stop`` [s] comes sooner. The last two pages are kept, so runs
-        over the same span share one page (and the kernel built for it).
+        when ``t_stop`` [s] comes sooner. The last page is kept, so runs over
+        the same span share one page (and the kernel built for it), and a
+        long run holds one page at a time.
         """
         h = self.step
         k0 = int(math.floor(t_start / h)) - 1
@@ -453,9 +455,8 @@ class Sampled(Road):
             n = min(n, 1024 * max(1, -(-need // 1024)))
         hit = self._pages.get((k0, n))
         if hit is None:
+            self._pages.clear()  # before building the next: one page at a time
             hit = _SampledPage(self, k0, n)
-            if len(self._pages) >= 2:
-                self._pages.pop(next(iter(self._pages)))
             self._pages[(k0, n)] = hit
         return hit, hit.end
 
@@ -503,13 +504,16 @@ class _SampledPage(Road):
         h = road.step
         self.name, self.sampled, self.k0 = road.name, road, k0
         self.start, self.end = k0 * h, (k0 + n - 1) * h
-        z, v = road.source.sample(k0 * h, h, n + 1)
+        # in pieces: the sum's temporaries grow with the knots sampled at once
+        parts = [road.source.sample((k0 + a) * h, h, min(4096, n + 1 - a)) for a in range(0, n + 1, 4096)]
+        z, v = np.concatenate([q[0] for q in parts]), np.concatenate([q[1] for q in parts])
         d = v * h
         coef = np.column_stack(_hermite_coefficients(z[:-1], d[:-1], z[1:], d[1:]))  # n x 4
         # a linear interpolant read at whole indices returns the stored rows exactly
-        # (lists convert to CasADi four times faster than numpy arrays)
-        self._table = ca.interpolant("road_page", "linear", [np.arange(n, dtype=float).tolist()],
-                                     coef.ravel().tolist(), {"lookup_mode": ["exact"]})
+        # numpy arrays, not lists: a list of the 4 n floats would briefly take
+        # four times the memory of the page
+        self._table = ca.interpolant("road_page", "linear", [np.arange(n, dtype=float)], coef.ravel(),
+                                     {"lookup_mode": ["exact"]})
         self._n = n
 
     def pieces(self, t):

@@ -20,6 +20,7 @@ import math
 import numbers
 import time
 import warnings
+import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -531,18 +532,21 @@ def _check_road(road, road_step, grid) -> None:
                          f"use road_step='auto' ({1 / (40 * fmax):.3g} s)")
 
 
+#: The sampled form of each road (kept while the road lives): runs of several
+#: models on one road (a damper and its passive baseline) share its pages.
+_SAMPLED: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
 def _sample_road(model, road, run: _Run):
-    """A many-sine road as a sampled one (kept with the model, so a kernel
-    built for it serves the next run too), and its error over this run."""
+    """A many-sine road as a sampled one (kept with the road, so the pages and
+    kernels built for it serve the next run too), and its error over this run."""
     if not _samples_road(road, run.road_step):
         return road, None
     step = None if run.road_step == "auto" else float(run.road_step)
-    cache = model.__dict__.setdefault("_sampled", {})
-    hit = cache.get((id(road), step))
-    if hit is None or hit[0] is not road:
-        hit = (road, sampled(road, step))
-        cache[(id(road), step)] = hit
-    out = hit[1]
+    cache = _SAMPLED.setdefault(road, {})
+    if step not in cache:
+        cache[step] = sampled(road, step)
+    out = cache[step]
     return out, tabulation_error(road, out, run.grid[0], run.grid[-1])
 
 
@@ -554,8 +558,10 @@ def _kernel(model: QuarterCarModel, road: Road, run: _Run) -> Kernel:
     for known, k, kernel in cache:
         if known is road and k == key:
             return kernel
+    # two: the road of the last run and the page in use, not every page of a long run
+    del cache[1:]
     kernel = Kernel(model.on_road(road), solver=run.solver, rtol=run.rtol, atol=run.atol, max_steps=run.max_steps)
-    model.__dict__["_kernels"] = [(road, key, kernel)] + cache[:3]
+    cache.insert(0, (road, key, kernel))
     return kernel
 
 
@@ -790,7 +796,8 @@ def _integrate(model, road, run: _Run, start: _Start, store: _Store) -> dict:
         u = np.array([cmd[i_lo - 1]], dtype=float)  # the command held over this segment
         t_a, i = ta, i_lo
         while True:
-            if not t_a < page_end:
+            if not t_a < page_end or (i < i_hi and grid[i] > page_end):
+                # the next output lies past this page: the next page, from here
                 page, page_end = road.page(t_a, float(grid[-1]))
                 kernel = _kernel(model, page, run)
             # the next chunk: outputs after t_a, at most CHUNK, within the page

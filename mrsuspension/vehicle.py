@@ -246,7 +246,7 @@ class QuarterCarModel:
         The road's pieces are selected by the parameter ``road_piece`` (the
         simulator integrates each piece between breakpoints separately);
         ``road_displacement`` and ``road_velocity`` become outputs. Kept for
-        the last few roads.
+        the last two roads (a long run on a sampled road goes page by page).
         """
         for known, closed in self._closed:
             if known is road:
@@ -256,7 +256,7 @@ class QuarterCarModel:
         extra = [(piece, Parameter("road_piece", 0.0, "", min=0.0, fixed=True,
                                    description="index of the road piece (between breakpoints) being integrated"))]
         closed = self.dae.close({"road_displacement": zr, "road_velocity": zr_dot}, extra)
-        self._closed = [(road, closed)] + self._closed[:3]
+        self._closed = [(road, closed)] + self._closed[:1]
         return closed
 
     def check_parameters(self, overrides: dict | None) -> None:
