@@ -14,6 +14,7 @@ import argparse
 import contextlib
 import math
 import re
+import signal
 import sys
 import warnings
 from dataclasses import replace
@@ -59,12 +60,13 @@ def _seed(text):
 
 
 def _count(minimum):
+    """argparse type: an integer (checked against ``minimum`` by the command,
+    which names its flag in the message)."""
     def parse(text):
         try:
-            v = int(text)
+            return int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}") from None
-        return v
     return parse
 
 
@@ -145,6 +147,28 @@ def _outputs(args, stem) -> dict:
     return check_outputs(paths, args.overwrite, suffixes=suffixes)
 
 
+#: Bytes a sample of every signal (19 values) takes in each format, about.
+_SAMPLE_BYTES = {".json": 19 * 22, ".csv": 19 * 22, ".npz": 19 * 8}
+
+
+def _check_disk(paths: dict, samples: int) -> None:
+    """Refuse, before the run, files the disk has no room for (a long run's
+    CSV is gigabytes)."""
+    import shutil
+
+    need: dict = {}
+    for flag in ("--json", "--signals"):
+        path = paths.get(flag)
+        if path is not None:
+            folder = path.resolve().parent
+            need[folder] = need.get(folder, 0) + samples * _SAMPLE_BYTES.get(path.suffix.lower(), 19 * 22)
+    for folder, size in need.items():
+        free = shutil.disk_usage(folder).free
+        if size > 0.9 * free:
+            raise ValueError(f"the output files would take about {size / 1e9:.3g} GB but {folder} has "
+                             f"{free / 1e9:.3g} GB free: use a larger --dt, a shorter --duration or another folder")
+
+
 def _default_command(damper):
     c = damper.command
     if c.kind == "none":
@@ -178,6 +202,7 @@ def _simulate(args) -> int:
     duration = args.duration or (10.0 if args.road.startswith("iso") else 5.0)
     samples = _steps(duration, args.dt) + 1
     paths = _outputs(args, "simulate")
+    _check_disk(paths, samples)
     table = paths.get("--signals")
     # the signals are kept where a file needs them whole; a CSV streams as the run goes
     keep = "--json" in paths or (table is not None and table.suffix.lower() == ".npz")
@@ -331,19 +356,49 @@ def _show_warnings(caught) -> None:
         print(f"warning: {text}", file=sys.stderr)
 
 
+_TERMINATED = {"flag": False}
+
+
+def _interrupt_in(exc: BaseException) -> bool:
+    # Ctrl-C landing in a C extension can surface as another error caused by it
+    while exc is not None:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
+def _on_sigterm(signum, frame):
+    # as an interrupt: the solver's callbacks stop on it, outputs in progress are undone
+    _TERMINATED["flag"] = True
+    raise KeyboardInterrupt
+
+
+def _interrupted(args) -> int:
+    if _TERMINATED["flag"]:
+        print(f"mrsuspension {args.cmd}: terminated; no file written", file=sys.stderr)
+        return 143
+    print(f"mrsuspension {args.cmd}: interrupted; no file written", file=sys.stderr)
+    return 130
+
+
 def main(argv=None) -> int:
     """Entry point of the ``mrsuspension`` command."""
+    _TERMINATED["flag"] = False
     args = _parser().parse_args(argv)
     from .integrate import SimulationError
     from .parameters import ParameterError
 
+    try:  # only where this is the main thread (not in a notebook's worker)
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:
+        previous = None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
         try:
             return {"simulate": _simulate, "loops": _loops, "presets": _presets}[args.cmd](args)
         except KeyboardInterrupt:
-            print(f"mrsuspension {args.cmd}: interrupted; no file written", file=sys.stderr)
-            return 130
+            return _interrupted(args)
         except SimulationError as exc:
             print(f"mrsuspension {args.cmd}: error: {exc}", file=sys.stderr)
             return 1
@@ -354,8 +409,14 @@ def main(argv=None) -> int:
             print(f"mrsuspension {args.cmd}: error: could not write the outputs, none was written: {exc}",
                   file=sys.stderr)
             return 1
+        except Exception as exc:  # noqa: BLE001 - only to tell an interrupt from a bug
+            if _interrupt_in(exc):
+                return _interrupted(args)
+            raise
         finally:
             _show_warnings([w for w in caught if issubclass(w.category, Warning)])
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -216,11 +216,15 @@ class DAE:
             output = ca.vertcat(output, new)
         syms = [s for s, _ in parameters]
         g = self.explicit_algebraic()
+        if g is not None:
+            g = sub(g)
+            if ca.depends_on(g, self.z):  # an input replaced by an algebraic variable (feedback)
+                g = None
         return DAE(t=self.t, x=self.x, z=self.z, p=ca.vertcat(self.p, *syms), u=_column([self.u[k] for k in keep]),
                    ode=sub(self.ode), alg=sub(self.alg), states=self.states, algebraic=self.algebraic,
                    parameters=self.parameters + tuple(q for _, q in parameters),
                    inputs=tuple(self.inputs[k] for k in keep), outputs=outputs, output=sub(output),
-                   explicit=None if g is None else sub(g))
+                   explicit=g)
 
     def promote(self, names) -> "DAE":
         """Make some outputs algebraic variables (``0 = z - y``), so an

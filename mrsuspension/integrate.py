@@ -5,8 +5,8 @@ Every consumer that integrates a model in time (:func:`~mrsuspension.simulate`,
 :class:`Kernel`. A kernel takes a :class:`~mrsuspension.dae.DAE` whose inputs
 are held constant over each call (a damper command, sampled and held) and
 integrates it from any start time over any interval, with the start time,
-the interval length, the held inputs and the parameters (road piece and road
-window included) passed as numbers: nothing is rebuilt between calls.
+the held inputs and the parameters (the road piece included) passed as
+numbers: nothing is rebuilt between calls.
 
 How
 ---
@@ -15,12 +15,16 @@ one integrator serves every interval with the same output offsets (a uniform
 grid of ``m`` steps ``dt`` is one integrator whatever ``t_a``). Time is not
 rescaled: the solver then takes the same steps over ``[t_a, t_a + 1 s]``
 whether the segment ends there or later, so a change of command at ``t_1``
-leaves every result before ``t_1`` unchanged to the last bit.
+leaves every result up to the solver's last step before ``t_1`` unchanged
+to the last bit (the samples after that step differ at the tolerance).
 
-Every call is an exact restart. CasADi starts IDAS from the state derivative
-``xdot = 0``, which is wrong unless the system is at rest: the first steps
-then fail the error test, and at tight tolerances repeatedly, until IDAS
-gives up. The kernel integrates instead ``s = x - phi(t - t_a) xdot_a`` with
+Every call is an exact restart. IDAS needs a state derivative consistent
+with the state to start from. CasADi passes ``xdot = 0`` (wrong unless the
+system is at rest: the first steps fail the error test, and at tight
+tolerances repeatedly, until IDAS gives up) or, with ``calc_ic``, has
+IDACalcIC solve for it, a Newton solve at every call whose step is scaled
+by the output grid. The kernel instead makes the start consistent by
+construction: it integrates ``s = x - phi(t - t_a) xdot_a`` with
 ``phi(t) = delta tanh(t / delta)``: ``s`` starts at ``x_a`` with zero
 derivative (so IDAS's start is consistent), ``x`` is recovered exactly from
 ``s``, and the shift is bounded by ``delta |xdot_a|`` (``delta`` = 20 ms), so
@@ -30,9 +34,13 @@ IDAS's error weights, which scale with ``|s|``, stay those of ``x``.
 CVODES needs no derivative to restart; it integrates the states alone, and
 the algebraic variables are evaluated from them.
 
-A restart costs about 15 solver steps (the start of a BDF method); a command
-that changes at every 1 ms sample therefore costs about 15 times a constant
-one (see :func:`~mrsuspension.simulate.simulate`), and is as accurate.
+A restart costs about 15 solver steps (a BDF method starts at first order
+with small steps); a command that changes at every 1 ms sample therefore
+costs about 15 times a constant one (see :func:`~mrsuspension.simulate.simulate`).
+Each restart's error is within the tolerance, but a thousand of them add
+up to more than one uninterrupted run's (measured: 17 times on the wheel
+velocity of a Bingham car at rtol 1e-9), still at the tolerance's order,
+where CasADi's own continuation across changes was at 100 rtol.
 :meth:`Kernel.steps` runs many such intervals inside CasADi in one call.
 
 Solver failures become :class:`SimulationError` here, in one place, with the
@@ -46,11 +54,12 @@ import math
 import numbers
 import re
 import sys
+from collections import OrderedDict
 
 import casadi as ca
 import numpy as np
 
-from .checks import _float, _shown
+from .checks import _float, _shown, positive_number
 from .dae import DAE
 
 __all__ = ["Kernel", "SimulationError", "SOLVERS", "check_tolerances", "RESTART_SCALE"]
@@ -122,7 +131,7 @@ def check_tolerances(rtol, atol, max_steps) -> tuple[float, float, int]:
     atol : float
         Absolute tolerance (units of the states: m, m/s, V...), in ``[1e-16, 1)``.
     max_steps : int
-        Maximum solver steps per integrator call, a positive integer.
+        Maximum solver steps between two output times, a positive integer.
 
     Raises
     ------
@@ -146,7 +155,7 @@ def check_tolerances(rtol, atol, max_steps) -> tuple[float, float, int]:
 class _SolverOutput:
     """Catch what SUNDIALS prints during a call (CasADi sends it to Python's
     ``sys.stderr``), to put the time of a failure into the exception instead
-    of on the user's terminal, in scaled time."""
+    of on the user's terminal."""
 
     def __enter__(self):
         self._saved = sys.stderr
@@ -165,13 +174,19 @@ class _SolverOutput:
 def _interrupted(exc: BaseException, solver_text: str = "") -> bool:
     """Whether a CasADi error is Ctrl-C: CasADi checks for it inside the
     solver's callbacks and fails the call, saying so in the error or in what
-    the callback printed."""
-    text = str(exc) + solver_text
-    return "KeyboardInterrupt" in text or isinstance(exc.__context__, KeyboardInterrupt)
+    the callback printed; a conversion interrupted in numpy chains it."""
+    if "KeyboardInterrupt" in str(exc) + solver_text:
+        return True
+    seen = exc
+    while seen is not None:
+        if isinstance(seen, KeyboardInterrupt):
+            return True
+        seen = seen.__cause__ or seen.__context__
+    return False
 
 
 def _failure(exc: Exception, solver_text: str, t_a: float) -> SimulationError:
-    """The SimulationError of a solver exception, the solver's own report in scaled time."""
+    """The SimulationError of a solver exception, with the solver's own report in the run's time."""
     text = str(exc)
     m = re.search(r'returned "?((?:IDA|CV)_[A-Z_]+)', text)
     status = m.group(1) if m else "UNKNOWN"
@@ -209,21 +224,26 @@ class Kernel:
     rtol, atol : float
         Solver tolerances (see :func:`check_tolerances`).
     max_steps : int
-        Maximum solver steps per call.
+        Maximum solver steps between two output times.
     suppress_algebraic : bool
-        IDAS: leave the algebraic variables out of the error test (default;
-        they then carry the Newton iteration's accuracy, about ``rtol``), or
-        control their error too (more steps, more accurate ``z``).
+        IDAS: leave the algebraic variables out of the error test (default),
+        or control their error too (more steps). Explicit algebraic
+        variables are returned evaluated from the states either way; this
+        matters for implicit ones, whose values are then only as accurate as
+        the Newton iteration.
+    max_step : float, optional
+        Largest solver step [s] (default: none). For a model with a sharp
+        event the error estimate can step over, such as a tyre touching down.
 
     Notes
     -----
-    Integrators are built lazily, one per grid of output offsets, and kept:
-    a uniform grid of ``m`` steps ``dt`` is one integrator for any start
-    time. Building one takes about 2 ms.
+    Integrators are built lazily, one per grid of output offsets, and the
+    last eight are kept: a uniform grid of ``m`` steps ``dt`` is one
+    integrator for any start time. Building one takes about 2 ms.
     """
 
     def __init__(self, dae: DAE, *, solver: str = "idas", rtol: float = 1e-6, atol: float = 1e-9,
-                 max_steps: int = 200_000, suppress_algebraic: bool = True):
+                 max_steps: int = 200_000, suppress_algebraic: bool = True, max_step: float | None = None):
         if not isinstance(solver, str) or solver not in SOLVERS:
             raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
         self.rtol, self.atol, self.max_steps = check_tolerances(rtol, atol, max_steps)
@@ -235,7 +255,9 @@ class Kernel:
             raise ValueError("solver 'cvodes' needs algebraic variables that are explicit functions of the "
                              "states: this model's are implicit; use 'idas'")
         self._g = g
-        self._integrators: dict = {}
+        self._t_scale = 0.0
+        self.max_step = None if max_step is None else positive_number("max_step", max_step, "s")
+        self._integrators: OrderedDict = OrderedDict()
         self._build_functions()
 
     # -- symbolic pieces ------------------------------------------------------
@@ -262,8 +284,9 @@ class Kernel:
         z = self._g if self._g is not None else d.z
         self._signals = ca.Function("signals", [d.t, d.x, d.z, d.p, d.u], [z, ca.substitute(d.output, d.z, z)])
 
-    def _scaled(self) -> dict:
-        """The time-scaled (and, for IDAS, restart-shifted) DAE dictionary."""
+    def _shifted(self) -> dict:
+        """The DAE dictionary in time from the call's start (and, for IDAS, the
+        restart-shifted unknowns)."""
         d = self.dae
         ta, tau, delta = ca.SX.sym("t_a"), ca.SX.sym("tau"), ca.SX.sym("delta")
         s = ca.SX.sym("s", self.nx)
@@ -293,19 +316,28 @@ class Kernel:
         """
         m = offsets.size
         step = float(offsets[-1]) / m
-        uniform = m == 1 or float(np.max(np.abs(offsets - step * np.arange(1, m + 1)))) <= 1e-9 * step
+        # t_k - t_a carries the rounding of t_k: far from t = 0 that is more than 1e-9 of a step
+        slack = max(1e-9 * step, 8 * np.finfo(float).eps * float(np.max(np.abs(offsets))) + 8 * np.finfo(float).eps
+                    * abs(self._t_scale))
+        uniform = m == 1 or float(np.max(np.abs(offsets - step * np.arange(1, m + 1)))) <= slack
         key = (m, float(f"{step:.12g}")) if uniform else tuple(float(f"{o:.12g}") for o in offsets)
         hit = self._integrators.get(key)
-        if hit is None:
-            grid = key[1] * np.arange(1, m + 1) if uniform else np.asarray(key, dtype=float)
-            opts = {"abstol": self.atol, "reltol": self.rtol, "max_num_steps": self.max_steps}
-            if self.solver == "idas":
-                # the start is consistent by construction (see the module notes)
-                opts.update(calc_ic=False, suppress_algebraic=self.suppress_algebraic)
-            if "_dict" not in self.__dict__:
-                self._dict = self._scaled()
-            hit = (ca.integrator("kernel", self.solver, self._dict, 0.0, grid.tolist(), opts), grid)
-            self._integrators[key] = hit
+        if hit is not None:
+            self._integrators.move_to_end(key)
+            return hit
+        grid = key[1] * np.arange(1, m + 1) if uniform else np.asarray(key, dtype=float)
+        opts = {"abstol": self.atol, "reltol": self.rtol, "max_num_steps": self.max_steps}
+        if self.max_step is not None:
+            opts["max_step_size"] = self.max_step
+        if self.solver == "idas":
+            # the start is consistent by construction (see the module notes)
+            opts.update(calc_ic=False, suppress_algebraic=self.suppress_algebraic)
+        if "_dict" not in self.__dict__:
+            self._dict = self._shifted()
+        hit = (ca.integrator("kernel", self.solver, self._dict, 0.0, grid.tolist(), opts), grid)
+        self._integrators[key] = hit
+        while len(self._integrators) > 8:  # a non-uniform grid would build one per chunk
+            self._integrators.popitem(last=False)
         return hit
 
     # -- numeric use ----------------------------------------------------------
@@ -314,7 +346,7 @@ class Kernel:
         zg = np.zeros(self.nz) if z_guess is None else z_guess
         try:
             z, xdot, zdot = self._start(t, x, zg, p, u)
-        except RuntimeError as exc:
+        except (RuntimeError, SystemError) as exc:
             if _interrupted(exc):
                 raise KeyboardInterrupt from None
             raise SimulationError("START_FAIL", t, _ADVICE["START_FAIL"], str(exc).strip().splitlines()[-1]) from None
@@ -333,7 +365,12 @@ class Kernel:
         u = np.asarray(u, dtype=float)
         p = p.reshape(self.np, -1) if p.ndim == 2 else p.reshape(self.np, 1)
         u = u.reshape(self.nu, -1) if u.ndim == 2 else u.reshape(self.nu, 1)
-        zz, y = self._signals(ca.DM(t), ca.DM(x), ca.DM(z), ca.DM(p), ca.DM(u))
+        try:
+            zz, y = self._signals(ca.DM(t), ca.DM(x), ca.DM(z), ca.DM(p), ca.DM(u))
+        except (RuntimeError, SystemError) as exc:
+            if _interrupted(exc):
+                raise KeyboardInterrupt from None
+            raise
         # CasADi drops a dimension of empty results: give them their shape back
         return np.asarray(zz).reshape(self.nz, n), np.asarray(y).reshape(self.ny, n)
 
@@ -376,6 +413,7 @@ class Kernel:
         """
         t = np.asarray(t, dtype=float)
         ta = float(t[0])
+        self._t_scale = ta
         u = np.atleast_1d(np.asarray(u, dtype=float))
         p = np.asarray(p, dtype=float)
         x0 = np.asarray(x0, dtype=float)
@@ -457,6 +495,7 @@ class Kernel:
         t = np.asarray(t, dtype=float)
         n = t.size - 1
         period = float(t[-1] - t[0]) / n
+        self._t_scale = float(t[0])
         u = np.asarray(u, dtype=float).reshape(self.nu, n)
         z0 = np.zeros(self.nz) if z0 is None else np.asarray(z0, dtype=float)
         cache = self.__dict__.setdefault("_batches", {})
@@ -478,7 +517,7 @@ class Kernel:
             for k in range(n):
                 xs, zs, _ = self.integrate(t[k:k + 2], x, p.ravel(), u[:, k], z, signals=False)
                 x, z = xs[:, -1], zs[:, -1]
-            raise  # pragma: no cover - the batch failed where single steps did not
+            raise _failure(exc, capture.text(), float(t[0])) from None  # failed as a block only
         X = np.asarray(X).reshape(self.nx, n)
         if not np.all(np.isfinite(X)):
             bad = int(np.argmax(~np.all(np.isfinite(X), axis=0)))

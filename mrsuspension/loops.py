@@ -59,6 +59,20 @@ def damper_dae(damper: Damper, stroke) -> DAE:
     return d.close({"x": x, "v": v}).promote(["force", "x", "v"])
 
 
+def _rig(damper, amplitude, frequency, rtol, atol, max_steps) -> Kernel:
+    """The kernel of ``damper`` on a sine stroke, kept with the damper: the
+    command is an input, so loops at several commands share it."""
+    cache = damper.__dict__.setdefault("_rigs", {})
+    key = (amplitude, frequency, rtol, atol, max_steps)
+    if key not in cache:
+        if len(cache) >= 4:
+            cache.pop(next(iter(cache)))
+        dae = damper_dae(damper, sine_stroke(amplitude, frequency))
+        # the force is the loop's result: keep it in IDAS's error test
+        cache[key] = Kernel(dae, solver="idas", rtol=rtol, atol=atol, max_steps=max_steps, suppress_algebraic=False)
+    return cache[key]
+
+
 def _damper(damper) -> Damper:
     if isinstance(damper, str):
         from .presets import load_damper
@@ -138,8 +152,7 @@ def loop(damper: Damper | str, amplitude: float = 0.015, frequency: float = 2.5,
     rtol, atol : float
         Solver tolerances (see :func:`mrsuspension.integrate.check_tolerances`).
     max_steps : int
-        Maximum solver steps per integrator call (a call covers at most
-        2048 output samples).
+        Maximum solver steps between two output times.
 
     Raises
     ------
@@ -162,9 +175,8 @@ def loop(damper: Damper | str, amplitude: float = 0.015, frequency: float = 2.5,
         raise ValueError(f"cycles x points_per_cycle = {n} samples is more than a loop needs: "
                          f"lower points_per_cycle or cycles")
     damper.command.warn_outside([command], f"damper {damper.name!r}")
-    dae = damper_dae(damper, sine_stroke(amplitude, frequency))
-    # the force is the loop's result: keep it in IDAS's error test
-    kernel = Kernel(dae, solver="idas", rtol=rtol, atol=atol, max_steps=max_steps, suppress_algebraic=False)
+    kernel = _rig(damper, amplitude, frequency, rtol, atol, max_steps)
+    dae = kernel.dae
     grid = (1.0 / frequency) * np.arange(n + 1) / points_per_cycle
     rest = damper.rest_state(0.0, float(command))
     x = np.array([float(rest[s]) for s in damper.state_names])

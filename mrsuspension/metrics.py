@@ -25,8 +25,8 @@ Metrics returned by :func:`metrics` (the names are a contract)::
     settling_time             s       2 % settling of z_b, from the disturbance start
     overshoot                 -       fraction (not percent), see below
     steady_state_error        m       z_b(end) - target
-    tyre_contact_loss         -       fraction of the run's time with
-                                      tyre_force < -(m_b + m_w) g, see below
+    tyre_contact_loss         -       fraction of the run's time the wheel is off
+                                      the road (or pulled down), see below
 
 ``_eq`` is the initial static equilibrium the run starts from
 (``result.equilibrium``): a damper with a static force (Spencer's
@@ -36,10 +36,16 @@ offset is not motion. RMS values are time averages over the whole run,
 depend on how much settled tail the run contains: compare runs of one length.
 
 ``tyre_contact_loss``: the dynamic tyre load ``tyre_force`` is positive in
-compression, so below ``-(m_b + m_w) g`` it exceeds the static load in
-unloading: the linear tyre of the thesis then pulls the wheel down, where a
-real wheel would leave the road (wheel hop). The fraction is a time share,
-``(1/T) int [tyre_force < -(m_b + m_w) g] dt`` by the trapezoidal rule (each
+compression, so the total load ``(m_b + m_w) g + tyre_force`` falls below
+zero when the dynamic load exceeds the static load in unloading: the linear
+tyre of the thesis then pulls the wheel down, where a real wheel would leave
+the road (wheel hop). A tyre that cannot pull (the unilateral tyre of
+:class:`~mrsuspension.vehicle.QuarterCar`) carries a total load of its
+smooth ramp instead, which is below ``s ln 2`` (``s`` its force scale)
+exactly when the linear load would be negative: the wheel is in the air.
+So the metric is the time share with the total load below ``lift_off_load``
+(0 for the linear tyre, ``s ln 2`` for the unilateral one),
+``(1/T) int [total load < lift_off_load] dt`` by the trapezoidal rule (each
 sample stands for half of each interval next to it); 0 when the wheel never
 lifts off.
 
@@ -98,7 +104,7 @@ METRICS = (
                                    "reference amplitude around its final target"),
     Variable("overshoot", "", "step: overshoot / step height; bump: rebound / peak excursion (fraction)"),
     Variable("steady_state_error", "m", "z_b at the end of the run minus its final target"),
-    Variable("tyre_contact_loss", "", "fraction of the run's time in which the dynamic tyre load exceeds "
+    Variable("tyre_contact_loss", "", "fraction of the run's time the wheel is off the road: the dynamic tyre load exceeds "
                                       "the static load in unloading (wheel lift-off)"),
 )
 
@@ -923,6 +929,9 @@ class MetricsAccumulator:
         Start of the run [s]: the time of the first sample.
     static_load : float
         Static tyre load ``(m_b + m_w) g`` [N], > 0.
+    lift_off_load : float
+        Total tyre load [N] below which the wheel is off the road: 0 for the
+        linear tyre, ``s ln 2`` for the unilateral one (see the module notes).
     atol : float
         Solver absolute tolerance [m]: a body excursion no larger is no
         disturbance (``settling_time`` and ``overshoot`` are then ``nan``).
@@ -950,7 +959,7 @@ class MetricsAccumulator:
     """
 
     def __init__(self, z_b_eq: float, d_eq: float, road, z_r0: float, t0: float, static_load: float, *,
-                 atol: float = 0.0, label: str = ""):
+                 atol: float = 0.0, label: str = "", lift_off_load: float = 0.0):
         for name, v in (("z_b_eq", z_b_eq), ("d_eq", d_eq), ("z_r0", z_r0), ("t0", t0)):
             if not math.isfinite(float(v)):
                 raise ValueError(f"{name} must be finite, got {v!r}")
@@ -958,6 +967,9 @@ class MetricsAccumulator:
             raise ValueError(f"static_load must be a static tyre load > 0 [N], got {static_load!r}")
         if not (math.isfinite(float(atol)) and atol >= 0):
             raise ValueError(f"atol must be a tolerance >= 0 [m], got {atol!r}")
+        if not (math.isfinite(float(lift_off_load)) and 0 <= lift_off_load < static_load):
+            raise ValueError(f"lift_off_load must be a load in [0, static_load) [N], got {lift_off_load!r}")
+        self._lift_off = float(lift_off_load) - float(static_load)  # on tyre_force
         self.label = str(label)
         self._z_b_eq, self._d_eq, self._t0 = float(z_b_eq), float(d_eq), float(t0)
         self._static_load, self._atol = float(static_load), float(atol)
@@ -1028,7 +1040,7 @@ class MetricsAccumulator:
         for key, x in (("body_displacement_peak", z_b - self._z_b_eq), ("body_velocity_peak", v_b),
                        ("body_acceleration_peak", acc), ("suspension_travel_peak", travel)):
             self._peaks[key] = max(self._peaks[key], float(np.max(np.abs(x))))
-        lost = (tyre < -self._static_load).astype(float)
+        lost = (tyre < self._lift_off).astype(float)
         for key, x in (("acc", acc * acc), ("travel", travel * travel), ("tyre", tyre * tyre), ("lost", lost)):
             self._integrals[key].add(t, x)
         self._wk.add(t, acc)
@@ -1138,6 +1150,12 @@ class MetricsAccumulator:
 
 # -- composition ---------------------------------------------------------------
 
+def lift_off_load(car) -> float:
+    """Total tyre load [N] below which ``car``'s wheel is off the road: 0 for
+    the linear tyre, ``s ln 2`` for the unilateral one (``s`` its force scale)."""
+    return car.tyre_smoothing * math.log(2.0) if getattr(car, "tyre", "linear") == "unilateral" else 0.0
+
+
 def _static_tyre_load(result) -> float:
     # the masses actually simulated (parameter overrides included), not the preset's
     from .vehicle import GRAVITY
@@ -1175,7 +1193,8 @@ def metrics(result, *, label: str = "") -> dict[str, float]:
     atol = float(result.stats.get("atol", 0.0)) if isinstance(result.stats, dict) else 0.0
     acc = MetricsAccumulator(float(eq["states"]["z_b"]), float(eq["signals"]["suspension_deflection"]), road,
                              float(result["road_displacement"][0]), float(t[0]), _static_tyre_load(result),
-                             atol=atol, label=label)
+                             atol=atol, label=label,
+                             lift_off_load=lift_off_load(getattr(getattr(result, "model", None), "car", None)))
     acc.add(t, result["z_b"], result["v_b"], result["body_acceleration"], result["suspension_deflection"],
             result["tyre_force"])
     return acc._result(stacklevel=4)

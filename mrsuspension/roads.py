@@ -28,11 +28,12 @@ or custom profiles).
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+
+from .checks import finite_number, positive_integer, positive_number
 
 __all__ = ["Road", "SumOfSines", "Tabulated", "Sampled", "Bump", "Step", "Flat", "bump", "step", "flat",
            "random_road", "iso8608", "iso8608_rms", "road", "tabulate", "sampled", "check_road_step", "tabulation_error", "ISO8608_CLASSES",
@@ -417,7 +418,8 @@ class Sampled(Road):
         _check_positive("road step", step, "s")
         if not hasattr(source, "sample") or source.breakpoints:
             raise ValueError("sampled: the source must be a smooth road with exact sampling (a sum of sines)")
-        self.source, self.step, self.page_knots = source, float(step), int(page_knots)
+        # a page must reach past the knot it starts from, with one to spare
+        self.source, self.step, self.page_knots = source, float(step), positive_integer("page_knots", page_knots, 16)
         self.name = source.name
         self.error = {}  # filled by sampled(): largest interpolation error against the source road
         self._pages: dict = {}
@@ -753,6 +755,9 @@ def iso8608(road_class: str = "C", speed: float = 20.0, seed: int = 0, *,
     if not n_min < n_max:
         raise ValueError(f"ISO 8608 band must satisfy 0 < n_min < n_max, got [{n_min}, {n_max}] cycles/m")
     count = int(math.ceil((n_max - n_min) / dn * (1 - 1e-12)))
+    if count > MAX_LINES:
+        raise ValueError(f"ISO 8608 band [{n_min:g}, {n_max:g}] cycles/m at dn = {dn:g} would be {count:.3g} lines "
+                         f"(at most {MAX_LINES}): use a larger dn or a narrower band")
     edges = np.minimum(n_min + dn * np.arange(count + 1), n_max)
     n = edges[:-1]
     amp = np.sqrt(2 * _gd_integral(cls, edges[:-1], edges[1:]))
@@ -760,6 +765,10 @@ def iso8608(road_class: str = "C", speed: float = 20.0, seed: int = 0, *,
     # cos(x) = sin(x + pi/2): one sum-of-sines machinery for every random road.
     return SumOfSines(amp, 2 * math.pi * n * speed, phi + math.pi / 2, name=f"iso-{cls}",
                       info=f"ISO 8608 class {cls} at {speed:g} m/s, {n.size} waves, seed {seed}")
+
+
+#: Most lines an ISO 8608 profile may have (the default band has 564).
+MAX_LINES = 100_000
 
 
 def _gd_integral(cls: str, a, b):
@@ -798,17 +807,12 @@ def road(name: str, *, speed: float = 20.0, seed: int = 0) -> Road:
 
 def _rng(seed):
     """The generator of a seed, refusing what numpy would take badly or not at all."""
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, numbers.Integral) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    return np.random.default_rng(int(seed))
+    return np.random.default_rng(positive_integer("seed", seed, 0))
 
 
 def _check_finite(what, value, unit):
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise ValueError(f"{what} must be a finite number in {unit}, got {value!r}")
+    finite_number(what, value, unit)
 
 
 def _check_positive(what, value, unit):
-    _check_finite(what, value, unit)
-    if value <= 0:
-        raise ValueError(f"{what} must be positive (in {unit}), got {value!r}")
+    positive_number(what, value, unit)

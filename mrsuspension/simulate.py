@@ -63,11 +63,11 @@ class SimulationResult:
         damper's own).
     signals : dict of ndarray
         Every algebraic variable by name (``damper_force``,
-        ``body_acceleration``, ``suspension_deflection``, ``tyre_force``, as
-        IDAS solved them: accurate to about ``rtol``), every output of the
-        DAE (``mr_force``, ``wheel_acceleration``, ``suspension_velocity``,
-        ``road_displacement``, ``road_velocity``, evaluated from the states
-        after integration), ``command`` (the samples as given: the value at
+        ``body_acceleration``, ``suspension_deflection``, ``tyre_force``: IDAS
+        unknowns during the run, evaluated from the error-controlled states
+        at the output times), every output of the DAE (``mr_force``,
+        ``wheel_acceleration``, ``suspension_velocity``, ``road_displacement``,
+        ``road_velocity``, evaluated from the states), ``command`` (the samples as given: the value at
         ``t[k]`` holds over ``(t[k], t[k+1]]``) and ``command_applied`` (the
         command that produced the sample at ``t[k]``, i.e. ``command[k-1]``).
     units : dict of str
@@ -271,9 +271,12 @@ def _grid(duration, dt, t) -> np.ndarray:
     if duration is not None:
         raise ValueError("give either duration or t, not both")
     try:
-        grid = np.asarray(t, dtype=float).ravel()
+        raw = np.asarray(t)
+        if raw.dtype.kind not in "iuf":
+            raise TypeError
+        grid = raw.astype(float).ravel()
     except (TypeError, ValueError):
-        raise ValueError("t must be an array of output times [s]") from None
+        raise ValueError("t must be an array of real output times [s]") from None
     if grid.size < 2 or not np.all(np.isfinite(grid)) or np.any(np.diff(grid) <= 0):
         raise ValueError("t must hold at least two finite, strictly increasing times [s]")
     return grid
@@ -368,9 +371,11 @@ def simulate(model, damper: Damper | None = None, road=None, *, duration: float 
         the command, however many: each change costs a restart, about 15
         solver steps and 0.17 ms (measured on the thesis car with Spencer's
         damper, 2-core PC), so a command that changes at every 1 ms sample
-        takes about 15 times as long as a constant one, with the same
-        accuracy. Runs of such one-sample segments are integrated inside
-        CasADi, a block at a time.
+        takes about 15 times as long as a constant one. Each restart's error
+        is within the tolerance; a thousand of them add up to more than one
+        uninterrupted run's, still of the tolerance's order (see
+        :mod:`mrsuspension.integrate`). Runs of such one-sample segments are
+        integrated inside CasADi, a block at a time.
     rtol, atol : float
         Solver tolerances (states are in m and m/s).
     solver : {'idas', 'cvodes'}
@@ -378,8 +383,7 @@ def simulate(model, damper: Damper | None = None, road=None, *, duration: float 
         the states only and evaluates the signals afterwards from them
         (possible when the damper has no algebraic variables of its own).
     max_steps : int
-        Maximum solver steps per integrator call (a call covers at most
-        2048 output samples).
+        Maximum solver steps between two output times.
     parameters : dict, optional
         Parameter values overriding the model's (SI).
     initial : dict, optional
@@ -491,8 +495,7 @@ def _validate(model, road, *, duration, dt, t, command, rtol, atol, solver, max_
         raise ValueError(f"initial: unknown state(s) {', '.join(sorted(map(str, unknown)))}; "
                          f"states are: {', '.join(model.dae.state_names)}")
     for k, v in initial.items():
-        if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) or not math.isfinite(v):
-            raise ValueError(f"initial: state {k!r} must be a finite number ({model.dae.units()[k]}), got {v!r}")
+        initial[k] = finite_number(f"initial: state {k!r}", v, model.dae.units()[k] or "1")
     _check_road(road, road_step, grid)
     outside = model.damper.command.warn_outside(np.unique(cmd), f"damper {model.damper.name!r}")
     return _Run(grid, cmd, rtol, atol, max_steps, solver, dict(parameters or {}), initial, road_step, bool(keep),
@@ -560,7 +563,8 @@ def _kernel(model: QuarterCarModel, road: Road, run: _Run) -> Kernel:
             return kernel
     # two: the road of the last run and the page in use, not every page of a long run
     del cache[1:]
-    kernel = Kernel(model.on_road(road), solver=run.solver, rtol=run.rtol, atol=run.atol, max_steps=run.max_steps)
+    kernel = Kernel(model.on_road(road), solver=run.solver, rtol=run.rtol, atol=run.atol, max_steps=run.max_steps,
+                    max_step=model.car.max_step)
     cache.insert(0, (road, key, kernel))
     return kernel
 
@@ -578,11 +582,13 @@ def _start(model: QuarterCarModel, road: Road, run: _Run) -> _Start:
     """Static equilibrium at the first command on the road just before ``t0``
     (a sample at a breakpoint is the left limit), then the initial overrides."""
     t0 = float(run.grid[0])
+    advice = "check that the road height, the command and the parameters are physical (the springs must hold the car up)"
     try:
         eq = model.equilibrium(float(run.cmd[0]), t0, run.parameters, road_height=road.height_before(t0))
     except RuntimeError as exc:
-        raise SimulationError("EQUILIBRIUM_FAIL", t0, "check that the road height, the command and the "
-                              "parameters are physical (the springs must hold the car up)", str(exc)) from None
+        raise SimulationError("EQUILIBRIUM_FAIL", t0, advice, str(exc)) from None
+    if not (np.all(np.isfinite(eq["x"])) and np.all(np.isfinite(eq["z"]))):
+        raise SimulationError("EQUILIBRIUM_FAIL", t0, advice, "the static equilibrium is not finite")
     x = eq["x"].copy()
     names = model.dae.state_names
     for k, v in run.initial.items():
@@ -596,11 +602,12 @@ class _Store:
     caller's ``on_chunk``."""
 
     def __init__(self, model, road, run, start):
-        from .metrics import MetricsAccumulator
+        from .metrics import MetricsAccumulator, lift_off_load
 
         dae = model.on_road(road.page(float(run.grid[0]), float(run.grid[-1]))[0])
         self.model, self.road, self.run, self.start = model, road, run, start
         self.names = dae.state_names + dae.algebraic_names + dae.output_names
+        self.units = dae.units()
         n = run.grid.size
         self.data = np.empty((len(self.names) + 1, n)) if run.keep else None
         self.idx = {name: k for k, name in enumerate(self.names)}
@@ -608,7 +615,8 @@ class _Store:
         self.metrics = MetricsAccumulator(
             z_b_eq=float(eq["states"]["z_b"]), d_eq=float(eq["signals"]["suspension_deflection"]), road=road,
             z_r0=float(road.height_before(float(run.grid[0]))), t0=float(run.grid[0]),
-            static_load=_static_load(model, run.parameters), atol=run.atol, label=f"damper {model.damper.name!r}")
+            static_load=_static_load(model, run.parameters), atol=run.atol, label=f"damper {model.damper.name!r}",
+            lift_off_load=lift_off_load(model.car))
 
     def put(self, i0: int, x, z, y) -> None:
         """Samples ``i0 .. i0 + n - 1`` (columns of ``x``, ``z``, ``y``)."""
@@ -637,12 +645,11 @@ class _Store:
             stats["road_tabulation_error"] = tab_error
         if run.outside:
             stats["command_outside_range"] = run.outside
-        dae = model.on_road(self.road.page(float(run.grid[0]), float(run.grid[-1]))[0])
-        units = dae.units()
+        units = dict(self.units)
         units["command"] = units["command_applied"] = model.damper.command.unit
         states, signals = {}, {}
         if self.data is not None:
-            nx = len(dae.state_names)
+            nx = len(model.dae.state_names)
             states = {name: self.data[k] for k, name in enumerate(self.names[:nx])}
             signals = {name: self.data[nx + k] for k, name in enumerate(self.names[nx:])}
             signals["command"] = run.cmd
@@ -679,7 +686,8 @@ def _edges(grid: np.ndarray, cmd: np.ndarray, road: Road):
     t0, t1 = grid[0], grid[-1]
     bps = []
     for b in road.breakpoints:
-        if not (t0 - 1e-12 * max(1.0, abs(t0)) <= b < t1):
+        # one before t0, however close, is behind the run: its start piece counts it
+        if not (t0 <= b < t1):
             continue
         k = int(np.clip(np.searchsorted(grid, b), 0, grid.size - 1))
         near = [j for j in (k - 1, k) if 0 <= j < grid.size and abs(grid[j] - b) <= 1e-12 * max(1.0, abs(b))]
@@ -791,6 +799,7 @@ def _integrate(model, road, run: _Run, start: _Start, store: _Store) -> dict:
             pending.add(kernel, i_lo, ts[1:], xs, zs, p, u)
             x, z_guess = xs[:, -1], zs[:, -1]
             stats["batched_intervals"] = stats.get("batched_intervals", 0) + block
+            stats["calls"] = stats.get("calls", 0) + 1
             s += block
             continue
         u = np.array([cmd[i_lo - 1]], dtype=float)  # the command held over this segment

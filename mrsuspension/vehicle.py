@@ -50,6 +50,8 @@ GRAVITY = 9.80665  # m/s^2, standard gravity (static tyre load)
 
 #: Tyre models: the thesis's linear spring and damper, or one that cannot pull.
 TYRES = ("linear", "unilateral")
+#: Largest solver step with the unilateral tyre [s] (see :class:`QuarterCar`).
+LANDING_STEP = 1e-3
 
 VEHICLE_SPECS = (
     ParameterSpec("m_b", "kg", "sprung (body) mass", min=1e-9),
@@ -116,6 +118,14 @@ class QuarterCar:
     tyre_smoothing : float
         Force scale ``s`` of the unilateral tyre [N] (default 10 N, 0.25 %
         of the thesis car's static load).
+
+    Notes
+    -----
+    With the unilateral tyre the solver's step is bounded at
+    :data:`LANDING_STEP` (1 ms): a landing switches the tyre on within tens
+    of microseconds, and an adaptive error estimate can step over it
+    (measured: 0.06 m/s wrong wheel velocity at any tolerance, 3e-5 m/s with
+    the bound, for 5 % more steps).
     """
 
     parameters: Parameters
@@ -143,6 +153,11 @@ class QuarterCar:
         if item in params:
             return params[item].value
         raise AttributeError(item)
+
+    @property
+    def max_step(self) -> float | None:
+        """Largest solver step this car needs [s], or ``None``."""
+        return LANDING_STEP if self.tyre == "unilateral" else None
 
     def static_tyre_load(self) -> float:
         """Static tyre load ``(m_b + m_w) g`` [N]."""

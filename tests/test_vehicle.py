@@ -367,7 +367,9 @@ def test_unilateral_tyre_cannot_pull_and_the_wheel_hops(car, spencer):
     static = (car.m_b + car.m_w) * GRAVITY
     total = static + r["tyre_force"]
     assert np.min(total) > -1e-6 * static  # the ramp never goes below zero
-    assert r.metrics["tyre_contact_loss"] < 1e-3
+    # in the air: total load below s ln 2, where the linear load would be negative
+    airborne = _contact_lost_fraction(r, static - lifted.tyre_smoothing * math.log(2))
+    assert r.metrics["tyre_contact_loss"] == pytest.approx(airborne, abs=1e-3) and airborne > 0.05
     # the wheel leaves the road: above where the tyre would be unloaded
     gap = r["z_w"] - r["road_displacement"] - static / car.k_w
     assert np.max(gap) > 1e-3
@@ -439,3 +441,41 @@ def test_tyre_from_a_preset_file(tmp_path):
     f.write_text('tyre = "solid"\n' + text)
     with pytest.raises(ms.PresetError, match="tyre must be one of 'linear', 'unilateral'"):
         ms.load_vehicle(f)
+
+
+def test_unilateral_tyre_lands_as_scipy_says(car):
+    """Many lift-offs and landings on a rough road (ISO E at 30 m/s). A landing
+    is a sharp event an adaptive solver's error estimate can step over (without
+    a bound on its step, IDAS was 0.06 m/s off here at any tolerance); against
+    LSODA on the same equations and the same road (the sampled road's cubics,
+    rebuilt here in numpy from its exact knots)."""
+    bingham = ms.load_damper("thesis-bingham")
+    lifted = dataclasses.replace(car, tyre="unilateral")
+    res = ms.simulate(lifted, bingham, ms.iso8608("E", 30.0, seed=2), duration=3.0, dt=1e-3)
+    h = res.road.step
+    zk, vk = res.road.source.sample(0.0, h, int(3.0 / h) + 3)
+    p, q = car.parameters.valuesdict(), bingham.parameters.valuesdict()
+    static = (p["m_b"] + p["m_w"]) * GRAVITY
+    s_f, eps = lifted.tyre_smoothing, bingham.smoothing
+
+    def road(t):
+        k = int(t // h)
+        s, z0, z1, d0, d1 = t / h - k, zk[k], zk[k + 1], vk[k] * h, vk[k + 1] * h
+        c2, c3 = 3 * (z1 - z0) - 2 * d0 - d1, 2 * (z0 - z1) + d0 + d1
+        return ((c3 * s + c2) * s + d0) * s + z0, ((3 * c3 * s + 2 * c2) * s + d0) / h
+
+    def rhs(t, y):
+        zb, vb, zw, vw = y
+        zr, zv = road(t)
+        dv = vb - vw
+        f = q["fc"] * math.tanh(dv / eps) + q["c0"] * dv + p["c_b"] * dv
+        load = static + p["k_w"] * (zr - zw) + p["c_w"] * (zv - vw)
+        tyre = s_f * np.logaddexp(0.0, load / s_f) - static
+        return [vb, (-p["k_b"] * (zb - zw) - f) / p["m_b"], vw, (p["k_b"] * (zb - zw) + f + tyre) / p["m_w"]]
+
+    y0 = [res[n][0] for n in ("z_b", "v_b", "z_w", "v_w")]
+    sol = solve_ivp(rhs, (0.0, 3.0), y0, t_eval=res.t, method="LSODA", rtol=1e-11, atol=1e-13)
+    assert sol.success
+    assert ((static + res["tyre_force"]) < s_f).mean() > 0.2  # in the air a fifth of the time
+    assert np.max(np.abs(res["v_w"] - sol.y[3])) < 3e-4  # measured 2.7e-5 m/s at the default rtol
+    assert np.max(np.abs(res["z_w"] - sol.y[2])) < 3e-6
