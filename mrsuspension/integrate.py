@@ -31,8 +31,11 @@ derivative (so IDAS's start is consistent), ``x`` is recovered exactly from
 IDAS's error weights, which scale with ``|s|``, stay those of ``x``.
 ``xdot_a`` and consistent algebraic variables come from the model at ``t_a``
 (explicitly when each residual has the form ``z - g``, else by Newton).
-CVODES needs no derivative to restart; it integrates the states alone, and
-the algebraic variables are evaluated from them.
+Algebraic variables that are explicit (each residual of the form ``z - g``,
+as in every model of the catalogue) are eliminated before the solver sees
+them: IDAS and CVODES integrate the states alone, and the algebraic
+variables are evaluated from the error-controlled states at the outputs.
+Only implicit ones are IDAS unknowns. CVODES needs no derivative to restart.
 
 A restart costs about 15 solver steps (a BDF method starts at first order
 with small steps); a command that changes at every 1 ms sample therefore
@@ -218,19 +221,18 @@ class Kernel:
     dae : DAE
         The model. Its inputs are held constant over each call.
     solver : {'idas', 'cvodes'}
-        IDAS integrates the DAE with its algebraic variables. CVODES, allowed
-        when every residual has the form ``z - g(t, x, p, u)``, integrates
-        the states and evaluates ``z`` from them.
+        Where every residual has the form ``z - g(t, x, p, u)`` either solver
+        integrates the states alone and ``z`` is evaluated from them. Only
+        IDAS takes implicit algebraic variables, as unknowns of its own.
     rtol, atol : float
         Solver tolerances (see :func:`check_tolerances`).
     max_steps : int
         Maximum solver steps between two output times.
     suppress_algebraic : bool
-        IDAS: leave the algebraic variables out of the error test (default),
-        or control their error too (more steps). Explicit algebraic
-        variables are returned evaluated from the states either way; this
-        matters for implicit ones, whose values are then only as accurate as
-        the Newton iteration.
+        IDAS with implicit algebraic variables: leave them out of the error
+        test (default), or control their error too (more steps). Without it
+        they are only as accurate as the Newton iteration. Explicit ones are
+        not solver unknowns, so this does not apply to them.
     max_step : float, optional
         Largest solver step [s] (default: none). For a model with a sharp
         event the error estimate can step over, such as a tyre touching down.
@@ -255,6 +257,10 @@ class Kernel:
             raise ValueError("solver 'cvodes' needs algebraic variables that are explicit functions of the "
                              "states: this model's are implicit; use 'idas'")
         self._g = g
+        # explicit algebraic variables are eliminated: the solver integrates the
+        # states alone (fewer unknowns, one evaluation of g per residual) and
+        # they are evaluated from the states; IDAS carries only implicit ones
+        self._solver_z = solver == "idas" and g is None and self.nz > 0
         self._t_scale = 0.0
         self.max_step = None if max_step is None else positive_number("max_step", max_step, "s")
         self._integrators: OrderedDict = OrderedDict()
@@ -296,6 +302,11 @@ class Kernel:
             rhs = ca.substitute(ode, ca.vertcat(d.t, d.x), ca.vertcat(t, s))
             return {"t": tau, "x": s, "p": ca.vertcat(d.p, ta, d.u), "ode": rhs}
         v0, w0 = ca.SX.sym("v0", self.nx), ca.SX.sym("w0", self.nz)
+        if not self._solver_z:
+            th = ca.tanh(tau / delta)
+            ode = ca.substitute(d.ode, d.z, self._g) if self.nz else d.ode
+            rhs = ca.substitute(ode, ca.vertcat(d.t, d.x), ca.vertcat(t, s + delta * th * v0))
+            return {"t": tau, "x": s, "p": ca.vertcat(d.p, ta, d.u, v0, w0, delta), "ode": rhs - (1 - th * th) * v0}
         th = ca.tanh(tau / delta)
         # the solver's unknowns are the shifted s and w (see the module notes)
         w = ca.SX.sym("w", self.nz)
@@ -331,7 +342,9 @@ class Kernel:
             opts["max_step_size"] = self.max_step
         if self.solver == "idas":
             # the start is consistent by construction (see the module notes)
-            opts.update(calc_ic=False, suppress_algebraic=self.suppress_algebraic)
+            opts["calc_ic"] = False
+            if self._solver_z:
+                opts["suppress_algebraic"] = self.suppress_algebraic
         if "_dict" not in self.__dict__:
             self._dict = self._shifted()
         hit = (ca.integrator("kernel", self.solver, self._dict, 0.0, grid.tolist(), opts), grid)
@@ -427,7 +440,9 @@ class Kernel:
         F, offsets = self._integrator(t[1:] - ta)
         if self.solver == "idas":
             zdot = self._zdot
-            args = {"x0": x0, "z0": za, "p": np.r_[p, ta, u, xdot, zdot, RESTART_SCALE]}
+            args = {"x0": x0, "p": np.r_[p, ta, u, xdot, zdot, RESTART_SCALE]}
+            if self._solver_z:
+                args["z0"] = za
         else:
             args = {"x0": x0, "p": np.r_[p, ta, u]}
         capture = _SolverOutput()
@@ -446,7 +461,7 @@ class Kernel:
             bad = int(np.argmax(~np.all(np.isfinite(x), axis=0)))
             raise SimulationError("NAN_STATE", float(t[1 + bad]), _ADVICE["NAN_STATE"])
         zin = np.zeros((self.nz, m))
-        if self.solver == "idas" and self.nz:
+        if self._solver_z:
             zin = np.asarray(r["zf"]) + np.outer(zdot, shift)
         if stats is not None:
             st = F.stats()
@@ -543,11 +558,15 @@ class Kernel:
         ta = ca.MX.sym("t_a")
         u = ca.MX.sym("u", self.nu)
         za, xdot, zdot = self._start(ta, x, zg, p, u)
-        if self.solver == "idas":
+        if self._solver_z:
             r = F(x0=x, z0=za, p=ca.vertcat(p, ta, u, xdot, zdot, RESTART_SCALE))
             shift = RESTART_SCALE * math.tanh(period / RESTART_SCALE)
             x_end = r["xf"] + xdot * shift
-            z_end = r["zf"] + zdot * shift if self.nz else ca.MX(0, 1)
+            z_end = r["zf"] + zdot * shift
+        elif self.solver == "idas":
+            r = F(x0=x, p=ca.vertcat(p, ta, u, xdot, zdot, RESTART_SCALE))
+            x_end = r["xf"] + xdot * (RESTART_SCALE * math.tanh(period / RESTART_SCALE))
+            z_end, _ = self._signals(ta + period, x_end, ca.MX.zeros(self.nz), p, u)
         else:
             r = F(x0=x, p=ca.vertcat(p, ta, u))
             x_end = r["xf"]

@@ -68,7 +68,8 @@ def _rig(damper, amplitude, frequency, rtol, atol, max_steps) -> Kernel:
         if len(cache) >= 4:
             cache.pop(next(iter(cache)))
         dae = damper_dae(damper, sine_stroke(amplitude, frequency))
-        # the force is the loop's result: keep it in IDAS's error test
+        # the force is the loop's result: were a damper's algebraic variables
+        # implicit (IDAS unknowns), keep them in the error test
         cache[key] = Kernel(dae, solver="idas", rtol=rtol, atol=atol, max_steps=max_steps, suppress_algebraic=False)
     return cache[key]
 

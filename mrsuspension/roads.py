@@ -271,16 +271,26 @@ class SumOfSines(Road):
         instead of ``n x waves`` sines: exact to rounding, and tens of times
         faster than evaluating each sine.
         """
-        a, w, ph = (np.asarray(v) for v in (self.amplitudes, self.frequencies, self.phases))
+        a, w, ph = (np.asarray(v, dtype=float) for v in (self.amplitudes, self.frequencies, self.phases))
         block = 256
         starts = t0 + step * np.arange(0, n, block)
-        E = np.exp(1j * np.multiply.outer(step * np.arange(block), w))        # block x waves
-        C = np.exp(1j * (np.multiply.outer(w, starts) + ph[:, None]))          # waves x blocks
-        M = np.hstack([C * a[:, None], C * (a * w)[:, None]])                  # waves x 2 blocks
+        cached = getattr(self, "_block_phasors", None)
+        if cached is not None and cached[0] == step:
+            E = cached[1]
+        else:  # the same for every call at this step: a sampled road's pages share it
+            arg = np.multiply.outer(step * np.arange(block), w)                # block x waves
+            E = np.hstack([np.cos(arg), np.sin(arg)])                          # [Re, Im] of exp(i w j step)
+            object.__setattr__(self, "_block_phasors", (step, E))
+        phase = np.multiply.outer(w, starts) + ph[:, None]                     # waves x blocks
+        C, S = np.cos(phase), np.sin(phase)
+        aw = (a * w)[:, None]
+        # Im(E (a e^{i phase})) and Re(E (a w e^{i phase})) as one real product:
+        # half the work of the complex one
+        M = np.block([[a[:, None] * S, aw * C], [a[:, None] * C, -aw * S]])   # 2 waves x 2 blocks
         out = E @ M                                                            # block x 2 blocks
         nb = starts.size
-        z = out[:, :nb].imag.T.ravel()[:n]
-        v = out[:, nb:].real.T.ravel()[:n]
+        z = out[:, :nb].T.ravel()[:n]
+        v = out[:, nb:].T.ravel()[:n]
         return z, v
 
     def max_frequency(self) -> float:
@@ -511,11 +521,11 @@ class _SampledPage(Road):
         z, v = np.concatenate([q[0] for q in parts]), np.concatenate([q[1] for q in parts])
         d = v * h
         coef = np.column_stack(_hermite_coefficients(z[:-1], d[:-1], z[1:], d[1:]))  # n x 4
-        # a linear interpolant read at whole indices returns the stored rows exactly
-        # numpy arrays, not lists: a list of the 4 n floats would briefly take
-        # four times the memory of the page
-        self._table = ca.interpolant("road_page", "linear", [np.arange(n, dtype=float)], coef.ravel(),
-                                     {"lookup_mode": ["exact"]})
+        # a linear interpolant read at whole indices returns the stored rows exactly;
+        # lists, because CasADi converts them about four times faster than numpy
+        # arrays (the list's 2 MB are freed at once)
+        self._table = ca.interpolant("road_page", "linear", [np.arange(n, dtype=float).tolist()],
+                                     coef.ravel().tolist(), {"lookup_mode": ["exact"]})
         self._n = n
 
     def pieces(self, t):

@@ -68,6 +68,46 @@ def test_kernel_restarts_are_exact_from_any_state(solver):
     assert len(k._integrators) == 1  # one integrator for every start time
 
 
+def _stiffening_oscillator():
+    """x'' = f - 2 zeta w x', with a hardening spring force f defined only
+    implicitly: f + f^3 / F^2 = w^2 (u - x)."""
+    t, x, f, u = ca.SX.sym("t"), ca.SX.sym("x", 2), ca.SX.sym("f"), ca.SX.sym("u")
+    p = ca.SX.sym("w")
+    big = 4.0
+    return ms.DAE(t=t, x=x, z=f, p=p, u=u, ode=ca.vertcat(x[1], f - 0.2 * p * x[1]),
+                  alg=f + f ** 3 / big ** 2 - p ** 2 * (u - x[0]),
+                  states=(ms.Variable("q", "m"), ms.Variable("qd", "m/s")),
+                  algebraic=(ms.Variable("f", "m/s2"),),
+                  parameters=(ms.Parameter("w", 2 * math.pi, "1/s"),), inputs=(ms.Variable("u", "m"),)), big
+
+
+def test_implicit_algebraic_variables_are_idas_unknowns_and_agree_with_scipy():
+    """An algebraic variable with no explicit form stays an IDAS unknown
+    (started by Newton); states and the variable agree with scipy on the
+    same equations, the force found by numpy's cubic roots."""
+    dae, big = _stiffening_oscillator()
+    assert dae.explicit_algebraic() is None
+    omega = 2 * math.pi
+    k = Kernel(dae, rtol=1e-10, atol=1e-12, suppress_algebraic=False)
+    assert k._solver_z
+    with pytest.raises(ValueError, match="implicit"):
+        Kernel(dae, solver="cvodes")
+
+    def force(q, u):
+        r = np.roots([1 / big ** 2, 0.0, 1.0, -omega ** 2 * (u - q)])
+        return float(r[np.argmin(abs(r.imag))].real)  # the one real root: f + f^3/F^2 is monotone
+
+    x, t0 = np.array([0.5, -1.0]), 0.0
+    for u in (0.0, 1.0):  # the second call restarts from a moving state
+        t = t0 + 0.01 * np.arange(101)
+        xs, zs, _ = k.integrate(t, x, [omega], [u], z0=[0.0])
+        ref = solve_ivp(lambda _, y: [y[1], force(y[0], u) - 0.2 * omega * y[1]], (t0, t[-1]), x,
+                        method="DOP853", t_eval=t[1:], rtol=1e-12, atol=1e-13)
+        np.testing.assert_allclose(xs, ref.y, rtol=0, atol=1e-7)
+        np.testing.assert_allclose(zs[0], [force(q, u) for q in ref.y[0]], rtol=0, atol=1e-6)
+        x, t0 = xs[:, -1], t[-1]
+
+
 def test_kernel_at_tight_tolerances_from_a_moving_state():
     """CasADi's own start (xdot = 0) makes IDAS fail the error test repeatedly
     at tight tolerances; the kernel's consistent start does not."""
