@@ -272,7 +272,7 @@ class SumOfSines(Road):
         faster than evaluating each sine.
         """
         a, w, ph = (np.asarray(v, dtype=float) for v in (self.amplitudes, self.frequencies, self.phases))
-        block = 256
+        block = 128  # E below is block x 2 waves: 1.2 MB for an ISO road
         starts = t0 + step * np.arange(0, n, block)
         cached = getattr(self, "_block_phasors", None)
         if cached is not None and cached[0] == step:
