@@ -224,7 +224,8 @@ def _simulate(args) -> int:
         if not args.no_baseline and damper.model != "passive":
             envelopes["passive"] = Envelope(samples) if "--plot" in paths else None
             runs["passive"] = simulate(car, load_damper("passive"), road, signals=False,
-                                       on_chunk=envelopes["passive"], **opts)
+                                       on_chunk=_fan_out([envelopes["passive"]]), **opts)
+        _stop_if_signalled()
         main = runs[label]
         _print_table(car, damper, road, duration, main, runs, METRIC_UNITS)
         if "--json" in paths:
@@ -245,10 +246,11 @@ def _simulate(args) -> int:
 
 
 def _fan_out(sinks):
-    if not sinks:
-        return None
+    """One chunk sink feeding ``sinks``, stopping first if a signal came."""
+    sinks = [s for s in sinks if s is not None]
 
     def each(t, values):
+        _stop_if_signalled()
         for sink in sinks:
             sink(t, values)
     return each
@@ -307,6 +309,7 @@ def _loops(args) -> int:
         commands = [0.0] if c.kind == "none" else np.linspace(c.min, c.max, 4).round(6).tolist()
     paths = _outputs(args, "loops")
     result = loops(damper, args.amplitude, args.frequency, commands, cycles=args.cycles)
+    _stop_if_signalled()
     unit = damper.command.unit
     print(f"damper {damper.name} ({damper.model}), stroke {args.amplitude * 1e3:g} mm at {args.frequency:g} Hz "
           f"(peak velocity {2 * math.pi * args.frequency * args.amplitude:.3g} m/s)")
@@ -356,7 +359,8 @@ def _show_warnings(caught) -> None:
         print(f"warning: {text}", file=sys.stderr)
 
 
-_TERMINATED = {"flag": False}
+#: The signal that stopped the run (SIGINT or SIGTERM), or None.
+_SIGNALLED = {"signal": None}
 
 
 def _interrupt_in(exc: BaseException) -> bool:
@@ -368,14 +372,21 @@ def _interrupt_in(exc: BaseException) -> bool:
     return False
 
 
-def _on_sigterm(signum, frame):
-    # as an interrupt: the solver's callbacks stop on it, outputs in progress are undone
-    _TERMINATED["flag"] = True
+def _on_signal(signum, frame):
+    # Recorded as well as raised: a C extension that runs the handler (CasADi
+    # checks for Ctrl-C inside the solver) can swallow the exception, and
+    # then the flag still stops the run at the next chunk (_stop_if_signalled)
+    _SIGNALLED["signal"] = signum
     raise KeyboardInterrupt
 
 
+def _stop_if_signalled() -> None:
+    if _SIGNALLED["signal"] is not None:
+        raise KeyboardInterrupt
+
+
 def _interrupted(args) -> int:
-    if _TERMINATED["flag"]:
+    if _SIGNALLED["signal"] == signal.SIGTERM:
         print(f"mrsuspension {args.cmd}: terminated; no file written", file=sys.stderr)
         return 143
     print(f"mrsuspension {args.cmd}: interrupted; no file written", file=sys.stderr)
@@ -384,15 +395,17 @@ def _interrupted(args) -> int:
 
 def main(argv=None) -> int:
     """Entry point of the ``mrsuspension`` command."""
-    _TERMINATED["flag"] = False
+    _SIGNALLED["signal"] = None
     args = _parser().parse_args(argv)
     from .integrate import SimulationError
     from .parameters import ParameterError
 
-    try:  # only where this is the main thread (not in a notebook's worker)
-        previous = signal.signal(signal.SIGTERM, _on_sigterm)
-    except ValueError:
-        previous = None
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:  # only where this is the main thread (not in a notebook's worker)
+            previous[sig] = signal.signal(sig, _on_signal)
+        except ValueError:
+            break
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
         try:
@@ -415,8 +428,8 @@ def main(argv=None) -> int:
             raise
         finally:
             _show_warnings([w for w in caught if issubclass(w.category, Warning)])
-            if previous is not None:
-                signal.signal(signal.SIGTERM, previous)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -10,9 +10,10 @@ description and the physically admissible interval. Values outside that
 interval (a negative mass, stiffness or damping) are rejected when the
 parameters are built, with a message naming the parameter.
 
-Every check of a number lives in one function here: :func:`as_number` (is
-it a number at all), :func:`check_value` (is it physical for its spec) and
-:func:`check_bounds` (do bounds form an interval holding the value). The
+Every check of a parameter's number lives in one function here:
+:func:`as_number` (is it a number at all, by :func:`~mrsuspension.checks.is_number`),
+:func:`check_value` (is it physical for its spec) and :func:`check_bounds`
+(do bounds form an interval holding the value). The
 constructors and the preset loader call them with their own ``where``, so
 messages name a parameter or a file and key.
 """

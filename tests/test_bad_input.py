@@ -793,9 +793,6 @@ def test_property_cli_loops_never_lets_an_exception_through(cli_sandbox, data):
             values[k] = [_no_help(t) for t in data.draw(st.lists(_texts(k), min_size=1, max_size=3), label=k)]
         else:
             values[k] = _no_help(data.draw(_texts(k), label=k))
-    frequency = _positive(values.get("--frequency", "2.5"))
-    if frequency is not None and frequency < 1e-300:  # 1/f overflows: IDAS hangs (test_a_subnormal_frequency...)
-        values["--frequency"] = "1e-3"
     cycles = _int(values.get("--cycles", "2"))
     if cycles is not None and 5 < cycles <= 30_000:  # above 25000: refused (1e7 samples)
         values["--cycles"] = "2"
@@ -891,9 +888,6 @@ LOOP_VALUES = {
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(damper=st.sampled_from(["spencer1997", "passive", "thesis-bingham"]), kwargs=_kwargs(LOOP_VALUES))
 def test_property_loop_refuses_with_a_message(damper, kwargs):
-    f = kwargs.get("frequency")
-    if isinstance(f, float) and 0 < f < 1e-300:  # 1/f overflows: IDAS hangs (test_a_subnormal_frequency...)
-        kwargs["frequency"] = 1e-3
     result = _check_library_outcome(lambda **kw: loop(damper, **kw), kwargs, REFUSALS)
     if result is not None:
         assert isinstance(result, Loop)

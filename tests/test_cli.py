@@ -131,7 +131,8 @@ def test_python_dash_m_runs_the_same_cli():
 
 # --- interruption, warnings, solver failures ------------------------------------------------
 
-def test_ctrl_c_exits_130_with_one_line_and_no_file(tmp_path):
+@pytest.mark.parametrize("which, status, said", [("SIGINT", 130, "interrupted"), ("SIGTERM", 143, "terminated")])
+def test_ctrl_c_or_sigterm_exits_with_one_line_and_no_file(tmp_path, which, status, said):
     import signal
     import subprocess
     import sys
@@ -143,18 +144,42 @@ def test_ctrl_c_exits_130_with_one_line_and_no_file(tmp_path):
     try:
         time.sleep(4)  # imports done, the run under way (400 s of ISO road take far longer than 4 s)
         assert p.poll() is None, p.communicate()
-        p.send_signal(signal.SIGINT)
+        p.send_signal(getattr(signal, which))
         _, err = p.communicate(timeout=60)
     finally:
         if p.poll() is None:
             p.kill()
             p.communicate()
     lines = err.strip().splitlines()
-    assert p.returncode == 130, err
-    assert len(lines) == 1 and "interrupted" in lines[0], err
+    assert p.returncode == status, err
+    assert len(lines) == 1 and said in lines[0], err
     assert "Traceback" not in err
     # neither the JSON nor the default figure, and no temporary file
     assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("argv", [["simulate", "--road", "iso-C", "--duration", "3", "--json", "out.json"],
+                                  ["loops", "--cycles", "2", "--json", "out.json"]])
+def test_an_interrupt_swallowed_inside_the_solver_still_stops_the_run(in_tmp, capsys, monkeypatch, argv):
+    """CasADi runs Python's signal handler inside the solver; if the
+    KeyboardInterrupt it raises is lost there, the signal recorded by the
+    handler stops the run anyway, before any file is written."""
+    import signal
+
+    from mrsuspension import cli
+    from mrsuspension.integrate import Kernel
+    calls = {"n": 0}
+    real = Kernel.integrate
+
+    def swallowed(self, *a, **kw):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            cli._SIGNALLED["signal"] = signal.SIGINT  # the handler ran; its exception did not arrive
+        return real(self, *a, **kw)
+    monkeypatch.setattr(Kernel, "integrate", swallowed)
+    assert main(argv + ["--no-plot"]) == 130
+    assert "interrupted; no file written" in capsys.readouterr().err
+    assert os.listdir(in_tmp) == []
 
 
 def test_wk_warning_is_shown_once_naming_both_runs(in_tmp, capsys):

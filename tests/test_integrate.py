@@ -109,8 +109,10 @@ def test_implicit_algebraic_variables_are_idas_unknowns_and_agree_with_scipy():
 
 
 def test_kernel_at_tight_tolerances_from_a_moving_state():
-    """CasADi's own start (xdot = 0) makes IDAS fail the error test repeatedly
-    at tight tolerances; the kernel's consistent start does not."""
+    """From a moving state at tight tolerances the kernel's start is
+    consistent and meets the closed form. An IDAS started inconsistently
+    (CasADi's xdot = 0 without calc_ic) fails there, which shows the start
+    matters; CasADi's calc_ic would also work, at a Newton solve per call."""
     omega = 2 * math.pi * 1.3
     dae = _oscillator(omega, 0.1)
     k = Kernel(dae, rtol=1e-12, atol=1e-14)
