@@ -539,6 +539,22 @@ class Kernel:
             raise SimulationError("NAN_STATE", float(t[1 + bad]), _ADVICE["NAN_STATE"])
         return X, np.asarray(Z).reshape(self.nz, n)
 
+    def call(self, function: ca.Function, args, t_start: float):
+        """Evaluate a CasADi function built on this kernel's integrators (a
+        :meth:`step_function` composed into a closed loop, say), with solver
+        failures mapped to :class:`SimulationError` and Ctrl-C to
+        ``KeyboardInterrupt``. ``t_start`` [s]: when the call's interval
+        starts (the solver reports times from there)."""
+        self._t_scale = float(t_start)
+        capture = _SolverOutput()
+        try:
+            with capture:
+                return function(*args)
+        except (RuntimeError, SystemError) as exc:
+            if _interrupted(exc, capture.text()):
+                raise KeyboardInterrupt from None
+            raise _failure(exc, capture.text(), float(t_start)) from None
+
     def step_function(self, period: float) -> ca.Function:
         """One exactly restarted interval of ``period`` [s] as a CasADi Function.
 

@@ -101,7 +101,7 @@ def test_damper_loader_rejects(tmp_path):
     with pytest.raises(PresetError, match="unknown damper model 'magic'"):
         load_damper(f)
     f = _write(tmp_path, base.replace('kind = "voltage"', 'kind = "watts"'), "cmd.toml")
-    with pytest.raises(PresetError, match="command kind must be 'voltage', 'current' or 'none'"):
+    with pytest.raises(PresetError, match="command kind must be 'voltage', 'current', 'force' or 'none'"):
         load_damper(f)
     # a current-driven copy must state its units against amperes
     f = _write(tmp_path, base.replace('kind = "voltage"', 'kind = "current"'), "amps.toml")
@@ -301,7 +301,7 @@ def test_read_preset_names_an_unknown_kind(tmp_path):
 def test_command_kind(tmp_path):
     for kind in ('"watts"', "3", "[1]"):
         f = _write(tmp_path, SPENCER.replace('kind = "voltage"', f"kind = {kind}"))
-        _rejects(f, "command: command kind must be 'voltage', 'current' or 'none'", load=load_damper)
+        _rejects(f, "command: command kind must be 'voltage', 'current', 'force' or 'none'", load=load_damper)
 
 
 def test_command_min_greater_than_max(tmp_path):

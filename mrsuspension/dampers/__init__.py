@@ -19,6 +19,10 @@ catalogue name         class                                       thesis equati
 ``modified-lugre-3``   :class:`~.lugre.ModifiedLuGre3`             3.36-3.37
 =====================  ==========================================  ===================
 
+Two reference devices for control comparisons, built by :func:`damper` too
+(:data:`REFERENCE_DEVICES`): ``ideal-active`` (:class:`~.ideal.IdealActive`)
+and ``ideal-semi-active`` (:class:`~.ideal.IdealSemiActive`).
+
 Use :func:`damper` to build one by catalogue name, or a preset with
 :func:`mrsuspension.presets.load_damper`.
 """
@@ -29,7 +33,7 @@ import importlib
 
 from .base import DEFAULT_SMOOTHING, CommandSpec, Damper, DamperEquations
 
-__all__ = ["CATALOGUE", "Damper", "DamperEquations", "CommandSpec", "DEFAULT_SMOOTHING",
+__all__ = ["CATALOGUE", "REFERENCE_DEVICES", "Damper", "DamperEquations", "CommandSpec", "DEFAULT_SMOOTHING",
            "damper", "damper_class", "catalogue"]
 
 #: catalogue name -> (module, class name); modules load on first use.
@@ -47,6 +51,14 @@ CATALOGUE: dict[str, tuple[str, str]] = {
     "modified-lugre-3": ("lugre", "ModifiedLuGre3"),
 }
 
+#: Reference devices of the controller comparison (no MR dynamics; the
+#: command is a force): built by :func:`damper` like the catalogue's models,
+#: but not MR damper models, so not in :func:`catalogue`.
+REFERENCE_DEVICES: dict[str, tuple[str, str]] = {
+    "ideal-active": ("ideal", "IdealActive"),
+    "ideal-semi-active": ("ideal", "IdealSemiActive"),
+}
+
 
 def catalogue() -> list[str]:
     """Names of every damper model, in catalogue order."""
@@ -62,7 +74,7 @@ def damper_class(model: str) -> type[Damper]:
         If ``model`` is not a catalogue name.
     """
     try:
-        module, cls = CATALOGUE[model]
+        module, cls = CATALOGUE[model] if model in CATALOGUE else REFERENCE_DEVICES[model]
     except KeyError:
         raise ValueError(f"unknown damper model {model!r}; the catalogue has: "
                          f"{', '.join(CATALOGUE)}") from None

@@ -76,9 +76,10 @@ class CommandSpec:
 
     Parameters
     ----------
-    kind : {'voltage', 'current', 'none'}
+    kind : {'voltage', 'current', 'force', 'none'}
         What the command is. A model identified with a current driver takes
-        amperes; Spencer's model takes the driver's input voltage.
+        amperes; Spencer's model takes the driver's input voltage; the ideal
+        devices of :mod:`~mrsuspension.dampers.ideal` take a force [N].
     min, max : float or None
         Range the model's parameters were identified for (``None`` for both:
         no identified range, as for a model without published values; then
@@ -93,9 +94,9 @@ class CommandSpec:
     max: float | None = 0.0
 
     def __post_init__(self) -> None:
-        if self.kind not in ("voltage", "current", "none"):
+        if self.kind not in ("voltage", "current", "force", "none"):
             raise ParameterError(
-                f"command kind must be 'voltage', 'current' or 'none', got {self.kind!r}")
+                f"command kind must be 'voltage', 'current', 'force' or 'none', got {self.kind!r}")
         if (self.min is None) != (self.max is None):
             raise ParameterError("command range: give both min and max, or neither (no identified range)")
         if self.min is not None and (not (math.isfinite(self.min) and math.isfinite(self.max))
@@ -109,8 +110,8 @@ class CommandSpec:
 
     @property
     def unit(self) -> str:
-        """``'V'``, ``'A'`` or ``''``."""
-        return {"voltage": "V", "current": "A", "none": ""}[self.kind]
+        """``'V'``, ``'A'``, ``'N'`` or ``''``."""
+        return {"voltage": "V", "current": "A", "force": "N", "none": ""}[self.kind]
 
     def outside(self, values) -> list[float]:
         """Return the commands in ``values`` that lie outside ``[min, max]``."""

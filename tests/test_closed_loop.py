@@ -1,0 +1,195 @@
+"""Tests of mrsuspension.control.closed_loop: the sampled-data loop as one graph."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import mrsuspension as ms
+from mrsuspension.control.closed_loop import closed_loop
+from mrsuspension.control.laws import controller
+
+
+@pytest.fixture(scope="module")
+def car():
+    return ms.load_vehicle("thesis")
+
+
+@pytest.fixture(scope="module")
+def spencer():
+    return ms.load_damper("spencer1997")
+
+
+def _spencer_car_rhs(car, damper):
+    """Thesis eq. 3.2 with Spencer's damper, in plain numpy, written from the
+    papers (not from the library): the reference's right-hand side and force."""
+    c = car.parameters.valuesdict()
+    p = damper.parameters.valuesdict()
+    eps = damper.smoothing
+    eps_z = 1e-6 * (p["A"] / (p["beta"] + p["gamma"])) ** (1.0 / p["n"])
+
+    def parts(y, command):
+        zb, vb, zw, vw, z, yy, uf = y
+        d, dv = zb - zw, vb - vw
+        alpha, c0, c1 = p["alpha_a"] + p["alpha_b"] * uf, p["c0a"] + p["c0b"] * uf, p["c1a"] + p["c1b"] * uf
+        ydot = (alpha * z + c0 * dv + p["k0"] * (d - yy)) / (c0 + c1)
+        q = dv - ydot
+        az = math.sqrt(z * z + eps_z * eps_z)
+        zdot = -p["gamma"] * q * math.tanh(q / eps) * az ** (p["n"] - 1) * z - p["beta"] * q * az ** p["n"] + p["A"] * q
+        force = c1 * ydot + p["k1"] * (d - p["x0"])
+        return d, dv, ydot, zdot, force
+
+    def rhs(t, y, command, road):
+        zb, vb, zw, vw, z, yy, uf = y
+        d, dv, ydot, zdot, force = parts(y, command)
+        zr, vr = road(t)
+        f_mr = force + c["c_b"] * dv
+        return [vb, (-c["k_b"] * d - f_mr) / c["m_b"], vw,
+                (c["k_b"] * d + f_mr + c["k_w"] * (zr - zw) + c["c_w"] * (vr - vw)) / c["m_w"],
+                zdot, ydot, -p["eta"] * (uf - command)]
+    return rhs, parts
+
+
+def _modified_skyhook_sfm(vb, vw, f, f_prev, period, c_sky=5000.0, alpha=0.5, v_max=2.25, k=1.0, n=6):
+    """Eq. 3.42 (corrected) and eq. 3.39-3.40, written again in plain Python."""
+    f_d = c_sky * (alpha * vb + (1 - alpha) * (vb - vw))
+    sgn = lambda a: int(a > 0) - int(a < 0)  # noqa: E731
+    total = sum(sgn((f_d - (1 + k * j) * f) * f) + 1 for j in range(n))
+    v1 = v_max * total / (2 * n)
+    rate = (f - f_prev) / period
+    return 0.0 if (total == 2 * n and f * rate <= 0) else v1
+
+
+def test_closed_loop_agrees_with_a_python_loop_of_scipy_steps(car, spencer):
+    """Modified skyhook + SFM at 1 kHz over the bump: the one-graph loop and
+    an independent loop of single-period scipy integrations of the same
+    equations give the same commands and states."""
+    period, n = 1e-3, 150
+    c = controller("modified-skyhook", "sfm")
+    res = closed_loop(car, spencer, c, ms.bump(), duration=n * period, rtol=1e-10, atol=1e-13)
+    rhs, parts = _spencer_car_rhs(car, spencer)
+    h, T = 0.05, 0.5
+    road = lambda t: (h * math.sin(math.pi * t / T), h * math.pi / T * math.cos(math.pi * t / T))  # noqa: E731
+    y = np.array([res.states[k][0] for k in ("z_b", "v_b", "z_w", "v_w", "z", "y", "u_filtered")])
+    f_prev = parts(y, 0.0)[4]
+    ys, us = [y], []
+    for k in range(n):
+        f = parts(y, 0.0)[4]
+        u = _modified_skyhook_sfm(y[1], y[3], f, f_prev, period)
+        f_prev = f
+        sol = solve_ivp(rhs, (k * period, (k + 1) * period), y, args=(u, road), method="LSODA",
+                        rtol=1e-11, atol=1e-14)
+        assert sol.success
+        y = sol.y[:, -1]
+        ys.append(y)
+        us.append(u)
+    Y = np.array(ys).T
+    np.testing.assert_array_equal(res.signals["command"][:-1], us)
+    assert len(set(us)) > 3  # the test exercises several SFM levels, not one constant command
+    for j, name in enumerate(("z_b", "v_b", "z_w", "v_w", "z", "y", "u_filtered")):
+        scale = max(np.ptp(Y[j]), 1e-12)
+        assert np.max(np.abs(res.states[name] - Y[j])) / scale < 1e-6, name
+
+
+@pytest.mark.parametrize("name", ["modified-skyhook+sfm", "skyhook+hsf", "groundhook+inverse", "hybrid+sfm",
+                                  "skyhook+ideal"])
+def test_semi_active_runs_stay_in_range_and_dissipate(car, spencer, name):
+    c = controller(*name.split("+"))
+    r = closed_loop(car, spencer, c, ms.iso8608("C", 20.0, seed=3), duration=1.0)
+    m = r.metrics
+    assert m["command_range_violations"] == 0
+    assert m["energy_dissipated"] > 0
+    if name.endswith("+ideal"):
+        assert m["positive_work"] == 0.0  # by construction, at every instant
+        assert r.model.damper.model == "ideal-semi-active"
+        # its force never opposes dissipation
+        assert np.all(r["mr_force"] * r["suspension_velocity"] >= 0)
+    else:
+        assert 0.0 <= m["command_min"] <= m["command_max"] <= 2.25
+        assert m["positive_work"] >= 0
+
+
+def test_the_thesis_sfm_setting_is_flagged_outside_the_range(car, spencer):
+    r = closed_loop(car, spencer, controller("modified-skyhook", "sfm-thesis"), ms.bump(), duration=1.0)
+    assert r.metrics["command_max"] == 12.0
+    assert r.metrics["command_range_violations"] > 0
+
+
+def test_energy_quadrature_matches_the_sampled_power(car, spencer):
+    """The continuous energy integral agrees with a fine trapezoid of F v at the samples."""
+    r = closed_loop(car, spencer, controller("skyhook", "hsf"), ms.bump(), duration=1.0, period=2.5e-4)
+    power = r["mr_force"] * r["suspension_velocity"]
+    trap = float(np.sum(0.5 * (power[1:] + power[:-1]) * np.diff(r.t)))
+    assert r.metrics["energy_dissipated"] == pytest.approx(trap, rel=2e-3)
+    assert np.all(np.diff(r["positive_work"]) >= -1e-12)
+
+
+def test_step_road_jumps_and_delay_holds_commands(car, spencer):
+    c = controller("skyhook", "hsf")
+    r0 = closed_loop(car, spencer, c, ms.step(), duration=1.0)
+    r2 = closed_loop(car, spencer, c, ms.step(), duration=1.0, delay=2)
+    assert r0.metrics["body_displacement_peak"] > 0.04  # the step reached the body
+    # with a delay the command applied is one computed two samples earlier from another trajectory,
+    # so only the start is comparable: the first two samples hold the starting command
+    assert np.all(r2["command"][:2] == 0.0)
+    assert not np.array_equal(r0["command"], r2["command"])
+
+
+def test_noise_is_seeded(car, spencer):
+    c = controller("skyhook", "sfm")
+    kw = dict(duration=0.3, noise={"damper_force": 50.0, "body_velocity": 0.01})
+    a = closed_loop(car, spencer, c, ms.bump(), seed=1, **kw)
+    b = closed_loop(car, spencer, c, ms.bump(), seed=1, **kw)
+    d = closed_loop(car, spencer, c, ms.bump(), seed=2, **kw)
+    np.testing.assert_array_equal(a["command"], b["command"])
+    assert not np.array_equal(a["command"], d["command"])
+
+
+def test_bad_arguments_are_refused_before_work(car, spencer):
+    c = controller("skyhook", "sfm")
+    with pytest.raises(TypeError, match="controller"):
+        closed_loop(car, spencer, "skyhook+sfm", ms.bump(), duration=1.0)
+    with pytest.raises(ValueError, match="whole number of control periods"):
+        closed_loop(car, spencer, c, ms.bump(), duration=1.00005)
+    with pytest.raises(ValueError, match="delay"):
+        closed_loop(car, spencer, c, ms.bump(), duration=1.0, delay=-1)
+    with pytest.raises(ValueError, match="noise"):
+        closed_loop(car, spencer, c, ms.bump(), duration=1.0, noise={"tyre_force": 1.0})
+    with pytest.raises(ValueError, match="breakpoint"):
+        closed_loop(car, spencer, c, ms.bump(), duration=0.999, period=3e-3)
+    with pytest.raises(ValueError, match="rtol"):
+        closed_loop(car, spencer, c, ms.bump(), duration=1.0, rtol=math.nan)
+    with pytest.raises(TypeError, match="damper"):
+        closed_loop(car, None, c, ms.bump(), duration=1.0)
+
+
+def test_active_lqr_is_python_controls_closed_loop_as_the_period_shrinks(car):
+    """The ideal active actuator with the LQR law, sampled at 10 kHz, follows
+    python-control's continuous closed loop of the linear car over the bump;
+    the difference is the zero-order hold's and shrinks in proportion to the
+    period."""
+    import control
+
+    from mrsuspension.control.laws import direct, lqr_law
+    from mrsuspension.control.linear import lqr
+    design = lqr(car)
+    c = controller(lqr_law(design.K), direct("ideal-active"))
+    t = np.linspace(0.0, 1.0, 10001)
+    h, T = 0.05, 0.5
+    v_road = np.where(t < T, h * math.pi / T * np.cos(math.pi * t / T), 0.0)
+    lin = control.forced_response(design.closed_loop(), t, v_road.reshape(1, -1))
+    names = list(design.closed_loop().output_labels)
+    errors = []
+    for period in (1e-4, 5e-4):
+        r = closed_loop(car, None, c, ms.bump(), duration=1.0, period=period, rtol=1e-10, atol=1e-13)
+        every = int(round(period / 1e-4))
+        err = 0.0
+        for mine, theirs in (("suspension_deflection", "suspension_deflection"), ("mr_force", "force")):
+            y = lin.outputs[names.index(theirs)][::every]
+            err = max(err, np.max(np.abs(r[mine] - y)) / np.ptp(y))
+        errors.append(err)
+    assert errors[0] < 2e-3, errors
+    assert 3.0 < errors[1] / errors[0] < 7.0, errors  # first order in the period (ratio 5)
