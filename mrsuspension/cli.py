@@ -126,6 +126,22 @@ def _parser() -> argparse.ArgumentParser:
     lp.add_argument("--no-plot", action="store_true", help="write no figure")
     lp.add_argument("--overwrite", action="store_true", help="replace existing output files")
 
+    cp = sub.add_parser("compare", help="controllers on the same roads: a table of metrics against passive")
+    cp.add_argument("--vehicle", default="thesis", help="vehicle preset name or .toml path (default: thesis)")
+    cp.add_argument("--damper", default="spencer1997", help="damper preset name or .toml path (default: spencer1997)")
+    cp.add_argument("--road", default="iso-C", choices=ROAD_NAMES, help="road profile (default: iso-C)")
+    cp.add_argument("--speed", type=_positive("m/s"), default=20.0, help="speed for ISO roads [m/s] (default 20)")
+    cp.add_argument("--duration", type=_positive("s"), default=None, help="run length [s] (default 5, random 10)")
+    cp.add_argument("--seeds", type=_count(1), default=1, help="seeds of a random road: 0 .. N-1 (default 1)")
+    cp.add_argument("--controllers", nargs="+", default=None, metavar="NAME",
+                    help="controllers to run (default: passive, mr-constant, active-lqr and the semi-active pairs)")
+    cp.add_argument("--command", type=_finite("V or A"), default=0.0,
+                    help="command of mr-constant, in the damper's unit (default 0)")
+    cp.add_argument("--period", type=_positive("s"), default=1e-3, help="control period [s] (default 0.001)")
+    cp.add_argument("--workers", type=_count(1), default=1, help="processes to run in (default 1)")
+    cp.add_argument("--json", metavar="PATH", help="write every run's metrics as JSON")
+    cp.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+
     sub.add_parser("presets", help="list the vehicle and damper presets in models/")
     return ap
 
@@ -331,6 +347,37 @@ def _loops(args) -> int:
     return 0
 
 
+def _compare(args) -> int:
+    import json
+
+    from .compare import compare
+    from .fileio import check_outputs, outputs
+    from .presets import load_damper, load_vehicle
+
+    car, damper = load_vehicle(args.vehicle), load_damper(args.damper)
+    if args.json == "":
+        raise ValueError("--json: give a file path (an empty path names no file)")
+    paths = check_outputs({"--json": args.json}, args.overwrite)
+
+    def progress(done, total):
+        _stop_if_signalled()
+        print(f"\r{done}/{total} runs", end="" if done < total else "\n", file=sys.stderr, flush=True)
+    result = compare(car, damper, args.road, speed=args.speed, duration=args.duration, seeds=args.seeds,
+                     controllers=args.controllers, command=args.command, period=args.period,
+                     workers=args.workers, progress=progress)
+    _stop_if_signalled()
+    print(f"vehicle {car.name}, damper {damper.name} ({damper.model}), control period {args.period:g} s")
+    print(result.table())
+    failed = [r for r in result.runs if r.error is not None]
+    for r in failed:
+        print(f"failed: {r.controller} on {r.road} seed {r.seed}: {r.error}", file=sys.stderr)
+    if "--json" in paths:
+        with outputs(args.overwrite) as out:
+            out.write_bytes(paths["--json"], json.dumps(result.to_dict(), allow_nan=False).encode())
+        print(f"wrote {paths['--json']}")
+    return 0
+
+
 def _presets(args) -> int:
     from .presets import list_presets, models_dir
 
@@ -409,7 +456,8 @@ def main(argv=None) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
         try:
-            return {"simulate": _simulate, "loops": _loops, "presets": _presets}[args.cmd](args)
+            return {"simulate": _simulate, "loops": _loops, "compare": _compare,
+                    "presets": _presets}[args.cmd](args)
         except KeyboardInterrupt:
             return _interrupted(args)
         except SimulationError as exc:

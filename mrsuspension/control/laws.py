@@ -41,7 +41,8 @@ from ..parameters import Parameter, ParameterError, as_number
 
 __all__ = ["MEASUREMENTS", "SystemLaw", "DamperLaw", "Controller", "LawContext", "controller",
            "skyhook", "groundhook", "hybrid", "modified_skyhook", "lqr_law",
-           "hsf", "sfm", "sfm_thesis", "inverse", "direct", "SYSTEM_LAWS", "DAMPER_LAWS"]
+           "hsf", "sfm", "sfm_thesis", "inverse", "direct", "no_force", "constant", "SYSTEM_LAWS",
+           "DAMPER_LAWS"]
 
 #: Measurement name -> (unit, what it is).
 MEASUREMENTS: dict[str, tuple[str, str]] = {
@@ -354,6 +355,11 @@ def lqr_law(gain, *, name: str = "lqr", clip: bool = False) -> SystemLaw:
     return SystemLaw(name, params, order, law, dissipative_clip=clip, description="F_d = -K q")
 
 
+def no_force() -> SystemLaw:
+    """No system controller: ``F_d = 0`` (for a damper held at a constant command)."""
+    return SystemLaw("none", (), (), lambda m, p, ctx: ca.SX(0.0), description="F_d = 0")
+
+
 # -- damper controllers ---------------------------------------------------------
 
 def _v_max_param(v_max):
@@ -469,6 +475,14 @@ def direct(plant: str = "ideal-semi-active") -> DamperLaw:
     name = "ideal" if plant == "ideal-semi-active" else "active"
     return DamperLaw(name, (), (), 0, lambda f_d, m, s, p, ctx: (f_d, ca.SX(0, 1)), plant=plant,
                      description=f"command = F_d on the {plant} device")
+
+
+def constant(command: float = 0.0) -> DamperLaw:
+    """A constant command [the damper's unit], whatever ``F_d``: open loop."""
+    value = as_number(command, "command", unit="V or A", finite=True)
+    return DamperLaw("constant", (Parameter("command", float(value), "command unit", min=-math.inf, max=math.inf,
+                                            fixed=True, description="the held command"),), (), 0,
+                     lambda f_d, m, s, p, ctx: (p["command"], ca.SX(0, 1)), description="v = constant")
 
 
 #: System controllers by name (factories with the thesis's defaults).

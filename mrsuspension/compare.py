@@ -1,0 +1,313 @@
+"""Controller comparison: every controller on the same roads, one table.
+
+:func:`compare` runs each named controller on a quarter car over the same
+road (and, for random roads, the same seeds) with
+:func:`~mrsuspension.control.closed_loop.closed_loop`, and returns a
+:class:`Comparison`: one run per (controller, road, seed) with its metrics,
+and the change of each metric relative to the passive car on the same road
+and seed.
+
+Controller names
+----------------
+``passive``
+    The passive suspension of thesis eq. 3.1 (the reference row).
+``mr-constant``
+    The MR damper held at ``command`` (default 0).
+``active-lqr``
+    The ideal active actuator with the LQR law of
+    :func:`~mrsuspension.control.linear.lqr` (a reference: it reads the tyre
+    deflection, and puts energy in).
+``SYSTEM+DAMPER``
+    A system controller (``skyhook``, ``groundhook``, ``hybrid``,
+    ``modified-skyhook``, ``lqr``: clipped to the dissipative set) and a
+    damper controller (``hsf``, ``sfm``, ``sfm-thesis``, ``inverse``,
+    ``ideal``: the ideal semi-active device), for example
+    ``modified-skyhook+sfm`` or ``lqr+ideal``.
+
+Runs are independent: with ``workers > 1`` they run in parallel processes on
+this machine, with results equal to the serial run. A run that fails (a
+solver error, a bad setting) is reported with its reason; the others finish.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .control.closed_loop import DEFAULT_PERIOD, closed_loop
+from .control.laws import (DAMPER_LAWS, SYSTEM_LAWS, Controller, constant, controller, direct, lqr_law,
+                           no_force)
+from .dampers import Damper
+from .integrate import SimulationError
+from .parameters import ParameterError
+from .roads import Road, road as road_by_name
+from .vehicle import QuarterCar
+
+__all__ = ["compare", "Comparison", "Run", "DEFAULT_CONTROLLERS", "TABLE_METRICS", "controller_by_name"]
+
+#: What :func:`compare` runs when no controllers are named.
+DEFAULT_CONTROLLERS = ("passive", "mr-constant", "active-lqr", "skyhook+sfm", "modified-skyhook+sfm",
+                       "groundhook+hsf", "hybrid+sfm", "lqr+sfm", "skyhook+ideal", "lqr+ideal",
+                       "modified-skyhook+inverse")
+
+#: Metrics shown in the table (every metric is in the runs and the JSON).
+TABLE_METRICS = ("body_acceleration_rms", "body_acceleration_wk_rms", "suspension_travel_rms",
+                 "tyre_load_rms_ratio", "energy_dissipated", "positive_work", "command_range_violations")
+
+#: Metrics whose change relative to passive means nothing (signed, or counts).
+_NO_CHANGE = {"steady_state_error", "command_min", "command_max", "command_range_violations", "positive_work"}
+
+
+def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: float = 0.0) -> tuple[Controller, Damper]:
+    """The controller and the damper a comparison name runs.
+
+    Returns
+    -------
+    (Controller, Damper)
+        The damper is the given one, the passive car's, or an ideal device.
+
+    Raises
+    ------
+    ValueError
+        An unknown name, saying which exist.
+    """
+    from .control.linear import lqr
+    from .presets import load_damper
+    if name == "passive":
+        return controller(no_force(), constant(0.0)), load_damper("passive")
+    if name == "mr-constant":
+        return controller(no_force(), constant(command)), damper
+    if name == "active-lqr":
+        return controller(lqr_law(lqr(car).K, name="lqr"), direct("ideal-active")), None
+    system, sep, layer = name.partition("+")
+    systems = [*SYSTEM_LAWS, "lqr"]
+    if not sep or system not in systems or layer not in DAMPER_LAWS or layer == "active":
+        raise ValueError(f"unknown controller {name!r}: give passive, mr-constant, active-lqr or SYSTEM+DAMPER "
+                         f"with SYSTEM one of {', '.join(systems)} and DAMPER one of "
+                         f"{', '.join(k for k in DAMPER_LAWS if k != 'active')}")
+    law = lqr_law(lqr(car).K, clip=True) if system == "lqr" else SYSTEM_LAWS[system]()
+    return controller(law, DAMPER_LAWS[layer]()), damper
+
+
+@dataclass
+class Run:
+    """One run of a comparison.
+
+    Attributes
+    ----------
+    controller : str
+    road : str
+        The road's description.
+    seed : int
+    metrics : dict of float
+        Empty when the run failed.
+    error : str or None
+        Why it failed.
+    wall_time : float
+        Seconds it took.
+    """
+
+    controller: str
+    road: str
+    seed: int
+    metrics: dict = field(default_factory=dict)
+    error: str | None = None
+    wall_time: float = 0.0
+
+    def to_dict(self) -> dict:
+        out = {"controller": self.controller, "road": self.road, "seed": self.seed,
+               "metrics": {k: (float(v) if v is not None and math.isfinite(float(v)) else None)
+                           for k, v in self.metrics.items()}}
+        if self.error is not None:
+            out["error"] = self.error
+        return out
+
+
+@dataclass
+class Comparison:
+    """What :func:`compare` returns: the runs and their changes relative to passive."""
+
+    runs: list[Run]
+
+    def passive(self, run: Run) -> Run | None:
+        """The passive run on the same road and seed."""
+        return next((r for r in self.runs if r.controller == "passive" and r.road == run.road
+                     and r.seed == run.seed and r.error is None), None)
+
+    def relative(self, run: Run) -> dict:
+        """``100 (x - x_passive) / |x_passive|`` [%] of each metric (NaN where meaningless)."""
+        ref = self.passive(run)
+        out = {}
+        for k, v in run.metrics.items():
+            b = ref.metrics.get(k, math.nan) if ref is not None else math.nan
+            ok = k not in _NO_CHANGE and math.isfinite(v) and math.isfinite(b) and b != 0
+            out[k] = 100.0 * (v - b) / abs(b) if ok else math.nan
+        return out
+
+    def to_dict(self) -> dict:
+        """``{"runs": [{"controller", "road", "seed", "metrics", ["error"]}]}`` (JSON-ready)."""
+        return {"runs": [r.to_dict() for r in self.runs]}
+
+    def to_dataframe(self):
+        """One row per run: controller, road, seed, error, every metric and its change [%]."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("to_dataframe needs pandas: pip install 'mrsuspension[tables]'") from None
+        rows = []
+        for r in self.runs:
+            row = {"controller": r.controller, "road": r.road, "seed": r.seed, "error": r.error, **r.metrics}
+            row.update({f"{k}_change_%": v for k, v in self.relative(r).items()})
+            rows.append(row)
+        return pd.DataFrame(rows)
+
+    def table(self, metrics=TABLE_METRICS) -> str:
+        """The runs as text: each metric (mean over seeds) and its change relative to passive."""
+        names = list(dict.fromkeys(r.controller for r in self.runs))
+        roads = list(dict.fromkeys(r.road for r in self.runs))
+        lines = []
+        for road in roads:
+            lines.append(f"road: {road}")
+            head = f"{'controller':25s}" + "".join(f"{_short(m):>19s}" for m in metrics)
+            lines.append(head)
+            lines.append("-" * len(head))
+            for name in names:
+                runs = [r for r in self.runs if r.controller == name and r.road == road]
+                bad = [r for r in runs if r.error is not None]
+                good = [r for r in runs if r.error is None]
+                if not good:
+                    lines.append(f"{name:25s} failed: {bad[0].error if bad else 'no run'}")
+                    continue
+                cells = []
+                for m in metrics:
+                    v = float(np.mean([r.metrics[m] for r in good]))
+                    rel = [self.relative(r)[m] for r in good]
+                    ch = float(np.mean(rel)) if all(math.isfinite(x) for x in rel) else math.nan
+                    cells.append(f"{v:10.4g}{('(' + format(ch, '+.0f') + '%)') if math.isfinite(ch) else '':>9s}")
+                lines.append(f"{name:25s}" + "".join(cells) + (f"  ({len(bad)} failed)" if bad else ""))
+            lines.append("")
+        lines.append("change: (controller - passive) / |passive| on the same road and seed; negative is a "
+                     "reduction")
+        return "\n".join(lines)
+
+
+_SHORT = {"body_acceleration_rms": "acc rms [m/s2]", "body_acceleration_wk_rms": "acc Wk rms [m/s2]",
+          "suspension_travel_rms": "travel rms [m]", "tyre_load_rms_ratio": "tyre load ratio",
+          "energy_dissipated": "dissipated [J]", "positive_work": "returned [J]",
+          "command_range_violations": "out of range"}
+
+
+def _short(metric: str) -> str:
+    return _SHORT.get(metric, metric[:18])
+
+
+def _run(task) -> Run:
+    """One run, in this process or a worker."""
+    (name, car, damper, road, road_label, seed, duration, period, command, rtol, atol) = task
+    wall = time.perf_counter()
+    try:
+        ctrl, plant = controller_by_name(name, car, damper, command)
+        res = closed_loop(car, plant, ctrl, road, duration=duration, period=period, rtol=rtol, atol=atol)
+        return Run(name, road_label, seed, res.metrics, None, time.perf_counter() - wall)
+    except (SimulationError, ValueError, ParameterError, TypeError) as exc:
+        return Run(name, road_label, seed, {}, f"{type(exc).__name__}: {exc}", time.perf_counter() - wall)
+
+
+def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, speed: float = 20.0,
+            duration: float | None = None, seeds: int = 1, controllers=None, command: float = 0.0,
+            period: float = DEFAULT_PERIOD, rtol: float = 1e-6, atol: float = 1e-9, workers: int = 1,
+            progress=None) -> Comparison:
+    """Run controllers on the same roads and compare them.
+
+    Parameters
+    ----------
+    car : QuarterCar
+    damper : Damper
+        The MR damper the semi-active controllers command.
+    road : str or Road
+        A road name (``bump``, ``step``, ``random``, ``iso-A`` .. ``iso-H``)
+        or a Road. Random roads (``random``, ISO) are run with each seed.
+    speed : float
+        Speed for ISO roads [m/s].
+    duration : float, optional
+        Run length [s] (default 5 for bump and step, 10 otherwise).
+    seeds : int
+        Number of seeds of a random road (0, 1, ..., seeds - 1).
+    controllers : sequence of str, optional
+        Names (see the module notes); default :data:`DEFAULT_CONTROLLERS`.
+        ``passive`` is added if missing: it is the reference.
+    command : float
+        The ``mr-constant`` command [the damper's unit].
+    period : float
+        Control period [s].
+    workers : int
+        Processes to run in (1: in this one). Results equal the serial run's.
+    progress : callable, optional
+        ``progress(done, total)`` after each run.
+
+    Returns
+    -------
+    Comparison
+    """
+    if not isinstance(car, QuarterCar):
+        raise TypeError(f"car must be a QuarterCar (mrsuspension.load_vehicle('thesis')), got {type(car).__name__}")
+    if not isinstance(damper, Damper):
+        raise TypeError(f"damper must be a Damper (mrsuspension.load_damper('spencer1997')), "
+                        f"got {type(damper).__name__}")
+    names = list(DEFAULT_CONTROLLERS if controllers is None else controllers)
+    if not names or not all(isinstance(n, str) for n in names):
+        raise ValueError(f"controllers must be a list of names, got {controllers!r}")
+    for n in names:
+        controller_by_name(n, car, damper, command)  # unknown names before any run
+    if "passive" not in names:
+        names.insert(0, "passive")
+    if isinstance(seeds, bool) or not isinstance(seeds, (int, np.integer)) or seeds < 1:
+        raise ValueError(f"seeds must be an integer >= 1, got {seeds!r}")
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    if isinstance(road, str):
+        key = road
+        randomised = key == "random" or key.lower().startswith("iso-")
+        roads = [(road_by_name(key, speed=speed, seed=s), s) for s in (range(seeds) if randomised else [0])]
+        default = 5.0 if key in ("bump", "step") else 10.0
+    elif isinstance(road, Road):
+        roads, default = [(road, 0)], 10.0
+    else:
+        raise TypeError(f"road must be a road name or a Road, got {type(road).__name__}")
+    duration = default if duration is None else duration
+    tasks = [(n, car, damper, r, r.describe(), s, duration, period, command, rtol, atol)
+             for r, s in roads for n in names]
+    runs: list[Run] = []
+    if workers == 1:
+        for task in tasks:
+            runs.append(_run(task))
+            if progress is not None:
+                progress(len(runs), len(tasks))
+    else:
+        with ProcessPoolExecutor(max_workers=int(workers)) as pool:
+            for run in pool.map(_run, [_portable(t) for t in tasks]):
+                runs.append(run)
+                if progress is not None:
+                    progress(len(runs), len(tasks))
+    return Comparison(runs)
+
+
+def _portable(task):
+    """The task with fresh copies of its objects (no cached CasADi symbols,
+    which do not pickle)."""
+    name, car, damper, road, *rest = task
+    fresh = type(damper)(dict(damper.parameters.items()), command=damper.command, smoothing=damper.smoothing,
+                         name=damper.name, source=damper.source)
+    return (name, car, fresh, _fresh_road(road), *rest)
+
+
+def _fresh_road(road):
+    import copy
+    new = copy.copy(road)
+    for attr in ("_cached_function", "_block_phasors"):
+        new.__dict__.pop(attr, None)
+    return new

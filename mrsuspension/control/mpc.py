@@ -1,0 +1,616 @@
+"""Model predictive control of the semi-active quarter car, on the LQR's linear model.
+
+Two controllers solve the *same* finite-horizon problem:
+
+* :class:`SemiActiveMPC` (factory :func:`mpc`): the fast one. The problem is
+  condensed once into a dense, box-constrained QP in the forces and handed to
+  a CasADi conic solver (``casadi.conic``, default the first available of
+  :data:`SOLVER_PREFERENCE`); per control step only numbers change (the
+  linear term from the measured state and road preview, the bounds, the
+  warm start).
+* :class:`ControlMPC` (factory :func:`mpc_control`): the python-control
+  baseline (``control.optimal.OptimalControlProblem`` solved by scipy's
+  SLSQP), as users have it, made fair: the problem is built once, solved with
+  a shifted warm start, forces scaled to kN, the bounds passed to SLSQP as
+  variable bounds.
+
+**Model.** The plant is :attr:`~mrsuspension.control.linear.LQRDesign.plant`
+of :func:`~mrsuspension.control.linear.lqr`: the ideal active car in
+relative states ``q = (z_b - z_w, z_b', z_w - z_r, z_w')`` [m, m/s, m, m/s],
+inputs ``(F [N], z_r' [m/s])``, outputs ``y = (body_acceleration [m/s^2],
+suspension_deflection [m], tyre_deflection [m])``. It is sampled with a zero
+order hold at the period ``T`` (:func:`discretize`): ``q_{k+1} = A_d q_k +
+b_F F_k + b_w w_k`` with ``w_k`` the road velocity, held over the period.
+
+**Cost.** The LQR's continuous cost ``integral of y' W y + r F^2 dt``,
+sampled exactly (Van Loan's method: the integral over each period of the
+continuous cost under the held ``F_k`` and ``w_k``), giving the stage cost
+``[q; F; w]' M_d [q; F; w]`` with cross terms; plus the terminal cost ``q_N'
+P q_N`` from the discrete algebraic Riccati equation of that sampled problem
+(the cost-to-go of the unconstrained infinite-horizon discrete LQR). With
+inactive constraints the first move is therefore exactly the discrete LQR
+``-K_d q`` for any horizon, which tends to the continuous LQR ``-K q`` of
+:func:`~mrsuspension.control.linear.lqr` as ``T -> 0`` (O(T): about 0.2 %
+at 1 ms on the thesis car).
+
+**Constraint** (``constraint='semi-active'``, the default). A damper only
+dissipates: at the measured suspension velocity ``v = z_b' - z_w'`` [m/s]
+the force has the sign of ``v`` (positive resists extension) and a magnitude
+at most ``F_max``: ``0 <= F_k <= F_max`` if ``v >= 0``, else ``-F_max <= F_k
+<= 0``. *Simplification:* the bound from the measured ``v`` is applied to
+every step of the horizon (the predicted velocity's sign is not tracked,
+which would make the problem a mixed-integer or nonconvex one), so the QP
+stays a box-constrained dense QP whose box flips with the sign of ``v``.
+``constraint='box'`` uses ``-F_max <= F_k <= F_max`` (an active actuator
+with a force limit).
+
+**Road preview.** ``step(q, v, road_preview)`` takes the predicted road
+velocity over the horizon as a known disturbance; without it the road
+velocity is predicted to be zero.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import control
+import control.optimal
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+
+from ..checks import finite_number, positive_integer, positive_number
+from ..vehicle import QuarterCar
+from .linear import LQRDesign, lqr
+
+__all__ = ["mpc", "mpc_control", "SemiActiveMPC", "ControlMPC", "discretize", "DiscreteModel",
+           "available_solvers", "SOLVER_PREFERENCE", "CONSTRAINTS", "DEFAULT_HORIZON", "DEFAULT_PERIOD",
+           "DEFAULT_FORCE_MAX", "FORCE_SCALE"]
+
+#: Default prediction horizon [steps].
+DEFAULT_HORIZON = 20
+#: Default control period [s].
+DEFAULT_PERIOD = 1e-3
+#: Default largest damper force [N]: about Spencer's MR damper at 2.25 V.
+DEFAULT_FORCE_MAX = 1600.0
+#: Newtons per unit of the decision variables (the solvers see forces in kN).
+FORCE_SCALE = 1000.0
+#: Constraint sets of the forces: ``'semi-active'`` (dissipative, sign of the
+#: suspension velocity, magnitude <= ``F_max``) and ``'box'`` (``|F| <= F_max``).
+CONSTRAINTS = ("semi-active", "box")
+#: CasADi conic solvers that solve these dense QPs correctly, in order of
+#: preference (fastest first on ~20-50 variable dense box QPs). ``qrqp`` (wrong
+#: answers when warm-started across bound sign flips) and ``hpipm`` (crashes
+#: without structure options) are deliberately left out.
+SOLVER_PREFERENCE = ("daqp", "qpoases", "osqp", "proxqp", "highs", "ipqp")
+_TERMINALS = ("riccati", "none")
+
+_SOLVER_OPTIONS = {
+    "daqp": {},
+    "qpoases": {"printLevel": "none", "sparse": False, "schur": False},
+    "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "polish": True,
+                      "max_iter": 20000}, "warm_start_primal": True},
+    "proxqp": {"proxqp": {"eps_abs": 1e-10, "verbose": False}},
+    "highs": {"highs": {"output_flag": False}},
+    "ipqp": {"print_iter": False, "print_header": False, "print_info": False},
+}
+
+
+def available_solvers() -> tuple[str, ...]:
+    """The solvers of :data:`SOLVER_PREFERENCE` whose CasADi plugin loads here, in that order."""
+    return tuple(s for s in SOLVER_PREFERENCE if _has_conic(s))
+
+
+def _has_conic(name: str) -> bool:
+    try:
+        return bool(ca.has_conic(name))
+    except Exception:  # pragma: no cover - a broken plugin
+        return False
+
+
+# -- discretisation -----------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class DiscreteModel:
+    """The LQR plant sampled with a zero-order hold, with its exactly sampled cost.
+
+    Attributes
+    ----------
+    period : float
+        Sampling period ``T`` [s].
+    A : ndarray, shape (4, 4)
+        ``q_{k+1} = A q_k + B [F_k, w_k]``.
+    B : ndarray, shape (4, 2)
+        Input matrix of the force ``F`` [N] and the road velocity ``w`` [m/s].
+    M : ndarray, shape (6, 6)
+        Stage cost ``[q; F; w]' M [q; F; w]``: the integral over one period of
+        ``y' W y + r F^2`` with ``F``, ``w`` held (Van Loan). Unit: that of the
+        continuous cost times s.
+    P : ndarray, shape (4, 4)
+        Solution of the discrete Riccati equation of ``(A, B[:, :1], M)``: the
+        infinite-horizon cost-to-go ``q' P q`` without road input.
+    K : ndarray, shape (1, 4)
+        Discrete LQR gain, ``F_k = -K q_k`` [N/m, N s/m, N/m, N s/m].
+    """
+
+    period: float
+    A: np.ndarray
+    B: np.ndarray
+    M: np.ndarray
+    P: np.ndarray
+    K: np.ndarray
+
+
+def discretize(design: LQRDesign, period: float = DEFAULT_PERIOD) -> DiscreteModel:
+    """Sample an LQR design's plant and cost with a zero-order hold.
+
+    Parameters
+    ----------
+    design : LQRDesign
+        From :func:`~mrsuspension.control.linear.lqr`; its plant, weights and
+        force weight are used.
+    period : float
+        Sampling period [s], > 0.
+
+    Returns
+    -------
+    DiscreteModel
+
+    Notes
+    -----
+    With ``z = [q; F; w]`` and ``z' = [[A, B], [0, 0]] z = Abar z`` over a
+    period, Van Loan's ``expm([[-Abar', Mc], [0, Abar]] T) = [[., G12], [0,
+    G22]]`` gives ``G22 = expm(Abar T)`` (so ``A_d``, ``B_d``) and the
+    sampled cost ``M = G22' G12``, with ``Mc = [C D]' W [C D] + diag(0, 0, 0,
+    0, r, 0)``.
+    """
+    if not isinstance(design, LQRDesign):
+        raise TypeError(f"design must be an LQRDesign (from lqr(car)), got {type(design).__name__}")
+    T = positive_number("period", period, "s")
+    P_ = design.plant
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (P_.A, P_.B, P_.C, P_.D))
+    n, m = A.shape[0], B.shape[1]
+    W = np.diag([design.weights[name] for name in P_.output_labels])
+    CD = np.hstack([C, D])
+    Mc = CD.T @ W @ CD
+    Mc[n, n] += design.force_weight
+    Abar = np.zeros((n + m, n + m))
+    Abar[:n, :n], Abar[:n, n:] = A, B
+    k = n + m
+    big = np.zeros((2 * k, 2 * k))
+    big[:k, :k], big[:k, k:], big[k:, k:] = -Abar.T, Mc, Abar
+    E = scipy.linalg.expm(big * T)
+    G12, G22 = E[:k, k:], E[k:, k:]
+    Md = G22.T @ G12
+    Md = 0.5 * (Md + Md.T)
+    Ad, Bd = G22[:n, :n], G22[:n, n:]
+    bF, Q, S, R = Bd[:, :1], Md[:n, :n], Md[:n, n:n + 1], Md[n:n + 1, n:n + 1]
+    P = scipy.linalg.solve_discrete_are(Ad, bF, Q, R, s=S)
+    P = 0.5 * (P + P.T)
+    K = np.linalg.solve(R + bF.T @ P @ bF, bF.T @ P @ Ad + S.T)
+    for a in (Ad, Bd, Md, P, K):
+        a.setflags(write=False)
+    return DiscreteModel(period=T, A=Ad, B=Bd, M=Md, P=P, K=K)
+
+
+def _design(design_or_car) -> LQRDesign:
+    if isinstance(design_or_car, LQRDesign):
+        return design_or_car
+    if isinstance(design_or_car, QuarterCar):
+        return lqr(design_or_car)
+    raise TypeError("design_or_car must be an LQRDesign (from lqr(car)) or a QuarterCar "
+                    f"(for example load_vehicle('thesis')), got {type(design_or_car).__name__}")
+
+
+def _condense(dm: DiscreteModel, N: int, terminal: str):
+    """Cost of the horizon as a quadratic form in ``v = [q0 (4); F (N) [N]; w (N) [m/s]]``.
+
+    Returns ``G`` (symmetric, ``J = v' G v``)."""
+    A, B, M, n = dm.A, dm.B, dm.M, 4
+    bF, bw = B[:, :1], B[:, 1:]
+    nv = n + 2 * N
+    # L maps v to the trajectory [q_0 .. q_N; F; w]
+    L = np.zeros((n * (N + 1) + 2 * N, nv))
+    L[:n, :n] = np.eye(n)
+    for k in range(1, N + 1):
+        rows, prev = slice(n * k, n * (k + 1)), slice(n * (k - 1), n * k)
+        L[rows] = A @ L[prev]
+        L[rows, n + k - 1] += bF[:, 0]
+        L[rows, n + N + k - 1] += bw[:, 0]
+    L[n * (N + 1):, n:] = np.eye(2 * N)
+    Mbig = np.zeros((L.shape[0], L.shape[0]))
+    iF0, iw0 = n * (N + 1), n * (N + 1) + N
+    for k in range(N):
+        idx = [*range(n * k, n * (k + 1)), iF0 + k, iw0 + k]
+        Mbig[np.ix_(idx, idx)] += M
+    if terminal == "riccati":
+        Mbig[n * N:n * (N + 1), n * N:n * (N + 1)] += dm.P
+    G = L.T @ Mbig @ L
+    return 0.5 * (G + G.T)
+
+
+def _check_common(horizon, period, force_max, constraint, terminal):
+    N = positive_integer("horizon", horizon, 1)
+    T = positive_number("period", period, "s")
+    fmax = positive_number("force_max", force_max, "N")
+    if constraint not in CONSTRAINTS:
+        raise ValueError(f"constraint must be one of {', '.join(map(repr, CONSTRAINTS))}, got {constraint!r}")
+    if terminal not in _TERMINALS:
+        raise ValueError(f"terminal must be one of {', '.join(map(repr, _TERMINALS))}, got {terminal!r}")
+    return N, T, fmax
+
+
+class _MPCBase:
+    """State, checks and bounds shared by both MPCs."""
+
+    def __init__(self, design_or_car, horizon, period, force_max, constraint, terminal):
+        self.horizon, self.period, self.force_max = _check_common(horizon, period, force_max, constraint,
+                                                                  terminal)
+        self.constraint, self.terminal = constraint, terminal
+        self.design = _design(design_or_car)
+        self.model = discretize(self.design, self.period)
+        G = _condense(self.model, self.horizon, terminal)
+        N, s = self.horizon, FORCE_SCALE
+        iF, iqw = slice(4, 4 + N), np.r_[0:4, 4 + N:4 + 2 * N]
+        self._G = G
+        # objective in kN, normalised so that the largest Hessian diagonal is 1
+        H = 2.0 * s * s * G[iF, iF]
+        self._obj_scale = 1.0 / float(np.max(np.diag(H)))
+        self._H = H * self._obj_scale
+        self._Gq = 2.0 * s * self._obj_scale * G[iF, 0:4]
+        self._Gw = 2.0 * s * self._obj_scale * G[iF, 4 + N:4 + 2 * N]
+        self._Gc = G[np.ix_(iqw, iqw)]
+        self._last = None  # previous solution [kN]
+
+    def reset(self) -> None:
+        """Forget the previous solution (the next step starts from zero force)."""
+        self._last = None
+
+    def _inputs(self, q, v_rel, road_preview):
+        q = np.asarray(q, dtype=float)
+        if q.shape != (4,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"q must be 4 finite numbers (states {', '.join(self.design.state_names)}; "
+                             f"m, m/s, m, m/s), got shape {q.shape}")
+        v = finite_number("v_rel", v_rel, "m/s")
+        N = self.horizon
+        if road_preview is None:
+            w = np.zeros(N)
+        else:
+            w = np.asarray(road_preview, dtype=float).reshape(-1)
+            if w.shape != (N,) or not np.all(np.isfinite(w)):
+                raise ValueError(f"road_preview must be {N} finite road velocities [m/s] (one per horizon "
+                                 f"step), got shape {np.shape(road_preview)}")
+        return q, v, w
+
+    def bounds(self, v_rel: float) -> tuple[float, float]:
+        """Force bounds ``(lower, upper)`` [N] over the horizon at suspension velocity ``v_rel`` [m/s]."""
+        f = self.force_max
+        if self.constraint == "box":
+            return -f, f
+        return (0.0, f) if v_rel >= 0 else (-f, 0.0)
+
+    def _guess(self, lo, hi):
+        """The shifted previous solution clipped to ``[lo, hi]`` [kN] (zeros the first time)."""
+        if self._last is None:
+            return np.clip(np.zeros(self.horizon), lo, hi)
+        x = np.concatenate([self._last[1:], self._last[-1:]])
+        return np.clip(x, lo, hi)
+
+    def cost(self, q, forces, road_preview=None) -> float:
+        """The horizon cost of a force sequence (the QP's objective, unscaled).
+
+        Parameters
+        ----------
+        q : array_like, shape (4,)
+            Initial relative state [m, m/s, m, m/s].
+        forces : array_like, shape (horizon,)
+            Forces [N].
+        road_preview : array_like, shape (horizon,), optional
+            Road velocity [m/s] (default zero).
+
+        Returns
+        -------
+        float
+            ``sum_k [q_k; F_k; w_k]' M [q_k; F_k; w_k] (+ q_N' P q_N)``, the
+            sampled continuous cost (unit of the LQR cost times s).
+        """
+        q, _, w = self._inputs(q, 0.0, road_preview)
+        F = np.asarray(forces, dtype=float).reshape(-1)
+        if F.shape != (self.horizon,):
+            raise ValueError(f"forces must have shape ({self.horizon},), got {np.shape(forces)}")
+        v = np.concatenate([q, F, w])
+        return float(v @ self._G @ v)
+
+
+# -- CasADi dense QP ----------------------------------------------------------------
+
+class SemiActiveMPC(_MPCBase):
+    """Semi-active MPC as a dense box-constrained QP, built once and solved by a CasADi conic solver.
+
+    Use :func:`mpc` to make one. Decision variables: the forces ``F_0 ..
+    F_{N-1}`` in kN. Objective: the horizon cost (module docstring),
+    normalised so that the Hessian's largest diagonal entry is 1.
+
+    Attributes
+    ----------
+    horizon : int
+        ``N`` [steps].
+    period : float
+        ``T`` [s].
+    force_max : float
+        ``F_max`` [N].
+    constraint : str
+        ``'semi-active'`` or ``'box'``.
+    terminal : str
+        ``'riccati'`` (terminal cost ``q_N' P q_N``) or ``'none'``.
+    solver : str
+        CasADi conic plugin in use.
+    design : LQRDesign
+        The design whose plant and weights are used.
+    model : DiscreteModel
+        The sampled plant and cost.
+    """
+
+    def __init__(self, design_or_car, horizon=DEFAULT_HORIZON, period=DEFAULT_PERIOD,
+                 force_max=DEFAULT_FORCE_MAX, *, constraint="semi-active", terminal="riccati", solver=None,
+                 solver_options=None):
+        _check_common(horizon, period, force_max, constraint, terminal)
+        avail = available_solvers()
+        if solver is None:
+            if not avail:
+                raise RuntimeError(f"none of the CasADi QP solvers {', '.join(SOLVER_PREFERENCE)} loads in this "
+                                   "CasADi installation; install a CasADi build with daqp or qpOASES")
+            solver = avail[0]
+        elif solver not in SOLVER_PREFERENCE:
+            raise ValueError(f"solver must be one of {', '.join(map(repr, SOLVER_PREFERENCE))} (CasADi conic "
+                             f"plugins known to solve these QPs), got {solver!r}")
+        elif solver not in avail:
+            raise ValueError(f"solver {solver!r}: its CasADi plugin does not load here; available: "
+                             f"{', '.join(avail) or 'none'}")
+        if solver_options is not None and not isinstance(solver_options, dict):
+            raise ValueError(f"solver_options must be a dict, got {type(solver_options).__name__}")
+        super().__init__(design_or_car, horizon, period, force_max, constraint, terminal)
+        self.solver = solver
+        opts = {"error_on_fail": False, **_SOLVER_OPTIONS.get(solver, {}), **(solver_options or {})}
+        Hs = ca.DM(self._H)
+        A0 = ca.DM(0, self.horizon)
+        self._qp = ca.conic("semi_active_mpc", solver, {"h": Hs.sparsity(), "a": A0.sparsity()}, opts)
+        self._Hdm, self._Adm = Hs, A0
+        self._empty = ca.DM(0, 1)
+
+    def step(self, q, v_rel, road_preview=None):
+        """Solve the horizon problem at the measured state and return the first force.
+
+        Parameters
+        ----------
+        q : array_like, shape (4,)
+            Measured relative state ``(z_b - z_w, z_b', z_w - z_r, z_w')``
+            [m, m/s, m, m/s].
+        v_rel : float
+            Measured suspension velocity ``z_b' - z_w'`` [m/s]; its sign sets
+            the semi-active bound over the whole horizon.
+        road_preview : array_like, shape (horizon,), optional
+            Predicted road velocity ``z_r'`` [m/s] at steps ``0 .. N-1``
+            (held over each period). Default: zero (no preview).
+
+        Returns
+        -------
+        force : float
+            First move ``F_0`` [N] (positive resists extension).
+        info : dict
+            ``status`` (solver's return status), ``success`` (bool),
+            ``solve_time`` [s] (wall time of the solver call),
+            ``iterations`` (int or None), ``forces`` (ndarray, the planned
+            ``F_0 .. F_{N-1}`` [N]), ``bound_active`` (bool: ``F_0`` at a
+            bound, within 1e-6 of ``F_max``), ``bounds`` [N].
+
+        Raises
+        ------
+        ValueError
+            Bad shapes or non-finite values.
+        RuntimeError
+            The QP solver fails; the message gives its status. No force is
+            returned then.
+        """
+        q, v, w = self._inputs(q, v_rel, road_preview)
+        lo_n, hi_n = self.bounds(v)
+        lo, hi = lo_n / FORCE_SCALE, hi_n / FORCE_SCALE
+        g = self._Gq @ q + self._Gw @ w
+        x0 = self._guess(lo, hi)
+        N = self.horizon
+        t0 = time.perf_counter()
+        sol = self._qp(h=self._Hdm, g=g, a=self._Adm, lbx=np.full(N, lo), ubx=np.full(N, hi), x0=x0,
+                       lba=self._empty, uba=self._empty)
+        dt = time.perf_counter() - t0
+        st = self._qp.stats()
+        x = np.asarray(sol["x"], dtype=float).reshape(-1)
+        status = st.get("return_status", "unknown")
+        ok = bool(st.get("success", False)) and np.all(np.isfinite(x))
+        tol = 1e-6 * (hi - lo) + 1e-9
+        if ok and (np.any(x < lo - tol) or np.any(x > hi + tol)):
+            ok, status = False, f"{status} (solution violates the bounds by {max(lo - x.min(), x.max() - hi):.3g} kN)"
+        if not ok:
+            self._last = None
+            raise RuntimeError(f"SemiActiveMPC: QP solver {self.solver!r} failed (status {status!r}) at q={q}, "
+                               f"v_rel={v:g} m/s")
+        x = np.clip(x, lo, hi)
+        self._last = x
+        F = x * FORCE_SCALE
+        it = st.get("iter_count", st.get("iterations"))
+        info = {"status": status, "success": True, "solve_time": dt,
+                "iterations": int(it) if it is not None else None, "forces": F,
+                "bound_active": bool(abs(F[0]) >= self.force_max * (1 - 1e-6)
+                                     or (self.constraint == "semi-active" and abs(F[0]) <= 1e-6 * self.force_max)),
+                "bounds": (lo_n, hi_n)}
+        return float(F[0]), info
+
+
+def mpc(design_or_car, horizon: int = DEFAULT_HORIZON, period: float = DEFAULT_PERIOD,
+        force_max: float = DEFAULT_FORCE_MAX, *, constraint: str = "semi-active", terminal: str = "riccati",
+        solver: str | None = None, solver_options: dict | None = None) -> SemiActiveMPC:
+    """Semi-active MPC of the quarter car as a CasADi dense QP (see :class:`SemiActiveMPC`).
+
+    Parameters
+    ----------
+    design_or_car : LQRDesign or QuarterCar
+        An LQR design (its plant, weights and force weight are used), or a car
+        (then ``lqr(car)`` with the default weights).
+    horizon : int
+        Prediction horizon ``N`` [steps], >= 1.
+    period : float
+        Control (sampling) period ``T`` [s], > 0.
+    force_max : float
+        Largest force magnitude ``F_max`` [N], > 0.
+    constraint : {'semi-active', 'box'}
+        Dissipative forces of at most ``F_max`` (sign of the measured
+        suspension velocity, applied over the whole horizon), or ``|F| <=
+        F_max``.
+    terminal : {'riccati', 'none'}
+        Terminal cost ``q_N' P q_N`` from the discrete Riccati equation (the
+        unconstrained first move then equals the infinite-horizon discrete
+        LQR), or none (a finite-horizon LQR).
+    solver : str, optional
+        CasADi conic plugin, one of :data:`SOLVER_PREFERENCE`. Default: the
+        first of them that loads (:func:`available_solvers`).
+    solver_options : dict, optional
+        Extra options for ``casadi.conic`` (merged over the defaults).
+
+    Returns
+    -------
+    SemiActiveMPC
+
+    Raises
+    ------
+    ValueError
+        ``horizon``, ``period``, ``force_max``, ``constraint``, ``terminal``
+        or ``solver`` invalid (the message names it).
+    TypeError
+        ``design_or_car`` neither an LQRDesign nor a QuarterCar.
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> from mrsuspension.control.mpc import mpc
+    >>> ctrl = mpc(ms.load_vehicle("thesis"))
+    >>> force, info = ctrl.step([0.01, 0.1, 0.0, 0.0], v_rel=0.1)
+    >>> 0.0 <= force <= 1600.0
+    True
+    """
+    return SemiActiveMPC(design_or_car, horizon, period, force_max, constraint=constraint, terminal=terminal,
+                         solver=solver, solver_options=solver_options)
+
+
+# -- python-control baseline -----------------------------------------------------------
+
+class ControlMPC(_MPCBase):
+    """The same MPC with ``control.optimal`` (scipy SLSQP): the baseline.
+
+    Use :func:`mpc_control` to make one. The discrete model has inputs
+    ``(F [kN], w [m/s])``; the road velocity is an input fixed by its bounds
+    (``lb = ub``, the preview or zero), which scipy removes from the problem.
+    The ``OptimalControlProblem`` is built once over ``N + 1`` time points
+    (python-control's discrete convention: stage costs at ``0 .. N-1``,
+    terminal cost at ``N``; the input at ``N`` acts on nothing); each
+    :meth:`step` updates the bounds and calls ``compute_trajectory`` once
+    with the shifted previous solution as ``initial_guess``. The objective is
+    the same normalised one as :class:`SemiActiveMPC`'s.
+
+    Attributes
+    ----------
+    problem : control.optimal.OptimalControlProblem
+    """
+
+    def __init__(self, design_or_car, horizon=DEFAULT_HORIZON, period=DEFAULT_PERIOD,
+                 force_max=DEFAULT_FORCE_MAX, *, constraint="semi-active", terminal="riccati",
+                 minimize_options=None):
+        _check_common(horizon, period, force_max, constraint, terminal)
+        if minimize_options is not None and not isinstance(minimize_options, dict):
+            raise ValueError(f"minimize_options must be a dict, got {type(minimize_options).__name__}")
+        super().__init__(design_or_car, horizon, period, force_max, constraint, terminal)
+        dm, N, T = self.model, self.horizon, self.period
+        scale = np.diag([1.0, 1.0, 1.0, 1.0, FORCE_SCALE, 1.0])
+        Ms = self._obj_scale * (scale @ dm.M @ scale)
+        Ps = self._obj_scale * dm.P
+        B = dm.B @ np.diag([FORCE_SCALE, 1.0])
+        sys = control.ss(dm.A, B, np.eye(4), np.zeros((4, 2)), dt=T, inputs=["force_kN", "road_velocity"],
+                         states=list(self.design.state_names), name="quarter_car_zoh")
+
+        def stage(x, u):
+            z = np.concatenate([x, u])
+            return z @ Ms @ z
+
+        if terminal == "riccati":
+            def terminal_cost(x, u):
+                return x @ Ps @ x
+        else:
+            terminal_cost = None
+        self._timepts = np.arange(N + 1) * T
+        lb, ub = np.zeros(2 * (N + 1)), np.zeros(2 * (N + 1))
+        self._bounds = scipy.optimize.Bounds(lb, ub)
+        self.problem = control.optimal.OptimalControlProblem(
+            sys, self._timepts, stage, terminal_cost=terminal_cost, trajectory_method="shooting",
+            minimize_method="SLSQP", minimize_options=dict(minimize_options or {}),
+            minimize_kwargs={"bounds": self._bounds})
+
+    def step(self, q, v_rel, road_preview=None):
+        """Solve the horizon problem with python-control and return the first force.
+
+        Same arguments, return values and errors as
+        :meth:`SemiActiveMPC.step`; ``info['status']`` is scipy's message,
+        ``info['iterations']`` SLSQP's iteration count.
+        """
+        q, v, w = self._inputs(q, v_rel, road_preview)
+        N = self.horizon
+        lo_n, hi_n = self.bounds(v)
+        lo, hi = lo_n / FORCE_SCALE, hi_n / FORCE_SCALE
+        guess_f = self._guess(lo, hi)
+        wfull = np.concatenate([w, [0.0]])
+        # bounds updated in place: the problem object (and its bounds) were built once
+        self._bounds.lb[:N + 1], self._bounds.ub[:N + 1] = lo, hi
+        self._bounds.lb[N + 1:], self._bounds.ub[N + 1:] = wfull, wfull
+        guess = np.vstack([np.concatenate([guess_f, guess_f[-1:]]), wfull])
+        t0 = time.perf_counter()
+        res = self.problem.compute_trajectory(q, initial_guess=guess, print_summary=False, return_states=False)
+        dt = time.perf_counter() - t0
+        u = np.asarray(res.inputs, dtype=float).reshape(2, N + 1)[0, :N]
+        if not res.success or not np.all(np.isfinite(u)):
+            self._last = None
+            raise RuntimeError(f"ControlMPC: SLSQP failed (status {getattr(res, 'status', None)!r}: "
+                               f"{getattr(res, 'message', '')}) at q={q}, v_rel={v:g} m/s")
+        u = np.clip(u, lo, hi)
+        self._last = u
+        F = u * FORCE_SCALE
+        info = {"status": str(getattr(res, "message", "")), "success": True, "solve_time": dt,
+                "iterations": int(res.nit) if getattr(res, "nit", None) is not None else None, "forces": F,
+                "bound_active": bool(abs(F[0]) >= self.force_max * (1 - 1e-6)
+                                     or (self.constraint == "semi-active" and abs(F[0]) <= 1e-6 * self.force_max)),
+                "bounds": (lo_n, hi_n)}
+        return float(F[0]), info
+
+
+def mpc_control(design_or_car, horizon: int = DEFAULT_HORIZON, period: float = DEFAULT_PERIOD,
+                force_max: float = DEFAULT_FORCE_MAX, *, constraint: str = "semi-active",
+                terminal: str = "riccati", minimize_options: dict | None = None) -> ControlMPC:
+    """The python-control baseline of :func:`mpc` (see :class:`ControlMPC`).
+
+    Parameters
+    ----------
+    design_or_car, horizon, period, force_max, constraint, terminal
+        As for :func:`mpc`.
+    minimize_options : dict, optional
+        Options of scipy's SLSQP (``ftol``, ``maxiter``, ...).
+
+    Returns
+    -------
+    ControlMPC
+
+    Raises
+    ------
+    ValueError, TypeError
+        As for :func:`mpc`.
+    """
+    return ControlMPC(design_or_car, horizon, period, force_max, constraint=constraint, terminal=terminal,
+                      minimize_options=minimize_options)
+
