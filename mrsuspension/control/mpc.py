@@ -51,6 +51,7 @@ velocity is predicted to be zero.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -86,6 +87,8 @@ CONSTRAINTS = ("semi-active", "box")
 #: without structure options) are deliberately left out.
 SOLVER_PREFERENCE = ("daqp", "qpoases", "osqp", "proxqp", "highs", "ipqp")
 _TERMINALS = ("riccati", "none")
+#: Largest accepted natural KKT residual ``|x - clip(x - grad)|`` of the normalised QP [kN].
+_KKT_TOL = 1e-5
 
 _SOLVER_OPTIONS = {
     "daqp": {},
@@ -291,6 +294,10 @@ class _MPCBase:
             return -f, f
         return (0.0, f) if v_rel >= 0 else (-f, 0.0)
 
+    def _on_bound(self, f0: float) -> bool:
+        tol = 1e-6 * self.force_max
+        return bool(abs(f0) >= self.force_max - tol or (self.constraint == "semi-active" and abs(f0) <= tol))
+
     def _guess(self, lo, hi):
         """The shifted previous solution clipped to ``[lo, hi]`` [kN] (zeros the first time)."""
         if self._last is None:
@@ -374,11 +381,20 @@ class SemiActiveMPC(_MPCBase):
         super().__init__(design_or_car, horizon, period, force_max, constraint, terminal)
         self.solver = solver
         opts = {"error_on_fail": False, **_SOLVER_OPTIONS.get(solver, {}), **(solver_options or {})}
-        Hs = ca.DM(self._H)
-        A0 = ca.DM(0, self.horizon)
-        self._qp = ca.conic("semi_active_mpc", solver, {"h": Hs.sparsity(), "a": A0.sparsity()}, opts)
-        self._Hdm, self._Adm = Hs, A0
-        self._empty = ca.DM(0, 1)
+        N = self.horizon
+        H = ca.DM(self._H)
+        self._qp = ca.conic("semi_active_mpc_qp", solver, {"h": H.sparsity(), "a": ca.Sparsity(0, N)}, opts)
+        # The QP built once: one CasADi function of the numbers that change per step,
+        # p = [q (4); w (N) [m/s]; lower, upper bound [kN]; x0 (N) [kN]] -> forces [kN].
+        p = ca.MX.sym("p", 4 + N + 2 + N)
+        g = ca.mtimes(ca.DM(self._Gq), p[:4]) + ca.mtimes(ca.DM(self._Gw), p[4:4 + N])
+        sol = self._qp(h=H, g=g, lbx=ca.repmat(p[4 + N], N, 1), ubx=ca.repmat(p[5 + N], N, 1), x0=p[6 + N:])
+        self._fun = ca.Function("semi_active_mpc", [p], [sol["x"]])
+        # zero-copy evaluation: the function reads _arg and writes _res in place
+        self._arg, self._res = np.zeros(4 + 2 * N + 2), np.zeros(N)
+        self._buffer, self._eval = self._fun.buffer()
+        self._buffer.set_arg(0, memoryview(self._arg))
+        self._buffer.set_res(0, memoryview(self._res))
 
     def step(self, q, v_rel, road_preview=None):
         """Solve the horizon problem at the measured state and return the first force.
@@ -400,50 +416,62 @@ class SemiActiveMPC(_MPCBase):
         force : float
             First move ``F_0`` [N] (positive resists extension).
         info : dict
-            ``status`` (solver's return status), ``success`` (bool),
-            ``solve_time`` [s] (wall time of the solver call),
-            ``iterations`` (int or None), ``forces`` (ndarray, the planned
-            ``F_0 .. F_{N-1}`` [N]), ``bound_active`` (bool: ``F_0`` at a
-            bound, within 1e-6 of ``F_max``), ``bounds`` [N].
+            ``status`` (the solver's return status), ``success`` (True),
+            ``solve_time`` [s] (wall time of the QP evaluation, CasADi call
+            included), ``iterations`` (int, or None when the plugin does not
+            report them), ``forces`` (ndarray, the planned ``F_0 .. F_{N-1}``
+            [N]), ``bound_active`` (bool: ``F_0`` on a bound, ``0`` or ``+-F_max``
+            within 1e-6 ``F_max``), ``bounds`` (lower, upper) [N],
+            ``kkt_residual`` (projected-gradient optimality residual of the
+            normalised QP).
 
         Raises
         ------
         ValueError
             Bad shapes or non-finite values.
         RuntimeError
-            The QP solver fails; the message gives its status. No force is
-            returned then.
+            The QP solver reports a failure, or its answer violates the bounds
+            or the optimality conditions; the message gives its status. No
+            force is returned then.
+
+        Notes
+        -----
+        Not thread-safe: each instance owns one evaluation buffer.
         """
         q, v, w = self._inputs(q, v_rel, road_preview)
         lo_n, hi_n = self.bounds(v)
         lo, hi = lo_n / FORCE_SCALE, hi_n / FORCE_SCALE
-        g = self._Gq @ q + self._Gw @ w
-        x0 = self._guess(lo, hi)
-        N = self.horizon
+        N, a = self.horizon, self._arg
+        a[:4], a[4:4 + N], a[4 + N], a[5 + N] = q, w, lo, hi
+        a[6 + N:] = self._guess(lo, hi)
         t0 = time.perf_counter()
-        sol = self._qp(h=self._Hdm, g=g, a=self._Adm, lbx=np.full(N, lo), ubx=np.full(N, hi), x0=x0,
-                       lba=self._empty, uba=self._empty)
+        self._eval()
+        st = self._buffer.stats()
         dt = time.perf_counter() - t0
-        st = self._qp.stats()
-        x = np.asarray(sol["x"], dtype=float).reshape(-1)
+        x = self._res.copy()
         status = st.get("return_status", "unknown")
-        ok = bool(st.get("success", False)) and np.all(np.isfinite(x))
-        tol = 1e-6 * (hi - lo) + 1e-9
-        if ok and (np.any(x < lo - tol) or np.any(x > hi + tol)):
-            ok, status = False, f"{status} (solution violates the bounds by {max(lo - x.min(), x.max() - hi):.3g} kN)"
+        ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(x)))
+        kkt = math.inf
+        if ok:
+            # a box QP's optimality: the natural residual x - clip(x - grad) vanishes (in kN of the
+            # normalised QP, whose Hessian has unit largest diagonal)
+            grad = self._H @ x + self._Gq @ q + self._Gw @ w
+            viol = max(lo - x.min(), x.max() - hi, 0.0)
+            kkt = float(np.max(np.abs(x - np.clip(x - grad, lo, hi))))
+            if viol > 1e-6 * (hi - lo) or kkt > _KKT_TOL:
+                ok = False
+                status = f"{status} (but bound violation {viol:.3g} kN, KKT residual {kkt:.3g} kN)"
         if not ok:
             self._last = None
-            raise RuntimeError(f"SemiActiveMPC: QP solver {self.solver!r} failed (status {status!r}) at q={q}, "
-                               f"v_rel={v:g} m/s")
+            raise RuntimeError(f"SemiActiveMPC: QP solver {self.solver!r} failed (status {status!r}) at "
+                               f"q={q.tolist()}, v_rel={v:g} m/s; no force returned")
         x = np.clip(x, lo, hi)
         self._last = x
         F = x * FORCE_SCALE
-        it = st.get("iter_count", st.get("iterations"))
+        it = st.get("iter_count")
         info = {"status": status, "success": True, "solve_time": dt,
-                "iterations": int(it) if it is not None else None, "forces": F,
-                "bound_active": bool(abs(F[0]) >= self.force_max * (1 - 1e-6)
-                                     or (self.constraint == "semi-active" and abs(F[0]) <= 1e-6 * self.force_max)),
-                "bounds": (lo_n, hi_n)}
+                "iterations": int(it) if it is not None and it >= 0 else None, "forces": F,
+                "bound_active": self._on_bound(F[0]), "bounds": (lo_n, hi_n), "kkt_residual": kkt}
         return float(F[0]), info
 
 
@@ -547,12 +575,11 @@ class ControlMPC(_MPCBase):
         else:
             terminal_cost = None
         self._timepts = np.arange(N + 1) * T
-        lb, ub = np.zeros(2 * (N + 1)), np.zeros(2 * (N + 1))
-        self._bounds = scipy.optimize.Bounds(lb, ub)
         self.problem = control.optimal.OptimalControlProblem(
             sys, self._timepts, stage, terminal_cost=terminal_cost, trajectory_method="shooting",
             minimize_method="SLSQP", minimize_options=dict(minimize_options or {}),
-            minimize_kwargs={"bounds": self._bounds})
+            minimize_kwargs={"bounds": scipy.optimize.Bounds(np.zeros(2 * (N + 1)),
+                                                                            np.zeros(2 * (N + 1)))})
 
     def step(self, q, v_rel, road_preview=None):
         """Solve the horizon problem with python-control and return the first force.
@@ -567,9 +594,10 @@ class ControlMPC(_MPCBase):
         lo, hi = lo_n / FORCE_SCALE, hi_n / FORCE_SCALE
         guess_f = self._guess(lo, hi)
         wfull = np.concatenate([w, [0.0]])
-        # bounds updated in place: the problem object (and its bounds) were built once
-        self._bounds.lb[:N + 1], self._bounds.ub[:N + 1] = lo, hi
-        self._bounds.lb[N + 1:], self._bounds.ub[N + 1:] = wfull, wfull
+        # the problem is built once; only its variable bounds (numbers) change per step
+        lb = np.concatenate([np.full(N + 1, lo), wfull])
+        ub = np.concatenate([np.full(N + 1, hi), wfull])
+        self.problem.minimize_kwargs["bounds"] = scipy.optimize.Bounds(lb, ub)
         guess = np.vstack([np.concatenate([guess_f, guess_f[-1:]]), wfull])
         t0 = time.perf_counter()
         res = self.problem.compute_trajectory(q, initial_guess=guess, print_summary=False, return_states=False)
@@ -584,9 +612,7 @@ class ControlMPC(_MPCBase):
         F = u * FORCE_SCALE
         info = {"status": str(getattr(res, "message", "")), "success": True, "solve_time": dt,
                 "iterations": int(res.nit) if getattr(res, "nit", None) is not None else None, "forces": F,
-                "bound_active": bool(abs(F[0]) >= self.force_max * (1 - 1e-6)
-                                     or (self.constraint == "semi-active" and abs(F[0]) <= 1e-6 * self.force_max)),
-                "bounds": (lo_n, hi_n)}
+                "bound_active": self._on_bound(F[0]), "bounds": (lo_n, hi_n)}
         return float(F[0]), info
 
 

@@ -1,0 +1,137 @@
+"""Closed-loop speed: Spencer's damper, modified skyhook + SFM at 1 kHz on ISO 8608 class C.
+
+Compares, in one process:
+
+* ``closed_loop``: the library's loop, one CasADi graph (``mapaccum`` over
+  blocks of periods, IDAS restarted exactly at every sample), over 10 s;
+* the reference: a Python loop over single-period ``scipy.integrate.solve_ivp``
+  (LSODA) integrations of the same equations with a plain-numpy right-hand
+  side and the same laws written again in Python, over the first
+  ``--reference-seconds`` (default 0.5 s: it is slow).
+
+It reports the time per simulated second of each, the library's real-time
+factor, their ratio, and the agreement of the two over the reference's span.
+Targets (the control issue): >= 100x real time, >= 10x faster than the
+reference, and accurate against it.
+
+Run::
+
+    python benchmarks/closed_loop.py
+    python benchmarks/closed_loop.py --seconds 20 --reference-seconds 1
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+import mrsuspension as ms
+from mrsuspension.control.closed_loop import closed_loop
+from mrsuspension.control.laws import controller
+
+
+def machine() -> str:
+    cpu = "unknown CPU"
+    try:
+        with open("/proc/cpuinfo") as fh:
+            cpu = next(line.split(":", 1)[1].strip() for line in fh if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    import casadi
+    import scipy
+    return (f"nproc {os.cpu_count()}, {cpu}, python {platform.python_version()}, numpy {np.__version__}, "
+            f"scipy {scipy.__version__}, casadi {casadi.__version__}, load {os.getloadavg()}")
+
+
+def reference(car, damper, road, seconds, period, y0):
+    """The Python loop of scipy steps; returns times, states and commands."""
+    c = car.parameters.valuesdict()
+    p = damper.parameters.valuesdict()
+    eps = damper.smoothing
+    eps_z = 1e-6 * (p["A"] / (p["beta"] + p["gamma"])) ** (1.0 / p["n"])
+
+    def parts(y):
+        zb, vb, zw, vw, z, yy, uf = y
+        d, dv = zb - zw, vb - vw
+        alpha, c0, c1 = p["alpha_a"] + p["alpha_b"] * uf, p["c0a"] + p["c0b"] * uf, p["c1a"] + p["c1b"] * uf
+        ydot = (alpha * z + c0 * dv + p["k0"] * (d - yy)) / (c0 + c1)
+        q = dv - ydot
+        az = math.sqrt(z * z + eps_z * eps_z)
+        zdot = (-p["gamma"] * q * math.tanh(q / eps) * az ** (p["n"] - 1) * z - p["beta"] * q * az ** p["n"]
+                + p["A"] * q)
+        return d, dv, ydot, zdot, c1 * ydot + p["k1"] * (d - p["x0"])
+
+    def rhs(t, y, u):
+        zb, vb, zw, vw, z, yy, uf = y
+        d, dv, ydot, zdot, force = parts(y)
+        zr, vr = road(t)
+        f_mr = force + c["c_b"] * dv
+        return [vb, (-c["k_b"] * d - f_mr) / c["m_b"], vw,
+                (c["k_b"] * d + f_mr + c["k_w"] * (zr - zw) + c["c_w"] * (vr - vw)) / c["m_w"],
+                zdot, ydot, -p["eta"] * (uf - u)]
+
+    def law(vb, vw, f, f_prev, c_sky=5000.0, alpha=0.5, v_max=2.25, k=1.0, n=6):
+        f_d = c_sky * (alpha * vb + (1 - alpha) * (vb - vw))
+        total = sum(np.sign((f_d - (1 + k * j) * f) * f) + 1 for j in range(n))
+        rate = (f - f_prev) / period
+        return 0.0 if (total >= 2 * n - 0.5 and f * rate <= 0) else v_max * total / (2 * n)
+
+    steps = int(round(seconds / period))
+    y = np.array(y0, dtype=float)
+    f_prev = parts(y)[4]
+    ys, us = [y], []
+    for k in range(steps):
+        f = parts(y)[4]
+        u = law(y[1], y[3], f, f_prev)
+        f_prev = f
+        sol = solve_ivp(rhs, (k * period, (k + 1) * period), y, args=(u,), method="LSODA", rtol=1e-6, atol=1e-9)
+        y = sol.y[:, -1]
+        ys.append(y)
+        us.append(u)
+    return np.array(ys).T, np.array(us)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds of the library loop")
+    ap.add_argument("--reference-seconds", type=float, default=0.5, help="simulated seconds of the reference")
+    args = ap.parse_args()
+    print(machine())
+    car, damper = ms.load_vehicle("thesis"), ms.load_damper("spencer1997")
+    road = ms.iso8608("C", 20.0, seed=1)
+    c = controller("modified-skyhook", "sfm")
+    closed_loop(car, damper, c, road, duration=0.1)  # warm-up: plugin loading
+    t = time.perf_counter()
+    res = closed_loop(car, damper, c, road, duration=args.seconds)
+    lib = (time.perf_counter() - t) / args.seconds
+    names = ("z_b", "v_b", "z_w", "v_w", "z", "y", "u_filtered")
+    y0 = [res.states[k][0] for k in names]
+    solver_road = ms.roads.sampled(road)
+    t = time.perf_counter()
+    Y, us = reference(car, damper, solver_road, args.reference_seconds, 1e-3, y0)
+    ref = (time.perf_counter() - t) / args.reference_seconds
+    n = us.size
+    same = int(np.sum(res["command"][:n] == us))
+    err = max(float(np.max(np.abs(res.states[k][:n + 1] - Y[j])) / np.ptp(Y[j])) for j, k in enumerate(names[:4]))
+    print(f"library closed_loop: {lib * 1e3:.1f} ms per simulated second = {1 / lib:.1f}x real time "
+          f"({args.seconds:g} s, {res.stats['calls']} CasADi calls)")
+    print(f"reference (Python loop of scipy LSODA steps): {ref * 1e3:.1f} ms per simulated second "
+          f"({args.reference_seconds:g} s)")
+    print(f"ratio reference / library: {ref / lib:.1f}x")
+    print(f"agreement over {args.reference_seconds:g} s: commands equal at {same}/{n} samples; "
+          f"largest car-state difference {err:.2e} of its range")
+    ok_rt, ok_ratio = 1 / lib >= 100, ref / lib >= 10
+    print(f"targets: >= 100x real time: {'MET' if ok_rt else 'NOT met'}; >= 10x the reference: "
+          f"{'MET' if ok_ratio else 'NOT met'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
