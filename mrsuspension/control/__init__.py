@@ -8,4 +8,7 @@
 * :mod:`~mrsuspension.control.closed_loop`: the sampled-data closed loop as
   one CasADi graph (an integrator step per control period, repeated with
   ``mapaccum``).
+* :mod:`~mrsuspension.control.mpc`: model predictive control on the linear
+  car, a dense QP built once in CasADi (semi-active constraint), and the
+  python-control baseline.
 """

@@ -30,8 +30,11 @@ P q_N`` from the discrete algebraic Riccati equation of that sampled problem
 (the cost-to-go of the unconstrained infinite-horizon discrete LQR). With
 inactive constraints the first move is therefore exactly the discrete LQR
 ``-K_d q`` for any horizon, which tends to the continuous LQR ``-K q`` of
-:func:`~mrsuspension.control.linear.lqr` as ``T -> 0`` (O(T): about 0.2 %
-at 1 ms on the thesis car).
+:func:`~mrsuspension.control.linear.lqr` as ``T -> 0`` at first order in
+``T``: on the thesis car the forces differ by about 2 % (rms, random states)
+at 1 ms and 0.2 % at 0.1 ms; the tyre-deflection gain moves most (1.4 to
+3.1 kN/m at 1 ms, a small gain on a small state). The discrete gain is the
+right one for a controller sampled at ``T`` with a zero-order hold.
 
 **Constraint** (``constraint='semi-active'``, the default). A damper only
 dissipates: at the measured suspension velocity ``v = z_b' - z_w'`` [m/s]
@@ -93,7 +96,7 @@ _KKT_TOL = 1e-5
 _SOLVER_OPTIONS = {
     "daqp": {},
     "qpoases": {"printLevel": "none", "sparse": False, "schur": False},
-    "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "polish": True,
+    "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "polish": False,
                       "max_iter": 20000}, "warm_start_primal": True},
     "proxqp": {"proxqp": {"eps_abs": 1e-10, "verbose": False}},
     "highs": {"highs": {"output_flag": False}},
