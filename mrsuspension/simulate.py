@@ -63,9 +63,9 @@ class SimulationResult:
         damper's own).
     signals : dict of ndarray
         Every algebraic variable by name (``damper_force``,
-        ``body_acceleration``, ``suspension_deflection``, ``tyre_force``: IDAS
-        unknowns during the run, evaluated from the error-controlled states
-        at the output times), every output of the DAE (``mr_force``,
+        ``body_acceleration``, ``suspension_deflection``, ``tyre_force``:
+        explicit functions of the states, evaluated from the error-controlled
+        states at the output times), every output of the DAE (``mr_force``,
         ``wheel_acceleration``, ``suspension_velocity``, ``road_displacement``,
         ``road_velocity``, evaluated from the states), ``command`` (the samples as given: the value at
         ``t[k]`` holds over ``(t[k], t[k+1]]``) and ``command_applied`` (the
