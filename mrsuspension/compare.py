@@ -19,7 +19,8 @@ Controller names
     deflection, and puts energy in).
 ``SYSTEM+DAMPER``
     A system controller (``skyhook``, ``groundhook``, ``hybrid``,
-    ``modified-skyhook``, ``lqr``: clipped to the dissipative set) and a
+    ``modified-skyhook``, ``lqr``: clipped to the dissipative set, ``mpc``:
+    the CasADi semi-active MPC of :mod:`~mrsuspension.control.mpc`) and a
     damper controller (``hsf``, ``sfm``, ``sfm-thesis``, ``inverse``,
     ``ideal``: the ideal semi-active device), for example
     ``modified-skyhook+sfm`` or ``lqr+ideal``.
@@ -52,7 +53,7 @@ __all__ = ["compare", "Comparison", "Run", "DEFAULT_CONTROLLERS", "TABLE_METRICS
 #: What :func:`compare` runs when no controllers are named.
 DEFAULT_CONTROLLERS = ("passive", "mr-constant", "active-lqr", "skyhook+sfm", "modified-skyhook+sfm",
                        "groundhook+hsf", "hybrid+sfm", "lqr+sfm", "skyhook+ideal", "lqr+ideal",
-                       "modified-skyhook+inverse")
+                       "modified-skyhook+inverse", "mpc+sfm")
 
 #: Metrics shown in the table (every metric is in the runs and the JSON).
 TABLE_METRICS = ("body_acceleration_rms", "body_acceleration_wk_rms", "suspension_travel_rms",
@@ -62,7 +63,8 @@ TABLE_METRICS = ("body_acceleration_rms", "body_acceleration_wk_rms", "suspensio
 _NO_CHANGE = {"steady_state_error", "command_min", "command_max", "command_range_violations", "positive_work"}
 
 
-def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: float = 0.0) -> tuple[Controller, Damper]:
+def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: float = 0.0,
+                       period: float = DEFAULT_PERIOD) -> tuple[Controller, Damper]:
     """The controller and the damper a comparison name runs.
 
     Returns
@@ -84,12 +86,18 @@ def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: floa
     if name == "active-lqr":
         return controller(lqr_law(lqr(car).K, name="lqr"), direct("ideal-active")), None
     system, sep, layer = name.partition("+")
-    systems = [*SYSTEM_LAWS, "lqr"]
+    systems = [*SYSTEM_LAWS, "lqr", "mpc"]
     if not sep or system not in systems or layer not in DAMPER_LAWS or layer == "active":
         raise ValueError(f"unknown controller {name!r}: give passive, mr-constant, active-lqr or SYSTEM+DAMPER "
                          f"with SYSTEM one of {', '.join(systems)} and DAMPER one of "
                          f"{', '.join(k for k in DAMPER_LAWS if k != 'active')}")
-    law = lqr_law(lqr(car).K, clip=True) if system == "lqr" else SYSTEM_LAWS[system]()
+    if system == "lqr":
+        law = lqr_law(lqr(car).K, clip=True)
+    elif system == "mpc":
+        from .control.mpc import mpc, mpc_law
+        law = mpc_law(mpc(car, period=period))
+    else:
+        law = SYSTEM_LAWS[system]()
     return controller(law, DAMPER_LAWS[layer]()), damper
 
 
@@ -210,7 +218,7 @@ def _run(task) -> Run:
     (name, car, damper, road, road_label, seed, duration, period, command, rtol, atol) = task
     wall = time.perf_counter()
     try:
-        ctrl, plant = controller_by_name(name, car, damper, command)
+        ctrl, plant = controller_by_name(name, car, damper, command, period)
         res = closed_loop(car, plant, ctrl, road, duration=duration, period=period, rtol=rtol, atol=atol)
         return Run(name, road_label, seed, res.metrics, None, time.perf_counter() - wall)
     except (SimulationError, ValueError, ParameterError, TypeError) as exc:

@@ -104,6 +104,8 @@ def test_bad_names_are_refused_before_any_run(car, spencer):
         compare(car, spencer, "bump", seeds=0)
     with pytest.raises(TypeError, match="damper"):
         compare(car, "spencer1997", "bump")
+    with pytest.raises(ValueError, match="unknown controller 'mpc-control\\+sfm'"):
+        compare(car, spencer, "bump", controllers=["mpc-control+sfm"])
 
 
 def test_cli_compare_writes_json(tmp_path, monkeypatch, capsys):

@@ -237,7 +237,7 @@ def closed_loop(car: QuarterCar, damper: Damper | None, controller: Controller, 
     piece = road.piece_before(t0) if hasattr(road, "piece_before") else 0
     loops: dict = {}
     calls = 0
-    n_law_state = controller.damper.n_state
+    n_law_state = controller.n_state
     xs = np.empty((x.size, n + 1))
     xs[:, 0] = x
     applied = np.empty(n)
@@ -358,6 +358,15 @@ class _Loop:
         return dict(zip(self.controller.needs, m.tolist()))
 
     def _law(self):
+        if self.controller.system.symbolic == "MX":
+            # a law calling CasADi functions is built in MX: the plant's
+            # symbols are then MX too, and no model inverse is offered
+            if self.controller.damper.name == "inverse":
+                raise ValueError(f"{self.controller.name}: the inverse damper controller works with the "
+                                 f"symbolic system laws only; use sfm, hsf or ideal")
+            extra = (ca.MX.sym("t"), ca.MX.sym("x", self._x.numel()), ca.MX.sym("p", self._p.numel()))
+            ctx = LawContext(self.period, self.lo, self.hi, self._rest, None)
+            return self.controller.function(ctx, extra)
         ctx = LawContext(self.period, self.lo, self.hi, self._rest, self._force_at)
         return self.controller.function(ctx, (self._t, self._x, self._p))
 
@@ -373,7 +382,7 @@ class _Loop:
         law, _ = self._law()
         step = self.kernel.step_function(self.period)
         nx = self.dae.x.numel()
-        ns, d = self.controller.damper.n_state, self.delay
+        ns, d = self.controller.n_state, self.delay
         nm = len(self.controller.needs)
         X = ca.MX.sym("X", nx + ns + d + 1)
         t = ca.MX.sym("t")

@@ -106,6 +106,11 @@ class SystemLaw:
     law: Callable = field(repr=False)
     dissipative_clip: bool = False
     description: str = ""
+    #: Size of its memory; a law with memory is ``law(m, p, ctx, s) -> (F_d, s_next)``.
+    n_state: int = 0
+    init: Callable = field(repr=False, default=lambda m, p, ctx: [])
+    #: ``'MX'`` for a law that calls CasADi functions (an MPC's QP solver).
+    symbolic: str = "SX"
 
 
 @dataclass(frozen=True)
@@ -171,6 +176,11 @@ class Controller:
     def plant(self) -> str | None:
         return self.damper.plant
 
+    @property
+    def n_state(self) -> int:
+        """Size of the controller's memory (system layer, then damper layer)."""
+        return self.system.n_state + self.damper.n_state
+
     def parameter_values(self) -> dict[str, float]:
         return {p.name: p.value for p in self.parameters}
 
@@ -208,20 +218,27 @@ class Controller:
         plant's states and parameters), passed through as inputs.
         """
         names = self.needs
-        m = ca.SX.sym("m", len(names))
+        sym = ca.MX if self.system.symbolic == "MX" else ca.SX
+        m = sym.sym("m", len(names))
         md = {n: m[k] for k, n in enumerate(names)}
-        p = ca.SX.sym("theta", len(self.parameters))
+        p = sym.sym("theta", len(self.parameters))
         pd = {q.name: p[k] for k, q in enumerate(self.parameters)}
-        s = ca.SX.sym("s", self.damper.n_state)
-        f_d = self.system.law(md, pd, ctx)
+        ns = self.system.n_state
+        s = sym.sym("s", self.n_state)
+        if ns:
+            f_d, s_sys = self.system.law(md, pd, ctx, s[:ns])
+        else:
+            f_d, s_sys = self.system.law(md, pd, ctx), []
         if self.system.dissipative_clip:
             f_d = ca.if_else(f_d * md["suspension_velocity"] >= 0, f_d, 0)
-        u, s_next = self.damper.law(f_d, md, s, pd, ctx)
-        s_next = ca.vertcat(s_next) if self.damper.n_state else ca.SX(0, 1)
+        u, s_dmp = self.damper.law(f_d, md, s[ns:], pd, ctx)
+        parts = ([s_sys] if ns else []) + ([s_dmp] if self.damper.n_state else [])
+        s_next = ca.vertcat(*parts) if parts else sym(0, 1)
         step = ca.Function("control_law", [m, s, p, *extra], [u, s_next, f_d],
                            ["m", "s", "p", *[f"extra{k}" for k in range(len(extra))]], ["command", "s_next", "f_d"])
-        s0 = self.damper.init(md, pd, ctx)
-        s0 = ca.vertcat(s0) if self.damper.n_state else ca.SX(0, 1)
+        parts0 = ([self.system.init(md, pd, ctx)] if ns else []) + \
+            ([self.damper.init(md, pd, ctx)] if self.damper.n_state else [])
+        s0 = ca.vertcat(*parts0) if parts0 else sym(0, 1)
         init = ca.Function("control_init", [m, p, *extra], [s0])
         return step, init
 

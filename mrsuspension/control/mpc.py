@@ -69,7 +69,7 @@ from ..checks import finite_number, positive_integer, positive_number
 from ..vehicle import QuarterCar
 from .linear import LQRDesign, lqr
 
-__all__ = ["mpc", "mpc_control", "SemiActiveMPC", "ControlMPC", "discretize", "DiscreteModel",
+__all__ = ["mpc", "mpc_control", "mpc_law", "SemiActiveMPC", "ControlMPC", "discretize", "DiscreteModel",
            "available_solvers", "SOLVER_PREFERENCE", "CONSTRAINTS", "DEFAULT_HORIZON", "DEFAULT_PERIOD",
            "DEFAULT_FORCE_MAX", "FORCE_SCALE"]
 
@@ -643,3 +643,48 @@ def mpc_control(design_or_car, horizon: int = DEFAULT_HORIZON, period: float = D
     return ControlMPC(design_or_car, horizon, period, force_max, constraint=constraint, terminal=terminal,
                       minimize_options=minimize_options)
 
+
+
+def mpc_law(controller: SemiActiveMPC):
+    """The CasADi MPC as a system controller of the closed loop.
+
+    ``F_d`` is the MPC's first move for the measured deviations from rest
+    ``q = (suspension_deflection, body_velocity, tyre_deflection,
+    wheel_velocity)`` and the measured suspension velocity (which sets the
+    semi-active bound), with no road preview. Its warm start (the shifted
+    previous solution, clipped into the new bounds, as :meth:`SemiActiveMPC.step`
+    does) is the law's memory, so the QP solve is a node of the loop's graph.
+    The closed loop's period must be the MPC's. The tyre deflection is read
+    from the model (as for LQR).
+
+    Returns
+    -------
+    SystemLaw
+        Named ``'mpc'``; compose it with a damper controller
+        (``controller(mpc_law(m), sfm())``).
+    """
+    import casadi as ca
+
+    from .laws import SystemLaw
+    if not isinstance(controller, SemiActiveMPC):
+        raise TypeError(f"mpc_law takes the CasADi MPC of mpc(...), got {type(controller).__name__}")
+    N = controller.horizon
+    order = ("suspension_deflection", "body_velocity", "tyre_deflection", "wheel_velocity")
+    f_max = controller.force_max / FORCE_SCALE
+
+    def law(m, p, ctx, s):
+        if abs(ctx.period - controller.period) > 1e-12 * controller.period:
+            raise ValueError(f"the MPC was built for a period of {controller.period:g} s, the loop runs at "
+                             f"{ctx.period:g} s: build it with mpc(..., period={ctx.period:g})")
+        q = ca.vertcat(*[m[n] - ctx.rest.get(n, 0.0) for n in order])
+        v = m["suspension_velocity"]
+        if controller.constraint == "box":
+            lo, hi = -f_max, f_max
+        else:
+            lo, hi = ca.if_else(v >= 0, 0, -f_max), ca.if_else(v >= 0, f_max, 0)
+        guess = ca.fmin(ca.fmax(ca.vertcat(s[1:], s[N - 1]), lo), hi)
+        x = controller._fun(ca.vertcat(q, ca.MX.zeros(N), lo, hi, guess))
+        return x[0] * FORCE_SCALE, x
+    return SystemLaw("mpc", (), (*order, "suspension_velocity"), law, n_state=N,
+                     init=lambda m, p, ctx: ca.MX.zeros(N), symbolic="MX",
+                     description=f"semi-active MPC, horizon {N}")
