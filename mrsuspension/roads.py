@@ -548,6 +548,9 @@ class _SampledPage(Road):
         return self.sampled.describe()
 
 
+#: A sum of more sines than this is sampled for the solver by default (a
+#: table is cheaper to read than the sum); fewer are evaluated exactly.
+SAMPLE_ABOVE_WAVES = 32
 #: Knots per period of the highest frequency for the default step of :func:`sampled`.
 KNOTS_PER_PERIOD = 40
 #: Coarsest step :func:`sampled` accepts, as a fraction of the shortest period

@@ -29,15 +29,13 @@ import numpy as np
 from .checks import finite_number, positive_number
 from .dampers.base import Damper
 from .integrate import SOLVERS, Kernel, SimulationError, check_tolerances
-from .roads import Road, SumOfSines, check_road_step, sampled, tabulation_error
+from .roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, check_road_step, sampled, tabulation_error
 from .roads import road as road_by_name
 from .vehicle import QuarterCar, QuarterCarModel
 
 __all__ = ["simulate", "SimulationResult", "SimulationError", "time_grid", "command_samples", "command_at",
            "estimate_memory", "signal_units"]
 
-#: Sums of more sines than this are sampled by default (see ``road_step``).
-_SAMPLE_WAVES = 32
 #: Output samples per kernel call: bounds the temporary arrays of a call.
 CHUNK = 2048
 #: A run is refused when its estimate exceeds this share of the available memory.
@@ -507,7 +505,7 @@ def _samples_road(road, road_step) -> bool:
     sum of sines when a step is given."""
     if not isinstance(road, SumOfSines) or road_step is None:
         return False
-    return road_step != "auto" or len(road.amplitudes) > _SAMPLE_WAVES
+    return road_step != "auto" or len(road.amplitudes) > SAMPLE_ABOVE_WAVES
 
 
 def _check_road(road, road_step, grid) -> None:

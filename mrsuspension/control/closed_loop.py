@@ -34,7 +34,7 @@ from ..dae import DAE, Variable
 from ..dampers import Damper, damper as make_damper
 from ..integrate import Kernel, SimulationError, check_tolerances
 from ..metrics import MetricsAccumulator, lift_off_load
-from ..roads import Road, SumOfSines, sampled
+from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled
 from ..vehicle import GRAVITY, QuarterCar, QuarterCarModel
 from .laws import MEASUREMENTS, Controller, LawContext
 
@@ -42,9 +42,6 @@ __all__ = ["closed_loop", "ClosedLoopResult", "DEFAULT_PERIOD"]
 
 #: Control period [s] (1 kHz).
 DEFAULT_PERIOD = 1e-3
-
-#: Sums of more sines than this are sampled, as :func:`~mrsuspension.simulate` does.
-_SAMPLE_WAVES = 32
 
 #: Periods per CasADi call: fixed sizes, so a run builds few graphs.
 _BLOCKS = (1024, 128, 16, 1)
@@ -224,7 +221,7 @@ def closed_loop(car: QuarterCar, damper: Damper | None, controller: Controller, 
         if abs(grid[k] - b) > 1e-9 * period:
             raise ValueError(f"the road has a breakpoint at t = {b:g} s, between control samples of period "
                              f"{period:g} s: choose a period that divides it")
-    solver_road = sampled(road) if isinstance(road, SumOfSines) and len(road.amplitudes) > _SAMPLE_WAVES else road
+    solver_road = sampled(road) if isinstance(road, SumOfSines) and len(road.amplitudes) > SAMPLE_ABOVE_WAVES else road
     eq = model.equilibrium(u0, t0, parameters, road_height=road.height_before(t0))
     p_model = np.asarray(model.dae.parameter_vector(parameters), dtype=float)
 
