@@ -65,7 +65,8 @@ import numpy as np
 from .checks import _float, _shown, positive_number
 from .dae import DAE
 
-__all__ = ["Kernel", "SimulationError", "SOLVERS", "check_tolerances", "RESTART_SCALE"]
+__all__ = ["Kernel", "SimulationError", "SOLVERS", "check_tolerances", "RESTART_SCALE", "fixed_step",
+           "DEFAULT_SUBSTEPS", "SDIRK_GAMMA", "NEWTON_TOLERANCE"]
 
 SOLVERS = ("idas", "cvodes")
 
@@ -591,3 +592,115 @@ class Kernel:
                            ["x", "z_guess", "p", "t_a", "u"], ["x_end", "z_end"])
         cache[period] = step
         return step
+
+
+
+#: Substeps per control period of :func:`fixed_step` by default.
+DEFAULT_SUBSTEPS = 1
+
+#: gamma of the two-stage SDIRK method: 1 - 1/sqrt(2) makes it L-stable and
+#: second order.
+SDIRK_GAMMA = 1.0 - 1.0 / math.sqrt(2.0)
+
+#: Largest scaled Newton residual, ``|G_i| / (1 + |Y_i|)``, a fixed step
+#: accepts at its last stage.
+NEWTON_TOLERANCE = 1e-8
+
+#: fast_newton's own stopping rule (absolute, in the states' units).
+_NEWTON_OPTIONS = {"max_iter": 50, "abstol": 1e-12, "abstolStep": 1e-15}
+
+
+def fixed_step(dae: DAE, period: float, substeps: int = DEFAULT_SUBSTEPS) -> ca.Function:
+    """One interval of a fixed-step, L-stable, implicit Runge-Kutta method.
+
+    ``step(x, p, t_a, U) -> (x_end, residual)``: the states after ``period``
+    [s] from ``x`` at ``t_a`` [s], in ``substeps`` equal steps ``h`` of the
+    two-stage, second-order SDIRK method of Alexander (SIAM J. Numer. Anal.
+    14, 1977; ``gamma = 1 - 1/sqrt(2)``, stiffly accurate). ``U`` is
+    ``nu x 2 substeps``: the inputs at the stage times ``t_a + (j + gamma) h``
+    and ``t_a + (j + 1) h`` (a held command in every column, the road's
+    values). ``residual`` is the largest scaled Newton residual left at a
+    stage, ``|G_i| / (1 + |Y_i|)``: above :data:`NEWTON_TOLERANCE` the step
+    did not converge.
+
+    Why this method: a sampled-data loop integrates a thousand short
+    intervals per simulated second, and an adaptive solver restarted at each
+    pays its start-up every time. The hysteretic state of a Bouc-Wen damper
+    crosses its whole range in tens of microseconds at a velocity reversal
+    (2 z_max / (A |v|): 43 us at 1 m/s for Spencer's damper), far shorter
+    than any affordable fixed step. An implicit stage solved by Newton's
+    method to convergence stays within the Bouc-Wen bound through such a
+    crossing. A linearly implicit (Rosenbrock) step does not: at the
+    reversal its Jacobian sees no stiffness, and the step overshoots the
+    bound by orders of magnitude and diverges on rough roads (measured on
+    ISO 8608 classes D to H at 0.5 ms). L-stability damps the fast directions
+    at any step. The Newton iteration is CasADi's ``fast_newton``, which
+    generates C, so the whole step compiles (:mod:`~mrsuspension.native`).
+
+    Its error is not controlled: it is second order in ``h`` and is measured
+    against the adaptive :class:`Kernel` in the tests and the benchmark.
+
+    Parameters
+    ----------
+    dae : DAE
+        Its algebraic variables must be explicit (:meth:`DAE.explicit_algebraic`);
+        they are substituted.
+    period : float
+        Interval [s].
+    substeps : int
+        Steps per interval (``h = period / substeps``).
+
+    Raises
+    ------
+    ValueError
+        The DAE has implicit algebraic variables (use :class:`Kernel`).
+    """
+    period = positive_number("period", period, "s")
+    if isinstance(substeps, bool) or not isinstance(substeps, numbers.Integral) or substeps < 1:
+        raise ValueError(f"substeps must be a whole number >= 1, got {substeps!r}")
+    g = dae.explicit_algebraic()
+    if g is None:
+        raise ValueError("the model has implicit algebraic variables, which a fixed step does not solve: "
+                         "integrate it with the adaptive kernel (integration='adaptive')")
+    ode = ca.substitute(dae.ode, dae.z, g) if dae.z.numel() else dae.ode
+    nx, nu, npar = dae.x.numel(), dae.u.numel(), dae.p.numel()
+    h = period / substeps
+    gh = SDIRK_GAMMA * h
+    # States nothing depends on (quadratures such as an energy integral) are
+    # left out of the Newton iteration: their stage values follow from the
+    # others' explicitly, with the same method.
+    used = ca.jacobian(ode, dae.x).sparsity()
+    quad = [i for i in range(nx) if used.colind()[i + 1] == used.colind()[i]]
+    free = [i for i in range(nx) if i not in quad]
+    nf = len(free)
+    # a stage: Y = c + gamma h f(t_s, Y), over the free states
+    Y, c, ts, p, u = ca.SX.sym("Y", nf), ca.SX.sym("c", nf), ca.SX.sym("t_s"), ca.SX.sym("p", npar), ca.SX.sym("u", nu)
+    xs = ca.SX.zeros(nx)
+    for k, i in enumerate(free):
+        xs[i] = Y[k]
+    rate = ca.substitute(ode, ca.vertcat(dae.t, dae.x, dae.p, dae.u), ca.vertcat(ts, xs, p, u))
+    G = Y - c - gh * rate[free]
+    residual = ca.Function("stage_residual", [Y, c, ts, p, u], [G])
+    scaled = ca.Function("stage_error", [Y, c, ts, p, u], [ca.norm_inf(G / (1 + ca.fabs(Y)))])
+    quad_rate = ca.Function("quadrature_rate", [Y, ts, p, u], [rate[quad] if quad else ca.SX(0, 1)])
+    stage = ca.rootfinder("stage", "fast_newton", residual, dict(_NEWTON_OPTIONS))
+    x = ca.MX.sym("x", nx)
+    P = ca.MX.sym("p", npar)
+    ta = ca.MX.sym("t_a")
+    U = ca.MX.sym("U", nu, 2 * substeps)
+    xf, xq, worst = x[free], x[quad], ca.MX(0)
+    for j in range(substeps):
+        t1, t2 = ta + (j + SDIRK_GAMMA) * h, ta + (j + 1) * h
+        u1, u2 = U[:, 2 * j], U[:, 2 * j + 1]
+        Y1 = stage(xf, xf, t1, P, u1)
+        c2 = xf + ((1.0 - SDIRK_GAMMA) / SDIRK_GAMMA) * (Y1 - xf)  # x + (1 - gamma) h f(Y1)
+        Y2 = stage(Y1, c2, t2, P, u2)
+        worst = ca.fmax(worst, ca.fmax(scaled(Y1, xf, t1, P, u1), scaled(Y2, c2, t2, P, u2)))
+        if quad:
+            xq = xq + h * ((1.0 - SDIRK_GAMMA) * quad_rate(Y1, t1, P, u1) + SDIRK_GAMMA * quad_rate(Y2, t2, P, u2))
+        xf = Y2
+    xk = ca.MX.zeros(nx)
+    xk[free] = xf
+    if quad:
+        xk[quad] = xq
+    return ca.Function("fixed_step", [x, P, ta, U], [xk, worst], ["x", "p", "t_a", "U"], ["x_end", "residual"])

@@ -63,17 +63,16 @@ def _modified_skyhook_sfm(vb, vw, f, f_prev, period, c_sky=5000.0, alpha=0.5, v_
     return 0.0 if (total == 2 * n and f * rate <= 0) else v1
 
 
-def test_closed_loop_agrees_with_a_python_loop_of_scipy_steps(car, spencer):
-    """Modified skyhook + SFM at 1 kHz over the bump: the one-graph loop and
-    an independent loop of single-period scipy integrations of the same
-    equations give the same commands and states."""
-    period, n = 1e-3, 150
-    c = controller("modified-skyhook", "sfm")
-    res = closed_loop(car, spencer, c, ms.bump(), duration=n * period, rtol=1e-10, atol=1e-13)
-    rhs, parts = _spencer_car_rhs(car, spencer)
+_STATES = ("z_b", "v_b", "z_w", "v_w", "z", "y", "u_filtered")
+
+
+def _reference_loop(car, damper, y0, n, period):
+    """The independent loop: modified skyhook + SFM over the bump, one tight
+    scipy integration per period. Returns the states (7 x n+1) and commands."""
+    rhs, parts = _spencer_car_rhs(car, damper)
     h, T = 0.05, 0.5
     road = lambda t: (h * math.sin(math.pi * t / T), h * math.pi / T * math.cos(math.pi * t / T))  # noqa: E731
-    y = np.array([res.states[k][0] for k in ("z_b", "v_b", "z_w", "v_w", "z", "y", "u_filtered")])
+    y = np.array(y0, dtype=float)
     f_prev = parts(y, 0.0)[4]
     ys, us = [y], []
     for k in range(n):
@@ -86,12 +85,51 @@ def test_closed_loop_agrees_with_a_python_loop_of_scipy_steps(car, spencer):
         y = sol.y[:, -1]
         ys.append(y)
         us.append(u)
-    Y = np.array(ys).T
+    return np.array(ys).T, us
+
+
+def _state_errors(res, Y) -> dict:
+    """Each state's largest difference from the reference, over its range."""
+    return {name: np.max(np.abs(res.states[name] - Y[j])) / max(np.ptp(Y[j]), 1e-12) for j, name in enumerate(_STATES)}
+
+
+@pytest.fixture(scope="module")
+def bump_reference(car, spencer):
+    period, n = 1e-3, 150
+    res = closed_loop(car, spencer, controller("modified-skyhook", "sfm"), ms.bump(), duration=n * period,
+                      integration="adaptive", rtol=1e-10, atol=1e-13)
+    Y, us = _reference_loop(car, spencer, [res.states[k][0] for k in _STATES], n, period)
+    return res, Y, us
+
+
+def test_closed_loop_agrees_with_a_python_loop_of_scipy_steps(bump_reference):
+    """Modified skyhook + SFM at 1 kHz over the bump, adaptive integration:
+    the one-graph loop and an independent loop of single-period scipy
+    integrations of the same equations give the same commands and states."""
+    res, Y, us = bump_reference
     np.testing.assert_array_equal(res.signals["command"][:-1], us)
     assert len(set(us)) > 3  # the test exercises several SFM levels, not one constant command
-    for j, name in enumerate(("z_b", "v_b", "z_w", "v_w", "z", "y", "u_filtered")):
-        scale = max(np.ptp(Y[j]), 1e-12)
-        assert np.max(np.abs(res.states[name] - Y[j])) / scale < 1e-6, name
+    assert max(_state_errors(res, Y).values()) < 1e-6
+
+
+def test_fixed_step_loop_is_second_order_against_the_reference(car, spencer, bump_reference):
+    """The default fixed-step loop (SDIRK2, compiled where a compiler is):
+    the same commands as the reference at every sample; at one step per
+    period the body's states within 5e-5 of their range (measured 4e-6 and
+    2e-5) and every state within 5e-3 (the Bouc-Wen z: 2.1e-3); and the error
+    falls as h^2 (ratio 4 from 1 to 2 substeps; 3 to 5.5 accepted)."""
+    ref, Y, us = bump_reference
+    c = controller("modified-skyhook", "sfm")
+    errors = []
+    for substeps in (1, 2):
+        res = closed_loop(car, spencer, c, ms.bump(), duration=0.15, substeps=substeps)
+        assert res.stats["integration"] == "fixed" and res.stats["substeps"] == substeps
+        np.testing.assert_array_equal(res.signals["command"][:-1], us)
+        errors.append(_state_errors(res, Y))
+    assert errors[0]["z_b"] < 5e-5 and errors[0]["v_b"] < 5e-5, errors[0]
+    assert max(errors[0].values()) < 5e-3, errors[0]
+    for name in _STATES:
+        assert 3.0 < errors[0][name] / errors[1][name] < 5.5, (name, errors)
 
 
 @pytest.mark.parametrize("name", ["modified-skyhook+sfm", "skyhook+hsf", "groundhook+inverse", "hybrid+sfm",

@@ -3,21 +3,43 @@
 The controller runs at a fixed period ``T`` (default 1 ms, 1 kHz) with
 zero-order hold. At each sample ``t_k`` it reads the measurements (plus
 seeded sensor noise, if asked), computes a command, and the command is held
-over ``[t_k, t_k + T)`` (after a delay of whole samples, if asked). The car
-is integrated over each period by the integration kernel's exactly
-restarted step (:meth:`~mrsuspension.integrate.Kernel.step_function`).
+over ``[t_k, t_k + T)`` (after a delay of whole samples, if asked).
 
 The whole loop is one CasADi graph: one period (measure, control, integrate)
 is a CasADi function of the state, and ``mapaccum`` repeats it over a block
 of samples, so a block of a thousand periods is one call with no Python in
-between. The integration is the same adaptive IDAS integration as
-:func:`~mrsuspension.simulate`, restarted at every sample, so the loop gives
-up no accuracy for its speed: each period is integrated to the tolerances.
+between.
+
+Two ways to integrate a period (``integration=``):
+
+``'fixed'`` (default)
+    ``substeps`` steps of an L-stable, second-order implicit Runge-Kutta
+    method (:func:`~mrsuspension.integrate.fixed_step`), its Newton
+    iteration solved to convergence inside the graph, the road entering as
+    its exact values at the stages. The period's graph is compiled to
+    machine code where a C compiler is available (:mod:`~mrsuspension.native`)
+    and shared by every run of the same model and controller. What it gives
+    up: the error is not controlled. It is second order in the step; at one
+    step per millisecond, against the adaptive integration on Spencer's
+    damper, the ride metrics agree to 0.1 % (0.01-0.05 % measured on ISO 8608
+    classes C and H), the body's states to about 1e-5 of their range and the
+    Bouc-Wen state to 2e-3. Near a velocity reversal on rough roads the
+    Bouc-Wen state can exceed its bound by up to about 15 % for part of a step
+    (the exact solution crosses the whole hysteresis in tens of
+    microseconds). Where the Newton iteration does not converge (a Coulomb-like
+    force, as in Bingham's model or the ideal device, switching within the
+    step), that period alone is integrated by the adaptive kernel: the run's
+    ``stats['adaptive_periods']`` counts them.
+``'adaptive'``
+    The kernel's IDAS, restarted exactly at every sample
+    (:meth:`~mrsuspension.integrate.Kernel.step_function`): each period is
+    integrated to ``rtol``/``atol``, at about a tenth of the speed. For
+    checking a result.
 
 Energy: two quadrature states integrate the damper's power ``F v`` (``v``
 the extension rate) and its positive part returned to the car,
-``max(0, -F v)``, continuously, so ``energy_dissipated`` and
-``positive_work`` are integrals to the tolerance, not sums over samples.
+``max(0, -F v)``, with the states, so ``energy_dissipated`` and
+``positive_work`` are integrals over the period, not sums over samples.
 """
 
 from __future__ import annotations
@@ -32,16 +54,22 @@ import numpy as np
 from ..checks import positive_number
 from ..dae import DAE, Variable
 from ..dampers import Damper, damper as make_damper
-from ..integrate import Kernel, SimulationError, check_tolerances
+from ..integrate import (DEFAULT_SUBSTEPS, NEWTON_TOLERANCE, SDIRK_GAMMA, Kernel, SimulationError,
+                         check_tolerances, fixed_step)
 from ..metrics import MetricsAccumulator, lift_off_load
+from ..native import native
 from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled
 from ..vehicle import GRAVITY, QuarterCar, QuarterCarModel
 from .laws import MEASUREMENTS, Controller, LawContext
 
-__all__ = ["closed_loop", "ClosedLoopResult", "DEFAULT_PERIOD"]
+__all__ = ["closed_loop", "ClosedLoopResult", "DEFAULT_PERIOD", "INTEGRATIONS"]
 
 #: Control period [s] (1 kHz).
 DEFAULT_PERIOD = 1e-3
+
+#: How each period is integrated: ``'fixed'`` (implicit Runge-Kutta steps,
+#: the default) or ``'adaptive'`` (the kernel's IDAS, to the tolerances).
+INTEGRATIONS = ("fixed", "adaptive")
 
 #: Periods per CasADi call: fixed sizes, so a run builds few graphs.
 _BLOCKS = (1024, 128, 16, 1)
@@ -82,7 +110,12 @@ class ClosedLoopResult:
     controller : Controller
     model : QuarterCarModel
     stats : dict
-        ``wall_time`` [s], ``calls`` (CasADi calls), ``period`` [s], ``rtol``, ``atol``.
+        ``wall_time`` [s], ``calls`` (CasADi calls), ``period`` [s],
+        ``samples``, ``delay``, ``integration``; for ``'fixed'``:
+        ``substeps``, ``native`` (compiled to machine code) and
+        ``adaptive_periods`` (periods the adaptive kernel integrated because
+        the Newton iteration did not converge); for ``'adaptive'``: ``rtol``,
+        ``atol``.
     """
 
     t: np.ndarray
@@ -156,7 +189,8 @@ def _check(controller, car, damper, road, duration, period, delay, noise, seed):
 
 def closed_loop(car: QuarterCar, damper: Damper | None, controller: Controller, road: Road, *,
                 duration: float, period: float = DEFAULT_PERIOD, delay: int = 0, noise: dict | None = None,
-                seed: int = 0, command0: float | None = None, rtol: float = 1e-6, atol: float = 1e-9,
+                seed: int = 0, command0: float | None = None, integration: str = "fixed",
+                substeps: int = DEFAULT_SUBSTEPS, rtol: float = 1e-6, atol: float = 1e-9,
                 max_steps: int = 200_000, parameters: dict | None = None) -> ClosedLoopResult:
     """Run a sampled-data closed loop: car, damper, controller, road.
 
@@ -185,8 +219,19 @@ def closed_loop(car: QuarterCar, damper: Damper | None, controller: Controller, 
     command0 : float, optional
         Command held before the first sample, at which the car starts in
         equilibrium (default: the damper's lowest, or 0).
+    integration : {'fixed', 'adaptive'}
+        ``'fixed'`` (default): ``substeps`` steps of an L-stable implicit
+        Runge-Kutta method per period (:func:`~mrsuspension.integrate.fixed_step`),
+        compiled to native code where a C compiler is available
+        (:mod:`~mrsuspension.native`); second order, not error-controlled
+        (the module's docstring says what that costs in accuracy).
+        ``'adaptive'``: the kernel's IDAS restarted at every sample, to
+        ``rtol``/``atol``; about ten times slower, for checking a result.
+    substeps : int
+        Steps per period (``'fixed'``; default 1: 1 ms at 1 kHz).
     rtol, atol, max_steps
-        Solver settings (see :func:`~mrsuspension.simulate`).
+        Solver settings of ``'adaptive'`` (see :func:`~mrsuspension.simulate`);
+        ``atol`` also sets the metrics' rounding floor.
     parameters : dict, optional
         Overrides of car and damper parameters [SI].
 
@@ -199,11 +244,16 @@ def closed_loop(car: QuarterCar, damper: Damper | None, controller: Controller, 
     ValueError, TypeError
         Bad arguments, before any work.
     SimulationError
-        The solver failed (with its status and the time).
+        The solver failed (with its status and the time), or the fixed-step
+        states became NaN or infinite.
     """
     wall = time.perf_counter()
     n, period, delay, noise = _check(controller, car, damper, road, duration, period, delay, noise, seed)
     rtol, atol, max_steps = check_tolerances(rtol, atol, max_steps)
+    if integration not in INTEGRATIONS:
+        raise ValueError(f"integration must be one of {', '.join(INTEGRATIONS)}, got {integration!r}")
+    if isinstance(substeps, (bool, np.bool_)) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+        raise ValueError(f"substeps must be a whole number >= 1, got {substeps!r}")
     if controller.plant is not None:
         damper = make_damper(controller.plant)
     model = QuarterCarModel(car, damper)
@@ -221,7 +271,12 @@ def closed_loop(car: QuarterCar, damper: Damper | None, controller: Controller, 
         if abs(grid[k] - b) > 1e-9 * period:
             raise ValueError(f"the road has a breakpoint at t = {b:g} s, between control samples of period "
                              f"{period:g} s: choose a period that divides it")
-    solver_road = sampled(road) if isinstance(road, SumOfSines) and len(road.amplitudes) > SAMPLE_ABOVE_WAVES else road
+    fixed = integration == "fixed"
+    if fixed:
+        built = _FixedLoop(model, road, controller, period, int(substeps), lo, hi, delay)
+    # the adaptive kernel's road (also the fixed loop's fallback)
+    solver_road = (sampled(road) if isinstance(road, SumOfSines) and len(road.amplitudes) > SAMPLE_ABOVE_WAVES
+                   else road)
     eq = model.equilibrium(u0, t0, parameters, road_height=road.height_before(t0))
     p_model = np.asarray(model.dae.parameter_vector(parameters), dtype=float)
 
@@ -245,8 +300,26 @@ def closed_loop(car: QuarterCar, damper: Damper | None, controller: Controller, 
     theta = np.array([q.value for q in controller.parameters], dtype=float)
     rest = None
     k = 0
-    page, page_end = (solver_road.page(t0, float(grid[-1])) if hasattr(solver_road, "page")
-                      else (solver_road, math.inf))
+    fallbacks = 0
+    cap = _BLOCKS[0]  # largest block: smaller for a while after a fallback, so little is recomputed
+    page, page_end = ((road, math.inf) if fixed or not hasattr(solver_road, "page")
+                      else solver_road.page(t0, float(grid[-1])))
+
+    def adaptive_loop(ta):
+        """The adaptive kernel's loop on the road page that holds ``ta``
+        (built once per page: a run with many fallbacks reuses it)."""
+        hit = loops.get("page")
+        if hit is not None and hit[1] <= ta < hit[2]:
+            return hit[0]
+        if hasattr(solver_road, "page"):
+            pg, end = solver_road.page(ta, float(grid[-1]))
+            start = getattr(pg, "start", -math.inf)
+        else:
+            pg, start, end = solver_road, -math.inf, math.inf
+        made = _Loop(model, pg, controller, period, rtol, atol, max_steps, lo, hi, delay)
+        loops["page"] = (made, start, end)
+        return made
+
     while k < n:
         ta = float(grid[k])
         if ta in bps:
@@ -254,23 +327,23 @@ def closed_loop(car: QuarterCar, damper: Damper | None, controller: Controller, 
             jump = road.jump(piece - 1)
             if jump != 0.0:
                 x[:nx_plant] = model.jump(x[:nx_plant], jump, parameters)
-        if not ta < page_end:
-            page, page_end = solver_road.page(ta, float(grid[-1]))
-        built = loops.get(id(page))
-        if built is None:
-            built = _Loop(model, page, controller, period, rtol, atol, max_steps, lo, hi, delay)
-            loops.clear()  # one page at a time
-            loops[id(page)] = built
-        p = np.r_[p_model, piece]
+        if not fixed:
+            if not ta < page_end:
+                page, page_end = solver_road.page(ta, float(grid[-1]))
+            built = loops.get(id(page))
+            if built is None:
+                built = _Loop(model, page, controller, period, rtol, atol, max_steps, lo, hi, delay)
+                loops.clear()  # one page at a time
+                loops[id(page)] = built
+        p = built.parameters(p_model, piece)
         built.set_rest(rest)
         if rest is None:
-            rest = built.rest_values(ta, x, p, u_prev)
+            rest = built.rest_values(ta, x, p, u_prev, piece)
             built.set_rest(rest)
-            s = built.init_state(ta, x, p, u_prev, theta)
-            z, y = built.kernel.signals(grid[:1], x.reshape(-1, 1), np.zeros((built.kernel.nz, 1)), p, [u_prev])
-            sig = np.empty((z.shape[0] + y.shape[0], n + 1))
-            sig[:, 0] = np.r_[z[:, 0], y[:, 0]]
-            sig_names = built.dae.algebraic_names + built.dae.output_names
+            s = built.init_state(ta, x, p, u_prev, theta, piece)
+            sig0, sig_names = built.first_signals(ta, x, p, u_prev, piece)
+            sig = np.empty((sig0.size, n + 1))
+            sig[:, 0] = sig0
         # the samples up to the next breakpoint or page end, in fixed-size blocks
         stop = n
         nxt = [b for b in bps if b > ta]
@@ -278,19 +351,35 @@ def closed_loop(car: QuarterCar, damper: Damper | None, controller: Controller, 
             stop = min(stop, int(round((nxt[0] - t0) / period)))
         if math.isfinite(page_end):
             stop = min(stop, max(k + 1, int(math.floor((page_end - t0) / period + 1e-9))))
-        m = next(b for b in _BLOCKS if b <= stop - k)
+        m = next(b for b in _BLOCKS if b <= min(stop - k, cap))
         eta = (rng.standard_normal((len(needs), m)) * sigma[:, None]) if rng is not None else np.zeros((len(needs), m))
         X0 = np.r_[x, s, buf, u_prev]
-        X, out = built.run(m, X0, grid[k:k + m], p, theta, eta)
+        X, out, sig_block, good = built.run(m, X0, grid[k:k + m + 1], p, theta, eta, piece)
         calls += 1
+        if good < m:
+            # the fixed step's Newton iteration did not converge in period k + good
+            # (a Coulomb-like force switching within the step can make it cycle):
+            # the periods before it stand, and the adaptive kernel integrates that
+            # one period from the same state, with the same controller
+            if good:
+                X0 = X[:, good - 1]
+            slow = adaptive_loop(float(grid[k + good]))
+            slow.set_rest(rest)
+            X1, out1, sig1, _ = slow.run(1, X0, grid[k + good:k + good + 2], np.r_[p_model, piece], theta,
+                                         eta[:, good:good + 1], piece)
+            X = np.hstack([X[:, :good], X1])
+            out = np.hstack([out[:, :good], out1])
+            sig_block = np.hstack([sig_block[:, :good], sig1])
+            m = good + 1
+            fallbacks += 1
+            calls += 1
+            cap = _BLOCKS[-2]
+        elif cap < _BLOCKS[0]:
+            cap = _BLOCKS[_BLOCKS.index(cap) - 1]
         xs[:, k + 1:k + m + 1] = X[:x.size]
         applied[k:k + m] = out[0]
         desired[k:k + m] = out[1]
-        # the signals at the block's samples, from the states and the command
-        # held up to each (at a breakpoint: the left limit)
-        z, y = built.kernel.signals(grid[k + 1:k + m + 1], X[:x.size], np.zeros((built.kernel.nz, m)), p,
-                                    out[0].reshape(1, -1))
-        sig[:, k + 1:k + m + 1] = np.vstack([z, y])
+        sig[:, k + 1:k + m + 1] = sig_block
         x = X[:x.size, -1].copy()
         s = X[x.size:x.size + n_law_state, -1]
         buf = X[x.size + n_law_state:x.size + n_law_state + delay, -1]
@@ -309,9 +398,217 @@ def closed_loop(car: QuarterCar, damper: Damper | None, controller: Controller, 
     metrics.update(command_min=float(applied.min()), command_max=float(applied.max()),
                    command_range_violations=int(outside.sum()),
                    energy_dissipated=float(xs[-2, -1] - xs[-2, 0]), positive_work=float(xs[-1, -1] - xs[-1, 0]))
-    stats = {"wall_time": time.perf_counter() - wall, "calls": calls, "period": period, "rtol": rtol, "atol": atol,
-             "samples": n, "delay": delay}
+    stats = {"wall_time": time.perf_counter() - wall, "calls": calls, "period": period, "samples": n,
+             "delay": delay, "integration": integration}
+    if fixed:
+        stats.update(substeps=int(substeps), native=built.native, adaptive_periods=fallbacks)
+    else:
+        stats.update(rtol=rtol, atol=atol)
     return ClosedLoopResult(grid, states, signals, units, metrics, controller, model, stats)
+
+
+def _measurements(dae: DAE, controller: Controller, t, x, p, u) -> ca.Function:
+    """The controller's measurements as a function of ``(t, x, p, u)``."""
+    g = dae.explicit_algebraic()
+    out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
+    pick = []
+    for name in controller.needs:
+        if name == "tyre_deflection":
+            # the road is an input of the open model, an output of one closed on a road
+            zr = (u[dae.input_names.index("road_displacement")] if "road_displacement" in dae.input_names
+                  else out[dae.output_names.index("road_displacement")])
+            pick.append(x[dae.state_names.index("z_w")] - zr)
+            continue
+        kind, key = _SOURCES[name]
+        pick.append({"state": lambda: x[dae.state_names.index(key)],
+                     "algebraic": lambda: g[dae.algebraic_names.index(key)],
+                     "output": lambda: out[dae.output_names.index(key)]}[kind]())
+    return ca.Function("measure", [t, x, p, u], [ca.vertcat(*pick) if pick else ca.SX(0, 1)])
+
+
+def _force_at(dae: DAE):
+    """``c -> SX``: the damper's force at the present state with command ``c``
+    (its command filter, if any, set to ``c``), for the inverse controller."""
+    g = dae.explicit_algebraic()
+    out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
+    force = out[dae.output_names.index("mr_force")]
+    command = dae.u[dae.input_names.index("command")]
+    filt = [k for k, v in enumerate(dae.state_names) if v == "u_filtered"]
+
+    def at(c):
+        f = ca.substitute(force, command, c)
+        return ca.substitute(f, dae.x[filt[0]], c) if filt else f
+    return at
+
+
+class _FixedLoop:
+    """The closed loop's graph with fixed implicit steps: the road enters as
+    its values at the substep nodes, computed in numpy per block, so one
+    graph serves the whole run (no road pages, no lookup tables).
+
+    Everything that differs between runs of one model and controller (car,
+    damper and controller parameters, the rest measurements, the road) is an
+    input, so the graph, and its native code, are built once per process and
+    shared by every run with the same structure (:data:`_GRAPHS`).
+    """
+
+    def __init__(self, model, road, controller: Controller, period, substeps, lo, hi, delay):
+        dae = _energy_dae(model.dae)  # inputs: command, road_displacement, road_velocity
+        if dae.explicit_algebraic() is None:
+            raise ValueError(f"damper {model.damper.name!r} has implicit algebraic variables: use "
+                             f"integration='adaptive'")
+        self.dae, self.road, self.controller = dae, road, controller
+        self.period, self.substeps, self.delay, self.lo, self.hi = period, substeps, delay, lo, hi
+        t, x, p, u = dae.t, dae.x, dae.p, dae.u
+        self.measure = _measurements(dae, controller, t, x, p, u)
+        g = dae.explicit_algebraic()
+        out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
+        # the road's two inputs last, as the outputs of a model closed on the road
+        road_in = [dae.input_names.index("road_displacement"), dae.input_names.index("road_velocity")]
+        self.signal_names = dae.algebraic_names + dae.output_names + ["road_displacement", "road_velocity"]
+        self._signals = ca.Function("signals", [t, x, p, u], [ca.vertcat(g, out, u[road_in])])
+        self._t, self._x, self._p = t, x, p
+        self._rest = np.zeros(len(controller.needs))
+        self._road_fn = None
+        if not isinstance(road, SumOfSines):
+            ts, pc = ca.SX.sym("t"), ca.SX.sym("piece")
+            self._road_fn = ca.Function("road", [ts, pc], [ca.vertcat(*road.symbolic(ts, pc))])
+        self._mx = controller.system.symbolic == "MX"
+        if self._mx and controller.damper.name == "inverse":
+            raise ValueError(f"{controller.name}: the inverse damper controller works with the "
+                             f"symbolic system laws only; use sfm, hsf or ideal")
+        sym = ca.MX if self._mx else ca.SX
+        rest = sym.sym("rest", len(controller.needs))
+        ctx = LawContext(period, lo, hi, {n: rest[k] for k, n in enumerate(controller.needs)},
+                         None if self._mx else _force_at(dae))
+        extra = ((sym.sym("t"), sym.sym("x", x.numel()), sym.sym("p", p.numel())) if self._mx else (t, x, p))
+        self._law, self._init = controller.function(ctx, (*extra, rest))
+        self._key = None
+        if not self._mx:
+            model_fn = ca.Function("m", [t, x, dae.z, p, u], [dae.ode, dae.alg, dae.output, self.measure(t, x, p, u)])
+            self._key = (model_fn.serialize(), self._law.serialize(), self._init.serialize(), period, substeps, delay)
+        self._graph = _GRAPHS.get(self._key) if self._key is not None else None
+        if self._graph is None:
+            self._graph = {}
+            if self._key is not None:
+                _GRAPHS[self._key] = self._graph
+                while len(_GRAPHS) > 32:
+                    _GRAPHS.pop(next(iter(_GRAPHS)))
+
+    @property
+    def native(self) -> bool:
+        one = self._graph.get("one")
+        return one is not None and self._graph.get("native", False)
+
+    def parameters(self, p_model, piece) -> np.ndarray:
+        return p_model
+
+    def set_rest(self, rest: dict | None) -> None:
+        if rest:
+            self._rest = np.array([rest[n] for n in self.controller.needs], dtype=float)
+
+    def _road_at(self, t: float, piece: int) -> list[float]:
+        if self._road_fn is None:
+            return list(self.road(t))
+        return np.asarray(self._road_fn(t, piece)).ravel().tolist()
+
+    def rest_values(self, t, x, p, u, piece) -> dict:
+        m = np.asarray(self.measure(t, x, p, [u, *self._road_at(t, piece)])).ravel()
+        return dict(zip(self.controller.needs, m.tolist()))
+
+    def init_state(self, t, x, p, u, theta, piece) -> np.ndarray:
+        m = self.measure(t, x, p, [u, *self._road_at(t, piece)])
+        return np.asarray(self._init(m, theta, t, x, p, self._rest)).ravel()
+
+    def first_signals(self, t, x, p, u, piece):
+        sig = np.asarray(self._signals(t, x, p, [u, *self._road_at(t, piece)])).ravel()
+        return sig, self.signal_names
+
+    def nodes(self, t_start: float, m: int, piece: int) -> np.ndarray:
+        """The road at the nodes of ``m`` periods from ``t_start``:
+        ``2 (2 substeps + 1) x m``, rows ``z_r, z_r'`` per node. Node 0 is
+        the sample (where the controller measures), then the stage times
+        ``(j + gamma) h`` and ``(j + 1) h`` of each substep ``j``; the last
+        is the period's end, as a left limit: the piece is the period's."""
+        ns = self.substeps
+        h = self.period / ns
+        n_end = m * ns + 1  # t_start + i h: samples and stage ends
+        if self._road_fn is None:
+            za, va = self.road.sample(t_start, h, n_end)
+            zg, vg = self.road.sample(t_start + SDIRK_GAMMA * h, h, m * ns)
+        else:
+            tt = t_start + h * np.arange(n_end)
+            a = np.asarray(self._road_fn(tt.reshape(1, -1), piece))
+            b = np.asarray(self._road_fn((tt[:-1] + SDIRK_GAMMA * h).reshape(1, -1), piece))
+            za, va, zg, vg = a[0], a[1], b[0], b[1]
+        out = np.empty((2 * (2 * ns + 1), m))
+        first = np.arange(m) * ns
+        out[0], out[1] = za[first], va[first]
+        for j in range(ns):
+            out[2 + 4 * j], out[3 + 4 * j] = zg[first + j], vg[first + j]
+            out[4 + 4 * j], out[5 + 4 * j] = za[first + j + 1], va[first + j + 1]
+        return out
+
+    def _block(self, m: int) -> ca.Function:
+        hit = self._graph.get(m)
+        if hit is not None:
+            return hit
+        one = self._graph.get("one")
+        if one is None:
+            one = self._period()
+            self._graph["one"] = one
+        many = one.mapaccum("periods", m)
+        self._graph[m] = many
+        return many
+
+    def _period(self) -> ca.Function:
+        """One period: measure, control, ``substeps`` implicit steps, and the
+        signals at the period's end."""
+        dae, ns, d = self.dae, self.substeps, self.delay
+        step = fixed_step(dae, self.period, ns)
+        nx, nsl = dae.x.numel(), self.controller.n_state
+        X = ca.MX.sym("X", nx + nsl + d + 1)
+        t = ca.MX.sym("t")
+        p = ca.MX.sym("p", dae.p.numel())
+        theta = ca.MX.sym("theta", len(self.controller.parameters))
+        eta = ca.MX.sym("eta", len(self.controller.needs))
+        R = ca.MX.sym("R", 2 * (2 * ns + 1))
+        rest = ca.MX.sym("rest", len(self.controller.needs))
+        x, s, buf, u_prev = X[:nx], X[nx:nx + nsl], X[nx + nsl:nx + nsl + d], X[-1]
+        meas = self.measure(t, x, p, ca.vertcat(u_prev, R[0], R[1])) + eta
+        u, s_next, f_d = self._law(meas, s, theta, t, x, p, rest)
+        if d:
+            held, buf_next = buf[0], ca.vertcat(buf[1:], u)
+        else:
+            held, buf_next = u, ca.MX(0, 1)
+        U = ca.vertcat(ca.repmat(held, 1, 2 * ns), ca.reshape(R[2:], 2, 2 * ns))
+        if self._mx:  # a law with a QP solver inside does not compile: the plant's step alone does
+            step = native(step)
+            self._graph["native"] = step.is_a("External")
+        x_end, residual = step(x, p, t, U)
+        sig_end = self._signals(t + self.period, x_end, p, ca.vertcat(held, R[-2], R[-1]))
+        one = ca.Function("closed_loop_period", [X, t, p, theta, eta, R, rest],
+                          [ca.vertcat(x_end, s_next, buf_next, held), ca.vertcat(held, f_d, residual), sig_end])
+        if not self._mx:
+            one = native(one)
+            self._graph["native"] = one.is_a("External")
+        return one
+
+    def run(self, m, X0, grid, p, theta, eta, piece):
+        """``m`` periods from ``grid[0]`` (``grid``: the ``m + 1`` samples)."""
+        F = self._block(m)
+        times = grid[:-1]
+        R = self.nodes(float(times[0]), m, piece)
+        X, out, sig = F(X0, times.reshape(1, -1), p, theta, eta, R, self._rest)
+        X, out, sig = np.asarray(X), np.asarray(out), np.asarray(sig)
+        bad = ~np.all(np.isfinite(X), axis=0) | ~(out[2] <= NEWTON_TOLERANCE)
+        good = int(np.argmax(bad)) if bad.any() else m
+        return X, out[:2], sig, good
+
+
+#: Built period graphs (and their blocks) by structure: model, laws, period,
+#: substeps, delay. Runs of a sweep share them.
+_GRAPHS: dict = {}
 
 
 class _Loop:
@@ -323,34 +620,23 @@ class _Loop:
         self.dae, self.controller, self.period, self.delay = dae, controller, period, delay
         self.kernel = Kernel(dae, rtol=rtol, atol=atol, max_steps=max_steps, max_step=model.car.max_step)
         self.lo, self.hi = lo, hi
-        g = dae.explicit_algebraic()
         t, x, p, u = dae.t, dae.x, dae.p, dae.u
-        out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
-        pick = []
-        for name in controller.needs:
-            if name == "tyre_deflection":
-                pick.append(x[dae.state_names.index("z_w")] - out[dae.output_names.index("road_displacement")])
-                continue
-            kind, key = _SOURCES[name]
-            pick.append({"state": lambda: x[dae.state_names.index(key)],
-                         "algebraic": lambda: g[dae.algebraic_names.index(key)],
-                         "output": lambda: out[dae.output_names.index(key)]}[kind]())
-        self.measure = ca.Function("measure", [t, x, p, u], [ca.vertcat(*pick) if pick else ca.SX(0, 1)])
-        force = out[dae.output_names.index("mr_force")]
-        filt = [k for k, v in enumerate(dae.state_names) if v == "u_filtered"]
-
-        def force_at(c):
-            # the model's force at this state with command c (its filter set to c)
-            f = ca.substitute(force, u, c)
-            return ca.substitute(f, x[filt[0]], c) if filt else f
-        self._force_at, self._t, self._x, self._p = force_at, t, x, p
+        self.measure = _measurements(dae, controller, t, x, p, u)
+        self._force_at, self._t, self._x, self._p = _force_at(dae), t, x, p
         self._rest = {}
         self._built = {}
+
+    def parameters(self, p_model, piece) -> np.ndarray:
+        return np.r_[p_model, piece]
 
     def set_rest(self, rest: dict | None) -> None:
         self._rest = rest or {}
 
-    def rest_values(self, t, x, p, u) -> dict:
+    def first_signals(self, t, x, p, u, piece):
+        z, y = self.kernel.signals([t], x.reshape(-1, 1), np.zeros((self.kernel.nz, 1)), p, [u])
+        return np.r_[z[:, 0], y[:, 0]], self.dae.algebraic_names + self.dae.output_names
+
+    def rest_values(self, t, x, p, u, piece) -> dict:
         m = np.asarray(self.measure(t, x, p, [u])).ravel()
         return dict(zip(self.controller.needs, m.tolist()))
 
@@ -367,7 +653,7 @@ class _Loop:
         ctx = LawContext(self.period, self.lo, self.hi, self._rest, self._force_at)
         return self.controller.function(ctx, (self._t, self._x, self._p))
 
-    def init_state(self, t, x, p, u, theta) -> np.ndarray:
+    def init_state(self, t, x, p, u, theta, piece) -> np.ndarray:
         _, init = self._law()
         m = self.measure(t, x, p, [u])
         return np.asarray(init(m, theta, t, x, p)).ravel()
@@ -400,8 +686,10 @@ class _Loop:
         self._built[m] = many
         return many
 
-    def run(self, m, X0, times, p, theta, eta):
+    def run(self, m, X0, grid, p, theta, eta, piece):
+        """``m`` periods from ``grid[0]`` (``grid``: the ``m + 1`` samples)."""
         F = self._block(m)
+        times = grid[:-1]
         try:
             X, out = self.kernel.call(F, (X0, times.reshape(1, -1), p, theta, eta), float(times[0]))
         except SimulationError:
@@ -414,7 +702,12 @@ class _Loop:
                 Xk, _ = self.kernel.call(one, (Xk, times[j:j + 1].reshape(1, -1), p, theta, eta[:, j:j + 1]),
                                          float(times[j]))
             raise
-        return np.asarray(X), np.asarray(out)
+        X, out = np.asarray(X), np.asarray(out)
+        # the signals at the block's samples, from the states and the command
+        # held up to each (at a breakpoint: the left limit)
+        z, y = self.kernel.signals(grid[1:], X[:self.dae.x.numel()],
+                                   np.zeros((self.kernel.nz, m)), p, out[0].reshape(1, -1))
+        return X, out, np.vstack([z, y]), m
 
 
 def _metrics(model, road, grid, states, signals, eq, parameters, atol) -> dict:
