@@ -138,9 +138,20 @@ def _parser() -> argparse.ArgumentParser:
     cp.add_argument("--command", type=_finite("V or A"), default=0.0,
                     help="command of mr-constant, in the damper's unit (default 0)")
     cp.add_argument("--period", type=_positive("s"), default=1e-3, help="control period [s] (default 0.001)")
+    cp.add_argument("--integration", choices=("fixed", "adaptive"), default="fixed",
+                    help="fixed: implicit steps, compiled (default, fast); adaptive: IDAS to the tolerances "
+                         "(about 10x slower, for checking)")
+    cp.add_argument("--substeps", type=_count(1), default=1,
+                    help="fixed steps per control period (default 1)")
     cp.add_argument("--workers", type=_count(1), default=1, help="processes to run in (default 1)")
+    cp.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                    help="run on a Dask cluster at this scheduler address (pip install 'mrsuspension[cluster]')")
     cp.add_argument("--json", metavar="PATH", help="write every run's metrics as JSON")
-    cp.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    cp.add_argument("--report", metavar="DIR",
+                    help="write a Markdown report with figures and the JSON into this folder")
+    cp.add_argument("--overwrite", action="store_true", help="replace existing output files")
+
+    sub.add_parser("controllers", help="list the controller names compare runs")
 
     sub.add_parser("presets", help="list the vehicle and damper presets in models/")
     return ap
@@ -362,9 +373,15 @@ def _compare(args) -> int:
     def progress(done, total):
         _stop_if_signalled()
         print(f"\r{done}/{total} runs", end="" if done < total else "\n", file=sys.stderr, flush=True)
+    if args.report == "":
+        raise ValueError("--report: give a folder path (an empty path names no folder)")
+    if args.report is not None:
+        from .report import check_report
+        check_report(args.report, args.overwrite)
     result = compare(car, damper, args.road, speed=args.speed, duration=args.duration, seeds=args.seeds,
                      controllers=args.controllers, command=args.command, period=args.period,
-                     workers=args.workers, progress=progress)
+                     integration=args.integration, substeps=args.substeps, workers=args.workers,
+                     scheduler=args.scheduler, traces=args.report is not None, progress=progress)
     _stop_if_signalled()
     print(f"vehicle {car.name}, damper {damper.name} ({damper.model}), control period {args.period:g} s")
     print(result.table())
@@ -375,6 +392,20 @@ def _compare(args) -> int:
         with outputs(args.overwrite) as out:
             out.write_bytes(paths["--json"], json.dumps(result.to_dict(), allow_nan=False).encode())
         print(f"wrote {paths['--json']}")
+    if args.report is not None:
+        from .report import write_report
+        written = write_report(result, args.report, title=f"vehicle {car.name}, damper {damper.name} "
+                                                          f"({damper.model})", overwrite=args.overwrite)
+        print(f"wrote {args.report}: {', '.join(p.name for p in written)}")
+    return 0
+
+
+def _controllers(args) -> int:
+    from .compare import DEFAULT_CONTROLLERS, controller_names
+
+    print("controller names for mrsuspension compare --controllers (* in the default set)")
+    for name, what in controller_names():
+        print(f"  {'*' if name in DEFAULT_CONTROLLERS else ' '} {name:28s} {what}")
     return 0
 
 
@@ -456,7 +487,7 @@ def main(argv=None) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
         try:
-            return {"simulate": _simulate, "loops": _loops, "compare": _compare,
+            return {"simulate": _simulate, "loops": _loops, "compare": _compare, "controllers": _controllers,
                     "presets": _presets}[args.cmd](args)
         except KeyboardInterrupt:
             return _interrupted(args)

@@ -26,8 +26,10 @@ Controller names
     ``modified-skyhook+sfm`` or ``lqr+ideal``.
 
 Runs are independent: with ``workers > 1`` they run in parallel processes on
-this machine, with results equal to the serial run. A run that fails (a
-solver error, a bad setting) is reported with its reason; the others finish.
+this machine, and with ``scheduler`` on a Dask cluster (``dask.distributed``,
+the optional extra ``mrsuspension[cluster]``), with results equal to the
+serial run. A run that fails (a solver error, a bad setting) is reported
+with its reason; the others finish.
 """
 
 from __future__ import annotations
@@ -39,16 +41,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .control.closed_loop import DEFAULT_PERIOD, closed_loop
+from .control.closed_loop import DEFAULT_PERIOD, INTEGRATIONS, closed_loop
 from .control.laws import (DAMPER_LAWS, SYSTEM_LAWS, Controller, constant, controller, direct, lqr_law,
                            no_force)
 from .dampers import Damper
-from .integrate import SimulationError
+from .integrate import DEFAULT_SUBSTEPS, SimulationError, check_tolerances
 from .parameters import ParameterError
 from .roads import Road, road as road_by_name
 from .vehicle import QuarterCar
 
-__all__ = ["compare", "Comparison", "Run", "DEFAULT_CONTROLLERS", "TABLE_METRICS", "controller_by_name"]
+__all__ = ["compare", "Comparison", "Run", "DEFAULT_CONTROLLERS", "TABLE_METRICS", "TRACE_SIGNALS",
+           "controller_by_name", "controller_names"]
 
 #: What :func:`compare` runs when no controllers are named.
 DEFAULT_CONTROLLERS = ("passive", "mr-constant", "active-lqr", "skyhook+sfm", "modified-skyhook+sfm",
@@ -77,28 +80,52 @@ def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: floa
     ValueError
         An unknown name, saying which exist.
     """
-    from .control.linear import lqr
     from .presets import load_damper
     if name == "passive":
         return controller(no_force(), constant(0.0)), load_damper("passive")
     if name == "mr-constant":
         return controller(no_force(), constant(command)), damper
     if name == "active-lqr":
+        from .control.linear import lqr  # python-control's import costs a second: only for the rows using it
         return controller(lqr_law(lqr(car).K, name="lqr"), direct("ideal-active")), None
     system, sep, layer = name.partition("+")
-    systems = [*SYSTEM_LAWS, "lqr", "mpc"]
+    systems = [*SYSTEM_LAWS, "lqr", "mpc", "mpc-control"]
     if not sep or system not in systems or layer not in DAMPER_LAWS or layer == "active":
         raise ValueError(f"unknown controller {name!r}: give passive, mr-constant, active-lqr or SYSTEM+DAMPER "
                          f"with SYSTEM one of {', '.join(systems)} and DAMPER one of "
                          f"{', '.join(k for k in DAMPER_LAWS if k != 'active')}")
     if system == "lqr":
+        from .control.linear import lqr
         law = lqr_law(lqr(car).K, clip=True)
     elif system == "mpc":
         from .control.mpc import mpc, mpc_law
         law = mpc_law(mpc(car, period=period))
+    elif system == "mpc-control":
+        from .control.mpc import mpc_control, mpc_control_law
+        law = mpc_control_law(mpc_control(car, period=period))
     else:
         law = SYSTEM_LAWS[system]()
     return controller(law, DAMPER_LAWS[layer]()), damper
+
+
+def controller_names() -> list[tuple[str, str]]:
+    """Every controller name :func:`compare` runs, with what it is."""
+    from .control.laws import DAMPER_LAWS as dl, SYSTEM_LAWS as sl
+    out = [("passive", "the passive suspension of eq. 3.1 (the reference row)"),
+           ("mr-constant", "the MR damper held at --command (default 0)"),
+           ("active-lqr", "ideal active actuator with the LQR law (reads the tyre deflection)")]
+    systems = {**{k: f"{k} (system law)" for k in sl}, "lqr": "LQR clipped to the dissipative set",
+               "mpc": "the CasADi semi-active MPC (dense QP, daqp)",
+               "mpc-control": "python-control's MPC (control.optimal; slow: a baseline for short runs)"}
+    layers = {"hsf": "HSF, eq. 3.38", "sfm": "SFM, eq. 3.39-3.40, V_max = the damper's top",
+              "sfm-thesis": "SFM as the thesis set it (12 V: outside Spencer's 0-2.25 V)",
+              "inverse": "inverse of the damper model", "ideal": "the ideal semi-active device (no MR dynamics)"}
+    for sysname, sysdesc in systems.items():
+        for layer in dl:
+            if layer == "active":
+                continue
+            out.append((f"{sysname}+{layer}", f"{sysdesc}; {layers.get(layer, layer)}"))
+    return out
 
 
 @dataclass
@@ -117,6 +144,13 @@ class Run:
         Why it failed.
     wall_time : float
         Seconds it took.
+    traces : dict of ndarray or None
+        With ``compare(..., traces=True)``, the first seed's time responses:
+        ``t`` [s], ``body_acceleration`` [m/s^2], ``suspension_deflection``
+        [m], ``tyre_force`` [N], ``command`` [damper unit] and
+        ``desired_force`` [N].
+    stats : dict
+        The closed loop's statistics (integration, adaptive periods, ...).
     """
 
     controller: str
@@ -125,6 +159,8 @@ class Run:
     metrics: dict = field(default_factory=dict)
     error: str | None = None
     wall_time: float = 0.0
+    traces: dict | None = field(default=None, repr=False)
+    stats: dict = field(default_factory=dict, repr=False)
 
     def to_dict(self) -> dict:
         out = {"controller": self.controller, "road": self.road, "seed": self.seed,
@@ -213,21 +249,28 @@ def _short(metric: str) -> str:
     return _SHORT.get(metric, metric[:18])
 
 
+#: The signals a run keeps with ``traces=True``.
+TRACE_SIGNALS = ("body_acceleration", "suspension_deflection", "tyre_force", "command", "desired_force")
+
+
 def _run(task) -> Run:
     """One run, in this process or a worker."""
-    (name, car, damper, road, road_label, seed, duration, period, command, rtol, atol) = task
+    (name, car, damper, road, road_label, seed, duration, period, command, options, keep) = task
     wall = time.perf_counter()
     try:
         ctrl, plant = controller_by_name(name, car, damper, command, period)
-        res = closed_loop(car, plant, ctrl, road, duration=duration, period=period, rtol=rtol, atol=atol)
-        return Run(name, road_label, seed, res.metrics, None, time.perf_counter() - wall)
+        res = closed_loop(car, plant, ctrl, road, duration=duration, period=period, **options)
+        traces = {"t": res.t, **{k: res[k] for k in TRACE_SIGNALS}} if keep else None
+        stats = {k: v for k, v in res.stats.items() if k != "wall_time"}
+        return Run(name, road_label, seed, res.metrics, None, time.perf_counter() - wall, traces, stats)
     except (SimulationError, ValueError, ParameterError, TypeError) as exc:
         return Run(name, road_label, seed, {}, f"{type(exc).__name__}: {exc}", time.perf_counter() - wall)
 
 
 def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, speed: float = 20.0,
             duration: float | None = None, seeds: int = 1, controllers=None, command: float = 0.0,
-            period: float = DEFAULT_PERIOD, rtol: float = 1e-6, atol: float = 1e-9, workers: int = 1,
+            period: float = DEFAULT_PERIOD, integration: str = "fixed", substeps: int = DEFAULT_SUBSTEPS,
+            rtol: float = 1e-6, atol: float = 1e-9, workers: int = 1, scheduler=None, traces: bool = False,
             progress=None) -> Comparison:
     """Run controllers on the same roads and compare them.
 
@@ -252,8 +295,20 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
         The ``mr-constant`` command [the damper's unit].
     period : float
         Control period [s].
+    integration, substeps, rtol, atol
+        How each period is integrated (see
+        :func:`~mrsuspension.control.closed_loop.closed_loop`).
     workers : int
-        Processes to run in (1: in this one). Results equal the serial run's.
+        Processes to run in on this machine (1: in this one). Results equal
+        the serial run's.
+    scheduler : str or distributed.Client, optional
+        Run on a Dask cluster instead: the scheduler's address
+        (``'tcp://10.0.0.5:8786'``) or a connected ``distributed.Client``.
+        Needs ``pip install 'mrsuspension[cluster]'``. Results equal the
+        serial run's (each worker compiles the loop for its own machine).
+    traces : bool
+        Keep the first seed's time responses in each run (for plots and
+        :func:`~mrsuspension.report.write_report`).
     progress : callable, optional
         ``progress(done, total)`` after each run.
 
@@ -277,6 +332,14 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
         raise ValueError(f"seeds must be an integer >= 1, got {seeds!r}")
     if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    if integration not in INTEGRATIONS:
+        raise ValueError(f"integration must be one of {', '.join(INTEGRATIONS)}, got {integration!r}")
+    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+        raise ValueError(f"substeps must be a whole number >= 1, got {substeps!r}")
+    rtol, atol, _ = check_tolerances(rtol, atol, 200_000)
+    if scheduler is not None and workers != 1:
+        raise ValueError("give workers (processes on this machine) or scheduler (a Dask cluster), not both")
+    client = _client(scheduler) if scheduler is not None else None
     if isinstance(road, str):
         key = road
         randomised = key == "random" or key.lower().startswith("iso-")
@@ -287,10 +350,14 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
     else:
         raise TypeError(f"road must be a road name or a Road, got {type(road).__name__}")
     duration = default if duration is None else duration
-    tasks = [(n, car, damper, r, r.describe(), s, duration, period, command, rtol, atol)
+    options = {"integration": integration, "substeps": int(substeps), "rtol": rtol, "atol": atol}
+    first = roads[0][1]
+    tasks = [(n, car, damper, r, r.describe(), s, duration, period, command, options, traces and s == first)
              for r, s in roads for n in names]
     runs: list[Run] = []
-    if workers == 1:
+    if client is not None:
+        runs = _on_cluster(client, tasks, progress, own=not _is_client(scheduler))
+    elif workers == 1:
         for task in tasks:
             runs.append(_run(task))
             if progress is not None:
@@ -302,6 +369,45 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
                 if progress is not None:
                     progress(len(runs), len(tasks))
     return Comparison(runs)
+
+
+def _is_client(obj) -> bool:
+    return type(obj).__name__ == "Client" and hasattr(obj, "submit")
+
+
+def _client(scheduler):
+    """A ``distributed.Client`` for ``scheduler`` (an address or a Client), checked before any run."""
+    if _is_client(scheduler):
+        return scheduler
+    if not isinstance(scheduler, str) or not scheduler.strip():
+        raise ValueError(f"scheduler must be a Dask scheduler address such as 'tcp://127.0.0.1:8786' or a "
+                         f"distributed.Client, got {scheduler!r}")
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ImportError("a Dask cluster needs dask.distributed: pip install 'mrsuspension[cluster]'") from None
+    try:
+        return Client(scheduler, timeout=10)
+    except (OSError, TimeoutError) as exc:
+        raise ValueError(f"scheduler {scheduler!r}: could not connect ({exc}); is a dask scheduler "
+                         f"running there (dask scheduler; dask worker ADDRESS)?") from None
+
+
+def _on_cluster(client, tasks, progress, own: bool) -> list:
+    """The runs on a Dask cluster, in the order of ``tasks``."""
+    from distributed import as_completed
+    try:
+        futures = client.map(_run, [_portable(t) for t in tasks], pure=False)
+        index = {f.key: k for k, f in enumerate(futures)}
+        runs: list = [None] * len(tasks)
+        for done, fut in enumerate(as_completed(futures), 1):
+            runs[index[fut.key]] = fut.result()
+            if progress is not None:
+                progress(done, len(tasks))
+        return runs
+    finally:
+        if own:
+            client.close()
 
 
 def _portable(task):

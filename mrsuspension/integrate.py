@@ -606,8 +606,10 @@ SDIRK_GAMMA = 1.0 - 1.0 / math.sqrt(2.0)
 #: accepts at its last stage.
 NEWTON_TOLERANCE = 1e-8
 
-#: fast_newton's own stopping rule (absolute, in the states' units).
-_NEWTON_OPTIONS = {"max_iter": 50, "abstol": 1e-12, "abstolStep": 1e-15}
+#: fast_newton's own stopping rule (absolute, in the states' units). A solve
+#: that does not converge returns its last iterate (``error_on_fail`` off,
+#: as compiled code does anyway): the step's ``residual`` output says so.
+_NEWTON_OPTIONS = {"max_iter": 50, "abstol": 1e-12, "abstolStep": 1e-15, "error_on_fail": False}
 
 
 def fixed_step(dae: DAE, period: float, substeps: int = DEFAULT_SUBSTEPS) -> ca.Function:
@@ -628,12 +630,13 @@ def fixed_step(dae: DAE, period: float, substeps: int = DEFAULT_SUBSTEPS) -> ca.
     pays its start-up every time. The hysteretic state of a Bouc-Wen damper
     crosses its whole range in tens of microseconds at a velocity reversal
     (2 z_max / (A |v|): 43 us at 1 m/s for Spencer's damper), far shorter
-    than any affordable fixed step. An implicit stage solved by Newton's
-    method to convergence stays within the Bouc-Wen bound through such a
-    crossing. A linearly implicit (Rosenbrock) step does not: at the
-    reversal its Jacobian sees no stiffness, and the step overshoots the
-    bound by orders of magnitude and diverges on rough roads (measured on
-    ISO 8608 classes D to H at 0.5 ms). L-stability damps the fast directions
+    than any affordable fixed step. Implicit stages solved by Newton's method
+    to convergence cross it and settle on the bound; one step can overshoot
+    it by up to 30 % (at ``h A |v| / z_max`` near 6, measured), which decays
+    at the next steps. A linearly implicit (Rosenbrock) step does not settle:
+    at the reversal its Jacobian sees no stiffness, the step overshoots the
+    bound by orders of magnitude and the run diverges on rough roads
+    (measured on ISO 8608 classes D to H at 0.5 ms). L-stability damps the fast directions
     at any step. The Newton iteration is CasADi's ``fast_newton``, which
     generates C, so the whole step compiles (:mod:`~mrsuspension.native`).
 

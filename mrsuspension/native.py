@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
 import shlex
 import shutil
 import subprocess
@@ -48,6 +49,8 @@ __all__ = ["native", "native_available", "cache_dir"]
 _FLAGS = ("-O1", "-fPIC", "-shared")
 
 _loaded: dict[str, ca.Function] = {}
+#: Keys whose compile or load failed in this process: not tried again.
+_failed: set[str] = set()
 _lock = threading.Lock()
 _failed_once = False
 
@@ -88,24 +91,34 @@ def native(function: ca.Function) -> ca.Function:
     gen = ca.CodeGenerator(name, {"with_header": False})
     gen.add(function)
     source = gen.dump()
-    key = hashlib.sha256("\0".join([source, *cc, *_FLAGS, ca.__version__]).encode()).hexdigest()[:24]
+    # the machine is in the key: a cache in a home folder shared by several
+    # machines must not hand one's library to another
+    key = hashlib.sha256("\0".join([source, *cc, *_FLAGS, ca.__version__, sys.platform, platform.machine()])
+                         .encode()).hexdigest()[:24]
     with _lock:
         hit = _loaded.get(key)
         if hit is not None:
             return hit
+        if key in _failed:
+            return function
         folder = cache_dir()
         lib = folder / f"{name}-{key}.so"
         try:
             if not lib.exists():
                 folder.mkdir(parents=True, exist_ok=True)
                 _build(cc, source, lib)
-            loaded = ca.external(name, str(lib))
+            try:
+                loaded = ca.external(name, str(lib))
+            except RuntimeError:  # a damaged library in the cache: build it again, once
+                _build(cc, source, lib)
+                loaded = ca.external(name, str(lib))
         except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
+            _failed.add(key)
             if not _failed_once:
                 _failed_once = True
-                warnings.warn(f"native code is off for this run: compiling {name} failed ({exc}); the "
-                              f"closed loop runs in CasADi's virtual machine (slower, same numbers). Set "
-                              f"MRSUSPENSION_NATIVE=0 to silence this.", RuntimeWarning, stacklevel=3)
+                warnings.warn(f"compiling {name} to native code failed ({exc}); it runs in CasADi's virtual "
+                              f"machine instead (slower, the same numbers). Set MRSUSPENSION_NATIVE=0 to "
+                              f"silence this.", RuntimeWarning, stacklevel=3)
             return function
         _loaded[key] = loaded
         return loaded

@@ -252,3 +252,18 @@ def test_the_mpc_in_the_loop_graph_is_the_mpcs_own_step(car):
     assert np.ptp(got) > 50.0  # the MPC is doing something
     np.testing.assert_allclose(r["desired_force"][:-1], got, rtol=0, atol=1e-8)
     assert r.metrics["positive_work"] == 0.0
+
+
+def test_python_controls_mpc_in_the_loop_agrees_with_the_casadi_mpc(car):
+    """mpc-control+ideal against mpc+ideal over 150 samples of ISO C: the
+    python-control MPC called once per sample inside the loop gives the
+    same forces as the CasADi MPC's QP to within SLSQP's accuracy (5 N or
+    2 %; 0.2 N measured per step in benchmarks/mpc.py), on the same run."""
+    from mrsuspension.control.laws import direct
+    from mrsuspension.control.mpc import mpc, mpc_control, mpc_control_law, mpc_law
+    road = ms.iso8608("C", 20.0, seed=1)
+    fast = closed_loop(car, None, controller(mpc_law(mpc(car)), direct()), road, duration=0.15)
+    slow = closed_loop(car, None, controller(mpc_control_law(mpc_control(car)), direct()), road, duration=0.15)
+    f_fast, f_slow = fast["desired_force"][:-1], slow["desired_force"][:-1]
+    assert np.ptp(f_fast) > 20.0
+    np.testing.assert_allclose(f_slow, f_fast, rtol=0.02, atol=5.0)

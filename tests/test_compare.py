@@ -78,6 +78,29 @@ def test_seeds_and_workers_give_the_serial_result(car, spencer):
     assert serial.runs[0].metrics["body_acceleration_rms"] != serial.runs[3].metrics["body_acceleration_rms"]
 
 
+def test_a_sweep_on_a_dask_cluster_gives_the_serial_result(car, spencer):
+    """Three seeds on a LocalCluster of two worker processes on loopback,
+    through the scheduler's address as a user gives it: the same runs and
+    metrics as the serial sweep, in the same order."""
+    distributed = pytest.importorskip("distributed")
+    kw = dict(duration=0.2, seeds=3, controllers=["passive", "modified-skyhook+sfm", "skyhook+ideal"])
+    serial = compare(car, spencer, "iso-C", **kw)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        done = []
+        on_cluster = compare(car, spencer, "iso-C", scheduler=cluster.scheduler_address,
+                             progress=lambda k, n: done.append((k, n)), **kw)
+    assert on_cluster.to_dict() == serial.to_dict()
+    assert done[-1] == (9, 9)
+
+
+def test_a_bad_scheduler_is_refused_before_any_run(car, spencer):
+    with pytest.raises(ValueError, match="scheduler"):
+        compare(car, spencer, "bump", scheduler="", duration=0.1)
+    with pytest.raises(ValueError, match="not both"):
+        compare(car, spencer, "bump", scheduler="tcp://127.0.0.1:1", workers=2, duration=0.1)
+
+
 def test_a_failed_run_is_reported_and_the_others_finish(car, spencer, monkeypatch):
     real = compare_module.closed_loop
 
@@ -104,8 +127,22 @@ def test_bad_names_are_refused_before_any_run(car, spencer):
         compare(car, spencer, "bump", seeds=0)
     with pytest.raises(TypeError, match="damper"):
         compare(car, "spencer1997", "bump")
-    with pytest.raises(ValueError, match="unknown controller 'mpc-control\\+sfm'"):
-        compare(car, spencer, "bump", controllers=["mpc-control+sfm"])
+    with pytest.raises(ValueError, match="integration"):
+        compare(car, spencer, "bump", integration="rk4")
+    with pytest.raises(ValueError, match="substeps"):
+        compare(car, spencer, "bump", substeps=0)
+
+
+def test_every_listed_name_is_accepted():
+    """`mrsuspension controllers` lists only names compare accepts."""
+    car, damper = ms.load_vehicle("thesis"), ms.load_damper("spencer1997")
+    names = [n for n, _ in compare_module.controller_names()]
+    assert set(DEFAULT_CONTROLLERS) <= set(names)
+    for n in names:
+        if n.startswith("mpc-control"):  # builds python-control's problem: checked once below
+            continue
+        compare_module.controller_by_name(n, car, damper)
+    compare_module.controller_by_name("mpc-control+sfm", car, damper)
 
 
 def test_cli_compare_writes_json(tmp_path, monkeypatch, capsys):

@@ -50,6 +50,7 @@ from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ..checks import positive_number
 from ..dae import DAE, Variable
@@ -247,6 +248,17 @@ def closed_loop(car: QuarterCar, damper: Damper | None, controller: Controller, 
         The solver failed (with its status and the time), or the fixed-step
         states became NaN or infinite.
     """
+    # The loop's only BLAS work (the road's block products, the Wk filter) is
+    # too small to gain from threads, and idle BLAS threads spin on the second
+    # core after each product, taking it from the integration: one thread here
+    # (restored on return) measured 10 % less wall time and half the CPU.
+    with threadpool_limits(1, user_api="blas"):
+        return _closed_loop(car, damper, controller, road, duration, period, delay, noise, seed, command0,
+                            integration, substeps, rtol, atol, max_steps, parameters)
+
+
+def _closed_loop(car, damper, controller, road, duration, period, delay, noise, seed, command0, integration,
+                 substeps, rtol, atol, max_steps, parameters) -> ClosedLoopResult:
     wall = time.perf_counter()
     n, period, delay, noise = _check(controller, car, damper, road, duration, period, delay, noise, seed)
     rtol, atol, max_steps = check_tolerances(rtol, atol, max_steps)

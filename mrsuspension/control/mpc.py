@@ -688,3 +688,75 @@ def mpc_law(controller: SemiActiveMPC):
     return SystemLaw("mpc", (), (*order, "suspension_velocity"), law, n_state=N,
                      init=lambda m, p, ctx: ca.MX.zeros(N), symbolic="MX",
                      description=f"semi-active MPC, horizon {N}")
+
+
+class _ControlMPCStep:
+    """python-control's MPC step as a CasADi callback: ``(q, v_rel) -> F``.
+
+    A Python call per sample, so a loop with it runs at the speed of
+    ``compute_trajectory`` (tens of milliseconds per step): it is the
+    baseline, not a controller to sweep with. Its warm start is the
+    ControlMPC's own (the previous solution, shifted).
+    """
+
+    def __init__(self, controller: "ControlMPC"):
+        import casadi as ca
+
+        class Step(ca.Callback):
+            def __init__(self, mpc):
+                ca.Callback.__init__(self)
+                self.mpc = mpc
+                self.construct("control_mpc_step", {"enable_fd": False})
+
+            def get_n_in(self):
+                return 2
+
+            def get_n_out(self):
+                return 1
+
+            def get_sparsity_in(self, i):
+                return ca.Sparsity.dense(4, 1) if i == 0 else ca.Sparsity.dense(1, 1)
+
+            def get_sparsity_out(self, i):
+                return ca.Sparsity.dense(1, 1)
+
+            def eval(self, arg):
+                q = np.asarray(arg[0], dtype=float).ravel()
+                force, _ = self.mpc.step(q, float(arg[1]))
+                return [force]
+
+        self.function = Step(controller)
+
+
+def mpc_control_law(controller: "ControlMPC"):
+    """python-control's MPC (:func:`mpc_control`) as a system controller of the closed loop.
+
+    The same measurements and deviations from rest as :func:`mpc_law`; each
+    sample calls :meth:`ControlMPC.step` once (through a CasADi callback),
+    so the loop runs at python-control's speed. For comparing the two MPCs
+    in the loop on short runs.
+
+    Returns
+    -------
+    SystemLaw
+        Named ``'mpc-control'``.
+    """
+    import casadi as ca
+
+    from .laws import SystemLaw
+    if not isinstance(controller, ControlMPC):
+        raise TypeError(f"mpc_control_law takes the python-control MPC of mpc_control(...), "
+                        f"got {type(controller).__name__}")
+    controller.reset()
+    step = _ControlMPCStep(controller)
+    order = ("suspension_deflection", "body_velocity", "tyre_deflection", "wheel_velocity")
+
+    def law(m, p, ctx):
+        # the closure holds the callback: CasADi keeps only a reference to it
+        if abs(ctx.period - controller.period) > 1e-12 * controller.period:
+            raise ValueError(f"the MPC was built for a period of {controller.period:g} s, the loop runs at "
+                             f"{ctx.period:g} s: build it with mpc_control(..., period={ctx.period:g})")
+        q = ca.vertcat(*[m[n] - ctx.rest.get(n, 0.0) for n in order])
+        return step.function(q, m["suspension_velocity"])
+    return SystemLaw("mpc-control", (), (*order, "suspension_velocity"), law, symbolic="MX",
+                     description=f"python-control MPC (control.optimal), horizon {controller.horizon}")
