@@ -2,16 +2,27 @@
 
 Compares, in one process:
 
-* ``closed_loop``: the library's loop, one CasADi graph (``mapaccum`` over
-  blocks of periods, IDAS restarted exactly at every sample), over 10 s;
+* ``closed_loop`` with its default fixed-step integration (one CasADi graph,
+  ``mapaccum`` over blocks of periods, an implicit SDIRK step per period,
+  compiled to machine code), over 10 s: the first call in the process (its
+  graph built, the compiled library loaded from the cache) and a later one
+  (as in a sweep, the graph reused);
+* ``closed_loop`` with ``integration='adaptive'`` (IDAS restarted exactly at
+  every sample, to rtol 1e-6);
+* the command line: ``mrsuspension compare --controllers modified-skyhook+sfm``
+  at two durations in fresh processes; the difference of their wall times
+  over the difference of simulated seconds is the CLI's cost per simulated
+  second of the two rows it runs (the passive reference row and the
+  controlled one), which is then reported per row;
 * the reference: a Python loop over single-period ``scipy.integrate.solve_ivp``
   (LSODA) integrations of the same equations with a plain-numpy right-hand
   side and the same laws written again in Python, over the first
   ``--reference-seconds`` (default 0.5 s: it is slow).
 
-It reports the time per simulated second of each, the library's real-time
-factor, their ratio, and the agreement of the two over the reference's span.
-Targets (the control issue): >= 100x real time, >= 10x faster than the
+It reports the time per simulated second of each, the real-time factors,
+the ratios, and the agreement of each with the reference over its span and
+of the fixed-step metrics with the adaptive ones over 10 s. Targets (the
+control issue): >= 100x real time through the CLI, >= 10x faster than the
 reference, and accurate against it.
 
 Run::
@@ -26,6 +37,7 @@ import argparse
 import math
 import os
 import platform
+import subprocess
 import sys
 import time
 
@@ -98,37 +110,79 @@ def reference(car, damper, road, seconds, period, y0):
     return np.array(ys).T, np.array(us)
 
 
+def cli_seconds(duration: float, repeats: int) -> float:
+    """Median wall time [s] of the compare command over ``duration`` in fresh processes."""
+    cmd = [sys.executable, "-m", "mrsuspension", "compare", "--controllers", "modified-skyhook+sfm",
+           "--duration", f"{duration:g}"]
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True)
+        times.append(time.perf_counter() - t)
+    return float(np.median(times))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds of the library loop")
     ap.add_argument("--reference-seconds", type=float, default=0.5, help="simulated seconds of the reference")
+    ap.add_argument("--cli-seconds", type=float, nargs=2, default=(10.0, 60.0),
+                    help="the two durations of the CLI runs (default 10 60)")
+    ap.add_argument("--repeats", type=int, default=3, help="CLI runs per duration (median; default 3)")
     args = ap.parse_args()
     print(machine())
     car, damper = ms.load_vehicle("thesis"), ms.load_damper("spencer1997")
     road = ms.iso8608("C", 20.0, seed=1)
     c = controller("modified-skyhook", "sfm")
-    closed_loop(car, damper, c, road, duration=0.1)  # warm-up: plugin loading
+    T = args.seconds
+    # the first call in this process: the graph is built (and compiled once per machine)
     t = time.perf_counter()
-    res = closed_loop(car, damper, c, road, duration=args.seconds)
-    lib = (time.perf_counter() - t) / args.seconds
+    res = closed_loop(car, damper, c, road, duration=T)
+    first = (time.perf_counter() - t) / T
+    t = time.perf_counter()
+    res = closed_loop(car, damper, c, road, duration=T)
+    lib = (time.perf_counter() - t) / T
+    closed_loop(car, damper, c, road, duration=0.1, integration="adaptive")  # warm-up: plugin loading
+    t = time.perf_counter()
+    ada = closed_loop(car, damper, c, road, duration=T, integration="adaptive")
+    lib_ada = (time.perf_counter() - t) / T
     names = ("z_b", "v_b", "z_w", "v_w", "z", "y", "u_filtered")
     y0 = [res.states[k][0] for k in names]
     solver_road = ms.roads.sampled(road)
     t = time.perf_counter()
     Y, us = reference(car, damper, solver_road, args.reference_seconds, 1e-3, y0)
     ref = (time.perf_counter() - t) / args.reference_seconds
+    d1, d2 = args.cli_seconds
+    c1, c2 = cli_seconds(d1, args.repeats), cli_seconds(d2, args.repeats)
+    cli_row = (c2 - c1) / (d2 - d1) / 2  # two rows: passive and the controlled one
     n = us.size
-    same = int(np.sum(res["command"][:n] == us))
-    err = max(float(np.max(np.abs(res.states[k][:n + 1] - Y[j])) / np.ptp(Y[j])) for j, k in enumerate(names[:4]))
-    print(f"library closed_loop: {lib * 1e3:.1f} ms per simulated second = {1 / lib:.1f}x real time "
-          f"({args.seconds:g} s, {res.stats['calls']} CasADi calls)")
+
+    def agree(r):
+        same = int(np.sum(r["command"][:n] == us))
+        err = max(float(np.max(np.abs(r.states[k][:n + 1] - Y[j])) / np.ptp(Y[j])) for j, k in enumerate(names[:4]))
+        return same, err
+    print(f"library closed_loop, fixed step (native code: {res.stats['native']}): {lib * 1e3:.1f} ms per "
+          f"simulated second = {1 / lib:.0f}x real time; first call in the process {first * 1e3:.1f} ms/s = "
+          f"{1 / first:.0f}x ({T:g} s, {res.stats['calls']} CasADi calls, "
+          f"{res.stats['adaptive_periods']} periods handed to the adaptive kernel)")
+    print(f"library closed_loop, adaptive (IDAS, rtol 1e-6): {lib_ada * 1e3:.1f} ms per simulated second = "
+          f"{1 / lib_ada:.1f}x real time")
+    print(f"CLI (mrsuspension compare --controllers modified-skyhook+sfm): {c1:.2f} s at {d1:g} s, {c2:.2f} s at "
+          f"{d2:g} s (median of {args.repeats}); {cli_row * 1e3:.1f} ms per simulated second per row = "
+          f"{1 / cli_row:.0f}x real time; whole command at {d2:g} s: {2 * d2 / c2:.0f}x over its two rows")
     print(f"reference (Python loop of scipy LSODA steps): {ref * 1e3:.1f} ms per simulated second "
           f"({args.reference_seconds:g} s)")
-    print(f"ratio reference / library: {ref / lib:.1f}x")
-    print(f"agreement over {args.reference_seconds:g} s: commands equal at {same}/{n} samples; "
-          f"largest car-state difference {err:.2e} of its range")
-    ok_rt, ok_ratio = 1 / lib >= 100, ref / lib >= 10
-    print(f"targets: >= 100x real time: {'MET' if ok_rt else 'NOT met'}; >= 10x the reference: "
+    print(f"ratio reference / library: fixed {ref / lib:.0f}x, adaptive {ref / lib_ada:.1f}x")
+    for label, r in (("fixed", res), ("adaptive", ada)):
+        same, err = agree(r)
+        print(f"agreement with the reference over {args.reference_seconds:g} s, {label}: commands equal at "
+              f"{same}/{n} samples; largest car-state difference {err:.2e} of its range")
+    keys = ("body_acceleration_rms", "body_acceleration_wk_rms", "suspension_travel_rms", "tyre_load_rms_ratio",
+            "energy_dissipated", "positive_work")
+    diff = ", ".join(f"{k} {100 * (res.metrics[k] / ada.metrics[k] - 1):+.3f} %" for k in keys)
+    print(f"fixed against adaptive over {T:g} s: {diff}")
+    ok_rt, ok_ratio = 1 / cli_row >= 100, ref / lib >= 10
+    print(f"targets: >= 100x real time through the CLI: {'MET' if ok_rt else 'NOT met'}; >= 10x the reference: "
           f"{'MET' if ok_ratio else 'NOT met'}")
     return 0
 

@@ -16,6 +16,7 @@ import math
 import re
 import signal
 import sys
+import time
 import warnings
 from dataclasses import replace
 from pathlib import Path
@@ -152,6 +153,12 @@ def _parser() -> argparse.ArgumentParser:
     cp.add_argument("--overwrite", action="store_true", help="replace existing output files")
 
     sub.add_parser("controllers", help="list the controller names compare runs")
+
+    tp = sub.add_parser("thesis", help="reproduce the thesis's chapter 5: Tables 5-1 to 5-3 beside its values")
+    tp.add_argument("--out", metavar="DIR", default=None,
+                    help="write report.md, thesis.json and the figures (fig5-1.png ...) into this folder")
+    tp.add_argument("--duration", type=_positive("s"), default=None, help="length of each road run [s] (default 5)")
+    tp.add_argument("--overwrite", action="store_true", help="replace existing report files")
 
     sub.add_parser("presets", help="list the vehicle and damper presets in models/")
     return ap
@@ -370,9 +377,16 @@ def _compare(args) -> int:
         raise ValueError("--json: give a file path (an empty path names no file)")
     paths = check_outputs({"--json": args.json}, args.overwrite)
 
+    started = time.perf_counter()
+    live = sys.stderr.isatty()
+
     def progress(done, total):
+        # a counter redrawn in place on a terminal; one line at the end in a log
         _stop_if_signalled()
-        print(f"\r{done}/{total} runs", end="" if done < total else "\n", file=sys.stderr, flush=True)
+        if live:
+            print(f"\r{done}/{total} runs", end="" if done < total else "\n", file=sys.stderr, flush=True)
+        elif done == total:
+            print(f"{total} runs in {time.perf_counter() - started:.1f} s", file=sys.stderr, flush=True)
     if args.report == "":
         raise ValueError("--report: give a folder path (an empty path names no folder)")
     if args.report is not None:
@@ -397,6 +411,25 @@ def _compare(args) -> int:
         written = write_report(result, args.report, title=f"vehicle {car.name}, damper {damper.name} "
                                                           f"({damper.model})", overwrite=args.overwrite)
         print(f"wrote {args.report}: {', '.join(p.name for p in written)}")
+    return 0
+
+
+def _thesis(args) -> int:
+    from . import thesis
+
+    if args.out == "":
+        raise ValueError("--out: give a folder path (an empty path names no folder)")
+    live = sys.stderr.isatty()
+
+    def progress(done, total, what):
+        _stop_if_signalled()
+        if live:
+            print(f"\r{done}/{total} runs ({what})\x1b[K", end="" if done < total else "\n", file=sys.stderr,
+                  flush=True)
+    report = thesis.run(args.out, overwrite=args.overwrite, duration=args.duration, progress=progress)
+    print(report.text())
+    if args.out is not None:
+        print(f"wrote {args.out}")
     return 0
 
 
@@ -487,7 +520,7 @@ def main(argv=None) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
         try:
-            return {"simulate": _simulate, "loops": _loops, "compare": _compare, "controllers": _controllers,
+            return {"simulate": _simulate, "loops": _loops, "compare": _compare, "controllers": _controllers, "thesis": _thesis,
                     "presets": _presets}[args.cmd](args)
         except KeyboardInterrupt:
             return _interrupted(args)

@@ -35,12 +35,14 @@ with its reason; the others finish.
 from __future__ import annotations
 
 import math
+import re
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .checks import positive_integer
 from .control.closed_loop import DEFAULT_PERIOD, INTEGRATIONS, closed_loop
 from .control.laws import (DAMPER_LAWS, SYSTEM_LAWS, Controller, constant, controller, direct, lqr_law,
                            no_force)
@@ -147,7 +149,8 @@ class Run:
     traces : dict of ndarray or None
         With ``compare(..., traces=True)``, the first seed's time responses:
         ``t`` [s], ``body_acceleration`` [m/s^2], ``suspension_deflection``
-        [m], ``tyre_force`` [N], ``command`` [damper unit] and
+        [m] (``z_b - z_w`` itself: at rest it is the static deflection, not
+        0), ``tyre_force`` [N], ``command`` [damper unit] and
         ``desired_force`` [N].
     stats : dict
         The closed loop's statistics (integration, adaptive periods, ...).
@@ -328,14 +331,11 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
         controller_by_name(n, car, damper, command)  # unknown names before any run
     if "passive" not in names:
         names.insert(0, "passive")
-    if isinstance(seeds, bool) or not isinstance(seeds, (int, np.integer)) or seeds < 1:
-        raise ValueError(f"seeds must be an integer >= 1, got {seeds!r}")
-    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    seeds = positive_integer("seeds", seeds)
+    workers = positive_integer("workers", workers)
     if integration not in INTEGRATIONS:
         raise ValueError(f"integration must be one of {', '.join(INTEGRATIONS)}, got {integration!r}")
-    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
-        raise ValueError(f"substeps must be a whole number >= 1, got {substeps!r}")
+    substeps = positive_integer("substeps", substeps)
     rtol, atol, _ = check_tolerances(rtol, atol, 200_000)
     if scheduler is not None and workers != 1:
         raise ValueError("give workers (processes on this machine) or scheduler (a Dask cluster), not both")
@@ -352,8 +352,10 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
     duration = default if duration is None else duration
     options = {"integration": integration, "substeps": int(substeps), "rtol": rtol, "atol": atol}
     first = roads[0][1]
-    tasks = [(n, car, damper, r, r.describe(), s, duration, period, command, options, traces and s == first)
-             for r, s in roads for n in names]
+    # the seed is the run's own field: one road label for all seeds, so the
+    # table's means run over them
+    tasks = [(n, car, damper, r, re.sub(r",? seed \d+$", "", r.describe()), s, duration, period, command, options,
+              traces and s == first) for r, s in roads for n in names]
     runs: list[Run] = []
     if client is not None:
         runs = _on_cluster(client, tasks, progress, own=not _is_client(scheduler))

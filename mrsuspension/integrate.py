@@ -62,7 +62,7 @@ from collections import OrderedDict
 import casadi as ca
 import numpy as np
 
-from .checks import _float, _shown, positive_number
+from .checks import _float, _shown, positive_integer, positive_number
 from .dae import DAE
 
 __all__ = ["Kernel", "SimulationError", "SOLVERS", "check_tolerances", "RESTART_SCALE", "fixed_step",
@@ -659,8 +659,7 @@ def fixed_step(dae: DAE, period: float, substeps: int = DEFAULT_SUBSTEPS) -> ca.
         The DAE has implicit algebraic variables (use :class:`Kernel`).
     """
     period = positive_number("period", period, "s")
-    if isinstance(substeps, bool) or not isinstance(substeps, numbers.Integral) or substeps < 1:
-        raise ValueError(f"substeps must be a whole number >= 1, got {substeps!r}")
+    substeps = positive_integer("substeps", substeps)
     g = dae.explicit_algebraic()
     if g is None:
         raise ValueError("the model has implicit algebraic variables, which a fixed step does not solve: "
@@ -697,7 +696,8 @@ def fixed_step(dae: DAE, period: float, substeps: int = DEFAULT_SUBSTEPS) -> ca.
         u1, u2 = U[:, 2 * j], U[:, 2 * j + 1]
         Y1 = stage(xf, xf, t1, P, u1)
         c2 = xf + ((1.0 - SDIRK_GAMMA) / SDIRK_GAMMA) * (Y1 - xf)  # x + (1 - gamma) h f(Y1)
-        Y2 = stage(Y1, c2, t2, P, u2)
+        # start stage 2 from the first stage's rate carried over the whole step
+        Y2 = stage(c2 + (Y1 - xf), c2, t2, P, u2)
         worst = ca.fmax(worst, ca.fmax(scaled(Y1, xf, t1, P, u1), scaled(Y2, c2, t2, P, u2)))
         if quad:
             xq = xq + h * ((1.0 - SDIRK_GAMMA) * quad_rate(Y1, t1, P, u1) + SDIRK_GAMMA * quad_rate(Y2, t2, P, u2))

@@ -157,6 +157,33 @@ def test_cli_compare_writes_json(tmp_path, monkeypatch, capsys):
     assert math.isfinite(runs[1]["metrics"]["body_acceleration_rms"])
 
 
+def test_cli_compare_writes_a_report_and_refuses_to_overwrite_it(tmp_path, monkeypatch, capsys):
+    """--report DIR: the Markdown report, its figures and the JSON; a second
+    run into the same folder is refused before any run (exit 2) and leaves
+    the files as they were, unless --overwrite."""
+    monkeypatch.chdir(tmp_path)
+    args = ["compare", "--road", "bump", "--duration", "0.3", "--controllers", "skyhook+sfm", "--report", "rep"]
+    assert main(args) == 0
+    names = sorted(p.name for p in (tmp_path / "rep").iterdir())
+    assert names == ["commands.png", "comparison.json", "relative-metrics.png", "report.md", "time-responses.png"]
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "skyhook+sfm" in md and "thesis" in md  # the title names the vehicle
+    before = (tmp_path / "rep" / "report.md").stat().st_mtime_ns
+    capsys.readouterr()
+    assert main(args) == 2
+    assert "exists" in capsys.readouterr().err
+    assert (tmp_path / "rep" / "report.md").stat().st_mtime_ns == before
+    assert main(args + ["--overwrite"]) == 0
+
+
+def test_cli_controllers_lists_the_names(capsys):
+    assert main(["controllers"]) == 0
+    out = capsys.readouterr().out
+    for name in DEFAULT_CONTROLLERS:
+        assert name in out
+    assert "mpc-control+sfm" in out
+
+
 def test_cli_compare_refuses_an_unknown_controller(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main(["compare", "--controllers", "sky+sfm", "--json", "x.json"]) == 2

@@ -113,8 +113,9 @@ def test_a_quadrature_state_is_integrated_explicitly_to_second_order():
     (one Newton unknown, not two), is second order against scipy at rtol
     1e-13 (error 9.3e-6 at 16 substeps, ratios measured 3.99 and 4.00 from
     16 to 32 to 64; 3.5 to 4.5 accepted), and equals the result of
-    integrating it as an ordinary state (x2' = x1^2 + 0 x2) within 1e-12
-    (measured 2.4e-16)."""
+    integrating it as an ordinary state (x2' = x1^2 + 0 x2) to within the
+    Newton iteration's stopping tolerance (abstol 1e-12 per stage, over up to
+    128 stages: 1e-10 accepted; 4e-13 measured)."""
     period, t_a, x0 = 0.2, 0.3, np.array([1.0, 0.0])
     ref = solve_ivp(lambda s, y: [LAM * (y[0] - math.sin(OMEGA * s)), y[0] ** 2], (t_a, t_a + period), x0,
                     method="DOP853", rtol=1e-13, atol=1e-15).y[:, -1]
@@ -127,7 +128,7 @@ def test_a_quadrature_state_is_integrated_explicitly_to_second_order():
         xq, rq = quad(x0, LAM, t_a, U)
         xf, rf = full(x0, [LAM, 0.0], t_a, U)
         assert float(rq) < NEWTON_TOLERANCE and float(rf) < NEWTON_TOLERANCE
-        np.testing.assert_allclose(xq.full().ravel(), xf.full().ravel(), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(xq.full().ravel(), xf.full().ravel(), rtol=0, atol=1e-10)
         errors.append(abs(float(xq[1]) - ref[1]))
     ratios = [errors[i] / errors[i + 1] for i in range(2)]
     assert errors[0] < 1e-4 and all(3.5 < r < 4.5 for r in ratios), (errors, ratios)

@@ -52,7 +52,7 @@ import casadi as ca
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ..checks import positive_number
+from ..checks import positive_integer, positive_number
 from ..dae import DAE, Variable
 from ..dampers import Damper, damper as make_damper
 from ..integrate import (DEFAULT_SUBSTEPS, NEWTON_TOLERANCE, SDIRK_GAMMA, Kernel, SimulationError,
@@ -173,8 +173,7 @@ def _check(controller, car, damper, road, duration, period, delay, noise, seed):
     if n > 10 ** 8:
         raise ValueError(f"{n} control periods is more than this loop keeps in memory (1e8): "
                          f"shorten duration or lengthen period")
-    if isinstance(delay, (bool, np.bool_)) or not isinstance(delay, (int, np.integer)) or delay < 0:
-        raise ValueError(f"delay must be a whole number of samples >= 0, got {delay!r}")
+    delay = positive_integer("delay (whole samples)", delay, minimum=0)
     noise = dict(noise or {})
     for k, v in noise.items():
         if k not in controller.needs:
@@ -183,8 +182,7 @@ def _check(controller, car, damper, road, duration, period, delay, noise, seed):
         if not (isinstance(v, (int, float, np.number)) and not isinstance(v, (bool, np.bool_))
                 and math.isfinite(float(v)) and v >= 0):
             raise ValueError(f"noise[{k!r}] must be a standard deviation >= 0 in {MEASUREMENTS[k][0]}, got {v!r}")
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    positive_integer("seed", seed, minimum=0)
     return n, period, int(delay), noise
 
 
@@ -264,8 +262,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
     rtol, atol, max_steps = check_tolerances(rtol, atol, max_steps)
     if integration not in INTEGRATIONS:
         raise ValueError(f"integration must be one of {', '.join(INTEGRATIONS)}, got {integration!r}")
-    if isinstance(substeps, (bool, np.bool_)) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
-        raise ValueError(f"substeps must be a whole number >= 1, got {substeps!r}")
+    substeps = positive_integer("substeps", substeps)
     if controller.plant is not None:
         damper = make_damper(controller.plant)
     model = QuarterCarModel(car, damper)

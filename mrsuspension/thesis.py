@@ -1,0 +1,1173 @@
+"""Chapter 5 of the thesis, reproduced from its own settings, beside its numbers.
+
+The thesis this project grew from (*Using Magneto-Rheological (MR) Damper
+for Enhancement Vehicle Suspension System Response*, University of Kerbala,
+2023) ends with three tables read off its Simulink plots by hand:
+
+* Table 5-1, steady-state error of the body for each damper model at a
+  constant 1.5 V, bump and step roads (Figs. 5-1 to 5-3);
+* Table 5-2, settling time of the body, passive against semi-active
+  (modified skyhook with SFM), bump and step;
+* Table 5-3, decrease of the peak body displacement, velocity and
+  acceleration against the passive car, without control (constant 1.5 V)
+  and with control, bump, step and random roads (Figs. 5-6 to 5-8).
+
+:func:`reproduce` runs every case of the chapter in memory, with the
+thesis car (Table 3-1), the thesis's roads (section 4.2), its constant
+1.5 V, its modified skyhook (``C_sky`` = 5000 N s/m, ``alpha`` = 0.5) and its
+SFM (both as it set it, 12 V, and within the damper's identified 0-2.25 V),
+computes the three tables with the library's metrics
+(:mod:`mrsuspension.metrics`) and puts each value beside the thesis's, with
+one sentence saying why they differ where they do. Nothing is tuned toward
+the thesis's numbers. :meth:`ThesisReport.write` writes ``report.md``,
+``thesis.json`` and the figures ``fig5-1.png`` ... ``fig5-10.png``;
+:func:`run` checks the output folder first, then does both (the
+``mrsuspension thesis`` command is a thin shell over it).
+
+Damper models of the thesis's comparison (its Table 3-2) that have no
+preset with published or fitted parameters are not invented: the report
+lists them as missing, with the reason.
+
+Figure numbers follow the captions in the chapter's text (its list of
+figures numbers them one higher from the acceleration figure on).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .checks import positive_number
+from .control.closed_loop import DEFAULT_PERIOD, closed_loop
+from .control.laws import constant, controller, modified_skyhook, no_force, sfm, sfm_thesis
+from .fileio import OutputPathError, check_outputs, outputs
+from .loops import loop
+from .metrics import settling_time, transient_reference
+from .presets import list_presets, load_damper, load_vehicle
+from .roads import bump, random_road, step
+from .simulate import simulate
+from .vehicle import QuarterCar
+
+__all__ = ["reproduce", "run", "check_directory", "ThesisReport", "Table", "Row", "Cell", "ThesisModel",
+           "MissingModel", "THESIS", "THESIS_MODELS", "FIGURES", "OUTPUT_FILES", "DEFAULT_DURATION",
+           "CONSTANT_COMMAND", "LOOP_AMPLITUDE", "LOOP_FREQUENCY", "LOOP_COMMANDS", "MARGINS"]
+
+#: The source of every "thesis" value in this module.
+THESIS = ("'Using Magneto-Rheological (MR) Damper for Enhancement Vehicle Suspension System Response', "
+          "master's thesis, University of Kerbala, 2023, chapter 5")
+
+#: Length of each road run [s]: the thesis's passive car settles in about 3 s
+#: (its Table 5-2); its run length is not stated.
+DEFAULT_DURATION = 5.0
+#: Output step of the open-loop runs and control period of the closed loops [s].
+STEP = DEFAULT_PERIOD
+#: The constant command of section 5.2.1 [V].
+CONSTANT_COMMAND = 1.5
+#: The loops' stroke (section 5.2.1): 0.05 m at 2 pi rad/s.
+LOOP_AMPLITUDE = 0.05
+LOOP_FREQUENCY = 1.0
+#: Commands of the loops of Fig. 5-5 [V]: the legible entries of the
+#: thesis's legend (0.1, 0.5, 1 V), its 1.5 V and the top of Spencer's range.
+LOOP_COMMANDS = (0.1, 0.5, 1.0, 1.5, 2.25)
+#: A difference larger than this needs a reason, per table (unit of the
+#: table): the thesis prints one significant digit of 1e-4 m, times to
+#: tenths of a second read off plots, percentages rounded by eye.
+MARGINS = {"5-1": 1e-4, "5-2": 0.3, "5-3": 5.0}
+
+#: The output files, in the order report.md embeds the figures:
+#: file name -> caption (the thesis's, with what ours shows).
+FIGURES = {
+    "fig5-1.png": "Fig. 5-1: body displacement without a control unit (constant 1.5 V), (a) bump, (b) step",
+    "fig5-2.png": "Fig. 5-2: body velocity without a control unit, (a) bump, (b) step",
+    "fig5-3.png": "Fig. 5-3: body acceleration without a control unit, (a) bump, (b) step",
+    "fig5-4.png": ("Fig. 5-4: force-velocity loops at 1.5 V, sine stroke 0.05 m at 2 pi rad/s: (a) SBM, "
+                   "(b) MBWM, (c) MDM1, (d) MLGM2"),
+    "fig5-5.png": "Fig. 5-5: force-velocity loops at several commands: (a) SBM, (b) MBWM, (c) MDM1, (d) MLGM2",
+    "fig5-6.png": "Fig. 5-6: body displacement with the control unit, (a) bump, (b) step, (c) random",
+    "fig5-7.png": "Fig. 5-7: body velocity with the control unit, (a) bump, (b) step, (c) random",
+    "fig5-8.png": "Fig. 5-8: body acceleration with the control unit, (a) bump, (b) step, (c) random",
+    "fig5-9.png": "Fig. 5-9: command supplied to the MR damper, (a) bump, (b) step, (c) random",
+    "fig5-10.png": "Fig. 5-10: force of the MR damper with the control unit, (a) bump, (b) step, (c) random",
+}
+#: Every file :meth:`ThesisReport.write` writes.
+OUTPUT_FILES = ("report.md", "thesis.json", *FIGURES)
+
+
+# -- the thesis's comparison and numbers -------------------------------------------------
+
+@dataclass(frozen=True)
+class ThesisModel:
+    """A damper model of the thesis's comparison (its Table 3-2).
+
+    Attributes
+    ----------
+    abbreviation : str
+        The thesis's name for it (``'MBWM'``).
+    name : str
+        What it is.
+    catalogue : str
+        The library's catalogue name (:func:`mrsuspension.dampers.catalogue`).
+    preferred : tuple of str
+        Preset names to take first when several presets have this model.
+    missing : str
+        Why it has no parameters, said if no preset has the model.
+    """
+
+    abbreviation: str
+    name: str
+    catalogue: str
+    preferred: tuple[str, ...] = ()
+    missing: str = ""
+
+
+#: The four models of the thesis's chapter 5, in its order.
+THESIS_MODELS = (
+    ThesisModel("SBM", "simple Bingham", "bingham", ("thesis-bingham",)),
+    ThesisModel("MBWM", "modified Bouc-Wen (Spencer et al. 1997)", "modified-bouc-wen", ("spencer1997",)),
+    ThesisModel("MDM1", "modified Dahl (Zhou and Qu)", "modified-dahl", (),
+                "the thesis refers to its Table 4-3 for the modified Dahl parameters, but the table is absent, "
+                "and no published or fitted parameter set is in the presets yet (identification comes later)"),
+    ThesisModel("MLGM2", "modified LuGre II (Sakai et al.)", "modified-lugre-2", (),
+                "the thesis gives no parameter values for its LuGre models, and no published or fitted "
+                "parameter set is in the presets yet (identification comes later)"),
+)
+
+# Thesis values: (value in the table's unit, as printed). "≈ 0" is taken as 0;
+# "-" and "/" (no value) as None.
+_T51 = {("SBM", "bump"): (2e-4, "2 x 10^-4"), ("SBM", "step"): (0.0, "≈ 0"),
+        ("MBWM", "bump"): (1e-4, "1 x 10^-4"), ("MBWM", "step"): (0.0, "≈ 0"),
+        ("MDM1", "bump"): (3e-4, "3 x 10^-4"), ("MDM1", "step"): (-8e-4, "-8 x 10^-4"),
+        ("MLGM2", "bump"): (4e-3, "4 x 10^-3"), ("MLGM2", "step"): (-4e-3, "-4 x 10^-3")}
+_T52 = {("Passive", "bump"): (3.0, "3 s"), ("Passive", "step"): (2.5, "2.5 s"), ("Passive", "random"): (None, "-"),
+        ("Semi-active", "bump"): (1.2, "1.2 s"), ("Semi-active", "step"): (1.5, "1.5 s"),
+        ("Semi-active", "random"): (None, "-")}
+_QUANTITIES = ("displacement", "velocity", "acceleration")
+_T53_VALUES = {"Without controle": {"displacement": (10, 30, None), "velocity": (10, 10, None),
+                                    "acceleration": (35, 30, None)},
+               "With controle": {"displacement": (15, 50, 30), "velocity": (23, 43, 47),
+                                 "acceleration": (30, 39, 10)}}
+_T53 = {(row, f"{q}/{road}"): ((None, "/") if v is None else (float(v), f"{v}%"))
+        for row, qs in _T53_VALUES.items() for q, vals in qs.items()
+        for road, v in zip(("bump", "step", "random"), vals)}
+_NONE = (None, "")
+
+
+# -- the report's data -----------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Cell:
+    """One value of a table: ours beside the thesis's.
+
+    Attributes
+    ----------
+    column : str
+        The table's column (``'bump'``, ``'velocity/step'``).
+    ours : float or None
+        Our value in the table's unit (``None``: not computed, see ``reason``).
+    thesis : float or None
+        The thesis's value in the table's unit (``None``: it gives none).
+    thesis_text : str
+        The thesis's value as printed.
+    margin : float
+        Differences up to this (table's unit) are agreement.
+    reason : str or None
+        Why ours differs from the thesis's (set wherever :attr:`differs`).
+    """
+
+    column: str
+    ours: float | None
+    thesis: float | None
+    thesis_text: str
+    margin: float
+    reason: str | None = None
+
+    @property
+    def difference(self) -> float | None:
+        """``ours - thesis`` (table's unit), ``None`` unless both exist."""
+        return None if self.ours is None or self.thesis is None else self.ours - self.thesis
+
+    @property
+    def differs(self) -> bool:
+        """Only one of the two exists, or they differ by more than the margin."""
+        if self.ours is None and self.thesis is None:
+            return False
+        if self.ours is None or self.thesis is None:
+            return True
+        return abs(self.ours - self.thesis) > self.margin
+
+    def to_dict(self) -> dict:
+        return {"column": self.column, "ours": _finite(self.ours), "thesis": _finite(self.thesis),
+                "thesis_text": self.thesis_text, "difference": _finite(self.difference), "margin": self.margin,
+                "differs": self.differs, "reason": self.reason}
+
+
+@dataclass(frozen=True)
+class Row:
+    """One row of a table.
+
+    Attributes
+    ----------
+    label : str
+        Our label (which model or controller the values are).
+    thesis_row : str or None
+        The thesis's row it is compared with (``None``: a row the thesis
+        does not have, shown for comparison).
+    source : str
+        How our values were computed.
+    cells : tuple of Cell
+    """
+
+    label: str
+    thesis_row: str | None
+    source: str
+    cells: tuple[Cell, ...]
+
+    def cell(self, column: str) -> Cell:
+        for c in self.cells:
+            if c.column == column:
+                return c
+        raise KeyError(f"row {self.label!r} has no column {column!r}; it has {[c.column for c in self.cells]}")
+
+    def to_dict(self) -> dict:
+        return {"label": self.label, "thesis_row": self.thesis_row, "source": self.source,
+                "cells": [c.to_dict() for c in self.cells]}
+
+
+@dataclass(frozen=True)
+class Table:
+    """One of the thesis's tables, ours beside it.
+
+    Attributes
+    ----------
+    number : str
+        ``'5-1'``, ``'5-2'`` or ``'5-3'``.
+    title : str
+        The thesis's caption.
+    quantity : str
+        What each value is, as we compute it.
+    unit : str
+        Unit of every value (``'m'``, ``'s'``, ``'%'``).
+    columns : tuple of str
+        Column keys; ``'group/road'`` for a grouped table (5-3).
+    rows : tuple of Row
+    notes : tuple of str
+        What holds for the whole table.
+    """
+
+    number: str
+    title: str
+    quantity: str
+    unit: str
+    columns: tuple[str, ...]
+    rows: tuple[Row, ...]
+    notes: tuple[str, ...] = ()
+
+    @property
+    def margin(self) -> float:
+        return MARGINS[self.number]
+
+    def row(self, label: str) -> Row:
+        for r in self.rows:
+            if r.label == label:
+                return r
+        raise KeyError(f"table {self.number} has no row {label!r}; it has {[r.label for r in self.rows]}")
+
+    def thesis_rows(self) -> list[str]:
+        """The thesis's row labels this table compares with, in order."""
+        return list(dict.fromkeys(r.thesis_row for r in self.rows if r.thesis_row is not None))
+
+    def to_dict(self) -> dict:
+        return {"number": self.number, "title": self.title, "quantity": self.quantity, "unit": self.unit,
+                "margin": self.margin, "columns": list(self.columns), "rows": [r.to_dict() for r in self.rows],
+                "notes": list(self.notes)}
+
+
+@dataclass(frozen=True)
+class MissingModel:
+    """A model of the thesis's comparison that was not run, and why."""
+
+    abbreviation: str
+    name: str
+    catalogue: str
+    reason: str
+
+    def to_dict(self) -> dict:
+        return {"abbreviation": self.abbreviation, "name": self.name, "catalogue": self.catalogue,
+                "reason": self.reason}
+
+
+@dataclass
+class ThesisReport:
+    """Chapter 5 reproduced: the tables as data, the runs' metrics, the figures' data.
+
+    Attributes
+    ----------
+    tables : tuple of Table
+        Tables 5-1, 5-2, 5-3.
+    models : list of dict
+        The thesis models that were run: abbreviation, name, preset, the
+        constant command used and a note.
+    missing : tuple of MissingModel
+        The thesis models that could not be run.
+    flags : tuple of str
+        What a reader must know about the runs (extrapolated commands...).
+    settings : dict
+        Everything the runs used: car and damper parameters [SI], roads,
+        controllers, durations.
+    runs : dict
+        ``{run label: metrics}`` [SI] of every run.
+    wall_time : float
+        Time :func:`reproduce` took [s].
+    series : dict
+        The time series and loops the figures are drawn from (numpy
+        arrays; not part of :meth:`to_dict`).
+    """
+
+    tables: tuple[Table, ...]
+    models: list
+    missing: tuple[MissingModel, ...]
+    flags: tuple[str, ...]
+    settings: dict
+    runs: dict
+    wall_time: float
+    series: dict = field(default_factory=dict, repr=False)
+    _pngs: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def table(self, number: str) -> Table:
+        """Table ``'5-1'``, ``'5-2'`` or ``'5-3'``."""
+        for t in self.tables:
+            if t.number == number:
+                return t
+        raise KeyError(f"no table {number!r}; the report has {[t.number for t in self.tables]}")
+
+    # -- text ---------------------------------------------------------------------
+
+    def text(self) -> str:
+        """The report as plain text: models, flags, and each table ours beside the thesis's."""
+        out = [f"Thesis chapter 5 reproduced (mrsuspension {__version__}, {self.wall_time:.1f} s)",
+               f"Source: {THESIS}", ""]
+        out += ["Models run:"] + [f"  {m['abbreviation']:<6} {m['name']}: preset {m['preset']!r}, {m['note']}"
+                                  for m in self.models]
+        if self.missing:
+            out += ["Models of the thesis's comparison not run:"]
+            out += [f"  {m.abbreviation:<6} {m.name}: {m.reason}" for m in self.missing]
+        if self.flags:
+            out += ["", "Flags:"] + [f"  - {f}" for f in self.flags]
+        for t in self.tables:
+            out += ["", *_table_text(t)]
+        return "\n".join(out) + "\n"
+
+    def markdown(self) -> str:
+        """The report as Markdown, the figures embedded by relative path (``report.md``)."""
+        s = self.settings
+        out = ["# Thesis chapter 5, reproduced", "",
+               f"Source: {THESIS}. Computed by mrsuspension {__version__} in {self.wall_time:.1f} s from the "
+               f"thesis's own settings; nothing is tuned toward its numbers, which it read off its plots by "
+               f"hand (section 5.2).", "",
+               "## Settings", "",
+               f"- Car: `{s['car']['name']}`, " + ", ".join(f"{k} = {v:g}" for k, v in s['car']['parameters'].items())
+               + " (SI)",
+               "- Roads: " + "; ".join(f"{k}: {v}" for k, v in s["roads"].items()),
+               f"- Runs of {s['duration']:g} s, output step / control period {s['step'] * 1e3:g} ms",
+               f"- Without control: constant {CONSTANT_COMMAND:g} V against the passive car (`simulate`)",
+               f"- With control: modified skyhook (C_sky = {s['controller']['c_sky']:g} N s/m, alpha = "
+               f"{s['controller']['alpha']:g}) and SFM (K = 1, N = 6), the thesis's V_max = 12 V "
+               f"(`sfm_thesis`) and the damper's 2.25 V (`sfm`), against the passive car (`closed_loop`)",
+               f"- Loops: sine stroke {LOOP_AMPLITUDE:g} m at {LOOP_FREQUENCY:g} Hz (2 pi rad/s)", "",
+               "## Models", "", "| model | what | preset | run at |", "|---|---|---|---|"]
+        out += [f"| {m['abbreviation']} | {m['name']} | `{m['preset']}` | {m['note']} |" for m in self.models]
+        out += [f"| {m.abbreviation} | {m.name} | none | **not run**: {m.reason} |" for m in self.missing]
+        if self.flags:
+            out += ["", "## Flags", ""] + [f"- {f}" for f in self.flags]
+        for t in self.tables:
+            out += ["", *_table_markdown(t)]
+        out += ["", "## Figures", ""]
+        for name, caption in FIGURES.items():
+            out += [f"![{caption}]({name})", "", f"*{caption}.*", ""]
+        return "\n".join(out)
+
+    # -- data ---------------------------------------------------------------------
+
+    def to_dict(self) -> dict:
+        """Everything but the time series, JSON-ready (no NaN: missing values are ``None``)."""
+        return {"source": THESIS, "version": __version__, "wall_time": self.wall_time,
+                "settings": _jsonable(self.settings), "models": _jsonable(self.models),
+                "missing": [m.to_dict() for m in self.missing], "flags": list(self.flags),
+                "tables": [t.to_dict() for t in self.tables], "runs": _jsonable(self.runs),
+                "figures": dict(FIGURES)}
+
+    def figures(self) -> dict[str, bytes]:
+        """``{file name: PNG bytes}`` of every figure (matplotlib's Agg, no pyplot state).
+
+        Drawn once per report (about 3 s for all ten) and kept: writing again
+        does not draw again.
+        """
+        if set(self._pngs) != set(_DRAW):
+            self._pngs = {name: _png(draw(self.series)) for name, draw in _DRAW.items()}
+        return dict(self._pngs)
+
+    def write(self, directory, overwrite: bool = False) -> list[Path]:
+        """Write ``report.md``, ``thesis.json`` and the figures into ``directory``.
+
+        All files are written together (:func:`mrsuspension.fileio.outputs`):
+        all of them, or, if anything fails, none.
+
+        Parameters
+        ----------
+        directory : str or os.PathLike
+            Output folder; created if it does not exist.
+        overwrite : bool
+            Replace files of these names that exist (default: refuse).
+
+        Returns
+        -------
+        list of Path
+            The files written.
+
+        Raises
+        ------
+        OutputPathError
+            The folder cannot be written, or a file exists and ``overwrite``
+            is false (:class:`~mrsuspension.fileio.OutputExistsError`);
+            raised before any figure is drawn.
+        """
+        paths = check_directory(directory, overwrite)
+        blobs = {"report.md": self.markdown().encode(),
+                 "thesis.json": json.dumps(self.to_dict(), allow_nan=False, indent=1).encode(),
+                 **self.figures()}
+        with outputs(overwrite) as out:
+            for name in OUTPUT_FILES:
+                out.write_bytes(paths[name], blobs[name])
+        return [paths[name] for name in OUTPUT_FILES]
+
+
+# -- entry points ----------------------------------------------------------------------
+
+def check_directory(directory, overwrite: bool = False) -> dict[str, Path]:
+    """Check, before any work, that the report can be written into ``directory``.
+
+    Creates the folder if it does not exist (its parent must).
+
+    Parameters
+    ----------
+    directory : str or os.PathLike
+        Output folder.
+    overwrite : bool
+        Whether files named as the report's (:data:`OUTPUT_FILES`) may be
+        replaced; other files in the folder are never touched.
+
+    Returns
+    -------
+    dict of str to Path
+        ``{file name: path}`` for every output file.
+
+    Raises
+    ------
+    OutputPathError
+        Not a folder, cannot be created or written, or a report file exists
+        and ``overwrite`` is false (``OutputExistsError``).
+    """
+    if not isinstance(directory, (str, os.PathLike)) or os.fspath(directory) in ("", b""):
+        raise OutputPathError(f"--out: expected a folder path, got {directory!r}")
+    folder = Path(os.fsdecode(os.fspath(directory)))
+    if folder.exists() and not folder.is_dir():
+        raise OutputPathError(f"--out {folder}: is a file, not a folder")
+    if not folder.exists():
+        try:
+            folder.mkdir()
+        except OSError as exc:
+            raise OutputPathError(f"--out {folder}: cannot create the folder ({exc.strerror or exc})") from None
+    return check_outputs({name: folder / name for name in OUTPUT_FILES}, overwrite=overwrite)
+
+
+def run(directory=None, *, overwrite: bool = False, duration: float | None = None,
+        progress: Callable[[int, int, str], None] | None = None) -> ThesisReport:
+    """Reproduce chapter 5 and, if ``directory`` is given, write the report there.
+
+    The folder is checked (:func:`check_directory`) before anything runs, so
+    a bad folder or an existing report fails at once.
+
+    Parameters
+    ----------
+    directory : str or os.PathLike, optional
+        Output folder (see :meth:`ThesisReport.write`); ``None``: in memory only.
+    overwrite : bool
+        Replace existing report files.
+    duration, progress
+        As :func:`reproduce`.
+
+    Returns
+    -------
+    ThesisReport
+    """
+    if directory is not None:
+        check_directory(directory, overwrite)
+    report = reproduce(duration=duration, progress=progress)
+    if directory is not None:
+        report.write(directory, overwrite=overwrite)
+    return report
+
+
+def reproduce(*, car: QuarterCar | None = None, duration: float | None = None,
+              progress: Callable[[int, int, str], None] | None = None) -> ThesisReport:
+    """Run every case of the thesis's chapter 5 and compute its Tables 5-1 to 5-3.
+
+    In memory, no files. The runs: each thesis model with a preset at a
+    constant 1.5 V and the passive car on the bump and the step
+    (:func:`~mrsuspension.simulate`); each model's force-velocity loop at
+    1.5 V and at :data:`LOOP_COMMANDS` (:func:`~mrsuspension.loops.loop`);
+    the modified Bouc-Wen damper under modified skyhook with SFM at 12 V
+    (the thesis's setting) and at 2.25 V (the damper's range), and the
+    passive car, on the bump, the step and the random road
+    (:func:`~mrsuspension.control.closed_loop.closed_loop`).
+
+    Parameters
+    ----------
+    car : QuarterCar, optional
+        The car; default the thesis's (``load_vehicle('thesis')``, Table 3-1).
+    duration : float, optional
+        Length of each road run [s], a whole number of milliseconds
+        (default :data:`DEFAULT_DURATION`, 5 s). Shorter runs are quicker;
+        values that need the car to settle become ``None`` (with a reason)
+        if it has not.
+    progress : callable, optional
+        ``progress(done, total, what)`` after each run (``what``: a label).
+
+    Returns
+    -------
+    ThesisReport
+
+    Raises
+    ------
+    ValueError
+        A bad ``duration`` or ``progress`` (before any work).
+    """
+    wall = time.perf_counter()
+    duration = _check_duration(DEFAULT_DURATION if duration is None else duration)
+    if progress is not None and not callable(progress):
+        raise ValueError(f"progress must be a callable progress(done, total, what), got {progress!r}")
+    car = load_vehicle("thesis") if car is None else car
+    if not isinstance(car, QuarterCar):
+        raise TypeError(f"car must be a QuarterCar (load_vehicle('thesis')), got {type(car).__name__}")
+    models, missing = _thesis_models()
+    mbwm = next((m for m in models if m["abbreviation"] == "MBWM"), None)
+    if mbwm is None:  # the controlled half of the chapter is about this model alone
+        raise RuntimeError("no preset for the modified Bouc-Wen model (spencer1997): the chapter's controlled "
+                           "runs need it")
+    roads = {"bump": bump(), "step": step(), "random": random_road()}
+    passive = load_damper("passive")
+    laws = {"passive": (controller(no_force(), constant(0.0)), passive),
+            "sfm": (controller(modified_skyhook(), sfm()), mbwm["damper"]),
+            "sfm-thesis": (controller(modified_skyhook(), sfm_thesis()), mbwm["damper"])}
+    loop_plan = [(m, c) for m in models for c in _loop_commands(m)]
+    total = 2 * (1 + len(models)) + 3 * len(laws) + len(loop_plan)
+    done = [0]
+
+    def tick(what):
+        done[0] += 1
+        if progress is not None:
+            progress(done[0], total, what)
+
+    open_runs: dict = {}
+    for road in ("bump", "step"):
+        open_runs[road] = {"passive": simulate(car, passive, roads[road], duration=duration, dt=STEP)}
+        tick(f"{road}: passive")
+        for m in models:
+            open_runs[road][m["abbreviation"]] = simulate(car, m["damper"], roads[road], duration=duration,
+                                                          dt=STEP, command=m["command"])
+            tick(f"{road}: {m['abbreviation']} at {m['command']:g} {m['unit']}".rstrip())
+    closed_runs: dict = {}
+    for road in ("bump", "step", "random"):
+        closed_runs[road] = {}
+        for label, (law, damper) in laws.items():
+            closed_runs[road][label] = closed_loop(car, damper, law, roads[road], duration=duration, period=STEP)
+            tick(f"{road}: {law.name}")
+    loops: dict = {}
+    for m, c in loop_plan:
+        loops.setdefault(m["abbreviation"], []).append(
+            loop(m["damper"], LOOP_AMPLITUDE, LOOP_FREQUENCY, c))
+        tick(f"loop: {m['abbreviation']} at {c:g} {m['unit']}".rstrip())
+
+    ctx = _Context(car, duration, roads, models, open_runs, closed_runs)
+    tables = (_table_5_1(ctx, missing), _table_5_2(ctx), _table_5_3(ctx))
+    return ThesisReport(
+        tables=tables,
+        models=[{k: v for k, v in m.items() if k != "damper"} for m in models],
+        missing=tuple(missing), flags=tuple(_flags(ctx)), settings=_settings(ctx, laws),
+        runs=_runs(open_runs, closed_runs, loops), wall_time=time.perf_counter() - wall,
+        series=_series(ctx, loops))
+
+
+# -- setting up ------------------------------------------------------------------------
+
+def _check_duration(duration) -> float:
+    d = positive_number("duration", duration, "s")
+    n = round(d / STEP)
+    if n < 1 or abs(n * STEP - d) > 1e-9 * max(1.0, d):
+        raise ValueError(f"duration must be a whole number of {STEP * 1e3:g} ms steps, got {duration!r} s")
+    return d
+
+
+def _thesis_models() -> tuple[list[dict], list[MissingModel]]:
+    """The thesis's models that have a preset (with the damper and its
+    constant command), and those that do not (with why)."""
+    presets = [p for p in list_presets() if p.kind == "damper"]
+    found, missing = [], []
+    for tm in THESIS_MODELS:
+        have = sorted((p for p in presets if p.model == tm.catalogue),
+                      key=lambda p: (p.name not in tm.preferred, p.name))
+        if not have:
+            missing.append(MissingModel(tm.abbreviation, tm.name, tm.catalogue, tm.missing or
+                                        "no preset with published or fitted parameters yet"))
+            continue
+        damper = load_damper(have[0].name)
+        kind = damper.command.kind
+        if kind == "voltage":
+            command, note = CONSTANT_COMMAND, f"constant {CONSTANT_COMMAND:g} V"
+        elif kind == "none":
+            # a model without a command law: its parameters are the setting (the
+            # thesis set the Bingham fc by hand, Table 4-1)
+            command = 0.0
+            note = ("no command law: its parameters are the thesis's setting for the constant-voltage runs ("
+                    + ", ".join(f"{k} = {v:g}" for k, v in damper.parameters.valuesdict().items()) + ", SI)")
+        else:
+            missing.append(MissingModel(tm.abbreviation, tm.name, tm.catalogue,
+                                        f"preset {have[0].name!r} takes a {kind}, not the thesis's voltage"))
+            continue
+        found.append({"abbreviation": tm.abbreviation, "name": tm.name, "catalogue": tm.catalogue,
+                      "preset": have[0].name, "command": command, "unit": damper.command.unit,
+                      "command_range": damper.command.describe(), "note": note, "damper": damper})
+    return found, missing
+
+
+def _loop_commands(model: dict) -> list[float]:
+    """Fig. 5-4's 1.5 V and Fig. 5-5's commands within the model's identified range
+    (the loops are of the model, not of an extrapolation)."""
+    spec = model["damper"].command
+    if spec.kind == "none":
+        return [0.0]
+    cmds = [c for c in LOOP_COMMANDS if not spec.identified or spec.min <= c <= spec.max]
+    return sorted(set(cmds) | {model["command"]})
+
+
+@dataclass
+class _Context:
+    car: QuarterCar
+    duration: float
+    roads: dict
+    models: list
+    open: dict
+    closed: dict
+
+    def has(self, abbreviation: str) -> bool:
+        return any(m["abbreviation"] == abbreviation for m in self.models)
+
+
+# -- the tables ------------------------------------------------------------------------
+
+def _value(metrics: dict, name: str, scale: float = 1.0) -> float | None:
+    v = metrics.get(name)
+    return None if v is None or not math.isfinite(v) else float(v) * scale
+
+
+def _cell(table: str, column: str, ours, thesis: tuple, reason: str | None) -> Cell:
+    value, text = thesis
+    c = Cell(column, ours, value, text, MARGINS[table], None)
+    # a reason where there is a difference; where they agree, none is needed
+    return Cell(column, ours, value, text, MARGINS[table], reason if c.differs else None)
+
+
+def _table_5_1(ctx: _Context, missing: list[MissingModel]) -> Table:
+    rows = []
+    car = ctx.car.parameters.valuesdict()
+    why_missing = {m.abbreviation: m.reason for m in missing}
+    for tm in THESIS_MODELS:
+        ab = tm.abbreviation
+        cells = []
+        for road in ("bump", "step"):
+            thesis = _T51[(ab, road)]
+            if not ctx.has(ab):
+                cells.append(_cell("5-1", road, None, thesis, f"not run: {why_missing[ab]}"))
+                continue
+            r = ctx.open[road][ab]
+            # a run that ends before the road's last change has no steady state
+            # (the metric would still compare the body with the final target)
+            over = max(ctx.roads[road].breakpoints, default=0.0) < ctx.duration
+            ours = _value(r.metrics, "steady_state_error") if over else None
+            cells.append(_cell("5-1", road, ours, thesis, _reason_5_1(ctx, ab, road, r, ours, car)))
+        source = (f"z_b(end) - target of a {ctx.duration:g} s simulate run at the model's constant command"
+                  if ctx.has(ab) else "not run")
+        rows.append(Row(ab, ab, source, tuple(cells)))
+    notes = (f"Ours is z_b at the end of the {ctx.duration:g} s run minus its final target (the static "
+             f"equilibrium the run started from, raised by the road's final height): the metric "
+             f"steady_state_error. The thesis does not say when it read its values.",)
+    return Table("5-1", "Steady state error values for the parametric models",
+                 "steady-state error of the body, z_b(end) - target", "m", ("bump", "step"), tuple(rows), notes)
+
+
+def _reason_5_1(ctx, ab, road, r, ours, car) -> str:
+    if ours is None:
+        return f"the {ctx.duration:g} s run ends before the {road} disturbance is over: no steady state"
+    p = r.parameters
+    if "fc" in p:  # a Coulomb element: the body sticks wherever the spring cannot overcome it
+        fc = p["fc"] + p.get("fc_b", 0.0) * float(r.signals["command"][0])
+        band = fc / car["k_b"]
+        return (f"Coulomb stick: the Bingham force holds the body at rest anywhere within +-{band * 1e3:.1f} mm "
+                f"(fc / K_b = {fc:g} N / {car['k_b']:g} N/m) of the target, so where it stops depends on its last "
+                f"swing (and the smoothed model creeps slowly on), not on the model's accuracy; the thesis's "
+                f"value was read off a plot")
+    ts = _value(r.metrics, "settling_time")
+    where = f"{abs(ours) * 1e3:.2f} mm {'below' if ours < 0 else 'above'} the target"
+    if ts is None:
+        return (f"z_b had not settled to 2 % by the end of the {ctx.duration:g} s run: ours ({where}) is motion "
+                f"still under way, not a steady state")
+    return (f"ours, {where}, is the end of a decay still under way at t = {ctx.duration:g} s (2 % settling took "
+            f"{ts:.2f} s), less than a plot of a {ctx.roads[road].height * 1e3:g} mm response can show, and the "
+            f"thesis read its value off a plot by hand")
+
+
+# Rows of the controlled runs: (our label, run key, how it is set).
+_CONTROLLED = (("With control, SFM 2.25 V", "sfm", "modified skyhook + SFM with V_max = 2.25 V (sfm), "
+                                                   "within Spencer's identified 0-2.25 V"),
+               ("With control, SFM 12 V (thesis)", "sfm-thesis", "modified skyhook + SFM with V_max = 12 V "
+                                                                 "(sfm_thesis), the thesis's setting, outside "
+                                                                 "the model's 0-2.25 V"))
+
+
+def _table_5_2(ctx: _Context) -> Table:
+    roads = ("bump", "step", "random")
+    rows = []
+    plan = [("Passive", "Passive", "passive", "closed_loop of the passive car (C_b only)")] + \
+           [(label, "Semi-active", key, f"closed_loop, {how}") for label, key, how in _CONTROLLED]
+    for label, thesis_row, key, source in plan:
+        cells = []
+        for road in roads:
+            r = ctx.closed[road][key]
+            ours = _value(r.metrics, "settling_time")
+            cells.append(_cell("5-2", road, ours, _T52[(thesis_row, road)],
+                               _reason_5_2(ctx, road, r, ours, key)))
+        rows.append(Row(label, thesis_row, source, tuple(cells)))
+    # without control: the thesis's text gives only the improvement (section 5.2.1)
+    cells = []
+    for road in roads:
+        r = ctx.open[road]["MBWM"] if road in ctx.open else None
+        ours = _value(r.metrics, "settling_time") if r is not None else None
+        base = _value(ctx.open[road]["passive"].metrics, "settling_time") if r is not None else None
+        if road == "random":
+            reason = None
+        elif ours is None:
+            reason = f"z_b had not settled to 2 % by the end of the {ctx.duration:g} s run"
+        else:
+            gain = f", {100 * (base - ours) / base:.0f} % shorter than passive" if base else ""
+            reason = (f"not in the thesis's table (a row for comparison{gain}); its text says the settling time "
+                      f"improved by up to 50 % (velocity) and 35 % (acceleration) without control")
+        cells.append(_cell("5-2", road, ours, _NONE, reason))
+    rows.append(Row("Without control, MBWM 1.5 V", None, "simulate at a constant 1.5 V", tuple(cells)))
+    notes = ("Ours is the metric settling_time: from the disturbance start (the bump's start at 0 s, the step "
+             "at 0.5 s) until z_b stays within 2 % of the reference amplitude (the step height, or the bump's "
+             "peak excursion) around its final target. The thesis defines no band or start and read its times "
+             "off Fig. 5-6 by hand.",
+             "A random road never settles: no settling time, in the thesis ('-') as here.")
+    return Table("5-2", "Stabilization time between the passive and semi-active suspension",
+                 "settling time of the body (2 % band)", "s", roads, tuple(rows), notes)
+
+
+def _reason_5_2(ctx, road, r, ours, key) -> str | None:
+    if road == "random":
+        return None
+    if ours is None:
+        return f"z_b had not settled to 2 % by the end of the {ctx.duration:g} s run"
+    wide = _settling(r.t, r["z_b"], ctx.roads[road], float(r["z_b"][0]), 0.05)
+    band = f"{wide:.2f} s in a 5 % band" if wide is not None else "unsettled in a 5 % band"
+    start = " and counts from the step at 0.5 s" if road == "step" else ""
+    text = (f"ours uses a 2 % band ({band}){start}; the thesis states no band or start and read its "
+            f"time off a plot by hand")
+    return text + _extrapolated(r) if key == "sfm-thesis" else text
+
+
+def _extrapolated(r) -> str:
+    n = int(r.metrics.get("command_range_violations", 0))
+    if not n:
+        return ""
+    return (f"; and the command reaches {r.metrics['command_max']:g} V on {n} of {r.t.size - 1} samples, "
+            f"outside the 0-2.25 V Spencer's model was identified for (an extrapolation)")
+
+
+def _table_5_3(ctx: _Context) -> Table:
+    roads = ("bump", "step", "random")
+    columns = tuple(f"{q}/{road}" for q in _QUANTITIES for road in roads)
+    peaks = {"displacement": "body_displacement_peak", "velocity": "body_velocity_peak",
+             "acceleration": "body_acceleration_peak"}
+    rows = []
+    open_rows = [("Without control, MBWM 1.5 V", "Without controle", "MBWM")]
+    if ctx.has("SBM"):
+        open_rows.append(("Without control, SBM", None, "SBM"))
+    for label, thesis_row, ab in open_rows:
+        cells = []
+        for col in columns:
+            q, road = col.split("/")
+            thesis = _T53[("Without controle", col)] if thesis_row else _NONE
+            if road not in ctx.open:  # the thesis ran no random road without control (Figs. 5-1 to 5-3)
+                cells.append(_cell("5-3", col, None, thesis, None))
+                continue
+            base, other = ctx.open[road]["passive"].metrics, ctx.open[road][ab].metrics
+            ours = _decrease(base, other, peaks[q])
+            cells.append(_cell("5-3", col, ours, thesis,
+                               _reason_5_3(ctx, q, road, ours, thesis[0], thesis_row, base, other, None)))
+        rows.append(Row(label, thesis_row, f"simulate: {ab} at its constant command against the passive car",
+                        tuple(cells)))
+    for label, key, how in _CONTROLLED:
+        cells = []
+        for col in columns:
+            q, road = col.split("/")
+            thesis = _T53[("With controle", col)]
+            run = ctx.closed[road][key]
+            base = ctx.closed[road]["passive"].metrics
+            ours = _decrease(base, run.metrics, peaks[q])
+            cells.append(_cell("5-3", col, ours, thesis,
+                               _reason_5_3(ctx, q, road, ours, thesis[0], "With controle", base, run.metrics, run)))
+        rows.append(Row(label, "With controle", f"closed_loop: {how}, against the passive car", tuple(cells)))
+    c0a = next(m for m in ctx.models if m["abbreviation"] == "MBWM")["damper"].parameters.valuesdict()["c0a"]
+    notes = ("Ours is the decrease of the peak, 100 (passive - semi-active) / passive, of |z_b - z_b,eq|, "
+             "|z_b'| and |z_b''| (metrics body_displacement_peak, body_velocity_peak, body_acceleration_peak), "
+             "the thesis's 'difference between the highest response' of the two; negative is an increase.",
+             "The thesis's 'without control' row does not say which model it is; ours is the modified Bouc-Wen "
+             "model it goes on with (SBM below for comparison). It ran no random road without control.",
+             f"The MR damper's force adds to the car's C_b (thesis eq. 3.2c) and Spencer's model has "
+             f"c0a = {c0a:g} N s/m of viscous damping even at 0 V, so the semi-active car is always damped more "
+             f"than the passive one: it can lower the body's swing but passes more force to the body on sharp "
+             f"inputs.")
+    return Table("5-3", "The value of damping in semi-active suspension",
+                 "decrease of the peak against the passive car", "%", columns, tuple(rows), notes)
+
+
+def _decrease(base: dict, other: dict, name: str) -> float | None:
+    b, o = _value(base, name), _value(other, name)
+    if b is None or o is None or b == 0:
+        return None
+    return 100.0 * (b - o) / b
+
+
+def _reason_5_3(ctx, q, road, ours, thesis, thesis_row, base: dict, other: dict, run) -> str | None:
+    """Why our decrease differs from the thesis's (``base``, ``other``: the
+    passive and the semi-active run's metrics; ``run``: the closed loop, if any)."""
+    if thesis_row is None:
+        return "not in the thesis's table, whose 'without control' row names no model: shown for comparison"
+    if ours is None:
+        return "not computed: the passive peak is zero"
+    if road == "random":
+        text = (f"the thesis gives no amplitudes or frequencies for its random road (eq. 4.1); ours is "
+                f"{ctx.roads['random'].describe()}, and one seed's peak is one sample of a random quantity")
+    elif thesis_row == "Without controle" and q == "acceleration":
+        text = ("the thesis's own text says the body acceleration did not decrease at constant voltage and that "
+                "its settling time improved by 35 % (section 5.2.1): the table's value reads as that settling-time "
+                "gain, not a decrease of the peak")
+    elif ours < 0 <= (thesis if thesis is not None else 0):
+        sharp = "the step's sudden input" if road == "step" else "the bump"
+        text = (f"ours is an increase: with the MR damper's force added to C_b (eq. 3.2c) the car is damped more "
+                f"than the passive one and passes more force to the body on {sharp}; the thesis read its "
+                f"percentage off its plots")
+    else:
+        text = ("the thesis read its percentages off its plots by hand; ours are computed peaks of runs of the "
+                "thesis's settings")
+    if q == "displacement" and road == "step":
+        # the thesis calls it the decrease of the 'damping overshoot': on a step
+        # that may be the swing past the final height rather than the peak
+        alt = _decrease(base, other, "overshoot")
+        if alt is not None:
+            height = ctx.roads["step"].final_height()
+            text += (f" (measured on the overshoot past the final {height * 1e3:g} mm, metric overshoot, ours is "
+                     f"{alt:.0f} %)")
+    return text + _extrapolated(run) if run is not None and run.controller.damper.name == "sfm-thesis" else text
+
+
+def _settling(t, z_b, road, z_b_eq: float, band: float) -> float | None:
+    """Settling time [s] of ``z_b`` into ``band`` (a fraction) of the reference
+    amplitude, as the metric ``settling_time`` defines it (which is band 0.02)."""
+    ref = transient_reference(road, z_b_eq, float(road.height_before(float(t[0]))), float(t[0]))
+    if ref is None:
+        return None
+    amplitude = abs(ref["height"]) if ref["height"] != 0 else float(np.max(np.abs(z_b - ref["target"])))
+    if not amplitude > 0 or t[-1] < ref["start"]:
+        return None
+    v = settling_time(t, z_b, ref["target"], amplitude, ref["start"], band)
+    return None if not math.isfinite(v) else v
+
+
+# -- flags, settings, runs ---------------------------------------------------------------
+
+def _flags(ctx: _Context) -> list[str]:
+    out = []
+    worst = [(road, ctx.closed[road]["sfm-thesis"]) for road in ctx.closed]
+    counts = ", ".join(f"{road} {int(r.metrics['command_range_violations'])} of {r.t.size - 1}"
+                       for road, r in worst)
+    out.append(f"The SFM as the thesis set it (sfm_thesis, V_max = 12 V) drives Spencer's model outside the "
+               f"0-2.25 V it was identified for (samples above 2.25 V: {counts}): the rows 'SFM 12 V (thesis)' "
+               f"are extrapolations of its linear voltage laws. The rows 'SFM 2.25 V' stay within the range.")
+    for m in ctx.models:
+        if m["damper"].command.kind == "none":
+            out.append(f"{m['abbreviation']} ({m['preset']}) takes no command: it runs with its preset's "
+                       f"parameters where the thesis applied 1.5 V (the thesis set its Coulomb force by hand), and "
+                       f"Fig. 5-5 (a) shows its single loop.")
+    shift = (ctx.open["bump"]["MBWM"].equilibrium["states"]["z_b"]
+             - ctx.open["bump"]["passive"].equilibrium["states"]["z_b"])
+    out.append(f"Displacements are from each run's static equilibrium: Spencer's accumulator force "
+               f"k1 (x - x0) shifts the body's by {shift * 1e3:.1f} mm, which is not motion.")
+    out.append("Figure numbers follow the captions in the chapter's text; its list of figures numbers them one "
+               "higher from the acceleration figure on.")
+    return out
+
+
+def _settings(ctx: _Context, laws: dict) -> dict:
+    sky = laws["sfm"][0].parameter_values()
+    return {"car": {"name": ctx.car.name, "parameters": ctx.car.parameters.valuesdict(), "tyre": ctx.car.tyre},
+            "dampers": {m["preset"]: {"model": m["catalogue"], "command": m["command_range"],
+                                      "parameters": m["damper"].parameters.valuesdict()} for m in ctx.models},
+            "roads": {k: r.describe() for k, r in ctx.roads.items()},
+            "duration": ctx.duration, "step": STEP, "constant_command": CONSTANT_COMMAND,
+            "controller": {"c_sky": sky["c_sky"], "alpha": sky["alpha"],
+                           "sfm": laws["sfm"][0].parameter_values(),
+                           "sfm_thesis": laws["sfm-thesis"][0].parameter_values()},
+            "loops": {"amplitude": LOOP_AMPLITUDE, "frequency": LOOP_FREQUENCY, "commands": list(LOOP_COMMANDS)},
+            "margins": dict(MARGINS)}
+
+
+def _runs(open_runs, closed_runs, loops) -> dict:
+    out = {}
+    for road, runs in open_runs.items():
+        for label, r in runs.items():
+            out[f"open/{road}/{label}"] = dict(r.metrics)
+    for road, runs in closed_runs.items():
+        for label, r in runs.items():
+            out[f"closed/{road}/{r.controller.name if label != 'passive' else 'passive'}"] = dict(r.metrics)
+    for ab, lps in loops.items():
+        for lp in lps:
+            out[f"loop/{ab}/{lp.command:g}"] = {"force_min": lp.force_min, "force_max": lp.force_max,
+                                               "energy_per_cycle": lp.energy()}
+    return out
+
+
+def _series(ctx: _Context, loops: dict) -> dict:
+    """What the figures draw: displacements from each run's start equilibrium [m],
+    velocities [m/s], accelerations [m/s^2], commands [V], forces [N]."""
+    def body(t, z_b, v_b, a_b, z0):
+        return {"t": np.asarray(t), "displacement": np.asarray(z_b) - z0, "velocity": np.asarray(v_b),
+                "acceleration": np.asarray(a_b)}
+    open_s = {road: {label: body(r.t, r["z_b"], r["v_b"], r["body_acceleration"],
+                                 float(r.equilibrium["states"]["z_b"])) for label, r in runs.items()}
+              for road, runs in ctx.open.items()}
+    closed_s = {}
+    for road, runs in ctx.closed.items():
+        closed_s[road] = {}
+        for label, r in runs.items():
+            s = body(r.t, r["z_b"], r["v_b"], r["body_acceleration"], float(r["z_b"][0]))
+            s.update(command=np.asarray(r["command"]), force=np.asarray(r["mr_force"]))
+            closed_s[road][label] = s
+    return {"open": open_s, "closed": closed_s,
+            "loops": {ab: [(lp.command, lp.v, lp.force) for lp in lps] for ab, lps in loops.items()},
+            "units": {m["abbreviation"]: m["unit"] for m in ctx.models},
+            "missing": [m.abbreviation for m in THESIS_MODELS if not ctx.has(m.abbreviation)],
+            "command": {m["abbreviation"]: m["command"] for m in ctx.models}}
+
+
+def _finite(v):
+    return None if v is None or not math.isfinite(v) else float(v)
+
+
+def _jsonable(obj):
+    """``obj`` with numpy scalars as Python numbers and NaN/inf as ``None`` (strict JSON)."""
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return _finite(float(obj))
+    return obj
+
+
+# -- text and Markdown -------------------------------------------------------------------
+
+def _fmt(v: float | None, unit: str) -> str:
+    if v is None:
+        return "-"
+    if unit == "m":
+        return f"{v:.1e}"
+    if unit == "s":
+        return f"{v:.2f}"
+    return f"{v:.0f}"
+
+
+def _groups(t: Table) -> list[tuple[str, list[str]]]:
+    """Columns grouped by the part before '/' (one group of all for ungrouped tables)."""
+    out: dict[str, list[str]] = {}
+    for c in t.columns:
+        g = c.split("/")[0] if "/" in c else ""
+        out.setdefault(g, []).append(c)
+    return list(out.items())
+
+
+def _reasons(t: Table) -> list[str]:
+    """One line per row and reason: the columns it holds for."""
+    lines = []
+    for r in t.rows:
+        by_reason: dict[str, list[str]] = {}
+        for c in r.cells:
+            if c.reason:
+                by_reason.setdefault(c.reason, []).append(c.column)
+        lines += [f"{r.label} ({', '.join(cols)}): {why}." for why, cols in by_reason.items()]
+    return lines
+
+
+def _table_text(t: Table) -> list[str]:
+    out = [f"Table {t.number}: {t.title}",
+           f"  {t.quantity} [{t.unit}]: ours / thesis; * differs by more than {_fmt(t.margin, t.unit)} {t.unit}"]
+    w = max(len(r.label) for r in t.rows) + 2
+    for group, cols in _groups(t):
+        if group:
+            out.append(f"  {group}")
+        cells = [[f"{_fmt(r.cell(c).ours, t.unit)} / {r.cell(c).thesis_text or '(none)'}"
+                  + (" *" if r.cell(c).differs else "") for c in cols] for r in t.rows]
+        widths = [max(len(c.split("/")[-1]), *(len(row[j]) for row in cells)) + 2 for j, c in enumerate(cols)]
+        out.append("  " + " " * w + "".join(c.split("/")[-1].ljust(widths[j]) for j, c in enumerate(cols)))
+        for r, row in zip(t.rows, cells):
+            out.append("  " + r.label.ljust(w) + "".join(v.ljust(widths[j]) for j, v in enumerate(row)))
+    out += [f"  Note: {n}" for n in t.notes]
+    out += [f"  - {line}" for line in _reasons(t)]
+    return out
+
+
+def _table_markdown(t: Table) -> list[str]:
+    out = [f"## Table {t.number}: {t.title}", "",
+           f"{t.quantity} [{t.unit}], ours / thesis (as printed); **bold**: differs by more than "
+           f"{_fmt(t.margin, t.unit)} {t.unit}.", ""]
+    for group, cols in _groups(t):
+        if group:
+            out += [f"**{group}**", ""]
+        out.append("| row | thesis row | " + " | ".join(c.split("/")[-1] for c in cols) + " |")
+        out.append("|---|---|" + "---|" * len(cols))
+        for r in t.rows:
+            vals = []
+            for c in cols:
+                cell = r.cell(c)
+                v = f"{_fmt(cell.ours, t.unit)} / {cell.thesis_text or '(none)'}"
+                vals.append(f"**{v}**" if cell.differs else v)
+            out.append(f"| {r.label} | {r.thesis_row or '(not in the thesis)'} | " + " | ".join(vals) + " |")
+        out.append("")
+    out += [f"- {n}" for n in t.notes]
+    reasons = _reasons(t)
+    if reasons:
+        out += ["", "Why they differ:", ""] + [f"- {line}" for line in reasons]
+    return out
+
+
+# -- figures (matplotlib's Agg through Figure, no pyplot: no global state) ----------------
+
+_COLOURS = {"passive": "k", "SBM": "tab:orange", "MBWM": "tab:blue", "sfm": "tab:green", "sfm-thesis": "tab:red"}
+_LABELS = {"passive": "passive", "SBM": "SBM (Bingham)", "MBWM": "MBWM 1.5 V", "sfm": "SFM 2.25 V",
+           "sfm-thesis": "SFM 12 V (thesis, extrapolated)"}
+_QUANTITY = {"displacement": ("body displacement [mm]", 1e3), "velocity": ("body velocity [m/s]", 1.0),
+             "acceleration": ("body acceleration [m/s$^2$]", 1.0), "command": ("command [V]", 1.0),
+             "force": ("MR damper force [N]", 1.0)}
+
+
+def _figure(ncols: int, height: float = 3.6, nrows: int = 1):
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(4.6 * ncols, height * nrows), layout="constrained")
+    return fig, fig.subplots(nrows, ncols, squeeze=False, sharex="col")
+
+
+def _time_panels(series: dict, quantity: str, roads: tuple[str, ...], labels: list[str], title: str,
+                 stacked: bool = False):
+    """One panel per road; with ``stacked``, one row of panels per label (a
+    command of 12 V would hide one of 2.25 V on shared axes)."""
+    groups = [[label] for label in labels] if stacked else [labels]
+    fig, grid = _figure(len(roads), nrows=len(groups))
+    name, scale = _QUANTITY[quantity]
+    for i, (axes, group) in enumerate(zip(grid, groups)):
+        for k, (ax, road) in enumerate(zip(axes, roads)):
+            for label in group:
+                s = series[road].get(label)
+                if s is None:
+                    continue
+                if quantity == "command":  # held over each period: draw it as held
+                    ax.step(s["t"], s[quantity], where="post", color=_COLOURS.get(label),
+                            label=_LABELS.get(label, label), lw=1.0)
+                else:
+                    ax.plot(s["t"], scale * s[quantity], color=_COLOURS.get(label),
+                            label=_LABELS.get(label, label), lw=1.1)
+            if i == 0:
+                ax.set_title(f"({'abc'[k]}) {road}")
+            if i == len(groups) - 1:
+                ax.set_xlabel("time [s]")
+            ax.set_ylabel(name)
+            ax.grid(True, alpha=0.3)
+        axes[0].legend(fontsize=8)
+    fig.suptitle(title)
+    return fig
+
+
+def _loop_panels(series: dict, several: bool):
+    fig, grid = _figure(4, 3.8)
+    axes = grid[0]
+    for k, (ax, tm) in enumerate(zip(axes, THESIS_MODELS)):
+        ab = tm.abbreviation
+        ax.set_title(f"({'abcd'[k]}) {ab}")
+        ax.set_xlabel("velocity [mm/s]")
+        ax.set_ylabel("force [N]")
+        ax.grid(True, alpha=0.3)
+        lps = series["loops"].get(ab)
+        if not lps:
+            ax.text(0.5, 0.5, "no parameters:\nnot run", ha="center", va="center", transform=ax.transAxes)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            continue
+        unit = series["units"].get(ab, "")
+        chosen = lps if several else [lp for lp in lps if lp[0] == series["command"][ab]] or lps[:1]
+        for command, v, force in chosen:
+            ax.plot(1e3 * v, force, lw=1.1, label=f"{command:g} {unit}".strip() if unit else "no command")
+        ax.legend(fontsize=7)
+    fig.suptitle("Force-velocity loops, sine stroke 0.05 m at 2 pi rad/s")
+    return fig
+
+
+def _open_fig(quantity):
+    return lambda s: _time_panels(s["open"], quantity, ("bump", "step"), ["passive", "SBM", "MBWM"],
+                                  f"Without a control unit: {quantity}")
+
+
+def _closed_fig(quantity, labels=("passive", "sfm", "sfm-thesis"), stacked=False):
+    return lambda s: _time_panels(s["closed"], quantity, ("bump", "step", "random"), list(labels),
+                                  f"Modified skyhook + SFM, MBWM: {quantity}", stacked)
+
+
+_DRAW = {
+    "fig5-1.png": _open_fig("displacement"),
+    "fig5-2.png": _open_fig("velocity"),
+    "fig5-3.png": _open_fig("acceleration"),
+    "fig5-4.png": lambda s: _loop_panels(s, False),
+    "fig5-5.png": lambda s: _loop_panels(s, True),
+    "fig5-6.png": _closed_fig("displacement"),
+    "fig5-7.png": _closed_fig("velocity"),
+    "fig5-8.png": _closed_fig("acceleration"),
+    "fig5-9.png": _closed_fig("command", ("sfm", "sfm-thesis"), stacked=True),
+    "fig5-10.png": _closed_fig("force", ("sfm", "sfm-thesis"), stacked=True),
+}
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    return buf.getvalue()

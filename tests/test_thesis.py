@@ -1,0 +1,226 @@
+"""Thesis chapter 5 reproduced: tables, reasons, computed values, files."""
+
+import json
+import math
+import re
+
+import pytest
+
+import mrsuspension as ms
+from mrsuspension import thesis
+from mrsuspension.control.closed_loop import closed_loop
+from mrsuspension.control.laws import constant, controller, modified_skyhook, no_force, sfm, sfm_thesis
+from mrsuspension.fileio import OutputExistsError, OutputPathError
+
+# The thesis's tables as printed (chapter 5), written out here independently of
+# the module, so that a row or value dropped there fails here.
+THESIS_5_1 = {"SBM": (2e-4, 0.0), "MBWM": (1e-4, 0.0), "MDM1": (3e-4, -8e-4), "MLGM2": (4e-3, -4e-3)}
+THESIS_5_2 = {"Passive": (3.0, 2.5, None), "Semi-active": (1.2, 1.5, None)}
+THESIS_5_3 = {"Without controle": (10, 30, None, 10, 10, None, 35, 30, None),
+              "With controle": (15, 50, 30, 23, 43, 47, 30, 39, 10)}
+COLUMNS_5_3 = tuple(f"{q}/{r}" for q in ("displacement", "velocity", "acceleration")
+                    for r in ("bump", "step", "random"))
+SHORT = 1.0  # s: runs for the tests that need only that values move
+
+
+@pytest.fixture(scope="module")
+def report():
+    return thesis.reproduce()
+
+
+def _cells(table, thesis_row):
+    return [r for r in table.rows if r.thesis_row == thesis_row]
+
+
+def test_every_thesis_row_and_value_is_present(report):
+    assert [t.number for t in report.tables] == ["5-1", "5-2", "5-3"]
+    t1, t2, t3 = (report.table(n) for n in ("5-1", "5-2", "5-3"))
+    assert t1.thesis_rows() == list(THESIS_5_1)
+    for row, values in THESIS_5_1.items():
+        assert [c.thesis for c in t1.row(row).cells] == pytest.approx(list(values))
+        assert [c.column for c in t1.row(row).cells] == ["bump", "step"]
+    assert t2.thesis_rows() == list(THESIS_5_2)
+    for row, values in THESIS_5_2.items():
+        rows = _cells(t2, row)
+        assert rows, row
+        for r in rows:
+            assert [c.thesis for c in r.cells] == list(values)
+    assert t3.thesis_rows() == list(THESIS_5_3)
+    for row, values in THESIS_5_3.items():
+        for r in _cells(t3, row):
+            assert tuple(c.column for c in r.cells) == COLUMNS_5_3
+            assert tuple(c.thesis for c in r.cells) == values
+
+
+def test_a_reason_wherever_ours_and_the_thesis_differ(report):
+    checked = 0
+    for t in report.tables:
+        assert t.margin > 0
+        for r in t.rows:
+            for c in r.cells:
+                assert c.margin == t.margin
+                if c.ours is not None and c.thesis is not None:
+                    assert c.differs == (abs(c.ours - c.thesis) > t.margin)
+                elif (c.ours is None) != (c.thesis is None):
+                    assert c.differs
+                if c.differs:
+                    assert c.reason and len(c.reason) > 20, (t.number, r.label, c.column)
+                    checked += 1
+                else:
+                    assert c.reason is None
+    assert checked > 20  # most values differ: the thesis read them off plots
+    # the known causes are named where they apply
+    t1 = report.table("5-1")
+    assert "Coulomb stick" in t1.row("SBM").cell("bump").reason
+    assert "23.1 mm" in t1.row("SBM").cell("bump").reason  # fc / K_b = 670 / 29000
+    assert t1.row("MDM1").cell("bump").reason.startswith("not run")
+    assert "extrapolation" in report.table("5-2").row("With control, SFM 12 V (thesis)").cell("bump").reason
+
+
+def test_ours_are_computed_by_the_library(report):
+    car, mr = ms.load_vehicle("thesis"), ms.load_damper("spencer1997")
+    d = thesis.DEFAULT_DURATION
+    direct = ms.simulate(car, mr, ms.bump(), duration=d, command=1.5)
+    assert report.table("5-1").row("MBWM").cell("bump").ours == pytest.approx(
+        direct.metrics["steady_state_error"], rel=1e-9, abs=1e-12)
+    passive = closed_loop(car, ms.load_damper("passive"), controller(no_force(), constant(0.0)), ms.step(),
+                          duration=d)
+    held = closed_loop(car, mr, controller(modified_skyhook(), sfm()), ms.step(), duration=d)
+    t2 = report.table("5-2")
+    assert t2.row("Passive").cell("step").ours == pytest.approx(passive.metrics["settling_time"])
+    assert t2.row("With control, SFM 2.25 V").cell("step").ours == pytest.approx(held.metrics["settling_time"])
+    p, s = passive.metrics["body_displacement_peak"], held.metrics["body_displacement_peak"]
+    cell = report.table("5-3").row("With control, SFM 2.25 V").cell("displacement/step")
+    assert cell.ours == pytest.approx(100 * (p - s) / p)
+    thesis12 = closed_loop(car, mr, controller(modified_skyhook(), sfm_thesis()), ms.step(), duration=d)
+    p, s = passive.metrics["body_acceleration_peak"], thesis12.metrics["body_acceleration_peak"]
+    cell = report.table("5-3").row("With control, SFM 12 V (thesis)").cell("acceleration/step")
+    assert cell.ours == pytest.approx(100 * (p - s) / p)
+
+
+def test_values_follow_the_car():
+    base = thesis.reproduce(duration=SHORT)
+    heavy = thesis.reproduce(car=ms.quarter_car(m_b=500.0, m_w=31.0, k_b=29000.0, k_w=228000.0, c_b=1500.0,
+                                                c_w=110.0), duration=SHORT)
+    assert heavy.settings["car"]["parameters"]["m_b"] == 500.0
+    a = base.table("5-3").row("With control, SFM 2.25 V").cell("acceleration/bump").ours
+    b = heavy.table("5-3").row("With control, SFM 2.25 V").cell("acceleration/bump").ours
+    assert a is not None and b is not None and abs(a - b) > 0.1
+    assert base.runs["open/bump/MBWM"]["body_acceleration_peak"] != heavy.runs["open/bump/MBWM"]["body_acceleration_peak"]
+
+
+def test_missing_models_are_listed_not_invented(report):
+    have = {p.model for p in ms.list_presets() if p.kind == "damper"}
+    expected = [m.abbreviation for m in thesis.THESIS_MODELS if m.catalogue not in have]
+    assert [m.abbreviation for m in report.missing] == expected
+    assert {"MDM1", "MLGM2"} <= set(expected)  # no published parameters for them yet
+    for m in report.missing:
+        assert m.reason
+        assert m.abbreviation in report.text() and m.reason in report.text()
+        row = report.table("5-1").row(m.abbreviation)
+        assert all(c.ours is None and c.reason for c in row.cells)
+    assert {m["abbreviation"] for m in report.models} == {"SBM", "MBWM"}
+
+
+def test_sfm_both_as_the_thesis_set_it_and_within_range(report):
+    thesis12 = [k for k in report.runs if k.startswith("closed/") and k.endswith("+sfm-thesis")]
+    within = [k for k in report.runs if k.startswith("closed/") and k.endswith("+sfm")]
+    assert len(thesis12) == len(within) == 3  # bump, step, random
+    assert max(report.runs[k]["command_max"] for k in thesis12) == pytest.approx(12.0)
+    assert any(report.runs[k]["command_range_violations"] > 0 for k in thesis12)
+    for k in within:
+        assert report.runs[k]["command_max"] <= 2.25 + 1e-12
+        assert report.runs[k]["command_range_violations"] == 0
+    assert any("12 V" in f and "extrapolation" in f for f in report.flags)
+    labels = [r.label for r in report.table("5-3").rows]
+    assert "With control, SFM 12 V (thesis)" in labels and "With control, SFM 2.25 V" in labels
+
+
+def test_settling_band_helper_matches_the_metric(report):
+    run = report.series["closed"]["bump"]["sfm"]
+    road = ms.bump()
+    ours = thesis._settling(run["t"], run["displacement"], road, 0.0, 0.02)
+    assert ours == pytest.approx(report.table("5-2").row("With control, SFM 2.25 V").cell("bump").ours, rel=1e-9)
+    assert thesis._settling(run["t"], run["displacement"], road, 0.0, 0.05) < ours
+
+
+def test_text_and_dict(report):
+    text = report.text()
+    for n in ("Table 5-1", "Table 5-2", "Table 5-3"):
+        assert n in text
+    assert "2 x 10^-4" in text and "2.5 s" in text and "47%" in text
+    d = report.to_dict()
+    s = json.dumps(d, allow_nan=False)
+    back = json.loads(s)
+    assert [t["number"] for t in back["tables"]] == ["5-1", "5-2", "5-3"]
+    cell = back["tables"][1]["rows"][0]["cells"][2]  # passive, random: no settling time
+    assert cell["ours"] is None and cell["thesis"] is None
+
+
+def test_write(report, tmp_path):
+    out = tmp_path / "chapter5"
+    written = report.write(out)
+    names = {p.name for p in written}
+    assert names == set(thesis.OUTPUT_FILES)
+    assert {"report.md", "thesis.json"} <= names
+    for name in thesis.FIGURES:
+        assert re.fullmatch(r"fig5-\d+\.png", name)
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    md = (out / "report.md").read_text()
+    links = re.findall(r"\]\(([^)]+)\)", md)
+    assert set(links) == set(thesis.FIGURES)
+    assert all((out / link).is_file() for link in links)
+    assert json.loads((out / "thesis.json").read_text()) == json.loads(json.dumps(report.to_dict()))
+    # again: refused without overwrite, nothing changed; replaced with it
+    before = (out / "report.md").read_bytes()
+    with pytest.raises(OutputExistsError):
+        report.write(out)
+    assert (out / "report.md").read_bytes() == before
+    report.write(out, overwrite=True)
+
+
+def test_run_refuses_before_any_work(tmp_path, monkeypatch):
+    (tmp_path / "notes.txt").write_text("not ours")
+    (tmp_path / "fig5-3.png").write_bytes(b"someone else's")
+    calls = []
+
+    def boom(**kw):
+        calls.append(kw)
+        raise AssertionError("reproduce ran although the folder was refused")
+    monkeypatch.setattr(thesis, "reproduce", boom)
+    with pytest.raises(OutputExistsError):
+        thesis.run(tmp_path)
+    assert calls == []
+    assert (tmp_path / "fig5-3.png").read_bytes() == b"someone else's"
+    assert not (tmp_path / "report.md").exists()
+    with pytest.raises(OutputPathError):
+        thesis.run(tmp_path / "notes.txt")          # a file, not a folder
+    with pytest.raises(OutputPathError):
+        thesis.run(tmp_path / "no" / "such" / "dir")  # its parent is missing
+    assert calls == []
+
+
+def test_run_writes_into_a_new_folder(tmp_path):
+    seen = []
+    report = thesis.run(tmp_path / "new", duration=SHORT, progress=lambda done, total, what: seen.append((done, total)))
+    assert (tmp_path / "new" / "report.md").is_file()
+    assert [d for d, _ in seen] == list(range(1, len(seen) + 1)) and seen[-1][0] == seen[-1][1]
+    assert report.settings["duration"] == SHORT
+
+
+@pytest.mark.parametrize("duration", [0.0, -1.0, 0.0005, math.nan, "5"])
+def test_bad_duration_is_refused(duration):
+    with pytest.raises(ValueError):
+        thesis.reproduce(duration=duration)
+
+
+def test_cli_thesis_writes_the_report(tmp_path, capsys):
+    """`mrsuspension thesis --out DIR` is a thin shell over thesis.run: it
+    prints the tables and writes the folder; an existing report is refused."""
+    from mrsuspension.cli import main
+    out = tmp_path / "thesis"
+    assert main(["thesis", "--out", str(out), "--duration", "1"]) == 0
+    text = capsys.readouterr().out
+    assert "Table 5-1" in text and "Table 5-3" in text
+    assert (out / "report.md").exists() and (out / "thesis.json").exists() and (out / "fig5-6.png").exists()
+    assert main(["thesis", "--out", str(out), "--duration", "1"]) == 2
