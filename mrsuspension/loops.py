@@ -26,6 +26,10 @@ __all__ = ["damper_dae", "loop", "loops", "Loop", "sine_stroke"]
 CHUNK = 2048
 
 
+#: Largest peak stroke velocity [m/s] a loop accepts (tests run below a few m/s).
+MAX_STROKE_VELOCITY = 100.0
+
+
 def sine_stroke(amplitude: float, frequency: float):
     """``x(t) = a sin(2 pi f t)`` and its rate, as a function of CasADi ``t``."""
     w = 2 * math.pi * frequency
@@ -158,7 +162,8 @@ def loop(damper: Damper | str, amplitude: float = 0.015, frequency: float = 2.5,
     Raises
     ------
     ValueError
-        Non-positive amplitude, frequency, cycles or points; bad tolerances.
+        Non-positive amplitude, frequency, cycles or points; a peak stroke
+        velocity above :data:`MAX_STROKE_VELOCITY`; bad tolerances.
     SimulationError
         The solver failed; the message says when and what to try.
     """
@@ -167,6 +172,13 @@ def loop(damper: Damper | str, amplitude: float = 0.015, frequency: float = 2.5,
     frequency = positive_number("frequency", frequency, "Hz")
     if not 1e-6 <= frequency <= 1e6:
         raise ValueError(f"frequency must lie in [1e-6, 1e6] Hz for a damper test, got {frequency:g} Hz")
+    peak = 2 * math.pi * frequency * amplitude
+    if peak > MAX_STROKE_VELOCITY:
+        # far above any damper test; the hysteresis then crosses in nanoseconds
+        # and the solver grinds through millions of steps instead of failing
+        raise ValueError(f"the peak stroke velocity 2 pi f a = {peak:.3g} m/s (amplitude {amplitude:g} m at "
+                         f"{frequency:g} Hz) is above {MAX_STROKE_VELOCITY:g} m/s; MR damper tests run below a "
+                         f"few m/s: lower the amplitude or the frequency")
     cycles = positive_integer("cycles", cycles, 2)
     points_per_cycle = positive_integer("points_per_cycle", points_per_cycle, 8)
     rtol, atol, max_steps = check_tolerances(rtol, atol, max_steps)

@@ -61,3 +61,17 @@ def test_bad_input(kwargs, message):
         loop(ms.load_damper("spencer1997"), **args)
     with pytest.raises(ValueError, match="at least one command"):
         loops(ms.load_damper("spencer1997"), commands=[])
+
+
+def test_a_stroke_far_faster_than_any_damper_test_is_refused_before_work():
+    """521 m at 530 Hz (1.7e6 m/s peak) once ran for minutes in IDAS: it is
+    refused at once, naming the velocity; 100 m/s is still run."""
+    import time
+
+    from mrsuspension.loops import MAX_STROKE_VELOCITY, loop
+    t = time.perf_counter()
+    with pytest.raises(ValueError, match="peak stroke velocity"):
+        loop("spencer1997", amplitude=521.0, frequency=530.0)
+    assert time.perf_counter() - t < 1.0
+    ok = loop("spencer1997", amplitude=0.01, frequency=0.99 * MAX_STROKE_VELOCITY / (2 * math.pi * 0.01), cycles=2)
+    assert np.isfinite(ok.force_max)
