@@ -10,10 +10,10 @@ Compares, in one process:
 * ``closed_loop`` with ``integration='adaptive'`` (IDAS restarted exactly at
   every sample, to rtol 1e-6);
 * the command line: ``mrsuspension compare --controllers modified-skyhook+sfm``
-  at two durations in fresh processes; the difference of their wall times
-  over the difference of simulated seconds is the CLI's cost per simulated
-  second of the two rows it runs (the passive reference row and the
-  controlled one), which is then reported per row;
+  (which runs the passive reference row too) and ``--controllers passive``
+  at two durations in fresh processes; the difference of wall times over
+  the difference of simulated seconds is each command's cost per simulated
+  second, and their difference the controlled loop's cost through the CLI;
 * the reference: a Python loop over single-period ``scipy.integrate.solve_ivp``
   (LSODA) integrations of the same equations with a plain-numpy right-hand
   side and the same laws written again in Python, over the first
@@ -110,9 +110,9 @@ def reference(car, damper, road, seconds, period, y0):
     return np.array(ys).T, np.array(us)
 
 
-def cli_seconds(duration: float, repeats: int) -> float:
+def cli_seconds(duration: float, repeats: int, controller: str = "modified-skyhook+sfm") -> float:
     """Median wall time [s] of the compare command over ``duration`` in fresh processes."""
-    cmd = [sys.executable, "-m", "mrsuspension", "compare", "--controllers", "modified-skyhook+sfm",
+    cmd = [sys.executable, "-m", "mrsuspension", "compare", "--controllers", controller,
            "--duration", f"{duration:g}"]
     times = []
     for _ in range(repeats):
@@ -126,8 +126,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds of the library loop")
     ap.add_argument("--reference-seconds", type=float, default=0.5, help="simulated seconds of the reference")
-    ap.add_argument("--cli-seconds", type=float, nargs=2, default=(10.0, 60.0),
-                    help="the two durations of the CLI runs (default 10 60)")
+    ap.add_argument("--cli-seconds", type=float, nargs=2, default=(10.0, 120.0),
+                    help="the two durations of the CLI runs (default 10 120)")
     ap.add_argument("--repeats", type=int, default=3, help="CLI runs per duration (median; default 3)")
     args = ap.parse_args()
     print(machine())
@@ -154,7 +154,9 @@ def main() -> int:
     ref = (time.perf_counter() - t) / args.reference_seconds
     d1, d2 = args.cli_seconds
     c1, c2 = cli_seconds(d1, args.repeats), cli_seconds(d2, args.repeats)
-    cli_row = (c2 - c1) / (d2 - d1) / 2  # two rows: passive and the controlled one
+    p1, p2 = cli_seconds(d1, args.repeats, "passive"), cli_seconds(d2, args.repeats, "passive")
+    both, alone = (c2 - c1) / (d2 - d1), (p2 - p1) / (d2 - d1)
+    cli_row = both - alone  # the controlled loop's own cost per simulated second
     n = us.size
 
     def agree(r):
@@ -167,9 +169,11 @@ def main() -> int:
           f"{res.stats['adaptive_periods']} periods handed to the adaptive kernel)")
     print(f"library closed_loop, adaptive (IDAS, rtol 1e-6): {lib_ada * 1e3:.1f} ms per simulated second = "
           f"{1 / lib_ada:.1f}x real time")
-    print(f"CLI (mrsuspension compare --controllers modified-skyhook+sfm): {c1:.2f} s at {d1:g} s, {c2:.2f} s at "
-          f"{d2:g} s (median of {args.repeats}); {cli_row * 1e3:.1f} ms per simulated second per row = "
-          f"{1 / cli_row:.0f}x real time; whole command at {d2:g} s: {2 * d2 / c2:.0f}x over its two rows")
+    print(f"CLI compare --controllers modified-skyhook+sfm (with its passive row): {c1:.2f} s at {d1:g} s, "
+          f"{c2:.2f} s at {d2:g} s; --controllers passive: {p1:.2f} s, {p2:.2f} s (medians of {args.repeats})")
+    print(f"CLI: the controlled loop costs {cli_row * 1e3:.1f} ms per simulated second = {1 / cli_row:.0f}x real "
+          f"time (the passive row {alone * 1e3:.1f} ms/s); the whole command at {d2:g} s: {c2:.2f} s for "
+          f"{2 * d2:g} simulated s = {2 * d2 / c2:.0f}x, start-up included")
     print(f"reference (Python loop of scipy LSODA steps): {ref * 1e3:.1f} ms per simulated second "
           f"({args.reference_seconds:g} s)")
     print(f"ratio reference / library: fixed {ref / lib:.0f}x, adaptive {ref / lib_ada:.1f}x")
