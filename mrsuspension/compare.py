@@ -20,7 +20,9 @@ Controller names
 ``SYSTEM+DAMPER``
     A system controller (``skyhook``, ``groundhook``, ``hybrid``,
     ``modified-skyhook``, ``lqr``: clipped to the dissipative set, ``mpc``:
-    the CasADi semi-active MPC of :mod:`~mrsuspension.control.mpc`) and a
+    the CasADi semi-active MPC of :mod:`~mrsuspension.control.mpc`,
+    ``mpc-preview``: the same with the road ahead known over its horizon,
+    ``mpc-control``: python-control's MPC, a slow baseline) and a
     damper controller (``hsf``, ``sfm``, ``sfm-thesis``, ``inverse``,
     ``ideal``: the ideal semi-active device), for example
     ``modified-skyhook+sfm`` or ``lqr+ideal``.
@@ -91,7 +93,7 @@ def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: floa
         from .control.linear import lqr  # python-control's import costs a second: only for the rows using it
         return controller(lqr_law(lqr(car).K, name="lqr"), direct("ideal-active")), None
     system, sep, layer = name.partition("+")
-    systems = [*SYSTEM_LAWS, "lqr", "mpc", "mpc-control"]
+    systems = [*SYSTEM_LAWS, "lqr", "mpc", "mpc-preview", "mpc-control"]
     if not sep or system not in systems or layer not in DAMPER_LAWS or layer == "active":
         raise ValueError(f"unknown controller {name!r}: give passive, mr-constant, active-lqr or SYSTEM+DAMPER "
                          f"with SYSTEM one of {', '.join(systems)} and DAMPER one of "
@@ -99,9 +101,9 @@ def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: floa
     if system == "lqr":
         from .control.linear import lqr
         law = lqr_law(lqr(car).K, clip=True)
-    elif system == "mpc":
+    elif system in ("mpc", "mpc-preview"):
         from .control.mpc import mpc, mpc_law
-        law = mpc_law(mpc(car, period=period))
+        law = mpc_law(mpc(car, period=period), preview=system == "mpc-preview")
     elif system == "mpc-control":
         from .control.mpc import mpc_control, mpc_control_law
         law = mpc_control_law(mpc_control(car, period=period))
@@ -118,6 +120,7 @@ def controller_names() -> list[tuple[str, str]]:
            ("active-lqr", "ideal active actuator with the LQR law (reads the tyre deflection)")]
     systems = {**{k: f"{k} (system law)" for k in sl}, "lqr": "LQR clipped to the dissipative set",
                "mpc": "the CasADi semi-active MPC (dense QP, daqp)",
+               "mpc-preview": "the CasADi MPC with an ideal preview of the road velocity over its horizon",
                "mpc-control": "python-control's MPC (control.optimal; slow: a baseline for short runs)"}
     layers = {"hsf": "HSF, eq. 3.38", "sfm": "SFM, eq. 3.39-3.40, V_max = the damper's top",
               "sfm-thesis": "SFM as the thesis set it (12 V: outside Spencer's 0-2.25 V)",

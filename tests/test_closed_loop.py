@@ -267,3 +267,28 @@ def test_python_controls_mpc_in_the_loop_agrees_with_the_casadi_mpc(car):
     f_fast, f_slow = fast["desired_force"][:-1], slow["desired_force"][:-1]
     assert np.ptp(f_fast) > 20.0
     np.testing.assert_allclose(f_slow, f_fast, rtol=0.02, atol=5.0)
+
+
+def test_the_mpc_with_road_preview_sees_the_road_ahead(car):
+    """mpc_law(preview=True) in the loop: at every sample the force is
+    SemiActiveMPC.step's with road_preview = the road velocity at this and
+    the next N - 1 samples; and knowing the road lowers the tyre load
+    variation on ISO C (it is what the MPC's cost weighs most)."""
+    from mrsuspension.control.laws import direct
+    from mrsuspension.control.mpc import mpc, mpc_law
+    road = ms.iso8608("C", 20.0, seed=1)
+    m = mpc(car)
+    r = closed_loop(car, None, controller(mpc_law(m, preview=True), direct()), road, duration=0.2)
+    m.reset()
+    d0 = r["suspension_deflection"][0]
+    t0 = r["z_w"][0] - r["road_displacement"][0]
+    got = []
+    for k in range(r.t.size - 1):
+        q = [r["suspension_deflection"][k] - d0, r["v_b"][k], r["z_w"][k] - r["road_displacement"][k] - t0,
+             r["v_w"][k]]
+        ahead = road(r.t[k] + 1e-3 * np.arange(m.horizon))[1]
+        got.append(m.step(np.array(q), r["suspension_velocity"][k], road_preview=ahead)[0])
+    np.testing.assert_allclose(r["desired_force"][:-1], got, rtol=0, atol=1e-6)
+    blind = closed_loop(car, None, controller(mpc_law(mpc(car)), direct()), road, duration=2.0)
+    seeing = closed_loop(car, None, controller(mpc_law(mpc(car), preview=True), direct()), road, duration=2.0)
+    assert seeing.metrics["tyre_load_rms_ratio"] < blind.metrics["tyre_load_rms_ratio"]

@@ -325,7 +325,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
             start = getattr(pg, "start", -math.inf)
         else:
             pg, start, end = solver_road, -math.inf, math.inf
-        made = _Loop(model, pg, controller, period, rtol, atol, max_steps, lo, hi, delay)
+        made = _Loop(model, pg, controller, period, rtol, atol, max_steps, lo, hi, delay, road)
         loops["page"] = (made, start, end)
         return made
 
@@ -341,7 +341,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
                 page, page_end = solver_road.page(ta, float(grid[-1]))
             built = loops.get(id(page))
             if built is None:
-                built = _Loop(model, page, controller, period, rtol, atol, max_steps, lo, hi, delay)
+                built = _Loop(model, page, controller, period, rtol, atol, max_steps, lo, hi, delay, road)
                 loops.clear()  # one page at a time
                 loops[id(page)] = built
         p = built.parameters(p_model, piece)
@@ -416,6 +416,20 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
     return ClosedLoopResult(grid, states, signals, units, metrics, controller, model, stats)
 
 
+def _preview(road: Road, t_start: float, period: float, m: int, n: int) -> np.ndarray:
+    """The road velocity a preview law sees at each of ``m`` samples from
+    ``t_start``: ``n x m``, column ``k`` the velocity at ``t_k + j period``,
+    ``j = 0 .. n - 1`` [m/s] (``0 x m`` for a law without preview)."""
+    if n == 0:
+        return np.zeros((0, m))
+    if isinstance(road, SumOfSines):
+        _, v = road.sample(t_start, period, m + n - 1)
+    else:
+        _, v = road(t_start + period * np.arange(m + n - 1))
+    v = np.asarray(v, dtype=float).reshape(-1)
+    return v[np.arange(n)[:, None] + np.arange(m)[None, :]]
+
+
 def _measurements(dae: DAE, controller: Controller, t, x, p, u) -> ca.Function:
     """The controller's measurements as a function of ``(t, x, p, u)``."""
     g = dae.explicit_algebraic()
@@ -488,10 +502,12 @@ class _FixedLoop:
                              f"symbolic system laws only; use sfm, hsf or ideal")
         sym = ca.MX if self._mx else ca.SX
         rest = sym.sym("rest", len(controller.needs))
+        self.n_preview = controller.system.preview
+        ahead = sym.sym("preview", self.n_preview)
         ctx = LawContext(period, lo, hi, {n: rest[k] for k, n in enumerate(controller.needs)},
-                         None if self._mx else _force_at(dae))
+                         None if self._mx else _force_at(dae), ahead if self.n_preview else None)
         extra = ((sym.sym("t"), sym.sym("x", x.numel()), sym.sym("p", p.numel())) if self._mx else (t, x, p))
-        self._law, self._init = controller.function(ctx, (*extra, rest))
+        self._law, self._init = controller.function(ctx, (*extra, rest, ahead))
         self._key = None
         if not self._mx:
             model_fn = ca.Function("m", [t, x, dae.z, p, u], [dae.ode, dae.alg, dae.output, self.measure(t, x, p, u)])
@@ -527,7 +543,8 @@ class _FixedLoop:
 
     def init_state(self, t, x, p, u, theta, piece) -> np.ndarray:
         m = self.measure(t, x, p, [u, *self._road_at(t, piece)])
-        return np.asarray(self._init(m, theta, t, x, p, self._rest)).ravel()
+        return np.asarray(self._init(m, theta, t, x, p, self._rest, _preview(self.road, t, self.period, 1,
+                                                                            self.n_preview))).ravel()
 
     def first_signals(self, t, x, p, u, piece):
         sig = np.asarray(self._signals(t, x, p, [u, *self._road_at(t, piece)])).ravel()
@@ -583,9 +600,10 @@ class _FixedLoop:
         eta = ca.MX.sym("eta", len(self.controller.needs))
         R = ca.MX.sym("R", 2 * (2 * ns + 1))
         rest = ca.MX.sym("rest", len(self.controller.needs))
+        ahead = ca.MX.sym("preview", self.n_preview)
         x, s, buf, u_prev = X[:nx], X[nx:nx + nsl], X[nx + nsl:nx + nsl + d], X[-1]
         meas = self.measure(t, x, p, ca.vertcat(u_prev, R[0], R[1])) + eta
-        u, s_next, f_d = self._law(meas, s, theta, t, x, p, rest)
+        u, s_next, f_d = self._law(meas, s, theta, t, x, p, rest, ahead)
         if d:
             held, buf_next = buf[0], ca.vertcat(buf[1:], u)
         else:
@@ -596,7 +614,7 @@ class _FixedLoop:
             self._graph["native"] = step.is_a("External")
         x_end, residual = step(x, p, t, U)
         sig_end = self._signals(t + self.period, x_end, p, ca.vertcat(held, R[-2], R[-1]))
-        one = ca.Function("closed_loop_period", [X, t, p, theta, eta, R, rest],
+        one = ca.Function("closed_loop_period", [X, t, p, theta, eta, R, rest, ahead],
                           [ca.vertcat(x_end, s_next, buf_next, held), ca.vertcat(held, f_d, residual), sig_end])
         if not self._mx:
             one = native(one)
@@ -608,7 +626,8 @@ class _FixedLoop:
         F = self._block(m)
         times = grid[:-1]
         R = self.nodes(float(times[0]), m, piece)
-        X, out, sig = F(X0, times.reshape(1, -1), p, theta, eta, R, self._rest)
+        ahead = _preview(self.road, float(times[0]), self.period, m, self.n_preview)
+        X, out, sig = F(X0, times.reshape(1, -1), p, theta, eta, R, self._rest, ahead)
         X, out, sig = np.asarray(X), np.asarray(out), np.asarray(sig)
         bad = ~np.all(np.isfinite(X), axis=0) | ~(out[2] <= NEWTON_TOLERANCE)
         good = int(np.argmax(bad)) if bad.any() else m
@@ -624,8 +643,10 @@ class _Loop:
     """The closed loop's graph on one road page: a period as a CasADi
     function, repeated with ``mapaccum`` in blocks."""
 
-    def __init__(self, model, page, controller: Controller, period, rtol, atol, max_steps, lo, hi, delay):
+    def __init__(self, model, page, controller: Controller, period, rtol, atol, max_steps, lo, hi, delay,
+                 road=None):
         dae = _energy_dae(model.on_road(page))
+        self.road = page if road is None else road  # the exact road, for a preview law
         self.dae, self.controller, self.period, self.delay = dae, controller, period, delay
         self.kernel = Kernel(dae, rtol=rtol, atol=atol, max_steps=max_steps, max_step=model.car.max_step)
         self.lo, self.hi = lo, hi
@@ -657,15 +678,18 @@ class _Loop:
                 raise ValueError(f"{self.controller.name}: the inverse damper controller works with the "
                                  f"symbolic system laws only; use sfm, hsf or ideal")
             extra = (ca.MX.sym("t"), ca.MX.sym("x", self._x.numel()), ca.MX.sym("p", self._p.numel()))
-            ctx = LawContext(self.period, self.lo, self.hi, self._rest, None)
-            return self.controller.function(ctx, extra)
-        ctx = LawContext(self.period, self.lo, self.hi, self._rest, self._force_at)
-        return self.controller.function(ctx, (self._t, self._x, self._p))
+            ahead = ca.MX.sym("preview", self.controller.system.preview)
+            ctx = LawContext(self.period, self.lo, self.hi, self._rest, None, ahead)
+            return self.controller.function(ctx, (*extra, ahead))
+        ahead = ca.SX.sym("preview", self.controller.system.preview)
+        ctx = LawContext(self.period, self.lo, self.hi, self._rest, self._force_at, ahead)
+        return self.controller.function(ctx, (self._t, self._x, self._p, ahead))
 
     def init_state(self, t, x, p, u, theta, piece) -> np.ndarray:
         _, init = self._law()
         m = self.measure(t, x, p, [u])
-        return np.asarray(init(m, theta, t, x, p)).ravel()
+        n = self.controller.system.preview
+        return np.asarray(init(m, theta, t, x, p, _preview(self.road, t, self.period, 1, n))).ravel()
 
     def _block(self, m: int) -> ca.Function:
         hit = self._built.get(m)
@@ -683,13 +707,14 @@ class _Loop:
         eta = ca.MX.sym("eta", nm)
         x, s, buf, u_prev = X[:nx], X[nx:nx + ns], X[nx + ns:nx + ns + d], X[-1]
         meas = self.measure(t, x, p, u_prev) + eta
-        u, s_next, f_d = law(meas, s, theta, t, x, p)
+        ahead = ca.MX.sym("preview", self.controller.system.preview)
+        u, s_next, f_d = law(meas, s, theta, t, x, p, ahead)
         if d:
             held, buf_next = buf[0], ca.vertcat(buf[1:], u)
         else:
             held, buf_next = u, ca.MX(0, 1)
         x_end, _ = step(x, ca.MX.zeros(self.dae.z.numel()), p, t, held)
-        one = ca.Function("period", [X, t, p, theta, eta], [ca.vertcat(x_end, s_next, buf_next, held),
+        one = ca.Function("period", [X, t, p, theta, eta, ahead], [ca.vertcat(x_end, s_next, buf_next, held),
                                                             ca.vertcat(held, f_d)])
         many = one.mapaccum("periods", m)
         self._built[m] = many
@@ -700,7 +725,8 @@ class _Loop:
         F = self._block(m)
         times = grid[:-1]
         try:
-            X, out = self.kernel.call(F, (X0, times.reshape(1, -1), p, theta, eta), float(times[0]))
+            ahead = _preview(self.road, float(times[0]), self.period, m, self.controller.system.preview)
+            X, out = self.kernel.call(F, (X0, times.reshape(1, -1), p, theta, eta, ahead), float(times[0]))
         except SimulationError:
             if m == 1:
                 raise
@@ -708,7 +734,8 @@ class _Loop:
             one = self._block(1)
             Xk = X0
             for j in range(m):
-                Xk, _ = self.kernel.call(one, (Xk, times[j:j + 1].reshape(1, -1), p, theta, eta[:, j:j + 1]),
+                Xk, _ = self.kernel.call(one, (Xk, times[j:j + 1].reshape(1, -1), p, theta, eta[:, j:j + 1],
+                                               ahead[:, j:j + 1]),
                                          float(times[j]))
             raise
         X, out = np.asarray(X), np.asarray(out)

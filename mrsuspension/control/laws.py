@@ -73,6 +73,10 @@ class LawContext:
         ``force_at(command) -> SX``: the damper model's force at the present
         sampled state with ``command`` applied (a command filter set to it),
         for the inverse controller; ``None`` where the plant has no model.
+    preview : symbol or None
+        For a law with ``preview > 0``: the road velocity ``z_r'`` [m/s] at
+        this sample and the next ``preview - 1`` (a preview sensor or a
+        road map ahead of the wheel).
     """
 
     period: float
@@ -80,6 +84,7 @@ class LawContext:
     command_max: float
     rest: dict = field(default_factory=dict)
     force_at: Callable | None = None
+    preview: object = None
 
 
 @dataclass(frozen=True)
@@ -111,6 +116,8 @@ class SystemLaw:
     init: Callable = field(repr=False, default=lambda m, p, ctx: [])
     #: ``'MX'`` for a law that calls CasADi functions (an MPC's QP solver).
     symbolic: str = "SX"
+    #: Samples of road velocity ahead it reads from ``ctx.preview`` (0: none).
+    preview: int = 0
 
 
 @dataclass(frozen=True)

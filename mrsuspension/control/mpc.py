@@ -645,13 +645,16 @@ def mpc_control(design_or_car, horizon: int = DEFAULT_HORIZON, period: float = D
 
 
 
-def mpc_law(controller: SemiActiveMPC):
+def mpc_law(controller: SemiActiveMPC, *, preview: bool = False):
     """The CasADi MPC as a system controller of the closed loop.
 
     ``F_d`` is the MPC's first move for the measured deviations from rest
     ``q = (suspension_deflection, body_velocity, tyre_deflection,
     wheel_velocity)`` and the measured suspension velocity (which sets the
-    semi-active bound), with no road preview. Its warm start (the shifted
+    semi-active bound). With ``preview=True`` the loop hands it the road
+    velocity at this sample and the next ``horizon - 1`` (an ideal preview
+    sensor), as :meth:`SemiActiveMPC.step`'s ``road_preview``; without, the
+    road ahead is taken as flat (zero velocity). Its warm start (the shifted
     previous solution, clipped into the new bounds, as :meth:`SemiActiveMPC.step`
     does) is the law's memory, so the QP solve is a node of the loop's graph.
     The closed loop's period must be the MPC's. The tyre deflection is read
@@ -683,11 +686,12 @@ def mpc_law(controller: SemiActiveMPC):
         else:
             lo, hi = ca.if_else(v >= 0, 0, -f_max), ca.if_else(v >= 0, f_max, 0)
         guess = ca.fmin(ca.fmax(ca.vertcat(s[1:], s[N - 1]), lo), hi)
-        x = controller._fun(ca.vertcat(q, ca.MX.zeros(N), lo, hi, guess))
+        w = ctx.preview if preview else ca.MX.zeros(N)
+        x = controller._fun(ca.vertcat(q, w, lo, hi, guess))
         return x[0] * FORCE_SCALE, x
-    return SystemLaw("mpc", (), (*order, "suspension_velocity"), law, n_state=N,
-                     init=lambda m, p, ctx: ca.MX.zeros(N), symbolic="MX",
-                     description=f"semi-active MPC, horizon {N}")
+    return SystemLaw("mpc-preview" if preview else "mpc", (), (*order, "suspension_velocity"), law, n_state=N,
+                     init=lambda m, p, ctx: ca.MX.zeros(N), symbolic="MX", preview=N if preview else 0,
+                     description=f"semi-active MPC, horizon {N}" + (", road preview" if preview else ""))
 
 
 class _ControlMPCStep:
