@@ -54,7 +54,7 @@ from .parameters import ParameterError
 from .roads import Road, road as road_by_name
 from .vehicle import QuarterCar
 
-__all__ = ["compare", "Comparison", "Run", "DEFAULT_CONTROLLERS", "TABLE_METRICS", "TRACE_SIGNALS",
+__all__ = ["compare", "Comparison", "Run", "DEFAULT_CONTROLLERS", "TABLE_METRICS", "PEAK_METRICS", "TRACE_SIGNALS",
            "controller_by_name", "controller_names"]
 
 #: What :func:`compare` runs when no controllers are named.
@@ -65,6 +65,10 @@ DEFAULT_CONTROLLERS = ("passive", "mr-constant", "active-lqr", "skyhook+sfm", "m
 #: Metrics shown in the table (every metric is in the runs and the JSON).
 TABLE_METRICS = ("body_acceleration_rms", "body_acceleration_wk_rms", "suspension_travel_rms",
                  "tyre_load_rms_ratio", "energy_dissipated", "positive_work", "command_range_violations")
+
+#: The table's second block: peaks, transients and the command's range.
+PEAK_METRICS = ("body_acceleration_peak", "suspension_travel_peak", "settling_time", "overshoot",
+                "command_min", "command_max")
 
 #: Metrics whose change relative to passive means nothing (signed, or counts).
 _NO_CHANGE = {"steady_state_error", "command_min", "command_max", "command_range_violations", "positive_work"}
@@ -215,14 +219,17 @@ class Comparison:
             rows.append(row)
         return pd.DataFrame(rows)
 
-    def table(self, metrics=TABLE_METRICS) -> str:
-        """The runs as text: each metric (mean over seeds) and its change relative to passive."""
+    def table(self, metrics=TABLE_METRICS, more=PEAK_METRICS) -> str:
+        """The runs as text: each metric (mean over seeds) and its change
+        relative to passive; ``metrics`` in a first block, ``more`` (peaks,
+        transients, the command's range) in a second (``()``: none)."""
         names = list(dict.fromkeys(r.controller for r in self.runs))
         roads = list(dict.fromkeys(r.road for r in self.runs))
         lines = []
-        for road in roads:
-            lines.append(f"road: {road}")
-            head = f"{'controller':25s}" + "".join(f"{_short(m):>19s}" for m in metrics)
+        for road, group in ((r, g) for r in roads for g in (metrics, more) if g):
+            if group is metrics:
+                lines.append(f"road: {road}")
+            head = f"{'controller':25s}" + "".join(f"{_short(m):>19s}" for m in group)
             lines.append(head)
             lines.append("-" * len(head))
             for name in names:
@@ -233,8 +240,8 @@ class Comparison:
                     lines.append(f"{name:25s} failed: {bad[0].error if bad else 'no run'}")
                     continue
                 cells = []
-                for m in metrics:
-                    v = float(np.mean([r.metrics[m] for r in good]))
+                for m in group:
+                    v = float(np.mean([r.metrics.get(m, math.nan) for r in good]))
                     rel = [self.relative(r)[m] for r in good]
                     ch = float(np.mean(rel)) if all(math.isfinite(x) for x in rel) else math.nan
                     cells.append(f"{v:10.4g}{('(' + format(ch, '+.0f') + '%)') if math.isfinite(ch) else '':>9s}")
@@ -248,7 +255,9 @@ class Comparison:
 _SHORT = {"body_acceleration_rms": "acc rms [m/s2]", "body_acceleration_wk_rms": "acc Wk rms [m/s2]",
           "suspension_travel_rms": "travel rms [m]", "tyre_load_rms_ratio": "tyre load ratio",
           "energy_dissipated": "dissipated [J]", "positive_work": "returned [J]",
-          "command_range_violations": "out of range"}
+          "command_range_violations": "out of range", "body_acceleration_peak": "acc peak [m/s2]",
+          "suspension_travel_peak": "travel peak [m]", "settling_time": "settling [s]",
+          "overshoot": "overshoot", "command_min": "command min", "command_max": "command max"}
 
 
 def _short(metric: str) -> str:
