@@ -53,7 +53,7 @@ def main() -> int:
         print("dask.distributed is not installed: pip install 'mrsuspension[cluster]' for the cluster row")
     else:
         with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                          dashboard_address=None) as cluster:
+                          dashboard_address=":0") as cluster:
             compare(car, damper, "iso-C", duration=0.1, seeds=2, controllers=CONTROLLERS,
                     scheduler=cluster.scheduler_address)  # workers load the compiled graphs
             t = time.perf_counter()

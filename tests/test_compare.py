@@ -86,7 +86,7 @@ def test_a_sweep_on_a_dask_cluster_gives_the_serial_result(car, spencer):
     kw = dict(duration=0.2, seeds=3, controllers=["passive", "modified-skyhook+sfm", "skyhook+ideal"])
     serial = compare(car, spencer, "iso-C", **kw)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                  dashboard_address=None) as cluster:
+                                  dashboard_address=":0") as cluster:
         done = []
         on_cluster = compare(car, spencer, "iso-C", scheduler=cluster.scheduler_address,
                              progress=lambda k, n: done.append((k, n)), **kw)
