@@ -64,14 +64,19 @@ DEFAULT_CONTROLLERS = ("passive", "mr-constant", "active-lqr", "skyhook+sfm", "m
 
 #: Metrics shown in the table (every metric is in the runs and the JSON).
 TABLE_METRICS = ("body_acceleration_rms", "body_acceleration_wk_rms", "suspension_travel_rms",
-                 "tyre_load_rms_ratio", "energy_dissipated", "positive_work", "command_range_violations")
+                 "tyre_load_rms_ratio", "damping_energy", "energy_dissipated", "positive_work",
+                 "command_range_violations")
 
 #: The table's second block: peaks, transients and the command's range.
 PEAK_METRICS = ("body_acceleration_peak", "suspension_travel_peak", "settling_time", "overshoot",
                 "command_min", "command_max")
 
 #: Metrics whose change relative to passive means nothing (signed, or counts).
-_NO_CHANGE = {"steady_state_error", "command_min", "command_max", "command_range_violations", "positive_work"}
+#: energy_dissipated is the controllable device's alone: on the passive row
+#: that device is the whole damper, on the others the car's C_b is beside it,
+#: so its change would compare different things (damping_energy compares).
+_NO_CHANGE = {"steady_state_error", "command_min", "command_max", "command_range_violations", "positive_work",
+              "energy_dissipated"}
 
 
 def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: float = 0.0,
@@ -254,7 +259,8 @@ class Comparison:
 
 _SHORT = {"body_acceleration_rms": "acc rms [m/s2]", "body_acceleration_wk_rms": "acc Wk rms [m/s2]",
           "suspension_travel_rms": "travel rms [m]", "tyre_load_rms_ratio": "tyre load ratio",
-          "energy_dissipated": "dissipated [J]", "positive_work": "returned [J]",
+          "energy_dissipated": "device [J]", "positive_work": "returned [J]",
+          "damping_energy": "damping [J]",
           "command_range_violations": "out of range", "body_acceleration_peak": "acc peak [m/s2]",
           "suspension_travel_peak": "travel peak [m]", "settling_time": "settling [s]",
           "overshoot": "overshoot", "command_min": "command min", "command_max": "command max"}

@@ -52,14 +52,15 @@ _HEADINGS = {"body_acceleration_rms": "body acc. RMS [m/s²]",
              "body_acceleration_wk_rms": "Wk-weighted acc. RMS [m/s²]",
              "suspension_travel_rms": "travel RMS [m]",
              "tyre_load_rms_ratio": "dyn. tyre load RMS / static [-]",
-             "energy_dissipated": "energy dissipated [J]",
+             "damping_energy": "damping energy [J]",
+             "energy_dissipated": "device energy [J]",
              "positive_work": "work returned [J]",
              "command_range_violations": "commands out of range [samples]"}
 
 #: Short names for the bar chart's legend.
 _LEGEND = {"body_acceleration_rms": "body acc. RMS", "body_acceleration_wk_rms": "Wk acc. RMS",
            "suspension_travel_rms": "travel RMS", "tyre_load_rms_ratio": "tyre load RMS",
-           "energy_dissipated": "energy dissipated"}
+           "damping_energy": "damping energy"}
 
 _DPI = 120  # as plotting.figure_bytes
 
@@ -330,10 +331,11 @@ def _markdown(comparison: Comparison, title, traced, figures, stale) -> str:
     md += ["## Metrics", ""]
     md.append("Mean over the seeds that ran. In brackets: the change against the passive car, "
               "(x - x_passive) / |x_passive| on the same road and seed, averaged over the seeds; negative is a "
-              "reduction. Work returned and commands out of range have no meaningful change. Energy dissipated "
-              "and work returned are the damper component's alone: on every row but passive the car's C_b "
-              "(eq. 3.2c) is in parallel and not counted, so the change of energy dissipated compares the "
-              "device with the whole passive damper. Every metric of every run is in "
+              "reduction. Damping energy is the work absorbed by all the suspension's damping (the damper and "
+              "the car's C_b in parallel with it, eq. 3.2c), the figure that compares with the passive car. "
+              "Device energy and work returned are the controllable damper's alone (the semi-active checks) "
+              "and, like commands out of range, have no meaningful change against passive. Every metric of "
+              "every run is in "
               "[comparison.json](comparison.json).")
     md.append("")
     for fam in families:

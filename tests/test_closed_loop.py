@@ -292,3 +292,22 @@ def test_the_mpc_with_road_preview_sees_the_road_ahead(car):
     blind = closed_loop(car, None, controller(mpc_law(mpc(car)), direct()), road, duration=2.0)
     seeing = closed_loop(car, None, controller(mpc_law(mpc(car), preview=True), direct()), road, duration=2.0)
     assert seeing.metrics["tyre_load_rms_ratio"] < blind.metrics["tyre_load_rms_ratio"]
+
+
+def test_damping_energy_adds_the_cars_parallel_damping(car, spencer):
+    """damping_energy counts all the suspension's damping: on the passive car
+    it is the damper's energy_dissipated; with the MR damper it exceeds the
+    device's by the work of the car's C_b, the integral of C_b v^2 (checked
+    against the trapezoid of the sampled v to 1 %)."""
+    from mrsuspension.compare import controller_by_name
+    road = ms.iso8608("C", 20.0, seed=2)
+    held, passive_damper = controller_by_name("passive", car, spencer)
+    p = closed_loop(car, passive_damper, held, road, duration=1.0)
+    assert p.metrics["damping_energy"] == pytest.approx(p.metrics["energy_dissipated"], rel=1e-12)
+    r = closed_loop(car, spencer, controller("skyhook", "sfm"), road, duration=1.0)
+    c_b = car.parameters["c_b"].value
+    v = r["suspension_velocity"]
+    parallel = float(np.sum(0.5 * (v[1:] ** 2 + v[:-1] ** 2) * np.diff(r.t))) * c_b
+    extra = r.metrics["damping_energy"] - r.metrics["energy_dissipated"]
+    assert extra == pytest.approx(parallel, rel=0.01)
+    assert extra > 0.2 * r.metrics["damping_energy"]  # C_b's share is not negligible: the test can tell

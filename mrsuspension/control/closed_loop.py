@@ -106,7 +106,9 @@ class ClosedLoopResult:
         The ride metrics of :func:`~mrsuspension.metrics.metrics`, and
         ``command_min``, ``command_max``, ``command_range_violations``
         (samples outside the damper's identified range), ``energy_dissipated``
-        [J] (net work absorbed by the damper), ``positive_work`` [J] (work it
+        [J] (net work absorbed by the controllable damper), ``damping_energy``
+        [J] (by all the suspension's damping, the car's parallel ``C_b``
+        included: the figure to compare with a passive car), ``positive_work`` [J] (work it
         returned).
     controller : Controller
     model : QuarterCarModel
@@ -137,18 +139,28 @@ class ClosedLoopResult:
                        f"{', '.join([*self.states, *self.signals])}")
 
 
+#: The loop's energy quadratures, after the model's states.
+ENERGY_STATES = ("energy_dissipated", "positive_work", "damping_energy")
+
+
 def _energy_dae(dae: DAE) -> DAE:
-    """``dae`` with two quadrature states: the damper's absorbed power and the
-    power it returns."""
+    """``dae`` with three quadrature states: the controllable damper's
+    absorbed power, the power it returns, and the power absorbed by all of
+    the suspension's damping (the damper and the car's parallel ``C_b``:
+    the figure that compares with the passive car's damper)."""
     g = dae.explicit_algebraic()
     out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
     names = dae.output_names
     force, rate = out[names.index("mr_force")], out[names.index("suspension_velocity")]
-    e = ca.SX.sym("e", 2)
+    total = g[dae.algebraic_names.index("damper_force")]
+    e = ca.SX.sym("e", 3)
     power = force * rate
-    return replace(dae, x=ca.vertcat(dae.x, e), ode=ca.vertcat(dae.ode, power, ca.fmax(0, -power)),
+    return replace(dae, x=ca.vertcat(dae.x, e), ode=ca.vertcat(dae.ode, power, ca.fmax(0, -power), total * rate),
                    states=dae.states + (Variable("energy_dissipated", "J", "net work absorbed by the damper"),
-                                        Variable("positive_work", "J", "work returned by the damper")),
+                                        Variable("positive_work", "J", "work returned by the damper"),
+                                        Variable("damping_energy", "J",
+                                                 "work absorbed by the suspension's damping, parallel C_b "
+                                                 "included")),
                    explicit=dae.explicit)
 
 
@@ -294,7 +306,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
     sigma = np.array([float(noise.get(nm, 0.0)) for nm in needs])
 
     nx_plant = len(model.dae.state_names)
-    x = np.r_[eq["x"], 0.0, 0.0]  # car and damper, then the two energy quadratures
+    x = np.r_[eq["x"], np.zeros(len(ENERGY_STATES))]  # car and damper, then the energy quadratures
     piece = road.piece_before(t0) if hasattr(road, "piece_before") else 0
     loops: dict = {}
     calls = 0
@@ -398,15 +410,15 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
     signals = {nm: sig[j] for j, nm in enumerate(sig_names)}
     signals["command"] = np.r_[applied, applied[-1]]
     signals["desired_force"] = np.r_[desired, desired[-1]]
-    names = list(model.dae.state_names) + ["energy_dissipated", "positive_work"]
+    names = list(model.dae.state_names) + list(ENERGY_STATES)
     states = {nm: xs[j] for j, nm in enumerate(names)}
-    units = {**model.dae.units(), "energy_dissipated": "J", "positive_work": "J", "command": spec.unit,
+    units = {**model.dae.units(), **{k: "J" for k in ENERGY_STATES}, "command": spec.unit,
              "desired_force": "N"}
     metrics = _metrics(model, road, grid, states, signals, eq, parameters, atol)
     outside = (applied < lo - 1e-12) | (applied > hi + 1e-12) if spec.identified else np.zeros(n, dtype=bool)
     metrics.update(command_min=float(applied.min()), command_max=float(applied.max()),
                    command_range_violations=int(outside.sum()),
-                   energy_dissipated=float(xs[-2, -1] - xs[-2, 0]), positive_work=float(xs[-1, -1] - xs[-1, 0]))
+                   **{k: float(states[k][-1] - states[k][0]) for k in ENERGY_STATES})
     stats = {"wall_time": time.perf_counter() - wall, "calls": calls, "period": period, "samples": n,
              "delay": delay, "integration": integration}
     if fixed:
