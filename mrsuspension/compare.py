@@ -247,7 +247,7 @@ class Comparison:
                 cells = []
                 for m in group:
                     v = float(np.mean([r.metrics.get(m, math.nan) for r in good]))
-                    rel = [self.relative(r)[m] for r in good]
+                    rel = [self.relative(r).get(m, math.nan) for r in good]
                     ch = float(np.mean(rel)) if all(math.isfinite(x) for x in rel) else math.nan
                     cells.append(f"{v:10.4g}{('(' + format(ch, '+.0f') + '%)') if math.isfinite(ch) else '':>9s}")
                 lines.append(f"{name:25s}" + "".join(cells) + (f"  ({len(bad)} failed)" if bad else ""))
@@ -284,7 +284,9 @@ def _run(task) -> Run:
         traces = {"t": res.t, **{k: res[k] for k in TRACE_SIGNALS}} if keep else None
         stats = {k: v for k, v in res.stats.items() if k != "wall_time"}
         return Run(name, road_label, seed, res.metrics, None, time.perf_counter() - wall, traces, stats)
-    except (SimulationError, ValueError, ParameterError, TypeError) as exc:
+    except (SimulationError, ValueError, ParameterError, TypeError, RuntimeError) as exc:
+        # RuntimeError: CasADi's own (a controller's callback failing, say); the
+        # run is reported with it and the others go on
         return Run(name, road_label, seed, {}, f"{type(exc).__name__}: {exc}", time.perf_counter() - wall)
 
 

@@ -311,3 +311,51 @@ def test_damping_energy_adds_the_cars_parallel_damping(car, spencer):
     extra = r.metrics["damping_energy"] - r.metrics["energy_dissipated"]
     assert extra == pytest.approx(parallel, rel=0.01)
     assert extra > 0.2 * r.metrics["damping_energy"]  # C_b's share is not negligible: the test can tell
+
+
+@pytest.mark.parametrize("integration", ["fixed", "adaptive"])
+def test_a_delay_of_one_sample_holds_each_command_one_period(car, spencer, integration):
+    """delay=1: the command applied over period k is the one computed at k - 1."""
+    c = controller("skyhook", "sfm")
+    road = ms.iso8608("C", 20.0, seed=1)
+    r0 = closed_loop(car, spencer, c, road, duration=0.2, integration=integration)
+    r1 = closed_loop(car, spencer, c, road, duration=0.2, delay=1, integration=integration)
+    assert r1["command"][0] == 0.0  # the command held before the run
+    assert np.ptp(r1["command"]) > 0 and not np.array_equal(r0["command"], r1["command"])
+
+
+@pytest.mark.parametrize("integration", ["fixed", "adaptive"])
+def test_a_breakpoint_not_bit_equal_to_a_sample_time_still_switches_the_road(car, spencer, integration):
+    """0.7 s is not 700 * 1e-3 in floating point: the step at 0.7 s still
+    happens (the body ends near the new road height) and a bump ending at
+    0.8 s ends there (the road never goes negative)."""
+    c = controller("skyhook", "sfm")
+    r = closed_loop(car, spencer, c, ms.step(time=0.7), duration=1.5, integration=integration)
+    assert r["road_displacement"][-1] == pytest.approx(0.05)
+    assert r["z_b"][-1] - r["z_b"][0] > 0.04
+    b = closed_loop(car, spencer, c, ms.bump(start=0.1, duration=0.7), duration=1.5, integration=integration)
+    assert b["road_displacement"].min() > -1e-12
+
+
+def test_a_sampled_road_runs_in_the_fixed_loop(car, spencer):
+    """A road the user sampled (roads.sampled) is read by its own numbers:
+    the fixed loop agrees with the adaptive one on it."""
+    road = ms.roads.sampled(ms.iso8608("C", 20.0, seed=1))
+    c = controller("skyhook", "sfm")
+    f = closed_loop(car, spencer, c, road, duration=0.5)
+    a = closed_loop(car, spencer, c, road, duration=0.5, integration="adaptive")
+    assert f.metrics["body_acceleration_rms"] == pytest.approx(a.metrics["body_acceleration_rms"], rel=2e-3)
+
+
+def test_a_samples_noise_does_not_depend_on_the_run_length(car, spencer):
+    """The same seed gives each sample the same noise whether the run is
+    1.0 s or 1.1 s long (the blocks it is cut into differ): the runs agree
+    over their common samples (the states to rounding: the road's values at
+    a time depend in the last bit on where the block that samples it starts)."""
+    c = controller("modified-skyhook", "sfm")
+    noise = {"body_velocity": 0.01, "damper_force": 20.0}
+    road = ms.iso8608("C", 20.0, seed=1)
+    a = closed_loop(car, spencer, c, road, duration=1.0, noise=noise, seed=3)
+    b = closed_loop(car, spencer, c, road, duration=1.1, noise=noise, seed=3)
+    np.testing.assert_array_equal(a["command"][:-1], b["command"][:1000])
+    np.testing.assert_allclose(a["z_b"], b["z_b"][:1001], rtol=1e-12, atol=0)

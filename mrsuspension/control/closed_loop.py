@@ -20,13 +20,15 @@ Two ways to integrate a period (``integration=``):
     machine code where a C compiler is available (:mod:`~mrsuspension.native`)
     and shared by every run of the same model and controller. What it gives
     up: the error is not controlled. It is second order in the step; at one
-    step per millisecond, against the adaptive integration on Spencer's
-    damper, the ride metrics agree to 0.1 % (0.01-0.05 % measured on ISO 8608
-    classes C and H), the body's states to about 1e-5 of their range and the
-    Bouc-Wen state to 2e-3. Near a velocity reversal on rough roads the
-    Bouc-Wen state can exceed its bound by up to about 15 % for part of a step
-    (the exact solution crosses the whole hysteresis in tens of
-    microseconds). Where the Newton iteration does not converge (a Coulomb-like
+    step per millisecond, against the adaptive integration, the ride metrics
+    agree to about 0.1 % (0.01-0.1 % measured with Spencer's damper on ISO
+    8608 classes C and H; 0.33 % in one case where an MPC with a two-sample
+    delay made the ideal device chatter, 0.004 % there with ``substeps=2``),
+    the body's states to about 1e-5 of their range and the Bouc-Wen state to
+    2e-3. Near a velocity reversal the Bouc-Wen state can exceed its bound by
+    up to about 30 % within a step (the exact solution crosses the whole
+    hysteresis in tens of microseconds). Raise ``substeps`` to check a
+    result: the error falls as its square. Where the Newton iteration does not converge (a Coulomb-like
     force, as in Bingham's model or the ideal device, switching within the
     step), that period alone is integrated by the adaptive kernel: the run's
     ``stats['adaptive_periods']`` counts them.
@@ -287,11 +289,15 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
     grid = t0 + period * np.arange(n + 1)
     # breakpoints from t0 on: one at t0 (the bump starts there) switches piece at once
     bps = [b for b in road.breakpoints if t0 <= b < grid[-1]]
+    # each breakpoint as the sample it falls on: a time such as 0.7 s is not
+    # bit-equal to 700 * 1e-3, and an exact comparison would skip it
+    bp_samples = []
     for b in bps:
         k = int(round((b - t0) / period))
         if abs(grid[k] - b) > 1e-9 * period:
             raise ValueError(f"the road has a breakpoint at t = {b:g} s, between control samples of period "
                              f"{period:g} s: choose a period that divides it")
+        bp_samples.append(k)
     fixed = integration == "fixed"
     if fixed:
         built = _FixedLoop(model, road, controller, period, int(substeps), lo, hi, delay)
@@ -302,8 +308,13 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
     p_model = np.asarray(model.dae.parameter_vector(parameters), dtype=float)
 
     needs = controller.needs
-    rng = np.random.default_rng(seed) if noise else None
+    draws = _NoiseSequence(np.random.default_rng(seed), len(needs)) if noise else None
     sigma = np.array([float(noise.get(nm, 0.0)) for nm in needs])
+
+    def noise_at(k0, m):
+        """The sensor noise of samples ``k0 .. k0 + m - 1``: the same for a
+        sample however the run is cut into blocks."""
+        return draws.take(k0, m) * sigma[:, None] if draws is not None else np.zeros((len(needs), m))
 
     nx_plant = len(model.dae.state_names)
     x = np.r_[eq["x"], np.zeros(len(ENERGY_STATES))]  # car and damper, then the energy quadratures
@@ -343,7 +354,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
 
     while k < n:
         ta = float(grid[k])
-        if ta in bps:
+        for _ in range(bp_samples.count(k)):
             piece += 1
             jump = road.jump(piece - 1)
             if jump != 0.0:
@@ -367,13 +378,13 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
             sig[:, 0] = sig0
         # the samples up to the next breakpoint or page end, in fixed-size blocks
         stop = n
-        nxt = [b for b in bps if b > ta]
+        nxt = [b for b in bp_samples if b > k]
         if nxt:
-            stop = min(stop, int(round((nxt[0] - t0) / period)))
+            stop = min(stop, min(nxt))
         if math.isfinite(page_end):
             stop = min(stop, max(k + 1, int(math.floor((page_end - t0) / period + 1e-9))))
         m = next(b for b in _BLOCKS if b <= min(stop - k, cap))
-        eta = (rng.standard_normal((len(needs), m)) * sigma[:, None]) if rng is not None else np.zeros((len(needs), m))
+        eta = noise_at(k, m)
         X0 = np.r_[x, s, buf, u_prev]
         X, out, sig_block, good = built.run(m, X0, grid[k:k + m + 1], p, theta, eta, piece)
         calls += 1
@@ -426,6 +437,37 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
     else:
         stats.update(rtol=rtol, atol=atol)
     return ClosedLoopResult(grid, states, signals, units, metrics, controller, model, stats)
+
+
+def _delayed(buf, u, d: int):
+    """The command applied now and the delay line's next contents: with a
+    delay of ``d`` samples the line holds the last ``d`` commands, oldest
+    first."""
+    if d == 0:
+        return u, ca.MX(0, 1)
+    return buf[0], (ca.vertcat(buf[1:d], u) if d > 1 else u)
+
+
+class _NoiseSequence:
+    """Standard normal draws for each sample in turn, ``n_channels`` per
+    sample, drawn sample by sample in chunks and kept from the oldest sample
+    still asked for: a sample's noise does not depend on the blocks the run
+    is cut into (nor on a period redone after a fallback)."""
+
+    _CHUNK = 1024
+
+    def __init__(self, rng: np.random.Generator, n_channels: int):
+        self.rng, self.nc = rng, n_channels
+        self.start = 0
+        self.buf = np.zeros((0, n_channels))
+
+    def take(self, k0: int, m: int) -> np.ndarray:
+        if k0 > self.start:  # the samples before k0 are done
+            self.buf = self.buf[k0 - self.start:]
+            self.start = k0
+        while self.start + len(self.buf) < k0 + m:
+            self.buf = np.vstack([self.buf, self.rng.standard_normal((self._CHUNK, self.nc))])
+        return self.buf[k0 - self.start:k0 - self.start + m].T
 
 
 def _preview(road: Road, t_start: float, period: float, m: int, n: int) -> np.ndarray:
@@ -504,8 +546,12 @@ class _FixedLoop:
         self._signals = ca.Function("signals", [t, x, p, u], [ca.vertcat(g, out, u[road_in])])
         self._t, self._x, self._p = t, x, p
         self._rest = np.zeros(len(controller.needs))
+        # how the road is read at the nodes: a sum of sines by its fast uniform
+        # sampler, a smooth road (a sampled or tabulated one too) by its own
+        # numeric evaluation, a road of pieces with the piece chosen explicitly
+        # (a period ending on a breakpoint reads the left limit)
         self._road_fn = None
-        if not isinstance(road, SumOfSines):
+        if road.breakpoints and not isinstance(road, SumOfSines):
             ts, pc = ca.SX.sym("t"), ca.SX.sym("piece")
             self._road_fn = ca.Function("road", [ts, pc], [ca.vertcat(*road.symbolic(ts, pc))])
         self._mx = controller.system.symbolic == "MX"
@@ -546,8 +592,15 @@ class _FixedLoop:
 
     def _road_at(self, t: float, piece: int) -> list[float]:
         if self._road_fn is None:
-            return list(self.road(t))
+            return [float(v) for v in self.road(t)]
         return np.asarray(self._road_fn(t, piece)).ravel().tolist()
+
+    def _road_many(self, t: np.ndarray, piece: int) -> tuple[np.ndarray, np.ndarray]:
+        if self._road_fn is None:
+            z, v = self.road(t)
+        else:
+            z, v = np.asarray(self._road_fn(t.reshape(1, -1), piece))
+        return np.asarray(z, dtype=float).reshape(-1), np.asarray(v, dtype=float).reshape(-1)
 
     def rest_values(self, t, x, p, u, piece) -> dict:
         m = np.asarray(self.measure(t, x, p, [u, *self._road_at(t, piece)])).ravel()
@@ -571,14 +624,13 @@ class _FixedLoop:
         ns = self.substeps
         h = self.period / ns
         n_end = m * ns + 1  # t_start + i h: samples and stage ends
-        if self._road_fn is None:
+        if isinstance(self.road, SumOfSines):
             za, va = self.road.sample(t_start, h, n_end)
             zg, vg = self.road.sample(t_start + SDIRK_GAMMA * h, h, m * ns)
         else:
             tt = t_start + h * np.arange(n_end)
-            a = np.asarray(self._road_fn(tt.reshape(1, -1), piece))
-            b = np.asarray(self._road_fn((tt[:-1] + SDIRK_GAMMA * h).reshape(1, -1), piece))
-            za, va, zg, vg = a[0], a[1], b[0], b[1]
+            za, va = self._road_many(tt, piece)
+            zg, vg = self._road_many(tt[:-1] + SDIRK_GAMMA * h, piece)
         out = np.empty((2 * (2 * ns + 1), m))
         first = np.arange(m) * ns
         out[0], out[1] = za[first], va[first]
@@ -616,10 +668,7 @@ class _FixedLoop:
         x, s, buf, u_prev = X[:nx], X[nx:nx + nsl], X[nx + nsl:nx + nsl + d], X[-1]
         meas = self.measure(t, x, p, ca.vertcat(u_prev, R[0], R[1])) + eta
         u, s_next, f_d = self._law(meas, s, theta, t, x, p, rest, ahead)
-        if d:
-            held, buf_next = buf[0], ca.vertcat(buf[1:], u)
-        else:
-            held, buf_next = u, ca.MX(0, 1)
+        held, buf_next = _delayed(buf, u, d)
         U = ca.vertcat(ca.repmat(held, 1, 2 * ns), ca.reshape(R[2:], 2, 2 * ns))
         if self._mx:  # a law with a QP solver inside does not compile: the plant's step alone does
             step = native(step)
@@ -721,10 +770,7 @@ class _Loop:
         meas = self.measure(t, x, p, u_prev) + eta
         ahead = ca.MX.sym("preview", self.controller.system.preview)
         u, s_next, f_d = law(meas, s, theta, t, x, p, ahead)
-        if d:
-            held, buf_next = buf[0], ca.vertcat(buf[1:], u)
-        else:
-            held, buf_next = u, ca.MX(0, 1)
+        held, buf_next = _delayed(buf, u, d)
         x_end, _ = step(x, ca.MX.zeros(self.dae.z.numel()), p, t, held)
         one = ca.Function("period", [X, t, p, theta, eta, ahead], [ca.vertcat(x_end, s_next, buf_next, held),
                                                             ca.vertcat(held, f_d)])

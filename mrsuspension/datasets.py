@@ -1,0 +1,974 @@
+"""Measured damper tests: read, check and make the data a fit runs on.
+
+A :class:`Dataset` is one test of a damper on a rig: time ``t`` [s], piston
+displacement ``x`` [m] (extension positive), its velocity ``v`` [m/s], the
+measured force ``force`` [N] (positive resisting extension, so a dashpot is
+``F = c v``), and the command, one value per sample, in the unit the damper
+model declares: volts (``'V'``) or amperes (``'A'``), or ``''`` for a damper
+that takes no command. Arrays are in SI, read-only, and the times are kept
+as given: tests come at different steps (1 ms, 5 ms, ...) and some are not
+uniform (:attr:`Dataset.uniform` says which).
+
+Formats
+-------
+CSV (:func:`read_csv`, written by :meth:`Dataset.to_csv`)
+    One header row naming each column and its unit as ``name [unit]``, then
+    one row of comma-separated numbers per sample, e.g.::
+
+        t [s],x [mm],v [mm/s],force [N],command [A]
+        0,0,62.8,12.5,0.25
+
+    Columns (any order): ``t``, ``x`` and ``force`` are required; ``v`` is
+    optional (derived from ``x`` when absent); ``command`` is optional when a
+    constant command is passed to :func:`read_csv`. A bare ``command`` cell
+    (no unit) is a dimensionless command, that of a damper without one.
+    Units (:data:`UNITS`): time s; displacement m, mm, cm; velocity m/s,
+    mm/s, cm/s; force N, kN; command V, A. Values are converted to SI on
+    reading. Blank lines are skipped.
+Measured sine tests (:func:`read_sine_test`)
+    The headerless format of ``identification/data/mr-damper-sine-tests/``:
+    four whitespace-separated columns t [s], x [mm], v [mm/s], force [N];
+    the file name gives the test, ``{amplitude}mm{frequency}Hz{current}A``
+    with ``x`` for the decimal point (``10mm1Hz0x25A.txt``: 10 mm, 1 Hz,
+    0.25 A).
+
+:func:`read` picks the format from the first line (a header row: CSV).
+
+Checks
+------
+Bad data is refused before any fitting starts, with a :class:`DatasetError`
+whose message starts with the file (or the dataset's name) and says what is
+wrong and what is expected: NaN or infinite values, time that does not
+strictly increase (duplicated or going back), columns of unequal length, a
+unit outside :data:`UNITS`, a constant force channel, a missing column. The
+readers and the :class:`Dataset` constructor run these; :func:`check` adds
+what needs a model: enough samples for its parameters, and the command's
+unit.
+
+Synthetic data (:func:`synthetic`) comes from any damper or preset on a sine
+stroke, with seeded Gaussian force noise, for tests and examples.
+
+Examples
+--------
+>>> tests = sine_tests()                                    # doctest: +SKIP
+>>> [d.summary() for d in tests]                            # doctest: +SKIP
+>>> d = synthetic("spencer1997", command=1.0, noise=5.0)   # doctest: +SKIP
+>>> d.decimated(5).to_csv("spencer-1V.csv")                 # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from .checks import finite_number, is_number, positive_integer, positive_number
+
+__all__ = ["DatasetError", "Dataset", "UNITS", "COMMAND_UNITS", "MIN_SAMPLES", "read", "read_csv",
+           "read_sine_test", "check", "synthetic", "sine_tests", "sine_tests_folder"]
+
+#: Units each CSV column may be given in, and the factor to SI.
+UNITS: dict[str, dict[str, float]] = {
+    "t": {"s": 1.0},
+    "x": {"m": 1.0, "mm": 1e-3, "cm": 1e-2},
+    "v": {"m/s": 1.0, "mm/s": 1e-3, "cm/s": 1e-2},
+    "force": {"N": 1.0, "kN": 1e3},
+    "command": {"V": 1.0, "A": 1.0},
+}
+
+#: Units of a dataset's command: volts, amperes, or none (a damper without a command).
+COMMAND_UNITS = ("V", "A", "")
+
+#: Samples :func:`check` asks for when the caller does not say.
+MIN_SAMPLES = 10
+
+#: Relative tolerance on the steps for a dataset to count as uniform.
+UNIFORM_RTOL = 1e-9
+
+#: What the CSV columns hold, for messages.
+_QUANTITIES = {"t": "time", "x": "piston displacement", "v": "piston velocity", "force": "force",
+               "command": "command"}
+_REQUIRED = ("t", "x", "force")
+_EXAMPLE_HEADER = "t [s],x [mm],v [mm/s],force [N],command [A]"
+_UNIT_LIST = "s; m, mm, cm; m/s, mm/s, cm/s; N, kN; V, A"
+
+#: ``10mm1Hz0x25A``: amplitude [mm], frequency [Hz], current [A], ``x`` for the decimal point.
+_SINE_NAME = re.compile(r"^(?P<a>\d+(?:x\d+)?)mm(?P<f>\d+(?:x\d+)?)Hz(?P<i>\d+(?:x\d+)?)A$")
+_SINE_PATTERN = ("{amplitude}mm{frequency}Hz{current}A.txt with x for the decimal point, "
+                 "e.g. 10mm1Hz0x25A.txt (10 mm, 1 Hz, 0.25 A)")
+_SINE_COLUMNS = ("t", "x", "v", "force")
+_SINE_UNITS = ("s", "mm", "mm/s", "N")
+
+#: Where the shipped sine tests are, relative to the repository.
+_SINE_FOLDER = Path("identification") / "data" / "mr-damper-sine-tests"
+
+_HEADER_CELL = re.compile(r"^\s*(?P<name>[^\[\]]*?)\s*(?:\[\s*(?P<unit>[^\[\]]*?)\s*\])?\s*$")
+
+
+class DatasetError(ValueError):
+    """Data that cannot be used: a bad file, a bad column, too few samples.
+
+    The message starts with the file (or the dataset's name), then says the
+    problem and the form expected.
+    """
+
+
+# --------------------------------------------------------------------------
+# the dataset
+
+
+def _where(name: str, source: str) -> str:
+    """How messages name a dataset: its file, with its name when that differs."""
+    if not source or source == name:
+        return name or "dataset"
+    if Path(source).stem == name:
+        return source
+    return f"{source} ({name})"
+
+
+def _array(where: str, what: str, values) -> np.ndarray:
+    """``values`` as a read-only 1-D float64 array (a view when it already is one)."""
+    if isinstance(values, (str, bytes)):
+        raise DatasetError(f"{where}: {what} must be a 1-D array of numbers, got a string")
+    try:
+        a = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        raise DatasetError(f"{where}: {what} must be a 1-D array of numbers, "
+                           f"got {type(values).__name__}") from None
+    if a.ndim != 1:
+        raise DatasetError(f"{where}: {what} must be a 1-D array (one value per sample), got shape {a.shape}")
+    if a.flags.writeable:
+        a = a.view()
+        a.flags.writeable = False
+    return a
+
+
+def _at(i: int, lines, t) -> str:
+    """Where sample ``i`` is: its file line when known, else its index; and its time."""
+    here = f"line {int(lines[i])}" if lines is not None else f"sample {i}"
+    if t is not None and i < len(t) and math.isfinite(t[i]):
+        here += f" (t = {t[i]:.9g} s)"
+    return here
+
+
+def _check_data(where: str, columns: dict[str, np.ndarray], lines=None) -> None:
+    """The checks that need no model; ``columns`` maps t, x, v, force, command to arrays.
+
+    ``lines`` (optional) gives each sample's line in the file, for messages.
+    """
+    lengths = {k: len(a) for k, a in columns.items()}
+    if len(set(lengths.values())) > 1:
+        shown = ", ".join(f"{k} {n}" for k, n in lengths.items())
+        raise DatasetError(f"{where}: columns of unequal length ({shown} values); every column needs one "
+                           f"value per sample")
+    n = lengths["t"]
+    if n < 2:
+        raise DatasetError(f"{where}: {n} sample{'s' if n != 1 else ''}; a test needs at least 2 "
+                           f"(and a fit a few per parameter)")
+    t = columns["t"]
+    for k, a in columns.items():
+        bad = ~np.isfinite(a)
+        if bad.any():
+            i = int(np.argmax(bad))
+            kind = "NaN" if math.isnan(a[i]) else ("+inf" if a[i] > 0 else "-inf")
+            more = int(bad.sum()) - 1
+            extra = f" and {more} more sample{'s' if more != 1 else ''}" if more else ""
+            raise DatasetError(f"{where}: {k} ({_QUANTITIES[k]}) is {kind} at {_at(i, lines, t if k != 't' else None)}"
+                               f"{extra}; every value must be a finite number (remove those rows or fill the gap)")
+    d = np.diff(t)
+    bad = d <= 0
+    if bad.any():
+        i = int(np.argmax(bad))
+        if d[i] == 0:
+            raise DatasetError(f"{where}: time is duplicated at {_at(i, lines, None)} and {_at(i + 1, lines, None)} "
+                               f"(t = {t[i]:.9g} s twice); times must strictly increase: drop the repeated row")
+        raise DatasetError(f"{where}: time decreases at {_at(i + 1, lines, None)}: t = {t[i + 1]:.9g} s after "
+                           f"{t[i]:.9g} s; times must strictly increase (sort the rows, or split the file "
+                           f"into one test each)")
+    f = columns["force"]
+    if f.max() == f.min():
+        raise DatasetError(f"{where}: force is constant ({f[0]:g} N in all {n} samples): a force channel that "
+                           f"does not change carries nothing to fit; check that the column is the load cell's")
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class Dataset:
+    """One damper test: stroke, force and command over time, in SI.
+
+    Parameters
+    ----------
+    name : str
+        Short name (a file's stem, ``'10mm1Hz0x25A'``).
+    t : array_like
+        Time [s], strictly increasing; kept as given (not resampled).
+    x : array_like
+        Piston displacement [m], extension positive.
+    v : array_like
+        Piston velocity [m/s].
+    force : array_like
+        Measured force [N], positive resisting extension.
+    command : array_like or float
+        Command, one value per sample (a number is repeated), in
+        ``command_unit``.
+    command_unit : {'A', 'V', ''}
+        Amperes, volts, or ``''`` for a damper that takes no command.
+    source : str
+        The file read, or a description of synthetic data.
+    provenance : dict
+        Free-form facts about the test: the nominal amplitude, frequency and
+        current of a sine-test file name, the damper, its parameter values
+        and the seed of synthetic data, the units of a CSV file, ...
+
+    The arrays are stored as read-only float64 arrays (views of what was
+    given when that already is one). The constructor runs the data checks
+    (equal lengths, at least 2 samples, finite values, strictly increasing
+    time, a force that changes) and raises :class:`DatasetError`.
+    """
+
+    name: str
+    t: np.ndarray
+    x: np.ndarray
+    v: np.ndarray
+    force: np.ndarray
+    command: np.ndarray
+    command_unit: str
+    source: str = ""
+    provenance: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise DatasetError(f"dataset name must be a non-empty string, got {self.name!r}")
+        if not isinstance(self.source, str):
+            raise DatasetError(f"{self.name}: source must be a string (a file path or a description), "
+                               f"got {type(self.source).__name__}")
+        where = _where(self.name, self.source)
+        if self.command_unit not in COMMAND_UNITS:
+            raise DatasetError(f"{where}: command_unit must be 'V' (volts), 'A' (amperes) or '' (no command), "
+                               f"got {self.command_unit!r}")
+        if not isinstance(self.provenance, dict):
+            raise DatasetError(f"{where}: provenance must be a dict, got {type(self.provenance).__name__}")
+        cols = {k: _array(where, k, getattr(self, k)) for k in ("t", "x", "v", "force")}
+        command = self.command
+        if is_number(command) or (isinstance(command, np.ndarray) and command.ndim == 0):
+            c = float(command)
+            command = np.full(len(cols["t"]), c)
+        cols["command"] = _array(where, "command", command)
+        _check_data(where, cols)
+        for k, a in cols.items():
+            object.__setattr__(self, k, a)
+        object.__setattr__(self, "provenance", dict(self.provenance))
+
+    # -- size and sampling ----------------------------------------------------
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return len(self.t)
+
+    @property
+    def duration(self) -> float:
+        """``t[-1] - t[0]`` [s]."""
+        return float(self.t[-1] - self.t[0])
+
+    @property
+    def steps(self) -> np.ndarray:
+        """Sampling steps ``np.diff(t)`` [s]."""
+        return np.diff(self.t)
+
+    @property
+    def step(self) -> float:
+        """Median sampling step [s] (the step, for a uniform test)."""
+        return float(np.median(self.steps))
+
+    @property
+    def uniform(self) -> bool:
+        """Whether every step equals the mean step to :data:`UNIFORM_RTOL` (relative)."""
+        s = self.steps
+        mean = float(np.mean(s))
+        return bool(np.all(np.abs(s - mean) <= UNIFORM_RTOL * mean))
+
+    @property
+    def where(self) -> str:
+        """How messages name this dataset: its file, with its name when that differs."""
+        return _where(self.name, self.source)
+
+    @property
+    def constant_command(self) -> float | None:
+        """The command when it is the same in every sample, else ``None``."""
+        c = self.command
+        return float(c[0]) if c.max() == c.min() else None
+
+    # -- the stroke -------------------------------------------------------------
+    @cached_property
+    def _cycles(self) -> tuple[np.ndarray, np.ndarray]:
+        return _stroke_cycles(self.t, self.x)
+
+    @property
+    def frequency(self) -> float:
+        """Stroke frequency [Hz], estimated from the displacement.
+
+        One over the median period, a period being the time from a crossing
+        of ``x`` through its median to the next but one (upward to upward,
+        downward to downward), a crossing counted only when ``x`` goes from
+        a tenth of its half range below the median to as much above, or back
+        (so noise and the smallest ramp-in cycles do not count). ``nan`` with
+        fewer than three such crossings (about a cycle or less).
+        """
+        periods, _ = self._cycles
+        if len(periods) == 0:
+            return math.nan
+        return float(1.0 / np.median(periods))
+
+    @property
+    def amplitude(self) -> float:
+        """Stroke amplitude [m], estimated from the displacement.
+
+        The median, over the periods (see :attr:`frequency`), of half the
+        peak-to-peak displacement in each; so the ramp at the start and end
+        of a test does not lower it. Without a full period: half the
+        peak-to-peak displacement.
+        """
+        _, amps = self._cycles
+        if len(amps) == 0:
+            return float(0.5 * (self.x.max() - self.x.min()))
+        return float(np.median(amps))
+
+    # -- derived datasets ---------------------------------------------------------
+    def _derived(self, name: str, index, **facts) -> "Dataset":
+        prov = dict(self.provenance)
+        prov.update(facts)
+        return Dataset(name, self.t[index], self.x[index], self.v[index], self.force[index],
+                       self.command[index], self.command_unit, self.source, prov)
+
+    def decimated(self, k: int) -> "Dataset":
+        """Every ``k``-th sample, from the first (a 1 ms test as a 5 ms one).
+
+        No anti-alias filter: the samples kept are the measured ones, noise
+        and all. Views of this dataset's arrays, no copy.
+
+        Raises
+        ------
+        DatasetError
+            ``k`` is not a positive integer, or leaves fewer than 2 samples.
+        """
+        try:
+            k = positive_integer("k", k, 1)
+        except ValueError as exc:
+            raise DatasetError(f"{self.where}: decimated: {exc}") from None
+        m = -(-self.n // k)
+        if m < 2:
+            raise DatasetError(f"{self.where}: decimated({k}) keeps {m} of {self.n} samples; a test needs "
+                               f"at least 2: use a smaller k")
+        total = k * int(self.provenance.get("decimation", 1))
+        return self._derived(f"{self.name}/{k}", slice(None, None, k), decimation=total)
+
+    def window(self, t0: float, t1: float) -> "Dataset":
+        """The samples with ``t0 <= t <= t1`` [s] (times kept as they are).
+
+        Raises
+        ------
+        DatasetError
+            ``t0``, ``t1`` are not finite numbers with ``t0 < t1``, or the
+            window holds fewer than 2 samples or a constant force.
+        """
+        try:
+            t0 = finite_number("t0", t0, "s")
+            t1 = finite_number("t1", t1, "s")
+        except ValueError as exc:
+            raise DatasetError(f"{self.where}: window: {exc}") from None
+        if not t0 < t1:
+            raise DatasetError(f"{self.where}: window: give t0 < t1, got [{t0:g}, {t1:g}] s")
+        i, j = np.searchsorted(self.t, t0, "left"), np.searchsorted(self.t, t1, "right")
+        if j - i < 2:
+            raise DatasetError(f"{self.where}: window [{t0:g}, {t1:g}] s holds {j - i} sample"
+                               f"{'s' if j - i != 1 else ''}; the test spans [{self.t[0]:g}, {self.t[-1]:g}] s "
+                               f"and a window needs at least 2 samples")
+        return self._derived(f"{self.name}[{t0:g}-{t1:g} s]", slice(i, j), window=(t0, t1))
+
+    # -- output -----------------------------------------------------------------
+    def to_csv(self, path, overwrite: bool = False) -> Path:
+        """Write the CSV format :func:`read_csv` reads, in SI.
+
+        Header ``t [s],x [m],v [m/s],force [N],command [A]`` (or ``[V]``; a
+        bare ``command`` for a damper without one); numbers written so they
+        read back as the same float64. Written atomically: all or nothing.
+
+        Returns
+        -------
+        pathlib.Path
+            ``path``.
+
+        Raises
+        ------
+        OutputExistsError
+            The file exists and ``overwrite`` is false (nothing is written).
+        OutputPathError
+            The path cannot be written (its folder is missing, ...).
+        """
+        from .fileio import check_output, outputs, write_csv
+        p = check_output(path, "Dataset.to_csv", overwrite)
+        cols = [("t", "s", self.t), ("x", "m", self.x), ("v", "m/s", self.v), ("force", "N", self.force),
+                ("command", self.command_unit, self.command)]
+        with outputs(overwrite) as out:
+            with out.open(p) as fh:
+                write_csv(fh, cols)
+        return p
+
+    def summary(self) -> str:
+        """One line: size, sampling, stroke, command and force range."""
+        sampling = (f"step {self.step * 1e3:.4g} ms" if self.uniform else
+                    f"non-uniform steps {self.steps.min() * 1e3:.4g}-{self.steps.max() * 1e3:.4g} ms")
+        c = self.constant_command
+        unit = f" {self.command_unit}" if self.command_unit else ""
+        if c is not None:
+            command = f"command {c:g}{unit}" if self.command_unit or c != 0 else "no command"
+        else:
+            command = f"command {self.command.min():g} to {self.command.max():g}{unit}"
+        return (f"{self.name}: {self.n} samples over {self.duration:.4g} s, {sampling}; stroke "
+                f"{self.amplitude * 1e3:.4g} mm at {self.frequency:.4g} Hz; {command}; "
+                f"force {self.force.min():.4g} to {self.force.max():.4g} N")
+
+    def __repr__(self) -> str:
+        return f"Dataset({self.summary()})"
+
+
+def _stroke_cycles(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The periods of ``x`` and its half peak-to-peak over each.
+
+    ``x`` crosses its median (upwards or downwards) where a Schmitt trigger
+    with thresholds a tenth of the half range above and below it switches:
+    at the last sample pair straddling the median before the switch,
+    linearly interpolated. A period runs from one crossing to the next but
+    one (upward to upward, downward to downward).
+    """
+    mid = float(np.median(x))
+    half = 0.5 * float(x.max() - x.min())
+    none = np.empty(0), np.empty(0)
+    if half == 0:
+        return none
+    h = 0.1 * half
+    state = np.full(len(x), np.nan)
+    state[x > mid + h] = 1.0
+    state[x < mid - h] = 0.0
+    known = np.flatnonzero(~np.isnan(state))
+    if len(known) < 2:
+        return none
+    s = state[known]
+    switches = known[1:][s[1:] != s[:-1]]  # first sample beyond the other threshold
+    straddle = (np.minimum(x[:-1], x[1:]) < mid) & (np.maximum(x[:-1], x[1:]) >= mid)
+    cross = np.flatnonzero(straddle)  # x[i], x[i+1] on either side of mid (or x[i+1] == mid)
+    if len(switches) < 3:
+        return none
+    i = cross[np.searchsorted(cross, switches) - 1]  # the last straddle before each switch
+    times = t[i] + (mid - x[i]) / (x[i + 1] - x[i]) * (t[i + 1] - t[i])  # a straddle: x[i+1] != x[i]
+    periods = times[2:] - times[:-2]
+    amps = np.array([0.5 * np.ptp(x[a:b + 2]) for a, b in zip(i[:-2], i[2:])])
+    return periods, amps
+
+
+# --------------------------------------------------------------------------
+# reading
+
+
+def _path(path) -> Path:
+    if isinstance(path, bytes):
+        path = os.fsdecode(path)
+    if not isinstance(path, (str, os.PathLike)):
+        raise DatasetError(f"expected a file path (str or os.PathLike), got {type(path).__name__}")
+    text = os.fspath(path)
+    if text == "":
+        raise DatasetError("the path is empty; give a data file")
+    return Path(text)
+
+
+def _lines(p: Path) -> tuple[list[str], np.ndarray]:
+    """The non-blank lines of ``p`` and their line numbers (from 1)."""
+    if p.is_dir():
+        raise DatasetError(f"{p}: is a folder, not a data file")
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise DatasetError(f"{p}: no such file") from None
+    except OSError as exc:
+        raise DatasetError(f"{p}: cannot be read ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise DatasetError(f"{p}: not a text file (byte {exc.start} is not UTF-8); expected rows of "
+                           f"numbers") from None
+    lines, numbers = [], []
+    for k, line in enumerate(text.splitlines(), 1):
+        if line.strip():
+            lines.append(line)
+            numbers.append(k)
+    if not lines:
+        raise DatasetError(f"{p}: the file is empty; expected rows of numbers")
+    return lines, np.asarray(numbers)
+
+
+def _numbers(where: str, lines: list[str], numbers: np.ndarray, names, sep: str | None,
+             form: str) -> np.ndarray:
+    """Parse rows of ``len(names)`` numbers; every failure names its line and column."""
+    ncol = len(names)
+    if not lines:
+        return np.empty((0, ncol))
+    try:
+        data = np.loadtxt(lines, delimiter=sep, dtype=float, ndmin=2, comments=None)
+        if data.shape == (len(lines), ncol):
+            return data
+    except ValueError:
+        pass
+    # slow path: find the first bad row and say what is wrong with it
+    rows = np.empty((len(lines), ncol))
+    for r, (line, ln) in enumerate(zip(lines, numbers)):
+        cells = [c.strip() for c in (line.split(sep) if sep else line.split())]
+        if sep and len(cells) < ncol or not sep and len(cells) != ncol:
+            raise DatasetError(f"{where}: line {ln} has {len(cells)} value{'s' if len(cells) != 1 else ''} for "
+                               f"{ncol} columns ({', '.join(names)}): columns of unequal length; {form}")
+        if len(cells) > ncol:
+            raise DatasetError(f"{where}: line {ln} has {len(cells)} values but the header names {ncol} columns "
+                               f"({', '.join(names)}); {form}")
+        for c, (cell, name) in enumerate(zip(cells, names)):
+            if cell == "":
+                raise DatasetError(f"{where}: line {ln}: no value for {name} (an empty cell): columns of unequal "
+                                   f"length; {form}")
+            try:
+                rows[r, c] = float(cell)
+            except ValueError:
+                raise DatasetError(f"{where}: line {ln}: {name} is {cell[:40]!r}, not a number; {form}") from None
+    return rows
+
+
+def _header(where: str, line: str) -> tuple[list[str], list[str]]:
+    """Column names and units of a CSV header row, checked."""
+    cells = next(csv.reader([line]))
+    names, units = [], []
+    for k, cell in enumerate(cells, 1):
+        m = _HEADER_CELL.match(cell)
+        name, unit = (m.group("name"), m.group("unit")) if m else (cell.strip(), None)
+        if not name:
+            raise DatasetError(f"{where}: header cell {k} is empty; the header names each column as name [unit], "
+                               f"e.g. {_EXAMPLE_HEADER}")
+        if name not in UNITS:
+            raise DatasetError(f"{where}: header cell {k} {cell.strip()!r}: unknown column {name!r}; the columns "
+                               f"are t, x, v, force and command, each written name [unit], e.g. {_EXAMPLE_HEADER}")
+        if name in names:
+            raise DatasetError(f"{where}: column {name} appears twice in the header; give each column once")
+        known = UNITS[name]
+        if unit is None and name == "command":
+            unit = ""  # a dimensionless command: that of a damper without one
+        elif unit is None:
+            raise DatasetError(f"{where}: header cell {k} {cell.strip()!r} has no unit; write it as "
+                               + " or ".join(f"'{name} [{u}]'" for u in known))
+        elif unit not in known:
+            raise DatasetError(f"{where}: column {name}: unit {unit!r} is not one of {', '.join(known)} (the units "
+                               f"known are {_UNIT_LIST}); convert the column or fix its header cell")
+        names.append(name)
+        units.append(unit)
+    missing = [k for k in _REQUIRED if k not in names]
+    if missing:
+        raise DatasetError(f"{where}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}: the "
+                           f"header names {', '.join(names)}; a dataset needs t [s], x [m|mm|cm] and force [N|kN] "
+                           f"(v and command are optional), e.g. {_EXAMPLE_HEADER}")
+    return names, units
+
+
+def _velocity(x: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``dx/dt`` by second-order differences on the given times (``np.gradient``)."""
+    return np.gradient(x, t, edge_order=2 if len(t) > 2 else 1)
+
+
+def _looks_like_header(line: str) -> bool:
+    for cell in re.split(r"[,\s]+", line.strip()):
+        try:
+            float(cell)
+        except ValueError:
+            return True
+    return False
+
+
+def read_csv(path, *, command=None, command_unit: str | None = None) -> Dataset:
+    """Read a test from a CSV file with a ``name [unit]`` header.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file. Header: one cell per column, ``t``, ``x`` and ``force``
+        required, ``v`` and ``command`` optional, each as ``name [unit]``
+        with a unit of :data:`UNITS` (``t [s],x [mm],v [mm/s],force [N],command [A]``).
+    command : float, optional
+        A constant command, for a file without a ``command`` column.
+    command_unit : {'A', 'V', ''}, optional
+        Its unit (required with ``command``). With a command column, if
+        given, it must match the column's unit.
+
+    Returns
+    -------
+    Dataset
+        In SI, named by the file's stem. Without a ``v`` column the velocity
+        is derived from the displacement by central differences on the given
+        times, ``np.gradient(x, t, edge_order=2)`` (second order, non-uniform
+        steps included; one-sided at the ends); ``provenance['velocity']``
+        says which (``'given'`` or ``'derived'``), ``provenance['units']``
+        the file's units.
+
+    Raises
+    ------
+    DatasetError
+        The file is missing or not text; the header is malformed (unknown
+        column, unit outside :data:`UNITS`, missing column); a row has too
+        few or too many values or a cell is not a number; a value is NaN or
+        infinite; time does not strictly increase; the force is constant;
+        the command is missing, given twice, or in a unit that disagrees.
+    """
+    p = _path(path)
+    where = str(p)
+    if command_unit is not None and command_unit not in COMMAND_UNITS:
+        raise DatasetError(f"{where}: command_unit must be 'A' (amperes), 'V' (volts) or '' (no command), "
+                           f"got {command_unit!r}")
+    lines, numbers = _lines(p)
+    names, units = _header(where, lines[0])
+    if "command" in names:
+        unit = units[names.index("command")]
+        if command is not None:
+            raise DatasetError(f"{where}: the file has a command column; do not pass command= too")
+        if command_unit is not None and command_unit != unit:
+            raise DatasetError(f"{where}: the command column is in {unit or 'no unit'!s}, but command_unit="
+                               f"{command_unit!r} was asked for; convert the column or drop command_unit")
+    else:
+        if command is None:
+            raise DatasetError(f"{where}: missing column command: add a 'command [A]' or 'command [V]' column, "
+                               f"or pass a constant command=... with command_unit='A' or 'V'")
+        if command_unit is None:
+            raise DatasetError(f"{where}: command={command!r} needs its unit: pass command_unit='A' (amperes), "
+                               f"'V' (volts) or '' (a damper without a command)")
+        try:
+            command = finite_number("command", command, command_unit or "no unit")
+        except ValueError as exc:
+            raise DatasetError(f"{where}: {exc}") from None
+    form = f"expected one comma-separated number per column ({', '.join(names)}) on every row"
+    data = _numbers(where, lines[1:], numbers[1:], names, ",", form)
+    if len(data) == 0:
+        raise DatasetError(f"{where}: a header and no data rows; {form}")
+    cols = {k: data[:, j] * UNITS[k].get(u, 1.0) for j, (k, u) in enumerate(zip(names, units))}
+    if "command" not in cols:
+        cols["command"] = np.full(len(data), command)
+        unit = command_unit
+    derived = "v" not in cols
+    if derived:
+        _check_data(where, {k: cols[k] for k in ("t", "x", "force", "command")}, numbers[1:])
+        cols["v"] = _velocity(cols["x"], cols["t"])
+    cols = {k: cols[k] for k in ("t", "x", "v", "force", "command")}
+    _check_data(where, cols, numbers[1:])
+    prov = {"format": "csv", "units": dict(zip(names, units)), "velocity": "derived" if derived else "given"}
+    return Dataset(p.stem, cols["t"], cols["x"], cols["v"], cols["force"], cols["command"], unit, where, prov)
+
+
+def _decimal(text: str) -> float:
+    return float(text.replace("x", "."))
+
+
+def _sine_name(p: Path) -> dict:
+    m = _SINE_NAME.match(p.stem)
+    if m is None:
+        raise DatasetError(f"{p}: the file name does not say the test; a measured sine test is named "
+                           f"{_SINE_PATTERN}")
+    return {"nominal_amplitude": _decimal(m["a"]) * 1e-3, "nominal_frequency": _decimal(m["f"]),
+            "current": _decimal(m["i"])}
+
+
+def read_sine_test(path) -> Dataset:
+    """Read a measured sine test in the headerless four-column format.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A file named ``{amplitude}mm{frequency}Hz{current}A.txt`` with ``x``
+        for the decimal point (``10mm1Hz0x25A.txt``: 10 mm, 1 Hz, 0.25 A),
+        holding whitespace-separated rows ``t [s] x [mm] v [mm/s] force [N]``.
+
+    Returns
+    -------
+    Dataset
+        In SI; the command is the current in the name, in amperes, in every
+        sample; the velocity is the file's column. ``provenance`` holds the
+        name's ``nominal_amplitude`` [m], ``nominal_frequency`` [Hz] and
+        ``current`` [A] (nominal: the measured stroke is
+        :attr:`Dataset.amplitude`, :attr:`Dataset.frequency`).
+
+    Raises
+    ------
+    DatasetError
+        The name does not match the pattern (checked before reading); the
+        file is missing or not text; a row does not hold four numbers; a
+        value is NaN or infinite; time does not strictly increase; the
+        force is constant.
+    """
+    p = _path(path)
+    where = str(p)
+    facts = _sine_name(p)
+    lines, numbers = _lines(p)
+    form = "expected four whitespace-separated numbers per row: t [s], x [mm], v [mm/s], force [N]"
+    data = _numbers(where, lines, numbers, _SINE_COLUMNS, None, form)
+    cols = {k: data[:, j] * UNITS[k][u] for j, (k, u) in enumerate(zip(_SINE_COLUMNS, _SINE_UNITS))}
+    cols["command"] = np.full(len(data), facts["current"])
+    _check_data(where, cols, numbers)
+    prov = {"format": "sine-test", **facts, "units": dict(zip(_SINE_COLUMNS, _SINE_UNITS)), "velocity": "given"}
+    return Dataset(p.stem, cols["t"], cols["x"], cols["v"], cols["force"], cols["command"], "A", where, prov)
+
+
+def read(path, **kw) -> Dataset:
+    """Read a test, picking the format from its first non-blank line.
+
+    A header row (a cell that is not a number): :func:`read_csv`, which
+    takes ``kw`` (``command``, ``command_unit``). Otherwise the measured
+    sine-test format, :func:`read_sine_test` (no keywords: the current is
+    in the file name).
+
+    Raises
+    ------
+    DatasetError
+        As the reader picked; keywords given for a sine-test file.
+    """
+    p = _path(path)
+    lines, _ = _lines(p)
+    if _looks_like_header(lines[0]):
+        return read_csv(p, **kw)
+    if kw:
+        raise DatasetError(f"{p}: a headerless sine-test file carries its current in the file name; "
+                           f"{', '.join(kw)} apply to CSV files only")
+    return read_sine_test(p)
+
+
+# --------------------------------------------------------------------------
+# checks that need a model
+
+
+def _as_damper(damper):
+    """A :class:`~mrsuspension.dampers.base.Damper`, or one loaded from a preset name."""
+    from .dampers.base import Damper
+    if isinstance(damper, str):
+        from .presets import load_damper
+        return load_damper(damper)
+    if not isinstance(damper, Damper):
+        raise TypeError(f"damper must be a Damper or a damper preset name (for example 'spencer1997'), "
+                        f"got {type(damper).__name__}")
+    return damper
+
+
+def check(dataset: Dataset, *, min_samples: int = MIN_SAMPLES, damper=None) -> Dataset:
+    """Check a dataset against what a fit needs; return it unchanged.
+
+    The data checks (:class:`Dataset` runs them when it is made) are run
+    again, then the ones that need a model.
+
+    Parameters
+    ----------
+    dataset : Dataset
+    min_samples : int
+        Fewest samples the fit accepts (e.g. a few per free parameter).
+    damper : Damper or str, optional
+        The model to fit: the dataset's command must be in the unit its
+        :class:`~mrsuspension.dampers.base.CommandSpec` declares (V or A).
+
+    Raises
+    ------
+    DatasetError
+        Fewer than ``min_samples`` samples; a command unit other than the
+        damper's; or a data check fails.
+    """
+    if not isinstance(dataset, Dataset):
+        raise DatasetError(f"expected a Dataset, got {type(dataset).__name__}")
+    try:
+        min_samples = positive_integer("min_samples", min_samples, 1)
+    except ValueError as exc:
+        raise DatasetError(f"{dataset.where}: {exc}") from None
+    _check_data(dataset.where, {k: getattr(dataset, k) for k in ("t", "x", "v", "force", "command")})
+    if dataset.n < min_samples:
+        raise DatasetError(f"{dataset.where}: too few samples: {dataset.n}, the fit needs at least {min_samples} "
+                           f"(min_samples); use a longer test, a finer step or a smaller decimation")
+    if damper is not None:
+        d = _as_damper(damper)
+        if d.command.kind != "none" and dataset.command_unit != d.command.unit:
+            have = {"A": "a current [A]", "V": "a voltage [V]", "": "no command"}[dataset.command_unit]
+            raise DatasetError(f"{dataset.where}: the command is {have}, but damper {d.name!r} takes "
+                               f"{d.command.kind} [{d.command.unit}]; fit a model whose command is "
+                               f"{dataset.command_unit or 'none'}, or give the test's command in "
+                               f"{d.command.unit}")
+    return dataset
+
+
+# --------------------------------------------------------------------------
+# synthetic data
+
+
+def synthetic(damper, *, amplitude: float = 0.01, frequency: float = 1.0, command: float = 0.0,
+              cycles: int = 3, step: float = 1e-3, noise: float = 0.0, seed: int = 0,
+              name: str | None = None, rtol: float = 1e-8, atol: float = 1e-10) -> Dataset:
+    """A test simulated from a damper model: sine stroke, force plus seeded noise.
+
+    The damper is driven from rest at ``t = 0`` by ``x = a sin(2 pi f t)``
+    (the DAE of :func:`mrsuspension.loops.damper_dae`, integrated with IDAS
+    as :func:`mrsuspension.loops.loop` does) for ``cycles`` cycles, sampled
+    every ``step``; all cycles are kept, the first one with its transient
+    from the virgin state, as in a measured test.
+
+    Parameters
+    ----------
+    damper : Damper or str
+        A damper, or a damper preset name.
+    amplitude : float
+        Stroke amplitude ``a`` [m].
+    frequency : float
+        Stroke frequency ``f`` [Hz].
+    command : float
+        Constant command, in the damper's unit (V or A; a damper that takes
+        no command gets ``command_unit`` ``''``).
+    cycles : int
+        Cycles simulated and kept.
+    step : float
+        Sampling step [s]; the last sample is the last of the grid
+        ``0, step, 2 step, ...`` within ``cycles / f``.
+    noise : float
+        Standard deviation of the Gaussian noise added to the force [N].
+    seed : int
+        Seed of the noise (:func:`numpy.random.default_rng`): the same seed
+        gives the same data.
+    name : str, optional
+        Default: ``synthetic-{damper}-{command}{unit}``.
+    rtol, atol : float
+        Solver tolerances.
+
+    Returns
+    -------
+    Dataset
+        ``x`` and ``v`` are the exact stroke; ``provenance`` holds the
+        damper's name, model and parameter values and every argument.
+
+    Raises
+    ------
+    ValueError
+        A bad argument (as :func:`mrsuspension.loops.loop`), or a damper
+        whose command is a force (an ideal device, not a damper on a rig).
+    SimulationError
+        The solver failed.
+    """
+    from .integrate import Kernel, check_tolerances
+    from .loops import CHUNK, MAX_STROKE_VELOCITY, damper_dae, sine_stroke
+
+    d = _as_damper(damper)
+    if d.command.kind == "force":
+        raise ValueError(f"damper {d.name!r} takes a force command (an ideal device): synthetic damper tests "
+                         f"need a damper driven by a voltage, a current or nothing")
+    amplitude = positive_number("amplitude", amplitude, "m")
+    frequency = positive_number("frequency", frequency, "Hz")
+    peak = 2 * math.pi * frequency * amplitude
+    if peak > MAX_STROKE_VELOCITY:
+        raise ValueError(f"the peak stroke velocity 2 pi f a = {peak:.3g} m/s is above {MAX_STROKE_VELOCITY:g} m/s; "
+                         f"lower the amplitude or the frequency")
+    unit = d.command.unit
+    command = finite_number("command", command, unit or "no unit")
+    cycles = positive_integer("cycles", cycles, 1)
+    step = positive_number("step", step, "s")
+    noise = finite_number("noise", noise, "N")
+    if noise < 0:
+        raise ValueError(f"noise must be a standard deviation >= 0 in N, got {noise!r}")
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    if name is not None and (not isinstance(name, str) or not name):
+        raise ValueError(f"name must be a non-empty string, got {name!r}")
+    rtol, atol, max_steps = check_tolerances(rtol, atol, 500_000)
+    span = cycles / frequency
+    n = int(math.floor(span / step * (1 + 1e-12)))
+    if n < 8 * cycles:
+        raise ValueError(f"step {step:g} s gives {n} samples over {cycles} cycle(s) at {frequency:g} Hz; "
+                         f"give at least 8 per cycle (step <= {1 / (8 * frequency):.3g} s)")
+    if n > 10_000_000:
+        raise ValueError(f"{n} samples is more than a test needs: a larger step or fewer cycles")
+    d.command.warn_outside([command], f"damper {d.name!r}")
+
+    dae = damper_dae(d, sine_stroke(amplitude, frequency))
+    kernel = Kernel(dae, solver="idas", rtol=rtol, atol=atol, max_steps=max_steps, suppress_algebraic=False)
+    grid = step * np.arange(n + 1)
+    rest = d.rest_state(0.0, command)
+    xs = np.array([float(rest[s]) for s in d.state_names])
+    guess = d.algebraic_guess()
+    z = np.r_[[guess[a] for a in d.algebraic_names], 0.0, 0.0, 0.0]
+    p = np.asarray(dae.parameter_vector(), dtype=float)
+    names = dae.algebraic_names
+    Z = np.empty((len(names), n + 1))
+    Z[:, 0], _ = kernel.start(0.0, xs, p, [command], z)  # at rest, x = 0: the first sample
+    for i in range(0, n, CHUNK):
+        j = min(n, i + CHUNK)
+        xo, zo, _ = kernel.integrate(grid[i:j + 1], xs, p, [command], z)
+        Z[:, i + 1:j + 1] = zo
+        xs, z = xo[:, -1], zo[:, -1]
+    force = Z[names.index("force")].copy()
+    if noise > 0:
+        force += np.random.default_rng(int(seed)).normal(0.0, noise, n + 1)
+    label = name or f"synthetic-{d.name}-{command:g}{unit}"
+    source = (f"synthetic: damper {d.name!r} ({d.model}), x = {amplitude:g} sin(2 pi {frequency:g} t) m, "
+              f"command {command:g}{' ' + unit if unit else ''}, noise {noise:g} N, seed {int(seed)}")
+    prov = {"format": "synthetic", "damper": d.name, "model": d.model, "parameters": d.parameters.valuesdict(),
+            "command_kind": d.command.kind, "amplitude": amplitude, "frequency": frequency, "command": command,
+            "cycles": cycles, "step": step, "noise": noise, "seed": int(seed)}
+    return Dataset(label, grid, Z[names.index("x")], Z[names.index("v")], force, command, unit, source, prov)
+
+
+# --------------------------------------------------------------------------
+# the shipped measured tests
+
+
+def sine_tests_folder() -> Path:
+    """The folder of the measured sine tests shipped with the repository.
+
+    Raises
+    ------
+    DatasetError
+        It is not there (an installed package does not carry the data).
+    """
+    here = Path(__file__).resolve().parent
+    folder = here.parent / _SINE_FOLDER
+    if not folder.is_dir():
+        raise DatasetError(f"{folder}: the measured sine tests are not there; they are shipped in "
+                           f"{_SINE_FOLDER.as_posix()}/ of a clone of the repository, not with an installed "
+                           f"package: pass folder= to point at a copy")
+    return folder
+
+
+def sine_tests(folder=None) -> list[Dataset]:
+    """Every measured sine test in ``folder`` (default: the shipped ones).
+
+    Parameters
+    ----------
+    folder : str or os.PathLike, optional
+        A folder of files named as :func:`read_sine_test` expects; default
+        :func:`sine_tests_folder`. Files whose names do not match the
+        pattern (README, LICENSE) are left out.
+
+    Returns
+    -------
+    list of Dataset
+        Sorted by nominal amplitude (the smaller group first), then
+        frequency, then current.
+
+    Raises
+    ------
+    DatasetError
+        The folder is missing or holds no sine test; a test is bad.
+    """
+    base = sine_tests_folder() if folder is None else _path(folder)
+    if not base.is_dir():
+        raise DatasetError(f"{base}: no such folder; expected a folder of sine tests named {_SINE_PATTERN}")
+    files = [f for f in base.iterdir() if f.suffix == ".txt" and _SINE_NAME.match(f.stem) and f.is_file()]
+    if not files:
+        raise DatasetError(f"{base}: holds no sine test; expected files named {_SINE_PATTERN}")
+    tests = [read_sine_test(f) for f in files]
+    tests.sort(key=lambda d: (d.provenance["nominal_amplitude"], d.provenance["nominal_frequency"],
+                              d.provenance["current"], d.name))
+    return tests

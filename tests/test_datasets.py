@@ -1,0 +1,436 @@
+"""Reading, checking and making damper test data (mrsuspension.datasets)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mrsuspension import datasets as ds
+from mrsuspension.datasets import Dataset, DatasetError
+from mrsuspension.fileio import OutputExistsError
+from mrsuspension.loops import loop
+
+SHIPPED = Path(__file__).resolve().parent.parent / "identification" / "data" / "mr-damper-sine-tests"
+
+
+@pytest.fixture(scope="module")
+def tests():
+    return ds.sine_tests()
+
+
+@pytest.fixture(scope="module")
+def passive():
+    return ds.synthetic("passive", amplitude=0.01, frequency=1.0, cycles=2, step=1e-3)
+
+
+def write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def csv_text(header: str, rows) -> str:
+    return header + "\n" + "".join(",".join(str(v) for v in r) + "\n" for r in rows)
+
+
+# -- the shipped measured tests ----------------------------------------------------
+
+
+def test_reads_all_ten_shipped_tests(tests):
+    names = [d.name for d in tests]
+    # sorted by amplitude group (5 mm first), then current
+    assert names == ["5mm3Hz0A", "5mm3Hz0x25A", "5mm3Hz0x5A", "5mm3Hz0x75A", "5mm3Hz1A",
+                     "10mm1Hz0A", "10mm1Hz0x25A", "10mm1Hz0x5A", "10mm1Hz0x75A", "10mm1Hz1A"]
+    currents = [0.0, 0.25, 0.5, 0.75, 1.0] * 2
+    for d, current in zip(tests, currents):
+        assert d.command_unit == "A"
+        assert np.all(d.command == current) and d.constant_command == current
+        assert d.provenance["current"] == current
+        assert d.uniform and d.step == pytest.approx(1e-3, rel=1e-9)
+        assert d.t[0] == 0.0 and d.duration == pytest.approx((d.n - 1) * 1e-3)
+        lines = sum(1 for line in Path(d.source).read_text().splitlines() if line.strip())
+        assert d.n == lines
+        big = d.name.startswith("10mm")
+        # SI: peak |x| about 9.7 mm -> 0.0097 m, peak |v| about 63 or 87 mm/s
+        assert np.max(np.abs(d.x)) == pytest.approx(0.0097 if big else 0.00456, abs=0.0001)
+        assert np.max(np.abs(d.v)) == pytest.approx(0.0627 if big else 0.0876, abs=0.001)
+        assert d.amplitude == pytest.approx(0.00971 if big else 0.00455, abs=0.00005)
+        # the rig ran about 1.6 % faster than the name says
+        assert d.frequency == pytest.approx(1.0162 if big else 3.0510, abs=0.001)
+        assert d.provenance["nominal_amplitude"] == (0.010 if big else 0.005)
+        assert d.provenance["nominal_frequency"] == (1.0 if big else 3.0)
+        assert 150 < d.force.max() < 1600 and d.force.min() < -150
+        # force in the models' convention: positive with extension velocity
+        assert np.corrcoef(d.force, d.v)[0, 1] > 0.9
+
+
+def test_known_values_in_si():
+    d = ds.read_sine_test(SHIPPED / "10mm1Hz0x25A.txt")
+    assert d.name == "10mm1Hz0x25A" and d.n == 11251
+    # first row: 0, -9.3023436e-03 mm, -1.0 mm/s, -4.0493642e+01 N
+    assert d.t[0] == 0.0 and d.t[1] == pytest.approx(1e-3)
+    assert d.x[0] == pytest.approx(-9.3023436e-06, rel=1e-12)
+    assert d.v[0] == pytest.approx(-1.0e-3, rel=1e-12)
+    assert d.force[0] == pytest.approx(-40.493642, rel=1e-12)
+    assert np.all(d.command == 0.25)
+    assert d.provenance["nominal_amplitude"] == pytest.approx(0.010)
+    # the velocity column is the backward difference of x
+    back = np.diff(d.x) / np.diff(d.t)
+    assert np.max(np.abs(d.v[1:] - back)) < 1e-6
+
+
+def test_read_dispatches_on_the_header(tmp_path, passive):
+    d = ds.read(SHIPPED / "5mm3Hz0x5A.txt")
+    assert d.provenance["format"] == "sine-test" and d.constant_command == 0.5
+    p = passive.to_csv(tmp_path / "p.csv")
+    assert ds.read(p).provenance["format"] == "csv"
+    with pytest.raises(DatasetError, match="current in the file name"):
+        ds.read(SHIPPED / "5mm3Hz0x5A.txt", command=1.0)
+
+
+def test_arrays_are_read_only(tests):
+    d = tests[0]
+    with pytest.raises(ValueError):
+        d.force[0] = 1.0
+    with pytest.raises(AttributeError):
+        d.name = "other"
+
+
+def test_sine_test_name_must_match_the_pattern(tmp_path):
+    good = (SHIPPED / "5mm3Hz0A.txt").read_text()
+    bad = write(tmp_path / "damper-test.txt", good)
+    with pytest.raises(DatasetError, match=r"damper-test\.txt: the file name does not say the test.*10mm1Hz0x25A"):
+        ds.read_sine_test(bad)
+    ok = write(tmp_path / "2x5mm10Hz1x5A.txt", good)
+    d = ds.read_sine_test(ok)
+    assert d.provenance["nominal_amplitude"] == pytest.approx(0.0025)
+    assert d.provenance["nominal_frequency"] == 10.0 and d.provenance["current"] == 1.5
+
+
+def test_sine_tests_folder_errors(tmp_path, monkeypatch):
+    with pytest.raises(DatasetError, match="holds no sine test"):
+        ds.sine_tests(tmp_path)
+    with pytest.raises(DatasetError, match="no such folder"):
+        ds.sine_tests(tmp_path / "absent")
+    monkeypatch.setattr(ds, "_SINE_FOLDER", Path("no") / "such" / "folder")
+    with pytest.raises(DatasetError, match="not with an installed package: pass folder="):
+        ds.sine_tests()
+
+
+def test_sine_tests_from_a_folder_leave_other_files_out(tmp_path):
+    for name in ("10mm1Hz1A.txt", "5mm3Hz0A.txt"):
+        (tmp_path / name).write_bytes((SHIPPED / name).read_bytes())
+    write(tmp_path / "notes.txt", "not a test\n")
+    assert [d.name for d in ds.sine_tests(tmp_path)] == ["5mm3Hz0A", "10mm1Hz1A"]
+
+
+# -- CSV -------------------------------------------------------------------------------
+
+
+def test_csv_round_trip(tmp_path, tests):
+    for d in (tests[6], ds.synthetic("spencer1997", command=1.0, cycles=2, step=2e-3, noise=3.0, seed=4)):
+        p = d.to_csv(tmp_path / f"{d.name}.csv")
+        assert p.read_text().splitlines()[0] == f"t [s],x [m],v [m/s],force [N],command [{d.command_unit}]"
+        back = ds.read_csv(p)
+        assert back.name == d.name and back.command_unit == d.command_unit and back.n == d.n
+        for k in ("t", "x", "v", "force", "command"):
+            np.testing.assert_array_equal(getattr(back, k), getattr(d, k))
+        assert back.provenance["velocity"] == "given"
+
+
+def test_csv_round_trip_without_a_command(tmp_path, passive):
+    assert passive.command_unit == ""
+    p = passive.to_csv(tmp_path / "passive.csv")
+    assert p.read_text().splitlines()[0] == "t [s],x [m],v [m/s],force [N],command"
+    back = ds.read_csv(p)
+    assert back.command_unit == "" and np.all(back.command == 0)
+    np.testing.assert_array_equal(back.force, passive.force)
+
+
+def test_to_csv_refuses_to_overwrite(tmp_path, passive):
+    p = passive.to_csv(tmp_path / "a.csv")
+    before = p.read_bytes()
+    other = ds.synthetic("passive", amplitude=0.005, cycles=2)
+    with pytest.raises(OutputExistsError, match="a.csv: the file exists"):
+        other.to_csv(p)
+    assert p.read_bytes() == before
+    other.to_csv(p, overwrite=True)
+    assert ds.read_csv(p).amplitude == pytest.approx(0.005, rel=1e-6)
+
+
+def test_unit_conversion(tmp_path):
+    rows = [(0.0, 1.0, 10.0, 0.5, 2.0), (0.005, 2.0, 20.0, 1.5, 2.0), (0.010, 3.0, 30.0, -2.0, 2.0)]
+    cm = ds.read_csv(write(tmp_path / "cm.csv", csv_text("t [s],x [cm],v [cm/s],force [kN],command [V]", rows)))
+    np.testing.assert_allclose(cm.x, [0.01, 0.02, 0.03], rtol=1e-15)
+    np.testing.assert_allclose(cm.v, [0.1, 0.2, 0.3], rtol=1e-15)
+    np.testing.assert_allclose(cm.force, [500.0, 1500.0, -2000.0], rtol=1e-15)
+    assert cm.command_unit == "V" and np.all(cm.command == 2.0)
+    mm = ds.read_csv(write(tmp_path / "mm.csv", csv_text("t [s],x [mm],v [mm/s],force [N],command [A]", rows)))
+    np.testing.assert_allclose(mm.x, [0.001, 0.002, 0.003], rtol=1e-15)
+    np.testing.assert_allclose(mm.v, [0.01, 0.02, 0.03], rtol=1e-15)
+    np.testing.assert_allclose(mm.force, [0.5, 1.5, -2.0], rtol=1e-15)
+    assert mm.command_unit == "A" and mm.provenance["units"]["x"] == "mm"
+    # columns in any order, quoted header cells
+    shuffled = ds.read_csv(write(tmp_path / "order.csv", csv_text('"force [N]",command [A],x [m],t [s]',
+                                                                   [(1.0, 0, 0.0, 0.0), (2.0, 0, 0.1, 1.0)])))
+    np.testing.assert_array_equal(shuffled.t, [0.0, 1.0])
+    np.testing.assert_array_equal(shuffled.x, [0.0, 0.1])
+    np.testing.assert_array_equal(shuffled.force, [1.0, 2.0])
+
+
+def test_constant_command_argument(tmp_path):
+    p = write(tmp_path / "nocmd.csv", csv_text("t [s],x [mm],force [N]", [(0, 0, 1), (0.001, 1, 2), (0.002, 2, 4)]))
+    d = ds.read_csv(p, command=0.5, command_unit="A")
+    assert d.command_unit == "A" and np.all(d.command == 0.5)
+    with pytest.raises(DatasetError, match=r"nocmd\.csv: missing column command"):
+        ds.read_csv(p)
+    with pytest.raises(DatasetError, match="needs its unit"):
+        ds.read_csv(p, command=0.5)
+    with pytest.raises(DatasetError, match="command_unit must be"):
+        ds.read_csv(p, command=0.5, command_unit="mA")
+    with_col = write(tmp_path / "cmd.csv", csv_text("t [s],x [mm],force [N],command [A]",
+                                                    [(0, 0, 1, 1), (0.001, 1, 2, 1)]))
+    with pytest.raises(DatasetError, match="has a command column"):
+        ds.read_csv(with_col, command=1.0, command_unit="A")
+    with pytest.raises(DatasetError, match="command column is in A"):
+        ds.read_csv(with_col, command_unit="V")
+
+
+def test_velocity_derived_when_absent(tmp_path):
+    a, f = 0.01, 1.0
+    w = 2 * math.pi * f
+    syn = ds.synthetic("passive", amplitude=a, frequency=f, cycles=2, step=1e-3)
+    np.testing.assert_allclose(syn.v, a * w * np.cos(w * syn.t), atol=1e-12)  # the exact stroke
+    rows = zip(syn.t, syn.x, syn.force, syn.command)
+    p = write(tmp_path / "nov.csv", csv_text("t [s],x [m],force [N],command", rows))
+    d = ds.read_csv(p)
+    assert d.provenance["velocity"] == "derived"
+    # second-order differences: error a w^3 h^2 / 6 inside, twice that at the ends, 1.3e-5 of the peak
+    # velocity (a backward difference, the sine tests' own column, would be off by 3e-3)
+    assert np.max(np.abs(d.v - a * w * np.cos(w * d.t))) < 2e-5 * a * w
+    # and on non-uniform times
+    t = np.cumsum(np.random.default_rng(1).uniform(0.5e-3, 1.5e-3, 2000))
+    x = a * np.sin(w * t)
+    q = write(tmp_path / "irregular.csv", csv_text("t [s],x [m],force [N],command [V]",
+                                                   zip(t, x, 1000 * np.cos(w * t), np.zeros_like(t))))
+    e = ds.read_csv(q)
+    assert not e.uniform
+    assert np.max(np.abs(e.v - a * w * np.cos(w * t))) < 1e-4 * a * w
+
+
+def test_non_uniform_times_are_kept_and_flagged(tmp_path):
+    t = [0.0, 0.001, 0.003, 0.004, 0.0075, 0.01]
+    rows = [(ti, 1000 * ti, 1.0, 100 * math.sin(300 * ti), 0.0) for ti in t]
+    d = ds.read_csv(write(tmp_path / "irr.csv", csv_text("t [s],x [mm],v [mm/s],force [N],command [A]", rows)))
+    np.testing.assert_array_equal(d.t, t)
+    assert not d.uniform
+    np.testing.assert_allclose(d.steps, np.diff(t))
+    assert "non-uniform steps" in d.summary()
+
+
+# -- bad data ---------------------------------------------------------------------------
+
+HEADER = "t [s],x [mm],v [mm/s],force [N],command [A]"
+GOOD = [(0.000, 0.0, 1.0, 10.0, 0.5), (0.001, 0.1, 1.0, 12.0, 0.5), (0.002, 0.2, 1.0, 15.0, 0.5),
+        (0.003, 0.3, 1.0, 11.0, 0.5), (0.004, 0.4, 1.0, 9.0, 0.5)]
+
+
+def _rows(i, **cells):
+    """GOOD with row ``i`` changed: ``cells`` by column name, values as text."""
+    names = ["t", "x", "v", "force", "command"]
+    rows = [list(map(str, r)) for r in GOOD]
+    for k, v in cells.items():
+        rows[i][names.index(k)] = v
+    return rows
+
+
+BAD_CSV = {
+    "nan": (HEADER, _rows(2, force="nan"), r"force \(force\) is NaN at line 4"),
+    "inf": (HEADER, _rows(3, x="inf"), r"x \(piston displacement\) is \+inf at line 5"),
+    "minus-inf": (HEADER, _rows(1, v="-inf"), r"v \(piston velocity\) is -inf at line 3"),
+    "duplicate-time": (HEADER, _rows(2, t="0.001"), r"time is duplicated at line 3 and line 4 \(t = 0.001 s twice\)"),
+    "decreasing-time": (HEADER, _rows(3, t="0.0015"), r"time decreases at line 5: t = 0.0015 s after 0.002 s"),
+    "short-row": (HEADER, [r if i != 3 else r[:3] for i, r in enumerate(_rows(0))],
+                  r"line 5 has 3 values for 5 columns .*columns of unequal length"),
+    "empty-cell": (HEADER, _rows(4, force=""), r"line 6: no value for force \(an empty cell\): columns of unequal"),
+    "long-row": (HEADER, [r + ["7"] if i == 1 else r for i, r in enumerate(_rows(0))], r"line 3 has 6 values"),
+    "not-a-number": (HEADER, _rows(1, force="12,5".replace(",", ";")), r"line 3: force is '12;5', not a number"),
+    "unit-inch": ("t [s],x [inch],v [mm/s],force [N],command [A]", _rows(0),
+                  r"column x: unit 'inch' is not one of m, mm, cm"),
+    "unit-of-another-quantity": ("t [s],x [mm],v [mm/s],force [mm],command [A]", _rows(0),
+                                 r"column force: unit 'mm' is not one of N, kN"),
+    "no-unit": ("t [s],x,v [mm/s],force [N],command [A]", _rows(0), r"'x' has no unit; write it as 'x \[m\]'"),
+    "unknown-column": ("t [s],x [mm],v [mm/s],load [N],command [A]", _rows(0), r"unknown column 'load'"),
+    "twice": ("t [s],x [mm],x [mm],force [N],command [A]", _rows(0), r"column x appears twice"),
+    "constant-force": (HEADER, [r[:3] + ["10.0"] + r[4:] for r in _rows(0)],
+                       r"force is constant \(10 N in all 5 samples\)"),
+    "missing-force": ("t [s],x [mm],v [mm/s],command [A]", [r[:3] + r[4:] for r in _rows(0)],
+                      r"missing column force: the header names t, x, v, command"),
+    "no-rows": (HEADER, [], r"a header and no data rows"),
+    "one-row": (HEADER, _rows(0)[:1], r"1 sample; a test needs at least 2"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_CSV))
+def test_bad_csv_is_refused_naming_the_file_and_the_problem(tmp_path, case):
+    header, rows, message = BAD_CSV[case]
+    p = write(tmp_path / f"{case}.csv", header + "\n" + "".join(",".join(r) + "\n" for r in rows))
+    with pytest.raises(DatasetError, match=message) as info:
+        ds.read_csv(p)
+    assert str(info.value).startswith(f"{p}: ")
+    with pytest.raises(DatasetError, match=message):
+        ds.read(p)  # the same through the dispatcher
+
+
+def test_the_good_rows_are_good(tmp_path):
+    d = ds.read_csv(write(tmp_path / "good.csv", HEADER + "\n" + "".join(",".join(r) + "\n" for r in _rows(0))))
+    assert d.n == 5 and d.command_unit == "A"
+
+
+BAD_SINE = {
+    "nan": ("1", "nan", r"force \(force\) is NaN at line 2"),
+    "inf": ("3", "inf", r"force \(force\) is \+inf at line 4"),
+    "duplicate-time": ("2", None, r"time is duplicated at line 2 and line 3"),
+    "short-row": ("4", "", r"line 5 has 3 values for 4 columns"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_SINE))
+def test_bad_sine_test_is_refused(tmp_path, case):
+    row, force, message = BAD_SINE[case]
+    rows = [[f"{i * 1e-3:.7e}", f"{0.1 * i:.7e}", "1.0", f"{10 + i * i:.7e}"] for i in range(6)]
+    i = int(row)
+    if case == "duplicate-time":
+        rows[i][0] = rows[i - 1][0]
+    elif force == "":
+        rows[i] = rows[i][:3]
+    else:
+        rows[i][3] = force
+    p = write(tmp_path / "10mm1Hz0x25A.txt", "".join("  " + "  ".join(r) + "\n" for r in rows))
+    with pytest.raises(DatasetError, match=message) as info:
+        ds.read_sine_test(p)
+    assert str(info.value).startswith(f"{p}: ")
+
+
+def test_missing_and_empty_files(tmp_path):
+    with pytest.raises(DatasetError, match=r"absent\.csv: no such file"):
+        ds.read(tmp_path / "absent.csv")
+    with pytest.raises(DatasetError, match="the file is empty"):
+        ds.read(write(tmp_path / "empty.csv", "\n\n"))
+    with pytest.raises(DatasetError, match="is a folder"):
+        ds.read_csv(tmp_path)
+
+
+def test_too_few_samples_for_the_model(tmp_path, passive):
+    p = write(tmp_path / "few.csv", HEADER + "\n" + "".join(",".join(r) + "\n" for r in _rows(0)))
+    d = ds.read_csv(p)
+    assert ds.check(d, min_samples=5) is d
+    with pytest.raises(DatasetError, match=r"few\.csv: too few samples: 5, the fit needs at least 6"):
+        ds.check(d, min_samples=6)
+    with pytest.raises(DatasetError, match="too few samples"):
+        ds.check(passive.window(0.0, 0.004), min_samples=10)
+
+
+def test_check_against_the_damper_command(tests, passive):
+    ds.check(tests[0], damper="thesis-bingham")  # takes no command: any unit
+    with pytest.raises(DatasetError, match=r"5mm3Hz0A\.txt: the command is a current \[A\], but damper "
+                                           r"'spencer1997' takes voltage \[V\]"):
+        ds.check(tests[0], damper="spencer1997")
+    ds.check(ds.synthetic("spencer1997", cycles=1, step=5e-3), damper="spencer1997")
+
+
+def test_dataset_constructor_checks(passive):
+    with pytest.raises(DatasetError, match=r"columns of unequal length \(t 3, x 3, v 3, force 2, command 3"):
+        Dataset("d", [0, 1, 2], [0, 1, 2], [1, 1, 1], [1, 2], 0.0, "A")
+    with pytest.raises(DatasetError, match=r"d: time decreases at sample 2"):
+        Dataset("d", [0, 2, 1], [0, 1, 2], [1, 1, 1], [1, 2, 3], 0.0, "A")
+    with pytest.raises(DatasetError, match="command_unit must be 'V'"):
+        Dataset("d", [0, 1, 2], [0, 1, 2], [1, 1, 1], [1, 2, 3], 0.0, "mA")
+    with pytest.raises(DatasetError, match="1-D array"):
+        Dataset("d", np.zeros((3, 2)), [0, 1, 2], [1, 1, 1], [1, 2, 3], 0.0, "A")
+    d = Dataset("d", [0, 1, 2], [0, 1, 2], [1, 1, 1], [1, 2, 3], [0.0, 1.0, 2.0], "V", "somewhere.csv")
+    assert d.constant_command is None and "command 0 to 2 V" in d.summary()
+    with pytest.raises(DatasetError, match=r"somewhere\.csv \(d\): window \[0, 0\.5\] s holds 1 sample"):
+        d.window(0.0, 0.5)
+
+
+# -- synthetic data ---------------------------------------------------------------------------
+
+
+def test_synthetic_is_deterministic_per_seed_with_the_noise_asked():
+    kw = dict(amplitude=0.01, frequency=2.0, cycles=3, step=1e-3)
+    clean = ds.synthetic("passive", **kw)
+    a = ds.synthetic("passive", noise=5.0, seed=7, **kw)
+    b = ds.synthetic("passive", noise=5.0, seed=7, **kw)
+    c = ds.synthetic("passive", noise=5.0, seed=8, **kw)
+    np.testing.assert_array_equal(a.force, b.force)
+    assert not np.allclose(a.force, c.force)
+    np.testing.assert_array_equal(a.x, c.x)
+    e = a.force - clean.force
+    assert e.std() == pytest.approx(5.0, rel=0.06) and abs(e.mean()) < 0.5
+    assert a.provenance["seed"] == 7 and a.provenance["noise"] == 5.0
+    assert a.provenance["parameters"] == {"c": 1500.0}
+    # the passive preset is the dashpot 1500 N s/m
+    np.testing.assert_allclose(clean.force, 1500.0 * clean.v, rtol=1e-9, atol=1e-9)
+    assert clean.n == 1501 and clean.t[-1] == pytest.approx(1.5)
+
+
+def test_synthetic_follows_the_loop_and_the_command_unit():
+    d = ds.synthetic("spencer1997", amplitude=0.01, frequency=1.0, command=1.0, cycles=3, step=1e-3)
+    assert d.command_unit == "V" and np.all(d.command == 1.0)
+    assert d.name == "synthetic-spencer1997-1V" and d.source.startswith("synthetic: damper 'spencer1997'")
+    assert d.amplitude == pytest.approx(0.01, rel=1e-4) and d.frequency == pytest.approx(1.0, rel=1e-6)
+    lp = loop("spencer1997", 0.01, 1.0, 1.0, cycles=3, points_per_cycle=1000)
+    np.testing.assert_allclose(d.t[2000:], lp.t, atol=1e-12)
+    np.testing.assert_allclose(d.x[2000:], lp.x, atol=1e-12)
+    span = lp.force_max - lp.force_min
+    assert np.max(np.abs(d.force[2000:] - lp.force)) < 1e-5 * span
+    # the first sample is the damper at rest at x = 0, as loop's rest state
+    assert d.x[0] == 0.0 and math.isfinite(d.force[0])
+
+
+def test_synthetic_bad_arguments():
+    with pytest.raises(ValueError, match="amplitude must be a positive number"):
+        ds.synthetic("passive", amplitude=0.0)
+    with pytest.raises(ValueError, match="at least 8 per cycle"):
+        ds.synthetic("passive", step=0.5)
+    with pytest.raises(ValueError, match="noise must be a standard deviation"):
+        ds.synthetic("passive", noise=-1.0)
+    with pytest.raises(ValueError, match="seed must be an integer"):
+        ds.synthetic("passive", seed=1.5)
+    with pytest.raises(TypeError, match="damper must be a Damper"):
+        ds.synthetic(3)
+
+
+# -- sampling ---------------------------------------------------------------------------
+
+
+def test_decimated_and_window(tests):
+    d = tests[5]  # 10mm1Hz0A, 1 ms
+    e = d.decimated(5)
+    assert e.uniform and e.step == pytest.approx(5e-3, rel=1e-9)
+    np.testing.assert_allclose(e.steps, 5e-3, rtol=1e-9)
+    assert e.n == -(-d.n // 5)
+    np.testing.assert_array_equal(e.t, d.t[::5])
+    np.testing.assert_array_equal(e.force, d.force[::5])
+    assert e.provenance["decimation"] == 5 and e.decimated(2).provenance["decimation"] == 10
+    assert e.source == d.source and e.command_unit == "A"
+    assert e.amplitude == pytest.approx(d.amplitude, rel=0.01)
+    assert e.frequency == pytest.approx(d.frequency, rel=1e-3)
+    with pytest.raises(DatasetError, match="decimated: k must be an integer >= 1"):
+        d.decimated(0)
+    w = d.window(2.0, 4.0)
+    assert w.t[0] == pytest.approx(2.0) and w.t[-1] == pytest.approx(4.0) and w.n == 2001
+    assert w.duration == pytest.approx(2.0)
+    assert w.frequency == pytest.approx(d.frequency, rel=1e-3)
+    with pytest.raises(DatasetError, match="give t0 < t1"):
+        d.window(3.0, 2.0)
+
+
+def test_summary_is_one_line(tests):
+    s = tests[6].summary()
+    assert "\n" not in s
+    assert s.startswith("10mm1Hz0x25A: 11251 samples over 11.25 s, step 1 ms; stroke 9.7")
+    assert "command 0.25 A" in s and "force -478.3 to 491.4 N" in s
