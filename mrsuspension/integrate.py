@@ -612,7 +612,7 @@ NEWTON_TOLERANCE = 1e-8
 _NEWTON_OPTIONS = {"max_iter": 50, "abstol": 1e-12, "abstolStep": 1e-15, "error_on_fail": False}
 
 
-def fixed_step(dae: DAE, period: float, substeps: int = DEFAULT_SUBSTEPS) -> ca.Function:
+def fixed_step(dae: DAE, period: float | None, substeps: int = DEFAULT_SUBSTEPS) -> ca.Function:
     """One interval of a fixed-step, L-stable, implicit Runge-Kutta method.
 
     ``step(x, p, t_a, U) -> (x_end, residual)``: the states after ``period``
@@ -648,8 +648,10 @@ def fixed_step(dae: DAE, period: float, substeps: int = DEFAULT_SUBSTEPS) -> ca.
     dae : DAE
         Its algebraic variables must be explicit (:meth:`DAE.explicit_algebraic`);
         they are substituted.
-    period : float
-        Interval [s].
+    period : float or None
+        Interval [s]. ``None``: the interval is an input of the step,
+        ``step(x, p, t_a, U, period)`` (an identification over measured times
+        that are not uniform).
     substeps : int
         Steps per interval (``h = period / substeps``).
 
@@ -658,7 +660,8 @@ def fixed_step(dae: DAE, period: float, substeps: int = DEFAULT_SUBSTEPS) -> ca.
     ValueError
         The DAE has implicit algebraic variables (use :class:`Kernel`).
     """
-    period = positive_number("period", period, "s")
+    if period is not None:
+        period = positive_number("period", period, "s")
     substeps = positive_integer("substeps", substeps)
     g = dae.explicit_algebraic()
     if g is None:
@@ -666,8 +669,6 @@ def fixed_step(dae: DAE, period: float, substeps: int = DEFAULT_SUBSTEPS) -> ca.
                          "integrate it with the adaptive kernel (integration='adaptive')")
     ode = ca.substitute(dae.ode, dae.z, g) if dae.z.numel() else dae.ode
     nx, nu, npar = dae.x.numel(), dae.u.numel(), dae.p.numel()
-    h = period / substeps
-    gh = SDIRK_GAMMA * h
     # States nothing depends on (quadratures such as an energy integral) are
     # left out of the Newton iteration: their stage values follow from the
     # others' explicitly, with the same method.
@@ -677,28 +678,32 @@ def fixed_step(dae: DAE, period: float, substeps: int = DEFAULT_SUBSTEPS) -> ca.
     nf = len(free)
     # a stage: Y = c + gamma h f(t_s, Y), over the free states
     Y, c, ts, p, u = ca.SX.sym("Y", nf), ca.SX.sym("c", nf), ca.SX.sym("t_s"), ca.SX.sym("p", npar), ca.SX.sym("u", nu)
+    gh = ca.SX.sym("gamma_h")
     xs = ca.SX.zeros(nx)
     for k, i in enumerate(free):
         xs[i] = Y[k]
     rate = ca.substitute(ode, ca.vertcat(dae.t, dae.x, dae.p, dae.u), ca.vertcat(ts, xs, p, u))
     G = Y - c - gh * rate[free]
-    residual = ca.Function("stage_residual", [Y, c, ts, p, u], [G])
-    scaled = ca.Function("stage_error", [Y, c, ts, p, u], [ca.norm_inf(G / (1 + ca.fabs(Y)))])
+    residual = ca.Function("stage_residual", [Y, c, ts, p, u, gh], [G])
+    scaled = ca.Function("stage_error", [Y, c, ts, p, u, gh], [ca.norm_inf(G / (1 + ca.fabs(Y)))])
     quad_rate = ca.Function("quadrature_rate", [Y, ts, p, u], [rate[quad] if quad else ca.SX(0, 1)])
     stage = ca.rootfinder("stage", "fast_newton", residual, dict(_NEWTON_OPTIONS))
     x = ca.MX.sym("x", nx)
     P = ca.MX.sym("p", npar)
     ta = ca.MX.sym("t_a")
     U = ca.MX.sym("U", nu, 2 * substeps)
+    T = ca.MX.sym("period") if period is None else period
+    h = T / substeps
+    g1 = SDIRK_GAMMA * h
     xf, xq, worst = x[free], x[quad], ca.MX(0)
     for j in range(substeps):
         t1, t2 = ta + (j + SDIRK_GAMMA) * h, ta + (j + 1) * h
         u1, u2 = U[:, 2 * j], U[:, 2 * j + 1]
-        Y1 = stage(xf, xf, t1, P, u1)
+        Y1 = stage(xf, xf, t1, P, u1, g1)
         c2 = xf + ((1.0 - SDIRK_GAMMA) / SDIRK_GAMMA) * (Y1 - xf)  # x + (1 - gamma) h f(Y1)
         # start stage 2 from the first stage's rate carried over the whole step
-        Y2 = stage(c2 + (Y1 - xf), c2, t2, P, u2)
-        worst = ca.fmax(worst, ca.fmax(scaled(Y1, xf, t1, P, u1), scaled(Y2, c2, t2, P, u2)))
+        Y2 = stage(c2 + (Y1 - xf), c2, t2, P, u2, g1)
+        worst = ca.fmax(worst, ca.fmax(scaled(Y1, xf, t1, P, u1, g1), scaled(Y2, c2, t2, P, u2, g1)))
         if quad:
             xq = xq + h * ((1.0 - SDIRK_GAMMA) * quad_rate(Y1, t1, P, u1) + SDIRK_GAMMA * quad_rate(Y2, t2, P, u2))
         xf = Y2
@@ -706,4 +711,7 @@ def fixed_step(dae: DAE, period: float, substeps: int = DEFAULT_SUBSTEPS) -> ca.
     xk[free] = xf
     if quad:
         xk[quad] = xq
+    if period is None:
+        return ca.Function("fixed_step", [x, P, ta, U, T], [xk, worst], ["x", "p", "t_a", "U", "period"],
+                           ["x_end", "residual"])
     return ca.Function("fixed_step", [x, P, ta, U], [xk, worst], ["x", "p", "t_a", "U"], ["x_end", "residual"])
