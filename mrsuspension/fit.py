@@ -1,0 +1,565 @@
+"""Identification: damper parameters fitted to measured force with Ipopt.
+
+:func:`fit` takes a damper model of the catalogue (``'modified-bouc-wen'``,
+``'bingham'``, ...) and measured tests (:mod:`~mrsuspension.datasets`), and
+finds the parameters whose simulated force best matches the measured one:
+output-error least squares. The damper's internal states are simulated
+along each measured stroke and command; several tests at different commands
+are fitted jointly, so the command-dependent parameters are identified
+across them.
+
+How
+---
+The model is the damper's own symbolic DAE (:meth:`Damper.dae`), with the
+command and the stroke as inputs: the same equations :func:`~mrsuspension.simulate`
+and :func:`~mrsuspension.loops.loop` integrate, not a copy. Each test is
+simulated by the fixed-step implicit method of the closed loop
+(:func:`~mrsuspension.integrate.fixed_step`), one CasADi graph per test
+(``mapaccum`` over the measured intervals), on an internal step of at most
+``max_step`` whatever the data's sampling step: the stroke is interpolated
+between samples (a cubic from the measured displacement and velocity), and
+the force is compared at the measured times. So a test resampled from 1 ms
+to 5 ms predicts the same force.
+
+The residual of each test is scaled by its measured force's standard
+deviation, so each test weighs by its NRMSE, whatever its force level. Ipopt
+minimises half the sum of squares over the free parameters, scaled by their
+starting magnitudes (they span 1 to 1e7), within their bounds, with the
+exact gradient and the Gauss-Newton Hessian ``J' J`` of the residual
+(``J`` by CasADi's forward derivatives through the whole simulation: exact,
+not finite differences).
+
+A result (:class:`FitResult`) carries the values with standard errors (from
+``J' J`` and the residual variance) and their correlations, the NRMSE per
+test and overall, Ipopt's status, iterations and time, a readable report,
+and the directions in which the data cannot tell parameters apart (small
+eigenvalues of ``J' J``): for the Bouc-Wen family the shape parameter ``A``
+trades against ``beta``, ``gamma`` and the force scale ``alpha`` (thesis
+notes), so it is fixed by default.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .checks import positive_integer, positive_number
+from .dampers import Damper, damper as make_damper
+from .dampers.base import CommandSpec
+from .datasets import Dataset, DatasetError, check as check_dataset
+from .integrate import SDIRK_GAMMA, fixed_step
+from .parameters import ParameterError
+
+__all__ = ["fit", "predict", "FitResult", "Prediction", "nrmse", "FitError", "DEFAULT_MAX_STEP"]
+
+#: Largest internal step [s] of the simulation along a measured stroke: the
+#: Bouc-Wen state crosses its range in ``2 z_max / (A |v|)``, about 0.6 ms at
+#: the measured tests' 70 mm/s, so steps of 0.25 ms resolve it.
+DEFAULT_MAX_STEP = 2.5e-4
+
+#: Parameters fixed by default, per model family (why: the thesis notes'
+#: identifiability analysis: a flat direction of the Bouc-Wen family).
+_FIXED_BY_DEFAULT = {"bouc-wen": ("A",), "modified-bouc-wen": ("A",)}
+
+#: Relative size of a ``J' J`` eigenvalue below which a direction is called
+#: flat (the data cannot move the fit along it).
+FLAT_DIRECTION = 1e-9
+
+
+class FitError(RuntimeError):
+    """Ipopt did not find a fit: its status, and what to try."""
+
+    def __init__(self, status: str, advice: str):
+        self.status, self.advice = status, advice
+        super().__init__(f"the fit did not converge: Ipopt says {status!r}; {advice}")
+
+
+def nrmse(predicted, measured) -> float:
+    """``100 rms(predicted - measured) / std(measured)`` [%]."""
+    p, m = np.asarray(predicted, dtype=float), np.asarray(measured, dtype=float)
+    return float(100.0 * np.sqrt(np.mean((p - m) ** 2)) / np.std(m))
+
+
+# -- the simulation of one test ---------------------------------------------------------------------
+
+def _substeps(dataset: Dataset, max_step: float) -> int:
+    return max(1, int(math.ceil(float(np.max(dataset.steps)) / max_step - 1e-9)))
+
+
+def _stroke_at(dataset: Dataset, substeps: int) -> np.ndarray:
+    """The stroke ``(x, v)`` at every stage time of every interval, by the
+    cubic Hermite interpolant of the measured displacement and velocity:
+    ``2 x (2 substeps) x intervals``, stages ordered as ``fixed_step`` reads
+    them (``(j + gamma) h``, ``(j + 1) h``)."""
+    t, x, v = dataset.t, dataset.x, dataset.v
+    dt = np.diff(t)
+    frac = np.array([(j + off) / substeps for j in range(substeps) for off in (SDIRK_GAMMA, 1.0)])
+    s = frac[:, None]                                    # stages x intervals
+    x0, x1, v0, v1 = x[:-1], x[1:], v[:-1] * dt, v[1:] * dt
+    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+    xs = h00 * x0 + h10 * v0 + h01 * x1 + h11 * v1
+    d00, d10, d01, d11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
+    vs = (d00 * x0 + d10 * v0 + d01 * x1 + d11 * v1) / dt
+    return np.stack([xs, vs])
+
+
+class _Simulation:
+    """One test's predicted force as a CasADi function of the parameters."""
+
+    def __init__(self, damper: Damper, dataset: Dataset, max_step: float):
+        dae = damper.dae()
+        if dae.explicit_algebraic() is None:
+            raise ValueError(f"damper model {damper.model!r} has implicit algebraic variables, which the fit's "
+                             f"fixed step does not solve")
+        self.dataset = dataset
+        self.substeps = ns = _substeps(dataset, max_step)
+        step = fixed_step(dae, None, ns)
+        g = dae.explicit_algebraic()
+        out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
+        force = ca.Function("force", [dae.t, dae.x, dae.p, dae.u], [out[0]])
+        nx, npar = dae.x.numel(), dae.p.numel()
+        X = ca.MX.sym("x", nx)
+        P = ca.MX.sym("p", npar)
+        t = ca.MX.sym("t")
+        dt = ca.MX.sym("dt")
+        S = ca.MX.sym("stroke", 2, 2 * ns)                # stage strokes of one interval
+        c = ca.MX.sym("command")
+        U = ca.vertcat(ca.repmat(c, 1, 2 * ns), S)
+        x_end, res = step(X, P, t, U, dt)
+        f_end = force(t + dt, x_end, P, ca.vertcat(c, S[:, -1]))
+        one = ca.Function("interval", [X, P, t, dt, ca.vec(S), c], [x_end, ca.vertcat(f_end, res)])
+        n = dataset.n - 1
+        self._many = one.mapaccum("intervals", n, [0], [0])
+        stroke = _stroke_at(dataset, ns)                 # 2 x 2ns x n
+        # column i: vec of the interval's 2 x 2ns stage strokes (x, v per stage)
+        self._S = np.ascontiguousarray(stroke.transpose(1, 0, 2).reshape(4 * ns, n))
+        self._t = dataset.t[:-1].reshape(1, -1)
+        self._dt = np.diff(dataset.t).reshape(1, -1)
+        self._c = dataset.command[:-1].reshape(1, -1)
+        rest = damper.rest_state(float(dataset.x[0]), float(dataset.command[0]))
+        self._x0 = np.array([float(rest[s]) for s in damper.state_names])
+        self._force0 = force
+        self.P = P
+
+    def predicted(self, P) -> ca.MX:
+        """Force at the measured times ``t_1 ..`` (and each interval's Newton residual) as MX of ``P``."""
+        _, out = self._many(self._x0, P, self._t, self._dt, self._S, self._c)
+        return out
+
+    def first_force(self, p) -> float:
+        d = self.dataset
+        return float(self._force0(d.t[0], self._x0, p, [d.command[0], d.x[0], d.v[0]]))
+
+
+# -- fitting ----------------------------------------------------------------------------------------
+
+@dataclass
+class Prediction:
+    """A damper's force on measured tests (:func:`predict`).
+
+    Attributes
+    ----------
+    datasets : list of Dataset
+    force : list of ndarray
+        Predicted force [N] at each test's measured times.
+    nrmse : dict
+        Test name -> NRMSE [%] over the compared samples.
+    skip : float
+        Seconds at each test's start left out of the comparison.
+    """
+
+    datasets: list
+    force: list
+    nrmse: dict
+    skip: float
+
+    @property
+    def median_nrmse(self) -> float:
+        return float(np.median(list(self.nrmse.values())))
+
+
+@dataclass
+class FitResult:
+    """What :func:`fit` returns.
+
+    Attributes
+    ----------
+    damper : Damper
+        The fitted damper (its command unit is the data's).
+    model : str
+    values, stderr : dict of float
+        Fitted value and standard error [SI] of each free parameter.
+    fixed : dict of float
+        The parameters held fixed, with their values.
+    correlation : ndarray
+        Correlation matrix of the free parameters (order of :attr:`free`).
+    free : list of str
+    nrmse : dict
+        NRMSE [%] per test (name -> value) over the fitted samples.
+    nrmse_overall : float
+        Root mean square of the tests' NRMSE [%].
+    status : str
+        Ipopt's return status.
+    success : bool
+    iterations : int
+    wall_time : float
+        Seconds of the fit.
+    flat_directions : list of dict
+        Directions ``J' J`` hardly sees: ``{"eigenvalue": relative, "direction": {name: weight}}``.
+    starts : list of dict
+        With ``starts > 1``: each start's final cost and status.
+    datasets : list of Dataset
+    prediction : Prediction
+        The fitted damper's force on the fitted tests.
+    """
+
+    damper: Damper
+    model: str
+    values: dict
+    stderr: dict
+    fixed: dict
+    correlation: np.ndarray
+    free: list
+    nrmse: dict
+    nrmse_overall: float
+    status: str
+    success: bool
+    iterations: int
+    wall_time: float
+    flat_directions: list = field(default_factory=list)
+    starts: list = field(default_factory=list)
+    datasets: list = field(default_factory=list, repr=False)
+    prediction: Prediction | None = field(default=None, repr=False)
+
+    def report(self) -> str:
+        """The fit as text: values with standard errors, strong correlations,
+        NRMSE per test, the solver's status."""
+        units = {q.name: q.unit for q in self.damper.parameters.values()}
+        lines = [f"fit of {self.model} to {len(self.nrmse)} test(s): {self.status} after {self.iterations} "
+                 f"iterations, {self.wall_time:.1f} s",
+                 f"NRMSE overall {self.nrmse_overall:.2f} % (per test: "
+                 + ", ".join(f"{k} {v:.2f} %" for k, v in self.nrmse.items()) + ")", "",
+                 f"{'parameter':12s} {'value':>14s} {'std error':>12s} {'rel':>8s}  unit"]
+        for k in self.free:
+            v, e = self.values[k], self.stderr[k]
+            rel = abs(e / v) * 100 if v else math.inf
+            lines.append(f"{k:12s} {v:14.6g} {e:12.3g} {rel:7.2g}%  {units.get(k, '')}")
+        for k, v in self.fixed.items():
+            lines.append(f"{k:12s} {v:14.6g} {'(fixed)':>12s} {'':8s}  {units.get(k, '')}")
+        strong = [(self.free[i], self.free[j], self.correlation[i, j]) for i in range(len(self.free))
+                  for j in range(i + 1, len(self.free)) if abs(self.correlation[i, j]) > 0.9]
+        if strong:
+            lines += ["", "correlations above 0.9 in magnitude:"]
+            lines += [f"  {a} - {b}: {r:+.3f}" for a, b, r in sorted(strong, key=lambda q: -abs(q[2]))]
+        for d in self.flat_directions:
+            lines.append(f"near-flat direction (eigenvalue {d['eigenvalue']:.1e} of the largest): "
+                         + ", ".join(f"{k} {w:+.2f}" for k, w in d["direction"].items()))
+        return "\n".join(lines)
+
+
+def _unit(datasets) -> str:
+    units = {d.command_unit for d in datasets}
+    if len(units) > 1:
+        raise DatasetError(f"the tests' commands are in different units ({', '.join(sorted(units))}): fit "
+                           f"tests of one command unit together")
+    return units.pop()
+
+
+def _command_spec(datasets) -> CommandSpec:
+    unit = _unit(datasets)
+    kind = {"A": "current", "V": "voltage", "": "none"}[unit]
+    if kind == "none":
+        return CommandSpec("none", 0.0, 0.0)
+    lo = float(min(np.min(d.command) for d in datasets))
+    hi = float(max(np.max(d.command) for d in datasets))
+    return CommandSpec(kind, lo, hi)
+
+
+def _start(model: str, initial, spec: CommandSpec) -> Damper:
+    """The damper the fit starts from: ``initial`` (a Damper, a preset name
+    or a dict of values) on the data's command."""
+    from .presets import load_damper
+    if isinstance(initial, str):
+        initial = load_damper(initial)
+    if isinstance(initial, Damper):
+        if initial.model != model:
+            raise ValueError(f"initial: a {initial.model!r} damper cannot start a fit of {model!r}")
+        values = dict(initial.parameters.valuesdict())
+        old = initial.command
+        # a starting guess in another command unit: per-unit-command terms
+        # rescaled so the top of each range gives the same force
+        if old.kind != spec.kind and old.max and spec.max:
+            ratio = old.max / spec.max
+            for q in type(initial).parameter_specs:
+                if "{u}" in q.unit:
+                    values[q.name] = values[q.name] * ratio
+        initial = values
+    if initial is None:
+        raise ValueError(f"fit of {model!r}: give initial= (a preset name, a Damper of that model or a dict of "
+                         f"starting values); the catalogue has no default values for it")
+    if not isinstance(initial, dict):
+        raise TypeError(f"initial must be a preset name, a Damper or a dict, got {type(initial).__name__}")
+    return make_damper(model, dict(initial), command=spec)
+
+
+def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=None, skip: float = 0.0,
+        max_step: float = DEFAULT_MAX_STEP, starts: int = 1, seed: int = 0, max_iter: int = 200,
+        tol: float = 1e-10, verbose: bool = False) -> FitResult:
+    """Fit a damper model's parameters to measured force.
+
+    Parameters
+    ----------
+    model : str
+        A catalogue model (``'modified-bouc-wen'``, ``'bingham'``, ...).
+    datasets : Dataset or list of Dataset
+        The tests, fitted jointly. Their command unit becomes the damper's.
+    initial : str, Damper or dict
+        Starting values: a preset name (``'spencer1997'``), a Damper of the
+        model, or ``{name: value}`` [SI]. A preset in another command unit
+        starts with its per-unit-command terms rescaled to the data's range.
+    fixed : dict or sequence, optional
+        Parameters to hold (``{"A": 301.0}`` or names at their starting
+        value). Default: the model family's unidentifiable ones (``A`` for
+        the Bouc-Wen family) plus those the model declares fixed.
+    free : sequence of str, optional
+        Parameters to free even if fixed by default.
+    bounds : dict, optional
+        ``{name: (lower, upper)}`` [SI], replacing the declared bounds.
+    skip : float
+        Seconds at each test's start left out of the residual (the model's
+        states start at rest while a test may start in motion) [s].
+    max_step : float
+        Largest internal integration step [s] (default 0.25 ms).
+    starts : int
+        Number of starts: the first from ``initial``, the others from
+        seeded log-uniform perturbations of it (a decade either way, within
+        the bounds). The best fit is returned.
+    seed : int
+        Seed of the perturbed starts.
+    max_iter, tol
+        Ipopt's iteration limit and tolerance.
+
+    Returns
+    -------
+    FitResult
+
+    Raises
+    ------
+    DatasetError, ValueError, TypeError
+        Bad data or arguments, before the fit.
+    FitError
+        Ipopt failed from every start.
+    """
+    wall = time.perf_counter()
+    sets = [datasets] if isinstance(datasets, Dataset) else list(datasets)
+    if not sets or not all(isinstance(d, Dataset) for d in sets):
+        raise TypeError("datasets must be a Dataset or a list of them (mrsuspension.datasets.read(...))")
+    max_step = positive_number("max_step", max_step, "s")
+    starts = positive_integer("starts", starts)
+    positive_integer("seed", seed, minimum=0)
+    skip = float(skip)
+    if not (math.isfinite(skip) and skip >= 0):
+        raise ValueError(f"skip must be a number of seconds >= 0, got {skip!r}")
+    spec = _command_spec(sets)
+    damper = _start(model, initial, spec)
+    names = list(damper.parameters)
+    for d in sets:
+        check_dataset(d, min_samples=4 * len(names), damper=damper)
+        if np.count_nonzero(d.t - d.t[0] >= skip) < 2 * len(names):
+            raise DatasetError(f"{d.where}: skip = {skip:g} s leaves too few samples to fit")
+    held = _held(damper, model, fixed, free)
+    lo, hi = _bounds(damper, bounds)
+    p0 = np.array([damper.parameters[k].value for k in names], dtype=float)
+    free_idx = [i for i, k in enumerate(names) if k not in held]
+    if not free_idx:
+        raise ValueError("every parameter is fixed: nothing to fit")
+    for k, v in held.items():
+        p0[names.index(k)] = v
+    sims = [_Simulation(damper, d, max_step) for d in sets]
+    masks = [d.t[1:] - d.t[0] >= skip for d in sets]
+    scales = np.array([max(abs(p0[i]), 1e-12) if p0[i] != 0 else _magnitude(lo[i], hi[i]) for i in free_idx])
+    theta = ca.MX.sym("theta", len(free_idx))
+    P = ca.vertcat(*[theta[free_idx.index(i)] * scales[free_idx.index(i)] if i in free_idx else p0[i]
+                     for i in range(len(names))])
+    residuals, newton = [], []
+    for sim, mask, d in zip(sims, masks, sets):
+        out = sim.predicted(P)
+        idx = np.flatnonzero(mask)
+        residuals.append((out[0, idx].T - d.force[1:][idx]) / float(np.std(d.force[1:][idx])))
+        newton.append(ca.mmax(out[1, :]))
+    r = ca.vertcat(*residuals)
+    J = ca.jacobian(r, theta)
+    f = 0.5 * ca.sumsqr(r)
+    lam = ca.MX.sym("lam_f")
+    hess = ca.Function("hess_lag", [theta, ca.MX(0, 1), lam, ca.MX(0, 1)], [ca.triu(lam * (J.T @ J))],
+                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+    opts = {"ipopt": {"max_iter": int(max_iter), "tol": float(tol), "print_level": 5 if verbose else 0,
+                      "sb": "yes", "mu_strategy": "adaptive"},
+            "print_time": False, "hess_lag": hess}
+    solver = ca.nlpsol("fit", "ipopt", {"x": theta, "f": f}, opts)
+    lbx = np.array([lo[i] for i in free_idx]) / scales
+    ubx = np.array([hi[i] for i in free_idx]) / scales
+    x0s = _starting_points(p0[free_idx] / scales, lbx, ubx, starts, seed)
+    tried = []
+    best = None
+    for x0 in x0s:
+        sol = solver(x0=x0, lbx=lbx, ubx=ubx)
+        st = solver.stats()
+        cost = float(sol["f"])
+        tried.append({"cost": cost, "status": st["return_status"], "iterations": st["iter_count"]})
+        if np.isfinite(cost) and (best is None or cost < best[0]):
+            best = (cost, np.asarray(sol["x"]).ravel(), st)
+    ok = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+    if best is None or (best[2]["return_status"] not in ok and not np.isfinite(best[0])):
+        raise FitError(tried[-1]["status"], "start from other values (initial=), use starts > 1, free fewer "
+                       "parameters, or check the data's units and sign convention")
+    cost, th, st = best
+    p_fit = p0.copy()
+    p_fit[free_idx] = th * scales
+    fitted = damper.with_values(**{k: float(p_fit[i]) for i, k in enumerate(names)})
+    # statistics from the Gauss-Newton matrix at the optimum
+    jr = ca.Function("jr", [theta], [J, r, ca.vertcat(*newton)])
+    Jv, rv, nv = (np.asarray(a) for a in jr(th))
+    rv = rv.ravel()
+    if np.any(nv > 1e-6):
+        warnings.warn("the fit's fixed-step simulation had Newton iterations that did not converge at the "
+                      "optimum: lower max_step", RuntimeWarning, stacklevel=2)
+    dof = max(1, rv.size - len(free_idx))
+    s2 = float(rv @ rv) / dof
+    JtJ = Jv.T @ Jv
+    cov_scaled = s2 * np.linalg.pinv(JtJ)
+    cov = cov_scaled * np.outer(scales, scales)
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(sd, sd)
+    free_names = [names[i] for i in free_idx]
+    flat = _flat_directions(JtJ, free_names)
+    for d in flat:
+        warnings.warn(f"fit of {model}: the data hardly constrain the direction "
+                      + ", ".join(f"{k} {w:+.2f}" for k, w in d["direction"].items())
+                      + f" (eigenvalue {d['eigenvalue']:.1e} of the largest): consider fixing one of them",
+                      RuntimeWarning, stacklevel=2)
+    pred = predict(fitted, sets, skip=skip, max_step=max_step)
+    return FitResult(
+        damper=fitted, model=model, values={k: float(p_fit[names.index(k)]) for k in free_names},
+        stderr={k: float(sd[j]) for j, k in enumerate(free_names)},
+        fixed={k: float(p_fit[names.index(k)]) for k in names if k in held}, correlation=corr,
+        free=free_names, nrmse=pred.nrmse, nrmse_overall=float(np.sqrt(np.mean(np.square(list(pred.nrmse.values()))))),
+        status=st["return_status"], success=st["return_status"] in ok, iterations=int(st["iter_count"]),
+        wall_time=time.perf_counter() - wall, flat_directions=flat, starts=tried if starts > 1 else [],
+        datasets=sets, prediction=pred)
+
+
+def _magnitude(lo: float, hi: float) -> float:
+    finite = [abs(b) for b in (lo, hi) if math.isfinite(b) and b != 0]
+    return min(finite) if finite else 1.0
+
+
+def _held(damper: Damper, model: str, fixed, free) -> dict:
+    """Parameters held, with their values."""
+    names = list(damper.parameters)
+    held: dict = {}
+    if fixed is None:
+        for k in _FIXED_BY_DEFAULT.get(model, ()):
+            if k in names:
+                held[k] = damper.parameters[k].value
+        for k, q in damper.parameters.items():
+            if getattr(q, "fixed", False):
+                held[k] = q.value
+    elif isinstance(fixed, dict):
+        held = {k: float(v) for k, v in fixed.items()}
+    else:
+        held = {k: damper.parameters[k].value for k in fixed} if all(isinstance(k, str) for k in fixed) else None
+        if held is None:
+            raise TypeError(f"fixed must be a dict of values or a list of names, got {fixed!r}")
+    unknown = set(held) - set(names)
+    if unknown:
+        raise ParameterError(f"fixed: {', '.join(sorted(unknown))} not parameters of {model} "
+                             f"({', '.join(names)})")
+    for k in free or ():
+        if k not in names:
+            raise ParameterError(f"free: {k!r} is not a parameter of {model} ({', '.join(names)})")
+        held.pop(k, None)
+    return held
+
+
+def _bounds(damper: Damper, bounds) -> tuple[list, list]:
+    names = list(damper.parameters)
+    lo = [float(damper.parameters[k].min) for k in names]
+    hi = [float(damper.parameters[k].max) for k in names]
+    for k, (a, b) in (bounds or {}).items():
+        if k not in names:
+            raise ParameterError(f"bounds: {k!r} is not a parameter ({', '.join(names)})")
+        if not a <= damper.parameters[k].value <= b:
+            raise ParameterError(f"bounds: {k} = {damper.parameters[k].value:g} starts outside [{a:g}, {b:g}]")
+        lo[names.index(k)], hi[names.index(k)] = float(a), float(b)
+    return lo, hi
+
+
+def _starting_points(x0, lbx, ubx, starts, seed) -> list:
+    out = [np.clip(x0, lbx, ubx)]
+    rng = np.random.default_rng(seed)
+    for _ in range(starts - 1):
+        factor = 10.0 ** rng.uniform(-1, 1, size=x0.size)
+        out.append(np.clip(x0 * factor, lbx, ubx))
+    return out
+
+
+def _flat_directions(JtJ: np.ndarray, names: list) -> list:
+    w, V = np.linalg.eigh(JtJ)
+    top = float(w[-1]) if w.size else 0.0
+    out = []
+    for k in range(w.size):
+        if top > 0 and w[k] < FLAT_DIRECTION * top:
+            v = V[:, k]
+            order = np.argsort(-np.abs(v))
+            out.append({"eigenvalue": float(max(w[k], 0.0) / top),
+                        "direction": {names[i]: float(v[i]) for i in order if abs(v[i]) > 0.2}})
+    return out
+
+
+def predict(damper: Damper | str, datasets, *, skip: float = 0.0, max_step: float = DEFAULT_MAX_STEP) -> Prediction:
+    """A damper's force on measured tests, and its NRMSE on each.
+
+    Parameters
+    ----------
+    damper : Damper or str
+        A damper (a fitted one, or a preset name). Its command unit must be
+        the tests'.
+    datasets : Dataset or list of Dataset
+    skip : float
+        Seconds at each test's start left out of the NRMSE [s].
+    max_step : float
+        Largest internal integration step [s].
+
+    Returns
+    -------
+    Prediction
+    """
+    from .presets import load_damper
+    if isinstance(damper, str):
+        damper = load_damper(damper)
+    sets = [datasets] if isinstance(datasets, Dataset) else list(datasets)
+    max_step = positive_number("max_step", max_step, "s")
+    for d in sets:
+        check_dataset(d, min_samples=2, damper=damper)
+    p = np.asarray(damper.dae().parameter_vector(), dtype=float)
+    forces, scores = [], {}
+    for d in sets:
+        sim = _Simulation(damper, d, max_step)
+        out = _evaluate(sim, p)
+        force = np.r_[sim.first_force(p), out[0]]
+        keep = d.t - d.t[0] >= skip
+        forces.append(force)
+        scores[d.name] = nrmse(force[keep], d.force[keep])
+    return Prediction(sets, forces, scores, float(skip))
+
+
+def _evaluate(sim: _Simulation, p: np.ndarray) -> np.ndarray:
+    P = ca.MX.sym("p", p.size)
+    return np.asarray(ca.Function("prediction", [P], [sim.predicted(P)])(p))
