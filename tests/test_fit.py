@@ -1,0 +1,127 @@
+"""Tests of mrsuspension.fit: damper parameters fitted to measured force."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+import mrsuspension as ms
+from mrsuspension.datasets import DatasetError, sine_tests, synthetic
+from mrsuspension.fit import FitResult, fit, nrmse, predict
+from mrsuspension.parameters import ParameterError
+
+SHAPE = ["A", "n", "eta", "x0", "gamma", "beta", "k0", "c1a", "c1b", "k1"]
+
+
+@pytest.fixture(scope="module")
+def spencer():
+    return ms.load_damper("spencer1997")
+
+
+@pytest.fixture(scope="module")
+def tests_v(spencer):
+    """Two synthetic tests of Spencer's damper (0 and 2 V), 5 N of noise."""
+    return [synthetic(spencer, amplitude=0.01, frequency=2.0, command=c, cycles=2, step=1e-3, noise=5.0, seed=k)
+            for k, c in enumerate([0.0, 2.0])]
+
+
+@pytest.fixture(scope="module")
+def recovered(spencer, tests_v):
+    true = spencer.parameters.valuesdict()
+    start = {k: v * (1.3 if k in ("c0a", "alpha_a", "alpha_b", "c0b") else 1.0) for k, v in true.items()}
+    return fit("modified-bouc-wen", tests_v, initial=start, fixed=SHAPE)
+
+
+def test_a_fit_recovers_the_parameters_that_made_the_data(spencer, recovered):
+    """From 30 % off, the four force-scale parameters come back within four
+    standard errors and 2 % of the values that generated the data, and the
+    fit's NRMSE is the noise's (5 N against the tests' force spread)."""
+    r = recovered
+    assert r.success and r.free == ["c0a", "c0b", "alpha_a", "alpha_b"]
+    true = spencer.parameters.valuesdict()
+    for k in r.free:
+        assert abs(r.values[k] - true[k]) < 4 * r.stderr[k] + 1e-9, (k, r.values[k], true[k], r.stderr[k])
+        assert r.values[k] == pytest.approx(true[k], rel=0.02)
+    for d in r.datasets:
+        noise_only = 100 * 5.0 / np.std(d.force)
+        assert r.nrmse[d.name] == pytest.approx(noise_only, rel=0.25)
+
+
+def test_the_result_carries_statistics_and_a_report(recovered):
+    r = recovered
+    assert isinstance(r, FitResult)
+    c = r.correlation
+    np.testing.assert_allclose(c, c.T, atol=1e-12)
+    np.testing.assert_allclose(np.diag(c), 1.0, atol=1e-9)
+    assert all(r.stderr[k] > 0 for k in r.free)
+    text = r.report()
+    for k in r.free:
+        assert k in text
+    assert "Solve_Succeeded" in text and "(fixed)" in text
+    assert r.iterations > 0 and r.wall_time > 0
+    assert r.damper.command.unit == "V"  # the data's unit
+
+
+def test_a_prediction_does_not_depend_on_the_datas_sampling_step(spencer):
+    """The same test at 1 ms and decimated to 5 ms: the model is integrated
+    on its own internal step (the stroke interpolated between samples), so
+    the predicted force at the common times agrees to 0.5 % of its range."""
+    d1 = synthetic(spencer, amplitude=0.01, frequency=2.0, command=1.0, cycles=2, step=1e-3)
+    d5 = d1.decimated(5)
+    f1 = predict(spencer, d1).force[0]
+    f5 = predict(spencer, d5).force[0]
+    assert np.max(np.abs(f1[::5] - f5)) < 5e-3 * np.ptp(f1)
+
+
+def test_the_prediction_of_the_true_model_is_the_data(spencer):
+    """Noise-free synthetic data (integrated by the adaptive kernel) and the
+    fit's fixed-step prediction of the same model: NRMSE below 0.5 %."""
+    d = synthetic(spencer, amplitude=0.01, frequency=2.0, command=1.0, cycles=2, step=1e-3)
+    assert predict(spencer, d).nrmse[d.name] < 0.5
+
+
+def test_a_preset_in_another_command_unit_is_refused(spencer):
+    """Spencer's model takes volts; the measured tests are in amperes."""
+    measured = sine_tests()[:1]
+    with pytest.raises(DatasetError, match="A"):
+        predict(spencer, measured)
+
+
+def test_the_bouc_wen_flat_direction_is_found_when_A_is_freed(spencer, tests_v):
+    """Freeing A with beta, gamma and alpha exposes the family's exact
+    symmetry (z scaled by s: A/s, beta s^(n-1), gamma s^(n-1), alpha s):
+    the fit warns of a near-flat direction that involves A."""
+    fixed = [k for k in SHAPE if k not in ("A", "beta", "gamma")]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        r = fit("modified-bouc-wen", tests_v, initial=spencer, fixed=fixed, max_iter=3, max_step=1e-3)
+    flat = [w for w in caught if "hardly constrain" in str(w.message)]
+    assert flat and r.flat_directions
+    assert any("A" in d["direction"] for d in r.flat_directions)
+
+
+def test_bad_arguments_are_refused_before_the_fit(spencer, tests_v):
+    with pytest.raises(ParameterError, match="not parameters"):
+        fit("modified-bouc-wen", tests_v, initial=spencer, fixed={"nope": 1.0})
+    with pytest.raises(ValueError, match="cannot start"):
+        fit("bingham", tests_v, initial=spencer)
+    with pytest.raises(ValueError, match="initial"):
+        fit("modified-bouc-wen", tests_v)
+    with pytest.raises(ParameterError, match="outside"):
+        fit("modified-bouc-wen", tests_v, initial=spencer, bounds={"c0a": (1.0, 2.0)})
+    with pytest.raises(TypeError, match="datasets"):
+        fit("modified-bouc-wen", "data.csv", initial=spencer)
+    with pytest.raises(ValueError, match="max_step"):
+        fit("modified-bouc-wen", tests_v, initial=spencer, max_step=0.0)
+    with pytest.raises(DatasetError, match="skip"):
+        fit("modified-bouc-wen", tests_v, initial=spencer, skip=100.0)
+
+
+def test_nrmse_is_the_rms_error_over_the_spread():
+    m = np.sin(np.linspace(0, 10, 1000))
+    assert nrmse(m, m) == 0.0
+    assert nrmse(m + 0.1 * np.std(m), m) == pytest.approx(10.0)
+    assert math.isclose(nrmse(np.zeros_like(m), m), 100 * np.sqrt(np.mean(m**2)) / np.std(m))
