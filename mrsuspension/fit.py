@@ -53,6 +53,7 @@ from .dampers import Damper, damper as make_damper
 from .dampers.base import CommandSpec
 from .datasets import Dataset, DatasetError, check as check_dataset
 from .integrate import SDIRK_GAMMA, fixed_step
+from .native import native
 from .parameters import ParameterError
 
 __all__ = ["fit", "predict", "FitResult", "Prediction", "nrmse", "FitError", "DEFAULT_MAX_STEP"]
@@ -108,33 +109,89 @@ def _stroke_at(dataset: Dataset, substeps: int) -> np.ndarray:
     return np.stack([xs, vs])
 
 
-class _Simulation:
-    """One test's predicted force as a CasADi function of the parameters."""
+#: Intervals per compiled block: one size for every test (the last block
+#: of a test is padded with empty intervals, dt = 0, which leave the state
+#: as it is), so a model needs two compiled functions whatever the data.
+_BLOCK = 256
 
-    def __init__(self, damper: Damper, dataset: Dataset, max_step: float):
+
+class _Blocks:
+    """The simulation of a damper along measured intervals, in compiled
+    blocks that do not depend on the data: the stroke, the times and the
+    command are inputs, so one model's blocks serve every test (and are
+    cached on disk by :mod:`~mrsuspension.native`).
+
+    With sensitivities each interval also carries ``dx/dp`` forward
+    (``S' = (dx_end/dx) S + dx_end/dp``, exact derivatives of the step) and
+    gives ``df/dp`` of its force; the block accumulates them over its
+    intervals, and blocks chain in Python."""
+
+    def __init__(self, damper: Damper, substeps: int):
         dae = damper.dae()
         if dae.explicit_algebraic() is None:
             raise ValueError(f"damper model {damper.model!r} has implicit algebraic variables, which the fit's "
                              f"fixed step does not solve")
-        self.dataset = dataset
-        self.substeps = ns = _substeps(dataset, max_step)
+        self.substeps = ns = substeps
         step = fixed_step(dae, None, ns)
         g = dae.explicit_algebraic()
         out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
-        force = ca.Function("force", [dae.t, dae.x, dae.p, dae.u], [out[0]])
-        nx, npar = dae.x.numel(), dae.p.numel()
+        self.force = ca.Function("force", [dae.t, dae.x, dae.p, dae.u], [out[0]])
+        self.nx, self.np = nx, npar = dae.x.numel(), dae.p.numel()
         X = ca.MX.sym("x", nx)
         P = ca.MX.sym("p", npar)
-        t = ca.MX.sym("t")
-        dt = ca.MX.sym("dt")
-        S = ca.MX.sym("stroke", 2, 2 * ns)                # stage strokes of one interval
-        c = ca.MX.sym("command")
-        U = ca.vertcat(ca.repmat(c, 1, 2 * ns), S)
-        x_end, res = step(X, P, t, U, dt)
-        f_end = force(t + dt, x_end, P, ca.vertcat(c, S[:, -1]))
-        one = ca.Function("interval", [X, P, t, dt, ca.vec(S), c], [x_end, ca.vertcat(f_end, res)])
+        t, dt, c = ca.MX.sym("t"), ca.MX.sym("dt"), ca.MX.sym("command")
+        S = ca.MX.sym("stroke", 4 * ns)                  # vec of the 2 x 2ns stage strokes
+        Sm = ca.reshape(S, 2, 2 * ns)
+        x_end, res = step(X, P, t, ca.vertcat(ca.repmat(c, 1, 2 * ns), Sm), dt)
+        f_end = self.force(t + dt, x_end, P, ca.vertcat(c, Sm[:, -1]))
+        self._plain = ca.Function("fit_interval", [X, P, t, dt, S, c], [x_end, ca.vertcat(f_end, res)])
+        Sx = ca.MX.sym("dx_dp", nx, npar)
+        J_end = ca.jacobian(x_end, ca.vertcat(X, P))
+        J_f = ca.jacobian(f_end, ca.vertcat(X, P))
+        Sx_end = J_end[:, :nx] @ Sx + J_end[:, nx:]
+        df = J_f[:, :nx] @ Sx + J_f[:, nx:]
+        self._sens = ca.Function("fit_interval_sens", [ca.vertcat(X, ca.vec(Sx)), P, t, dt, S, c],
+                                 [ca.vertcat(x_end, ca.vec(Sx_end)), ca.vertcat(f_end, res, df.T)])
+        self._built: dict = {}
+
+    def block(self, sensitivities: bool) -> ca.Function:
+        hit = self._built.get(sensitivities)
+        if hit is None:
+            one = self._sens if sensitivities else self._plain
+            hit = native(one.mapaccum(f"fit_block{'_sens' if sensitivities else ''}", _BLOCK))
+            self._built[sensitivities] = hit
+        return hit
+
+
+def _blocks_for(damper: Damper, substeps: int) -> _Blocks:
+    """One :class:`_Blocks` per model structure and substep count (parameter
+    values are inputs), kept for the process."""
+    key = (_structure(damper), substeps)  # parameter values are inputs
+    hit = _BLOCK_CACHE.get(key)
+    if hit is None:
+        hit = _Blocks(damper, substeps)
+        _BLOCK_CACHE[key] = hit
+        while len(_BLOCK_CACHE) > 16:
+            _BLOCK_CACHE.pop(next(iter(_BLOCK_CACHE)))
+    return hit
+
+
+def _structure(damper: Damper) -> str:
+    d = damper.dae()
+    return ca.Function("m", [d.t, d.x, d.z, d.p, d.u], [d.ode, d.alg, d.output]).serialize()
+
+
+_BLOCK_CACHE: dict = {}
+
+
+class _Simulation:
+    """One test's predicted force (and its derivative by the parameters)."""
+
+    def __init__(self, damper: Damper, dataset: Dataset, max_step: float):
+        self.dataset = dataset
+        self.substeps = ns = _substeps(dataset, max_step)
+        self.blocks = _blocks_for(damper, ns)
         n = dataset.n - 1
-        self._many = one.mapaccum("intervals", n, [0], [0])
         stroke = _stroke_at(dataset, ns)                 # 2 x 2ns x n
         # column i: vec of the interval's 2 x 2ns stage strokes (x, v per stage)
         self._S = np.ascontiguousarray(stroke.transpose(1, 0, 2).reshape(4 * ns, n))
@@ -143,17 +200,142 @@ class _Simulation:
         self._c = dataset.command[:-1].reshape(1, -1)
         rest = damper.rest_state(float(dataset.x[0]), float(dataset.command[0]))
         self._x0 = np.array([float(rest[s]) for s in damper.state_names])
-        self._force0 = force
-        self.P = P
+        self.n = n
 
-    def predicted(self, P) -> ca.MX:
-        """Force at the measured times ``t_1 ..`` (and each interval's Newton residual) as MX of ``P``."""
-        _, out = self._many(self._x0, P, self._t, self._dt, self._S, self._c)
-        return out
+    def run(self, p: np.ndarray, sensitivities: bool = False):
+        """Forces at ``t_1 .. t_n`` [N], their derivative by ``p`` (``n x np``,
+        or None), and the largest Newton residual."""
+        B, n = self.blocks, self.n
+        F = B.block(sensitivities)
+        state = np.r_[self._x0, np.zeros(B.nx * B.np)] if sensitivities else self._x0.copy()
+        f = np.empty(n)
+        df = np.empty((n, B.np)) if sensitivities else None
+        worst = 0.0
+        for k in range(0, n, _BLOCK):
+            m = min(_BLOCK, n - k)
+            args = [self._t[:, k:k + m], self._dt[:, k:k + m], self._S[:, k:k + m], self._c[:, k:k + m]]
+            if m < _BLOCK:  # pad with empty intervals: dt = 0 leaves the state as it is
+                pad = _BLOCK - m
+                args = [np.hstack([a, np.repeat(a[:, -1:], pad, axis=1)]) for a in args]
+                args[1][:, m:] = 0.0
+            xs, out = F(state, p, *args)
+            xs, out = np.asarray(xs), np.asarray(out)
+            state = xs[:, m - 1]
+            f[k:k + m] = out[0, :m]
+            worst = max(worst, float(np.max(out[1, :m])))
+            if sensitivities:
+                df[k:k + m] = out[2:, :m].T
+        return f, df, worst
 
     def first_force(self, p) -> float:
         d = self.dataset
-        return float(self._force0(d.t[0], self._x0, p, [d.command[0], d.x[0], d.v[0]]))
+        return float(self.blocks.force(d.t[0], self._x0, p, [d.command[0], d.x[0], d.v[0]]))
+
+
+class _LeastSquares:
+    """The fit's residual ``r(theta)`` and Jacobian, computed once per point
+    and shared by Ipopt's objective, gradient and Hessian callbacks."""
+
+    def __init__(self, sims, masks, p0, free_idx, scales):
+        self.sims, self.masks, self.p0, self.free, self.scales = sims, masks, p0, free_idx, scales
+        self.sigma = [float(np.std(s.dataset.force[1:][m])) for s, m in zip(sims, masks)]
+        self._at = None
+        self.evaluations = 0
+
+    def params(self, theta) -> np.ndarray:
+        p = self.p0.copy()
+        p[self.free] = np.asarray(theta, dtype=float).ravel() * self.scales
+        return p
+
+    def at(self, theta, jacobian: bool = True):
+        key = np.asarray(theta, dtype=float).ravel().tobytes()
+        if self._at is not None and self._at[0] == key and (self._at[2] is not None or not jacobian):
+            return self._at[1], self._at[2], self._at[3]
+        p = self.params(theta)
+        rs, Js, worst = [], [], 0.0
+        for sim, mask, sig in zip(self.sims, self.masks, self.sigma):
+            f, df, w = sim.run(p, jacobian)
+            worst = max(worst, w)
+            rs.append((f[mask] - sim.dataset.force[1:][mask]) / sig)
+            if jacobian:
+                Js.append(df[mask][:, self.free] * self.scales / sig)
+        r = np.concatenate(rs)
+        J = np.vstack(Js) if jacobian else None
+        self._at = (key, r, J, worst)
+        self.evaluations += 1
+        return r, J, worst
+
+
+def _ipopt(ls: _LeastSquares, n: int, options: dict) -> ca.Function:
+    """Ipopt on ``0.5 |r(theta)|^2`` with the exact gradient ``J' r`` and the
+    Gauss-Newton Hessian ``J' J``, both from :class:`_LeastSquares`."""
+
+    class Hessian(ca.Callback):
+        def __init__(self):
+            ca.Callback.__init__(self)
+            self.construct("fit_gauss_newton", {})
+
+        def get_n_in(self):
+            return 1
+
+        def get_sparsity_in(self, i):
+            return ca.Sparsity.dense(n, 1)
+
+        def get_sparsity_out(self, i):
+            return ca.Sparsity.dense(n, n)
+
+        def eval(self, arg):
+            _, J, _ = ls.at(arg[0])
+            return [J.T @ J]
+
+    class Gradient(ca.Callback):
+        def __init__(self):
+            ca.Callback.__init__(self)
+            self.construct("fit_gradient", {})
+
+        def get_n_in(self):
+            return 2
+
+        def get_sparsity_in(self, i):
+            return ca.Sparsity.dense(n, 1) if i == 0 else ca.Sparsity.dense(1, 1)
+
+        def get_sparsity_out(self, i):
+            return ca.Sparsity.dense(1, n)
+
+        def eval(self, arg):
+            r, J, _ = ls.at(arg[0])
+            return [(J.T @ r).reshape(1, -1)]
+
+    class Objective(ca.Callback):
+        def __init__(self):
+            ca.Callback.__init__(self)
+            self.gradient = Gradient()
+            self.construct("fit_objective", {"enable_fd": False})
+
+        def get_n_in(self):
+            return 1
+
+        def get_sparsity_in(self, i):
+            return ca.Sparsity.dense(n, 1)
+
+        def eval(self, arg):
+            r, _, _ = ls.at(arg[0], jacobian=False)
+            return [0.5 * float(r @ r)]
+
+        def has_jacobian(self):
+            return True
+
+        def get_jacobian(self, name, inames, onames, opts):
+            x, f = ca.MX.sym("x", n), ca.MX.sym("f")
+            return ca.Function(name, [x, f], [self.gradient(x, f)], inames, onames)
+
+    obj, hess_cb = Objective(), Hessian()
+    theta, lam = ca.MX.sym("theta", n), ca.MX.sym("lam_f")
+    hess = ca.Function("hess_lag", [theta, ca.MX(0, 1), lam, ca.MX(0, 1)], [ca.triu(lam * hess_cb(theta))],
+                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+    solver = ca.nlpsol("fit", "ipopt", {"x": theta, "f": obj(theta)}, {**options, "hess_lag": hess})
+    solver._keep = (obj, hess_cb)  # the callbacks live as long as the solver
+    return solver
 
 
 # -- fitting ----------------------------------------------------------------------------------------
@@ -383,25 +565,10 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
     sims = [_Simulation(damper, d, max_step) for d in sets]
     masks = [d.t[1:] - d.t[0] >= skip for d in sets]
     scales = np.array([max(abs(p0[i]), 1e-12) if p0[i] != 0 else _magnitude(lo[i], hi[i]) for i in free_idx])
-    theta = ca.MX.sym("theta", len(free_idx))
-    P = ca.vertcat(*[theta[free_idx.index(i)] * scales[free_idx.index(i)] if i in free_idx else p0[i]
-                     for i in range(len(names))])
-    residuals, newton = [], []
-    for sim, mask, d in zip(sims, masks, sets):
-        out = sim.predicted(P)
-        idx = np.flatnonzero(mask)
-        residuals.append((out[0, idx].T - d.force[1:][idx]) / float(np.std(d.force[1:][idx])))
-        newton.append(ca.mmax(out[1, :]))
-    r = ca.vertcat(*residuals)
-    J = ca.jacobian(r, theta)
-    f = 0.5 * ca.sumsqr(r)
-    lam = ca.MX.sym("lam_f")
-    hess = ca.Function("hess_lag", [theta, ca.MX(0, 1), lam, ca.MX(0, 1)], [ca.triu(lam * (J.T @ J))],
-                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+    ls = _LeastSquares(sims, masks, p0, free_idx, scales)
     opts = {"ipopt": {"max_iter": int(max_iter), "tol": float(tol), "print_level": 5 if verbose else 0,
-                      "sb": "yes", "mu_strategy": "adaptive"},
-            "print_time": False, "hess_lag": hess}
-    solver = ca.nlpsol("fit", "ipopt", {"x": theta, "f": f}, opts)
+                      "sb": "yes", "mu_strategy": "adaptive"}, "print_time": False}
+    solver = _ipopt(ls, len(free_idx), opts)
     lbx = np.array([lo[i] for i in free_idx]) / scales
     ubx = np.array([hi[i] for i in free_idx]) / scales
     x0s = _starting_points(p0[free_idx] / scales, lbx, ubx, starts, seed)
@@ -415,18 +582,15 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
         if np.isfinite(cost) and (best is None or cost < best[0]):
             best = (cost, np.asarray(sol["x"]).ravel(), st)
     ok = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
-    if best is None or (best[2]["return_status"] not in ok and not np.isfinite(best[0])):
+    if best is None:
         raise FitError(tried[-1]["status"], "start from other values (initial=), use starts > 1, free fewer "
                        "parameters, or check the data's units and sign convention")
     cost, th, st = best
-    p_fit = p0.copy()
-    p_fit[free_idx] = th * scales
+    p_fit = ls.params(th)
     fitted = damper.with_values(**{k: float(p_fit[i]) for i, k in enumerate(names)})
     # statistics from the Gauss-Newton matrix at the optimum
-    jr = ca.Function("jr", [theta], [J, r, ca.vertcat(*newton)])
-    Jv, rv, nv = (np.asarray(a) for a in jr(th))
-    rv = rv.ravel()
-    if np.any(nv > 1e-6):
+    rv, Jv, worst = ls.at(th)
+    if worst > 1e-6:
         warnings.warn("the fit's fixed-step simulation had Newton iterations that did not converge at the "
                       "optimum: lower max_step", RuntimeWarning, stacklevel=2)
     dof = max(1, rv.size - len(free_idx))
@@ -552,14 +716,9 @@ def predict(damper: Damper | str, datasets, *, skip: float = 0.0, max_step: floa
     forces, scores = [], {}
     for d in sets:
         sim = _Simulation(damper, d, max_step)
-        out = _evaluate(sim, p)
-        force = np.r_[sim.first_force(p), out[0]]
+        f, _, _ = sim.run(p)
+        force = np.r_[sim.first_force(p), f]
         keep = d.t - d.t[0] >= skip
         forces.append(force)
         scores[d.name] = nrmse(force[keep], d.force[keep])
     return Prediction(sets, forces, scores, float(skip))
-
-
-def _evaluate(sim: _Simulation, p: np.ndarray) -> np.ndarray:
-    P = ca.MX.sym("p", p.size)
-    return np.asarray(ca.Function("prediction", [P], [sim.predicted(P)])(p))
