@@ -33,7 +33,7 @@ A result (:class:`FitResult`) carries the values with standard errors (from
 ``J' J`` and the residual variance) and their correlations, the NRMSE per
 test and overall, Ipopt's status, iterations and time, a readable report,
 and the directions in which the data cannot tell parameters apart (small
-eigenvalues of ``J' J``): for the Bouc-Wen family the shape parameter ``A``
+singular values of the residual's Jacobian): for the Bouc-Wen family the shape parameter ``A``
 trades against ``beta``, ``gamma`` and the force scale ``alpha`` (thesis
 notes), so it is fixed by default.
 """
@@ -67,9 +67,10 @@ DEFAULT_MAX_STEP = 2.5e-4
 #: identifiability analysis: a flat direction of the Bouc-Wen family).
 _FIXED_BY_DEFAULT = {"bouc-wen": ("A",), "modified-bouc-wen": ("A",)}
 
-#: Relative size of a ``J' J`` eigenvalue below which a direction is called
-#: flat (the data cannot move the fit along it).
-FLAT_DIRECTION = 1e-9
+#: Singular value of the scaled residual Jacobian ``J``, relative to the
+#: largest, below which a direction is called flat: the data move the fit
+#: along it 1e5 times less than along the best-determined one.
+FLAT_DIRECTION = 1e-5
 
 
 class FitError(RuntimeError):
@@ -392,7 +393,8 @@ class FitResult:
     wall_time : float
         Seconds of the fit.
     flat_directions : list of dict
-        Directions ``J' J`` hardly sees: ``{"eigenvalue": relative, "direction": {name: weight}}``.
+        Directions the data hardly constrain: ``{"singular_value": relative to
+        the largest, "direction": {name: weight}}`` (scaled parameters).
     starts : list of dict
         With ``starts > 1``: each start's final cost and status.
     datasets : list of Dataset
@@ -439,7 +441,7 @@ class FitResult:
             lines += ["", "correlations above 0.9 in magnitude:"]
             lines += [f"  {a} - {b}: {r:+.3f}" for a, b, r in sorted(strong, key=lambda q: -abs(q[2]))]
         for d in self.flat_directions:
-            lines.append(f"near-flat direction (eigenvalue {d['eigenvalue']:.1e} of the largest): "
+            lines.append(f"near-flat direction (singular value {d['singular_value']:.1e} of the largest): "
                          + ", ".join(f"{k} {w:+.2f}" for k, w in d["direction"].items()))
         return "\n".join(lines)
 
@@ -595,18 +597,21 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
                       "optimum: lower max_step", RuntimeWarning, stacklevel=2)
     dof = max(1, rv.size - len(free_idx))
     s2 = float(rv @ rv) / dof
-    JtJ = Jv.T @ Jv
-    cov_scaled = s2 * np.linalg.pinv(JtJ)
+    # from the SVD of J, not the eigenvalues of J'J: that squares J's
+    # condition number and leaves its small directions at rounding level
+    _, sv, Vt = np.linalg.svd(Jv, full_matrices=False)
+    inv = np.where(sv > 1e-14 * sv[0], 1.0 / np.maximum(sv, 1e-300) ** 2, 0.0)
+    cov_scaled = s2 * (Vt.T * inv) @ Vt
     cov = cov_scaled * np.outer(scales, scales)
     sd = np.sqrt(np.clip(np.diag(cov), 0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(sd, sd)
     free_names = [names[i] for i in free_idx]
-    flat = _flat_directions(JtJ, free_names)
+    flat = _flat_directions(sv, Vt, free_names)
     for d in flat:
         warnings.warn(f"fit of {model}: the data hardly constrain the direction "
                       + ", ".join(f"{k} {w:+.2f}" for k, w in d["direction"].items())
-                      + f" (eigenvalue {d['eigenvalue']:.1e} of the largest): consider fixing one of them",
+                      + f" (singular value {d['singular_value']:.1e} of the largest): consider fixing one of them",
                       RuntimeWarning, stacklevel=2)
     pred = predict(fitted, sets, skip=skip, max_step=max_step)
     return FitResult(
@@ -674,15 +679,15 @@ def _starting_points(x0, lbx, ubx, starts, seed) -> list:
     return out
 
 
-def _flat_directions(JtJ: np.ndarray, names: list) -> list:
-    w, V = np.linalg.eigh(JtJ)
-    top = float(w[-1]) if w.size else 0.0
+def _flat_directions(sv: np.ndarray, Vt: np.ndarray, names: list) -> list:
+    """Directions of the scaled parameters whose singular value is below
+    :data:`FLAT_DIRECTION` of the largest, with their main components."""
     out = []
-    for k in range(w.size):
-        if top > 0 and w[k] < FLAT_DIRECTION * top:
-            v = V[:, k]
+    for k in range(sv.size):
+        if sv[0] > 0 and sv[k] < FLAT_DIRECTION * sv[0]:
+            v = Vt[k]
             order = np.argsort(-np.abs(v))
-            out.append({"eigenvalue": float(max(w[k], 0.0) / top),
+            out.append({"singular_value": float(sv[k] / sv[0]),
                         "direction": {names[i]: float(v[i]) for i in order if abs(v[i]) > 0.2}})
     return out
 
