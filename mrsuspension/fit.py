@@ -44,6 +44,7 @@ import math
 import time
 import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -420,6 +421,55 @@ class FitResult:
     datasets: list = field(default_factory=list, repr=False)
     prediction: Prediction | None = field(default=None, repr=False)
 
+    def to_preset(self, path, *, name: str | None = None, description: str = "", overwrite: bool = False):
+        """Write the fitted damper as a preset in the ``models/`` format.
+
+        Its ``source`` names the data and the fit; its ``[provenance]`` table
+        records the data files, the model, the date, the free and fixed
+        parameters with standard errors, and the NRMSE per test, so
+        ``simulate``, ``loops`` and ``compare`` use it as any preset and a
+        reader sees how good it is. The command's unit and range are the
+        data's. Written atomically; an existing file is not replaced unless
+        ``overwrite``.
+
+        Returns
+        -------
+        pathlib.Path
+        """
+        import datetime
+
+        from .fileio import check_output, outputs
+        target = check_output(path, "preset", overwrite)
+        if target.suffix.lower() != ".toml":
+            raise ValueError(f"preset {target}: a preset is a .toml file")
+        name = name or target.stem
+        files = [d.source for d in self.datasets]
+        units = {q.name: q.unit for q in self.damper.parameters.values()}
+        spec = self.damper.command
+        lines = ['kind = "damper"', f"model = {_toml(self.model)}", f"name = {_toml(name)}",
+                 f"description = {_toml(description or f'{self.model} fitted to {len(files)} measured test(s)')}",
+                 "source = " + _toml(f"fitted with mrsuspension.fit (Ipopt, output-error least squares) to "
+                                     f"{', '.join(Path(f).name for f in files)}; NRMSE overall "
+                                     f"{self.nrmse_overall:.2f} %"), ""]
+        if spec.kind != "none":
+            lines += ["[command]", f"kind = {_toml(spec.kind)}", f"min = {spec.min!r}", f"max = {spec.max!r}", ""]
+        lines.append("[parameters]")
+        for k, q in self.damper.parameters.items():
+            lines.append(f"{k} = {{ value = {float(q.value)!r}, unit = {_toml(units.get(k, ''))} }}")
+        lines += ["", "[provenance]", f"fitted = {_toml(datetime.date.today().isoformat())}",
+                  f"model = {_toml(self.model)}", "data = [" + ", ".join(_toml(f) for f in files) + "]",
+                  f"status = {_toml(self.status)}", f"iterations = {self.iterations}",
+                  f"nrmse_overall_percent = {self.nrmse_overall!r}",
+                  "free = [" + ", ".join(_toml(k) for k in self.free) + "]",
+                  "fixed = [" + ", ".join(_toml(k) for k in self.fixed) + "]", "",
+                  "[provenance.nrmse_percent]"]
+        lines += [f"{_toml(k)} = {float(v)!r}" for k, v in self.nrmse.items()]
+        lines += ["", "[provenance.stderr]"]
+        lines += [f"{k} = {float(v)!r}" for k, v in self.stderr.items()]
+        with outputs(overwrite) as out:
+            out.write_bytes(target, ("\n".join(lines) + "\n").encode())
+        return target
+
     def report(self) -> str:
         """The fit as text: values with standard errors, strong correlations,
         NRMSE per test, the solver's status."""
@@ -444,6 +494,12 @@ class FitResult:
             lines.append(f"near-flat direction (singular value {d['singular_value']:.1e} of the largest): "
                          + ", ".join(f"{k} {w:+.2f}" for k, w in d["direction"].items()))
         return "\n".join(lines)
+
+
+def _toml(text: str) -> str:
+    """A TOML basic string (JSON's escapes are TOML's)."""
+    import json
+    return json.dumps(str(text), ensure_ascii=False)
 
 
 def _unit(datasets) -> str:

@@ -57,7 +57,9 @@ class PresetError(ParameterError):
 
 _COMMON_KEYS = {"kind", "model", "name", "description", "source", "parameters", "notes"}
 #: Top-level keys of each kind of preset: a command or a smoothing means nothing to a car.
-_TOP_KEYS = {"vehicle": _COMMON_KEYS | {"tyre", "tyre_smoothing"}, "damper": _COMMON_KEYS | {"command", "smoothing"}}
+_TOP_KEYS = {"vehicle": _COMMON_KEYS | {"tyre", "tyre_smoothing"},
+             # provenance: a fitted preset's record of its data, model, date and fit quality
+             "damper": _COMMON_KEYS | {"command", "smoothing", "provenance"}}
 _PARAM_KEYS = {"value", "unit", "min", "max", "fixed", "description"}
 _COMMAND_KEYS = {"kind", "min", "max"}
 _DAMPER_OVERRIDES = {"smoothing", "command"}

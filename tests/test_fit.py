@@ -125,3 +125,22 @@ def test_nrmse_is_the_rms_error_over_the_spread():
     assert nrmse(m, m) == 0.0
     assert nrmse(m + 0.1 * np.std(m), m) == pytest.approx(10.0)
     assert math.isclose(nrmse(np.zeros_like(m), m), 100 * np.sqrt(np.mean(m**2)) / np.std(m))
+
+
+def test_a_fit_is_written_as_a_preset_that_loads_and_runs(recovered, tmp_path):
+    """to_preset writes the models/ format with provenance: load_damper reads
+    it back with the fitted values and the data's command unit, simulate
+    runs it, and an existing file is not replaced."""
+    path = recovered.to_preset(tmp_path / "fitted.toml", description="test fit")
+    d = ms.load_damper(str(path))
+    for k, v in recovered.values.items():
+        assert d.parameters[k].value == v
+    assert d.command.unit == "V" and d.command.max == 2.0
+    import tomllib
+    prov = tomllib.loads(path.read_text())["provenance"]
+    assert prov["model"] == "modified-bouc-wen" and set(prov["nrmse_percent"]) == set(recovered.nrmse)
+    assert set(prov["stderr"]) == set(recovered.free)
+    res = ms.simulate(ms.load_vehicle("thesis"), d, ms.bump(), duration=0.5, command=1.0)
+    assert math.isfinite(res.metrics["body_acceleration_rms"])
+    with pytest.raises(FileExistsError):
+        recovered.to_preset(path)
