@@ -50,6 +50,17 @@ def _finite(unit):
     return _number(unit)
 
 
+def _nonnegative(unit):
+    finite = _number(unit)
+
+    def parse(text):
+        v = finite(text)
+        if v < 0:
+            raise argparse.ArgumentTypeError(f"expected a number >= 0 in {unit}, got {text!r}")
+        return v
+    return parse
+
+
 def _seed(text):
     try:
         v = int(text)
@@ -153,6 +164,26 @@ def _parser() -> argparse.ArgumentParser:
     cp.add_argument("--overwrite", action="store_true", help="replace existing output files")
 
     sub.add_parser("controllers", help="list the controller names compare runs")
+
+    fp = sub.add_parser("fit", help="fit a damper model's parameters to measured tests (Ipopt)")
+    fp.add_argument("model", help="catalogue model, for example modified-bouc-wen")
+    fp.add_argument("data", nargs="+", metavar="DATA",
+                    help="test files (CSV with 'name [unit]' headers, or the four-column sine tests) or folders")
+    fp.add_argument("--initial", required=True, metavar="PRESET",
+                    help="preset name or .toml path to start from (a preset in another command unit is rescaled)")
+    fp.add_argument("--fixed", nargs="+", default=None, metavar="NAME", help="parameters to hold at their start")
+    fp.add_argument("--free", nargs="+", default=None, metavar="NAME", help="parameters to free though fixed by default")
+    fp.add_argument("--skip", type=_nonnegative("s"), default=0.0, help="seconds at each test's start not fitted")
+    fp.add_argument("--max-step", type=_positive("s"), default=2.5e-4, help="internal step [s] (default 0.00025)")
+    fp.add_argument("--starts", type=_count(1), default=1, help="seeded starts (default 1)")
+    fp.add_argument("--seed", type=_seed, default=0, help="seed of the extra starts (default 0)")
+    fp.add_argument("--preset", metavar="PATH", help="write the fitted damper as a preset (.toml)")
+    fp.add_argument("--overwrite", action="store_true", help="replace an existing preset file")
+
+    pp = sub.add_parser("predict", help="a preset's NRMSE on measured tests")
+    pp.add_argument("preset", help="damper preset name or .toml path")
+    pp.add_argument("data", nargs="+", metavar="DATA", help="test files or folders")
+    pp.add_argument("--skip", type=_nonnegative("s"), default=0.0, help="seconds at each test's start not compared")
 
     tp = sub.add_parser("thesis", help="reproduce the thesis's chapter 5: Tables 5-1 to 5-3 beside its values")
     tp.add_argument("--out", metavar="DIR", default=None,
@@ -433,6 +464,48 @@ def _thesis(args) -> int:
     return 0
 
 
+def _datasets(paths) -> list:
+    from .datasets import DatasetError, read
+
+    out = []
+    for item in paths:
+        p = Path(item)
+        if p.is_dir():
+            files = sorted(f for f in p.iterdir() if f.is_file() and f.suffix.lower() in (".txt", ".csv"))
+            if not files:
+                raise DatasetError(f"{p}: a folder with no .txt or .csv test files")
+            out += [read(f) for f in files]
+        else:
+            out.append(read(p))
+    return out
+
+
+def _fit(args) -> int:
+    from .fit import fit
+    from .fileio import check_output
+
+    if args.preset is not None:
+        check_output(args.preset, "--preset", args.overwrite)
+    data = _datasets(args.data)
+    result = fit(args.model, data, initial=args.initial, fixed=args.fixed, free=args.free, skip=args.skip,
+                 max_step=args.max_step, starts=args.starts, seed=args.seed)
+    print(result.report())
+    if args.preset is not None:
+        print(f"wrote {result.to_preset(args.preset, overwrite=args.overwrite)}")
+    return 0
+
+
+def _predict(args) -> int:
+    from .fit import predict
+
+    data = _datasets(args.data)
+    pred = predict(args.preset, data, skip=args.skip)
+    for name, v in pred.nrmse.items():
+        print(f"{name:28s} NRMSE {v:7.2f} %")
+    print(f"{'median':28s} NRMSE {pred.median_nrmse:7.2f} %")
+    return 0
+
+
 def _controllers(args) -> int:
     from .compare import DEFAULT_CONTROLLERS, controller_names
 
@@ -521,6 +594,7 @@ def main(argv=None) -> int:
         warnings.simplefilter("always", RuntimeWarning)
         try:
             return {"simulate": _simulate, "loops": _loops, "compare": _compare, "controllers": _controllers, "thesis": _thesis,
+                    "fit": _fit, "predict": _predict,
                     "presets": _presets}[args.cmd](args)
         except KeyboardInterrupt:
             return _interrupted(args)

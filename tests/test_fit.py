@@ -144,3 +144,20 @@ def test_a_fit_is_written_as_a_preset_that_loads_and_runs(recovered, tmp_path):
     assert math.isfinite(res.metrics["body_acceleration_rms"])
     with pytest.raises(FileExistsError):
         recovered.to_preset(path)
+
+
+def test_cli_fit_writes_a_preset_and_predict_scores_it(tests_v, tmp_path, capsys):
+    """`mrsuspension fit` over CSV files writes the preset; `predict` reads it
+    back and prints each test's NRMSE; a preset in volts on ampere data is
+    refused with exit 2, naming the file."""
+    from mrsuspension.cli import main
+    files = [str(d.to_csv(tmp_path / f"t{k}.csv")) for k, d in enumerate(tests_v)]
+    preset = tmp_path / "fitted.toml"
+    assert main(["fit", "modified-bouc-wen", *files, "--initial", "spencer1997", "--fixed", *SHAPE,
+                 "--preset", str(preset)]) == 0
+    assert preset.exists() and "NRMSE overall" in capsys.readouterr().out
+    assert main(["predict", str(preset), *files]) == 0
+    out = capsys.readouterr().out
+    assert "t0" in out and "median" in out
+    assert main(["predict", "spencer1997", str(sine_tests()[0].source)]) == 2
+    assert "current" in capsys.readouterr().err
