@@ -470,6 +470,31 @@ class FitResult:
             out.write_bytes(target, ("\n".join(lines) + "\n").encode())
         return target
 
+    def plot(self, datasets=None, prediction: "Prediction | None" = None):
+        """Measured against fitted loops: force-velocity and force-displacement,
+        one row per test (the fitted tests, or ``datasets`` predicted by the
+        fitted damper). Returns a matplotlib Figure (no pyplot state)."""
+        from matplotlib.figure import Figure
+        if datasets is not None and prediction is None:
+            prediction = predict(self.damper, datasets, skip=self.prediction.skip if self.prediction else 0.0)
+        pred = prediction or self.prediction
+        n = len(pred.datasets)
+        fig = Figure(figsize=(9, 2.6 * n), layout="constrained")
+        axes = fig.subplots(n, 2, squeeze=False)
+        for row, (d, f) in enumerate(zip(pred.datasets, pred.force)):
+            keep = d.t - d.t[0] >= pred.skip
+            for col, (x, label) in enumerate(((d.v, "velocity [m/s]"), (d.x, "displacement [m]"))):
+                ax = axes[row, col]
+                ax.plot(x[keep], d.force[keep], color="0.55", lw=1.0, label="measured")
+                ax.plot(x[keep], f[keep], color="C3", lw=1.0, label="fitted" if pred is self.prediction else "predicted")
+                ax.set_xlabel(label)
+                ax.set_ylabel("force [N]")
+                ax.grid(alpha=0.3)
+            axes[row, 0].set_title(f"{d.name}: NRMSE {pred.nrmse[d.name]:.1f} %", fontsize=9, loc="left")
+        axes[0, 1].legend(fontsize=8)
+        fig.suptitle(f"{self.model}", fontsize=10)
+        return fig
+
     def report(self) -> str:
         """The fit as text: values with standard errors, strong correlations,
         NRMSE per test, the solver's status."""

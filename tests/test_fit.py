@@ -161,3 +161,13 @@ def test_cli_fit_writes_a_preset_and_predict_scores_it(tests_v, tmp_path, capsys
     assert "t0" in out and "median" in out
     assert main(["predict", "spencer1997", str(sine_tests()[0].source)]) == 2
     assert "current" in capsys.readouterr().err
+
+
+def test_the_loops_plot_shows_each_test(recovered, tmp_path):
+    fig = recovered.plot()
+    assert len(fig.axes) == 2 * len(recovered.datasets)
+    titles = " ".join(ax.get_title(loc="left") for ax in fig.axes)
+    for d in recovered.datasets:
+        assert d.name in titles
+    fig.savefig(tmp_path / "loops.png")
+    assert (tmp_path / "loops.png").stat().st_size > 10_000
