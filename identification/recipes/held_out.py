@@ -40,6 +40,7 @@ def main() -> int:
     ap.add_argument("--fixed", nargs="+", default=["A", "n", "x0", "eta"])
     ap.add_argument("--starts", type=int, default=1)
     ap.add_argument("--max-step", type=float, default=2.5e-4)
+    ap.add_argument("--max-iter", type=int, default=60, help="Ipopt iterations per fit (default 60)")
     ap.add_argument("--write", action="store_true", help="write the fitted presets into identification/results/")
     args = ap.parse_args()
     tests = sine_tests()
@@ -50,7 +51,7 @@ def main() -> int:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             r = fit(args.model, groups[train], initial=args.initial, fixed=args.fixed, skip=SKIP[train],
-                    max_step=args.max_step, starts=args.starts)
+                    max_step=args.max_step, starts=args.starts, max_iter=args.max_iter)
         p = predict(r.damper, groups[held], skip=SKIP[held], max_step=args.max_step)
         print(f"--- fitted to the {train} group in {time.perf_counter() - wall:.0f} s: {r.status}, "
               f"{r.iterations} iterations")
