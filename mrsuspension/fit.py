@@ -669,6 +669,9 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
         raise FitError(tried[-1]["status"], "start from other values (initial=), use starts > 1, free fewer "
                        "parameters, or check the data's units and sign convention")
     cost, th, st = best
+    # Ipopt relaxes bounds by about 1e-8 of a variable: a parameter at its bound
+    # may come back just outside (k0 = -5e-5 N/m was seen), which no damper takes
+    th = np.clip(th, lbx, ubx)
     p_fit = ls.params(th)
     fitted = damper.with_values(**{k: float(p_fit[i]) for i, k in enumerate(names)})
     # statistics from the Gauss-Newton matrix at the optimum

@@ -41,12 +41,16 @@ def main() -> int:
     ap.add_argument("--starts", type=int, default=1)
     ap.add_argument("--max-step", type=float, default=2.5e-4)
     ap.add_argument("--max-iter", type=int, default=60, help="Ipopt iterations per fit (default 60)")
+    ap.add_argument("--train", choices=("10mm", "5mm"), nargs="+", default=["10mm", "5mm"],
+                    help="the group(s) to fit (the other is held out)")
     ap.add_argument("--write", action="store_true", help="write the fitted presets into identification/results/")
     args = ap.parse_args()
     tests = sine_tests()
     groups = {g: [d for d in tests if d.name.startswith(g)] for g in ("10mm", "5mm")}
     rows = []
     for train, held in (("10mm", "5mm"), ("5mm", "10mm")):
+        if train not in args.train:
+            continue
         wall = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
