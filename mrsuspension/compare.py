@@ -249,7 +249,8 @@ class Comparison:
                     v = float(np.mean([r.metrics.get(m, math.nan) for r in good]))
                     rel = [self.relative(r).get(m, math.nan) for r in good]
                     ch = float(np.mean(rel)) if all(math.isfinite(x) for x in rel) else math.nan
-                    cells.append(f"{v:10.4g}{('(' + format(ch, '+.0f') + '%)') if math.isfinite(ch) else '':>9s}")
+                    shown = f"{v:10.4g}" if math.isfinite(v) else f"{'-':>10s}"  # none: a random road never settles
+                    cells.append(f"{shown}{('(' + format(ch, '+.0f') + '%)') if math.isfinite(ch) else '':>9s}")
                 lines.append(f"{name:25s}" + "".join(cells) + (f"  ({len(bad)} failed)" if bad else ""))
             lines.append("")
         lines.append("change: (controller - passive) / |passive| on the same road and seed; negative is a "
