@@ -930,15 +930,17 @@ def sine_tests_folder() -> Path:
     Raises
     ------
     DatasetError
-        It is not there (an installed package does not carry the data).
+        It is neither in the clone nor in the installed package.
     """
     here = Path(__file__).resolve().parent
     folder = here.parent / _SINE_FOLDER
-    if not folder.is_dir():
-        raise DatasetError(f"{folder}: the measured sine tests are not there; they are shipped in "
-                           f"{_SINE_FOLDER.as_posix()}/ of a clone of the repository, not with an installed "
-                           f"package: pass folder= to point at a copy")
-    return folder
+    if folder.is_dir():  # a clone: the repository's copy
+        return folder
+    shipped = here / "_sine_tests"  # an installed package: the wheel's copy
+    if shipped.is_dir():
+        return shipped
+    raise DatasetError(f"{folder}: the measured sine tests are not there (nor in {shipped}); they are in "
+                       f"{_SINE_FOLDER.as_posix()}/ of a clone of the repository: pass folder= to point at a copy")
 
 
 def sine_tests(folder=None) -> list[Dataset]:

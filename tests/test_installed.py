@@ -29,7 +29,7 @@ def installed(tmp_path_factory):
     src.mkdir()
     for name in ("pyproject.toml", "README.md", "LICENSE"):
         shutil.copy(ROOT / name, src / name)
-    for name in ("mrsuspension", "models"):
+    for name in ("mrsuspension", "models", "identification"):
         shutil.copytree(ROOT / name, src / name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp / "dist"),
                             str(src)], capture_output=True, text=True, timeout=600)
@@ -80,3 +80,16 @@ def test_the_installed_command_line_runs(installed):
     assert "body_acceleration_wk_rms" in out.stdout
     assert (tmp / "run.json").stat().st_size > 1000
     assert "_models" not in out.stderr and "Traceback" not in out.stderr
+
+
+def test_the_installed_copy_reads_its_own_sine_tests(installed):
+    """The measured tests ship in the wheel, with their licence."""
+    wheel, site, tmp = installed
+    names = set(zipfile.ZipFile(wheel).namelist())
+    assert "mrsuspension/_sine_tests/LICENSE" in names and "mrsuspension/_sine_tests/README.md" in names
+    code = ("from mrsuspension.datasets import sine_tests, sine_tests_folder; "
+            "print(sine_tests_folder()); print(len(sine_tests()))")
+    out = _run(site, tmp, "-c", code)
+    assert out.returncode == 0, out.stderr
+    folder, count = out.stdout.strip().splitlines()
+    assert Path(folder).resolve().is_relative_to(site.resolve()) and count == "10"
