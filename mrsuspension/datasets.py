@@ -859,7 +859,7 @@ def synthetic(damper, *, amplitude: float = 0.01, frequency: float = 1.0, comman
         The solver failed.
     """
     from .integrate import Kernel, check_tolerances
-    from .loops import CHUNK, MAX_STROKE_VELOCITY, damper_dae, sine_stroke
+    from .loops import check_peak_velocity, damper_dae, run_from_rest, sine_stroke
 
     d = _as_damper(damper)
     if d.command.kind == "force":
@@ -867,10 +867,7 @@ def synthetic(damper, *, amplitude: float = 0.01, frequency: float = 1.0, comman
                          f"need a damper driven by a voltage, a current or nothing")
     amplitude = positive_number("amplitude", amplitude, "m")
     frequency = positive_number("frequency", frequency, "Hz")
-    peak = 2 * math.pi * frequency * amplitude
-    if peak > MAX_STROKE_VELOCITY:
-        raise ValueError(f"the peak stroke velocity 2 pi f a = {peak:.3g} m/s is above {MAX_STROKE_VELOCITY:g} m/s; "
-                         f"lower the amplitude or the frequency")
+    check_peak_velocity(amplitude, frequency)
     unit = d.command.unit
     command = finite_number("command", command, unit or "no unit")
     cycles = positive_integer("cycles", cycles, 1)
@@ -878,8 +875,7 @@ def synthetic(damper, *, amplitude: float = 0.01, frequency: float = 1.0, comman
     noise = finite_number("noise", noise, "N")
     if noise < 0:
         raise ValueError(f"noise must be a standard deviation >= 0 in N, got {noise!r}")
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    seed = positive_integer("seed", seed, minimum=0)
     if name is not None and (not isinstance(name, str) or not name):
         raise ValueError(f"name must be a non-empty string, got {name!r}")
     rtol, atol, max_steps = check_tolerances(rtol, atol, 500_000)
@@ -895,19 +891,8 @@ def synthetic(damper, *, amplitude: float = 0.01, frequency: float = 1.0, comman
     dae = damper_dae(d, sine_stroke(amplitude, frequency))
     kernel = Kernel(dae, solver="idas", rtol=rtol, atol=atol, max_steps=max_steps, suppress_algebraic=False)
     grid = step * np.arange(n + 1)
-    rest = d.rest_state(0.0, command)
-    xs = np.array([float(rest[s]) for s in d.state_names])
-    guess = d.algebraic_guess()
-    z = np.r_[[guess[a] for a in d.algebraic_names], 0.0, 0.0, 0.0]
-    p = np.asarray(dae.parameter_vector(), dtype=float)
+    _, Z = run_from_rest(d, kernel, grid, command)
     names = dae.algebraic_names
-    Z = np.empty((len(names), n + 1))
-    Z[:, 0], _ = kernel.start(0.0, xs, p, [command], z)  # at rest, x = 0: the first sample
-    for i in range(0, n, CHUNK):
-        j = min(n, i + CHUNK)
-        xo, zo, _ = kernel.integrate(grid[i:j + 1], xs, p, [command], z)
-        Z[:, i + 1:j + 1] = zo
-        xs, z = xo[:, -1], zo[:, -1]
     force = Z[names.index("force")].copy()
     if noise > 0:
         force += np.random.default_rng(int(seed)).normal(0.0, noise, n + 1)

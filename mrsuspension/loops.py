@@ -78,6 +78,48 @@ def _rig(damper, amplitude, frequency, rtol, atol, max_steps) -> Kernel:
     return cache[key]
 
 
+def check_peak_velocity(amplitude: float, frequency: float) -> None:
+    """Refuse a sine stroke whose peak velocity ``2 pi f a`` exceeds
+    :data:`MAX_STROKE_VELOCITY` (``amplitude`` [m], ``frequency`` [Hz])."""
+    peak = 2 * math.pi * frequency * amplitude
+    if peak > MAX_STROKE_VELOCITY:
+        # far above any damper test; the hysteresis then crosses in nanoseconds
+        # and the solver grinds through millions of steps instead of failing
+        raise ValueError(f"the peak stroke velocity 2 pi f a = {peak:.3g} m/s (amplitude {amplitude:g} m at "
+                         f"{frequency:g} Hz) is above {MAX_STROKE_VELOCITY:g} m/s; MR damper tests run below a "
+                         f"few m/s: lower the amplitude or the frequency")
+
+
+def run_from_rest(damper: Damper, kernel: Kernel, grid, command: float, stats: dict | None = None):
+    """Integrate a rig's kernel (:func:`damper_dae` on a stroke) from the
+    damper's rest state at ``grid[0]`` (stroke 0) with a held ``command``.
+
+    Returns
+    -------
+    X, Z : ndarray
+        States and algebraic variables (the damper's, then ``force``, ``x``,
+        ``v``) at every grid time, one column each; the first column from a
+        consistent start at the rest state.
+    """
+    dae = kernel.dae
+    n = len(grid) - 1
+    rest = damper.rest_state(0.0, float(command))
+    x = np.array([float(rest[s]) for s in damper.state_names])
+    guess = damper.algebraic_guess()
+    z = np.r_[[guess[a] for a in damper.algebraic_names], 0.0, 0.0, 0.0]
+    p = np.asarray(dae.parameter_vector(), dtype=float)
+    X = np.empty((dae.x.numel(), n + 1))
+    Z = np.empty((dae.z.numel(), n + 1))
+    X[:, 0] = x
+    Z[:, 0], _ = kernel.start(float(grid[0]), x, p, [command], z)
+    for i in range(0, n, CHUNK):
+        j = min(n, i + CHUNK)
+        xs, zs, _ = kernel.integrate(grid[i:j + 1], x, p, [command], z, stats)
+        X[:, i + 1:j + 1], Z[:, i + 1:j + 1] = xs, zs
+        x, z = xs[:, -1], zs[:, -1]
+    return X, Z
+
+
 def _damper(damper) -> Damper:
     if isinstance(damper, str):
         from .presets import load_damper
@@ -172,13 +214,7 @@ def loop(damper: Damper | str, amplitude: float = 0.015, frequency: float = 2.5,
     frequency = positive_number("frequency", frequency, "Hz")
     if not 1e-6 <= frequency <= 1e6:
         raise ValueError(f"frequency must lie in [1e-6, 1e6] Hz for a damper test, got {frequency:g} Hz")
-    peak = 2 * math.pi * frequency * amplitude
-    if peak > MAX_STROKE_VELOCITY:
-        # far above any damper test; the hysteresis then crosses in nanoseconds
-        # and the solver grinds through millions of steps instead of failing
-        raise ValueError(f"the peak stroke velocity 2 pi f a = {peak:.3g} m/s (amplitude {amplitude:g} m at "
-                         f"{frequency:g} Hz) is above {MAX_STROKE_VELOCITY:g} m/s; MR damper tests run below a "
-                         f"few m/s: lower the amplitude or the frequency")
+    check_peak_velocity(amplitude, frequency)
     cycles = positive_integer("cycles", cycles, 2)
     points_per_cycle = positive_integer("points_per_cycle", points_per_cycle, 8)
     rtol, atol, max_steps = check_tolerances(rtol, atol, max_steps)
@@ -189,21 +225,9 @@ def loop(damper: Damper | str, amplitude: float = 0.015, frequency: float = 2.5,
                          f"lower points_per_cycle or cycles")
     damper.command.warn_outside([command], f"damper {damper.name!r}")
     kernel = _rig(damper, amplitude, frequency, rtol, atol, max_steps)
-    dae = kernel.dae
     grid = (1.0 / frequency) * np.arange(n + 1) / points_per_cycle
-    rest = damper.rest_state(0.0, float(command))
-    x = np.array([float(rest[s]) for s in damper.state_names])
-    guess = damper.algebraic_guess()
-    z = np.r_[[guess[a] for a in damper.algebraic_names], 0.0, 0.0, 0.0]
-    p = np.asarray(dae.parameter_vector(), dtype=float)
-    X = np.empty((dae.x.numel(), n + 1))
-    Z = np.empty((dae.z.numel(), n + 1))
     stats: dict = {}
-    for i in range(0, n, CHUNK):
-        j = min(n, i + CHUNK)
-        xs, zs, _ = kernel.integrate(grid[i:j + 1], x, p, [command], z, stats)
-        X[:, i + 1:j + 1], Z[:, i + 1:j + 1] = xs, zs
-        x, z = xs[:, -1], zs[:, -1]
+    X, Z = run_from_rest(damper, kernel, grid, command, stats)
     last = slice(n - points_per_cycle, n + 1)  # the last cycle, closed (first point = last point)
     nw = len(damper.algebraic)
     return Loop(float(command), grid[last], Z[nw + 1, last], Z[nw + 2, last], Z[nw, last],
