@@ -233,6 +233,21 @@ def test_active_lqr_is_python_controls_closed_loop_as_the_period_shrinks(car):
     assert 3.0 < errors[1] / errors[0] < 7.0, errors  # first order in the period (ratio 5)
 
 
+def _replay_mpc(r, m, road=None) -> list:
+    """SemiActiveMPC.step at every sample of a closed-loop run, from its
+    measured deviations from rest (and, given the road, its preview)."""
+    m.reset()
+    d0 = r["suspension_deflection"][0]
+    t0 = r["z_w"][0] - r["road_displacement"][0]
+    got = []
+    for k in range(r.t.size - 1):
+        q = [r["suspension_deflection"][k] - d0, r["v_b"][k], r["z_w"][k] - r["road_displacement"][k] - t0,
+             r["v_w"][k]]
+        ahead = road(r.t[k] + 1e-3 * np.arange(m.horizon))[1] if road is not None else None
+        got.append(m.step(np.array(q), r["suspension_velocity"][k], road_preview=ahead)[0])
+    return got
+
+
 def test_the_mpc_in_the_loop_graph_is_the_mpcs_own_step(car):
     """mpc+ideal: the QP solved inside the loop's graph gives, at every
     sample, the force SemiActiveMPC.step gives for the same measurements
@@ -241,14 +256,7 @@ def test_the_mpc_in_the_loop_graph_is_the_mpcs_own_step(car):
     from mrsuspension.control.mpc import mpc, mpc_law
     m = mpc(car)
     r = closed_loop(car, None, controller(mpc_law(m), direct()), ms.iso8608("C", 20.0, seed=1), duration=0.2)
-    m.reset()
-    d0 = r["suspension_deflection"][0]
-    t0 = r["z_w"][0] - r["road_displacement"][0]
-    got = []
-    for k in range(r.t.size - 1):
-        q = [r["suspension_deflection"][k] - d0, r["v_b"][k], r["z_w"][k] - r["road_displacement"][k] - t0,
-             r["v_w"][k]]
-        got.append(m.step(np.array(q), r["suspension_velocity"][k])[0])
+    got = _replay_mpc(r, m)
     assert np.ptp(got) > 50.0  # the MPC is doing something
     np.testing.assert_allclose(r["desired_force"][:-1], got, rtol=0, atol=1e-8)
     assert r.metrics["positive_work"] == 0.0
@@ -279,15 +287,7 @@ def test_the_mpc_with_road_preview_sees_the_road_ahead(car):
     road = ms.iso8608("C", 20.0, seed=1)
     m = mpc(car)
     r = closed_loop(car, None, controller(mpc_law(m, preview=True), direct()), road, duration=0.2)
-    m.reset()
-    d0 = r["suspension_deflection"][0]
-    t0 = r["z_w"][0] - r["road_displacement"][0]
-    got = []
-    for k in range(r.t.size - 1):
-        q = [r["suspension_deflection"][k] - d0, r["v_b"][k], r["z_w"][k] - r["road_displacement"][k] - t0,
-             r["v_w"][k]]
-        ahead = road(r.t[k] + 1e-3 * np.arange(m.horizon))[1]
-        got.append(m.step(np.array(q), r["suspension_velocity"][k], road_preview=ahead)[0])
+    got = _replay_mpc(r, m, road)
     np.testing.assert_allclose(r["desired_force"][:-1], got, rtol=0, atol=1e-6)
     blind = closed_loop(car, None, controller(mpc_law(mpc(car)), direct()), road, duration=2.0)
     seeing = closed_loop(car, None, controller(mpc_law(mpc(car), preview=True), direct()), road, duration=2.0)
