@@ -165,25 +165,38 @@ def _parser() -> argparse.ArgumentParser:
 
     sub.add_parser("controllers", help="list the controller names compare runs")
 
-    fp = sub.add_parser("fit", help="fit a damper model's parameters to measured tests (Ipopt)")
-    fp.add_argument("model", help="catalogue model, for example modified-bouc-wen")
+    fp = sub.add_parser("identify", help="fit a damper model's parameters to measured tests (Ipopt)")
     fp.add_argument("data", nargs="+", metavar="DATA",
                     help="test files (CSV with 'name [unit]' headers, or the four-column sine tests) or folders")
-    fp.add_argument("--initial", required=True, metavar="PRESET",
-                    help="preset name or .toml path to start from (a preset in another command unit is rescaled)")
-    fp.add_argument("--fixed", nargs="+", default=None, metavar="NAME", help="parameters to hold at their start")
-    fp.add_argument("--free", nargs="+", default=None, metavar="NAME", help="parameters to free though fixed by default")
-    fp.add_argument("--skip", type=_nonnegative("s"), default=0.0, help="seconds at each test's start not fitted")
+    fp.add_argument("--model", required=True, metavar="NAME", help="catalogue model, for example modified-bouc-wen")
+    fp.add_argument("--start", metavar="PRESET", default=None,
+                    help="preset name or .toml path to start from (default: the model's starting preset; "
+                         "a preset in another command unit is rescaled)")
+    fp.add_argument("--fix", nargs="+", default=None, metavar="NAME[=VALUE]", action="extend",
+                    help="parameters to hold: at VALUE [SI unit of the parameter] or at the start's value "
+                         "(default: the model's unidentifiable ones, A for the Bouc-Wen family)")
+    fp.add_argument("--free", nargs="+", default=None, metavar="NAME", action="extend",
+                    help="parameters to free though held by default")
+    fp.add_argument("--skip", type=_nonnegative("s"), default=0.0,
+                    help="seconds at each test's start left out of the fit [s] (default 0)")
     fp.add_argument("--max-step", type=_positive("s"), default=2.5e-4, help="internal step [s] (default 0.00025)")
-    fp.add_argument("--starts", type=_count(1), default=1, help="seeded starts (default 1)")
+    fp.add_argument("--max-iter", type=_count(1), default=200, help="Ipopt iterations per start (default 200)")
+    fp.add_argument("--multistart", type=_count(1), default=1, metavar="N",
+                    help="starts: the given one and N-1 seeded perturbations of it (default 1)")
     fp.add_argument("--seed", type=_seed, default=0, help="seed of the extra starts (default 0)")
-    fp.add_argument("--preset", metavar="PATH", help="write the fitted damper as a preset (.toml)")
-    fp.add_argument("--overwrite", action="store_true", help="replace an existing preset file")
+    fp.add_argument("--json", metavar="PATH", help="write the fitted values, standard errors and NRMSE as JSON")
+    fp.add_argument("--out", metavar="PRESET.toml", help="write the fitted damper as a preset")
+    fp.add_argument("--plot", metavar="PATH", help="write measured against fitted loops (.png, .pdf, .svg)")
+    fp.add_argument("--overwrite", action="store_true", help="replace existing output files")
 
-    pp = sub.add_parser("predict", help="a preset's NRMSE on measured tests")
-    pp.add_argument("preset", help="damper preset name or .toml path")
+    pp = sub.add_parser("predict", help="a damper's NRMSE on measured tests")
     pp.add_argument("data", nargs="+", metavar="DATA", help="test files or folders")
-    pp.add_argument("--skip", type=_nonnegative("s"), default=0.0, help="seconds at each test's start not compared")
+    pp.add_argument("--damper", required=True, metavar="NAME_OR_PATH", help="damper preset name or .toml path")
+    pp.add_argument("--skip", type=_nonnegative("s"), default=0.0,
+                    help="seconds at each test's start left out of the comparison [s] (default 0)")
+    pp.add_argument("--json", metavar="PATH", help="write each test's NRMSE as JSON")
+    pp.add_argument("--plot", metavar="PATH", help="write measured against predicted loops (.png, .pdf, .svg)")
+    pp.add_argument("--overwrite", action="store_true", help="replace existing output files")
 
     tp = sub.add_parser("thesis", help="reproduce the thesis's chapter 5: Tables 5-1 to 5-3 beside its values")
     tp.add_argument("--out", metavar="DIR", default=None,
@@ -480,29 +493,113 @@ def _datasets(paths) -> list:
     return out
 
 
-def _fit(args) -> int:
-    from .fit import fit
-    from .fileio import check_output
+def _fit_outputs(args) -> dict:
+    """The identify/predict output paths, checked before any work."""
+    from .fileio import check_outputs
+    paths = {"--json": args.json, "--plot": args.plot, "--out": getattr(args, "out", None)}
+    for flag, path in paths.items():
+        if path == "":
+            raise ValueError(f"{flag}: give a file path (an empty path names no file)")
+    return check_outputs(paths, args.overwrite, suffixes={"--json": (".json",), "--plot": _FIGURE_FORMATS,
+                                                           "--out": (".toml",)})
 
-    if args.preset is not None:
-        check_output(args.preset, "--preset", args.overwrite)
+
+def _held_flags(fix) -> dict | None:
+    """``--fix A=301 n`` -> ``{"A": 301.0, "n": None}``: None holds at the start."""
+    if fix is None:
+        return None
+    out = {}
+    for item in fix:
+        name, eq, value = item.partition("=")
+        if not name or (eq and not value):
+            raise ValueError(f"--fix {item!r}: give NAME or NAME=VALUE (VALUE in the parameter's SI unit)")
+        try:
+            out[name] = float(value) if eq else None
+        except ValueError:
+            raise ValueError(f"--fix {item!r}: VALUE must be a number in the parameter's SI unit") from None
+        if eq and not math.isfinite(out[name]):
+            raise ValueError(f"--fix {item!r}: VALUE must be finite")
+    return out
+
+
+def _test_rows(datasets, scores) -> list:
+    rows = []
+    for d in datasets:
+        c = d.constant_command
+        row = {"file": str(d.source) if d.source else d.name, "command": c, "command_unit": d.command_unit,
+               "nrmse": scores[d.name]}
+        if c is None:
+            row["command_range"] = [float(d.command.min()), float(d.command.max())]
+        rows.append(row)
+    return rows
+
+
+def _write_fit_outputs(out, paths, payload, figure) -> None:
+    import json
+    from .plotting import figure_bytes
+    if "--json" in paths:
+        out.write_bytes(paths["--json"], (json.dumps(payload, indent=2) + "\n").encode())
+    if "--plot" in paths:
+        out.write_bytes(paths["--plot"], figure_bytes(figure(), paths["--plot"].suffix.lower().lstrip(".")))
+
+
+def _fit(args) -> int:
+    from .fileio import outputs
+    from .fit import fit
+
+    paths = _fit_outputs(args)
     data = _datasets(args.data)
-    result = fit(args.model, data, initial=args.initial, fixed=args.fixed, free=args.free, skip=args.skip,
-                 max_step=args.max_step, starts=args.starts, seed=args.seed)
+    held = _held_flags(args.fix)
+    verbose = sys.stderr.isatty()
+    shown = {"t": -1.0}
+
+    def progress(iteration, cost, seconds):
+        # a line every second or so: a fit takes from seconds to minutes
+        if iteration == 0 or seconds - shown["t"] >= 1.0:
+            shown["t"] = seconds
+            end = "\r" if verbose else "\n"
+            print(f"  iteration {iteration:4d}  cost {cost:.6g}  {seconds:6.1f} s", end=end, file=sys.stderr,
+                  flush=True)
+
+    result = fit(args.model, data, initial=args.start, fixed=held, free=args.free, skip=args.skip,
+                 max_step=args.max_step, starts=args.multistart, seed=args.seed, max_iter=args.max_iter,
+                 progress=progress)
+    if verbose:
+        print(file=sys.stderr)
     print(result.report())
-    if args.preset is not None:
-        print(f"wrote {result.to_preset(args.preset, overwrite=args.overwrite)}")
+    payload = {"model": result.model,
+               "parameters": {k: {"value": result.values[k], "stderr": result.stderr[k]} for k in result.free}
+               | {k: {"value": v, "stderr": None, "fixed": True} for k, v in result.fixed.items()},
+               "nrmse": result.nrmse_overall, "tests": _test_rows(result.datasets, result.nrmse),
+               "status": result.status, "success": result.success, "iterations": result.iterations,
+               "seconds": result.wall_time}
+    with outputs(args.overwrite) as out:
+        _write_fit_outputs(out, paths, payload, result.plot)
+        if "--out" in paths and result.success:
+            print(f"wrote {result.to_preset(paths['--out'], overwrite=args.overwrite)}")
+    if not result.success:
+        print(f"mrsuspension identify: the fit did not converge (Ipopt: {result.status}); no preset written. "
+              f"Try --max-iter, another --start, --multistart or fewer free parameters (--fix)", file=sys.stderr)
+        return 1
     return 0
 
 
 def _predict(args) -> int:
-    from .fit import predict
+    from .fileio import outputs
+    from .fit import Prediction, predict
+    from .presets import load_damper
 
+    paths = _fit_outputs(args)
+    damper = load_damper(args.damper)
     data = _datasets(args.data)
-    pred = predict(args.preset, data, skip=args.skip)
+    pred: Prediction = predict(damper, data, skip=args.skip)
     for name, v in pred.nrmse.items():
         print(f"{name:28s} NRMSE {v:7.2f} %")
     print(f"{'median':28s} NRMSE {pred.median_nrmse:7.2f} %")
+    payload = {"damper": damper.name, "tests": _test_rows(data, pred.nrmse), "nrmse": pred.median_nrmse,
+               "skip": pred.skip}
+    with outputs(args.overwrite) as out:
+        _write_fit_outputs(out, paths, payload, pred.plot)
     return 0
 
 
@@ -581,6 +678,7 @@ def main(argv=None) -> int:
     """Entry point of the ``mrsuspension`` command."""
     _SIGNALLED["signal"] = None
     args = _parser().parse_args(argv)
+    from .fit import FitError
     from .integrate import SimulationError
     from .parameters import ParameterError
 
@@ -594,11 +692,11 @@ def main(argv=None) -> int:
         warnings.simplefilter("always", RuntimeWarning)
         try:
             return {"simulate": _simulate, "loops": _loops, "compare": _compare, "controllers": _controllers, "thesis": _thesis,
-                    "fit": _fit, "predict": _predict,
+                    "identify": _fit, "predict": _predict,
                     "presets": _presets}[args.cmd](args)
         except KeyboardInterrupt:
             return _interrupted(args)
-        except SimulationError as exc:
+        except (SimulationError, FitError) as exc:
             print(f"mrsuspension {args.cmd}: error: {exc}", file=sys.stderr)
             return 1
         except (ParameterError, FileExistsError, FileNotFoundError, ValueError, TypeError, MemoryError) as exc:

@@ -41,6 +41,7 @@ notes), so it is fixed by default.
 from __future__ import annotations
 
 import math
+import os
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -57,7 +58,7 @@ from .integrate import SDIRK_GAMMA, fixed_step
 from .native import native
 from .parameters import ParameterError
 
-__all__ = ["fit", "predict", "FitResult", "Prediction", "nrmse", "FitError", "DEFAULT_MAX_STEP"]
+__all__ = ["fit", "predict", "FitResult", "Prediction", "nrmse", "FitError", "DEFAULT_MAX_STEP", "STARTS"]
 
 #: Largest internal step [s] of the simulation along a measured stroke: the
 #: Bouc-Wen state crosses its range in ``2 z_max / (A |v|)``, about 0.6 ms at
@@ -68,10 +69,19 @@ DEFAULT_MAX_STEP = 2.5e-4
 #: identifiability analysis: a flat direction of the Bouc-Wen family).
 _FIXED_BY_DEFAULT = {"bouc-wen": ("A",), "modified-bouc-wen": ("A",)}
 
+#: Parameters of the command's dynamics, held by default when every test's
+#: command is constant: the filter starts at the command and stays there,
+#: so they leave no trace in the force.
+_COMMAND_DYNAMICS = {"modified-bouc-wen": ("eta",), "modified-dahl": ("eta",)}
+
 #: Singular value of the scaled residual Jacobian ``J``, relative to the
 #: largest, below which a direction is called flat: the data move the fit
 #: along it 1e5 times less than along the best-determined one.
 FLAT_DIRECTION = 1e-5
+
+
+#: The preset a fit of each model starts from when no ``initial`` is given.
+STARTS = {"modified-bouc-wen": "spencer1997", "bingham": "thesis-bingham"}
 
 
 class FitError(RuntimeError):
@@ -234,6 +244,18 @@ class _Simulation:
         return float(self.blocks.force(d.t[0], self._x0, p, [d.command[0], d.x[0], d.v[0]]))
 
 
+def _run_all(sims, p, sensitivities: bool) -> list:
+    """Every test's :meth:`_Simulation.run`, on threads (the compiled blocks
+    release the GIL, so the tests run side by side on the machine's cores;
+    each test's numbers are the same as run alone)."""
+    workers = min(len(sims), os.cpu_count() or 1)
+    if workers < 2:
+        return [s.run(p, sensitivities) for s in sims]
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(workers) as pool:
+        return list(pool.map(lambda s: s.run(p, sensitivities), sims))
+
+
 class _LeastSquares:
     """The fit's residual ``r(theta)`` and Jacobian, computed once per point
     and shared by Ipopt's objective, gradient and Hessian callbacks."""
@@ -255,8 +277,7 @@ class _LeastSquares:
             return self._at[1], self._at[2], self._at[3]
         p = self.params(theta)
         rs, Js, worst = [], [], 0.0
-        for sim, mask, sig in zip(self.sims, self.masks, self.sigma):
-            f, df, w = sim.run(p, jacobian)
+        for sim, mask, sig, (f, df, w) in zip(self.sims, self.masks, self.sigma, _run_all(self.sims, p, jacobian)):
             worst = max(worst, w)
             rs.append((f[mask] - sim.dataset.force[1:][mask]) / sig)
             if jacobian:
@@ -268,7 +289,7 @@ class _LeastSquares:
         return r, J, worst
 
 
-def _ipopt(ls: _LeastSquares, n: int, options: dict) -> ca.Function:
+def _ipopt(ls: _LeastSquares, n: int, options: dict, progress=None) -> ca.Function:
     """Ipopt on ``0.5 |r(theta)|^2`` with the exact gradient ``J' r`` and the
     Gauss-Newton Hessian ``J' J``, both from :class:`_LeastSquares`."""
 
@@ -331,12 +352,41 @@ def _ipopt(ls: _LeastSquares, n: int, options: dict) -> ca.Function:
             x, f = ca.MX.sym("x", n), ca.MX.sym("f")
             return ca.Function(name, [x, f], [self.gradient(x, f)], inames, onames)
 
+    class Iteration(ca.Callback):
+        """Ipopt's iteration callback: ``progress(iteration, cost, seconds)``."""
+
+        def __init__(self):
+            ca.Callback.__init__(self)
+            self.count, self.start = 0, time.perf_counter()
+            self.construct("fit_progress", {})
+
+        def get_n_in(self):
+            return ca.nlpsol_n_out()
+
+        def get_name_in(self, i):
+            return ca.nlpsol_out(i)
+
+        def get_sparsity_in(self, i):
+            name = ca.nlpsol_out(i)
+            return ca.Sparsity.dense(n, 1) if name in ("x", "lam_x") else (
+                ca.Sparsity.dense(1, 1) if name == "f" else ca.Sparsity(0, 1))
+
+        def eval(self, arg):
+            progress(self.count, float(arg[1]), time.perf_counter() - self.start)
+            self.count += 1
+            return [0]
+
     obj, hess_cb = Objective(), Hessian()
     theta, lam = ca.MX.sym("theta", n), ca.MX.sym("lam_f")
     hess = ca.Function("hess_lag", [theta, ca.MX(0, 1), lam, ca.MX(0, 1)], [ca.triu(lam * hess_cb(theta))],
                        ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-    solver = ca.nlpsol("fit", "ipopt", {"x": theta, "f": obj(theta)}, {**options, "hess_lag": hess})
-    solver._keep = (obj, hess_cb)  # the callbacks live as long as the solver
+    options = {**options, "hess_lag": hess}
+    keep = [obj, hess_cb]
+    if progress is not None:
+        keep.append(Iteration())
+        options["iteration_callback"] = keep[-1]
+    solver = ca.nlpsol("fit", "ipopt", {"x": theta, "f": obj(theta)}, options)
+    solver._keep = keep  # the callbacks live as long as the solver
     return solver
 
 
@@ -365,6 +415,29 @@ class Prediction:
     @property
     def median_nrmse(self) -> float:
         return float(np.median(list(self.nrmse.values())))
+
+    def plot(self, label: str = "predicted", title: str | None = None):
+        """Measured against predicted loops: force-velocity and
+        force-displacement, one row per test. Returns a matplotlib Figure
+        (no pyplot state)."""
+        from matplotlib.figure import Figure
+        n = len(self.datasets)
+        fig = Figure(figsize=(9, 2.6 * n), layout="constrained")
+        axes = fig.subplots(n, 2, squeeze=False)
+        for row, (d, f) in enumerate(zip(self.datasets, self.force)):
+            keep = d.t - d.t[0] >= self.skip
+            for col, (x, xlabel) in enumerate(((d.v, "velocity [m/s]"), (d.x, "displacement [m]"))):
+                ax = axes[row, col]
+                ax.plot(x[keep], d.force[keep], color="0.55", lw=1.0, label="measured")
+                ax.plot(x[keep], f[keep], color="C3", lw=1.0, label=label)
+                ax.set_xlabel(xlabel)
+                ax.set_ylabel("force [N]")
+                ax.grid(alpha=0.3)
+            axes[row, 0].set_title(f"{d.name}: NRMSE {self.nrmse[d.name]:.1f} %", fontsize=9, loc="left")
+        axes[0, 1].legend(fontsize=8)
+        if title:
+            fig.suptitle(title, fontsize=10)
+        return fig
 
 
 @dataclass
@@ -435,10 +508,18 @@ class FitResult:
         Returns
         -------
         pathlib.Path
+
+        Raises
+        ------
+        FitError
+            If the fit did not converge (:attr:`success` is false).
         """
         import datetime
 
         from .fileio import check_output, outputs
+        if not self.success:
+            raise FitError(self.status, "a fit that did not converge is not written as a preset: raise max_iter, "
+                           "start from other values or free fewer parameters, then fit again")
         target = check_output(path, "preset", overwrite)
         if target.suffix.lower() != ".toml":
             raise ValueError(f"preset {target}: a preset is a .toml file")
@@ -474,26 +555,10 @@ class FitResult:
         """Measured against fitted loops: force-velocity and force-displacement,
         one row per test (the fitted tests, or ``datasets`` predicted by the
         fitted damper). Returns a matplotlib Figure (no pyplot state)."""
-        from matplotlib.figure import Figure
         if datasets is not None and prediction is None:
             prediction = predict(self.damper, datasets, skip=self.prediction.skip if self.prediction else 0.0)
         pred = prediction or self.prediction
-        n = len(pred.datasets)
-        fig = Figure(figsize=(9, 2.6 * n), layout="constrained")
-        axes = fig.subplots(n, 2, squeeze=False)
-        for row, (d, f) in enumerate(zip(pred.datasets, pred.force)):
-            keep = d.t - d.t[0] >= pred.skip
-            for col, (x, label) in enumerate(((d.v, "velocity [m/s]"), (d.x, "displacement [m]"))):
-                ax = axes[row, col]
-                ax.plot(x[keep], d.force[keep], color="0.55", lw=1.0, label="measured")
-                ax.plot(x[keep], f[keep], color="C3", lw=1.0, label="fitted" if pred is self.prediction else "predicted")
-                ax.set_xlabel(label)
-                ax.set_ylabel("force [N]")
-                ax.grid(alpha=0.3)
-            axes[row, 0].set_title(f"{d.name}: NRMSE {pred.nrmse[d.name]:.1f} %", fontsize=9, loc="left")
-        axes[0, 1].legend(fontsize=8)
-        fig.suptitle(f"{self.model}", fontsize=10)
-        return fig
+        return pred.plot(label="fitted" if pred is self.prediction else "predicted", title=self.model)
 
     def report(self) -> str:
         """The fit as text: values with standard errors, strong correlations,
@@ -566,7 +631,8 @@ def _start(model: str, initial, spec: CommandSpec) -> Damper:
         initial = values
     if initial is None:
         raise ValueError(f"fit of {model!r}: give initial= (a preset name, a Damper of that model or a dict of "
-                         f"starting values); the catalogue has no default values for it")
+                         f"starting values); there is no starting preset for it (STARTS has "
+                         f"{', '.join(sorted(STARTS))})")
     if not isinstance(initial, dict):
         raise TypeError(f"initial must be a preset name, a Damper or a dict, got {type(initial).__name__}")
     return make_damper(model, dict(initial), command=spec)
@@ -574,7 +640,7 @@ def _start(model: str, initial, spec: CommandSpec) -> Damper:
 
 def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=None, skip: float = 0.0,
         max_step: float = DEFAULT_MAX_STEP, starts: int = 1, seed: int = 0, max_iter: int = 200,
-        tol: float = 1e-10, verbose: bool = False) -> FitResult:
+        tol: float = 1e-10, verbose: bool = False, progress=None) -> FitResult:
     """Fit a damper model's parameters to measured force.
 
     Parameters
@@ -583,14 +649,18 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
         A catalogue model (``'modified-bouc-wen'``, ``'bingham'``, ...).
     datasets : Dataset or list of Dataset
         The tests, fitted jointly. Their command unit becomes the damper's.
-    initial : str, Damper or dict
+    initial : str, Damper or dict, optional
         Starting values: a preset name (``'spencer1997'``), a Damper of the
         model, or ``{name: value}`` [SI]. A preset in another command unit
         starts with its per-unit-command terms rescaled to the data's range.
+        Default: the model's preset in :data:`STARTS`.
     fixed : dict or sequence, optional
-        Parameters to hold (``{"A": 301.0}`` or names at their starting
-        value). Default: the model family's unidentifiable ones (``A`` for
-        the Bouc-Wen family) plus those the model declares fixed.
+        Parameters to hold (``{"A": 301.0}`` [SI], or names, or ``None``
+        values, at their starting value). Default: the model family's
+        unidentifiable ones (``A`` for the Bouc-Wen family), the command
+        filter's bandwidth ``eta`` when every test's command is constant
+        (it leaves no trace in the force then), and those the model
+        declares fixed.
     free : sequence of str, optional
         Parameters to free even if fixed by default.
     bounds : dict, optional
@@ -608,6 +678,10 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
         Seed of the perturbed starts.
     max_iter, tol
         Ipopt's iteration limit and tolerance.
+    progress : callable, optional
+        ``progress(iteration, cost, seconds)`` after each Ipopt iteration
+        (cost: half the sum of squared scaled residuals; seconds since the
+        start began).
 
     Returns
     -------
@@ -630,14 +704,16 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
     skip = float(skip)
     if not (math.isfinite(skip) and skip >= 0):
         raise ValueError(f"skip must be a number of seconds >= 0, got {skip!r}")
+    if progress is not None and not callable(progress):
+        raise TypeError(f"progress must be a callable progress(iteration, cost, seconds), got {progress!r}")
     spec = _command_spec(sets)
-    damper = _start(model, initial, spec)
+    damper = _start(model, STARTS.get(model) if initial is None else initial, spec)
     names = list(damper.parameters)
     for d in sets:
         check_dataset(d, min_samples=4 * len(names), damper=damper)
         if np.count_nonzero(d.t - d.t[0] >= skip) < 2 * len(names):
             raise DatasetError(f"{d.where}: skip = {skip:g} s leaves too few samples to fit")
-    held = _held(damper, model, fixed, free)
+    held = _held(damper, model, fixed, free, constant=all(d.constant_command is not None for d in sets))
     lo, hi = _bounds(damper, bounds)
     p0 = np.array([damper.parameters[k].value for k in names], dtype=float)
     free_idx = [i for i, k in enumerate(names) if k not in held]
@@ -651,13 +727,15 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
     ls = _LeastSquares(sims, masks, p0, free_idx, scales)
     opts = {"ipopt": {"max_iter": int(max_iter), "tol": float(tol), "print_level": 5 if verbose else 0,
                       "sb": "yes", "mu_strategy": "adaptive"}, "print_time": False}
-    solver = _ipopt(ls, len(free_idx), opts)
+    solver = _ipopt(ls, len(free_idx), opts, progress)
     lbx = np.array([lo[i] for i in free_idx]) / scales
     ubx = np.array([hi[i] for i in free_idx]) / scales
     x0s = _starting_points(p0[free_idx] / scales, lbx, ubx, starts, seed)
     tried = []
     best = None
     for x0 in x0s:
+        if progress is not None:
+            solver._keep[-1].count, solver._keep[-1].start = 0, time.perf_counter()
         sol = solver(x0=x0, lbx=lbx, ubx=ubx)
         st = solver.stats()
         cost = float(sol["f"])
@@ -684,7 +762,9 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
     # from the SVD of J, not the eigenvalues of J'J: that squares J's
     # condition number and leaves its small directions at rounding level
     _, sv, Vt = np.linalg.svd(Jv, full_matrices=False)
-    inv = np.where(sv > 1e-14 * sv[0], 1.0 / np.maximum(sv, 1e-300) ** 2, 0.0)
+    inv = np.zeros_like(sv)
+    kept = sv > 1e-14 * sv[0]
+    inv[kept] = 1.0 / sv[kept] ** 2
     cov_scaled = s2 * (Vt.T * inv) @ Vt
     cov = cov_scaled * np.outer(scales, scales)
     sd = np.sqrt(np.clip(np.diag(cov), 0, None))
@@ -713,19 +793,24 @@ def _magnitude(lo: float, hi: float) -> float:
     return min(finite) if finite else 1.0
 
 
-def _held(damper: Damper, model: str, fixed, free) -> dict:
-    """Parameters held, with their values."""
+def _held(damper: Damper, model: str, fixed, free, constant: bool = False) -> dict:
+    """Parameters held, with their values (``constant``: every test's command
+    is constant)."""
     names = list(damper.parameters)
     held: dict = {}
     if fixed is None:
-        for k in _FIXED_BY_DEFAULT.get(model, ()):
+        for k in _FIXED_BY_DEFAULT.get(model, ()) + (_COMMAND_DYNAMICS.get(model, ()) if constant else ()):
             if k in names:
                 held[k] = damper.parameters[k].value
         for k, q in damper.parameters.items():
             if getattr(q, "fixed", False):
                 held[k] = q.value
     elif isinstance(fixed, dict):
-        held = {k: float(v) for k, v in fixed.items()}
+        unknown = set(fixed) - set(names)
+        if unknown:
+            raise ParameterError(f"fixed: {', '.join(sorted(unknown))} not parameters of {model} "
+                                 f"({', '.join(names)})")
+        held = {k: damper.parameters[k].value if v is None else float(v) for k, v in fixed.items()}
     else:
         held = {k: damper.parameters[k].value for k in fixed} if all(isinstance(k, str) for k in fixed) else None
         if held is None:
@@ -803,9 +888,8 @@ def predict(damper: Damper | str, datasets, *, skip: float = 0.0, max_step: floa
         check_dataset(d, min_samples=2, damper=damper)
     p = np.asarray(damper.dae().parameter_vector(), dtype=float)
     forces, scores = [], {}
-    for d in sets:
-        sim = _Simulation(damper, d, max_step)
-        f, _, _ = sim.run(p)
+    sims = [_Simulation(damper, d, max_step) for d in sets]
+    for d, sim, (f, _, _) in zip(sets, sims, _run_all(sims, p, False)):
         force = np.r_[sim.first_force(p), f]
         keep = d.t - d.t[0] >= skip
         forces.append(force)

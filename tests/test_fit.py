@@ -10,7 +10,7 @@ import pytest
 
 import mrsuspension as ms
 from mrsuspension.datasets import DatasetError, sine_tests, synthetic
-from mrsuspension.fit import FitResult, fit, nrmse, predict
+from mrsuspension.fit import FitError, FitResult, fit, nrmse, predict
 from mrsuspension.parameters import ParameterError
 
 SHAPE = ["A", "n", "eta", "x0", "gamma", "beta", "k0", "c1a", "c1b", "k1"]
@@ -109,7 +109,7 @@ def test_bad_arguments_are_refused_before_the_fit(spencer, tests_v):
     with pytest.raises(ValueError, match="cannot start"):
         fit("bingham", tests_v, initial=spencer)
     with pytest.raises(ValueError, match="initial"):
-        fit("modified-bouc-wen", tests_v)
+        fit("dahl", tests_v)
     with pytest.raises(ParameterError, match="outside"):
         fit("modified-bouc-wen", tests_v, initial=spencer, bounds={"c0a": (1.0, 2.0)})
     with pytest.raises(TypeError, match="datasets"):
@@ -146,21 +146,60 @@ def test_a_fit_is_written_as_a_preset_that_loads_and_runs(recovered, tmp_path):
         recovered.to_preset(path)
 
 
-def test_cli_fit_writes_a_preset_and_predict_scores_it(tests_v, tmp_path, capsys):
-    """`mrsuspension fit` over CSV files writes the preset; `predict` reads it
-    back and prints each test's NRMSE; a preset in volts on ampere data is
-    refused with exit 2, naming the file."""
+def test_cli_identify_writes_a_preset_and_predict_scores_it(spencer, tests_v, tmp_path, capsys):
+    """`mrsuspension identify` over CSV files writes the preset, the JSON of
+    the contract and the loops figure; `predict --damper` reads the preset
+    back and prints and writes each test's NRMSE; a preset in volts on
+    ampere data is refused with exit 2, naming the file."""
+    import json
+
+    from mrsuspension.cli import main
+    files = [str(d.to_csv(tmp_path / f"t{k}.csv")) for k, d in enumerate(tests_v)]
+    preset, js, fig = tmp_path / "fitted.toml", tmp_path / "fit.json", tmp_path / "loops.png"
+    k1 = spencer.parameters["k1"].value
+    assert main(["identify", *files, "--model", "modified-bouc-wen", "--start", "spencer1997",
+                 "--fix", *SHAPE[:-1], f"k1={k1!r}", "--out", str(preset), "--json", str(js),
+                 "--plot", str(fig)]) == 0
+    captured = capsys.readouterr()
+    assert preset.exists() and "NRMSE overall" in captured.out and "iteration" in captured.err
+    data = json.loads(js.read_text())
+    assert data["model"] == "modified-bouc-wen" and data["status"] == "Solve_Succeeded"
+    assert data["parameters"]["k1"] == {"value": k1, "stderr": None, "fixed": True}
+    assert {"value", "stderr"} <= set(data["parameters"]["alpha_a"]) and data["parameters"]["alpha_a"]["stderr"] > 0
+    assert [t["file"] for t in data["tests"]] == files
+    assert [t["command"] for t in data["tests"]] == [d.constant_command for d in tests_v]
+    assert max(t["nrmse"] for t in data["tests"]) < 2.0 and data["seconds"] > 0
+    assert fig.stat().st_size > 10_000
+    # the outputs exist now: a second run refuses them before any fitting
+    assert main(["identify", *files, "--model", "modified-bouc-wen", "--out", str(preset)]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    pj = tmp_path / "predict.json"
+    assert main(["predict", *files, "--damper", str(preset), "--json", str(pj)]) == 0
+    out = capsys.readouterr().out
+    assert "t0" in out and "median" in out
+    scores = json.loads(pj.read_text())
+    assert [t["nrmse"] for t in scores["tests"]] == pytest.approx([t["nrmse"] for t in data["tests"]], rel=1e-9)
+    assert main(["predict", str(sine_tests()[0].source), "--damper", "spencer1997"]) == 2
+    assert "current" in capsys.readouterr().err
+
+
+def test_cli_identify_that_does_not_converge_exits_non_zero_and_writes_no_preset(tests_v, tmp_path, capsys):
     from mrsuspension.cli import main
     files = [str(d.to_csv(tmp_path / f"t{k}.csv")) for k, d in enumerate(tests_v)]
     preset = tmp_path / "fitted.toml"
-    assert main(["fit", "modified-bouc-wen", *files, "--initial", "spencer1997", "--fixed", *SHAPE,
-                 "--preset", str(preset)]) == 0
-    assert preset.exists() and "NRMSE overall" in capsys.readouterr().out
-    assert main(["predict", str(preset), *files]) == 0
-    out = capsys.readouterr().out
-    assert "t0" in out and "median" in out
-    assert main(["predict", "spencer1997", str(sine_tests()[0].source)]) == 2
-    assert "current" in capsys.readouterr().err
+    assert main(["identify", *files, "--model", "modified-bouc-wen", "--fix", *SHAPE, "--max-iter", "1",
+                 "--out", str(preset)]) == 1
+    err = capsys.readouterr().err
+    assert "did not converge" in err and "Maximum_Iterations_Exceeded" in err
+    assert not preset.exists()
+
+
+def test_an_unconverged_fit_is_not_written_as_a_preset(tests_v, tmp_path):
+    r = fit("modified-bouc-wen", tests_v, fixed=SHAPE, max_iter=1)
+    assert not r.success and r.status == "Maximum_Iterations_Exceeded"
+    with pytest.raises(FitError, match="did not converge"):
+        r.to_preset(tmp_path / "x.toml")
+    assert not (tmp_path / "x.toml").exists()
 
 
 def test_the_loops_plot_shows_each_test(recovered, tmp_path):
