@@ -184,6 +184,9 @@ def _parser() -> argparse.ArgumentParser:
     fp.add_argument("--multistart", type=_count(1), default=1, metavar="N",
                     help="starts: the given one and N-1 seeded perturbations of it (default 1)")
     fp.add_argument("--seed", type=_seed, default=0, help="seed of the extra starts (default 0)")
+    fp.add_argument("--workers", type=_count(1), default=1, help="processes to run the starts in (default 1)")
+    fp.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                    help="run the starts on a Dask cluster at this address (pip install 'mrsuspension[cluster]')")
     fp.add_argument("--json", metavar="PATH", help="write the fitted values, standard errors and NRMSE as JSON")
     fp.add_argument("--out", metavar="PRESET.toml", help="write the fitted damper as a preset")
     fp.add_argument("--plot", metavar="PATH", help="write measured against fitted loops (.png, .pdf, .svg)")
@@ -563,7 +566,8 @@ def _fit(args) -> int:
 
     result = fit(args.model, data, initial=args.start, fixed=held, free=args.free, skip=args.skip,
                  max_step=args.max_step, starts=args.multistart, seed=args.seed, max_iter=args.max_iter,
-                 progress=progress)
+                 progress=progress if args.workers == 1 and args.scheduler is None else None,
+                 workers=args.workers, scheduler=args.scheduler)
     if verbose:
         print(file=sys.stderr)
     print(result.report())

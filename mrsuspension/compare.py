@@ -39,7 +39,6 @@ from __future__ import annotations
 import math
 import re
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -50,6 +49,7 @@ from .control.laws import (DAMPER_LAWS, SYSTEM_LAWS, Controller, constant, contr
                            no_force)
 from .dampers import Damper
 from .integrate import DEFAULT_SUBSTEPS, SimulationError, check_tolerances
+from .parallel import check_parallel, client_for, run_tasks
 from .parameters import ParameterError
 from .roads import Road, road as road_by_name
 from .vehicle import QuarterCar
@@ -358,9 +358,8 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
         raise ValueError(f"integration must be one of {', '.join(INTEGRATIONS)}, got {integration!r}")
     substeps = positive_integer("substeps", substeps)
     rtol, atol, _ = check_tolerances(rtol, atol, 200_000)
-    if scheduler is not None and workers != 1:
-        raise ValueError("give workers (processes on this machine) or scheduler (a Dask cluster), not both")
-    client = _client(scheduler) if scheduler is not None else None
+    check_parallel(workers, scheduler)
+    client = client_for(scheduler) if scheduler is not None else None
     if isinstance(road, str):
         key = road
         randomised = key == "random" or key.lower().startswith("iso-")
@@ -377,60 +376,13 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
     # table's means run over them
     tasks = [(n, car, damper, r, re.sub(r",? seed \d+$", "", r.describe()), s, duration, period, command, options,
               traces and s == first) for r, s in roads for n in names]
-    runs: list[Run] = []
-    if client is not None:
-        runs = _on_cluster(client, tasks, progress, own=not _is_client(scheduler))
-    elif workers == 1:
-        for task in tasks:
-            runs.append(_run(task))
-            if progress is not None:
-                progress(len(runs), len(tasks))
-    else:
-        with ProcessPoolExecutor(max_workers=int(workers)) as pool:
-            for run in pool.map(_run, [_portable(t) for t in tasks]):
-                runs.append(run)
-                if progress is not None:
-                    progress(len(runs), len(tasks))
-    return Comparison(runs)
-
-
-def _is_client(obj) -> bool:
-    return type(obj).__name__ == "Client" and hasattr(obj, "submit")
-
-
-def _client(scheduler):
-    """A ``distributed.Client`` for ``scheduler`` (an address or a Client), checked before any run."""
-    if _is_client(scheduler):
-        return scheduler
-    if not isinstance(scheduler, str) or not scheduler.strip():
-        raise ValueError(f"scheduler must be a Dask scheduler address such as 'tcp://127.0.0.1:8786' or a "
-                         f"distributed.Client, got {scheduler!r}")
     try:
-        from distributed import Client
-    except ImportError:
-        raise ImportError("a Dask cluster needs dask.distributed: pip install 'mrsuspension[cluster]'") from None
-    try:
-        return Client(scheduler, timeout=10)
-    except (OSError, TimeoutError) as exc:
-        raise ValueError(f"scheduler {scheduler!r}: could not connect ({exc}); is a dask scheduler "
-                         f"running there (dask scheduler; dask worker ADDRESS)?") from None
-
-
-def _on_cluster(client, tasks, progress, own: bool) -> list:
-    """The runs on a Dask cluster, in the order of ``tasks``."""
-    from distributed import as_completed
-    try:
-        futures = client.map(_run, [_portable(t) for t in tasks], pure=False)
-        index = {f.key: k for k, f in enumerate(futures)}
-        runs: list = [None] * len(tasks)
-        for done, fut in enumerate(as_completed(futures), 1):
-            runs[index[fut.key]] = fut.result()
-            if progress is not None:
-                progress(done, len(tasks))
-        return runs
+        runs = run_tasks(_run, tasks if client is None and workers == 1 else [_portable(t) for t in tasks],
+                         workers=workers, scheduler=client, progress=progress)
     finally:
-        if own:
+        if client is not None and client is not scheduler:
             client.close()
+    return Comparison(runs)
 
 
 def _portable(task):

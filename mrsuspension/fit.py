@@ -56,6 +56,7 @@ from .dampers.base import CommandSpec
 from .datasets import Dataset, DatasetError, check as check_dataset
 from .integrate import SDIRK_GAMMA, fixed_step
 from .native import native
+from .parallel import check_parallel, run_tasks
 from .parameters import ParameterError
 
 __all__ = ["fit", "predict", "FitResult", "Prediction", "nrmse", "FitError", "DEFAULT_MAX_STEP", "STARTS"]
@@ -640,7 +641,8 @@ def _start(model: str, initial, spec: CommandSpec) -> Damper:
 
 def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=None, skip: float = 0.0,
         max_step: float = DEFAULT_MAX_STEP, starts: int = 1, seed: int = 0, max_iter: int = 200,
-        tol: float = 1e-10, verbose: bool = False, progress=None) -> FitResult:
+        tol: float = 1e-10, verbose: bool = False, progress=None, workers: int = 1,
+        scheduler=None) -> FitResult:
     """Fit a damper model's parameters to measured force.
 
     Parameters
@@ -681,7 +683,12 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
     progress : callable, optional
         ``progress(iteration, cost, seconds)`` after each Ipopt iteration
         (cost: half the sum of squared scaled residuals; seconds since the
-        start began).
+        start began). Serial fits only.
+    workers : int
+        Local processes to run the starts in (default 1: in this process).
+    scheduler : str or distributed.Client, optional
+        Run the starts on this Dask cluster instead. Either way the result
+        is the serial one.
 
     Returns
     -------
@@ -704,6 +711,7 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
     skip = float(skip)
     if not (math.isfinite(skip) and skip >= 0):
         raise ValueError(f"skip must be a number of seconds >= 0, got {skip!r}")
+    check_parallel(workers, scheduler)
     if progress is not None and not callable(progress):
         raise TypeError(f"progress must be a callable progress(iteration, cost, seconds), got {progress!r}")
     spec = _command_spec(sets)
@@ -721,32 +729,30 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
         raise ValueError("every parameter is fixed: nothing to fit")
     for k, v in held.items():
         p0[names.index(k)] = v
-    sims = [_Simulation(damper, d, max_step) for d in sets]
     masks = [d.t[1:] - d.t[0] >= skip for d in sets]
     scales = np.array([max(abs(p0[i]), 1e-12) if p0[i] != 0 else _magnitude(lo[i], hi[i]) for i in free_idx])
-    ls = _LeastSquares(sims, masks, p0, free_idx, scales)
     opts = {"ipopt": {"max_iter": int(max_iter), "tol": float(tol), "print_level": 5 if verbose else 0,
                       "sb": "yes", "mu_strategy": "adaptive"}, "print_time": False}
-    solver = _ipopt(ls, len(free_idx), opts, progress)
     lbx = np.array([lo[i] for i in free_idx]) / scales
     ubx = np.array([hi[i] for i in free_idx]) / scales
+    problem = _Problem(model, dict(damper.parameters.valuesdict()), damper.command, damper.smoothing, sets, masks,
+                       p0, free_idx, scales, lbx, ubx, opts, max_step)
     x0s = _starting_points(p0[free_idx] / scales, lbx, ubx, starts, seed)
-    tried = []
+    ls = problem.least_squares()
+    if scheduler is None and workers == 1:
+        solver = _ipopt(ls, len(free_idx), opts, progress)
+        tried = [problem.solve(solver, x0, progress) for x0 in x0s]
+    else:
+        tried = run_tasks(_solve_start, [(problem, x0) for x0 in x0s], workers=workers, scheduler=scheduler)
     best = None
-    for x0 in x0s:
-        if progress is not None:
-            solver._keep[-1].count, solver._keep[-1].start = 0, time.perf_counter()
-        sol = solver(x0=x0, lbx=lbx, ubx=ubx)
-        st = solver.stats()
-        cost = float(sol["f"])
-        tried.append({"cost": cost, "status": st["return_status"], "iterations": st["iter_count"]})
-        if np.isfinite(cost) and (best is None or cost < best[0]):
-            best = (cost, np.asarray(sol["x"]).ravel(), st)
+    for t in tried:
+        if np.isfinite(t["cost"]) and (best is None or t["cost"] < best["cost"]):
+            best = t
     ok = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
     if best is None:
         raise FitError(tried[-1]["status"], "start from other values (initial=), use starts > 1, free fewer "
                        "parameters, or check the data's units and sign convention")
-    cost, th, st = best
+    th = best["theta"]
     # Ipopt relaxes bounds by about 1e-8 of a variable: a parameter at its bound
     # may come back just outside (k0 = -5e-5 N/m was seen), which no damper takes
     th = np.clip(th, lbx, ubx)
@@ -783,9 +789,50 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
         stderr={k: float(sd[j]) for j, k in enumerate(free_names)},
         fixed={k: float(p_fit[names.index(k)]) for k in names if k in held}, correlation=corr,
         free=free_names, nrmse=pred.nrmse, nrmse_overall=float(np.sqrt(np.mean(np.square(list(pred.nrmse.values()))))),
-        status=st["return_status"], success=st["return_status"] in ok, iterations=int(st["iter_count"]),
-        wall_time=time.perf_counter() - wall, flat_directions=flat, starts=tried if starts > 1 else [],
+        status=best["status"], success=best["status"] in ok, iterations=int(best["iterations"]),
+        wall_time=time.perf_counter() - wall, flat_directions=flat,
+        starts=[{k: t[k] for k in ("cost", "status", "iterations")} for t in tried] if starts > 1 else [],
         datasets=sets, prediction=pred)
+
+
+@dataclass
+class _Problem:
+    """One fit, picklable: what a local process or a Dask worker needs to run
+    a start of it (the damper by model, values and command; the data)."""
+
+    model: str
+    values: dict
+    command: CommandSpec
+    smoothing: float
+    datasets: list
+    masks: list
+    p0: np.ndarray
+    free: list
+    scales: np.ndarray
+    lbx: np.ndarray
+    ubx: np.ndarray
+    options: dict
+    max_step: float
+
+    def least_squares(self) -> _LeastSquares:
+        damper = make_damper(self.model, dict(self.values), command=self.command, smoothing=self.smoothing)
+        sims = [_Simulation(damper, d, self.max_step) for d in self.datasets]
+        return _LeastSquares(sims, self.masks, self.p0, self.free, self.scales)
+
+    def solve(self, solver, x0, progress=None) -> dict:
+        if progress is not None:
+            solver._keep[-1].count, solver._keep[-1].start = 0, time.perf_counter()
+        sol = solver(x0=x0, lbx=self.lbx, ubx=self.ubx)
+        st = solver.stats()
+        return {"cost": float(sol["f"]), "theta": np.asarray(sol["x"]).ravel(), "status": st["return_status"],
+                "iterations": int(st["iter_count"])}
+
+
+def _solve_start(task) -> dict:
+    """One start of a fit, in a worker process."""
+    problem, x0 = task
+    ls = problem.least_squares()
+    return problem.solve(_ipopt(ls, len(problem.free), problem.options), x0)
 
 
 def _magnitude(lo: float, hi: float) -> float:

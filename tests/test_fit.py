@@ -210,3 +210,16 @@ def test_the_loops_plot_shows_each_test(recovered, tmp_path):
         assert d.name in titles
     fig.savefig(tmp_path / "loops.png")
     assert (tmp_path / "loops.png").stat().st_size > 10_000
+
+
+def test_multistart_on_local_processes_equals_the_serial_run(spencer, tests_v):
+    """Three seeded starts, serially and on two processes: the same costs per
+    start and the same fitted values, bit for bit."""
+    kw = dict(initial=spencer, fixed=SHAPE, starts=3, seed=4, max_iter=15)
+    serial = fit("modified-bouc-wen", tests_v, **kw)
+    spread = fit("modified-bouc-wen", tests_v, workers=2, **kw)
+    assert len(serial.starts) == 3
+    assert [s["cost"] for s in spread.starts] == [s["cost"] for s in serial.starts]
+    assert spread.values == serial.values
+    with pytest.raises(ValueError, match="not both"):
+        fit("modified-bouc-wen", tests_v, workers=2, scheduler="tcp://127.0.0.1:1", **kw)

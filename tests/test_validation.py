@@ -1,0 +1,83 @@
+"""Tests of mrsuspension.validation: group-held-out model comparison."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+import mrsuspension as ms
+from mrsuspension.datasets import synthetic
+from mrsuspension.validation import Candidate, held_out
+
+SHAPE = ["A", "n", "eta", "x0", "gamma", "beta", "k0", "c1a", "c1b", "k1"]
+
+
+@pytest.fixture(scope="module")
+def groups():
+    """Spencer's damper at two strokes and frequencies, 0 and 2 V each."""
+    d = ms.load_damper("spencer1997")
+    return {"small": [synthetic(d, amplitude=0.004, frequency=3.0, command=c, cycles=2, noise=5.0, seed=k,
+                                name=f"small-{c:g}V")
+                      for k, c in enumerate((0.0, 2.0))],
+            "large": [synthetic(d, amplitude=0.012, frequency=1.0, command=c, cycles=2, noise=5.0,
+                                seed=5 + k, name=f"large-{c:g}V")
+                      for k, c in enumerate((0.0, 2.0))]}
+
+
+@pytest.fixture(scope="module")
+def validation(groups):
+    true = ms.load_damper("spencer1997").parameters.valuesdict()
+    start = {k: v * (1.25 if k in ("c0a", "alpha_a", "alpha_b") else 1.0) for k, v in true.items()}
+    return held_out({"modified-bouc-wen": Candidate("modified-bouc-wen", initial=start, fixed=SHAPE),
+                     "bingham": Candidate("bingham", initial="thesis-bingham")},
+                    groups, max_iter=60)
+
+
+def test_the_model_that_made_the_data_predicts_the_held_out_group_best(validation, groups):
+    """Fitted to either group, the modified Bouc-Wen model predicts the other
+    at the noise floor (5 N of noise on about a kN: well under 2 %), and
+    Bingham's, which has no pre-yield hysteresis, does worse on held-out tests."""
+    s = validation.scores()
+    assert s["modified-bouc-wen"]["held_out"] < 2.0 and s["modified-bouc-wen"]["converged"]
+    assert s["bingham"]["held_out"] > 3 * s["modified-bouc-wen"]["held_out"]
+    assert validation.best() == "modified-bouc-wen"
+    assert len(validation.fits) == 4
+    for f in validation.fits:
+        other = "large" if f["train"] == "small" else "small"
+        assert set(f["held_out"]) == {d.name for d in groups[other]}
+        assert all(math.isfinite(v) for v in f["nrmse"].values())
+
+
+def test_the_table_marks_fitted_tests_and_ranks_by_held_out_error(validation):
+    text = validation.table()
+    lines = text.splitlines()
+    assert "held-out median" in lines[0]
+    assert sum("(" in ln for ln in lines[1:5]) == 4  # each fit row brackets its own tests
+    ranking = [ln.split()[0] for ln in lines[lines.index("") + 2:]]
+    assert ranking == ["modified-bouc-wen", "bingham"]
+    d = validation.to_dict()
+    assert set(d) == {"groups", "fits", "scores"}
+
+
+def test_fits_on_local_processes_equal_the_serial_ones(groups, validation):
+    true = ms.load_damper("spencer1997").parameters.valuesdict()
+    start = {k: v * (1.25 if k in ("c0a", "alpha_a", "alpha_b") else 1.0) for k, v in true.items()}
+    spread = held_out({"modified-bouc-wen": Candidate("modified-bouc-wen", initial=start, fixed=SHAPE)},
+                      groups, max_iter=60, workers=2)
+    serial = [f for f in validation.fits if f["label"] == "modified-bouc-wen"]
+    for a, b in zip(spread.fits, serial):
+        assert a["values"] == b["values"] and a["nrmse"] == b["nrmse"]
+
+
+def test_bad_arguments_are_refused_before_any_fit(groups):
+    with pytest.raises(ValueError, match="two named groups"):
+        held_out({"m": "modified-bouc-wen"}, {"one": groups["small"]})
+    with pytest.raises(TypeError, match="Candidate"):
+        held_out({"m": 3}, groups)
+    with pytest.raises(ValueError, match="skip"):
+        held_out({"m": "modified-bouc-wen"}, groups, skip={"small": 0.1})
+    with pytest.raises(ValueError, match="unique"):
+        held_out({"m": "modified-bouc-wen"}, {"a": groups["small"], "b": groups["small"]})
+    with pytest.raises(ValueError, match="not both"):
+        held_out({"m": "modified-bouc-wen"}, groups, workers=2, scheduler="tcp://127.0.0.1:1")
