@@ -223,3 +223,47 @@ def test_multistart_on_local_processes_equals_the_serial_run(spencer, tests_v):
     assert spread.values == serial.values
     with pytest.raises(ValueError, match="not both"):
         fit("modified-bouc-wen", tests_v, workers=2, scheduler="tcp://127.0.0.1:1", **kw)
+
+
+def _noise_floor(tests) -> float:
+    """The NRMSE [%] of the true model on its own noisy data: 100 noise / std(force)."""
+    return float(np.sqrt(np.mean([(100 * 5.0 / np.std(d.force)) ** 2 for d in tests])))
+
+
+@pytest.mark.parametrize("model, true, free", [
+    ("bingham", {"c0": 5000.0, "fc": 300.0, "fc_b": 200.0, "f0": 20.0}, ["c0", "fc", "fc_b", "f0"]),
+    ("modified-dahl", {"c0a": 2000.0, "c0b": 1500.0, "fc_a": 150.0, "fc_b": 250.0, "k0": 2000.0,
+                       "sigma": 400.0, "f0": 10.0, "eta": 100.0}, ["c0a", "c0b", "fc_a", "fc_b", "k0", "sigma", "f0"]),
+])
+def test_bingham_and_dahl_parameters_are_recovered_from_their_own_noisy_data(model, true, free):
+    """Synthetic tests of each model at 0 and 2 V with 5 N of noise; a fit
+    from 30 % off every free parameter lands within four standard errors of
+    the truth, at the noise floor."""
+    from mrsuspension.dampers import CommandSpec, damper
+    d = damper(model, true, command=CommandSpec("voltage", 0.0, 2.0), name=f"true-{model}")
+    tests = [synthetic(d, amplitude=0.01, frequency=1.5, command=c, cycles=2, noise=5.0, seed=11 + k)
+             for k, c in enumerate((0.0, 2.0))]
+    start = {k: v * (1.3 if k in free else 1.0) for k, v in true.items()}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # no flat direction, no unconverged Newton step
+        r = fit(model, tests, initial=start, free=free, fixed=[k for k in true if k not in free])
+    assert r.success and set(r.free) == set(free)
+    for k in free:
+        assert abs(r.values[k] - true[k]) < 4 * r.stderr[k], (k, r.values[k], true[k], r.stderr[k])
+    assert r.nrmse_overall == pytest.approx(_noise_floor(tests), rel=0.05)
+
+
+def test_modified_bouc_wen_on_the_measured_tests_predicts_the_other_group(recwarn):
+    """Fitted to three seconds of each measured 5 mm / 3 Hz test (all five
+    currents), Spencer's model reaches about 7.3 % NRMSE on them and predicts
+    four seconds of each 10 mm / 1 Hz test with a median of about 13.7 %
+    (measured when this test was written; the bounds leave a little room, so
+    a regression of the model, the data reading or the fit breaks it)."""
+    tests = sine_tests()
+    small = [d.window(0.5, 3.5) for d in tests if d.name.startswith("5mm")]
+    large = [d.window(1.0, 5.0) for d in tests if d.name.startswith("10mm")]
+    r = fit("modified-bouc-wen", small, fixed=["A", "n", "x0", "eta"], skip=0.2, max_iter=100)
+    assert r.success
+    assert 6.5 < r.nrmse_overall < 8.0
+    held = predict(r.damper, large, skip=0.5)
+    assert 12.0 < held.median_nrmse < 15.0
