@@ -149,6 +149,9 @@ class _Blocks:
         g = dae.explicit_algebraic()
         out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
         self.force = ca.Function("force", [dae.t, dae.x, dae.p, dae.u], [out[0]])
+        self._force_jacobian = ca.Function("force_jacobian", [dae.t, dae.x, dae.p, dae.u],
+                                           [ca.jacobian(out[0], dae.x), ca.jacobian(out[0], dae.p)])
+        self._dae = dae
         self.nx, self.np = nx, npar = dae.x.numel(), dae.p.numel()
         X = ca.MX.sym("x", nx)
         P = ca.MX.sym("p", npar)
@@ -158,21 +161,35 @@ class _Blocks:
         x_end, res = step(X, P, t, ca.vertcat(ca.repmat(c, 1, 2 * ns), Sm), dt)
         f_end = self.force(t + dt, x_end, P, ca.vertcat(c, Sm[:, -1]))
         self._plain = ca.Function("fit_interval", [X, P, t, dt, S, c], [x_end, ca.vertcat(f_end, res)])
-        Sx = ca.MX.sym("dx_dp", nx, npar)
-        J_end = ca.jacobian(x_end, ca.vertcat(X, P))
-        J_f = ca.jacobian(f_end, ca.vertcat(X, P))
-        Sx_end = J_end[:, :nx] @ Sx + J_end[:, nx:]
-        df = J_f[:, :nx] @ Sx + J_f[:, nx:]
-        self._sens = ca.Function("fit_interval_sens", [ca.vertcat(X, ca.vec(Sx)), P, t, dt, S, c],
-                                 [ca.vertcat(x_end, ca.vec(Sx_end)), ca.vertcat(f_end, res, df.T)])
+        self._step = (X, P, t, dt, S, c)
         self._built: dict = {}
 
-    def block(self, sensitivities: bool) -> ca.Function:
-        hit = self._built.get(sensitivities)
+    def _sensitivities(self, free: tuple) -> ca.Function:
+        """The interval with ``dx/dp`` carried forward for the free parameters
+        only (the cost of forward sensitivities grows with their number), by
+        the step's own stage sensitivities (:func:`fixed_step`)."""
+        X, P, t, dt, S, c, *_ = self._step
+        ns, nx, nf = self.substeps, self.nx, len(free)
+        dae = self._dae
+        step = fixed_step(dae, None, ns, sensitivities=free)
+        Sm = ca.reshape(S, 2, 2 * ns)
+        Sx = ca.MX.sym("dx_dp", nx, nf)
+        x_end, Sx_end, res = step(X, Sx, P, t, ca.vertcat(ca.repmat(c, 1, 2 * ns), Sm), dt)
+        u_end = ca.vertcat(c, Sm[:, -1])
+        f_end = self.force(t + dt, x_end, P, u_end)
+        fx, fp = self._force_jacobian(t + dt, x_end, P, u_end)
+        df = fx @ Sx_end + fp[:, list(free)]
+        return ca.Function("fit_interval_sens", [ca.vertcat(X, ca.vec(Sx)), P, t, dt, S, c],
+                           [ca.vertcat(x_end, ca.vec(Sx_end)), ca.vertcat(f_end, res, df.T)])
+
+    def block(self, free: tuple | None = None) -> ca.Function:
+        """The compiled block: plain (``free`` None), or with the sensitivities
+        of the parameters at indices ``free``."""
+        hit = self._built.get(free)
         if hit is None:
-            one = self._sens if sensitivities else self._plain
-            hit = native(one.mapaccum(f"fit_block{'_sens' if sensitivities else ''}", _BLOCK))
-            self._built[sensitivities] = hit
+            one = self._plain if free is None else self._sensitivities(free)
+            hit = native(one.mapaccum(f"fit_block{'' if free is None else '_sens'}", _BLOCK))
+            self._built[free] = hit
         return hit
 
 
@@ -215,14 +232,20 @@ class _Simulation:
         self._x0 = np.array([float(rest[s]) for s in damper.state_names])
         self.n = n
 
-    def run(self, p: np.ndarray, sensitivities: bool = False):
-        """Forces at ``t_1 .. t_n`` [N], their derivative by ``p`` (``n x np``,
-        or None), and the largest Newton residual."""
+    def run(self, p: np.ndarray, free: tuple | None = None):
+        """Forces at ``t_1 .. t_n`` [N], their derivative by ``p[free]``
+        (``n x len(free)``, or None without ``free``), and the largest Newton
+        residual."""
         B, n = self.blocks, self.n
-        F = B.block(sensitivities)
-        state = np.r_[self._x0, np.zeros(B.nx * B.np)] if sensitivities else self._x0.copy()
+        F = B.block(free)
+        if free is None:
+            state, pin, nf = self._x0.copy(), p, 0
+        else:
+            nf = len(free)
+            state = np.r_[self._x0, np.zeros(B.nx * nf)]
+            pin = p
         f = np.empty(n)
-        df = np.empty((n, B.np)) if sensitivities else None
+        df = np.empty((n, nf)) if free is not None else None
         worst = 0.0
         for k in range(0, n, _BLOCK):
             m = min(_BLOCK, n - k)
@@ -231,12 +254,12 @@ class _Simulation:
                 pad = _BLOCK - m
                 args = [np.hstack([a, np.repeat(a[:, -1:], pad, axis=1)]) for a in args]
                 args[1][:, m:] = 0.0
-            xs, out = F(state, p, *args)
+            xs, out = F(state, pin, *args)
             xs, out = np.asarray(xs), np.asarray(out)
             state = xs[:, m - 1]
             f[k:k + m] = out[0, :m]
             worst = max(worst, float(np.max(out[1, :m])))
-            if sensitivities:
+            if free is not None:
                 df[k:k + m] = out[2:, :m].T
         return f, df, worst
 
@@ -245,16 +268,16 @@ class _Simulation:
         return float(self.blocks.force(d.t[0], self._x0, p, [d.command[0], d.x[0], d.v[0]]))
 
 
-def _run_all(sims, p, sensitivities: bool) -> list:
+def _run_all(sims, p, free: tuple | None) -> list:
     """Every test's :meth:`_Simulation.run`, on threads (the compiled blocks
     release the GIL, so the tests run side by side on the machine's cores;
     each test's numbers are the same as run alone)."""
     workers = min(len(sims), os.cpu_count() or 1)
     if workers < 2:
-        return [s.run(p, sensitivities) for s in sims]
+        return [s.run(p, free) for s in sims]
     from concurrent.futures import ThreadPoolExecutor
     with ThreadPoolExecutor(workers) as pool:
-        return list(pool.map(lambda s: s.run(p, sensitivities), sims))
+        return list(pool.map(lambda s: s.run(p, free), sims))
 
 
 class _LeastSquares:
@@ -278,11 +301,12 @@ class _LeastSquares:
             return self._at[1], self._at[2], self._at[3]
         p = self.params(theta)
         rs, Js, worst = [], [], 0.0
-        for sim, mask, sig, (f, df, w) in zip(self.sims, self.masks, self.sigma, _run_all(self.sims, p, jacobian)):
+        free = tuple(self.free) if jacobian else None
+        for sim, mask, sig, (f, df, w) in zip(self.sims, self.masks, self.sigma, _run_all(self.sims, p, free)):
             worst = max(worst, w)
             rs.append((f[mask] - sim.dataset.force[1:][mask]) / sig)
             if jacobian:
-                Js.append(df[mask][:, self.free] * self.scales / sig)
+                Js.append(df[mask] * self.scales / sig)
         r = np.concatenate(rs)
         J = np.vstack(Js) if jacobian else None
         self._at = (key, r, J, worst)
@@ -936,7 +960,7 @@ def predict(damper: Damper | str, datasets, *, skip: float = 0.0, max_step: floa
     p = np.asarray(damper.dae().parameter_vector(), dtype=float)
     forces, scores = [], {}
     sims = [_Simulation(damper, d, max_step) for d in sets]
-    for d, sim, (f, _, _) in zip(sets, sims, _run_all(sims, p, False)):
+    for d, sim, (f, _, _) in zip(sets, sims, _run_all(sims, p, None)):
         force = np.r_[sim.first_force(p), f]
         keep = d.t - d.t[0] >= skip
         forces.append(force)

@@ -57,6 +57,7 @@ import math
 import numbers
 import re
 import sys
+from typing import Sequence
 from collections import OrderedDict
 
 import casadi as ca
@@ -612,7 +613,8 @@ NEWTON_TOLERANCE = 1e-8
 _NEWTON_OPTIONS = {"max_iter": 50, "abstol": 1e-12, "abstolStep": 1e-15, "error_on_fail": False}
 
 
-def fixed_step(dae: DAE, period: float | None, substeps: int = DEFAULT_SUBSTEPS) -> ca.Function:
+def fixed_step(dae: DAE, period: float | None, substeps: int = DEFAULT_SUBSTEPS,
+               sensitivities: Sequence[int] | None = None) -> ca.Function:
     """One interval of a fixed-step, L-stable, implicit Runge-Kutta method.
 
     ``step(x, p, t_a, U) -> (x_end, residual)``: the states after ``period``
@@ -654,6 +656,15 @@ def fixed_step(dae: DAE, period: float | None, substeps: int = DEFAULT_SUBSTEPS)
         that are not uniform).
     substeps : int
         Steps per interval (``h = period / substeps``).
+    sensitivities : sequence of int, optional
+        Indices of parameters whose forward sensitivities the step carries:
+        ``step(x, S, p, t_a, U[, period]) -> (x_end, S_end, residual)`` with
+        ``S = dx/dp[sensitivities]`` (``nx x len``), the exact derivative of
+        the discrete step. At each converged stage ``G(Y) = Y - c - gamma h
+        f(Y) = 0``, so ``dY = (I - gamma h f_Y)^-1 (dc + gamma h f_p)``: one
+        small linear solve per stage, in the same graph, instead of
+        differentiating through the Newton iteration (about four times
+        cheaper, measured on the fit's blocks).
 
     Raises
     ------
@@ -688,6 +699,22 @@ def fixed_step(dae: DAE, period: float | None, substeps: int = DEFAULT_SUBSTEPS)
     scaled = ca.Function("stage_error", [Y, c, ts, p, u, gh], [ca.norm_inf(G / (1 + ca.fabs(Y)))])
     quad_rate = ca.Function("quadrature_rate", [Y, ts, p, u], [rate[quad] if quad else ca.SX(0, 1)])
     stage = ca.rootfinder("stage", "fast_newton", residual, dict(_NEWTON_OPTIONS))
+    sens = None if sensitivities is None else [int(i) for i in sensitivities]
+    if sens is not None:
+        ns = len(sens)
+        if any(not 0 <= i < npar for i in sens):
+            raise ValueError(f"sensitivities: parameter indices must lie in 0..{npar - 1}, got {sens}")
+        dc = ca.SX.sym("dc", nf, ns)
+        jac_y = ca.jacobian(rate[free], Y)
+        jac_p = ca.jacobian(rate, p)[:, sens]
+        # dY = (I - gh f_Y)^-1 (dc + gh f_p), at the converged stage
+        dY = ca.solve(ca.SX.eye(nf) - gh * jac_y, dc + gh * jac_p[free, :])
+        stage_sens = ca.Function("stage_sensitivity", [Y, dc, ts, p, u, gh], [dY])
+        dq = ca.SX.sym("dY", nf, ns)
+        # a quadrature's rate derivative along the stage's sensitivity
+        quad_sens = ca.Function("quadrature_sensitivity", [Y, dq, ts, p, u],
+                                [ca.jacobian(rate[quad], Y) @ dq + ca.jacobian(rate, p)[quad, :][:, sens]
+                                 if quad else ca.SX(0, ns)])
     x = ca.MX.sym("x", nx)
     P = ca.MX.sym("p", npar)
     ta = ca.MX.sym("t_a")
@@ -696,14 +723,25 @@ def fixed_step(dae: DAE, period: float | None, substeps: int = DEFAULT_SUBSTEPS)
     h = T / substeps
     g1 = SDIRK_GAMMA * h
     xf, xq, worst = x[free], x[quad], ca.MX(0)
+    if sens is not None:
+        Sx = ca.MX.sym("S", nx, ns)
+        sf, sq = Sx[free, :], Sx[quad, :]
+    w = (1.0 - SDIRK_GAMMA) / SDIRK_GAMMA
     for j in range(substeps):
         t1, t2 = ta + (j + SDIRK_GAMMA) * h, ta + (j + 1) * h
         u1, u2 = U[:, 2 * j], U[:, 2 * j + 1]
         Y1 = stage(xf, xf, t1, P, u1, g1)
-        c2 = xf + ((1.0 - SDIRK_GAMMA) / SDIRK_GAMMA) * (Y1 - xf)  # x + (1 - gamma) h f(Y1)
+        c2 = xf + w * (Y1 - xf)  # x + (1 - gamma) h f(Y1)
         # start stage 2 from the first stage's rate carried over the whole step
         Y2 = stage(c2 + (Y1 - xf), c2, t2, P, u2, g1)
         worst = ca.fmax(worst, ca.fmax(scaled(Y1, xf, t1, P, u1, g1), scaled(Y2, c2, t2, P, u2, g1)))
+        if sens is not None:
+            dY1 = stage_sens(Y1, sf, t1, P, u1, g1)
+            dY2 = stage_sens(Y2, sf + w * (dY1 - sf), t2, P, u2, g1)
+            if quad:
+                sq = sq + h * ((1.0 - SDIRK_GAMMA) * quad_sens(Y1, dY1, t1, P, u1)
+                               + SDIRK_GAMMA * quad_sens(Y2, dY2, t2, P, u2))
+            sf = dY2
         if quad:
             xq = xq + h * ((1.0 - SDIRK_GAMMA) * quad_rate(Y1, t1, P, u1) + SDIRK_GAMMA * quad_rate(Y2, t2, P, u2))
         xf = Y2
@@ -711,6 +749,15 @@ def fixed_step(dae: DAE, period: float | None, substeps: int = DEFAULT_SUBSTEPS)
     xk[free] = xf
     if quad:
         xk[quad] = xq
+    if sens is not None:
+        Sk = ca.MX.zeros(nx, ns)
+        Sk[free, :] = sf
+        if quad:
+            Sk[quad, :] = sq
+        ins, names = [x, Sx, P, ta, U], ["x", "S", "p", "t_a", "U"]
+        if period is None:
+            ins, names = ins + [T], names + ["period"]
+        return ca.Function("fixed_step_sensitivity", ins, [xk, Sk, worst], names, ["x_end", "S_end", "residual"])
     if period is None:
         return ca.Function("fixed_step", [x, P, ta, U, T], [xk, worst], ["x", "p", "t_a", "U", "period"],
                            ["x_end", "residual"])

@@ -263,3 +263,40 @@ def test_an_implicit_algebraic_variable_is_refused_naming_the_adaptive_kernel():
     # from rest under a unit input the velocity grows as w^2 t to first order
     assert float(x_end[1]) == pytest.approx((2 * math.pi) ** 2 * 1e-3, rel=1e-2)
     assert float(residual) < NEWTON_TOLERANCE
+
+
+@pytest.mark.parametrize("which", ["quadrature", "bouc-wen", "period-input"])
+def test_the_steps_parameter_sensitivities_are_its_exact_derivatives(which):
+    """The sensitivities the step carries (stage by stage, from the converged
+    Newton stages) equal the derivative of the step itself: CasADi's
+    automatic derivative through the Newton iteration, to 1e-9 relative.
+    With a quadrature state, a stiff Bouc-Wen step crossing the bound, and
+    the period as an input."""
+    if which == "quadrature":
+        dae, x0, p, period, U = _with_energy(False), np.array([1.0, 0.2]), [LAM], 0.2, None
+        U = np.sin(OMEGA * _stage_times(0.3, period, 4))[None, :]
+    else:
+        dae, x0, p, period = _bouc_wen(), np.array([0.8 * BW_ZMAX]), [BW_A, BW_B], 1e-3
+        U = np.full((1, 8), -0.5)  # reverses the state across its range
+    free = list(range(len(p)))
+    T = None if which == "period-input" else period
+    step = fixed_step(dae, T, 4)
+    sens = fixed_step(dae, T, 4, sensitivities=free)
+    x, P = ca.MX.sym("x", dae.x.numel()), ca.MX.sym("p", len(p))
+    extra = [period] if T is None else []
+    exact = ca.Function("d", [x, P], [ca.jacobian(step(x, P, 0.3, U, *extra)[0], P)])(x0, p).full()
+    S0 = np.zeros((dae.x.numel(), len(free)))
+    x_end, S_end, res = sens(x0, S0, p, 0.3, U, *extra)
+    np.testing.assert_allclose(x_end.full(), step(x0, p, 0.3, U, *extra)[0].full(), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(S_end.full(), exact, rtol=1e-9, atol=1e-12 * np.max(np.abs(exact)))
+    assert float(res) < NEWTON_TOLERANCE
+    # the incoming sensitivity is carried through: S0 = I adds dx_end/dx0 S0
+    if dae.x.numel() == len(free):
+        J_x = ca.Function("dx", [x, P], [ca.jacobian(step(x, P, 0.3, U, *extra)[0], x)])(x0, p).full()
+        _, S_carried, _ = sens(x0, np.eye(len(free)), p, 0.3, U, *extra)
+        np.testing.assert_allclose(S_carried.full(), exact + J_x, rtol=1e-9, atol=1e-12 * np.max(np.abs(exact)))
+
+
+def test_sensitivities_of_an_unknown_parameter_are_refused():
+    with pytest.raises(ValueError, match="sensitivities"):
+        fixed_step(_bouc_wen(), 1e-3, 1, sensitivities=[2])
