@@ -621,7 +621,8 @@ def _presets(args) -> int:
 
     print(f"presets in {models_dir()}")
     for p in list_presets():
-        print(f"  {p.kind:8s} {p.name:22s} {p.model:20s} {p.description[:70]}")
+        quality = p.fit_quality()
+        print(f"  {p.kind:8s} {p.name:22s} {p.model:20s} {quality or p.description[:70]}")
     return 0
 
 

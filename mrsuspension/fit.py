@@ -519,7 +519,8 @@ class FitResult:
     datasets: list = field(default_factory=list, repr=False)
     prediction: Prediction | None = field(default=None, repr=False)
 
-    def to_preset(self, path, *, name: str | None = None, description: str = "", overwrite: bool = False):
+    def to_preset(self, path, *, name: str | None = None, description: str = "", overwrite: bool = False,
+                  held_out: "Prediction | None" = None):
         """Write the fitted damper as a preset in the ``models/`` format.
 
         Its ``source`` names the data and the fit; its ``[provenance]`` table
@@ -528,7 +529,8 @@ class FitResult:
         ``simulate``, ``loops`` and ``compare`` use it as any preset and a
         reader sees how good it is. The command's unit and range are the
         data's. Written atomically; an existing file is not replaced unless
-        ``overwrite``.
+        ``overwrite``. ``held_out``: a prediction of tests not fitted
+        (:func:`predict`), recorded as the preset's validation.
 
         Returns
         -------
@@ -572,6 +574,13 @@ class FitResult:
         lines += [f"{_toml(k)} = {float(v)!r}" for k, v in self.nrmse.items()]
         lines += ["", "[provenance.stderr]"]
         lines += [f"{k} = {float(v)!r}" for k, v in self.stderr.items()]
+        if held_out is not None:
+            at = lines.index("[provenance.nrmse_percent]") - 1  # the provenance keys end before its blank line
+            lines[at:at] = [
+                "held_out_data = [" + ", ".join(_toml(d.source) for d in held_out.datasets) + "]",
+                f"held_out_median_percent = {held_out.median_nrmse!r}"]
+            lines += ["", "[provenance.held_out_nrmse_percent]"]
+            lines += [f"{_toml(k)} = {float(v)!r}" for k, v in held_out.nrmse.items()]
         with outputs(overwrite) as out:
             out.write_bytes(target, ("\n".join(lines) + "\n").encode())
         return target

@@ -86,6 +86,18 @@ class Preset:
     name: str
     description: str
     source: str
+    provenance: dict | None = None
+
+    def fit_quality(self) -> str:
+        """A fitted preset's NRMSE from its provenance ('' for others)."""
+        prov = self.provenance or {}
+        parts = []
+        if "nrmse_overall_percent" in prov:
+            parts.append(f"NRMSE {float(prov['nrmse_overall_percent']):.1f} % on its {len(prov.get('data', []))} "
+                         f"test(s)")
+        if "held_out_median_percent" in prov:
+            parts.append(f"held out {float(prov['held_out_median_percent']):.1f} %")
+        return ", ".join(parts)
 
 
 def list_presets() -> list[Preset]:
@@ -192,7 +204,8 @@ def _header(data: dict, path: Path, kind: str) -> Preset:
     _string(data, "notes", path, required=False)
     return Preset(path, kind, _string(data, "model", path),
                   _string(data, "name", path, required=False) or path.stem,
-                  _string(data, "description", path, required=False), _string(data, "source", path))
+                  _string(data, "description", path, required=False), _string(data, "source", path),
+                  data.get("provenance") if isinstance(data.get("provenance"), dict) else None)
 
 
 def _physical(x, spec: ParameterSpec, where: str) -> float:

@@ -131,7 +131,8 @@ def test_a_fit_is_written_as_a_preset_that_loads_and_runs(recovered, tmp_path):
     """to_preset writes the models/ format with provenance: load_damper reads
     it back with the fitted values and the data's command unit, simulate
     runs it, and an existing file is not replaced."""
-    path = recovered.to_preset(tmp_path / "fitted.toml", description="test fit")
+    path = recovered.to_preset(tmp_path / "fitted.toml", description="test fit",
+                               held_out=predict(recovered.damper, recovered.datasets[:1]))
     d = ms.load_damper(str(path))
     for k, v in recovered.values.items():
         assert d.parameters[k].value == v
@@ -140,6 +141,13 @@ def test_a_fit_is_written_as_a_preset_that_loads_and_runs(recovered, tmp_path):
     prov = tomllib.loads(path.read_text())["provenance"]
     assert prov["model"] == "modified-bouc-wen" and set(prov["nrmse_percent"]) == set(recovered.nrmse)
     assert set(prov["stderr"]) == set(recovered.free)
+    assert prov["held_out_median_percent"] == pytest.approx(recovered.nrmse[recovered.datasets[0].name])
+    from mrsuspension.presets import read_preset
+    assert "held out" in read_preset(path).fit_quality()
+    # its loop (the sine rig, integrated by IDAS from rest) is the fitted prediction
+    for k, (c, test) in enumerate(zip([0.0, 2.0], recovered.datasets)):
+        loop = synthetic(d, amplitude=0.01, frequency=2.0, command=c, cycles=2, step=1e-3)
+        assert nrmse(recovered.prediction.force[k], loop.force) < 0.01  # measured 0.0004-0.0013 %
     res = ms.simulate(ms.load_vehicle("thesis"), d, ms.bump(), duration=0.5, command=1.0)
     assert math.isfinite(res.metrics["body_acceleration_rms"])
     with pytest.raises(FileExistsError):
