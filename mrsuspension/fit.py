@@ -314,9 +314,54 @@ class _LeastSquares:
         return r, J, worst
 
 
+class _Damping:
+    """Levenberg-Marquardt damping of the Gauss-Newton Hessian, adapted from
+    Ipopt's line search: ``H = J'J + lam mean(diag J'J) I`` in the scaled
+    parameters (each relative to its starting magnitude).
+
+    Why: the Bouc-Wen family's residual is nearly flat along a few
+    directions (gamma against beta, the stiffnesses), where the pure
+    Gauss-Newton step is many times the parameters' size. Ipopt's line
+    search then cuts every step to about a tenth and the fit creeps
+    (measured: 4 backtracks per iteration for tens of iterations). Damping
+    turns the step towards the gradient in those directions; ``lam`` grows
+    while the line search cuts the previous step and shrinks while it takes
+    it whole, so near the optimum the step is Gauss-Newton's again. The
+    gradient is exact throughout, so the optimum is the same. The damping is
+    uniform in the scaled parameters, not Marquardt's ``diag(J'J)``, which
+    makes the flat directions the cheapest to move along (measured on the
+    10 mm tests: cost 64 after 25 iterations, against 69 with Marquardt's
+    scaling and 81 undamped)."""
+
+    START, LOWEST, HIGHEST = 1e-3, 1e-9, 1e6
+
+    def __init__(self):
+        self.lam = self.START
+        self._last = None  # (theta, full step) of the previous iteration
+
+    def hessian(self, theta, J, r) -> np.ndarray:
+        JJ = J.T @ J
+        g = J.T @ r
+        if self._last is not None and not np.array_equal(theta, self._last[0]):
+            step, full = theta - self._last[0], self._last[1]
+            taken = float(step @ full) / max(float(full @ full), 1e-300)  # the line search's fraction
+            if taken > 0.9:
+                self.lam = max(self.lam / 3.0, self.LOWEST)
+            elif taken < 0.3:
+                self.lam = min(self.lam * 4.0, self.HIGHEST)
+        H = JJ + self.lam * max(float(np.trace(JJ)) / JJ.shape[0], 1e-300) * np.eye(JJ.shape[0])
+        try:
+            full = np.linalg.solve(H, -g)
+        except np.linalg.LinAlgError:
+            full = -g
+        self._last = (theta.copy(), full)
+        return H
+
+
 def _ipopt(ls: _LeastSquares, n: int, options: dict, progress=None) -> ca.Function:
     """Ipopt on ``0.5 |r(theta)|^2`` with the exact gradient ``J' r`` and the
-    Gauss-Newton Hessian ``J' J``, both from :class:`_LeastSquares`."""
+    Gauss-Newton Hessian ``J' J`` (damped, :class:`_Damping`), both from
+    :class:`_LeastSquares`."""
 
     class Hessian(ca.Callback):
         def __init__(self):
@@ -333,8 +378,9 @@ def _ipopt(ls: _LeastSquares, n: int, options: dict, progress=None) -> ca.Functi
             return ca.Sparsity.dense(n, n)
 
         def eval(self, arg):
-            _, J, _ = ls.at(arg[0])
-            return [J.T @ J]
+            theta = np.asarray(arg[0], dtype=float).ravel()
+            r, J, _ = ls.at(arg[0])
+            return [damping.hessian(theta, J, r)]
 
     class Gradient(ca.Callback):
         def __init__(self):
@@ -401,6 +447,7 @@ def _ipopt(ls: _LeastSquares, n: int, options: dict, progress=None) -> ca.Functi
             self.count += 1
             return [0]
 
+    damping = _Damping()
     obj, hess_cb = Objective(), Hessian()
     theta, lam = ca.MX.sym("theta", n), ca.MX.sym("lam_f")
     hess = ca.Function("hess_lag", [theta, ca.MX(0, 1), lam, ca.MX(0, 1)], [ca.triu(lam * hess_cb(theta))],
@@ -661,7 +708,7 @@ def _start(model: str, initial, spec: CommandSpec) -> Damper:
             ratio = old.max / spec.max
             for q in type(initial).parameter_specs:
                 if "{u}" in q.unit:
-                    values[q.name] = values[q.name] * ratio
+                    values[q.name] = values[q.name] * ratio ** (2 if "{u}^2" in q.unit else 1)
         initial = values
     if initial is None:
         raise ValueError(f"fit of {model!r}: give initial= (a preset name, a Damper of that model or a dict of "
@@ -790,7 +837,11 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
     # may come back just outside (k0 = -5e-5 N/m was seen), which no damper takes
     th = np.clip(th, lbx, ubx)
     p_fit = ls.params(th)
-    fitted = damper.with_values(**{k: float(p_fit[i]) for i, k in enumerate(names)})
+    try:
+        fitted = damper.with_values(**{k: float(p_fit[i]) for i, k in enumerate(names)})
+    except ParameterError as exc:  # a condition no bound expresses (Bouc-Wen's beta + gamma > 0)
+        raise FitError(best["status"], f"it ended at parameters the model does not accept ({exc}); bound the "
+                       f"parameters involved (bounds=), fix some of them or start elsewhere") from None
     # statistics from the Gauss-Newton matrix at the optimum
     rv, Jv, worst = ls.at(th)
     if worst > 1e-6:

@@ -426,3 +426,76 @@ def test_spencer_in_quarter_car_matches_scipy(spencer):
     assert err_z < 1e-8, err_z
     assert err_f < 1e-6, err_f
     assert np.ptp(F) > 2000.0  # the bump drives the damper hard
+
+
+# -- the shear-thinning variant ---------------------------------------------------
+
+#: Values of the order fitted to the measured sine tests (amperes).
+THINNING = dict(c0a=9384.0, c0b=103000.0, c0c=-15230.0, c1a=7409.0, c1b=0.0, c1c=258100.0, k0=1665.0, k1=0.0,
+                x0=0.0, alpha_a=1796.0, alpha_b=11280.0, alpha_c=-4420.0, v_c=0.00433, m=0.304,
+                gamma=35480.0, beta=30900.0, A=301.0, n=2.0, eta=190.0)
+
+
+def _thinning(values=None):
+    from mrsuspension.dampers.boucwen import ShearThinningBoucWen
+    return ShearThinningBoucWen(values or THINNING, command=CommandSpec("current", 0.0, 1.0))
+
+
+def thinning_reference(p, command, amplitude=AMPLITUDE, frequency=FREQUENCY, cycles=CYCLES, ppc=PPC, eps=1e-3):
+    """The shear-thinning variant integrated with scipy; (t, F) of the last cycle."""
+    w = 2 * math.pi * frequency
+
+    def coeffs(uf, v):
+        law = [p[f"{k}a"] + p[f"{k}b"] * uf + p[f"{k}c"] * uf ** 2 for k in ("alpha_", "c0", "c1")]
+        law[1] *= (1 + (v / p["v_c"]) ** 2) ** ((p["m"] - 1) / 2)
+        return law
+
+    def rhs(t, s):
+        z, y, uf = s
+        x, v = amplitude * math.sin(w * t), amplitude * w * math.cos(w * t)
+        alpha, c0, c1 = coeffs(uf, v)
+        ydot = (alpha * z + c0 * v + p["k0"] * (x - y)) / (c0 + c1)
+        return [_zdot(z, v - ydot, p, eps), ydot, -p["eta"] * (uf - command)]
+
+    t, last = _grid(cycles, ppc, frequency)
+    sol = solve_ivp(rhs, (0.0, t[-1]), [0.0, 0.0, float(command)], method="LSODA", t_eval=t,
+                    rtol=1e-11, atol=1e-14)
+    assert sol.success, sol.message
+    z, y, uf = sol.y
+    x, v = _stroke(t, amplitude, frequency)
+    alpha, c0, c1 = coeffs(uf, v)
+    ydot = (alpha * z + c0 * v + p["k0"] * (x - y)) / (c0 + c1)
+    return t[last], (c1 * ydot + p["k1"] * (x - p["x0"]))[last]
+
+
+@pytest.mark.parametrize("command", [0.0, 0.5, 1.0])
+def test_shear_thinning_loop_matches_independent_integration(command):
+    d = _thinning({**THINNING, "k1": 800.0, "x0": 0.01})
+    lp = loop(d, AMPLITUDE, FREQUENCY, command, cycles=CYCLES, points_per_cycle=PPC)
+    t, force = thinning_reference(d.parameters.valuesdict(), command)
+    np.testing.assert_allclose(lp.t, t, rtol=0, atol=1e-12)
+    assert _relative_error(lp.force, force) < 1e-5  # measured 1.5e-7 to 5.3e-7
+    assert lp.energy() > 0  # dissipative
+
+
+def test_shear_thinning_reduces_to_spencers_model():
+    """m = 1 (a Newtonian dashpot) and no quadratic terms: Spencer's modified
+    Bouc-Wen model with the same linear laws, loop for loop."""
+    from mrsuspension.dampers.boucwen import ModifiedBoucWen
+    linear = {**THINNING, "m": 1.0, "c0c": 0.0, "c1c": 0.0, "alpha_c": 0.0, "k1": 500.0, "x0": 0.02}
+    spencer_like = {k: v for k, v in linear.items() if k not in ("c0c", "c1c", "alpha_c", "v_c", "m")}
+    a = loop(_thinning(linear), AMPLITUDE, FREQUENCY, 0.7)
+    b = loop(ModifiedBoucWen(spencer_like, command=CommandSpec("current", 0.0, 1.0)), AMPLITUDE, FREQUENCY, 0.7)
+    assert _relative_error(a.force, b.force) < 1e-6
+
+
+def test_shear_thinning_dashpot_gives_less_force_at_high_velocity():
+    thin, newton = _thinning(), _thinning({**THINNING, "m": 1.0})
+    fast_thin = loop(thin, AMPLITUDE, FREQUENCY, 0.5)
+    fast_newton = loop(newton, AMPLITUDE, FREQUENCY, 0.5)
+    assert np.ptp(fast_thin.force) < 0.5 * np.ptp(fast_newton.force)
+
+
+def test_shear_thinning_refuses_damping_that_vanishes_in_the_command_range():
+    with pytest.raises(ParameterError, match="c0 \\+ c1"):
+        _thinning({**THINNING, "c0c": -120000.0, "c1c": -270000.0})

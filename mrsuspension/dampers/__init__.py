@@ -11,6 +11,8 @@ catalogue name         class                                       thesis equati
 ``bingham-extended``   :class:`~.bingham.ExtendedBingham`          3.10-3.11
 ``bouc-wen``           :class:`~.boucwen.BoucWen`                  3.13-3.14
 ``modified-bouc-wen``  :class:`~.boucwen.ModifiedBoucWen`          3.15-3.19
+``modified-bouc-wen-   :class:`~.boucwen.ShearThinningBoucWen`     3.15-3.19, quadratic
+shear-thinning``                                                   command laws, thinning c0
 ``dahl``               :class:`~.dahl.Dahl`                        3.24-3.25
 ``modified-dahl``      :class:`~.dahl.ModifiedDahl`                3.26-3.27
 ``lugre``              :class:`~.lugre.LuGre`                      3.28-3.31
@@ -43,6 +45,7 @@ CATALOGUE: dict[str, tuple[str, str]] = {
     "bingham-extended": ("bingham", "ExtendedBingham"),
     "bouc-wen": ("boucwen", "BoucWen"),
     "modified-bouc-wen": ("boucwen", "ModifiedBoucWen"),
+    "modified-bouc-wen-shear-thinning": ("boucwen", "ShearThinningBoucWen"),
     "dahl": ("dahl", "Dahl"),
     "modified-dahl": ("dahl", "ModifiedDahl"),
     "lugre": ("lugre", "LuGre"),

@@ -19,7 +19,7 @@ from ..dae import Variable
 from ..parameters import ParameterError, ParameterSpec
 from .base import CommandSpec, Damper, DamperEquations, positive_abs, smooth_abs
 
-__all__ = ["BoucWen", "ModifiedBoucWen", "bouc_wen_rate", "z_bound"]
+__all__ = ["BoucWen", "ModifiedBoucWen", "ShearThinningBoucWen", "bouc_wen_rate", "z_bound"]
 
 INF = math.inf
 
@@ -163,6 +163,102 @@ class ModifiedBoucWen(Damper):
 
     def rest_state(self, x, command):
         # At rest z' = 0 for any z: take the virgin state z = 0, then y' = 0 gives y = x.
+        return {"z": 0.0, "y": x, "u_filtered": command}
+
+    def z_bound(self) -> float:
+        """Bound on ``|z|`` [m]."""
+        p = self.parameters.valuesdict()
+        return z_bound(p["A"], p["beta"], p["gamma"], p["n"])
+
+
+def _quadratic_specs(name: str, per: str, what: str) -> tuple:
+    """``name_a + name_b u + name_c u**2`` (units ``N s/m``, ``N s/(m {u})``,
+    ... for ``per = "N s"``): a and b non-negative, c of either sign (the MR
+    effect saturates: the curvature is what the data say)."""
+    return (ParameterSpec(f"{name}a", f"{per}/m", f"{what} at zero command"),
+            ParameterSpec(f"{name}b", f"{per}/(m {{u}})", f"{what} per unit command"),
+            ParameterSpec(f"{name}c", f"{per}/(m {{u}}^2)", f"{what} per unit command squared", min=-INF))
+
+
+class ShearThinningBoucWen(Damper):
+    """Spencer's modified Bouc-Wen damper with quadratic command laws and a
+    shear-thinning high-velocity dashpot: the catalogue's variant chosen by
+    held-out error on measured tests.
+
+    With the filtered command ``u`` (``u' = -eta (u - v_cmd)``, as Spencer's)::
+
+        alpha, c0, c1 = X_a + X_b u + X_c u**2
+        c0e = c0 (1 + (x' / v_c)**2) ** ((m - 1) / 2)
+        y'  = (alpha z + c0e x' + k0 (x - y)) / (c0e + c1)
+        z'  = Bouc-Wen(z, x' - y')
+        F   = c1 y' + k1 (x - x0)
+
+    Why these two changes to Spencer's model, and not others: fitted to one
+    group of the measured sine tests (``identification/``: 10 mm / 1 Hz and
+    5 mm / 3 Hz, 0 to 1 A) and scored on the other, Spencer's linear command
+    laws predict the held-out group with a median NRMSE of 21.6 % and 12.4 %;
+    quadratic laws (the MR effect saturates with current, as Yang, Spencer
+    et al. 2002 model with polynomials in the current) bring 10.6 % and 12.0 %;
+    the shear-thinning dashpot (the concave post-yield force-velocity curve
+    of a Herschel-Bulkley fluid: the 5 mm tests reach 88 mm/s against 63 mm/s
+    at 10 mm, and a linear ``c0`` overshoots them) brings 7.4 % and 9.0 %.
+    Freeing ``n`` did not help. ``m = 1`` is Spencer's Newtonian dashpot;
+    ``alpha_c = c0c = c1c = 0`` his linear laws.
+
+    Beware: a quadratic law fitted over 0-1 A may turn over above its range
+    (a preset records the range; simulate warns outside it).
+
+    States: ``z`` [m], ``y`` [m], ``u_filtered`` [command unit].
+    """
+
+    model = "modified-bouc-wen-shear-thinning"
+    title = "Modified Bouc-Wen, quadratic command laws, shear-thinning dashpot"
+    reference = ("Spencer, Dyke, Sain and Carlson, J. Eng. Mech. 123(3) 1997 (the model); quadratic laws after "
+                 "Yang, Spencer, Jung and Carlson, J. Eng. Mech. 130(9) 2004; shear thinning as in "
+                 "Herschel-Bulkley models of MR fluids (Wang and Gordaninejad 1999)")
+    parameter_specs = (
+        *_quadratic_specs("c0", "N s", "high-velocity viscous damping"),
+        *_quadratic_specs("c1", "N s", "low-velocity viscous damping"),
+        ParameterSpec("k0", "N/m", "stiffness controlling high-velocity behaviour"),
+        ParameterSpec("k1", "N/m", "accumulator stiffness (non-negative: a negative one fits and extrapolates badly)"),
+        ParameterSpec("x0", "m", "initial displacement of the accumulator spring", min=-INF),
+        *_quadratic_specs("alpha_", "N", "hysteretic force scale"),
+        ParameterSpec("v_c", "m/s", "velocity at which the high-velocity dashpot starts to thin", min=1e-4),
+        ParameterSpec("m", "", "flow index of the high-velocity dashpot (1: Newtonian)", max=1.0),
+        *_SHAPE,
+        ParameterSpec("eta", "1/s", "bandwidth of the first-order command filter", min=1e-12),
+    )
+    states = ModifiedBoucWen.states
+    default_command = CommandSpec("current", 0.0, 1.0)
+
+    def validate(self):
+        p = self.parameters.valuesdict()
+        if p["beta"] + p["gamma"] <= 0:
+            raise ParameterError(f"damper {self.name}: beta + gamma must be positive for a bounded z")
+        c = self.command
+        lo, hi = (c.min, c.max) if c.identified else (0.0, 0.0)
+        for u in sorted({lo, hi, 0.5 * (lo + hi)}):
+            if self._law(p, "c0", u) + self._law(p, "c1", u) <= 0:
+                raise ParameterError(f"damper {self.name}: c0 + c1 must be positive over the command range "
+                                     f"(y' divides by it); at {u:g} {c.unit} it is not")
+
+    @staticmethod
+    def _law(p, name, u):
+        return p[f"{name}a"] + p[f"{name}b"] * u + p[f"{name}c"] * u * u
+
+    def equations(self, x, v, u, s, w, p):
+        uf = s["u_filtered"]
+        alpha, c0, c1 = self._law(p, "alpha_", uf), self._law(p, "c0", uf), self._law(p, "c1", uf)
+        c0 = c0 * (1 + (v / p["v_c"]) ** 2) ** ((p["m"] - 1) / 2)
+        z, y = s["z"], s["y"]
+        ydot = (alpha * z + c0 * v + p["k0"] * (x - y)) / (c0 + c1)
+        vals = self.parameters.valuesdict()
+        zdot = bouc_wen_rate(z, v - ydot, p["A"], p["beta"], p["gamma"], p["n"], self.smoothing,
+                             _z_eps(vals["A"], vals["beta"], vals["gamma"], vals["n"]))
+        force = c1 * ydot + p["k1"] * (x - p["x0"])
+        return DamperEquations(force=force, rates=[zdot, ydot, -p["eta"] * (uf - u)], residuals=[])
+
+    def rest_state(self, x, command):
         return {"z": 0.0, "y": x, "u_filtered": command}
 
     def z_bound(self) -> float:
