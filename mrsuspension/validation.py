@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -25,13 +25,17 @@ __all__ = ["held_out", "Validation", "Candidate"]
 
 @dataclass
 class Candidate:
-    """A model and how to fit it: the arguments of :func:`~mrsuspension.fit.fit`."""
+    """A model and how to fit it: the arguments of :func:`~mrsuspension.fit.fit`,
+    and optional later stages (``then``)."""
 
     model: str
     initial: object = None
     fixed: object = None
     free: object = None
     bounds: dict | None = None
+    #: Later stages: each a ``fixed`` argument, fitted from the previous
+    #: stage's result (free the hard parameters once the others are close).
+    then: tuple = ()
 
 
 @dataclass
@@ -48,10 +52,23 @@ class Validation:
         the tests not fitted).
     groups : dict
         Group name -> test names.
+    results : list
+        Per fit: ``(FitResult, Prediction of the held-out tests)``, or
+        ``(None, None)`` where the fit failed.
     """
 
     fits: list
     groups: dict
+    results: list = field(default_factory=list, repr=False)
+
+    def result(self, label: str, train: str):
+        """The :class:`~mrsuspension.fit.FitResult` of ``label`` fitted to the
+        group ``train``, and the :class:`~mrsuspension.fit.Prediction` of the
+        tests held out from it (None, None when that fit failed)."""
+        for f, r in zip(self.fits, self.results):
+            if f["label"] == label and f["train"] == train:
+                return r
+        raise KeyError(f"no fit of {label!r} to group {train!r}")
 
     def scores(self) -> dict:
         """Candidate label -> ``{"train": median NRMSE on the fitted tests,
@@ -150,30 +167,41 @@ def held_out(candidates, groups: dict, *, skip=0.0, max_iter: int = 200, max_ste
         raise ValueError(f"skip: no value for group(s) {', '.join(sorted(missing))}")
     tasks = [(label, c, train, groups, skips, int(max_iter), float(max_step or DEFAULT_MAX_STEP))
              for label, c in cands.items() for train in groups]
-    fits = run_tasks(_fit_group, tasks, workers=workers, scheduler=scheduler, progress=progress)
-    return Validation(fits, {g: [d.name for d in sets] for g, sets in groups.items()})
+    done = run_tasks(_fit_group, tasks, workers=workers, scheduler=scheduler, progress=progress)
+    return Validation([row for row, _ in done], {g: [d.name for d in sets] for g, sets in groups.items()},
+                      [result for _, result in done])
 
 
 def _fit_group(task) -> dict:
     """One candidate fitted to one group and scored on every test."""
     from .fit import FitError, fit, predict
     label, c, train, groups, skips, max_iter, max_step = task
+    others = [d for g, sets in groups.items() if g != train for d in sets]
+    held = [d.name for d in others]
+    iterations, seconds = 0, 0.0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         try:
-            r = fit(c.model, groups[train], initial=c.initial, fixed=c.fixed, free=c.free, bounds=c.bounds,
-                    skip=skips[train], max_iter=max_iter, max_step=max_step)
+            r = None
+            for k, fixed in enumerate((c.fixed, *c.then)):
+                r = fit(c.model, groups[train], initial=c.initial if r is None else r.damper, fixed=fixed,
+                        free=c.free if k == 0 else None, bounds=c.bounds, skip=skips[train], max_iter=max_iter,
+                        max_step=max_step)
+                iterations, seconds = iterations + r.iterations, seconds + r.wall_time
         except FitError as exc:
-            return {"label": label, "model": c.model, "train": train, "status": exc.status, "success": False,
-                    "iterations": 0, "seconds": math.nan, "values": {},
-                    "nrmse": {d.name: math.nan for sets in groups.values() for d in sets},
-                    "held_out": [d.name for g, sets in groups.items() if g != train for d in sets]}
+            return ({"label": label, "model": c.model, "train": train, "status": exc.status, "success": False,
+                     "iterations": iterations, "seconds": seconds, "values": {},
+                     "nrmse": {d.name: math.nan for sets in groups.values() for d in sets}, "held_out": held},
+                    (None, None))
         scores = dict(r.nrmse)
-        held = []
-        for g, sets in groups.items():
-            if g != train:
-                scores.update(predict(r.damper, sets, skip=skips[g], max_step=max_step).nrmse)
-                held += [d.name for d in sets]
-    return {"label": label, "model": c.model, "train": train, "status": r.status, "success": r.success,
-            "iterations": r.iterations, "seconds": r.wall_time,
-            "values": dict(r.damper.parameters.valuesdict()), "nrmse": scores, "held_out": held}
+        # one prediction of every held-out test, each over its own group's skip
+        forces, skip_of = [], {d.name: skips[g] for g, sets in groups.items() for d in sets}
+        for d in others:
+            p = predict(r.damper, d, skip=skip_of[d.name], max_step=max_step)
+            scores.update(p.nrmse)
+            forces += p.force
+    from .fit import Prediction
+    prediction = Prediction(others, forces, {k: scores[k] for k in held}, min(skip_of[k] for k in held))
+    return ({"label": label, "model": c.model, "train": train, "status": r.status, "success": r.success,
+             "iterations": iterations, "seconds": seconds, "values": dict(r.damper.parameters.valuesdict()),
+             "nrmse": scores, "held_out": held}, (r, prediction))

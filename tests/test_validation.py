@@ -60,6 +60,30 @@ def test_the_table_marks_fitted_tests_and_ranks_by_held_out_error(validation):
     assert set(d) == {"groups", "fits", "scores"}
 
 
+def test_each_fit_and_its_held_out_prediction_come_back_to_write_a_preset(validation, groups, tmp_path):
+    r, held = validation.result("modified-bouc-wen", "small")
+    assert r.success and [d.name for d in r.datasets] == [d.name for d in groups["small"]]
+    assert held.nrmse == {k: v for k, v in validation.fits[0]["nrmse"].items() if k.startswith("large")}
+    path = r.to_preset(tmp_path / "p.toml", held_out=held)
+    assert "held_out_median_percent" in path.read_text()
+    with pytest.raises(KeyError):
+        validation.result("modified-bouc-wen", "medium")
+
+
+def test_a_later_stage_starts_from_the_first_stages_result(groups):
+    """Stage one holds alpha_b too; stage two frees it from stage one's
+    values: the two-stage fit ends where the one-stage fit does."""
+    true = ms.load_damper("spencer1997").parameters.valuesdict()
+    start = {k: v * (1.25 if k in ("c0a", "alpha_a", "alpha_b") else 1.0) for k, v in true.items()}
+    one = held_out({"m": Candidate("modified-bouc-wen", initial=start, fixed=SHAPE)}, groups, max_iter=60)
+    two = held_out({"m": Candidate("modified-bouc-wen", initial=start, fixed=SHAPE + ["alpha_b"], then=(SHAPE,))},
+                   groups, max_iter=60)
+    for a, b in zip(one.fits, two.fits):
+        assert b["iterations"] > 0 and b["success"]
+        for k in ("c0a", "alpha_a", "alpha_b"):
+            assert b["values"][k] == pytest.approx(a["values"][k], rel=1e-3)
+
+
 def test_fits_on_local_processes_equal_the_serial_ones(groups, validation):
     true = ms.load_damper("spencer1997").parameters.valuesdict()
     start = {k: v * (1.25 if k in ("c0a", "alpha_a", "alpha_b") else 1.0) for k, v in true.items()}

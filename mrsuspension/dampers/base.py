@@ -283,6 +283,13 @@ class Damper:
         """Initial guesses for internal algebraic variables (default 0)."""
         return {a.name: 0.0 for a in self.algebraic}
 
+    def __getstate__(self):
+        # the cached symbolic DAE does not pickle (CasADi symbols); a damper
+        # sent to another process rebuilds it there on first use
+        state = dict(self.__dict__)
+        state.pop("_dae", None)
+        return state
+
     def dae(self) -> DAE:
         """The damper's own DAE: the symbolic set-up every consumer composes.
 
