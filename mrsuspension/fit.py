@@ -598,7 +598,7 @@ class FitResult:
         if target.suffix.lower() != ".toml":
             raise ValueError(f"preset {target}: a preset is a .toml file")
         name = name or target.stem
-        files = [d.source for d in self.datasets]
+        files = [_recorded_source(d.source) for d in self.datasets]
         units = {q.name: q.unit for q in self.damper.parameters.values()}
         spec = self.damper.command
         lines = ['kind = "damper"', f"model = {_toml(self.model)}", f"name = {_toml(name)}",
@@ -624,7 +624,7 @@ class FitResult:
         if held_out is not None:
             at = lines.index("[provenance.nrmse_percent]") - 1  # the provenance keys end before its blank line
             lines[at:at] = [
-                "held_out_data = [" + ", ".join(_toml(d.source) for d in held_out.datasets) + "]",
+                "held_out_data = [" + ", ".join(_toml(_recorded_source(d.source)) for d in held_out.datasets) + "]",
                 f"held_out_median_percent = {held_out.median_nrmse!r}"]
             lines += ["", "[provenance.held_out_nrmse_percent]"]
             lines += [f"{_toml(k)} = {float(v)!r}" for k, v in held_out.nrmse.items()]
@@ -665,6 +665,21 @@ class FitResult:
             lines.append(f"near-flat direction (singular value {d['singular_value']:.1e} of the largest): "
                          + ", ".join(f"{k} {w:+.2f}" for k, w in d["direction"].items()))
         return "\n".join(lines)
+
+
+def _recorded_source(source) -> str:
+    """A test's file as a preset records it: the shipped sine tests by their
+    place in the repository (not this machine's path), others as given."""
+    from .datasets import _SINE_FOLDER, sine_tests_folder
+    path = Path(str(source))
+    try:
+        shipped = sine_tests_folder()
+    except DatasetError:
+        return str(source)
+    try:
+        return (_SINE_FOLDER / path.resolve().relative_to(shipped.resolve())).as_posix()
+    except ValueError:
+        return str(source)
 
 
 def _toml(text: str) -> str:

@@ -1,0 +1,155 @@
+"""Every damper model of the catalogue fitted to the measured sine tests and
+compared by what it predicts on tests held out from its fit.
+
+Each model is fitted to the 10 mm / 1 Hz group (five currents, 0-1 A) and
+predicts the 5 mm / 3 Hz group, then the other way round (group-held-out
+validation). The table ranks the models by their held-out median NRMSE: the
+thesis's model comparison, on real measurements.
+
+Run::
+
+    python identification/recipes/compare_models.py --workers 2
+    python identification/recipes/compare_models.py --models bingham modified-dahl
+    python identification/recipes/compare_models.py --scheduler tcp://10.0.0.5:8786 --write
+
+``--write`` writes ``identification/results/comparison.md`` and ``.json``,
+and, for the models the thesis gives no numbers for, a preset fitted to the
+10 mm / 1 Hz group with its 5 mm / 3 Hz prediction as its validation, into
+``models/dampers/sine-tests-<model>.toml`` (only where the fit converged).
+
+Starting values (SI, command in amperes) come from the data, not from the
+held-out group:
+
+* the post-yield force (``|v| > 0.3 v_max``, all ten tests) fitted by linear
+  least squares on ``sign v, u sign v, v, u v``: ``F ~ (114 + 930 u) sign v +
+  (910 + 5680 u) v`` (Coulomb only: ``(161 + 1219 u) sign v``; with one viscous
+  slope: ``(94 + 1219 u) sign v + 1307 v``; with one yield force:
+  ``179 sign v + 22190 u v``);
+* the post-yield force-displacement slope: about 800 N/m;
+* after a reversal the force swings from +0.5 to -0.5 of its peak over 0.2-0.5
+  mm of stroke, so an exponential (Dahl, LuGre bristle) law has an inverse
+  deflection scale ``K ~ ln 3 / 0.3 mm ~ 4000 1/m``;
+* Spencer's preset (``spencer1997``, volts rescaled to amperes by the fit) for
+  the Bouc-Wen variants.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from mrsuspension.datasets import sine_tests
+from mrsuspension.validation import Candidate, held_out
+
+ROOT = Path(__file__).resolve().parents[2]
+#: Seconds left out at each test's start: the stroke ramps up over about
+#: 1.1-1.5 s (1 Hz) and 0.6-0.7 s (3 Hz) and the model starts at rest.
+SKIP = {"10mm": 1.5, "5mm": 0.7}
+
+FA, FB = 114.0, 930.0   # yield force at 0 A [N] and per A [N/A]
+CA, CB = 910.0, 5680.0  # viscous slope at 0 A [N s/m] and per A [N s/(m A)]
+K = 4000.0              # inverse deflection scale [1/m]
+K0 = 800.0              # weak spring [N/m]
+
+#: Spencer's values in amperes (the volts of spencer1997 times 2.25 V / 1 A),
+#: with x0 = 0: the data's force offset was removed, so k1 x0 would only
+#: fit an offset.
+SPENCER_A = dict(c0a=2100.0, c0b=787.5, c1a=28300.0, c1b=663.75, k0=4690.0, k1=500.0, x0=0.0, alpha_a=14000.0,
+                 alpha_b=156375.0, gamma=3.63e6, beta=3.63e6, A=301.0, n=2.0, eta=190.0)
+
+CANDIDATES = {
+    "bingham": Candidate("bingham", initial={"c0": 1307.0, "fc": 94.0, "fc_b": 1219.0, "f0": 0.0}),
+    "bingham-extended": Candidate(
+        "bingham-extended", initial={"c0": 1307.0, "c1": 2.0e4, "k1": 4.0e6, "k2": 4.0e6, "fc": 94.0,
+                                     "fc_b": 1219.0, "f0": 0.0}),
+    "bouc-wen": Candidate(
+        "bouc-wen", initial={"c0a": CA, "c0b": CB, "k0": K0, "x0": 0.0, "alpha_a": FA * K, "alpha_b": FB * K,
+                             "gamma": 0.5 * K ** 2, "beta": 0.5 * K ** 2, "A": 1.0, "n": 2.0},
+        fixed=["A", "n", "x0"]),
+    "modified-bouc-wen": Candidate("modified-bouc-wen", initial="spencer1997", fixed=["A", "n", "x0", "eta"]),
+    "modified-bouc-wen-shear-thinning": Candidate(
+        "modified-bouc-wen-shear-thinning",
+        initial={**SPENCER_A, "c0c": -78.75, "c1c": -66.375, "alpha_c": -15637.5, "v_c": 0.03, "m": 0.5},
+        # the command laws first, with a fixed thinning; then the thinning too
+        fixed=["A", "n", "x0", "eta", "v_c", "m"], then=(["A", "n", "x0", "eta"],)),
+    "dahl": Candidate("dahl", initial={"rho": K, "fc_a": 161.0, "fc_b": 1219.0}),
+    "modified-dahl": Candidate(
+        "modified-dahl", initial={"c0a": CA, "c0b": CB, "fc_a": FA, "fc_b": FB, "k0": K0, "sigma": K, "f0": 0.0,
+                                  "eta": 190.0}),
+    "lugre": Candidate(
+        "lugre", initial={"sigma0a": FA * K, "sigma0b": FB * K, "sigma1": 500.0, "sigma2a": CA, "sigma2b": CB,
+                          "g_c": 1.0 / K, "g_s": 1.1 / K, "v_s": 0.01}),
+    "modified-lugre-1": Candidate(
+        "modified-lugre-1", initial={"sigma_a": FA * K, "sigma0": FB * K, "sigma1": 500.0, "sigma2": CA,
+                                     "sigma_b": CB, "a0": 1.0 / FB}),
+    # sigma2b free: with its default 0 the large-stroke force does not depend on the command
+    "modified-lugre-2": Candidate(
+        "modified-lugre-2", initial={"sigma0a": K / 179.0, "sigma0b": K / 179.0, "sigma1": 500.0, "sigma2a": 100.0,
+                                     "sigma2b": 22190.0, "a0": 1.0 / 179.0}),
+    "modified-lugre-3": Candidate(
+        "modified-lugre-3", initial={"f0": 0.0, "alpha": K, "beta_a": FA * K, "beta_b": FB * K, "gamma_a": CA,
+                                     "gamma_b": CB, "delta_a": K0, "delta_b": 3000.0, "epsilon_a": 500.0,
+                                     "epsilon_b": 500.0}),
+}
+
+#: Models the thesis gives no parameters for: their fits become presets.
+PRESETS = ("modified-bouc-wen-shear-thinning", "modified-dahl", "lugre", "modified-lugre-1", "modified-lugre-2",
+           "modified-lugre-3")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--models", nargs="+", default=list(CANDIDATES), choices=list(CANDIDATES), metavar="MODEL")
+    ap.add_argument("--max-iter", type=int, default=200, help="Ipopt iterations per fit (default 200)")
+    ap.add_argument("--workers", type=int, default=1, help="local processes to run the fits in (default 1)")
+    ap.add_argument("--scheduler", default=None, help="a Dask scheduler address to run the fits on")
+    ap.add_argument("--write", action="store_true", help="write the results and the presets")
+    ap.add_argument("--overwrite", action="store_true", help="replace results and presets written before")
+    args = ap.parse_args()
+    tests = sine_tests()
+    groups = {g: [d for d in tests if d.name.startswith(g)] for g in ("10mm", "5mm")}
+    wall = time.perf_counter()
+    v = held_out({k: CANDIDATES[k] for k in args.models}, groups, skip=SKIP, max_iter=args.max_iter,
+                 workers=args.workers, scheduler=args.scheduler,
+                 progress=lambda done, total: print(f"  {done}/{total} fits done, {time.perf_counter() - wall:.0f} s",
+                                                    file=sys.stderr, flush=True))
+    table = v.table()
+    print(table)
+    print(f"\nbest by held-out median: {v.best()}; {time.perf_counter() - wall:.0f} s in all")
+    if args.write:
+        write(v, table, args.overwrite)
+    return 0
+
+
+def write(v, table: str, overwrite: bool) -> None:
+    from mrsuspension.fileio import outputs
+    out_dir = ROOT / "identification" / "results"
+    out_dir.mkdir(exist_ok=True)
+    lines = ["# Damper models compared on the measured sine tests", "",
+             "Written by `python identification/recipes/compare_models.py --write`. Each model is fitted to one",
+             "group of tests and predicts the other; NRMSE [%] per test, the fitted tests in brackets. The",
+             "held-out error is what counts.", "", "```", table, "```", "",
+             "| model | fitted to | status | iterations | seconds |", "|---|---|---|---|---|"]
+    lines += [f"| {f['label']} | {f['train']} | {f['status']} | {f['iterations']} | {f['seconds']:.0f} |"
+              for f in v.fits]
+    with outputs(overwrite) as out:
+        out.write_bytes(out_dir / "comparison.md", ("\n".join(lines) + "\n").encode())
+        out.write_bytes(out_dir / "comparison.json", (json.dumps(v.to_dict(), indent=1) + "\n").encode())
+    for label in PRESETS:
+        if not any(f["label"] == label for f in v.fits):
+            continue
+        result, held = v.result(label, "10mm")
+        if result is None or not result.success:
+            print(f"{label}: the 10 mm fit did not converge; no preset written", file=sys.stderr)
+            continue
+        path = result.to_preset(ROOT / "models" / "dampers" / f"sine-tests-{label}.toml", overwrite=overwrite,
+                                description=f"{label} fitted to the measured 10 mm / 1 Hz sine tests (0-1 A); "
+                                            f"validated on the 5 mm / 3 Hz tests", held_out=held)
+        print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
