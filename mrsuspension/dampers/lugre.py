@@ -285,6 +285,12 @@ class ModifiedLuGre2(Damper):
     ``sign(v)/a0 + sigma2(u) v``: the yield level ``1/a0`` does not depend on
     the command. This is the LuGre law with ``g = 1/(a0 sigma0(u))``.
 
+    So with ``sigma2b = 0`` (its default) the large-stroke force does not
+    follow the command at all; a fit must free ``sigma2b``. Measured on the
+    sine tests of ``identification/`` (fitted to the 5 mm / 3 Hz group,
+    predicting the 10 mm / 1 Hz group): held-out median NRMSE 31 % with
+    ``sigma2b`` free, 74 % with it held at 0.
+
     Parameters (SI): ``sigma0a`` [N/m], ``sigma0b`` [N/(m V)], ``sigma1``
     [N s/m], ``sigma2a`` [N s/m], ``sigma2b`` [N s/(m V)], ``a0`` [1/N].
     State: ``z`` [m]. Command: voltage (eq. 3.31; the thesis text also
@@ -339,7 +345,14 @@ class ModifiedLuGre3(Damper):
         delta = delta_a + delta_b u,  epsilon = epsilon_a + epsilon_b u
 
     The linear command laws are this module's choice (the thesis only says
-    the four coefficients change with the current). ``z`` saturates at
+    the four coefficients change with the current). Chapter 3 of the thesis
+    lets ``beta``, ``gamma``, ``delta`` and ``epsilon`` follow the current;
+    chapter 5 names ``alpha``, ``beta``, ``gamma`` and ``epsilon`` instead.
+    This class takes chapter 3's reading: fitted to the measured sine tests
+    of ``identification/`` (5 mm / 3 Hz group, predicting the 10 mm / 1 Hz
+    group) the two give held-out medians of 17.5 % and 16.9 %, a difference
+    the data cannot call, and a constant ``alpha`` keeps the deflection
+    bound ``1/alpha`` independent of the command. ``z`` saturates at
     ``1/alpha``; steady sliding gives ``F = f0 + beta(u)/alpha sign(v) +
     gamma(u) v + delta(u) x``.
 
