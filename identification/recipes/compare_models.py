@@ -85,9 +85,10 @@ CANDIDATES = {
     "modified-lugre-1": Candidate(
         "modified-lugre-1", initial={"sigma_a": FA * K, "sigma0": FB * K, "sigma1": 500.0, "sigma2": CA,
                                      "sigma_b": CB, "a0": 1.0 / FB}),
-    # sigma2b free: with its default 0 the large-stroke force does not depend on the command
+    # sigma2b free: with its default 0 the large-stroke force does not depend on the
+    # command; z saturates at 1/(sigma0 a0) = 1/K with a0 = 1/179 N^-1: sigma0 = 179 K
     "modified-lugre-2": Candidate(
-        "modified-lugre-2", initial={"sigma0a": K / 179.0, "sigma0b": K / 179.0, "sigma1": 500.0, "sigma2a": 100.0,
+        "modified-lugre-2", initial={"sigma0a": 179.0 * K, "sigma0b": 179.0 * K, "sigma1": 500.0, "sigma2a": 100.0,
                                      "sigma2b": 22190.0, "a0": 1.0 / 179.0}),
     "modified-lugre-3": Candidate(
         "modified-lugre-3", initial={"f0": 0.0, "alpha": K, "beta_a": FA * K, "beta_b": FB * K, "gamma_a": CA,
