@@ -315,46 +315,50 @@ class _LeastSquares:
 
 
 class _Damping:
-    """Levenberg-Marquardt damping of the Gauss-Newton Hessian, adapted from
-    Ipopt's line search: ``H = J'J + lam mean(diag J'J) I`` in the scaled
-    parameters (each relative to its starting magnitude).
+    """Levenberg-Marquardt damping of the Gauss-Newton Hessian: ``H = J'J +
+    lam mean(diag J'J) I`` in the scaled parameters (each relative to its
+    starting magnitude), ``lam`` adapted as a trust region's.
 
     Why: the Bouc-Wen family's residual is nearly flat along a few
     directions (gamma against beta, the stiffnesses), where the pure
-    Gauss-Newton step is many times the parameters' size. Ipopt's line
-    search then cuts every step to about a tenth and the fit creeps
-    (measured: 4 backtracks per iteration for tens of iterations). Damping
-    turns the step towards the gradient in those directions; ``lam`` grows
-    while the line search cuts the previous step and shrinks while it takes
-    it whole, so near the optimum the step is Gauss-Newton's again. The
-    gradient is exact throughout, so the optimum is the same. The damping is
-    uniform in the scaled parameters, not Marquardt's ``diag(J'J)``, which
-    makes the flat directions the cheapest to move along (measured on the
-    10 mm tests: cost 64 after 25 iterations, against 69 with Marquardt's
-    scaling and 81 undamped)."""
+    Gauss-Newton step is many times the parameters' size; Ipopt's line
+    search then cuts step after step to about a tenth and the fit creeps
+    (measured: four backtracks per iteration for tens of iterations). After
+    each step, the cost's actual decrease is compared with the decrease the
+    damped quadratic model predicted for the step taken: where they agree
+    (ratio above 3/4) ``lam`` shrinks, so near the optimum the step is
+    Gauss-Newton's again; where the model was poor (below 1/4) it grows. A
+    step shortened by a bound agrees with the model and does not raise it.
+    The gradient is exact throughout, so the optimum is the same. The
+    damping is uniform in the scaled parameters, not Marquardt's
+    ``diag(J'J)``, which makes the flat directions the cheapest to move.
+    Measured on windows of the measured tests: on the 10 mm group the cost
+    after 25 iterations falls to 72 from 81 undamped; on the 5 mm group the
+    fit converges to the undamped optimum (62 iterations against 52), where
+    a rule driven by the line search's step fraction instead stalled at
+    150."""
 
     START, LOWEST, HIGHEST = 1e-3, 1e-9, 1e6
 
     def __init__(self):
         self.lam = self.START
-        self._last = None  # (theta, full step) of the previous iteration
+        self._last = None  # (theta, cost, gradient, Hessian) at the previous iterate
 
     def hessian(self, theta, J, r) -> np.ndarray:
         JJ = J.T @ J
         g = J.T @ r
+        cost = 0.5 * float(r @ r)
         if self._last is not None and not np.array_equal(theta, self._last[0]):
-            step, full = theta - self._last[0], self._last[1]
-            taken = float(step @ full) / max(float(full @ full), 1e-300)  # the line search's fraction
-            if taken > 0.9:
+            t0, c0, g0, H0 = self._last
+            step = theta - t0
+            predicted = -(float(g0 @ step) + 0.5 * float(step @ H0 @ step))
+            ratio = (c0 - cost) / predicted if predicted > 0 else -1.0
+            if ratio > 0.75:
                 self.lam = max(self.lam / 3.0, self.LOWEST)
-            elif taken < 0.3:
-                self.lam = min(self.lam * 4.0, self.HIGHEST)
+            elif ratio < 0.25:
+                self.lam = min(self.lam * 2.0, self.HIGHEST)
         H = JJ + self.lam * max(float(np.trace(JJ)) / JJ.shape[0], 1e-300) * np.eye(JJ.shape[0])
-        try:
-            full = np.linalg.solve(H, -g)
-        except np.linalg.LinAlgError:
-            full = -g
-        self._last = (theta.copy(), full)
+        self._last = (theta.copy(), cost, g, H)
         return H
 
 
@@ -453,7 +457,7 @@ def _ipopt(ls: _LeastSquares, n: int, options: dict, progress=None) -> ca.Functi
     hess = ca.Function("hess_lag", [theta, ca.MX(0, 1), lam, ca.MX(0, 1)], [ca.triu(lam * hess_cb(theta))],
                        ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
     options = {**options, "hess_lag": hess}
-    keep = [obj, hess_cb]
+    keep = [obj, hess_cb, damping]
     if progress is not None:
         keep.append(Iteration())
         options["iteration_callback"] = keep[-1]
@@ -919,6 +923,7 @@ class _Problem:
         return _LeastSquares(sims, self.masks, self.p0, self.free, self.scales)
 
     def solve(self, solver, x0, progress=None) -> dict:
+        solver._keep[2].__init__()  # each start damps from the beginning, as in a fresh process
         if progress is not None:
             solver._keep[-1].count, solver._keep[-1].start = 0, time.perf_counter()
         sol = solver(x0=x0, lbx=self.lbx, ubx=self.ubx)
