@@ -710,6 +710,16 @@ def _command_spec(datasets) -> CommandSpec:
     return CommandSpec(kind, lo, hi)
 
 
+def _default_start(model: str) -> str | None:
+    """The preset a fit of ``model`` starts from by default: :data:`STARTS`,
+    else the shipped preset fitted to the measured sine tests."""
+    if model in STARTS:
+        return STARTS[model]
+    from .presets import models_dir
+    fitted = f"sine-tests-{model}"
+    return fitted if (models_dir() / "dampers" / f"{fitted}.toml").is_file() else None
+
+
 def _start(model: str, initial, spec: CommandSpec) -> Damper:
     """The damper the fit starts from: ``initial`` (a Damper, a preset name
     or a dict of values) on the data's command."""
@@ -732,7 +742,7 @@ def _start(model: str, initial, spec: CommandSpec) -> Damper:
     if initial is None:
         raise ValueError(f"fit of {model!r}: give initial= (a preset name, a Damper of that model or a dict of "
                          f"starting values); there is no starting preset for it (STARTS has "
-                         f"{', '.join(sorted(STARTS))})")
+                         f"{', '.join(sorted(STARTS))}, and there is no sine-tests-{model} preset)")
     if not isinstance(initial, dict):
         raise TypeError(f"initial must be a preset name, a Damper or a dict, got {type(initial).__name__}")
     return make_damper(model, dict(initial), command=spec)
@@ -754,7 +764,8 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
         Starting values: a preset name (``'spencer1997'``), a Damper of the
         model, or ``{name: value}`` [SI]. A preset in another command unit
         starts with its per-unit-command terms rescaled to the data's range.
-        Default: the model's preset in :data:`STARTS`.
+        Default: the model's preset in :data:`STARTS`, else the shipped
+        preset ``sine-tests-<model>`` fitted to the measured sine tests.
     fixed : dict or sequence, optional
         Parameters to hold (``{"A": 301.0}`` [SI], or names, or ``None``
         values, at their starting value). Default: the model family's
@@ -814,7 +825,7 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
     if progress is not None and not callable(progress):
         raise TypeError(f"progress must be a callable progress(iteration, cost, seconds), got {progress!r}")
     spec = _command_spec(sets)
-    damper = _start(model, STARTS.get(model) if initial is None else initial, spec)
+    damper = _start(model, _default_start(model) if initial is None else initial, spec)
     names = list(damper.parameters)
     for d in sets:
         check_dataset(d, min_samples=4 * len(names), damper=damper)
