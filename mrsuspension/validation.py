@@ -93,7 +93,8 @@ class Validation:
         are the ones that count; fitted tests are in brackets."""
         tests = [t for names in self.groups.values() for t in names]
         width = max(8, *(len(t) for t in tests))
-        head = f"{'model':28s} {'fitted to':10s} " + " ".join(f"{t:>{width}s}" for t in tests)
+        lw = max(5, *(len(f["label"]) for f in self.fits))
+        head = f"{'model':{lw}s} {'fitted to':10s} " + " ".join(f"{t:>{width}s}" for t in tests)
         lines = [head + f" {'held-out median':>16s}"]
         for f in self.fits:
             cells = []
@@ -102,11 +103,11 @@ class Validation:
                 cells.append(f"{v:{width}.1f}" if t in f["held_out"] else f"{'(' + format(v, '.1f') + ')':>{width}s}")
             med = float(np.median([f["nrmse"][t] for t in f["held_out"]]))
             flag = "" if f["success"] else "  (not converged: " + f["status"] + ")"
-            lines.append(f"{f['label']:28s} {f['train']:10s} " + " ".join(cells) + f" {med:16.1f}{flag}")
+            lines.append(f"{f['label']:{lw}s} {f['train']:10s} " + " ".join(cells) + f" {med:16.1f}{flag}")
         lines.append("")
-        lines.append(f"{'model':28s} {'train median':>13s} {'held-out median':>16s} {'held-out max':>13s}")
+        lines.append(f"{'model':{lw}s} {'train median':>13s} {'held-out median':>16s} {'held-out max':>13s}")
         for label, s in sorted(self.scores().items(), key=lambda kv: kv[1]["held_out"]):
-            lines.append(f"{label:28s} {s['train']:13.1f} {s['held_out']:16.1f} {s['held_out_max']:13.1f}"
+            lines.append(f"{label:{lw}s} {s['train']:13.1f} {s['held_out']:16.1f} {s['held_out_max']:13.1f}"
                          + ("" if s["converged"] else "  (a fit did not converge)"))
         return "\n".join(lines)
 
