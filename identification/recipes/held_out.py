@@ -64,10 +64,12 @@ def main() -> int:
             rows.append((args.model, train, name, "fitted", v))
         for name, v in p.nrmse.items():
             rows.append((args.model, train, name, "held out", v))
-        if args.write:
+        if args.write and not r.success:
+            print(f"the fit to the {train} group did not converge ({r.status}): no preset written")
+        elif args.write:
             out = ROOT / "results" / f"{args.model}-{train}.toml"
             out.parent.mkdir(exist_ok=True)
-            r.to_preset(out, name=f"{args.model}-{train}", overwrite=True,
+            r.to_preset(out, name=f"{args.model}-{train}", overwrite=True, held_out=p,
                         description=f"{args.model} fitted to the {train} group of the measured sine tests")
             print(f"wrote {out}")
     print()
