@@ -63,18 +63,20 @@ def _zdot(z, q, p, eps):
             - p["beta"] * q * az ** p["n"] + p["A"] * q)
 
 
-def spencer_reference(p, command, amplitude=AMPLITUDE, frequency=FREQUENCY, cycles=CYCLES,
-                      ppc=PPC, eps=1e-3):
-    """Spencer's model integrated with scipy; returns (t, F, z, y, u) of the last cycle."""
-    w = 2 * math.pi * frequency
+def _spencer_laws(p, uf, v):
+    return (p["alpha_a"] + p["alpha_b"] * uf, p["c0a"] + p["c0b"] * uf, p["c1a"] + p["c1b"] * uf)
 
-    def coeffs(uf):
-        return (p["alpha_a"] + p["alpha_b"] * uf, p["c0a"] + p["c0b"] * uf, p["c1a"] + p["c1b"] * uf)
+
+def spencer_reference(p, command, amplitude=AMPLITUDE, frequency=FREQUENCY, cycles=CYCLES,
+                      ppc=PPC, eps=1e-3, laws=_spencer_laws):
+    """Spencer's model integrated with scipy; returns (t, F, z, y, u) of the last cycle.
+    ``laws(p, u_filtered, v) -> (alpha, c0, c1)``: Spencer's linear ones by default."""
+    w = 2 * math.pi * frequency
 
     def rhs(t, s):
         z, y, uf = s
         x, v = amplitude * math.sin(w * t), amplitude * w * math.cos(w * t)
-        alpha, c0, c1 = coeffs(uf)
+        alpha, c0, c1 = laws(p, uf, v)
         ydot = (alpha * z + c0 * v + p["k0"] * (x - y)) / (c0 + c1)
         return [_zdot(z, v - ydot, p, eps), ydot, -p["eta"] * (uf - command)]
 
@@ -84,7 +86,7 @@ def spencer_reference(p, command, amplitude=AMPLITUDE, frequency=FREQUENCY, cycl
     assert sol.success, sol.message
     z, y, uf = sol.y
     x, v = _stroke(t, amplitude, frequency)
-    alpha, c0, c1 = coeffs(uf)
+    alpha, c0, c1 = laws(p, uf, v)
     ydot = (alpha * z + c0 * v + p["k0"] * (x - y)) / (c0 + c1)
     force = c1 * ydot + p["k1"] * (x - p["x0"])
     return t[last], force[last], z, y[last], uf[last]
@@ -441,38 +443,17 @@ def _thinning(values=None):
     return ShearThinningBoucWen(values or THINNING, command=CommandSpec("current", 0.0, 1.0))
 
 
-def thinning_reference(p, command, amplitude=AMPLITUDE, frequency=FREQUENCY, cycles=CYCLES, ppc=PPC, eps=1e-3):
-    """The shear-thinning variant integrated with scipy; (t, F) of the last cycle."""
-    w = 2 * math.pi * frequency
-
-    def coeffs(uf, v):
-        law = [p[f"{k}a"] + p[f"{k}b"] * uf + p[f"{k}c"] * uf ** 2 for k in ("alpha_", "c0", "c1")]
-        law[1] *= (1 + (v / p["v_c"]) ** 2) ** ((p["m"] - 1) / 2)
-        return law
-
-    def rhs(t, s):
-        z, y, uf = s
-        x, v = amplitude * math.sin(w * t), amplitude * w * math.cos(w * t)
-        alpha, c0, c1 = coeffs(uf, v)
-        ydot = (alpha * z + c0 * v + p["k0"] * (x - y)) / (c0 + c1)
-        return [_zdot(z, v - ydot, p, eps), ydot, -p["eta"] * (uf - command)]
-
-    t, last = _grid(cycles, ppc, frequency)
-    sol = solve_ivp(rhs, (0.0, t[-1]), [0.0, 0.0, float(command)], method="LSODA", t_eval=t,
-                    rtol=1e-11, atol=1e-14)
-    assert sol.success, sol.message
-    z, y, uf = sol.y
-    x, v = _stroke(t, amplitude, frequency)
-    alpha, c0, c1 = coeffs(uf, v)
-    ydot = (alpha * z + c0 * v + p["k0"] * (x - y)) / (c0 + c1)
-    return t[last], (c1 * ydot + p["k1"] * (x - p["x0"]))[last]
+def _thinning_laws(p, uf, v):
+    """The variant's quadratic laws, c0 thinning with the velocity."""
+    alpha, c0, c1 = (p[f"{k}a"] + p[f"{k}b"] * uf + p[f"{k}c"] * uf ** 2 for k in ("alpha_", "c0", "c1"))
+    return alpha, c0 * (1 + (v / p["v_c"]) ** 2) ** ((p["m"] - 1) / 2), c1
 
 
 @pytest.mark.parametrize("command", [0.0, 0.5, 1.0])
 def test_shear_thinning_loop_matches_independent_integration(command):
     d = _thinning({**THINNING, "k1": 800.0, "x0": 0.01})
     lp = loop(d, AMPLITUDE, FREQUENCY, command, cycles=CYCLES, points_per_cycle=PPC)
-    t, force = thinning_reference(d.parameters.valuesdict(), command)
+    t, force, *_ = spencer_reference(d.parameters.valuesdict(), command, laws=_thinning_laws)
     np.testing.assert_allclose(lp.t, t, rtol=0, atol=1e-12)
     assert _relative_error(lp.force, force) < 1e-5  # measured 1.5e-7 to 5.3e-7
     assert lp.energy() > 0  # dissipative

@@ -148,11 +148,14 @@ class ModifiedBoucWen(Damper):
         if p["c0a"] + p["c1a"] <= 0:
             raise ParameterError(f"damper {self.name}: c0a + c1a must be positive (y' divides by c0 + c1)")
 
+    def _coefficients(self, p, uf, v):
+        """``alpha``, ``c0`` and ``c1`` at the filtered command ``uf`` and the
+        stroke velocity ``v``: Spencer's linear laws (eq. 3.18)."""
+        return (p["alpha_a"] + p["alpha_b"] * uf, p["c0a"] + p["c0b"] * uf, p["c1a"] + p["c1b"] * uf)
+
     def equations(self, x, v, u, s, w, p):
         uf = s["u_filtered"]
-        alpha = p["alpha_a"] + p["alpha_b"] * uf
-        c0 = p["c0a"] + p["c0b"] * uf
-        c1 = p["c1a"] + p["c1b"] * uf
+        alpha, c0, c1 = self._coefficients(p, uf, v)
         z, y = s["z"], s["y"]
         ydot = (alpha * z + c0 * v + p["k0"] * (x - y)) / (c0 + c1)
         vals = self.parameters.valuesdict()
@@ -180,7 +183,7 @@ def _quadratic_specs(name: str, per: str, what: str) -> tuple:
             ParameterSpec(f"{name}c", f"{per}/(m {{u}}^2)", f"{what} per unit command squared", min=-INF))
 
 
-class ShearThinningBoucWen(Damper):
+class ShearThinningBoucWen(ModifiedBoucWen):
     """Spencer's modified Bouc-Wen damper with quadratic command laws and a
     shear-thinning high-velocity dashpot: the catalogue's variant chosen by
     held-out error on measured tests.
@@ -228,7 +231,6 @@ class ShearThinningBoucWen(Damper):
         *_SHAPE,
         ParameterSpec("eta", "1/s", "bandwidth of the first-order command filter", min=1e-12),
     )
-    states = ModifiedBoucWen.states
     default_command = CommandSpec("current", 0.0, 1.0)
 
     def validate(self):
@@ -246,22 +248,7 @@ class ShearThinningBoucWen(Damper):
     def _law(p, name, u):
         return p[f"{name}a"] + p[f"{name}b"] * u + p[f"{name}c"] * u * u
 
-    def equations(self, x, v, u, s, w, p):
-        uf = s["u_filtered"]
-        alpha, c0, c1 = self._law(p, "alpha_", uf), self._law(p, "c0", uf), self._law(p, "c1", uf)
-        c0 = c0 * (1 + (v / p["v_c"]) ** 2) ** ((p["m"] - 1) / 2)
-        z, y = s["z"], s["y"]
-        ydot = (alpha * z + c0 * v + p["k0"] * (x - y)) / (c0 + c1)
-        vals = self.parameters.valuesdict()
-        zdot = bouc_wen_rate(z, v - ydot, p["A"], p["beta"], p["gamma"], p["n"], self.smoothing,
-                             _z_eps(vals["A"], vals["beta"], vals["gamma"], vals["n"]))
-        force = c1 * ydot + p["k1"] * (x - p["x0"])
-        return DamperEquations(force=force, rates=[zdot, ydot, -p["eta"] * (uf - u)], residuals=[])
-
-    def rest_state(self, x, command):
-        return {"z": 0.0, "y": x, "u_filtered": command}
-
-    def z_bound(self) -> float:
-        """Bound on ``|z|`` [m]."""
-        p = self.parameters.valuesdict()
-        return z_bound(p["A"], p["beta"], p["gamma"], p["n"])
+    def _coefficients(self, p, uf, v):
+        # Spencer's equations with these laws; only c0 depends on the velocity
+        c0 = self._law(p, "c0", uf) * (1 + (v / p["v_c"]) ** 2) ** ((p["m"] - 1) / 2)
+        return self._law(p, "alpha_", uf), c0, self._law(p, "c1", uf)
