@@ -195,14 +195,16 @@ def _fit_group(task) -> dict:
                      "nrmse": {d.name: math.nan for sets in groups.values() for d in sets}, "held_out": held},
                     (None, None))
         scores = dict(r.nrmse)
-        # one prediction of every held-out test, each over its own group's skip
-        forces, skip_of = [], {d.name: skips[g] for g, sets in groups.items() for d in sets}
-        for d in others:
-            p = predict(r.damper, d, skip=skip_of[d.name], max_step=max_step)
-            scores.update(p.nrmse)
-            forces += p.force
+        # one prediction per held-out group (its tests on threads), over the group's skip
+        forces = []
+        for g, sets in groups.items():
+            if g != train:
+                p = predict(r.damper, sets, skip=skips[g], max_step=max_step)
+                scores.update(p.nrmse)
+                forces += p.force
     from .fit import Prediction
-    prediction = Prediction(others, forces, {k: scores[k] for k in held}, min(skip_of[k] for k in held))
+    prediction = Prediction(others, forces, {k: scores[k] for k in held},
+                            min(skips[g] for g in groups if g != train))
     return ({"label": label, "model": c.model, "train": train, "status": r.status, "success": r.success,
              "iterations": iterations, "seconds": seconds, "values": dict(r.damper.parameters.valuesdict()),
              "nrmse": scores, "held_out": held}, (r, prediction))
