@@ -85,6 +85,10 @@ FLAT_DIRECTION = 1e-5
 STARTS = {"modified-bouc-wen": "spencer1997", "bingham": "thesis-bingham"}
 
 
+#: a fit's status when its own least-squares test stopped Ipopt (:func:`_step_in_stderr`)
+CONVERGED = "Converged_Step_Below_Stderr"
+
+
 class FitError(RuntimeError):
     """Ipopt did not find a fit: its status, and what to try."""
 
@@ -295,23 +299,61 @@ class _LeastSquares:
         p[self.free] = np.asarray(theta, dtype=float).ravel() * self.scales
         return p
 
-    def at(self, theta, jacobian: bool = True):
+    def at(self, theta):
+        """``(r, J, worst)`` at ``theta``. The Jacobian is computed with every
+        residual: Ipopt asks for the gradient at every
+        point it accepts, and the simulation with sensitivities costs about
+        1.6 times one without (0.72 s against 0.45 s on the five 10 mm
+        tests), so simulating once per point is cheaper than twice unless
+        most trial points are rejected."""
         key = np.asarray(theta, dtype=float).ravel().tobytes()
-        if self._at is not None and self._at[0] == key and (self._at[2] is not None or not jacobian):
+        if self._at is not None and self._at[0] == key:
             return self._at[1], self._at[2], self._at[3]
         p = self.params(theta)
         rs, Js, worst = [], [], 0.0
-        free = tuple(self.free) if jacobian else None
-        for sim, mask, sig, (f, df, w) in zip(self.sims, self.masks, self.sigma, _run_all(self.sims, p, free)):
+        for sim, mask, sig, (f, df, w) in zip(self.sims, self.masks, self.sigma,
+                                              _run_all(self.sims, p, tuple(self.free))):
             worst = max(worst, w)
             rs.append((f[mask] - sim.dataset.force[1:][mask]) / sig)
-            if jacobian:
-                Js.append(df[mask] * self.scales / sig)
+            Js.append(df[mask] * self.scales / sig)
         r = np.concatenate(rs)
-        J = np.vstack(Js) if jacobian else None
+        J = np.vstack(Js)
         self._at = (key, r, J, worst)
         self.evaluations += 1
         return r, J, worst
+
+
+#: the fit has converged when its Gauss-Newton step is shorter than this many standard errors
+STEP_TOLERANCE = 1e-2
+
+
+def _step_in_stderr(theta, r, J, lbx, ubx) -> float:
+    """Length of the Gauss-Newton step from ``theta`` in standard errors
+    (``sqrt(g' (J'J)^+ g / s^2)``, ``s^2`` the residual variance), over the
+    parameters not held at a bound by the gradient.
+
+    Why this stopping test and not only Ipopt's: with a residual that stays
+    large at the optimum (a model fitted to measurements), Gauss-Newton
+    converges linearly, and Ipopt's tolerance on the gradient is met only
+    tens of iterations after the parameters stopped moving (measured on the
+    five 10 mm tests: the cost settled to 8 digits at iteration 47, Ipopt
+    stopped at 77). A step of a hundredth of a standard error changes no
+    reported digit that the data can support."""
+    g = J.T @ r
+    with np.errstate(invalid="ignore"):
+        at_lower = np.isfinite(lbx) & (theta - lbx <= 1e-6 * np.maximum(1.0, np.abs(lbx))) & (g > 0)
+        at_upper = np.isfinite(ubx) & (ubx - theta <= 1e-6 * np.maximum(1.0, np.abs(ubx))) & (g < 0)
+    keep = ~(at_lower | at_upper)
+    if not np.any(keep):
+        return 0.0
+    dof = max(1, r.size - theta.size)
+    s2 = float(r @ r) / dof
+    if s2 <= 0:
+        return math.inf
+    # g' (J'J)^+ g is the squared length of r's projection on J's range
+    U, sv, _ = np.linalg.svd(J[:, keep], full_matrices=False)
+    U = U[:, sv > 1e-13 * sv[0]] if sv[0] > 0 else U[:, :0]
+    return math.sqrt(float(np.sum(np.square(U.T @ r))) / s2)
 
 
 class _Damping:
@@ -327,28 +369,37 @@ class _Damping:
     each step, the cost's actual decrease is compared with the decrease the
     damped quadratic model predicted for the step taken: where they agree
     (ratio above 3/4) ``lam`` shrinks, so near the optimum the step is
-    Gauss-Newton's again; where the model was poor (below 1/4) it grows. A
-    step shortened by a bound agrees with the model and does not raise it.
-    The gradient is exact throughout, so the optimum is the same. The
-    damping is uniform in the scaled parameters, not Marquardt's
-    ``diag(J'J)``, which makes the flat directions the cheapest to move.
-    Measured on windows of the measured tests: on the 10 mm group the cost
-    after 25 iterations falls to 72 from 81 undamped; on the 5 mm group the
-    fit converges to the undamped optimum (62 iterations against 52), where
-    a rule driven by the line search's step fraction instead stalled at
-    150."""
+    Gauss-Newton's again; where the model was poor (below 1/4) it grows.
+    Where Ipopt's line search rejected trial points before accepting one
+    (``trials - 1`` of them, counted as the residuals evaluated since the
+    last Hessian), the full step was too long: ``lam`` doubles for each, as
+    Levenberg-Marquardt's does after a failed step. A step shortened by a
+    bound agrees with the model and does not raise it. The gradient is
+    exact throughout, so the optimum is the same. The damping is uniform in
+    the scaled parameters, not Marquardt's ``diag(J'J)``, which makes the
+    flat directions the cheapest to move. Measured on the five 10 mm tests
+    (Spencer's model from ``spencer1997``): undamped, 77 iterations and 200
+    residuals; damped by the ratio alone, Ipopt's steps were still cut to
+    about a tenth (four trials an iteration) for 17 iterations; with the
+    doubling too, 53 iterations and 92 residuals to the same optimum (cost
+    equal to 9 digits, with the stopping test of :func:`_step_in_stderr`);
+    quadrupling instead of doubling, 65 and 105."""
 
     START, LOWEST, HIGHEST = 1e-3, 1e-9, 1e6
 
     def __init__(self):
         self.lam = self.START
+        self.seen = 0  # residual evaluations when the Hessian was last asked for
         self._last = None  # (theta, cost, gradient, Hessian) at the previous iterate
 
-    def hessian(self, theta, J, r) -> np.ndarray:
+    def hessian(self, theta, J, r, trials: int = 1) -> np.ndarray:
         JJ = J.T @ J
         g = J.T @ r
         cost = 0.5 * float(r @ r)
-        if self._last is not None and not np.array_equal(theta, self._last[0]):
+        rejected = trials - 1
+        if self._last is not None and rejected > 0:
+            self.lam = min(max(self.lam, self.START) * 2.0 ** rejected, self.HIGHEST)
+        elif self._last is not None and not np.array_equal(theta, self._last[0]):
             t0, c0, g0, H0 = self._last
             step = theta - t0
             predicted = -(float(g0 @ step) + 0.5 * float(step @ H0 @ step))
@@ -362,7 +413,7 @@ class _Damping:
         return H
 
 
-def _ipopt(ls: _LeastSquares, n: int, options: dict, progress=None) -> ca.Function:
+def _ipopt(ls: _LeastSquares, n: int, lbx, ubx, options: dict, progress=None) -> ca.Function:
     """Ipopt on ``0.5 |r(theta)|^2`` with the exact gradient ``J' r`` and the
     Gauss-Newton Hessian ``J' J`` (damped, :class:`_Damping`), both from
     :class:`_LeastSquares`."""
@@ -384,7 +435,8 @@ def _ipopt(ls: _LeastSquares, n: int, options: dict, progress=None) -> ca.Functi
         def eval(self, arg):
             theta = np.asarray(arg[0], dtype=float).ravel()
             r, J, _ = ls.at(arg[0])
-            return [damping.hessian(theta, J, r)]
+            trials, damping.seen = ls.evaluations - damping.seen, ls.evaluations
+            return [damping.hessian(theta, J, r, trials)]
 
     class Gradient(ca.Callback):
         def __init__(self):
@@ -417,7 +469,7 @@ def _ipopt(ls: _LeastSquares, n: int, options: dict, progress=None) -> ca.Functi
             return ca.Sparsity.dense(n, 1)
 
         def eval(self, arg):
-            r, _, _ = ls.at(arg[0], jacobian=False)
+            r, _, _ = ls.at(arg[0])
             return [0.5 * float(r @ r)]
 
         def has_jacobian(self):
@@ -428,11 +480,12 @@ def _ipopt(ls: _LeastSquares, n: int, options: dict, progress=None) -> ca.Functi
             return ca.Function(name, [x, f], [self.gradient(x, f)], inames, onames)
 
     class Iteration(ca.Callback):
-        """Ipopt's iteration callback: ``progress(iteration, cost, seconds)``."""
+        """Ipopt's iteration callback: ``progress(iteration, cost, seconds)``,
+        and the least-squares stopping test (:func:`_step_in_stderr`)."""
 
         def __init__(self):
             ca.Callback.__init__(self)
-            self.count, self.start = 0, time.perf_counter()
+            self.count, self.start, self.converged = 0, time.perf_counter(), False
             self.construct("fit_progress", {})
 
         def get_n_in(self):
@@ -447,9 +500,13 @@ def _ipopt(ls: _LeastSquares, n: int, options: dict, progress=None) -> ca.Functi
                 ca.Sparsity.dense(1, 1) if name == "f" else ca.Sparsity(0, 1))
 
         def eval(self, arg):
-            progress(self.count, float(arg[1]), time.perf_counter() - self.start)
+            if progress is not None:
+                progress(self.count, float(arg[1]), time.perf_counter() - self.start)
             self.count += 1
-            return [0]
+            theta = np.asarray(arg[0], dtype=float).ravel()
+            r, J, _ = ls.at(theta)
+            self.converged = _step_in_stderr(theta, r, J, lbx, ubx) < STEP_TOLERANCE
+            return [1 if self.converged else 0]  # nonzero: Ipopt stops
 
     damping = _Damping()
     obj, hess_cb = Objective(), Hessian()
@@ -457,10 +514,8 @@ def _ipopt(ls: _LeastSquares, n: int, options: dict, progress=None) -> ca.Functi
     hess = ca.Function("hess_lag", [theta, ca.MX(0, 1), lam, ca.MX(0, 1)], [ca.triu(lam * hess_cb(theta))],
                        ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
     options = {**options, "hess_lag": hess}
-    keep = [obj, hess_cb, damping]
-    if progress is not None:
-        keep.append(Iteration())
-        options["iteration_callback"] = keep[-1]
+    keep = [obj, hess_cb, damping, Iteration()]
+    options["iteration_callback"] = keep[-1]
     solver = ca.nlpsol("fit", "ipopt", {"x": theta, "f": obj(theta)}, options)
     solver._keep = keep  # the callbacks live as long as the solver
     return solver
@@ -537,7 +592,9 @@ class FitResult:
     nrmse_overall : float
         Root mean square of the tests' NRMSE [%].
     status : str
-        Ipopt's return status.
+        Ipopt's return status, or :data:`CONVERGED` when the fit's own
+        least-squares test stopped Ipopt (the Gauss-Newton step shorter than
+        :data:`STEP_TOLERANCE` standard errors).
     success : bool
     iterations : int
     wall_time : float
@@ -789,7 +846,9 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
     seed : int
         Seed of the perturbed starts.
     max_iter, tol
-        Ipopt's iteration limit and tolerance.
+        Ipopt's iteration limit and tolerance. The fit also ends, with
+        status :data:`CONVERGED`, once its Gauss-Newton step is shorter
+        than :data:`STEP_TOLERANCE` (a hundredth) of a standard error.
     progress : callable, optional
         ``progress(iteration, cost, seconds)`` after each Ipopt iteration
         (cost: half the sum of squared scaled residuals; seconds since the
@@ -850,7 +909,7 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
     x0s = _starting_points(p0[free_idx] / scales, lbx, ubx, starts, seed)
     ls = problem.least_squares()
     if scheduler is None and workers == 1:
-        solver = _ipopt(ls, len(free_idx), opts, progress)
+        solver = _ipopt(ls, len(free_idx), lbx, ubx, opts, progress)
         tried = [problem.solve(solver, x0, progress) for x0 in x0s]
     else:
         tried = run_tasks(_solve_start, [(problem, x0) for x0 in x0s], workers=workers, scheduler=scheduler)
@@ -858,7 +917,7 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
     for t in tried:
         if np.isfinite(t["cost"]) and (best is None or t["cost"] < best["cost"]):
             best = t
-    ok = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+    ok = {"Solve_Succeeded", "Solved_To_Acceptable_Level", CONVERGED}
     if best is None:
         raise FitError(tried[-1]["status"], "start from other values (initial=), use starts > 1, free fewer "
                        "parameters, or check the data's units and sign convention")
@@ -935,11 +994,13 @@ class _Problem:
 
     def solve(self, solver, x0, progress=None) -> dict:
         solver._keep[2].__init__()  # each start damps from the beginning, as in a fresh process
-        if progress is not None:
-            solver._keep[-1].count, solver._keep[-1].start = 0, time.perf_counter()
+        solver._keep[-1].count, solver._keep[-1].start = 0, time.perf_counter()
         sol = solver(x0=x0, lbx=self.lbx, ubx=self.ubx)
         st = solver.stats()
-        return {"cost": float(sol["f"]), "theta": np.asarray(sol["x"]).ravel(), "status": st["return_status"],
+        status = st["return_status"]
+        if status == "User_Requested_Stop" and solver._keep[-1].converged:
+            status = CONVERGED
+        return {"cost": float(sol["f"]), "theta": np.asarray(sol["x"]).ravel(), "status": status,
                 "iterations": int(st["iter_count"])}
 
 
@@ -947,7 +1008,7 @@ def _solve_start(task) -> dict:
     """One start of a fit, in a worker process."""
     problem, x0 = task
     ls = problem.least_squares()
-    return problem.solve(_ipopt(ls, len(problem.free), problem.options), x0)
+    return problem.solve(_ipopt(ls, len(problem.free), problem.lbx, problem.ubx, problem.options), x0)
 
 
 def _magnitude(lo: float, hi: float) -> float:

@@ -10,10 +10,11 @@ import pytest
 
 import mrsuspension as ms
 from mrsuspension.datasets import DatasetError, sine_tests, synthetic
-from mrsuspension.fit import FitError, FitResult, fit, nrmse, predict
+from mrsuspension.fit import CONVERGED, FitError, FitResult, _step_in_stderr, fit, nrmse, predict
 from mrsuspension.parameters import ParameterError
 
 SHAPE = ["A", "n", "eta", "x0", "gamma", "beta", "k0", "c1a", "c1b", "k1"]
+SUCCEEDED = {"Solve_Succeeded", "Solved_To_Acceptable_Level", CONVERGED}
 
 
 @pytest.fixture(scope="module")
@@ -60,9 +61,54 @@ def test_the_result_carries_statistics_and_a_report(recovered):
     text = r.report()
     for k in r.free:
         assert k in text
-    assert "Solve_Succeeded" in text and "(fixed)" in text
+    assert r.success and r.status in text and "(fixed)" in text
     assert r.iterations > 0 and r.wall_time > 0
     assert r.damper.command.unit == "V"  # the data's unit
+
+
+def test_the_stopping_test_measures_the_gauss_newton_step_in_standard_errors():
+    """On a linear least-squares problem the Gauss-Newton step from any
+    point is the way to the optimum: its length in standard errors is
+    ``sqrt(d' J'J d / s^2)``, zero at the optimum. A parameter pressed on
+    its bound by the gradient does not count; an infinite bound holds
+    nothing (a bug caught: ``theta - (-inf) <= inf`` held every parameter
+    with an infinite lower bound and stopped a fit 30 % above its optimum)."""
+    rng = np.random.default_rng(3)
+    J = rng.normal(size=(200, 3))
+    y = J @ np.array([1.0, -2.0, 0.5]) + rng.normal(scale=0.1, size=200)
+    best = np.linalg.lstsq(J, y, rcond=None)[0]
+    inf = np.full(3, np.inf)
+    s2 = float(np.sum((J @ best - y) ** 2)) / (200 - 3)
+    assert _step_in_stderr(best, J @ best - y, J, -inf, inf) < 1e-9
+    d = np.array([0.01, 0.0, -0.02])
+    off = best + d
+    r = J @ off - y
+    dof_s2 = float(r @ r) / (200 - 3)
+    assert _step_in_stderr(off, r, J, -inf, inf) == pytest.approx(math.sqrt(d @ J.T @ J @ d / dof_s2), rel=1e-9)
+    assert dof_s2 > s2
+    # the first parameter on its lower bound, the gradient pushing it down: not counted
+    lb = np.array([off[0], -np.inf, -np.inf])
+    g = J.T @ r
+    assert g[0] > 0
+    J2 = J[:, 1:]
+    U = np.linalg.svd(J2, full_matrices=False)[0]
+    assert _step_in_stderr(off, r, J, lb, inf) == pytest.approx(math.sqrt(np.sum((U.T @ r) ** 2) / dof_s2), rel=1e-9)
+
+
+def test_the_fits_own_stopping_test_ends_at_ipopts_optimum(spencer, tests_v, recovered, monkeypatch):
+    """The stopping test ends the fit where Ipopt's own tolerance would have
+    (it is switched off here): the parameters agree within a twentieth of a
+    standard error, the cost to 1e-6."""
+    import mrsuspension.fit as mfit
+    true = spencer.parameters.valuesdict()
+    start = {k: v * (1.3 if k in ("c0a", "alpha_a", "alpha_b", "c0b") else 1.0) for k, v in true.items()}
+    monkeypatch.setattr(mfit, "STEP_TOLERANCE", 0.0)
+    tight = fit("modified-bouc-wen", tests_v, initial=start, fixed=SHAPE)
+    assert tight.status != CONVERGED and tight.success
+    assert recovered.iterations <= tight.iterations
+    for k in recovered.free:
+        assert abs(recovered.values[k] - tight.values[k]) < 0.05 * tight.stderr[k], k
+    assert recovered.nrmse_overall == pytest.approx(tight.nrmse_overall, rel=1e-6)
 
 
 def test_a_prediction_does_not_depend_on_the_datas_sampling_step(spencer):
@@ -171,7 +217,7 @@ def test_cli_identify_writes_a_preset_and_predict_scores_it(spencer, tests_v, tm
     captured = capsys.readouterr()
     assert preset.exists() and "NRMSE overall" in captured.out and "iteration" in captured.err
     data = json.loads(js.read_text())
-    assert data["model"] == "modified-bouc-wen" and data["status"] == "Solve_Succeeded"
+    assert data["model"] == "modified-bouc-wen" and data["status"] in SUCCEEDED
     assert data["parameters"]["k1"] == {"value": k1, "stderr": None, "fixed": True}
     assert {"value", "stderr"} <= set(data["parameters"]["alpha_a"]) and data["parameters"]["alpha_a"]["stderr"] > 0
     assert [t["file"] for t in data["tests"]] == files
