@@ -620,9 +620,12 @@ def _presets(args) -> int:
     from .presets import list_presets, models_dir
 
     print(f"presets in {models_dir()}")
-    for p in list_presets():
+    presets = list_presets()
+    wn = max([22] + [len(p.name) for p in presets])
+    wm = max([20] + [len(p.model) for p in presets])
+    for p in presets:
         quality = p.fit_quality()
-        print(f"  {p.kind:8s} {p.name:22s} {p.model:20s} {quality or p.description[:70]}")
+        print(f"  {p.kind:8s} {p.name:{wn}s} {p.model:{wm}s} {quality or p.description[:70]}")
     return 0
 
 

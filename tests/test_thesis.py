@@ -110,10 +110,17 @@ def test_values_follow_the_car():
 
 
 def test_missing_models_are_listed_not_invented(report):
-    have = {p.model for p in ms.list_presets() if p.kind == "damper"}
+    # a preset counts only in the thesis's command (volts) or with no command:
+    # the presets fitted to the measured sine tests take a current (another damper)
+    kinds = {p.name: ms.load_damper(p.name).command.kind for p in ms.list_presets() if p.kind == "damper"}
+    have = {p.model for p in ms.list_presets() if p.kind == "damper" and kinds[p.name] in ("voltage", "none")}
     expected = [m.abbreviation for m in thesis.THESIS_MODELS if m.catalogue not in have]
     assert [m.abbreviation for m in report.missing] == expected
     assert {"MDM1", "MLGM2"} <= set(expected)  # no published parameters for them yet
+    fitted = {p.model for p in ms.list_presets() if p.kind == "damper" and kinds[p.name] == "current"}
+    for m in report.missing:
+        if m.catalogue in fitted:
+            assert "current, not the thesis's voltage" in m.reason
     for m in report.missing:
         assert m.reason
         assert m.abbreviation in report.text() and m.reason in report.text()
