@@ -711,8 +711,15 @@ class FitResult:
                  f"NRMSE overall {self.nrmse_overall:.2f} % (per test: "
                  + ", ".join(f"{k} {v:.2f} %" for k, v in self.nrmse.items()) + ")", "",
                  f"{'parameter':12s} {'value':>14s} {'std error':>12s} {'rel':>8s}  unit"]
+        params = self.damper.parameters
         for k in self.free:
             v, e = self.values[k], self.stderr[k]
+            q = params[k]
+            if math.isclose(v, q.min, rel_tol=1e-9, abs_tol=1e-12 * max(1.0, abs(v))) or \
+                    math.isclose(v, q.max, rel_tol=1e-9, abs_tol=1e-12 * max(1.0, abs(v))):
+                # on its bound: the standard error is that of an unconstrained estimate
+                lines.append(f"{k:12s} {v:14.6g} {e:12.3g} {'at bound':>8s}  {units.get(k, '')}")
+                continue
             rel = abs(e / v) * 100 if v else math.inf
             lines.append(f"{k:12s} {v:14.6g} {e:12.3g} {rel:7.2g}%  {units.get(k, '')}")
         for k, v in self.fixed.items():

@@ -66,6 +66,18 @@ def test_the_result_carries_statistics_and_a_report(recovered):
     assert r.damper.command.unit == "V"  # the data's unit
 
 
+def test_the_report_marks_a_parameter_on_its_bound(recovered):
+    """A parameter that ends on its bound has the standard error of an
+    unconstrained estimate, not a relative error: the report says so."""
+    import dataclasses
+    k = recovered.free[0]
+    assert recovered.damper.parameters[k].min == 0.0
+    on_bound = dataclasses.replace(recovered, values={**recovered.values, k: 0.0})
+    line = next(ln for ln in on_bound.report().splitlines() if ln.startswith(k + " "))
+    assert "at bound" in line and "%" not in line
+    assert "at bound" not in recovered.report()
+
+
 def test_the_stopping_test_measures_the_gauss_newton_step_in_standard_errors():
     """On a linear least-squares problem the Gauss-Newton step from any
     point is the way to the optimum: its length in standard errors is
