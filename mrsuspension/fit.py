@@ -930,8 +930,11 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
                        "parameters, or check the data's units and sign convention")
     th = best["theta"]
     # Ipopt relaxes bounds by about 1e-8 of a variable: a parameter at its bound
-    # may come back just outside (k0 = -5e-5 N/m was seen), which no damper takes
-    th = np.clip(th, lbx, ubx)
+    # may come back just outside (k0 = -5e-5 N/m was seen), which no damper
+    # takes, or just inside (k0 = 1.4e-11 N/m): it is put on the bound, so a
+    # preset records the bound and a fit started from it scales that parameter
+    # by its bounds, not by 1e-11
+    th = _onto_bounds(np.clip(th, lbx, ubx), lbx, ubx)
     p_fit = ls.params(th)
     try:
         fitted = damper.with_values(**{k: float(p_fit[i]) for i, k in enumerate(names)})
@@ -1016,6 +1019,18 @@ def _solve_start(task) -> dict:
     problem, x0 = task
     ls = problem.least_squares()
     return problem.solve(_ipopt(ls, len(problem.free), problem.lbx, problem.ubx, problem.options), x0)
+
+
+def _onto_bounds(theta, lbx, ubx, within: float = 1e-6) -> np.ndarray:
+    """``theta`` (scaled) with each value within ``within`` of a finite bound
+    (relative to the bound's size, at least 1) put on it."""
+    theta = np.array(theta, dtype=float)
+    with np.errstate(invalid="ignore"):
+        lower = np.isfinite(lbx) & (theta - lbx <= within * np.maximum(1.0, np.abs(lbx)))
+        upper = np.isfinite(ubx) & (ubx - theta <= within * np.maximum(1.0, np.abs(ubx)))
+    theta[lower] = np.asarray(lbx)[lower]
+    theta[upper] = np.asarray(ubx)[upper]
+    return theta
 
 
 def _magnitude(lo: float, hi: float) -> float:

@@ -10,7 +10,7 @@ import pytest
 
 import mrsuspension as ms
 from mrsuspension.datasets import DatasetError, sine_tests, synthetic
-from mrsuspension.fit import CONVERGED, FitError, FitResult, _step_in_stderr, fit, nrmse, predict
+from mrsuspension.fit import CONVERGED, FitError, FitResult, _onto_bounds, _step_in_stderr, fit, nrmse, predict
 from mrsuspension.parameters import ParameterError
 
 SHAPE = ["A", "n", "eta", "x0", "gamma", "beta", "k0", "c1a", "c1b", "k1"]
@@ -64,6 +64,18 @@ def test_the_result_carries_statistics_and_a_report(recovered):
     assert r.success and r.status in text and "(fixed)" in text
     assert r.iterations > 0 and r.wall_time > 0
     assert r.damper.command.unit == "V"  # the data's unit
+
+
+def test_a_parameter_ipopt_leaves_a_hair_inside_its_bound_is_put_on_it():
+    """Ipopt ends a parameter pressed on its bound about 1e-8 inside it (k0 =
+    1.4e-11 N/m was seen in a preset); the fit puts it on the bound, so the
+    preset records 0 and a fit started from it does not scale k0 by 1e-11."""
+    inf = np.inf
+    lb = np.array([0.0, 0.0, -inf, -inf, 100.0])
+    ub = np.array([inf, inf, 2.0, inf, inf])
+    got = _onto_bounds([1e-8, 0.5, 2.0 - 1e-9, -1e-9, 100.0 + 1e-5], lb, ub)
+    np.testing.assert_array_equal(got, [0.0, 0.5, 2.0, -1e-9, 100.0])
+    assert _onto_bounds([1e-5], np.array([0.0]), np.array([inf]))[0] == 1e-5
 
 
 def test_the_report_marks_a_parameter_on_its_bound(recovered):
