@@ -301,11 +301,11 @@ class _LeastSquares:
 
     def at(self, theta):
         """``(r, J, worst)`` at ``theta``. The Jacobian is computed with every
-        residual: Ipopt asks for the gradient at every
-        point it accepts, and the simulation with sensitivities costs about
-        1.6 times one without (0.72 s against 0.45 s on the five 10 mm
-        tests), so simulating once per point is cheaper than twice unless
-        most trial points are rejected."""
+        residual: Ipopt asks for the gradient at every point it accepts, and
+        the simulation with sensitivities costs about 1.6 times one without
+        (0.72 s against 0.45 s on the five 10 mm tests), so simulating once
+        per point is cheaper than twice unless most trial points are
+        rejected."""
         key = np.asarray(theta, dtype=float).ravel().tobytes()
         if self._at is not None and self._at[0] == key:
             return self._at[1], self._at[2], self._at[3]
