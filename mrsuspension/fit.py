@@ -327,10 +327,34 @@ class _LeastSquares:
 STEP_TOLERANCE = 1e-2
 
 
+def _held_by_bounds(theta, r, J, lbx, ubx) -> np.ndarray:
+    """Which parameters (scaled) a bound holds: the gradient presses them on
+    it, and they lie within :data:`STEP_TOLERANCE` of their conditional
+    standard error ``s / |J_i|`` from it (or 1e-6 of the bound's size, at
+    least 1).
+
+    Why the standard error and not only a fixed distance: Ipopt's iterates
+    come down to an active bound gradually, and while the bound is only
+    weakly active the rest of the fit can be converged with the parameter
+    still 1e-3 inside (seen: ``f0 = 0.0013 N`` for a bound at 0 with a
+    standard error of 3 N). Moving a parameter by a hundredth of its
+    conditional standard error changes the fit by a hundredth of a standard
+    error in the metric of :func:`_step_in_stderr`."""
+    g = J.T @ r
+    dof = max(1, r.size - theta.size)
+    s = math.sqrt(float(r @ r) / dof)
+    norms = np.linalg.norm(J, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        near = np.where(norms > 0, STEP_TOLERANCE * s / norms, np.inf)
+        lower = np.isfinite(lbx) & (theta - lbx <= np.maximum(near, 1e-6 * np.maximum(1.0, np.abs(lbx)))) & (g > 0)
+        upper = np.isfinite(ubx) & (ubx - theta <= np.maximum(near, 1e-6 * np.maximum(1.0, np.abs(ubx)))) & (g < 0)
+    return lower | upper
+
+
 def _step_in_stderr(theta, r, J, lbx, ubx) -> float:
     """Length of the Gauss-Newton step from ``theta`` in standard errors
     (``sqrt(g' (J'J)^+ g / s^2)``, ``s^2`` the residual variance), over the
-    parameters not held at a bound by the gradient.
+    parameters not held at a bound (:func:`_held_by_bounds`).
 
     Why this stopping test and not only Ipopt's: with a residual that stays
     large at the optimum (a model fitted to measurements), Gauss-Newton
@@ -339,11 +363,7 @@ def _step_in_stderr(theta, r, J, lbx, ubx) -> float:
     five 10 mm tests: the cost settled to 8 digits at iteration 47, Ipopt
     stopped at 77). A step of a hundredth of a standard error changes no
     reported digit that the data can support."""
-    g = J.T @ r
-    with np.errstate(invalid="ignore"):
-        at_lower = np.isfinite(lbx) & (theta - lbx <= 1e-6 * np.maximum(1.0, np.abs(lbx))) & (g > 0)
-        at_upper = np.isfinite(ubx) & (ubx - theta <= 1e-6 * np.maximum(1.0, np.abs(ubx))) & (g < 0)
-    keep = ~(at_lower | at_upper)
+    keep = ~_held_by_bounds(theta, r, J, lbx, ubx)
     if not np.any(keep):
         return 0.0
     dof = max(1, r.size - theta.size)
@@ -500,6 +520,7 @@ def _ipopt(ls: _LeastSquares, n: int, lbx, ubx, options: dict, progress=None) ->
                 ca.Sparsity.dense(1, 1) if name == "f" else ca.Sparsity(0, 1))
 
         def eval(self, arg):
+            self.converged = False  # until this iterate passes the test
             if progress is not None:
                 progress(self.count, float(arg[1]), time.perf_counter() - self.start)
             self.count += 1
@@ -604,6 +625,9 @@ class FitResult:
         the largest, "direction": {name: weight}}`` (scaled parameters).
     starts : list of dict
         With ``starts > 1``: each start's final cost and status.
+    at_bound : list of str
+        Free parameters that ended on a bound the gradient presses them on
+        (their standard errors are those of unconstrained estimates).
     datasets : list of Dataset
     prediction : Prediction
         The fitted damper's force on the fitted tests.
@@ -624,6 +648,7 @@ class FitResult:
     wall_time: float
     flat_directions: list = field(default_factory=list)
     starts: list = field(default_factory=list)
+    at_bound: list = field(default_factory=list)
     datasets: list = field(default_factory=list, repr=False)
     prediction: Prediction | None = field(default=None, repr=False)
 
@@ -711,13 +736,10 @@ class FitResult:
                  f"NRMSE overall {self.nrmse_overall:.2f} % (per test: "
                  + ", ".join(f"{k} {v:.2f} %" for k, v in self.nrmse.items()) + ")", "",
                  f"{'parameter':12s} {'value':>14s} {'std error':>12s} {'rel':>8s}  unit"]
-        params = self.damper.parameters
         for k in self.free:
             v, e = self.values[k], self.stderr[k]
-            q = params[k]
-            if math.isclose(v, q.min, rel_tol=1e-9, abs_tol=1e-12 * max(1.0, abs(v))) or \
-                    math.isclose(v, q.max, rel_tol=1e-9, abs_tol=1e-12 * max(1.0, abs(v))):
-                # on its bound: the standard error is that of an unconstrained estimate
+            if k in self.at_bound:
+                # held by its bound: the standard error is that of an unconstrained estimate
                 lines.append(f"{k:12s} {v:14.6g} {e:12.3g} {'at bound':>8s}  {units.get(k, '')}")
                 continue
             rel = abs(e / v) * 100 if v else math.inf
@@ -931,10 +953,13 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
     th = best["theta"]
     # Ipopt relaxes bounds by about 1e-8 of a variable: a parameter at its bound
     # may come back just outside (k0 = -5e-5 N/m was seen), which no damper
-    # takes, or just inside (k0 = 1.4e-11 N/m): it is put on the bound, so a
-    # preset records the bound and a fit started from it scales that parameter
-    # by its bounds, not by 1e-11
-    th = _onto_bounds(np.clip(th, lbx, ubx), lbx, ubx)
+    # takes, or just inside (k0 = 1.4e-11 N/m): one the bound holds is put on
+    # it, so a preset records the bound and a fit started from it scales that
+    # parameter by its bounds, not by 1e-11
+    th = np.clip(th, lbx, ubx)
+    rv, Jv, _ = ls.at(th)
+    held_at_bound = _held_by_bounds(th, rv, Jv, lbx, ubx)
+    th = _onto_bounds(th, held_at_bound, lbx, ubx)
     p_fit = ls.params(th)
     try:
         fitted = damper.with_values(**{k: float(p_fit[i]) for i, k in enumerate(names)})
@@ -974,6 +999,7 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
         free=free_names, nrmse=pred.nrmse, nrmse_overall=float(np.sqrt(np.mean(np.square(list(pred.nrmse.values()))))),
         status=best["status"], success=best["status"] in ok, iterations=int(best["iterations"]),
         wall_time=time.perf_counter() - wall, flat_directions=flat,
+        at_bound=[names[i] for j, i in enumerate(free_idx) if held_at_bound[j]],
         starts=[{k: t[k] for k in ("cost", "status", "iterations")} for t in tried] if starts > 1 else [],
         datasets=sets, prediction=pred)
 
@@ -1004,7 +1030,8 @@ class _Problem:
 
     def solve(self, solver, x0, progress=None) -> dict:
         solver._keep[2].__init__()  # each start damps from the beginning, as in a fresh process
-        solver._keep[-1].count, solver._keep[-1].start = 0, time.perf_counter()
+        it = solver._keep[-1]
+        it.count, it.start, it.converged = 0, time.perf_counter(), False
         sol = solver(x0=x0, lbx=self.lbx, ubx=self.ubx)
         st = solver.stats()
         status = st["return_status"]
@@ -1021,15 +1048,14 @@ def _solve_start(task) -> dict:
     return problem.solve(_ipopt(ls, len(problem.free), problem.lbx, problem.ubx, problem.options), x0)
 
 
-def _onto_bounds(theta, lbx, ubx, within: float = 1e-6) -> np.ndarray:
-    """``theta`` (scaled) with each value within ``within`` of a finite bound
-    (relative to the bound's size, at least 1) put on it."""
+def _onto_bounds(theta, held, lbx, ubx) -> np.ndarray:
+    """``theta`` (scaled) with each ``held`` value put on its nearer bound."""
     theta = np.array(theta, dtype=float)
+    lbx, ubx = np.asarray(lbx, dtype=float), np.asarray(ubx, dtype=float)
     with np.errstate(invalid="ignore"):
-        lower = np.isfinite(lbx) & (theta - lbx <= within * np.maximum(1.0, np.abs(lbx)))
-        upper = np.isfinite(ubx) & (ubx - theta <= within * np.maximum(1.0, np.abs(ubx)))
-    theta[lower] = np.asarray(lbx)[lower]
-    theta[upper] = np.asarray(ubx)[upper]
+        lower = held & (np.abs(theta - lbx) <= np.abs(ubx - theta))
+    theta[lower] = lbx[lower]
+    theta[held & ~lower] = ubx[held & ~lower]
     return theta
 
 

@@ -10,7 +10,7 @@ import pytest
 
 import mrsuspension as ms
 from mrsuspension.datasets import DatasetError, sine_tests, synthetic
-from mrsuspension.fit import CONVERGED, FitError, FitResult, _onto_bounds, _step_in_stderr, fit, nrmse, predict
+from mrsuspension.fit import CONVERGED, FitError, FitResult, _held_by_bounds, _onto_bounds, _step_in_stderr, fit, nrmse, predict
 from mrsuspension.parameters import ParameterError
 
 SHAPE = ["A", "n", "eta", "x0", "gamma", "beta", "k0", "c1a", "c1b", "k1"]
@@ -66,16 +66,49 @@ def test_the_result_carries_statistics_and_a_report(recovered):
     assert r.damper.command.unit == "V"  # the data's unit
 
 
-def test_a_parameter_ipopt_leaves_a_hair_inside_its_bound_is_put_on_it():
-    """Ipopt ends a parameter pressed on its bound about 1e-8 inside it (k0 =
-    1.4e-11 N/m was seen in a preset); the fit puts it on the bound, so the
-    preset records 0 and a fit started from it does not scale k0 by 1e-11."""
-    inf = np.inf
-    lb = np.array([0.0, 0.0, -inf, -inf, 100.0])
-    ub = np.array([inf, inf, 2.0, inf, inf])
-    got = _onto_bounds([1e-8, 0.5, 2.0 - 1e-9, -1e-9, 100.0 + 1e-5], lb, ub)
-    np.testing.assert_array_equal(got, [0.0, 0.5, 2.0, -1e-9, 100.0])
-    assert _onto_bounds([1e-5], np.array([0.0]), np.array([inf]))[0] == 1e-5
+def test_a_parameter_its_bound_holds_is_put_on_it():
+    """Ipopt ends a parameter pressed on its bound a little inside it (k0 =
+    1.4e-11 N/m was seen in a preset; f0 = 0.0013 N for a bound at 0 with a
+    3 N standard error). Within a hundredth of its conditional standard error
+    ``s / |J_i|``, with the gradient pressing it on the bound, it is held and
+    put on the bound; farther, or pressed away, or with an infinite bound, it
+    stays."""
+    rng = np.random.default_rng(5)
+    J = rng.normal(size=(400, 4))
+    r = rng.normal(scale=0.1, size=400)
+    g = J.T @ r
+    s = math.sqrt(float(r @ r) / (400 - 4))
+    near = 1e-2 * s / np.linalg.norm(J, axis=0)
+    theta = np.ones(4)
+    lbx, ubx = np.full(4, -np.inf), np.full(4, np.inf)
+    # g > 0: the cost falls as the parameter falls, so a lower bound holds it
+    # 0: half its tolerance from the bound it is pressed on; 1: twice its
+    # tolerance; 2: as near, but the bound on the other side; 3: no bound
+    for i, d, pressed in ((0, 0.5, True), (1, 2.0, True), (2, 0.5, False)):
+        if (g[i] > 0) == pressed:
+            lbx[i] = theta[i] - d * near[i]
+        else:
+            ubx[i] = theta[i] + d * near[i]
+    held = _held_by_bounds(theta, r, J, lbx, ubx)
+    np.testing.assert_array_equal(held, [True, False, False, False])
+    snapped = _onto_bounds(theta, held, lbx, ubx)
+    assert snapped[0] == (lbx[0] if g[0] > 0 else ubx[0])
+    np.testing.assert_array_equal(snapped[1:], theta[1:])
+
+
+def test_a_fit_ends_a_weakly_pressed_parameter_on_its_bound():
+    """Bingham's offset f0 bounded below by 0 where the data's offset is
+    negative (the reviewer's case: the fit had ended at f0 = 0.0013 N): the
+    fit ends with f0 = 0 exactly, reported as at its bound."""
+    from mrsuspension.dampers import CommandSpec, damper
+    true = {"c0": 1300.0, "fc": 100.0, "fc_b": 120.0, "f0": -0.5}
+    d = damper("bingham", true, command=CommandSpec("voltage", 0.0, 2.0), name="true-bingham")
+    tests = [synthetic(d, amplitude=0.01, frequency=1.5, command=c, cycles=2, noise=5.0, seed=21 + k)
+             for k, c in enumerate((0.0, 2.0))]
+    r = fit("bingham", tests, initial={**true, "f0": 1.0}, bounds={"f0": (0.0, 10.0)})
+    assert r.success and r.values["f0"] == 0.0 and r.at_bound == ["f0"]
+    line = next(ln for ln in r.report().splitlines() if ln.startswith("f0 "))
+    assert "at bound" in line
 
 
 def test_the_report_marks_a_parameter_on_its_bound(recovered):
@@ -83,11 +116,10 @@ def test_the_report_marks_a_parameter_on_its_bound(recovered):
     unconstrained estimate, not a relative error: the report says so."""
     import dataclasses
     k = recovered.free[0]
-    assert recovered.damper.parameters[k].min == 0.0
-    on_bound = dataclasses.replace(recovered, values={**recovered.values, k: 0.0})
+    on_bound = dataclasses.replace(recovered, values={**recovered.values, k: 0.0}, at_bound=[k])
     line = next(ln for ln in on_bound.report().splitlines() if ln.startswith(k + " "))
     assert "at bound" in line and "%" not in line
-    assert "at bound" not in recovered.report()
+    assert recovered.at_bound == [] and "at bound" not in recovered.report()
 
 
 def test_the_stopping_test_measures_the_gauss_newton_step_in_standard_errors():
