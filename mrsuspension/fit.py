@@ -327,8 +327,8 @@ class _LeastSquares:
 STEP_TOLERANCE = 1e-2
 
 
-def _held_by_bounds(theta, r, J, lbx, ubx) -> np.ndarray:
-    """Which parameters (scaled) a bound holds: the gradient presses them on
+def _held_by_bounds(theta, r, J, lbx, ubx) -> tuple[np.ndarray, np.ndarray]:
+    """Which parameters (scaled) their lower and their upper bound hold: the gradient presses them on
     it, and they lie within :data:`STEP_TOLERANCE` of their conditional
     standard error ``s / |J_i|`` from it (or 1e-6 of the bound's size, at
     least 1).
@@ -348,7 +348,7 @@ def _held_by_bounds(theta, r, J, lbx, ubx) -> np.ndarray:
         near = np.where(norms > 0, STEP_TOLERANCE * s / norms, np.inf)
         lower = np.isfinite(lbx) & (theta - lbx <= np.maximum(near, 1e-6 * np.maximum(1.0, np.abs(lbx)))) & (g > 0)
         upper = np.isfinite(ubx) & (ubx - theta <= np.maximum(near, 1e-6 * np.maximum(1.0, np.abs(ubx)))) & (g < 0)
-    return lower | upper
+    return lower, upper
 
 
 def _step_in_stderr(theta, r, J, lbx, ubx) -> float:
@@ -363,7 +363,7 @@ def _step_in_stderr(theta, r, J, lbx, ubx) -> float:
     five 10 mm tests: the cost settled to 8 digits at iteration 47, Ipopt
     stopped at 77). A step of a hundredth of a standard error changes no
     reported digit that the data can support."""
-    keep = ~_held_by_bounds(theta, r, J, lbx, ubx)
+    keep = ~np.logical_or(*_held_by_bounds(theta, r, J, lbx, ubx))
     if not np.any(keep):
         return 0.0
     dof = max(1, r.size - theta.size)
@@ -958,8 +958,8 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
     # parameter by its bounds, not by 1e-11
     th = np.clip(th, lbx, ubx)
     rv, Jv, _ = ls.at(th)
-    held_at_bound = _held_by_bounds(th, rv, Jv, lbx, ubx)
-    th = _onto_bounds(th, held_at_bound, lbx, ubx)
+    at_lower, at_upper = _held_by_bounds(th, rv, Jv, lbx, ubx)
+    th = _onto_bounds(th, at_lower, at_upper, lbx, ubx)
     p_fit = ls.params(th)
     try:
         fitted = damper.with_values(**{k: float(p_fit[i]) for i, k in enumerate(names)})
@@ -999,7 +999,7 @@ def fit(model: str, datasets, *, initial=None, fixed=None, free=None, bounds=Non
         free=free_names, nrmse=pred.nrmse, nrmse_overall=float(np.sqrt(np.mean(np.square(list(pred.nrmse.values()))))),
         status=best["status"], success=best["status"] in ok, iterations=int(best["iterations"]),
         wall_time=time.perf_counter() - wall, flat_directions=flat,
-        at_bound=[names[i] for j, i in enumerate(free_idx) if held_at_bound[j]],
+        at_bound=[names[i] for j, i in enumerate(free_idx) if at_lower[j] or at_upper[j]],
         starts=[{k: t[k] for k in ("cost", "status", "iterations")} for t in tried] if starts > 1 else [],
         datasets=sets, prediction=pred)
 
@@ -1035,7 +1035,7 @@ class _Problem:
         sol = solver(x0=x0, lbx=self.lbx, ubx=self.ubx)
         st = solver.stats()
         status = st["return_status"]
-        if status == "User_Requested_Stop" and solver._keep[-1].converged:
+        if status == "User_Requested_Stop" and it.converged:
             status = CONVERGED
         return {"cost": float(sol["f"]), "theta": np.asarray(sol["x"]).ravel(), "status": status,
                 "iterations": int(st["iter_count"])}
@@ -1048,15 +1048,10 @@ def _solve_start(task) -> dict:
     return problem.solve(_ipopt(ls, len(problem.free), problem.lbx, problem.ubx, problem.options), x0)
 
 
-def _onto_bounds(theta, held, lbx, ubx) -> np.ndarray:
-    """``theta`` (scaled) with each ``held`` value put on its nearer bound."""
-    theta = np.array(theta, dtype=float)
-    lbx, ubx = np.asarray(lbx, dtype=float), np.asarray(ubx, dtype=float)
-    with np.errstate(invalid="ignore"):
-        lower = held & (np.abs(theta - lbx) <= np.abs(ubx - theta))
-    theta[lower] = lbx[lower]
-    theta[held & ~lower] = ubx[held & ~lower]
-    return theta
+def _onto_bounds(theta, lower, upper, lbx, ubx) -> np.ndarray:
+    """``theta`` (scaled) with the ``lower`` values on their lower bound and
+    the ``upper`` ones on their upper bound."""
+    return np.where(lower, lbx, np.where(upper, ubx, theta))
 
 
 def _magnitude(lo: float, hi: float) -> float:

@@ -89,9 +89,10 @@ def test_a_parameter_its_bound_holds_is_put_on_it():
             lbx[i] = theta[i] - d * near[i]
         else:
             ubx[i] = theta[i] + d * near[i]
-    held = _held_by_bounds(theta, r, J, lbx, ubx)
-    np.testing.assert_array_equal(held, [True, False, False, False])
-    snapped = _onto_bounds(theta, held, lbx, ubx)
+    lower, upper = _held_by_bounds(theta, r, J, lbx, ubx)
+    np.testing.assert_array_equal(lower | upper, [True, False, False, False])
+    np.testing.assert_array_equal(lower[0], g[0] > 0)  # held by the bound it is pressed on
+    snapped = _onto_bounds(theta, lower, upper, lbx, ubx)
     assert snapped[0] == (lbx[0] if g[0] > 0 else ubx[0])
     np.testing.assert_array_equal(snapped[1:], theta[1:])
 
