@@ -537,6 +537,38 @@ def test_every_catalogue_model_converges_on_its_defaults_on_the_shipped_tests(mo
     assert r.nrmse_overall < 50.0
 
 
+@pytest.mark.parametrize("model", [m for m in __import__("mrsuspension.dampers", fromlist=["catalogue"]).catalogue()
+                                   if m != "passive"])
+def test_every_catalogue_model_converges_on_its_defaults_on_a_random_excitation_test(model):
+    """A synthetic random-excitation test (datasets.random_test: 3 s at
+    1 kHz, random stroke and command, 5 N of noise) of the model itself,
+    made with every parameter a default fit frees moved 25 % from the
+    model's default start (20 % down where up would leave the bounds).
+    fit(model, data) from that start converges to the noise floor and
+    lands within four standard errors of every value that made the data
+    (a local minimum, or a wrong covariance, fails one of the two).
+    Measured: 2-16 iterations, 0.1-3 s a model, except modified-bouc-wen
+    (about 140 iterations, 7 s); worst deviation 2.3 standard errors."""
+    from mrsuspension.datasets import random_test
+    from mrsuspension.fit import _default_start
+    start = ms.load_damper(_default_start(model))
+    free = fit(model, random_test(start, duration=1.0, step=1e-3, seed=1), max_iter=1).free
+    moved = {}
+    for k in free:
+        p = start.parameters[k]
+        moved[k] = p.value * 1.25 if p.max is None or p.value * 1.25 <= p.max else p.value * 0.8
+    true = start.with_values(**moved)
+    data = random_test(true, duration=3.0, step=1e-3, noise=5.0, seed=2)
+    assert data.constant_command is None or not data.command_unit  # thesis-bingham takes no command
+    r = fit(model, data)
+    assert r.success, (model, r.status, r.iterations)
+    assert r.free == free
+    assert r.nrmse_overall < 1.0, r.nrmse_overall  # the noise floor: 0.35-0.6 % measured
+    want = (true.offset_form() if hasattr(true, "offset_form") else true).parameters.valuesdict()
+    for k in r.free:
+        assert abs(r.values[k] - want[k]) < 4 * r.stderr[k], (k, r.values[k], want[k], r.stderr[k])
+
+
 def test_a_default_fit_with_the_offset_round_trips_through_its_preset(spencer, tests_v, tmp_path):
     """A default fit (x0 held at 0, the preload moved into the free f0)
     written as a preset loads with x0 = 0 and the fitted f0, records its
