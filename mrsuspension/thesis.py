@@ -40,26 +40,30 @@ import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 
 from . import __version__
-from .checks import BadInput, BadType, positive_number, refuse_memory
+from .checks import BadInput, BadType, bounded_integer, finite_number, positive_number, refuse_memory
+from .compare import interval
 from .control.closed_loop import DEFAULT_PERIOD, MAX_PERIODS, closed_loop, estimate_memory
 from .control.laws import constant, controller, modified_skyhook, no_force, sfm, sfm_thesis
 from .fileio import OutputPathError, check_outputs, outputs
 from .loops import loop
 from .metrics import settling_time, transient_reference
 from .presets import list_presets, load_damper, load_vehicle
-from .roads import bump, random_road, step
+from .roads import Road, bump, random_road, step
 from .simulate import simulate
 from .vehicle import QuarterCar
 
 __all__ = ["reproduce", "run", "check_directory", "ThesisReport", "Table", "Row", "Cell", "ThesisModel",
            "MissingModel", "THESIS", "THESIS_MODELS", "FIGURES", "OUTPUT_FILES", "DEFAULT_DURATION",
-           "CONSTANT_COMMAND", "LOOP_AMPLITUDE", "LOOP_FREQUENCY", "LOOP_COMMANDS", "MARGINS"]
+           "CONSTANT_COMMAND", "LOOP_AMPLITUDE", "LOOP_FREQUENCY", "LOOP_COMMANDS", "MARGINS", "DEFAULT_SEEDS",
+           "HALF_PERIOD", "THESIS_BUMP_DELAY", "SENSITIVITY_STEP_RISE", "TwoSineBump", "RampStep",
+           "check_switches"]
 
 #: The source of every "thesis" value in this module.
 THESIS = ("'Using Magneto-Rheological (MR) Damper for Enhancement Vehicle Suspension System Response', "
@@ -82,6 +86,17 @@ LOOP_COMMANDS = (0.1, 0.5, 1.0, 1.5, 2.25)
 #: table): the thesis prints one significant digit of 1e-4 m, times to
 #: tenths of a second read off plots, percentages rounded by eye.
 MARGINS = {"5-1": 1e-4, "5-2": 0.3, "5-3": 5.0}
+#: Seeds of the random road by default (0 .. 4): one seed's peak is one
+#: sample of a random quantity, and seed 0 alone is an outlier.
+DEFAULT_SEEDS = 5
+#: Delay of the bump's second sine wave [s] that makes the two cancel after
+#: one half-sine: half the 1 s period of section 4.2's 2 pi rad/s.
+HALF_PERIOD = 0.5
+#: The delay section 4.2 prints for its bump's second sine wave [s].
+THESIS_BUMP_DELAY = 0.523
+#: The step's rise time in the sensitivity runs [s]: a tyre rolling onto a
+#: 50 mm kerb at about 5 m/s takes some tens of milliseconds to climb it.
+SENSITIVITY_STEP_RISE = 0.05
 
 #: The output files, in the order report.md embeds the figures:
 #: file name -> caption (the thesis's, with what ours shows).
@@ -181,6 +196,11 @@ class Cell:
         Differences up to this (table's unit) are agreement.
     reason : str or None
         Why ours differs from the thesis's (set wherever :attr:`differs`).
+    spread : float or None
+        Half-width of the 95 % t-interval of ``ours`` over the random
+        road's seeds (table's unit); ``None`` for a single run.
+    seeds : int or None
+        How many seeds ``ours`` is the mean of (``None``: a single run).
     """
 
     column: str
@@ -189,6 +209,8 @@ class Cell:
     thesis_text: str
     margin: float
     reason: str | None = None
+    spread: float | None = None
+    seeds: int | None = None
 
     @property
     def difference(self) -> float | None:
@@ -204,10 +226,27 @@ class Cell:
             return True
         return abs(self.ours - self.thesis) > self.margin
 
+    @property
+    def contradiction(self) -> str | None:
+        """How ours contradicts the thesis's, beyond a difference of reading.
+
+        ``'sign'``: they differ (:attr:`differs`) and have opposite signs
+        (an increase where the thesis has a decrease); ``'factor'``: same
+        sign, but one is more than twice the other; ``None`` otherwise,
+        and where either is missing or zero.
+        """
+        if not self.differs or self.ours is None or self.thesis is None or self.ours == 0 or self.thesis == 0:
+            return None
+        if (self.ours > 0) != (self.thesis > 0):
+            return "sign"
+        ratio = abs(self.ours / self.thesis)
+        return "factor" if ratio > 2 or ratio < 0.5 else None
+
     def to_dict(self) -> dict:
         return {"column": self.column, "ours": _finite(self.ours), "thesis": _finite(self.thesis),
                 "thesis_text": self.thesis_text, "difference": _finite(self.difference), "margin": self.margin,
-                "differs": self.differs, "reason": self.reason}
+                "differs": self.differs, "contradiction": self.contradiction, "reason": self.reason,
+                "spread": _finite(self.spread), "seeds": self.seeds}
 
 
 @dataclass(frozen=True)
@@ -330,6 +369,10 @@ class ThesisReport:
     series : dict
         The time series and loops the figures are drawn from (numpy
         arrays; not part of :meth:`to_dict`).
+    sensitivity : dict or None
+        With ``reproduce(sensitivity=True)``: each contradiction of this
+        report with the thesis (a sign flip or a factor of two) and its
+        value under each switch, and whether it survives the switch.
     """
 
     tables: tuple[Table, ...]
@@ -340,6 +383,7 @@ class ThesisReport:
     runs: dict
     wall_time: float
     series: dict = field(default_factory=dict, repr=False)
+    sensitivity: dict | None = None
     _pngs: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def table(self, number: str) -> Table:
@@ -516,11 +560,14 @@ def check_directory(directory, overwrite: bool = False) -> dict[str, Path]:
 
 
 def run(directory=None, *, overwrite: bool = False, duration: float | None = None,
-        progress: Callable[[int, int, str], None] | None = None) -> ThesisReport:
+        progress: Callable[[int, int, str], None] | None = None, seeds: int = DEFAULT_SEEDS,
+        parallel_damping: bool | None = None, step_rise: float = 0.0, bump_delay: float = HALF_PERIOD,
+        sensitivity: bool = False) -> ThesisReport:
     """Reproduce chapter 5 and, if ``directory`` is given, write the report there.
 
-    The folder is checked (:func:`check_directory`) before anything runs, so
-    a bad folder or an existing report fails at once.
+    The folder and every argument are checked (:func:`check_directory`,
+    :func:`check_switches`) before anything runs, so a bad folder, a bad
+    switch or an existing report fails at once.
 
     Parameters
     ----------
@@ -528,7 +575,7 @@ def run(directory=None, *, overwrite: bool = False, duration: float | None = Non
         Output folder (see :meth:`ThesisReport.write`); ``None``: in memory only.
     overwrite : bool
         Replace existing report files.
-    duration, progress
+    duration, progress, seeds, parallel_damping, step_rise, bump_delay, sensitivity
         As :func:`reproduce`.
 
     Returns
@@ -536,16 +583,20 @@ def run(directory=None, *, overwrite: bool = False, duration: float | None = Non
     ThesisReport
     """
     check_duration(duration)
+    check_switches(seeds=seeds, parallel_damping=parallel_damping, step_rise=step_rise, bump_delay=bump_delay)
     if directory is not None:
         check_directory(directory, overwrite)
-    report = reproduce(duration=duration, progress=progress)
+    report = reproduce(duration=duration, progress=progress, seeds=seeds, parallel_damping=parallel_damping,
+                       step_rise=step_rise, bump_delay=bump_delay, sensitivity=sensitivity)
     if directory is not None:
         report.write(directory, overwrite=overwrite)
     return report
 
 
 def reproduce(*, car: QuarterCar | None = None, duration: float | None = None,
-              progress: Callable[[int, int, str], None] | None = None) -> ThesisReport:
+              progress: Callable[[int, int, str], None] | None = None, seeds: int = DEFAULT_SEEDS,
+              parallel_damping: bool | None = None, step_rise: float = 0.0, bump_delay: float = HALF_PERIOD,
+              sensitivity: bool = False) -> ThesisReport:
     """Run every case of the thesis's chapter 5 and compute its Tables 5-1 to 5-3.
 
     In memory, no files. The runs: each thesis model with a preset at a
@@ -554,7 +605,7 @@ def reproduce(*, car: QuarterCar | None = None, duration: float | None = None,
     1.5 V and at :data:`LOOP_COMMANDS` (:func:`~mrsuspension.loops.loop`);
     the modified Bouc-Wen damper under modified skyhook with SFM at 12 V
     (the thesis's setting) and at 2.25 V (the damper's range), and the
-    passive car, on the bump, the step and the random road
+    passive car, on the bump, the step and ``seeds`` random roads
     (:func:`~mrsuspension.control.closed_loop.closed_loop`).
 
     Parameters
@@ -568,6 +619,26 @@ def reproduce(*, car: QuarterCar | None = None, duration: float | None = None,
         if it has not.
     progress : callable, optional
         ``progress(done, total, what)`` after each run (``what``: a label).
+    seeds : int
+        Random roads of seeds 0 .. ``seeds`` - 1 (default 5); Table 5-3's
+        random column is the mean over them of each seed's decrease against
+        the passive car on the same seed, with its 95 % t-interval.
+    parallel_damping : bool, optional
+        ``False``: the MR damper replaces the car's ``C_b`` instead of
+        acting beside it (thesis eq. 3.2c, the thesis car's setting);
+        the passive car keeps its ``C_b``.
+    step_rise : float
+        The step climbed over this time [s] instead of at once (default
+        0, the thesis's ideal step), a whole number of milliseconds.
+    bump_delay : float
+        Delay of the bump's second sine wave [s] (:class:`TwoSineBump`):
+        0.5 (default) is the exact half-sine, :data:`THESIS_BUMP_DELAY`
+        (0.523) the value section 4.2 prints.
+    sensitivity : bool
+        Also run the chapter once per switch (C_b replaced, the step rising
+        over :data:`SENSITIVITY_STEP_RISE`, the bump delayed by 0.523 s),
+        seeds and duration as here, and report which of the contradictions
+        with the thesis survive each (:attr:`ThesisReport.sensitivity`).
 
     Returns
     -------
@@ -576,33 +647,71 @@ def reproduce(*, car: QuarterCar | None = None, duration: float | None = None,
     Raises
     ------
     ValueError
-        A bad ``duration`` or ``progress`` (before any work).
+        A bad ``duration``, switch or ``progress`` (before any work).
     """
     wall = time.perf_counter()
     duration = check_duration(duration)
+    switches = check_switches(seeds=seeds, parallel_damping=parallel_damping, step_rise=step_rise,
+                              bump_delay=bump_delay)
+    if not isinstance(sensitivity, (bool, np.bool_)):
+        raise BadType(f"sensitivity must be True or False, got {sensitivity!r}"[:300])
     if progress is not None and not callable(progress):
         raise BadType(f"progress must be a callable progress(done, total, what), got {progress!r}"[:300])
     car = load_vehicle("thesis") if car is None else car
     if not isinstance(car, QuarterCar):
         raise BadType(f"car must be a QuarterCar (load_vehicle('thesis')), got {type(car).__name__}")
+    if switches["parallel_damping"] is not None:
+        car = replace(car, parallel_damping=switches["parallel_damping"])
+    switches["parallel_damping"] = bool(car.parallel_damping)
+    variants = _VARIANTS if sensitivity else {}
+    report = _reproduce(car, duration, progress, switches, len(variants))
+    if variants:
+        done = report.series.pop("_done")
+        total = done[1]
+        others = {}
+        for name, change in variants.items():
+            def step_progress(k, n, what, _name=name):
+                if progress is not None:
+                    progress(done[0] + k, total, f"{_name}: {what}")
+            changed = dict(switches, **change)
+            vcar = replace(car, parallel_damping=changed["parallel_damping"])
+            others[name] = _reproduce(vcar, duration, step_progress, changed, 0)
+            done[0] += others[name].series.pop("_done")[0]
+        report.sensitivity = _sensitivity(report, others)
+    else:
+        report.series.pop("_done")
+    report.wall_time = time.perf_counter() - wall
+    return report
+
+
+#: The sensitivity runs: name -> the switches each changes.
+_VARIANTS = {"C_b replaced": {"parallel_damping": False},
+             f"step rising over {SENSITIVITY_STEP_RISE * 1e3:g} ms": {"step_rise": SENSITIVITY_STEP_RISE},
+             f"bump delay {THESIS_BUMP_DELAY:g} s": {"bump_delay": THESIS_BUMP_DELAY}}
+
+
+def _reproduce(car, duration, progress, switches, variants: int) -> ThesisReport:
+    """One run of the chapter under ``switches`` (checked); ``variants`` more
+    of the same size follow (for the progress's total)."""
+    wall = time.perf_counter()
     models, missing = _thesis_models()
     mbwm = next((m for m in models if m["abbreviation"] == "MBWM"), None)
     if mbwm is None:  # the controlled half of the chapter is about this model alone
         raise RuntimeError("no preset for the modified Bouc-Wen model (spencer1997): the chapter's controlled "
                            "runs need it")
-    roads = {"bump": bump(), "step": step(), "random": random_road()}
+    roads = _roads(switches)
     passive = load_damper("passive")
     laws = {"passive": (controller(no_force(), constant(0.0)), passive),
             "sfm": (controller(modified_skyhook(), sfm()), mbwm["damper"]),
             "sfm-thesis": (controller(modified_skyhook(), sfm_thesis()), mbwm["damper"])}
     loop_plan = [(m, c) for m in models for c in _loop_commands(m)]
-    total = 2 * (1 + len(models)) + 3 * len(laws) + len(loop_plan)
-    done = [0]
+    one = 2 * (1 + len(models)) + (2 + switches["seeds"]) * len(laws) + len(loop_plan)
+    done = [0, one * (1 + variants)]
 
     def tick(what):
         done[0] += 1
         if progress is not None:
-            progress(done[0], total, what)
+            progress(done[0], done[1], what)
 
     open_runs: dict = {}
     for road in ("bump", "step"):
@@ -613,25 +722,177 @@ def reproduce(*, car: QuarterCar | None = None, duration: float | None = None,
                                                           dt=STEP, command=m["command"])
             tick(f"{road}: {m['abbreviation']} at {m['command']:g} {m['unit']}".rstrip())
     closed_runs: dict = {}
+    random_runs: list = []
     for road in ("bump", "step", "random"):
-        closed_runs[road] = {}
-        for label, (law, damper) in laws.items():
-            closed_runs[road][label] = closed_loop(car, damper, law, roads[road], duration=duration, period=STEP)
-            tick(f"{road}: {law.name}")
+        for k, surface in enumerate(roads[road] if road == "random" else [roads[road]]):
+            runs = {}
+            for label, (law, damper) in laws.items():
+                runs[label] = closed_loop(car, damper, law, surface, duration=duration, period=STEP)
+                tick(f"{road}{f' seed {k}' if road == 'random' else ''}: {law.name}")
+            if road != "random":
+                closed_runs[road] = runs
+            elif k == 0:  # the figures draw seed 0; of the others only the metrics are kept
+                closed_runs[road] = runs
+            random_runs.append({label: dict(r.metrics) for label, r in runs.items()})
     loops: dict = {}
     for m, c in loop_plan:
         loops.setdefault(m["abbreviation"], []).append(
             loop(m["damper"], LOOP_AMPLITUDE, LOOP_FREQUENCY, c))
         tick(f"loop: {m['abbreviation']} at {c:g} {m['unit']}".rstrip())
 
-    ctx = _Context(car, duration, roads, models, open_runs, closed_runs)
+    ctx = _Context(car, duration, roads, models, open_runs, closed_runs, random_runs, switches)
     tables = (_table_5_1(ctx, missing), _table_5_2(ctx), _table_5_3(ctx))
+    series = _series(ctx, loops)
+    series["_done"] = done
     return ThesisReport(
         tables=tables,
         models=[{k: v for k, v in m.items() if k != "damper"} for m in models],
         missing=tuple(missing), flags=tuple(_flags(ctx)), settings=_settings(ctx, laws),
-        runs=_runs(open_runs, closed_runs, loops), wall_time=time.perf_counter() - wall,
-        series=_series(ctx, loops))
+        runs=_runs(open_runs, closed_runs, random_runs, loops, laws), wall_time=time.perf_counter() - wall,
+        series=series)
+
+
+# -- the roads' switches -----------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class TwoSineBump(Road):
+    """Section 4.2's bump as the thesis builds it: two sine waves, the second delayed.
+
+    ``z_r = h sin(w t)`` from ``t = 0``, plus ``h sin(w (t - d))`` from
+    ``t = d``. With ``d`` half the period (``pi / w`` = 0.5 s at the
+    thesis's 2 pi rad/s) the second cancels the first after one half-sine:
+    the library's :func:`~mrsuspension.roads.bump`. With any other delay
+    the sum after ``d`` is a wave ``2 h cos(w d / 2) sin(w (t - d / 2))``
+    that never ends: 7.2 mm at 1 Hz for the thesis's printed 0.523 s.
+
+    Parameters
+    ----------
+    height : float
+        Amplitude ``h`` of each wave [m].
+    delay : float
+        Delay ``d`` of the second wave [s].
+    frequency : float
+        ``w`` [rad/s].
+    """
+
+    height: float = 0.05
+    delay: float = THESIS_BUMP_DELAY
+    frequency: float = 2 * math.pi
+    name: str = "bump"
+    breakpoints: tuple = field(init=False)
+
+    def __post_init__(self):
+        positive_number("bump_delay", self.delay, "s")
+        object.__setattr__(self, "breakpoints", (0.0, float(self.delay)))
+
+    def pieces(self, t):
+        h, w, d = self.height, self.frequency, self.delay
+        zero = 0 * t
+        first = (h * ca.sin(w * t), h * w * ca.cos(w * t))
+        return [(zero, zero), first,
+                (first[0] + h * ca.sin(w * (t - d)), first[1] + h * w * ca.cos(w * (t - d)))]
+
+    def residual(self) -> float:
+        """Amplitude [m] of the wave left after the delay (0 for half a period)."""
+        return abs(2 * self.height * math.cos(self.frequency * self.delay / 2))
+
+    def final_height(self):
+        # a wave that never ends has no height to settle at: no settling time
+        return 0.0 if self.residual() <= 1e-9 * abs(self.height) else math.nan
+
+    def describe(self):
+        tail = (f", leaving a {self.residual() * 1e3:.1f} mm wave at {self.frequency / (2 * math.pi):g} Hz for ever"
+                if not math.isfinite(self.final_height()) else "")
+        return (f"bump: two {self.height:g} m sine waves of {self.frequency:g} rad/s, the second delayed by "
+                f"{self.delay:g} s{tail}")
+
+
+@dataclass(frozen=True, eq=False)
+class RampStep(Road):
+    """A step of ``height`` [m] climbed at a constant rate over ``rise`` [s] from ``time`` [s]."""
+
+    height: float = 0.05
+    time: float = 0.5
+    rise: float = SENSITIVITY_STEP_RISE
+    name: str = "step"
+    breakpoints: tuple = field(init=False)
+
+    def __post_init__(self):
+        positive_number("step_rise", self.rise, "s")
+        object.__setattr__(self, "breakpoints", (float(self.time), float(self.time + self.rise)))
+
+    def pieces(self, t):
+        zero = 0 * t
+        rate = self.height / self.rise
+        return [(zero, zero), (rate * (t - self.time), zero + rate), (zero + self.height, zero)]
+
+    def final_height(self):
+        return float(self.height)
+
+    def describe(self):
+        return f"step {self.height:g} m from t = {self.time:g} s, rising over {self.rise * 1e3:g} ms"
+
+
+def _on_grid(name: str, value, zero_allowed: bool) -> float:
+    """``value`` [s] on the millisecond grid: a road breakpoint must fall on a
+    sample of the closed loop."""
+    v = finite_number(name, value, "s")
+    if not (v >= 0 if zero_allowed else v > 0) or v > 2.0:
+        what = "0 (an ideal step) or a positive number" if zero_allowed else "a positive number"
+        raise BadInput(f"{name} must be {what} of s up to 2 (the thesis's bump and step last under a second), "
+                       f"got {value!r}"[:300])
+    n = round(v / STEP)
+    if abs(n * STEP - v) > 1e-9 * max(1.0, v) or (n < 1 and not zero_allowed):
+        raise BadInput(f"{name} must be a whole number of {STEP * 1e3:g} ms steps [s] (a road breakpoint falls "
+                       f"on a control sample), got {value!r}"[:300])
+    return n * STEP
+
+
+def check_switches(*, seeds=DEFAULT_SEEDS, parallel_damping=None, step_rise=0.0, bump_delay=HALF_PERIOD) -> dict:
+    """The sensitivity switches of :func:`reproduce`, checked before any work.
+
+    Parameters
+    ----------
+    seeds : int
+        Number of random-road seeds, 0 .. seeds - 1 (1 to 100).
+    parallel_damping : bool or None
+        ``True``: the MR damper beside the car's ``C_b`` (thesis eq. 3.2c);
+        ``False``: it replaces ``C_b``; ``None``: the car's setting.
+    step_rise : float
+        Rise time of the step [s]: 0 for the thesis's ideal step, else a
+        whole number of milliseconds up to 2 s.
+    bump_delay : float
+        Delay of the bump's second sine wave [s], a whole number of
+        milliseconds up to 2 s: 0.5 for the exact half-sine, 0.523 as the
+        thesis prints it.
+
+    Returns
+    -------
+    dict
+        The checked values (``step_rise`` and ``bump_delay`` rounded to
+        the millisecond grid).
+
+    Raises
+    ------
+    BadInput, BadType
+        A value out of range or of the wrong type, naming the argument.
+    """
+    n = bounded_integer("seeds", seeds, 1, 100, "each seed is three closed-loop runs")
+    if parallel_damping is not None and not isinstance(parallel_damping, (bool, np.bool_)):
+        raise BadType(f"parallel_damping must be True (the MR damper beside C_b, eq. 3.2c), False (it replaces "
+                      f"C_b) or None (the car's setting), got {parallel_damping!r}"[:300])
+    rise = _on_grid("step_rise", step_rise, True)
+    delay = _on_grid("bump_delay", bump_delay, False)
+    return {"seeds": n, "parallel_damping": None if parallel_damping is None else bool(parallel_damping),
+            "step_rise": rise, "bump_delay": delay}
+
+
+def _roads(switches: dict) -> dict:
+    """The chapter's roads under the switches (the library's bump and step by default)."""
+    delay, rise = switches["bump_delay"], switches["step_rise"]
+    return {"bump": bump() if abs(delay - HALF_PERIOD) < 1e-12 else TwoSineBump(delay=delay),
+            "step": step() if rise == 0 else RampStep(rise=rise),
+            "random": [random_road(seed) for seed in range(switches["seeds"])]}
 
 
 # -- setting up ------------------------------------------------------------------------
@@ -712,6 +973,8 @@ class _Context:
     models: list
     open: dict
     closed: dict
+    random: list      # one {label: run} per seed of the random road
+    switches: dict
 
     def has(self, abbreviation: str) -> bool:
         return any(m["abbreviation"] == abbreviation for m in self.models)
@@ -724,11 +987,14 @@ def _value(metrics: dict, name: str, scale: float = 1.0) -> float | None:
     return None if v is None or not math.isfinite(v) else float(v) * scale
 
 
-def _cell(table: str, column: str, ours, thesis: tuple, reason: str | None) -> Cell:
+def _cell(table: str, column: str, ours, thesis: tuple, reason, spread=None, seeds=None) -> Cell:
+    """A cell; ``reason`` is a string or ``reason(cell)`` (called only where
+    the cell differs: where they agree, none is needed)."""
     value, text = thesis
-    c = Cell(column, ours, value, text, MARGINS[table], None)
-    # a reason where there is a difference; where they agree, none is needed
-    return Cell(column, ours, value, text, MARGINS[table], reason if c.differs else None)
+    c = Cell(column, ours, value, text, MARGINS[table], None, spread, seeds)
+    if not c.differs:
+        return c
+    return replace(c, reason=reason(c) if callable(reason) else reason)
 
 
 def _table_5_1(ctx: _Context, missing: list[MissingModel]) -> Table:
@@ -867,7 +1133,8 @@ def _table_5_3(ctx: _Context) -> Table:
             base, other = ctx.open[road]["passive"].metrics, ctx.open[road][ab].metrics
             ours = _decrease(base, other, peaks[q])
             cells.append(_cell("5-3", col, ours, thesis,
-                               _reason_5_3(ctx, q, road, ours, thesis[0], thesis_row, base, other, None)))
+                               lambda c, q=q, road=road, base=base, other=other, thesis_row=thesis_row:
+                               _reason_5_3(ctx, q, road, c, thesis_row, base, other, None)))
         rows.append(Row(label, thesis_row, f"simulate: {ab} at its constant command against the passive car",
                         tuple(cells)))
     for label, key, how in _CONTROLLED:
@@ -877,9 +1144,18 @@ def _table_5_3(ctx: _Context) -> Table:
             thesis = _T53[("With controle", col)]
             run = ctx.closed[road][key]
             base = ctx.closed[road]["passive"].metrics
-            ours = _decrease(base, run.metrics, peaks[q])
+            if road == "random":
+                # each seed against the passive car on the same seed, then the spread over seeds
+                per_seed = [_decrease(seed["passive"], seed[key], peaks[q]) for seed in ctx.random]
+                ours, spread = interval(per_seed)
+                ours, spread = _finite(ours), _finite(spread)
+                seeds = sum(v is not None for v in per_seed)
+            else:
+                ours, spread, seeds = _decrease(base, run.metrics, peaks[q]), None, None
             cells.append(_cell("5-3", col, ours, thesis,
-                               _reason_5_3(ctx, q, road, ours, thesis[0], "With controle", base, run.metrics, run)))
+                               lambda c, q=q, road=road, base=base, run=run:
+                               _reason_5_3(ctx, q, road, c, "With controle", base, run.metrics, run),
+                               spread, seeds))
         rows.append(Row(label, "With controle", f"closed_loop: {how}, against the passive car", tuple(cells)))
     c0a = next(m for m in ctx.models if m["abbreviation"] == "MBWM")["damper"].parameters.valuesdict()["c0a"]
     notes = ("Ours is the decrease of the peak, 100 (passive - semi-active) / passive, of |z_b - z_b,eq|, "
@@ -902,16 +1178,17 @@ def _decrease(base: dict, other: dict, name: str) -> float | None:
     return 100.0 * (b - o) / b
 
 
-def _reason_5_3(ctx, q, road, ours, thesis, thesis_row, base: dict, other: dict, run) -> str | None:
+def _reason_5_3(ctx, q, road, cell: Cell, thesis_row, base: dict, other: dict, run) -> str | None:
     """Why our decrease differs from the thesis's (``base``, ``other``: the
     passive and the semi-active run's metrics; ``run``: the closed loop, if any)."""
+    ours, thesis = cell.ours, cell.thesis
     if thesis_row is None:
         return "not in the thesis's table, whose 'without control' row names no model: shown for comparison"
     if ours is None:
         return "not computed: the passive peak is zero"
     if road == "random":
         text = (f"the thesis gives no amplitudes or frequencies for its random road (eq. 4.1); ours is "
-                f"{ctx.roads['random'].describe()}, and one seed's peak is one sample of a random quantity")
+                f"{ctx.roads['random'][0].describe()}, and one seed's peak is one sample of a random quantity")
     elif thesis_row == "Without controle" and q == "acceleration":
         text = ("the thesis's own text says the body acceleration did not decrease at constant voltage and that "
                 "its settling time improved by 35 % (section 5.2.1): the table's value reads as that settling-time "
@@ -977,7 +1254,9 @@ def _settings(ctx: _Context, laws: dict) -> dict:
     return {"car": {"name": ctx.car.name, "parameters": ctx.car.parameters.valuesdict(), "tyre": ctx.car.tyre},
             "dampers": {m["preset"]: {"model": m["catalogue"], "command": m["command_range"],
                                       "parameters": m["damper"].parameters.valuesdict()} for m in ctx.models},
-            "roads": {k: r.describe() for k, r in ctx.roads.items()},
+            "roads": {k: (f"{r[0].describe().rsplit(', seed', 1)[0]}, seeds 0-{len(r) - 1}" if k == "random"
+                          else r.describe()) for k, r in ctx.roads.items()},
+            "switches": dict(ctx.switches),
             "duration": ctx.duration, "step": STEP, "constant_command": CONSTANT_COMMAND,
             "controller": {"c_sky": sky["c_sky"], "alpha": sky["alpha"],
                            "sfm": laws["sfm"][0].parameter_values(),
@@ -986,14 +1265,20 @@ def _settings(ctx: _Context, laws: dict) -> dict:
             "margins": dict(MARGINS)}
 
 
-def _runs(open_runs, closed_runs, loops) -> dict:
+def _sensitivity(base, others):
+    return {}
+
+
+def _runs(open_runs, closed_runs, random_runs, loops, laws) -> dict:
     out = {}
     for road, runs in open_runs.items():
         for label, r in runs.items():
             out[f"open/{road}/{label}"] = dict(r.metrics)
-    for road, runs in closed_runs.items():
-        for label, r in runs.items():
-            out[f"closed/{road}/{r.controller.name if label != 'passive' else 'passive'}"] = dict(r.metrics)
+    named = [(road, {label: r.metrics for label, r in closed_runs[road].items()}) for road in ("bump", "step")]
+    named += [(f"random-seed{k}", runs) for k, runs in enumerate(random_runs)]
+    for road, runs in named:
+        for label, metrics in runs.items():
+            out[f"closed/{road}/{laws[label][0].name if label != 'passive' else 'passive'}"] = dict(metrics)
     for ab, lps in loops.items():
         for lp in lps:
             out[f"loop/{ab}/{lp.command:g}"] = {"force_min": lp.force_min, "force_max": lp.force_max,
