@@ -705,7 +705,7 @@ def _reproduce(car, duration, progress, switches, variants: int) -> ThesisReport
             "sfm": (controller(modified_skyhook(), sfm()), mbwm["damper"]),
             "sfm-thesis": (controller(modified_skyhook(), sfm_thesis()), mbwm["damper"])}
     loop_plan = [(m, c) for m in models for c in _loop_commands(m)]
-    one = 2 * (1 + len(models)) + (2 + switches["seeds"]) * len(laws) + len(loop_plan)
+    one = 2 * (2 + len(models)) + (2 + switches["seeds"]) * len(laws) + len(loop_plan)
     done = [0, one * (1 + variants)]
 
     def tick(what):
@@ -721,6 +721,11 @@ def _reproduce(car, duration, progress, switches, variants: int) -> ThesisReport
             open_runs[road][m["abbreviation"]] = simulate(car, m["damper"], roads[road], duration=duration,
                                                           dt=STEP, command=m["command"])
             tick(f"{road}: {m['abbreviation']} at {m['command']:g} {m['unit']}".rstrip())
+        # an independent check of the physics: the passive car with its linear
+        # damping raised by Spencer's viscous c0 at the constant command
+        open_runs[road]["linear"] = simulate(car, load_damper("passive").with_values(c=_linear_equivalent(car, mbwm)),
+                                             roads[road], duration=duration, dt=STEP)
+        tick(f"{road}: linear equivalent")
     closed_runs: dict = {}
     random_runs: list = []
     for road in ("bump", "step", "random"):
@@ -729,11 +734,10 @@ def _reproduce(car, duration, progress, switches, variants: int) -> ThesisReport
             for label, (law, damper) in laws.items():
                 runs[label] = closed_loop(car, damper, law, surface, duration=duration, period=STEP)
                 tick(f"{road}{f' seed {k}' if road == 'random' else ''}: {law.name}")
-            if road != "random":
+            if road != "random" or k == 0:  # the figures draw seed 0; of the others only the metrics are kept
                 closed_runs[road] = runs
-            elif k == 0:  # the figures draw seed 0; of the others only the metrics are kept
-                closed_runs[road] = runs
-            random_runs.append({label: dict(r.metrics) for label, r in runs.items()})
+            if road == "random":
+                random_runs.append({label: dict(r.metrics) for label, r in runs.items()})
     loops: dict = {}
     for m, c in loop_plan:
         loops.setdefault(m["abbreviation"], []).append(
@@ -900,7 +904,15 @@ def _roads(switches: dict) -> dict:
 #: Road runs the chapter makes and keeps (bump and step without control for
 #: each model and the passive car, three controllers on three roads), an
 #: upper bound for the memory estimate.
-_RUNS_KEPT = 2 * (1 + 8) + 9
+_RUNS_KEPT = 2 * (2 + 8) + 9
+
+def _linear_equivalent(car: QuarterCar, mbwm: dict) -> float:
+    """Viscous damping [N s/m] of the car with Spencer's damper at the constant
+    command, its hysteresis left out: ``C_b`` (if it stays) + c0a + c0b u."""
+    p = mbwm["damper"].parameters.valuesdict()
+    c_b = car.parameters.valuesdict()["c_b"] if car.parallel_damping else 0.0
+    return c_b + p["c0a"] + p["c0b"] * mbwm["command"]
+
 
 #: Values each run keeps per sample, at most (states, signals, command).
 _VALUES_PER_RUN = 25
@@ -1027,6 +1039,9 @@ def _table_5_1(ctx: _Context, missing: list[MissingModel]) -> Table:
 
 def _reason_5_1(ctx, ab, road, r, ours, car) -> str:
     if ours is None:
+        surface = ctx.roads[road]
+        if not math.isfinite(surface.final_height()):
+            return f"the road never comes to rest ({surface.describe()}): no steady state"
         return f"the {ctx.duration:g} s run ends before the {road} disturbance is over: no steady state"
     p = r.parameters
     if "fc" in p:  # a Coulomb element: the body sticks wherever the spring cannot overcome it
@@ -1041,9 +1056,18 @@ def _reason_5_1(ctx, ab, road, r, ours, car) -> str:
     if ts is None:
         return (f"z_b had not settled to 2 % by the end of the {ctx.duration:g} s run: ours ({where}) is motion "
                 f"still under way, not a steady state")
-    return (f"ours, {where}, is the end of a decay still under way at t = {ctx.duration:g} s (2 % settling took "
-            f"{ts:.2f} s), less than a plot of a {ctx.roads[road].height * 1e3:g} mm response can show, and the "
-            f"thesis read its value off a plot by hand")
+    # the error left at the end is the tail of a decaying swing: its sign is
+    # the instant's, so give the range over the run's last second
+    z = np.asarray(r["z_b"]) - (float(r["z_b"][-1]) - ours)
+    tail = z[np.asarray(r.t) >= r.t[-1] - 1.0]
+    lo, hi = float(tail.min()) * 1e3, float(tail.max()) * 1e3
+    text = (f"ours, {where}, is the end of a decay still under way at t = {ctx.duration:g} s (2 % settling took "
+            f"{ts:.2f} s)")
+    if lo < 0 < hi:
+        return (text + f": over the run's last second it swings from {lo:.2f} to {hi:.2f} mm, so its sign and size "
+                f"are those of the instant it is read, and the thesis does not say when it read its value")
+    return (text + f", from {lo:.2f} to {hi:.2f} mm over the last second: less than the line width of a plot of a "
+            f"{ctx.roads[road].height * 1e3:g} mm response; the thesis does not say when it read its value")
 
 
 # Rows of the controlled runs: (our label, run key, how it is set).
@@ -1065,7 +1089,7 @@ def _table_5_2(ctx: _Context) -> Table:
             r = ctx.closed[road][key]
             ours = _value(r.metrics, "settling_time")
             cells.append(_cell("5-2", road, ours, _T52[(thesis_row, road)],
-                               _reason_5_2(ctx, road, r, ours, key)))
+                               lambda c, road=road, r=r, key=key: _reason_5_2(ctx, road, r, c, key)))
         rows.append(Row(label, thesis_row, source, tuple(cells)))
     # without control: the thesis's text gives only the improvement (section 5.2.1)
     cells = []
@@ -1092,17 +1116,54 @@ def _table_5_2(ctx: _Context) -> Table:
                  "settling time of the body (2 % band)", "s", roads, tuple(rows), notes)
 
 
-def _reason_5_2(ctx, road, r, ours, key) -> str | None:
+def _reason_5_2(ctx, road, r, cell: Cell, key) -> str | None:
+    ours = cell.ours
     if road == "random":
         return None
     if ours is None:
+        surface = ctx.roads[road]
+        if not math.isfinite(surface.final_height()):
+            return f"the road never comes to rest ({surface.describe()}): no settling time"
         return f"z_b had not settled to 2 % by the end of the {ctx.duration:g} s run"
     wide = _settling(r.t, r["z_b"], ctx.roads[road], float(r["z_b"][0]), 0.05)
     band = f"{wide:.2f} s in a 5 % band" if wide is not None else "unsettled in a 5 % band"
-    start = " and counts from the step at 0.5 s" if road == "step" else ""
-    text = (f"ours uses a 2 % band ({band}){start}; the thesis states no band or start and read its "
-            f"time off a plot by hand")
+    start = ctx.roads[road].breakpoints[0]
+    since = f" and counts from the step at {start:g} s" if start > 0 else ""
+    if cell.contradiction is None:
+        text = (f"ours uses a 2 % band ({band}){since}; the thesis states no band or start and read its "
+                f"time off a plot by hand")
+    else:
+        # a factor of two is more than a reading: say which readings close it
+        readings = [("in a 5 % band", wide)]
+        if start > 0:
+            readings += [(f"counted from t = 0 instead of {start:g} s", ours + start),
+                         ("in a 5 % band from t = 0", None if wide is None else wide + start)]
+        closing = [f"{how} ours is {v:.2f} s" for how, v in readings
+                   if v is not None and 0.5 <= v / cell.thesis <= 2]
+        passive = _value(ctx.closed[road]["passive"].metrics, "settling_time")
+        c, z, zp = _damping(ctx)
+        text = (f"ours is {cell.thesis / ours:.1f} times shorter than the thesis's {cell.thesis:g} s (the passive car "
+                f"takes {passive:.2f} s here, as in the thesis): the MR damper "
+                f"{'beside C_b' if ctx.car.parallel_damping else 'in place of C_b'} gives the car {c:g} N s/m of "
+                f"viscous damping alone at {CONSTANT_COMMAND:g} V (damping ratio {z:.2f} against the passive car's "
+                f"{zp:.2f}), which stops the body's swing within about one period. ")
+        if closing:
+            text += ("Read differently, the factor closes: " + "; ".join(closing) + " (the thesis states no band or "
+                     "start); which reading the thesis used is not known")
+        else:
+            text += (f"No reading closes it (2 % band{since}: {ours:.2f} s; {band}; counted from t = 0: "
+                     f"{ours + start:.2f} s): the cause of the thesis's value is unknown")
     return text + _extrapolated(r) if key == "sfm-thesis" else text
+
+
+def _damping(ctx) -> tuple[float, float, float]:
+    """Viscous damping of the car with Spencer's damper at the constant command
+    [N s/m] (:func:`_linear_equivalent`), its damping ratio and the passive car's."""
+    car = ctx.car.parameters.valuesdict()
+    mbwm = next(m for m in ctx.models if m["abbreviation"] == "MBWM")
+    c = _linear_equivalent(ctx.car, mbwm)
+    critical = 2 * math.sqrt(car["k_b"] * car["m_b"])
+    return c, c / critical, car["c_b"] / critical
 
 
 def _extrapolated(r) -> str:
@@ -1181,35 +1242,84 @@ def _decrease(base: dict, other: dict, name: str) -> float | None:
 def _reason_5_3(ctx, q, road, cell: Cell, thesis_row, base: dict, other: dict, run) -> str | None:
     """Why our decrease differs from the thesis's (``base``, ``other``: the
     passive and the semi-active run's metrics; ``run``: the closed loop, if any)."""
-    ours, thesis = cell.ours, cell.thesis
+    ours, thesis, kind = cell.ours, cell.thesis, cell.contradiction
     if thesis_row is None:
         return "not in the thesis's table, whose 'without control' row names no model: shown for comparison"
     if ours is None:
         return "not computed: the passive peak is zero"
+    peak = _PEAKS[q]
     if road == "random":
-        text = (f"the thesis gives no amplitudes or frequencies for its random road (eq. 4.1); ours is "
-                f"{ctx.roads['random'][0].describe()}, and one seed's peak is one sample of a random quantity")
+        inside = (cell.spread is not None and abs(thesis - ours) <= cell.spread)
+        spread = (f"{ours:.0f} ± {cell.spread:.0f} % (mean and 95 % interval over {cell.seeds} seeds, each against "
+                  f"the passive car on the same seed)" if cell.spread is not None else f"{ours:.0f} % (one seed)")
+        text = (f"the thesis prints no amplitudes or frequencies for its random road (eq. 4.1), so its road cannot "
+                f"be rebuilt; ours ({ctx.roads['random'][0].describe().rsplit(', seed', 1)[0]}) gives {spread}, "
+                f"and the thesis's {thesis:g} % is {'inside' if inside else 'outside'} that interval")
+        if kind and not inside:
+            text += ": on this road the contradiction is not noise; its cause is unknown"
     elif thesis_row == "Without controle" and q == "acceleration":
         text = ("the thesis's own text says the body acceleration did not decrease at constant voltage and that "
                 "its settling time improved by 35 % (section 5.2.1): the table's value reads as that settling-time "
                 "gain, not a decrease of the peak")
-    elif ours < 0 <= (thesis if thesis is not None else 0):
-        sharp = "the step's sudden input" if road == "step" else "the bump"
-        text = (f"ours is an increase: with the MR damper's force added to C_b (eq. 3.2c) the car is damped more "
-                f"than the passive one and passes more force to the body on {sharp}; the thesis read its "
-                f"percentage off its plots")
+        if road == "step":
+            text += "; " + _more_damping(ctx, q)
+    elif road == "step" and q != "displacement" and ours < 0:
+        text = ("ours is an increase, and it is what more damping does on a step: " + _more_damping(ctx, q)
+                + "; no setting tried gives the thesis's decrease (see the sensitivity runs, sensitivity=True): the cause of the "
+                  "thesis's value is unknown")
+    elif q == "displacement" and road == "step":
+        # the thesis calls x_t the 'damping overshoot': on a step that is the
+        # swing past the final height, not the peak
+        alt = _decrease(base, other, "overshoot")
+        height = ctx.roads["step"].final_height()
+        if alt is not None and kind is not None and 0.5 <= alt / thesis <= 2:
+            text = (f"the thesis calls this value the decrease of the 'damping overshoot' (section 5.2.2): measured "
+                    f"on the overshoot past the final {height * 1e3:g} mm (metric overshoot) ours is {alt:.0f} %, "
+                    f"near its {thesis:g} %, where the decrease of the whole peak is {ours:.0f} %")
+        else:
+            text = ("the thesis read its percentages off its plots by hand; ours are computed peaks of runs of the "
+                    "thesis's settings")
+            if alt is not None:
+                text += (f" (measured on the overshoot past the final {height * 1e3:g} mm, metric overshoot, ours "
+                         f"is {alt:.0f} %)")
+    elif thesis_row == "Without controle" and kind is not None:
+        # the row names no model, and the thesis's text gives a range 'depending on the model used'
+        sbm = (_decrease(ctx.open[road]["passive"].metrics, ctx.open[road]["SBM"].metrics, peak)
+               if ctx.has("SBM") else None)
+        if sbm is not None and abs(sbm - thesis) <= MARGINS["5-3"]:
+            text = (f"the thesis's row names no model and its text gives this decrease 'depending on the model "
+                    f"used' (section 5.2.1): with the simple Bingham model (SBM) ours is {sbm:.0f} %, within "
+                    f"{MARGINS['5-3']:g} % of its {thesis:g} %")
+        else:
+            text = ("the thesis's row names no model; neither of the models run comes within a factor of two of "
+                    "its value: the cause is unknown")
+    elif road == "bump" and run is not None and kind == "sign" and run.controller.damper.name == "sfm-thesis":
+        held = _decrease(base, ctx.closed[road]["sfm"].metrics, peak)
+        text = (f"the extrapolated 12 V command is the difference: the same law held to Spencer's 2.25 V gives "
+                f"{held:.0f} % here; 12 V makes the damper's linear laws pass far more force to the body on the bump")
+    elif kind is not None:
+        text = (f"ours is {ours:.0f} % from computed peaks of the thesis's settings, {'the opposite sign of' if kind == 'sign' else 'less than half or more than twice'} "
+                f"the thesis's; the cause is unknown (the sensitivity runs, sensitivity=True, show the switches that change it)")
     else:
         text = ("the thesis read its percentages off its plots by hand; ours are computed peaks of runs of the "
                 "thesis's settings")
-    if q == "displacement" and road == "step":
-        # the thesis calls it the decrease of the 'damping overshoot': on a step
-        # that may be the swing past the final height rather than the peak
-        alt = _decrease(base, other, "overshoot")
-        if alt is not None:
-            height = ctx.roads["step"].final_height()
-            text += (f" (measured on the overshoot past the final {height * 1e3:g} mm, metric overshoot, ours is "
-                     f"{alt:.0f} %)")
     return text + _extrapolated(run) if run is not None and run.controller.damper.name == "sfm-thesis" else text
+
+
+_PEAKS = {"displacement": "body_displacement_peak", "velocity": "body_velocity_peak",
+          "acceleration": "body_acceleration_peak"}
+
+
+def _more_damping(ctx, q) -> str:
+    """The independent check: the passive car with its damping raised, no MR
+    model, on the same step."""
+    c, z, zp = _damping(ctx)
+    lin = _decrease(ctx.open["step"]["passive"].metrics, ctx.open["step"]["linear"].metrics, _PEAKS[q])
+    return (f"the passive car with its linear damping raised from C_b = "
+            f"{ctx.car.parameters.valuesdict()['c_b']:g} to {c:g} N s/m (damping ratio {zp:.2f} to {z:.2f}, the "
+            f"viscous part of Spencer's damper at {CONSTANT_COMMAND:g} V {'added' if ctx.car.parallel_damping else 'in its place'}, "
+            f"no MR model) changes the peak {q} on the step by {-lin:+.0f} %: damping passes the step's force to "
+            f"the body")
 
 
 def _settling(t, z_b, road, z_b_eq: float, band: float) -> float | None:
