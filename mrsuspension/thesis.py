@@ -105,13 +105,14 @@ FIGURES = {
     "fig5-2.png": "Fig. 5-2: body velocity without a control unit, (a) bump, (b) step",
     "fig5-3.png": "Fig. 5-3: body acceleration without a control unit, (a) bump, (b) step",
     "fig5-4.png": ("Fig. 5-4: force-velocity loops at 1.5 V, sine stroke 0.05 m at 2 pi rad/s: (a) SBM, "
-                   "(b) MBWM, (c) MDM1, (d) MLGM2"),
-    "fig5-5.png": "Fig. 5-5: force-velocity loops at several commands: (a) SBM, (b) MBWM, (c) MDM1, (d) MLGM2",
-    "fig5-6.png": "Fig. 5-6: body displacement with the control unit, (a) bump, (b) step, (c) random",
-    "fig5-7.png": "Fig. 5-7: body velocity with the control unit, (a) bump, (b) step, (c) random",
-    "fig5-8.png": "Fig. 5-8: body acceleration with the control unit, (a) bump, (b) step, (c) random",
-    "fig5-9.png": "Fig. 5-9: command supplied to the MR damper, (a) bump, (b) step, (c) random",
-    "fig5-10.png": "Fig. 5-10: force of the MR damper with the control unit, (a) bump, (b) step, (c) random",
+                   "(b) MBWM; (c) MDM1 and (d) MLGM2 not run: the thesis prints no parameters for them"),
+    "fig5-5.png": ("Fig. 5-5: force-velocity loops at several commands: (a) SBM, (b) MBWM; (c) MDM1 and (d) MLGM2 "
+                   "not run: the thesis prints no parameters for them"),
+    "fig5-6.png": "Fig. 5-6: body displacement with the control unit, (a) bump, (b) step, (c) random, seed 0",
+    "fig5-7.png": "Fig. 5-7: body velocity with the control unit, (a) bump, (b) step, (c) random, seed 0",
+    "fig5-8.png": "Fig. 5-8: body acceleration with the control unit, (a) bump, (b) step, (c) random, seed 0",
+    "fig5-9.png": "Fig. 5-9: command supplied to the MR damper, (a) bump, (b) step, (c) random, seed 0",
+    "fig5-10.png": "Fig. 5-10: force of the MR damper with the control unit, (a) bump, (b) step, (c) random, seed 0",
 }
 #: Every file :meth:`ThesisReport.write` writes.
 OUTPUT_FILES = ("report.md", "thesis.json", *FIGURES)
@@ -144,16 +145,19 @@ class ThesisModel:
     missing: str = ""
 
 
+#: Why a model of the thesis's comparison is not run: the table's reason and
+#: the figures' panels say it in these words.
+NO_PARAMETERS = "the thesis prints no parameters for it"
+
 #: The four models of the thesis's chapter 5, in its order.
 THESIS_MODELS = (
     ThesisModel("SBM", "simple Bingham", "bingham", ("thesis-bingham",)),
     ThesisModel("MBWM", "modified Bouc-Wen (Spencer et al. 1997)", "modified-bouc-wen", ("spencer1997",)),
     ThesisModel("MDM1", "modified Dahl (Zhou and Qu)", "modified-dahl", (),
-                "the thesis refers to its Table 4-3 for the modified Dahl parameters, but the table is absent, "
-                "and no published or fitted parameter set is in the presets yet (identification comes later)"),
+                f"{NO_PARAMETERS} (it refers to a Table 4-3 for the modified Dahl parameters, and the table is "
+                f"absent)"),
     ThesisModel("MLGM2", "modified LuGre II (Sakai et al.)", "modified-lugre-2", (),
-                "the thesis gives no parameter values for its LuGre models, and no published or fitted "
-                "parameter set is in the presets yet (identification comes later)"),
+                f"{NO_PARAMETERS} (it gives no parameter values for any of its LuGre models)"),
 )
 
 # Thesis values: (value in the table's unit, as printed). "≈ 0" is taken as 0;
@@ -233,10 +237,13 @@ class Cell:
         ``'sign'``: they differ (:attr:`differs`) and have opposite signs
         (an increase where the thesis has a decrease); ``'factor'``: same
         sign, but one is more than twice the other; ``None`` otherwise,
-        and where either is missing or zero.
+        where either is missing or zero, and where the thesis's value is
+        inside our 95 % interval over seeds (:attr:`spread`).
         """
         if not self.differs or self.ours is None or self.thesis is None or self.ours == 0 or self.thesis == 0:
             return None
+        if self.spread is not None and abs(self.thesis - self.ours) <= self.spread:
+            return None  # the thesis's value is inside our interval over seeds: noise, not a contradiction
         if (self.ours > 0) != (self.thesis > 0):
             return "sign"
         ratio = abs(self.ours / self.thesis)
@@ -398,7 +405,7 @@ class ThesisReport:
     def text(self) -> str:
         """The report as plain text: models, flags, and each table ours beside the thesis's."""
         out = [f"Thesis chapter 5 reproduced (mrsuspension {__version__}, {self.wall_time:.1f} s)",
-               f"Source: {THESIS}", ""]
+               f"Source: {THESIS}", f"Switches: {_switches_text(self.settings['switches'])}", ""]
         out += ["Models run:"] + [f"  {m['abbreviation']:<6} {m['name']}: preset {m['preset']!r}, {m['note']}"
                                   for m in self.models]
         if self.missing:
@@ -408,6 +415,8 @@ class ThesisReport:
             out += ["", "Flags:"] + [f"  - {f}" for f in self.flags]
         for t in self.tables:
             out += ["", *_table_text(t)]
+        if self.sensitivity is not None:
+            out += ["", *_sensitivity_lines(self.sensitivity, markdown=False)]
         return "\n".join(out) + "\n"
 
     def markdown(self) -> str:
@@ -426,7 +435,8 @@ class ThesisReport:
                f"- With control: modified skyhook (C_sky = {s['controller']['c_sky']:g} N s/m, alpha = "
                f"{s['controller']['alpha']:g}) and SFM (K = 1, N = 6), the thesis's V_max = 12 V "
                f"(`sfm_thesis`) and the damper's 2.25 V (`sfm`), against the passive car (`closed_loop`)",
-               f"- Loops: sine stroke {LOOP_AMPLITUDE:g} m at {LOOP_FREQUENCY:g} Hz (2 pi rad/s)", "",
+               f"- Loops: sine stroke {LOOP_AMPLITUDE:g} m at {LOOP_FREQUENCY:g} Hz (2 pi rad/s)",
+               "- Switches: " + _switches_text(s["switches"]), "",
                "## Models", "", "| model | what | preset | run at |", "|---|---|---|---|"]
         out += [f"| {m['abbreviation']} | {m['name']} | `{m['preset']}` | {m['note']} |" for m in self.models]
         out += [f"| {m.abbreviation} | {m.name} | none | **not run**: {m.reason} |" for m in self.missing]
@@ -434,6 +444,8 @@ class ThesisReport:
             out += ["", "## Flags", ""] + [f"- {f}" for f in self.flags]
         for t in self.tables:
             out += ["", *_table_markdown(t)]
+        if self.sensitivity is not None:
+            out += ["", *_sensitivity_lines(self.sensitivity, markdown=True)]
         out += ["", "## Figures", ""]
         for name, caption in FIGURES.items():
             out += [f"![{caption}]({name})", "", f"*{caption}.*", ""]
@@ -447,6 +459,7 @@ class ThesisReport:
                 "settings": _jsonable(self.settings), "models": _jsonable(self.models),
                 "missing": [m.to_dict() for m in self.missing], "flags": list(self.flags),
                 "tables": [t.to_dict() for t in self.tables], "runs": _jsonable(self.runs),
+                "sensitivity": _jsonable(self.sensitivity),
                 "figures": dict(FIGURES)}
 
     def figures(self) -> dict[str, bytes]:
@@ -678,6 +691,7 @@ def reproduce(*, car: QuarterCar | None = None, duration: float | None = None,
             others[name] = _reproduce(vcar, duration, step_progress, changed, 0)
             done[0] += others[name].series.pop("_done")[0]
         report.sensitivity = _sensitivity(report, others)
+        _annotate(report)
     else:
         report.series.pop("_done")
     report.wall_time = time.perf_counter() - wall
@@ -943,10 +957,18 @@ def _thesis_models() -> tuple[list[dict], list[MissingModel]]:
     for tm in THESIS_MODELS:
         have = sorted((p for p in presets if p.model == tm.catalogue),
                       key=lambda p: (p.name not in tm.preferred, p.name))
-        if not have:
-            missing.append(MissingModel(tm.abbreviation, tm.name, tm.catalogue, tm.missing or
-                                        "no preset with published or fitted parameters yet"))
+        usable = [p for p in have if load_damper(p.name).command.kind in ("voltage", "none")]
+        if not usable:
+            # a preset fitted to other data (the measured sine tests, commanded in
+            # amperes) is another damper, not the thesis's: say so, and do not run it
+            other = [p.name for p in have]
+            tail = (f"; the preset{'s' if len(other) > 1 else ''} {', '.join(repr(n) for n in other)} "
+                    f"{'are' if len(other) > 1 else 'is'} fitted to other measurements and commanded by a current: "
+                    f"not the thesis's damper") if other else ""
+            missing.append(MissingModel(tm.abbreviation, tm.name, tm.catalogue,
+                                        (tm.missing or "no preset with published or fitted parameters yet") + tail))
             continue
+        have = usable
         damper = load_damper(have[0].name)
         kind = damper.command.kind
         if kind == "voltage":
@@ -1224,10 +1246,16 @@ def _table_5_3(ctx: _Context) -> Table:
              "the thesis's 'difference between the highest response' of the two; negative is an increase.",
              "The thesis's 'without control' row does not say which model it is; ours is the modified Bouc-Wen "
              "model it goes on with (SBM below for comparison). It ran no random road without control.",
-             f"The MR damper's force adds to the car's C_b (thesis eq. 3.2c) and Spencer's model has "
-             f"c0a = {c0a:g} N s/m of viscous damping even at 0 V, so the semi-active car is always damped more "
-             f"than the passive one: it can lower the body's swing but passes more force to the body on sharp "
-             f"inputs.")
+             f"The random column is the mean over {len(ctx.random)} seeds (0-{len(ctx.random) - 1}) of each seed's "
+             f"decrease against the passive car on the same seed, ± the half-width of its 95 % t-interval: one "
+             f"seed's peak is one sample of a random quantity.",
+             (f"The MR damper's force adds to the car's C_b (thesis eq. 3.2c) and Spencer's model has "
+              f"c0a = {c0a:g} N s/m of viscous damping even at 0 V, so the semi-active car is always damped more "
+              f"than the passive one: it can lower the body's swing but passes more force to the body on sharp "
+              f"inputs." if ctx.car.parallel_damping else
+              f"Sensitivity setting: the MR damper replaces the car's C_b (the thesis's eq. 3.2c keeps it); "
+              f"Spencer's model still has c0a = {c0a:g} N s/m of viscous damping at 0 V, more than C_b's "
+              f"{ctx.car.parameters.valuesdict()['c_b']:g} N s/m."))
     return Table("5-3", "The value of damping in semi-active suspension",
                  "decrease of the peak against the passive car", "%", columns, tuple(rows), notes)
 
@@ -1375,8 +1403,66 @@ def _settings(ctx: _Context, laws: dict) -> dict:
             "margins": dict(MARGINS)}
 
 
-def _sensitivity(base, others):
-    return {}
+def _sensitivity(base: ThesisReport, others: dict) -> dict:
+    """Each contradiction of ``base`` with the thesis, and what becomes of it
+    in each of ``others`` (``{variant name: ThesisReport}``)."""
+    out = []
+    for t in base.tables:
+        if t.number == "5-1":  # tenths of a millimetre read off a plot: not a percentage to flip
+            continue
+        for r in t.rows:
+            for c in r.cells:
+                if c.contradiction is None:
+                    continue
+                under = {}
+                for name, other in others.items():
+                    v = other.table(t.number).row(r.label).cell(c.column)
+                    under[name] = {"ours": _finite(v.ours), "spread": _finite(v.spread), "kind": v.contradiction,
+                                   "survives": None if v.ours is None else v.contradiction is not None}
+                out.append({"table": t.number, "row": r.label, "column": c.column, "kind": c.contradiction,
+                            "unit": t.unit, "ours": _finite(c.ours), "spread": _finite(c.spread),
+                            "thesis": c.thesis, "thesis_text": c.thesis_text, "under": under})
+    summary = {name: {"survive": sum(x["under"][name]["survives"] is True for x in out),
+                      "gone": sum(x["under"][name]["survives"] is False for x in out),
+                      "no value": sum(x["under"][name]["survives"] is None for x in out),
+                      "switches": {k: v for k, v in other.settings["switches"].items()
+                                   if v != base.settings["switches"][k]}}
+               for name, other in others.items()}
+    robust = [x for x in out if all(u["survives"] for u in x["under"].values())]
+    return {"variants": summary, "contradictions": out, "robust": len(robust)}
+
+
+def _sensitivity_note(item: dict) -> str:
+    """One cell's fate under the switches, for its reason."""
+    def value(u):
+        if u["ours"] is None:
+            return "no value"
+        return _fmt(u["ours"], item["unit"]) + (f" ± {_fmt(u['spread'], item['unit'])}" if u["spread"] else "")
+    kept = [f"{n} ({value(u)})" for n, u in item["under"].items() if u["survives"]]
+    gone = [f"{n} ({value(u)})" for n, u in item["under"].items() if u["survives"] is False]
+    none = [n for n, u in item["under"].items() if u["survives"] is None]
+    parts = []
+    if kept:
+        parts.append("survives " + ", ".join(kept))
+    if gone:
+        parts.append("gone with " + ", ".join(gone))
+    if none:
+        parts.append("no value with " + ", ".join(none))
+    return "sensitivity: " + "; ".join(parts)
+
+
+def _annotate(report: ThesisReport) -> None:
+    """Add each contradiction's fate under the switches to its reason."""
+    fate = {(x["table"], x["row"], x["column"]): _sensitivity_note(x) for x in report.sensitivity["contradictions"]}
+    tables = []
+    for t in report.tables:
+        rows = []
+        for r in t.rows:
+            cells = tuple(replace(c, reason=f"{c.reason}; {fate[(t.number, r.label, c.column)]}")
+                          if (t.number, r.label, c.column) in fate else c for c in r.cells)
+            rows.append(replace(r, cells=cells))
+        tables.append(replace(t, rows=tuple(rows)))
+    report.tables = tuple(tables)
 
 
 def _runs(open_runs, closed_runs, random_runs, loops, laws) -> dict:
@@ -1415,7 +1501,8 @@ def _series(ctx: _Context, loops: dict) -> dict:
     return {"open": open_s, "closed": closed_s,
             "loops": {ab: [(lp.command, lp.v, lp.force) for lp in lps] for ab, lps in loops.items()},
             "units": {m["abbreviation"]: m["unit"] for m in ctx.models},
-            "missing": [m.abbreviation for m in THESIS_MODELS if not ctx.has(m.abbreviation)],
+            "missing": {m.abbreviation: (NO_PARAMETERS if m.missing else "no preset")
+                        for m in THESIS_MODELS if not ctx.has(m.abbreviation)},
             "command": {m["abbreviation"]: m["command"] for m in ctx.models}}
 
 
@@ -1450,6 +1537,48 @@ def _fmt(v: float | None, unit: str) -> str:
     return f"{v:.0f}"
 
 
+def _switches_text(sw: dict) -> str:
+    return "; ".join([
+        "MR damper beside C_b (eq. 3.2c)" if sw["parallel_damping"] else "MR damper in place of C_b",
+        "ideal step" if sw["step_rise"] == 0 else f"step rising over {sw['step_rise'] * 1e3:g} ms",
+        ("bump delay 0.5 s (an exact half-sine)" if abs(sw["bump_delay"] - HALF_PERIOD) < 1e-12
+         else f"bump delay {sw['bump_delay']:g} s"),
+        f"random road seeds 0-{sw['seeds'] - 1}"])
+
+
+def _sensitivity_lines(sens: dict, markdown: bool) -> list[str]:
+    names = list(sens["variants"])
+    title = "Sensitivity: which contradictions with the thesis survive each switch"
+    intro = ("A contradiction is a value of ours of the opposite sign to the thesis's (sign), or less than half or "
+             "more than twice it (factor), beyond the table's margin and, on the random road, outside our 95 % "
+             "interval over seeds (Tables 5-2 and 5-3). Each switch is run alone, everything else as above.")
+
+    def value(u, unit):
+        if u["ours"] is None:
+            return "no value"
+        spread = f" ± {_fmt(u['spread'], unit)}" if u["spread"] else ""
+        return f"{_fmt(u['ours'], unit)}{spread} {u['kind'] or 'gone'}"
+    rows = [[f"{x['table']} {x['row']}, {x['column']}", value(x, x["unit"]), x["thesis_text"],
+             *(value(x["under"][n], x["unit"]) for n in names)] for x in sens["contradictions"]]
+    head = ["cell", "ours", "thesis", *names]
+    tail = [f"{n}: {v['survive']} survive, {v['gone']} gone" + (f", {v['no value']} without a value"
+                                                                  if v["no value"] else "")
+            for n, v in sens["variants"].items()]
+    tail.append(f"Robust (survive every switch): {sens['robust']} of {len(rows)}.")
+    if markdown:
+        return [f"## {title}", "", intro, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head),
+                *("| " + " | ".join(r) + " |" for r in rows), "", *(f"- {line}" for line in tail)]
+    widths = [max(len(h), *(len(r[j]) for r in rows)) + 2 if rows else len(h) + 2 for j, h in enumerate(head)]
+    return [title, f"  {intro}", "  " + "".join(h.ljust(w) for h, w in zip(head, widths)),
+            *("  " + "".join(v.ljust(w) for v, w in zip(r, widths)) for r in rows), *(f"  {line}" for line in tail)]
+
+
+def _ours(cell: Cell, unit: str) -> str:
+    """Our value, with its 95 % interval over seeds where it has one."""
+    text = _fmt(cell.ours, unit)
+    return text if cell.spread is None or cell.ours is None else f"{text} ± {_fmt(cell.spread, unit)}"
+
+
 def _groups(t: Table) -> list[tuple[str, list[str]]]:
     """Columns grouped by the part before '/' (one group of all for ungrouped tables)."""
     out: dict[str, list[str]] = {}
@@ -1478,7 +1607,7 @@ def _table_text(t: Table) -> list[str]:
     for group, cols in _groups(t):
         if group:
             out.append(f"  {group}")
-        cells = [[f"{_fmt(r.cell(c).ours, t.unit)} / {r.cell(c).thesis_text or '(none)'}"
+        cells = [[f"{_ours(r.cell(c), t.unit)} / {r.cell(c).thesis_text or '(none)'}"
                   + (" *" if r.cell(c).differs else "") for c in cols] for r in t.rows]
         widths = [max(len(c.split("/")[-1]), *(len(row[j]) for row in cells)) + 2 for j, c in enumerate(cols)]
         out.append("  " + " " * w + "".join(c.split("/")[-1].ljust(widths[j]) for j, c in enumerate(cols)))
@@ -1502,7 +1631,7 @@ def _table_markdown(t: Table) -> list[str]:
             vals = []
             for c in cols:
                 cell = r.cell(c)
-                v = f"{_fmt(cell.ours, t.unit)} / {cell.thesis_text or '(none)'}"
+                v = f"{_ours(cell, t.unit)} / {cell.thesis_text or '(none)'}"
                 vals.append(f"**{v}**" if cell.differs else v)
             out.append(f"| {r.label} | {r.thesis_row or '(not in the thesis)'} | " + " | ".join(vals) + " |")
         out.append("")
@@ -1549,7 +1678,7 @@ def _time_panels(series: dict, quantity: str, roads: tuple[str, ...], labels: li
                     ax.plot(s["t"], scale * s[quantity], color=_COLOURS.get(label),
                             label=_LABELS.get(label, label), lw=1.1)
             if i == 0:
-                ax.set_title(f"({'abc'[k]}) {road}")
+                ax.set_title(f"({'abc'[k]}) {road}{', seed 0' if road == 'random' else ''}")
             if i == len(groups) - 1:
                 ax.set_xlabel("time [s]")
             ax.set_ylabel(name)
@@ -1570,7 +1699,8 @@ def _loop_panels(series: dict, several: bool):
         ax.grid(True, alpha=0.3)
         lps = series["loops"].get(ab)
         if not lps:
-            ax.text(0.5, 0.5, "no parameters:\nnot run", ha="center", va="center", transform=ax.transAxes)
+            ax.text(0.5, 0.5, "not run:\n" + series["missing"][ab].replace(" parameters", "\nparameters"),
+                    ha="center", va="center", transform=ax.transAxes)
             ax.set_xticks([])
             ax.set_yticks([])
             continue
