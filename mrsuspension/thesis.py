@@ -1164,11 +1164,15 @@ def _reason_5_2(ctx, road, r, cell: Cell, key) -> str | None:
                    if v is not None and 0.5 <= v / cell.thesis <= 2]
         passive = _value(ctx.closed[road]["passive"].metrics, "settling_time")
         c, z, zp = _damping(ctx)
-        text = (f"ours is {cell.thesis / ours:.1f} times shorter than the thesis's {cell.thesis:g} s (the passive car "
-                f"takes {passive:.2f} s here, as in the thesis): the MR damper "
-                f"{'beside C_b' if ctx.car.parallel_damping else 'in place of C_b'} gives the car {c:g} N s/m of "
-                f"viscous damping alone at {CONSTANT_COMMAND:g} V (damping ratio {z:.2f} against the passive car's "
-                f"{zp:.2f}), which stops the body's swing within about one period. ")
+        settled = (f"the passive car takes {passive:.2f} s here" if passive is not None else
+                   "the passive car has not settled by the end of the run")
+        if ours < cell.thesis:
+            text = (f"ours is {cell.thesis / ours:.1f} times shorter than the thesis's {cell.thesis:g} s ({settled}): "
+                    f"the MR damper {'beside C_b' if ctx.car.parallel_damping else 'in place of C_b'} gives the car "
+                    f"{c:g} N s/m of viscous damping alone at {CONSTANT_COMMAND:g} V (damping ratio {z:.2f} against "
+                    f"the passive car's {zp:.2f}), which stops the body's swing within about one period. ")
+        else:
+            text = f"ours is {ours / cell.thesis:.1f} times longer than the thesis's {cell.thesis:g} s ({settled}). "
         if closing:
             text += ("Read differently, the factor closes: " + "; ".join(closing) + " (the thesis states no band or "
                      "start); which reading the thesis used is not known")

@@ -4,6 +4,7 @@ import json
 import math
 import re
 
+import numpy as np
 import pytest
 
 import mrsuspension as ms
@@ -77,6 +78,148 @@ def test_a_reason_wherever_ours_and_the_thesis_differ(report):
     assert "extrapolation" in report.table("5-2").row("With control, SFM 12 V (thesis)").cell("bump").reason
 
 
+def test_no_sign_flip_or_factor_of_two_is_put_down_to_reading_plots(report):
+    """A sign flip or a factor of two is not a reading error: each names a
+    computed cause, or says the cause is unknown."""
+    flips = [(t.number, r.label, c) for t in report.tables if t.number != "5-1" for r in t.rows for c in r.cells
+             if c.contradiction]
+    assert len(flips) >= 10
+    kinds = {c.contradiction for _, _, c in flips}
+    assert kinds == {"sign", "factor"}
+    for number, label, c in flips:
+        assert "off its plot" not in c.reason and "off a plot" not in c.reason, (number, label, c.column)
+        # a cause is a computed alternative (a number) or the thesis's own text; else it is unknown
+        assert "unknown" in c.reason or re.search(r"\d+(\.\d+)? (%|s\b)", c.reason) or "own text" in c.reason
+    for t in report.tables:
+        for r in t.rows:
+            for c in r.cells:
+                if c.ours is not None and c.thesis is not None and c.differs:
+                    opposite = (c.ours > 0) != (c.thesis > 0) and c.ours != 0 and c.thesis != 0
+                    inside = c.spread is not None and abs(c.ours - c.thesis) <= c.spread
+                    assert (c.contradiction == "sign") == (opposite and not inside), (t.number, r.label, c.column)
+
+
+def test_the_step_sign_flip_is_what_more_damping_does(report, car):
+    """Independent of the MR model: the passive car with its linear damping
+    raised by Spencer's viscous c0 at 1.5 V passes more of the step to the
+    body, as the report says in its reasons."""
+    p = ms.load_damper("spencer1997").parameters.valuesdict()
+    c = car.parameters.valuesdict()["c_b"] + p["c0a"] + p["c0b"] * 1.5
+    soft = ms.simulate(car, ms.load_damper("passive"), ms.step(), duration=thesis.DEFAULT_DURATION)
+    hard = ms.simulate(car, ms.damper("passive", {"c": c}), ms.step(), duration=thesis.DEFAULT_DURATION)
+    for q in ("velocity", "acceleration"):
+        a, b = soft.metrics[f"body_{q}_peak"], hard.metrics[f"body_{q}_peak"]
+        assert b > 1.2 * a  # more damping: a larger peak on the step
+        reason = report.table("5-3").row("With control, SFM 2.25 V").cell(f"{q}/step").reason
+        assert f"{c:g} N s/m" in reason and f"{100 * (b - a) / a:+.0f} %" in reason
+
+
+def test_without_control_rows_are_simulate_runs(report, car, spencer):
+    """Each cell of the 'without control' rows is the decrease of a peak of
+    the MR car at its constant command against the passive car, from runs
+    made here: passive and MR swapped, or another road, fail."""
+    d = thesis.DEFAULT_DURATION
+    t3 = report.table("5-3")
+    for label, damper, command in (("Without control, MBWM 1.5 V", spencer, 1.5),
+                                   ("Without control, SBM", ms.load_damper("thesis-bingham"), 0.0)):
+        for road in ("bump", "step"):
+            surface = ms.bump() if road == "bump" else ms.step()
+            p = ms.simulate(car, ms.load_damper("passive"), surface, duration=d).metrics
+            m = ms.simulate(car, damper, surface, duration=d, command=command).metrics
+            for q in ("displacement", "velocity", "acceleration"):
+                name = f"body_{q}_peak"
+                expected = 100 * (p[name] - m[name]) / p[name]
+                assert t3.row(label).cell(f"{q}/{road}").ours == pytest.approx(expected, rel=1e-6, abs=1e-6), \
+                    (label, road, q)
+        assert all(t3.row(label).cell(f"{q}/random").ours is None for q in ("displacement", "velocity"))
+
+
+def test_random_column_is_the_mean_over_seeds_paired_by_seed(car, spencer):
+    """Table 5-3's random cells: each seed's decrease against the passive car
+    on the same seed, averaged, with the 95 % t-interval, from runs made here."""
+    from scipy.stats import t as student
+    r = thesis.reproduce(duration=SHORT, seeds=3)
+    law = controller(modified_skyhook(), sfm())
+    passive = controller(no_force(), constant(0.0))
+    per_seed = {q: [] for q in ("displacement", "velocity", "acceleration")}
+    for seed in range(3):
+        road = ms.random_road(seed)
+        p = closed_loop(car, ms.load_damper("passive"), passive, road, duration=SHORT).metrics
+        m = closed_loop(car, spencer, law, road, duration=SHORT).metrics
+        assert r.runs[f"closed/random-seed{seed}/{law.name}"]["body_velocity_peak"] == pytest.approx(
+            m["body_velocity_peak"], rel=1e-9)
+        for q in per_seed:
+            per_seed[q].append(100 * (p[f"body_{q}_peak"] - m[f"body_{q}_peak"]) / p[f"body_{q}_peak"])
+    for q, values in per_seed.items():
+        cell = r.table("5-3").row("With control, SFM 2.25 V").cell(f"{q}/random")
+        x = np.asarray(values)
+        assert cell.seeds == 3
+        assert cell.ours == pytest.approx(x.mean(), rel=1e-6, abs=1e-6)
+        assert cell.spread == pytest.approx(student.ppf(0.975, 2) * x.std(ddof=1) / math.sqrt(3), rel=1e-6)
+        # seed 0 alone is not the mean (the table was one seed before)
+        assert abs(cell.ours - values[0]) > 1e-6
+    assert r.settings["switches"]["seeds"] == 3 and "seeds 0-2" in r.settings["roads"]["random"]
+
+
+def test_two_sine_bump_and_ramp_step_against_their_formulas():
+    h, w = 0.05, 2 * math.pi
+    t = np.linspace(0.0, 3.0, 3001)
+    half, lib = thesis.TwoSineBump(delay=0.5), ms.bump()
+    assert np.allclose(half(t)[0], lib(t)[0], atol=1e-15) and np.allclose(half(t)[1], lib(t)[1], atol=1e-12)
+    assert half.final_height() == 0.0
+    late = thesis.TwoSineBump(delay=0.523)
+    after = t[t >= 0.523]
+    assert np.allclose(late(after)[0], 2 * h * math.cos(w * 0.523 / 2) * np.sin(w * (after - 0.523 / 2)), atol=1e-15)
+    assert late.residual() == pytest.approx(2 * h * abs(math.cos(math.pi * 0.523)))
+    assert 7.1e-3 < late.residual() < 7.3e-3 and math.isnan(late.final_height())
+    ramp = thesis.RampStep(rise=0.05)
+    z, v = ramp(np.array([0.49, 0.5, 0.525, 0.55, 0.6]))
+    assert z == pytest.approx([0.0, 0.0, 0.025, 0.05, 0.05]) and v[2] == pytest.approx(1.0)
+    # in a simulation, the half-period construction is the library's bump
+    car = ms.load_vehicle("thesis")
+    a = ms.simulate(car, ms.load_damper("passive"), half, duration=4.0).metrics
+    b = ms.simulate(car, ms.load_damper("passive"), lib, duration=4.0).metrics
+    assert math.isfinite(b["settling_time"])
+    for name in ("body_displacement_peak", "body_acceleration_peak", "settling_time"):
+        assert a[name] == pytest.approx(b[name], rel=1e-6)
+
+
+@pytest.mark.parametrize("kw, word", [({"seeds": 0}, "seeds"), ({"seeds": 2.5}, "seeds"), ({"seeds": True}, "seeds"),
+                                      ({"seeds": 101}, "seeds"), ({"parallel_damping": "no"}, "parallel_damping"),
+                                      ({"step_rise": -0.01}, "step_rise"), ({"step_rise": 0.0005}, "step_rise"),
+                                      ({"step_rise": math.nan}, "step_rise"), ({"step_rise": 3.0}, "step_rise"),
+                                      ({"bump_delay": 0.0}, "bump_delay"), ({"bump_delay": 0.5234}, "bump_delay"),
+                                      ({"bump_delay": "0.523"}, "bump_delay"), ({"sensitivity": 1}, "sensitivity")])
+def test_bad_switches_are_refused_before_any_work(kw, word, monkeypatch):
+    monkeypatch.setattr(thesis, "_reproduce", lambda *a, **k: pytest.fail("ran although a switch was bad"))
+    with pytest.raises((ValueError, TypeError), match=word):
+        thesis.reproduce(**kw)
+
+
+def test_sensitivity_reports_each_contradiction_under_each_switch():
+    """With sensitivity=True each contradiction carries its value under each
+    switch, the same as a run made with that switch alone."""
+    r = thesis.reproduce(duration=SHORT, seeds=2, sensitivity=True)
+    alone = thesis.reproduce(duration=SHORT, seeds=2, parallel_damping=False)
+    sens = r.sensitivity
+    assert set(sens["variants"]) == set(thesis._VARIANTS) and len(sens["contradictions"]) >= 5
+    assert sens["variants"]["C_b replaced"]["switches"] == {"parallel_damping": False}
+    for x in sens["contradictions"]:
+        c = r.table(x["table"]).row(x["row"]).cell(x["column"])
+        assert c.contradiction == x["kind"] and "sensitivity: " in c.reason
+        u = x["under"]["C_b replaced"]
+        v = alone.table(x["table"]).row(x["row"]).cell(x["column"])
+        assert u["ours"] == pytest.approx(v.ours) and u["kind"] == v.contradiction
+        assert u["survives"] == (None if v.ours is None else v.contradiction is not None)
+    robust = sum(all(u["survives"] for u in x["under"].values()) for x in sens["contradictions"])
+    assert sens["robust"] == robust
+    assert "Sensitivity: which contradictions" in r.text() and "## Sensitivity" in r.markdown()
+    assert json.loads(json.dumps(r.to_dict(), allow_nan=False))["sensitivity"]["robust"] == robust
+    # the step's switch changes the step, the bump's the bump
+    assert r.runs["open/step/passive"] != thesis.reproduce(duration=SHORT, seeds=1, step_rise=0.05).runs[
+        "open/step/passive"]
+
+
 def test_ours_are_computed_by_the_library(report):
     car, mr = ms.load_vehicle("thesis"), ms.load_damper("spencer1997")
     d = thesis.DEFAULT_DURATION
@@ -119,20 +262,37 @@ def test_missing_models_are_listed_not_invented(report):
     assert {"MDM1", "MLGM2"} <= set(expected)  # no published parameters for them yet
     fitted = {p.model for p in ms.list_presets() if p.kind == "damper" and kinds[p.name] == "current"}
     for m in report.missing:
+        # the reason is the thesis's own gap, first; a fitted preset of the
+        # model is named as another damper, not offered as the thesis's
+        assert m.reason.startswith("the thesis prints no parameters for it")
         if m.catalogue in fitted:
-            assert "current, not the thesis's voltage" in m.reason
+            assert "commanded by a current: not the thesis's damper" in m.reason
     for m in report.missing:
-        assert m.reason
         assert m.abbreviation in report.text() and m.reason in report.text()
         row = report.table("5-1").row(m.abbreviation)
-        assert all(c.ours is None and c.reason for c in row.cells)
+        assert all(c.ours is None and c.reason == f"not run: {m.reason}" for c in row.cells)
     assert {m["abbreviation"] for m in report.models} == {"SBM", "MBWM"}
+
+
+def test_table_and_figures_say_the_same_about_missing_models(report):
+    """The loop figures' empty panels and captions give the reason the table gives."""
+    reason = "the thesis prints no parameters for it"
+    for several, name in ((False, "fig5-4.png"), (True, "fig5-5.png")):
+        fig = thesis._loop_panels(report.series, several)
+        for ax, tm in zip(fig.axes, thesis.THESIS_MODELS):
+            said = " ".join(t.get_text().replace("\n", " ") for t in ax.texts)
+            if tm.abbreviation in {m.abbreviation for m in report.missing}:
+                assert said == f"not run: {reason}"
+            else:
+                assert said == "" and ax.lines
+        caption = thesis.FIGURES[name]
+        assert "MDM1 and (d) MLGM2 not run: the thesis prints no parameters for them" in caption
 
 
 def test_sfm_both_as_the_thesis_set_it_and_within_range(report):
     thesis12 = [k for k in report.runs if k.startswith("closed/") and k.endswith("+sfm-thesis")]
     within = [k for k in report.runs if k.startswith("closed/") and k.endswith("+sfm")]
-    assert len(thesis12) == len(within) == 3  # bump, step, random
+    assert len(thesis12) == len(within) == 2 + thesis.DEFAULT_SEEDS  # bump, step, each random seed
     assert max(report.runs[k]["command_max"] for k in thesis12) == pytest.approx(12.0)
     assert any(report.runs[k]["command_range_violations"] > 0 for k in thesis12)
     for k in within:
@@ -231,3 +391,15 @@ def test_cli_thesis_writes_the_report(tmp_path, capsys):
     assert "Table 5-1" in text and "Table 5-3" in text
     assert (out / "report.md").exists() and (out / "thesis.json").exists() and (out / "fig5-6.png").exists()
     assert main(["thesis", "--out", str(out), "--duration", "1"]) == 2
+
+
+def test_cli_thesis_switches(capsys):
+    from mrsuspension.cli import main
+    assert main(["thesis", "--duration", "1", "--seeds", "2", "--passive-damper", "replace", "--step-rise", "0.05",
+                 "--bump-delay", "0.523"]) == 0
+    text = capsys.readouterr().out
+    assert ("Switches: MR damper in place of C_b; step rising over 50 ms; bump delay 0.523 s; random road seeds 0-1"
+            in text)
+    assert main(["thesis", "--step-rise", "0.0005"]) == 2
+    err = capsys.readouterr().err
+    assert "--step-rise must be a whole number of 1 ms steps" in err and "step_rise" not in err
