@@ -436,6 +436,10 @@ class ThesisReport:
                f"{s['controller']['alpha']:g}) and SFM (K = 1, N = 6), the thesis's V_max = 12 V "
                f"(`sfm_thesis`) and the damper's 2.25 V (`sfm`), against the passive car (`closed_loop`)",
                f"- Loops: sine stroke {LOOP_AMPLITUDE:g} m at {LOOP_FREQUENCY:g} Hz (2 pi rad/s)",
+               f"- Check without any MR model: the passive car with its linear damping raised to "
+               f"{s['linear_equivalent']:g} N s/m (the viscous part of Spencer's damper at {CONSTANT_COMMAND:g} V "
+               f"{'added to C_b' if s['switches']['parallel_damping'] else 'in place of C_b'}), on the bump and the "
+               f"step (runs `open/ROAD/linear`)",
                "- Switches: " + _switches_text(s["switches"]), "",
                "## Models", "", "| model | what | preset | run at |", "|---|---|---|---|"]
         out += [f"| {m['abbreviation']} | {m['name']} | `{m['preset']}` | {m['note']} |" for m in self.models]
@@ -821,7 +825,7 @@ class TwoSineBump(Road):
     def describe(self):
         tail = (f", leaving a {self.residual() * 1e3:.1f} mm wave at {self.frequency / (2 * math.pi):g} Hz for ever"
                 if not math.isfinite(self.final_height()) else "")
-        return (f"bump: two {self.height:g} m sine waves of {self.frequency:g} rad/s, the second delayed by "
+        return (f"bump: two {self.height:g} m sine waves of {self.frequency / (2 * math.pi):g} Hz, the second delayed by "
                 f"{self.delay:g} s{tail}")
 
 
@@ -1372,8 +1376,8 @@ def _settling(t, z_b, road, z_b_eq: float, band: float) -> float | None:
 def _flags(ctx: _Context) -> list[str]:
     out = []
     worst = [(road, ctx.closed[road]["sfm-thesis"]) for road in ctx.closed]
-    counts = ", ".join(f"{road} {int(r.metrics['command_range_violations'])} of {r.t.size - 1}"
-                       for road, r in worst)
+    counts = ", ".join(f"{road}{' seed 0' if road == 'random' else ''} "
+                       f"{int(r.metrics['command_range_violations'])} of {r.t.size - 1}" for road, r in worst)
     out.append(f"The SFM as the thesis set it (sfm_thesis, V_max = 12 V) drives Spencer's model outside the "
                f"0-2.25 V it was identified for (samples above 2.25 V: {counts}): the rows 'SFM 12 V (thesis)' "
                f"are extrapolations of its linear voltage laws. The rows 'SFM 2.25 V' stay within the range.")
@@ -1399,6 +1403,7 @@ def _settings(ctx: _Context, laws: dict) -> dict:
             "roads": {k: (f"{r[0].describe().rsplit(', seed', 1)[0]}, seeds 0-{len(r) - 1}" if k == "random"
                           else r.describe()) for k, r in ctx.roads.items()},
             "switches": dict(ctx.switches),
+            "linear_equivalent": _damping(ctx)[0],
             "duration": ctx.duration, "step": STEP, "constant_command": CONSTANT_COMMAND,
             "controller": {"c_sky": sky["c_sky"], "alpha": sky["alpha"],
                            "sfm": laws["sfm"][0].parameter_values(),
@@ -1432,6 +1437,22 @@ def _sensitivity(base: ThesisReport, others: dict) -> dict:
                       "switches": {k: v for k, v in other.settings["switches"].items()
                                    if v != base.settings["switches"][k]}}
                for name, other in others.items()}
+    # what a switch brings that the base run does not have: new contradictions, values lost
+    for name, other in others.items():
+        new, lost = [], []
+        for t in base.tables:
+            if t.number == "5-1":
+                continue
+            for r in t.rows:
+                for c in r.cells:
+                    v = other.table(t.number).row(r.label).cell(c.column)
+                    where = f"{t.number} {r.label}, {c.column}"
+                    if c.contradiction is None and v.contradiction is not None:
+                        new.append(f"{where}: {_fmt(v.ours, t.unit)} against the thesis's {c.thesis_text} "
+                                   f"({v.contradiction})")
+                    elif c.ours is not None and v.ours is None:
+                        lost.append({"cell": where, "reason": v.reason})
+        summary[name].update(new=new, lost=lost)
     robust = [x for x in out if all(u["survives"] for u in x["under"].values())]
     return {"variants": summary, "contradictions": out, "robust": len(robust)}
 
@@ -1565,9 +1586,18 @@ def _sensitivity_lines(sens: dict, markdown: bool) -> list[str]:
     rows = [[f"{x['table']} {x['row']}, {x['column']}", value(x, x["unit"]), x["thesis_text"],
              *(value(x["under"][n], x["unit"]) for n in names)] for x in sens["contradictions"]]
     head = ["cell", "ours", "thesis", *names]
-    tail = [f"{n}: {v['survive']} survive, {v['gone']} gone" + (f", {v['no value']} without a value"
-                                                                  if v["no value"] else "")
-            for n, v in sens["variants"].items()]
+    tail = []
+    for n, v in sens["variants"].items():
+        line = f"{n}: {v['survive']} survive, {v['gone']} gone" + (f", {v['no value']} without a value"
+                                                                 if v["no value"] else "")
+        if v["new"]:
+            line += "; new: " + "; ".join(v["new"])
+        why: dict = {}
+        for x in v["lost"]:
+            why.setdefault(x["reason"], []).append(x["cell"])
+        for reason, cells in why.items():
+            line += f"; no value ({reason or 'not computed'}): " + ", ".join(cells)
+        tail.append(line)
     tail.append(f"Robust (survive every switch): {sens['robust']} of {len(rows)}.")
     if markdown:
         return [f"## {title}", "", intro, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head),
