@@ -19,14 +19,30 @@ SFM (both as it set it, 12 V, and within the damper's identified 0-2.25 V),
 computes the three tables with the library's metrics
 (:mod:`mrsuspension.metrics`) and puts each value beside the thesis's, with
 one sentence saying why they differ where they do. Nothing is tuned toward
-the thesis's numbers. :meth:`ThesisReport.write` writes ``report.md``,
+the thesis's numbers. The random road is run over several seeds (five by
+default): its column is the mean of each seed's paired decrease with its
+95 % interval.
+
+Where ours contradicts the thesis (the opposite sign, or a factor of two:
+:attr:`Cell.contradiction`) the reason names a computed cause (a passive
+car with its damping raised, no MR model; the overshoot instead of the
+peak; another model; another reading of the settling time) or says the
+cause is unknown. Switches test which contradictions are robust: the MR
+damper replacing ``C_b`` instead of acting beside it
+(``parallel_damping=False``), a step with a finite rise time
+(``step_rise``), the bump's second sine delayed by the 0.523 s the thesis
+prints (``bump_delay``, :class:`TwoSineBump`); ``sensitivity=True`` runs
+each alone and reports which contradictions survive it.
+:meth:`ThesisReport.write` writes ``report.md``,
 ``thesis.json`` and the figures ``fig5-1.png`` ... ``fig5-10.png``;
 :func:`run` checks the output folder first, then does both (the
 ``mrsuspension thesis`` command is a thin shell over it).
 
-Damper models of the thesis's comparison (its Table 3-2) that have no
-preset with published or fitted parameters are not invented: the report
-lists them as missing, with the reason.
+Damper models of the thesis's comparison (its Table 3-2) for which the
+thesis prints no parameters (MDM1, MLGM2) are not invented, and presets of
+the same models fitted to other measurements (commanded by a current) are
+not the thesis's damper: the report, its Table 5-1 and its loop figures
+list them as not run, with that reason.
 
 Figure numbers follow the captions in the chapter's text (its list of
 figures numbers them one higher from the acceleration figure on).
@@ -681,23 +697,19 @@ def reproduce(*, car: QuarterCar | None = None, duration: float | None = None,
         car = replace(car, parallel_damping=switches["parallel_damping"])
     switches["parallel_damping"] = bool(car.parallel_damping)
     variants = _VARIANTS if sensitivity else {}
-    report = _reproduce(car, duration, progress, switches, len(variants))
+    report, done = _reproduce(car, duration, progress, switches, len(variants))
     if variants:
-        done = report.series.pop("_done")
-        total = done[1]
         others = {}
         for name, change in variants.items():
-            def step_progress(k, n, what, _name=name):
+            def variant_progress(k, total, what, _name=name, _before=done):
                 if progress is not None:
-                    progress(done[0] + k, total, f"{_name}: {what}")
+                    progress(_before + k, total, f"{_name}: {what}")
             changed = dict(switches, **change)
-            vcar = replace(car, parallel_damping=changed["parallel_damping"])
-            others[name] = _reproduce(vcar, duration, step_progress, changed, 0)
-            done[0] += others[name].series.pop("_done")[0]
+            others[name], runs = _reproduce(replace(car, parallel_damping=changed["parallel_damping"]), duration,
+                                            variant_progress, changed, len(variants))
+            done += runs
         report.sensitivity = _sensitivity(report, others)
         _annotate(report)
-    else:
-        report.series.pop("_done")
     report.wall_time = time.perf_counter() - wall
     return report
 
@@ -708,9 +720,10 @@ _VARIANTS = {"C_b replaced": {"parallel_damping": False},
              f"bump delay {THESIS_BUMP_DELAY:g} s": {"bump_delay": THESIS_BUMP_DELAY}}
 
 
-def _reproduce(car, duration, progress, switches, variants: int) -> ThesisReport:
-    """One run of the chapter under ``switches`` (checked); ``variants`` more
-    of the same size follow (for the progress's total)."""
+def _reproduce(car, duration, progress, switches, variants: int) -> tuple[ThesisReport, int]:
+    """One run of the chapter under ``switches`` (checked), and how many runs
+    it made; it is one of 1 + ``variants`` of the same size (for the
+    progress's total)."""
     wall = time.perf_counter()
     models, missing = _thesis_models()
     mbwm = next((m for m in models if m["abbreviation"] == "MBWM"), None)
@@ -724,12 +737,12 @@ def _reproduce(car, duration, progress, switches, variants: int) -> ThesisReport
             "sfm-thesis": (controller(modified_skyhook(), sfm_thesis()), mbwm["damper"])}
     loop_plan = [(m, c) for m in models for c in _loop_commands(m)]
     one = 2 * (2 + len(models)) + (2 + switches["seeds"]) * len(laws) + len(loop_plan)
-    done = [0, one * (1 + variants)]
+    done = [0]
 
     def tick(what):
         done[0] += 1
         if progress is not None:
-            progress(done[0], done[1], what)
+            progress(done[0], one * (1 + variants), what)
 
     open_runs: dict = {}
     for road in ("bump", "step"):
@@ -764,14 +777,12 @@ def _reproduce(car, duration, progress, switches, variants: int) -> ThesisReport
 
     ctx = _Context(car, duration, roads, models, open_runs, closed_runs, random_runs, switches)
     tables = (_table_5_1(ctx, missing), _table_5_2(ctx), _table_5_3(ctx))
-    series = _series(ctx, loops)
-    series["_done"] = done
     return ThesisReport(
         tables=tables,
         models=[{k: v for k, v in m.items() if k != "damper"} for m in models],
         missing=tuple(missing), flags=tuple(_flags(ctx)), settings=_settings(ctx, laws),
         runs=_runs(open_runs, closed_runs, random_runs, loops, laws), wall_time=time.perf_counter() - wall,
-        series=series)
+        series=_series(ctx, loops)), done[0]
 
 
 # -- the roads' switches -----------------------------------------------------------------
@@ -825,8 +836,8 @@ class TwoSineBump(Road):
     def describe(self):
         tail = (f", leaving a {self.residual() * 1e3:.1f} mm wave at {self.frequency / (2 * math.pi):g} Hz for ever"
                 if not math.isfinite(self.final_height()) else "")
-        return (f"bump: two {self.height:g} m sine waves of {self.frequency / (2 * math.pi):g} Hz, the second delayed by "
-                f"{self.delay:g} s{tail}")
+        hz = self.frequency / (2 * math.pi)
+        return f"bump: two {self.height:g} m sine waves of {hz:g} Hz, the second delayed by {self.delay:g} s{tail}"
 
 
 @dataclass(frozen=True, eq=False)
@@ -1076,7 +1087,7 @@ def _reason_5_1(ctx, ab, road, r, ours, car) -> str:
         return (f"Coulomb stick: the Bingham force holds the body at rest anywhere within +-{band * 1e3:.1f} mm "
                 f"(fc / K_b = {fc:g} N / {car['k_b']:g} N/m) of the target, so where it stops depends on its last "
                 f"swing (and the smoothed model creeps slowly on), not on the model's accuracy; the thesis's "
-                f"value was read off a plot")
+                f"value was read off a plot, at a time it does not say")
     ts = _value(r.metrics, "settling_time")
     where = f"{abs(ours) * 1e3:.2f} mm {'below' if ours < 0 else 'above'} the target"
     if ts is None:
@@ -1301,8 +1312,8 @@ def _reason_5_3(ctx, q, road, cell: Cell, thesis_row, base: dict, other: dict, r
             text += "; " + _more_damping(ctx, q)
     elif road == "step" and q != "displacement" and ours < 0:
         text = ("ours is an increase, and it is what more damping does on a step: " + _more_damping(ctx, q)
-                + "; no setting tried gives the thesis's decrease (see the sensitivity runs, sensitivity=True): the cause of the "
-                  "thesis's value is unknown")
+                + "; no setting tried gives the thesis's decrease (see the sensitivity runs, sensitivity=True): the "
+                  "cause of the thesis's value is unknown")
     elif q == "displacement" and road == "step":
         # the thesis calls x_t the 'damping overshoot': on a step that is the
         # swing past the final height, not the peak
@@ -1314,7 +1325,9 @@ def _reason_5_3(ctx, q, road, cell: Cell, thesis_row, base: dict, other: dict, r
                     f"near its {thesis:g} %, where the decrease of the whole peak is {ours:.0f} %")
         else:
             text = ("the thesis read its percentages off its plots by hand; ours are computed peaks of runs of the "
-                    "thesis's settings")
+                    "thesis's settings" if kind is None else
+                    f"ours is {ours:.0f} % from computed peaks of the thesis's settings; neither the peak nor the "
+                    f"overshoot comes within a factor of two of the thesis's {thesis:g} %: the cause is unknown")
             if alt is not None:
                 text += (f" (measured on the overshoot past the final {height * 1e3:g} mm, metric overshoot, ours "
                          f"is {alt:.0f} %)")
@@ -1334,8 +1347,9 @@ def _reason_5_3(ctx, q, road, cell: Cell, thesis_row, base: dict, other: dict, r
         text = (f"the extrapolated 12 V command is the difference: the same law held to Spencer's 2.25 V gives "
                 f"{held:.0f} % here; 12 V makes the damper's linear laws pass far more force to the body on the bump")
     elif kind is not None:
-        text = (f"ours is {ours:.0f} % from computed peaks of the thesis's settings, {'the opposite sign of' if kind == 'sign' else 'less than half or more than twice'} "
-                f"the thesis's; the cause is unknown (the sensitivity runs, sensitivity=True, show the switches that change it)")
+        how = "the opposite sign of" if kind == "sign" else "less than half or more than twice"
+        text = (f"ours is {ours:.0f} % from computed peaks of the thesis's settings, {how} the thesis's; the cause "
+                f"is unknown (the sensitivity runs, sensitivity=True, show the switches that change it)")
     else:
         text = ("the thesis read its percentages off its plots by hand; ours are computed peaks of runs of the "
                 "thesis's settings")
@@ -1353,7 +1367,8 @@ def _more_damping(ctx, q) -> str:
     lin = _decrease(ctx.open["step"]["passive"].metrics, ctx.open["step"]["linear"].metrics, _PEAKS[q])
     return (f"the passive car with its linear damping raised from C_b = "
             f"{ctx.car.parameters.valuesdict()['c_b']:g} to {c:g} N s/m (damping ratio {zp:.2f} to {z:.2f}, the "
-            f"viscous part of Spencer's damper at {CONSTANT_COMMAND:g} V {'added' if ctx.car.parallel_damping else 'in its place'}, "
+            f"viscous part of Spencer's damper at {CONSTANT_COMMAND:g} V "
+            f"{'added' if ctx.car.parallel_damping else 'in its place'}, "
             f"no MR model) changes the peak {q} on the step by {-lin:+.0f} %: damping passes the step's force to "
             f"the body")
 
