@@ -1255,8 +1255,9 @@ def _table_5_3(ctx: _Context) -> Table:
             else:
                 ours, spread, seeds = _decrease(base, run.metrics, peaks[q]), None, None
             cells.append(_cell("5-3", col, ours, thesis,
-                               lambda c, q=q, road=road, base=base, run=run:
-                               _reason_5_3(ctx, q, road, c, "With controle", base, run.metrics, run),
+                               lambda c, q=q, road=road, base=base, run=run, key=key:
+                               _reason_5_3(ctx, q, road, c, "With controle", base, run.metrics, run,
+                                           [_decrease(seed["passive"], seed[key], peaks[q]) for seed in ctx.random]),
                                spread, seeds))
         rows.append(Row(label, "With controle", f"closed_loop: {how}, against the passive car", tuple(cells)))
     c0a = next(m for m in ctx.models if m["abbreviation"] == "MBWM")["damper"].parameters.valuesdict()["c0a"]
@@ -1286,9 +1287,10 @@ def _decrease(base: dict, other: dict, name: str) -> float | None:
     return 100.0 * (b - o) / b
 
 
-def _reason_5_3(ctx, q, road, cell: Cell, thesis_row, base: dict, other: dict, run) -> str | None:
+def _reason_5_3(ctx, q, road, cell: Cell, thesis_row, base: dict, other: dict, run, per_seed=()) -> str | None:
     """Why our decrease differs from the thesis's (``base``, ``other``: the
-    passive and the semi-active run's metrics; ``run``: the closed loop, if any)."""
+    passive and the semi-active run's metrics; ``run``: the closed loop, if
+    any; ``per_seed``: the random road's decrease on each seed)."""
     ours, thesis, kind = cell.ours, cell.thesis, cell.contradiction
     if thesis_row is None:
         return "not in the thesis's table, whose 'without control' row names no model: shown for comparison"
@@ -1297,8 +1299,10 @@ def _reason_5_3(ctx, q, road, cell: Cell, thesis_row, base: dict, other: dict, r
     peak = _PEAKS[q]
     if road == "random":
         inside = (cell.spread is not None and abs(thesis - ours) <= cell.spread)
+        each = ", ".join("-" if v is None else f"{v:.0f}" for v in per_seed)
         spread = (f"{ours:.0f} ± {cell.spread:.0f} % (mean and 95 % interval over {cell.seeds} seeds, each against "
-                  f"the passive car on the same seed)" if cell.spread is not None else f"{ours:.0f} % (one seed)")
+                  f"the passive car on the same seed: {each} %)" if cell.spread is not None else
+                  f"{ours:.0f} % (one seed)")
         text = (f"the thesis prints no amplitudes or frequencies for its random road (eq. 4.1), so its road cannot "
                 f"be rebuilt; ours ({ctx.roads['random'][0].describe().rsplit(', seed', 1)[0]}) gives {spread}, "
                 f"and the thesis's {thesis:g} % is {'inside' if inside else 'outside'} that interval")
@@ -1312,8 +1316,7 @@ def _reason_5_3(ctx, q, road, cell: Cell, thesis_row, base: dict, other: dict, r
             text += "; " + _more_damping(ctx, q)
     elif road == "step" and q != "displacement" and ours < 0:
         text = ("ours is an increase, and it is what more damping does on a step: " + _more_damping(ctx, q)
-                + "; no setting tried gives the thesis's decrease (see the sensitivity runs, sensitivity=True): the "
-                  "cause of the thesis's value is unknown")
+                + "; the cause of the thesis's decrease is unknown (sensitivity=True tries the switches)")
     elif q == "displacement" and road == "step":
         # the thesis calls x_t the 'damping overshoot': on a step that is the
         # swing past the final height, not the peak
