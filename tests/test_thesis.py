@@ -114,6 +114,23 @@ def test_the_step_sign_flip_is_what_more_damping_does(report, car):
         assert f"{c:g} N s/m" in reason and f"{100 * (b - a) / a:+.0f} %" in reason
 
 
+def test_the_linear_check_against_a_transfer_function(report, car):
+    """The linear check the step's reasons quote, against the linear quarter
+    car's own transfer function z_b / z_r (scipy, no library integrator):
+    the passive car and the one with its damping raised, on the 50 mm step."""
+    from scipy import signal
+    p = car.parameters.valuesdict()
+    mb, mw, kb, kw, cw = p["m_b"], p["m_w"], p["k_b"], p["k_w"], p["c_w"]
+    t = np.linspace(0.0, thesis.DEFAULT_DURATION - 0.5, 200001)
+    for run, c in (("open/step/passive", p["c_b"]), ("open/step/linear", report.settings["linear_equivalent"])):
+        num = np.polymul([c, kb], [cw, kw])
+        den = np.polysub(np.polymul(np.polyadd([mb, 0, 0], [c, kb]), np.polyadd([mw, 0, 0], [c + cw, kb + kw])),
+                         np.polymul([c, kb], [c, kb]))
+        for q, power in (("displacement", 0), ("velocity", 1), ("acceleration", 2)):
+            _, y = signal.step(signal.TransferFunction(0.05 * np.polymul(num, [1] + [0] * power), den), T=t)
+            assert report.runs[run][f"body_{q}_peak"] == pytest.approx(np.max(np.abs(y)), rel=1e-3), (run, q)
+
+
 def test_without_control_rows_are_simulate_runs(report, car, spencer):
     """Each cell of the 'without control' rows is the decrease of a peak of
     the MR car at its constant command against the passive car, from runs
