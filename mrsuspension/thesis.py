@@ -19,14 +19,30 @@ SFM (both as it set it, 12 V, and within the damper's identified 0-2.25 V),
 computes the three tables with the library's metrics
 (:mod:`mrsuspension.metrics`) and puts each value beside the thesis's, with
 one sentence saying why they differ where they do. Nothing is tuned toward
-the thesis's numbers. :meth:`ThesisReport.write` writes ``report.md``,
+the thesis's numbers. The random road is run over several seeds (five by
+default): its column is the mean of each seed's paired decrease with its
+95 % interval.
+
+Where ours contradicts the thesis (the opposite sign, or a factor of two:
+:attr:`Cell.contradiction`) the reason names a computed cause (a passive
+car with its damping raised, no MR model; the overshoot instead of the
+peak; another model; another reading of the settling time) or says the
+cause is unknown. Switches test which contradictions are robust: the MR
+damper replacing ``C_b`` instead of acting beside it
+(``parallel_damping=False``), a step with a finite rise time
+(``step_rise``), the bump's second sine delayed by the 0.523 s the thesis
+prints (``bump_delay``, :class:`TwoSineBump`); ``sensitivity=True`` runs
+each alone and reports which contradictions survive it.
+:meth:`ThesisReport.write` writes ``report.md``,
 ``thesis.json`` and the figures ``fig5-1.png`` ... ``fig5-10.png``;
 :func:`run` checks the output folder first, then does both (the
 ``mrsuspension thesis`` command is a thin shell over it).
 
-Damper models of the thesis's comparison (its Table 3-2) that have no
-preset with published or fitted parameters are not invented: the report
-lists them as missing, with the reason.
+Damper models of the thesis's comparison (its Table 3-2) for which the
+thesis prints no parameters (MDM1, MLGM2) are not invented, and presets of
+the same models fitted to other measurements (commanded by a current) are
+not the thesis's damper: the report, its Table 5-1 and its loop figures
+list them as not run, with that reason.
 
 Figure numbers follow the captions in the chapter's text (its list of
 figures numbers them one higher from the acceleration figure on).
@@ -40,26 +56,30 @@ import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 
 from . import __version__
-from .checks import BadInput, BadType, positive_number, refuse_memory
+from .checks import BadInput, BadType, bounded_integer, finite_number, positive_number, refuse_memory
+from .compare import interval
 from .control.closed_loop import DEFAULT_PERIOD, MAX_PERIODS, closed_loop, estimate_memory
 from .control.laws import constant, controller, modified_skyhook, no_force, sfm, sfm_thesis
 from .fileio import OutputPathError, check_outputs, outputs
 from .loops import loop
 from .metrics import settling_time, transient_reference
 from .presets import list_presets, load_damper, load_vehicle
-from .roads import bump, random_road, step
+from .roads import Road, bump, random_road, step
 from .simulate import simulate
 from .vehicle import QuarterCar
 
 __all__ = ["reproduce", "run", "check_directory", "ThesisReport", "Table", "Row", "Cell", "ThesisModel",
            "MissingModel", "THESIS", "THESIS_MODELS", "FIGURES", "OUTPUT_FILES", "DEFAULT_DURATION",
-           "CONSTANT_COMMAND", "LOOP_AMPLITUDE", "LOOP_FREQUENCY", "LOOP_COMMANDS", "MARGINS"]
+           "CONSTANT_COMMAND", "LOOP_AMPLITUDE", "LOOP_FREQUENCY", "LOOP_COMMANDS", "MARGINS", "DEFAULT_SEEDS",
+           "HALF_PERIOD", "THESIS_BUMP_DELAY", "SENSITIVITY_STEP_RISE", "TwoSineBump", "RampStep",
+           "check_switches"]
 
 #: The source of every "thesis" value in this module.
 THESIS = ("'Using Magneto-Rheological (MR) Damper for Enhancement Vehicle Suspension System Response', "
@@ -82,6 +102,17 @@ LOOP_COMMANDS = (0.1, 0.5, 1.0, 1.5, 2.25)
 #: table): the thesis prints one significant digit of 1e-4 m, times to
 #: tenths of a second read off plots, percentages rounded by eye.
 MARGINS = {"5-1": 1e-4, "5-2": 0.3, "5-3": 5.0}
+#: Seeds of the random road by default (0 .. 4): one seed's peak is one
+#: sample of a random quantity, and seed 0 alone is an outlier.
+DEFAULT_SEEDS = 5
+#: Delay of the bump's second sine wave [s] that makes the two cancel after
+#: one half-sine: half the 1 s period of section 4.2's 2 pi rad/s.
+HALF_PERIOD = 0.5
+#: The delay section 4.2 prints for its bump's second sine wave [s].
+THESIS_BUMP_DELAY = 0.523
+#: The step's rise time in the sensitivity runs [s]: a tyre rolling onto a
+#: 50 mm kerb at about 5 m/s takes some tens of milliseconds to climb it.
+SENSITIVITY_STEP_RISE = 0.05
 
 #: The output files, in the order report.md embeds the figures:
 #: file name -> caption (the thesis's, with what ours shows).
@@ -90,13 +121,14 @@ FIGURES = {
     "fig5-2.png": "Fig. 5-2: body velocity without a control unit, (a) bump, (b) step",
     "fig5-3.png": "Fig. 5-3: body acceleration without a control unit, (a) bump, (b) step",
     "fig5-4.png": ("Fig. 5-4: force-velocity loops at 1.5 V, sine stroke 0.05 m at 2 pi rad/s: (a) SBM, "
-                   "(b) MBWM, (c) MDM1, (d) MLGM2"),
-    "fig5-5.png": "Fig. 5-5: force-velocity loops at several commands: (a) SBM, (b) MBWM, (c) MDM1, (d) MLGM2",
-    "fig5-6.png": "Fig. 5-6: body displacement with the control unit, (a) bump, (b) step, (c) random",
-    "fig5-7.png": "Fig. 5-7: body velocity with the control unit, (a) bump, (b) step, (c) random",
-    "fig5-8.png": "Fig. 5-8: body acceleration with the control unit, (a) bump, (b) step, (c) random",
-    "fig5-9.png": "Fig. 5-9: command supplied to the MR damper, (a) bump, (b) step, (c) random",
-    "fig5-10.png": "Fig. 5-10: force of the MR damper with the control unit, (a) bump, (b) step, (c) random",
+                   "(b) MBWM; (c) MDM1 and (d) MLGM2 not run: the thesis prints no parameters for them"),
+    "fig5-5.png": ("Fig. 5-5: force-velocity loops at several commands: (a) SBM, (b) MBWM; (c) MDM1 and (d) MLGM2 "
+                   "not run: the thesis prints no parameters for them"),
+    "fig5-6.png": "Fig. 5-6: body displacement with the control unit, (a) bump, (b) step, (c) random, seed 0",
+    "fig5-7.png": "Fig. 5-7: body velocity with the control unit, (a) bump, (b) step, (c) random, seed 0",
+    "fig5-8.png": "Fig. 5-8: body acceleration with the control unit, (a) bump, (b) step, (c) random, seed 0",
+    "fig5-9.png": "Fig. 5-9: command supplied to the MR damper, (a) bump, (b) step, (c) random, seed 0",
+    "fig5-10.png": "Fig. 5-10: force of the MR damper with the control unit, (a) bump, (b) step, (c) random, seed 0",
 }
 #: Every file :meth:`ThesisReport.write` writes.
 OUTPUT_FILES = ("report.md", "thesis.json", *FIGURES)
@@ -129,16 +161,19 @@ class ThesisModel:
     missing: str = ""
 
 
+#: Why a model of the thesis's comparison is not run: the table's reason and
+#: the figures' panels say it in these words.
+NO_PARAMETERS = "the thesis prints no parameters for it"
+
 #: The four models of the thesis's chapter 5, in its order.
 THESIS_MODELS = (
     ThesisModel("SBM", "simple Bingham", "bingham", ("thesis-bingham",)),
     ThesisModel("MBWM", "modified Bouc-Wen (Spencer et al. 1997)", "modified-bouc-wen", ("spencer1997",)),
     ThesisModel("MDM1", "modified Dahl (Zhou and Qu)", "modified-dahl", (),
-                "the thesis refers to its Table 4-3 for the modified Dahl parameters, but the table is absent, "
-                "and no published or fitted parameter set is in the presets yet (identification comes later)"),
+                f"{NO_PARAMETERS} (it refers to a Table 4-3 for the modified Dahl parameters, and the table is "
+                f"absent)"),
     ThesisModel("MLGM2", "modified LuGre II (Sakai et al.)", "modified-lugre-2", (),
-                "the thesis gives no parameter values for its LuGre models, and no published or fitted "
-                "parameter set is in the presets yet (identification comes later)"),
+                f"{NO_PARAMETERS} (it gives no parameter values for any of its LuGre models)"),
 )
 
 # Thesis values: (value in the table's unit, as printed). "≈ 0" is taken as 0;
@@ -181,6 +216,11 @@ class Cell:
         Differences up to this (table's unit) are agreement.
     reason : str or None
         Why ours differs from the thesis's (set wherever :attr:`differs`).
+    spread : float or None
+        Half-width of the 95 % t-interval of ``ours`` over the random
+        road's seeds (table's unit); ``None`` for a single run.
+    seeds : int or None
+        How many seeds ``ours`` is the mean of (``None``: a single run).
     """
 
     column: str
@@ -189,6 +229,8 @@ class Cell:
     thesis_text: str
     margin: float
     reason: str | None = None
+    spread: float | None = None
+    seeds: int | None = None
 
     @property
     def difference(self) -> float | None:
@@ -204,10 +246,30 @@ class Cell:
             return True
         return abs(self.ours - self.thesis) > self.margin
 
+    @property
+    def contradiction(self) -> str | None:
+        """How ours contradicts the thesis's, beyond a difference of reading.
+
+        ``'sign'``: they differ (:attr:`differs`) and have opposite signs
+        (an increase where the thesis has a decrease); ``'factor'``: same
+        sign, but one is more than twice the other; ``None`` otherwise,
+        where either is missing or zero, and where the thesis's value is
+        inside our 95 % interval over seeds (:attr:`spread`).
+        """
+        if not self.differs or self.ours is None or self.thesis is None or self.ours == 0 or self.thesis == 0:
+            return None
+        if self.spread is not None and abs(self.thesis - self.ours) <= self.spread:
+            return None  # the thesis's value is inside our interval over seeds: noise, not a contradiction
+        if (self.ours > 0) != (self.thesis > 0):
+            return "sign"
+        ratio = abs(self.ours / self.thesis)
+        return "factor" if ratio > 2 or ratio < 0.5 else None
+
     def to_dict(self) -> dict:
         return {"column": self.column, "ours": _finite(self.ours), "thesis": _finite(self.thesis),
                 "thesis_text": self.thesis_text, "difference": _finite(self.difference), "margin": self.margin,
-                "differs": self.differs, "reason": self.reason}
+                "differs": self.differs, "contradiction": self.contradiction, "reason": self.reason,
+                "spread": _finite(self.spread), "seeds": self.seeds}
 
 
 @dataclass(frozen=True)
@@ -330,6 +392,10 @@ class ThesisReport:
     series : dict
         The time series and loops the figures are drawn from (numpy
         arrays; not part of :meth:`to_dict`).
+    sensitivity : dict or None
+        With ``reproduce(sensitivity=True)``: each contradiction of this
+        report with the thesis (a sign flip or a factor of two) and its
+        value under each switch, and whether it survives the switch.
     """
 
     tables: tuple[Table, ...]
@@ -340,6 +406,7 @@ class ThesisReport:
     runs: dict
     wall_time: float
     series: dict = field(default_factory=dict, repr=False)
+    sensitivity: dict | None = None
     _pngs: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def table(self, number: str) -> Table:
@@ -354,7 +421,7 @@ class ThesisReport:
     def text(self) -> str:
         """The report as plain text: models, flags, and each table ours beside the thesis's."""
         out = [f"Thesis chapter 5 reproduced (mrsuspension {__version__}, {self.wall_time:.1f} s)",
-               f"Source: {THESIS}", ""]
+               f"Source: {THESIS}", f"Switches: {_switches_text(self.settings['switches'])}", ""]
         out += ["Models run:"] + [f"  {m['abbreviation']:<6} {m['name']}: preset {m['preset']!r}, {m['note']}"
                                   for m in self.models]
         if self.missing:
@@ -364,6 +431,8 @@ class ThesisReport:
             out += ["", "Flags:"] + [f"  - {f}" for f in self.flags]
         for t in self.tables:
             out += ["", *_table_text(t)]
+        if self.sensitivity is not None:
+            out += ["", *_sensitivity_lines(self.sensitivity, markdown=False)]
         return "\n".join(out) + "\n"
 
     def markdown(self) -> str:
@@ -382,7 +451,12 @@ class ThesisReport:
                f"- With control: modified skyhook (C_sky = {s['controller']['c_sky']:g} N s/m, alpha = "
                f"{s['controller']['alpha']:g}) and SFM (K = 1, N = 6), the thesis's V_max = 12 V "
                f"(`sfm_thesis`) and the damper's 2.25 V (`sfm`), against the passive car (`closed_loop`)",
-               f"- Loops: sine stroke {LOOP_AMPLITUDE:g} m at {LOOP_FREQUENCY:g} Hz (2 pi rad/s)", "",
+               f"- Loops: sine stroke {LOOP_AMPLITUDE:g} m at {LOOP_FREQUENCY:g} Hz (2 pi rad/s)",
+               f"- Check without any MR model: the passive car with its linear damping raised to "
+               f"{s['linear_equivalent']:g} N s/m (the viscous part of Spencer's damper at {CONSTANT_COMMAND:g} V "
+               f"{'added to C_b' if s['switches']['parallel_damping'] else 'in place of C_b'}), on the bump and the "
+               f"step (runs `open/ROAD/linear`)",
+               "- Switches: " + _switches_text(s["switches"]), "",
                "## Models", "", "| model | what | preset | run at |", "|---|---|---|---|"]
         out += [f"| {m['abbreviation']} | {m['name']} | `{m['preset']}` | {m['note']} |" for m in self.models]
         out += [f"| {m.abbreviation} | {m.name} | none | **not run**: {m.reason} |" for m in self.missing]
@@ -390,6 +464,8 @@ class ThesisReport:
             out += ["", "## Flags", ""] + [f"- {f}" for f in self.flags]
         for t in self.tables:
             out += ["", *_table_markdown(t)]
+        if self.sensitivity is not None:
+            out += ["", *_sensitivity_lines(self.sensitivity, markdown=True)]
         out += ["", "## Figures", ""]
         for name, caption in FIGURES.items():
             out += [f"![{caption}]({name})", "", f"*{caption}.*", ""]
@@ -403,6 +479,7 @@ class ThesisReport:
                 "settings": _jsonable(self.settings), "models": _jsonable(self.models),
                 "missing": [m.to_dict() for m in self.missing], "flags": list(self.flags),
                 "tables": [t.to_dict() for t in self.tables], "runs": _jsonable(self.runs),
+                "sensitivity": _jsonable(self.sensitivity),
                 "figures": dict(FIGURES)}
 
     def figures(self) -> dict[str, bytes]:
@@ -516,11 +593,14 @@ def check_directory(directory, overwrite: bool = False) -> dict[str, Path]:
 
 
 def run(directory=None, *, overwrite: bool = False, duration: float | None = None,
-        progress: Callable[[int, int, str], None] | None = None) -> ThesisReport:
+        progress: Callable[[int, int, str], None] | None = None, seeds: int = DEFAULT_SEEDS,
+        parallel_damping: bool | None = None, step_rise: float = 0.0, bump_delay: float = HALF_PERIOD,
+        sensitivity: bool = False) -> ThesisReport:
     """Reproduce chapter 5 and, if ``directory`` is given, write the report there.
 
-    The folder is checked (:func:`check_directory`) before anything runs, so
-    a bad folder or an existing report fails at once.
+    The folder and every argument are checked (:func:`check_directory`,
+    :func:`check_switches`) before anything runs, so a bad folder, a bad
+    switch or an existing report fails at once.
 
     Parameters
     ----------
@@ -528,7 +608,7 @@ def run(directory=None, *, overwrite: bool = False, duration: float | None = Non
         Output folder (see :meth:`ThesisReport.write`); ``None``: in memory only.
     overwrite : bool
         Replace existing report files.
-    duration, progress
+    duration, progress, seeds, parallel_damping, step_rise, bump_delay, sensitivity
         As :func:`reproduce`.
 
     Returns
@@ -536,16 +616,20 @@ def run(directory=None, *, overwrite: bool = False, duration: float | None = Non
     ThesisReport
     """
     check_duration(duration)
+    check_switches(seeds=seeds, parallel_damping=parallel_damping, step_rise=step_rise, bump_delay=bump_delay)
     if directory is not None:
         check_directory(directory, overwrite)
-    report = reproduce(duration=duration, progress=progress)
+    report = reproduce(duration=duration, progress=progress, seeds=seeds, parallel_damping=parallel_damping,
+                       step_rise=step_rise, bump_delay=bump_delay, sensitivity=sensitivity)
     if directory is not None:
         report.write(directory, overwrite=overwrite)
     return report
 
 
 def reproduce(*, car: QuarterCar | None = None, duration: float | None = None,
-              progress: Callable[[int, int, str], None] | None = None) -> ThesisReport:
+              progress: Callable[[int, int, str], None] | None = None, seeds: int = DEFAULT_SEEDS,
+              parallel_damping: bool | None = None, step_rise: float = 0.0, bump_delay: float = HALF_PERIOD,
+              sensitivity: bool = False) -> ThesisReport:
     """Run every case of the thesis's chapter 5 and compute its Tables 5-1 to 5-3.
 
     In memory, no files. The runs: each thesis model with a preset at a
@@ -554,7 +638,7 @@ def reproduce(*, car: QuarterCar | None = None, duration: float | None = None,
     1.5 V and at :data:`LOOP_COMMANDS` (:func:`~mrsuspension.loops.loop`);
     the modified Bouc-Wen damper under modified skyhook with SFM at 12 V
     (the thesis's setting) and at 2.25 V (the damper's range), and the
-    passive car, on the bump, the step and the random road
+    passive car, on the bump, the step and ``seeds`` random roads
     (:func:`~mrsuspension.control.closed_loop.closed_loop`).
 
     Parameters
@@ -568,6 +652,26 @@ def reproduce(*, car: QuarterCar | None = None, duration: float | None = None,
         if it has not.
     progress : callable, optional
         ``progress(done, total, what)`` after each run (``what``: a label).
+    seeds : int
+        Random roads of seeds 0 .. ``seeds`` - 1 (default 5); Table 5-3's
+        random column is the mean over them of each seed's decrease against
+        the passive car on the same seed, with its 95 % t-interval.
+    parallel_damping : bool, optional
+        ``False``: the MR damper replaces the car's ``C_b`` instead of
+        acting beside it (thesis eq. 3.2c, the thesis car's setting);
+        the passive car keeps its ``C_b``.
+    step_rise : float
+        The step climbed over this time [s] instead of at once (default
+        0, the thesis's ideal step), a whole number of milliseconds.
+    bump_delay : float
+        Delay of the bump's second sine wave [s] (:class:`TwoSineBump`):
+        0.5 (default) is the exact half-sine, :data:`THESIS_BUMP_DELAY`
+        (0.523) the value section 4.2 prints.
+    sensitivity : bool
+        Also run the chapter once per switch (C_b replaced, the step rising
+        over :data:`SENSITIVITY_STEP_RISE`, the bump delayed by 0.523 s),
+        seeds and duration as here, and report which of the contradictions
+        with the thesis survive each (:attr:`ThesisReport.sensitivity`).
 
     Returns
     -------
@@ -576,33 +680,69 @@ def reproduce(*, car: QuarterCar | None = None, duration: float | None = None,
     Raises
     ------
     ValueError
-        A bad ``duration`` or ``progress`` (before any work).
+        A bad ``duration``, switch or ``progress`` (before any work).
     """
     wall = time.perf_counter()
     duration = check_duration(duration)
+    switches = check_switches(seeds=seeds, parallel_damping=parallel_damping, step_rise=step_rise,
+                              bump_delay=bump_delay)
+    if not isinstance(sensitivity, (bool, np.bool_)):
+        raise BadType(f"sensitivity must be True or False, got {sensitivity!r}"[:300])
     if progress is not None and not callable(progress):
         raise BadType(f"progress must be a callable progress(done, total, what), got {progress!r}"[:300])
     car = load_vehicle("thesis") if car is None else car
     if not isinstance(car, QuarterCar):
         raise BadType(f"car must be a QuarterCar (load_vehicle('thesis')), got {type(car).__name__}")
+    if switches["parallel_damping"] is not None:
+        car = replace(car, parallel_damping=switches["parallel_damping"])
+    switches["parallel_damping"] = bool(car.parallel_damping)
+    variants = _VARIANTS if sensitivity else {}
+    report, done = _reproduce(car, duration, progress, switches, len(variants))
+    if variants:
+        others = {}
+        for name, change in variants.items():
+            def variant_progress(k, total, what, _name=name, _before=done):
+                if progress is not None:
+                    progress(_before + k, total, f"{_name}: {what}")
+            changed = dict(switches, **change)
+            others[name], runs = _reproduce(replace(car, parallel_damping=changed["parallel_damping"]), duration,
+                                            variant_progress, changed, len(variants))
+            done += runs
+        report.sensitivity = _sensitivity(report, others)
+        _annotate(report)
+    report.wall_time = time.perf_counter() - wall
+    return report
+
+
+#: The sensitivity runs: name -> the switches each changes.
+_VARIANTS = {"C_b replaced": {"parallel_damping": False},
+             f"step rising over {SENSITIVITY_STEP_RISE * 1e3:g} ms": {"step_rise": SENSITIVITY_STEP_RISE},
+             f"bump delay {THESIS_BUMP_DELAY:g} s": {"bump_delay": THESIS_BUMP_DELAY}}
+
+
+def _reproduce(car, duration, progress, switches, variants: int) -> tuple[ThesisReport, int]:
+    """One run of the chapter under ``switches`` (checked), and how many runs
+    it made; it is one of 1 + ``variants`` of the same size (for the
+    progress's total)."""
+    wall = time.perf_counter()
     models, missing = _thesis_models()
     mbwm = next((m for m in models if m["abbreviation"] == "MBWM"), None)
     if mbwm is None:  # the controlled half of the chapter is about this model alone
         raise RuntimeError("no preset for the modified Bouc-Wen model (spencer1997): the chapter's controlled "
                            "runs need it")
-    roads = {"bump": bump(), "step": step(), "random": random_road()}
+    roads = _roads(switches)
     passive = load_damper("passive")
     laws = {"passive": (controller(no_force(), constant(0.0)), passive),
             "sfm": (controller(modified_skyhook(), sfm()), mbwm["damper"]),
             "sfm-thesis": (controller(modified_skyhook(), sfm_thesis()), mbwm["damper"])}
     loop_plan = [(m, c) for m in models for c in _loop_commands(m)]
-    total = 2 * (1 + len(models)) + 3 * len(laws) + len(loop_plan)
+    one = 2 * (2 + len(models)) + (2 + switches["seeds"]) * len(laws) + len(loop_plan)
     done = [0]
 
     def tick(what):
         done[0] += 1
         if progress is not None:
-            progress(done[0], total, what)
+            progress(done[0], one * (1 + variants), what)
 
     open_runs: dict = {}
     for road in ("bump", "step"):
@@ -612,26 +752,180 @@ def reproduce(*, car: QuarterCar | None = None, duration: float | None = None,
             open_runs[road][m["abbreviation"]] = simulate(car, m["damper"], roads[road], duration=duration,
                                                           dt=STEP, command=m["command"])
             tick(f"{road}: {m['abbreviation']} at {m['command']:g} {m['unit']}".rstrip())
+        # an independent check of the physics: the passive car with its linear
+        # damping raised by Spencer's viscous c0 at the constant command
+        open_runs[road]["linear"] = simulate(car, load_damper("passive").with_values(c=_linear_equivalent(car, mbwm)),
+                                             roads[road], duration=duration, dt=STEP)
+        tick(f"{road}: linear equivalent")
     closed_runs: dict = {}
+    random_runs: list = []
     for road in ("bump", "step", "random"):
-        closed_runs[road] = {}
-        for label, (law, damper) in laws.items():
-            closed_runs[road][label] = closed_loop(car, damper, law, roads[road], duration=duration, period=STEP)
-            tick(f"{road}: {law.name}")
+        for k, surface in enumerate(roads[road] if road == "random" else [roads[road]]):
+            runs = {}
+            for label, (law, damper) in laws.items():
+                runs[label] = closed_loop(car, damper, law, surface, duration=duration, period=STEP)
+                tick(f"{road}{f' seed {k}' if road == 'random' else ''}: {law.name}")
+            if road != "random" or k == 0:  # the figures draw seed 0; of the others only the metrics are kept
+                closed_runs[road] = runs
+            if road == "random":
+                random_runs.append({label: dict(r.metrics) for label, r in runs.items()})
     loops: dict = {}
     for m, c in loop_plan:
         loops.setdefault(m["abbreviation"], []).append(
             loop(m["damper"], LOOP_AMPLITUDE, LOOP_FREQUENCY, c))
         tick(f"loop: {m['abbreviation']} at {c:g} {m['unit']}".rstrip())
 
-    ctx = _Context(car, duration, roads, models, open_runs, closed_runs)
+    ctx = _Context(car, duration, roads, models, open_runs, closed_runs, random_runs, switches)
     tables = (_table_5_1(ctx, missing), _table_5_2(ctx), _table_5_3(ctx))
     return ThesisReport(
         tables=tables,
         models=[{k: v for k, v in m.items() if k != "damper"} for m in models],
         missing=tuple(missing), flags=tuple(_flags(ctx)), settings=_settings(ctx, laws),
-        runs=_runs(open_runs, closed_runs, loops), wall_time=time.perf_counter() - wall,
-        series=_series(ctx, loops))
+        runs=_runs(open_runs, closed_runs, random_runs, loops, laws), wall_time=time.perf_counter() - wall,
+        series=_series(ctx, loops)), done[0]
+
+
+# -- the roads' switches -----------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class TwoSineBump(Road):
+    """Section 4.2's bump as the thesis builds it: two sine waves, the second delayed.
+
+    ``z_r = h sin(w t)`` from ``t = 0``, plus ``h sin(w (t - d))`` from
+    ``t = d``. With ``d`` half the period (``pi / w`` = 0.5 s at the
+    thesis's 2 pi rad/s) the second cancels the first after one half-sine:
+    the library's :func:`~mrsuspension.roads.bump`. With any other delay
+    the sum after ``d`` is a wave ``2 h cos(w d / 2) sin(w (t - d / 2))``
+    that never ends: 7.2 mm at 1 Hz for the thesis's printed 0.523 s.
+
+    Parameters
+    ----------
+    height : float
+        Amplitude ``h`` of each wave [m].
+    delay : float
+        Delay ``d`` of the second wave [s].
+    frequency : float
+        ``w`` [rad/s].
+    """
+
+    height: float = 0.05
+    delay: float = THESIS_BUMP_DELAY
+    frequency: float = 2 * math.pi
+    name: str = "bump"
+    breakpoints: tuple = field(init=False)
+
+    def __post_init__(self):
+        positive_number("bump_delay", self.delay, "s")
+        object.__setattr__(self, "breakpoints", (0.0, float(self.delay)))
+
+    def pieces(self, t):
+        h, w, d = self.height, self.frequency, self.delay
+        zero = 0 * t
+        first = (h * ca.sin(w * t), h * w * ca.cos(w * t))
+        return [(zero, zero), first,
+                (first[0] + h * ca.sin(w * (t - d)), first[1] + h * w * ca.cos(w * (t - d)))]
+
+    def residual(self) -> float:
+        """Amplitude [m] of the wave left after the delay (0 for half a period)."""
+        return abs(2 * self.height * math.cos(self.frequency * self.delay / 2))
+
+    def final_height(self):
+        # a wave that never ends has no height to settle at: no settling time
+        return 0.0 if self.residual() <= 1e-9 * abs(self.height) else math.nan
+
+    def describe(self):
+        tail = (f", leaving a {self.residual() * 1e3:.1f} mm wave at {self.frequency / (2 * math.pi):g} Hz for ever"
+                if not math.isfinite(self.final_height()) else "")
+        hz = self.frequency / (2 * math.pi)
+        return f"bump: two {self.height:g} m sine waves of {hz:g} Hz, the second delayed by {self.delay:g} s{tail}"
+
+
+@dataclass(frozen=True, eq=False)
+class RampStep(Road):
+    """A step of ``height`` [m] climbed at a constant rate over ``rise`` [s] from ``time`` [s]."""
+
+    height: float = 0.05
+    time: float = 0.5
+    rise: float = SENSITIVITY_STEP_RISE
+    name: str = "step"
+    breakpoints: tuple = field(init=False)
+
+    def __post_init__(self):
+        positive_number("step_rise", self.rise, "s")
+        object.__setattr__(self, "breakpoints", (float(self.time), float(self.time + self.rise)))
+
+    def pieces(self, t):
+        zero = 0 * t
+        rate = self.height / self.rise
+        return [(zero, zero), (rate * (t - self.time), zero + rate), (zero + self.height, zero)]
+
+    def final_height(self):
+        return float(self.height)
+
+    def describe(self):
+        return f"step {self.height:g} m from t = {self.time:g} s, rising over {self.rise * 1e3:g} ms"
+
+
+def _on_grid(name: str, value, zero_allowed: bool) -> float:
+    """``value`` [s] on the millisecond grid: a road breakpoint must fall on a
+    sample of the closed loop."""
+    v = finite_number(name, value, "s")
+    if not (v >= 0 if zero_allowed else v > 0) or v > 2.0:
+        what = "0 (an ideal step) or a positive number" if zero_allowed else "a positive number"
+        raise BadInput(f"{name} must be {what} of s up to 2 (the thesis's bump and step last under a second), "
+                       f"got {value!r}"[:300])
+    n = round(v / STEP)
+    if abs(n * STEP - v) > 1e-9 * max(1.0, v) or (n < 1 and not zero_allowed):
+        raise BadInput(f"{name} must be a whole number of {STEP * 1e3:g} ms steps [s] (a road breakpoint falls "
+                       f"on a control sample), got {value!r}"[:300])
+    return n * STEP
+
+
+def check_switches(*, seeds=DEFAULT_SEEDS, parallel_damping=None, step_rise=0.0, bump_delay=HALF_PERIOD) -> dict:
+    """The sensitivity switches of :func:`reproduce`, checked before any work.
+
+    Parameters
+    ----------
+    seeds : int
+        Number of random-road seeds, 0 .. seeds - 1 (1 to 100).
+    parallel_damping : bool or None
+        ``True``: the MR damper beside the car's ``C_b`` (thesis eq. 3.2c);
+        ``False``: it replaces ``C_b``; ``None``: the car's setting.
+    step_rise : float
+        Rise time of the step [s]: 0 for the thesis's ideal step, else a
+        whole number of milliseconds up to 2 s.
+    bump_delay : float
+        Delay of the bump's second sine wave [s], a whole number of
+        milliseconds up to 2 s: 0.5 for the exact half-sine, 0.523 as the
+        thesis prints it.
+
+    Returns
+    -------
+    dict
+        The checked values (``step_rise`` and ``bump_delay`` rounded to
+        the millisecond grid).
+
+    Raises
+    ------
+    BadInput, BadType
+        A value out of range or of the wrong type, naming the argument.
+    """
+    n = bounded_integer("seeds", seeds, 1, 100, "each seed is three closed-loop runs")
+    if parallel_damping is not None and not isinstance(parallel_damping, (bool, np.bool_)):
+        raise BadType(f"parallel_damping must be True (the MR damper beside C_b, eq. 3.2c), False (it replaces "
+                      f"C_b) or None (the car's setting), got {parallel_damping!r}"[:300])
+    rise = _on_grid("step_rise", step_rise, True)
+    delay = _on_grid("bump_delay", bump_delay, False)
+    return {"seeds": n, "parallel_damping": None if parallel_damping is None else bool(parallel_damping),
+            "step_rise": rise, "bump_delay": delay}
+
+
+def _roads(switches: dict) -> dict:
+    """The chapter's roads under the switches (the library's bump and step by default)."""
+    delay, rise = switches["bump_delay"], switches["step_rise"]
+    return {"bump": bump() if abs(delay - HALF_PERIOD) < 1e-12 else TwoSineBump(delay=delay),
+            "step": step() if rise == 0 else RampStep(rise=rise),
+            "random": [random_road(seed) for seed in range(switches["seeds"])]}
 
 
 # -- setting up ------------------------------------------------------------------------
@@ -639,7 +933,15 @@ def reproduce(*, car: QuarterCar | None = None, duration: float | None = None,
 #: Road runs the chapter makes and keeps (bump and step without control for
 #: each model and the passive car, three controllers on three roads), an
 #: upper bound for the memory estimate.
-_RUNS_KEPT = 2 * (1 + 8) + 9
+_RUNS_KEPT = 2 * (2 + 8) + 9
+
+def _linear_equivalent(car: QuarterCar, mbwm: dict) -> float:
+    """Viscous damping [N s/m] of the car with Spencer's damper at the constant
+    command, its hysteresis left out: ``C_b`` (if it stays) + c0a + c0b u."""
+    p = mbwm["damper"].parameters.valuesdict()
+    c_b = car.parameters.valuesdict()["c_b"] if car.parallel_damping else 0.0
+    return c_b + p["c0a"] + p["c0b"] * mbwm["command"]
+
 
 #: Values each run keeps per sample, at most (states, signals, command).
 _VALUES_PER_RUN = 25
@@ -670,10 +972,18 @@ def _thesis_models() -> tuple[list[dict], list[MissingModel]]:
     for tm in THESIS_MODELS:
         have = sorted((p for p in presets if p.model == tm.catalogue),
                       key=lambda p: (p.name not in tm.preferred, p.name))
-        if not have:
-            missing.append(MissingModel(tm.abbreviation, tm.name, tm.catalogue, tm.missing or
-                                        "no preset with published or fitted parameters yet"))
+        usable = [p for p in have if load_damper(p.name).command.kind in ("voltage", "none")]
+        if not usable:
+            # a preset fitted to other data (the measured sine tests, commanded in
+            # amperes) is another damper, not the thesis's: say so, and do not run it
+            other = [p.name for p in have]
+            tail = (f"; the preset{'s' if len(other) > 1 else ''} {', '.join(repr(n) for n in other)} "
+                    f"{'are' if len(other) > 1 else 'is'} fitted to other measurements and commanded by a current: "
+                    f"not the thesis's damper") if other else ""
+            missing.append(MissingModel(tm.abbreviation, tm.name, tm.catalogue,
+                                        (tm.missing or "no preset with published or fitted parameters yet") + tail))
             continue
+        have = usable
         damper = load_damper(have[0].name)
         kind = damper.command.kind
         if kind == "voltage":
@@ -712,6 +1022,8 @@ class _Context:
     models: list
     open: dict
     closed: dict
+    random: list      # one {label: run} per seed of the random road
+    switches: dict
 
     def has(self, abbreviation: str) -> bool:
         return any(m["abbreviation"] == abbreviation for m in self.models)
@@ -724,11 +1036,14 @@ def _value(metrics: dict, name: str, scale: float = 1.0) -> float | None:
     return None if v is None or not math.isfinite(v) else float(v) * scale
 
 
-def _cell(table: str, column: str, ours, thesis: tuple, reason: str | None) -> Cell:
+def _cell(table: str, column: str, ours, thesis: tuple, reason, spread=None, seeds=None) -> Cell:
+    """A cell; ``reason`` is a string or ``reason(cell)`` (called only where
+    the cell differs: where they agree, none is needed)."""
     value, text = thesis
-    c = Cell(column, ours, value, text, MARGINS[table], None)
-    # a reason where there is a difference; where they agree, none is needed
-    return Cell(column, ours, value, text, MARGINS[table], reason if c.differs else None)
+    c = Cell(column, ours, value, text, MARGINS[table], None, spread, seeds)
+    if not c.differs:
+        return c
+    return replace(c, reason=reason(c) if callable(reason) else reason)
 
 
 def _table_5_1(ctx: _Context, missing: list[MissingModel]) -> Table:
@@ -761,6 +1076,9 @@ def _table_5_1(ctx: _Context, missing: list[MissingModel]) -> Table:
 
 def _reason_5_1(ctx, ab, road, r, ours, car) -> str:
     if ours is None:
+        surface = ctx.roads[road]
+        if not math.isfinite(surface.final_height()):
+            return f"the road never comes to rest ({surface.describe()}): no steady state"
         return f"the {ctx.duration:g} s run ends before the {road} disturbance is over: no steady state"
     p = r.parameters
     if "fc" in p:  # a Coulomb element: the body sticks wherever the spring cannot overcome it
@@ -769,15 +1087,24 @@ def _reason_5_1(ctx, ab, road, r, ours, car) -> str:
         return (f"Coulomb stick: the Bingham force holds the body at rest anywhere within +-{band * 1e3:.1f} mm "
                 f"(fc / K_b = {fc:g} N / {car['k_b']:g} N/m) of the target, so where it stops depends on its last "
                 f"swing (and the smoothed model creeps slowly on), not on the model's accuracy; the thesis's "
-                f"value was read off a plot")
+                f"value was read off a plot, at a time it does not say")
     ts = _value(r.metrics, "settling_time")
     where = f"{abs(ours) * 1e3:.2f} mm {'below' if ours < 0 else 'above'} the target"
     if ts is None:
         return (f"z_b had not settled to 2 % by the end of the {ctx.duration:g} s run: ours ({where}) is motion "
                 f"still under way, not a steady state")
-    return (f"ours, {where}, is the end of a decay still under way at t = {ctx.duration:g} s (2 % settling took "
-            f"{ts:.2f} s), less than a plot of a {ctx.roads[road].height * 1e3:g} mm response can show, and the "
-            f"thesis read its value off a plot by hand")
+    # the error left at the end is the tail of a decaying swing: its sign is
+    # the instant's, so give the range over the run's last second
+    z = np.asarray(r["z_b"]) - (float(r["z_b"][-1]) - ours)
+    tail = z[np.asarray(r.t) >= r.t[-1] - 1.0]
+    lo, hi = float(tail.min()) * 1e3, float(tail.max()) * 1e3
+    text = (f"ours, {where}, is the end of a decay still under way at t = {ctx.duration:g} s (2 % settling took "
+            f"{ts:.2f} s)")
+    if lo < 0 < hi:
+        return (text + f": over the run's last second it swings from {lo:.2f} to {hi:.2f} mm, so its sign and size "
+                f"are those of the instant it is read, and the thesis does not say when it read its value")
+    return (text + f", from {lo:.2f} to {hi:.2f} mm over the last second: less than the line width of a plot of a "
+            f"{ctx.roads[road].height * 1e3:g} mm response; the thesis does not say when it read its value")
 
 
 # Rows of the controlled runs: (our label, run key, how it is set).
@@ -799,7 +1126,7 @@ def _table_5_2(ctx: _Context) -> Table:
             r = ctx.closed[road][key]
             ours = _value(r.metrics, "settling_time")
             cells.append(_cell("5-2", road, ours, _T52[(thesis_row, road)],
-                               _reason_5_2(ctx, road, r, ours, key)))
+                               lambda c, road=road, r=r, key=key: _reason_5_2(ctx, road, r, c, key)))
         rows.append(Row(label, thesis_row, source, tuple(cells)))
     # without control: the thesis's text gives only the improvement (section 5.2.1)
     cells = []
@@ -826,17 +1153,58 @@ def _table_5_2(ctx: _Context) -> Table:
                  "settling time of the body (2 % band)", "s", roads, tuple(rows), notes)
 
 
-def _reason_5_2(ctx, road, r, ours, key) -> str | None:
+def _reason_5_2(ctx, road, r, cell: Cell, key) -> str | None:
+    ours = cell.ours
     if road == "random":
         return None
     if ours is None:
+        surface = ctx.roads[road]
+        if not math.isfinite(surface.final_height()):
+            return f"the road never comes to rest ({surface.describe()}): no settling time"
         return f"z_b had not settled to 2 % by the end of the {ctx.duration:g} s run"
     wide = _settling(r.t, r["z_b"], ctx.roads[road], float(r["z_b"][0]), 0.05)
     band = f"{wide:.2f} s in a 5 % band" if wide is not None else "unsettled in a 5 % band"
-    start = " and counts from the step at 0.5 s" if road == "step" else ""
-    text = (f"ours uses a 2 % band ({band}){start}; the thesis states no band or start and read its "
-            f"time off a plot by hand")
+    start = ctx.roads[road].breakpoints[0]
+    since = f" and counts from the step at {start:g} s" if start > 0 else ""
+    if cell.contradiction is None:
+        text = (f"ours uses a 2 % band ({band}){since}; the thesis states no band or start and read its "
+                f"time off a plot by hand")
+    else:
+        # a factor of two is more than a reading: say which readings close it
+        readings = [("in a 5 % band", wide)]
+        if start > 0:
+            readings += [(f"counted from t = 0 instead of {start:g} s", ours + start),
+                         ("in a 5 % band from t = 0", None if wide is None else wide + start)]
+        closing = [f"{how} ours is {v:.2f} s" for how, v in readings
+                   if v is not None and 0.5 <= v / cell.thesis <= 2]
+        passive = _value(ctx.closed[road]["passive"].metrics, "settling_time")
+        c, z, zp = _damping(ctx)
+        settled = (f"the passive car takes {passive:.2f} s here" if passive is not None else
+                   "the passive car has not settled by the end of the run")
+        if ours < cell.thesis:
+            text = (f"ours is {cell.thesis / ours:.1f} times shorter than the thesis's {cell.thesis:g} s ({settled}): "
+                    f"the MR damper {'beside C_b' if ctx.car.parallel_damping else 'in place of C_b'} gives the car "
+                    f"{c:g} N s/m of viscous damping alone at {CONSTANT_COMMAND:g} V (damping ratio {z:.2f} against "
+                    f"the passive car's {zp:.2f}), which stops the body's swing within about one period. ")
+        else:
+            text = f"ours is {ours / cell.thesis:.1f} times longer than the thesis's {cell.thesis:g} s ({settled}). "
+        if closing:
+            text += ("Read differently, the factor closes: " + "; ".join(closing) + " (the thesis states no band or "
+                     "start); which reading the thesis used is not known")
+        else:
+            text += (f"No reading closes it (2 % band{since}: {ours:.2f} s; {band}; counted from t = 0: "
+                     f"{ours + start:.2f} s): the cause of the thesis's value is unknown")
     return text + _extrapolated(r) if key == "sfm-thesis" else text
+
+
+def _damping(ctx) -> tuple[float, float, float]:
+    """Viscous damping of the car with Spencer's damper at the constant command
+    [N s/m] (:func:`_linear_equivalent`), its damping ratio and the passive car's."""
+    car = ctx.car.parameters.valuesdict()
+    mbwm = next(m for m in ctx.models if m["abbreviation"] == "MBWM")
+    c = _linear_equivalent(ctx.car, mbwm)
+    critical = 2 * math.sqrt(car["k_b"] * car["m_b"])
+    return c, c / critical, car["c_b"] / critical
 
 
 def _extrapolated(r) -> str:
@@ -867,7 +1235,8 @@ def _table_5_3(ctx: _Context) -> Table:
             base, other = ctx.open[road]["passive"].metrics, ctx.open[road][ab].metrics
             ours = _decrease(base, other, peaks[q])
             cells.append(_cell("5-3", col, ours, thesis,
-                               _reason_5_3(ctx, q, road, ours, thesis[0], thesis_row, base, other, None)))
+                               lambda c, q=q, road=road, base=base, other=other, thesis_row=thesis_row:
+                               _reason_5_3(ctx, q, road, c, thesis_row, base, other, None)))
         rows.append(Row(label, thesis_row, f"simulate: {ab} at its constant command against the passive car",
                         tuple(cells)))
     for label, key, how in _CONTROLLED:
@@ -877,9 +1246,19 @@ def _table_5_3(ctx: _Context) -> Table:
             thesis = _T53[("With controle", col)]
             run = ctx.closed[road][key]
             base = ctx.closed[road]["passive"].metrics
-            ours = _decrease(base, run.metrics, peaks[q])
+            if road == "random":
+                # each seed against the passive car on the same seed, then the spread over seeds
+                per_seed = [_decrease(seed["passive"], seed[key], peaks[q]) for seed in ctx.random]
+                ours, spread = interval(per_seed)
+                ours, spread = _finite(ours), _finite(spread)
+                seeds = sum(v is not None for v in per_seed)
+            else:
+                ours, spread, seeds = _decrease(base, run.metrics, peaks[q]), None, None
             cells.append(_cell("5-3", col, ours, thesis,
-                               _reason_5_3(ctx, q, road, ours, thesis[0], "With controle", base, run.metrics, run)))
+                               lambda c, q=q, road=road, base=base, run=run, key=key:
+                               _reason_5_3(ctx, q, road, c, "With controle", base, run.metrics, run,
+                                           [_decrease(seed["passive"], seed[key], peaks[q]) for seed in ctx.random]),
+                               spread, seeds))
         rows.append(Row(label, "With controle", f"closed_loop: {how}, against the passive car", tuple(cells)))
     c0a = next(m for m in ctx.models if m["abbreviation"] == "MBWM")["damper"].parameters.valuesdict()["c0a"]
     notes = ("Ours is the decrease of the peak, 100 (passive - semi-active) / passive, of |z_b - z_b,eq|, "
@@ -887,10 +1266,16 @@ def _table_5_3(ctx: _Context) -> Table:
              "the thesis's 'difference between the highest response' of the two; negative is an increase.",
              "The thesis's 'without control' row does not say which model it is; ours is the modified Bouc-Wen "
              "model it goes on with (SBM below for comparison). It ran no random road without control.",
-             f"The MR damper's force adds to the car's C_b (thesis eq. 3.2c) and Spencer's model has "
-             f"c0a = {c0a:g} N s/m of viscous damping even at 0 V, so the semi-active car is always damped more "
-             f"than the passive one: it can lower the body's swing but passes more force to the body on sharp "
-             f"inputs.")
+             f"The random column is the mean over {len(ctx.random)} seeds (0-{len(ctx.random) - 1}) of each seed's "
+             f"decrease against the passive car on the same seed, ± the half-width of its 95 % t-interval: one "
+             f"seed's peak is one sample of a random quantity.",
+             (f"The MR damper's force adds to the car's C_b (thesis eq. 3.2c) and Spencer's model has "
+              f"c0a = {c0a:g} N s/m of viscous damping even at 0 V, so the semi-active car is always damped more "
+              f"than the passive one: it can lower the body's swing but passes more force to the body on sharp "
+              f"inputs." if ctx.car.parallel_damping else
+              f"Sensitivity setting: the MR damper replaces the car's C_b (the thesis's eq. 3.2c keeps it); "
+              f"Spencer's model still has c0a = {c0a:g} N s/m of viscous damping at 0 V, more than C_b's "
+              f"{ctx.car.parameters.valuesdict()['c_b']:g} N s/m."))
     return Table("5-3", "The value of damping in semi-active suspension",
                  "decrease of the peak against the passive car", "%", columns, tuple(rows), notes)
 
@@ -902,37 +1287,93 @@ def _decrease(base: dict, other: dict, name: str) -> float | None:
     return 100.0 * (b - o) / b
 
 
-def _reason_5_3(ctx, q, road, ours, thesis, thesis_row, base: dict, other: dict, run) -> str | None:
+def _reason_5_3(ctx, q, road, cell: Cell, thesis_row, base: dict, other: dict, run, per_seed=()) -> str | None:
     """Why our decrease differs from the thesis's (``base``, ``other``: the
-    passive and the semi-active run's metrics; ``run``: the closed loop, if any)."""
+    passive and the semi-active run's metrics; ``run``: the closed loop, if
+    any; ``per_seed``: the random road's decrease on each seed)."""
+    ours, thesis, kind = cell.ours, cell.thesis, cell.contradiction
     if thesis_row is None:
         return "not in the thesis's table, whose 'without control' row names no model: shown for comparison"
     if ours is None:
         return "not computed: the passive peak is zero"
+    peak = _PEAKS[q]
     if road == "random":
-        text = (f"the thesis gives no amplitudes or frequencies for its random road (eq. 4.1); ours is "
-                f"{ctx.roads['random'].describe()}, and one seed's peak is one sample of a random quantity")
+        inside = (cell.spread is not None and abs(thesis - ours) <= cell.spread)
+        each = ", ".join("-" if v is None else f"{v:.0f}" for v in per_seed)
+        spread = (f"{ours:.0f} ± {cell.spread:.0f} % (mean and 95 % interval over {cell.seeds} seeds, each against "
+                  f"the passive car on the same seed: {each} %)" if cell.spread is not None else
+                  f"{ours:.0f} % (one seed)")
+        text = (f"the thesis prints no amplitudes or frequencies for its random road (eq. 4.1), so its road cannot "
+                f"be rebuilt; ours ({ctx.roads['random'][0].describe().rsplit(', seed', 1)[0]}) gives {spread}, "
+                f"and the thesis's {thesis:g} % is {'inside' if inside else 'outside'} that interval")
+        if kind and not inside:
+            text += ": on this road the contradiction is not noise; its cause is unknown"
     elif thesis_row == "Without controle" and q == "acceleration":
         text = ("the thesis's own text says the body acceleration did not decrease at constant voltage and that "
                 "its settling time improved by 35 % (section 5.2.1): the table's value reads as that settling-time "
                 "gain, not a decrease of the peak")
-    elif ours < 0 <= (thesis if thesis is not None else 0):
-        sharp = "the step's sudden input" if road == "step" else "the bump"
-        text = (f"ours is an increase: with the MR damper's force added to C_b (eq. 3.2c) the car is damped more "
-                f"than the passive one and passes more force to the body on {sharp}; the thesis read its "
-                f"percentage off its plots")
+        if road == "step":
+            text += "; " + _more_damping(ctx, q)
+    elif road == "step" and q != "displacement" and ours < 0:
+        text = ("ours is an increase, and it is what more damping does on a step: " + _more_damping(ctx, q)
+                + "; the cause of the thesis's decrease is unknown (sensitivity=True tries the switches)")
+    elif q == "displacement" and road == "step":
+        # the thesis calls x_t the 'damping overshoot': on a step that is the
+        # swing past the final height, not the peak
+        alt = _decrease(base, other, "overshoot")
+        height = ctx.roads["step"].final_height()
+        if alt is not None and kind is not None and 0.5 <= alt / thesis <= 2:
+            text = (f"the thesis calls this value the decrease of the 'damping overshoot' (section 5.2.2): measured "
+                    f"on the overshoot past the final {height * 1e3:g} mm (metric overshoot) ours is {alt:.0f} %, "
+                    f"near its {thesis:g} %, where the decrease of the whole peak is {ours:.0f} %")
+        else:
+            text = ("the thesis read its percentages off its plots by hand; ours are computed peaks of runs of the "
+                    "thesis's settings" if kind is None else
+                    f"ours is {ours:.0f} % from computed peaks of the thesis's settings; neither the peak nor the "
+                    f"overshoot comes within a factor of two of the thesis's {thesis:g} %: the cause is unknown")
+            if alt is not None:
+                text += (f" (measured on the overshoot past the final {height * 1e3:g} mm, metric overshoot, ours "
+                         f"is {alt:.0f} %)")
+    elif thesis_row == "Without controle" and kind is not None:
+        # the row names no model, and the thesis's text gives a range 'depending on the model used'
+        sbm = (_decrease(ctx.open[road]["passive"].metrics, ctx.open[road]["SBM"].metrics, peak)
+               if ctx.has("SBM") else None)
+        if sbm is not None and abs(sbm - thesis) <= MARGINS["5-3"]:
+            text = (f"the thesis's row names no model and its text gives this decrease 'depending on the model "
+                    f"used' (section 5.2.1): with the simple Bingham model (SBM) ours is {sbm:.0f} %, within "
+                    f"{MARGINS['5-3']:g} % of its {thesis:g} %")
+        else:
+            text = ("the thesis's row names no model; neither of the models run comes within a factor of two of "
+                    "its value: the cause is unknown")
+    elif road == "bump" and run is not None and kind == "sign" and run.controller.damper.name == "sfm-thesis":
+        held = _decrease(base, ctx.closed[road]["sfm"].metrics, peak)
+        text = (f"the extrapolated 12 V command is the difference: the same law held to Spencer's 2.25 V gives "
+                f"{held:.0f} % here; 12 V makes the damper's linear laws pass far more force to the body on the bump")
+    elif kind is not None:
+        how = "the opposite sign of" if kind == "sign" else "less than half or more than twice"
+        text = (f"ours is {ours:.0f} % from computed peaks of the thesis's settings, {how} the thesis's; the cause "
+                f"is unknown (the sensitivity runs, sensitivity=True, show the switches that change it)")
     else:
         text = ("the thesis read its percentages off its plots by hand; ours are computed peaks of runs of the "
                 "thesis's settings")
-    if q == "displacement" and road == "step":
-        # the thesis calls it the decrease of the 'damping overshoot': on a step
-        # that may be the swing past the final height rather than the peak
-        alt = _decrease(base, other, "overshoot")
-        if alt is not None:
-            height = ctx.roads["step"].final_height()
-            text += (f" (measured on the overshoot past the final {height * 1e3:g} mm, metric overshoot, ours is "
-                     f"{alt:.0f} %)")
     return text + _extrapolated(run) if run is not None and run.controller.damper.name == "sfm-thesis" else text
+
+
+_PEAKS = {"displacement": "body_displacement_peak", "velocity": "body_velocity_peak",
+          "acceleration": "body_acceleration_peak"}
+
+
+def _more_damping(ctx, q) -> str:
+    """The independent check: the passive car with its damping raised, no MR
+    model, on the same step."""
+    c, z, zp = _damping(ctx)
+    lin = _decrease(ctx.open["step"]["passive"].metrics, ctx.open["step"]["linear"].metrics, _PEAKS[q])
+    return (f"the passive car with its linear damping raised from C_b = "
+            f"{ctx.car.parameters.valuesdict()['c_b']:g} to {c:g} N s/m (damping ratio {zp:.2f} to {z:.2f}, the "
+            f"viscous part of Spencer's damper at {CONSTANT_COMMAND:g} V "
+            f"{'added' if ctx.car.parallel_damping else 'in its place'}, "
+            f"no MR model) changes the peak {q} on the step by {-lin:+.0f} %: damping passes the step's force to "
+            f"the body")
 
 
 def _settling(t, z_b, road, z_b_eq: float, band: float) -> float | None:
@@ -953,8 +1394,8 @@ def _settling(t, z_b, road, z_b_eq: float, band: float) -> float | None:
 def _flags(ctx: _Context) -> list[str]:
     out = []
     worst = [(road, ctx.closed[road]["sfm-thesis"]) for road in ctx.closed]
-    counts = ", ".join(f"{road} {int(r.metrics['command_range_violations'])} of {r.t.size - 1}"
-                       for road, r in worst)
+    counts = ", ".join(f"{road}{' seed 0' if road == 'random' else ''} "
+                       f"{int(r.metrics['command_range_violations'])} of {r.t.size - 1}" for road, r in worst)
     out.append(f"The SFM as the thesis set it (sfm_thesis, V_max = 12 V) drives Spencer's model outside the "
                f"0-2.25 V it was identified for (samples above 2.25 V: {counts}): the rows 'SFM 12 V (thesis)' "
                f"are extrapolations of its linear voltage laws. The rows 'SFM 2.25 V' stay within the range.")
@@ -977,7 +1418,10 @@ def _settings(ctx: _Context, laws: dict) -> dict:
     return {"car": {"name": ctx.car.name, "parameters": ctx.car.parameters.valuesdict(), "tyre": ctx.car.tyre},
             "dampers": {m["preset"]: {"model": m["catalogue"], "command": m["command_range"],
                                       "parameters": m["damper"].parameters.valuesdict()} for m in ctx.models},
-            "roads": {k: r.describe() for k, r in ctx.roads.items()},
+            "roads": {k: (f"{r[0].describe().rsplit(', seed', 1)[0]}, seeds 0-{len(r) - 1}" if k == "random"
+                          else r.describe()) for k, r in ctx.roads.items()},
+            "switches": dict(ctx.switches),
+            "linear_equivalent": _damping(ctx)[0],
             "duration": ctx.duration, "step": STEP, "constant_command": CONSTANT_COMMAND,
             "controller": {"c_sky": sky["c_sky"], "alpha": sky["alpha"],
                            "sfm": laws["sfm"][0].parameter_values(),
@@ -986,14 +1430,94 @@ def _settings(ctx: _Context, laws: dict) -> dict:
             "margins": dict(MARGINS)}
 
 
-def _runs(open_runs, closed_runs, loops) -> dict:
+def _sensitivity(base: ThesisReport, others: dict) -> dict:
+    """Each contradiction of ``base`` with the thesis, and what becomes of it
+    in each of ``others`` (``{variant name: ThesisReport}``)."""
+    out = []
+    for t in base.tables:
+        if t.number == "5-1":  # tenths of a millimetre read off a plot: not a percentage to flip
+            continue
+        for r in t.rows:
+            for c in r.cells:
+                if c.contradiction is None:
+                    continue
+                under = {}
+                for name, other in others.items():
+                    v = other.table(t.number).row(r.label).cell(c.column)
+                    under[name] = {"ours": _finite(v.ours), "spread": _finite(v.spread), "kind": v.contradiction,
+                                   "survives": None if v.ours is None else v.contradiction is not None}
+                out.append({"table": t.number, "row": r.label, "column": c.column, "kind": c.contradiction,
+                            "unit": t.unit, "ours": _finite(c.ours), "spread": _finite(c.spread),
+                            "thesis": c.thesis, "thesis_text": c.thesis_text, "under": under})
+    summary = {name: {"survive": sum(x["under"][name]["survives"] is True for x in out),
+                      "gone": sum(x["under"][name]["survives"] is False for x in out),
+                      "no value": sum(x["under"][name]["survives"] is None for x in out),
+                      "switches": {k: v for k, v in other.settings["switches"].items()
+                                   if v != base.settings["switches"][k]}}
+               for name, other in others.items()}
+    # what a switch brings that the base run does not have: new contradictions, values lost
+    for name, other in others.items():
+        new, lost = [], []
+        for t in base.tables:
+            if t.number == "5-1":
+                continue
+            for r in t.rows:
+                for c in r.cells:
+                    v = other.table(t.number).row(r.label).cell(c.column)
+                    where = f"{t.number} {r.label}, {c.column}"
+                    if c.contradiction is None and v.contradiction is not None:
+                        new.append(f"{where}: {_fmt(v.ours, t.unit)} against the thesis's {c.thesis_text} "
+                                   f"({v.contradiction})")
+                    elif c.ours is not None and v.ours is None:
+                        lost.append({"cell": where, "reason": v.reason})
+        summary[name].update(new=new, lost=lost)
+    robust = [x for x in out if all(u["survives"] for u in x["under"].values())]
+    return {"variants": summary, "contradictions": out, "robust": len(robust)}
+
+
+def _sensitivity_note(item: dict) -> str:
+    """One cell's fate under the switches, for its reason."""
+    def value(u):
+        if u["ours"] is None:
+            return "no value"
+        return _fmt(u["ours"], item["unit"]) + (f" ± {_fmt(u['spread'], item['unit'])}" if u["spread"] else "")
+    kept = [f"{n} ({value(u)})" for n, u in item["under"].items() if u["survives"]]
+    gone = [f"{n} ({value(u)})" for n, u in item["under"].items() if u["survives"] is False]
+    none = [n for n, u in item["under"].items() if u["survives"] is None]
+    parts = []
+    if kept:
+        parts.append("survives " + ", ".join(kept))
+    if gone:
+        parts.append("gone with " + ", ".join(gone))
+    if none:
+        parts.append("no value with " + ", ".join(none))
+    return "sensitivity: " + "; ".join(parts)
+
+
+def _annotate(report: ThesisReport) -> None:
+    """Add each contradiction's fate under the switches to its reason."""
+    fate = {(x["table"], x["row"], x["column"]): _sensitivity_note(x) for x in report.sensitivity["contradictions"]}
+    tables = []
+    for t in report.tables:
+        rows = []
+        for r in t.rows:
+            cells = tuple(replace(c, reason=f"{c.reason}; {fate[(t.number, r.label, c.column)]}")
+                          if (t.number, r.label, c.column) in fate else c for c in r.cells)
+            rows.append(replace(r, cells=cells))
+        tables.append(replace(t, rows=tuple(rows)))
+    report.tables = tuple(tables)
+
+
+def _runs(open_runs, closed_runs, random_runs, loops, laws) -> dict:
     out = {}
     for road, runs in open_runs.items():
         for label, r in runs.items():
             out[f"open/{road}/{label}"] = dict(r.metrics)
-    for road, runs in closed_runs.items():
-        for label, r in runs.items():
-            out[f"closed/{road}/{r.controller.name if label != 'passive' else 'passive'}"] = dict(r.metrics)
+    named = [(road, {label: r.metrics for label, r in closed_runs[road].items()}) for road in ("bump", "step")]
+    named += [(f"random-seed{k}", runs) for k, runs in enumerate(random_runs)]
+    for road, runs in named:
+        for label, metrics in runs.items():
+            out[f"closed/{road}/{laws[label][0].name if label != 'passive' else 'passive'}"] = dict(metrics)
     for ab, lps in loops.items():
         for lp in lps:
             out[f"loop/{ab}/{lp.command:g}"] = {"force_min": lp.force_min, "force_max": lp.force_max,
@@ -1020,7 +1544,8 @@ def _series(ctx: _Context, loops: dict) -> dict:
     return {"open": open_s, "closed": closed_s,
             "loops": {ab: [(lp.command, lp.v, lp.force) for lp in lps] for ab, lps in loops.items()},
             "units": {m["abbreviation"]: m["unit"] for m in ctx.models},
-            "missing": [m.abbreviation for m in THESIS_MODELS if not ctx.has(m.abbreviation)],
+            "missing": {m.abbreviation: (NO_PARAMETERS if m.missing else "no preset")
+                        for m in THESIS_MODELS if not ctx.has(m.abbreviation)},
             "command": {m["abbreviation"]: m["command"] for m in ctx.models}}
 
 
@@ -1055,6 +1580,57 @@ def _fmt(v: float | None, unit: str) -> str:
     return f"{v:.0f}"
 
 
+def _switches_text(sw: dict) -> str:
+    return "; ".join([
+        "MR damper beside C_b (eq. 3.2c)" if sw["parallel_damping"] else "MR damper in place of C_b",
+        "ideal step" if sw["step_rise"] == 0 else f"step rising over {sw['step_rise'] * 1e3:g} ms",
+        ("bump delay 0.5 s (an exact half-sine)" if abs(sw["bump_delay"] - HALF_PERIOD) < 1e-12
+         else f"bump delay {sw['bump_delay']:g} s"),
+        f"random road seeds 0-{sw['seeds'] - 1}"])
+
+
+def _sensitivity_lines(sens: dict, markdown: bool) -> list[str]:
+    names = list(sens["variants"])
+    title = "Sensitivity: which contradictions with the thesis survive each switch"
+    intro = ("A contradiction is a value of ours of the opposite sign to the thesis's (sign), or less than half or "
+             "more than twice it (factor), beyond the table's margin and, on the random road, outside our 95 % "
+             "interval over seeds (Tables 5-2 and 5-3). Each switch is run alone, everything else as above.")
+
+    def value(u, unit):
+        if u["ours"] is None:
+            return "no value"
+        spread = f" ± {_fmt(u['spread'], unit)}" if u["spread"] else ""
+        return f"{_fmt(u['ours'], unit)}{spread} {u['kind'] or 'gone'}"
+    rows = [[f"{x['table']} {x['row']}, {x['column']}", value(x, x["unit"]), x["thesis_text"],
+             *(value(x["under"][n], x["unit"]) for n in names)] for x in sens["contradictions"]]
+    head = ["cell", "ours", "thesis", *names]
+    tail = []
+    for n, v in sens["variants"].items():
+        line = f"{n}: {v['survive']} survive, {v['gone']} gone" + (f", {v['no value']} without a value"
+                                                                 if v["no value"] else "")
+        if v["new"]:
+            line += "; new: " + "; ".join(v["new"])
+        why: dict = {}
+        for x in v["lost"]:
+            why.setdefault(x["reason"], []).append(x["cell"])
+        for reason, cells in why.items():
+            line += f"; no value ({reason or 'not computed'}): " + ", ".join(cells)
+        tail.append(line)
+    tail.append(f"Robust (survive every switch): {sens['robust']} of {len(rows)}.")
+    if markdown:
+        return [f"## {title}", "", intro, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head),
+                *("| " + " | ".join(r) + " |" for r in rows), "", *(f"- {line}" for line in tail)]
+    widths = [max(len(h), *(len(r[j]) for r in rows)) + 2 if rows else len(h) + 2 for j, h in enumerate(head)]
+    return [title, f"  {intro}", "  " + "".join(h.ljust(w) for h, w in zip(head, widths)),
+            *("  " + "".join(v.ljust(w) for v, w in zip(r, widths)) for r in rows), *(f"  {line}" for line in tail)]
+
+
+def _ours(cell: Cell, unit: str) -> str:
+    """Our value, with its 95 % interval over seeds where it has one."""
+    text = _fmt(cell.ours, unit)
+    return text if cell.spread is None or cell.ours is None else f"{text} ± {_fmt(cell.spread, unit)}"
+
+
 def _groups(t: Table) -> list[tuple[str, list[str]]]:
     """Columns grouped by the part before '/' (one group of all for ungrouped tables)."""
     out: dict[str, list[str]] = {}
@@ -1083,7 +1659,7 @@ def _table_text(t: Table) -> list[str]:
     for group, cols in _groups(t):
         if group:
             out.append(f"  {group}")
-        cells = [[f"{_fmt(r.cell(c).ours, t.unit)} / {r.cell(c).thesis_text or '(none)'}"
+        cells = [[f"{_ours(r.cell(c), t.unit)} / {r.cell(c).thesis_text or '(none)'}"
                   + (" *" if r.cell(c).differs else "") for c in cols] for r in t.rows]
         widths = [max(len(c.split("/")[-1]), *(len(row[j]) for row in cells)) + 2 for j, c in enumerate(cols)]
         out.append("  " + " " * w + "".join(c.split("/")[-1].ljust(widths[j]) for j, c in enumerate(cols)))
@@ -1107,7 +1683,7 @@ def _table_markdown(t: Table) -> list[str]:
             vals = []
             for c in cols:
                 cell = r.cell(c)
-                v = f"{_fmt(cell.ours, t.unit)} / {cell.thesis_text or '(none)'}"
+                v = f"{_ours(cell, t.unit)} / {cell.thesis_text or '(none)'}"
                 vals.append(f"**{v}**" if cell.differs else v)
             out.append(f"| {r.label} | {r.thesis_row or '(not in the thesis)'} | " + " | ".join(vals) + " |")
         out.append("")
@@ -1154,7 +1730,7 @@ def _time_panels(series: dict, quantity: str, roads: tuple[str, ...], labels: li
                     ax.plot(s["t"], scale * s[quantity], color=_COLOURS.get(label),
                             label=_LABELS.get(label, label), lw=1.1)
             if i == 0:
-                ax.set_title(f"({'abc'[k]}) {road}")
+                ax.set_title(f"({'abc'[k]}) {road}{', seed 0' if road == 'random' else ''}")
             if i == len(groups) - 1:
                 ax.set_xlabel("time [s]")
             ax.set_ylabel(name)
@@ -1175,7 +1751,8 @@ def _loop_panels(series: dict, several: bool):
         ax.grid(True, alpha=0.3)
         lps = series["loops"].get(ab)
         if not lps:
-            ax.text(0.5, 0.5, "no parameters:\nnot run", ha="center", va="center", transform=ax.transAxes)
+            ax.text(0.5, 0.5, "not run:\n" + series["missing"][ab].replace(" parameters", "\nparameters"),
+                    ha="center", va="center", transform=ax.transAxes)
             ax.set_xticks([])
             ax.set_yticks([])
             continue
