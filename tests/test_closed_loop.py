@@ -349,3 +349,130 @@ def test_a_samples_noise_does_not_depend_on_the_run_length(car, spencer):
     b = closed_loop(car, spencer, c, road, duration=1.1, noise=noise, seed=3)
     np.testing.assert_array_equal(a["command"][:-1], b["command"][:1000])
     np.testing.assert_allclose(a["z_b"], b["z_b"][:1001], rtol=1e-12, atol=0)
+
+
+# -- the default fixed step's accuracy, per default controller ----------------------------------
+
+#: What the README and the module state the default fixed step (one implicit step per 1 ms
+#: period) meets against the adaptive loop at tight tolerances, for every controller compare
+#: runs by default: the largest relative error of the RMS ride metrics and the energies, of
+#: the peaks, and the car's states' largest difference over their range. Switching laws (HSF,
+#: SFM) and the ideal semi-active device flip a command now and then where the reference does
+#: not, so they get the wider bound; the others follow the reference to second order.
+SWITCHING_ACCURACY = {"rms": 5e-3, "energy": 5e-3, "peaks": 1e-2, "car_states": 5e-2}
+SMOOTH_ACCURACY = {"rms": 1e-3, "energy": 1e-3, "peaks": 2e-3, "car_states": 2e-2}
+#: substeps=8, stated for the switching laws.
+EIGHT_SUBSTEPS_ACCURACY = {"rms": 2e-4, "energy": 2e-4, "peaks": 5e-4}
+
+_RMS = ("body_acceleration_rms", "body_acceleration_wk_rms", "suspension_travel_rms", "tyre_load_rms_ratio")
+_ENERGIES = ("damping_energy", "energy_dissipated")
+_PEAKS = ("body_acceleration_peak", "suspension_travel_peak", "body_displacement_peak", "body_velocity_peak")
+_CAR = ("z_b", "v_b", "z_w", "v_w")
+
+
+def _accuracy(r, ref) -> dict:
+    """Largest relative errors of ``r`` against ``ref`` by kind of quantity."""
+    def worst(keys):
+        return max(abs(r.metrics[k] / ref.metrics[k] - 1) for k in keys)
+    return {"rms": worst(_RMS), "energy": worst(_ENERGIES), "peaks": worst(_PEAKS),
+            "car_states": max(np.max(np.abs(r[k] - ref[k])) / np.ptp(ref[k]) for k in _CAR)}
+
+
+def _switching(name: str) -> bool:
+    return name.endswith(("+sfm", "+hsf", "+ideal")) and name != "lqr+ideal"
+
+
+@pytest.fixture(scope="module")
+def default_scenario():
+    return ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
+
+
+_ACCURACY_ROADS = {"iso-C": (lambda: ms.iso8608("C", 20.0, seed=1), 2.0), "bump": (ms.bump, 2.0)}
+_REFERENCES: dict = {}
+
+
+def _reference_and_default(car, damper, name, road_name, substeps=1):
+    """The adaptive loop at rtol 1e-9 (100 times tighter moves the metrics by 1e-6 relative,
+    measured) and the fixed step, over 2 s of the road, kept across the tests of a module."""
+    from mrsuspension.compare import controller_by_name
+    make_road, duration = _ACCURACY_ROADS[road_name]
+    c, plant = controller_by_name(name, car, damper)
+    key = (name, road_name)
+    if key not in _REFERENCES:
+        _REFERENCES[key] = closed_loop(car, plant, c, make_road(), duration=duration, integration="adaptive",
+                                       rtol=1e-9, atol=1e-12)
+    return _REFERENCES[key], closed_loop(car, plant, c, make_road(), duration=duration, substeps=substeps)
+
+
+@pytest.mark.parametrize("road_name", list(_ACCURACY_ROADS))
+@pytest.mark.parametrize("name", __import__("mrsuspension.compare", fromlist=["x"]).DEFAULT_CONTROLLERS)
+def test_the_default_fixed_step_meets_the_stated_accuracy(default_scenario, name, road_name):
+    """Each default controller of compare, on the default car and damper, over 2 s of ISO C
+    (20 m/s, seed 1) and of the bump: the default fixed step against the tight adaptive loop
+    is within the accuracy the README states (measured at most, over these runs and 10 s of
+    ISO C, 5 s of the bump, both settings: RMS 0.29 %, peaks 0.60 %, car states 2.6e-2 for
+    the switching laws; RMS 0.05 %, peaks 0.09 %, car states 1.3e-2 for the others)."""
+    car, damper = default_scenario
+    ref, r = _reference_and_default(car, damper, name, road_name)
+    assert r.stats["integration"] == "fixed" and r.stats["substeps"] == 1
+    bound = SWITCHING_ACCURACY if _switching(name) else SMOOTH_ACCURACY
+    got = _accuracy(r, ref)
+    assert all(got[k] <= bound[k] for k in bound), (name, road_name, got)
+    # the error is the step's, not noise: the metrics are not bit-equal to the reference's
+    assert got["rms"] > 0
+
+
+@pytest.mark.parametrize("name", ["groundhook+hsf", "modified-skyhook+sfm"])
+def test_eight_substeps_bring_a_switching_law_to_the_stated_accuracy(default_scenario, name):
+    """substeps=8, where the README says a switching law's result is checked: within 0.02 %
+    on the RMS metrics and 0.05 % on the peaks over 2 s of ISO C (measured 0.0003 % and
+    0.0001 % for groundhook+hsf, whose default step is 0.04 % and 0.04 % off here)."""
+    car, damper = default_scenario
+    ref, r = _reference_and_default(car, damper, name, "iso-C", substeps=8)
+    got = _accuracy(r, ref)
+    assert all(got[k] <= EIGHT_SUBSTEPS_ACCURACY[k] for k in EIGHT_SUBSTEPS_ACCURACY), (name, got)
+
+
+def test_a_constant_command_converges_at_second_order(default_scenario):
+    """mr-constant over 2 s of ISO C: no command to flip, so the error of every metric and
+    state falls as h^2: substeps=2 quarters it (ratios 3-5 accepted; the RMS metrics and car
+    states measured 3.9-4.1)."""
+    car, damper = default_scenario
+    ref, one = _reference_and_default(car, damper, "mr-constant", "iso-C")
+    _, two = _reference_and_default(car, damper, "mr-constant", "iso-C", substeps=2)
+    a, b = _accuracy(one, ref), _accuracy(two, ref)
+    for k in ("rms", "car_states"):
+        assert 3.0 < a[k] / b[k] < 5.0, (k, a, b)
+
+
+def test_the_mpc_acts_beyond_the_lqr_gain_but_sfm_hides_it(default_scenario):
+    """mpc+sfm on the default car over 1 s of ISO C: where no bound binds over its horizon,
+    the MPC's first move is the discrete LQR's -K_d q (its terminal cost is that LQR's
+    cost-to-go); elsewhere it is not the clipped LQR force (more than 1 N from sat(-K_d q) at
+    about 12 % of the samples, measured over 10 s). SFM then maps both forces to the same
+    command at most samples (about 95 %): why lqr+sfm and mpc+sfm nearly agree."""
+    from mrsuspension.compare import controller_by_name
+    from mrsuspension.control.mpc import mpc
+    car, damper = default_scenario
+    c, plant = controller_by_name("mpc+sfm", car, damper)
+    r = closed_loop(car, plant, c, ms.iso8608("C", 20.0, seed=1), duration=1.0)
+    m = mpc(car)
+    d0, t0 = r["suspension_deflection"][0], r["z_w"][0] - r["road_displacement"][0]
+    q = np.vstack([r["suspension_deflection"] - d0, r["v_b"], r["z_w"] - r["road_displacement"] - t0,
+                   r["v_w"]])[:, :-1]
+    v, f_d = r["suspension_velocity"][:-1], r["desired_force"][:-1]
+    unconstrained = -m.model.K.ravel() @ q
+    sat = np.where(v >= 0, np.clip(unconstrained, 0, m.force_max), np.clip(unconstrained, -m.force_max, 0))
+    away = np.abs(f_d - sat) > 1.0
+    assert 0.03 < away.mean() < 0.5, away.mean()
+    assert np.mean(np.abs(f_d - unconstrained) < 1e-3) > 0.2  # the discrete LQR where nothing binds
+    f = r["mr_force"][:-1]
+    f_prev = np.r_[f[0], f[:-1]]
+
+    def sfm(force):
+        total = sum(np.sign((force - (1 + j) * f) * f) + 1 for j in range(6))
+        return np.where((total >= 11.5) & (f * (f - f_prev) <= 0), 0.0, 2.25 * total / 12)
+    np.testing.assert_array_equal(sfm(f_d), r["command"][:-1])  # the replayed SFM is the loop's
+    k_clip = -m.design.K.ravel() @ q
+    same = np.mean(sfm(f_d) == sfm(np.where(k_clip * v >= 0, k_clip, 0.0)))
+    assert same > 0.9, same
