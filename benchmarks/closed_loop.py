@@ -25,10 +25,26 @@ of the fixed-step metrics with the adaptive ones over 10 s. Targets (the
 control issue): >= 100x real time through the CLI, >= 10x faster than the
 reference, and accurate against it.
 
+With ``--accuracy`` it measures instead how far the default fixed step is
+from an exact run, for every controller ``compare`` runs by default, on the
+default setting (``passenger-car``, ``spencer1997-passenger-car``) and the
+thesis's (``thesis``, ``spencer1997``), over 10 s of ISO 8608 class C at
+20 m/s (seed 1) and 5 s of the bump: against the adaptive loop at rtol 1e-10
+(itself checked against a loosening to 1e-8, and, with
+``--scipy-seconds``, against the independent scipy loop of
+``tests/reference.py`` written from the equations), at 1, 2, 4 and 8
+substeps, the largest relative error of the RMS ride metrics, the energies
+and the peaks, the states' largest difference over their range and the share
+of samples whose command equals the reference's; then the smoothing's own
+effect (the damper's ``smoothing`` 1 mm/s and 0.1 mm/s against 0.01 mm/s, all
+adaptive), which is a change of the model, not an error of the step.
+
 Run::
 
     python benchmarks/closed_loop.py
     python benchmarks/closed_loop.py --seconds 20 --reference-seconds 1
+    python benchmarks/closed_loop.py --accuracy              # about 15 min on 2 cores
+    python benchmarks/closed_loop.py --accuracy --scipy-seconds 1
 """
 
 from __future__ import annotations
@@ -124,8 +140,129 @@ def cli_seconds(duration: float, repeats: int, controller: str = "modified-skyho
     return float(np.median(times))
 
 
+def _switching(name: str) -> bool:
+    """Whether the command switches between levels (HSF, SFM), or the ideal device's force
+    with the sign of the velocity: a state error then flips a command now and then, and
+    the error is not a smooth function of the step."""
+    return name.endswith(("+sfm", "+hsf", "+ideal")) and name != "lqr+ideal"
+
+
+_RMS = ("body_acceleration_rms", "body_acceleration_wk_rms", "suspension_travel_rms", "tyre_load_rms_ratio")
+_ENERGIES = ("damping_energy", "energy_dissipated")
+_PEAKS = ("body_acceleration_peak", "suspension_travel_peak", "body_displacement_peak", "body_velocity_peak")
+_CAR = ("z_b", "v_b", "z_w", "v_w")
+
+
+def _errors(r, ref) -> dict:
+    """Largest relative errors of ``r`` against ``ref`` per kind of quantity."""
+    def worst(keys):
+        return max(abs(r.metrics[k] / ref.metrics[k] - 1) for k in keys)
+    out = {"rms": worst(_RMS), "energy": worst(_ENERGIES), "peaks": worst(_PEAKS),
+           "positive_work": (abs(r.metrics["positive_work"] / ref.metrics["positive_work"] - 1)
+                             if ref.metrics["positive_work"] > 0 else 0.0),
+           "car_states": max(float(np.max(np.abs(r[k] - ref[k])) / np.ptp(ref[k])) for k in _CAR),
+           "commands_equal": float(np.mean(r["command"][:-1] == ref["command"][:-1]))}
+    if "z" in ref.states:
+        out["bouc_wen_z"] = float(np.max(np.abs(r["z"] - ref["z"])) / np.ptp(ref["z"]))
+    return out
+
+
+def _settings():
+    return {"default": (ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")),
+            "thesis": (ms.load_vehicle("thesis"), ms.load_damper("spencer1997"))}
+
+
+def _roads():
+    return {"iso-C": (ms.iso8608("C", 20.0, seed=1), 10.0), "bump": (ms.bump(), 5.0)}
+
+
+def accuracy(substeps=(1, 2, 4, 8), scipy_seconds=0.0) -> None:
+    """The default fixed step against a tight reference, per default controller of compare."""
+    import mrsuspension.control.closed_loop as loop_module
+    from mrsuspension.compare import DEFAULT_CONTROLLERS, controller_by_name
+    from mrsuspension.dampers import damper as make_damper
+    worst: dict = {}
+    for setting, (car, damper) in _settings().items():
+        for road_name, (road, T) in _roads().items():
+            for name in DEFAULT_CONTROLLERS:
+                c, plant = controller_by_name(name, car, damper)
+                ref = closed_loop(car, plant, c, road, duration=T, integration="adaptive", rtol=1e-10, atol=1e-13)
+                loose = closed_loop(car, plant, c, road, duration=T, integration="adaptive", rtol=1e-8, atol=1e-11)
+                own = _errors(loose, ref)
+                cells = [f"reference at rtol 1e-8: rms {100 * own['rms']:.5f} %"]
+                for s in substeps:
+                    e = _errors(closed_loop(car, plant, c, road, duration=T, substeps=s), ref)
+                    group = "switching" if _switching(name) else "continuous"
+                    for k, v in e.items():
+                        key = (group, s, k)
+                        if key not in worst or (v < worst[key][0] if k == "commands_equal" else v > worst[key][0]):
+                            worst[key] = (v, f"{setting} {road_name} {name}")
+                    cells.append(f"sub{s}: rms {100 * e['rms']:.4f} %, energy {100 * e['energy']:.4f} %, peaks "
+                                 f"{100 * e['peaks']:.4f} %, car {e['car_states']:.1e}, commands equal "
+                                 f"{100 * e['commands_equal']:.1f} %")
+                print(f"{setting} {road_name} {T:g} s {name}: " + "; ".join(cells), flush=True)
+    print("largest error over both settings, both roads and the controllers of each group:")
+    for group in ("switching", "continuous"):
+        for s in substeps:
+            e = {k: worst[(group, s, k)] for k in ("rms", "energy", "peaks", "positive_work", "car_states",
+                                                   "bouc_wen_z", "commands_equal") if (group, s, k) in worst}
+            print(f"  {group} (sub{s}): " + "; ".join(
+                f"{k} {100 * v:.3f} % ({where})" if k in ("rms", "energy", "peaks", "positive_work")
+                else f"{k} {v:.2g} ({where})" for k, (v, where) in e.items()), flush=True)
+    # the smoothing of |.| and of the ideal device's ramp: a model change, adaptive on both sides
+    for setting, (car, damper) in _settings().items():
+        for road_name, (road, T) in _roads().items():
+            for name in DEFAULT_CONTROLLERS:
+                if name == "passive":
+                    continue
+                c, plant = controller_by_name(name, car, damper)
+                runs = {}
+                for eps in (1e-3, 1e-4, 1e-5):
+                    loop_module.make_damper = lambda nm, _e=eps: make_damper(nm).with_smoothing(_e)
+                    try:
+                        runs[eps] = closed_loop(car, None if plant is None else plant.with_smoothing(eps), c, road,
+                                                duration=T, integration="adaptive", rtol=1e-9, atol=1e-12)
+                    finally:
+                        loop_module.make_damper = make_damper
+                cells = []
+                for eps in (1e-3, 1e-4):
+                    e = _errors(runs[eps], runs[1e-5])
+                    cells.append(f"smoothing {eps * 1e3:g} mm/s against 0.01 mm/s: rms {100 * e['rms']:.4f} %, "
+                                 f"peaks {100 * e['peaks']:.4f} %, energy {100 * e['energy']:.4f} %")
+                print(f"{setting} {road_name} {name}: " + "; ".join(cells), flush=True)
+    if scipy_seconds > 0:
+        scipy_check(scipy_seconds)
+
+
+def scipy_check(seconds: float) -> None:
+    """The tight adaptive reference against the scipy loop of tests/reference.py."""
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
+    from reference import closed_loop_scipy
+
+    from mrsuspension.compare import controller_by_name
+    from mrsuspension.control.linear import lqr
+    for setting, (car, damper) in _settings().items():
+        for road_name, (road, _) in _roads().items():
+            for name in ("skyhook+sfm", "groundhook+hsf", "modified-skyhook+inverse", "skyhook+ideal"):
+                c, plant = controller_by_name(name, car, damper)
+                ref = closed_loop(car, plant, c, road, duration=seconds, integration="adaptive", rtol=1e-10,
+                                  atol=1e-13)
+                keys = [k for k in ("z_b", "v_b", "z_w", "v_w", "z", "y", "u_filtered") if k in ref.states]
+                Y, us = closed_loop_scipy(car, damper, name, road, seconds, [ref[k][0] for k in keys],
+                                          gain=lqr(car).K.ravel())
+                err = max(float(np.max(np.abs(ref[k] - Y[j])) / np.ptp(Y[j])) for j, k in enumerate(keys)
+                          if np.ptp(Y[j]) > 0)
+                du = float(np.max(np.abs(ref["command"][:-1] - us)))
+                print(f"scipy loop against the reference, {setting} {road_name} {seconds:g} s {name}: largest "
+                      f"state difference {err:.1e} of its range, commands within {du:.1e}", flush=True)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--accuracy", action="store_true",
+                    help="measure the fixed step's error per default controller instead of the speed")
+    ap.add_argument("--scipy-seconds", type=float, default=0.0,
+                    help="with --accuracy: also check the reference against the scipy loop over this many s")
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds of the library loop")
     ap.add_argument("--reference-seconds", type=float, default=0.5, help="simulated seconds of the reference")
     ap.add_argument("--cli-seconds", type=float, nargs=2, default=(10.0, 120.0),
@@ -133,6 +270,9 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=3, help="CLI runs per duration (median; default 3)")
     args = ap.parse_args()
     print(machine())
+    if args.accuracy:
+        accuracy(scipy_seconds=args.scipy_seconds)
+        return 0
     car, damper = ms.load_vehicle("thesis"), ms.load_damper("spencer1997")
     road = ms.iso8608("C", 20.0, seed=1)
     c = controller("modified-skyhook", "sfm")
