@@ -21,7 +21,11 @@ Controller names
 ``SYSTEM+DAMPER``
     A system controller (``skyhook``, ``groundhook``, ``hybrid``,
     ``modified-skyhook``, ``lqr``: clipped to the dissipative set, ``mpc``:
-    the CasADi semi-active MPC of :mod:`~mrsuspension.control.mpc`,
+    the CasADi semi-active MPC of :mod:`~mrsuspension.control.mpc` (with
+    ``sfm`` it nearly agrees with ``lqr+sfm``: its first move is the
+    discrete LQR's wherever no bound binds, and SFM maps both forces to the
+    same command at about 95 % of the samples; the module's notes give the
+    measurements),
     ``mpc-preview``: the same with the road ahead known over its horizon,
     ``mpc-control``: python-control's MPC, a slow baseline) and a
     damper controller (``hsf``, ``sfm``, ``sfm-thesis``, ``inverse``,
@@ -682,7 +686,11 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
         Control period [s].
     integration, substeps, rtol, atol
         How each period is integrated (see
-        :func:`~mrsuspension.control.closed_loop.closed_loop`).
+        :func:`~mrsuspension.control.closed_loop.closed_loop`). The default,
+        one fixed step per period, gives each run's RMS ride metrics within
+        0.5 % of an exact run for the switching laws (HSF, SFM, the ideal
+        semi-active device) and 0.1 % for the others, far inside the seeds'
+        intervals; ``substeps=8`` within 0.02 %.
     workers : int
         Processes to run in on this machine (1: in this one). Results equal
         the serial run's.

@@ -19,19 +19,43 @@ Two ways to integrate a period (``integration=``):
     its exact values at the stages. The period's graph is compiled to
     machine code where a C compiler is available (:mod:`~mrsuspension.native`)
     and shared by every run of the same model and controller. What it gives
-    up: the error is not controlled. It is second order in the step; at one
-    step per millisecond, against the adaptive integration, the ride metrics
-    agree to about 0.1 % (0.01-0.1 % measured with Spencer's damper on ISO
-    8608 classes C and H; 0.33 % in one case where an MPC with a two-sample
-    delay made the ideal device chatter, 0.004 % there with ``substeps=2``),
-    the body's states to about 1e-5 of their range and the Bouc-Wen state to
-    2e-3. Near a velocity reversal the Bouc-Wen state can exceed its bound by
-    up to about 30 % within a step (the exact solution crosses the whole
-    hysteresis in tens of microseconds). Raise ``substeps`` to check a
-    result: the error falls as its square. Where the Newton iteration does not converge (a Coulomb-like
-    force, as in Bingham's model or the ideal device, switching within the
-    step), that period alone is integrated by the adaptive kernel: the run's
-    ``stats['adaptive_periods']`` counts them.
+    up: the error is not controlled. Measured against the adaptive loop at
+    rtol 1e-10 (itself within 1e-6 of the states' ranges of an independent
+    scipy loop written from the equations), for every controller of
+    :data:`~mrsuspension.compare.DEFAULT_CONTROLLERS`, on the default
+    setting (``passenger-car``, ``spencer1997-passenger-car``) and the
+    thesis's (``thesis``, ``spencer1997``), over 10 s of ISO 8608 class C
+    at 20 m/s and 5 s of the bump, at one step per 1 ms period:
+
+    * switching laws (HSF, SFM) and the ideal semi-active device: the RMS
+      ride metrics and the dissipated energies within 0.5 % (at most 0.29 %
+      measured), the peaks within 1 % (0.60 %), the car's states within
+      5e-2 of their range (2.6e-2); the commands equal the reference's at
+      94 % of the samples or more;
+    * the others (passive, a constant command, active LQR, clipped LQR on
+      the ideal device, the inverse controller): within 0.1 % (0.06 %),
+      0.2 % (0.09 %) and 2e-2 (1.3e-2);
+    * the Bouc-Wen state ``z`` only to a large share of its range (up to
+      0.7): near a velocity reversal the exact solution crosses the whole
+      hysteresis in tens of microseconds, and a step can overshoot its
+      bound by up to about 30 %; the returned work ``positive_work``, a
+      small difference of large numbers, to about 13 %.
+
+    A switching law's error is not a smooth function of the step: a state
+    error flips a command now and then, after which the two runs take
+    slightly different paths, so ``substeps=2`` does not quarter it (0.24 %
+    to 0.11 % on the worst RMS metric, measured). ``substeps=8`` is the
+    setting to check such a result with: the RMS metrics and energies
+    within 0.02 % (0.011 %) and the peaks within 0.05 % (0.023 %), at about
+    three times the cost per run. Without switching the error is second
+    order: each doubling of ``substeps`` quarters it. These errors lie far
+    inside a comparison's seed-to-seed intervals (about 1 % on the
+    Wk-weighted acceleration over five seeds). The damper's ``smoothing``
+    of ``|.|`` (1 mm/s) is a model choice, not a step error: see the README
+    for its own effect. Where the Newton iteration does not converge (a
+    Coulomb-like force, as in Bingham's model or the ideal device,
+    switching within the step), that period alone is integrated by the
+    adaptive kernel: the run's ``stats['adaptive_periods']`` counts them.
 ``'adaptive'``
     The kernel's IDAS, restarted exactly at every sample
     (:meth:`~mrsuspension.integrate.Kernel.step_function`): each period is
@@ -339,12 +363,16 @@ def closed_loop(car: QuarterCar, damper: Damper | None, controller: Controller, 
         ``'fixed'`` (default): ``substeps`` steps of an L-stable implicit
         Runge-Kutta method per period (:func:`~mrsuspension.integrate.fixed_step`),
         compiled to native code where a C compiler is available
-        (:mod:`~mrsuspension.native`); second order, not error-controlled
-        (the module's docstring says what that costs in accuracy).
+        (:mod:`~mrsuspension.native`); second order, not error-controlled:
+        with a switching law (HSF, SFM) or the ideal semi-active device the
+        RMS ride metrics within 0.5 % of an exact run, the peaks within 1 %;
+        with the others within 0.1 % and 0.2 % (the module's docstring gives
+        what was measured, and for the states).
         ``'adaptive'``: the kernel's IDAS restarted at every sample, to
         ``rtol``/``atol``; about ten times slower, for checking a result.
     substeps : int
-        Steps per period (``'fixed'``; default 1: 1 ms at 1 kHz).
+        Steps per period (``'fixed'``; default 1: 1 ms at 1 kHz). 8 checks a
+        switching law's result: its RMS metrics within 0.02 %, peaks 0.05 %.
     rtol, atol, max_steps
         Solver settings of ``'adaptive'`` (see :func:`~mrsuspension.simulate`);
         ``atol`` also sets the metrics' rounding floor.

@@ -50,6 +50,26 @@ with a force limit).
 **Road preview.** ``step(q, v, road_preview)`` takes the predicted road
 velocity over the horizon as a known disturbance; without it the road
 velocity is predicted to be zero.
+
+**Against clipped LQR in the loop** (``mpc+sfm`` and ``lqr+sfm`` of
+:func:`~mrsuspension.compare.compare`, which nearly agree). The MPC is
+active beyond the LQR gain, but not by much, and by design: with the
+Riccati terminal cost its first move is the discrete LQR's ``-K_d q``
+wherever no bound binds over the horizon, and the semi-active box, taken
+from the measured velocity's sign, mostly acts as a clip of that force.
+Measured on the default passenger car over 10 s of ISO 8608 class C at
+20 m/s (seeds 0 and 1, ``mpc+sfm``): the first move equals ``-K_d q`` at
+about half the samples, is on the bound 0 at about a quarter, never reaches
+``F_max`` (1600 N); it differs from ``-K_d q`` saturated into the box by
+more than 1 N at 12-13 % of the samples (5 N rms, against 340 N rms of the
+force), and from the clipped continuous LQR force by 10 N rms (7 N of them
+the discretisation, ``K_d`` against ``K``). A horizon of 100 steps moves
+the first move by a fraction of a newton rms from 20. SFM then turns both
+forces into the same command at about 95 % of the samples, so the two rows
+differ by 0.02-0.3 % on the ride metrics, inside their seeds' intervals. On
+the ideal device, which delivers the force itself, the difference shows:
+``mpc+ideal`` about 1.5 % better than ``lqr+ideal`` on the Wk-weighted
+acceleration, 1.3 % worse on the tyre load.
 """
 
 from __future__ import annotations
