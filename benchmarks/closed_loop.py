@@ -141,10 +141,11 @@ def cli_seconds(duration: float, repeats: int, controller: str = "modified-skyho
 
 
 def _switching(name: str) -> bool:
-    """Whether the command switches between levels (HSF, SFM), or the ideal device's force
-    with the sign of the velocity: a state error then flips a command now and then, and
-    the error is not a smooth function of the step."""
-    return name.endswith(("+sfm", "+hsf", "+ideal")) and name != "lqr+ideal"
+    """Whether a comparison row switches: HSF and SFM between command levels, the ideal
+    device and clipped LQR at the dissipative set's edge, the inverse at the command
+    range's ends. A state error then flips a switch now and then, and the error is not a
+    smooth function of the step. Passive, a constant command and active LQR do not."""
+    return name not in ("passive", "mr-constant", "active-lqr")
 
 
 _RMS = ("body_acceleration_rms", "body_acceleration_wk_rms", "suspension_travel_rms", "tyre_load_rms_ratio")
@@ -192,7 +193,7 @@ def accuracy(substeps=(1, 2, 4, 8), scipy_seconds=0.0) -> None:
                 cells = [f"reference at rtol 1e-8: rms {100 * own['rms']:.5f} %"]
                 for s in substeps:
                     e = _errors(closed_loop(car, plant, c, road, duration=T, substeps=s), ref)
-                    group = "switching" if _switching(name) else "continuous"
+                    group = "switching" if _switching(name) else "without a switch"
                     for k, v in e.items():
                         key = (group, s, k)
                         if key not in worst or (v < worst[key][0] if k == "commands_equal" else v > worst[key][0]):
@@ -202,7 +203,7 @@ def accuracy(substeps=(1, 2, 4, 8), scipy_seconds=0.0) -> None:
                                  f"{100 * e['commands_equal']:.1f} %")
                 print(f"{setting} {road_name} {T:g} s {name}: " + "; ".join(cells), flush=True)
     print("largest error over both settings, both roads and the controllers of each group:")
-    for group in ("switching", "continuous"):
+    for group in ("switching", "without a switch"):
         for s in substeps:
             e = {k: worst[(group, s, k)] for k in ("rms", "energy", "peaks", "positive_work", "car_states",
                                                    "bouc_wen_z", "commands_equal") if (group, s, k) in worst}

@@ -356,13 +356,18 @@ def test_a_samples_noise_does_not_depend_on_the_run_length(car, spencer):
 #: What the README and the module state the default fixed step (one implicit step per 1 ms
 #: period) meets against the adaptive loop at tight tolerances, for every controller compare
 #: runs by default: the largest relative error of the RMS ride metrics and the energies, of
-#: the peaks, and the car's states' largest difference over their range. Switching laws (HSF,
-#: SFM) and the ideal semi-active device flip a command now and then where the reference does
-#: not, so they get the wider bound; the others follow the reference to second order.
+#: the peaks, and the car's states' largest difference over their range. A semi-active
+#: controller switches (HSF and SFM between command levels, the ideal device and clipped LQR
+#: at the dissipative set's edge, the inverse at the command range's ends): a state error
+#: flips a switch now and then where the reference does not, so it gets the wider bound; the
+#: rows without a switch (passive, a constant command, active LQR) follow the reference to
+#: second order.
 SWITCHING_ACCURACY = {"rms": 5e-3, "energy": 5e-3, "peaks": 1e-2, "car_states": 5e-2}
-SMOOTH_ACCURACY = {"rms": 1e-3, "energy": 1e-3, "peaks": 2e-3, "car_states": 2e-2}
+SMOOTH_ACCURACY = {"rms": 1e-3, "energy": 1e-3, "peaks": 1e-3, "car_states": 2e-3}
 #: substeps=8, stated for the switching laws.
 EIGHT_SUBSTEPS_ACCURACY = {"rms": 2e-4, "energy": 2e-4, "peaks": 5e-4}
+#: compare's rows without a switch.
+_SMOOTH_ROWS = ("passive", "mr-constant", "active-lqr")
 
 _RMS = ("body_acceleration_rms", "body_acceleration_wk_rms", "suspension_travel_rms", "tyre_load_rms_ratio")
 _ENERGIES = ("damping_energy", "energy_dissipated")
@@ -379,7 +384,7 @@ def _accuracy(r, ref) -> dict:
 
 
 def _switching(name: str) -> bool:
-    return name.endswith(("+sfm", "+hsf", "+ideal")) and name != "lqr+ideal"
+    return name not in _SMOOTH_ROWS
 
 
 @pytest.fixture(scope="module")
@@ -411,15 +416,15 @@ def test_the_default_fixed_step_meets_the_stated_accuracy(default_scenario, name
     (20 m/s, seed 1) and of the bump: the default fixed step against the tight adaptive loop
     is within the accuracy the README states (measured at most, over these runs and 10 s of
     ISO C, 5 s of the bump, both settings: RMS 0.29 %, peaks 0.60 %, car states 2.6e-2 for
-    the switching laws; RMS 0.05 %, peaks 0.09 %, car states 1.3e-2 for the others)."""
+    the switching rows; RMS and energies 0.07 %, peaks 0.06 %, car states 1.2e-3 for the
+    others)."""
     car, damper = default_scenario
     ref, r = _reference_and_default(car, damper, name, road_name)
     assert r.stats["integration"] == "fixed" and r.stats["substeps"] == 1
     bound = SWITCHING_ACCURACY if _switching(name) else SMOOTH_ACCURACY
     got = _accuracy(r, ref)
     assert all(got[k] <= bound[k] for k in bound), (name, road_name, got)
-    # the error is the step's, not noise: the metrics are not bit-equal to the reference's
-    assert got["rms"] > 0
+    assert got["rms"] > 0  # two different integrations, not the reference compared with itself
 
 
 @pytest.mark.parametrize("name", ["groundhook+hsf", "modified-skyhook+sfm"])

@@ -61,15 +61,21 @@ Measured on the default passenger car over 10 s of ISO 8608 class C at
 20 m/s (seeds 0 and 1, ``mpc+sfm``): the first move equals ``-K_d q`` at
 about half the samples, is on the bound 0 at about a quarter, never reaches
 ``F_max`` (1600 N); it differs from ``-K_d q`` saturated into the box by
-more than 1 N at 12-13 % of the samples (5 N rms, against 340 N rms of the
+more than 1 N at 11-13 % of the samples (5 N rms, against 340 N rms of the
 force), and from the clipped continuous LQR force by 10 N rms (7 N of them
-the discretisation, ``K_d`` against ``K``). A horizon of 100 steps moves
-the first move by a fraction of a newton rms from 20. SFM then turns both
-forces into the same command at about 95 % of the samples, so the two rows
-differ by 0.02-0.3 % on the ride metrics, inside their seeds' intervals. On
-the ideal device, which delivers the force itself, the difference shows:
-``mpc+ideal`` about 1.5 % better than ``lqr+ideal`` on the Wk-weighted
-acceleration, 1.3 % worse on the tyre load.
+the discretisation, ``K_d`` against ``K``). A horizon of one step is
+exactly the saturated ``-K_d q`` (to 1e-12 N); the default 20 steps (20 ms,
+short against the body's 0.8 s period) sees little of the bounds ahead:
+100 steps move the first move by 23 N rms from 20, five times as far. SFM
+then turns the MPC's and the clipped LQR's forces into the same command at
+about 95 % of the samples, so the two rows differ by 0.02-0.3 % on the ride
+metrics, inside their seeds' intervals. On the thesis setting (Spencer's
+damper beside the car's ``c_b``) they agree more closely still (0.5-0.6 N
+rms from the saturated ``-K_d q``, the same command at 99.7 % of the
+samples). On the ideal device, which delivers the force itself, the
+difference shows on the default car: ``mpc+ideal`` about 1.5 % better than
+``lqr+ideal`` on the Wk-weighted acceleration, 1.3 % worse on the tyre
+load.
 """
 
 from __future__ import annotations
