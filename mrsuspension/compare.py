@@ -688,9 +688,9 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
         How each period is integrated (see
         :func:`~mrsuspension.control.closed_loop.closed_loop`). The default,
         one fixed step per period, gives each run's RMS ride metrics within
-        0.5 % of an exact run for the switching laws (HSF, SFM, the ideal
-        semi-active device) and 0.1 % for the others, far inside the seeds'
-        intervals; ``substeps=8`` within 0.02 %.
+        0.5 % of an exact run for the semi-active controllers (they switch)
+        and 0.1 % for passive, a constant command and active LQR, far inside
+        the seeds' intervals; ``substeps=8`` within 0.02 %.
     workers : int
         Processes to run in on this machine (1: in this one). Results equal
         the serial run's.

@@ -25,16 +25,18 @@ Two ways to integrate a period (``integration=``):
     :data:`~mrsuspension.compare.DEFAULT_CONTROLLERS`, on the default
     setting (``passenger-car``, ``spencer1997-passenger-car``) and the
     thesis's (``thesis``, ``spencer1997``), over 10 s of ISO 8608 class C
-    at 20 m/s and 5 s of the bump, at one step per 1 ms period:
+    at 20 m/s and 5 s of the bump, at one step per 1 ms period, without
+    delay or noise:
 
-    * switching laws (HSF, SFM) and the ideal semi-active device: the RMS
+    * the semi-active controllers, each of which switches (HSF and SFM
+      between command levels, the ideal device and clipped LQR at the edge
+      of what dissipates, the inverse at the ends of the range): the RMS
       ride metrics and the dissipated energies within 0.5 % (at most 0.29 %
       measured), the peaks within 1 % (0.60 %), the car's states within
-      5e-2 of their range (2.6e-2); the commands equal the reference's at
-      94 % of the samples or more;
-    * the others (passive, a constant command, active LQR, clipped LQR on
-      the ideal device, the inverse controller): within 0.1 % (0.06 %),
-      0.2 % (0.09 %) and 2e-2 (1.3e-2);
+      5e-2 of their range (2.6e-2); HSF's and SFM's commands equal the
+      reference's at 93 % of the samples or more;
+    * the rows without a switch (passive, a constant command, active
+      LQR): within 0.1 % (0.07 %), 0.1 % (0.06 %) and 2e-3 (1.2e-3);
     * the Bouc-Wen state ``z`` only to a large share of its range (up to
       0.7): near a velocity reversal the exact solution crosses the whole
       hysteresis in tens of microseconds, and a step can overshoot its
@@ -46,8 +48,8 @@ Two ways to integrate a period (``integration=``):
     slightly different paths, so ``substeps=2`` does not quarter it (0.24 %
     to 0.11 % on the worst RMS metric, measured). ``substeps=8`` is the
     setting to check such a result with: the RMS metrics and energies
-    within 0.02 % (0.011 %) and the peaks within 0.05 % (0.023 %), at about
-    three times the cost per run. Without switching the error is second
+    within 0.02 % (0.011 %) and the peaks within 0.05 % (0.023 %), at two
+    to six times the time per run. Without switching the error is second
     order: each doubling of ``substeps`` quarters it. These errors lie far
     inside a comparison's seed-to-seed intervals (about 1 % on the
     Wk-weighted acceleration over five seeds). The damper's ``smoothing``
@@ -364,10 +366,10 @@ def closed_loop(car: QuarterCar, damper: Damper | None, controller: Controller, 
         Runge-Kutta method per period (:func:`~mrsuspension.integrate.fixed_step`),
         compiled to native code where a C compiler is available
         (:mod:`~mrsuspension.native`); second order, not error-controlled:
-        with a switching law (HSF, SFM) or the ideal semi-active device the
-        RMS ride metrics within 0.5 % of an exact run, the peaks within 1 %;
-        with the others within 0.1 % and 0.2 % (the module's docstring gives
-        what was measured, and for the states).
+        with a semi-active controller (they switch) the RMS ride metrics
+        within 0.5 % of an exact run, the peaks within 1 %; passive, a
+        constant command and active LQR within 0.1 % (the module's
+        docstring gives what was measured, and for the states).
         ``'adaptive'``: the kernel's IDAS restarted at every sample, to
         ``rtol``/``atol``; about ten times slower, for checking a result.
     substeps : int
