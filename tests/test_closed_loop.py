@@ -106,8 +106,10 @@ def test_fixed_step_loop_is_second_order_against_the_reference(car, spencer, bum
     """The default fixed-step loop (SDIRK2, compiled where a compiler is):
     the same commands as the reference at every sample; at one step per
     period the body's states within 5e-5 of their range (measured 4e-6 and
-    2e-5) and every state within 5e-3 (the Bouc-Wen z: 2.1e-3); and the error
-    falls as h^2 (ratio 4 from 1 to 2 substeps; 3 to 5.5 accepted)."""
+    2e-5) and every state within 5e-3 (the Bouc-Wen z: 2.1e-3); and, as long
+    as no command flips (so over this short window only: over seconds a switching law's
+    error is not a smooth function of the step), the error falls as h^2 (ratio 4 from 1 to
+    2 substeps; 3 to 5.5 accepted)."""
     ref, Y, us = bump_reference
     c = controller("modified-skyhook", "sfm")
     errors = []
