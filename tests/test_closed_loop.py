@@ -483,3 +483,26 @@ def test_the_mpc_acts_beyond_the_lqr_gain_but_sfm_hides_it(default_scenario):
     k_clip = -m.design.K.ravel() @ q
     same = np.mean(sfm(f_d) == sfm(np.where(k_clip * v >= 0, k_clip, 0.0)))
     assert same > 0.9, same
+
+
+@pytest.mark.parametrize("name", ["groundhook+hsf", "skyhook+ideal", "modified-skyhook+inverse"])
+def test_the_tight_reference_is_the_independent_scipy_loop(default_scenario, name):
+    """The accuracy tests' reference, the adaptive loop at rtol 1e-9, on the default setting
+    (the MR damper in place of c_b) over 0.1 s of ISO C: the scipy loop of tests/reference.py,
+    written from the equations, gives the same commands (the continuous ones to 1e-4 of
+    their range) and states within 1e-5 of their range (9e-7 measured over 1 s)."""
+    from reference import closed_loop_scipy
+
+    from mrsuspension.compare import controller_by_name
+    car, damper = default_scenario
+    road = ms.iso8608("C", 20.0, seed=1)
+    c, plant = controller_by_name(name, car, damper)
+    ref = closed_loop(car, plant, c, road, duration=0.1, integration="adaptive", rtol=1e-9, atol=1e-12)
+    names = [k for k in _STATES if k in ref.states]
+    Y, us = closed_loop_scipy(car, damper, name, road, 0.1, [ref[k][0] for k in names])
+    u = ref["command"][:-1]
+    assert np.ptp(u) > 0
+    np.testing.assert_allclose(u, us, rtol=0, atol=1e-4 * np.ptp(u))
+    for j, k in enumerate(names):
+        if np.ptp(Y[j]) > 0:
+            assert np.max(np.abs(ref[k] - Y[j])) < 1e-5 * np.ptp(Y[j]), k
