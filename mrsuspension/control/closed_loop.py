@@ -53,8 +53,12 @@ Two ways to integrate a period (``integration=``):
     order: each doubling of ``substeps`` quarters it. These errors lie far
     inside a comparison's seed-to-seed intervals (about 1 % on the
     Wk-weighted acceleration over five seeds). The damper's ``smoothing``
-    of ``|.|`` (1 mm/s) is a model choice, not a step error: see the README
-    for its own effect. Where the Newton iteration does not converge (a
+    of ``|.|`` (1 mm/s) is a model choice, not a step error: against 0.01
+    mm/s, both integrated exactly, it moves a switching controller's RMS
+    metrics by up to 0.08 % and a peak by up to 0.7 %, the ideal device's
+    (its force ramps in over the smoothing) by up to 0.2 % and 0.25 %; at
+    0.1 mm/s the MR damper is within 1e-6 of the limit, the ideal device
+    within 2e-4. Where the Newton iteration does not converge (a
     Coulomb-like force, as in Bingham's model or the ideal device,
     switching within the step), that period alone is integrated by the
     adaptive kernel: the run's ``stats['adaptive_periods']`` counts them.
