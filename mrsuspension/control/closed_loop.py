@@ -58,7 +58,7 @@ Two ways to integrate a period (``integration=``):
     metrics by up to 0.08 % and a peak by up to 0.7 %, the ideal device's
     (its force ramps in over the smoothing) by up to 0.2 % and 0.25 %; at
     0.1 mm/s the MR damper is within 1e-6 of the limit, the ideal device
-    within 2e-4. Where the Newton iteration does not converge (a
+    within 3e-4. Where the Newton iteration does not converge (a
     Coulomb-like force, as in Bingham's model or the ideal device,
     switching within the step), that period alone is integrated by the
     adaptive kernel: the run's ``stats['adaptive_periods']`` counts them.
