@@ -43,7 +43,7 @@ Run::
 
     python benchmarks/closed_loop.py
     python benchmarks/closed_loop.py --seconds 20 --reference-seconds 1
-    python benchmarks/closed_loop.py --accuracy              # about 15 min on 2 cores
+    python benchmarks/closed_loop.py --accuracy              # about half an hour on 2 cores
     python benchmarks/closed_loop.py --accuracy --scipy-seconds 1
 """
 
