@@ -79,10 +79,11 @@ def test_comparison_notebook_explains_every_column_it_prints(executed):
     assert "positive_work" in text
 
 
-def test_identification_notebook_names_nrmse_in_every_table(executed):
+def test_identification_notebook_names_nrmse_in_every_table_of_errors(executed):
     tables = [o["data"]["text/html"] for o in _outputs(executed(BY_STEM["03"])) if "text/html" in o.get("data", {})]
-    assert tables
-    assert all("NRMSE [%]" in t for t in tables)
+    errors = [t for t in tables if "held" in t]  # the fits' tables, not the table of the measured tests
+    assert len(errors) >= 4
+    assert all("NRMSE [%]" in t for t in errors)
 
 
 def test_there_is_a_notebook():
