@@ -399,6 +399,45 @@ def _run_all(sims, p, free: tuple | None) -> list:
     return results
 
 
+#: share of a parameter's start below which its fit coordinate is linear (:func:`_to_theta`)
+LINEAR_SHARE = 0.1
+
+
+def _to_theta(p, scales) -> np.ndarray:
+    """The coordinates Ipopt moves, ``theta = asinh(p / scale)``, with
+    ``scale`` a tenth of the parameter's start (:data:`LINEAR_SHARE`; for a
+    parameter starting at 0, the scale :func:`_scale_zero_starts` gives it).
+
+    Why not ``p / |p_start|``: the fits of the Bouc-Wen family cross factors
+    of ten to a hundred (on the five 10 mm tests from Spencer's values c1b
+    grows 120-fold, alpha and gamma shrink 15- and 70-fold), and a
+    Gauss-Newton step, linear in its coordinates, covered such a change in
+    equal increments, a few percent of the way per iteration. ``asinh`` is
+    logarithmic for ``|p| >> scale``, so a change by a factor is a constant
+    step, and linear within ``scale`` of 0, so a parameter still reaches a
+    bound at 0 in a few steps or changes sign (Bouc-Wen's beta); it maps
+    bounds monotonically, infinite ones to infinite ones. The optimum is the
+    same: the gradient and the Gauss-Newton matrix are exact in any
+    coordinates, and the standard errors are mapped back by ``dp/dtheta``.
+    Measured (iterations to the same optimum, linear coordinates against
+    these): the five 10 mm tests from Spencer's values 51 against 34; all
+    ten shipped tests from the model's default 60 against 46; a
+    random-excitation test of Spencer's model 49 against 33; the whole
+    catalogue on the ramps and on a random test each 352 against 326. A
+    linear share of 0.01 did better on the five tests (28) but worse on the
+    rest (354 over the catalogue): its longer logarithmic range makes a
+    parameter bound for 0 (k1 on the ten tests) take more steps."""
+    return np.arcsinh(np.asarray(p, dtype=float) / scales)
+
+
+def _from_theta(theta, scales) -> np.ndarray:
+    return scales * np.sinh(np.asarray(theta, dtype=float).ravel())
+
+
+def _dp_dtheta(theta, scales) -> np.ndarray:
+    return scales * np.cosh(np.asarray(theta, dtype=float).ravel())
+
+
 class _LeastSquares:
     """The fit's residual ``r(theta)`` and Jacobian, computed once per point
     and shared by Ipopt's objective, gradient and Hessian callbacks."""
@@ -411,7 +450,7 @@ class _LeastSquares:
 
     def params(self, theta) -> np.ndarray:
         p = self.p0.copy()
-        p[self.free] = np.asarray(theta, dtype=float).ravel() * self.scales
+        p[self.free] = _from_theta(theta, self.scales)
         return p
 
     def at(self, theta):
@@ -425,12 +464,13 @@ class _LeastSquares:
         if self._at is not None and self._at[0] == key:
             return self._at[1], self._at[2], self._at[3]
         p = self.params(theta)
+        dp = _dp_dtheta(theta, self.scales)
         rs, Js, worst = [], [], 0.0
         for sim, mask, sig, (f, df, w) in zip(self.sims, self.masks, self.sigma,
                                               _run_all(self.sims, p, tuple(self.free))):
             worst = max(worst, w)
             rs.append((f[mask] - sim.dataset.force[1:][mask]) / sig)
-            Js.append(df[mask] * self.scales / sig)
+            Js.append(df[mask] * dp / sig)
         r = np.concatenate(rs)
         J = np.vstack(Js)
         self._at = (key, r, J, worst)
@@ -562,8 +602,13 @@ class _Damping:
     Gauss-Newton's again; where the model was poor (below 1/4) it grows.
     Where Ipopt's line search rejected trial points before accepting one
     (``trials - 1`` of them, counted as the residuals evaluated since the
-    last Hessian), the full step was too long: ``lam`` doubles for each, as
-    Levenberg-Marquardt's does after a failed step. A step shortened by a
+    last Hessian), the full step was too long: ``lam`` doubles for each,
+    from its current value, as Levenberg-Marquardt's does after a failed
+    step. (Doubling from at least the starting 1e-3 instead threw a
+    ``lam`` of 1e-6, where the steps had been good, back up by four decades,
+    and the fit spent the next eight iterations bringing it down again, in
+    cycles: a random-excitation test of Spencer's model took 142 iterations
+    that way, 49 this way, to the same optimum.) A step shortened by a
     bound agrees with the model and does not raise it. The gradient is
     exact throughout, so the optimum is the same. The damping is uniform in
     the scaled parameters, not Marquardt's ``diag(J'J)``, which makes the
@@ -588,7 +633,7 @@ class _Damping:
         cost = 0.5 * float(r @ r)
         rejected = trials - 1
         if self._last is not None and rejected > 0:
-            self.lam = min(max(self.lam, self.START) * 2.0 ** rejected, self.HIGHEST)
+            self.lam = min(max(self.lam, self.LOWEST) * 2.0 ** rejected, self.HIGHEST)
         elif self._last is not None and not np.array_equal(theta, self._last[0]):
             t0, c0, g0, H0 = self._last
             step = theta - t0
@@ -1164,16 +1209,17 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
     for k, v in held.items():
         p0[names.index(k)] = v
     masks = [d.t[1:] - d.t[0] >= skip for d in sets]
-    scales = np.array([max(abs(p0[i]), 1e-12) if p0[i] != 0 else _magnitude(lo[i], hi[i]) for i in free_idx])
+    scales = np.array([LINEAR_SHARE * max(abs(p0[i]), 1e-12) if p0[i] != 0 else _magnitude(lo[i], hi[i])
+                       for i in free_idx])
     opts = {"ipopt": {"max_iter": int(max_iter), "tol": float(tol), "print_level": 5 if verbose else 0,
                       "sb": "yes", "mu_strategy": "adaptive"}, "print_time": False}
-    lbx = np.array([lo[i] for i in free_idx]) / scales
-    ubx = np.array([hi[i] for i in free_idx]) / scales
+    lbx = _to_theta(np.array([lo[i] for i in free_idx]), scales)
+    ubx = _to_theta(np.array([hi[i] for i in free_idx]), scales)
     problem = _Problem(model, dict(damper.parameters.valuesdict()), damper.command, damper.smoothing, sets, masks,
                        p0, free_idx, scales, lbx, ubx, opts, max_step)
     ls = problem.least_squares()
     _scale_zero_starts(ls, p0, free_idx, scales, lo, hi, lbx, ubx)
-    x0s = _starting_points(p0[free_idx] / scales, lbx, ubx, starts, seed)
+    x0s = _starting_points(_to_theta(p0[free_idx], scales), lbx, ubx, starts, seed)
     if scheduler is None and workers == 1:
         solver = _ipopt(ls, len(free_idx), lbx, ubx, opts, progress)
         tried = [problem.solve(solver, x0, progress) for x0 in x0s]
@@ -1191,7 +1237,7 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
     # flat directions: hold the parameter that leads each at its start value
     # and fit again from here, until none is left (each round is short: the
     # rest has converged, and the stopping test leaves flat directions out)
-    start_theta = np.clip(p0[free_idx] / scales, lbx, ubx)
+    start_theta = np.clip(_to_theta(p0[free_idx], scales), lbx, ubx)
     free_names_all = [names[i] for i in free_idx]
     rounds = 0
     while True:
@@ -1262,7 +1308,8 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
     kept = sv > 1e-14 * sv[0]
     inv[kept] = 1.0 / sv[kept] ** 2
     cov_scaled = s2 * (Vt.T * inv) @ Vt / np.outer(norms, norms)
-    cov = cov_scaled * np.outer(scales[stat], scales[stat])
+    dp = _dp_dtheta(th, scales)[stat]
+    cov = cov_scaled * np.outer(dp, dp)
     sd = np.sqrt(np.clip(np.diag(cov), 0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(sd, sd)
@@ -1409,7 +1456,7 @@ def _scale_zero_starts(ls, p0, free_idx, scales, lo, hi, lbx, ubx) -> None:
     zero = [j for j, i in enumerate(free_idx) if p0[i] == 0]
     if not zero:
         return
-    theta0 = p0[free_idx] / scales
+    theta0 = _to_theta(p0[free_idx], scales)
     _, J, _ = ls.at(np.clip(theta0, lbx, ubx))
     norms = np.linalg.norm(J, axis=0)
     others = [norms[j] for j in range(len(free_idx)) if j not in zero and norms[j] > 0]
@@ -1417,8 +1464,8 @@ def _scale_zero_starts(ls, p0, free_idx, scales, lo, hi, lbx, ubx) -> None:
     for j in zero:
         if norms[j] > 0:
             scales[j] *= target / norms[j]
-    lbx[:] = np.array([lo[i] for i in free_idx]) / scales
-    ubx[:] = np.array([hi[i] for i in free_idx]) / scales
+    lbx[:] = _to_theta(np.array([lo[i] for i in free_idx]), scales)
+    ubx[:] = _to_theta(np.array([hi[i] for i in free_idx]), scales)
     ls._at, ls.evaluations = None, 0
 
 
@@ -1497,8 +1544,9 @@ def _starting_points(x0, lbx, ubx, starts, seed) -> list:
     out = [np.clip(x0, lbx, ubx)]
     rng = np.random.default_rng(seed)
     for _ in range(starts - 1):
+        # a decade either way of each parameter, not of its coordinate
         factor = 10.0 ** rng.uniform(-1, 1, size=x0.size)
-        out.append(np.clip(x0 * factor, lbx, ubx))
+        out.append(np.clip(np.arcsinh(np.sinh(x0) * factor), lbx, ubx))
     return out
 
 
