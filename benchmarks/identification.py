@@ -16,7 +16,7 @@ Compares, in one process:
   skip=1.5, fix=['A', 'n', 'x0', 'eta'])``: Ipopt with the exact gradient
   and the Gauss-Newton Hessian, the residual's Jacobian from forward
   sensitivities through a compiled CasADi simulation (the tests on threads).
-  Timed after an untimed warm-up call (``max_iter=0``) that builds and loads
+  Timed after an untimed warm-up call (``max_iter=1``) that builds and loads
   the compiled blocks, which a first call on a new machine also compiles;
   the warm-up's time is printed too.
 * the baseline: ``scipy.optimize.least_squares`` (``method='trf'``, its default
@@ -285,7 +285,7 @@ def main() -> int:
     # warm-up: builds (and on a new machine compiles) the sensitivity blocks
     t = time.perf_counter()
     try:
-        mfit.fit(MODEL, tests, start="spencer1997", skip=SKIP, fix=FIXED, max_iter=0)
+        mfit.fit(MODEL, tests, start="spencer1997", skip=SKIP, fix=FIXED, max_iter=1)
     except mfit.FitError:
         pass
     warm = time.perf_counter() - t
