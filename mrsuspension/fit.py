@@ -772,6 +772,21 @@ def _ipopt(ls: _LeastSquares, n: int, lbx, ubx, options: dict, progress=None) ->
 
 # -- fitting ----------------------------------------------------------------------------------------
 
+def dataset_rows(datasets, scores: dict) -> list:
+    """One JSON row per test: ``{"file"`` (the path it was read from, or
+    its name), ``"command"`` (constant, else None, with ``"command_range"``),
+    ``"command_unit"``, ``"nrmse"`` [%]``}``."""
+    rows = []
+    for d in datasets:
+        c = d.constant_command
+        row = {"file": str(d.source) if d.source else d.name, "command": c, "command_unit": d.command_unit,
+               "nrmse": scores[d.name]}
+        if c is None:
+            row["command_range"] = [float(d.command.min()), float(d.command.max())]
+        rows.append(row)
+    return rows
+
+
 @dataclass
 class Prediction:
     """A damper's force on measured tests (:func:`predict`).
@@ -795,6 +810,13 @@ class Prediction:
     @property
     def median_nrmse(self) -> float:
         return float(np.median(list(self.nrmse.values())))
+
+    def to_dict(self, damper: str | None = None) -> dict:
+        """What ``mrsuspension predict --json`` writes: ``{"damper", "tests",
+        "nrmse" (the median, %), "skip" [s]}``, each test as
+        :func:`dataset_rows` gives it."""
+        return {"damper": damper, "tests": dataset_rows(self.datasets, self.nrmse), "nrmse": self.median_nrmse,
+                "skip": self.skip}
 
     def plot(self, label: str = "predicted", title: str | None = None):
         """Measured against predicted loops: force-velocity and
@@ -976,6 +998,23 @@ class FitResult:
         note = (f"; {ramps} test(s) have amplitude ramps outside their steady part, fitted with the rest"
                 if ramps else "")
         return f"fitted: {where} ({used} of {total}){note}"
+
+    def to_dict(self) -> dict:
+        """What ``mrsuspension identify --json`` writes: ``model``,
+        ``parameters`` (``{name: {"value", "stderr"}}`` in SI, ``stderr``
+        None where the data give none; held ones with ``"fixed": True``),
+        ``held`` (name -> reason), ``at_bound``, ``nrmse`` (overall, %),
+        ``tests`` (:func:`dataset_rows`), ``status``, ``success``,
+        ``iterations``, ``seconds``."""
+        return {"model": self.model,
+                "parameters": {k: {"value": self.values[k],
+                                   "stderr": self.stderr[k] if math.isfinite(self.stderr[k]) else None}
+                               for k in self.free}
+                | {k: {"value": v, "stderr": None, "fixed": True} for k, v in self.fixed.items()},
+                "held": dict(self.held), "at_bound": list(self.at_bound),
+                "nrmse": self.nrmse_overall, "tests": dataset_rows(self.datasets, self.nrmse),
+                "status": self.status, "success": self.success, "iterations": self.iterations,
+                "seconds": self.wall_time}
 
     def report(self) -> str:
         """The fit as text: values with standard errors, strong correlations,

@@ -263,6 +263,20 @@ def test_a_random_excitation_test_identifies_eta_and_the_shape_from_spencers_val
     assert r.nrmse_overall < 1.0  # at the noise floor
 
 
+def test_the_result_as_a_dict_is_the_json_the_command_writes(recovered):
+    """FitResult.to_dict() and Prediction.to_dict() are JSON as written:
+    finite numbers, held parameters with stderr None, one row per test."""
+    import json
+    d = json.loads(json.dumps(recovered.to_dict(), allow_nan=False))
+    assert set(d) == {"model", "parameters", "held", "at_bound", "nrmse", "tests", "status", "success",
+                      "iterations", "seconds"}
+    assert d["parameters"]["A"] == {"value": recovered.fixed["A"], "stderr": None, "fixed": True}
+    assert d["parameters"]["c0a"] == {"value": recovered.values["c0a"], "stderr": recovered.stderr["c0a"]}
+    assert [t["nrmse"] for t in d["tests"]] == [recovered.nrmse[x.name] for x in recovered.datasets]
+    p = json.loads(json.dumps(recovered.prediction.to_dict("fitted"), allow_nan=False))
+    assert p["damper"] == "fitted" and p["nrmse"] == recovered.prediction.median_nrmse
+
+
 def test_standard_errors_grow_with_the_noise(spencer):
     """The same synthetic tests with 5 N and with 20 N of noise (the same
     seeds, so the noise is the same shape four times larger): every standard
