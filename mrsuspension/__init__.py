@@ -3,7 +3,10 @@
 One symbolic model, three consumers: a quarter car and a damper compose into
 one CasADi DAE (:mod:`mrsuspension.vehicle`), which is simulated with IDAS
 (:func:`simulate`), fitted to measured force, and driven by controllers.
-Every consumer integrates through one kernel (:mod:`mrsuspension.integrate`).
+Two integrators serve them (:mod:`mrsuspension.integrate`): the adaptive
+kernel (IDAS/CVODES) for simulations and loops, and a compiled fixed-step
+SDIRK for the closed loop and the fit, whose Jacobians need a step that
+does not change with the parameters.
 """
 
 from .dae import DAE, Variable

@@ -1,8 +1,12 @@
 """The integration kernel: one IDAS/CVODES integrator per DAE, built once, reused.
 
-Every consumer that integrates a model in time (:func:`~mrsuspension.simulate`,
-:func:`~mrsuspension.loops.loop`, the closed loop and the fit) goes through a
-:class:`Kernel`. A kernel takes a :class:`~mrsuspension.dae.DAE` whose inputs
+The adaptive integrator of :func:`~mrsuspension.simulate`,
+:func:`~mrsuspension.loops.loop`, synthetic tests and the closed loop's
+``integration='adaptive'`` is a :class:`Kernel`; the closed loop's default
+and the fit step with :func:`fixed_step` (a compiled L-stable SDIRK, whose
+steps, unlike an error-controlled solver's, do not move with the
+parameters, so the fit's sensitivities are those of one smooth function).
+A kernel takes a :class:`~mrsuspension.dae.DAE` whose inputs
 are held constant over each call (a damper command, sampled and held) and
 integrates it from any start time over any interval, with the start time,
 the held inputs and the parameters (the road piece included) passed as

@@ -2,7 +2,7 @@
 
 CasADi evaluates an SX function in a virtual machine, one instruction at a
 time (about 4 ns each here). The closed loop's period (measure, control, a
-Rosenbrock step) is a few thousand instructions and runs a thousand times per
+SDIRK step) is a few thousand instructions and runs a thousand times per
 simulated second, so the machine's own code runs it about four times faster.
 :func:`native` generates the C of a function with CasADi's code generator,
 compiles it with the system's C compiler, and loads it back as a
