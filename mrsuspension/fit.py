@@ -51,8 +51,10 @@ is held at its start value and the fit goes on from there.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import sys
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -61,7 +63,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .checks import positive_integer, positive_number
+from .checks import BadInput, BadType, positive_integer, positive_number
 from .dampers import Damper, damper as make_damper
 from .dampers.base import CommandSpec
 from .datasets import Dataset, DatasetError, check as check_dataset
@@ -648,6 +650,51 @@ class _Damping:
         return H
 
 
+def _ipopt_options(options) -> dict:
+    """``options`` checked: a dict of Ipopt option names to numbers or
+    strings that Ipopt accepts, tried on ``min x^2`` (a few milliseconds)
+    so that a misspelt name is refused before the fit, not reported by
+    Ipopt as ``Invalid_Option`` after the data are loaded."""
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise BadType(f"ipopt_options must be a dict {{name: value}} of Ipopt options, got {options!r}")
+    for k, v in options.items():
+        if not isinstance(k, str) or isinstance(v, bool) or not isinstance(v, (int, float, str)):
+            raise BadType(f"ipopt_options: {k!r} = {v!r}: each option must be a name (str) with a number or a "
+                          f"string value")
+    x = ca.SX.sym("x")
+    why, status = "", None
+    with _quiet_stdout():  # Ipopt prints its complaint from C++, on file descriptor 1
+        try:
+            probe = ca.nlpsol("probe", "ipopt", {"x": x, "f": x ** 2},
+                              {"ipopt": {"print_level": 0, "sb": "yes", **options}, "print_time": False,
+                               "error_on_fail": False})
+            probe(x0=1.0)
+            status = probe.stats()["return_status"]
+        except RuntimeError as exc:
+            lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+            why = lines[-1].split(": ", 1)[-1] if lines else ""
+    if why or status == "Invalid_Option":
+        raise BadInput(f"ipopt_options {options!r}: Ipopt refuses them ({why or 'an invalid option'}); each must "
+                       f"be an option of Ipopt's reference with a value of its kind and range")
+    return dict(options)
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """File descriptor 1 sent to /dev/null for the block (C++ prints included)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def _ipopt(ls: _LeastSquares, n: int, lbx, ubx, options: dict, progress=None) -> ca.Function:
     """Ipopt on ``0.5 |r(theta)|^2`` with the exact gradient ``J' r`` and the
     Gauss-Newton Hessian ``J' J`` (damped, :class:`_Damping`), both from
@@ -1133,7 +1180,7 @@ def _start(model: str, initial, spec: CommandSpec) -> Damper:
 def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, skip: float = 0.0,
         max_step: float = DEFAULT_MAX_STEP, starts: int = 1, seed: int = 0, max_iter: int = 200,
         tol: float = 1e-10, verbose: bool = False, progress=None, workers: int = 1,
-        scheduler=None, initial=None, fixed=None) -> FitResult:
+        scheduler=None, initial=None, fixed=None, ipopt_options=None) -> FitResult:
     """Fit a damper model's parameters to measured force.
 
     Parameters
@@ -1175,6 +1222,13 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
         the bounds). The best fit is returned.
     seed : int
         Seed of the perturbed starts.
+    ipopt_options : dict, optional
+        Further Ipopt options, ``{name: value}`` as Ipopt's documentation
+        names them (``{"linear_solver": "mumps", "acceptable_tol": 1e-6}``),
+        applied over the fit's own (``mu_strategy`` adaptive, and
+        ``max_iter``, ``tol``, which the arguments above set). Checked by
+        Ipopt on a one-variable problem before the fit: an unknown name or a
+        wrong value is refused first.
     max_iter, tol
         Ipopt's iteration limit and tolerance. The fit also ends, with
         status :data:`CONVERGED`, once its Gauss-Newton step is shorter
@@ -1215,6 +1269,7 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
     tol = positive_number("tol", tol, "")
     skip = _skip(skip)
     check_parallel(workers, scheduler)
+    extra_ipopt = _ipopt_options(ipopt_options)
     if progress is not None and not callable(progress):
         raise TypeError(f"progress must be a callable progress(iteration, cost, seconds), got {progress!r}")
     spec = _command_spec(sets)
@@ -1251,7 +1306,7 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
     scales = np.array([LINEAR_SHARE * max(abs(p0[i]), 1e-12) if p0[i] != 0 else _magnitude(lo[i], hi[i])
                        for i in free_idx])
     opts = {"ipopt": {"max_iter": int(max_iter), "tol": float(tol), "print_level": 5 if verbose else 0,
-                      "sb": "yes", "mu_strategy": "adaptive"}, "print_time": False}
+                      "sb": "yes", "mu_strategy": "adaptive"} | extra_ipopt, "print_time": False}
     lbx = _to_theta(np.array([lo[i] for i in free_idx]), scales)
     ubx = _to_theta(np.array([hi[i] for i in free_idx]), scales)
     problem = _Problem(model, dict(damper.parameters.valuesdict()), damper.command, damper.smoothing, sets, masks,

@@ -277,6 +277,21 @@ def test_the_result_as_a_dict_is_the_json_the_command_writes(recovered):
     assert p["damper"] == "fitted" and p["nrmse"] == recovered.prediction.median_nrmse
 
 
+def test_ipopt_options_pass_through_and_bad_ones_are_refused_first(spencer, tests_v):
+    """ipopt_options reach Ipopt (an iteration limit of 1 given there stops
+    the fit after one iteration), and a misspelt name or a wrong value is
+    refused before any simulation."""
+    from mrsuspension.checks import BadInput, BadType
+    r = fit("modified-bouc-wen", tests_v, start={**spencer.parameters.valuesdict(), "c0a": 30000.0}, fix=SHAPE,
+            ipopt_options={"max_iter": 1})
+    assert r.iterations == 1 and not r.success and r.status == "Maximum_Iterations_Exceeded"
+    for bad, kind, words in [({"max_itr": 5}, BadInput, "No such IPOPT option: max_itr"),
+                             ({"mu_strategy": "bogus"}, BadInput, "refuses"),
+                             ({"tol": True}, BadType, "tol"), ("tol=1", BadType, "dict")]:
+        with pytest.raises(kind, match=words):
+            fit("modified-bouc-wen", tests_v, start=spencer, fix=SHAPE, ipopt_options=bad)
+
+
 def test_standard_errors_grow_with_the_noise(spencer):
     """The same synthetic tests with 5 N and with 20 N of noise (the same
     seeds, so the noise is the same shape four times larger): every standard
