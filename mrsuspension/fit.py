@@ -955,6 +955,16 @@ class FitResult:
     datasets: list = field(default_factory=list, repr=False)
     prediction: Prediction | None = field(default=None, repr=False)
 
+    def fitted_ranges(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """``((v_min, v_max), (x_min, x_max))``: the piston velocity [m/s]
+        and stroke [m] the fitted samples span (after ``skip``). Outside
+        them the fitted force is an extrapolation; the measured sine tests
+        reach 0.088 m/s, a car on an ISO C road 0.5 m/s."""
+        skip = self.prediction.skip if self.prediction is not None else 0.0
+        v = np.concatenate([d.v[d.t - d.t[0] >= skip] for d in self.datasets])
+        x = np.concatenate([d.x[d.t - d.t[0] >= skip] for d in self.datasets])
+        return (float(v.min()), float(v.max())), (float(x.min()), float(x.max()))
+
     def to_preset(self, path, *, name: str | None = None, description: str = "", overwrite: bool = False,
                   held_out: "Prediction | None" = None):
         """Write the fitted damper as a preset in the ``models/`` format.
@@ -1000,13 +1010,20 @@ class FitResult:
         lines.append("[parameters]")
         for k, q in self.damper.parameters.items():
             lines.append(f"{k} = {{ value = {float(q.value)!r}, unit = {_toml(units.get(k, ''))} }}")
+        (v_lo, v_hi), (x_lo, x_hi) = self.fitted_ranges()
         lines += ["", "[provenance]", f"fitted = {_toml(datetime.date.today().isoformat())}",
                   f"model = {_toml(self.model)}", "data = [" + ", ".join(_toml(f) for f in files) + "]",
                   f"status = {_toml(self.status)}", f"iterations = {self.iterations}",
                   f"nrmse_overall_percent = {self.nrmse_overall!r}",
                   "free = [" + ", ".join(_toml(k) for k in self.free) + "]",
-                  "fixed = [" + ", ".join(_toml(k) for k in self.fixed) + "]", "",
-                  "[provenance.nrmse_percent]"]
+                  "fixed = [" + ", ".join(_toml(k) for k in self.fixed) + "]",
+                  f"velocity_range = [{v_lo!r}, {v_hi!r}]  # m/s, the fitted samples': outside it the force is "
+                  f"an extrapolation",
+                  f"stroke_range = [{x_lo!r}, {x_hi!r}]  # m"]
+        if held_out is not None:
+            lines += ["held_out_data = [" + ", ".join(_toml(_recorded_source(d.source)) for d in held_out.datasets)
+                      + "]", f"held_out_median_percent = {held_out.median_nrmse!r}"]
+        lines += ["", "[provenance.nrmse_percent]"]
         lines += [f"{_toml(k)} = {float(v)!r}" for k, v in self.nrmse.items()]
         if self.held:
             lines += ["", "[provenance.held]"]
@@ -1014,10 +1031,6 @@ class FitResult:
         lines += ["", "[provenance.stderr]"]
         lines += [f"{k} = {float(v)!r}" for k, v in self.stderr.items()]
         if held_out is not None:
-            at = lines.index("[provenance.nrmse_percent]") - 1  # the provenance keys end before its blank line
-            lines[at:at] = [
-                "held_out_data = [" + ", ".join(_toml(_recorded_source(d.source)) for d in held_out.datasets) + "]",
-                f"held_out_median_percent = {held_out.median_nrmse!r}"]
             lines += ["", "[provenance.held_out_nrmse_percent]"]
             lines += [f"{_toml(k)} = {float(v)!r}" for k, v in held_out.nrmse.items()]
         with outputs(overwrite) as out:

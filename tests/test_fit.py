@@ -609,7 +609,11 @@ def test_a_default_fit_with_the_offset_round_trips_through_its_preset(spencer, t
     path = r.to_preset(tmp_path / "offset.toml")
     d = ms.load_damper(str(path))
     assert d.parameters["x0"].value == 0.0 and d.parameters["f0"].value == r.values["f0"]
-    assert set(tomllib.loads(path.read_text())["provenance"]["held"]) >= {"A", "x0", "eta"}
+    prov = tomllib.loads(path.read_text())["provenance"]
+    assert set(prov["held"]) >= {"A", "x0", "eta"}
+    # the range it was identified over: 10 mm at 2 Hz peaks at 2 pi 2 Hz 10 mm = 0.126 m/s
+    v = np.concatenate([t.v for t in r.datasets])
+    assert prov["velocity_range"] == [float(v.min()), float(v.max())] and 0.12 < max(prov["velocity_range"]) < 0.13
     for k, (c, test) in enumerate(zip([0.0, 2.0], r.datasets)):
         again = synthetic(d, amplitude=0.01, frequency=2.0, command=c, cycles=2, step=1e-3)
         assert nrmse(r.prediction.force[k], again.force) < 0.01
