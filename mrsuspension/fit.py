@@ -151,7 +151,7 @@ class _Blocks:
     def __init__(self, damper: Damper, substeps: int):
         dae = damper.dae()
         if dae.explicit_algebraic() is None:
-            raise ValueError(f"damper model {damper.model!r} has implicit algebraic variables, which the fit's "
+            raise BadInput(f"damper model {damper.model!r} has implicit algebraic variables, which the fit's "
                              f"fixed step does not solve")
         self.substeps = ns = substeps
         step = fixed_step(dae, None, ns)
@@ -995,7 +995,7 @@ class FitResult:
                            "start from other values or free fewer parameters, then fit again")
         target = check_output(path, "preset", overwrite)
         if target.suffix.lower() != ".toml":
-            raise ValueError(f"preset {target}: a preset is a .toml file")
+            raise BadInput(f"preset {target}: a preset is a .toml file")
         name = name or target.stem
         files = [_recorded_source(d.source) for d in self.datasets]
         units = {q.name: q.unit for q in self.damper.parameters.values()}
@@ -1170,7 +1170,7 @@ def _start(model: str, initial, spec: CommandSpec) -> Damper:
         initial = load_damper(initial)
     if isinstance(initial, Damper):
         if initial.model != model:
-            raise ValueError(f"start: a {initial.model!r} damper cannot start a fit of {model!r}")
+            raise BadInput(f"start: a {initial.model!r} damper cannot start a fit of {model!r}")
         values = dict(initial.parameters.valuesdict())
         old = initial.command
         # a starting guess in another command unit: per-unit-command terms
@@ -1182,11 +1182,11 @@ def _start(model: str, initial, spec: CommandSpec) -> Damper:
                     values[q.name] = values[q.name] * ratio ** (2 if "{u}^2" in q.unit else 1)
         initial = values
     if initial is None:
-        raise ValueError(f"fit of {model!r}: give start= (a preset name, a Damper of that model or a dict of "
+        raise BadInput(f"fit of {model!r}: give start= (a preset name, a Damper of that model or a dict of "
                          f"starting values); there is no starting preset for it (STARTS has "
                          f"{', '.join(sorted(STARTS))}, and there is no sine-tests-{model} preset)")
     if not isinstance(initial, dict):
-        raise TypeError(f"start must be a preset name, a Damper or a dict, got {type(initial).__name__}")
+        raise BadType(f"start must be a preset name, a Damper or a dict, got {type(initial).__name__}")
     return make_damper(model, dict(initial), command=spec)
 
 
@@ -1276,7 +1276,7 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
     max_step = positive_number("max_step", max_step, "s")
     starts = positive_integer("starts", starts)
     if starts > MAX_STARTS:
-        raise ValueError(f"starts must be at most {MAX_STARTS} (each is a whole fit), got {starts}")
+        raise BadInput(f"starts must be at most {MAX_STARTS} (each is a whole fit), got {starts}")
     positive_integer("seed", seed, minimum=0)
     max_iter = positive_integer("max_iter", max_iter)
     tol = positive_number("tol", tol, "")
@@ -1284,7 +1284,7 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
     check_parallel(workers, scheduler)
     extra_ipopt = _ipopt_options(ipopt_options)
     if progress is not None and not callable(progress):
-        raise TypeError(f"progress must be a callable progress(iteration, cost, seconds), got {progress!r}")
+        raise BadType(f"progress must be a callable progress(iteration, cost, seconds), got {progress!r}")
     spec = _command_spec(sets)
     damper = _start(model, _default_start(model) if initial is None else initial, spec)
     names = list(damper.parameters)
@@ -1293,7 +1293,7 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
         if np.count_nonzero(d.t - d.t[0] >= skip) < 2 * len(names):
             raise DatasetError(f"{d.where}: skip = {skip:g} s leaves too few samples to fit")
         if _substeps(d, max_step) * d.n > MAX_STAGES:
-            raise ValueError(f"max_step = {max_step:g} s gives {_substeps(d, max_step) * d.n:.3g} internal steps "
+            raise BadInput(f"max_step = {max_step:g} s gives {_substeps(d, max_step) * d.n:.3g} internal steps "
                              f"on {d.where}, more than {MAX_STAGES:.0e}: a larger max_step (default "
                              f"{DEFAULT_MAX_STEP:g} s) or a decimated test")
     _check_free_and_fix(fixed, free)
@@ -1312,7 +1312,7 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
     p0 = np.array([damper.parameters[k].value for k in names], dtype=float)
     free_idx = [i for i, k in enumerate(names) if k not in held]
     if not free_idx:
-        raise ValueError("every parameter is fixed: nothing to fit")
+        raise BadInput("every parameter is fixed: nothing to fit")
     for k, v in held.items():
         p0[names.index(k)] = v
     masks = [d.t[1:] - d.t[0] >= skip for d in sets]
@@ -1503,21 +1503,21 @@ MAX_STAGES = 1e8
 def _check_model(model) -> None:
     from .dampers import catalogue
     if not isinstance(model, str) or model not in catalogue():
-        raise ValueError(f"unknown model {model!r}; the catalogue has: {', '.join(catalogue())}")
+        raise BadInput(f"unknown model {model!r}; the catalogue has: {', '.join(catalogue())}")
 
 
 def _datasets(datasets) -> list:
     sets = [datasets] if isinstance(datasets, Dataset) else (
         list(datasets) if isinstance(datasets, (list, tuple)) else None)
     if not sets or not all(isinstance(d, Dataset) for d in sets):
-        raise TypeError("datasets must be a Dataset or a non-empty list of them (mrsuspension.datasets.read(...))")
+        raise BadType("datasets must be a Dataset or a non-empty list of them (mrsuspension.datasets.read(...))")
     return sets
 
 
 def _skip(skip) -> float:
     from .checks import is_number
     if not is_number(skip) or not (math.isfinite(float(skip)) and float(skip) >= 0):
-        raise ValueError(f"skip must be a number of seconds >= 0, got {skip!r}")
+        raise BadInput(f"skip must be a number of seconds >= 0, got {skip!r}")
     return float(skip)
 
 
@@ -1525,10 +1525,10 @@ def _check_free_and_fix(fixed, free) -> None:
     if free is None:
         return
     if isinstance(free, str) or not all(isinstance(k, str) for k in free):
-        raise TypeError(f"free must be a list of parameter names, got {free!r}")
+        raise BadType(f"free must be a list of parameter names, got {free!r}")
     both = sorted(set(free) & set(fixed or ()))
     if both:
-        raise ValueError(f"{', '.join(both)}: both in fix and in free; name each parameter in one of them")
+        raise BadInput(f"{', '.join(both)}: both in fix and in free; name each parameter in one of them")
 
 
 def _renamed(value, old_value, name: str, old: str):
@@ -1536,7 +1536,7 @@ def _renamed(value, old_value, name: str, old: str):
     if old_value is None:
         return value
     if value is not None:
-        raise TypeError(f"give {name}= only ({old}= is its former name)")
+        raise BadType(f"give {name}= only ({old}= is its former name)")
     warnings.warn(f"{old}= is now {name}=", DeprecationWarning, stacklevel=3)
     return old_value
 
@@ -1609,7 +1609,7 @@ def _held(damper: Damper, model: str, fixed, free, constant: bool = False) -> tu
     elif not isinstance(fixed, str) and all(isinstance(k, str) for k in fixed):
         given = {k: None for k in fixed}
     else:
-        raise TypeError(f"fix must be a dict of values or a list of names, got {fixed!r}")
+        raise BadType(f"fix must be a dict of values or a list of names, got {fixed!r}")
     unknown = set(given) - set(names)
     if unknown:
         raise ParameterError(f"fix: {', '.join(sorted(unknown))} not parameters of {model} "
@@ -1630,7 +1630,7 @@ def _bounds(damper: Damper, bounds) -> tuple[list, list]:
     lo = [float(damper.parameters[k].min) for k in names]
     hi = [float(damper.parameters[k].max) for k in names]
     if bounds is not None and not isinstance(bounds, dict):
-        raise TypeError(f"bounds must be a dict {{name: (lower, upper)}}, got {type(bounds).__name__}")
+        raise BadType(f"bounds must be a dict {{name: (lower, upper)}}, got {type(bounds).__name__}")
     for k, pair in (bounds or {}).items():
         if k not in names:
             raise ParameterError(f"bounds: {k!r} is not a parameter ({', '.join(names)})")
@@ -1693,7 +1693,7 @@ def predict(damper: Damper | str, datasets, *, skip: float = 0.0, max_step: floa
     if isinstance(damper, str):
         damper = load_damper(damper)
     if not isinstance(damper, Damper):
-        raise TypeError(f"damper must be a Damper or a damper preset name, got {type(damper).__name__}")
+        raise BadType(f"damper must be a Damper or a damper preset name, got {type(damper).__name__}")
     sets = _datasets(datasets)
     max_step = positive_number("max_step", max_step, "s")
     skip = _skip(skip)

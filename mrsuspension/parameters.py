@@ -25,13 +25,13 @@ import reprlib
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, replace
 
-from .checks import is_number
+from .checks import BadInput, is_number
 
 __all__ = ["Parameter", "ParameterSpec", "Parameters", "ParameterError", "as_number",
            "check_value", "check_bounds"]
 
 
-class ParameterError(ValueError):
+class ParameterError(BadInput):
     """A parameter value, unit or bound is missing, unknown or non-physical."""
 
 

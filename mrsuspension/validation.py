@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .checks import BadInput, BadType
 from .datasets import Dataset
 from .parallel import check_parallel, run_tasks
 
@@ -157,25 +158,25 @@ def held_out(candidates, groups: dict, *, skip=0.0, max_iter: int = 200, max_ste
     from .fit import DEFAULT_MAX_STEP
     check_parallel(workers, scheduler)
     if not isinstance(groups, dict) or len(groups) < 2:
-        raise ValueError("groups must be a dict of at least two named groups of tests (name -> list of Dataset)")
+        raise BadInput("groups must be a dict of at least two named groups of tests (name -> list of Dataset)")
     for g, sets in groups.items():
         if not sets or not all(isinstance(d, Dataset) for d in sets):
-            raise TypeError(f"groups[{g!r}] must be a non-empty list of Dataset")
+            raise BadType(f"groups[{g!r}] must be a non-empty list of Dataset")
     names = [d.name for sets in groups.values() for d in sets]
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
-        raise ValueError(f"groups: test names must be unique (results are by name), but {', '.join(twice)} "
+        raise BadInput(f"groups: test names must be unique (results are by name), but {', '.join(twice)} "
                          f"appear more than once: give the tests distinct names")
     if not isinstance(candidates, dict) or not candidates:
-        raise ValueError("candidates must be a dict: label -> Candidate or catalogue model name")
+        raise BadInput("candidates must be a dict: label -> Candidate or catalogue model name")
     cands = {k: Candidate(v) if isinstance(v, str) else v for k, v in candidates.items()}
     for k, c in cands.items():
         if not isinstance(c, Candidate):
-            raise TypeError(f"candidates[{k!r}] must be a Candidate or a model name, got {type(c).__name__}")
+            raise BadType(f"candidates[{k!r}] must be a Candidate or a model name, got {type(c).__name__}")
     skips = skip if isinstance(skip, dict) else {g: float(skip) for g in groups}
     missing = set(groups) - set(skips)
     if missing:
-        raise ValueError(f"skip: no value for group(s) {', '.join(sorted(missing))}")
+        raise BadInput(f"skip: no value for group(s) {', '.join(sorted(missing))}")
     tasks = [(label, c, train, groups, skips, int(max_iter), float(max_step or DEFAULT_MAX_STEP))
              for label, c in cands.items() for train in groups]
     done = run_tasks(_fit_group, tasks, workers=workers, scheduler=scheduler, progress=progress)
