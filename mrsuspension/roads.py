@@ -246,6 +246,13 @@ class SumOfSines(Road):
         for name, v in (("amplitudes", a), ("frequencies", w), ("phases", ph)):
             object.__setattr__(self, name, tuple(v.tolist()))
 
+    def __repr__(self) -> str:
+        # the dataclass repr printed every wave: 1700 numbers for an ISO road
+        w = np.asarray(self.frequencies) / (2 * np.pi)
+        what = self.info or f"{len(self.amplitudes)} waves"
+        return (f"SumOfSines({self.name!r}: {what}; {w.min():.3g}-{w.max():.3g} Hz, largest amplitude "
+                f"{1e3 * max(abs(x) for x in self.amplitudes):.3g} mm)")
+
     def pieces(self, t):
         a = ca.DM(self.amplitudes)
         w = ca.DM(self.frequencies)

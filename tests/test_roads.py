@@ -285,3 +285,12 @@ def test_tabulated_spline_is_the_same_cubic_numerically_and_symbolically():
     exact = road(t)
     assert np.max(np.abs(numeric[0] - exact[0])) <= 2 * tab.error["height"]
     assert tab.error["height"] < 1e-6 * tab.error["height_rms"] * 1e3
+
+
+def test_a_many_wave_road_prints_in_one_line():
+    """repr of an ISO road names it, its waves and band, in one short line
+    (the dataclass repr printed all 1692 numbers)."""
+    import mrsuspension as ms
+    text = repr(ms.iso8608("C", 20.0, seed=1))
+    assert len(text) < 160 and "\n" not in text
+    assert "iso-C" in text and "564 waves" in text and "56.5 Hz" in text
