@@ -1268,6 +1268,23 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
         Bad data or arguments, before the fit.
     FitError
         Ipopt failed from every start.
+
+    Examples
+    --------
+    Two synthetic tests of Spencer's damper (0 and 2 V, 5 N of noise),
+    fitted from a start 40 % off in ``c0a`` with the shape held:
+
+    >>> import mrsuspension as ms
+    >>> from mrsuspension.datasets import synthetic
+    >>> mr = ms.load_damper("spencer1997")
+    >>> tests = [synthetic(mr, amplitude=0.01, frequency=2.0, command=c, cycles=2, noise=5.0, seed=k)
+    ...          for k, c in enumerate([0.0, 2.0])]
+    >>> shape = ["gamma", "beta", "n", "A", "x0", "eta", "k0", "k1", "c1a", "c1b", "f0"]
+    >>> r = fit("modified-bouc-wen", tests, start={**mr.parameters.valuesdict(), "c0a": 3000.0}, fix=shape)
+    >>> r.success, r.free
+    (True, ['c0a', 'c0b', 'alpha_a', 'alpha_b'])
+    >>> print(f"c0a = {r.values['c0a']:.0f} +- {r.stderr['c0a']:.0f} N s/m (made with 2100)")
+    c0a = 2106 +- 4 N s/m (made with 2100)
     """
     initial, fixed = _renamed(start, initial, "start", "initial"), _renamed(fix, fixed, "fix", "fixed")
     wall = time.perf_counter()

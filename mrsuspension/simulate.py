@@ -399,6 +399,18 @@ def simulate(model, damper: Damper | None = None, road=None, *, duration: float 
     MemoryError
         The run would need more memory than the machine has (raised before
         any work, with the estimate and what to change).
+
+    Examples
+    --------
+    The thesis car with Spencer's damper at 1 V over the 5 cm bump:
+
+    >>> import mrsuspension as ms
+    >>> res = ms.simulate(ms.load_vehicle("thesis"), ms.load_damper("spencer1997"), ms.bump(),
+    ...                   duration=2.0, command=1.0)
+    >>> res["z_b"].shape, res.units["z_b"], res.units["damper_force"]
+    ((2001,), 'm', 'N')
+    >>> print(f"{1e3 * res['z_b'].max():.1f} mm")
+    61.5 mm
     """
     model, road = _resolve(model, damper, road, parallel_damping)
     run = _validate(model, road, duration=duration, dt=dt, t=t, command=command, rtol=rtol, atol=atol,
