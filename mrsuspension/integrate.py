@@ -67,7 +67,7 @@ from collections import OrderedDict
 import casadi as ca
 import numpy as np
 
-from .checks import _float, _shown, positive_integer, positive_number
+from .checks import BadInput, BadType, _float, _shown, positive_integer, positive_number
 from .dae import DAE
 
 __all__ = ["Kernel", "SimulationError", "SOLVERS", "check_tolerances", "RESTART_SCALE", "fixed_step",
@@ -219,6 +219,43 @@ def _failure(exc: Exception, solver_text: str, t_a: float) -> SimulationError:
     return SimulationError(status, t_failed, advice, detail)
 
 
+#: options the kernel sets from its own arguments or needs as they are (the output grid is its own)
+_KERNEL_OWNS = {"abstol": "atol", "reltol": "rtol", "max_num_steps": "max_steps", "grid": None,
+                "output_t0": None, "t0": None, "tf": None}
+
+
+def check_solver_options(solver: str, options) -> dict:
+    """``options`` for CasADi's ``integrator`` (IDAS or CVODES: its
+    documentation names them, for example ``max_order``,
+    ``max_step_size``, ``newton_scheme``, ``linear_solver``), checked
+    before any work: a dict of names to numbers, strings or booleans, none
+    that the kernel sets from its own arguments, each accepted by CasADi on
+    a one-state problem (an unknown name or a wrong value is refused here,
+    not at the first step of a long run)."""
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise BadType(f"solver_options must be a dict {{name: value}} of {solver.upper()} options, got {options!r}")
+    for k, v in options.items():
+        if not isinstance(k, str) or not isinstance(v, (bool, int, float, str)):
+            raise BadType(f"solver_options: {k!r} = {v!r}: each option must be a name (str) with a number, a "
+                          f"string or a boolean")
+        if k in _KERNEL_OWNS:
+            own = _KERNEL_OWNS[k]
+            raise BadInput(f"solver_options: {k!r} is set by the kernel" + (f": give {own}= instead" if own else
+                                                                           " from the output times"))
+    x = ca.MX.sym("x")
+    try:
+        ca.integrator("probe", solver, {"x": x, "ode": -x}, 0.0, [1.0], dict(options))
+    except RuntimeError as exc:
+        # CasADi's first line says what, after its source location ('.../options.cpp:255: Unknown option: x')
+        said = [re.sub(r"^.*?\.cpp:\d+:\s*", "", ln).strip() for ln in str(exc).splitlines() if ln.strip()]
+        said = [ln for ln in said if ln and not ln.startswith(("Error calling", "Assertion"))]
+        raise BadInput(f"solver_options {options!r}: CasADi's {solver} refuses them ("
+                       f"{said[0] if said else 'an invalid option'})") from None
+    return dict(options)
+
+
 class Kernel:
     """Integrate a DAE with held inputs over any interval, exactly restarted.
 
@@ -251,9 +288,11 @@ class Kernel:
     """
 
     def __init__(self, dae: DAE, *, solver: str = "idas", rtol: float = 1e-6, atol: float = 1e-9,
-                 max_steps: int = 200_000, suppress_algebraic: bool = True, max_step: float | None = None):
+                 max_steps: int = 200_000, suppress_algebraic: bool = True, max_step: float | None = None,
+                 options: dict | None = None):
         if not isinstance(solver, str) or solver not in SOLVERS:
             raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
+        self.options = check_solver_options(solver, options)
         self.rtol, self.atol, self.max_steps = check_tolerances(rtol, atol, max_steps)
         self.dae, self.solver, self.suppress_algebraic = dae, solver, bool(suppress_algebraic)
         self.nx, self.nz, self.np, self.nu = dae.x.numel(), dae.z.numel(), dae.p.numel(), dae.u.numel()
@@ -351,6 +390,7 @@ class Kernel:
             opts["calc_ic"] = False
             if self._solver_z:
                 opts["suppress_algebraic"] = self.suppress_algebraic
+        opts.update(self.options)
         if "_dict" not in self.__dict__:
             self._dict = self._shifted()
         hit = (ca.integrator("kernel", self.solver, self._dict, 0.0, grid.tolist(), opts), grid)

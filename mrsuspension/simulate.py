@@ -28,7 +28,7 @@ import numpy as np
 
 from .checks import MEMORY_SHARE, available_memory, finite_number, positive_number
 from .dampers.base import Damper
-from .integrate import SOLVERS, Kernel, SimulationError, check_tolerances
+from .integrate import SOLVERS, Kernel, SimulationError, check_solver_options, check_tolerances
 from .roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, check_road_step, sampled, tabulation_error
 from .roads import road as road_by_name
 from .vehicle import QuarterCar, QuarterCarModel
@@ -317,6 +317,7 @@ class _Run:
     keep: bool
     on_chunk: object
     outside: list = field(default_factory=list)
+    solver_options: dict = field(default_factory=dict)
 
 
 def simulate(model, damper: Damper | None = None, road=None, *, duration: float | None = None,
@@ -324,7 +325,7 @@ def simulate(model, damper: Damper | None = None, road=None, *, duration: float 
              atol: float = 1e-9, solver: str = "idas", max_steps: int = 200_000,
              parameters: dict | None = None, initial: dict | None = None,
              parallel_damping: bool | None = None, road_step="auto", signals: bool = True,
-             on_chunk=None) -> SimulationResult:
+             on_chunk=None, solver_options: dict | None = None) -> SimulationResult:
     """Simulate a quarter car with a damper over a road.
 
     Parameters
@@ -364,6 +365,11 @@ def simulate(model, damper: Damper | None = None, road=None, *, duration: float 
         (possible when the damper has no algebraic variables of its own).
     max_steps : int
         Maximum solver steps between two output times.
+    solver_options : dict, optional
+        Further options of CasADi's IDAS/CVODES integrator (``max_order``,
+        ``max_step_size``, ``newton_scheme`` ...), as its documentation
+        names them; checked before any work. The tolerances, ``max_steps``
+        and the output grid are this function's own arguments.
     parameters : dict, optional
         Parameter values overriding the model's (SI).
     initial : dict, optional
@@ -415,7 +421,7 @@ def simulate(model, damper: Damper | None = None, road=None, *, duration: float 
     model, road = _resolve(model, damper, road, parallel_damping)
     run = _validate(model, road, duration=duration, dt=dt, t=t, command=command, rtol=rtol, atol=atol,
                     solver=solver, max_steps=max_steps, parameters=parameters, initial=initial,
-                    road_step=road_step, keep=signals, on_chunk=on_chunk)
+                    road_step=road_step, keep=signals, on_chunk=on_chunk, solver_options=solver_options)
     wall = time.perf_counter()
     road, tab_error = _sample_road(model, road, run)
     start = _start(model, road, run)
@@ -454,10 +460,11 @@ def _resolve(model, damper, road, parallel_damping) -> tuple[QuarterCarModel, Ro
 
 
 def _validate(model, road, *, duration, dt, t, command, rtol, atol, solver, max_steps, parameters, initial,
-              road_step, keep, on_chunk) -> _Run:
+              road_step, keep, on_chunk, solver_options=None) -> _Run:
     """Check every argument; raise before any work."""
     if not isinstance(solver, str) or solver not in SOLVERS:
         raise ValueError(f"solver must be 'idas' or 'cvodes', got {solver!r}")
+    solver_options = check_solver_options(solver, solver_options)
     rtol, atol, max_steps = check_tolerances(rtol, atol, max_steps)
     if not isinstance(keep, (bool, np.bool_)):
         raise ValueError(f"signals must be True or False, got {keep!r}")
@@ -491,7 +498,7 @@ def _validate(model, road, *, duration, dt, t, command, rtol, atol, solver, max_
     _check_road(road, road_step, grid)
     outside = model.damper.command.warn_outside(np.unique(cmd), f"damper {model.damper.name!r}")
     return _Run(grid, cmd, rtol, atol, max_steps, solver, dict(parameters or {}), initial, road_step, bool(keep),
-                on_chunk, outside)
+                on_chunk, outside, solver_options)
 
 
 def _samples_road(road, road_step) -> bool:
@@ -549,14 +556,14 @@ def _kernel(model: QuarterCarModel, road: Road, run: _Run) -> Kernel:
     """The model's kernel on this road (or page of a sampled road), built once
     and kept with the model for the last few roads."""
     cache = model.__dict__.setdefault("_kernels", [])
-    key = (run.solver, run.rtol, run.atol, run.max_steps)
+    key = (run.solver, run.rtol, run.atol, run.max_steps, tuple(sorted(run.solver_options.items())))
     for known, k, kernel in cache:
         if known is road and k == key:
             return kernel
     # two: the road of the last run and the page in use, not every page of a long run
     del cache[1:]
     kernel = Kernel(model.on_road(road), solver=run.solver, rtol=run.rtol, atol=run.atol, max_steps=run.max_steps,
-                    max_step=model.car.max_step)
+                    max_step=model.car.max_step, options=run.solver_options)
     cache.insert(0, (road, key, kernel))
     return kernel
 

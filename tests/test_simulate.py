@@ -494,3 +494,23 @@ def test_memory_is_refused_before_work(car, spencer, no_work, monkeypatch):
         ms.simulate(car, spencer, ms.bump(), duration=36000.0, dt=1e-3)  # ten hours at 1 kHz: 5.8 GB
     # the same run, metrics only, fits
     assert sim_module.estimate_memory(36_000_001, 20, keep=False) < 0.8e9
+
+
+def test_solver_options_reach_idas_and_bad_ones_are_refused_first():
+    """simulate(solver_options=...) hands IDAS options through: a first-order
+    method (max_order 1) needs more steps (25 times, measured) for the same
+    tolerance and lands on nearly the same answer; an unknown name, a wrong type or an option
+    the kernel sets itself is refused before any work."""
+    import mrsuspension as ms
+    from mrsuspension.checks import BadInput, BadType
+    car, mr = ms.load_vehicle("thesis"), ms.load_damper("spencer1997")
+    base = ms.simulate(car, mr, ms.bump(), duration=1.0, command=1.0)
+    low = ms.simulate(car, mr, ms.bump(), duration=1.0, command=1.0, solver_options={"max_order": 1})
+    assert low.stats["nsteps"] > 2 * base.stats["nsteps"]
+    # both control the local error to rtol 1e-6; the global difference measured 3.2e-4 of the range
+    assert np.max(np.abs(low["z_b"] - base["z_b"])) < 1e-3 * np.ptp(base["z_b"])
+    for bad, kind, words in [({"max_ordr": 2}, BadInput, "Unknown option: max_ordr"),
+                             ({"max_order": "two"}, BadInput, "cannot be cast"),
+                             ({"reltol": 1e-3}, BadInput, "give rtol="), ("max_order=1", BadType, "dict")]:
+        with pytest.raises(kind, match=words):
+            ms.simulate(car, mr, ms.bump(), duration=1.0, command=1.0, solver_options=bad)
