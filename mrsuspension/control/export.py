@@ -21,10 +21,17 @@ compiler and libm alone:
     the parameters and how to build.
 
 What can be exported: a system controller of the skyhook family
-(``skyhook``, ``groundhook``, ``hybrid``, ``modified-skyhook``) or the
-clipped LQR (``lqr``), with the ``hsf``, ``sfm`` or ``sfm-thesis`` damper
-controller. Refused, each with its reason: the MPC (its QP solver's
-generated C calls the daqp library, which is not libm), the inverse
+(``skyhook``, ``groundhook``, ``hybrid``, ``modified-skyhook``), the
+clipped LQR (``lqr``) or the semi-active MPC (``mpc``), with the ``hsf``,
+``sfm`` or ``sfm-thesis`` damper controller. The MPC's QP solver is not
+CasADi's: the C CasADi generates for its daqp interface calls the daqp
+library (not libm), and CasADi's own ``qrqp``, which generates plain C, is
+not trusted with these QPs (:mod:`~mrsuspension.control.mpc`). The export
+solves the same dense box-constrained QP with a primal active-set method in
+hand-written C; the QP is strictly convex, so its solution is unique and
+both solvers find it (measured: the desired force within 7e-13 N of the
+loop's). Refused, each with its reason: ``mpc-preview`` (it needs the road
+ahead), ``mpc-control`` (python-control's optimiser), the inverse
 controller (it reads the damper model's internal states, which no sensor
 gives), the ideal devices (not a damper an ECU commands).
 
@@ -53,7 +60,7 @@ __all__ = ["export", "build", "exportable", "measurements", "ExportedController"
            "EXPORTABLE_SYSTEMS", "EXPORTABLE_DAMPERS", "DEFAULT_VEHICLE", "DEFAULT_DAMPER"]
 
 #: System controllers whose law exports (symbolic, no solver inside).
-EXPORTABLE_SYSTEMS = ("skyhook", "groundhook", "hybrid", "modified-skyhook", "lqr")
+EXPORTABLE_SYSTEMS = ("skyhook", "groundhook", "hybrid", "modified-skyhook", "lqr", "mpc")
 #: Damper controllers that export: they read the measured damper force only.
 EXPORTABLE_DAMPERS = ("hsf", "sfm", "sfm-thesis")
 
@@ -62,11 +69,8 @@ DEFAULT_DAMPER = "spencer1997-passenger-car"
 
 #: Why each controller that does not export is refused.
 _REFUSED = {
-    "mpc": "its QP solver (CasADi's daqp interface) generates C that calls the daqp library, so the export "
-           "would not be standalone C with libm alone; CasADi's own qrqp generates plain C but is not used: "
-           "it answers wrongly when warm-started across the bound's sign flips (see mrsuspension.control.mpc)",
-    "mpc-preview": "it needs the road ahead of the wheel, which an ECU does not measure, and its QP solver "
-                   "does not export (as mpc)",
+    "mpc-preview": "it needs the road velocity ahead of the wheel over its horizon, which an ECU does not "
+                   "measure (export mpc, which takes the road ahead as flat)",
     "mpc-control": "it is python-control's optimiser called from Python, which has no C form",
     "inverse": "it reads the damper model's internal states (the Bouc-Wen z, the filtered command), which no "
                "sensor gives; an exported inverse would need an observer of them",
@@ -87,7 +91,7 @@ _SIGNS = {
     "suspension_deflection": "positive in extension (body moves away from wheel)",
     "suspension_velocity": "positive in extension",
     "damper_force": "positive when the damper resists extension (it pulls the body down)",
-    "tyre_deflection": "positive when the wheel is above its road point",
+    "tyre_deflection": "positive when the tyre is less compressed (the wheel rises from the road)",
 }
 
 
@@ -220,21 +224,34 @@ def build(name: str, car=None, damper=None, *, period: float = 1e-3,
     needs = ctrl.needs
     prefix = c_name(name)
     theta = ctrl.parameters
-    uses_rest = ctrl.system.name == "lqr"
+    plan = None
+    if ctrl.system.name == "mpc":
+        from .mpc import FORCE_SCALE, mpc
+        plan = mpc(car, period=period)  # the design controller_by_name runs: same car, same numbers
+        if plan.constraint != "semi-active" or plan.terminal != "riccati":
+            raise BadInput("only the default semi-active MPC with its Riccati terminal cost exports")
+    uses_rest = ctrl.system.name in ("lqr", "mpc")
     params = [(q.name, float(q.value), q.unit.replace("command unit", spec.unit), q.description) for q in theta]
     params += [("command_min", lo, spec.unit, "lowest command of the damper's range"),
                ("command_max", hi, spec.unit, "highest command of the damper's range (V_max unless v_max is set)")]
     if uses_rest:
         params += [(f"rest_{n}", float(at_rest[n]), MEASUREMENTS[n][0],
-                    f"{n} at the static equilibrium (LQR regulates deviations from it)") for n in needs]
+                    f"{n} at the static equilibrium (the law regulates deviations from it)") for n in needs]
+    if plan is not None:
+        params += [("force_max", float(plan.force_max), "N", "largest force magnitude the MPC plans, F_max")]
 
-    law, init = _casadi_law(ctrl, period, prefix, uses_rest)
+    if plan is None:
+        law, init = _casadi_law(ctrl, period, prefix, uses_rest)
+    else:
+        law, init = _casadi_damper_layer(ctrl, period, prefix, len(params))
     gen = _generate(prefix, law, init)
     files = {f"{prefix}_law.c": gen[f"{prefix}_law.c"], f"{prefix}_law.h": gen[f"{prefix}_law.h"]}
     info = dict(name=name, prefix=prefix, ctrl=ctrl, period=period, unit=spec.unit, lo=lo, hi=hi, needs=needs,
-                params=params, law=law, car=car, damper=damper)
+                params=params, law=law, car=car, damper=damper, plan=plan)
+    if plan is not None:
+        info.update(force_scale=FORCE_SCALE, H=plan._H, Gq=plan._Gq, horizon=plan.horizon)
     files[f"{prefix}.h"] = _api_header(info).encode()
-    files[f"{prefix}.c"] = _api_source(info).encode()
+    files[f"{prefix}.c"] = (_api_source(info) if plan is None else _api_source_mpc(info)).encode()
     files["harness.c"] = _harness(info).encode()
     files["README.md"] = _readme(info).encode()
     return ExportedController(name, prefix, ctrl, period, spec.unit, (lo, hi), needs, params, files)
@@ -262,6 +279,27 @@ def _casadi_law(ctrl: Controller, period: float, prefix: str, uses_rest: bool):
     return law, first
 
 
+def _casadi_damper_layer(ctrl: Controller, period: float, prefix: str, npar: int):
+    """The damper controller alone, for a system law written in C (the MPC):
+    ``(f_d, m, s, p) -> (command, s_next)`` and ``(m, p) -> s0``, ``p`` the
+    whole parameter vector (the damper layer's, then the command range)."""
+    layer = ctrl.damper
+    nt = len(ctrl.parameters)
+    nm = len(ctrl.needs)
+    m = ca.SX.sym("m", nm)
+    s = ca.SX.sym("s", layer.n_state)
+    p = ca.SX.sym("p", npar)
+    f_d = ca.SX.sym("f_d")
+    md = {n: m[k] for k, n in enumerate(ctrl.needs)}
+    pd = {q.name: p[k] for k, q in enumerate(ctrl.parameters)}
+    ctx = LawContext(period, p[nt], p[nt + 1], {}, None, None)
+    u, s_next = layer.law(f_d, md, s, pd, ctx)
+    s0 = layer.init(md, pd, ctx)
+    law = ca.Function(f"{prefix}_law", [f_d, m, s, p], [u, s_next], ["f_d", "m", "s", "p"], ["command", "s_next"])
+    first = ca.Function(f"{prefix}_law_init", [m, p], [s0], ["m", "p"], ["s0"])
+    return law, first
+
+
 def _generate(prefix: str, law: ca.Function, init: ca.Function) -> dict:
     with tempfile.TemporaryDirectory(prefix="mrsuspension-export-") as tmp:
         cg = ca.CodeGenerator(f"{prefix}_law.c", {"with_header": True, "casadi_int": "int",
@@ -285,6 +323,12 @@ def _api_header(i) -> str:
                      for k, n in enumerate(i["needs"]))
     par = "\n".join(f"#define {P}_P_{n.upper()} {k}  /* {n} [{u or '1'}]: {d} */"
                     for k, (n, _, u, d) in enumerate(i["params"]))
+    extra_fields, extra_macros = "", ""
+    if i.get("plan") is not None:
+        extra_fields = (f"\n    /* the last QP's iterations (>= 1), or -1 if it did not finish (then the plan is the "
+                        f"last\n       feasible iterate) */\n    int qp_iterations;")
+        extra_macros = (f"\n/* The MPC's horizon [steps]; state[0 .. {P}_HORIZON - 1] is its last plan [kN], "
+                        f"the warm start.\n */\n#define {P}_HORIZON {i['horizon']}\n")
     return f"""/* {i['name']}: semi-active suspension controller for a vehicle ECU.
  * Exported by mrsuspension; see README.md for units, signs and calibration.
  * Standalone C99, needs libm only. Not thread-safe per instance: give each
@@ -303,7 +347,7 @@ extern "C" {{
 #define {P}_N_MEASUREMENTS {len(i['needs'])}
 #define {P}_N_PARAMETERS {len(i['params'])}
 #define {P}_N_STATE {ns}
-
+{extra_macros}
 /* Index of each measurement in the array {p}_step reads (SI units). */
 {meas}
 
@@ -324,7 +368,7 @@ typedef struct {{
     /* the system controller's desired force F_d of the last step [N], for logging */
     double desired_force;
     /* 0 until the first step after init or reset: that step sets the memory */
-    int started;
+    int started;{extra_fields}
     int iw[{P}_SZ_IW];
     double w[{P}_SZ_W];
 }} {p}_t;
@@ -413,6 +457,206 @@ double {p}_step({p}_t *c, const double m[{P}_N_MEASUREMENTS]) {{
     res[2] = &f_d;
     {p}_law(arg, res, c->iw, c->w, 0);
 {copy_state}    (void)k;
+    c->desired_force = f_d;
+    return command;
+}}
+"""
+
+
+def _c_matrix(a) -> str:
+    a = np.asarray(a, dtype=float)
+    return ",\n    ".join(", ".join(_num(v) for v in row) for row in a)
+
+
+def _api_source_mpc(i) -> str:
+    """The API of an MPC export: the dense box-constrained QP of
+    :class:`~mrsuspension.control.mpc.SemiActiveMPC`, solved in C, then the
+    generated damper layer."""
+    P, p = i["prefix"].upper(), i["prefix"]
+    needs, names = i["needs"], [n for n, *_ in i["params"]]
+    N = i["horizon"]
+    order = ("suspension_deflection", "body_velocity", "tyre_deflection", "wheel_velocity")
+    q_lines = "\n".join(f"    q[{k}] = m[{P}_M_{n.upper()}] - c->parameters[{P}_P_REST_{n.upper()}];"
+                        for k, n in enumerate(order))
+    defaults = ",\n    ".join(f"{_num(v)}  /* {n} [{u or '1'}] */" for n, v, u, _ in i["params"])
+    return f"""/* {i['name']}: the API, and the MPC's QP solved by hand-written C; the damper
+ * layer is generated ({p}_law.c). See {p}.h and README.md.
+ *
+ * The MPC (mrsuspension.control.mpc.SemiActiveMPC) plans the forces F_0 .. F_{{N-1}}
+ * [kN] over N = {N} periods on the linear quarter car: it minimises
+ * 0.5 x' H x + g' x with g = G_q q, q the deviations from rest of
+ * (suspension_deflection, body_velocity, tyre_deflection, wheel_velocity), over
+ * the box 0 <= x <= F_max (suspension extending, v >= 0) or -F_max <= x <= 0,
+ * F_max in kN. H and G_q are the design's (its cost sampled at the period,
+ * Riccati terminal cost, normalised so that H's largest diagonal is 1); the
+ * road ahead is taken as flat. F_d = 1000 x_0 [N].
+ */
+#include <math.h>
+#include "{p}.h"
+#include "{p}_law.h"
+
+#define N {P}_HORIZON
+/* Newtons per unit of the QP's variables */
+#define FORCE_SCALE {_num(i['force_scale'])}
+/* Largest accepted wrong-signed gradient of a variable held on a bound
+ * (normalised objective): below it the bound is optimal. */
+#define QP_TOL 1e-12
+#define QP_MAX_ITER (4 * N + 20)
+
+const char *const {p}_measurement_names[{P}_N_MEASUREMENTS] = {{{_c_strings(needs)}}};
+const char *const {p}_measurement_units[{P}_N_MEASUREMENTS] = {{{_c_strings(MEASUREMENTS[n][0] for n in needs)}}};
+const char *const {p}_parameter_names[{P}_N_PARAMETERS] = {{{_c_strings(names)}}};
+const char {p}_command_unit[] = "{i['unit']}";
+
+static const double {p}_defaults[{P}_N_PARAMETERS] = {{
+    {defaults}
+}};
+
+/* Hessian H (N x N, row-major) */
+static const double H[N * N] = {{
+    {_c_matrix(i['H'])}
+}};
+
+/* G_q (N x 4, row-major): the linear term's gain on q */
+static const double GQ[N * 4] = {{
+    {_c_matrix(i['Gq'])}
+}};
+
+/* Minimise 0.5 x'Hx + g'x over lo <= x_i <= hi (H positive definite) by a
+ * primal active-set method from the start x (clipped into the box): each
+ * iteration holds the working set's variables on their bounds and minimises
+ * over the others (a Cholesky solve of the free block). If that minimiser
+ * leaves the box, the step stops at the first bound it meets, which joins the
+ * set; if not, a held variable whose gradient points into the box is freed;
+ * when none does, x is the minimiser (the solution of a strictly convex QP is
+ * unique, so any exact method, as the library's daqp, finds the same x).
+ * Returns the iterations, or -1 if it did not finish in QP_MAX_ITER (x is
+ * then the last feasible iterate). */
+static int box_qp(const double g[N], double lo, double hi, double x[N]) {{
+    int w[N], f[N], it, a, b, k, nf;
+    double L[N * N], y[N], r[N];
+    for (k = 0; k < N; ++k) {{
+        if (x[k] <= lo) {{ x[k] = lo; w[k] = -1; }}
+        else if (x[k] >= hi) {{ x[k] = hi; w[k] = 1; }}
+        else w[k] = 0;
+    }}
+    for (it = 1; it <= QP_MAX_ITER; ++it) {{
+        double alpha = 1.0, worst = QP_TOL;
+        int block = -1, side = 0, freed = -1;
+        nf = 0;
+        for (k = 0; k < N; ++k) if (!w[k]) f[nf++] = k;
+        /* right-hand side -(g_F + H_FA x_A) and the Cholesky factor of H_FF */
+        for (a = 0; a < nf; ++a) {{
+            r[a] = -g[f[a]];
+            for (k = 0; k < N; ++k) if (w[k]) r[a] -= H[f[a] * N + k] * x[k];
+            for (b = 0; b <= a; ++b) {{
+                double sum = H[f[a] * N + f[b]];
+                for (k = 0; k < b; ++k) sum -= L[a * N + k] * L[b * N + k];
+                if (a == b) {{
+                    if (!(sum > 0.0)) return -1;
+                    L[a * N + a] = sqrt(sum);
+                }} else {{
+                    L[a * N + b] = sum / L[b * N + b];
+                }}
+            }}
+        }}
+        for (a = 0; a < nf; ++a) {{
+            double sum = r[a];
+            for (k = 0; k < a; ++k) sum -= L[a * N + k] * y[k];
+            y[a] = sum / L[a * N + a];
+        }}
+        for (a = nf - 1; a >= 0; --a) {{
+            double sum = y[a];
+            for (k = a + 1; k < nf; ++k) sum -= L[k * N + a] * y[k];
+            y[a] = sum / L[a * N + a];
+        }}
+        /* the largest step towards y that stays in the box */
+        for (a = 0; a < nf; ++a) {{
+            double d = y[a] - x[f[a]], t;
+            if (y[a] < lo && d < 0.0) {{
+                t = (lo - x[f[a]]) / d;
+                if (t < alpha) {{ alpha = t; block = a; side = -1; }}
+            }} else if (y[a] > hi && d > 0.0) {{
+                t = (hi - x[f[a]]) / d;
+                if (t < alpha) {{ alpha = t; block = a; side = 1; }}
+            }}
+        }}
+        if (block >= 0) {{
+            for (a = 0; a < nf; ++a) x[f[a]] += alpha * (y[a] - x[f[a]]);
+            x[f[block]] = side < 0 ? lo : hi;
+            w[f[block]] = side;
+            continue;
+        }}
+        for (a = 0; a < nf; ++a) x[f[a]] = y[a];
+        /* a held variable whose gradient points into the box is freed */
+        for (k = 0; k < N; ++k) {{
+            double grad, wrong;
+            if (!w[k]) continue;
+            grad = g[k];
+            for (b = 0; b < N; ++b) grad += H[k * N + b] * x[b];
+            wrong = w[k] < 0 ? -grad : grad;
+            if (wrong > worst) {{ worst = wrong; freed = k; }}
+        }}
+        if (freed < 0) return it;
+        w[freed] = 0;
+    }}
+    return -1;
+}}
+
+void {p}_init({p}_t *c) {{
+    int k;
+    for (k = 0; k < {P}_N_PARAMETERS; ++k) c->parameters[k] = {p}_defaults[k];
+    {p}_reset(c);
+}}
+
+void {p}_reset({p}_t *c) {{
+    int k;
+    for (k = 0; k < {P}_N_STATE; ++k) c->state[k] = 0.0;
+    c->desired_force = 0.0;
+    c->qp_iterations = 0;
+    c->started = 0;
+}}
+
+double {p}_step({p}_t *c, const double m[{P}_N_MEASUREMENTS]) {{
+    const double *arg[{P}_SZ_ARG];
+    double *res[{P}_SZ_RES];
+    double q[4], g[N], x[N], lo, hi, f_max, v, f_d, command = 0.0, s_next[{P}_N_STATE - N];
+    int k, j;
+    for (k = 0; k < {P}_SZ_ARG; ++k) arg[k] = 0;
+    for (k = 0; k < {P}_SZ_RES; ++k) res[k] = 0;
+    if (!c->started) {{
+        /* no plan yet (the QP starts from zero force); the damper layer's
+           memory from this sample (SFM: the force now) */
+        for (k = 0; k < N; ++k) c->state[k] = 0.0;
+        arg[0] = m;
+        arg[1] = c->parameters;
+        res[0] = c->state + N;
+        {p}_law_init(arg, res, c->iw, c->w, 0);
+        c->started = 1;
+    }}
+{q_lines}
+    v = m[{P}_M_SUSPENSION_VELOCITY];
+    f_max = c->parameters[{P}_P_FORCE_MAX] / FORCE_SCALE;
+    /* a damper dissipates: the force has the sign of the suspension velocity */
+    lo = v >= 0.0 ? 0.0 : -f_max;
+    hi = v >= 0.0 ? f_max : 0.0;
+    for (k = 0; k < N; ++k) {{
+        g[k] = 0.0;
+        for (j = 0; j < 4; ++j) g[k] += GQ[k * 4 + j] * q[j];
+        /* warm start: the last plan shifted by one period */
+        x[k] = c->state[k + 1 < N ? k + 1 : N - 1];
+    }}
+    c->qp_iterations = box_qp(g, lo, hi, x);
+    f_d = x[0] * FORCE_SCALE;
+    arg[0] = &f_d;
+    arg[1] = m;
+    arg[2] = c->state + N;
+    arg[3] = c->parameters;
+    res[0] = &command;
+    res[1] = s_next;
+    {p}_law(arg, res, c->iw, c->w, 0);
+    for (k = 0; k < N; ++k) c->state[k] = x[k];
+    for (k = 0; k < {P}_N_STATE - N; ++k) c->state[N + k] = s_next[k];
     c->desired_force = f_d;
     return command;
 }}
@@ -574,9 +818,11 @@ int main(int argc, char **argv) {{
     }}
 
     if (repeats > 0 && nrows > 0) {{
-        /* each repeat runs the whole record from reset; the median over
-           repeats of the mean time per step is printed */
-        double *per = malloc(sizeof(double) * repeats), sink = 0.0;
+        /* each repeat runs the whole record from reset. The mean per step of
+           each repeat (one clock read per repeat): median and min over the
+           repeats. Then one more pass timing every step alone (its clock
+           reads included): the 99th percentile and the worst step. */
+        double *per = malloc(sizeof(double) * (repeats > nrows ? repeats : nrows)), sink = 0.0, med, best;
         int r;
         if (!per) {{ fprintf(stderr, "harness: out of memory\\n"); return 2; }}
         for (r = 0; r < repeats; ++r) {{
@@ -587,9 +833,18 @@ int main(int argc, char **argv) {{
             per[r] = (now_s() - t0) / (double)nrows;
         }}
         qsort(per, repeats, sizeof(double), cmp);
-        fprintf(stderr, "time per step: median %.1f ns, min %.1f ns, max %.1f ns over %d repeats of %ld steps "
-                "(checksum %.6g)\\n", 1e9 * per[repeats / 2], 1e9 * per[0], 1e9 * per[repeats - 1], repeats, nrows,
-                sink);
+        med = per[repeats / 2];
+        best = per[0];
+        {p}_reset(&c);
+        for (row = 0; row < nrows; ++row) {{
+            double t0 = now_s();
+            sink += {p}_step(&c, data + row * {P}_N_MEASUREMENTS);
+            per[row] = now_s() - t0;
+        }}
+        qsort(per, nrows, sizeof(double), cmp);
+        fprintf(stderr, "time per step: %.1f ns (median over %d repeats of %ld steps; fastest repeat %.1f ns); "
+                "timed one by one: p99 %.1f ns, worst %.1f ns (checksum %.6g)\\n", 1e9 * med, repeats, nrows,
+                1e9 * best, 1e9 * per[(long)(0.99 * (double)(nrows - 1))], 1e9 * per[nrows - 1], sink);
         free(per);
     }}
     free(data);
@@ -609,12 +864,21 @@ def _readme(i) -> str:
     memory = {0: "none", 1: "the damper force of the previous sample [N] (SFM's force rate)"}.get(
         ctrl.n_state, f"{ctrl.n_state} values")
     notes = []
-    if lqr:
-        notes.append("- **LQR reads `tyre_deflection`, which a car does not measure**: the law was designed on the "
+    if lqr or i.get("plan") is not None:
+        notes.append("- **The law reads `tyre_deflection`, which a car does not measure**: it was designed on the "
                      "model with full state access. On a car it needs an estimate (an observer from the "
                      "wheel's acceleration and the suspension deflection, say); the rest values `rest_*` "
                      "are the exported model's static equilibrium and must be recalibrated to the car's "
                      "measured static deflection (load changes it).")
+    if i.get("plan") is not None:
+        notes.append(f"- **The MPC** plans {i['horizon']} periods ahead on the linear quarter car (the LQR's model "
+                     f"and weights, cost sampled at the period, Riccati terminal cost), the road ahead taken as "
+                     f"flat, each force within [0, F_max] while the suspension extends and [-F_max, 0] while it "
+                     f"compresses. Its QP (dense, {i['horizon']} variables, box bounds) is solved in `{p}.c` by a "
+                     f"primal active-set method warm-started from the last plan, shifted; `ctl.qp_iterations` "
+                     f"is the last solve's count (-1: not finished in its limit, the plan is then the last "
+                     f"feasible iterate). The weights are compiled in (`H`, `GQ` in `{p}.c`): a new tuning is a "
+                     f"new export. Like LQR it reads `tyre_deflection`, which a car does not measure.")
     if "damper_force" in i["needs"]:
         notes.append("- `damper_force` comes from a force sensor in series with the MR damper; it is the force "
                      "of the controllable damper alone (not of a parallel passive damper).")
