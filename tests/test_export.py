@@ -179,6 +179,11 @@ def test_the_readme_names_units_period_signs_and_parameters(tmp_path, default_se
         includes = {ln.split()[1] for ln in made.files[fname].decode().splitlines() if ln.startswith("#include")}
         assert includes <= {"<math.h>", '"lqr_sfm.h"', '"lqr_sfm_law.h"'}, includes
     assert set(made.files) == {"lqr_sfm_law.c", "lqr_sfm_law.h", "lqr_sfm.c", "lqr_sfm.h", "harness.c", "README.md"}
+    mpc = ex.build("mpc+sfm", car, damper)
+    for fname in ("mpc_sfm.c", "mpc_sfm_law.c"):
+        includes = {ln.split()[1] for ln in mpc.files[fname].decode().splitlines() if ln.startswith("#include")}
+        assert includes <= {"<math.h>", '"mpc_sfm.h"', '"mpc_sfm_law.h"'}, includes
+    assert "active-set" in mpc.files["README.md"].decode() and "force_max" in mpc.files["README.md"].decode()
 
 
 def test_the_harness_refuses_bad_csv_naming_it(tmp_path, default_setting):

@@ -56,7 +56,8 @@ import numpy as np
 from ..checks import BadInput, BadType, positive_number
 from .laws import MEASUREMENTS, Controller, LawContext
 
-__all__ = ["export", "build", "exportable", "measurements", "ExportedController", "add_parser", "run",
+__all__ = ["export", "build", "exportable", "measurements", "write_measurements", "c_name", "ExportedController",
+           "add_parser", "run",
            "EXPORTABLE_SYSTEMS", "EXPORTABLE_DAMPERS", "DEFAULT_VEHICLE", "DEFAULT_DAMPER"]
 
 #: System controllers whose law exports (symbolic, no solver inside).
@@ -517,6 +518,11 @@ static const double H[N * N] = {{
     {_c_matrix(i['H'])}
 }};
 
+/* The Cholesky factor of H (lower, row-major): H = LH LH' */
+static const double LH[N * N] = {{
+    {_c_matrix(np.linalg.cholesky(i['H']))}
+}};
+
 /* G_q (N x 4, row-major): the linear term's gain on q */
 static const double GQ[N * 4] = {{
     {_c_matrix(i['Gq'])}
@@ -545,10 +551,14 @@ static int box_qp(const double g[N], double lo, double hi, double x[N]) {{
         int block = -1, side = 0, freed = -1;
         nf = 0;
         for (k = 0; k < N; ++k) if (!w[k]) f[nf++] = k;
-        /* right-hand side -(g_F + H_FA x_A) and the Cholesky factor of H_FF */
+        /* right-hand side -(g_F + H_FA x_A) and the Cholesky factor of H_FF
+           (with no bound held, the factor of H itself, computed once) */
         for (a = 0; a < nf; ++a) {{
             r[a] = -g[f[a]];
             for (k = 0; k < N; ++k) if (w[k]) r[a] -= H[f[a] * N + k] * x[k];
+        }}
+        if (nf == N) for (k = 0; k < N * N; ++k) L[k] = LH[k];
+        else for (a = 0; a < nf; ++a) {{
             for (b = 0; b <= a; ++b) {{
                 double sum = H[f[a] * N + f[b]];
                 for (k = 0; k < b; ++k) sum -= L[a * N + k] * L[b * N + k];
