@@ -65,6 +65,9 @@ EXPORTABLE_SYSTEMS = ("skyhook", "groundhook", "hybrid", "modified-skyhook", "lq
 #: Damper controllers that export: they read the measured damper force only.
 EXPORTABLE_DAMPERS = ("hsf", "sfm", "sfm-thesis")
 
+#: The deviations from rest that LQR and the MPC regulate.
+_REGULATED = ("suspension_deflection", "body_velocity", "tyre_deflection", "wheel_velocity")
+
 DEFAULT_VEHICLE = "passenger-car"
 DEFAULT_DAMPER = "spencer1997-passenger-car"
 
@@ -231,18 +234,17 @@ def build(name: str, car=None, damper=None, *, period: float = 1e-3,
         plan = mpc(car, period=period)  # the design controller_by_name runs: same car, same numbers
         if plan.constraint != "semi-active" or plan.terminal != "riccati":
             raise BadInput("only the default semi-active MPC with its Riccati terminal cost exports")
-    uses_rest = ctrl.system.name in ("lqr", "mpc")
+    rested = [n for n in needs if n in _REGULATED] if ctrl.system.name in ("lqr", "mpc") else []
     params = [(q.name, float(q.value), q.unit.replace("command unit", spec.unit), q.description) for q in theta]
     params += [("command_min", lo, spec.unit, "lowest command of the damper's range"),
                ("command_max", hi, spec.unit, "highest command of the damper's range (V_max unless v_max is set)")]
-    if uses_rest:
-        params += [(f"rest_{n}", float(at_rest[n]), MEASUREMENTS[n][0],
-                    f"{n} at the static equilibrium (the law regulates deviations from it)") for n in needs]
+    params += [(f"rest_{n}", float(at_rest[n]), MEASUREMENTS[n][0],
+                f"{n} at the static equilibrium (the law regulates deviations from it)") for n in rested]
     if plan is not None:
         params += [("force_max", float(plan.force_max), "N", "largest force magnitude the MPC plans, F_max")]
 
     if plan is None:
-        law, init = _casadi_law(ctrl, period, prefix, uses_rest)
+        law, init = _casadi_law(ctrl, period, prefix, rested)
     else:
         law, init = _casadi_damper_layer(ctrl, period, prefix, len(params))
     gen = _generate(prefix, law, init)
@@ -258,21 +260,22 @@ def build(name: str, car=None, damper=None, *, period: float = 1e-3,
     return ExportedController(name, prefix, ctrl, period, spec.unit, (lo, hi), needs, params, files)
 
 
-def _casadi_law(ctrl: Controller, period: float, prefix: str, uses_rest: bool):
+def _casadi_law(ctrl: Controller, period: float, prefix: str, rested=()):
     """The law as two CasADi functions of ``(m, s, p)`` and ``(m, p)``,
-    ``p`` the parameters, then the command range, then (LQR) the rest
-    values: each a runtime number of the C struct, not a constant."""
+    ``p`` the parameters, then the command range, then the rest values of
+    the measurements in ``rested`` (LQR's): each a runtime number of the C
+    struct, not a constant."""
     nt = len(ctrl.parameters)
     nm = len(ctrl.needs)
     lim = ca.SX.sym("limits", 2)
     rest = ca.SX.sym("rest", nm)
     ctx = LawContext(period, lim[0], lim[1], {n: rest[k] for k, n in enumerate(ctrl.needs)}, None, None)
     step, init = ctrl.function(ctx, (lim, rest))
-    npar = nt + 2 + (nm if uses_rest else 0)
+    npar = nt + 2 + len(rested)
     m = ca.SX.sym("m", nm)
     s = ca.SX.sym("s", ctrl.n_state)
     p = ca.SX.sym("p", npar)
-    r = p[nt + 2:] if uses_rest else ca.SX.zeros(nm)
+    r = ca.vertcat(*[p[nt + 2 + list(rested).index(n)] if n in rested else ca.SX(0) for n in ctrl.needs])
     u, s_next, f_d = step(m, s, p[:nt], p[nt:nt + 2], r)
     s0 = init(m, p[:nt], p[nt:nt + 2], r)
     law = ca.Function(f"{prefix}_law", [m, s, p], [u, s_next, f_d], ["m", "s", "p"], ["command", "s_next", "f_d"])
@@ -364,7 +367,7 @@ extern "C" {{
 
 typedef struct {{
     double parameters[{P}_N_PARAMETERS];
-    /* the controller's memory (SFM: the damper force of the last sample [N]) */
+    /* the controller's memory (README.md, "Memory") */
     double state[{P}_N_STATE > 0 ? {P}_N_STATE : 1];
     /* the system controller's desired force F_d of the last step [N], for logging */
     double desired_force;
@@ -871,8 +874,21 @@ def _readme(i) -> str:
                      for k, n in enumerate(i["needs"]))
     par = "\n".join(f"| {k} | `{n}` | {_num(v)} | {u or '1'} | {d} |" for k, (n, v, u, d) in enumerate(i["params"]))
     lqr = ctrl.system.name == "lqr"
-    memory = {0: "none", 1: "the damper force of the previous sample [N] (SFM's force rate)"}.get(
-        ctrl.n_state, f"{ctrl.n_state} values")
+    memory = "none"
+    if ctrl.damper.n_state:
+        memory = "the damper force of the previous sample [N] (SFM's force rate), `state[N_STATE - 1]`"
+    if i.get("plan") is not None:
+        memory = (f"the last plan, {i['horizon']} forces [kN] (the QP's warm start), `state[0 .. "
+                  f"{i['horizon'] - 1}]`, then " + memory)
+    clip = (", clipped to what a damper can do (F_d = 0 where F_d (z_b' - z_w') < 0)"
+            if ctrl.system.dissipative_clip else "")
+    why = []
+    if ctrl.damper.n_state:
+        why.append("SFM's force rate is a difference over one period")
+    if i.get("plan") is not None:
+        why.append("the MPC's model is sampled at this period")
+    if ctrl.damper.n_state == 0 and i.get("plan") is None:
+        why.append("the law has no memory, but the library checked it at this rate")
     notes = []
     if lqr or i.get("plan") is not None:
         notes.append("- **The law reads `tyre_deflection`, which a car does not measure**: it was designed on the "
@@ -895,7 +911,7 @@ def _readme(i) -> str:
     return f"""# `{i['name']}` for an ECU
 
 Standalone C99 (libm only) of the semi-active suspension controller
-`{i['name']}`: {ctrl.system.description or ctrl.system.name} (system controller), then
+`{i['name']}`: {ctrl.system.description or ctrl.system.name}{clip} (system controller), then
 {ctrl.damper.description or ctrl.damper.name} (damper controller), exported by mrsuspension
 {mrsuspension.__version__} for vehicle `{car.name}` and damper `{damper.name}` ({damper.model}),
 the MR damper {"beside the car's passive damper" if car.parallel_damping else "replacing the car's passive damper"}.
@@ -913,8 +929,7 @@ double command = {p}_step(&ctl, m);              /* [{i['unit']}]: hold it until
 {p}_reset(&ctl);                  /* after a sensor fault or a restart: memory cleared, parameters kept */
 ```
 
-- **Sample period: {_num(i['period'])} s** ({1 / i['period']:g} Hz), fixed: the law's force rate is a
-  difference over one period. Call `{p}_step` once per sample, with the measurements of that
+- **Sample period: {_num(i['period'])} s** ({1 / i['period']:g} Hz), fixed: {'; '.join(why)}. Call `{p}_step` once per sample, with the measurements of that
   sample; apply its command at once and hold it (zero-order hold) until the next sample.
 - **Command**: in {i['unit']}, between {_num(i['lo'])}
   and {_num(i['hi'])} {i['unit']} (the damper's identified range); the damper's current driver is outside this code.
