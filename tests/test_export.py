@@ -113,13 +113,16 @@ def test_exported_commands_equal_the_loops_at_every_sample(tmp_path, default_set
         assert np.array_equal(fd, loop_fd)
 
 
-@pytest.mark.parametrize("name", ["hybrid+sfm-thesis", "groundhook+hsf"])
+@pytest.mark.parametrize("name", ["hybrid+sfm-thesis", "groundhook+hsf", "mpc+hsf"])
 def test_more_of_the_family_equal_the_loop(tmp_path, default_setting, name):
     car, damper = default_setting
     cmd, fd, loop_cmd, loop_fd = _compare(tmp_path, name, car, damper)
     assert np.count_nonzero(np.diff(loop_cmd)) > 100
     assert np.array_equal(cmd, loop_cmd)
-    assert np.array_equal(fd, loop_fd)
+    if name.startswith("mpc"):
+        assert np.max(np.abs(fd - loop_fd)) <= 32 * np.spacing(np.max(np.abs(loop_fd)))
+    else:
+        assert np.array_equal(fd, loop_fd)
 
 
 def test_lqr_on_the_thesis_setting_equals_the_loop(tmp_path):

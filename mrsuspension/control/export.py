@@ -633,7 +633,8 @@ void {p}_reset({p}_t *c) {{
 double {p}_step({p}_t *c, const double m[{P}_N_MEASUREMENTS]) {{
     const double *arg[{P}_SZ_ARG];
     double *res[{P}_SZ_RES];
-    double q[4], g[N], x[N], lo, hi, f_max, v, f_d, command = 0.0, s_next[{P}_N_STATE - N];
+    double q[4], g[N], x[N], lo, hi, f_max, v, f_d, command = 0.0;
+    double s_next[{P}_N_STATE - N > 0 ? {P}_N_STATE - N : 1];
     int k, j;
     for (k = 0; k < {P}_SZ_ARG; ++k) arg[k] = 0;
     for (k = 0; k < {P}_SZ_RES; ++k) res[k] = 0;
@@ -880,6 +881,15 @@ def _readme(i) -> str:
     if i.get("plan") is not None:
         memory = (f"the last plan, {i['horizon']} forces [kN] (the QP's warm start), `state[0 .. "
                   f"{i['horizon'] - 1}]`, then " + memory)
+    top = {n: v for n, v, *_ in i["params"]}.get("v_max")
+    command = (f"in {i['unit']}, between {_num(i['lo'])} and {_num(i['hi'])} {i['unit']} (the damper's identified "
+               f"range)")
+    if top is not None and top > i["hi"]:
+        command = (f"in {i['unit']}, between {_num(i['lo'])} and `v_max` = {_num(top)} {i['unit']}: **above the "
+                   f"{_num(i['hi'])} {i['unit']} the damper model was identified for** (the thesis's setting); "
+                   f"set `v_max` to {_num(i['hi'])} for the identified range")
+    elif top is not None:
+        command = f"in {i['unit']}, between {_num(i['lo'])} and `v_max` = {_num(top)} {i['unit']}"
     clip = (", clipped to what a damper can do (F_d = 0 where F_d (z_b' - z_w') < 0)"
             if ctrl.system.dissipative_clip else "")
     why = []
@@ -931,8 +941,7 @@ double command = {p}_step(&ctl, m);              /* [{i['unit']}]: hold it until
 
 - **Sample period: {_num(i['period'])} s** ({1 / i['period']:g} Hz), fixed: {'; '.join(why)}. Call `{p}_step` once per sample, with the measurements of that
   sample; apply its command at once and hold it (zero-order hold) until the next sample.
-- **Command**: in {i['unit']}, between {_num(i['lo'])}
-  and {_num(i['hi'])} {i['unit']} (the damper's identified range); the damper's current driver is outside this code.
+- **Command**: {command}; the damper's current driver is outside this code.
 - **Memory**: {memory}. The first step after `{p}_init` or `{p}_reset` sets it from its
   measurements.
 - `ctl.desired_force` holds the system controller's desired force `F_d` [N] of the last step,
