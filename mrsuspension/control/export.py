@@ -329,8 +329,8 @@ def _api_header(i) -> str:
                     for k, (n, _, u, d) in enumerate(i["params"]))
     extra_fields, extra_macros = "", ""
     if i.get("plan") is not None:
-        extra_fields = (f"\n    /* the last QP's iterations (>= 1), or -1 if it did not finish (then the plan is the "
-                        f"last\n       feasible iterate) */\n    int qp_iterations;")
+        extra_fields = ("\n    /* the last QP's iterations (>= 1), or -1 if it did not finish (then the plan is the "
+                        "last\n       feasible iterate) */\n    int qp_iterations;")
         extra_macros = (f"\n/* The MPC's horizon [steps]; state[0 .. {P}_HORIZON - 1] is its last plan [kN], "
                         f"the warm start.\n */\n#define {P}_HORIZON {i['horizon']}\n")
     return f"""/* {i['name']}: semi-active suspension controller for a vehicle ECU.
@@ -939,8 +939,9 @@ double command = {p}_step(&ctl, m);              /* [{i['unit']}]: hold it until
 {p}_reset(&ctl);                  /* after a sensor fault or a restart: memory cleared, parameters kept */
 ```
 
-- **Sample period: {_num(i['period'])} s** ({1 / i['period']:g} Hz), fixed: {'; '.join(why)}. Call `{p}_step` once per sample, with the measurements of that
-  sample; apply its command at once and hold it (zero-order hold) until the next sample.
+- **Sample period: {_num(i['period'])} s** ({1 / i['period']:g} Hz), fixed: {'; '.join(why)}.
+  Call `{p}_step` once per sample, with the measurements of that sample; apply its command at
+  once and hold it (zero-order hold) until the next sample.
 - **Command**: {command}; the damper's current driver is outside this code.
 - **Memory**: {memory}. The first step after `{p}_init` or `{p}_reset` sets it from its
   measurements.
