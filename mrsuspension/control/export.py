@@ -990,10 +990,10 @@ and one row per sample. In Python, `mrsuspension.control.export.measurements(res
 
 The library checks this export against its closed loop: on a run of a few seconds of ISO 8608
 class C, the harness's commands equal the loop's at every sample and its desired force the loop's
-to the last bits. That holds for an ISO C99 build (`-std=c99` keeps the compiler from fusing
-multiplies and adds); `-ffast-math`, or `-ffp-contract=fast` on a target with FMA, changes the last
-bits, which for a switching law (HSF, SFM) can move a command at a sample where the force sits on a
-switching threshold.
+to the last bits, built with gcc 12 on x86-64 from `-O0` to `-O3 -march=native`, `-ffast-math`
+too. Another compiler or target may round differently where it fuses a multiply and an add
+(`-std=c99` keeps gcc from doing so), which for a switching law (HSF, SFM) can move a command at
+a sample where the force sits exactly on a switching threshold: check with the harness.
 
 ## Not included
 
