@@ -1097,8 +1097,11 @@ def measurements(result) -> dict:
     Parameters
     ----------
     result : ClosedLoopResult
-        From :func:`~mrsuspension.control.closed_loop.closed_loop` (without
-        sensor noise: the noise is not kept).
+        From :func:`~mrsuspension.control.closed_loop.closed_loop`. A run
+        with sensor noise is not reproduced: the values here are the
+        noise-free ones (the noise is not kept). With a delay of ``d``
+        samples the loop applies at sample ``k`` the command computed from
+        row ``k - d``.
 
     Returns
     -------
