@@ -235,8 +235,10 @@ def test_default_holds_are_the_models_own_with_reasons(spencer, tests_v):
     assert {"A", "x0", "eta"} <= set(r.held) and {"A", "x0", "eta"} <= set(r.fixed)
     assert "Bouc-Wen scale" in r.held["A"] and "f0" in r.held["x0"] and "command" in r.held["eta"]
     assert "f0" in r.free and "k1" in r.free
-    again = fit("modified-bouc-wen", tests_v, start=spencer, free=["eta"], max_iter=1)
-    assert "eta" in again.free and "eta" not in again.held
+    # freed on constant commands, eta is a flat direction the user kept: said, with no standard error
+    with pytest.warns(RuntimeWarning, match="hardly constrain the direction eta"):
+        again = fit("modified-bouc-wen", tests_v, start=spencer, free=["eta"], max_iter=1)
+    assert "eta" in again.free and "eta" not in again.held and again.stderr["eta"] == math.inf
 
 
 def test_a_random_excitation_test_identifies_eta_and_the_shape_from_spencers_values(spencer):
