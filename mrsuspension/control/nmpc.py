@@ -1,0 +1,595 @@
+"""Nonlinear MPC of the semi-active quarter car on the damper's own model.
+
+:func:`nmpc` builds a controller whose prediction model is the quarter car
+composed with the damper DAE (any catalogue model and preset, Spencer's
+modified Bouc-Wen with its command filter included) and whose decision
+variables are the damper's commands themselves (V or A), within the
+damper's identified range. No force is planned and no damper controller
+(SFM, HSF) is paired with it: its output is the command.
+
+**Prediction.** Multiple shooting over ``horizon`` intervals of the control
+period ``T``; each interval is integrated by the step the closed loop uses
+(:func:`~mrsuspension.integrate.fixed_step`: ``substeps`` steps of
+Alexander's two-stage L-stable SDIRK method, its stages solved by Newton's
+method to convergence), with the command held and the road held at its
+present height (no preview: the road ahead is taken as flat).
+
+**Cost.** The LQR's ride cost (:func:`~mrsuspension.control.linear.lqr`):
+``integral of y' W y + r F^2 dt`` with ``y = (body_acceleration,
+suspension_deflection, tyre_deflection)`` as deviations from the static
+equilibrium at the lowest command and ``F`` the damper's force
+(``mr_force``, its static value subtracted), integrated over each step with
+the method's own quadrature (weights ``1 - gamma`` and ``gamma`` at its two
+stages), plus the terminal cost ``q_N' P q_N`` of the linear MPC
+(:func:`~mrsuspension.control.mpc.discretize`, the discrete Riccati
+solution on the car's relative states ``q``). On a damper that makes the car
+linear in a force (Bingham with no friction at zero command: ``F = fc_b u``
+with the suspension velocity's sign) the problem is the linear MPC's, and
+its plan equals the linear MPC's semi-active plan up to the step's
+discretisation (the tests check it, and that it vanishes at second order).
+
+**Real-time iteration** (:class:`NMPC`, the default). Each sample runs one
+Gauss-Newton SQP iteration from the previous solution shifted by one
+sample: the intervals are integrated and linearised at the shifted nodes
+(the first from the measured state), the defects and sensitivities are
+condensed into a dense QP in the ``horizon`` command changes, solved by a
+CasADi conic solver (daqp by default), and the first command applied. The
+integration, linearisation and condensing are one CasADi function compiled
+to machine code (:mod:`~mrsuspension.native`); the QP is a node after it.
+:meth:`NMPC.solve` solves the same problem to convergence with Ipopt (the
+stage equations as constraints, exact Hessian), for checking.
+
+**State.** The plan starts from the plant model's state as the closed loop
+integrates it: the car's positions and velocities and the damper's internal
+states (Bouc-Wen ``z``, Spencer's ``y`` and filtered command), which no
+sensor measures, and the road height (from the tyre deflection, which LQR
+reads too). That is an idealised observer. A car would need an estimator on
+the same model: an extended Kalman filter (or a moving-horizon estimator)
+driven by the measured damper force and deflection (and the body and wheel
+accelerations), with the road height as a slow random-walk state; that is
+not built here.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import casadi as ca
+import numpy as np
+
+from ..checks import BadInput, BadType, finite_number, positive_integer, positive_number
+from ..dampers import Damper
+from ..integrate import _NEWTON_OPTIONS, SDIRK_GAMMA
+from ..native import native
+from ..vehicle import QuarterCar, QuarterCarModel
+from .laws import Controller, DamperLaw, SystemLaw
+from .linear import DEFAULT_FORCE_WEIGHT, lqr
+from .mpc import _SOLVER_OPTIONS, SOLVER_PREFERENCE, MPCError, available_solvers, discretize
+
+__all__ = ["NMPC", "nmpc", "NMPCController", "nmpc_controller", "DEFAULT_HORIZON", "MAX_HORIZON"]
+
+#: Default horizon [intervals of the control period].
+DEFAULT_HORIZON = 20
+#: Longest horizon: the condensed QP is dense and its graph grows as N^2.
+MAX_HORIZON = 200
+#: Levenberg-Marquardt term added to the normalised Gauss-Newton Hessian
+#: (its largest diagonal is 1): late moves act on the cost only through the
+#: command filter and can leave the Hessian nearly singular.
+DEFAULT_REGULARISATION = 1e-8
+#: Ipopt's settings for the converged variant.
+_IPOPT = {"ipopt.tol": 1e-12, "ipopt.acceptable_tol": 1e-10, "ipopt.print_level": 0, "print_time": False,
+          "ipopt.max_iter": 500, "ipopt.sb": "yes"}
+
+_Q_NAMES = ("suspension_deflection", "body_velocity", "tyre_deflection", "wheel_velocity")
+
+
+class NMPC:
+    """Nonlinear semi-active MPC on the quarter car with the damper DAE (see the module notes).
+
+    Use :func:`nmpc` to make one.
+
+    Attributes
+    ----------
+    car : QuarterCar
+    damper : Damper
+    model : QuarterCarModel
+        The prediction model (the plant's model).
+    horizon : int
+        ``N`` [intervals].
+    period : float
+        Control period ``T`` [s], one shooting interval.
+    substeps : int
+        SDIRK steps per interval.
+    command_min, command_max : float
+        The command range [the damper's unit].
+    solver : str
+        CasADi conic plugin of the QP.
+    n_state : int
+        Size of the warm start kept between samples: the commands (``N``)
+        and the shooting nodes ``1 .. N`` (``N nx``).
+    """
+
+    def __init__(self, car, damper, horizon=DEFAULT_HORIZON, period=1e-3, *, substeps=1, weights=None,
+                 force_weight=DEFAULT_FORCE_WEIGHT, parallel_damping=None, solver=None, regularisation=None,
+                 compile=True):
+        if not isinstance(car, QuarterCar):
+            raise BadType(f"car must be a QuarterCar (mrsuspension.load_vehicle('passenger-car')), "
+                          f"got {type(car).__name__}")
+        if not isinstance(damper, Damper):
+            raise BadType(f"damper must be a Damper (mrsuspension.load_damper('spencer1997-passenger-car')), "
+                          f"got {type(damper).__name__}")
+        spec = damper.command
+        if not spec.identified or spec.kind == "none" or not spec.max > spec.min:
+            raise BadInput(f"damper {damper.name!r}: the NMPC plans the damper's command within its identified "
+                           f"range, and this damper has {spec.describe() if hasattr(spec, 'describe') else spec}; "
+                           f"give a damper with a command range (for example spencer1997-passenger-car)")
+        N = positive_integer("horizon", horizon, 1)
+        if N > MAX_HORIZON:
+            raise BadInput(f"horizon must be at most {MAX_HORIZON} intervals (a dense QP solved every period), "
+                           f"got {N}")
+        T = positive_number("period", period, "s")
+        ns = positive_integer("substeps", substeps, 1)
+        if ns > 20:
+            raise BadInput(f"substeps must be at most 20 (each adds Newton solves to every interval), got {ns}")
+        rho = DEFAULT_REGULARISATION if regularisation is None else finite_number("regularisation",
+                                                                                   regularisation, "1")
+        if rho < 0:
+            raise BadInput(f"regularisation must be >= 0 (relative to the Hessian's largest diagonal), got {rho!r}")
+        avail = available_solvers()
+        if solver is None:
+            if not avail:
+                raise MPCError(f"none of the CasADi QP solvers {', '.join(SOLVER_PREFERENCE)} loads here")
+            solver = avail[0]
+        elif solver not in SOLVER_PREFERENCE or solver not in avail:
+            raise BadInput(f"solver must be one of the CasADi QP plugins that load here "
+                           f"({', '.join(avail) or 'none'}), got {solver!r}")
+        if parallel_damping is not None:
+            car = replace(car, parallel_damping=bool(parallel_damping))
+        self.car, self.damper = car, damper
+        self.horizon, self.period, self.substeps, self.solver = N, T, ns, solver
+        self.command_min, self.command_max = float(spec.min), float(spec.max)
+        self.regularisation = rho
+        self.model = QuarterCarModel(car, damper)
+        self.design = lqr(car, weights, force_weight)
+        self._terminal = discretize(self.design, T).P
+        self._build_model()
+        self._build_rti(compile)
+        self._nlp = None
+        self._last = None
+
+    # -- the model's pieces -----------------------------------------------------------------
+
+    def _build_model(self):
+        dae = self.model.dae
+        g = dae.explicit_algebraic()
+        if g is None:
+            raise BadInput(f"damper {self.damper.name!r} has implicit algebraic variables, which the NMPC's "
+                           f"fixed step does not solve")
+        p = ca.DM(dae.parameter_vector(None))
+        ode = ca.substitute(dae.ode, dae.z, g) if dae.z.numel() else dae.ode
+        out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
+        self.nx = nx = dae.x.numel()
+        self.state_names = tuple(dae.state_names)
+        x, u, zr = ca.SX.sym("x", nx), ca.SX.sym("u"), ca.SX.sym("z_r")
+        inputs = {"command": u, "road_displacement": zr, "road_velocity": ca.SX(0)}
+        uvec = ca.vertcat(*[inputs[n] for n in dae.input_names])
+
+        def closed(e):
+            return ca.substitute(ca.substitute(e, dae.p, p), ca.vertcat(dae.x, dae.u), ca.vertcat(x, uvec))
+        f = closed(ode)
+        names = {**{n: g[k] for k, n in enumerate(dae.algebraic_names)},
+                 **{n: out[k] for k, n in enumerate(dae.output_names)}}
+        iz_b, iv_b, iz_w, iv_w = (self.state_names.index(n) for n in ("z_b", "v_b", "z_w", "v_w"))
+        acc, defl, force = (closed(names[n]) for n in ("body_acceleration", "suspension_deflection", "mr_force"))
+        tyre = x[iz_w] - zr
+        # deviations from the static equilibrium at the lowest command (as the loop starts)
+        rest = self.model.equilibrium(self.command_min, road_height=0.0)
+        sig = rest["signals"]
+        self.rest = {"body_acceleration": sig["body_acceleration"], "suspension_deflection":
+                     sig["suspension_deflection"], "tyre_deflection": rest["states"]["z_w"],
+                     "mr_force": sig["mr_force"]}
+        self.x_rest = np.asarray(rest["x"], dtype=float)
+        w = self.design.weights
+        scale = [math.sqrt(w["body_acceleration"]), math.sqrt(w["suspension_deflection"]),
+                 math.sqrt(w["tyre_deflection"]), math.sqrt(self.design.force_weight)]
+        y = ca.vertcat(scale[0] * (acc - self.rest["body_acceleration"]),
+                       scale[1] * (defl - self.rest["suspension_deflection"]),
+                       scale[2] * (tyre - self.rest["tyre_deflection"]),
+                       scale[3] * (force - self.rest["mr_force"]))
+        self.ny = y.numel()
+        q = ca.vertcat(x[iz_b] - x[iz_w] - self.rest["suspension_deflection"], x[iv_b],
+                       x[iz_w] - zr - self.rest["tyre_deflection"], x[iv_w])
+        L = np.linalg.cholesky(0.5 * (self._terminal + self._terminal.T)).T  # L' L = P
+        rN = ca.mtimes(ca.DM(L), q)
+        self._f = ca.Function("nmpc_rate", [x, u, zr], [f])
+        self._y = ca.Function("nmpc_residual", [x, u, zr], [y])
+        self._force = ca.Function("nmpc_force", [x, u, zr], [force])
+        self._terminal_residual = ca.Function("nmpc_terminal", [x, zr], [rN, ca.jacobian(rN, x)])
+        self._q = ca.Function("nmpc_q", [x, zr], [q])
+        h = self.period / self.substeps
+        gh = SDIRK_GAMMA * h
+        Y, c = ca.SX.sym("Y", nx), ca.SX.sym("c", nx)
+        G = Y - c - gh * ca.substitute(f, x, Y)
+        residual = ca.Function("nmpc_stage_residual", [Y, c, u, zr], [G])
+        self._stage = ca.rootfinder("nmpc_stage", "fast_newton", residual, dict(_NEWTON_OPTIONS))
+        self._stage_error = ca.Function("nmpc_stage_error", [Y, c, u, zr], [ca.norm_inf(G / (1 + ca.fabs(Y)))])
+        # exact derivative of one SDIRK step at its converged stages (the implicit function theorem):
+        # (I - gh f_x(Y)) dY = dc + gh f_u(Y) du
+        Y1, Y2 = ca.SX.sym("Y1", nx), ca.SX.sym("Y2", nx)
+        Sx, Su = ca.SX.sym("Sx", nx, nx), ca.SX.sym("Su", nx)
+        wgt = (1.0 - SDIRK_GAMMA) / SDIRK_GAMMA
+        fx, fu, I = ca.jacobian(f, x), ca.jacobian(f, u), ca.SX.eye(nx)
+        yx, yu = ca.jacobian(y, x), ca.jacobian(y, u)
+
+        def at(e, Yv):
+            return ca.substitute(e, x, Yv)
+        M1 = I - gh * at(fx, Y1)
+        D1x = ca.solve(M1, Sx)
+        D1u = ca.solve(M1, Su + gh * at(fu, Y1))
+        M2 = I - gh * at(fx, Y2)
+        D2x = ca.solve(M2, (1 - wgt) * Sx + wgt * D1x)
+        D2u = ca.solve(M2, (1 - wgt) * Su + wgt * D1u + gh * at(fu, Y2))
+        b1, b2 = math.sqrt(h * (1.0 - SDIRK_GAMMA)), math.sqrt(h * SDIRK_GAMMA)
+        r = ca.vertcat(b1 * at(y, Y1), b2 * at(y, Y2))
+        Jx = ca.vertcat(b1 * ca.mtimes(at(yx, Y1), D1x), b2 * ca.mtimes(at(yx, Y2), D2x))
+        Ju = ca.vertcat(b1 * (ca.mtimes(at(yx, Y1), D1u) + at(yu, Y1)),
+                        b2 * (ca.mtimes(at(yx, Y2), D2u) + at(yu, Y2)))
+        self._substep_sens = ca.Function("nmpc_substep_sensitivity", [Y1, Y2, u, zr, Sx, Su],
+                                         [D2x, D2u, r, Jx, Ju])
+        self._h, self._gh, self._wgt = h, gh, wgt
+
+    def _interval(self) -> ca.Function:
+        """One shooting interval: ``(x, u, z_r) -> (x_end, A, B, r, Jx, Ju, worst)``.
+
+        ``A = dx_end/dx``, ``B = dx_end/du``; ``r`` the cost residuals at the
+        stages (``||r||^2`` is the interval's cost) and ``Jx, Ju`` their
+        derivatives; ``worst`` the largest scaled Newton residual left."""
+        nx = self.nx
+        x, u, zr = ca.MX.sym("x", nx), ca.MX.sym("u"), ca.MX.sym("z_r")
+        xf, Sx, Su = x, ca.MX.eye(nx), ca.MX.zeros(nx)
+        rs, Jxs, Jus, worst = [], [], [], ca.MX(0)
+        wgt = self._wgt
+        for _ in range(self.substeps):
+            Y1 = self._stage(xf, xf, u, zr)
+            c2 = xf + wgt * (Y1 - xf)
+            Y2 = self._stage(c2 + (Y1 - xf), c2, u, zr)
+            worst = ca.fmax(worst, ca.fmax(self._stage_error(Y1, xf, u, zr), self._stage_error(Y2, c2, u, zr)))
+            Sx_n, Su_n, r, Jx, Ju = self._substep_sens(Y1, Y2, u, zr, Sx, Su)
+            rs.append(r)
+            Jxs.append(Jx)
+            Jus.append(Ju)
+            xf, Sx, Su = Y2, Sx_n, Su_n
+        return ca.Function("nmpc_interval", [x, u, zr],
+                           [xf, Sx, Su, ca.vertcat(*rs), ca.vertcat(*Jxs), ca.vertcat(*Jus), worst])
+
+    # -- the real-time iteration ----------------------------------------------------------
+
+    def _build_rti(self, compile_native: bool):
+        N, nx = self.horizon, self.nx
+        interval = self._interval().map(N)
+        x0, zr = ca.MX.sym("x0", nx), ca.MX.sym("z_r")
+        Xn = ca.MX.sym("X", nx, N)  # the guessed nodes 1 .. N
+        U = ca.MX.sym("U", 1, N)    # the guessed commands
+        starts = ca.horzcat(x0, Xn[:, :N - 1])
+        xe, A, B, r, Jx, Ju, worst = interval(starts, U, ca.repmat(zr, 1, N))
+        nr = r.shape[0]
+        defect = xe - Xn
+        # condensing: dx_k = G_k du + s_k (dx_0 = 0: the first interval starts at the measured state)
+        Gk, sk = ca.MX(nx, 0), ca.MX.zeros(nx)
+        Jrows, rrows, Gs, ss = [], [], [], []
+        for k in range(N):
+            Ak, Bk = A[:, k * nx:(k + 1) * nx], B[:, k]
+            Jxk, Juk, rk = Jx[:, k * nx:(k + 1) * nx], Ju[:, k], r[:, k]
+            Jrows.append(ca.horzcat(ca.mtimes(Jxk, Gk), Juk, ca.MX(nr, N - k - 1)))
+            rrows.append(rk + ca.mtimes(Jxk, sk))
+            Gk = ca.horzcat(ca.mtimes(Ak, Gk), Bk)
+            sk = ca.mtimes(Ak, sk) + defect[:, k]
+            Gs.append(ca.horzcat(Gk, ca.MX(nx, N - k - 1)))
+            ss.append(sk)
+        rN, JN = self._terminal_residual(Xn[:, N - 1], zr)
+        Jrows.append(ca.mtimes(JN, Gk))
+        rrows.append(rN + ca.mtimes(JN, sk))
+        J, rv = ca.vertcat(*Jrows), ca.vertcat(*rrows)
+        H = ca.mtimes(J.T, J)
+        gvec = ca.mtimes(J.T, rv)
+        sigma = 1.0 / ca.fmax(ca.mmax(ca.diag(H)), 1e-300)
+        Hn = sigma * H + self.regularisation * ca.MX.eye(N)
+        Gstack, sstack = ca.vertcat(*Gs), ca.vertcat(*ss)
+        cost = ca.sumsqr(rv)
+        prep = ca.Function("nmpc_rti_prepare", [x0, zr, Xn, U],
+                           [Hn, sigma * gvec, Gstack, sstack, cost, ca.mmax(worst)],
+                           ["x0", "z_r", "X", "U"], ["H", "g", "G", "s", "cost", "worst"])
+        self._prepare_mx = prep
+        self._prepare = native(prep) if compile_native else prep
+        self.native = self._prepare.is_a("External")
+        opts = {"error_on_fail": False, **_SOLVER_OPTIONS.get(self.solver, {})}
+        hs = ca.Sparsity.dense(N, N)
+        self._qp = ca.conic("nmpc_qp", self.solver, {"h": hs, "a": ca.Sparsity(0, N)}, opts)
+        # the RTI step: (x0, z_r, memory) -> (command, memory, planned commands, predicted force, cost, worst)
+        self.n_state = N + N * nx
+        s = ca.MX.sym("s", self.n_state)
+        Ug = ca.reshape(s[:N], 1, N)
+        Xg = ca.reshape(s[N:], nx, N)
+        Hn_, g_, Gst, sst, cost_, worst_ = self._prepare(x0, zr, Xg, Ug)
+        lo, hi = self.command_min, self.command_max
+        sol = self._qp(h=Hn_, g=g_, lbx=lo - Ug.T, ubx=hi - Ug.T, x0=ca.MX.zeros(N))
+        du = sol["x"]
+        Unew = ca.fmin(ca.fmax(Ug.T + du, lo), hi)
+        Xnew = ca.reshape(ca.vec(Xg) + ca.mtimes(Gst, du) + sst, nx, N)
+        shifted = ca.vertcat(Unew[1:], Unew[N - 1], ca.vec(ca.horzcat(Xnew[:, 1:], Xnew[:, N - 1])))
+        f_next = self._force(Xnew[:, 0], Unew[0], zr)
+        self._rti = ca.Function("nmpc_rti", [x0, zr, s], [Unew[0], shifted, Unew, f_next, cost_, worst_],
+                                ["x0", "z_r", "s"], ["command", "s_next", "plan", "force", "cost", "worst"])
+        x_init = ca.MX.sym("x", nx)
+        self._init = ca.Function("nmpc_init", [x_init],
+                                 [ca.vertcat(ca.MX.ones(N) * lo, ca.repmat(x_init, N, 1))])
+
+    def initial_memory(self, x0) -> np.ndarray:
+        """The warm start before the first sample: the lowest command over the
+        horizon and every node at ``x0``."""
+        return np.asarray(self._init(np.asarray(x0, dtype=float))).ravel()
+
+    def reset(self) -> None:
+        """Forget the previous solution (the next :meth:`step` starts cold)."""
+        self._last = None
+
+    def _check_state(self, x, z_r):
+        x = np.asarray(x, dtype=float).ravel()
+        if x.shape != (self.nx,) or not np.all(np.isfinite(x)):
+            raise BadInput(f"x must be {self.nx} finite numbers, the model's states "
+                           f"{', '.join(self.state_names)} [SI], got shape {np.shape(x)}")
+        return x, finite_number("z_r", z_r, "m")
+
+    def step(self, x, z_r=0.0):
+        """One real-time iteration at the state ``x``: the command to apply.
+
+        Parameters
+        ----------
+        x : array_like, shape (nx,)
+            The model's states (:attr:`state_names`: car positions [m] and
+            velocities [m/s] from the static equilibrium, the damper's
+            internal states).
+        z_r : float
+            Road height under the tyre now [m].
+
+        Returns
+        -------
+        command : float
+            In ``[command_min, command_max]`` [the damper's unit].
+        info : dict
+            ``plan`` (the ``horizon`` commands), ``force`` (the damper force
+            the model predicts at the next sample [N]), ``cost`` (the
+            linearised horizon cost at the warm start), ``newton_residual``
+            (largest scaled stage residual), ``solve_time`` [s].
+        """
+        x, z_r = self._check_state(x, z_r)
+        s = self.initial_memory(x) if self._last is None else self._last
+        t0 = time.perf_counter()
+        u, s_next, plan, force, cost, worst = self._rti(x, z_r, s)
+        dt = time.perf_counter() - t0
+        plan = np.asarray(plan).ravel()
+        if not np.all(np.isfinite(plan)):
+            self._last = None
+            raise MPCError(f"NMPC: the real-time iteration gave no finite command at x={x.tolist()}")
+        self._last = np.asarray(s_next).ravel()
+        return float(u), {"plan": plan, "force": float(force), "cost": float(cost),
+                          "newton_residual": float(worst), "solve_time": dt}
+
+    # -- the converged variant ----------------------------------------------------------
+
+    def _build_nlp(self):
+        """The same problem for Ipopt: commands, stages and nodes as
+        variables, the SDIRK stage equations as constraints."""
+        N, nx, ns = self.horizon, self.nx, self.substeps
+        gh, wgt = self._gh, self._wgt
+        h = self._h
+        b1, b2 = math.sqrt(h * (1.0 - SDIRK_GAMMA)), math.sqrt(h * SDIRK_GAMMA)
+        x0, zr = ca.SX.sym("x0", nx), ca.SX.sym("z_r")
+        U = ca.SX.sym("U", N)
+        Y = ca.SX.sym("Y", nx, 2 * ns * N)  # stage values; the last of each interval is its end node
+        f, yf = self._f, self._y
+        cons, cost = [], 0
+        xk = x0
+        for k in range(N):
+            for j in range(ns):
+                Y1, Y2 = Y[:, 2 * (k * ns + j)], Y[:, 2 * (k * ns + j) + 1]
+                cons.append(Y1 - xk - gh * f(Y1, U[k], zr))
+                c2 = xk + wgt * (Y1 - xk)
+                cons.append(Y2 - c2 - gh * f(Y2, U[k], zr))
+                cost += ca.sumsqr(b1 * yf(Y1, U[k], zr)) + ca.sumsqr(b2 * yf(Y2, U[k], zr))
+                xk = Y2
+        rN, _ = self._terminal_residual(xk, zr)
+        cost += ca.sumsqr(rN)
+        w = ca.vertcat(U, ca.vec(Y))
+        nlp = {"x": w, "p": ca.vertcat(x0, zr), "f": cost, "g": ca.vertcat(*cons)}
+        self._nlp = ca.nlpsol("nmpc_ipopt", "ipopt", nlp, dict(_IPOPT))
+        # a forward simulation of the guess, to start Ipopt on the model's trajectory
+        Ug = ca.MX.sym("U", N)
+        x0m, zrm = ca.MX.sym("x0", nx), ca.MX.sym("z_r")
+        xs, stages = x0m, []
+        for k in range(N):
+            for _ in range(ns):
+                Y1 = self._stage(xs, xs, Ug[k], zrm)
+                c2 = xs + wgt * (Y1 - xs)
+                Y2 = self._stage(c2 + (Y1 - xs), c2, Ug[k], zrm)
+                stages += [Y1, Y2]
+                xs = Y2
+        self._simulate = ca.Function("nmpc_simulate", [x0m, zrm, Ug], [ca.horzcat(*stages)])
+
+    def solve(self, x, z_r=0.0, guess=None):
+        """The same horizon problem solved to convergence with Ipopt (for checking).
+
+        Parameters
+        ----------
+        x, z_r
+            As for :meth:`step`.
+        guess : array_like, shape (horizon,), optional
+            Starting commands (default: the lowest command).
+
+        Returns
+        -------
+        plan : ndarray, shape (horizon,)
+            The optimal commands.
+        info : dict
+            ``cost``, ``status``, ``iterations``, ``solve_time`` [s].
+
+        Raises
+        ------
+        MPCError
+            Ipopt did not converge.
+        """
+        x, z_r = self._check_state(x, z_r)
+        if self._nlp is None:
+            self._build_nlp()
+        N = self.horizon
+        U0 = np.full(N, self.command_min) if guess is None else np.clip(np.asarray(guess, float).ravel(),
+                                                                        self.command_min, self.command_max)
+        if U0.shape != (N,):
+            raise BadInput(f"guess must be {N} commands, got shape {np.shape(guess)}")
+        Y0 = np.asarray(self._simulate(x, z_r, U0))
+        w0 = np.r_[U0, Y0.ravel(order="F")]
+        nY = Y0.size
+        lbx = np.r_[np.full(N, self.command_min), np.full(nY, -np.inf)]
+        ubx = np.r_[np.full(N, self.command_max), np.full(nY, np.inf)]
+        t0 = time.perf_counter()
+        sol = self._nlp(x0=w0, p=np.r_[x, z_r], lbx=lbx, ubx=ubx, lbg=0, ubg=0)
+        dt = time.perf_counter() - t0
+        st = self._nlp.stats()
+        if not st.get("success", False):
+            raise MPCError(f"NMPC: Ipopt did not converge ({st.get('return_status')}) at x={x.tolist()}")
+        plan = np.clip(np.asarray(sol["x"]).ravel()[:N], self.command_min, self.command_max)
+        return plan, {"cost": float(sol["f"]), "status": st.get("return_status"),
+                      "iterations": st.get("iter_count"), "solve_time": dt}
+
+    def plan_cost(self, x, z_r, plan) -> float:
+        """The horizon cost of a command sequence, by simulating the model (no linearisation)."""
+        x, z_r = self._check_state(x, z_r)
+        if self._nlp is None:
+            self._build_nlp()
+        U = np.asarray(plan, dtype=float).ravel()
+        Y = np.asarray(self._simulate(x, z_r, U))
+        b1, b2 = math.sqrt(self._h * (1.0 - SDIRK_GAMMA)), math.sqrt(self._h * SDIRK_GAMMA)
+        J = 0.0
+        ns = self.substeps
+        for k in range(self.horizon):
+            for j in range(ns):
+                J += float(ca.sumsqr(b1 * self._y(Y[:, 2 * (k * ns + j)], U[k], z_r)))
+                J += float(ca.sumsqr(b2 * self._y(Y[:, 2 * (k * ns + j) + 1], U[k], z_r)))
+        rN, _ = self._terminal_residual(Y[:, -1], z_r)
+        return J + float(ca.sumsqr(rN))
+
+
+def nmpc(car: QuarterCar, damper: Damper, horizon: int = DEFAULT_HORIZON, period: float = 1e-3, *,
+         substeps: int = 1, weights: dict | None = None, force_weight: float = DEFAULT_FORCE_WEIGHT,
+         parallel_damping: bool | None = None, solver: str | None = None,
+         regularisation: float | None = None) -> NMPC:
+    """Nonlinear semi-active MPC of ``car`` with ``damper`` (see :class:`NMPC` and the module notes).
+
+    Parameters
+    ----------
+    car : QuarterCar
+    damper : Damper
+        Any catalogue damper with an identified command range.
+    horizon : int
+        Shooting intervals ``N`` (each one control period), >= 1.
+    period : float
+        Control period [s] (the closed loop's).
+    substeps : int
+        SDIRK steps per interval (1: the loop's own step).
+    weights, force_weight
+        The ride cost's weights, as for :func:`~mrsuspension.control.linear.lqr`.
+    parallel_damping : bool, optional
+        Whether the damper acts beside the car's ``c_b`` (default: the car's setting).
+    solver : str, optional
+        CasADi conic plugin for the QP (default: the first of
+        :data:`~mrsuspension.control.mpc.SOLVER_PREFERENCE` that loads).
+    regularisation : float, optional
+        Added to the normalised Hessian's diagonal (default 1e-8).
+
+    Returns
+    -------
+    NMPC
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> from mrsuspension.control.nmpc import nmpc
+    >>> ctrl = nmpc(ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car"))
+    >>> x = ctrl.x_rest.copy(); x[1] = 0.2          # body moving up at 0.2 m/s
+    >>> u, info = ctrl.step(x)
+    >>> 0.0 <= u <= 2.25
+    True
+    """
+    return NMPC(car, damper, horizon, period, substeps=substeps, weights=weights, force_weight=force_weight,
+                parallel_damping=parallel_damping, solver=solver, regularisation=regularisation)
+
+
+# -- in the closed loop ----------------------------------------------------------------
+
+def _unused_law(*args, **kwargs):  # pragma: no cover - the NMPC controller builds its own function
+    raise RuntimeError("the NMPC's layers are not called on their own")
+
+
+@dataclass(frozen=True)
+class NMPCController(Controller):
+    """The NMPC as a controller of the closed loop (named ``'nmpc'``).
+
+    The loop hands a controller's function the plant's states as its extra
+    inputs (:meth:`~mrsuspension.control.laws.Controller.function`); the
+    NMPC's plan starts from the model's states read there (an idealised
+    observer, see the module notes) and the road height from the tyre
+    deflection. Its memory is the shifted warm start. Run it with the car
+    and damper it was built for: the loop checks the state's size and the
+    command range.
+    """
+
+    nmpc: NMPC = field(default=None, repr=False, compare=False)
+
+    @property
+    def name(self) -> str:
+        return "nmpc"
+
+    def function(self, ctx, extra=()):
+        ctrl = self.nmpc
+        if abs(ctx.period - ctrl.period) > 1e-12 * ctrl.period:
+            raise BadInput(f"the NMPC was built for a period of {ctrl.period:g} s, the loop runs at "
+                           f"{ctx.period:g} s: build it with nmpc(..., period={ctx.period:g})")
+        if (ctx.command_min, ctx.command_max) != (ctrl.command_min, ctrl.command_max):
+            raise BadInput(f"the NMPC was built for commands in [{ctrl.command_min:g}, {ctrl.command_max:g}], the "
+                           f"loop's damper takes [{ctx.command_min:g}, {ctx.command_max:g}]: build it with the "
+                           f"loop's damper")
+        if len(extra) < 2 or extra[1].numel() < ctrl.nx:
+            raise BadInput("the NMPC reads the plant's states, which this loop does not pass")
+        from .closed_loop import ENERGY_STATES
+        if extra[1].numel() != ctrl.nx + len(ENERGY_STATES):
+            raise BadInput(f"the NMPC was built for a model of {ctrl.nx} states ({', '.join(ctrl.state_names)}), "
+                           f"the loop's has {extra[1].numel() - len(ENERGY_STATES)}: run it with the car and "
+                           f"damper it was built for")
+        m = ca.MX.sym("m", len(self.needs))
+        s = ca.MX.sym("s", self.n_state)
+        p = ca.MX.sym("theta", len(self.parameters))
+        x = extra[1][:ctrl.nx]
+        iz_w = ctrl.state_names.index("z_w")
+        z_r = x[iz_w] - m[self.needs.index("tyre_deflection")]
+        u, s_next, _, force, _, _ = ctrl._rti(x, z_r, s)
+        step = ca.Function("control_law", [m, s, p, *extra], [u, s_next, force],
+                           ["m", "s", "p", *[f"extra{k}" for k in range(len(extra))]],
+                           ["command", "s_next", "f_d"])
+        init = ca.Function("control_init", [m, p, *extra], [ctrl._init(x)])
+        return step, init
+
+
+def nmpc_controller(ctrl: NMPC) -> NMPCController:
+    """The NMPC as a closed-loop controller (its command is the damper's; no damper law is paired).
+
+    ``desired_force`` in the loop's results is the damper force the model
+    predicts at the next sample under the planned command.
+    """
+    if not isinstance(ctrl, NMPC):
+        raise BadType(f"nmpc_controller takes the NMPC of nmpc(car, damper), got {type(ctrl).__name__}")
+    system = SystemLaw("nmpc", (), ("tyre_deflection",), _unused_law, n_state=ctrl.n_state,
+                       symbolic="MX", description=f"nonlinear MPC on the damper model, horizon {ctrl.horizon}")
+    layer = DamperLaw("command", (), (), 0, _unused_law, description="the NMPC's command")
+    return NMPCController(system, layer, (), nmpc=ctrl)
