@@ -82,6 +82,10 @@ DEFAULT_REGULARISATION = 1e-8
 _IPOPT = {"ipopt.tol": 1e-12, "ipopt.acceptable_tol": 1e-10, "ipopt.print_level": 0, "print_time": False,
           "ipopt.max_iter": 500, "ipopt.sb": "yes"}
 
+#: Largest scaled Newton residual of a stage the real-time iteration accepts
+#: (the loop's own step refuses above 1e-8; a prediction is looser).
+_NEWTON_LIMIT = 1e-6
+
 _Q_NAMES = ("suspension_deflection", "body_velocity", "tyre_deflection", "wheel_velocity")
 
 
@@ -299,8 +303,8 @@ class NMPC:
         Gstack, sstack = ca.vertcat(*Gs), ca.vertcat(*ss)
         cost = ca.sumsqr(rv)
         prep = ca.Function("nmpc_rti_prepare", [x0, zr, Xn, U],
-                           [Hn, sigma * gvec, Gstack, sstack, cost, ca.mmax(worst)],
-                           ["x0", "z_r", "X", "U"], ["H", "g", "G", "s", "cost", "worst"])
+                           [Hn, sigma * gvec, Gstack, sstack, cost, ca.mmax(worst), xe],
+                           ["x0", "z_r", "X", "U"], ["H", "g", "G", "s", "cost", "worst", "x_end"])
         self._prepare_mx = prep
         self._prepare = native(prep) if compile_native else prep
         self.native = self._prepare.is_a("External")
@@ -312,16 +316,28 @@ class NMPC:
         s = ca.MX.sym("s", self.n_state)
         Ug = ca.reshape(s[:N], 1, N)
         Xg = ca.reshape(s[N:], nx, N)
-        Hn_, g_, Gst, sst, cost_, worst_ = self._prepare(x0, zr, Xg, Ug)
+        Hn_, g_, Gst, sst, cost_, worst_, xe_ = self._prepare(x0, zr, Xg, Ug)
         lo, hi = self.command_min, self.command_max
         sol = self._qp(h=Hn_, g=g_, lbx=lo - Ug.T, ubx=hi - Ug.T, x0=ca.MX.zeros(N))
         du = sol["x"]
         Unew = ca.fmin(ca.fmax(Ug.T + du, lo), hi)
-        Xnew = ca.reshape(ca.vec(Xg) + ca.mtimes(Gst, du) + sst, nx, N)
+        # next nodes: the car's states by the linearised step (exact for its linear part); the
+        # damper's internal states as integrated from the present nodes, since a linear update of a
+        # stiff hysteretic state overshoots its bound by far and its next Newton solve can diverge
+        Xlin = ca.reshape(ca.vec(Xg) + ca.mtimes(Gst, du) + sst, nx, N)
+        car = ca.DM([1.0 if n in ("z_b", "v_b", "z_w", "v_w") else 0.0 for n in self.state_names])
+        Xnew = ca.diag(car) @ Xlin + ca.diag(1 - car) @ xe_
         shifted = ca.vertcat(Unew[1:], Unew[N - 1], ca.vec(ca.horzcat(Xnew[:, 1:], Xnew[:, N - 1])))
-        f_next = self._force(Xnew[:, 0], Unew[0], zr)
-        self._rti = ca.Function("nmpc_rti", [x0, zr, s], [Unew[0], shifted, Unew, f_next, cost_, worst_],
-                                ["x0", "z_r", "s"], ["command", "s_next", "plan", "force", "cost", "worst"])
+        # a failed iteration (a Newton solve or the QP giving no finite numbers): apply the previous
+        # plan's command for this sample and restart cold from the measured state
+        total = ca.sumsqr(Unew) + ca.sumsqr(Xnew)
+        ok = ca.logic_and(total - total == 0, worst_ <= _NEWTON_LIMIT)  # false for NaN and inf
+        fallback = ca.vertcat(ca.MX.ones(N) * lo, ca.repmat(x0, N, 1))
+        shifted = ca.if_else(ok, shifted, fallback)
+        Unew = ca.if_else(ok, Unew, ca.repmat(Ug[0], N, 1))
+        f_next = self._force(ca.if_else(ok, Xnew[:, 0], x0), Unew[0], zr)
+        self._rti = ca.Function("nmpc_rti", [x0, zr, s], [Unew[0], shifted, Unew, f_next, cost_, worst_, ok],
+                                ["x0", "z_r", "s"], ["command", "s_next", "plan", "force", "cost", "worst", "ok"])
         x_init = ca.MX.sym("x", nx)
         self._init = ca.Function("nmpc_init", [x_init],
                                  [ca.vertcat(ca.MX.ones(N) * lo, ca.repmat(x_init, N, 1))])
@@ -367,7 +383,7 @@ class NMPC:
         x, z_r = self._check_state(x, z_r)
         s = self.initial_memory(x) if self._last is None else self._last
         t0 = time.perf_counter()
-        u, s_next, plan, force, cost, worst = self._rti(x, z_r, s)
+        u, s_next, plan, force, cost, worst, ok = self._rti(x, z_r, s)
         dt = time.perf_counter() - t0
         plan = np.asarray(plan).ravel()
         if not np.all(np.isfinite(plan)):
@@ -375,7 +391,7 @@ class NMPC:
             raise MPCError(f"NMPC: the real-time iteration gave no finite command at x={x.tolist()}")
         self._last = np.asarray(s_next).ravel()
         return float(u), {"plan": plan, "force": float(force), "cost": float(cost),
-                          "newton_residual": float(worst), "solve_time": dt}
+                          "newton_residual": float(worst), "ok": bool(ok), "solve_time": dt}
 
     # -- the converged variant ----------------------------------------------------------
 
@@ -573,7 +589,7 @@ class NMPCController(Controller):
         x = extra[1][:ctrl.nx]
         iz_w = ctrl.state_names.index("z_w")
         z_r = x[iz_w] - m[self.needs.index("tyre_deflection")]
-        u, s_next, _, force, _, _ = ctrl._rti(x, z_r, s)
+        u, s_next, _, force, _, _, _ = ctrl._rti(x, z_r, s)
         step = ca.Function("control_law", [m, s, p, *extra], [u, s_next, force],
                            ["m", "s", "p", *[f"extra{k}" for k in range(len(extra))]],
                            ["command", "s_next", "f_d"])
