@@ -1,6 +1,10 @@
-"""Per-step solve time of the semi-active MPC: CasADi dense QP vs python-control (SLSQP).
+"""Per-step solve time of the semi-active MPCs: the linear CasADi dense QP vs python-control
+(SLSQP), and the nonlinear MPC's real-time iteration vs its Ipopt-converged variant.
 
-Usage: ``python benchmarks/mpc.py``
+Usage: ``python benchmarks/mpc.py`` (both), ``python benchmarks/mpc.py --nmpc`` (the
+nonlinear MPC's timings only), ``python benchmarks/mpc.py --pays`` (the nonlinear MPC against
+``mpc+sfm``, ``lqr+sfm`` and ``skyhook+sfm`` in ``compare`` over five seeds of the default
+scenario; about two minutes).
 
 Both controllers solve the same problem (same discrete model, horizon, cost
 and semi-active bounds) at the same states: a sequence of relative states
@@ -15,6 +19,17 @@ warm-started from its own shifted previous solution.
 Targets (from the issue): CasADi MPC median <= 0.5 ms and p90 <= 1 ms per
 step, and >= 300x faster than python-control (ratio of medians on the same
 states).
+
+The nonlinear MPC (``--nmpc``): the default car and damper (``passenger-car``,
+``spencer1997-passenger-car``), N = 20 at 1 ms. Its states come from a closed
+loop run with it in ``closed_loop`` (ISO C at 20 m/s, seed 1, 2 s); along it
+the real-time iteration is timed at every step (``NMPC.step``, Python
+included; the compiled integration, linearisation and condensing alone; the
+QP alone), and Ipopt to convergence on a stretch of the same states, each
+warm-started from its own shifted previous plan. The loop's own time per
+sample (plant step included), through ``closed_loop``, is printed beside
+``mpc+sfm``'s. Targets: RTI median <= 1 ms, p90 <= 2 ms, >= 20x faster than
+Ipopt (ratio of medians on the same states).
 """
 
 from __future__ import annotations
@@ -84,8 +99,130 @@ def fmt(t):
     return f"{t * 1e3:8.3f} ms"
 
 
+NMPC_STEPS = 2000
+IPOPT_START, IPOPT_STEPS = 1000, 60
+NMPC_MEDIAN, NMPC_P90, NMPC_RATIO = 1e-3, 2e-3, 20.0
+
+
+def nmpc_timings() -> list:
+    """The nonlinear MPC's per-step times: RTI against Ipopt on the same states."""
+    from mrsuspension.control.closed_loop import closed_loop as run_loop
+    from mrsuspension.control.nmpc import nmpc, nmpc_controller
+    from mrsuspension.compare import controller_by_name
+    car, damper = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
+    road = ms.iso8608("C", 20.0, seed=1)
+    t0 = time.perf_counter()
+    ctrl = nmpc(car, damper, horizon=20, period=PERIOD)
+    build = time.perf_counter() - t0
+    duration = NMPC_STEPS * PERIOD
+    loop = {}
+    for name in ("nmpc", "mpc+sfm"):
+        c = nmpc_controller(ctrl) if name == "nmpc" else controller_by_name(name, car, damper)[0]
+        run_loop(car, damper, c, road, duration=0.05)  # builds the period's graph once
+        t0 = time.perf_counter()
+        res = run_loop(car, damper, c, road, duration=duration)
+        loop[name] = (time.perf_counter() - t0) / NMPC_STEPS
+        if name == "nmpc":
+            r = res
+    names = ctrl.state_names
+    xs = np.array([[r.states[n][k] for n in names] for k in range(NMPC_STEPS)])
+    zs = np.asarray(r["road_displacement"][:NMPC_STEPS])
+    ctrl.reset()
+    t_step, t_prep, t_qp, oks, cmds, t_cpu = [], [], [], [], [], []
+    N, nx = ctrl.horizon, ctrl.nx
+    for k in range(NMPC_STEPS):
+        s = ctrl.initial_memory(xs[k]) if ctrl._last is None else ctrl._last.copy()
+        # the pieces, at the same warm start the step is about to use
+        ta = time.perf_counter()
+        prep = ctrl._prepare(xs[k], zs[k], np.reshape(s[N:], (nx, N), order="F"), s[:N].reshape(1, N))
+        tb = time.perf_counter()
+        ctrl._qp(h=prep[0], g=prep[1], lbx=ctrl.command_min - s[:N], ubx=ctrl.command_max - s[:N], x0=0)
+        tc = time.perf_counter()
+        c0 = time.thread_time()
+        u, info = ctrl.step(xs[k], zs[k])
+        t_cpu.append(time.thread_time() - c0)
+        t_step.append(info["solve_time"])
+        t_prep.append(tb - ta)
+        t_qp.append(tc - tb)
+        oks.append(info["ok"])
+        cmds.append(u)
+    t_step, cmds = np.array(t_step), np.array(cmds)
+    same = np.max(np.abs(cmds - r["command"][:NMPC_STEPS]))
+    sl = slice(IPOPT_START, IPOPT_START + IPOPT_STEPS)
+    t_ip, gaps, du, t_ip_cpu = [], [], [], []
+    plan = None
+    ctrl.reset()
+    rti_plans = {}
+    for k in range(NMPC_STEPS):  # the RTI's plans again, to price them against Ipopt's
+        _, info = ctrl.step(xs[k], zs[k])
+        rti_plans[k] = info["plan"]
+    for k in range(sl.start, sl.stop):
+        guess = None if plan is None else np.r_[plan[1:], plan[-1]]
+        c0 = time.thread_time()
+        plan, info = ctrl.solve(xs[k], zs[k], guess=guess)
+        t_ip_cpu.append(time.thread_time() - c0)
+        t_ip.append(info["solve_time"])
+        gaps.append(ctrl.plan_cost(xs[k], zs[k], rti_plans[k]) / info["cost"] - 1.0)
+        du.append(abs(plan[0] - cmds[k]))
+    t_ip = np.array(t_ip)
+    med, p90 = np.median(t_step), np.percentile(t_step, 90)
+    ratio = np.median(t_ip) / np.median(t_step[sl])
+    print(f"\nnonlinear MPC: passenger-car, spencer1997-passenger-car, N = {N}, period {PERIOD * 1e3:g} ms, "
+          f"{nx} states, QP solver {ctrl.solver}, compiled {ctrl.native}; built in {build:.1f} s")
+    print(f"  RTI, {NMPC_STEPS} steps:  step() median {fmt(med)}, p90 {fmt(p90)}, max {fmt(t_step.max())} (wall)")
+    print(f"                     its thread's CPU time: median {fmt(np.median(t_cpu))}, "
+          f"p90 {fmt(np.percentile(t_cpu, 90))}, max {fmt(np.max(t_cpu))} (the wall time less the time "
+          f"other processes had the core)")
+    print(f"    compiled integration + linearisation + condensing: median {fmt(np.median(t_prep))}, "
+          f"p90 {fmt(np.percentile(t_prep, 90))}")
+    print(f"    QP ({ctrl.solver}, {N} commands):                   median {fmt(np.median(t_qp))}, "
+          f"p90 {fmt(np.percentile(t_qp, 90))}")
+    print(f"    failed iterations (fallback to the previous plan): {len(oks) - sum(oks)} of {len(oks)}; "
+          f"standalone commands = the loop's to {same:.2g}")
+    print(f"  Ipopt to convergence, {IPOPT_STEPS} steps (warm): median {fmt(np.median(t_ip))}, "
+          f"p90 {fmt(np.percentile(t_ip, 90))} (wall); CPU median {fmt(np.median(t_ip_cpu))}")
+    print(f"  ratio of medians on the same {IPOPT_STEPS} states: {ratio:8.0f}x")
+    print(f"  RTI plan's cost above Ipopt's optimum: median {100 * np.median(gaps):.3g} %, "
+          f"max {100 * np.max(gaps):.3g} %; first command within 0.045 V at "
+          f"{100 * np.mean(np.array(du) <= 0.045):.0f} % (max diff {np.max(du):.3g} V)")
+    print(f"  closed loop per sample (plant step included): nmpc {fmt(loop['nmpc'])}, "
+          f"mpc+sfm {fmt(loop['mpc+sfm'])}")
+    return [(f"NMPC RTI median <= {NMPC_MEDIAN * 1e3:g} ms", med <= NMPC_MEDIAN),
+            (f"NMPC RTI p90 <= {NMPC_P90 * 1e3:g} ms", p90 <= NMPC_P90),
+            (f"NMPC RTI >= {NMPC_RATIO:g}x faster than Ipopt", ratio >= NMPC_RATIO)]
+
+
+def pays(seeds: int = 5) -> None:
+    """The nonlinear MPC against the linear MPC, clipped LQR and skyhook, all with the MR damper."""
+    from mrsuspension.compare import compare
+    car, damper = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
+    names = ["nmpc", "mpc+sfm", "lqr+sfm", "skyhook+sfm"]
+    t0 = time.perf_counter()
+    table = compare(car, damper, "iso-C", duration=10.0, seeds=seeds, controllers=names)
+    print(f"\ncompare, ISO C at 20 m/s, 10 s, seeds 0-{seeds - 1}: {time.perf_counter() - t0:.0f} s")
+    print(table.table())
+    road = table.roads()[0]
+    for m in ("body_acceleration_wk_rms", "suspension_travel_rms", "tyre_load_rms_ratio"):
+        for other in names[1:]:
+            d, hw, n = table.difference("nmpc", other, road, m)
+            base = table.stat(other, road, m).mean
+            print(f"  nmpc - {other:12s} {m:26s} {d:+.4g} +- {hw:.2g} ({100 * d / base:+.2f} %, {n} seeds)")
+    for name in names + ["passive"]:
+        runs = [r for r in table.runs if r.controller == name and r.error is None]
+        print(f"  {name:12s} wall per sample {1e3 * np.mean([r.wall_time for r in runs]) / 1e4:.3f} ms "
+              f"(run, build included)")
+
+
 def main() -> int:
     print(machine())
+    if "--pays" in sys.argv:
+        pays()
+        return 0
+    if "--nmpc" in sys.argv:
+        verdicts = nmpc_timings()
+        for name, ok in verdicts:
+            print(f"  target {name}: {'MET' if ok else 'NOT met'}")
+        return 0
     design = lqr(ms.load_vehicle("thesis"))
     road = ms.iso8608("C", 20.0, seed=1)
     verdicts = []
@@ -124,6 +261,10 @@ def main() -> int:
         for name, ok in checks:
             print(f"  target {name}: {'MET' if ok else 'NOT met'}")
         verdicts += checks
+    more = nmpc_timings()
+    for name, ok in more:
+        print(f"  target {name}: {'MET' if ok else 'NOT met'}")
+    verdicts += more
     print(f"\nall targets: {'MET' if all(ok for _, ok in verdicts) else 'NOT all met'}")
     return 0
 
