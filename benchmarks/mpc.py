@@ -4,7 +4,7 @@
 Usage: ``python benchmarks/mpc.py`` (both), ``python benchmarks/mpc.py --nmpc`` (the
 nonlinear MPC's timings only), ``python benchmarks/mpc.py --pays`` (the nonlinear MPC against
 ``mpc+sfm``, ``lqr+sfm`` and ``skyhook+sfm`` in ``compare`` over five seeds of the default
-scenario; about two minutes).
+scenario, with ``nmpc-predicted`` beside it; about two minutes).
 
 Both controllers solve the same problem (same discrete model, horizon, cost
 and semi-active bounds) at the same states: a sequence of relative states
@@ -128,7 +128,7 @@ def nmpc_timings() -> list:
     xs = np.array([[r.states[n][k] for n in names] for k in range(NMPC_STEPS)])
     zs = np.asarray(r["road_displacement"][:NMPC_STEPS])
     ctrl.reset()
-    t_step, t_prep, t_qp, oks, cmds, t_cpu = [], [], [], [], [], []
+    t_step, t_prep, t_qp, oks, cmds, t_cpu, t_wall = [], [], [], [], [], [], []
     N, nx = ctrl.horizon, ctrl.nx
     for k in range(NMPC_STEPS):
         s = ctrl.initial_memory(xs[k]) if ctrl._last is None else ctrl._last.copy()
@@ -138,9 +138,10 @@ def nmpc_timings() -> list:
         tb = time.perf_counter()
         ctrl._qp(h=prep[0], g=prep[1], lbx=ctrl.command_min - s[:N], ubx=ctrl.command_max - s[:N], x0=0)
         tc = time.perf_counter()
-        c0 = time.thread_time()
+        c0, w0 = time.thread_time(), time.perf_counter()
         u, info = ctrl.step(xs[k], zs[k])
         t_cpu.append(time.thread_time() - c0)
+        t_wall.append(time.perf_counter() - w0)
         t_step.append(info["solve_time"])
         t_prep.append(tb - ta)
         t_qp.append(tc - tb)
@@ -169,10 +170,12 @@ def nmpc_timings() -> list:
     ratio = np.median(t_ip) / np.median(t_step[sl])
     print(f"\nnonlinear MPC: passenger-car, spencer1997-passenger-car, N = {N}, period {PERIOD * 1e3:g} ms, "
           f"{nx} states, QP solver {ctrl.solver}, compiled {ctrl.native}; built in {build:.1f} s")
-    print(f"  RTI, {NMPC_STEPS} steps:  step() median {fmt(med)}, p90 {fmt(p90)}, max {fmt(t_step.max())} (wall)")
-    print(f"                     its thread's CPU time: median {fmt(np.median(t_cpu))}, "
-          f"p90 {fmt(np.percentile(t_cpu, 90))}, max {fmt(np.max(t_cpu))} (the wall time less the time "
-          f"other processes had the core)")
+    print(f"  RTI, {NMPC_STEPS} steps:  the CasADi step median {fmt(med)}, p90 {fmt(p90)}, "
+          f"max {fmt(t_step.max())} (wall)")
+    print(f"    step() with its Python: wall median {fmt(np.median(t_wall))}, p90 {fmt(np.percentile(t_wall, 90))}; "
+          f"its thread's CPU time median {fmt(np.median(t_cpu))}, p90 {fmt(np.percentile(t_cpu, 90))}, "
+          f"max {fmt(np.max(t_cpu))}")
+    print(f"    (CPU time: the wall time less the time other processes held the core)")
     print(f"    compiled integration + linearisation + condensing: median {fmt(np.median(t_prep))}, "
           f"p90 {fmt(np.percentile(t_prep, 90))}")
     print(f"    QP ({ctrl.solver}, {N} commands):                   median {fmt(np.median(t_qp))}, "
@@ -196,7 +199,7 @@ def pays(seeds: int = 5) -> None:
     """The nonlinear MPC against the linear MPC, clipped LQR and skyhook, all with the MR damper."""
     from mrsuspension.compare import compare
     car, damper = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
-    names = ["nmpc", "mpc+sfm", "lqr+sfm", "skyhook+sfm"]
+    names = ["nmpc", "nmpc-predicted", "mpc+sfm", "lqr+sfm", "skyhook+sfm"]
     t0 = time.perf_counter()
     table = compare(car, damper, "iso-C", duration=10.0, seeds=seeds, controllers=names)
     print(f"\ncompare, ISO C at 20 m/s, 10 s, seeds 0-{seeds - 1}: {time.perf_counter() - t0:.0f} s")

@@ -36,6 +36,10 @@ Controller names
     MR damper's command on the car with the damper's own model (its plan
     starts from the model's states, an idealised observer); no damper
     controller is paired with it.
+``nmpc-predicted``
+    The same, its plan starting from the damper's internal states as it
+    predicted them at the previous sample (no estimator; the car's states
+    are still read from the model).
 
 Runs are independent: with ``workers > 1`` they run in parallel processes on
 this machine, and with ``scheduler`` on a Dask cluster (``dask.distributed``,
@@ -138,7 +142,7 @@ def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: floa
     if not isinstance(name, str):
         raise BadType(f"a controller name must be a str, got {type(name).__name__}")
     if check_only:
-        if name in ("passive", "mr-constant", "active-lqr", "nmpc"):
+        if name in ("passive", "mr-constant", "active-lqr", "nmpc", "nmpc-predicted"):
             return None, None
     if name == "passive":
         # the car's own damper: the passive car the semi-active one is compared with
@@ -149,16 +153,17 @@ def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: floa
     if name == "active-lqr":
         from .control.linear import lqr  # python-control's import costs a second: only for the rows using it
         return controller(lqr_law(lqr(car).K, name="lqr"), direct("ideal-active")), None
-    if name == "nmpc":
+    if name in ("nmpc", "nmpc-predicted"):
         # its output is the damper's command: no damper controller is paired with it
         from .control.nmpc import nmpc, nmpc_controller
-        return nmpc_controller(nmpc(car, damper, period=period)), damper
+        return nmpc_controller(nmpc(car, damper, period=period),
+                               "model" if name == "nmpc" else "predicted"), damper
     system, sep, layer = name.partition("+")
     systems = [*SYSTEM_LAWS, "lqr", "mpc", "mpc-preview", "mpc-control"]
     if not sep or system not in systems or layer not in DAMPER_LAWS or layer == "active":
-        raise BadInput(f"unknown controller {name!r}: give passive, mr-constant, active-lqr, nmpc or "
-                         f"SYSTEM+DAMPER with SYSTEM one of {', '.join(systems)} and DAMPER one of "
-                         f"{', '.join(k for k in DAMPER_LAWS if k != 'active')}")
+        raise BadInput(f"unknown controller {name!r}: give passive, mr-constant, active-lqr, nmpc, "
+                         f"nmpc-predicted or SYSTEM+DAMPER with SYSTEM one of {', '.join(systems)} and DAMPER "
+                         f"one of {', '.join(k for k in DAMPER_LAWS if k != 'active')}")
     if check_only:
         return None, None
     if system == "lqr":
@@ -181,7 +186,8 @@ def controller_names() -> list[tuple[str, str]]:
     out = [("passive", "the passive suspension of eq. 3.1 (the reference row)"),
            ("mr-constant", "the MR damper held at --command (default 0)"),
            ("active-lqr", "ideal active actuator with the LQR law (reads the tyre deflection)"),
-           ("nmpc", "nonlinear MPC on the damper model, the command planned directly (reads the model's states)")]
+           ("nmpc", "nonlinear MPC on the damper model, the command planned directly (reads the model's states)"),
+           ("nmpc-predicted", "the same, the damper's internal states from its own prediction (no estimator)")]
     systems = {**{k: f"{k} (system law)" for k in sl}, "lqr": "LQR clipped to the dissipative set",
                "mpc": "the CasADi semi-active MPC (dense QP, daqp)",
                "mpc-preview": "the CasADi MPC with an ideal preview of the road velocity over its horizon",
@@ -271,7 +277,7 @@ _MR_LAYERS = ("sfm", "sfm-thesis", "hsf", "inverse")
 
 
 def _is_mr(name: str) -> bool:
-    return name in ("mr-constant", "nmpc") or name.partition("+")[2] in _MR_LAYERS
+    return name in ("mr-constant", "nmpc", "nmpc-predicted") or name.partition("+")[2] in _MR_LAYERS
 
 
 def interval(values, confidence: float = CONFIDENCE) -> tuple[float, float]:

@@ -161,11 +161,18 @@ def test_command_range_and_dissipation_in_the_loop(ctrl, car, spencer):
 
 
 def test_compare_runs_nmpc(car, spencer):
-    table = compare(car, spencer, "iso-C", duration=0.5, seeds=1, controllers=["nmpc"])
-    run = [r for r in table.runs if r.controller == "nmpc"][0]
-    assert run.error is None, run.error
-    assert run.metrics["command_range_violations"] == 0
-    assert "nmpc" in table.table()
+    table = compare(car, spencer, "iso-C", duration=0.5, seeds=1, controllers=["nmpc", "nmpc-predicted"])
+    runs = {r.controller: r for r in table.runs}
+    for name in ("nmpc", "nmpc-predicted"):
+        assert runs[name].error is None, runs[name].error
+        assert runs[name].metrics["command_range_violations"] == 0
+        assert name in table.table()
+    # the damper's internal states predicted from the last sample instead of read from the model: the
+    # car's states are exact, and they drive the hysteresis back onto the model's branch (3 s of ISO C
+    # measured 0.01 % apart)
+    wk = [runs[n].metrics["body_acceleration_wk_rms"] for n in ("nmpc", "nmpc-predicted")]
+    assert abs(wk[1] / wk[0] - 1) < 0.01, wk
+    assert runs["nmpc"].metrics["body_acceleration_wk_rms"] < runs["passive"].metrics["body_acceleration_wk_rms"]
     c, d = controller_by_name("nmpc", car, spencer)
     assert isinstance(c, NMPCController) and c.name == "nmpc" and d is spencer
 
@@ -185,3 +192,5 @@ def test_bad_input(car, spencer, ctrl):
         closed_loop(car, _linear_damper(), nmpc_controller(ctrl), ms.bump(), duration=0.01)
     with pytest.raises(TypeError, match="nmpc_controller takes"):
         nmpc_controller(mpc(car))
+    with pytest.raises(ValueError, match="internal_states"):
+        nmpc_controller(ctrl, "estimated")

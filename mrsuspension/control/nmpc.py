@@ -68,7 +68,8 @@ from .laws import Controller, DamperLaw, SystemLaw
 from .linear import DEFAULT_FORCE_WEIGHT, lqr
 from .mpc import _SOLVER_OPTIONS, SOLVER_PREFERENCE, MPCError, available_solvers, discretize
 
-__all__ = ["NMPC", "nmpc", "NMPCController", "nmpc_controller", "DEFAULT_HORIZON", "MAX_HORIZON"]
+__all__ = ["NMPC", "nmpc", "NMPCController", "nmpc_controller", "DEFAULT_HORIZON", "MAX_HORIZON",
+           "INTERNAL_STATES"]
 
 #: Default horizon [intervals of the control period].
 DEFAULT_HORIZON = 20
@@ -338,6 +339,12 @@ class NMPC:
         f_next = self._force(ca.if_else(ok, Xnew[:, 0], x0), Unew[0], zr)
         self._rti = ca.Function("nmpc_rti", [x0, zr, s], [Unew[0], shifted, Unew, f_next, cost_, worst_, ok],
                                 ["x0", "z_r", "s"], ["command", "s_next", "plan", "force", "cost", "worst", "ok"])
+        # one interval with the applied command: the damper's internal states at the next sample, for a
+        # plan that does not read them from the model (INTERNAL_STATES 'predicted')
+        xp, up = ca.MX.sym("x", nx), ca.MX.sym("u")
+        pred = ca.Function("nmpc_predict", [xp, up, zr], [self._interval()(xp, up, zr)[0]])
+        self._predict = native(pred) if compile_native else pred
+        self._car_mask = np.array([1.0 if n in ("z_b", "v_b", "z_w", "v_w") else 0.0 for n in self.state_names])
         x_init = ca.MX.sym("x", nx)
         self._init = ca.Function("nmpc_init", [x_init],
                                  [ca.vertcat(ca.MX.ones(N) * lo, ca.repmat(x_init, N, 1))])
@@ -562,10 +569,11 @@ class NMPCController(Controller):
     """
 
     nmpc: NMPC = field(default=None, repr=False, compare=False)
+    internal_states: str = "model"
 
     @property
     def name(self) -> str:
-        return "nmpc"
+        return "nmpc" if self.internal_states == "model" else "nmpc-predicted"
 
     def function(self, ctx, extra=()):
         ctrl = self.nmpc
@@ -586,26 +594,58 @@ class NMPCController(Controller):
         m = ca.MX.sym("m", len(self.needs))
         s = ca.MX.sym("s", self.n_state)
         p = ca.MX.sym("theta", len(self.parameters))
-        x = extra[1][:ctrl.nx]
+        x_plant = extra[1][:ctrl.nx]
         iz_w = ctrl.state_names.index("z_w")
-        z_r = x[iz_w] - m[self.needs.index("tyre_deflection")]
-        u, s_next, _, force, _, _, _ = ctrl._rti(x, z_r, s)
+        z_r = x_plant[iz_w] - m[self.needs.index("tyre_deflection")]
+        mem = s[:ctrl.n_state]
+        if self.internal_states == "model":
+            x = x_plant
+        else:
+            # the car's states from the plant, the damper's from the last sample's one-step prediction
+            car = ca.DM(ctrl._car_mask)
+            x = car * x_plant + (1 - car) * s[ctrl.n_state:]
+        u, s_next, _, force, _, _, _ = ctrl._rti(x, z_r, mem)
+        if self.internal_states != "model":
+            s_next = ca.vertcat(s_next, ctrl._predict(x, u, z_r))
         step = ca.Function("control_law", [m, s, p, *extra], [u, s_next, force],
                            ["m", "s", "p", *[f"extra{k}" for k in range(len(extra))]],
                            ["command", "s_next", "f_d"])
-        init = ca.Function("control_init", [m, p, *extra], [ctrl._init(x)])
+        s0 = ctrl._init(x_plant)
+        if self.internal_states != "model":
+            s0 = ca.vertcat(s0, x_plant)  # the run starts at rest, in a known state
+        init = ca.Function("control_init", [m, p, *extra], [s0])
         return step, init
 
 
-def nmpc_controller(ctrl: NMPC) -> NMPCController:
+#: Where the plan's damper states come from in the loop: ``'model'`` (the
+#: plant model's, an idealised observer) or ``'predicted'`` (the NMPC's own
+#: one-step prediction from the last sample with the applied command, driven
+#: by the car's states: an open-loop observer, no estimator).
+INTERNAL_STATES = ("model", "predicted")
+
+
+def nmpc_controller(ctrl: NMPC, internal_states: str = "model") -> NMPCController:
     """The NMPC as a closed-loop controller (its command is the damper's; no damper law is paired).
+
+    Parameters
+    ----------
+    ctrl : NMPC
+    internal_states : {'model', 'predicted'}
+        The damper's internal states the plan starts from: the plant
+        model's (named ``'nmpc'``), or the NMPC's own prediction of them
+        from the previous sample (``'nmpc-predicted'``; the car's states
+        are read from the model in both).
 
     ``desired_force`` in the loop's results is the damper force the model
     predicts at the next sample under the planned command.
     """
     if not isinstance(ctrl, NMPC):
         raise BadType(f"nmpc_controller takes the NMPC of nmpc(car, damper), got {type(ctrl).__name__}")
-    system = SystemLaw("nmpc", (), ("tyre_deflection",), _unused_law, n_state=ctrl.n_state,
+    if internal_states not in INTERNAL_STATES:
+        raise BadInput(f"internal_states must be one of {', '.join(map(repr, INTERNAL_STATES))}, "
+                       f"got {internal_states!r}"[:200])
+    extra = 0 if internal_states == "model" else ctrl.nx
+    system = SystemLaw("nmpc", (), ("tyre_deflection",), _unused_law, n_state=ctrl.n_state + extra,
                        symbolic="MX", description=f"nonlinear MPC on the damper model, horizon {ctrl.horizon}")
     layer = DamperLaw("command", (), (), 0, _unused_law, description="the NMPC's command")
-    return NMPCController(system, layer, (), nmpc=ctrl)
+    return NMPCController(system, layer, (), nmpc=ctrl, internal_states=internal_states)
