@@ -75,7 +75,9 @@ rms from the saturated ``-K_d q``, the same command at 99.7 % of the
 samples). On the ideal device, which delivers the force itself, the
 difference shows on the default car: ``mpc+ideal`` about 1.5 % better than
 ``lqr+ideal`` on the Wk-weighted acceleration, 1.3 % worse on the tyre
-load.
+load. The nonlinear MPC of :mod:`~mrsuspension.control.nmpc` plans the MR
+damper's command on its own model instead, with this MPC's cost and
+terminal cost.
 """
 
 from __future__ import annotations

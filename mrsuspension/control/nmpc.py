@@ -39,15 +39,37 @@ to machine code (:mod:`~mrsuspension.native`); the QP is a node after it.
 :meth:`NMPC.solve` solves the same problem to convergence with Ipopt (the
 stage equations as constraints, exact Hessian), for checking.
 
+The next nodes keep the car's states from the linearised step and the
+damper's internal states as integrated: a linear update of a stiff
+hysteretic state overshoots its bound, and the next Newton solve from there
+diverged (on ISO C, 1995 of 2000 periods, before this was done). An
+iteration that still fails (a Newton residual above 1e-6 or a non-finite
+number) applies the previous plan's command and restarts cold; on the
+benchmark's 2000 samples none did.
+
 **State.** The plan starts from the plant model's state as the closed loop
 integrates it: the car's positions and velocities and the damper's internal
 states (Bouc-Wen ``z``, Spencer's ``y`` and filtered command), which no
 sensor measures, and the road height (from the tyre deflection, which LQR
-reads too). That is an idealised observer. A car would need an estimator on
-the same model: an extended Kalman filter (or a moving-horizon estimator)
-driven by the measured damper force and deflection (and the body and wheel
-accelerations), with the road height as a slow random-walk state; that is
-not built here.
+reads too). That is an idealised observer. ``nmpc_controller(...,
+internal_states='predicted')`` (``nmpc-predicted`` in
+:func:`~mrsuspension.compare.compare`) takes the damper's states from its
+own one-step prediction with the applied command instead, and gives the same
+ride metrics to 0.02 % (five seeds of ISO C): the hysteresis is driven by
+the car's motion and forgets its start quickly. A car would need an
+estimator for what is left: the car's states and the road height, from the
+measured damper force, deflection and the body and wheel accelerations, for
+example an extended Kalman filter on the same model with the road height as
+a slow random-walk state; that is not built here.
+
+**Measured** (``benchmarks/mpc.py``; the default car and damper, N = 20 at
+1 ms, a 2-core machine shared with other work, load 4.6-7.1): the RTI step
+0.33-0.50 ms median wall time, of which the 20 shooting intervals take about
+seven eighths, the condensing 0.05 ms and the QP about 0.1 ms; Ipopt to
+convergence 25-44 ms (46-140 times longer). Over five seeds of ISO C at
+20 m/s against ``mpc+sfm``: -4.6 % Wk-weighted body acceleration, -14 %
+suspension travel, -3 % dynamic tyre load, each paired interval clear of 0,
+at 5-6 times its compute per sample.
 """
 
 from __future__ import annotations
