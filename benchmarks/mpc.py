@@ -4,7 +4,7 @@
 Usage: ``python benchmarks/mpc.py`` (both), ``python benchmarks/mpc.py --nmpc`` (the
 nonlinear MPC's timings only), ``python benchmarks/mpc.py --pays`` (the nonlinear MPC against
 ``mpc+sfm``, ``lqr+sfm`` and ``skyhook+sfm`` in ``compare`` over five seeds of the default
-scenario, with ``nmpc-predicted`` beside it; about two minutes).
+scenario, with ``nmpc-predicted`` and ``nmpc-ekf`` beside it; about two minutes).
 
 Both controllers solve the same problem (same discrete model, horizon, cost
 and semi-active bounds) at the same states: a sequence of relative states
@@ -199,7 +199,7 @@ def pays(seeds: int = 5) -> None:
     """The nonlinear MPC against the linear MPC, clipped LQR and skyhook, all with the MR damper."""
     from mrsuspension.compare import compare
     car, damper = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
-    names = ["nmpc", "nmpc-predicted", "mpc+sfm", "lqr+sfm", "skyhook+sfm"]
+    names = ["nmpc", "nmpc-predicted", "nmpc-ekf", "mpc+sfm", "lqr+sfm", "skyhook+sfm"]
     t0 = time.perf_counter()
     table = compare(car, damper, "iso-C", duration=10.0, seeds=seeds, controllers=names)
     print(f"\ncompare, ISO C at 20 m/s, 10 s, seeds 0-{seeds - 1}: {time.perf_counter() - t0:.0f} s")

@@ -40,6 +40,10 @@ Controller names
     The same, its plan starting from the damper's internal states as it
     predicted them at the previous sample (no estimator; the car's states
     are still read from the model).
+``nmpc-ekf``
+    The same, its plan starting from an extended Kalman filter's estimate
+    on the same model, from what a car measures (damper force and
+    deflection, body acceleration and velocity, wheel velocity).
 
 Runs are independent: with ``workers > 1`` they run in parallel processes on
 this machine, and with ``scheduler`` on a Dask cluster (``dask.distributed``,
@@ -99,6 +103,10 @@ _NO_CHANGE = {"steady_state_error", "command_min", "command_max", "command_range
               "energy_dissipated"}
 
 
+#: The nonlinear MPC's names and their observers (control.nmpc.nmpc_controller).
+_NMPC_NAMES = {"nmpc": "model", "nmpc-predicted": "predicted", "nmpc-ekf": "ekf"}
+
+
 def _controller_list(controllers) -> list[str]:
     """``controllers`` as a list of distinct names (the default set for
     None); a string, a non-sequence, a non-name or a repeated name is
@@ -142,7 +150,7 @@ def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: floa
     if not isinstance(name, str):
         raise BadType(f"a controller name must be a str, got {type(name).__name__}")
     if check_only:
-        if name in ("passive", "mr-constant", "active-lqr", "nmpc", "nmpc-predicted"):
+        if name in ("passive", "mr-constant", "active-lqr", *_NMPC_NAMES):
             return None, None
     if name == "passive":
         # the car's own damper: the passive car the semi-active one is compared with
@@ -153,16 +161,15 @@ def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: floa
     if name == "active-lqr":
         from .control.linear import lqr  # python-control's import costs a second: only for the rows using it
         return controller(lqr_law(lqr(car).K, name="lqr"), direct("ideal-active")), None
-    if name in ("nmpc", "nmpc-predicted"):
+    if name in _NMPC_NAMES:
         # its output is the damper's command: no damper controller is paired with it
         from .control.nmpc import nmpc, nmpc_controller
-        return nmpc_controller(nmpc(car, damper, period=period),
-                               "model" if name == "nmpc" else "predicted"), damper
+        return nmpc_controller(nmpc(car, damper, period=period), _NMPC_NAMES[name]), damper
     system, sep, layer = name.partition("+")
     systems = [*SYSTEM_LAWS, "lqr", "mpc", "mpc-preview", "mpc-control"]
     if not sep or system not in systems or layer not in DAMPER_LAWS or layer == "active":
-        raise BadInput(f"unknown controller {name!r}: give passive, mr-constant, active-lqr, nmpc, "
-                         f"nmpc-predicted or SYSTEM+DAMPER with SYSTEM one of {', '.join(systems)} and DAMPER "
+        raise BadInput(f"unknown controller {name!r}: give passive, mr-constant, active-lqr, "
+                         f"{', '.join(_NMPC_NAMES)} or SYSTEM+DAMPER with SYSTEM one of {', '.join(systems)} and DAMPER "
                          f"one of {', '.join(k for k in DAMPER_LAWS if k != 'active')}")
     if check_only:
         return None, None
@@ -187,7 +194,8 @@ def controller_names() -> list[tuple[str, str]]:
            ("mr-constant", "the MR damper held at --command (default 0)"),
            ("active-lqr", "ideal active actuator with the LQR law (reads the tyre deflection)"),
            ("nmpc", "nonlinear MPC on the damper model, the command planned directly (reads the model's states)"),
-           ("nmpc-predicted", "the same, the damper's internal states from its own prediction (no estimator)")]
+           ("nmpc-predicted", "the same, the damper's internal states from its own prediction (no estimator)"),
+           ("nmpc-ekf", "the same from an extended Kalman filter on what a car measures")]
     systems = {**{k: f"{k} (system law)" for k in sl}, "lqr": "LQR clipped to the dissipative set",
                "mpc": "the CasADi semi-active MPC (dense QP, daqp)",
                "mpc-preview": "the CasADi MPC with an ideal preview of the road velocity over its horizon",
@@ -277,7 +285,7 @@ _MR_LAYERS = ("sfm", "sfm-thesis", "hsf", "inverse")
 
 
 def _is_mr(name: str) -> bool:
-    return name in ("mr-constant", "nmpc", "nmpc-predicted") or name.partition("+")[2] in _MR_LAYERS
+    return name == "mr-constant" or name in _NMPC_NAMES or name.partition("+")[2] in _MR_LAYERS
 
 
 def interval(values, confidence: float = CONFIDENCE) -> tuple[float, float]:

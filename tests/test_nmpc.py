@@ -160,18 +160,54 @@ def test_command_range_and_dissipation_in_the_loop(ctrl, car, spencer):
     assert np.mean(F[moving] * v[moving] >= 0) > 0.99
 
 
+def test_ekf_tracks_the_plants_states(ctrl, car, spencer):
+    """The NMPC's extended Kalman filter, fed what a car measures from a run of
+    another controller, follows that run's states and road height."""
+    from mrsuspension.control.laws import controller
+    from mrsuspension.control.nmpc import EKF_MEASUREMENTS, _ekf
+    r = closed_loop(car, spencer, controller("skyhook", "sfm"), ms.iso8608("C", 20.0, seed=3), duration=1.0)
+    needs = tuple(EKF_MEASUREMENTS)
+    ekf = _ekf(ctrl, needs)
+    source = {"body_velocity": "v_b", "wheel_velocity": "v_w", "body_acceleration": "body_acceleration",
+              "suspension_deflection": "suspension_deflection", "damper_force": "mr_force"}
+    X = np.array([r.states[n] for n in ctrl.state_names])
+    zr, u = r["road_displacement"], r["command"]
+    rng = np.random.default_rng(0)
+    sigma = np.array([EKF_MEASUREMENTS[n] for n in needs])
+    names = [*ctrl.state_names, "z_r"]
+    scale = np.r_[X.std(axis=1), zr.std()]
+    for noisy in (False, True):
+        xi, P = np.r_[X[:, 0], zr[0]], np.eye(ctrl.nx + 1) * 1e-12
+        err = []
+        for k in range(1, 1000):
+            m = np.array([r[source[n]][k] for n in needs]) + (rng.normal(size=len(needs)) * sigma if noisy else 0)
+            xi, P = (np.asarray(v) for v in ekf(xi, P, u[k - 1], m))  # the command held over the last period
+            xi = xi.ravel()
+            err.append(xi - np.r_[X[:, k], zr[k]])
+        rel = dict(zip(names, np.sqrt(np.mean(np.array(err)[200:] ** 2, axis=0)) / scale))
+        # measured, of each state's spread over the run, clean / with the assumed sensor noise: car
+        # states 0.1 % / 1-2 %, Bouc-Wen z 2.6 % / 5.6 %, road height 16 % / 17 % (an unpredicted road
+        # is a random walk to the filter; without its updates the road height error would be 100 %)
+        for n in ("z_b", "v_b", "z_w"):
+            assert rel[n] < (0.005 if not noisy else 0.05), (n, rel)
+        assert rel["v_w"] < 0.05 and rel["z"] < 0.12 and rel["z_r"] < 0.3, rel
+
+
 def test_compare_runs_nmpc(car, spencer):
-    table = compare(car, spencer, "iso-C", duration=0.5, seeds=1, controllers=["nmpc", "nmpc-predicted"])
+    names = ["nmpc", "nmpc-predicted", "nmpc-ekf"]
+    table = compare(car, spencer, "iso-C", duration=0.5, seeds=1, controllers=names)
     runs = {r.controller: r for r in table.runs}
-    for name in ("nmpc", "nmpc-predicted"):
+    for name in names:
         assert runs[name].error is None, runs[name].error
         assert runs[name].metrics["command_range_violations"] == 0
         assert name in table.table()
     # the damper's internal states predicted from the last sample instead of read from the model: the
     # car's states are exact, and they drive the hysteresis back onto the model's branch (3 s of ISO C
     # measured 0.01 % apart)
-    wk = [runs[n].metrics["body_acceleration_wk_rms"] for n in ("nmpc", "nmpc-predicted")]
+    wk = [runs[n].metrics["body_acceleration_wk_rms"] for n in names]
     assert abs(wk[1] / wk[0] - 1) < 0.01, wk
+    # every state from the filter on what a car measures: 3 s of ISO C measured 0.2 % apart
+    assert abs(wk[2] / wk[0] - 1) < 0.03, wk
     assert runs["nmpc"].metrics["body_acceleration_wk_rms"] < runs["passive"].metrics["body_acceleration_wk_rms"]
     c, d = controller_by_name("nmpc", car, spencer)
     assert isinstance(c, NMPCController) and c.name == "nmpc" and d is spencer
@@ -192,5 +228,5 @@ def test_bad_input(car, spencer, ctrl):
         closed_loop(car, _linear_damper(), nmpc_controller(ctrl), ms.bump(), duration=0.01)
     with pytest.raises(TypeError, match="nmpc_controller takes"):
         nmpc_controller(mpc(car))
-    with pytest.raises(ValueError, match="internal_states"):
+    with pytest.raises(ValueError, match="observer"):
         nmpc_controller(ctrl, "estimated")

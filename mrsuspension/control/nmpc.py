@@ -52,7 +52,7 @@ integrates it: the car's positions and velocities and the damper's internal
 states (Bouc-Wen ``z``, Spencer's ``y`` and filtered command), which no
 sensor measures, and the road height (from the tyre deflection, which LQR
 reads too). That is an idealised observer. ``nmpc_controller(...,
-internal_states='predicted')`` (``nmpc-predicted`` in
+observer='predicted')`` (``nmpc-predicted`` in
 :func:`~mrsuspension.compare.compare`) takes the damper's states from its
 own one-step prediction with the applied command instead, and gives the same
 ride metrics to 0.02 % (five seeds of ISO C): the hysteresis is driven by
@@ -91,7 +91,7 @@ from .linear import DEFAULT_FORCE_WEIGHT, lqr
 from .mpc import _SOLVER_OPTIONS, SOLVER_PREFERENCE, MPCError, available_solvers, discretize
 
 __all__ = ["NMPC", "nmpc", "NMPCController", "nmpc_controller", "DEFAULT_HORIZON", "MAX_HORIZON",
-           "INTERNAL_STATES"]
+           "OBSERVERS", "EKF_MEASUREMENTS"]
 
 #: Default horizon [intervals of the control period].
 DEFAULT_HORIZON = 20
@@ -362,7 +362,7 @@ class NMPC:
         self._rti = ca.Function("nmpc_rti", [x0, zr, s], [Unew[0], shifted, Unew, f_next, cost_, worst_, ok],
                                 ["x0", "z_r", "s"], ["command", "s_next", "plan", "force", "cost", "worst", "ok"])
         # one interval with the applied command: the damper's internal states at the next sample, for a
-        # plan that does not read them from the model (INTERNAL_STATES 'predicted')
+        # plan that does not read them from the model (observer 'predicted')
         xp, up = ca.MX.sym("x", nx), ca.MX.sym("u")
         pred = ca.Function("nmpc_predict", [xp, up, zr], [self._interval()(xp, up, zr)[0]])
         self._predict = native(pred) if compile_native else pred
@@ -573,29 +573,92 @@ def nmpc(car: QuarterCar, damper: Damper, horizon: int = DEFAULT_HORIZON, period
 
 # -- in the closed loop ----------------------------------------------------------------
 
+#: Where the plan's starting state comes from in the loop (see :func:`nmpc_controller`).
+OBSERVERS = ("model", "predicted", "ekf")
+
+#: The measurements the extended Kalman filter reads, and its sensor noise
+#: (standard deviations, SI): what the filter assumes, not what the loop adds.
+EKF_MEASUREMENTS = {"body_velocity": 0.01, "body_acceleration": 0.1, "wheel_velocity": 0.01,
+                    "suspension_deflection": 5e-4, "damper_force": 20.0}
+#: Its process noise per sample (standard deviations): the road height as a
+#: random walk of a rough road's rms velocity (0.34 m/s on ISO C at 20 m/s)
+#: times the period; the wheel's velocity by the unknown road velocity
+#: through the tyre's damping; small model errors elsewhere.
+EKF_ROAD_VELOCITY = 0.34
+_EKF_PROCESS = {"z_b": 1e-6, "v_b": 1e-4, "z_w": 1e-6, "v_w": 1e-3}
+_EKF_DAMPER_PROCESS = 1e-4
+
+
 def _unused_law(*args, **kwargs):  # pragma: no cover - the NMPC controller builds its own function
     raise RuntimeError("the NMPC's layers are not called on their own")
 
 
+def _ekf(ctrl: NMPC, needs: tuple[str, ...]) -> ca.Function:
+    """One step of an extended Kalman filter on the NMPC's model:
+    ``(xi, P, u_prev, m) -> (xi_next, P_next)`` with ``xi = (x, z_r)``.
+
+    The prediction is the NMPC's own interval with the command held over the
+    last period (its exact derivative ``A``); the road height's column
+    follows from the lift invariance (a car lifted with its road moves the
+    same: ``dx_end/dz_r = l - A l``, ``l`` the lift of ``z_b`` and ``z_w``).
+    The update is the measurement model's exact Jacobian, in Joseph form."""
+    nx, T = ctrl.nx, ctrl.period
+    dae = ctrl.model.dae
+    g = dae.explicit_algebraic()
+    out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
+    x, u, zr = ca.SX.sym("x", nx), ca.SX.sym("u"), ca.SX.sym("z_r")
+    inputs = {"command": u, "road_displacement": zr, "road_velocity": ca.SX(0)}
+    uvec = ca.vertcat(*[inputs[n] for n in dae.input_names])
+    p = ca.DM(dae.parameter_vector(None))
+    names = {**{n: g[k] for k, n in enumerate(dae.algebraic_names)},
+             **{n: out[k] for k, n in enumerate(dae.output_names)},
+             **{n: dae.x[k] for k, n in enumerate(dae.state_names)}}
+    source = {"body_velocity": "v_b", "wheel_velocity": "v_w", "body_acceleration": "body_acceleration",
+              "suspension_deflection": "suspension_deflection", "damper_force": "mr_force",
+              "suspension_velocity": "suspension_velocity"}
+    h = ca.vertcat(*[names[source[n]] for n in needs])
+    h = ca.substitute(ca.substitute(h, dae.p, p), ca.vertcat(dae.x, dae.u), ca.vertcat(x, uvec))
+    xi = ca.vertcat(x, zr)
+    hfun = ca.Function("ekf_measure", [xi, u], [h, ca.jacobian(h, xi)])
+    R = ca.DM(np.diag([EKF_MEASUREMENTS[n] ** 2 for n in needs]))
+    q = [(_EKF_PROCESS.get(n, _EKF_DAMPER_PROCESS)) ** 2 for n in ctrl.state_names] + [(EKF_ROAD_VELOCITY * T) ** 2]
+    Q = ca.DM(np.diag(q))
+    lift = np.array([1.0 if n in ("z_b", "z_w") else 0.0 for n in ctrl.state_names])
+    interval = ctrl._interval()
+    Xi, Pm, up, m = ca.MX.sym("xi", nx + 1), ca.MX.sym("P", nx + 1, nx + 1), ca.MX.sym("u"), ca.MX.sym("m", len(needs))
+    x_pred, A, *_ = interval(Xi[:nx], up, Xi[nx])
+    Aa = ca.blockcat([[A, ca.DM(lift) - ca.mtimes(A, ca.DM(lift))], [ca.DM.zeros(1, nx), ca.DM.ones(1, 1)]])
+    xi_pred = ca.vertcat(x_pred, Xi[nx])
+    P_pred = ca.mtimes([Aa, Pm, Aa.T]) + Q
+    y, Hj = hfun(xi_pred, up)
+    S = ca.mtimes([Hj, P_pred, Hj.T]) + R
+    K = ca.mtimes(P_pred, ca.solve(S, Hj).T)
+    IKH = ca.DM.eye(nx + 1) - ca.mtimes(K, Hj)
+    P_new = ca.mtimes([IKH, P_pred, IKH.T]) + ca.mtimes([K, R, K.T])
+    xi_new = xi_pred + ca.mtimes(K, m - y)
+    f = ca.Function("nmpc_ekf", [Xi, Pm, up, m], [xi_new, 0.5 * (P_new + P_new.T)])
+    return native(f)
+
+
 @dataclass(frozen=True)
 class NMPCController(Controller):
-    """The NMPC as a controller of the closed loop (named ``'nmpc'``).
+    """The NMPC as a controller of the closed loop (named ``'nmpc'``, ``'nmpc-predicted'``, ``'nmpc-ekf'``).
 
     The loop hands a controller's function the plant's states as its extra
-    inputs (:meth:`~mrsuspension.control.laws.Controller.function`); the
-    NMPC's plan starts from the model's states read there (an idealised
-    observer, see the module notes) and the road height from the tyre
-    deflection. Its memory is the shifted warm start. Run it with the car
-    and damper it was built for: the loop checks the state's size and the
-    command range.
+    inputs (:meth:`~mrsuspension.control.laws.Controller.function`); with
+    ``observer='model'`` the NMPC's plan starts from the model's states read
+    there (an idealised observer, see the module notes) and the road height
+    from the tyre deflection. Its memory is the shifted warm start (and the
+    observer's state). Run it with the car and damper it was built for: the
+    loop checks the state's size and the command range.
     """
 
     nmpc: NMPC = field(default=None, repr=False, compare=False)
-    internal_states: str = "model"
+    observer: str = "model"
 
     @property
     def name(self) -> str:
-        return "nmpc" if self.internal_states == "model" else "nmpc-predicted"
+        return "nmpc" if self.observer == "model" else f"nmpc-{self.observer}"
 
     def function(self, ctx, extra=()):
         ctrl = self.nmpc
@@ -613,61 +676,78 @@ class NMPCController(Controller):
             raise BadInput(f"the NMPC was built for a model of {ctrl.nx} states ({', '.join(ctrl.state_names)}), "
                            f"the loop's has {extra[1].numel() - len(ENERGY_STATES)}: run it with the car and "
                            f"damper it was built for")
-        m = ca.MX.sym("m", len(self.needs))
+        needs = self.needs
+        m = ca.MX.sym("m", len(needs))
         s = ca.MX.sym("s", self.n_state)
         p = ca.MX.sym("theta", len(self.parameters))
-        x_plant = extra[1][:ctrl.nx]
+        nx, n0 = ctrl.nx, ctrl.n_state
+        x_plant = extra[1][:nx]
         iz_w = ctrl.state_names.index("z_w")
-        z_r = x_plant[iz_w] - m[self.needs.index("tyre_deflection")]
-        mem = s[:ctrl.n_state]
-        if self.internal_states == "model":
-            x = x_plant
+        mem = s[:n0]
+        if self.observer == "ekf":
+            # the filter's state after the last sample, the last command, then its covariance
+            ekf = _ekf(ctrl, needs)
+            xi, u_prev = s[n0:n0 + nx + 1], s[n0 + nx + 1]
+            P = ca.reshape(s[n0 + nx + 2:], nx + 1, nx + 1)
+            xi, P = ekf(xi, P, u_prev, m)
+            x, z_r = xi[:nx], xi[nx]
         else:
-            # the car's states from the plant, the damper's from the last sample's one-step prediction
-            car = ca.DM(ctrl._car_mask)
-            x = car * x_plant + (1 - car) * s[ctrl.n_state:]
+            z_r = x_plant[iz_w] - m[needs.index("tyre_deflection")]
+            if self.observer == "model":
+                x = x_plant
+            else:
+                # the car's states from the plant, the damper's from the last sample's one-step prediction
+                car = ca.DM(ctrl._car_mask)
+                x = car * x_plant + (1 - car) * s[n0:]
         u, s_next, _, force, _, _, _ = ctrl._rti(x, z_r, mem)
-        if self.internal_states != "model":
+        if self.observer == "predicted":
             s_next = ca.vertcat(s_next, ctrl._predict(x, u, z_r))
+        elif self.observer == "ekf":
+            s_next = ca.vertcat(s_next, xi, u, ca.vec(P))
         step = ca.Function("control_law", [m, s, p, *extra], [u, s_next, force],
                            ["m", "s", "p", *[f"extra{k}" for k in range(len(extra))]],
                            ["command", "s_next", "f_d"])
         s0 = ctrl._init(x_plant)
-        if self.internal_states != "model":
+        if self.observer == "predicted":
             s0 = ca.vertcat(s0, x_plant)  # the run starts at rest, in a known state
+        elif self.observer == "ekf":
+            # at rest on a road whose height the first measurements tell (the tyre's static deflection)
+            z_r0 = x_plant[iz_w] - ctrl.rest["tyre_deflection"]
+            P0 = np.diag([1e-6 ** 2] * nx + [1e-6 ** 2])
+            s0 = ca.vertcat(s0, x_plant, z_r0, ctrl.command_min, ca.DM(P0.ravel(order="F")))
         init = ca.Function("control_init", [m, p, *extra], [s0])
         return step, init
 
 
-#: Where the plan's damper states come from in the loop: ``'model'`` (the
-#: plant model's, an idealised observer) or ``'predicted'`` (the NMPC's own
-#: one-step prediction from the last sample with the applied command, driven
-#: by the car's states: an open-loop observer, no estimator).
-INTERNAL_STATES = ("model", "predicted")
-
-
-def nmpc_controller(ctrl: NMPC, internal_states: str = "model") -> NMPCController:
+def nmpc_controller(ctrl: NMPC, observer: str = "model") -> NMPCController:
     """The NMPC as a closed-loop controller (its command is the damper's; no damper law is paired).
 
     Parameters
     ----------
     ctrl : NMPC
-    internal_states : {'model', 'predicted'}
-        The damper's internal states the plan starts from: the plant
-        model's (named ``'nmpc'``), or the NMPC's own prediction of them
-        from the previous sample (``'nmpc-predicted'``; the car's states
-        are read from the model in both).
+    observer : {'model', 'predicted', 'ekf'}
+        Where the plan's starting state comes from. ``'model'`` (named
+        ``'nmpc'``): the plant model's states, the road height from the tyre
+        deflection (an idealised observer). ``'predicted'``
+        (``'nmpc-predicted'``): the same, but the damper's internal states
+        from the NMPC's own one-step prediction with the applied command.
+        ``'ekf'`` (``'nmpc-ekf'``): an extended Kalman filter on the same
+        model estimates every state and the road height from what a car
+        measures (:data:`EKF_MEASUREMENTS`: the damper force and deflection,
+        the body's acceleration and velocity, the wheel's velocity),
+        started at the run's rest state.
 
     ``desired_force`` in the loop's results is the damper force the model
     predicts at the next sample under the planned command.
     """
     if not isinstance(ctrl, NMPC):
         raise BadType(f"nmpc_controller takes the NMPC of nmpc(car, damper), got {type(ctrl).__name__}")
-    if internal_states not in INTERNAL_STATES:
-        raise BadInput(f"internal_states must be one of {', '.join(map(repr, INTERNAL_STATES))}, "
-                       f"got {internal_states!r}"[:200])
-    extra = 0 if internal_states == "model" else ctrl.nx
-    system = SystemLaw("nmpc", (), ("tyre_deflection",), _unused_law, n_state=ctrl.n_state + extra,
-                       symbolic="MX", description=f"nonlinear MPC on the damper model, horizon {ctrl.horizon}")
+    if observer not in OBSERVERS:
+        raise BadInput(f"observer must be one of {', '.join(map(repr, OBSERVERS))}, got {observer!r}"[:200])
+    nx = ctrl.nx
+    extra = {"model": 0, "predicted": nx, "ekf": nx + 2 + (nx + 1) ** 2}[observer]
+    needs = tuple(EKF_MEASUREMENTS) if observer == "ekf" else ("tyre_deflection",)
+    system = SystemLaw("nmpc", (), needs, _unused_law, n_state=ctrl.n_state + extra, symbolic="MX",
+                       description=f"nonlinear MPC on the damper model, horizon {ctrl.horizon}")
     layer = DamperLaw("command", (), (), 0, _unused_law, description="the NMPC's command")
-    return NMPCController(system, layer, (), nmpc=ctrl, internal_states=internal_states)
+    return NMPCController(system, layer, (), nmpc=ctrl, observer=observer)
