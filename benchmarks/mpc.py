@@ -175,7 +175,7 @@ def nmpc_timings() -> list:
     print(f"    step() with its Python: wall median {fmt(np.median(t_wall))}, p90 {fmt(np.percentile(t_wall, 90))}; "
           f"its thread's CPU time median {fmt(np.median(t_cpu))}, p90 {fmt(np.percentile(t_cpu, 90))}, "
           f"max {fmt(np.max(t_cpu))}")
-    print(f"    (CPU time: the wall time less the time other processes held the core)")
+    print("    (CPU time: the wall time less the time other processes held the core)")
     print(f"    compiled integration + linearisation + condensing: median {fmt(np.median(t_prep))}, "
           f"p90 {fmt(np.percentile(t_prep, 90))}")
     print(f"    QP ({ctrl.solver}, {N} commands):                   median {fmt(np.median(t_qp))}, "

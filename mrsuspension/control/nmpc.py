@@ -42,7 +42,9 @@ stage equations as constraints, exact Hessian), for checking.
 The next nodes keep the car's states from the linearised step and the
 damper's internal states as integrated: a linear update of a stiff
 hysteretic state overshoots its bound, and the next Newton solve from there
-diverged (on ISO C, 1995 of 2000 periods, before this was done). An
+diverged (2 s of ISO C, before this was done: the iteration's numbers turned
+non-finite and the loop fell back to its adaptive kernel at 1995 of 2000
+periods). An
 iteration that still fails (a Newton residual above 1e-6 or a non-finite
 number) applies the previous plan's command and restarts cold; on the
 benchmark's 2000 samples none did.
@@ -56,11 +58,13 @@ observer='predicted')`` (``nmpc-predicted`` in
 :func:`~mrsuspension.compare.compare`) takes the damper's states from its
 own one-step prediction with the applied command instead, and gives the same
 ride metrics to 0.02 % (five seeds of ISO C): the hysteresis is driven by
-the car's motion and forgets its start quickly. A car would need an
-estimator for what is left: the car's states and the road height, from the
-measured damper force, deflection and the body and wheel accelerations, for
-example an extended Kalman filter on the same model with the road height as
-a slow random-walk state; that is not built here.
+the car's motion and forgets its start quickly. ``observer='ekf'``
+(``nmpc-ekf``) is what a car would run: an extended Kalman filter on the same
+model (:func:`_ekf`) estimates every state and the road height (a random
+walk) from the measured damper force and deflection, body acceleration and
+velocity and wheel velocity (:data:`EKF_MEASUREMENTS`); over the same five
+seeds it loses 0.3 % of Wk-weighted acceleration against the model's states
+and nothing measurable on travel and tyre load.
 
 **Measured** (``benchmarks/mpc.py``; the default car and damper, N = 20 at
 1 ms, a 2-core machine shared with other work, load 4.6-7.1): the RTI step
@@ -69,7 +73,7 @@ seven eighths, the condensing 0.05 ms and the QP about 0.1 ms; Ipopt to
 convergence 25-44 ms (46-140 times longer). Over five seeds of ISO C at
 20 m/s against ``mpc+sfm``: -4.6 % Wk-weighted body acceleration, -14 %
 suspension travel, -3 % dynamic tyre load, each paired interval clear of 0,
-at 5-6 times its compute per sample.
+at 5-6 times its compute per sample; ``nmpc-ekf`` -4.3 % on comfort.
 """
 
 from __future__ import annotations
