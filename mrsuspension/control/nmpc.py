@@ -140,11 +140,18 @@ class NMPC:
     n_state : int
         Size of the warm start kept between samples: the commands (``N``)
         and the shooting nodes ``1 .. N`` (``N nx``).
+    state_names : tuple of str
+        The model's states, the order of ``x`` in :meth:`step`.
+    x_rest : ndarray
+        The static equilibrium at the lowest command, road at height 0 [SI].
+    native : bool
+        Whether the integration, linearisation and condensing run as
+        compiled machine code.
     """
 
     def __init__(self, car, damper, horizon=DEFAULT_HORIZON, period=1e-3, *, substeps=1, weights=None,
                  force_weight=DEFAULT_FORCE_WEIGHT, parallel_damping=None, solver=None, regularisation=None,
-                 compile=True):
+                 native_code=True):
         if not isinstance(car, QuarterCar):
             raise BadType(f"car must be a QuarterCar (mrsuspension.load_vehicle('passenger-car')), "
                           f"got {type(car).__name__}")
@@ -186,7 +193,7 @@ class NMPC:
         self.design = lqr(car, weights, force_weight)
         self._terminal = discretize(self.design, T).P
         self._build_model()
-        self._build_rti(compile)
+        self._build_rti(native_code)
         self._nlp = None
         self._last = None
 
@@ -410,8 +417,17 @@ class NMPC:
         info : dict
             ``plan`` (the ``horizon`` commands), ``force`` (the damper force
             the model predicts at the next sample [N]), ``cost`` (the
-            linearised horizon cost at the warm start), ``newton_residual``
-            (largest scaled stage residual), ``solve_time`` [s].
+            horizon cost at the warm start, the unit of the LQR cost times
+            s), ``newton_residual`` (largest scaled stage residual), ``ok``
+            (False: the iteration failed, the previous plan's command is
+            returned and the next step starts cold), ``solve_time`` [s].
+
+        Raises
+        ------
+        ValueError
+            ``x`` not ``nx`` finite numbers, or ``z_r`` not finite.
+        MPCError
+            No finite command at all.
         """
         x, z_r = self._check_state(x, z_r)
         s = self.initial_memory(x) if self._last is None else self._last
@@ -513,11 +529,26 @@ class NMPC:
                       "iterations": st.get("iter_count"), "solve_time": dt}
 
     def plan_cost(self, x, z_r, plan) -> float:
-        """The horizon cost of a command sequence, by simulating the model (no linearisation)."""
+        """The horizon cost of a command sequence, by simulating the model (no linearisation).
+
+        Parameters
+        ----------
+        x, z_r
+            As for :meth:`step`.
+        plan : array_like, shape (horizon,)
+            Commands [the damper's unit].
+
+        Returns
+        -------
+        float
+            The cost the QP and Ipopt minimise (the unit of the LQR cost times s).
+        """
         x, z_r = self._check_state(x, z_r)
         if self._nlp is None:
             self._build_nlp()
         U = np.asarray(plan, dtype=float).ravel()
+        if U.shape != (self.horizon,) or not np.all(np.isfinite(U)):
+            raise BadInput(f"plan must be {self.horizon} finite commands, got shape {np.shape(plan)}")
         Y = np.asarray(self._simulate(x, z_r, U))
         b1, b2 = math.sqrt(self._h * (1.0 - SDIRK_GAMMA)), math.sqrt(self._h * SDIRK_GAMMA)
         J = 0.0
