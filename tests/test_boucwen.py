@@ -498,3 +498,121 @@ def test_shear_thinning_dashpot_gives_less_force_at_high_velocity():
 def test_shear_thinning_refuses_damping_that_vanishes_in_the_command_range():
     with pytest.raises(ParameterError, match="c0 \\+ c1"):
         _thinning({**THINNING, "c0c": -120000.0, "c1c": -270000.0})
+
+
+# -- the variant with Dahl friction -----------------------------------------------
+
+#: The shear-thinning values above plus a friction element of the order the
+#: measured sine tests need at low current (amperes).
+FRICTION = dict(THINNING, fd_a=90.0, fd_b=150.0, rho_d=3000.0)
+
+
+def _with_friction(values=None, smoothing=1e-3):
+    from mrsuspension.dampers.boucwen import DahlBoucWen
+    return DahlBoucWen(values or FRICTION, command=CommandSpec("current", 0.0, 1.0), smoothing=smoothing)
+
+
+def friction_reference(p, command, amplitude=AMPLITUDE, frequency=FREQUENCY, cycles=CYCLES, ppc=PPC, eps=1e-3):
+    """The variant with friction integrated with scipy from its equations:
+    the shear-thinning model's three states and the Dahl ``zd``; returns
+    (t, F, zd) of the last cycle."""
+    w = 2 * math.pi * frequency
+
+    def ydot_of(x, v, z, y, uf):
+        alpha, c0, c1 = _thinning_laws(p, uf, v)
+        return (alpha * z + c0 * v + p["k0"] * (x - y)) / (c0 + c1), c1
+
+    def rhs(t, s):
+        z, y, uf, zd = s
+        x, v = amplitude * math.sin(w * t), amplitude * w * math.cos(w * t)
+        ydot, _ = ydot_of(x, v, z, y, uf)
+        return [_zdot(z, v - ydot, p, eps), ydot, -p["eta"] * (uf - command),
+                p["rho_d"] * (v - v * math.tanh(v / eps) * zd)]
+
+    t, last = _grid(cycles, ppc, frequency)
+    sol = solve_ivp(rhs, (0.0, t[-1]), [0.0, 0.0, float(command), 0.0], method="LSODA", t_eval=t,
+                    rtol=1e-11, atol=1e-14)
+    assert sol.success, sol.message
+    z, y, uf, zd = sol.y
+    x, v = _stroke(t, amplitude, frequency)
+    ydot, c1 = ydot_of(x, v, z, y, uf)
+    force = c1 * ydot + p["k1"] * (x - p["x0"]) + p.get("f0", 0.0) + (p["fd_a"] + p["fd_b"] * uf) * zd
+    return t[last], force[last], zd[last]
+
+
+@pytest.mark.parametrize("command", [0.0, 0.25, 1.0])
+def test_friction_variant_loop_matches_independent_integration(command):
+    d = _with_friction({**FRICTION, "k1": 800.0, "x0": 0.01, "f0": 5.0})
+    lp = loop(d, AMPLITUDE, FREQUENCY, command, cycles=CYCLES, points_per_cycle=PPC)
+    t, force, zd = friction_reference(d.parameters.valuesdict(), command)
+    np.testing.assert_allclose(lp.t, t, rtol=0, atol=1e-12)
+    assert _relative_error(lp.force, force) < 1e-5
+    assert np.max(np.abs(lp.states["zd"] - zd)) < 1e-5
+
+
+def test_friction_variant_without_friction_is_the_shear_thinning_model():
+    """fd_a = fd_b = 0: the parent model loop for loop, whatever rho_d."""
+    a = loop(_with_friction({**FRICTION, "fd_a": 0.0, "fd_b": 0.0, "rho_d": 50.0}), AMPLITUDE, FREQUENCY, 0.6)
+    b = loop(_thinning(), AMPLITUDE, FREQUENCY, 0.6)
+    # IDAS at its default tolerances, the extra state changing its steps: measured 2e-7
+    assert _relative_error(a.force, b.force) < 1e-6
+
+
+@pytest.mark.parametrize("command", [0.0, 0.5, 1.0])
+def test_friction_variant_dissipates_the_parents_energy_plus_the_dahl_loop(command):
+    """Energy per cycle is positive and is the shear-thinning model's plus
+    the Dahl element's exact loop, ``4 fd (a - tanh(rho_d a) / rho_d)``
+    (the elements act in parallel on the same stroke, so the loop energies
+    add); at smoothing 1e-5 m/s the smoothed loop is within 1e-4 of it."""
+    p = FRICTION
+    with_f = loop(_with_friction(smoothing=1e-5), AMPLITUDE, FREQUENCY, command, points_per_cycle=2000)
+    parent = loop(_thinning().with_smoothing(1e-5), AMPLITUDE, FREQUENCY, command, points_per_cycle=2000)
+    fd = p["fd_a"] + p["fd_b"] * command
+    dahl = 4 * fd * (AMPLITUDE - math.tanh(p["rho_d"] * AMPLITUDE) / p["rho_d"])
+    assert with_f.energy() > 0 and parent.energy() > 0
+    assert with_f.energy() - parent.energy() == pytest.approx(dahl, rel=1e-4)
+
+
+@pytest.mark.parametrize("eps", [1e-2, 1e-3])
+def test_friction_state_stays_within_its_bound(eps):
+    """|zd| <= 1 for the exact Dahl law; the smooth |v| lets it pass 1 by at
+    most rho_d eps**2 pi**2 / (24 a w**2) at a reversal (module notes of
+    :mod:`mrsuspension.dampers.dahl`), and it does saturate."""
+    d = _with_friction(smoothing=eps)
+    w = 2 * math.pi * FREQUENCY
+    over = FRICTION["rho_d"] * eps ** 2 * math.pi ** 2 / (24 * AMPLITUDE * w ** 2)
+    for command in (0.0, 1.0):
+        zd = loop(d, AMPLITUDE, FREQUENCY, command, cycles=5).states["zd"]
+        assert np.max(np.abs(zd)) > 0.99
+        assert np.max(np.abs(zd)) <= 1 + 1.01 * over + 1e-7
+
+
+def test_friction_force_does_not_scale_with_speed():
+    """The point of the element: at 0 A and a stroke 25 times slower, the
+    parent model's force shrinks with the speed while the friction share
+    (the difference between the two models) keeps its level fd_a tanh(rho_d a)."""
+    p = FRICTION
+    share = []
+    for f in (0.1, 2.5):
+        # smoothing 1e-5 m/s: at 0.1 Hz the stroke's speed peaks at 9 mm/s
+        a = loop(_with_friction(smoothing=1e-5), AMPLITUDE, f, 0.0)
+        b = loop(_thinning().with_smoothing(1e-5), AMPLITUDE, f, 0.0)
+        share.append(np.max(a.force - b.force))
+        if f == 0.1:
+            slow_parent = np.ptp(b.force)
+        else:
+            fast_parent = np.ptp(b.force)
+    assert slow_parent < 0.5 * fast_parent
+    for s in share:
+        assert s == pytest.approx(p["fd_a"] * math.tanh(p["rho_d"] * AMPLITUDE), rel=1e-3)
+
+
+def test_friction_variant_holds_and_rest_state():
+    from mrsuspension.dampers.boucwen import DahlBoucWen, ShearThinningBoucWen
+    assert dict(DahlBoucWen.fit_holds) == dict(ShearThinningBoucWen.fit_holds)
+    assert DahlBoucWen.command_dynamics == ("eta",)
+    assert _with_friction().rest_state(0.003, 0.4) == {"z": 0.0, "y": 0.003, "u_filtered": 0.4, "zd": 0.0}
+    assert ms.damper("modified-bouc-wen-dahl", FRICTION, command=CommandSpec("current", 0.0, 1.0)).model \
+        == "modified-bouc-wen-dahl"
+    with pytest.raises(ParameterError, match="rho_d"):
+        _with_friction({**FRICTION, "rho_d": 0.0})

@@ -75,6 +75,13 @@ CANDIDATES = {
         start={**SPENCER_A, "c0c": -78.75, "c1c": -66.375, "alpha_c": -15637.5, "v_c": 0.03, "m": 0.5},
         # the command laws first, with the thinning held at its start; then the thinning too
         fix=["v_c", "m"], then=([],)),
+    # the same start and stages, with a Dahl friction element carrying the
+    # 0 A yield force (the Bouc-Wen element keeps Spencer's share of it)
+    "modified-bouc-wen-dahl": Candidate(
+        "modified-bouc-wen-dahl",
+        start={**SPENCER_A, "c0c": -78.75, "c1c": -66.375, "alpha_c": -15637.5, "v_c": 0.03, "m": 0.5,
+               "fd_a": FA, "fd_b": 0.0, "rho_d": K},
+        fix=["v_c", "m", "rho_d"], then=([],)),
     "dahl": Candidate("dahl", start={"rho": K, "fc_a": 161.0, "fc_b": 1219.0}),
     "modified-dahl": Candidate(
         "modified-dahl", start={"c0a": CA, "c0b": CB, "fc_a": FA, "fc_b": FB, "k0": K0, "sigma": K, "f0": 0.0,
@@ -99,7 +106,8 @@ CANDIDATES = {
 #: Models with no shipped preset of their own (the thesis prints no parameters
 #: for them, or none the models/ folder holds): their fits become presets, and
 #: so the starting values a fit of that model takes by default.
-PRESETS = ("bouc-wen", "bingham-extended", "dahl", "modified-bouc-wen-shear-thinning", "modified-dahl", "lugre",
+PRESETS = ("bouc-wen", "bingham-extended", "dahl", "modified-bouc-wen-shear-thinning", "modified-bouc-wen-dahl",
+           "modified-dahl", "lugre",
            "modified-lugre-1", "modified-lugre-2",
            "modified-lugre-3")
 

@@ -46,6 +46,7 @@ CATALOGUE: dict[str, tuple[str, str]] = {
     "bouc-wen": ("boucwen", "BoucWen"),
     "modified-bouc-wen": ("boucwen", "ModifiedBoucWen"),
     "modified-bouc-wen-shear-thinning": ("boucwen", "ShearThinningBoucWen"),
+    "modified-bouc-wen-dahl": ("boucwen", "DahlBoucWen"),
     "dahl": ("dahl", "Dahl"),
     "modified-dahl": ("dahl", "ModifiedDahl"),
     "lugre": ("lugre", "LuGre"),

@@ -18,8 +18,9 @@ import math
 from ..dae import Variable
 from ..parameters import ParameterError, ParameterSpec
 from .base import CommandSpec, Damper, DamperEquations, positive_abs, smooth_abs
+from .dahl import dahl_rate
 
-__all__ = ["BoucWen", "ModifiedBoucWen", "ShearThinningBoucWen", "bouc_wen_rate", "z_bound"]
+__all__ = ["BoucWen", "ModifiedBoucWen", "ShearThinningBoucWen", "DahlBoucWen", "bouc_wen_rate", "z_bound"]
 
 INF = math.inf
 
@@ -329,3 +330,59 @@ class ShearThinningBoucWen(ModifiedBoucWen):
         # Spencer's equations with these laws; only c0 depends on the velocity
         c0 = self._law(p, "c0", uf) * (1 + (v / p["v_c"]) ** 2) ** ((p["m"] - 1) / 2)
         return self._law(p, "alpha_", uf), c0, self._law(p, "c1", uf)
+
+
+class DahlBoucWen(ShearThinningBoucWen):
+    """The shear-thinning modified Bouc-Wen damper with a Dahl friction
+    element in parallel whose Coulomb force depends on the command.
+
+    With the filtered command ``u`` and ``alpha, c0, c1, c0e, y', z'`` as in
+    :class:`ShearThinningBoucWen`::
+
+        fd(u) = fd_a + fd_b u
+        zd'   = rho_d (x' - |x'| zd)               (Dahl, |zd| <= 1)
+        F     = c1 y' + k1 (x - x0) + f0 + fd(u) zd
+
+    The friction element acts across the whole damper (seals, and the MR
+    fluid's pre-yield plug at low field), so its force does not depend on
+    the piston speed: ``fd`` is reached over a stroke of about ``1 / rho_d``
+    after each reversal and stays there. In Spencer's model every path from
+    rod to body runs through a dashpot (``c1``, or ``c0`` beside the Bouc-Wen
+    element), so at low speed its force scales with the speed; the
+    low-current loops of the measured tests are nearly rectangular at every
+    speed, which only a rate-independent element gives.
+    ``fd_a = fd_b = 0`` is :class:`ShearThinningBoucWen`.
+
+    A default fit holds ``A``, ``x0``, ``n`` and (on constant-command tests)
+    ``eta`` for the same reasons as the shear-thinning model, and frees the
+    three friction parameters: ``rho_d`` is resolved by the rounding of the
+    force after each reversal, ``fd_a`` and ``fd_b`` by the force's level
+    across the currents.
+
+    States: ``z`` [m], ``y`` [m], ``u_filtered`` [command unit], ``zd`` [-].
+    """
+
+    model = "modified-bouc-wen-dahl"
+    title = "Modified Bouc-Wen, quadratic command laws, shear-thinning dashpot, Dahl friction"
+    reference = (ShearThinningBoucWen.reference + "; Dahl friction after Dahl, AIAA J. 14(12) 1976, with a "
+                 "current-dependent Coulomb force as in Zhou and Qu's modified Dahl model")
+    parameter_specs = (
+        *ShearThinningBoucWen.parameter_specs,
+        ParameterSpec("fd_a", "N", "Coulomb force of the friction element at zero command", default=0.0),
+        ParameterSpec("fd_b", "N/{u}", "Coulomb force of the friction element per unit command", default=0.0),
+        ParameterSpec("rho_d", "1/m", "inverse build-up stroke of the friction force", min=1.0, default=4000.0),
+    )
+    states = (*ShearThinningBoucWen.states,
+              Variable("zd", "", "normalised Dahl friction variable, |zd| <= 1"))
+
+    def equations(self, x, v, u, s, w, p):
+        eq = super().equations(x, v, u, s, w, p)
+        uf, zd = s["u_filtered"], s["zd"]
+        fd = p["fd_a"] + p["fd_b"] * uf
+        return DamperEquations(force=eq.force + fd * zd,
+                               rates=[*eq.rates, dahl_rate(zd, v, p["rho_d"], self.smoothing)],
+                               residuals=eq.residuals)
+
+    def rest_state(self, x, command):
+        # the virgin friction state, as the Bouc-Wen z
+        return {**super().rest_state(x, command), "zd": 0.0}
