@@ -616,3 +616,25 @@ def test_friction_variant_holds_and_rest_state():
         == "modified-bouc-wen-dahl"
     with pytest.raises(ParameterError, match="rho_d"):
         _with_friction({**FRICTION, "rho_d": 0.0})
+
+
+def test_friction_variant_fits_a_random_excitation_test_from_its_default_start():
+    """A random stroke and command (datasets.random_test: 3 s at 1 kHz, 5 N
+    of noise) of the shipped fitted preset with other friction, filter and
+    field values: a default fit from that preset frees eta (the command
+    varies) and the three friction parameters, converges, and lands within
+    four standard errors of the values that made the data."""
+    from mrsuspension.datasets import random_test
+    from mrsuspension.fit import fit
+    start = ms.load_damper("sine-tests-modified-bouc-wen-dahl")
+    p = start.parameters.valuesdict()
+    true = start.with_values(eta=120.0, fd_a=1.3 * p["fd_a"] + 10.0, fd_b=0.8 * p["fd_b"] + 20.0,
+                             rho_d=0.7 * p["rho_d"], alpha_b=1.2 * p["alpha_b"])
+    data = random_test(true, duration=3.0, step=1e-3, noise=5.0, seed=3)
+    r = fit("modified-bouc-wen-dahl", data)
+    assert r.success, (r.status, r.iterations)
+    assert {"eta", "fd_a", "fd_b", "rho_d"} <= set(r.free)
+    want = true.offset_form().parameters.valuesdict()
+    for k in ("eta", "fd_a", "fd_b", "rho_d", "alpha_b"):
+        assert abs(r.values[k] - want[k]) < 4 * r.stderr[k], (k, r.values[k], want[k], r.stderr[k])
+    assert r.nrmse_overall < 2.0

@@ -75,13 +75,20 @@ CANDIDATES = {
         start={**SPENCER_A, "c0c": -78.75, "c1c": -66.375, "alpha_c": -15637.5, "v_c": 0.03, "m": 0.5},
         # the command laws first, with the thinning held at its start; then the thinning too
         fix=["v_c", "m"], then=([],)),
-    # the same start and stages, with a Dahl friction element carrying the
-    # 0 A yield force (the Bouc-Wen element keeps Spencer's share of it)
+    # the shear-thinning start with a small friction element (a quarter of the
+    # 0 A yield force), fitted first with its build-up stroke and current
+    # law held, the dashpot's thinning held too; then everything
     "modified-bouc-wen-dahl": Candidate(
         "modified-bouc-wen-dahl",
         start={**SPENCER_A, "c0c": -78.75, "c1c": -66.375, "alpha_c": -15637.5, "v_c": 0.03, "m": 0.5,
-               "fd_a": FA, "fd_b": 0.0, "rho_d": K},
-        fix=["v_c", "m", "rho_d"], then=([],)),
+               "fd_a": FA / 4, "fd_b": 0.0, "rho_d": K},
+        fix=["v_c", "m", "rho_d", "fd_b"], then=([],)),
+    # the same with the friction's level held independent of the current
+    "modified-bouc-wen-dahl/fd_b=0": Candidate(
+        "modified-bouc-wen-dahl",
+        start={**SPENCER_A, "c0c": -78.75, "c1c": -66.375, "alpha_c": -15637.5, "v_c": 0.03, "m": 0.5,
+               "fd_a": FA / 4, "fd_b": 0.0, "rho_d": K},
+        fix=["v_c", "m", "rho_d", "fd_b"], then=(["fd_b"],)),
     "dahl": Candidate("dahl", start={"rho": K, "fc_a": 161.0, "fc_b": 1219.0}),
     "modified-dahl": Candidate(
         "modified-dahl", start={"c0a": CA, "c0b": CB, "fc_a": FA, "fc_b": FB, "k0": K0, "sigma": K, "f0": 0.0,

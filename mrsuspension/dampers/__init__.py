@@ -13,6 +13,8 @@ catalogue name         class                                       thesis equati
 ``modified-bouc-wen``  :class:`~.boucwen.ModifiedBoucWen`          3.15-3.19
 ``modified-bouc-wen-   :class:`~.boucwen.ShearThinningBoucWen`     3.15-3.19, quadratic
 shear-thinning``                                                   command laws, thinning c0
+``modified-bouc-wen-   :class:`~.boucwen.DahlBoucWen`              the above with Dahl
+dahl``                                                             friction (3.24) in parallel
 ``dahl``               :class:`~.dahl.Dahl`                        3.24-3.25
 ``modified-dahl``      :class:`~.dahl.ModifiedDahl`                3.26-3.27
 ``lugre``              :class:`~.lugre.LuGre`                      3.28-3.31
