@@ -113,7 +113,10 @@ CANDIDATES = {
 #: Models with no shipped preset of their own (the thesis prints no parameters
 #: for them, or none the models/ folder holds): their fits become presets, and
 #: so the starting values a fit of that model takes by default.
-PRESETS = ("bouc-wen", "bingham-extended", "dahl", "modified-bouc-wen-shear-thinning", "modified-bouc-wen-dahl",
+#: A label ``model/variant`` writes the model's preset (the friction
+#: variant's: the fit with its level held independent of the current, the
+#: one whose 10 mm fit converged and the better held out).
+PRESETS = ("bouc-wen", "bingham-extended", "dahl", "modified-bouc-wen-shear-thinning", "modified-bouc-wen-dahl/fd_b=0",
            "modified-dahl", "lugre",
            "modified-lugre-1", "modified-lugre-2",
            "modified-lugre-3")
@@ -127,6 +130,8 @@ def main() -> int:
     ap.add_argument("--scheduler", default=None, help="a Dask scheduler address to run the fits on")
     ap.add_argument("--write", action="store_true", help="write the results and the presets")
     ap.add_argument("--overwrite", action="store_true", help="replace results and presets written before")
+    ap.add_argument("--presets-only", action="store_true",
+                    help="with --write: write the presets of the models fitted, not the results")
     args = ap.parse_args()
     tests = sine_tests()
     groups = {g: [d for d in tests if d.name.startswith(g)] for g in ("10mm", "5mm")}
@@ -139,11 +144,11 @@ def main() -> int:
     print(table)
     print(f"\nbest by held-out median: {v.best()}; {time.perf_counter() - wall:.0f} s in all")
     if args.write:
-        write(v, table, args.overwrite)
+        write(v, table, args.overwrite, results=not args.presets_only)
     return 0
 
 
-def write(v, table: str, overwrite: bool) -> None:
+def write(v, table: str, overwrite: bool, results: bool = True) -> None:
     from mrsuspension.fileio import outputs
     out_dir = ROOT / "identification" / "results"
     out_dir.mkdir(exist_ok=True)
@@ -154,9 +159,10 @@ def write(v, table: str, overwrite: bool) -> None:
              "| model | fitted to | status | iterations | seconds |", "|---|---|---|---|---|"]
     lines += [f"| {f['label']} | {f['train']} | {f['status']} | {f['iterations']} | {f['seconds']:.0f} |"
               for f in v.fits]
-    with outputs(overwrite) as out:
-        out.write_bytes(out_dir / "comparison.md", ("\n".join(lines) + "\n").encode())
-        out.write_bytes(out_dir / "comparison.json", (json.dumps(v.to_dict(), indent=1) + "\n").encode())
+    if results:
+        with outputs(overwrite) as out:
+            out.write_bytes(out_dir / "comparison.md", ("\n".join(lines) + "\n").encode())
+            out.write_bytes(out_dir / "comparison.json", (json.dumps(v.to_dict(), indent=1) + "\n").encode())
     for label in PRESETS:
         if not any(f["label"] == label for f in v.fits):
             continue
@@ -164,8 +170,10 @@ def write(v, table: str, overwrite: bool) -> None:
         if result is None or not result.success:
             print(f"{label}: the 10 mm fit did not converge; no preset written", file=sys.stderr)
             continue
-        path = result.to_preset(ROOT / "models" / "dampers" / f"sine-tests-{label}.toml", overwrite=overwrite,
-                                description=f"{label} fitted to the measured 10 mm / 1 Hz sine tests (0-1 A); "
+        model, _, variant = label.partition("/")
+        variant = f" ({variant})" if variant else ""
+        path = result.to_preset(ROOT / "models" / "dampers" / f"sine-tests-{model}.toml", overwrite=overwrite,
+                                description=f"{model}{variant} fitted to the measured 10 mm / 1 Hz sine tests (0-1 A); "
                                             f"validated on the 5 mm / 3 Hz tests", held_out=held)
         print(f"wrote {path}")
 

@@ -359,6 +359,18 @@ class DahlBoucWen(ShearThinningBoucWen):
     force after each reversal, ``fd_a`` and ``fd_b`` by the force's level
     across the currents.
 
+    Measured on the shipped sine tests (``identification/results/``: fitted
+    to the 10 mm / 1 Hz group and predicting the 5 mm / 3 Hz one, and the
+    reverse): the friction element does not lower the held-out error. The
+    fits give it little of the force: ``fd_a`` 26 N at 10 mm and 0 at 5 mm
+    with ``fd_b`` held at 0 (held-out median 8.1 %, max 16.4 %, against the
+    shear-thinning model's 8.1 % and 16.7 %); with ``fd_b`` free, 16 N +
+    363 N/A and 7 N + 239 N/A (8.7 %, 16.3 %; the 10 mm fit had not
+    converged after 400 iterations). The shear-thinning dashpot fitted to
+    these tests (flow index 0.14-0.34 above 9-10 mm/s) is already nearly
+    rate-independent, a friction force in all but name. The shipped preset
+    ``sine-tests-modified-bouc-wen-dahl`` is the fit with ``fd_b`` held.
+
     States: ``z`` [m], ``y`` [m], ``u_filtered`` [command unit], ``zd`` [-].
     """
 
