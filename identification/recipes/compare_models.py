@@ -16,6 +16,14 @@ Run::
 and, for the models with no shipped preset of their own, a preset fitted to the
 10 mm / 1 Hz group with its 5 mm / 3 Hz prediction as its validation, into
 ``models/dampers/sine-tests-<model>.toml`` (only where the fit converged).
+``--write --presets-only`` writes the presets of the models given and leaves
+the results alone::
+
+    python identification/recipes/compare_models.py --models modified-bouc-wen-dahl/fd_b=0 --write --presets-only
+
+A label ``model/variant`` is the model fitted another way (the friction
+variant with its level held independent of the current); it writes the
+model's preset where :data:`PRESETS` lists it.
 
 Starting values (SI, command in amperes) come from the data, not from the
 held-out group:
