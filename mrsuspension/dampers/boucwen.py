@@ -370,6 +370,10 @@ class DahlBoucWen(ShearThinningBoucWen):
     these tests (flow index 0.14-0.34 above 9-10 mm/s) is already nearly
     rate-independent, a friction force in all but name. The shipped preset
     ``sine-tests-modified-bouc-wen-dahl`` is the fit with ``fd_b`` held.
+    A default fit of all ten tests from it (``mrsuspension identify ...
+    --model modified-bouc-wen-dahl``) converges in 25 iterations (127 s
+    under a load of 5) with ``fd_a`` 28 N, ``fd_b`` 289 N/A, ``rho_d`` 4590
+    1/m, NRMSE 7.7 % over the ten.
 
     States: ``z`` [m], ``y`` [m], ``u_filtered`` [command unit], ``zd`` [-].
     """
