@@ -16,6 +16,14 @@ Run::
 and, for the models with no shipped preset of their own, a preset fitted to the
 10 mm / 1 Hz group with its 5 mm / 3 Hz prediction as its validation, into
 ``models/dampers/sine-tests-<model>.toml`` (only where the fit converged).
+``--write --presets-only`` writes the presets of the models given and leaves
+the results alone::
+
+    python identification/recipes/compare_models.py --models modified-bouc-wen-dahl/fd_b=0 --write --presets-only
+
+A label ``model/variant`` is the model fitted another way (the friction
+variant with its level held independent of the current); it writes the
+model's preset where :data:`PRESETS` lists it.
 
 Starting values (SI, command in amperes) come from the data, not from the
 held-out group:
@@ -75,6 +83,20 @@ CANDIDATES = {
         start={**SPENCER_A, "c0c": -78.75, "c1c": -66.375, "alpha_c": -15637.5, "v_c": 0.03, "m": 0.5},
         # the command laws first, with the thinning held at its start; then the thinning too
         fix=["v_c", "m"], then=([],)),
+    # the shear-thinning start with a small friction element (a quarter of the
+    # 0 A yield force), fitted first with its build-up stroke and current
+    # law held, the dashpot's thinning held too; then everything
+    "modified-bouc-wen-dahl": Candidate(
+        "modified-bouc-wen-dahl",
+        start={**SPENCER_A, "c0c": -78.75, "c1c": -66.375, "alpha_c": -15637.5, "v_c": 0.03, "m": 0.5,
+               "fd_a": FA / 4, "fd_b": 0.0, "rho_d": K},
+        fix=["v_c", "m", "rho_d", "fd_b"], then=([],)),
+    # the same with the friction's level held independent of the current
+    "modified-bouc-wen-dahl/fd_b=0": Candidate(
+        "modified-bouc-wen-dahl",
+        start={**SPENCER_A, "c0c": -78.75, "c1c": -66.375, "alpha_c": -15637.5, "v_c": 0.03, "m": 0.5,
+               "fd_a": FA / 4, "fd_b": 0.0, "rho_d": K},
+        fix=["v_c", "m", "rho_d", "fd_b"], then=(["fd_b"],)),
     "dahl": Candidate("dahl", start={"rho": K, "fc_a": 161.0, "fc_b": 1219.0}),
     "modified-dahl": Candidate(
         "modified-dahl", start={"c0a": CA, "c0b": CB, "fc_a": FA, "fc_b": FB, "k0": K0, "sigma": K, "f0": 0.0,
@@ -99,7 +121,11 @@ CANDIDATES = {
 #: Models with no shipped preset of their own (the thesis prints no parameters
 #: for them, or none the models/ folder holds): their fits become presets, and
 #: so the starting values a fit of that model takes by default.
-PRESETS = ("bouc-wen", "bingham-extended", "dahl", "modified-bouc-wen-shear-thinning", "modified-dahl", "lugre",
+#: A label ``model/variant`` writes the model's preset (the friction
+#: variant's: the fit with its level held independent of the current, the
+#: one whose 10 mm fit converged and the better held out).
+PRESETS = ("bouc-wen", "bingham-extended", "dahl", "modified-bouc-wen-shear-thinning", "modified-bouc-wen-dahl/fd_b=0",
+           "modified-dahl", "lugre",
            "modified-lugre-1", "modified-lugre-2",
            "modified-lugre-3")
 
@@ -112,6 +138,8 @@ def main() -> int:
     ap.add_argument("--scheduler", default=None, help="a Dask scheduler address to run the fits on")
     ap.add_argument("--write", action="store_true", help="write the results and the presets")
     ap.add_argument("--overwrite", action="store_true", help="replace results and presets written before")
+    ap.add_argument("--presets-only", action="store_true",
+                    help="with --write: write the presets of the models fitted, not the results")
     args = ap.parse_args()
     tests = sine_tests()
     groups = {g: [d for d in tests if d.name.startswith(g)] for g in ("10mm", "5mm")}
@@ -124,11 +152,11 @@ def main() -> int:
     print(table)
     print(f"\nbest by held-out median: {v.best()}; {time.perf_counter() - wall:.0f} s in all")
     if args.write:
-        write(v, table, args.overwrite)
+        write(v, table, args.overwrite, results=not args.presets_only)
     return 0
 
 
-def write(v, table: str, overwrite: bool) -> None:
+def write(v, table: str, overwrite: bool, results: bool = True) -> None:
     from mrsuspension.fileio import outputs
     out_dir = ROOT / "identification" / "results"
     out_dir.mkdir(exist_ok=True)
@@ -139,9 +167,10 @@ def write(v, table: str, overwrite: bool) -> None:
              "| model | fitted to | status | iterations | seconds |", "|---|---|---|---|---|"]
     lines += [f"| {f['label']} | {f['train']} | {f['status']} | {f['iterations']} | {f['seconds']:.0f} |"
               for f in v.fits]
-    with outputs(overwrite) as out:
-        out.write_bytes(out_dir / "comparison.md", ("\n".join(lines) + "\n").encode())
-        out.write_bytes(out_dir / "comparison.json", (json.dumps(v.to_dict(), indent=1) + "\n").encode())
+    if results:
+        with outputs(overwrite) as out:
+            out.write_bytes(out_dir / "comparison.md", ("\n".join(lines) + "\n").encode())
+            out.write_bytes(out_dir / "comparison.json", (json.dumps(v.to_dict(), indent=1) + "\n").encode())
     for label in PRESETS:
         if not any(f["label"] == label for f in v.fits):
             continue
@@ -149,8 +178,10 @@ def write(v, table: str, overwrite: bool) -> None:
         if result is None or not result.success:
             print(f"{label}: the 10 mm fit did not converge; no preset written", file=sys.stderr)
             continue
-        path = result.to_preset(ROOT / "models" / "dampers" / f"sine-tests-{label}.toml", overwrite=overwrite,
-                                description=f"{label} fitted to the measured 10 mm / 1 Hz sine tests (0-1 A); "
+        model, _, variant = label.partition("/")
+        variant = f" ({variant})" if variant else ""
+        path = result.to_preset(ROOT / "models" / "dampers" / f"sine-tests-{model}.toml", overwrite=overwrite,
+                                description=f"{model}{variant} fitted to the measured 10 mm / 1 Hz sine tests (0-1 A); "
                                             f"validated on the 5 mm / 3 Hz tests", held_out=held)
         print(f"wrote {path}")
 
