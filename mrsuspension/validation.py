@@ -195,10 +195,12 @@ def _fit_group(task) -> dict:
         warnings.simplefilter("ignore", RuntimeWarning)
         try:
             r = None
-            for k, fix in enumerate((c.fix, *c.then)):
+            for fix in (c.fix, *c.then):
+                # what the candidate frees stays free in every stage that does not fix it (only in the
+                # first, a later stage held it again by the model's default and never fitted it)
+                free = [k for k in (c.free or ()) if k not in (fix or ())] or None
                 r = fit(c.model, groups[train], start=c.start if r is None else r.damper, fix=fix,
-                        free=c.free if k == 0 else None, bounds=c.bounds, skip=skips[train], max_iter=max_iter,
-                        max_step=max_step)
+                        free=free, bounds=c.bounds, skip=skips[train], max_iter=max_iter, max_step=max_step)
                 iterations, seconds = iterations + r.iterations, seconds + r.wall_time
         except FitError as exc:
             return ({"label": label, "model": c.model, "train": train, "status": exc.status, "success": False,

@@ -84,6 +84,20 @@ def test_a_later_stage_starts_from_the_first_stages_result(groups):
             assert b["values"][k] == pytest.approx(a["values"][k], rel=1e-3)
 
 
+def test_what_a_candidate_frees_stays_free_in_its_later_stages(groups):
+    """free= applies to every stage that does not fix the name: c0b freed
+    past a first stage that holds it stays free in the second, where
+    before only the first stage saw free= and the model's default hold
+    came back (here: the shape held, c0b fixed by stage one, freed by
+    stage two's fix list leaving it out)."""
+    true = ms.load_damper("spencer1997").parameters.valuesdict()
+    shape = [k for k in SHAPE if k != "eta"]  # eta: held by the model on constant commands
+    v = held_out({"m": Candidate("modified-bouc-wen", start=true, fix=shape + ["c0b"], free=["eta"],
+                                 then=(shape,))}, groups, max_iter=3)
+    r, _ = v.result("m", "small")
+    assert "eta" in r.free and "c0b" in r.free and "eta" not in r.held
+
+
 def test_fits_on_local_processes_equal_the_serial_ones(groups, validation):
     true = ms.load_damper("spencer1997").parameters.valuesdict()
     start = {k: v * (1.25 if k in ("c0a", "alpha_a", "alpha_b") else 1.0) for k, v in true.items()}
