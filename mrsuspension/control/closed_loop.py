@@ -725,7 +725,7 @@ class _FixedLoop:
     shared by every run with the same structure (:data:`_GRAPHS`).
     """
 
-    def __init__(self, model, road, controller: Controller, period, substeps, lo, hi, delay):
+    def __init__(self, model, road, controller: Controller, period, substeps, lo, hi, delay, smoothing=False):
         dae = _energy_dae(model.dae)  # inputs: command, road_displacement, road_velocity
         if dae.explicit_algebraic() is None:
             raise BadInput(f"damper {model.damper.name!r} has implicit algebraic variables: use "
@@ -758,14 +758,20 @@ class _FixedLoop:
         rest = sym.sym("rest", len(controller.needs))
         self.n_preview = controller.system.preview
         ahead = sym.sym("preview", self.n_preview)
+        # with smoothing, the switching laws' width [N] is one more input of
+        # the law and the period (a tuner's homotopy changes it between runs
+        # of one compiled graph); without, the exact laws as always
+        self.smoothing = bool(smoothing)
+        width = sym.sym("smoothing") if self.smoothing else None
         ctx = LawContext(period, lo, hi, {n: rest[k] for k, n in enumerate(controller.needs)},
-                         None if self._mx else _force_at(dae), ahead if self.n_preview else None)
+                         None if self._mx else _force_at(dae), ahead if self.n_preview else None, width)
         extra = ((sym.sym("t"), sym.sym("x", x.numel()), sym.sym("p", p.numel())) if self._mx else (t, x, p))
-        self._law, self._init = controller.function(ctx, (*extra, rest, ahead))
+        self._law, self._init = controller.function(ctx, (*extra, rest, ahead, *([width] if self.smoothing else [])))
         self._key = None
         if not self._mx:
             model_fn = ca.Function("m", [t, x, dae.z, p, u], [dae.ode, dae.alg, dae.output, self.measure(t, x, p, u)])
-            self._key = (model_fn.serialize(), self._law.serialize(), self._init.serialize(), period, substeps, delay)
+            self._key = (model_fn.serialize(), self._law.serialize(), self._init.serialize(), period, substeps, delay,
+                         self.smoothing)
         self._graph = _GRAPHS.get(self._key) if self._key is not None else None
         if self._graph is None:
             self._graph = {}
@@ -849,7 +855,20 @@ class _FixedLoop:
 
     def _period(self) -> ca.Function:
         """One period: measure, control, ``substeps`` implicit steps, and the
-        signals at the period's end."""
+        signals at the period's end; compiled where possible."""
+        one = self.period_function()
+        if not self._mx:
+            one = native(one)
+            self._graph["native"] = one.is_a("External")
+        return one
+
+    def period_function(self) -> ca.Function:
+        """One period as a symbolic CasADi function (not compiled):
+        ``(X, t, p, theta, eta, R, rest, preview[, smoothing]) -> (X_next,
+        (command, F_d, residual), signals at the period's end)``, ``X`` the
+        loop's state (car and damper, energies, the law's memory, the delay
+        line, the last command) and ``theta`` the controller's parameters,
+        so derivatives with respect to them follow by CasADi's AD."""
         dae, ns, d = self.dae, self.substeps, self.delay
         step = fixed_step(dae, self.period, ns)
         nx, nsl = dae.x.numel(), self.controller.n_state
@@ -863,7 +882,8 @@ class _FixedLoop:
         ahead = ca.MX.sym("preview", self.n_preview)
         x, s, buf, u_prev = X[:nx], X[nx:nx + nsl], X[nx + nsl:nx + nsl + d], X[-1]
         meas = self.measure(t, x, p, ca.vertcat(u_prev, R[0], R[1])) + eta
-        u, s_next, f_d = self._law(meas, s, theta, t, x, p, rest, ahead)
+        width = [ca.MX.sym("smoothing")] if self.smoothing else []
+        u, s_next, f_d = self._law(meas, s, theta, t, x, p, rest, ahead, *width)
         held, buf_next = _delayed(buf, u, d)
         U = ca.vertcat(ca.repmat(held, 1, 2 * ns), ca.reshape(R[2:], 2, 2 * ns))
         if self._mx:  # a law with a QP solver inside does not compile: the plant's step alone does
@@ -871,12 +891,8 @@ class _FixedLoop:
             self._graph["native"] = step.is_a("External")
         x_end, residual = step(x, p, t, U)
         sig_end = self._signals(t + self.period, x_end, p, ca.vertcat(held, R[-2], R[-1]))
-        one = ca.Function("closed_loop_period", [X, t, p, theta, eta, R, rest, ahead],
-                          [ca.vertcat(x_end, s_next, buf_next, held), ca.vertcat(held, f_d, residual), sig_end])
-        if not self._mx:
-            one = native(one)
-            self._graph["native"] = one.is_a("External")
-        return one
+        return ca.Function("closed_loop_period", [X, t, p, theta, eta, R, rest, ahead, *width],
+                           [ca.vertcat(x_end, s_next, buf_next, held), ca.vertcat(held, f_d, residual), sig_end])
 
     def run(self, m, X0, grid, p, theta, eta, piece):
         """``m`` periods from ``grid[0]`` (``grid``: the ``m + 1`` samples)."""

@@ -40,7 +40,7 @@ import casadi as ca
 from ..checks import BadInput, BadType
 from ..parameters import Parameter, ParameterError, as_number
 
-__all__ = ["MEASUREMENTS", "SystemLaw", "DamperLaw", "Controller", "LawContext", "controller",
+__all__ = ["MEASUREMENTS", "TUNING_RANGES", "SMOOTHING_DAMPING", "SMOOTHING_TIME", "SystemLaw", "DamperLaw", "Controller", "LawContext", "controller",
            "skyhook", "groundhook", "hybrid", "modified_skyhook", "lqr_law",
            "hsf", "sfm", "sfm_thesis", "inverse", "direct", "no_force", "constant", "SYSTEM_LAWS",
            "DAMPER_LAWS"]
@@ -78,6 +78,15 @@ class LawContext:
         For a law with ``preview > 0``: the road velocity ``z_r'`` [m/s] at
         this sample and the next ``preview - 1`` (a preview sensor or a
         road map ahead of the wheel).
+    smoothing : float, symbol or None
+        ``None`` (the default, every run): the exact switching laws. A
+        force width ``w`` [N] (a number or a CasADi symbol): the switching
+        laws' sign and step functions become ``tanh`` of their arguments
+        over ``w`` (velocities over ``w /`` :data:`SMOOTHING_DAMPING`, the
+        force's rate over ``w /`` :data:`SMOOTHING_TIME`), so a law's command is a
+        smooth function of its parameters and a tuner can differentiate it
+        (:mod:`~mrsuspension.control.tuning`); the exact law is the limit
+        ``w -> 0``.
     """
 
     period: float
@@ -86,6 +95,7 @@ class LawContext:
     rest: dict = field(default_factory=dict)
     force_at: Callable | None = None
     preview: object = None
+    smoothing: object = None
 
 
 @dataclass(frozen=True)
@@ -238,7 +248,11 @@ class Controller:
         else:
             f_d, s_sys = self.system.law(md, pd, ctx), []
         if self.system.dissipative_clip:
-            f_d = ca.if_else(f_d * md["suspension_velocity"] >= 0, f_d, 0)
+            w = ctx.smoothing
+            if w is None:
+                f_d = ca.if_else(f_d * md["suspension_velocity"] >= 0, f_d, 0)
+            else:  # H(F_d v) = (1 + sgn(F_d) sgn(v)) / 2
+                f_d = f_d * (1 + _sign(f_d, w) * _sign(md["suspension_velocity"], w, SMOOTHING_DAMPING)) / 2
         u, s_dmp = self.damper.law(f_d, md, s[ns:], pd, ctx)
         parts = ([s_sys] if ns else []) + ([s_dmp] if self.damper.n_state else [])
         s_next = ca.vertcat(*parts) if parts else sym(0, 1)
@@ -299,6 +313,29 @@ def _by_name(name, table, what):
 
 def _param(name, value, unit, lo=0.0, hi=math.inf, description=""):
     return Parameter(name, float(value), unit, min=lo, max=hi, description=description)
+
+
+#: Damping [N s/m] that turns a smoothing force width into the velocity
+#: width of the dissipative clip: 100 N smooths velocities over 1 cm/s.
+SMOOTHING_DAMPING = 1.0e4
+
+#: Time [s] that turns a smoothing force width into the width of a force's
+#: rate (SFM's ``F F' <= 0``): 100 N smooths rates over 10 kN/s, about the
+#: force change of 10 ms on ISO C.
+SMOOTHING_TIME = 1.0e-2
+
+#: Ranges a tuner searches by default, where a parameter's own bounds are
+#: unbounded (``c_sky`` >= 0): wide enough for any passenger or heavy car
+#: (skyhook optima lie at a few kN s/m), narrow enough to keep a run stable.
+TUNING_RANGES: dict[str, tuple[float, float]] = {
+    "c_sky": (0.0, 3.0e4), "c_gnd": (0.0, 3.0e4), "c_hyb": (0.0, 3.0e4), "alpha": (0.0, 1.0),
+    "k": (0.0, 5.0),
+}
+
+
+def _sign(x, width, scale=1.0):
+    """``sgn(x)``, or its smooth form ``tanh(x scale / width)`` when a width is given."""
+    return ca.sign(x) if width is None else ca.tanh(x * scale / width)
 
 
 # -- system controllers ---------------------------------------------------------
@@ -408,6 +445,9 @@ def hsf(v_max: float | None = None) -> DamperLaw:
     """
     def law(f_d, m, s, p, ctx):
         f = m["damper_force"]
+        if ctx.smoothing is not None:  # H(a b) = (1 + sgn(a) sgn(b)) / 2, each sign smoothed
+            on = (1 + _sign(f_d - f, ctx.smoothing) * _sign(f, ctx.smoothing)) / 2
+            return ctx.command_min + (_top(p, ctx) - ctx.command_min) * on, ca.SX(0, 1)
         return ca.if_else((f_d - f) * f > 0, _top(p, ctx), ctx.command_min), ca.SX(0, 1)
     return DamperLaw("hsf", _v_max_param(v_max), ("damper_force",), 0, law,
                      description="v = V_max H((F_d - F) F)")
@@ -446,6 +486,17 @@ def sfm(v_max: float | None = None, k: float = 1.0, n: int = 6) -> DamperLaw:
     def law(f_d, m, s, p, ctx):
         f = m["damper_force"]
         top = _top(p, ctx)
+        w = ctx.smoothing
+        if w is not None:
+            # sgn(a b) = sgn(a) sgn(b), each smoothed; "v1 = V_max" is all N
+            # levels on, the product of their (1 + sgn) / 2
+            terms = [_sign(f_d - (1 + p["k"] * j) * f, w) * _sign(f, w) for j in range(n)]
+            v1 = top * sum(t + 1 for t in terms) / (2 * n)
+            at_top = 1
+            for t in terms:
+                at_top = at_top * (t + 1) / 2
+            falling = (1 - _sign(f, w) * _sign((f - s[0]) / ctx.period, w, SMOOTHING_TIME)) / 2
+            return v1 * (1 - at_top * falling), f
         total = sum(ca.sign((f_d - (1 + p["k"] * j) * f) * f) + 1 for j in range(n))  # 0 .. 2N
         v1 = top * total / (2 * n)
         rate = (f - s[0]) / ctx.period
