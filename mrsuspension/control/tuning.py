@@ -298,3 +298,592 @@ def _signal_derivatives(loop, rows):
     y = f.call(ins)[0][rows]
     return (ca.Function("s", ins, [y]), ca.Function("dsdx", ins, [ca.jacobian(y, x)]),
             ca.Function("dsdu", ins, [ca.jacobian(y, u)[:, 0]]))
+
+
+def loop_gradient(car: QuarterCar, damper: Damper | None, controller: Controller, road: Road, *, duration: float,
+                  parameters: Sequence[str] | None = None, smoothing: float | None = None,
+                  period: float = DEFAULT_PERIOD, substeps: int = DEFAULT_SUBSTEPS,
+                  parallel_damping: bool | None = None) -> dict[str, tuple[float, np.ndarray]]:
+    """The tunable metrics of one closed-loop run and their exact gradients.
+
+    Parameters
+    ----------
+    car, damper, controller, road, duration, period, substeps, parallel_damping
+        As for :func:`~mrsuspension.control.closed_loop.closed_loop` (no
+        delay, no sensor noise).
+    parameters : sequence of str, optional
+        The controller's parameters to differentiate by (default: every
+        parameter that is not fixed).
+    smoothing : float, optional
+        Width [N] of the smoothed switching laws (``None``: the exact law).
+
+    Returns
+    -------
+    dict
+        ``{metric: (value, gradient)}`` for each of :data:`TUNABLE_METRICS`,
+        the gradient by ``parameters`` in their order [metric's unit per
+        parameter's unit].
+    """
+    names = _parameter_names(controller, parameters)
+    index = [[p.name for p in controller.parameters].index(n) for n in names]
+    if smoothing is not None:
+        smoothing = positive_number("smoothing", smoothing, "N")
+    case = _Case(car, damper, controller, road, duration, period, substeps, smoothing is not None, index,
+                 parallel_damping)
+    theta = np.array([p.value for p in controller.parameters], dtype=float)
+    return case.metrics(theta, smoothing)
+
+
+def _parameter_names(controller, parameters) -> list[str]:
+    known = [p.name for p in controller.parameters]
+    if parameters is None:
+        names = [p.name for p in controller.parameters if not p.fixed]
+        if not names:
+            raise BadInput(f"controller {controller.name} declares no tunable parameter (its parameters "
+                           f"{', '.join(known) or 'none'} are fixed): name some in parameters=")
+        return names
+    if isinstance(parameters, str):
+        raise BadType(f"parameters must be a list of names or a dict name -> (min, max), got the string "
+                      f"{parameters!r}: give [{parameters!r}]")
+    names = list(parameters)
+    for n in names:
+        if n not in known:
+            raise BadInput(f"parameters: {n!r} is not a parameter of {controller.name}; it has "
+                           f"{', '.join(known) or 'none'}")
+    if len(set(names)) != len(names) or not names:
+        raise BadInput(f"parameters must name each of {controller.name}'s parameters at most once, and at least "
+                       f"one; got {names}")
+    return names
+
+
+# -- the problem as Ipopt sees it ----------------------------------------------
+
+class _Values(ca.Callback):
+    """``y -> (f, g)`` of the scaled problem, by the loop (one run per road)."""
+
+    def __init__(self, problem, n, m):
+        ca.Callback.__init__(self)
+        self.problem, self.n, self.m = problem, n, m
+        self.construct("tuning_values", {"enable_fd": False})
+
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.n, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(1 + self.m, 1)
+
+    def eval(self, arg):
+        v, _ = self.problem(np.asarray(arg[0], dtype=float).ravel())
+        return [ca.DM(v)]
+
+    def has_jacobian(self):
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jac = _Jacobian(self.problem, self.n, self.m, name, opts)  # kept: CasADi holds no reference
+        return self._jac
+
+
+class _Jacobian(ca.Callback):
+    def __init__(self, problem, n, m, name, opts):
+        ca.Callback.__init__(self)
+        self.problem, self.n, self.m = problem, n, m
+        self.construct(name, {**opts, "enable_fd": False})
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.n, 1) if i == 0 else ca.Sparsity.dense(1 + self.m, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(1 + self.m, self.n)
+
+    def eval(self, arg):
+        self.problem.gradient_calls += 1
+        _, J = self.problem(np.asarray(arg[0], dtype=float).ravel())
+        return [ca.DM(J)]
+
+
+class _Problem:
+    """The scaled problem at one smoothing width: ``y`` the parameters over
+    their ranges, ``f`` the objective over its starting value, ``g`` each
+    constraint's metric over its limit, minus 1 (``g <= 0``)."""
+
+    def __init__(self, cases, theta0, index, lo, hi, objective, constraints, f_scale):
+        self.cases, self.theta0, self.index = cases, theta0, index
+        self.lo, self.hi = lo, hi
+        self.span = hi - lo
+        self.objective, self.constraints, self.f_scale = objective, constraints, f_scale
+        self.width = None
+        self.runs = 0
+        self.gradient_calls = 0
+        self._last = None
+        self.values_at: dict = {}
+
+    def theta(self, y):
+        th = self.theta0.copy()
+        th[self.index] = self.lo + self.span * np.clip(y, 0.0, 1.0)
+        return th
+
+    def evaluate(self, theta):
+        """Means over the roads: ``{metric: (value, gradient by theta[index])}``, and per road."""
+        per = [c.metrics(theta, self.width) for c in self.cases]
+        self.runs += 1
+        mean = {k: (float(np.mean([p[k][0] for p in per])), np.mean([p[k][1] for p in per], axis=0))
+                for k in TUNABLE_METRICS}
+        return mean, per
+
+    def __call__(self, y):
+        key = y.tobytes()
+        if self._last is not None and self._last[0] == key:
+            return self._last[1]
+        mean, _ = self.evaluate(self.theta(y))
+        f = sum(w * mean[k][0] for k, w in self.objective.items())
+        df = sum(w * mean[k][1] for k, w in self.objective.items())
+        vals = [f / self.f_scale]
+        rows = [df * self.span / self.f_scale]
+        for metric, limit in self.constraints:
+            vals.append(mean[metric][0] / limit - 1.0)
+            rows.append(mean[metric][1] * self.span / limit)
+        out = (np.array(vals), np.vstack(rows))
+        self._last = (key, out)
+        return out
+
+
+# -- results -------------------------------------------------------------------
+
+@dataclass
+class TuneResult:
+    """What :func:`tune` returns.
+
+    Attributes
+    ----------
+    controller : Controller
+        The controller at the tuned parameters (the exact law).
+    name : str
+        Its name (``'skyhook+sfm'``).
+    objective : dict
+        ``metric`` (the metric or the weighted sum, as text), ``weights``,
+        ``initial`` (exact law at the starting parameters), ``tuned`` (the
+        optimiser's value at its last smoothing width; for a law that does
+        not switch, the exact value), ``tuned_exact`` (the exact law at the
+        tuned parameters: the result) [the metric's unit].
+    parameters : dict
+        ``{name: {"initial", "tuned", "min", "max", "unit"}}``.
+    constraints : list of dict
+        ``{"metric", "limit", "limit_from", "initial", "tuned", "tuned_exact", "satisfied"}``
+        (``limit_from``: ``'passive'`` or ``'value'``); ``satisfied``
+        judges the exact value.
+    per_road : list of dict
+        ``{"road", "seed", "initial": {metric: value}, "tuned_exact": {metric: value}}``
+        for every road, exact law (every metric of the run).
+    stages : list of dict
+        The homotopy: per smoothing width [N] (``None``: exact), Ipopt's
+        ``status``, ``iterations``, the scaled ``objective`` and the
+        parameters it ended at.
+    iterations, evaluations, gradient_evaluations : int
+        Ipopt iterations over all stages; loop evaluations (each one run per
+        road, values and gradients together); gradients Ipopt asked for.
+    simulated_seconds : float
+        Simulated time of every run the tuning made, the final exact runs included [s].
+    seconds : float
+        Wall time [s].
+    success : bool
+    status : str
+        Ipopt's return status of the last stage.
+    message : str
+        What happened, and on a failure what to try.
+    """
+
+    controller: Controller
+    name: str
+    objective: dict
+    parameters: dict
+    constraints: list
+    per_road: list
+    stages: list
+    iterations: int
+    evaluations: int
+    gradient_evaluations: int
+    simulated_seconds: float
+    seconds: float
+    success: bool
+    status: str
+    message: str
+    settings: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """JSON-ready: the command line's ``--json`` keys (``controller``,
+        ``objective``, ``parameters``, ``constraints``, ``evaluations``,
+        ``gradient_evaluations``, ``seconds``) and the rest."""
+        return {"controller": self.name, "objective": dict(self.objective),
+                "parameters": {k: dict(v) for k, v in self.parameters.items()},
+                "constraints": [dict(c) for c in self.constraints], "evaluations": self.evaluations,
+                "gradient_evaluations": self.gradient_evaluations, "iterations": self.iterations,
+                "simulated_seconds": self.simulated_seconds, "seconds": self.seconds, "success": self.success,
+                "status": self.status, "message": self.message, "stages": [dict(s) for s in self.stages],
+                "per_road": [dict(r) for r in self.per_road], "settings": dict(self.settings)}
+
+    def summary(self) -> str:
+        """A few lines: parameters, objective, constraints, cost."""
+        o = self.objective
+        lines = [f"{self.name}: {o['metric']} {o['initial']:.5g} -> {o['tuned_exact']:.5g} (exact law; "
+                 f"optimiser's value {o['tuned']:.5g}), {self.status}"]
+        for n, p in self.parameters.items():
+            lines.append(f"  {n} = {p['tuned']:.6g} {p['unit']} (from {p['initial']:.6g}; range "
+                         f"{p['min']:g} to {p['max']:g})")
+        for c in self.constraints:
+            lines.append(f"  {c['metric']} <= {c['limit']:.5g} ({c['limit_from']}): {c['tuned_exact']:.5g} "
+                         f"{'met' if c['satisfied'] else 'NOT met'}")
+        lines.append(f"  {self.iterations} iterations, {self.evaluations} evaluations, {self.gradient_evaluations} "
+                     f"gradients, {self.simulated_seconds:.4g} s simulated, {self.seconds:.3g} s")
+        return "\n".join(lines)
+
+
+# -- tune ----------------------------------------------------------------------
+
+def _objective_weights(objective) -> dict[str, float]:
+    if isinstance(objective, str):
+        metric = OBJECTIVES.get(objective, objective)
+        if metric not in TUNABLE_METRICS:
+            raise BadInput(f"objective must be {', '.join(OBJECTIVES)}, a metric of {', '.join(TUNABLE_METRICS)} "
+                           f"or a dict metric -> weight; got {objective!r}"[:400])
+        return {metric: 1.0}
+    if isinstance(objective, Mapping):
+        out = {}
+        for k, w in objective.items():
+            metric = OBJECTIVES.get(k, k)
+            if metric not in TUNABLE_METRICS:
+                raise BadInput(f"objective: {k!r} is not one of {', '.join([*OBJECTIVES, *TUNABLE_METRICS])}")
+            if isinstance(w, bool) or not isinstance(w, (int, float, np.number)) or not (math.isfinite(w) and w >= 0):
+                raise BadInput(f"objective[{k!r}] must be a weight >= 0 [1 per the metric's unit], got {w!r}")
+            out[metric] = out.get(metric, 0.0) + float(w)
+        if not out or not any(out.values()):
+            raise BadInput(f"objective: give at least one metric with a weight > 0, got {dict(objective)!r}")
+        return out
+    raise BadType(f"objective must be a name ('comfort', 'road-holding', a metric) or a dict metric -> weight, "
+                  f"got {type(objective).__name__}")
+
+
+def parse_constraint(text: str) -> tuple[str, float | str]:
+    """``'METRIC<=VALUE'`` -> ``(metric, value)``; VALUE a number in the
+    metric's SI unit or ``passive`` (the passive car's value on the same
+    roads)."""
+    if not isinstance(text, str) or text.count("<=") != 1:
+        raise BadInput(f"a constraint must read 'METRIC<=VALUE' (VALUE a number in SI or 'passive'), for "
+                       f"example 'suspension_travel_rms<=passive'; got {text!r}"[:300])
+    metric, value = (s.strip() for s in text.split("<="))
+    metric = OBJECTIVES.get(metric, metric)
+    if metric not in TUNABLE_METRICS:
+        raise BadInput(f"constraint {text!r}: {metric!r} is not one of {', '.join(TUNABLE_METRICS)}")
+    if value == "passive":
+        return metric, "passive"
+    try:
+        v = float(value)
+    except ValueError:
+        raise BadInput(f"constraint {text!r}: the limit must be a number in {TUNABLE_METRICS[metric]} or "
+                       f"'passive', got {value!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise BadInput(f"constraint {text!r}: the limit must be a positive number in {TUNABLE_METRICS[metric]}")
+    return metric, v
+
+
+def _constraint_list(constraints) -> list[tuple[str, float | str]]:
+    if constraints is None:
+        return []
+    if isinstance(constraints, str):
+        return [parse_constraint(constraints)]
+    if isinstance(constraints, Mapping):
+        items = list(constraints.items())
+    else:
+        try:
+            items = list(constraints)
+        except TypeError:
+            raise BadType(f"constraints must be a dict metric -> limit or a list of 'METRIC<=VALUE', got "
+                          f"{type(constraints).__name__}") from None
+    out = []
+    for it in items:
+        if isinstance(it, str):
+            out.append(parse_constraint(it))
+        elif isinstance(it, tuple) and len(it) == 2:
+            out.append(parse_constraint(f"{it[0]}<={it[1]}"))
+        else:
+            raise BadType(f"constraints: each must be 'METRIC<=VALUE' or (metric, limit), got {it!r}"[:300])
+    metrics = [m for m, _ in out]
+    if len(set(metrics)) != len(metrics):
+        raise BadInput(f"constraints: each metric at most once, got {metrics}")
+    return out
+
+
+def _bounds(controller, names, parameters) -> tuple[np.ndarray, np.ndarray]:
+    given = parameters if isinstance(parameters, Mapping) else {}
+    lo, hi = [], []
+    for n in names:
+        p = next(q for q in controller.parameters if q.name == n)
+        if n in given and given[n] is not None:
+            b = given[n]
+            try:
+                a, c = (float(v) for v in b)
+            except (TypeError, ValueError):
+                raise BadInput(f"parameters[{n!r}] must be (min, max) in {p.unit or '1'}, got {b!r}") from None
+            if not (math.isfinite(a) and math.isfinite(c) and a < c):
+                raise BadInput(f"parameters[{n!r}]: (min, max) must be finite with min < max, got {b!r}")
+            if a < p.min or c > p.max:
+                raise BadInput(f"parameters[{n!r}]: ({a:g}, {c:g}) leaves the declared bounds [{p.min:g}, "
+                               f"{p.max:g}] {p.unit}")
+        else:
+            a, c = p.min, p.max
+            if n in TUNING_RANGES:
+                a, c = max(a, TUNING_RANGES[n][0]), min(c, TUNING_RANGES[n][1])
+            if not (math.isfinite(a) and math.isfinite(c)):
+                raise BadInput(f"parameter {n!r} of {controller.name} has no finite range to tune in "
+                               f"([{a:g}, {c:g}] {p.unit}): give parameters={{{n!r}: (min, max)}}")
+        if not a <= p.value <= c:
+            raise BadInput(f"parameter {n!r} starts at {p.value:g} {p.unit}, outside its range [{a:g}, {c:g}]: "
+                           f"start inside (controller.with_values) or widen the range")
+        lo.append(a)
+        hi.append(c)
+    return np.array(lo), np.array(hi)
+
+
+def _resolve(controller, car, damper):
+    if isinstance(controller, str):
+        from ..compare import controller_by_name
+        ctrl, plant = controller_by_name(controller, car, damper)
+        return ctrl, plant
+    if not isinstance(controller, Controller):
+        raise BadType("controller must be a Controller (mrsuspension.control.laws.controller('skyhook', 'sfm')) "
+                      f"or a name such as 'skyhook+sfm', got {type(controller).__name__}")
+    return controller, damper
+
+
+def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, roads, objective="comfort",
+         constraints=None, parameters=None, *, duration: float = 3.0, period: float = DEFAULT_PERIOD,
+         substeps: int = DEFAULT_SUBSTEPS, smoothing: Sequence[float] | None = None, max_iter: int = 50,
+         tol: float = 1e-6, parallel_damping: bool | None = None) -> TuneResult:
+    """Tune a controller's parameters by exact gradients through the closed loop.
+
+    Parameters
+    ----------
+    car : QuarterCar
+    damper : Damper or None
+        The controlled damper (ignored for an ideal device's controller).
+    controller : Controller or str
+        A controller (:func:`~mrsuspension.control.laws.controller`) or a
+        comparison name (``'skyhook+sfm'``); its parameter values are the
+        start.
+    roads : Road or sequence of Road
+        The objective is the mean over them (seeds of one ISO road, say:
+        ``[ms.iso8608('C', 20.0, seed=k) for k in range(3)]``). Roads
+        without breakpoints.
+    objective : str or dict
+        ``'comfort'`` (``body_acceleration_wk_rms``), ``'road-holding'``
+        (``tyre_load_rms_ratio``), ``'travel'`` (``suspension_travel_rms``),
+        one of :data:`TUNABLE_METRICS`, or ``{metric: weight}`` for a
+        weighted sum (weights in 1 per the metric's unit).
+    constraints : dict, str or list, optional
+        Limits on the mean of other metrics over the roads: ``{metric:
+        limit}`` or ``['suspension_travel_rms<=passive', ...]``; a limit is a
+        number in the metric's SI unit or ``'passive'``, the passive car's
+        value on the same roads.
+    parameters : list of str or dict, optional
+        The parameters to tune (default: the controller's parameters that
+        are not fixed), or ``{name: (min, max)}`` with their ranges; by
+        default each parameter's declared bounds, narrowed to
+        :data:`~mrsuspension.control.laws.TUNING_RANGES` where those are
+        unbounded.
+    duration : float
+        Length of each run [s] (default 3).
+    period, substeps, parallel_damping
+        As for :func:`~mrsuspension.control.closed_loop.closed_loop`.
+    smoothing : sequence of float, optional
+        Widths [N] of the smoothed switching laws, one Ipopt solve each,
+        shrinking (default :data:`DEFAULT_SMOOTHING`); ignored for a law
+        that does not switch.
+    max_iter : int
+        Most Ipopt iterations per stage.
+    tol : float
+        Ipopt's tolerance on the scaled problem (objective over its start,
+        parameters over their ranges).
+
+    Returns
+    -------
+    TuneResult
+        Failure to converge is reported in it (``success``, ``status`` and
+        what to try), not raised.
+
+    Raises
+    ------
+    ValueError, TypeError
+        Bad arguments, before any run.
+    """
+    wall = time.perf_counter()
+    if not isinstance(car, QuarterCar):
+        raise BadType(f"car must be a QuarterCar (mrsuspension.load_vehicle('passenger-car')), got "
+                      f"{type(car).__name__}")
+    controller, damper = _resolve(controller, car, damper)
+    if controller.system.symbolic != "SX" or controller.system.preview or controller.system.n_state:
+        raise BadInput(f"{controller.name}: tuning takes a law built of symbolic expressions without memory or "
+                       f"preview (not MPC); use skyhook, groundhook, hybrid, modified-skyhook or lqr")
+    if controller.plant is None and not isinstance(damper, Damper):
+        raise BadType(f"damper must be a Damper (mrsuspension.load_damper('spencer1997-passenger-car')) for "
+                      f"{controller.name}, got {type(damper).__name__}")
+    if isinstance(roads, Road):
+        roads = [roads]
+    try:
+        roads = list(roads)
+    except TypeError:
+        raise BadType(f"roads must be a Road or a list of Roads, got {type(roads).__name__}") from None
+    if not roads or not all(isinstance(r, Road) for r in roads):
+        raise BadType("roads must be a non-empty list of Roads, for example "
+                      "[mrsuspension.iso8608('C', 20.0, seed=k) for k in range(3)]")
+    for r in roads:
+        if r.breakpoints:
+            raise BadInput(f"roads: tuning runs on roads without breakpoints (random and ISO 8608 roads); "
+                           f"{r.describe()} has some")
+    weights = _objective_weights(objective)
+    cons = _constraint_list(constraints)
+    clash = [m for m, _ in cons if m in weights]
+    if clash:
+        raise BadInput(f"constraints: {', '.join(clash)} is also in the objective; constrain the others")
+    names = _parameter_names(controller, parameters)
+    lo, hi = _bounds(controller, names, parameters)
+    n, period = check_periods(duration, period)
+    duration = float(duration)
+    for r in roads:
+        check_road_content(r, period)
+    max_iter = bounded_integer("max_iter", max_iter, 1, 10_000, "iterations of each Ipopt solve")
+    tol = positive_number("tol", tol, "1")
+    switching = controller.damper.name in _SWITCHING or controller.system.dissipative_clip
+    if smoothing is None:
+        widths = list(DEFAULT_SMOOTHING)
+    else:
+        try:
+            widths = [positive_number("smoothing", w, "N") for w in smoothing]
+        except TypeError:
+            raise BadType(f"smoothing must be a sequence of widths [N], got {smoothing!r}"[:200]) from None
+        if not widths or any(b >= a for a, b in zip(widths, widths[1:])):
+            raise BadInput(f"smoothing must be widths [N] that shrink from stage to stage, got {list(smoothing)}")
+    widths = widths if switching else [None]
+    plant = make_damper(controller.plant) if controller.plant is not None else damper
+    refuse_if_too_large(n, loop_values(QuarterCarModel(car, plant)) + 3 * len(names), 0, runs=len(roads) + 1)
+
+    all_names = [p.name for p in controller.parameters]
+    index = [all_names.index(nm) for nm in names]
+    theta0 = np.array([p.value for p in controller.parameters], dtype=float)
+    simulated = 0.0
+
+    def exact(theta):
+        nonlocal simulated
+        c = controller.with_values(**{all_names[i]: float(theta[i]) for i in index})
+        out = [closed_loop(car, damper, c, r, duration=duration, period=period, substeps=substeps,
+                           parallel_damping=parallel_damping).metrics for r in roads]
+        simulated += duration * len(roads)
+        return out
+
+    limits = []
+    passive_values = None
+    for metric, limit in cons:
+        if limit == "passive":
+            if passive_values is None:
+                from ..compare import controller_by_name
+                pc, pd = controller_by_name("passive", car, damper)
+                passive_values = [closed_loop(car, pd, pc, r, duration=duration, period=period,
+                                              substeps=substeps).metrics for r in roads]
+                simulated += duration * len(roads)
+            limits.append((metric, float(np.mean([m[metric] for m in passive_values])), "passive"))
+        else:
+            limits.append((metric, float(limit), "value"))
+
+    cases = [_Case(car, damper, controller, r, duration, period, substeps, switching, index, parallel_damping)
+             for r in roads]
+    initial_exact = exact(theta0)
+
+    def weighted(ms_):
+        return float(sum(w * np.mean([m[k] for m in ms_]) for k, w in weights.items()))
+
+    f0 = weighted(initial_exact)
+    problem = _Problem(cases, theta0, np.array(index), lo, hi, weights, [(m, v) for m, v, _ in limits],
+                       f0 if f0 > 0 else 1.0)
+    y = (theta0[index] - lo) / (hi - lo)
+    fn = _Values(problem, len(index), len(limits))
+    ysym = ca.MX.sym("y", len(index))
+    fg = fn(ysym)
+    nlp = {"x": ysym, "f": fg[0], "g": fg[1:] if limits else ca.MX(0, 1)}
+    opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": max_iter, "ipopt.tol": tol,
+            "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.acceptable_tol": 10 * tol, "ipopt.acceptable_iter": 5, "error_on_fail": False}
+    solver = ca.nlpsol("tune", "ipopt", nlp, opts)
+    stages = []
+    iterations = 0
+    status, success, f_last = "not run", False, math.nan
+    for width in widths:
+        problem.width = width
+        problem._last = None
+        try:
+            sol = solver(x0=y, lbx=0.0, ubx=1.0, lbg=-np.inf, ubg=0.0)
+        except RuntimeError as exc:
+            status, success = f"evaluation failed: {exc}", False
+            stages.append({"smoothing": width, "status": status, "iterations": 0, "objective": math.nan,
+                           "parameters": dict(zip(names, problem.theta(y)[index].tolist()))})
+            break
+        st = solver.stats()
+        status, success = st.get("return_status", "unknown"), bool(st.get("success", False))
+        it = int(st.get("iter_count", 0))
+        iterations += it
+        y_new = np.clip(np.asarray(sol["x"], dtype=float).ravel(), 0.0, 1.0)
+        f_last = float(sol["f"]) * problem.f_scale
+        stages.append({"smoothing": width, "status": status, "iterations": it, "objective": f_last,
+                       "parameters": dict(zip(names, problem.theta(y_new)[index].tolist()))})
+        if not success and status not in ("Solved_To_Acceptable_Level",):
+            y = y_new
+            break
+        y = y_new
+    theta = problem.theta(y)
+    tuned_exact = exact(theta)
+    tuned_value = weighted(tuned_exact)
+    ok = success or status == "Solved_To_Acceptable_Level"
+    smoothed = problem.evaluate(theta)[0] if switching and limits else None
+    simulated += problem.runs * duration * len(roads)
+    cons_out = []
+    for metric, limit, src in limits:
+        ini = float(np.mean([m[metric] for m in initial_exact]))
+        ex = float(np.mean([m[metric] for m in tuned_exact]))
+        cons_out.append({"metric": metric, "limit": limit, "limit_from": src, "initial": ini,
+                         "tuned": float(smoothed[metric][0]) if smoothed is not None else ex, "tuned_exact": ex,
+                         "satisfied": bool(ex <= limit * (1 + 1e-6))})
+    if ok:
+        message = (f"converged in {iterations} iterations ({len(stages)} stage{'s' if len(stages) > 1 else ''})")
+        if any(not c["satisfied"] for c in cons_out):
+            message += ("; the exact law misses a constraint the smoothed law met: tighten the limit a little "
+                        "or end the homotopy at a smaller width (smoothing=)")
+    else:
+        message = (f"Ipopt ended with {status} after {iterations} iterations: try a larger max_iter, another "
+                   f"start (controller.with_values), wider or narrower parameter ranges, looser constraints, "
+                   f"or longer runs (duration) for a smoother objective")
+    label = " + ".join(f"{w:g}*{k}" if w != 1 else k for k, w in weights.items())
+    per_road = [{"road": r.describe(), "seed": getattr(r, "seed", None),
+                 "initial": dict(a), "tuned_exact": dict(b)} for r, a, b in zip(roads, initial_exact, tuned_exact)]
+    params = {nm: {"initial": float(theta0[i]), "tuned": float(theta[i]), "min": float(lo[j]),
+                   "max": float(hi[j]), "unit": controller.parameters[i].unit}
+              for j, (nm, i) in enumerate(zip(names, index))}
+    tuned_ctrl = controller.with_values(**{nm: float(theta[i]) for nm, i in zip(names, index)})
+    return TuneResult(
+        controller=tuned_ctrl, name=controller.name,
+        objective={"metric": label, "weights": weights, "initial": f0,
+                   "tuned": f_last if switching else tuned_value, "tuned_exact": tuned_value},
+        parameters=params, constraints=cons_out, per_road=per_road, stages=stages, iterations=iterations,
+        evaluations=problem.runs, gradient_evaluations=problem.gradient_calls, simulated_seconds=simulated,
+        seconds=time.perf_counter() - wall, success=ok, status=status, message=message,
+        settings={"duration": duration, "period": period, "substeps": int(substeps), "roads": len(roads),
+                  "smoothing": widths if switching else None})
