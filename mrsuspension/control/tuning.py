@@ -70,10 +70,11 @@ TUNABLE_METRICS = {"body_acceleration_wk_rms": "m/s^2", "body_acceleration_rms":
                    "suspension_travel_rms": "m", "tyre_load_rms_ratio": "1"}
 
 #: Widths [N] of the smoothed switching laws, stage by stage (the homotopy).
-#: 100 N is about a tenth of the MR force on ISO C; at 3 N the smoothed
-#: skyhook+SFM's Wk acceleration is within a fraction of a percent of the
-#: exact law's.
-DEFAULT_SMOOTHING = (100.0, 30.0, 10.0, 3.0)
+#: 100 N is about a tenth of the MR force on ISO C; at 10 N the smoothed
+#: skyhook+SFM's Wk acceleration is within 0.3 % of the exact law's
+#: (measured, 2 s of ISO C), and narrower widths make the objective as
+#: rough as the exact law's.
+DEFAULT_SMOOTHING = (100.0, 30.0, 10.0)
 
 #: Signals the metrics read, by their names in the loop.
 _SIGNALS = ("body_acceleration", "suspension_deflection", "tyre_force")
@@ -670,7 +671,7 @@ def _resolve(controller, car, damper):
 def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, roads, objective="comfort",
          constraints=None, parameters=None, *, duration: float = 3.0, period: float = DEFAULT_PERIOD,
          substeps: int = DEFAULT_SUBSTEPS, smoothing: Sequence[float] | None = None, max_iter: int = 50,
-         tol: float = 1e-6, parallel_damping: bool | None = None) -> TuneResult:
+         tol: float = 1e-4, parallel_damping: bool | None = None) -> TuneResult:
     """Tune a controller's parameters by exact gradients through the closed loop.
 
     Parameters
@@ -713,8 +714,9 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     max_iter : int
         Most Ipopt iterations per stage.
     tol : float
-        Ipopt's tolerance on the scaled problem (objective over its start,
-        parameters over their ranges).
+        A stage ends when the objective changes by less than ``tol``
+        (relative) over three iterations with the constraints met to
+        ``tol`` of their limits, or at Ipopt's own optimality test.
 
     Returns
     -------
@@ -820,9 +822,17 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     ysym = ca.MX.sym("y", len(index))
     fg = fn(ysym)
     nlp = {"x": ysym, "f": fg[0], "g": fg[1:] if limits else ca.MX(0, 1)}
-    opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": max_iter, "ipopt.tol": tol,
+    # A sampled loop's metric is not smooth at the finest scale (a command
+    # flips a sample earlier or later, a period falls back to the adaptive
+    # kernel), so its gradient never vanishes to the last digits: beside
+    # Ipopt's own test, a solve stops as acceptable once the objective has
+    # changed by less than tol (relative) for three iterations, with the
+    # constraints met to tol of their limits.
+    opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": max_iter, "ipopt.tol": 1e-8,
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-            "ipopt.acceptable_tol": 10 * tol, "ipopt.acceptable_iter": 5, "error_on_fail": False}
+            "ipopt.acceptable_tol": 1e20, "ipopt.acceptable_dual_inf_tol": 1e20, "ipopt.acceptable_iter": 3,
+            "ipopt.acceptable_obj_change_tol": tol, "ipopt.acceptable_constr_viol_tol": tol,
+            "ipopt.acceptable_compl_inf_tol": tol, "error_on_fail": False}
     solver = ca.nlpsol("tune", "ipopt", nlp, opts)
     stages = []
     iterations = 0
