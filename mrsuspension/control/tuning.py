@@ -526,14 +526,16 @@ class TuneResult:
     def to_dict(self) -> dict:
         """JSON-ready: the command line's ``--json`` keys (``controller``,
         ``objective``, ``parameters``, ``constraints``, ``evaluations``,
-        ``gradient_evaluations``, ``seconds``) and the rest."""
-        return {"controller": self.name, "objective": dict(self.objective),
+        ``gradient_evaluations``, ``seconds``) and the rest; a metric that
+        is undefined on a run (``settling_time`` on a random road) is
+        ``None``."""
+        return _json_ready({"controller": self.name, "objective": dict(self.objective),
                 "parameters": {k: dict(v) for k, v in self.parameters.items()},
                 "constraints": [dict(c) for c in self.constraints], "evaluations": self.evaluations,
                 "gradient_evaluations": self.gradient_evaluations, "iterations": self.iterations,
                 "simulated_seconds": self.simulated_seconds, "seconds": self.seconds, "success": self.success,
                 "status": self.status, "message": self.message, "stages": [dict(s) for s in self.stages],
-                "per_road": [dict(r) for r in self.per_road], "settings": dict(self.settings)}
+                "per_road": [dict(r) for r in self.per_road], "settings": dict(self.settings)})
 
     def summary(self) -> str:
         """A few lines: parameters, objective, constraints, cost."""
@@ -549,6 +551,16 @@ class TuneResult:
         lines.append(f"  {self.iterations} iterations, {self.evaluations} evaluations, {self.gradient_evaluations} "
                      f"gradients, {self.simulated_seconds:.4g} s simulated, {self.seconds:.3g} s")
         return "\n".join(lines)
+
+
+def _json_ready(value):
+    if isinstance(value, dict):
+        return {k: _json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 # -- tune ----------------------------------------------------------------------
@@ -897,3 +909,112 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         seconds=time.perf_counter() - wall, success=ok, status=status, message=message,
         settings={"duration": duration, "period": period, "substeps": int(substeps), "roads": len(roads),
                   "smoothing": widths if switching else None})
+
+
+# -- command line --------------------------------------------------------------
+
+#: Most seeds of a tuning: each is a run per evaluation.
+MAX_SEEDS = 100
+
+
+def add_parser(subparsers):
+    """Add ``mrsuspension tune`` to the command line's subparsers."""
+    tp = subparsers.add_parser("tune", help="tune a controller's parameters by exact gradients through the loop")
+    tp.add_argument("--controller", required=True,
+                    help="controller name, for example skyhook+sfm, hybrid+hsf, skyhook+ideal (see "
+                         "'mrsuspension controllers'; not mpc)")
+    tp.add_argument("--objective", default="comfort",
+                    help="comfort (Wk-weighted body acceleration), road-holding (dynamic tyre load ratio), "
+                         f"travel, or a metric: {', '.join(TUNABLE_METRICS)} (default comfort)")
+    tp.add_argument("--constraint", action="append", default=[], metavar="METRIC<=VALUE",
+                    help="a limit on the mean of another metric over the seeds, VALUE in SI or 'passive' (the "
+                         "passive car's value on the same roads); repeatable")
+    tp.add_argument("--parameter", action="append", default=None, metavar="NAME[=MIN:MAX]",
+                    help="a parameter to tune, with its range (default: the controller's tunable parameters "
+                         "in their default ranges); repeatable")
+    tp.add_argument("--vehicle", default="passenger-car", help="vehicle preset name or .toml path "
+                                                                "(default: passenger-car)")
+    tp.add_argument("--damper", default="spencer1997-passenger-car",
+                    help="damper preset name or .toml path (default: spencer1997-passenger-car)")
+    tp.add_argument("--road", default="iso-C", help="iso-A .. iso-H or random (default iso-C)")
+    tp.add_argument("--speed", type=float, default=20.0, help="speed on ISO roads [m/s] (default 20)")
+    tp.add_argument("--seeds", type=int, default=3, help=f"road seeds 0 .. N-1, at most {MAX_SEEDS} (default 3)")
+    tp.add_argument("--duration", type=float, default=3.0, help="length of each run [s] (default 3)")
+    tp.add_argument("--max-iter", type=int, default=50, help="most Ipopt iterations per stage (default 50)")
+    tp.add_argument("--json", metavar="PATH", help="write the result as JSON")
+    tp.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    return tp
+
+
+def _parameter_flags(flags):
+    if flags is None:
+        return None
+    out = {}
+    for text in flags:
+        name, sep, rng = text.partition("=")
+        name = name.strip()
+        if not name:
+            raise BadInput(f"--parameter: give NAME or NAME=MIN:MAX, got {text!r}")
+        if sep:
+            try:
+                a, b = (float(v) for v in rng.split(":"))
+            except ValueError:
+                raise BadInput(f"--parameter {text!r}: the range must read MIN:MAX, two numbers in the "
+                               f"parameter's unit") from None
+            out[name] = (a, b)
+        else:
+            out[name] = None
+    return out
+
+
+def run(args) -> int:
+    """``mrsuspension tune``: 0 done, 1 the optimiser did not converge (the
+    result is still printed and written); bad input raises before any run."""
+    import json
+    import sys
+
+    from ..fileio import check_outputs, outputs
+    from ..presets import load_damper, load_vehicle
+    from ..roads import road as road_by_name
+
+    if args.json == "":
+        raise BadInput("--json: give a file path (an empty path names no file)")
+    paths = check_outputs({"--json": args.json}, args.overwrite)
+    seeds = bounded_integer("--seeds", args.seeds, 1, MAX_SEEDS, "each seed is a run per evaluation")
+    speed = positive_number("--speed", args.speed, "m/s")
+    key = args.road
+    if not (key == "random" or key.startswith("iso-")):
+        raise BadInput(f"--road must be a random road (iso-A .. iso-H or random), got {key!r}: tuning averages "
+                       f"over seeds")
+    car, damper = load_vehicle(args.vehicle), load_damper(args.damper)
+    roads = [road_by_name(key, speed=speed, seed=k) for k in range(seeds)]
+    params = _parameter_flags(args.parameter)
+    if params is not None and all(v is None for v in params.values()):
+        params = list(params)
+    elif params is not None:
+        ctrl, _ = _resolve(args.controller, car, damper)
+        full = {}
+        for nm, b in params.items():
+            if b is None:
+                _parameter_names(ctrl, [nm])
+                p = next(q for q in ctrl.parameters if q.name == nm)
+                lo, hi = _bounds(ctrl, [nm], None)
+                b = (float(lo[0]), float(hi[0]))
+                del p
+            full[nm] = b
+        params = full
+    objective = args.objective
+    for flag, value in (("--duration", args.duration),):
+        positive_number(flag, value, "s")
+    result = tune(car, damper, args.controller, roads, objective, constraints=args.constraint or None,
+                  parameters=params, duration=args.duration, max_iter=args.max_iter)
+    print(f"vehicle {car.name}, damper {damper.name}; {key} at {speed:g} m/s, seeds 0-{seeds - 1}, "
+          f"{args.duration:g} s each")
+    print(result.summary())
+    if not result.success:
+        print(f"mrsuspension tune: {result.message}", file=sys.stderr)
+    if "--json" in paths:
+        with outputs(args.overwrite) as out:
+            out.write_bytes(paths["--json"], json.dumps(result.to_dict(), allow_nan=False).encode())
+        print(f"wrote {paths['--json']}")
+    return 0 if result.success else 1

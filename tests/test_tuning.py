@@ -1,0 +1,167 @@
+"""Tuning by exact gradients through the closed loop (mrsuspension.control.tuning)."""
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+import mrsuspension as ms
+from mrsuspension.control import tuning
+from mrsuspension.control.closed_loop import closed_loop
+from mrsuspension.control.laws import controller, direct, lqr_law
+from mrsuspension.control.tuning import TUNABLE_METRICS, loop_gradient, tune
+
+
+@pytest.fixture(scope="module")
+def setting():
+    return ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
+
+
+def test_gradient_equals_central_differences_on_a_smooth_law(setting):
+    # hybrid on the ideal active device: no switch anywhere, so the discrete
+    # loop is a smooth function of (c_hyb, alpha)
+    car, mr = setting
+    road = ms.iso8608("C", 20.0, seed=1)
+    c = controller("hybrid", "active", c_hyb=3000.0, alpha=0.6)
+    g = loop_gradient(car, mr, c, road, duration=1.5)
+    exact = closed_loop(car, mr, c, road, duration=1.5).metrics
+    for k in TUNABLE_METRICS:  # the same loop closed_loop runs
+        assert g[k][0] == pytest.approx(exact[k], rel=1e-12)
+    for j, (name, theta) in enumerate((("c_hyb", 3000.0), ("alpha", 0.6))):
+        fd = []
+        for h in (1e-4 * theta, 1e-5 * theta):
+            up = closed_loop(car, mr, c.with_values(**{name: theta + h}), road, duration=1.5).metrics
+            down = closed_loop(car, mr, c.with_values(**{name: theta - h}), road, duration=1.5).metrics
+            fd.append({k: (up[k] - down[k]) / (2 * h) for k in TUNABLE_METRICS})
+        for k in TUNABLE_METRICS:
+            ad = g[k][1][j]
+            assert ad != 0.0
+            assert abs(fd[0][k] - ad) <= 1e-5 * abs(ad), (name, k, fd[0][k], ad)
+            assert abs(fd[1][k] - ad) <= 1e-5 * abs(ad), (name, k, fd[1][k], ad)
+
+
+def test_smoothed_switching_law_follows_the_exact_laws_slope(setting):
+    # SFM switches: the exact law's command does not move with c_sky between
+    # switches, so its AD derivative is zero, while the metric does move (a
+    # switch moves from sample to sample). The smoothed law's derivative
+    # is the slope of the exact law over a few hundred N s/m.
+    car, mr = setting
+    road = ms.iso8608("C", 20.0, seed=0)
+    c0, h = 2500.0, 500.0
+    c = controller("skyhook", "sfm", c_sky=c0)
+    key = "suspension_travel_rms"
+    zero = loop_gradient(car, mr, c, road, duration=2.0, parameters=["c_sky"])[key][1][0]
+    smooth = loop_gradient(car, mr, c, road, duration=2.0, parameters=["c_sky"], smoothing=30.0)[key][1][0]
+    up = closed_loop(car, mr, c.with_values(c_sky=c0 + h), road, duration=2.0).metrics[key]
+    down = closed_loop(car, mr, c.with_values(c_sky=c0 - h), road, duration=2.0).metrics[key]
+    slope = (up - down) / (2 * h)
+    assert slope < 0
+    assert zero == 0.0  # the exact law's derivative misses the slope altogether
+    assert smooth == pytest.approx(slope, rel=0.25)
+
+
+def test_one_parameter_skyhook_reaches_the_grid_minimum(setting):
+    car, mr = setting
+    road = ms.iso8608("C", 20.0, seed=0)
+    c = controller("skyhook", "ideal", c_sky=8000.0)
+    r = tune(car, mr, c, [road], "comfort", duration=2.0)
+    assert r.success, r.message
+    spacing = 100.0
+    grid = np.arange(2000.0, 5000.0 + 1, spacing)
+    values = [closed_loop(car, mr, c.with_values(c_sky=v), road, duration=2.0).metrics["body_acceleration_wk_rms"]
+              for v in grid]
+    best = grid[int(np.argmin(values))]
+    tuned = r.parameters["c_sky"]["tuned"]
+    assert abs(tuned - best) <= spacing, (tuned, best)
+    assert r.objective["tuned_exact"] <= min(values) * (1 + 1e-3)
+    assert r.objective["tuned_exact"] < 0.9 * r.objective["initial"]
+    # a law without a switch: the optimiser's value is the exact one
+    assert r.objective["tuned"] == r.objective["tuned_exact"]
+    assert r.gradient_evaluations >= r.iterations > 0
+    assert r.evaluations < 60
+    d = r.to_dict()
+    assert set(d["objective"]) >= {"metric", "initial", "tuned", "tuned_exact"}
+    assert d["parameters"]["c_sky"]["tuned"] == tuned
+    json.dumps(d, allow_nan=False)
+
+
+def test_constraint_is_met_on_the_exact_law(setting):
+    # comfort under a tyre-load limit: on the ideal device the tyre load
+    # falls as c_sky grows past the comfort optimum (about 3400 N s/m on this
+    # road), so a limit at the value of c_sky = 4500 binds there
+    car, mr = setting
+    road = ms.iso8608("C", 20.0, seed=0)
+    c = controller("skyhook", "ideal", c_sky=3000.0)
+    key = "tyre_load_rms_ratio"
+    limit = closed_loop(car, mr, c.with_values(c_sky=4500.0), road, duration=2.0).metrics[key]
+    r = tune(car, mr, c, [road], "comfort", constraints=[f"{key}<={limit!r}"], duration=2.0)
+    assert r.success, r.message
+    (con,) = r.constraints
+    assert con["limit"] == limit and con["limit_from"] == "value"
+    assert con["tuned_exact"] <= limit * (1 + 1e-3)
+    assert con["tuned_exact"] >= limit * (1 - 1e-2)  # active: the optimum sits on it
+    assert 4200.0 <= r.parameters["c_sky"]["tuned"] <= 4800.0
+
+
+@pytest.mark.parametrize("kwargs, words", [
+    ({"objective": "speed"}, "objective must be"),
+    ({"objective": {"body_acceleration_wk_rms": -1.0}}, "weight >= 0"),
+    ({"constraints": ["suspension_travel_rms<0.01"]}, "METRIC<=VALUE"),
+    ({"constraints": ["suspension_travel_rms<=-1"]}, "positive number"),
+    ({"constraints": ["body_acceleration_peak<=1"]}, "is not one of"),
+    ({"constraints": ["body_acceleration_wk_rms<=1"]}, "also in the objective"),
+    ({"parameters": ["c_gnd"]}, r"not a parameter of skyhook\+sfm"),
+    ({"parameters": {"c_sky": (1000.0, 100.0)}}, "min < max"),
+    ({"parameters": {"c_sky": (6000.0, 9000.0)}}, "outside its range"),
+    ({"smoothing": [10.0, 30.0]}, "shrink"),
+    ({"duration": -1.0}, "duration"),
+    ({"roads": []}, "non-empty list of Roads"),
+    ({"roads": [ms.bump()]}, "without breakpoints"),
+])
+def test_bad_input_is_refused_before_any_run(setting, monkeypatch, kwargs, words):
+    car, mr = setting
+
+    def no_run(*a, **k):
+        raise AssertionError("a run started before the input was checked")
+    monkeypatch.setattr(tuning, "closed_loop", no_run)
+    monkeypatch.setattr(tuning, "_Case", no_run)
+    args = {"roads": [ms.iso8608("C", 20.0, seed=0)], "objective": "comfort"}
+    args.update(kwargs)
+    with pytest.raises((ValueError, TypeError), match=words):
+        tune(car, mr, controller("skyhook", "sfm"), args.pop("roads"), args.pop("objective"), **args)
+
+
+def test_parameters_without_a_range_are_refused(setting, monkeypatch):
+    car, mr = setting
+    monkeypatch.setattr(tuning, "_Case", lambda *a, **k: pytest.fail("ran"))
+    road = ms.iso8608("C", 20.0, seed=0)
+    c = controller(lqr_law([1e3, 1e3, 1e3, 1e3], clip=True), direct())
+    with pytest.raises(ValueError, match="declares no tunable parameter"):
+        tune(car, mr, c, [road])
+    with pytest.raises(ValueError, match="no finite range"):
+        tune(car, mr, c, [road], parameters=["k_body_velocity"])
+    with pytest.raises(ValueError, match="MPC|not mpc|mpc"):
+        tune(car, mr, "mpc+sfm", [road])
+
+
+def test_command_line_writes_the_contract(tmp_path, capsys):
+    ap = argparse.ArgumentParser()
+    tuning.add_parser(ap.add_subparsers(dest="cmd"))
+    out = tmp_path / "tune.json"
+    args = ap.parse_args(["tune", "--controller", "skyhook+ideal", "--seeds", "1", "--duration", "1",
+                          "--constraint", "suspension_travel_rms<=passive", "--json", str(out)])
+    code = tuning.run(args)
+    d = json.loads(out.read_text())
+    assert code == (0 if d["success"] else 1)
+    for key in ("controller", "objective", "parameters", "constraints", "evaluations", "gradient_evaluations",
+                "seconds"):
+        assert key in d
+    assert d["controller"] == "skyhook+ideal"
+    assert set(d["objective"]) >= {"metric", "initial", "tuned", "tuned_exact"}
+    assert set(d["parameters"]["c_sky"]) >= {"initial", "tuned"}
+    assert d["constraints"][0]["limit_from"] == "passive"
+    assert "c_sky" in capsys.readouterr().out
+    bad = ap.parse_args(["tune", "--controller", "skyhook+ideal", "--constraint", "travel<<1"])
+    with pytest.raises(ValueError, match="METRIC<=VALUE"):
+        tuning.run(bad)
