@@ -917,7 +917,7 @@ class _Loop:
     function, repeated with ``mapaccum`` in blocks."""
 
     def __init__(self, model, page, controller: Controller, period, rtol, atol, max_steps, lo, hi, delay,
-                 road=None):
+                 road=None, smoothing=None):
         dae = _energy_dae(model.on_road(page))
         self.road = page if road is None else road  # the exact road, for a preview law
         self.dae, self.controller, self.period, self.delay = dae, controller, period, delay
@@ -928,6 +928,7 @@ class _Loop:
         self._force_at, self._t, self._x, self._p = _force_at(dae), t, x, p
         self._rest = {}
         self._built = {}
+        self.smoothing = smoothing  # a number: the smoothed switching laws at that width (a tuner's fallback)
 
     def parameters(self, p_model, piece) -> np.ndarray:
         return np.r_[p_model, piece]
@@ -955,7 +956,7 @@ class _Loop:
             ctx = LawContext(self.period, self.lo, self.hi, self._rest, None, ahead)
             return self.controller.function(ctx, (*extra, ahead))
         ahead = ca.SX.sym("preview", self.controller.system.preview)
-        ctx = LawContext(self.period, self.lo, self.hi, self._rest, self._force_at, ahead)
+        ctx = LawContext(self.period, self.lo, self.hi, self._rest, self._force_at, ahead, self.smoothing)
         return self.controller.function(ctx, (self._t, self._x, self._p, ahead))
 
     def init_state(self, t, x, p, u, theta, piece) -> np.ndarray:

@@ -57,7 +57,7 @@ from .closed_loop import (DEFAULT_PERIOD, ENERGY_STATES, _BLOCKS, _FixedLoop, _L
                           check_road_content, closed_loop, refuse_if_too_large, loop_values)
 from .laws import TUNING_RANGES, Controller
 
-__all__ = ["tune", "TuneResult", "TuneError", "OBJECTIVES", "TUNABLE_METRICS", "DEFAULT_SMOOTHING",
+__all__ = ["tune", "TuneResult", "parse_constraint", "OBJECTIVES", "TUNABLE_METRICS", "DEFAULT_SMOOTHING",
            "loop_gradient", "add_parser", "run"]
 
 #: Objective names and the metric each stands for.
@@ -81,10 +81,6 @@ _SIGNALS = ("body_acceleration", "suspension_deflection", "tyre_force")
 
 #: Layers whose command switches (sign or step functions of measurements).
 _SWITCHING = ("hsf", "sfm", "sfm-thesis")
-
-
-class TuneError(RuntimeError):
-    """The loop could not be evaluated at a point the optimiser asked for."""
 
 
 # -- one road: the loop with its sensitivities -----------------------------------
@@ -119,7 +115,7 @@ class _Case:
         self.p = np.asarray(model.dae.parameter_vector(None), dtype=float)
         self.x0 = np.r_[eq["x"], np.zeros(len(ENERGY_STATES))]
         self.grid = period * np.arange(self.n + 1)
-        rest = loop.rest_values(0.0, self.x0, self.p, u0, 0)
+        self.rest = rest = loop.rest_values(0.0, self.x0, self.p, u0, 0)
         loop.set_rest(rest)
         sig0, names = loop.first_signals(0.0, self.x0, self.p, u0, 0)
         self.rows = [names.index(s) for s in _SIGNALS]
@@ -214,15 +210,11 @@ class _Case:
         return sig, dsig
 
     def _slow_period(self, i, X, S, theta, width):
-        if self.smooth:
-            raise TuneError(f"{self.controller.name}: the fixed step did not converge at t = {self.grid[i]:g} s "
-                            f"of {self.road.describe()} with a smoothed law; try a larger smoothing width or "
-                            f"substeps=2")
-        if self._slow is None:
+        if self._slow is None or self._slow["width"] != width:
             road = self.road
             solver_road = (sampled(road) if isinstance(road, SumOfSines) and len(road.amplitudes) > SAMPLE_ABOVE_WAVES
                            else road)
-            self._slow = {"road": solver_road, "page": None}
+            self._slow = {"road": solver_road, "page": None, "width": width}
         slow = self._slow
         t = float(self.grid[i])
         page = slow["page"]
@@ -234,8 +226,8 @@ class _Case:
             else:
                 pg, start, end = sr, -math.inf, math.inf
             lp = _Loop(self.model, pg, self.controller, self.period, 1e-6, 1e-9, 200_000, self.lo, self.hi, 0,
-                       self.road)
-            lp.set_rest(self.loop._rest)
+                       self.road, None if width is None else float(width))
+            lp.set_rest(self.rest)
             F1 = lp._block(1)
             jac = F1.jacobian()
             page = slow["page"] = (lp, start, end, F1, jac)
@@ -671,6 +663,9 @@ def _bounds(controller, names, parameters) -> tuple[np.ndarray, np.ndarray]:
 
 def _resolve(controller, car, damper):
     if isinstance(controller, str):
+        if controller.startswith("mpc"):
+            raise BadInput(f"{controller}: an MPC is not tuned here (its law solves a QP, not an expression); "
+                           f"tune skyhook, groundhook, hybrid, modified-skyhook or lqr")
         from ..compare import controller_by_name
         ctrl, plant = controller_by_name(controller, car, damper)
         return ctrl, plant
