@@ -165,3 +165,41 @@ def test_command_line_writes_the_contract(tmp_path, capsys):
     bad = ap.parse_args(["tune", "--controller", "skyhook+ideal", "--constraint", "travel<<1"])
     with pytest.raises(ValueError, match="METRIC<=VALUE"):
         tuning.run(bad)
+
+
+@pytest.mark.parametrize("layers", [("skyhook", "sfm"), ("skyhook", "hsf"), ("hybrid", "sfm"), ("lqr", "ideal")])
+def test_smoothed_laws_tend_to_the_exact_laws(layers):
+    # the smooth forms of laws.py, evaluated on their own: at a width far
+    # below the arguments' scale they give the exact law's command, at a
+    # wide one they differ (so the width acts)
+    from mrsuspension.control.laws import LawContext
+    system, layer = layers
+    c = (controller(lqr_law([2e4, -3e3, 1e4, 500.0], clip=True), direct()) if system == "lqr"
+         else controller(system, layer, **({"k": 0.5} if layer == "sfm" else {})))
+    rng = np.random.default_rng(7)
+    scale = {"body_velocity": 0.2, "wheel_velocity": 0.5, "damper_force": 800.0, "suspension_velocity": 0.3,
+             "suspension_deflection": 0.01, "tyre_deflection": 0.002, "body_acceleration": 2.0}
+    theta = np.array([p.value for p in c.parameters])
+    out = {}
+    for w in (None, 1e-7, 300.0):
+        ctx = LawContext(1e-3, 0.0, 2.25, smoothing=w)
+        step, _ = c.function(ctx)
+        vals = []
+        for _ in range(200):
+            m = np.array([scale[n] * rng.standard_normal() for n in c.needs])
+            s = 800.0 * rng.standard_normal(c.n_state)
+            vals.append(float(step(m, s, theta)[0]))
+        out[w] = np.array(vals)
+        rng = np.random.default_rng(7)
+    assert np.allclose(out[1e-7], out[None], rtol=0, atol=1e-9)
+    assert np.max(np.abs(out[300.0] - out[None])) > 1e-3
+
+
+def test_a_failed_solve_is_reported_with_its_status(setting):
+    car, mr = setting
+    r = tune(car, mr, controller("skyhook", "ideal", c_sky=8000.0), [ms.iso8608("C", 20.0, seed=0)],
+             duration=1.0, max_iter=1)
+    assert not r.success
+    assert r.status == "Maximum_Iterations_Exceeded"
+    assert "max_iter" in r.message and "Maximum_Iterations_Exceeded" in r.message
+    assert r.to_dict()["success"] is False

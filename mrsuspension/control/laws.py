@@ -40,7 +40,8 @@ import casadi as ca
 from ..checks import BadInput, BadType
 from ..parameters import Parameter, ParameterError, as_number
 
-__all__ = ["MEASUREMENTS", "TUNING_RANGES", "SMOOTHING_DAMPING", "SMOOTHING_TIME", "SystemLaw", "DamperLaw", "Controller", "LawContext", "controller",
+__all__ = ["MEASUREMENTS", "TUNING_RANGES", "SMOOTHING_DAMPING", "SMOOTHING_TIME",
+           "SystemLaw", "DamperLaw", "Controller", "LawContext", "controller",
            "skyhook", "groundhook", "hybrid", "modified_skyhook", "lqr_law",
            "hsf", "sfm", "sfm_thesis", "inverse", "direct", "no_force", "constant", "SYSTEM_LAWS",
            "DAMPER_LAWS"]

@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -232,7 +232,6 @@ class _Case:
             jac = F1.jacobian()
             page = slow["page"] = (lp, start, end, F1, jac)
         lp, _, _, F1, jac = page
-        k = len(self.index)
         args = [X, np.array([[t]]), np.r_[self.p, 0.0], theta, np.zeros((len(self.controller.needs), 1)),
                 np.zeros((0, 1))]
         Xn, out = lp.kernel.call(F1, args, t)
@@ -402,8 +401,10 @@ class _Jacobian(ca.Callback):
         return ca.Sparsity.dense(1 + self.m, self.n)
 
     def eval(self, arg):
-        self.problem.gradient_calls += 1
-        _, J = self.problem(np.asarray(arg[0], dtype=float).ravel())
+        y = np.asarray(arg[0], dtype=float).ravel()
+        # the objective's row and the constraints' come together: one point
+        self.problem.gradient_points.add((self.problem.width, y.tobytes()))
+        _, J = self.problem(y)
         return [ca.DM(J)]
 
 
@@ -419,7 +420,7 @@ class _Problem:
         self.objective, self.constraints, self.f_scale = objective, constraints, f_scale
         self.width = None
         self.runs = 0
-        self.gradient_calls = 0
+        self.gradient_points: set = set()
         self._last = None
         self.values_at: dict = {}
 
@@ -486,7 +487,8 @@ class TuneResult:
         parameters it ended at.
     iterations, evaluations, gradient_evaluations : int
         Ipopt iterations over all stages; loop evaluations (each one run per
-        road, values and gradients together); gradients Ipopt asked for.
+        road, values and gradients together); points at which Ipopt asked
+        for the gradient (the rest of the evaluations were line-search trials).
     simulated_seconds : float
         Simulated time of every run the tuning made, the final exact runs included [s].
     seconds : float
@@ -900,7 +902,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         objective={"metric": label, "weights": weights, "initial": f0,
                    "tuned": f_last if switching else tuned_value, "tuned_exact": tuned_value},
         parameters=params, constraints=cons_out, per_road=per_road, stages=stages, iterations=iterations,
-        evaluations=problem.runs, gradient_evaluations=problem.gradient_calls, simulated_seconds=simulated,
+        evaluations=problem.runs, gradient_evaluations=len(problem.gradient_points), simulated_seconds=simulated,
         seconds=time.perf_counter() - wall, success=ok, status=status, message=message,
         settings={"duration": duration, "period": period, "substeps": int(substeps), "roads": len(roads),
                   "smoothing": widths if switching else None})
@@ -983,25 +985,9 @@ def run(args) -> int:
                        f"over seeds")
     car, damper = load_vehicle(args.vehicle), load_damper(args.damper)
     roads = [road_by_name(key, speed=speed, seed=k) for k in range(seeds)]
-    params = _parameter_flags(args.parameter)
-    if params is not None and all(v is None for v in params.values()):
-        params = list(params)
-    elif params is not None:
-        ctrl, _ = _resolve(args.controller, car, damper)
-        full = {}
-        for nm, b in params.items():
-            if b is None:
-                _parameter_names(ctrl, [nm])
-                p = next(q for q in ctrl.parameters if q.name == nm)
-                lo, hi = _bounds(ctrl, [nm], None)
-                b = (float(lo[0]), float(hi[0]))
-                del p
-            full[nm] = b
-        params = full
-    objective = args.objective
-    for flag, value in (("--duration", args.duration),):
-        positive_number(flag, value, "s")
-    result = tune(car, damper, args.controller, roads, objective, constraints=args.constraint or None,
+    params = _parameter_flags(args.parameter)  # a name without a range keeps its default range
+    positive_number("--duration", args.duration, "s")
+    result = tune(car, damper, args.controller, roads, args.objective, constraints=args.constraint or None,
                   parameters=params, duration=args.duration, max_iter=args.max_iter)
     print(f"vehicle {car.name}, damper {damper.name}; {key} at {speed:g} m/s, seeds 0-{seeds - 1}, "
           f"{args.duration:g} s each")
