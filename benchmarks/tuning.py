@@ -16,7 +16,9 @@ tuning ranges:
 For each it reports the iterations, the loop evaluations, the simulated
 seconds and the wall time in all, the final objective, and for Nelder-Mead
 the simulated seconds and wall time until its best value first came within
-``--match`` (relative) of the gradient tuning's exact objective. The
+each of ``--match`` (relative; default 1e-3, 1e-4 and 0) of the gradient
+tuning's exact objective. The gradient tuning's simulated seconds include
+its two exact evaluations (start and answer) on every road. The
 ratios are Nelder-Mead's over the gradient tuning's. Wall times are noisy
 on a shared machine: the load average is printed.
 
@@ -70,8 +72,8 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--duration", type=float, default=3.0)
     ap.add_argument("--budget", type=int, default=200, help="most Nelder-Mead evaluations")
-    ap.add_argument("--match", type=float, default=1e-3,
-                    help="relative distance to the gradient tuning's objective that counts as reached")
+    ap.add_argument("--match", type=float, nargs="+", default=[1e-3, 1e-4, 0.0],
+                    help="relative distances to the gradient tuning's objective that count as reached")
     ap.add_argument("--json", help="write the results here")
     args = ap.parse_args()
     car, mr = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
@@ -94,8 +96,12 @@ def main() -> int:
         target = r.objective["tuned_exact"]
         res, trace, theta = nelder_mead(car, mr, ctrl, names, roads, args.duration, args.budget)
         best = np.minimum.accumulate([v for v, _ in trace])
-        hit = next((k for k, v in enumerate(best) if v <= target * (1 + args.match)), None)
         per_eval = args.duration * len(roads)
+        reached = {}
+        for tol in args.match:
+            hit = next((k for k, v in enumerate(best) if v <= target * (1 + tol)), None)
+            reached[tol] = None if hit is None else {"evaluations": hit + 1, "simulated_seconds": (hit + 1) * per_eval,
+                                                     "wall": trace[hit][1]}
         row = {
             "gradient": {"iterations": r.iterations, "evaluations": r.evaluations,
                          "gradient_evaluations": r.gradient_evaluations, "simulated_seconds": r.simulated_seconds,
@@ -105,9 +111,8 @@ def main() -> int:
                             "simulated_seconds": len(trace) * per_eval, "wall": trace[-1][1],
                             "objective": float(best[-1]), "message": str(res.message),
                             "parameters": dict(zip(names, theta.tolist())),
-                            "to_match": None if hit is None else {"evaluations": hit + 1,
-                                                                  "simulated_seconds": (hit + 1) * per_eval,
-                                                                  "wall": trace[hit][1]}},
+                            "reached": {str(k): v for k, v in reached.items()},
+                            "trace": [[v, w] for v, w in trace]},
         }
         g, nm = row["gradient"], row["nelder_mead"]
         print(f"\n{name} (tuning {', '.join(names)} from {start})")
@@ -118,15 +123,15 @@ def main() -> int:
         print(f"  Nelder-Mead: {nm['iterations']:3d} iterations, {nm['evaluations']:3d} evaluations, "
               f"{nm['simulated_seconds']:7.1f} s simulated, {nm['wall']:6.1f} s wall, objective "
               f"{nm['objective']:.6f} m/s^2, {nm['parameters']}")
-        if hit is None:
-            print(f"  Nelder-Mead did not come within {args.match:g} of the gradient tuning's objective in "
-                  f"{len(trace)} evaluations")
-        else:
-            m = nm["to_match"]
-            print(f"  to within {args.match:g} of it: Nelder-Mead {m['evaluations']} evaluations, "
-                  f"{m['simulated_seconds']:.1f} s simulated, {m['wall']:.1f} s wall; ratios (Nelder-Mead / "
-                  f"gradient) {m['simulated_seconds'] / g['simulated_seconds']:.2f} simulated, "
-                  f"{m['wall'] / g['wall']:.2f} wall")
+        for tol, m in reached.items():
+            if m is None:
+                print(f"  within {tol:g} of the gradient tuning's objective: Nelder-Mead did not get there in "
+                      f"{len(trace)} evaluations")
+            else:
+                print(f"  within {tol:g} of the gradient tuning's objective: Nelder-Mead after {m['evaluations']} "
+                      f"evaluations, {m['simulated_seconds']:.1f} s simulated, {m['wall']:.1f} s wall; Nelder-Mead "
+                      f"/ gradient {m['simulated_seconds'] / g['simulated_seconds']:.2f} simulated, "
+                      f"{m['wall'] / g['wall']:.2f} wall")
         out[name] = row
     if args.json:
         with open(args.json, "w") as fh:

@@ -72,7 +72,7 @@ TUNABLE_METRICS = {"body_acceleration_wk_rms": "m/s^2", "body_acceleration_rms":
 #: Widths [N] of the smoothed switching laws, stage by stage (the homotopy).
 #: 100 N is about a tenth of the MR force on ISO C; at 10 N the smoothed
 #: skyhook+SFM's Wk acceleration is within 0.3 % of the exact law's
-#: (measured, 2 s of ISO C), and narrower widths make the objective as
+#: (measured, 2 s of ISO C); narrower widths make the objective as
 #: rough as the exact law's.
 DEFAULT_SMOOTHING = (100.0, 30.0, 10.0)
 
@@ -125,6 +125,7 @@ class _Case:
         self._blocks = {}
         self._sens = None
         self._slow = None
+        self._sigd = None
         self.fallbacks = 0
 
     # graphs ---------------------------------------------------------------
@@ -228,23 +229,27 @@ class _Case:
             lp = _Loop(self.model, pg, self.controller, self.period, 1e-6, 1e-9, 200_000, self.lo, self.hi, 0,
                        self.road, None if width is None else float(width))
             lp.set_rest(self.rest)
+            # forward sensitivities through IDAS, one direction per parameter
             F1 = lp._block(1)
-            jac = F1.jacobian()
-            page = slow["page"] = (lp, start, end, F1, jac)
-        lp, _, _, F1, jac = page
+            ins = F1.mx_in()
+            X_next, out = F1.call(ins)
+            S_in = ca.MX.sym("S", ins[0].numel(), len(self.index))
+            E = ca.DM.zeros(ins[3].numel(), len(self.index))
+            for j, i_theta in enumerate(self.index):
+                E[i_theta, j] = 1.0
+            sens = ca.Function("adaptive_period", [*ins, S_in],
+                               [X_next, ca.jtimes(X_next, ca.vertcat(ins[0], ins[3]), ca.vertcat(S_in, E))])
+            page = slow["page"] = (lp, start, end, sens)
+        lp, _, _, sens = page
         args = [X, np.array([[t]]), np.r_[self.p, 0.0], theta, np.zeros((len(self.controller.needs), 1)),
-                np.zeros((0, 1))]
-        Xn, out = lp.kernel.call(F1, args, t)
-        J = lp.kernel.call(jac, [*args, Xn, out], t)
-        # outputs: d(X_next)/d(X), d/d(t), d/d(p), d/d(theta), ...
-        names = jac.name_out()
-        dXdX = np.asarray(J[names.index("jac_o0_i0")])
-        dXdth = np.asarray(J[names.index("jac_o0_i3")])[:, self.index]
-        Xn = np.asarray(Xn).ravel()
-        Sn = dXdX @ S + dXdth
+                np.zeros((0, 1)), S]
+        Xn, Sn = lp.kernel.call(sens, args, t)
+        Xn, Sn = np.asarray(Xn).ravel(), np.asarray(Sn)
         # the signals at the period's end from its states and the held command
         nx = self.x0.size
-        sig_fn, dsig_x, dsig_u = _signal_derivatives(self.loop, self.rows)
+        if self._sigd is None:
+            self._sigd = _signal_derivatives(self.loop, self.rows)
+        sig_fn, dsig_x, dsig_u = self._sigd
         zr, vr = self.loop._road_at(t + self.period, 0)
         u = [Xn[-1], zr, vr]
         sg = np.asarray(sig_fn(t + self.period, Xn[:nx], self.p, u)).ravel()
@@ -680,7 +685,7 @@ def _resolve(controller, car, damper):
 def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, roads, objective="comfort",
          constraints=None, parameters=None, *, duration: float = 3.0, period: float = DEFAULT_PERIOD,
          substeps: int = DEFAULT_SUBSTEPS, smoothing: Sequence[float] | None = None, max_iter: int = 50,
-         tol: float = 1e-4, parallel_damping: bool | None = None) -> TuneResult:
+         tol: float = 1e-5, parallel_damping: bool | None = None) -> TuneResult:
     """Tune a controller's parameters by exact gradients through the closed loop.
 
     Parameters
@@ -737,6 +742,17 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     ------
     ValueError, TypeError
         Bad arguments, before any run.
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> from mrsuspension.control.tuning import tune
+    >>> car = ms.load_vehicle("passenger-car")
+    >>> mr = ms.load_damper("spencer1997-passenger-car")
+    >>> roads = [ms.iso8608("C", 20.0, seed=k) for k in range(3)]
+    >>> r = tune(car, mr, "skyhook+sfm", roads, "comfort",
+    ...          constraints=["suspension_travel_rms<=passive"])   # doctest: +SKIP
+    >>> print(r.summary())                                       # doctest: +SKIP
     """
     wall = time.perf_counter()
     if not isinstance(car, QuarterCar):
