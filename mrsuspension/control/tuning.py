@@ -71,9 +71,9 @@ TUNABLE_METRICS = {"body_acceleration_wk_rms": "m/s^2", "body_acceleration_rms":
 
 #: Widths [N] of the smoothed switching laws, stage by stage (the homotopy).
 #: 100 N is about a tenth of the MR force on ISO C; at 10 N the smoothed
-#: skyhook+SFM's Wk acceleration is within 0.3 % of the exact law's
-#: (measured, 2 s of ISO C); narrower widths make the objective as
-#: rough as the exact law's.
+#: skyhook+SFM's Wk acceleration is within 0.4 % of the exact law's
+#: (measured at c_sky 3000-7000 N s/m, two seeds of 2 s of ISO C); narrower
+#: widths make the objective nearly as rough as the exact law's.
 DEFAULT_SMOOTHING = (100.0, 30.0, 10.0)
 
 #: Signals the metrics read, by their names in the loop.
@@ -321,6 +321,7 @@ def loop_gradient(car: QuarterCar, damper: Damper | None, controller: Controller
         the gradient by ``parameters`` in their order [metric's unit per
         parameter's unit].
     """
+    _check_law(controller)
     names = _parameter_names(controller, parameters)
     index = [[p.name for p in controller.parameters].index(n) for n in names]
     if smoothing is not None:
@@ -329,6 +330,14 @@ def loop_gradient(car: QuarterCar, damper: Damper | None, controller: Controller
                  parallel_damping)
     theta = np.array([p.value for p in controller.parameters], dtype=float)
     return case.metrics(theta, smoothing)
+
+
+def _check_law(controller) -> None:
+    if not isinstance(controller, Controller):
+        raise BadType(f"controller must be a Controller, got {type(controller).__name__}")
+    if controller.system.symbolic != "SX" or controller.system.preview or controller.system.n_state:
+        raise BadInput(f"{controller.name}: tuning takes a law built of symbolic expressions without memory or "
+                       f"preview (not MPC); use skyhook, groundhook, hybrid, modified-skyhook or lqr")
 
 
 def _parameter_names(controller, parameters) -> list[str]:
@@ -759,9 +768,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         raise BadType(f"car must be a QuarterCar (mrsuspension.load_vehicle('passenger-car')), got "
                       f"{type(car).__name__}")
     controller, damper = _resolve(controller, car, damper)
-    if controller.system.symbolic != "SX" or controller.system.preview or controller.system.n_state:
-        raise BadInput(f"{controller.name}: tuning takes a law built of symbolic expressions without memory or "
-                       f"preview (not MPC); use skyhook, groundhook, hybrid, modified-skyhook or lqr")
+    _check_law(controller)
     if controller.plant is None and not isinstance(damper, Damper):
         raise BadType(f"damper must be a Damper (mrsuspension.load_damper('spencer1997-passenger-car')) for "
                       f"{controller.name}, got {type(damper).__name__}")
