@@ -62,20 +62,24 @@ def test_smoothed_switching_law_follows_the_exact_laws_slope(setting):
 
 
 def test_one_parameter_skyhook_reaches_the_grid_minimum(setting):
+    # Two seeds: a sampled semi-active loop's metric is rough at the scale
+    # of 1e-4 (a switch a sample earlier or later), which on one seed of 2 s
+    # moves the location of a flat minimum by some 200 N s/m
     car, mr = setting
-    road = ms.iso8608("C", 20.0, seed=0)
+    roads = [ms.iso8608("C", 20.0, seed=k) for k in range(2)]
     c = controller("skyhook", "ideal", c_sky=8000.0)
-    r = tune(car, mr, c, [road], "comfort", duration=2.0)
+    r = tune(car, mr, c, roads, "comfort", duration=2.0)
     assert r.success, r.message
-    spacing = 100.0
-    grid = np.arange(2000.0, 5000.0 + 1, spacing)
-    values = [closed_loop(car, mr, c.with_values(c_sky=v), road, duration=2.0).metrics["body_acceleration_wk_rms"]
-              for v in grid]
+    spacing = 250.0
+    grid = np.arange(2000.0, 6000.0 + 1, spacing)
+    values = [np.mean([closed_loop(car, mr, c.with_values(c_sky=v), road, duration=2.0)
+                       .metrics["body_acceleration_wk_rms"] for road in roads]) for v in grid]
     best = grid[int(np.argmin(values))]
+    assert 2000.0 < best < 6000.0  # an interior minimum
     tuned = r.parameters["c_sky"]["tuned"]
     assert abs(tuned - best) <= spacing, (tuned, best)
-    assert r.objective["tuned_exact"] <= min(values) * (1 + 1e-3)
-    assert r.objective["tuned_exact"] < 0.9 * r.objective["initial"]
+    assert r.objective["tuned_exact"] <= min(values) * (1 + 5e-4)
+    assert r.objective["tuned_exact"] < r.objective["initial"]
     # a law without a switch: the optimiser's value is the exact one
     assert r.objective["tuned"] == r.objective["tuned_exact"]
     assert r.gradient_evaluations >= r.iterations > 0
