@@ -436,7 +436,10 @@ class _Problem:
         self.runs = 0
         self.gradient_points: set = set()
         self._last = None
-        self.values_at: dict = {}
+        #: the lowest scaled objective among the points evaluated that met
+        #: the constraints (to ``feasible``), and where
+        self.best = None
+        self.feasible = 0.0
 
     def theta(self, y):
         th = self.theta0.copy()
@@ -465,6 +468,8 @@ class _Problem:
             rows.append(mean[metric][1] * self.span / limit)
         out = (np.array(vals), np.vstack(rows))
         self._last = (key, out)
+        if all(v <= self.feasible for v in vals[1:]) and (self.best is None or vals[0] < self.best[0]):
+            self.best = (vals[0], y.copy())
         return out
 
 
@@ -497,8 +502,10 @@ class TuneResult:
         for every road, exact law (every metric of the run).
     stages : list of dict
         The homotopy: per smoothing width [N] (``None``: exact), Ipopt's
-        ``status``, ``iterations``, the scaled ``objective`` and the
-        parameters it ended at.
+        ``status``, ``iterations``, the ``objective`` (of that stage's law)
+        and the parameters it ended at; ``best_evaluated``: Ipopt's last
+        point was worse than a feasible point it had evaluated, which the
+        stage ended at instead.
     iterations, evaluations, gradient_evaluations : int
         Ipopt iterations over all stages; loop evaluations (each one run per
         road, values and gradients together); points at which Ipopt asked
@@ -559,6 +566,13 @@ class TuneResult:
         lines.append(f"  {self.iterations} iterations, {self.evaluations} evaluations, {self.gradient_evaluations} "
                      f"gradients, {self.simulated_seconds:.4g} s simulated, {self.seconds:.3g} s")
         return "\n".join(lines)
+
+
+def _seed_of(road):
+    """The seed a random road was drawn with (from its description), or None."""
+    import re
+    found = re.search(r"\bseed (\d+)", getattr(road, "info", "") or road.describe())
+    return int(found.group(1)) if found else None
 
 
 def _json_ready(value):
@@ -869,9 +883,11 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     stages = []
     iterations = 0
     status, success, f_last = "not run", False, math.nan
+    problem.feasible = tol
     for width in widths:
         problem.width = width
         problem._last = None
+        problem.best = None
         try:
             sol = solver(x0=y, lbx=0.0, ubx=1.0, lbg=-np.inf, ubg=0.0)
         except RuntimeError as exc:
@@ -884,8 +900,19 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         it = int(st.get("iter_count", 0))
         iterations += it
         y_new = np.clip(np.asarray(sol["x"], dtype=float).ravel(), 0.0, 1.0)
-        f_last = float(sol["f"]) * problem.f_scale
+        values = problem(y_new)[0]
+        f_new, met = values[0], bool(np.all(values[1:] <= tol))
+        # On a rough objective an interior-point solve can end above a point
+        # it has already evaluated (its barrier still large where the
+        # objective stalled): a stage then ends at the best point it met
+        # that meets the constraints, if that is lower by more than tol (or
+        # Ipopt's point misses a constraint).
+        best_seen = problem.best is not None and (not met or problem.best[0] < f_new - tol * abs(f_new))
+        if best_seen:
+            f_new, y_new = problem.best[0], problem.best[1]
+        f_last = float(f_new) * problem.f_scale
         stages.append({"smoothing": width, "status": status, "iterations": it, "objective": f_last,
+                       "best_evaluated": bool(best_seen),
                        "parameters": dict(zip(names, problem.theta(y_new)[index].tolist()))})
         if not success and status not in ("Solved_To_Acceptable_Level",):
             y = y_new
@@ -914,7 +941,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
                    f"start (controller.with_values), wider or narrower parameter ranges, looser constraints, "
                    f"or longer runs (duration) for a smoother objective")
     label = " + ".join(f"{w:g}*{k}" if w != 1 else k for k, w in weights.items())
-    per_road = [{"road": r.describe(), "seed": getattr(r, "seed", None),
+    per_road = [{"road": r.describe(), "seed": _seed_of(r),
                  "initial": dict(a), "tuned_exact": dict(b)} for r, a, b in zip(roads, initial_exact, tuned_exact)]
     params = {nm: {"initial": float(theta0[i]), "tuned": float(theta[i]), "min": float(lo[j]),
                    "max": float(hi[j]), "unit": controller.parameters[i].unit}
