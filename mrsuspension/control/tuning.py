@@ -157,6 +157,8 @@ class _Case:
                 if cached is None:
                     cached = native(self._sensitivity_period())
                     _SENSITIVITY_GRAPHS[key] = cached
+                    while len(_SENSITIVITY_GRAPHS) > 32:  # a long session's sweep keeps the latest
+                        _SENSITIVITY_GRAPHS.pop(next(iter(_SENSITIVITY_GRAPHS)))
                 self._sens = cached
             hit = self._blocks[m] = self._sens.mapaccum("tuning_periods", m, 2)
         return hit
