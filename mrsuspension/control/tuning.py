@@ -1,0 +1,1053 @@
+"""A controller's parameters tuned by exact gradients through the compiled closed loop.
+
+:func:`tune` moves a controller's declared parameters (``c_sky``, ``alpha``,
+the groundhook and hybrid gains, SFM's force-ratio step ``k``...) within
+their bounds to minimise a ride metric averaged over roads (seeds of an ISO
+8608 road, say), optionally under limits on other metrics (suspension
+travel no worse than the passive car's, for example).
+
+How the gradient is computed: the closed loop's period (measure, control,
+one implicit Runge-Kutta step with its Newton iteration) is the same
+CasADi graph :func:`~mrsuspension.control.closed_loop.closed_loop` runs.
+CasADi's forward AD of that graph gives, per period, the derivative of the
+next loop state and of the sampled signals with respect to the state and to
+the law's parameters; the period repeated with ``mapaccum`` and compiled to
+machine code carries ``dX/dtheta`` along the run (forward sensitivities,
+one direction per parameter, the exact derivative of the discrete loop:
+the Newton stage enters through the implicit function theorem). The RMS
+metrics are trapezoidal integrals of the sampled signals and the ISO 2631-1
+Wk weighting is a linear filter from a zero state, so their derivatives
+follow exactly from the signals' sensitivities (the filter applied to
+them). A period whose Newton iteration does not converge is integrated by
+the adaptive kernel, as in ``closed_loop``, and differentiated through
+IDAS's own sensitivities.
+
+Switching laws (HSF, SFM, the dissipative clip of clipped LQR) are
+piecewise constant in their arguments: their derivative is zero almost
+everywhere and the metric jumps where a switch moves from one sample to
+the next. They are tuned on smoothed laws (each sign and step function a
+``tanh`` over a force width, :class:`~mrsuspension.control.laws.LawContext`),
+the width shrunk from stage to stage (a homotopy, each stage starting from
+the last one's optimum), and the answer is evaluated on the exact law by
+``closed_loop``: both values are reported, and the exact one is the result.
+
+The optimiser is Ipopt (through CasADi) with a limited-memory (L-BFGS)
+approximation of the Hessian, on parameters scaled by their ranges and
+the objective scaled by its starting value.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ..checks import BadInput, BadType, bounded_integer, positive_number
+from ..dampers import Damper, damper as make_damper
+from ..integrate import DEFAULT_SUBSTEPS, NEWTON_TOLERANCE
+from ..metrics import wk_filter
+from ..native import native
+from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled
+from ..vehicle import GRAVITY, QuarterCar, QuarterCarModel
+from .closed_loop import (DEFAULT_PERIOD, ENERGY_STATES, _BLOCKS, _FixedLoop, _Loop, check_periods,
+                          check_road_content, closed_loop, refuse_if_too_large, loop_values)
+from .laws import TUNING_RANGES, Controller
+
+__all__ = ["tune", "TuneResult", "parse_constraint", "OBJECTIVES", "TUNABLE_METRICS", "DEFAULT_SMOOTHING",
+           "loop_gradient", "add_parser", "run"]
+
+#: Objective names and the metric each stands for.
+OBJECTIVES = {"comfort": "body_acceleration_wk_rms", "road-holding": "tyre_load_rms_ratio",
+              "travel": "suspension_travel_rms"}
+
+#: Metrics an objective or a constraint may use: time averages of the
+#: sampled signals, differentiable in the law's parameters (a peak is not).
+TUNABLE_METRICS = {"body_acceleration_wk_rms": "m/s^2", "body_acceleration_rms": "m/s^2",
+                   "suspension_travel_rms": "m", "tyre_load_rms_ratio": "1"}
+
+#: Widths [N] of the smoothed switching laws, stage by stage (the homotopy).
+#: 100 N is about a tenth of the MR force on ISO C; at 10 N the smoothed
+#: skyhook+SFM's Wk acceleration is within 0.4 % of the exact law's
+#: (measured at c_sky 3000-7000 N s/m, two seeds of 2 s of ISO C); narrower
+#: widths make the objective nearly as rough as the exact law's.
+DEFAULT_SMOOTHING = (100.0, 30.0, 10.0)
+
+#: Signals the metrics read, by their names in the loop.
+_SIGNALS = ("body_acceleration", "suspension_deflection", "tyre_force")
+
+#: Layers whose command switches (sign or step functions of measurements).
+_SWITCHING = ("hsf", "sfm", "sfm-thesis")
+
+
+# -- one road: the loop with its sensitivities -----------------------------------
+
+class _Case:
+    """One road: its loop graph with forward sensitivities, the road at the
+    nodes, the starting state; evaluated at any parameters and width."""
+
+    def __init__(self, car, damper, controller: Controller, road: Road, duration, period, substeps, smooth: bool,
+                 index: Sequence[int], parallel_damping):
+        self.road, self.controller, self.period, self.smooth = road, controller, period, smooth
+        self.n, _ = check_periods(duration, period)
+        check_road_content(road, period)
+        plant = make_damper(controller.plant) if controller.plant is not None else damper
+        self.model = model = QuarterCarModel(car, plant, parallel_damping=parallel_damping)
+        spec = plant.command
+        lo = spec.min if spec.identified else (0.0 if spec.kind != "force" else -math.inf)
+        hi = spec.max if spec.identified else (0.0 if spec.kind == "none" else math.inf)
+        self.lo, self.hi = lo, hi
+        self.index = list(index)
+        if road.breakpoints:
+            raise BadInput("roads: tuning runs on roads without breakpoints (random and ISO 8608 roads); "
+                           f"{road.describe()} has some")
+        self.loop = loop = _FixedLoop(model, road, controller, period, substeps, lo, hi, 0, smoothing=smooth)
+        u0 = lo if math.isfinite(lo) else 0.0
+        self.u0 = u0
+        eq = model.equilibrium(u0, 0.0, None, road_height=road.height_before(0.0))
+        self.eq = eq
+        self.d_eq = float(eq["signals"]["suspension_deflection"])
+        values = car.parameters.valuesdict()
+        self.static_load = (values["m_b"] + values["m_w"]) * GRAVITY
+        self.p = np.asarray(model.dae.parameter_vector(None), dtype=float)
+        self.x0 = np.r_[eq["x"], np.zeros(len(ENERGY_STATES))]
+        self.grid = period * np.arange(self.n + 1)
+        self.rest = rest = loop.rest_values(0.0, self.x0, self.p, u0, 0)
+        loop.set_rest(rest)
+        sig0, names = loop.first_signals(0.0, self.x0, self.p, u0, 0)
+        self.rows = [names.index(s) for s in _SIGNALS]
+        self.sig0 = sig0[self.rows]
+        self.nodes = loop.nodes(0.0, self.n, 0)  # the road, once: it does not change with the parameters
+        self._m0 = loop.measure(0.0, self.x0, self.p, [u0, *loop._road_at(0.0, 0)])
+        self._blocks = {}
+        self._sens = None
+        self._slow = None
+        self._sigd = None
+        self.fallbacks = 0
+
+    # graphs ---------------------------------------------------------------
+
+    def _sensitivity_period(self) -> ca.Function:
+        """The period with ``dX/dtheta`` carried: ``(X, S, t, p, theta, eta,
+        R, rest, preview[, width]) -> (X_next, S_next, out, signals,
+        dsignals)``."""
+        one = self.loop.period_function()
+        ins = one.mx_in()
+        X, theta = ins[0], ins[3]
+        X_next, out, sig = one.call(ins)
+        k = len(self.index)
+        S = ca.MX.sym("S", X.numel(), k)
+        E = ca.DM.zeros(theta.numel(), k)
+        for j, i in enumerate(self.index):
+            E[i, j] = 1.0
+        z, seed = ca.vertcat(X, theta), ca.vertcat(S, E)
+        rows = self.rows
+        return ca.Function("tuning_period", [X, S, *ins[1:]],
+                           [X_next, ca.jtimes(X_next, z, seed), out, sig[rows], ca.jtimes(sig[rows], z, seed)])
+
+    def _block(self, m: int) -> ca.Function:
+        hit = self._blocks.get(m)
+        if hit is None:
+            if self._sens is None:
+                key = ("tuning", self.loop._key, tuple(self.index))
+                cached = _SENSITIVITY_GRAPHS.get(key)
+                if cached is None:
+                    cached = native(self._sensitivity_period())
+                    _SENSITIVITY_GRAPHS[key] = cached
+                    while len(_SENSITIVITY_GRAPHS) > 32:  # a long session's sweep keeps the latest
+                        _SENSITIVITY_GRAPHS.pop(next(iter(_SENSITIVITY_GRAPHS)))
+                self._sens = cached
+            hit = self._blocks[m] = self._sens.mapaccum("tuning_periods", m, 2)
+        return hit
+
+    # evaluation -----------------------------------------------------------
+
+    def evaluate(self, theta: np.ndarray, width: float | None):
+        """Signals and their sensitivities along the run: ``(sig, dsig)``,
+        ``3 x (n + 1)`` and ``3 x k x (n + 1)``."""
+        n, k = self.n, len(self.index)
+        loop = self.loop
+        wargs = [float(width)] if self.smooth else []
+        s0 = np.asarray(loop._init(self._m0, theta, 0.0, self.x0, self.p, loop._rest, np.zeros((0, 1)),
+                                   *wargs)).ravel()
+        ns = s0.size
+        X = np.r_[self.x0, s0, self.u0]
+        nX = X.size
+        # the law's memory at the first sample can depend on its parameters
+        S = np.zeros((nX, k))
+        if ns:
+            jac = _init_jacobian(loop, self.index, self.smooth)
+            S[self.x0.size:self.x0.size + ns] = np.asarray(jac(self._m0, theta, 0.0, self.x0, self.p, loop._rest,
+                                                                np.zeros((0, 1)), *wargs))
+        sig = np.empty((3, n + 1))
+        dsig = np.zeros((3, k, n + 1))
+        sig[:, 0] = self.sig0
+        i = 0
+        fallbacks = 0
+        eta0 = np.zeros((len(self.controller.needs), _BLOCKS[0]))
+        while i < n:
+            m = next(b for b in _BLOCKS if b <= n - i)
+            F = self._block(m)
+            Xs, Ss, out, sg, dsg = F(X, S, self.grid[i:i + m].reshape(1, -1), self.p, theta, eta0[:, :m],
+                                     self.nodes[:, i:i + m], loop._rest, np.zeros((0, m)), *wargs)
+            Xs, Ss, out = np.asarray(Xs), np.asarray(Ss), np.asarray(out)
+            bad = ~np.all(np.isfinite(Xs), axis=0) | ~(out[2] <= NEWTON_TOLERANCE) | \
+                ~np.all(np.isfinite(Ss.reshape(nX, k, m)), axis=(0, 1))
+            good = int(np.argmax(bad)) if bad.any() else m
+            sg, dsg = np.asarray(sg), np.asarray(dsg).reshape(3, m, k).transpose(0, 2, 1)
+            sig[:, i + 1:i + good + 1] = sg[:, :good]
+            dsig[:, :, i + 1:i + good + 1] = dsg[:, :, :good]
+            if good:
+                X, S = Xs[:, good - 1], Ss[:, (good - 1) * k:good * k]
+            i += good
+            if good < m:
+                # the Newton iteration did not converge in period i: that one
+                # period by the adaptive kernel, as closed_loop does
+                X, S, sig[:, i + 1], dsig[:, :, i + 1] = self._slow_period(i, X, S, theta, width)
+                fallbacks += 1
+                i += 1
+        self.fallbacks = fallbacks
+        return sig, dsig
+
+    def _slow_period(self, i, X, S, theta, width):
+        if self._slow is None or self._slow["width"] != width:
+            road = self.road
+            solver_road = (sampled(road) if isinstance(road, SumOfSines) and len(road.amplitudes) > SAMPLE_ABOVE_WAVES
+                           else road)
+            self._slow = {"road": solver_road, "page": None, "width": width}
+        slow = self._slow
+        t = float(self.grid[i])
+        page = slow["page"]
+        if page is None or not (page[1] <= t < page[2]):
+            sr = slow["road"]
+            if hasattr(sr, "page"):
+                pg, end = sr.page(t, float(self.grid[-1]))
+                start = getattr(pg, "start", -math.inf)
+            else:
+                pg, start, end = sr, -math.inf, math.inf
+            lp = _Loop(self.model, pg, self.controller, self.period, 1e-6, 1e-9, 200_000, self.lo, self.hi, 0,
+                       self.road, None if width is None else float(width))
+            lp.set_rest(self.rest)
+            # forward sensitivities through IDAS, one direction per parameter
+            F1 = lp._block(1)
+            ins = F1.mx_in()
+            X_next, out = F1.call(ins)
+            S_in = ca.MX.sym("S", ins[0].numel(), len(self.index))
+            E = ca.DM.zeros(ins[3].numel(), len(self.index))
+            for j, i_theta in enumerate(self.index):
+                E[i_theta, j] = 1.0
+            sens = ca.Function("adaptive_period", [*ins, S_in],
+                               [X_next, ca.jtimes(X_next, ca.vertcat(ins[0], ins[3]), ca.vertcat(S_in, E))])
+            page = slow["page"] = (lp, start, end, sens)
+        lp, _, _, sens = page
+        args = [X, np.array([[t]]), np.r_[self.p, 0.0], theta, np.zeros((len(self.controller.needs), 1)),
+                np.zeros((0, 1)), S]
+        Xn, Sn = lp.kernel.call(sens, args, t)
+        Xn, Sn = np.asarray(Xn).ravel(), np.asarray(Sn)
+        # the signals at the period's end from its states and the held command
+        nx = self.x0.size
+        if self._sigd is None:
+            self._sigd = _signal_derivatives(self.loop, self.rows)
+        sig_fn, dsig_x, dsig_u = self._sigd
+        zr, vr = self.loop._road_at(t + self.period, 0)
+        u = [Xn[-1], zr, vr]
+        sg = np.asarray(sig_fn(t + self.period, Xn[:nx], self.p, u)).ravel()
+        dsg = np.asarray(dsig_x(t + self.period, Xn[:nx], self.p, u)) @ Sn[:nx] + \
+            np.asarray(dsig_u(t + self.period, Xn[:nx], self.p, u)) @ Sn[-1:]
+        return Xn, Sn, sg, dsg
+
+    def metrics(self, theta, width):
+        """The tunable metrics and their gradients (``{name: (value, ndarray)}``)."""
+        sig, dsig = self.evaluate(theta, width)
+        dt = self.period
+        span = self.n * dt
+        w = np.full(self.n + 1, dt)
+        w[0] = w[-1] = 0.5 * dt
+        acc, defl, tyre = sig
+        out = {}
+        for name, y, dy, scale in (("body_acceleration_rms", acc, dsig[0], 1.0),
+                                   ("body_acceleration_wk_rms", wk_filter(acc, dt),
+                                    np.array([wk_filter(d, dt) for d in dsig[0]]), 1.0),
+                                   ("suspension_travel_rms", defl - self.d_eq, dsig[1], 1.0),
+                                   ("tyre_load_rms_ratio", tyre, dsig[2], 1.0 / self.static_load)):
+            value = math.sqrt(float(np.sum(w * y * y)) / span)
+            grad = (dy @ (w * y)) / (span * value) if value > 0 else np.zeros(dy.shape[0])
+            out[name] = (value * scale, grad * scale)
+        return out
+
+
+#: Compiled sensitivity periods by structure (model, laws, period, parameters).
+_SENSITIVITY_GRAPHS: dict = {}
+
+
+def _init_jacobian(loop, index, smooth):
+    init = loop._init
+    ins = init.mx_in()
+    s0 = init.call(ins)[0]
+    return ca.Function("init_jacobian", ins, [ca.jacobian(s0, ins[1])[:, index]])
+
+
+def _signal_derivatives(loop, rows):
+    f = loop._signals
+    ins = f.sx_in() if f.is_a("SXFunction") else f.mx_in()
+    t, x, p, u = ins
+    y = f.call(ins)[0][rows]
+    return (ca.Function("s", ins, [y]), ca.Function("dsdx", ins, [ca.jacobian(y, x)]),
+            ca.Function("dsdu", ins, [ca.jacobian(y, u)[:, 0]]))
+
+
+def loop_gradient(car: QuarterCar, damper: Damper | None, controller: Controller, road: Road, *, duration: float,
+                  parameters: Sequence[str] | None = None, smoothing: float | None = None,
+                  period: float = DEFAULT_PERIOD, substeps: int = DEFAULT_SUBSTEPS,
+                  parallel_damping: bool | None = None) -> dict[str, tuple[float, np.ndarray]]:
+    """The tunable metrics of one closed-loop run and their exact gradients.
+
+    Parameters
+    ----------
+    car, damper, controller, road, duration, period, substeps, parallel_damping
+        As for :func:`~mrsuspension.control.closed_loop.closed_loop` (no
+        delay, no sensor noise).
+    parameters : sequence of str, optional
+        The controller's parameters to differentiate by (default: every
+        parameter that is not fixed).
+    smoothing : float, optional
+        Width [N] of the smoothed switching laws (``None``: the exact law).
+
+    Returns
+    -------
+    dict
+        ``{metric: (value, gradient)}`` for each of :data:`TUNABLE_METRICS`,
+        the gradient by ``parameters`` in their order [metric's unit per
+        parameter's unit].
+    """
+    _check_law(controller)
+    names = _parameter_names(controller, parameters)
+    index = [[p.name for p in controller.parameters].index(n) for n in names]
+    if smoothing is not None:
+        smoothing = positive_number("smoothing", smoothing, "N")
+    case = _Case(car, damper, controller, road, duration, period, substeps, smoothing is not None, index,
+                 parallel_damping)
+    theta = np.array([p.value for p in controller.parameters], dtype=float)
+    return case.metrics(theta, smoothing)
+
+
+def _check_law(controller) -> None:
+    if not isinstance(controller, Controller):
+        raise BadType(f"controller must be a Controller, got {type(controller).__name__}")
+    if controller.system.symbolic != "SX" or controller.system.preview or controller.system.n_state:
+        raise BadInput(f"{controller.name}: tuning takes a law built of symbolic expressions without memory or "
+                       f"preview (not MPC); use skyhook, groundhook, hybrid, modified-skyhook or lqr")
+
+
+def _parameter_names(controller, parameters) -> list[str]:
+    known = [p.name for p in controller.parameters]
+    if parameters is None:
+        names = [p.name for p in controller.parameters if not p.fixed]
+        if not names:
+            raise BadInput(f"controller {controller.name} declares no tunable parameter (its parameters "
+                           f"{', '.join(known) or 'none'} are fixed): name some in parameters=")
+        return names
+    if isinstance(parameters, str):
+        raise BadType(f"parameters must be a list of names or a dict name -> (min, max), got the string "
+                      f"{parameters!r}: give [{parameters!r}]")
+    names = list(parameters)
+    for n in names:
+        if n not in known:
+            raise BadInput(f"parameters: {n!r} is not a parameter of {controller.name}; it has "
+                           f"{', '.join(known) or 'none'}")
+    if len(set(names)) != len(names) or not names:
+        raise BadInput(f"parameters must name each of {controller.name}'s parameters at most once, and at least "
+                       f"one; got {names}")
+    return names
+
+
+# -- the problem as Ipopt sees it ----------------------------------------------
+
+class _Values(ca.Callback):
+    """``y -> (f, g)`` of the scaled problem, by the loop (one run per road)."""
+
+    def __init__(self, problem, n, m):
+        ca.Callback.__init__(self)
+        self.problem, self.n, self.m = problem, n, m
+        self.construct("tuning_values", {"enable_fd": False})
+
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.n, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(1 + self.m, 1)
+
+    def eval(self, arg):
+        v, _ = self.problem(np.asarray(arg[0], dtype=float).ravel())
+        return [ca.DM(v)]
+
+    def has_jacobian(self):
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jac = _Jacobian(self.problem, self.n, self.m, name, opts)  # kept: CasADi holds no reference
+        return self._jac
+
+
+class _Jacobian(ca.Callback):
+    def __init__(self, problem, n, m, name, opts):
+        ca.Callback.__init__(self)
+        self.problem, self.n, self.m = problem, n, m
+        self.construct(name, {**opts, "enable_fd": False})
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.n, 1) if i == 0 else ca.Sparsity.dense(1 + self.m, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(1 + self.m, self.n)
+
+    def eval(self, arg):
+        y = np.asarray(arg[0], dtype=float).ravel()
+        # the objective's row and the constraints' come together: one point
+        self.problem.gradient_points.add((self.problem.width, y.tobytes()))
+        _, J = self.problem(y)
+        return [ca.DM(J)]
+
+
+class _Problem:
+    """The scaled problem at one smoothing width: ``y`` the parameters over
+    their ranges, ``f`` the objective over its starting value, ``g`` each
+    constraint's metric over its limit, minus 1 (``g <= 0``)."""
+
+    def __init__(self, cases, theta0, index, lo, hi, objective, constraints, f_scale):
+        self.cases, self.theta0, self.index = cases, theta0, index
+        self.lo, self.hi = lo, hi
+        self.span = hi - lo
+        self.objective, self.constraints, self.f_scale = objective, constraints, f_scale
+        self.width = None
+        self.runs = 0
+        self.gradient_points: set = set()
+        self._last = None
+        #: the lowest scaled objective among the points evaluated that met
+        #: the constraints (to ``feasible``), and where
+        self.best = None
+        self.feasible = 0.0
+
+    def theta(self, y):
+        th = self.theta0.copy()
+        th[self.index] = self.lo + self.span * np.clip(y, 0.0, 1.0)
+        return th
+
+    def evaluate(self, theta):
+        """Means over the roads: ``{metric: (value, gradient by theta[index])}``, and per road."""
+        per = [c.metrics(theta, self.width) for c in self.cases]
+        self.runs += 1
+        mean = {k: (float(np.mean([p[k][0] for p in per])), np.mean([p[k][1] for p in per], axis=0))
+                for k in TUNABLE_METRICS}
+        return mean, per
+
+    def __call__(self, y):
+        key = y.tobytes()
+        if self._last is not None and self._last[0] == key:
+            return self._last[1]
+        mean, _ = self.evaluate(self.theta(y))
+        f = sum(w * mean[k][0] for k, w in self.objective.items())
+        df = sum(w * mean[k][1] for k, w in self.objective.items())
+        vals = [f / self.f_scale]
+        rows = [df * self.span / self.f_scale]
+        for metric, limit in self.constraints:
+            vals.append(mean[metric][0] / limit - 1.0)
+            rows.append(mean[metric][1] * self.span / limit)
+        out = (np.array(vals), np.vstack(rows))
+        self._last = (key, out)
+        if all(v <= self.feasible for v in vals[1:]) and (self.best is None or vals[0] < self.best[0]):
+            self.best = (vals[0], y.copy())
+        return out
+
+
+# -- results -------------------------------------------------------------------
+
+@dataclass
+class TuneResult:
+    """What :func:`tune` returns.
+
+    Attributes
+    ----------
+    controller : Controller
+        The controller at the tuned parameters (the exact law).
+    name : str
+        Its name (``'skyhook+sfm'``).
+    objective : dict
+        ``metric`` (the metric or the weighted sum, as text), ``weights``,
+        ``initial`` (exact law at the starting parameters), ``tuned`` (the
+        optimiser's value at its last smoothing width; for a law that does
+        not switch, the exact value), ``tuned_exact`` (the exact law at the
+        tuned parameters: the result) [the metric's unit].
+    parameters : dict
+        ``{name: {"initial", "tuned", "min", "max", "unit"}}``.
+    constraints : list of dict
+        ``{"metric", "limit", "limit_from", "initial", "tuned", "tuned_exact", "satisfied"}``
+        (``limit_from``: ``'passive'`` or ``'value'``); ``satisfied``
+        judges the exact value.
+    per_road : list of dict
+        ``{"road", "seed", "initial": {metric: value}, "tuned_exact": {metric: value}}``
+        for every road, exact law (every metric of the run).
+    stages : list of dict
+        The homotopy: per smoothing width [N] (``None``: exact), Ipopt's
+        ``status``, ``iterations``, the ``objective`` (of that stage's law)
+        and the parameters it ended at; ``best_evaluated``: Ipopt's last
+        point was worse than a feasible point it had evaluated, which the
+        stage ended at instead.
+    iterations, evaluations, gradient_evaluations : int
+        Ipopt iterations over all stages; loop evaluations (each one run per
+        road, values and gradients together); points at which Ipopt asked
+        for the gradient (the rest of the evaluations were line-search trials).
+    simulated_seconds : float
+        Simulated time of every run the tuning made, the final exact runs included [s].
+    seconds : float
+        Wall time [s].
+    success : bool
+    status : str
+        Ipopt's return status of the last stage.
+    message : str
+        What happened, and on a failure what to try.
+    """
+
+    controller: Controller
+    name: str
+    objective: dict
+    parameters: dict
+    constraints: list
+    per_road: list
+    stages: list
+    iterations: int
+    evaluations: int
+    gradient_evaluations: int
+    simulated_seconds: float
+    seconds: float
+    success: bool
+    status: str
+    message: str
+    settings: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """JSON-ready: the command line's ``--json`` keys (``controller``,
+        ``objective``, ``parameters``, ``constraints``, ``evaluations``,
+        ``gradient_evaluations``, ``seconds``) and the rest; a metric that
+        is undefined on a run (``settling_time`` on a random road) is
+        ``None``."""
+        return _json_ready({"controller": self.name, "objective": dict(self.objective),
+                "parameters": {k: dict(v) for k, v in self.parameters.items()},
+                "constraints": [dict(c) for c in self.constraints], "evaluations": self.evaluations,
+                "gradient_evaluations": self.gradient_evaluations, "iterations": self.iterations,
+                "simulated_seconds": self.simulated_seconds, "seconds": self.seconds, "success": self.success,
+                "status": self.status, "message": self.message, "stages": [dict(s) for s in self.stages],
+                "per_road": [dict(r) for r in self.per_road], "settings": dict(self.settings)})
+
+    def summary(self) -> str:
+        """A few lines: parameters, objective, constraints, cost."""
+        o = self.objective
+        lines = [f"{self.name}: {o['metric']} {o['initial']:.5g} -> {o['tuned_exact']:.5g} (exact law; "
+                 f"optimiser's value {o['tuned']:.5g}), {self.status}"]
+        for n, p in self.parameters.items():
+            lines.append(f"  {n} = {p['tuned']:.6g} {p['unit']} (from {p['initial']:.6g}; range "
+                         f"{p['min']:g} to {p['max']:g})")
+        for c in self.constraints:
+            lines.append(f"  {c['metric']} <= {c['limit']:.5g} ({c['limit_from']}): {c['tuned_exact']:.5g} "
+                         f"{'met' if c['satisfied'] else 'NOT met'}")
+        lines.append(f"  {self.iterations} iterations, {self.evaluations} evaluations, {self.gradient_evaluations} "
+                     f"gradients, {self.simulated_seconds:.4g} s simulated, {self.seconds:.3g} s")
+        return "\n".join(lines)
+
+
+def _seed_of(road):
+    """The seed a random road was drawn with (from its description), or None."""
+    import re
+    found = re.search(r"\bseed (\d+)", getattr(road, "info", "") or road.describe())
+    return int(found.group(1)) if found else None
+
+
+def _json_ready(value):
+    if isinstance(value, dict):
+        return {k: _json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+# -- tune ----------------------------------------------------------------------
+
+def _objective_weights(objective) -> dict[str, float]:
+    if isinstance(objective, str):
+        metric = OBJECTIVES.get(objective, objective)
+        if metric not in TUNABLE_METRICS:
+            raise BadInput(f"objective must be {', '.join(OBJECTIVES)}, a metric of {', '.join(TUNABLE_METRICS)} "
+                           f"or a dict metric -> weight; got {objective!r}"[:400])
+        return {metric: 1.0}
+    if isinstance(objective, Mapping):
+        out = {}
+        for k, w in objective.items():
+            metric = OBJECTIVES.get(k, k)
+            if metric not in TUNABLE_METRICS:
+                raise BadInput(f"objective: {k!r} is not one of {', '.join([*OBJECTIVES, *TUNABLE_METRICS])}")
+            if isinstance(w, bool) or not isinstance(w, (int, float, np.number)) or not (math.isfinite(w) and w >= 0):
+                raise BadInput(f"objective[{k!r}] must be a weight >= 0 [1 per the metric's unit], got {w!r}")
+            out[metric] = out.get(metric, 0.0) + float(w)
+        if not out or not any(out.values()):
+            raise BadInput(f"objective: give at least one metric with a weight > 0, got {dict(objective)!r}")
+        return out
+    raise BadType(f"objective must be a name ('comfort', 'road-holding', a metric) or a dict metric -> weight, "
+                  f"got {type(objective).__name__}")
+
+
+def parse_constraint(text: str) -> tuple[str, float | str]:
+    """``'METRIC<=VALUE'`` -> ``(metric, value)``; VALUE a number in the
+    metric's SI unit or ``passive`` (the passive car's value on the same
+    roads)."""
+    if not isinstance(text, str) or text.count("<=") != 1:
+        raise BadInput(f"a constraint must read 'METRIC<=VALUE' (VALUE a number in SI or 'passive'), for "
+                       f"example 'suspension_travel_rms<=passive'; got {text!r}"[:300])
+    metric, value = (s.strip() for s in text.split("<="))
+    metric = OBJECTIVES.get(metric, metric)
+    if metric not in TUNABLE_METRICS:
+        raise BadInput(f"constraint {text!r}: {metric!r} is not one of {', '.join(TUNABLE_METRICS)}")
+    if value == "passive":
+        return metric, "passive"
+    try:
+        v = float(value)
+    except ValueError:
+        raise BadInput(f"constraint {text!r}: the limit must be a number in {TUNABLE_METRICS[metric]} or "
+                       f"'passive', got {value!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise BadInput(f"constraint {text!r}: the limit must be a positive number in {TUNABLE_METRICS[metric]}")
+    return metric, v
+
+
+def _constraint_list(constraints) -> list[tuple[str, float | str]]:
+    if constraints is None:
+        return []
+    if isinstance(constraints, str):
+        return [parse_constraint(constraints)]
+    if isinstance(constraints, Mapping):
+        items = list(constraints.items())
+    else:
+        try:
+            items = list(constraints)
+        except TypeError:
+            raise BadType(f"constraints must be a dict metric -> limit or a list of 'METRIC<=VALUE', got "
+                          f"{type(constraints).__name__}") from None
+    out = []
+    for it in items:
+        if isinstance(it, str):
+            out.append(parse_constraint(it))
+        elif isinstance(it, tuple) and len(it) == 2:
+            out.append(parse_constraint(f"{it[0]}<={it[1]}"))
+        else:
+            raise BadType(f"constraints: each must be 'METRIC<=VALUE' or (metric, limit), got {it!r}"[:300])
+    metrics = [m for m, _ in out]
+    if len(set(metrics)) != len(metrics):
+        raise BadInput(f"constraints: each metric at most once, got {metrics}")
+    return out
+
+
+def _bounds(controller, names, parameters) -> tuple[np.ndarray, np.ndarray]:
+    given = parameters if isinstance(parameters, Mapping) else {}
+    lo, hi = [], []
+    for n in names:
+        p = next(q for q in controller.parameters if q.name == n)
+        if n in given and given[n] is not None:
+            b = given[n]
+            try:
+                a, c = (float(v) for v in b)
+            except (TypeError, ValueError):
+                raise BadInput(f"parameters[{n!r}] must be (min, max) in {p.unit or '1'}, got {b!r}") from None
+            if not (math.isfinite(a) and math.isfinite(c) and a < c):
+                raise BadInput(f"parameters[{n!r}]: (min, max) must be finite with min < max, got {b!r}")
+            if a < p.min or c > p.max:
+                raise BadInput(f"parameters[{n!r}]: ({a:g}, {c:g}) leaves the declared bounds [{p.min:g}, "
+                               f"{p.max:g}] {p.unit}")
+        else:
+            a, c = p.min, p.max
+            if n in TUNING_RANGES:
+                a, c = max(a, TUNING_RANGES[n][0]), min(c, TUNING_RANGES[n][1])
+            if not (math.isfinite(a) and math.isfinite(c)):
+                raise BadInput(f"parameter {n!r} of {controller.name} has no finite range to tune in "
+                               f"([{a:g}, {c:g}] {p.unit}): give parameters={{{n!r}: (min, max)}}")
+        if not a <= p.value <= c:
+            raise BadInput(f"parameter {n!r} starts at {p.value:g} {p.unit}, outside its range [{a:g}, {c:g}]: "
+                           f"start inside (controller.with_values) or widen the range")
+        lo.append(a)
+        hi.append(c)
+    return np.array(lo), np.array(hi)
+
+
+def _resolve(controller, car, damper):
+    if isinstance(controller, str):
+        if controller.startswith("mpc"):
+            raise BadInput(f"{controller}: an MPC is not tuned here (its law solves a QP, not an expression); "
+                           f"tune skyhook, groundhook, hybrid, modified-skyhook or lqr")
+        from ..compare import controller_by_name
+        ctrl, plant = controller_by_name(controller, car, damper)
+        return ctrl, plant
+    if not isinstance(controller, Controller):
+        raise BadType("controller must be a Controller (mrsuspension.control.laws.controller('skyhook', 'sfm')) "
+                      f"or a name such as 'skyhook+sfm', got {type(controller).__name__}")
+    return controller, damper
+
+
+def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, roads, objective="comfort",
+         constraints=None, parameters=None, *, duration: float = 3.0, period: float = DEFAULT_PERIOD,
+         substeps: int = DEFAULT_SUBSTEPS, smoothing: Sequence[float] | None = None, max_iter: int = 50,
+         tol: float = 1e-5, parallel_damping: bool | None = None) -> TuneResult:
+    """Tune a controller's parameters by exact gradients through the closed loop.
+
+    Parameters
+    ----------
+    car : QuarterCar
+    damper : Damper or None
+        The controlled damper (ignored for an ideal device's controller).
+    controller : Controller or str
+        A controller (:func:`~mrsuspension.control.laws.controller`) or a
+        comparison name (``'skyhook+sfm'``); its parameter values are the
+        start.
+    roads : Road or sequence of Road
+        The objective is the mean over them (seeds of one ISO road, say:
+        ``[ms.iso8608('C', 20.0, seed=k) for k in range(3)]``). Roads
+        without breakpoints.
+    objective : str or dict
+        ``'comfort'`` (``body_acceleration_wk_rms``), ``'road-holding'``
+        (``tyre_load_rms_ratio``), ``'travel'`` (``suspension_travel_rms``),
+        one of :data:`TUNABLE_METRICS`, or ``{metric: weight}`` for a
+        weighted sum (weights in 1 per the metric's unit).
+    constraints : dict, str or list, optional
+        Limits on the mean of other metrics over the roads: ``{metric:
+        limit}`` or ``['suspension_travel_rms<=passive', ...]``; a limit is a
+        number in the metric's SI unit or ``'passive'``, the passive car's
+        value on the same roads.
+    parameters : list of str or dict, optional
+        The parameters to tune (default: the controller's parameters that
+        are not fixed), or ``{name: (min, max)}`` with their ranges; by
+        default each parameter's declared bounds, narrowed to
+        :data:`~mrsuspension.control.laws.TUNING_RANGES` where those are
+        unbounded.
+    duration : float
+        Length of each run [s] (default 3).
+    period, substeps, parallel_damping
+        As for :func:`~mrsuspension.control.closed_loop.closed_loop`.
+    smoothing : sequence of float, optional
+        Widths [N] of the smoothed switching laws, one Ipopt solve each,
+        shrinking (default :data:`DEFAULT_SMOOTHING`); ignored for a law
+        that does not switch.
+    max_iter : int
+        Most Ipopt iterations per stage.
+    tol : float
+        A stage ends when the objective changes by less than ``tol``
+        (relative) over three iterations with the constraints met to
+        ``tol`` of their limits, or at Ipopt's own optimality test.
+
+    Returns
+    -------
+    TuneResult
+        Failure to converge is reported in it (``success``, ``status`` and
+        what to try), not raised.
+
+    Raises
+    ------
+    ValueError, TypeError
+        Bad arguments, before any run.
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> from mrsuspension.control.tuning import tune
+    >>> car = ms.load_vehicle("passenger-car")
+    >>> mr = ms.load_damper("spencer1997-passenger-car")
+    >>> roads = [ms.iso8608("C", 20.0, seed=k) for k in range(3)]
+    >>> r = tune(car, mr, "skyhook+sfm", roads, "comfort",
+    ...          constraints=["suspension_travel_rms<=passive"])   # doctest: +SKIP
+    >>> print(r.summary())                                       # doctest: +SKIP
+    """
+    wall = time.perf_counter()
+    if not isinstance(car, QuarterCar):
+        raise BadType(f"car must be a QuarterCar (mrsuspension.load_vehicle('passenger-car')), got "
+                      f"{type(car).__name__}")
+    controller, damper = _resolve(controller, car, damper)
+    _check_law(controller)
+    if controller.plant is None and not isinstance(damper, Damper):
+        raise BadType(f"damper must be a Damper (mrsuspension.load_damper('spencer1997-passenger-car')) for "
+                      f"{controller.name}, got {type(damper).__name__}")
+    if isinstance(roads, Road):
+        roads = [roads]
+    try:
+        roads = list(roads)
+    except TypeError:
+        raise BadType(f"roads must be a Road or a list of Roads, got {type(roads).__name__}") from None
+    if not roads or not all(isinstance(r, Road) for r in roads):
+        raise BadType("roads must be a non-empty list of Roads, for example "
+                      "[mrsuspension.iso8608('C', 20.0, seed=k) for k in range(3)]")
+    for r in roads:
+        if r.breakpoints:
+            raise BadInput(f"roads: tuning runs on roads without breakpoints (random and ISO 8608 roads); "
+                           f"{r.describe()} has some")
+    weights = _objective_weights(objective)
+    cons = _constraint_list(constraints)
+    clash = [m for m, _ in cons if m in weights]
+    if clash:
+        raise BadInput(f"constraints: {', '.join(clash)} is also in the objective; constrain the others")
+    names = _parameter_names(controller, parameters)
+    lo, hi = _bounds(controller, names, parameters)
+    n, period = check_periods(duration, period)
+    duration = float(duration)
+    for r in roads:
+        check_road_content(r, period)
+    max_iter = bounded_integer("max_iter", max_iter, 1, 10_000, "iterations of each Ipopt solve")
+    tol = positive_number("tol", tol, "1")
+    switching = controller.damper.name in _SWITCHING or controller.system.dissipative_clip
+    if smoothing is None:
+        widths = list(DEFAULT_SMOOTHING)
+    else:
+        try:
+            widths = [positive_number("smoothing", w, "N") for w in smoothing]
+        except TypeError:
+            raise BadType(f"smoothing must be a sequence of widths [N], got {smoothing!r}"[:200]) from None
+        if not widths or any(b >= a for a, b in zip(widths, widths[1:])):
+            raise BadInput(f"smoothing must be widths [N] that shrink from stage to stage, got {list(smoothing)}")
+    widths = widths if switching else [None]
+    plant = make_damper(controller.plant) if controller.plant is not None else damper
+    refuse_if_too_large(n, loop_values(QuarterCarModel(car, plant)) + 3 * len(names), 0, runs=len(roads) + 1)
+
+    all_names = [p.name for p in controller.parameters]
+    index = [all_names.index(nm) for nm in names]
+    theta0 = np.array([p.value for p in controller.parameters], dtype=float)
+    simulated = 0.0
+
+    def exact(theta):
+        nonlocal simulated
+        c = controller.with_values(**{all_names[i]: float(theta[i]) for i in index})
+        out = [closed_loop(car, damper, c, r, duration=duration, period=period, substeps=substeps,
+                           parallel_damping=parallel_damping).metrics for r in roads]
+        simulated += duration * len(roads)
+        return out
+
+    limits = []
+    passive_values = None
+    for metric, limit in cons:
+        if limit == "passive":
+            if passive_values is None:
+                from ..compare import controller_by_name
+                pc, pd = controller_by_name("passive", car, damper)
+                passive_values = [closed_loop(car, pd, pc, r, duration=duration, period=period,
+                                              substeps=substeps).metrics for r in roads]
+                simulated += duration * len(roads)
+            limits.append((metric, float(np.mean([m[metric] for m in passive_values])), "passive"))
+        else:
+            limits.append((metric, float(limit), "value"))
+
+    cases = [_Case(car, damper, controller, r, duration, period, substeps, switching, index, parallel_damping)
+             for r in roads]
+    initial_exact = exact(theta0)
+
+    def weighted(ms_):
+        return float(sum(w * np.mean([m[k] for m in ms_]) for k, w in weights.items()))
+
+    f0 = weighted(initial_exact)
+    problem = _Problem(cases, theta0, np.array(index), lo, hi, weights, [(m, v) for m, v, _ in limits],
+                       f0 if f0 > 0 else 1.0)
+    y = (theta0[index] - lo) / (hi - lo)
+    fn = _Values(problem, len(index), len(limits))
+    ysym = ca.MX.sym("y", len(index))
+    fg = fn(ysym)
+    nlp = {"x": ysym, "f": fg[0], "g": fg[1:] if limits else ca.MX(0, 1)}
+    # A sampled loop's metric is not smooth at the finest scale (a command
+    # flips a sample earlier or later, a period falls back to the adaptive
+    # kernel), so its gradient never vanishes to the last digits: beside
+    # Ipopt's own test, a solve stops as acceptable once the objective has
+    # changed by less than tol (relative) for three iterations, with the
+    # constraints met to tol of their limits.
+    opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": max_iter, "ipopt.tol": 1e-8,
+            "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.acceptable_tol": 1e20, "ipopt.acceptable_dual_inf_tol": 1e20, "ipopt.acceptable_iter": 3,
+            "ipopt.acceptable_obj_change_tol": tol, "ipopt.acceptable_constr_viol_tol": tol,
+            "ipopt.acceptable_compl_inf_tol": tol, "error_on_fail": False}
+    solver = ca.nlpsol("tune", "ipopt", nlp, opts)
+    stages = []
+    iterations = 0
+    status, success, f_last = "not run", False, math.nan
+    problem.feasible = tol
+    for width in widths:
+        problem.width = width
+        problem._last = None
+        problem.best = None
+        try:
+            sol = solver(x0=y, lbx=0.0, ubx=1.0, lbg=-np.inf, ubg=0.0)
+        except RuntimeError as exc:
+            status, success = f"evaluation failed: {exc}", False
+            stages.append({"smoothing": width, "status": status, "iterations": 0, "objective": math.nan,
+                           "parameters": dict(zip(names, problem.theta(y)[index].tolist()))})
+            break
+        st = solver.stats()
+        status, success = st.get("return_status", "unknown"), bool(st.get("success", False))
+        it = int(st.get("iter_count", 0))
+        iterations += it
+        y_new = np.clip(np.asarray(sol["x"], dtype=float).ravel(), 0.0, 1.0)
+        values = problem(y_new)[0]
+        f_new, met = values[0], bool(np.all(values[1:] <= tol))
+        # On a rough objective an interior-point solve can end above a point
+        # it has already evaluated (its barrier still large where the
+        # objective stalled): a stage then ends at the best point it met
+        # that meets the constraints, if that is lower by more than tol (or
+        # Ipopt's point misses a constraint).
+        best_seen = problem.best is not None and (not met or problem.best[0] < f_new - tol * abs(f_new))
+        if best_seen:
+            f_new, y_new = problem.best[0], problem.best[1]
+        f_last = float(f_new) * problem.f_scale
+        stages.append({"smoothing": width, "status": status, "iterations": it, "objective": f_last,
+                       "best_evaluated": bool(best_seen),
+                       "parameters": dict(zip(names, problem.theta(y_new)[index].tolist()))})
+        if not success and status not in ("Solved_To_Acceptable_Level",):
+            y = y_new
+            break
+        y = y_new
+    theta = problem.theta(y)
+    tuned_exact = exact(theta)
+    tuned_value = weighted(tuned_exact)
+    ok = success or status == "Solved_To_Acceptable_Level"
+    smoothed = problem.evaluate(theta)[0] if switching and limits else None
+    simulated += problem.runs * duration * len(roads)
+    cons_out = []
+    for metric, limit, src in limits:
+        ini = float(np.mean([m[metric] for m in initial_exact]))
+        ex = float(np.mean([m[metric] for m in tuned_exact]))
+        cons_out.append({"metric": metric, "limit": limit, "limit_from": src, "initial": ini,
+                         "tuned": float(smoothed[metric][0]) if smoothed is not None else ex, "tuned_exact": ex,
+                         "satisfied": bool(ex <= limit * (1 + 1e-6))})
+    if ok:
+        message = (f"converged in {iterations} iterations ({len(stages)} stage{'s' if len(stages) > 1 else ''})")
+        if any(not c["satisfied"] for c in cons_out):
+            message += ("; the exact law misses a constraint the smoothed law met: tighten the limit a little "
+                        "or end the homotopy at a smaller width (smoothing=)")
+    else:
+        message = (f"Ipopt ended with {status} after {iterations} iterations: try a larger max_iter, another "
+                   f"start (controller.with_values), wider or narrower parameter ranges, looser constraints, "
+                   f"or longer runs (duration) for a smoother objective")
+    label = " + ".join(f"{w:g}*{k}" if w != 1 else k for k, w in weights.items())
+    per_road = [{"road": r.describe(), "seed": _seed_of(r),
+                 "initial": dict(a), "tuned_exact": dict(b)} for r, a, b in zip(roads, initial_exact, tuned_exact)]
+    params = {nm: {"initial": float(theta0[i]), "tuned": float(theta[i]), "min": float(lo[j]),
+                   "max": float(hi[j]), "unit": controller.parameters[i].unit}
+              for j, (nm, i) in enumerate(zip(names, index))}
+    tuned_ctrl = controller.with_values(**{nm: float(theta[i]) for nm, i in zip(names, index)})
+    return TuneResult(
+        controller=tuned_ctrl, name=controller.name,
+        objective={"metric": label, "weights": weights, "initial": f0,
+                   "tuned": f_last if switching else tuned_value, "tuned_exact": tuned_value},
+        parameters=params, constraints=cons_out, per_road=per_road, stages=stages, iterations=iterations,
+        evaluations=problem.runs, gradient_evaluations=len(problem.gradient_points), simulated_seconds=simulated,
+        seconds=time.perf_counter() - wall, success=ok, status=status, message=message,
+        settings={"duration": duration, "period": period, "substeps": int(substeps), "roads": len(roads),
+                  "smoothing": widths if switching else None})
+
+
+# -- command line --------------------------------------------------------------
+
+#: Most seeds of a tuning: each is a run per evaluation.
+MAX_SEEDS = 100
+
+
+def add_parser(subparsers):
+    """Add ``mrsuspension tune`` to the command line's subparsers."""
+    tp = subparsers.add_parser("tune", help="tune a controller's parameters by exact gradients through the loop")
+    tp.add_argument("--controller", required=True,
+                    help="controller name, for example skyhook+sfm, hybrid+hsf, skyhook+ideal (see "
+                         "'mrsuspension controllers'; not mpc)")
+    tp.add_argument("--objective", default="comfort",
+                    help="comfort (Wk-weighted body acceleration), road-holding (dynamic tyre load ratio), "
+                         f"travel, or a metric: {', '.join(TUNABLE_METRICS)} (default comfort)")
+    tp.add_argument("--constraint", action="append", default=[], metavar="METRIC<=VALUE",
+                    help="a limit on the mean of another metric over the seeds, VALUE in SI or 'passive' (the "
+                         "passive car's value on the same roads); repeatable")
+    tp.add_argument("--parameter", action="append", default=None, metavar="NAME[=MIN:MAX]",
+                    help="a parameter to tune, with its range (default: the controller's tunable parameters "
+                         "in their default ranges); repeatable")
+    tp.add_argument("--vehicle", default="passenger-car", help="vehicle preset name or .toml path "
+                                                                "(default: passenger-car)")
+    tp.add_argument("--damper", default="spencer1997-passenger-car",
+                    help="damper preset name or .toml path (default: spencer1997-passenger-car)")
+    tp.add_argument("--road", default="iso-C", help="iso-A .. iso-H or random (default iso-C)")
+    tp.add_argument("--speed", type=float, default=20.0, help="speed on ISO roads [m/s] (default 20)")
+    tp.add_argument("--seeds", type=int, default=3, help=f"road seeds 0 .. N-1, at most {MAX_SEEDS} (default 3)")
+    tp.add_argument("--duration", type=float, default=3.0, help="length of each run [s] (default 3)")
+    tp.add_argument("--max-iter", type=int, default=50, help="most Ipopt iterations per stage (default 50)")
+    tp.add_argument("--json", metavar="PATH", help="write the result as JSON")
+    tp.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    return tp
+
+
+def _parameter_flags(flags):
+    if flags is None:
+        return None
+    out = {}
+    for text in flags:
+        name, sep, rng = text.partition("=")
+        name = name.strip()
+        if not name:
+            raise BadInput(f"--parameter: give NAME or NAME=MIN:MAX, got {text!r}")
+        if sep:
+            try:
+                a, b = (float(v) for v in rng.split(":"))
+            except ValueError:
+                raise BadInput(f"--parameter {text!r}: the range must read MIN:MAX, two numbers in the "
+                               f"parameter's unit") from None
+            out[name] = (a, b)
+        else:
+            out[name] = None
+    return out
+
+
+def run(args) -> int:
+    """``mrsuspension tune``: 0 done, 1 the optimiser did not converge (the
+    result is still printed and written); bad input raises before any run."""
+    import json
+    import sys
+
+    from ..fileio import check_outputs, outputs
+    from ..presets import load_damper, load_vehicle
+    from ..roads import road as road_by_name
+
+    if args.json == "":
+        raise BadInput("--json: give a file path (an empty path names no file)")
+    paths = check_outputs({"--json": args.json}, args.overwrite)
+    seeds = bounded_integer("--seeds", args.seeds, 1, MAX_SEEDS, "each seed is a run per evaluation")
+    speed = positive_number("--speed", args.speed, "m/s")
+    key = args.road
+    if not (key == "random" or key.startswith("iso-")):
+        raise BadInput(f"--road must be a random road (iso-A .. iso-H or random), got {key!r}: tuning averages "
+                       f"over seeds")
+    car, damper = load_vehicle(args.vehicle), load_damper(args.damper)
+    roads = [road_by_name(key, speed=speed, seed=k) for k in range(seeds)]
+    params = _parameter_flags(args.parameter)  # a name without a range keeps its default range
+    positive_number("--duration", args.duration, "s")
+    result = tune(car, damper, args.controller, roads, args.objective, constraints=args.constraint or None,
+                  parameters=params, duration=args.duration, max_iter=args.max_iter)
+    print(f"vehicle {car.name}, damper {damper.name}; {key} at {speed:g} m/s, seeds 0-{seeds - 1}, "
+          f"{args.duration:g} s each")
+    print(result.summary())
+    if not result.success:
+        print(f"mrsuspension tune: {result.message}", file=sys.stderr)
+    if "--json" in paths:
+        with outputs(args.overwrite) as out:
+            out.write_bytes(paths["--json"], json.dumps(result.to_dict(), allow_nan=False).encode())
+        print(f"wrote {paths['--json']}")
+    return 0 if result.success else 1
