@@ -29,7 +29,7 @@ _LAZY = {
     "closed_loop": ".control.closed_loop", "controller": ".control.laws", "linearize": ".control.linear",
     "lqr": ".control.linear", "mpc": ".control.mpc", "predict": ".fit", "read": ".datasets",
     "sine_tests": ".datasets", "random_test": ".datasets", "held_out": ".validation",
-    "held_out_in_time": ".validation",
+    "held_out_in_time": ".validation", "tune": ".control.tuning", "nmpc": ".control.nmpc",
 }
 
 

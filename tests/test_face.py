@@ -11,7 +11,8 @@ FACE = {"closed_loop": "mrsuspension.control.closed_loop", "controller": "mrsusp
         "linearize": "mrsuspension.control.linear", "lqr": "mrsuspension.control.linear",
         "mpc": "mrsuspension.control.mpc", "predict": "mrsuspension.fit", "read": "mrsuspension.datasets",
         "sine_tests": "mrsuspension.datasets", "random_test": "mrsuspension.datasets",
-        "held_out": "mrsuspension.validation", "held_out_in_time": "mrsuspension.validation"}
+        "held_out": "mrsuspension.validation", "held_out_in_time": "mrsuspension.validation",
+        "tune": "mrsuspension.control.tuning", "nmpc": "mrsuspension.control.nmpc"}
 
 
 @pytest.mark.parametrize("name", sorted(FACE))
