@@ -23,6 +23,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from . import __version__
+from .checks import BadInput
 
 __all__ = ["main"]
 
@@ -253,9 +254,9 @@ def _outputs(args, stem) -> dict:
         paths["--plot"] = args.plot if args.plot is not None else free_path(stem, ".png")
     for flag in ("--json", "--signals", "--plot"):
         if paths.get(flag) == "":
-            raise ValueError(f"{flag}: give a file path (an empty path names no file)")
+            raise BadInput(f"{flag}: give a file path (an empty path names no file)")
     if not args.no_plot and args.plot is not None and Path(args.plot).suffix.lower() not in _FIGURE_FORMATS:
-        raise ValueError(f"--plot {args.plot}: the figure format comes from the suffix, "
+        raise BadInput(f"--plot {args.plot}: the figure format comes from the suffix, "
                          f"one of {', '.join(_FIGURE_FORMATS)}")
     return check_outputs(paths, args.overwrite, suffixes=suffixes)
 
@@ -278,7 +279,7 @@ def _check_disk(paths: dict, samples: int) -> None:
     for folder, size in need.items():
         free = shutil.disk_usage(folder).free
         if size > 0.9 * free:
-            raise ValueError(f"the output files would take about {size / 1e9:.3g} GB but {folder} has "
+            raise BadInput(f"the output files would take about {size / 1e9:.3g} GB but {folder} has "
                              f"{free / 1e9:.3g} GB free: use a larger --dt, a shorter --duration or another folder")
 
 
@@ -287,7 +288,7 @@ def _default_command(damper):
     if c.kind == "none":
         return 0.0
     if not c.identified:
-        raise ValueError(f"damper {damper.name!r} has no identified command range: give --command")
+        raise BadInput(f"damper {damper.name!r} has no identified command range: give --command")
     if c.kind == "voltage" and c.min <= 1.5 <= c.max:
         return 1.5
     return c.max
@@ -323,7 +324,7 @@ def _simulate(args) -> int:
     label = _label(damper, command)
     model = QuarterCarModel(car, damper)
     runs = {}
-    with outputs(args.overwrite) as out, contextlib.ExitStack() as files:
+    with outputs(args.overwrite, before_commit=_stop_if_signalled) as out, contextlib.ExitStack() as files:
         main_sinks = []
         if table is not None and not keep:
             fh = files.enter_context(out.open(table))
@@ -370,7 +371,7 @@ def _road_in_flags(args, duration):
         m = re.match(r"road_step = \S+ s would sample the road (\S+) times", str(exc))
         if m is None:
             raise
-        raise ValueError(f"--road {args.road} at --speed {args.speed:g} m/s for --duration {duration:g} s: the "
+        raise BadInput(f"--road {args.road} at --speed {args.speed:g} m/s for --duration {duration:g} s: the "
                          f"road would be sampled {m.group(1)} times over the run; lower --speed or --duration"
                          ) from None
 
@@ -430,19 +431,19 @@ def _loops(args) -> int:
 
     damper = load_damper(args.damper)
     if args.cycles < 2:
-        raise ValueError(f"--cycles must be an integer >= 2, got {args.cycles}")
+        raise BadInput(f"--cycles must be an integer >= 2, got {args.cycles}")
     commands = args.command
     if commands is None:
         c = damper.command
         if c.kind != "none" and not c.identified:
-            raise ValueError(f"damper {damper.name!r} has no identified command range: give --command")
+            raise BadInput(f"damper {damper.name!r} has no identified command range: give --command")
         commands = [0.0] if c.kind == "none" else np.linspace(c.min, c.max, 4).round(6).tolist()
     import inspect
 
     from .loops import loop
     per_cycle = inspect.signature(loop).parameters["points_per_cycle"].default
     if args.cycles * per_cycle > 10_000_000:
-        raise ValueError(f"--cycles {args.cycles}: {args.cycles * per_cycle:.4g} samples ({per_cycle} per cycle) is "
+        raise BadInput(f"--cycles {args.cycles}: {args.cycles * per_cycle:.4g} samples ({per_cycle} per cycle) is "
                          f"more than a loop needs; give at most {10_000_000 // per_cycle} cycles")
     paths = _outputs(args, "loops")
     with _as_flags("amplitude", "frequency", "cycles"):
@@ -455,7 +456,7 @@ def _loops(args) -> int:
     for lp in result:
         print(f"{lp.command:14g} {lp.force_min:14.1f} {lp.force_max:14.1f} {lp.energy():17.3f}")
     import json
-    with outputs(args.overwrite) as out:
+    with outputs(args.overwrite, before_commit=_stop_if_signalled) as out:
         if "--json" in paths:
             out.write_bytes(paths["--json"], json.dumps({"loops": [lp.to_dict() for lp in result]},
                                                         allow_nan=False).encode())
@@ -478,7 +479,7 @@ def _compare(args) -> int:
 
     car, damper = load_vehicle(args.vehicle), load_damper(args.damper)
     if args.json == "":
-        raise ValueError("--json: give a file path (an empty path names no file)")
+        raise BadInput("--json: give a file path (an empty path names no file)")
     paths = check_outputs({"--json": args.json}, args.overwrite)
 
     started = time.perf_counter()
@@ -492,7 +493,7 @@ def _compare(args) -> int:
         elif done == total:
             print(f"{total} runs in {time.perf_counter() - started:.1f} s", file=sys.stderr, flush=True)
     if args.report == "":
-        raise ValueError("--report: give a folder path (an empty path names no folder)")
+        raise BadInput("--report: give a folder path (an empty path names no folder)")
     if args.report is not None:
         from .report import check_report
         check_report(args.report, args.overwrite)
@@ -516,11 +517,12 @@ def _compare(args) -> int:
     for r in failed:
         print(f"failed: {r.controller} on {r.road} seed {r.seed}: {r.error}", file=sys.stderr)
     if "--json" in paths:
-        with outputs(args.overwrite) as out:
+        with outputs(args.overwrite, before_commit=_stop_if_signalled) as out:
             out.write_bytes(paths["--json"], json.dumps(result.to_dict(summary=True), allow_nan=False).encode())
         print(f"wrote {paths['--json']}")
     if args.report is not None:
         from .report import write_report
+        _stop_if_signalled()
         written = write_report(result, args.report, title=f"vehicle {car.name}, damper {damper.name} "
                                                           f"({damper.model})", overwrite=args.overwrite)
         print(f"wrote {args.report}: {', '.join(p.name for p in written)}")
@@ -540,12 +542,15 @@ def _as_flags(*names):
         yield
     except (ValueError, MemoryError) as exc:
         text = _flag_words(str(exc), names)
-        if text == str(exc):
-            raise
-        try:
-            new = type(exc)(text)
-        except TypeError:  # an error type whose constructor takes more
-            raise exc from None
+        if text == str(exc) or not _is_refusal(exc):
+            raise  # nothing to translate, or a bug: shown as raised
+        if isinstance(exc, (BadInput, MemoryError)):
+            try:
+                new = type(exc)(text)
+            except TypeError:  # an error type whose constructor takes more
+                raise exc from None
+        else:  # a refusal of a module that raises a plain ValueError yet
+            new = BadInput(text)
         raise new from None
 
 
@@ -562,7 +567,7 @@ def _thesis(args) -> int:
     from . import thesis
 
     if args.out == "":
-        raise ValueError("--out: give a folder path (an empty path names no folder)")
+        raise BadInput("--out: give a folder path (an empty path names no folder)")
     live = sys.stderr.isatty()
 
     def progress(done, total, what):
@@ -615,7 +620,7 @@ def _fit_outputs(args) -> dict:
     paths = {"--json": args.json, "--plot": args.plot, "--out": getattr(args, "out", None)}
     for flag, path in paths.items():
         if path == "":
-            raise ValueError(f"{flag}: give a file path (an empty path names no file)")
+            raise BadInput(f"{flag}: give a file path (an empty path names no file)")
     return check_outputs(paths, args.overwrite, suffixes={"--json": (".json",), "--plot": _FIGURE_FORMATS,
                                                            "--out": (".toml",)})
 
@@ -650,15 +655,15 @@ def _held_flags(fix) -> dict | None:
     for item in _flat(fix):
         name, eq, value = item.partition("=")
         if not name or (eq and not value):
-            raise ValueError(f"--fix {item!r}: give NAME or NAME=VALUE (VALUE in the parameter's SI unit)")
+            raise BadInput(f"--fix {item!r}: give NAME or NAME=VALUE (VALUE in the parameter's SI unit)")
         if name in out:
-            raise ValueError(f"--fix names {name} twice: give each parameter once")
+            raise BadInput(f"--fix names {name} twice: give each parameter once")
         try:
             out[name] = float(value) if eq else None
         except ValueError:
-            raise ValueError(f"--fix {item!r}: VALUE must be a number in the parameter's SI unit") from None
+            raise BadInput(f"--fix {item!r}: VALUE must be a number in the parameter's SI unit") from None
         if eq and not math.isfinite(out[name]):
-            raise ValueError(f"--fix {item!r}: VALUE must be finite")
+            raise BadInput(f"--fix {item!r}: VALUE must be finite")
     return out
 
 
@@ -739,9 +744,10 @@ def _fit(args) -> int:
         print(f"mrsuspension identify: the fit did not converge (Ipopt: {result.status}); nothing written. "
               f"Try --max-iter, another --start, --starts or fewer free parameters (--fix)", file=sys.stderr)
         return 1
-    with outputs(args.overwrite) as out:
+    with outputs(args.overwrite, before_commit=_stop_if_signalled) as out:
         _write_fit_outputs(out, paths, payload, result.plot)
         if "--out" in paths:
+            _stop_if_signalled()
             print(f"wrote {result.to_preset(paths['--out'], overwrite=args.overwrite, held_out=later)}")
     return 0
 
@@ -760,7 +766,7 @@ def _predict(args) -> int:
     print(f"{'median':28s} NRMSE {pred.median_nrmse:7.2f} %")
     payload = {"damper": damper.name, "tests": _test_rows(data, pred.nrmse), "nrmse": pred.median_nrmse,
                "skip": pred.skip}
-    with outputs(args.overwrite) as out:
+    with outputs(args.overwrite, before_commit=_stop_if_signalled) as out:
         _write_fit_outputs(out, paths, payload, pred.plot)
     return 0
 
@@ -824,7 +830,29 @@ def _on_signal(signum, frame):
     # checks for Ctrl-C inside the solver) can swallow the exception, and
     # then the flag still stops the run at the next chunk (_stop_if_signalled)
     _SIGNALLED["signal"] = signum
-    raise KeyboardInterrupt
+    if not _in_code_from_text(frame):
+        raise KeyboardInterrupt
+
+
+def _in_code_from_text(frame) -> bool:
+    """Whether ``frame`` runs, below :func:`main`, inside code that ``exec``
+    or ``eval`` compiled from text (an import doing ``exec("from numpy
+    import *")``, dataclasses and namedtuples being made).
+
+    CPython's ``python -m`` remembers a KeyboardInterrupt that leaves such
+    code, even when it is caught afterwards, and then ends the process by
+    SIGINT (status -2) instead of the status ``main`` returns: so there the
+    signal is only recorded, and the run stops at its next check
+    (:func:`_stop_if_signalled`, at every chunk, run, iteration and before
+    any file is placed).
+    """
+    found = False
+    while frame is not None:
+        if frame.f_code is main.__code__:
+            return found
+        found = found or frame.f_code.co_filename == "<string>"
+        frame = frame.f_back
+    return False  # not below main: raise as usual
 
 
 def _stop_if_signalled() -> None:
@@ -832,11 +860,13 @@ def _stop_if_signalled() -> None:
         raise KeyboardInterrupt
 
 
-def _interrupted(args) -> int:
+def _interrupted(cmd: str) -> int:
+    """The message and exit status of a run ended by a signal (128 + its number)."""
+    prog = f"mrsuspension {cmd}".rstrip()
     if _SIGNALLED["signal"] == signal.SIGTERM:
-        print(f"mrsuspension {args.cmd}: terminated; no file written", file=sys.stderr)
+        print(f"{prog}: terminated; no file written", file=sys.stderr)
         return 143
-    print(f"mrsuspension {args.cmd}: interrupted; no file written", file=sys.stderr)
+    print(f"{prog}: interrupted; no file written", file=sys.stderr)
     return 130
 
 
@@ -846,9 +876,10 @@ def _is_refusal(exc: BaseException) -> bool:
     Refusals are the validation layer's own types (:class:`~mrsuspension.checks.BadInput`,
     ``ParameterError``, the output-path errors, ``MemoryError`` from an
     estimate, a missing or existing file), or a ``ValueError``/``TypeError``
-    raised by a ``raise`` statement of this package (the modules that do not
-    raise ``BadInput`` yet). One raised inside numpy, CasADi or Python
-    itself, or by an operation of ours on a wrong value, is a bug.
+    raised by a ``raise`` statement of a module that does not raise
+    ``BadInput`` for all its refusals yet. One raised inside numpy, CasADi or
+    Python itself, by an operation of ours on a wrong value, or by a module
+    of :data:`_VALIDATING` (whose refusals are all ``BadInput``), is a bug.
     """
     import linecache
 
@@ -869,51 +900,85 @@ def _is_refusal(exc: BaseException) -> bool:
         inside = str(Path(filename).resolve()).startswith(package + os.sep)
     except OSError:
         inside = False
-    return inside and linecache.getline(filename, tb.tb_lineno).lstrip().startswith("raise")
+    if not inside or Path(filename).name in _VALIDATING:
+        return False
+    return linecache.getline(filename, tb.tb_lineno).lstrip().startswith("raise")
+
+
+#: Modules whose every refusal of input is a ``BadInput``: any other
+#: ValueError or TypeError from them is a bug.
+_VALIDATING = frozenset({"checks.py", "cli.py", "datasets.py", "fileio.py", "presets.py"})
 
 
 def main(argv=None) -> int:
     """Entry point of the ``mrsuspension`` command."""
     _SIGNALLED["signal"] = None
-    args = _parser().parse_args(argv)
-    from .fit import FitError
-    from .integrate import SimulationError
-    from .parameters import ParameterError
-
+    # the handlers first: the parser and the imports below take a second or
+    # more on a loaded machine, and a Ctrl-C in them must end as any other
     previous = {}
     for sig in (signal.SIGINT, signal.SIGTERM):
         try:  # only where this is the main thread (not in a notebook's worker)
             previous[sig] = signal.signal(sig, _on_signal)
         except ValueError:
             break
+    try:
+        return _run(argv)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _run(argv) -> int:
+    args = None
+    try:
+        args = _parser().parse_args(argv)
+        _stop_if_signalled()
+        from .fit import FitError
+        from .integrate import SimulationError
+        from .parameters import ParameterError
+        _stop_if_signalled()
+    except KeyboardInterrupt:
+        return _interrupted(args.cmd if args is not None else _command_word(argv))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
         try:
-            return {"simulate": _simulate, "loops": _loops, "compare": _compare, "controllers": _controllers, "thesis": _thesis,
-                    "identify": _fit, "predict": _predict,
-                    "presets": _presets}[args.cmd](args)
+            return {"simulate": _simulate, "loops": _loops, "compare": _compare, "controllers": _controllers,
+                    "thesis": _thesis, "identify": _fit, "predict": _predict, "presets": _presets}[args.cmd](args)
         except KeyboardInterrupt:
-            return _interrupted(args)
-        except (SimulationError, FitError) as exc:
-            print(f"mrsuspension {args.cmd}: error: {exc}", file=sys.stderr)
-            return 1
-        except (ParameterError, FileExistsError, FileNotFoundError, ValueError, TypeError, MemoryError) as exc:
-            if not _is_refusal(exc):
-                raise  # a bug, shown as one: not every ValueError is the user's
-            print(f"mrsuspension {args.cmd}: error: {exc}", file=sys.stderr)
-            return 2
-        except OSError as exc:  # writing failed after the checks (disk full, a folder removed...)
-            print(f"mrsuspension {args.cmd}: error: could not write the outputs, none was written: {exc}",
-                  file=sys.stderr)
-            return 1
-        except Exception as exc:  # noqa: BLE001 - only to tell an interrupt from a bug
-            if _interrupt_in(exc):
-                return _interrupted(args)
-            raise
+            return _interrupted(args.cmd)
+        except Exception as exc:
+            # after a signal, whatever error follows is the interrupt: CasADi
+            # turns a KeyboardInterrupt inside a call into its own error
+            # ("Wrong number or type of arguments") or a failed solve
+            if _SIGNALLED["signal"] is not None or _interrupt_in(exc):
+                return _interrupted(args.cmd)
+            return _failed(args.cmd, exc, (SimulationError, FitError), (ParameterError,))
         finally:
             _show_warnings([w for w in caught if issubclass(w.category, Warning)])
-            for sig, handler in previous.items():
-                signal.signal(sig, handler)
+
+
+def _failed(cmd: str, exc: Exception, failures: tuple, refusals: tuple) -> int:
+    """Exit status 1 for a run that failed (``failures``, or writing after
+    the checks) and 2 for refused input, each with its one-line message;
+    any other exception is a bug and is raised again, traceback and all."""
+    if isinstance(exc, failures):
+        print(f"mrsuspension {cmd}: error: {exc}", file=sys.stderr)
+        return 1
+    if isinstance(exc, refusals + (FileExistsError, FileNotFoundError, ValueError, TypeError, MemoryError)):
+        if not _is_refusal(exc):
+            raise exc  # a bug, shown as one: not every ValueError is the user's
+        print(f"mrsuspension {cmd}: error: {exc}", file=sys.stderr)
+        return 2
+    if isinstance(exc, OSError):  # writing failed after the checks (disk full, a folder removed...)
+        print(f"mrsuspension {cmd}: error: could not write the outputs, none was written: {exc}", file=sys.stderr)
+        return 1
+    raise exc
+
+
+def _command_word(argv) -> str:
+    """The command's name in ``argv`` (before it is parsed), for a message."""
+    words = sys.argv[1:] if argv is None else list(argv)
+    return next((w for w in words if not w.startswith("-")), "")
 
 
 if __name__ == "__main__":  # pragma: no cover

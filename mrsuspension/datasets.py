@@ -80,7 +80,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .checks import finite_number, is_number, positive_integer, positive_number
+from .checks import BadInput, BadType, finite_number, is_number, positive_integer, positive_number
 
 __all__ = ["DatasetError", "Dataset", "UNITS", "COMMAND_UNITS", "MIN_SAMPLES", "RANDOM_MIN_LINES",
            "STEADY_TOLERANCE", "read",
@@ -142,11 +142,12 @@ _SINE_FOLDER = Path("identification") / "data" / "mr-damper-sine-tests"
 _HEADER_CELL = re.compile(r"^\s*(?P<name>[^\[\]]*?)\s*(?:\[\s*(?P<unit>[^\[\]]*?)\s*\])?\s*$")
 
 
-class DatasetError(ValueError):
+class DatasetError(BadInput):
     """Data that cannot be used: a bad file, a bad column, too few samples.
 
     The message starts with the file (or the dataset's name), then says the
-    problem and the form expected.
+    problem and the form expected. A :class:`~mrsuspension.checks.BadInput`,
+    so a ``ValueError``.
     """
 
 
@@ -969,7 +970,7 @@ def _as_damper(damper):
         from .presets import load_damper
         return load_damper(damper)
     if not isinstance(damper, Damper):
-        raise TypeError(f"damper must be a Damper or a damper preset name (for example 'spencer1997'), "
+        raise BadType(f"damper must be a Damper or a damper preset name (for example 'spencer1997'), "
                         f"got {type(damper).__name__}")
     return damper
 
@@ -1040,10 +1041,10 @@ def _simulated_test_arguments(noise, seed, name, rtol, atol) -> tuple:
     from .integrate import check_tolerances
     noise = finite_number("noise", noise, "N")
     if noise < 0:
-        raise ValueError(f"noise must be a standard deviation >= 0 in N, got {noise!r}")
+        raise BadInput(f"noise must be a standard deviation >= 0 in N, got {noise!r}")
     seed = positive_integer("seed", seed, minimum=0)
     if name is not None and (not isinstance(name, str) or not name):
-        raise ValueError(f"name must be a non-empty string, got {name!r}")
+        raise BadInput(f"name must be a non-empty string, got {name!r}")
     rtol, atol, max_steps = check_tolerances(rtol, atol, 500_000)
     return noise, seed, rtol, atol, max_steps
 
@@ -1104,7 +1105,7 @@ def synthetic(damper, *, amplitude: float = 0.01, frequency: float = 1.0, comman
 
     d = _as_damper(damper)
     if d.command.kind == "force":
-        raise ValueError(f"damper {d.name!r} takes a force command (an ideal device): synthetic damper tests "
+        raise BadInput(f"damper {d.name!r} takes a force command (an ideal device): synthetic damper tests "
                          f"need a damper driven by a voltage, a current or nothing")
     amplitude = positive_number("amplitude", amplitude, "m")
     frequency = positive_number("frequency", frequency, "Hz")
@@ -1117,10 +1118,10 @@ def synthetic(damper, *, amplitude: float = 0.01, frequency: float = 1.0, comman
     span = cycles / frequency
     n = int(math.floor(span / step * (1 + 1e-12)))
     if n < 8 * cycles:
-        raise ValueError(f"step {step:g} s gives {n} samples over {cycles} cycle(s) at {frequency:g} Hz; "
+        raise BadInput(f"step {step:g} s gives {n} samples over {cycles} cycle(s) at {frequency:g} Hz; "
                          f"give at least 8 per cycle (step <= {1 / (8 * frequency):.3g} s)")
     if n > 10_000_000:
-        raise ValueError(f"{n} samples is more than a test needs: a larger step or fewer cycles")
+        raise BadInput(f"{n} samples is more than a test needs: a larger step or fewer cycles")
     d.command.warn_outside([command], f"damper {d.name!r}")
 
     dae = damper_dae(d, sine_stroke(amplitude, frequency))
@@ -1143,18 +1144,18 @@ def synthetic(damper, *, amplitude: float = 0.01, frequency: float = 1.0, comman
 def _band_bins(what: str, band, duration: float, step: float) -> np.ndarray:
     """The frequencies ``k / duration`` [Hz] inside ``band = (lo, hi)``, checked."""
     if isinstance(band, (str, bytes)) or not hasattr(band, "__len__") or len(band) != 2:
-        raise ValueError(f"{what} must be a pair (lo, hi) of frequencies in Hz with 0 < lo < hi, got {band!r}")
+        raise BadInput(f"{what} must be a pair (lo, hi) of frequencies in Hz with 0 < lo < hi, got {band!r}")
     lo = positive_number(f"{what}[0]", band[0], "Hz")
     hi = positive_number(f"{what}[1]", band[1], "Hz")
     if not lo < hi:
-        raise ValueError(f"{what} must be a pair (lo, hi) of frequencies in Hz with lo < hi, got ({lo:g}, {hi:g})")
+        raise BadInput(f"{what} must be a pair (lo, hi) of frequencies in Hz with lo < hi, got ({lo:g}, {hi:g})")
     if hi > 1.0 / (8 * step):
-        raise ValueError(f"{what}: {hi:g} Hz has fewer than 8 samples per period at step {step:g} s; keep "
+        raise BadInput(f"{what}: {hi:g} Hz has fewer than 8 samples per period at step {step:g} s; keep "
                          f"hi <= {1.0 / (8 * step):.4g} Hz or give a smaller step")
     k = np.arange(math.ceil(lo * duration * (1 - 1e-12)), math.floor(hi * duration * (1 + 1e-12)) + 1)
     k = k[k >= 1]
     if len(k) < RANDOM_MIN_LINES:
-        raise ValueError(f"{what} ({lo:g}, {hi:g}) Hz holds {len(k)} frequencies k / duration over "
+        raise BadInput(f"{what} ({lo:g}, {hi:g}) Hz holds {len(k)} frequencies k / duration over "
                          f"{duration:g} s; a random signal needs at least {RANDOM_MIN_LINES}: widen the band "
                          f"or lengthen the test")
     return k / duration
@@ -1299,37 +1300,37 @@ def random_test(damper, *, duration: float = 8.0, step: float = 1 / 3000, stroke
 
     d = _as_damper(damper)
     if d.command.kind == "force":
-        raise ValueError(f"damper {d.name!r} takes a force command (an ideal device): synthetic damper tests "
+        raise BadInput(f"damper {d.name!r} takes a force command (an ideal device): synthetic damper tests "
                          f"need a damper driven by a voltage, a current or nothing")
     duration = positive_number("duration", duration, "s")
     step = positive_number("step", step, "s")
     n = int(round(duration / step))
     if n < 16:
-        raise ValueError(f"duration {duration:g} s at step {step:g} s gives {n} intervals; give at least 16")
+        raise BadInput(f"duration {duration:g} s at step {step:g} s gives {n} intervals; give at least 16")
     if n > 10_000_000:
-        raise ValueError(f"{n} samples is more than a test needs: a larger step or a shorter duration")
+        raise BadInput(f"{n} samples is more than a test needs: a larger step or a shorter duration")
     stroke_rms = positive_number("stroke_rms", stroke_rms, "m")
     f_stroke = _band_bins("stroke_band", stroke_band, duration, step)
     f_command = _band_bins("command_band", command_band, duration, step)
     unit = d.command.unit
     if d.command.kind == "none":
         if command_range is not None:
-            raise ValueError(f"damper {d.name!r} takes no command: leave command_range out (its command is 0)")
+            raise BadInput(f"damper {d.name!r} takes no command: leave command_range out (its command is 0)")
         lo = hi = 0.0
     elif command_range is None:
         if not d.command.identified:
-            raise ValueError(f"damper {d.name!r} has no identified command range: give command_range=(lo, hi) "
+            raise BadInput(f"damper {d.name!r} has no identified command range: give command_range=(lo, hi) "
                              f"in {unit}")
         lo, hi = float(d.command.min), float(d.command.max)
     else:
         if isinstance(command_range, (str, bytes)) or not hasattr(command_range, "__len__") \
                 or len(command_range) != 2:
-            raise ValueError(f"command_range must be a pair (lo, hi) of commands in {unit} with lo <= hi, "
+            raise BadInput(f"command_range must be a pair (lo, hi) of commands in {unit} with lo <= hi, "
                              f"got {command_range!r}")
         lo = finite_number("command_range[0]", command_range[0], unit)
         hi = finite_number("command_range[1]", command_range[1], unit)
         if lo > hi:
-            raise ValueError(f"command_range must be a pair (lo, hi) of commands in {unit} with lo <= hi, "
+            raise BadInput(f"command_range must be a pair (lo, hi) of commands in {unit} with lo <= hi, "
                              f"got ({lo:g}, {hi:g})")
     noise, seed, rtol, atol, max_steps = _simulated_test_arguments(noise, seed, name, rtol, atol)
     if d.command.kind != "none":
@@ -1345,7 +1346,7 @@ def random_test(damper, *, duration: float = 8.0, step: float = 1 / 3000, stroke
     x_np, v_np = _random_stroke(a, f_stroke, phi_stroke, fade, np)(grid)
     peak = float(np.max(np.abs(v_np)))
     if peak > MAX_STROKE_VELOCITY:
-        raise ValueError(f"the peak stroke velocity is {peak:.3g} m/s (stroke_rms {stroke_rms:g} m over "
+        raise BadInput(f"the peak stroke velocity is {peak:.3g} m/s (stroke_rms {stroke_rms:g} m over "
                          f"{stroke_band[0]:g}-{stroke_band[1]:g} Hz), above {MAX_STROKE_VELOCITY:g} m/s; MR damper "
                          f"tests run below a few m/s: lower stroke_rms or the band")
     g = np.sin(2 * math.pi * np.outer(grid, f_command) + phi_command).sum(axis=1)

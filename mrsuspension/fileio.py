@@ -38,11 +38,13 @@ import os
 import secrets
 import stat
 import zipfile
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from itertools import chain
 from pathlib import Path
 
 import numpy as np
+
+from .checks import BadInput
 
 try:  # compiled number formatting; the writers fall back to Python's repr without it
     import orjson as _orjson
@@ -69,7 +71,7 @@ TABLE_SUFFIXES = (".csv", ".npz")
 # errors
 
 
-class OutputPathError(ValueError):
+class OutputPathError(BadInput):
     """An output path that cannot or must not be written.
 
     A :class:`ValueError` because it is a bad value given by the user; the
@@ -364,10 +366,14 @@ class Outputs:
         Whether existing targets may be replaced. Without it, placing uses
         a hard link, which fails if the target exists, so a file created
         by someone else meanwhile is never clobbered.
+    before_commit : callable, optional
+        Called with no arguments just before the files are placed; if it
+        raises (``KeyboardInterrupt`` when a signal came, say), none is.
     """
 
-    def __init__(self, overwrite: bool = False):
+    def __init__(self, overwrite: bool = False, before_commit: Callable[[], None] | None = None):
         self.overwrite = overwrite
+        self.before_commit = before_commit
         self._entries: list[_Entry] = []
         self._failed: str | None = None
         self._done = False
@@ -441,6 +447,8 @@ class Outputs:
         try:
             if self._failed is not None:
                 raise RuntimeError(f"{self._failed} was not completely written, so no output was placed")
+            if self.before_commit is not None:
+                self.before_commit()
             for e in self._entries:
                 if not e.fh.closed:
                     raise RuntimeError(f"{e.target} is still open; commit after its 'with' block")
@@ -500,13 +508,15 @@ class Outputs:
             raise
 
 
-def outputs(overwrite: bool = False) -> Outputs:
+def outputs(overwrite: bool = False, before_commit: Callable[[], None] | None = None) -> Outputs:
     """Start writing several files all or none; use as a context manager.
 
     Parameters
     ----------
     overwrite : bool
         Whether existing targets may be replaced.
+    before_commit : callable, optional
+        Called just before the files are placed; if it raises, none is.
 
     Returns
     -------
@@ -522,7 +532,7 @@ def outputs(overwrite: bool = False) -> Outputs:
     ...         write_csv(fh, columns)
     ...     out.write_bytes("b.png", png)
     """
-    return Outputs(overwrite)
+    return Outputs(overwrite, before_commit)
 
 
 def _link_new(tmp: str, target: Path) -> None:

@@ -44,6 +44,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+from .checks import BadInput, BadType
 from .dampers import CATALOGUE, damper_class
 from .dampers.base import CommandSpec, Damper
 from .parameters import (Parameter, ParameterError, Parameters, ParameterSpec, as_number,
@@ -54,8 +55,8 @@ __all__ = ["PresetError", "Preset", "load_vehicle", "load_damper", "list_presets
            "read_preset", "quarter_car"]
 
 
-class PresetError(ParameterError):
-    """A preset file is missing, malformed or non-physical."""
+class PresetError(ParameterError, BadInput):
+    """A preset file is missing, malformed or non-physical (a ``ValueError``)."""
 
 
 _COMMON_KEYS = {"kind", "model", "name", "description", "source", "parameters", "notes"}
@@ -307,7 +308,7 @@ def _damper(data: dict, path: Path, overrides: dict) -> Damper:
         kwargs["smoothing"] = as_number(data["smoothing"], f"{path}: smoothing", unit="m/s", finite=True)
     if overrides.get("command") is not None:
         if not isinstance(overrides["command"], CommandSpec):
-            raise TypeError(f"load_damper: command must be a CommandSpec, got {type(overrides['command']).__name__}")
+            raise BadType(f"load_damper: command must be a CommandSpec, got {type(overrides['command']).__name__}")
         kwargs["command"] = overrides["command"]
     if overrides.get("smoothing") is not None:
         kwargs["smoothing"] = as_number(overrides["smoothing"], "smoothing", unit="m/s", finite=True)
@@ -400,7 +401,7 @@ def load_damper(name_or_path="spencer1997", **overrides) -> Damper:
     """
     unexpected = set(overrides) - _DAMPER_OVERRIDES
     if unexpected:
-        raise TypeError(f"load_damper: unexpected keyword(s): {', '.join(sorted(unexpected))}")
+        raise BadType(f"load_damper: unexpected keyword(s): {', '.join(sorted(unexpected))}")
     path = _resolve(name_or_path, "dampers")
     with _in_file(path):
         return _damper(_read(path), path, overrides)
@@ -442,5 +443,5 @@ def quarter_car(name_or_path=None, **values) -> QuarterCar:
     if not values:
         return load_vehicle("thesis" if name_or_path is None else name_or_path)
     if name_or_path is not None:
-        raise TypeError(f"quarter_car: give a preset ({name_or_path!r}) or SI values, not both")
+        raise BadType(f"quarter_car: give a preset ({name_or_path!r}) or SI values, not both")
     return QuarterCar.from_values(**values)

@@ -328,10 +328,29 @@ def test_cli_a_bug_is_not_reported_as_bad_input(in_tmp, monkeypatch):
 
 # --- signals: 130/143 and nothing written -----------------------------------------------------
 
+def _handlers_installed(pid: int) -> bool | None:
+    """Whether process ``pid`` catches SIGTERM (the command's handlers are
+    in place: Python itself leaves SIGTERM alone), or ``None`` where
+    /proc does not say."""
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            caught = next(int(ln.split()[1], 16) for ln in fh if ln.startswith("SigCgt:"))
+    except (OSError, StopIteration, ValueError):
+        return None
+    return bool(caught >> (signal.SIGTERM - 1) & 1)
+
+
 def _interrupt(argv, folder, sig, after):
+    """Run the command and send it ``sig`` ``after`` seconds into its main
+    (where /proc tells when that starts; the package's own import before it
+    takes from 0.3 s to over 1 s with the machine's load, and a signal there
+    ends Python's way, outside the command)."""
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""), MPLBACKEND="Agg")
     p = subprocess.Popen([sys.executable, "-m", "mrsuspension", *argv], cwd=folder, env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    start = time.monotonic()
+    while _handlers_installed(p.pid) is False and p.poll() is None and time.monotonic() - start < 60:
+        time.sleep(0.01)
     time.sleep(after)
     p.send_signal(sig)
     try:
@@ -345,8 +364,8 @@ def _interrupt(argv, folder, sig, after):
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["SIGINT", "SIGTERM"])
 @pytest.mark.parametrize("argv, after", [
-    (["thesis", "--out", "th", "--duration", "1"], 1.5),
-    (["thesis", "--out", "th", "--duration", "1"], 5.0),
+    (["thesis", "--out", "th", "--duration", "1"], 0.5),  # in the imports main does (exec of text among them)
+    (["thesis", "--out", "th", "--duration", "1"], 4.0),
     (["compare", "--road", "bump", "--duration", "1", "--json", "c.json", "--report", "rep"], 2.0),
     (["identify", os.path.join(ROOT, "identification", "data", "mr-damper-sine-tests"), "--model", "modified-bouc-wen",
       "--json", "f.json", "--out", "f.toml", "--plot", "f.png"], 4.0),
@@ -358,6 +377,37 @@ def test_a_signal_ends_the_command_with_nothing_written(tmp_path, argv, after, s
     assert status == code, err
     assert "Traceback" not in err and "Exception ignored" not in err, err
     assert listing(tmp_path) == [], listing(tmp_path)
+
+
+_SIGNAL_IN_TEXT = """
+import os, signal, sys, time
+from mrsuspension import cli
+
+def command(args):
+    # as an import that runs exec("from numpy import *"), or a dataclass being made
+    exec("os.kill(os.getpid(), signal.{sig})\\nfor _ in range(200): time.sleep(0.001)")
+    print("the text ran to its end", file=sys.stderr)
+    cli._stop_if_signalled()
+    return 0
+
+cli._controllers = command
+sys.exit(cli.main(["controllers"]))
+"""
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_inside_code_compiled_from_text_ends_with_the_signals_status(tmp_path, sig, code):
+    """A KeyboardInterrupt leaving code that exec compiled from text makes
+    ``python -m`` end by SIGINT (status -2) even when caught and turned into
+    130 (the flaky thesis run): there the signal is recorded, not raised."""
+    (tmp_path / "signal_in_text").mkdir()
+    (tmp_path / "signal_in_text" / "__main__.py").write_text(_SIGNAL_IN_TEXT.format(sig=sig.name))
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    p = subprocess.run([sys.executable, "-m", "signal_in_text"], cwd=tmp_path, env=env, capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == code, (p.returncode, p.stderr)
+    assert "the text ran to its end" in p.stderr and "no file written" in p.stderr, p.stderr
+    assert "Traceback" not in p.stderr, p.stderr
 
 
 # --- property: each input runs or is refused before work with a message --------------------
