@@ -238,7 +238,12 @@ def _entry(entry: dict, spec: ParameterSpec, where: str) -> Parameter:
 
 
 def _parameters(data: dict, path: Path, specs) -> dict:
-    """``{name: float or Parameter}`` of the table [parameters], each checked."""
+    """``{name: float or Parameter}`` of the table [parameters], each checked.
+
+    Every parameter of the model must be there, those with a default in the
+    library included: a preset is a record of a damper or car, and one left
+    out (a Bingham damper's ``fc_b``) would silently be the default, 0.
+    """
     if "parameters" not in data:
         raise PresetError(f"{path}: missing table [parameters]")
     table = data["parameters"]
@@ -253,6 +258,12 @@ def _parameters(data: dict, path: Path, specs) -> dict:
                               f"{', '.join(by_name)}")
         where = f"{path}: parameters.{key}"
         out[key] = _entry(entry, spec, where) if isinstance(entry, dict) else _physical(entry, spec, where)
+    missing = [s for s in specs if s.name not in table]
+    if missing:
+        listed = "; ".join(f"{s.name!r} ({s.description}, in {s.unit or '1'})" for s in missing)
+        raise PresetError(f"{path}: missing parameter{'s' if len(missing) > 1 else ''} {listed}: a preset gives "
+                          f"every parameter of its model (write 0 where it is zero, e.g. "
+                          f"{missing[0].name} = {{ value = 0.0, unit = \"{missing[0].unit}\" }})")
     return out
 
 

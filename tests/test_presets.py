@@ -24,13 +24,66 @@ def test_spencer_preset_is_the_notes_si_table():
     assert d.model == "modified-bouc-wen"
     expected = dict(c0a=2100, c0b=350, c1a=28300, c1b=295, k0=4690, k1=500, x0=0.143, alpha_a=14000,
                     alpha_b=69500, gamma=3.63e6, beta=3.63e6, A=301, n=2, eta=190)
-    # f0, the offset a fit frees in place of x0, is not in Spencer's model: 0 when a preset omits it
+    # f0, the offset a fit frees in place of x0, is not in Spencer's model: the preset writes 0
     assert p == pytest.approx({**expected, "f0": 0.0})
     assert (d.command.kind, d.command.min, d.command.max) == ("voltage", 0.0, 2.25)
     assert d.parameters["c0b"].unit == "N s/(m V)"
     # the z bound of the notes: (A / (beta + gamma))^(1/n), about 6.4 mm
     assert d.z_bound() == pytest.approx(math.sqrt(301 / 7.26e6))
     assert 6.3e-3 < d.z_bound() < 6.5e-3
+
+
+def _preset_of_each_model() -> dict:
+    """A shipped damper preset of every catalogue model, by model."""
+    from mrsuspension.dampers import CATALOGUE
+    found = {}
+    for p in list_presets():
+        if p.kind == "damper":
+            found.setdefault(p.model, p.path)
+    missing = set(CATALOGUE) - set(found)
+    assert not missing, f"no shipped preset of {sorted(missing)} to test its loader with"
+    return found
+
+
+def _parameter_lines(text: str) -> dict:
+    """``{name: line}`` of the one-line entries of a preset's [parameters] table."""
+    out = {}
+    for ln in text.split("\n[parameters]\n", 1)[1].splitlines():
+        if ln.startswith("["):
+            break  # the next table
+        if "=" in ln and not ln.lstrip().startswith("#"):
+            out[ln.split("=", 1)[0].strip()] = ln
+    return out
+
+
+def _model_parameters():
+    from mrsuspension.dampers import damper_class
+    return [(model, spec.name, spec.default is not None) for model, path in sorted(_preset_of_each_model().items())
+            for spec in damper_class(model).parameter_specs]
+
+
+@pytest.mark.parametrize("model, name, has_default", _model_parameters())
+def test_a_damper_preset_missing_any_parameter_is_refused(tmp_path, model, name, has_default):
+    """Every catalogue model, every parameter, with a library default (fc_b
+    of a Bingham damper, which loaded as 0) or without."""
+    text = _preset_of_each_model()[model].read_text()
+    line = _parameter_lines(text)[name]
+    f = tmp_path / "incomplete.toml"
+    f.write_text(text.replace("\n" + line + "\n", "\n", 1))
+    with pytest.raises(PresetError) as info:
+        load_damper(f)
+    message = str(info.value)
+    assert str(f) in message and f"missing parameter {name!r} (" in message, message
+    with pytest.raises(PresetError, match=f"missing parameter {name!r} "):
+        read_preset(f)
+
+
+def test_every_shipped_damper_preset_gives_every_parameter():
+    from mrsuspension.dampers import damper_class
+    for p in list_presets():
+        if p.kind == "damper":
+            given = set(_parameter_lines(p.path.read_text()))
+            assert given == {s.name for s in damper_class(p.model).parameter_specs}, p.path
 
 
 def test_passive_preset_equals_c_b():
