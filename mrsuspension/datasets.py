@@ -74,6 +74,7 @@ import csv
 import math
 import os
 import re
+import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -82,7 +83,7 @@ import numpy as np
 
 from .checks import BadInput, BadType, finite_number, is_number, positive_integer, positive_number
 
-__all__ = ["DatasetError", "Dataset", "UNITS", "COMMAND_UNITS", "MIN_SAMPLES", "RANDOM_MIN_LINES",
+__all__ = ["DatasetError", "DataWarning", "Dataset", "UNITS", "COMMAND_UNITS", "MIN_SAMPLES", "RANDOM_MIN_LINES",
            "STEADY_TOLERANCE", "read",
            "read_csv", "read_sine_test", "check", "synthetic", "random_test", "sine_tests", "sine_tests_folder"]
 
@@ -121,6 +122,35 @@ STEADY_REVERSALS = 3
 
 #: Relative tolerance on the steps for a dataset to count as uniform.
 UNIFORM_RTOL = 1e-9
+
+#: Plausible ranges of a measured damper test; outside them a reader warns
+#: (:class:`DataWarning`) that a column's unit is likely not the header's.
+#: Peak piston speed [m/s]: rig tests of MR dampers run below about 2 m/s
+#: (automotive dampers to 1.5 m/s, Spencer's tests at 0.2 m/s); no damper
+#: or rig reaches 10 m/s, and x in mm labelled m makes a 1 m/s test 1000.
+MAX_TEST_SPEED = 10.0
+#: Peak-to-peak stroke [m]: damper strokes are under 0.5 m.
+MAX_TEST_STROKE = 1.0
+#: Stroke frequency [Hz]: servo-hydraulic damper rigs reach 50-100 Hz, and
+#: MR damper tests run at 0.1-20 Hz; t in ms labelled s makes 1 Hz 1 mHz and
+#: t in ns labelled s makes it 1 GHz.
+MAX_TEST_FREQUENCY = 100.0
+#: Sample step [s]: rig data acquisition samples at 100 kHz or less, and a
+#: force loop needs tens of samples a cycle at the 0.1 Hz or more tests
+#: run at: a step outside 1 us to 0.1 s is a time unit other than s.
+TEST_STEP_RANGE = (1e-6, 0.1)
+#: Given v against dx/dt of x: a ratio outside this range (a unit error is
+#: a factor of 10, 100 or 1000) is warned about, when the two agree in shape
+#: (correlation of at least :data:`VELOCITY_CORRELATION`); a filtered or
+#: lagging velocity channel is within it.
+VELOCITY_RATIO = (0.5, 2.0)
+VELOCITY_CORRELATION = 0.5
+
+
+class DataWarning(UserWarning):
+    """A measured test whose numbers are possible but implausible: a unit
+    that is likely not the one its header (or format) says."""
+
 
 #: What the CSV columns hold, for messages.
 _QUANTITIES = {"t": "time", "x": "piston displacement", "v": "piston velocity", "force": "force",
@@ -880,7 +910,58 @@ def read_csv(path, *, command=None, command_unit: str | None = None) -> Dataset:
     cols = {k: cols[k] for k in ("t", "x", "v", "force", "command")}
     _check_data(where, cols, numbers[1:])
     prov = {"format": "csv", "units": dict(zip(names, units)), "velocity": "derived" if derived else "given"}
-    return Dataset(p.stem, cols["t"], cols["x"], cols["v"], cols["force"], cols["command"], unit, where, prov)
+    d = Dataset(p.stem, cols["t"], cols["x"], cols["v"], cols["force"], cols["command"], unit, where, prov)
+    _warn_implausible(d, v_given=not derived)
+    return d
+
+
+def _warn_implausible(d: Dataset, v_given: bool) -> None:
+    """Warn (:class:`DataWarning`) about units that cannot be true in a
+    measured test: ``v`` that is not dx/dt of ``x`` (when both were read),
+    and speeds, strokes, frequencies and steps outside what damper tests
+    have (:data:`MAX_TEST_SPEED` and the others, with their reasons)."""
+    units = d.provenance.get("units", {})
+    header = ", ".join(f"{k} [{u}]" for k, u in units.items())
+    if v_given and d.n >= 3:
+        dxdt = _velocity(d.x, d.t)
+        vv, gv = float(d.v @ d.v), float(dxdt @ d.v)
+        if vv > 0 and float(dxdt @ dxdt) > 0:
+            sv, sg = float(d.v.std()), float(dxdt.std())
+            if sv > 0 and sg > 0:
+                r = float(np.corrcoef(d.v, dxdt)[0, 1])
+            else:  # a constant speed: the shapes agree if both are constant
+                r = 1.0 if sv == sg == 0 else 0.0
+            if r <= -VELOCITY_CORRELATION:
+                warnings.warn(f"{d.where}: v runs against dx/dt of x (correlation {r:.2f}): v or x has the "
+                              f"other sign convention (extension positive for both)", DataWarning, stacklevel=3)
+            elif r < VELOCITY_CORRELATION:
+                warnings.warn(f"{d.where}: v does not follow dx/dt of x (correlation {r:.2f}): check that the "
+                              f"columns ({header}) are the stroke and its velocity", DataWarning, stacklevel=3)
+            else:
+                # v = factor * dx/dt, fitted with dx/dt as the noisy side
+                factor = vv / gv
+                lo, hi = VELOCITY_RATIO
+                if not lo <= factor <= hi:
+                    warnings.warn(f"{d.where}: v is {factor:.3g} times dx/dt of x: a unit of t, x or v is likely "
+                                  f"not the one read ({header}); x stored in m but labelled mm, for one, "
+                                  f"gives 1000", DataWarning, stacklevel=3)
+    odd = []
+    speed = float(np.abs(d.v).max())
+    if speed > MAX_TEST_SPEED:
+        odd.append(f"a peak speed of {speed:.3g} m/s (tests run below {MAX_TEST_SPEED:g} m/s)")
+    stroke = float(d.x.max() - d.x.min())
+    if stroke > MAX_TEST_STROKE:
+        odd.append(f"a stroke of {stroke:.3g} m peak to peak (dampers stroke under {MAX_TEST_STROKE:g} m)")
+    f = d.frequency
+    if math.isfinite(f) and f > MAX_TEST_FREQUENCY:
+        odd.append(f"a stroke frequency of {f:.3g} Hz (rigs test below {MAX_TEST_FREQUENCY:g} Hz)")
+    step = float(np.median(d.steps))
+    lo, hi = TEST_STEP_RANGE
+    if not lo <= step <= hi:
+        odd.append(f"a sample step of {step:.3g} s (rigs sample every {lo:g} to {hi:g} s)")
+    if odd:
+        warnings.warn(f"{d.where}: implausible for a damper test: {'; '.join(odd)}: check the units read "
+                      f"({header})", DataWarning, stacklevel=3)
 
 
 def _decimal(text: str) -> float:
@@ -933,7 +1014,9 @@ def read_sine_test(path) -> Dataset:
     cols["command"] = np.full(len(data), facts["current"])
     _check_data(where, cols, numbers)
     prov = {"format": "sine-test", **facts, "units": dict(zip(_SINE_COLUMNS, _SINE_UNITS)), "velocity": "given"}
-    return Dataset(p.stem, cols["t"], cols["x"], cols["v"], cols["force"], cols["command"], "A", where, prov)
+    d = Dataset(p.stem, cols["t"], cols["x"], cols["v"], cols["force"], cols["command"], "A", where, prov)
+    _warn_implausible(d, v_given=True)
+    return d
 
 
 def read(path, **kw) -> Dataset:

@@ -161,6 +161,7 @@ def test_to_csv_refuses_to_overwrite(tmp_path, passive):
     assert ds.read_csv(p).amplitude == pytest.approx(0.005, rel=1e-6)
 
 
+@pytest.mark.filterwarnings("ignore::mrsuspension.datasets.DataWarning")  # made-up rows: v is not dx/dt
 def test_unit_conversion(tmp_path):
     rows = [(0.0, 1.0, 10.0, 0.5, 2.0), (0.005, 2.0, 20.0, 1.5, 2.0), (0.010, 3.0, 30.0, -2.0, 2.0)]
     cm = ds.read_csv(write(tmp_path / "cm.csv", csv_text("t [s],x [cm],v [cm/s],force [kN],command [V]", rows)))
@@ -221,6 +222,7 @@ def test_velocity_derived_when_absent(tmp_path):
     assert np.max(np.abs(e.v - a * w * np.cos(w * t))) < 1e-4 * a * w
 
 
+@pytest.mark.filterwarnings("ignore::mrsuspension.datasets.DataWarning")  # made-up rows: v is not dx/dt
 def test_non_uniform_times_are_kept_and_flagged(tmp_path):
     t = [0.0, 0.001, 0.003, 0.004, 0.0075, 0.01]
     rows = [(ti, 1000 * ti, 1.0, 100 * math.sin(300 * ti), 0.0) for ti in t]
@@ -285,6 +287,7 @@ def test_bad_csv_is_refused_naming_the_file_and_the_problem(tmp_path, case):
         ds.read(p)  # the same through the dispatcher
 
 
+@pytest.mark.filterwarnings("ignore::mrsuspension.datasets.DataWarning")  # made-up rows: v is not dx/dt
 def test_the_good_rows_are_good(tmp_path):
     d = ds.read_csv(write(tmp_path / "good.csv", HEADER + "\n" + "".join(",".join(r) + "\n" for r in _rows(0))))
     assert d.n == 5 and d.command_unit == "A"
@@ -324,6 +327,7 @@ def test_missing_and_empty_files(tmp_path):
         ds.read_csv(tmp_path)
 
 
+@pytest.mark.filterwarnings("ignore::mrsuspension.datasets.DataWarning")  # made-up rows: v is not dx/dt
 def test_too_few_samples_for_the_model(tmp_path, passive):
     p = write(tmp_path / "few.csv", HEADER + "\n" + "".join(",".join(r) + "\n" for r in _rows(0)))
     d = ds.read_csv(p)
@@ -744,3 +748,99 @@ def test_no_steady_part():
 def test_steady_window_refuses_a_bad_tolerance(tests, tolerance):
     with pytest.raises(DatasetError, match=r"steady_window: tolerance must be a number with 0 < tolerance < 1"):
         tests[0].steady_window(tolerance)
+
+
+# -- units that cannot be true: warned about, naming the file and the factor ----------------
+
+def _written(path: Path, header: str, columns) -> Path:
+    with open(path, "w") as fh:
+        fh.write(header + "\n")
+        np.savetxt(fh, np.column_stack(columns), delimiter=",", fmt="%.10g")
+    return path
+
+
+def _data_warnings(path: Path) -> list[str]:
+    import warnings
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ds.read(path, command=0.5, command_unit="A")
+    return [str(w.message) for w in caught if issubclass(w.category, ds.DataWarning)]
+
+
+@pytest.fixture(scope="module")
+def measured(tests):
+    return tests[0]  # 5 mm at 3 Hz, 1 ms steps, v given by the rig
+
+
+def test_true_units_raise_no_warning(tmp_path, measured, tests):
+    d = measured
+    assert _data_warnings(_written(tmp_path / "si.csv", "t [s],x [m],v [m/s],force [N]", [d.t, d.x, d.v, d.force])) == []
+    assert _data_warnings(_written(tmp_path / "mm.csv", "t [s],x [mm],v [mm/s],force [kN]",
+                                   [d.t, 1e3 * d.x, 1e3 * d.v, 1e-3 * d.force])) == []
+    # a random-excitation test (no single frequency) and a derived v
+    r = ds.random_test("spencer1997", noise=5.0, seed=1, duration=2.0)
+    assert _data_warnings(_written(tmp_path / "random.csv", "t [s],x [m],force [N]", [r.t, r.x, r.force])) == []
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ds.DataWarning)
+        ds.sine_tests()  # the ten shipped tests
+
+
+@pytest.mark.parametrize("header, scale, factor", [
+    ("t [s],x [mm],v [m/s],force [N]", (1, 1, 1), "1e+03"),       # x stored in m, labelled mm
+    ("t [s],x [m],v [m/s],force [N]", (1, 1e3, 1), "0.001"),       # x stored in mm, labelled m
+    ("t [s],x [cm],v [m/s],force [N]", (1, 1, 1), "100"),          # x stored in m, labelled cm
+    ("t [s],x [m],v [m/s],force [N]", (1e-9, 1, 1), "1e-09"),      # t in ns labelled s
+])
+def test_v_against_dx_dt_names_the_file_and_the_factor(tmp_path, measured, header, scale, factor):
+    d = measured
+    st, sx, sv = scale
+    f = _written(tmp_path / "test.csv", header, [st * d.t, sx * d.x, sv * d.v, d.force])
+    found = [w for w in _data_warnings(f) if "times dx/dt" in w]
+    assert len(found) == 1, _data_warnings(f)
+    assert found[0].startswith(f"{f}: v is {factor} times dx/dt of x"), found[0]
+
+
+def test_a_velocity_of_the_other_sign_is_warned_about(tmp_path, measured):
+    d = measured
+    f = _written(tmp_path / "sign.csv", "t [s],x [m],v [m/s],force [N]", [d.t, d.x, -d.v, d.force])
+    assert any("runs against dx/dt" in w and str(f) in w for w in _data_warnings(f))
+
+
+def test_a_filtered_velocity_channel_is_not_a_unit_error(tmp_path, measured):
+    """A rig's velocity channel, noisy and lagging by 2 ms, is within the
+    ratio range: no warning."""
+    d = measured
+    rng = np.random.default_rng(3)
+    lagged = np.interp(d.t - 2e-3, d.t, d.v) + rng.normal(0.0, 0.003, d.n)
+    f = _written(tmp_path / "rig.csv", "t [s],x [m],v [m/s],force [N]", [d.t, d.x, lagged, d.force])
+    assert _data_warnings(f) == []
+
+
+@pytest.mark.parametrize("header, scale, words", [
+    ("t [s],x [m],force [N]", (1e-9, 1), ["peak speed", "Hz", "sample step of 1e-12 s"]),   # t in ns labelled s
+    ("t [s],x [m],force [N]", (1e3, 1), ["sample step of 1 s"]),                             # t in ms labelled s
+    ("t [s],x [m],force [N]", (1, 1e3), ["stroke of 9.1 m", "peak speed"]),                   # x in mm labelled m
+    ("t [s],x [mm],force [N]", (1, 1e6), ["stroke of 9.1 m"]),                                # x in um labelled mm
+])
+def test_implausible_speeds_strokes_frequencies_and_steps_are_warned_about(tmp_path, measured, header, scale,
+                                                                            words):
+    d = measured
+    st, sx = scale
+    f = _written(tmp_path / "odd.csv", header, [st * d.t, sx * d.x, d.force])
+    found = [w for w in _data_warnings(f) if "implausible for a damper test" in w]
+    assert len(found) == 1 and found[0].startswith(f"{f}: "), _data_warnings(f)
+    for w in words:
+        assert w in found[0], found[0]
+
+
+def test_the_plausible_ranges_hold_what_damper_tests_have():
+    """The thresholds against the shipped tests and the textbook ranges they
+    are reasoned from (rig tests below 2 m/s, strokes below 0.5 m, 0.1 to
+    20 Hz, 1 kHz to 10 kHz sampling), each with at least a factor of 5 to
+    spare, and a unit error (a factor of 10) outside the velocity ratio."""
+    assert ds.MAX_TEST_SPEED >= 5 * 2.0 and ds.MAX_TEST_STROKE >= 2 * 0.5 and ds.MAX_TEST_FREQUENCY >= 5 * 20
+    lo, hi = ds.TEST_STEP_RANGE
+    assert lo <= 1e-4 / 5 and hi >= 5 * 1e-3 * 10
+    rlo, rhi = ds.VELOCITY_RATIO
+    assert 0.1 < rlo < 1 < rhi < 10
