@@ -730,62 +730,154 @@ def _path(path) -> Path:
     return Path(text)
 
 
-def _lines(p: Path) -> tuple[list[str], np.ndarray]:
-    """The non-blank lines of ``p`` and their line numbers (from 1)."""
+#: Bytes read at a time when a file is scanned (its size checked, its text
+#: validated, a line number found).
+_CHUNK = 1 << 20
+
+#: Peak memory of reading a test, in bytes per value (row and column) read:
+#: the float64 values themselves (8 B) and what parsing and the checks hold
+#: beside them at most (the checks' temporaries). Measured 2.4 x 8 B on an
+#: 82 MB file of 2 M rows and five columns, and on 100 000 rows (a test
+#: checks that); reading the lines as strings first took 9 x 8 B.
+READ_BYTES_PER_VALUE = 32
+
+
+def _scan(p: Path) -> int:
+    """Check that ``p`` is a readable UTF-8 text file and return its number
+    of lines, reading it in chunks (nothing of it is kept)."""
+    import codecs
+
     if p.is_dir():
         raise DatasetError(f"{p}: is a folder, not a data file")
+    decoder = codecs.getincrementaldecoder("utf-8")()
+    lines = offset = 0
+    last = b"\n"
     try:
-        raw = p.read_bytes()
+        with open(p, "rb") as fh:
+            while chunk := fh.read(_CHUNK):
+                try:
+                    decoder.decode(chunk)
+                except UnicodeDecodeError as exc:
+                    raise DatasetError(f"{p}: not a text file (byte {offset + exc.start} is not UTF-8); expected "
+                                       f"rows of numbers") from None
+                lines += chunk.count(b"\n")
+                offset += len(chunk)
+                last = chunk[-1:]
+            try:
+                decoder.decode(b"", final=True)
+            except UnicodeDecodeError:
+                raise DatasetError(f"{p}: not a text file (its last bytes are not UTF-8); expected rows of "
+                                   f"numbers") from None
     except FileNotFoundError:
         raise DatasetError(f"{p}: no such file") from None
     except OSError as exc:
         raise DatasetError(f"{p}: cannot be read ({exc.strerror or exc})") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise DatasetError(f"{p}: not a text file (byte {exc.start} is not UTF-8); expected rows of "
-                           f"numbers") from None
-    lines, numbers = [], []
-    for k, line in enumerate(text.splitlines(), 1):
+    return lines + (last != b"\n")
+
+
+def _text(p: Path):
+    """``p`` opened as text (a byte-order mark dropped), lines ending as written."""
+    return open(p, encoding="utf-8-sig", newline=None)
+
+
+def _first_line(p: Path) -> str:
+    """The first non-blank line of ``p`` (checked to be a readable text file)."""
+    _scan(p)
+    with _text(p) as fh:
+        for line in fh:
+            if line.strip():
+                return line.rstrip("\r\n")
+    raise DatasetError(f"{p}: the file is empty; expected rows of numbers")
+
+
+class _LineNumbers:
+    """The file's line number (from 1) of each data row, found only when a
+    message needs one, by reading the file again: kept for every row, the
+    numbers would take more memory than the data."""
+
+    def __init__(self, path: Path, skip: int):
+        self.path, self.skip = path, skip  # skip: non-blank lines before the data (the header)
+
+    def __getitem__(self, i: int) -> int:
+        k = -self.skip
+        with _text(self.path) as fh:
+            for number, line in enumerate(fh, 1):
+                if line.strip():
+                    if k == i:
+                        return number
+                    k += 1
+        raise IndexError(i)
+
+
+def _nonblank(fh, skip: int):
+    """The non-blank lines of ``fh`` after the first ``skip`` of them."""
+    for line in fh:
         if line.strip():
-            lines.append(line)
-            numbers.append(k)
-    if not lines:
-        raise DatasetError(f"{p}: the file is empty; expected rows of numbers")
-    return lines, np.asarray(numbers)
+            if skip:
+                skip -= 1
+                continue
+            yield line
 
 
-def _numbers(where: str, lines: list[str], numbers: np.ndarray, names, sep: str | None,
-             form: str) -> np.ndarray:
-    """Parse rows of ``len(names)`` numbers; every failure names its line and column."""
+def _numbers(p: Path, skip: int, names, sep: str | None, form: str) -> np.ndarray:
+    """The rows of ``len(names)`` numbers of ``p`` after ``skip`` non-blank
+    lines, as a ``(rows, columns)`` float64 array; every failure names its
+    line and column.
+
+    The file is parsed as it is read (numpy's reader on the non-blank
+    lines), so reading holds little more than the values: the file's
+    lines as strings took nine times its size. Refused before parsing, with
+    the estimate, when the values would not fit the memory
+    (:data:`READ_BYTES_PER_VALUE`).
+    """
+    from .checks import refuse_memory
+
     ncol = len(names)
-    if not lines:
-        return np.empty((0, ncol))
+    rows = _scan(p)
+    refuse_memory(rows * ncol * READ_BYTES_PER_VALUE, f"reading {p} ({rows} lines of {ncol} values)",
+                  "split the test into shorter files, or read it on a machine with more memory")
     try:
-        data = np.loadtxt(lines, delimiter=sep, dtype=float, ndmin=2, comments=None)
-        if data.shape == (len(lines), ncol):
-            return data
+        with _text(p) as fh, warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "loadtxt: input contained no data")  # said by the caller
+            data = np.loadtxt(_nonblank(fh, skip), delimiter=sep, dtype=float, ndmin=2, comments=None)
+        if data.shape[1:] == (ncol,) or data.size == 0:
+            return data.reshape(-1, ncol)
     except ValueError:
         pass
-    # slow path: find the first bad row and say what is wrong with it
-    rows = np.empty((len(lines), ncol))
-    for r, (line, ln) in enumerate(zip(lines, numbers)):
-        cells = [c.strip() for c in (line.split(sep) if sep else line.split())]
-        if sep and len(cells) < ncol or not sep and len(cells) != ncol:
-            raise DatasetError(f"{where}: line {ln} has {len(cells)} value{'s' if len(cells) != 1 else ''} for "
-                               f"{ncol} columns ({', '.join(names)}): columns of unequal length; {form}")
-        if len(cells) > ncol:
-            raise DatasetError(f"{where}: line {ln} has {len(cells)} values but the header names {ncol} columns "
-                               f"({', '.join(names)}); {form}")
-        for c, (cell, name) in enumerate(zip(cells, names)):
-            if cell == "":
-                raise DatasetError(f"{where}: line {ln}: no value for {name} (an empty cell): columns of unequal "
-                                   f"length; {form}")
-            try:
-                rows[r, c] = float(cell)
-            except ValueError:
-                raise DatasetError(f"{where}: line {ln}: {name} is {cell[:40]!r}, not a number; {form}") from None
-    return rows
+    return _numbers_slowly(p, skip, names, sep, form)
+
+
+def _numbers_slowly(p: Path, skip: int, names, sep: str | None, form: str) -> np.ndarray:
+    """Row by row: a message for the first bad row, or the rows if numpy's
+    reader refused what Python's ``float`` reads (``1_000``, say)."""
+    from array import array
+
+    ncol = len(names)
+    values = array("d")
+    with _text(p) as fh:
+        k = -skip
+        for ln, line in enumerate(fh, 1):
+            if not line.strip():
+                continue
+            k += 1
+            if k <= 0:
+                continue
+            cells = [c.strip() for c in (line.split(sep) if sep else line.split())]
+            if sep and len(cells) < ncol or not sep and len(cells) != ncol:
+                raise DatasetError(f"{p}: line {ln} has {len(cells)} value{'s' if len(cells) != 1 else ''} for "
+                                   f"{ncol} columns ({', '.join(names)}): columns of unequal length; {form}")
+            if len(cells) > ncol:
+                raise DatasetError(f"{p}: line {ln} has {len(cells)} values but the header names {ncol} columns "
+                                   f"({', '.join(names)}); {form}")
+            for cell, name in zip(cells, names):
+                if cell == "":
+                    raise DatasetError(f"{p}: line {ln}: no value for {name} (an empty cell): columns of unequal "
+                                       f"length; {form}")
+                try:
+                    values.append(float(cell))
+                except ValueError:
+                    raise DatasetError(f"{p}: line {ln}: {name} is {cell[:40]!r}, not a number; {form}") from None
+    return np.frombuffer(values, dtype=float).reshape(-1, ncol).copy()
 
 
 def _header(where: str, line: str) -> tuple[list[str], list[str]]:
@@ -875,8 +967,7 @@ def read_csv(path, *, command=None, command_unit: str | None = None) -> Dataset:
     if command_unit is not None and command_unit not in COMMAND_UNITS:
         raise DatasetError(f"{where}: command_unit must be 'A' (amperes), 'V' (volts) or '' (no command), "
                            f"got {command_unit!r}")
-    lines, numbers = _lines(p)
-    names, units = _header(where, lines[0])
+    names, units = _header(where, _first_line(p))
     if "command" in names:
         unit = units[names.index("command")]
         if command is not None:
@@ -896,19 +987,26 @@ def read_csv(path, *, command=None, command_unit: str | None = None) -> Dataset:
         except ValueError as exc:
             raise DatasetError(f"{where}: {exc}") from None
     form = f"expected one comma-separated number per column ({', '.join(names)}) on every row"
-    data = _numbers(where, lines[1:], numbers[1:], names, ",", form)
+    data = _numbers(p, 1, names, ",", form)
     if len(data) == 0:
         raise DatasetError(f"{where}: a header and no data rows; {form}")
-    cols = {k: data[:, j] * UNITS[k].get(u, 1.0) for j, (k, u) in enumerate(zip(names, units))}
+    numbers = _LineNumbers(p, 1)
+    cols = {}
+    for j, (k, u) in enumerate(zip(names, units)):
+        # in place, and kept as columns of the one block read: no copies
+        factor = UNITS[k].get(u, 1.0)
+        if factor != 1.0:
+            data[:, j] *= factor
+        cols[k] = data[:, j]
     if "command" not in cols:
         cols["command"] = np.full(len(data), command)
         unit = command_unit
     derived = "v" not in cols
     if derived:
-        _check_data(where, {k: cols[k] for k in ("t", "x", "force", "command")}, numbers[1:])
+        _check_data(where, {k: cols[k] for k in ("t", "x", "force", "command")}, numbers)
         cols["v"] = _velocity(cols["x"], cols["t"])
     cols = {k: cols[k] for k in ("t", "x", "v", "force", "command")}
-    _check_data(where, cols, numbers[1:])
+    _check_data(where, cols, numbers)
     prov = {"format": "csv", "units": dict(zip(names, units)), "velocity": "derived" if derived else "given"}
     d = Dataset(p.stem, cols["t"], cols["x"], cols["v"], cols["force"], cols["command"], unit, where, prov)
     _warn_implausible(d, v_given=not derived)
@@ -1007,12 +1105,16 @@ def read_sine_test(path) -> Dataset:
     p = _path(path)
     where = str(p)
     facts = _sine_name(p)
-    lines, numbers = _lines(p)
+    _first_line(p)  # a readable text file, not empty
     form = "expected four whitespace-separated numbers per row: t [s], x [mm], v [mm/s], force [N]"
-    data = _numbers(where, lines, numbers, _SINE_COLUMNS, None, form)
-    cols = {k: data[:, j] * UNITS[k][u] for j, (k, u) in enumerate(zip(_SINE_COLUMNS, _SINE_UNITS))}
+    data = _numbers(p, 0, _SINE_COLUMNS, None, form)
+    cols = {}
+    for j, (k, u) in enumerate(zip(_SINE_COLUMNS, _SINE_UNITS)):
+        if UNITS[k][u] != 1.0:
+            data[:, j] *= UNITS[k][u]
+        cols[k] = data[:, j]
     cols["command"] = np.full(len(data), facts["current"])
-    _check_data(where, cols, numbers)
+    _check_data(where, cols, _LineNumbers(p, 0))
     prov = {"format": "sine-test", **facts, "units": dict(zip(_SINE_COLUMNS, _SINE_UNITS)), "velocity": "given"}
     d = Dataset(p.stem, cols["t"], cols["x"], cols["v"], cols["force"], cols["command"], "A", where, prov)
     _warn_implausible(d, v_given=True)
@@ -1033,8 +1135,7 @@ def read(path, **kw) -> Dataset:
         As the reader picked; keywords given for a sine-test file.
     """
     p = _path(path)
-    lines, _ = _lines(p)
-    if _looks_like_header(lines[0]):
+    if _looks_like_header(_first_line(p)):
         return read_csv(p, **kw)
     if kw:
         raise DatasetError(f"{p}: a headerless sine-test file carries its current in the file name; "

@@ -844,3 +844,58 @@ def test_the_plausible_ranges_hold_what_damper_tests_have():
     assert lo <= 1e-4 / 5 and hi >= 5 * 1e-3 * 10
     rlo, rhi = ds.VELOCITY_RATIO
     assert 0.1 < rlo < 1 < rhi < 10
+
+
+# -- memory: reading holds a small multiple of the values -----------------------------------
+
+def _long_test(path: Path, rows: int) -> Path:
+    t = np.arange(rows) * 1e-3
+    x = 5.0 * np.sin(2 * np.pi * t)
+    v = 10 * np.pi * np.cos(2 * np.pi * t)
+    force = 800 * np.tanh(v / 10) + np.random.default_rng(0).normal(0.0, 5.0, rows)
+    return _written(path, "t [s],x [mm],v [mm/s],force [N],command [A]", [t, x, v, force, np.full(rows, 0.5)])
+
+
+def test_reading_a_test_holds_a_small_multiple_of_its_values(tmp_path):
+    """100 000 rows of five columns (4 MB of float64): the peak of what
+    reading allocates (tracemalloc, which numpy reports to) within 3 times
+    the values; the lines read as strings first took 9 times."""
+    import tracemalloc
+    rows = 100_000
+    f = _long_test(tmp_path / "long.csv", rows)
+    tracemalloc.start()
+    try:
+        d = ds.read(f)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert d.n == rows and d.x[1] == pytest.approx(5e-3 * math.sin(2e-3 * math.pi))
+    values = rows * 5 * 8
+    assert peak <= 3 * values, peak / values
+    assert 3 * 8 <= ds.READ_BYTES_PER_VALUE  # the refusal's estimate is not below it
+
+
+def test_a_file_too_large_for_the_memory_is_refused_before_parsing(tmp_path, monkeypatch):
+    from mrsuspension import checks
+    f = _long_test(tmp_path / "long.csv", 5000)
+    monkeypatch.setattr(checks, "available_memory", lambda: 5000 * 5 * ds.READ_BYTES_PER_VALUE / 2)
+
+    def no_parsing(*args, **kwargs):
+        raise AssertionError("parsing started before the estimate was checked")
+    monkeypatch.setattr(np, "loadtxt", no_parsing)
+    with pytest.raises(MemoryError, match=f"reading {f}.*5001 lines of 5 values.*GB"):
+        ds.read(f)
+    monkeypatch.setattr(checks, "available_memory", lambda: 5000 * 5 * ds.READ_BYTES_PER_VALUE * 2)
+    monkeypatch.undo()
+    assert ds.read(f).n == 5000
+
+
+def test_line_numbers_in_messages_count_blank_lines(tmp_path):
+    """Rows are not kept with their line numbers; a message still names the
+    file's line (blank lines included)."""
+    text = "t [s],x [mm],force [N]\n\n0,0,1\n   \n0.001,1,2\n0.001,2,3\n"
+    with pytest.raises(DatasetError, match=r"line 5 \(t = 0.001 s\)? ?and line 6|line 5 and line 6"):
+        ds.read(write(tmp_path / "dup.csv", text), command=0.0, command_unit="A")
+    bad = "t [s],x [mm],force [N]\n0,0,1\n\n0.001,x,2\n"
+    with pytest.raises(DatasetError, match="line 4: x is 'x', not a number"):
+        ds.read(write(tmp_path / "bad.csv", bad), command=0.0, command_unit="A")
