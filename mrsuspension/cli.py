@@ -793,12 +793,17 @@ def _presets(args) -> int:
     return 0
 
 
-def _show_warnings(caught) -> None:
+#: Library argument names in each command's warnings that are its flags.
+_WARNING_FLAGS = {"simulate": ("dt",)}
+
+
+def _show_warnings(caught, cmd: str = "") -> None:
     """Each warning once; one that recurs for several runs (the same message
-    with another damper's name) once, naming every run it is about."""
+    with another damper's name) once, naming every run it is about. The
+    library's argument names become the command's flags."""
     groups: dict = {}
     for w in caught:
-        text = str(w.message)
+        text = _flag_words(str(w.message), _WARNING_FLAGS.get(cmd, ()))
         labels = re.findall(r"damper '[^']*'", text)
         key = re.sub(r"damper '[^']*'", "damper ...", text)
         entry = groups.setdefault(key, (text, []))
@@ -954,7 +959,7 @@ def _run(argv) -> int:
                 return _interrupted(args.cmd)
             return _failed(args.cmd, exc, (SimulationError, FitError), (ParameterError,))
         finally:
-            _show_warnings([w for w in caught if issubclass(w.category, Warning)])
+            _show_warnings([w for w in caught if issubclass(w.category, Warning)], args.cmd)
 
 
 def _failed(cmd: str, exc: Exception, failures: tuple, refusals: tuple) -> int:

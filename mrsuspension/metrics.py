@@ -301,7 +301,7 @@ def wk_sos(dt: float) -> np.ndarray:
     if not 0.5 / dt > f2:
         raise ValueError(f"the Wk filter needs a sampling rate above {2 * f2:g} Hz (its band-limiting "
                          f"low-pass is at {f2:g} Hz), i.e. dt < {0.5 / f2 * 1e3:g} ms; got dt = {dt:g} s: "
-                         f"simulate with a smaller dt")
+                         f"sample the run at a smaller dt")
     rows = []
     for b, a, wp in _wk_sections():
         k = wp / math.tan(wp * dt / 2)

@@ -183,6 +183,17 @@ def test_wk_warning_is_shown_once_naming_both_runs(in_tmp, capsys):
     assert wk[0].startswith("warning: ")
     assert "'spencer1997'" in wk[0] and "'passive'" in wk[0], wk[0]
     assert all(ln.startswith("warning: ") for ln in err.splitlines() if ln.strip()), err
+    # in the command's words: its flag --dt, not the library's argument or function
+    import re
+    assert "got --dt 0.01 s" in wk[0] and "smaller --dt" in wk[0], wk[0]
+    assert not re.search(r"(?<!-)\bdt\b", wk[0]) and "simulate with" not in wk[0], wk[0]
+
+
+def test_the_wk_filters_library_message_names_only_its_argument():
+    from mrsuspension.metrics import wk_sos
+    with pytest.raises(ValueError) as info:
+        wk_sos(0.01)
+    assert "dt = 0.01 s" in str(info.value) and "simulate" not in str(info.value), str(info.value)
 
 
 @pytest.mark.parametrize("argv", [["simulate", "--duration", "1", "--json", "out.json"],
