@@ -602,3 +602,119 @@ def test_property_mpc_builds_or_refuses(car, kwargs):
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(checks, "available_memory", lambda: MACHINE)
         _library_outcome(lambda **kw: mpc(car, **kw), kwargs)
+
+
+# --- property: identify and predict flags run or are refused before work ---------------------
+
+@pytest.fixture(scope="module")
+def fit_data(tmp_path_factory):
+    """Short tests outside the sandbox (whose listing must stay empty): a
+    Bingham damper without a command, one stroke cycle at 5 ms steps, a
+    file with a NaN, a folder of the good one and an empty folder."""
+    from mrsuspension.datasets import synthetic
+    folder = tmp_path_factory.mktemp("fit-data")
+    good = synthetic("thesis-bingham", amplitude=0.01, frequency=2.0, cycles=2, step=5e-3, noise=2.0, seed=1)
+    good.to_csv(folder / "good.csv")
+    (folder / "tests").mkdir()
+    good.to_csv(folder / "tests" / "good.csv")
+    (folder / "empty").mkdir()
+    lines = (folder / "good.csv").read_text().splitlines()
+    lines[5] = ",".join(["nan"] + lines[5].split(",")[1:])
+    (folder / "nan.csv").write_text("\n".join(lines) + "\n")
+    return folder
+
+
+FIT_DATA = ["good.csv", "tests", "empty", "nan.csv", "missing.csv", ""]
+
+#: Values a user would type for identify's flags, good and bad.
+IDENTIFY_TEXT = {
+    "--model": ["bingham", "modified-bouc-wen", "foo", "", "passive"],
+    "--start": ["thesis-bingham", "spencer1997", "nope", "x.toml"],
+    "--fix": ["c0", "c0=5000", "c0=-5", "fc=1e400", "nope", "c0,c0", "=3", "c0=", "c0=nan", "fc_b"],
+    "--free": ["fc_b", "nope", "c0", "c0,"],
+    "--skip": ["0", "0.1", "-1", "100", "nan", "x"],
+    "--max-step": ["2.5e-4", "1e-9", "0", "-1", "1", "x"],
+    "--max-iter": ["1", "0", "-5", "200", "x", "1e3"],
+    "--starts": ["1", "2", "0", "1000000000", "x"],
+    "--seed": ["0", "-1", "x", "3"],
+    "--workers": ["1", "0", "2", "-1"],
+    "--split": ["0.5", "0", "1", "1.5", "x"],
+    "--json": ["f.json", "f.txt", "", "no/such/f.json"],
+    "--out": ["f.toml", "f.json", "", "no/such/f.toml"],
+    "--plot": ["f.png", "f.bmp", "", "no/such/f.png"],
+}
+
+#: Values for predict's flags (a short run each: the damper is simulated).
+PREDICT_TEXT = {
+    "--damper": ["thesis-bingham", "spencer1997", "nope", "passive", ""],
+    "--skip": ["0", "0.1", "-1", "100", "0.999", "nan", "x"],
+    "--json": ["p.json", "p.txt", "", "no/such/p.json"],
+    "--plot": ["p.png", "p.bmp", "", "no/such/p.png"],
+}
+
+
+def _argv(cmd, data, values, folder):
+    argv = [cmd] + [str(folder / d) if d else "" for d in data]
+    for k, v in values.items():
+        argv += [f"{k}={v}"]
+    return argv
+
+
+def _check_refusal_or_run(argv, cmd, sandbox, code, err, wrote):
+    event(f"status {code}")
+    assert code in (0, 2, ("exit", 2)), (argv, code, err)
+    assert "Traceback" not in err, (argv, err)
+    if code == 2:
+        error_line(err, cmd)
+    left = listing(sandbox)
+    if code == 0:  # what an accepted run wrote, and nothing else
+        assert set(left) <= set(wrote), (argv, left)
+        for name in left:
+            os.remove(sandbox / name)
+    assert listing(sandbox) == [], (argv, listing(sandbox))
+
+
+@settings(max_examples=60, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_property_cli_identify_is_refused_before_work_or_reaches_it(sandbox, fit_data, data, monkeypatch):
+    """identify: every flag drawn from good and bad values. An accepted
+    input reaches the fit's work (stubbed: the property is about refusals)
+    with nothing created; a refused one ends with exit 2 and one line,
+    nothing written, no traceback."""
+    from mrsuspension import fit as fit_module
+
+    def stub(*args, **kwargs):
+        assert listing(sandbox) == [], listing(sandbox)
+        raise _WorkStarted
+    monkeypatch.setattr(fit_module, "_Problem", stub)
+    files = data.draw(st.lists(st.sampled_from(FIT_DATA), min_size=1, max_size=2), label="DATA")
+    fields = data.draw(st.lists(st.sampled_from(sorted(IDENTIFY_TEXT)), max_size=5, unique=True), label="flags")
+    values = {k: data.draw(st.sampled_from(IDENTIFY_TEXT[k]), label=k) for k in fields}
+    values.setdefault("--model", "bingham")
+    argv = _argv("identify", files, values, fit_data)
+    with deadline(20, repr(argv)), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            code, _, err = run_cli(argv)
+        except _WorkStarted:
+            event("reached the fit")
+            assert listing(sandbox) == []
+            return
+    _check_refusal_or_run(argv, "identify", sandbox, code, err, wrote=[])
+
+
+@settings(max_examples=30, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_property_cli_predict_runs_or_is_refused_before_work(sandbox, fit_data, data):
+    """predict, run for real on the short test: exit 0 with only the files
+    asked for, or exit 2 with one line and nothing written."""
+    files = data.draw(st.lists(st.sampled_from(FIT_DATA), min_size=1, max_size=2), label="DATA")
+    fields = data.draw(st.lists(st.sampled_from(sorted(PREDICT_TEXT)), max_size=3, unique=True), label="flags")
+    values = {k: data.draw(st.sampled_from(PREDICT_TEXT[k]), label=k) for k in fields}
+    values.setdefault("--damper", "thesis-bingham")
+    argv = _argv("predict", files, values, fit_data)
+    with deadline(30, repr(argv)), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        code, _, err = run_cli(argv)
+    _check_refusal_or_run(argv, "predict", sandbox, code, err,
+                          wrote=[values[k] for k in ("--json", "--plot") if k in values])
