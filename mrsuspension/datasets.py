@@ -43,7 +43,15 @@ strictly increase (duplicated or going back), columns of unequal length, a
 unit outside :data:`UNITS`, a constant force channel, a missing column. The
 readers and the :class:`Dataset` constructor run these; :func:`check` adds
 what needs a model: enough samples for its parameters, and the command's
-unit.
+unit. Numbers that are possible but cannot be true of a damper test are
+warned about (:class:`DataWarning`, naming the file): a ``v`` column that
+is not dx/dt of ``x`` (with the factor between them: 1000 is ``x`` stored in
+m but labelled mm), and speeds, strokes, stroke frequencies or sample steps
+no rig test has (:data:`MAX_TEST_SPEED` and the others, with their reasons).
+
+A file is parsed as it is read: reading holds about 2.4 times the float64
+values (40 bytes a row of five columns), and a file whose values would not
+fit the memory is refused before parsing, with the estimate.
 
 Parts of a test: :meth:`Dataset.window` (by time), :meth:`Dataset.split`
 (the first part and the rest, to fit one and predict the other),
