@@ -43,7 +43,15 @@ strictly increase (duplicated or going back), columns of unequal length, a
 unit outside :data:`UNITS`, a constant force channel, a missing column. The
 readers and the :class:`Dataset` constructor run these; :func:`check` adds
 what needs a model: enough samples for its parameters, and the command's
-unit.
+unit. Numbers that are possible but cannot be true of a damper test are
+warned about (:class:`DataWarning`, naming the file): a ``v`` column that
+is not dx/dt of ``x`` (with the factor between them: 1000 is ``x`` stored in
+m but labelled mm), and speeds, strokes, stroke frequencies or sample steps
+no rig test has (:data:`MAX_TEST_SPEED` and the others, with their reasons).
+
+A file is parsed as it is read: reading holds about 2.4 times the float64
+values (40 bytes a row of five columns), and a file whose values would not
+fit the memory is refused before parsing, with the estimate.
 
 Parts of a test: :meth:`Dataset.window` (by time), :meth:`Dataset.split`
 (the first part and the rest, to fit one and predict the other),
@@ -74,15 +82,16 @@ import csv
 import math
 import os
 import re
+import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
-from .checks import finite_number, is_number, positive_integer, positive_number
+from .checks import BadInput, BadType, finite_number, is_number, positive_integer, positive_number
 
-__all__ = ["DatasetError", "Dataset", "UNITS", "COMMAND_UNITS", "MIN_SAMPLES", "RANDOM_MIN_LINES",
+__all__ = ["DatasetError", "DataWarning", "Dataset", "UNITS", "COMMAND_UNITS", "MIN_SAMPLES", "RANDOM_MIN_LINES",
            "STEADY_TOLERANCE", "read",
            "read_csv", "read_sine_test", "check", "synthetic", "random_test", "sine_tests", "sine_tests_folder"]
 
@@ -122,6 +131,35 @@ STEADY_REVERSALS = 3
 #: Relative tolerance on the steps for a dataset to count as uniform.
 UNIFORM_RTOL = 1e-9
 
+#: Plausible ranges of a measured damper test; outside them a reader warns
+#: (:class:`DataWarning`) that a column's unit is likely not the header's.
+#: Peak piston speed [m/s]: rig tests of MR dampers run below about 2 m/s
+#: (automotive dampers to 1.5 m/s, Spencer's tests at 0.2 m/s); no damper
+#: or rig reaches 10 m/s, and x in mm labelled m makes a 1 m/s test 1000.
+MAX_TEST_SPEED = 10.0
+#: Peak-to-peak stroke [m]: damper strokes are under 0.5 m.
+MAX_TEST_STROKE = 1.0
+#: Stroke frequency [Hz]: servo-hydraulic damper rigs reach 50-100 Hz, and
+#: MR damper tests run at 0.1-20 Hz; t in ms labelled s makes 1 Hz 1 mHz and
+#: t in ns labelled s makes it 1 GHz.
+MAX_TEST_FREQUENCY = 100.0
+#: Sample step [s]: rig data acquisition samples at 100 kHz or less, and a
+#: force loop needs tens of samples a cycle at the 0.1 Hz or more tests
+#: run at: a step outside 1 us to 0.1 s is a time unit other than s.
+TEST_STEP_RANGE = (1e-6, 0.1)
+#: Given v against dx/dt of x: a ratio outside this range (a unit error is
+#: a factor of 10, 100 or 1000) is warned about, when the two agree in shape
+#: (correlation of at least :data:`VELOCITY_CORRELATION`); a filtered or
+#: lagging velocity channel is within it.
+VELOCITY_RATIO = (0.5, 2.0)
+VELOCITY_CORRELATION = 0.5
+
+
+class DataWarning(UserWarning):
+    """A measured test whose numbers are possible but implausible: a unit
+    that is likely not the one its header (or format) says."""
+
+
 #: What the CSV columns hold, for messages.
 _QUANTITIES = {"t": "time", "x": "piston displacement", "v": "piston velocity", "force": "force",
                "command": "command"}
@@ -142,11 +180,12 @@ _SINE_FOLDER = Path("identification") / "data" / "mr-damper-sine-tests"
 _HEADER_CELL = re.compile(r"^\s*(?P<name>[^\[\]]*?)\s*(?:\[\s*(?P<unit>[^\[\]]*?)\s*\])?\s*$")
 
 
-class DatasetError(ValueError):
+class DatasetError(BadInput):
     """Data that cannot be used: a bad file, a bad column, too few samples.
 
     The message starts with the file (or the dataset's name), then says the
-    problem and the form expected.
+    problem and the form expected. A :class:`~mrsuspension.checks.BadInput`,
+    so a ``ValueError``.
     """
 
 
@@ -699,62 +738,154 @@ def _path(path) -> Path:
     return Path(text)
 
 
-def _lines(p: Path) -> tuple[list[str], np.ndarray]:
-    """The non-blank lines of ``p`` and their line numbers (from 1)."""
+#: Bytes read at a time when a file is scanned (its size checked, its text
+#: validated, a line number found).
+_CHUNK = 1 << 20
+
+#: Peak memory of reading a test, in bytes per value (row and column) read:
+#: the float64 values themselves (8 B) and what parsing and the checks hold
+#: beside them at most (the checks' temporaries). Measured 2.4 x 8 B on an
+#: 82 MB file of 2 M rows and five columns, and on 100 000 rows (a test
+#: checks that); reading the lines as strings first took 9 x 8 B.
+READ_BYTES_PER_VALUE = 32
+
+
+def _scan(p: Path) -> int:
+    """Check that ``p`` is a readable UTF-8 text file and return its number
+    of lines, reading it in chunks (nothing of it is kept)."""
+    import codecs
+
     if p.is_dir():
         raise DatasetError(f"{p}: is a folder, not a data file")
+    decoder = codecs.getincrementaldecoder("utf-8")()
+    lines = offset = 0
+    last = b"\n"
     try:
-        raw = p.read_bytes()
+        with open(p, "rb") as fh:
+            while chunk := fh.read(_CHUNK):
+                try:
+                    decoder.decode(chunk)
+                except UnicodeDecodeError as exc:
+                    raise DatasetError(f"{p}: not a text file (byte {offset + exc.start} is not UTF-8); expected "
+                                       f"rows of numbers") from None
+                lines += chunk.count(b"\n")
+                offset += len(chunk)
+                last = chunk[-1:]
+            try:
+                decoder.decode(b"", final=True)
+            except UnicodeDecodeError:
+                raise DatasetError(f"{p}: not a text file (its last bytes are not UTF-8); expected rows of "
+                                   f"numbers") from None
     except FileNotFoundError:
         raise DatasetError(f"{p}: no such file") from None
     except OSError as exc:
         raise DatasetError(f"{p}: cannot be read ({exc.strerror or exc})") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise DatasetError(f"{p}: not a text file (byte {exc.start} is not UTF-8); expected rows of "
-                           f"numbers") from None
-    lines, numbers = [], []
-    for k, line in enumerate(text.splitlines(), 1):
+    return lines + (last != b"\n")
+
+
+def _text(p: Path):
+    """``p`` opened as text (a byte-order mark dropped), lines ending as written."""
+    return open(p, encoding="utf-8-sig", newline=None)
+
+
+def _first_line(p: Path) -> str:
+    """The first non-blank line of ``p`` (checked to be a readable text file)."""
+    _scan(p)
+    with _text(p) as fh:
+        for line in fh:
+            if line.strip():
+                return line.rstrip("\r\n")
+    raise DatasetError(f"{p}: the file is empty; expected rows of numbers")
+
+
+class _LineNumbers:
+    """The file's line number (from 1) of each data row, found only when a
+    message needs one, by reading the file again: kept for every row, the
+    numbers would take more memory than the data."""
+
+    def __init__(self, path: Path, skip: int):
+        self.path, self.skip = path, skip  # skip: non-blank lines before the data (the header)
+
+    def __getitem__(self, i: int) -> int:
+        k = -self.skip
+        with _text(self.path) as fh:
+            for number, line in enumerate(fh, 1):
+                if line.strip():
+                    if k == i:
+                        return number
+                    k += 1
+        raise IndexError(i)
+
+
+def _nonblank(fh, skip: int):
+    """The non-blank lines of ``fh`` after the first ``skip`` of them."""
+    for line in fh:
         if line.strip():
-            lines.append(line)
-            numbers.append(k)
-    if not lines:
-        raise DatasetError(f"{p}: the file is empty; expected rows of numbers")
-    return lines, np.asarray(numbers)
+            if skip:
+                skip -= 1
+                continue
+            yield line
 
 
-def _numbers(where: str, lines: list[str], numbers: np.ndarray, names, sep: str | None,
-             form: str) -> np.ndarray:
-    """Parse rows of ``len(names)`` numbers; every failure names its line and column."""
+def _numbers(p: Path, skip: int, names, sep: str | None, form: str) -> np.ndarray:
+    """The rows of ``len(names)`` numbers of ``p`` after ``skip`` non-blank
+    lines, as a ``(rows, columns)`` float64 array; every failure names its
+    line and column.
+
+    The file is parsed as it is read (numpy's reader on the non-blank
+    lines), so reading holds little more than the values: the file's
+    lines as strings took nine times its size. Refused before parsing, with
+    the estimate, when the values would not fit the memory
+    (:data:`READ_BYTES_PER_VALUE`).
+    """
+    from .checks import refuse_memory
+
     ncol = len(names)
-    if not lines:
-        return np.empty((0, ncol))
+    rows = _scan(p)
+    refuse_memory(rows * ncol * READ_BYTES_PER_VALUE, f"reading {p} ({rows} lines of {ncol} values)",
+                  "split the test into shorter files, or read it on a machine with more memory")
     try:
-        data = np.loadtxt(lines, delimiter=sep, dtype=float, ndmin=2, comments=None)
-        if data.shape == (len(lines), ncol):
-            return data
+        with _text(p) as fh, warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "loadtxt: input contained no data")  # said by the caller
+            data = np.loadtxt(_nonblank(fh, skip), delimiter=sep, dtype=float, ndmin=2, comments=None)
+        if data.shape[1:] == (ncol,) or data.size == 0:
+            return data.reshape(-1, ncol)
     except ValueError:
         pass
-    # slow path: find the first bad row and say what is wrong with it
-    rows = np.empty((len(lines), ncol))
-    for r, (line, ln) in enumerate(zip(lines, numbers)):
-        cells = [c.strip() for c in (line.split(sep) if sep else line.split())]
-        if sep and len(cells) < ncol or not sep and len(cells) != ncol:
-            raise DatasetError(f"{where}: line {ln} has {len(cells)} value{'s' if len(cells) != 1 else ''} for "
-                               f"{ncol} columns ({', '.join(names)}): columns of unequal length; {form}")
-        if len(cells) > ncol:
-            raise DatasetError(f"{where}: line {ln} has {len(cells)} values but the header names {ncol} columns "
-                               f"({', '.join(names)}); {form}")
-        for c, (cell, name) in enumerate(zip(cells, names)):
-            if cell == "":
-                raise DatasetError(f"{where}: line {ln}: no value for {name} (an empty cell): columns of unequal "
-                                   f"length; {form}")
-            try:
-                rows[r, c] = float(cell)
-            except ValueError:
-                raise DatasetError(f"{where}: line {ln}: {name} is {cell[:40]!r}, not a number; {form}") from None
-    return rows
+    return _numbers_slowly(p, skip, names, sep, form)
+
+
+def _numbers_slowly(p: Path, skip: int, names, sep: str | None, form: str) -> np.ndarray:
+    """Row by row: a message for the first bad row, or the rows if numpy's
+    reader refused what Python's ``float`` reads (``1_000``, say)."""
+    from array import array
+
+    ncol = len(names)
+    values = array("d")
+    with _text(p) as fh:
+        k = -skip
+        for ln, line in enumerate(fh, 1):
+            if not line.strip():
+                continue
+            k += 1
+            if k <= 0:
+                continue
+            cells = [c.strip() for c in (line.split(sep) if sep else line.split())]
+            if sep and len(cells) < ncol or not sep and len(cells) != ncol:
+                raise DatasetError(f"{p}: line {ln} has {len(cells)} value{'s' if len(cells) != 1 else ''} for "
+                                   f"{ncol} columns ({', '.join(names)}): columns of unequal length; {form}")
+            if len(cells) > ncol:
+                raise DatasetError(f"{p}: line {ln} has {len(cells)} values but the header names {ncol} columns "
+                                   f"({', '.join(names)}); {form}")
+            for cell, name in zip(cells, names):
+                if cell == "":
+                    raise DatasetError(f"{p}: line {ln}: no value for {name} (an empty cell): columns of unequal "
+                                       f"length; {form}")
+                try:
+                    values.append(float(cell))
+                except ValueError:
+                    raise DatasetError(f"{p}: line {ln}: {name} is {cell[:40]!r}, not a number; {form}") from None
+    return np.frombuffer(values, dtype=float).reshape(-1, ncol).copy()
 
 
 def _header(where: str, line: str) -> tuple[list[str], list[str]]:
@@ -844,8 +975,7 @@ def read_csv(path, *, command=None, command_unit: str | None = None) -> Dataset:
     if command_unit is not None and command_unit not in COMMAND_UNITS:
         raise DatasetError(f"{where}: command_unit must be 'A' (amperes), 'V' (volts) or '' (no command), "
                            f"got {command_unit!r}")
-    lines, numbers = _lines(p)
-    names, units = _header(where, lines[0])
+    names, units = _header(where, _first_line(p))
     if "command" in names:
         unit = units[names.index("command")]
         if command is not None:
@@ -865,21 +995,79 @@ def read_csv(path, *, command=None, command_unit: str | None = None) -> Dataset:
         except ValueError as exc:
             raise DatasetError(f"{where}: {exc}") from None
     form = f"expected one comma-separated number per column ({', '.join(names)}) on every row"
-    data = _numbers(where, lines[1:], numbers[1:], names, ",", form)
+    data = _numbers(p, 1, names, ",", form)
     if len(data) == 0:
         raise DatasetError(f"{where}: a header and no data rows; {form}")
-    cols = {k: data[:, j] * UNITS[k].get(u, 1.0) for j, (k, u) in enumerate(zip(names, units))}
+    numbers = _LineNumbers(p, 1)
+    cols = {}
+    for j, (k, u) in enumerate(zip(names, units)):
+        # in place, and kept as columns of the one block read: no copies
+        factor = UNITS[k].get(u, 1.0)
+        if factor != 1.0:
+            data[:, j] *= factor
+        cols[k] = data[:, j]
     if "command" not in cols:
         cols["command"] = np.full(len(data), command)
         unit = command_unit
     derived = "v" not in cols
     if derived:
-        _check_data(where, {k: cols[k] for k in ("t", "x", "force", "command")}, numbers[1:])
+        _check_data(where, {k: cols[k] for k in ("t", "x", "force", "command")}, numbers)
         cols["v"] = _velocity(cols["x"], cols["t"])
     cols = {k: cols[k] for k in ("t", "x", "v", "force", "command")}
-    _check_data(where, cols, numbers[1:])
+    _check_data(where, cols, numbers)
     prov = {"format": "csv", "units": dict(zip(names, units)), "velocity": "derived" if derived else "given"}
-    return Dataset(p.stem, cols["t"], cols["x"], cols["v"], cols["force"], cols["command"], unit, where, prov)
+    d = Dataset(p.stem, cols["t"], cols["x"], cols["v"], cols["force"], cols["command"], unit, where, prov)
+    _warn_implausible(d, v_given=not derived)
+    return d
+
+
+def _warn_implausible(d: Dataset, v_given: bool) -> None:
+    """Warn (:class:`DataWarning`) about units that cannot be true in a
+    measured test: ``v`` that is not dx/dt of ``x`` (when both were read),
+    and speeds, strokes, frequencies and steps outside what damper tests
+    have (:data:`MAX_TEST_SPEED` and the others, with their reasons)."""
+    units = d.provenance.get("units", {})
+    header = ", ".join(f"{k} [{u}]" for k, u in units.items())
+    if v_given and d.n >= 3:
+        dxdt = _velocity(d.x, d.t)
+        vv, gv = float(d.v @ d.v), float(dxdt @ d.v)
+        if vv > 0 and float(dxdt @ dxdt) > 0:
+            sv, sg = float(d.v.std()), float(dxdt.std())
+            if sv > 0 and sg > 0:
+                r = float(np.corrcoef(d.v, dxdt)[0, 1])
+            else:  # a constant speed: the shapes agree if both are constant
+                r = 1.0 if sv == sg == 0 else 0.0
+            if r <= -VELOCITY_CORRELATION:
+                warnings.warn(f"{d.where}: v runs against dx/dt of x (correlation {r:.2f}): v or x has the "
+                              f"other sign convention (extension positive for both)", DataWarning, stacklevel=3)
+            elif r < VELOCITY_CORRELATION:
+                warnings.warn(f"{d.where}: v does not follow dx/dt of x (correlation {r:.2f}): check that the "
+                              f"columns ({header}) are the stroke and its velocity", DataWarning, stacklevel=3)
+            else:
+                # v = factor * dx/dt, fitted with dx/dt as the noisy side
+                factor = vv / gv
+                lo, hi = VELOCITY_RATIO
+                if not lo <= factor <= hi:
+                    warnings.warn(f"{d.where}: v is {factor:.3g} times dx/dt of x: a unit of t, x or v is likely "
+                                  f"not the one read ({header}); x stored in m but labelled mm, for one, "
+                                  f"gives 1000", DataWarning, stacklevel=3)
+    odd = []
+    speed = float(np.abs(d.v).max())
+    if speed > MAX_TEST_SPEED:
+        odd.append(f"a peak speed of {speed:.3g} m/s (tests run below {MAX_TEST_SPEED:g} m/s)")
+    stroke = float(d.x.max() - d.x.min())
+    if stroke > MAX_TEST_STROKE:
+        odd.append(f"a stroke of {stroke:.3g} m peak to peak (dampers stroke under {MAX_TEST_STROKE:g} m)")
+    f = d.frequency
+    if math.isfinite(f) and f > MAX_TEST_FREQUENCY:
+        odd.append(f"a stroke frequency of {f:.3g} Hz (rigs test below {MAX_TEST_FREQUENCY:g} Hz)")
+    step = float(np.median(d.steps))
+    lo, hi = TEST_STEP_RANGE
+    if not lo <= step <= hi:
+        odd.append(f"a sample step of {step:.3g} s (rigs sample every {lo:g} to {hi:g} s)")
+    if odd:
+        warnings.warn(f"{d.where}: implausible for a damper test: {'; '.join(odd)}: check the units read "
+                      f"({header})", DataWarning, stacklevel=3)
 
 
 def _decimal(text: str) -> float:
@@ -925,14 +1113,20 @@ def read_sine_test(path) -> Dataset:
     p = _path(path)
     where = str(p)
     facts = _sine_name(p)
-    lines, numbers = _lines(p)
+    _first_line(p)  # a readable text file, not empty
     form = "expected four whitespace-separated numbers per row: t [s], x [mm], v [mm/s], force [N]"
-    data = _numbers(where, lines, numbers, _SINE_COLUMNS, None, form)
-    cols = {k: data[:, j] * UNITS[k][u] for j, (k, u) in enumerate(zip(_SINE_COLUMNS, _SINE_UNITS))}
+    data = _numbers(p, 0, _SINE_COLUMNS, None, form)
+    cols = {}
+    for j, (k, u) in enumerate(zip(_SINE_COLUMNS, _SINE_UNITS)):
+        if UNITS[k][u] != 1.0:
+            data[:, j] *= UNITS[k][u]
+        cols[k] = data[:, j]
     cols["command"] = np.full(len(data), facts["current"])
-    _check_data(where, cols, numbers)
+    _check_data(where, cols, _LineNumbers(p, 0))
     prov = {"format": "sine-test", **facts, "units": dict(zip(_SINE_COLUMNS, _SINE_UNITS)), "velocity": "given"}
-    return Dataset(p.stem, cols["t"], cols["x"], cols["v"], cols["force"], cols["command"], "A", where, prov)
+    d = Dataset(p.stem, cols["t"], cols["x"], cols["v"], cols["force"], cols["command"], "A", where, prov)
+    _warn_implausible(d, v_given=True)
+    return d
 
 
 def read(path, **kw) -> Dataset:
@@ -949,8 +1143,7 @@ def read(path, **kw) -> Dataset:
         As the reader picked; keywords given for a sine-test file.
     """
     p = _path(path)
-    lines, _ = _lines(p)
-    if _looks_like_header(lines[0]):
+    if _looks_like_header(_first_line(p)):
         return read_csv(p, **kw)
     if kw:
         raise DatasetError(f"{p}: a headerless sine-test file carries its current in the file name; "
@@ -969,7 +1162,7 @@ def _as_damper(damper):
         from .presets import load_damper
         return load_damper(damper)
     if not isinstance(damper, Damper):
-        raise TypeError(f"damper must be a Damper or a damper preset name (for example 'spencer1997'), "
+        raise BadType(f"damper must be a Damper or a damper preset name (for example 'spencer1997'), "
                         f"got {type(damper).__name__}")
     return damper
 
@@ -1040,10 +1233,10 @@ def _simulated_test_arguments(noise, seed, name, rtol, atol) -> tuple:
     from .integrate import check_tolerances
     noise = finite_number("noise", noise, "N")
     if noise < 0:
-        raise ValueError(f"noise must be a standard deviation >= 0 in N, got {noise!r}")
+        raise BadInput(f"noise must be a standard deviation >= 0 in N, got {noise!r}")
     seed = positive_integer("seed", seed, minimum=0)
     if name is not None and (not isinstance(name, str) or not name):
-        raise ValueError(f"name must be a non-empty string, got {name!r}")
+        raise BadInput(f"name must be a non-empty string, got {name!r}")
     rtol, atol, max_steps = check_tolerances(rtol, atol, 500_000)
     return noise, seed, rtol, atol, max_steps
 
@@ -1104,7 +1297,7 @@ def synthetic(damper, *, amplitude: float = 0.01, frequency: float = 1.0, comman
 
     d = _as_damper(damper)
     if d.command.kind == "force":
-        raise ValueError(f"damper {d.name!r} takes a force command (an ideal device): synthetic damper tests "
+        raise BadInput(f"damper {d.name!r} takes a force command (an ideal device): synthetic damper tests "
                          f"need a damper driven by a voltage, a current or nothing")
     amplitude = positive_number("amplitude", amplitude, "m")
     frequency = positive_number("frequency", frequency, "Hz")
@@ -1117,10 +1310,10 @@ def synthetic(damper, *, amplitude: float = 0.01, frequency: float = 1.0, comman
     span = cycles / frequency
     n = int(math.floor(span / step * (1 + 1e-12)))
     if n < 8 * cycles:
-        raise ValueError(f"step {step:g} s gives {n} samples over {cycles} cycle(s) at {frequency:g} Hz; "
+        raise BadInput(f"step {step:g} s gives {n} samples over {cycles} cycle(s) at {frequency:g} Hz; "
                          f"give at least 8 per cycle (step <= {1 / (8 * frequency):.3g} s)")
     if n > 10_000_000:
-        raise ValueError(f"{n} samples is more than a test needs: a larger step or fewer cycles")
+        raise BadInput(f"{n} samples is more than a test needs: a larger step or fewer cycles")
     d.command.warn_outside([command], f"damper {d.name!r}")
 
     dae = damper_dae(d, sine_stroke(amplitude, frequency))
@@ -1143,18 +1336,18 @@ def synthetic(damper, *, amplitude: float = 0.01, frequency: float = 1.0, comman
 def _band_bins(what: str, band, duration: float, step: float) -> np.ndarray:
     """The frequencies ``k / duration`` [Hz] inside ``band = (lo, hi)``, checked."""
     if isinstance(band, (str, bytes)) or not hasattr(band, "__len__") or len(band) != 2:
-        raise ValueError(f"{what} must be a pair (lo, hi) of frequencies in Hz with 0 < lo < hi, got {band!r}")
+        raise BadInput(f"{what} must be a pair (lo, hi) of frequencies in Hz with 0 < lo < hi, got {band!r}")
     lo = positive_number(f"{what}[0]", band[0], "Hz")
     hi = positive_number(f"{what}[1]", band[1], "Hz")
     if not lo < hi:
-        raise ValueError(f"{what} must be a pair (lo, hi) of frequencies in Hz with lo < hi, got ({lo:g}, {hi:g})")
+        raise BadInput(f"{what} must be a pair (lo, hi) of frequencies in Hz with lo < hi, got ({lo:g}, {hi:g})")
     if hi > 1.0 / (8 * step):
-        raise ValueError(f"{what}: {hi:g} Hz has fewer than 8 samples per period at step {step:g} s; keep "
+        raise BadInput(f"{what}: {hi:g} Hz has fewer than 8 samples per period at step {step:g} s; keep "
                          f"hi <= {1.0 / (8 * step):.4g} Hz or give a smaller step")
     k = np.arange(math.ceil(lo * duration * (1 - 1e-12)), math.floor(hi * duration * (1 + 1e-12)) + 1)
     k = k[k >= 1]
     if len(k) < RANDOM_MIN_LINES:
-        raise ValueError(f"{what} ({lo:g}, {hi:g}) Hz holds {len(k)} frequencies k / duration over "
+        raise BadInput(f"{what} ({lo:g}, {hi:g}) Hz holds {len(k)} frequencies k / duration over "
                          f"{duration:g} s; a random signal needs at least {RANDOM_MIN_LINES}: widen the band "
                          f"or lengthen the test")
     return k / duration
@@ -1299,37 +1492,37 @@ def random_test(damper, *, duration: float = 8.0, step: float = 1 / 3000, stroke
 
     d = _as_damper(damper)
     if d.command.kind == "force":
-        raise ValueError(f"damper {d.name!r} takes a force command (an ideal device): synthetic damper tests "
+        raise BadInput(f"damper {d.name!r} takes a force command (an ideal device): synthetic damper tests "
                          f"need a damper driven by a voltage, a current or nothing")
     duration = positive_number("duration", duration, "s")
     step = positive_number("step", step, "s")
     n = int(round(duration / step))
     if n < 16:
-        raise ValueError(f"duration {duration:g} s at step {step:g} s gives {n} intervals; give at least 16")
+        raise BadInput(f"duration {duration:g} s at step {step:g} s gives {n} intervals; give at least 16")
     if n > 10_000_000:
-        raise ValueError(f"{n} samples is more than a test needs: a larger step or a shorter duration")
+        raise BadInput(f"{n} samples is more than a test needs: a larger step or a shorter duration")
     stroke_rms = positive_number("stroke_rms", stroke_rms, "m")
     f_stroke = _band_bins("stroke_band", stroke_band, duration, step)
     f_command = _band_bins("command_band", command_band, duration, step)
     unit = d.command.unit
     if d.command.kind == "none":
         if command_range is not None:
-            raise ValueError(f"damper {d.name!r} takes no command: leave command_range out (its command is 0)")
+            raise BadInput(f"damper {d.name!r} takes no command: leave command_range out (its command is 0)")
         lo = hi = 0.0
     elif command_range is None:
         if not d.command.identified:
-            raise ValueError(f"damper {d.name!r} has no identified command range: give command_range=(lo, hi) "
+            raise BadInput(f"damper {d.name!r} has no identified command range: give command_range=(lo, hi) "
                              f"in {unit}")
         lo, hi = float(d.command.min), float(d.command.max)
     else:
         if isinstance(command_range, (str, bytes)) or not hasattr(command_range, "__len__") \
                 or len(command_range) != 2:
-            raise ValueError(f"command_range must be a pair (lo, hi) of commands in {unit} with lo <= hi, "
+            raise BadInput(f"command_range must be a pair (lo, hi) of commands in {unit} with lo <= hi, "
                              f"got {command_range!r}")
         lo = finite_number("command_range[0]", command_range[0], unit)
         hi = finite_number("command_range[1]", command_range[1], unit)
         if lo > hi:
-            raise ValueError(f"command_range must be a pair (lo, hi) of commands in {unit} with lo <= hi, "
+            raise BadInput(f"command_range must be a pair (lo, hi) of commands in {unit} with lo <= hi, "
                              f"got ({lo:g}, {hi:g})")
     noise, seed, rtol, atol, max_steps = _simulated_test_arguments(noise, seed, name, rtol, atol)
     if d.command.kind != "none":
@@ -1345,7 +1538,7 @@ def random_test(damper, *, duration: float = 8.0, step: float = 1 / 3000, stroke
     x_np, v_np = _random_stroke(a, f_stroke, phi_stroke, fade, np)(grid)
     peak = float(np.max(np.abs(v_np)))
     if peak > MAX_STROKE_VELOCITY:
-        raise ValueError(f"the peak stroke velocity is {peak:.3g} m/s (stroke_rms {stroke_rms:g} m over "
+        raise BadInput(f"the peak stroke velocity is {peak:.3g} m/s (stroke_rms {stroke_rms:g} m over "
                          f"{stroke_band[0]:g}-{stroke_band[1]:g} Hz), above {MAX_STROKE_VELOCITY:g} m/s; MR damper "
                          f"tests run below a few m/s: lower stroke_rms or the band")
     g = np.sin(2 * math.pi * np.outer(grid, f_command) + phi_command).sum(axis=1)

@@ -44,6 +44,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+from .checks import BadInput, BadType
 from .dampers import CATALOGUE, damper_class
 from .dampers.base import CommandSpec, Damper
 from .parameters import (Parameter, ParameterError, Parameters, ParameterSpec, as_number,
@@ -54,8 +55,8 @@ __all__ = ["PresetError", "Preset", "load_vehicle", "load_damper", "list_presets
            "read_preset", "quarter_car"]
 
 
-class PresetError(ParameterError):
-    """A preset file is missing, malformed or non-physical."""
+class PresetError(ParameterError, BadInput):
+    """A preset file is missing, malformed or non-physical (a ``ValueError``)."""
 
 
 _COMMON_KEYS = {"kind", "model", "name", "description", "source", "parameters", "notes"}
@@ -237,7 +238,12 @@ def _entry(entry: dict, spec: ParameterSpec, where: str) -> Parameter:
 
 
 def _parameters(data: dict, path: Path, specs) -> dict:
-    """``{name: float or Parameter}`` of the table [parameters], each checked."""
+    """``{name: float or Parameter}`` of the table [parameters], each checked.
+
+    Every parameter of the model must be there, those with a default in the
+    library included: a preset is a record of a damper or car, and one left
+    out (a Bingham damper's ``fc_b``) would silently be the default, 0.
+    """
     if "parameters" not in data:
         raise PresetError(f"{path}: missing table [parameters]")
     table = data["parameters"]
@@ -252,6 +258,12 @@ def _parameters(data: dict, path: Path, specs) -> dict:
                               f"{', '.join(by_name)}")
         where = f"{path}: parameters.{key}"
         out[key] = _entry(entry, spec, where) if isinstance(entry, dict) else _physical(entry, spec, where)
+    missing = [s for s in specs if s.name not in table]
+    if missing:
+        listed = "; ".join(f"{s.name!r} ({s.description}, in {s.unit or '1'})" for s in missing)
+        raise PresetError(f"{path}: missing parameter{'s' if len(missing) > 1 else ''} {listed}: a preset gives "
+                          f"every parameter of its model (write 0 where it is zero, e.g. "
+                          f"{missing[0].name} = {{ value = 0.0, unit = \"{missing[0].unit}\" }})")
     return out
 
 
@@ -307,7 +319,7 @@ def _damper(data: dict, path: Path, overrides: dict) -> Damper:
         kwargs["smoothing"] = as_number(data["smoothing"], f"{path}: smoothing", unit="m/s", finite=True)
     if overrides.get("command") is not None:
         if not isinstance(overrides["command"], CommandSpec):
-            raise TypeError(f"load_damper: command must be a CommandSpec, got {type(overrides['command']).__name__}")
+            raise BadType(f"load_damper: command must be a CommandSpec, got {type(overrides['command']).__name__}")
         kwargs["command"] = overrides["command"]
     if overrides.get("smoothing") is not None:
         kwargs["smoothing"] = as_number(overrides["smoothing"], "smoothing", unit="m/s", finite=True)
@@ -400,7 +412,7 @@ def load_damper(name_or_path="spencer1997", **overrides) -> Damper:
     """
     unexpected = set(overrides) - _DAMPER_OVERRIDES
     if unexpected:
-        raise TypeError(f"load_damper: unexpected keyword(s): {', '.join(sorted(unexpected))}")
+        raise BadType(f"load_damper: unexpected keyword(s): {', '.join(sorted(unexpected))}")
     path = _resolve(name_or_path, "dampers")
     with _in_file(path):
         return _damper(_read(path), path, overrides)
@@ -442,5 +454,5 @@ def quarter_car(name_or_path=None, **values) -> QuarterCar:
     if not values:
         return load_vehicle("thesis" if name_or_path is None else name_or_path)
     if name_or_path is not None:
-        raise TypeError(f"quarter_car: give a preset ({name_or_path!r}) or SI values, not both")
+        raise BadType(f"quarter_car: give a preset ({name_or_path!r}) or SI values, not both")
     return QuarterCar.from_values(**values)
