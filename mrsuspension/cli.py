@@ -241,6 +241,9 @@ def _parser() -> argparse.ArgumentParser:
     tp.add_argument("--overwrite", action="store_true", help="replace existing report files")
 
     sub.add_parser("presets", help="list the vehicle and damper presets in models/")
+    from .control import export, tuning
+    export.add_parser(sub)
+    tuning.add_parser(sub)
     return ap
 
 
@@ -912,7 +915,18 @@ def _is_refusal(exc: BaseException) -> bool:
 
 #: Modules whose every refusal of input is a ``BadInput``: any other
 #: ValueError or TypeError from them is a bug.
-_VALIDATING = frozenset({"checks.py", "cli.py", "datasets.py", "fileio.py", "presets.py"})
+_VALIDATING = frozenset({"checks.py", "cli.py", "datasets.py", "fileio.py", "presets.py", "fit.py",
+                         "validation.py"})
+
+
+def _export(args) -> int:
+    from .control.export import run
+    return run(args)
+
+
+def _tune(args) -> int:
+    from .control.tuning import run
+    return run(args)
 
 
 def main(argv=None) -> int:
@@ -948,7 +962,8 @@ def _run(argv) -> int:
         warnings.simplefilter("always", RuntimeWarning)
         try:
             return {"simulate": _simulate, "loops": _loops, "compare": _compare, "controllers": _controllers,
-                    "thesis": _thesis, "identify": _fit, "predict": _predict, "presets": _presets}[args.cmd](args)
+                    "thesis": _thesis, "identify": _fit, "predict": _predict, "presets": _presets,
+                    "export": _export, "tune": _tune}[args.cmd](args)
         except KeyboardInterrupt:
             return _interrupted(args.cmd)
         except Exception as exc:

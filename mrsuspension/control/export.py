@@ -1143,8 +1143,8 @@ def add_parser(subparsers):
     ep = subparsers.add_parser("export", help="a controller as standalone C99 for a vehicle ECU")
     ep.add_argument("--controller", required=True, metavar="NAME",
                     help=f"controller to export: SYSTEM+DAMPER, SYSTEM one of {', '.join(EXPORTABLE_SYSTEMS)}, "
-                         f"DAMPER one of {', '.join(EXPORTABLE_DAMPERS)} (mpc and the inverse controller do not "
-                         f"export, and say why)")
+                         f"DAMPER one of {', '.join(EXPORTABLE_DAMPERS)} (the inverse controller, "
+                         f"mpc-preview and the ideal devices do not export, and say why)")
     ep.add_argument("--vehicle", default=DEFAULT_VEHICLE,
                     help=f"vehicle preset name or .toml path (default: {DEFAULT_VEHICLE}): LQR's design, the rest "
                          f"values")
