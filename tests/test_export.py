@@ -224,7 +224,8 @@ def _run(argv):
                                           ("skyhook+inverse", "internal states"),
                                           ("skyhook+ideal", "ideal semi-active device"),
                                           ("passive", "no controller"),
-                                          ("mpc-control+sfm", "python-control")])
+                                          ("mpc-control+sfm", "python-control"),
+                                          ("nmpc", "Kalman filter"), ("nmpc-ekf", "nonlinear MPC")])
 def test_a_controller_that_does_not_export_is_refused_before_writing(tmp_path, capsys, name, reason):
     out = tmp_path / "new"
     assert _run(["--controller", name, "--out", str(out)]) == 2

@@ -83,6 +83,15 @@ _REFUSED = {
     "passive": "it has no controller: the car's passive damper",
     "mr-constant": "it is a constant command: nothing to compute",
     "active-lqr": "it commands an ideal active actuator (a force), not a damper",
+    # the nonlinear MPC: its real-time iteration is a CasADi function (the damper DAE over the horizon with
+    # its sensitivities, condensed) that would generate as C, and its QP has box constraints only, as the
+    # exported MPC's hand-written solver takes; what it lacks on an ECU is the damper's internal states
+    "nmpc": "not yet: it reads the damper model's internal states (the Bouc-Wen z, the filtered command), "
+            "which no sensor gives, so an ECU needs the extended Kalman filter of nmpc-ekf beside it, and "
+            "neither is exported (its QP is a box QP like the exported mpc+sfm's); export mpc+sfm, the "
+            "linear MPC",
+    "nmpc-predicted": "it is the nonlinear MPC (see nmpc), with the damper's states from its own prediction",
+    "nmpc-ekf": "it is the nonlinear MPC (see nmpc) with an extended Kalman filter, neither exported",
 }
 
 #: Every exported file's name, ``{name}`` the controller's C prefix.
