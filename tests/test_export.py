@@ -153,6 +153,7 @@ def test_measurements_are_what_the_law_reads(default_setting):
     r = _loop("skyhook+sfm", car, damper)
     m = ex.measurements(r)
     assert list(m) == list(r.controller.needs) == ["body_velocity", "damper_force"]
+    assert all(np.array_equal(r.measurements[k], m[k]) for k in m)  # the result gives them by name too
     law, init = ex._casadi_law(r.controller, 1e-3, "check")
     p = [5000.0, 1.0, damper.command.min, damper.command.max]
     rows = np.column_stack([m[n] for n in m])

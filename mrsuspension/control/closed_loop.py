@@ -189,6 +189,15 @@ class ClosedLoopResult:
         raise KeyError(f"{name!r}: not a state or signal of this run; it has "
                        f"{', '.join([*self.states, *self.signals])}")
 
+    @property
+    def measurements(self) -> dict:
+        """The controller's measurements by name (``controller.needs``), at
+        the samples ``t_0 .. t_{n-1}`` the law was evaluated on [SI]: what
+        an exported controller's harness reads (``mrsuspension export``).
+        Without the sensor noise, which the run does not keep."""
+        from .export import measurements
+        return measurements(self)
+
 
 #: The loop's energy quadratures, after the model's states.
 ENERGY_STATES = ("energy_dissipated", "positive_work", "damping_energy")
