@@ -718,3 +718,41 @@ def test_property_cli_predict_runs_or_is_refused_before_work(sandbox, fit_data, 
         code, _, err = run_cli(argv)
     _check_refusal_or_run(argv, "predict", sandbox, code, err,
                           wrote=[values[k] for k in ("--json", "--plot") if k in values])
+
+
+def test_a_tls_scheduler_runs_a_comparison_as_the_serial_run(tmp_path):
+    """compare(scheduler=client) over a Dask cluster that speaks only TLS
+    (distributed's Security with a self-signed certificate, made here with
+    the openssl command): the runs come back equal to the serial ones, so
+    a user's trusted cluster can be reached encrypted."""
+    import shutil
+    import subprocess
+    import warnings
+
+    distributed = pytest.importorskip("distributed")
+    if shutil.which("openssl") is None:
+        pytest.skip("no openssl command to make a test certificate")
+    key, cert = tmp_path / "key.pem", tmp_path / "cert.pem"
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", str(key), "-out",
+                    str(cert), "-days", "1", "-subj", "/CN=localhost", "-addext",
+                    "subjectAltName=DNS:localhost,IP:127.0.0.1"], check=True, capture_output=True)
+    from distributed.security import Security
+    sec = Security(tls_ca_file=str(cert), tls_client_cert=str(cert), tls_client_key=str(key),
+                   tls_scheduler_cert=str(cert), tls_scheduler_key=str(key), tls_worker_cert=str(cert),
+                   tls_worker_key=str(key), require_encryption=True)
+    import mrsuspension as ms
+    from mrsuspension.compare import compare
+    car, mr = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
+    kw = dict(duration=1.0, seeds=2, controllers=["passive", "skyhook+sfm"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tls://",
+                                      host="127.0.0.1", security=sec, dashboard_address=None) as cluster, \
+                distributed.Client(cluster, security=sec) as client:
+            assert cluster.scheduler_address.startswith("tls://")
+            remote = compare(car, mr, "iso-C", scheduler=client, **kw)
+    serial = compare(car, mr, "iso-C", **kw)
+    assert len(remote.runs) == len(serial.runs) == 4
+    for a, b in zip(remote.runs, serial.runs):
+        assert a.controller == b.controller and a.seed == b.seed
+        assert {k: v for k, v in a.metrics.items() if v == v} == {k: v for k, v in b.metrics.items() if v == v}
