@@ -150,3 +150,15 @@ def test_bad_controller_input_is_refused_by_name():
         lqr_law([1.0, 2.0])
     with pytest.raises(ValueError, match="n must be"):
         sfm(n=0)
+
+
+def test_a_controller_by_its_comparison_name_is_the_two_layers():
+    """controller('skyhook+sfm') is controller('skyhook', 'sfm'); a name
+    without its damper layer is refused, naming the form."""
+    from mrsuspension.checks import BadInput
+    from mrsuspension.control.laws import controller
+    one, two = controller("skyhook+sfm", c_sky=4000.0), controller("skyhook", "sfm", c_sky=4000.0)
+    assert one.name == two.name == "skyhook+sfm"
+    assert [(p.name, p.value) for p in one.parameters] == [(p.name, p.value) for p in two.parameters]
+    with pytest.raises(BadInput, match="SYSTEM\\+DAMPER"):
+        controller("skyhook")

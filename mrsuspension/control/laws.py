@@ -271,13 +271,15 @@ def _needs_of(layer_needs, clip: bool) -> tuple[str, ...]:
                                  else ())
 
 
-def controller(system: SystemLaw | str, damper: DamperLaw | str, **values) -> Controller:
+def controller(system: SystemLaw | str, damper: DamperLaw | str | None = None, **values) -> Controller:
     """Compose a system controller and a damper controller.
 
     Parameters
     ----------
     system : SystemLaw or str
-        For example ``skyhook()`` or ``'modified-skyhook'``.
+        For example ``skyhook()`` or ``'modified-skyhook'``; or both layers
+        in one name as ``compare`` writes them, ``'skyhook+sfm'`` (then no
+        ``damper``).
     damper : DamperLaw or str
         For example ``sfm()`` or ``'hsf'``.
     **values : float
@@ -288,7 +290,14 @@ def controller(system: SystemLaw | str, damper: DamperLaw | str, **values) -> Co
     >>> c = controller("modified-skyhook", "sfm", c_sky=5000.0)
     >>> c.name
     'modified-skyhook+sfm'
+    >>> controller("skyhook+hsf").name
+    'skyhook+hsf'
     """
+    if damper is None:
+        if not (isinstance(system, str) and system.count("+") == 1):
+            raise BadInput(f"controller: give a damper controller, or one name SYSTEM+DAMPER such as "
+                           f"'skyhook+sfm', got {system!r}")
+        system, damper = system.split("+")
     if isinstance(system, str):
         system = _by_name(system, SYSTEM_LAWS, "system controller")
     if isinstance(damper, str):
