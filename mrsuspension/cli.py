@@ -982,7 +982,7 @@ def _failed(cmd: str, exc: Exception, failures: tuple, refusals: tuple) -> int:
     the checks) and 2 for refused input, each with its one-line message;
     any other exception is a bug and is raised again, traceback and all."""
     if isinstance(exc, failures):
-        print(f"mrsuspension {cmd}: error: {exc}", file=sys.stderr)
+        print(f"mrsuspension {cmd}: error: {_solver_advice(cmd, str(exc))}", file=sys.stderr)
         return 1
     if isinstance(exc, refusals + (FileExistsError, FileNotFoundError, ValueError, TypeError, MemoryError)):
         if not _is_refusal(exc):
@@ -993,6 +993,27 @@ def _failed(cmd: str, exc: Exception, failures: tuple, refusals: tuple) -> int:
         print(f"mrsuspension {cmd}: error: could not write the outputs, none was written: {exc}", file=sys.stderr)
         return 1
     raise exc
+
+
+#: the solver settings a failure's advice may name, and the commands that have them as flags
+_SOLVER_SETTINGS = {"rtol": ("simulate",), "atol": ("simulate",), "max_steps": ()}
+
+
+def _solver_advice(cmd: str, text: str) -> str:
+    """A solver failure's message for this command's user: the settings it
+    advises that are flags of ``cmd`` named as flags, the others said to be
+    arguments of the library call (the integrator's advice speaks the
+    library's names; ``compare`` has no ``--rtol``)."""
+    text = text.replace("rtol/atol", "rtol and atol")
+    named = [k for k in _SOLVER_SETTINGS if re.search(rf"\b{k}\b", text)]
+    flags = [k for k in named if cmd in _SOLVER_SETTINGS[k]]
+    text = _flag_words(text, flags)
+    others = [k for k in named if k not in flags]
+    if others:
+        what = "an argument" if len(others) == 1 else "arguments"
+        text += (f" ({', '.join(others)}: {what} of the library call, mrsuspension's Python functions; "
+                 f"this command has no such flag)")
+    return text
 
 
 def _command_word(argv) -> str:

@@ -236,3 +236,27 @@ def test_negative_numbers_with_an_exponent_are_values(in_tmp, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["simulate", "--command", "-inf", "--no-plot"])
     assert exc.value.code == 2 and "expected a finite number" in capsys.readouterr().err
+
+
+def test_a_solver_failure_names_only_the_commands_own_flags(monkeypatch, capsys):
+    """The integrator's advice speaks the library's names (max_steps,
+    rtol/atol): compare, which has none of them as flags, says they are
+    library arguments; simulate names its --rtol and --atol as flags."""
+    import importlib
+
+    import mrsuspension.compare
+    from mrsuspension.cli import main
+    sim_module = importlib.import_module("mrsuspension.simulate")  # the module, not the package's function
+    from mrsuspension.integrate import _ADVICE as ADVICE, SimulationError
+
+    def fails(*args, **kwargs):
+        raise SimulationError("TOO_MUCH_WORK", 1.25, ADVICE["TOO_MUCH_WORK"])
+    monkeypatch.setattr(mrsuspension.compare, "compare", fails)
+    assert main(["compare", "--duration", "1"]) == 1
+    err = capsys.readouterr().err
+    assert "TOO_MUCH_WORK" in err and "--rtol" not in err
+    assert "rtol, atol, max_steps: arguments of the library call" in err
+    monkeypatch.setattr(sim_module, "simulate", fails)
+    assert main(["simulate", "--road", "bump", "--duration", "1"]) == 1
+    err = capsys.readouterr().err
+    assert "--rtol and --atol" in err and "max_steps: an argument of the library call" in err
