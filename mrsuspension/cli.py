@@ -670,18 +670,6 @@ def _held_flags(fix) -> dict | None:
     return out
 
 
-def _test_rows(datasets, scores) -> list:
-    rows = []
-    for d in datasets:
-        c = d.constant_command
-        row = {"file": str(d.source) if d.source else d.name, "command": c, "command_unit": d.command_unit,
-               "nrmse": scores[d.name]}
-        if c is None:
-            row["command_range"] = [float(d.command.min()), float(d.command.max())]
-        rows.append(row)
-    return rows
-
-
 def _write_fit_outputs(out, paths, payload, figure) -> None:
     import json
     from .plotting import figure_bytes
@@ -730,15 +718,7 @@ def _fit(args) -> int:
     if later is not None:
         print(f"\nheld out (the last {100 * (1 - args.split):.0f} % of each test, not fitted): NRMSE median "
               f"{later.median_nrmse:.2f} % (" + ", ".join(f"{k} {v:.2f} %" for k, v in later.nrmse.items()) + ")")
-    payload = {"model": result.model,
-               "parameters": {k: {"value": result.values[k],
-                                  "stderr": result.stderr[k] if math.isfinite(result.stderr[k]) else None}
-                              for k in result.free}
-               | {k: {"value": v, "stderr": None, "fixed": True} for k, v in result.fixed.items()},
-               "held": dict(result.held), "at_bound": list(result.at_bound),
-               "nrmse": result.nrmse_overall, "tests": _test_rows(result.datasets, result.nrmse),
-               "status": result.status, "success": result.success, "iterations": result.iterations,
-               "seconds": result.wall_time}
+    payload = result.to_dict()
     if later is not None:
         payload["split"] = {"fraction": args.split, "held_out_nrmse": dict(later.nrmse),
                             "held_out_median_nrmse": later.median_nrmse}
@@ -767,8 +747,7 @@ def _predict(args) -> int:
     for name, v in pred.nrmse.items():
         print(f"{name:28s} NRMSE {v:7.2f} %")
     print(f"{'median':28s} NRMSE {pred.median_nrmse:7.2f} %")
-    payload = {"damper": damper.name, "tests": _test_rows(data, pred.nrmse), "nrmse": pred.median_nrmse,
-               "skip": pred.skip}
+    payload = pred.to_dict(damper.name)
     with outputs(args.overwrite, before_commit=_stop_if_signalled) as out:
         _write_fit_outputs(out, paths, payload, pred.plot)
     return 0
