@@ -72,7 +72,7 @@ from .integrate import DEFAULT_SUBSTEPS, SimulationError, check_tolerances
 from .parallel import WORKER_MEMORY, check_parallel, client_for, run_tasks
 from .parameters import ParameterError
 from .roads import Road, road as road_by_name
-from .vehicle import QuarterCar
+from .vehicle import QuarterCar, check_car_and_damper
 
 __all__ = ["compare", "Comparison", "Run", "Stat", "interval", "DEFAULT_CONTROLLERS", "TABLE_METRICS", "PEAK_METRICS",
            "TRACE_SIGNALS", "OBJECTIVES", "CONFIDENCE", "controller_by_name", "controller_names"]
@@ -741,11 +741,7 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
     -------
     Comparison
     """
-    if not isinstance(car, QuarterCar):
-        raise BadType(f"car must be a QuarterCar (mrsuspension.load_vehicle('thesis')), got {type(car).__name__}")
-    if not isinstance(damper, Damper):
-        raise BadType(f"damper must be a Damper (mrsuspension.load_damper('spencer1997')), "
-                      f"got {type(damper).__name__}")
+    check_car_and_damper(car, damper)
     if parallel_damping is not None:
         if not isinstance(parallel_damping, (bool, np.bool_)):
             raise BadType(f"parallel_damping must be True (the MR damper adds to the car's c_b), False (it "

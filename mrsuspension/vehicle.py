@@ -45,7 +45,7 @@ import numpy as np
 
 from .dae import DAE, Variable
 from .dampers.base import Damper
-from .checks import is_number
+from .checks import BadType, is_number
 from .parameters import Parameter, ParameterError, Parameters, ParameterSpec, as_number
 
 __all__ = ["QuarterCar", "QuarterCarModel", "GRAVITY", "TYRES", "SIGNALS", "ALGEBRAIC_SIGNALS",
@@ -194,6 +194,19 @@ def _ramp(load, scale):
     return ca.fmax(load, 0) + scale * ca.log1p(ca.exp(-ca.fabs(load) / scale))
 
 
+def check_car_and_damper(car, damper) -> None:
+    """Refuse anything but a :class:`QuarterCar` and a
+    :class:`~mrsuspension.dampers.base.Damper` (BadType, a TypeError),
+    naming the loaders that make them: every consumer of a car and a damper
+    checks them this one way."""
+    if not isinstance(car, QuarterCar):
+        raise BadType(f"car must be a QuarterCar (for example mrsuspension.load_vehicle('passenger-car')), "
+                      f"got {type(car).__name__}")
+    if not isinstance(damper, Damper):
+        raise BadType(f"damper must be a Damper (for example mrsuspension.load_damper('spencer1997')), "
+                      f"got {type(damper).__name__}")
+
+
 class QuarterCarModel:
     """A quarter car with a damper: one symbolic DAE.
 
@@ -223,12 +236,7 @@ class QuarterCarModel:
     """
 
     def __init__(self, car: QuarterCar, damper: Damper, road=None, *, parallel_damping: bool | None = None):
-        if not isinstance(car, QuarterCar):
-            raise TypeError(f"car must be a QuarterCar (for example load_vehicle('thesis')), "
-                            f"got {type(car).__name__}")
-        if not isinstance(damper, Damper):
-            raise TypeError(f"damper must be a Damper (for example load_damper('spencer1997')), "
-                            f"got {type(damper).__name__}")
+        check_car_and_damper(car, damper)
         self.car, self.damper, self.road = car, damper, road
         self.parallel_damping = ((damper.model != "passive" and car.parallel_damping) if parallel_damping is None
                                  else bool(parallel_damping))

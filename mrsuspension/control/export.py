@@ -199,20 +199,14 @@ def build(name: str, car=None, damper=None, *, period: float = 1e-3,
         without an identified command range, a bad period.
     """
     from ..compare import controller_by_name
-    from ..dampers import Damper
     from ..presets import load_damper, load_vehicle
-    from ..vehicle import QuarterCar, QuarterCarModel
+    from ..vehicle import QuarterCarModel, check_car_and_damper
 
     _check_name(name)
     period = positive_number("period", period, "s")
     car = load_vehicle(DEFAULT_VEHICLE) if car is None else car
     damper = load_damper(DEFAULT_DAMPER) if damper is None else damper
-    if not isinstance(car, QuarterCar):
-        raise BadType(f"car must be a QuarterCar (mrsuspension.load_vehicle('passenger-car')), "
-                      f"got {type(car).__name__}")
-    if not isinstance(damper, Damper):
-        raise BadType(f"damper must be a Damper (mrsuspension.load_damper('spencer1997')), "
-                      f"got {type(damper).__name__}")
+    check_car_and_damper(car, damper)
     spec = damper.command
     if not spec.identified or spec.kind not in ("voltage", "current"):
         raise BadInput(f"damper {damper.name!r} takes no command with an identified range (its command is "

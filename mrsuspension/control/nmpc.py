@@ -89,7 +89,7 @@ from ..checks import BadInput, BadType, finite_number, positive_integer, positiv
 from ..dampers import Damper
 from ..integrate import _NEWTON_OPTIONS, SDIRK_GAMMA
 from ..native import native
-from ..vehicle import QuarterCar, QuarterCarModel
+from ..vehicle import QuarterCar, QuarterCarModel, check_car_and_damper
 from .laws import Controller, DamperLaw, SystemLaw
 from .linear import DEFAULT_FORCE_WEIGHT, lqr
 from .mpc import _SOLVER_OPTIONS, SOLVER_PREFERENCE, MPCError, available_solvers, discretize
@@ -152,12 +152,7 @@ class NMPC:
     def __init__(self, car, damper, horizon=DEFAULT_HORIZON, period=1e-3, *, substeps=1, weights=None,
                  force_weight=DEFAULT_FORCE_WEIGHT, parallel_damping=None, solver=None, regularisation=None,
                  native_code=True):
-        if not isinstance(car, QuarterCar):
-            raise BadType(f"car must be a QuarterCar (mrsuspension.load_vehicle('passenger-car')), "
-                          f"got {type(car).__name__}")
-        if not isinstance(damper, Damper):
-            raise BadType(f"damper must be a Damper (mrsuspension.load_damper('spencer1997-passenger-car')), "
-                          f"got {type(damper).__name__}")
+        check_car_and_damper(car, damper)
         spec = damper.command
         if not spec.identified or spec.kind == "none" or not spec.max > spec.min:
             raise BadInput(f"damper {damper.name!r}: the NMPC plans the damper's command within its identified "
