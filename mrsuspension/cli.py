@@ -919,11 +919,25 @@ def main(argv=None) -> int:
             previous[sig] = signal.signal(sig, _on_signal)
         except ValueError:
             break
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda info: _unraisable(info, hook)
     try:
         return _run(argv)
     finally:
+        sys.unraisablehook = hook
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+def _unraisable(info, hook) -> None:
+    # A signal that lands in a finaliser (a weakref callback, a __del__)
+    # raises there, where Python can only print the exception and go on.
+    # The flag _on_signal set still ends the run at its next check, so the
+    # interrupt is not lost: only the noise is dropped. Anything else is
+    # shown as Python shows it.
+    if _SIGNALLED["signal"] is not None and isinstance(info.exc_value, KeyboardInterrupt):
+        return
+    hook(info)
 
 
 def _run(argv) -> int:

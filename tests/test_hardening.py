@@ -410,6 +410,43 @@ def test_a_signal_inside_code_compiled_from_text_ends_with_the_signals_status(tm
     assert "Traceback" not in p.stderr, p.stderr
 
 
+_SIGNAL_IN_FINALISER = """
+import gc, os, signal, sys, time, weakref
+from mrsuspension import cli
+
+class Thing:
+    pass
+
+def command(args):
+    # as CI once saw: the handler ran inside a WeakKeyDictionary's callback,
+    # where Python prints the KeyboardInterrupt as "Exception ignored" and goes on
+    thing = Thing()
+    weakref.finalize(thing, lambda: [os.kill(os.getpid(), signal.{sig}), time.sleep(0.05)])
+    del thing
+    gc.collect()
+    print("the run went on after the finaliser", file=sys.stderr)
+    cli._stop_if_signalled()
+    return 0
+
+cli._controllers = command
+sys.exit(cli.main(["controllers"]))
+"""
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_inside_a_finaliser_ends_the_run_without_noise(tmp_path, sig, code):
+    """A signal that lands in a finaliser cannot raise there; the run still
+    ends at its next check, with the signal's status and no "Exception
+    ignored" traceback."""
+    (tmp_path / "signal_in_finaliser").mkdir()
+    (tmp_path / "signal_in_finaliser" / "__main__.py").write_text(_SIGNAL_IN_FINALISER.format(sig=sig.name))
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    p = subprocess.run([sys.executable, "-m", "signal_in_finaliser"], cwd=tmp_path, env=env, capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == code, (p.returncode, p.stderr)
+    assert "the run went on after the finaliser" in p.stderr and "no file written" in p.stderr, p.stderr
+    assert "Traceback" not in p.stderr and "Exception ignored" not in p.stderr, p.stderr
+
 # --- property: each input runs or is refused before work with a message --------------------
 
 #: Values a user would type for compare's flags, good and bad, capped so that
