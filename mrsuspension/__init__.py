@@ -9,23 +9,27 @@ SDIRK for the closed loop and the fit, whose Jacobians need a step that
 does not change with the parameters.
 """
 
-from .dae import DAE, Variable
-from .dampers import catalogue, damper
-from .integrate import Kernel, SimulationError
-from .parameters import Parameter, ParameterError, Parameters
-from .presets import PresetError, list_presets, load_damper, load_vehicle, quarter_car
-from .roads import bump, flat, iso8608, random_road, road, step
-from .simulate import SimulationResult, simulate, time_grid
-from .vehicle import QuarterCar, QuarterCarModel
-
 __version__ = "0.1.0"
 
-#: More of the library's face, imported when first used (``ms.closed_loop``,
-#: ``ms.predict``...): ``import mrsuspension`` stays as cheap as the CLI's
-#: start-up needs. ``fit``, ``compare`` and ``loops`` are not here yet: their
-#: modules have their names, and a package attribute cannot be both (``import
-#: mrsuspension.fit as F`` would then give the function).
+#: The library's face, each name imported from its module when first used
+#: (``ms.simulate``, ``ms.closed_loop``...): ``import mrsuspension`` loads
+#: neither CasADi nor numpy, so the command line installs its Ctrl-C and
+#: SIGTERM handling within milliseconds of starting, before the heavy
+#: imports (a signal during them ends the command as any other), and a
+#: notebook pays only for what it uses. ``fit``, ``compare`` and ``loops``
+#: are not here yet: their modules have their names, and a package
+#: attribute cannot be both (``import mrsuspension.fit as F`` would then
+#: give the function).
 _LAZY = {
+    "DAE": ".dae", "Variable": ".dae", "catalogue": ".dampers", "damper": ".dampers",
+    "Kernel": ".integrate", "SimulationError": ".integrate",
+    "Parameter": ".parameters", "ParameterError": ".parameters", "Parameters": ".parameters",
+    "PresetError": ".presets", "list_presets": ".presets", "load_damper": ".presets",
+    "load_vehicle": ".presets", "quarter_car": ".presets",
+    "bump": ".roads", "flat": ".roads", "iso8608": ".roads", "random_road": ".roads", "road": ".roads",
+    "step": ".roads",
+    "SimulationResult": ".simulation", "simulate": ".simulation", "time_grid": ".simulation",
+    "QuarterCar": ".vehicle", "QuarterCarModel": ".vehicle",
     "closed_loop": ".control.closed_loop", "controller": ".control.laws", "linearize": ".control.linear",
     "lqr": ".control.linear", "mpc": ".control.mpc", "predict": ".fit", "read": ".datasets",
     "sine_tests": ".datasets", "random_test": ".datasets", "held_out": ".validation",
@@ -39,14 +43,16 @@ def __getattr__(name):
         value = getattr(importlib.import_module(_LAZY[name], __name__), name)
         globals()[name] = value
         return value
+    if name.isidentifier() and not name.startswith("_"):
+        # a submodule by its name (ms.roads.Bump), as when the face imported them all
+        import importlib
+        import importlib.util
+        if importlib.util.find_spec(f"{__name__}.{name}") is not None:
+            return importlib.import_module(f"{__name__}.{name}")
     raise AttributeError(f"module 'mrsuspension' has no attribute {name!r}")
 
 
 def __dir__():
     return sorted(set(globals()) | set(_LAZY))
 
-__all__ = ["DAE", "Variable", "Parameter", "Parameters", "ParameterError", "PresetError",
-           "QuarterCar", "QuarterCarModel", "quarter_car", "catalogue", "damper",
-           "load_damper", "load_vehicle", "list_presets", "bump", "step", "flat", "random_road",
-           "iso8608", "road", "simulate", "SimulationResult", "SimulationError", "Kernel", "time_grid",
-           *_LAZY]
+__all__ = [*_LAZY]

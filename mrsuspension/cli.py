@@ -307,7 +307,7 @@ def _simulate(args) -> int:
     from .plotting import Envelope, figure_bytes, plot_simulation
     from .presets import load_damper, load_vehicle
     from .roads import road as make_road
-    from .simulate import _steps, signal_units, simulate
+    from .simulation import _steps, signal_units, simulate
     from .vehicle import QuarterCarModel
 
     car = load_vehicle(args.vehicle)

@@ -43,7 +43,7 @@ Only implicit ones are IDAS unknowns. CVODES needs no derivative to restart.
 
 A restart costs about 15 solver steps (a BDF method starts at first order
 with small steps); a command that changes at every 1 ms sample therefore
-costs about 15 times a constant one (see :func:`~mrsuspension.simulate.simulate`).
+costs about 15 times a constant one (see :func:`~mrsuspension.simulation.simulate`).
 Each restart's error is within the tolerance, but a thousand of them add
 up to more than one uninterrupted run's (measured: 17 times on the wheel
 velocity of a Bingham car at rtol 1e-9), still at the tolerance's order,

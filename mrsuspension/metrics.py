@@ -6,7 +6,7 @@ The building blocks are small pure functions on numpy arrays (:func:`peak`,
 :func:`steady_state_error`, :func:`comfort_class`). :class:`MetricsAccumulator`
 computes every metric from consecutive chunks of a run in bounded memory (an
 hour at 1 kHz need not be kept), and :func:`metrics` feeds it a whole
-:class:`~mrsuspension.simulate.SimulationResult` as one chunk, so both give
+:class:`~mrsuspension.simulation.SimulationResult` as one chunk, so both give
 the same numbers. :class:`SosFilter` is the numpy filter behind the Wk
 weighting (no scipy import: the command-line tool starts faster). Everything
 is SI.

@@ -72,7 +72,7 @@ from .loops import loop
 from .metrics import settling_time, transient_reference
 from .presets import list_presets, load_damper, load_vehicle
 from .roads import Road, bump, random_road, step
-from .simulate import simulate
+from .simulation import simulate
 from .vehicle import QuarterCar
 
 __all__ = ["reproduce", "run", "check_directory", "ThesisReport", "Table", "Row", "Cell", "ThesisModel",

@@ -20,7 +20,6 @@ about refusals, not patience.
 from __future__ import annotations
 
 import contextlib
-import importlib
 import io
 import math
 import os
@@ -46,7 +45,7 @@ from mrsuspension.parameters import ParameterError
 from mrsuspension.roads import check_road_step, sampled
 from mrsuspension.vehicle import QuarterCarModel
 
-sim_module = importlib.import_module("mrsuspension.simulate")
+from mrsuspension import simulation as sim_module
 
 #: What ``available_memory`` says where a test needs a known machine.
 MACHINE = 8e9

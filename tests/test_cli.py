@@ -242,11 +242,9 @@ def test_a_solver_failure_names_only_the_commands_own_flags(monkeypatch, capsys)
     """The integrator's advice speaks the library's names (max_steps,
     rtol/atol): compare, which has none of them as flags, says they are
     library arguments; simulate names its --rtol and --atol as flags."""
-    import importlib
-
     import mrsuspension.compare
     from mrsuspension.cli import main
-    sim_module = importlib.import_module("mrsuspension.simulate")  # the module, not the package's function
+    from mrsuspension import simulation as sim_module
     from mrsuspension.integrate import _ADVICE as ADVICE, SimulationError
 
     def fails(*args, **kwargs):

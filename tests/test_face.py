@@ -35,3 +35,14 @@ def test_the_face_costs_nothing_at_import_and_unknown_names_are_refused():
 def test_a_module_import_still_gives_the_module():
     import mrsuspension.fit as fit_module
     assert hasattr(fit_module, "FitResult") and callable(ms.predict)
+
+
+def test_the_command_line_starts_without_casadi_and_the_face_still_has_everything():
+    """The command's signal handling is in place before the heavy imports:
+    ``mrsuspension.cli`` loads no CasADi; the face's names and submodules
+    are there on first use, in a fresh interpreter."""
+    code = ("import sys, mrsuspension.cli; print('casadi' in sys.modules); "
+            "import mrsuspension as ms; print(ms.roads.Bump.__name__, callable(ms.simulate), "
+            "ms.simulate.__module__, ms.DAE.__name__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["False", "Bump", "True", "mrsuspension.simulation", "DAE"], out

@@ -364,12 +364,13 @@ def _interrupt(argv, folder, sig, after):
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["SIGINT", "SIGTERM"])
 @pytest.mark.parametrize("argv, after", [
+    (["thesis", "--out", "th", "--duration", "1"], 0.0),  # in the heavy imports (CasADi, numpy), after the handlers
     (["thesis", "--out", "th", "--duration", "1"], 0.5),  # in the imports main does (exec of text among them)
     (["thesis", "--out", "th", "--duration", "1"], 4.0),
     (["compare", "--road", "bump", "--duration", "1", "--json", "c.json", "--report", "rep"], 2.0),
     (["identify", os.path.join(ROOT, "identification", "data", "mr-damper-sine-tests"), "--model", "modified-bouc-wen",
       "--json", "f.json", "--out", "f.toml", "--plot", "f.png"], 4.0),
-], ids=["thesis-early", "thesis-late", "compare", "identify"])
+], ids=["thesis-at-once", "thesis-early", "thesis-late", "compare", "identify"])
 def test_a_signal_ends_the_command_with_nothing_written(tmp_path, argv, after, sig, code):
     status, err = _interrupt(argv, tmp_path, sig, after)
     if status == 0:

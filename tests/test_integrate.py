@@ -11,7 +11,7 @@ from scipy.integrate import solve_ivp
 
 import mrsuspension as ms
 from mrsuspension.integrate import Kernel, SimulationError, check_tolerances
-from mrsuspension.simulate import time_grid
+from mrsuspension.simulation import time_grid
 from mrsuspension.vehicle import QuarterCarModel
 
 
@@ -259,8 +259,7 @@ def test_chunked_run_matches_an_independent_scipy_integration(car, spencer):
 def test_batched_one_sample_segments_equal_one_by_one(car, spencer, monkeypatch):
     """A command changing at every sample runs in blocks inside CasADi; the
     numbers are those of integrating each interval on its own."""
-    import importlib
-    sim = importlib.import_module("mrsuspension.simulate")  # the module: ms.simulate is the function
+    from mrsuspension import simulation as sim
 
     model = QuarterCarModel(car, spencer, ms.bump(start=0.1))
     t = time_grid(0.6, 1e-3)

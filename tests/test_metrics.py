@@ -12,7 +12,7 @@ from scipy.optimize import brentq
 
 import mrsuspension as ms
 from mrsuspension import metrics as M
-from mrsuspension.simulate import time_grid
+from mrsuspension.simulation import time_grid
 
 
 # -- elementary statistics ------------------------------------------------------

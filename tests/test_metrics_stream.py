@@ -17,7 +17,7 @@ from scipy import signal
 
 import mrsuspension as ms
 from mrsuspension import metrics as M
-from mrsuspension.simulate import time_grid
+from mrsuspension.simulation import time_grid
 from mrsuspension.vehicle import GRAVITY
 
 # -- the numpy SOS filter -----------------------------------------------------------

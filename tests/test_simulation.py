@@ -1,8 +1,7 @@
-"""Tests of mrsuspension.simulate: IDAS/CVODES runs, commands, errors, results."""
+"""Tests of mrsuspension.simulation: IDAS/CVODES runs, commands, errors, results."""
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
 
@@ -12,10 +11,10 @@ import pytest
 
 import mrsuspension as ms
 from mrsuspension.dampers.base import CommandSpec
-from mrsuspension.simulate import command_samples, time_grid
+from mrsuspension.simulation import command_samples, time_grid
 from mrsuspension.vehicle import SIGNALS, QuarterCarModel
 
-sim_module = importlib.import_module("mrsuspension.simulate")
+from mrsuspension import simulation as sim_module
 
 
 @pytest.fixture(scope="module")
@@ -460,8 +459,7 @@ def test_on_chunk_streams_every_sample_once_in_order(car, spencer):
     for name in [*r.states, *r.signals]:
         np.testing.assert_array_equal(np.concatenate([c[1][name] for c in chunks]), r[name], err_msg=name)
     assert set(chunks[0][1]) == set(r.states) | set(r.signals)
-    assert set(ms.simulate.__module__ and __import__("mrsuspension.simulate", fromlist=["signal_units"])
-               .signal_units(r.model)) == set(chunks[0][1])
+    assert set(sim_module.signal_units(r.model)) == set(chunks[0][1])
 
 
 def test_chunk_size_does_not_change_the_result(car, spencer, monkeypatch):
