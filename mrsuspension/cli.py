@@ -519,15 +519,18 @@ def _compare(args) -> int:
     failed = [r for r in result.runs if r.error is not None]
     for r in failed:
         print(f"failed: {r.controller} on {r.road} seed {r.seed}: {r.error}", file=sys.stderr)
-    if "--json" in paths:
-        with outputs(args.overwrite, before_commit=_stop_if_signalled) as out:
+    written = []
+    with outputs(args.overwrite, before_commit=_stop_if_signalled) as out:  # --json and --report all or none
+        if "--json" in paths:
             out.write_bytes(paths["--json"], json.dumps(result.to_dict(summary=True), allow_nan=False).encode())
+        if args.report is not None:
+            from .report import write_report
+            _stop_if_signalled()
+            written = write_report(result, args.report, title=f"vehicle {car.name}, damper {damper.name} "
+                                                              f"({damper.model})", overwrite=args.overwrite, out=out)
+    if "--json" in paths:
         print(f"wrote {paths['--json']}")
     if args.report is not None:
-        from .report import write_report
-        _stop_if_signalled()
-        written = write_report(result, args.report, title=f"vehicle {car.name}, damper {damper.name} "
-                                                          f"({damper.model})", overwrite=args.overwrite)
         print(f"wrote {args.report}: {', '.join(p.name for p in written)}")
     if failed:
         print(f"mrsuspension compare: error: {len(failed)} of {len(result.runs)} runs failed (above); the table and "
@@ -729,9 +732,10 @@ def _fit(args) -> int:
         return 1
     with outputs(args.overwrite, before_commit=_stop_if_signalled) as out:
         _write_fit_outputs(out, paths, payload, result.plot)
-        if "--out" in paths:
-            _stop_if_signalled()
-            print(f"wrote {result.to_preset(paths['--out'], overwrite=args.overwrite, held_out=later)}")
+        if "--out" in paths:  # the preset with the others, all or none
+            result.to_preset(paths["--out"], overwrite=args.overwrite, held_out=later, out=out)
+    if "--out" in paths:
+        print(f"wrote {paths['--out']}")
     return 0
 
 

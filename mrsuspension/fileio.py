@@ -377,6 +377,8 @@ class Outputs:
         self._entries: list[_Entry] = []
         self._failed: str | None = None
         self._done = False
+        self._folders: list[Path] = []  # created by mkdir, outermost first
+        self._committed = False
 
     # -- writing --------------------------------------------------------
 
@@ -410,6 +412,21 @@ class Outputs:
             self._entries.remove(entry)
             self._failed = str(entry.target)
             raise
+
+    def mkdir(self, path) -> Path:
+        """Create folder ``path`` (with missing parents) for files of this
+        transaction; if the transaction does not commit, the folders it
+        created are removed again (those still empty). Returns ``Path(path)``."""
+        if self._done:
+            raise RuntimeError("this output transaction is already committed or aborted")
+        folder = Path(path)
+        missing, p = [], Path(os.path.abspath(folder))
+        while not os.path.lexists(p) and p != p.parent:
+            missing.append(p)
+            p = p.parent
+        folder.mkdir(parents=True, exist_ok=True)
+        self._folders.extend(reversed(missing))
+        return folder
 
     def write_bytes(self, path, data) -> Path:
         """Write ``data`` (bytes-like) as the whole of ``path``; return ``Path(path)``."""
@@ -464,14 +481,23 @@ class Outputs:
                 if e.backup:
                     _unlink_quietly(e.backup)
             _sync_folders({e.target.parent for e in self._entries})
+            self._committed = True
         finally:
             self.abort()
 
     def abort(self) -> None:
-        """Remove every temporary file; no target is touched. Idempotent."""
+        """Remove every temporary file, and, unless the transaction committed,
+        the folders :meth:`mkdir` created; no target is touched. Idempotent."""
         self._done = True
         for e in self._entries:
             e.discard()
+        if not self._committed:
+            for folder in reversed(self._folders):  # innermost first: leave no empty folder behind
+                try:
+                    os.rmdir(folder)
+                except OSError:
+                    break
+            self._folders = []
 
     def __enter__(self) -> Outputs:
         return self

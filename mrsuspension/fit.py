@@ -966,7 +966,7 @@ class FitResult:
         return (float(v.min()), float(v.max())), (float(x.min()), float(x.max()))
 
     def to_preset(self, path, *, name: str | None = None, description: str = "", overwrite: bool = False,
-                  held_out: "Prediction | None" = None):
+                  held_out: "Prediction | None" = None, out=None):
         """Write the fitted damper as a preset in the ``models/`` format.
 
         Its ``source`` names the data and the fit; its ``[provenance]`` table
@@ -976,7 +976,10 @@ class FitResult:
         reader sees how good it is. The command's unit and range are the
         data's. Written atomically; an existing file is not replaced unless
         ``overwrite``. ``held_out``: a prediction of tests not fitted
-        (:func:`predict`), recorded as the preset's validation.
+        (:func:`predict`), recorded as the preset's validation. ``out``: a
+        transaction of other files (:func:`mrsuspension.fileio.outputs`) to
+        write the preset in, placed all or none with them when it commits;
+        by default the preset is its own.
 
         Returns
         -------
@@ -1033,8 +1036,11 @@ class FitResult:
         if held_out is not None:
             lines += ["", "[provenance.held_out_nrmse_percent]"]
             lines += [f"{_toml(k)} = {float(v)!r}" for k, v in held_out.nrmse.items()]
-        with outputs(overwrite) as out:
-            out.write_bytes(target, ("\n".join(lines) + "\n").encode())
+        data = ("\n".join(lines) + "\n").encode()
+        if out is not None:
+            return out.write_bytes(target, data)
+        with outputs(overwrite) as own:
+            own.write_bytes(target, data)
         return target
 
     def plot(self, datasets=None, prediction: "Prediction | None" = None):

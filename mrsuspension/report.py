@@ -137,22 +137,12 @@ def _existing_ancestor(folder: Path) -> Path:
     return p
 
 
-def _missing_folders(folder: Path) -> list[Path]:
-    """The folders ``mkdir(parents=True)`` will create, outermost first."""
-    out = []
-    p = Path(os.path.abspath(folder))
-    while not os.path.lexists(p) and p != p.parent:
-        out.append(p)
-        p = p.parent
-    return out[::-1]
-
-
 # --------------------------------------------------------------------------
 # the report
 
 
 def write_report(comparison: Comparison, directory, *, title: str | None = None,
-                 overwrite: bool = False) -> list[Path]:
+                 overwrite: bool = False, out=None) -> list[Path]:
     """Write a controller comparison as a report folder.
 
     Parameters
@@ -169,6 +159,11 @@ def write_report(comparison: Comparison, directory, *, title: str | None = None,
     overwrite : bool
         Replace existing report files. Without it, any of
         :data:`REPORT_FILES` in the folder is refused.
+    out : mrsuspension.fileio.Outputs, optional
+        A transaction of other files (the command's ``--json``, say) to
+        write the report in: its files are placed, and its folder kept,
+        when that transaction commits, all or none with the others. By
+        default the report is its own transaction.
 
     Returns
     -------
@@ -209,22 +204,16 @@ def write_report(comparison: Comparison, directory, *, title: str | None = None,
     stale = [n for n in ("time-responses.png", "commands.png") if n not in figures and (folder / n).exists()]
     text = _markdown(comparison, title, traced, list(figures), stale).encode("utf-8")
 
-    created = _missing_folders(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    written = []
-    try:
-        with outputs(overwrite) as out:
-            written.append(out.write_bytes(folder / "report.md", text))
-            written.append(out.write_bytes(folder / "comparison.json", data))
-            for name, png in figures.items():
-                written.append(out.write_bytes(folder / name, png))
-    except BaseException:
-        for p in reversed(created):  # leave no empty folder behind
-            try:
-                os.rmdir(p)
-            except OSError:
-                break
-        raise
+    if out is None:
+        with outputs(overwrite) as own:
+            return _write_files(own, folder, text, data, figures)
+    return _write_files(out, folder, text, data, figures)
+
+
+def _write_files(out, folder: Path, text: bytes, data: bytes, figures: dict) -> list[Path]:
+    out.mkdir(folder)  # removed again, if created, when the transaction does not commit
+    written = [out.write_bytes(folder / "report.md", text), out.write_bytes(folder / "comparison.json", data)]
+    written += [out.write_bytes(folder / name, png) for name, png in figures.items()]
     return written
 
 

@@ -528,22 +528,10 @@ class ThesisReport:
                  "thesis.json": json.dumps(self.to_dict(), allow_nan=False, indent=1).encode(),
                  **self.figures()}
         folder = paths[OUTPUT_FILES[0]].parent
-        created = not folder.exists()
-        try:
-            if created:
-                folder.mkdir()
-            with outputs(overwrite) as out:
-                for name in OUTPUT_FILES:
-                    out.write_bytes(paths[name], blobs[name])
-                if before_commit is not None:
-                    before_commit()
-        except BaseException:
-            if created:  # leave no empty folder behind
-                try:
-                    folder.rmdir()
-                except OSError:
-                    pass
-            raise
+        with outputs(overwrite, before_commit=before_commit) as out:
+            out.mkdir(folder)  # removed again, if created, when the files cannot all be placed
+            for name in OUTPUT_FILES:
+                out.write_bytes(paths[name], blobs[name])
         return [paths[name] for name in OUTPUT_FILES]
 
 

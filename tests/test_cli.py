@@ -258,3 +258,37 @@ def test_a_solver_failure_names_only_the_commands_own_flags(monkeypatch, capsys)
     assert main(["simulate", "--road", "bump", "--duration", "1"]) == 1
     err = capsys.readouterr().err
     assert "--rtol and --atol" in err and "max_steps: an argument of the library call" in err
+
+
+def _placing_fails_for(monkeypatch, suffix):
+    """Placing any output file named ``*suffix`` fails as a full disk would."""
+    import errno
+
+    from mrsuspension import fileio
+    link = fileio._link_new
+
+    def failing(tmp, target):
+        if str(target).endswith(suffix):
+            raise OSError(errno.ENOSPC, "No space left on device", str(target))
+        return link(tmp, target)
+    monkeypatch.setattr(fileio, "_link_new", failing)
+
+
+def test_compare_writes_its_json_and_its_report_all_or_none(in_tmp, monkeypatch, capsys):
+    """One transaction: a report that cannot be placed takes the --json with
+    it, and the report's folder, created for it, is removed again."""
+    _placing_fails_for(monkeypatch, "trade-off.png")
+    assert main(["compare", "--road", "bump", "--duration", "0.5", "--controllers", "passive", "skyhook+ideal",
+                 "--json", "c.json", "--report", "rep/inner"]) == 1
+    assert "none was written" in capsys.readouterr().err
+    assert sorted(os.listdir(".")) == [], os.listdir(".")
+
+
+def test_identify_writes_its_preset_with_its_other_outputs_all_or_none(in_tmp, monkeypatch, capsys):
+    """The preset (--out) is placed with --json and --plot or not at all."""
+    data = os.path.join(os.path.dirname(__file__), "..", "identification", "data", "mr-damper-sine-tests",
+                        "10mm1Hz1A.txt")
+    _placing_fails_for(monkeypatch, ".json")
+    assert main(["identify", data, "--model", "bingham", "--out", "b.toml", "--json", "b.json"]) == 1
+    assert "none was written" in capsys.readouterr().err
+    assert sorted(os.listdir(".")) == [], os.listdir(".")

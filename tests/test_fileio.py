@@ -592,3 +592,21 @@ def test_csv_of_float64_columns_round_trips_exactly(compiled, monkeypatch):
     back = np.array([[float(x) for x in line.split(",")] for line in lines[1:]])
     assert _bits_equal(back[:, 0], c) and _bits_equal(back[:, 1], a)
     assert np.isnan(back[70, 2]) and _bits_equal(np.delete(back[:, 2], 70), np.delete(b, 70))
+
+
+def test_a_transactions_folders_are_removed_unless_it_commits(tmp_path):
+    """Folders made for a transaction's files go when it does not commit,
+    innermost first and only those it created; they stay when it commits."""
+    from mrsuspension.fileio import outputs
+    kept = tmp_path / "kept"
+    kept.mkdir()
+    with pytest.raises(RuntimeError, match="planted"):
+        with outputs() as out:
+            out.mkdir(kept / "a" / "b")
+            out.write_bytes(kept / "a" / "b" / "x.txt", b"x")
+            raise RuntimeError("planted")
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["kept"]
+    with outputs() as out:
+        out.mkdir(kept / "a" / "b")
+        out.write_bytes(kept / "a" / "b" / "x.txt", b"x")
+    assert (kept / "a" / "b" / "x.txt").read_bytes() == b"x"

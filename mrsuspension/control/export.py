@@ -1073,24 +1073,9 @@ def export(name: str, out, *, car=None, damper=None, period: float = 1e-3, paral
     _check_name(name)
     folder = _check_out(out, force)
     made = build(name, car, damper, period=period, parallel_damping=parallel_damping)
-    created = []
-    p = Path(os.path.abspath(folder))
-    while not os.path.lexists(p) and p != p.parent:
-        created.append(p)
-        p = p.parent
-    folder.mkdir(parents=True, exist_ok=True)
-    written = []
-    try:
-        with outputs(force) as o:
-            for fname, data in made.files.items():
-                written.append(o.write_bytes(folder / fname, data))
-    except BaseException:
-        for q in created:  # innermost first: leave no empty folder behind
-            try:
-                os.rmdir(q)
-            except OSError:
-                break
-        raise
+    with outputs(force) as o:
+        o.mkdir(folder)  # removed again, if created, when the files cannot all be placed
+        written = [o.write_bytes(folder / fname, data) for fname, data in made.files.items()]
     return written
 
 
