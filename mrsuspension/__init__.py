@@ -21,10 +21,11 @@ __version__ = "0.1.0"
 #: attribute cannot be both (``import mrsuspension.fit as F`` would then
 #: give the function).
 _LAZY = {
+    "MRSuspensionError": ".checks", "BadInput": ".checks",
     "DAE": ".dae", "Variable": ".dae", "catalogue": ".dampers", "damper": ".dampers",
     "Kernel": ".integrate", "SimulationError": ".integrate",
     "Parameter": ".parameters", "ParameterError": ".parameters", "Parameters": ".parameters",
-    "PresetError": ".presets", "list_presets": ".presets", "load_damper": ".presets",
+    "PresetError": ".presets", "FitError": ".fit", "MPCError": ".control.mpc", "list_presets": ".presets", "load_damper": ".presets",
     "load_vehicle": ".presets", "quarter_car": ".presets",
     "bump": ".roads", "flat": ".roads", "iso8608": ".roads", "random_road": ".roads", "road": ".roads",
     "step": ".roads",

@@ -15,11 +15,20 @@ import numbers
 
 import numpy as np
 
-__all__ = ["BadInput", "BadType", "is_number", "finite_number", "positive_number", "positive_integer",
+__all__ = ["MRSuspensionError", "BadInput", "BadType", "is_number", "finite_number", "positive_number", "positive_integer",
            "bounded_integer", "available_memory", "refuse_memory", "MEMORY_SHARE"]
 
 
-class BadInput(ValueError):
+class MRSuspensionError(Exception):
+    """The base of every error the library raises on purpose: refused input
+    (:class:`BadInput`, a ``ValueError``), a failed solver
+    (:class:`~mrsuspension.integrate.SimulationError`,
+    :class:`~mrsuspension.fit.FitError`, :class:`~mrsuspension.control.mpc.MPCError`,
+    each a ``RuntimeError``). ``except MRSuspensionError`` tells them from
+    a bug, which raises anything else."""
+
+
+class BadInput(MRSuspensionError, ValueError):
     """An argument refused before any work: its message names the argument
     and the expected form."""
 

@@ -63,7 +63,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .checks import BadInput, BadType, positive_integer, positive_number
+from .checks import BadInput, BadType, MRSuspensionError, positive_integer, positive_number
 from .dampers import Damper, damper as make_damper
 from .dampers.base import CommandSpec
 from .datasets import Dataset, DatasetError, check as check_dataset
@@ -94,7 +94,7 @@ STARTS = {"modified-bouc-wen": "spencer1997", "bingham": "thesis-bingham"}
 CONVERGED = "Converged_Step_Below_Stderr"
 
 
-class FitError(RuntimeError):
+class FitError(MRSuspensionError, RuntimeError):
     """Ipopt did not find a fit: its status, and what to try."""
 
     def __init__(self, status: str, advice: str):

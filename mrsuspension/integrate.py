@@ -67,7 +67,7 @@ from collections import OrderedDict
 import casadi as ca
 import numpy as np
 
-from .checks import BadInput, BadType, _float, _shown, positive_integer, positive_number
+from .checks import BadInput, BadType, MRSuspensionError, _float, _shown, positive_integer, positive_number
 from .dae import DAE
 
 __all__ = ["Kernel", "SimulationError", "SOLVERS", "check_tolerances", "RESTART_SCALE", "fixed_step",
@@ -108,7 +108,7 @@ _ADVICE = {
 _STAT_KEYS = ("nsteps", "nfevals", "nlinsetups", "netfails", "nniters", "nncfails")
 
 
-class SimulationError(RuntimeError):
+class SimulationError(MRSuspensionError, RuntimeError):
     """The integrator failed; carries its status, when, and what to try.
 
     Attributes

@@ -46,3 +46,28 @@ def test_the_command_line_starts_without_casadi_and_the_face_still_has_everythin
             "ms.simulate.__module__, ms.DAE.__name__)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["False", "Bump", "True", "mrsuspension.simulation", "DAE"], out
+
+
+def test_every_error_the_library_raises_on_purpose_has_one_base():
+    """Each exception class defined in the package derives from
+    ``ms.MRSuspensionError`` and keeps its builtin kind (refusals are
+    ``ValueError``, solver failures ``RuntimeError``)."""
+    import importlib
+    import inspect
+    import pkgutil
+    found = {}
+    for info in pkgutil.walk_packages(ms.__path__, "mrsuspension."):
+        if info.name.endswith("__main__"):
+            continue
+        module = importlib.import_module(info.name)
+        for name, obj in vars(module).items():
+            if (inspect.isclass(obj) and issubclass(obj, Exception) and not issubclass(obj, Warning)
+                    and obj.__module__ == info.name):
+                found[f"{info.name}.{name}"] = obj
+    assert len(found) >= 10, sorted(found)
+    outside = sorted(k for k, c in found.items() if not issubclass(c, ms.MRSuspensionError))
+    assert outside == [], outside
+    for name in ("SimulationError", "FitError", "MPCError"):
+        assert issubclass(getattr(ms, name), RuntimeError), name
+    for name in ("BadInput", "ParameterError", "PresetError"):
+        assert issubclass(getattr(ms, name), ValueError), name

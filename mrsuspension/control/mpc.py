@@ -93,7 +93,7 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from ..checks import BadInput, BadType, finite_number, positive_integer, positive_number, refuse_memory
+from ..checks import BadInput, BadType, MRSuspensionError, finite_number, positive_integer, positive_number, refuse_memory
 from ..vehicle import QuarterCar
 from .linear import LQRDesign, lqr
 
@@ -101,7 +101,7 @@ __all__ = ["MPCError", "mpc", "mpc_control", "mpc_law", "SemiActiveMPC", "Contro
            "available_solvers", "SOLVER_PREFERENCE", "CONSTRAINTS", "DEFAULT_HORIZON", "DEFAULT_PERIOD",
            "DEFAULT_FORCE_MAX", "FORCE_SCALE"]
 
-class MPCError(RuntimeError):
+class MPCError(MRSuspensionError, RuntimeError):
     """The MPC's optimiser failed, or none loads: its status, and no force.
 
     A ``RuntimeError`` (as before it had a type of its own), so code
