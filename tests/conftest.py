@@ -42,3 +42,45 @@ def in_tmp(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("MPLBACKEND", "Agg")
     return tmp_path
+
+
+#: The memory a test machine is said to have [bytes], whatever this one has.
+MACHINE = 8e9
+
+
+@pytest.fixture
+def small_machine(monkeypatch):
+    """A machine with :data:`MACHINE` bytes available: every module's own
+    reference to ``available_memory`` is replaced."""
+    import sys
+    for name, module in list(sys.modules.items()):
+        if name.startswith("mrsuspension") and hasattr(module, "available_memory"):
+            monkeypatch.setattr(module, "available_memory", lambda: MACHINE)
+
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Make any equilibrium solve, integrator or root finder construction,
+    road sampling, comparison run or thesis reproduction fail loudly: a
+    refusal under it proves the check came before the work."""
+    import casadi
+
+    from mrsuspension import compare, simulation, thesis
+    from mrsuspension.vehicle import QuarterCarModel
+
+    def boom(*args, **kwargs):
+        raise AssertionError("work started before the input was checked")
+    monkeypatch.setattr(QuarterCarModel, "equilibrium", boom)
+    monkeypatch.setattr(casadi, "integrator", boom)
+    monkeypatch.setattr(casadi, "rootfinder", boom)
+    monkeypatch.setattr(simulation, "sampled", boom)
+    monkeypatch.setattr(compare, "run_tasks", boom)
+    monkeypatch.setattr(compare, "closed_loop", boom)
+    monkeypatch.setattr(thesis, "reproduce", boom)
+
+
+@pytest.fixture(scope="module")
+def passive():
+    """The passive damper (a linear dashpot)."""
+    import mrsuspension as ms
+    return ms.load_damper("passive")

@@ -31,7 +31,6 @@ import warnings
 from decimal import Decimal
 from fractions import Fraction
 
-import casadi
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, event, given, settings
@@ -47,8 +46,7 @@ from mrsuspension.vehicle import QuarterCarModel
 
 from mrsuspension import simulation as sim_module
 
-#: What ``available_memory`` says where a test needs a known machine.
-MACHINE = 8e9
+from conftest import MACHINE  # what available_memory says where a test needs a known machine
 
 #: Exceptions a bad argument may raise from the library (SimulationError only
 #: for a valid input the solver cannot integrate, e.g. max_steps=1).
@@ -56,28 +54,6 @@ REFUSALS = (ValueError, TypeError, ParameterError, MemoryError)
 
 
 # --- fixtures and helpers -----------------------------------------------------------
-
-@pytest.fixture(scope="module")
-def passive():
-    return ms.load_damper("passive")
-
-
-@pytest.fixture
-def no_work(monkeypatch):
-    """Make any equilibrium solve, root finder, integrator or road sampling fail loudly."""
-    def boom(*args, **kwargs):
-        raise AssertionError("work started before the input was checked")
-    monkeypatch.setattr(QuarterCarModel, "equilibrium", boom)
-    monkeypatch.setattr(casadi, "integrator", boom)
-    monkeypatch.setattr(casadi, "rootfinder", boom)
-    monkeypatch.setattr(sim_module, "sampled", boom)
-
-
-@pytest.fixture
-def small_machine(monkeypatch):
-    """A machine with 8 GB available, whatever this one has."""
-    monkeypatch.setattr(sim_module, "available_memory", lambda: MACHINE)
-
 
 class Hang(AssertionError):
     pass

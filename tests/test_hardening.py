@@ -49,22 +49,6 @@ def sky():
     return controller("skyhook", "sfm")
 
 
-@pytest.fixture
-def no_work(monkeypatch):
-    """Any equilibrium solve, design of a controller, or run fails loudly."""
-    def boom(*args, **kwargs):
-        raise AssertionError("work started before the input was checked")
-    monkeypatch.setattr(QuarterCarModel, "equilibrium", boom)
-    monkeypatch.setattr(compare_module, "run_tasks", boom)
-    monkeypatch.setattr(compare_module, "closed_loop", boom)
-    monkeypatch.setattr(thesis, "reproduce", boom)
-
-
-@pytest.fixture
-def small_machine(monkeypatch):
-    monkeypatch.setattr(checks, "available_memory", lambda: MACHINE)
-
-
 # --- sizes: refused before work, with the estimate ----------------------------------------
 
 @pytest.mark.parametrize("kwargs, words", [

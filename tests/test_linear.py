@@ -24,11 +24,6 @@ INPUTS = ["command", "road_displacement", "road_velocity"]
 Q_STATES = ["suspension_deflection", "body_velocity", "tyre_deflection", "wheel_velocity"]
 
 
-@pytest.fixture(scope="module")
-def passive():
-    return ms.load_damper("passive")
-
-
 def _close(actual, desired, rel):
     """Entry-wise ``|actual - desired| <= rel * max|desired|``."""
     desired = np.asarray(desired)

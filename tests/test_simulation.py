@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import math
 
-import casadi
 import numpy as np
 import pytest
 
@@ -15,11 +14,6 @@ from mrsuspension.simulation import command_samples, time_grid
 from mrsuspension.vehicle import SIGNALS, QuarterCarModel
 
 from mrsuspension import simulation as sim_module
-
-
-@pytest.fixture(scope="module")
-def passive():
-    return ms.load_damper("passive")
 
 
 @pytest.fixture(scope="module")
@@ -238,16 +232,6 @@ def test_initial_override_signals_at_t0(car, passive):
 
 
 # -- bad input -------------------------------------------------------------------------
-
-@pytest.fixture
-def no_work(monkeypatch):
-    """Make any equilibrium solve or integrator construction fail loudly."""
-    def boom(*args, **kwargs):
-        raise AssertionError("work started before the input was checked")
-    monkeypatch.setattr(QuarterCarModel, "equilibrium", boom)
-    monkeypatch.setattr(casadi, "integrator", boom)
-    monkeypatch.setattr(casadi, "rootfinder", boom)
-
 
 @pytest.mark.parametrize("kwargs, match", [
     (dict(duration=-1.0), "duration"),
