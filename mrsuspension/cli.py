@@ -1,11 +1,12 @@
-"""Command line: ``mrsuspension simulate | loops | presets``.
+"""Command line: ``mrsuspension simulate | loops | compare | controllers | thesis |
+identify | predict | presets | export | tune``.
 
 A thin shell over the library: it parses, calls the same functions a
 notebook would, prints, and writes files. Every argument and every output
 path is checked before any simulation starts; output files are written all
 or none (:func:`mrsuspension.fileio.outputs`), never over a user's file
 unless ``--overwrite`` is given. Bad input ends with exit status 2 and one
-line naming it, a solver failure with status 1, Ctrl-C with status 130.
+line naming it, a solver failure with status 1, Ctrl-C with status 130 and SIGTERM with 143, nothing written.
 """
 
 from __future__ import annotations
@@ -336,7 +337,7 @@ def _simulate(args) -> int:
         if "--plot" in paths and not keep:
             envelopes[label] = Envelope(samples)
             main_sinks.append(envelopes[label])
-        with _road_in_flags(args, duration):
+        with _as_flags("dt", "duration", "speed"), _road_in_flags(args, duration):
             runs[label] = simulate(model, road=road, command=command, signals=keep,
                                    on_chunk=_fan_out(main_sinks), **opts)
         if not args.no_baseline and damper.model != "passive":
@@ -562,6 +563,9 @@ def _as_flags(*names):
 
 def _flag_words(text: str, names) -> str:
     text = re.sub(r"\bintegration='(\w+)'", r"--integration \1", text)
+    text = text.replace("QuarterCar(..., tyre='unilateral')", "--tyre unilateral")
+    if "dt" in names:  # simulate: its signals are kept only for --json or an .npz --signals
+        text = text.replace("keep only the metrics (signals=False)", "keep only the metrics (no --json)")
     for name in names:
         flag = "--" + name.replace("_", "-")
         text = re.sub(rf"(?<![-\w'\"./])(?<![Dd]ask ){re.escape(name)}(?![\w'\"(\[])( = |=)?",

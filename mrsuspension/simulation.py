@@ -295,8 +295,8 @@ def _refuse_if_too_large(samples: int, signals: int, keep: bool) -> None:
         raise MemoryError(
             f"this run has {samples:.4g} output samples and would need about {need / 1e9:.3g} GB "
             f"({what}, 8 bytes per value), but the machine has {have / 1e9:.3g} GB available: "
-            f"use a larger dt (--dt) or a shorter duration (--duration)"
-            + (", or keep only the metrics (signals=False; the CLI does so without --json)" if keep else ""))
+            f"use a larger dt or a shorter duration"
+            + (", or keep only the metrics (signals=False)" if keep else ""))
 
 
 # -- the run ------------------------------------------------------------------
@@ -523,7 +523,7 @@ def _check_road(road, road_step, grid) -> None:
     if fmax * dt > _ROAD_CONTENT:
         raise ValueError(f"the road's highest frequency, {fmax:.4g} Hz, is {fmax * dt:.3g} times the output "
                          f"rate 1/dt: the output cannot show it and a quarter car is not a model for it. Lower "
-                         f"the speed (--speed) or the output step dt (--dt)")
+                         f"the speed or the output step dt")
     if not _samples_road(road, road_step):
         return
     step = 1.0 / (40 * fmax) if road_step == "auto" else check_road_step(road, road_step)
@@ -663,8 +663,8 @@ class _Store:
             warnings.warn(
                 f"damper {model.damper.name!r}: the dynamic tyre load exceeded the static load (the linear tyre "
                 f"pulled the wheel down) for {100 * metrics['tyre_contact_loss']:.1f} % of the run: the wheel "
-                f"would leave the road there. A tyre that cannot pull: QuarterCar(..., tyre='unilateral') "
-                f"(CLI: --tyre unilateral)", RuntimeWarning, stacklevel=3)
+                f"would leave the road there. A tyre that cannot pull: QuarterCar(..., tyre='unilateral')",
+                RuntimeWarning, stacklevel=3)
         return SimulationResult(run.grid if self.data is not None else None, states, signals, units, stats, model,
                                 self.road, self.start.equilibrium, used, metrics)
 

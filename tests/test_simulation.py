@@ -472,7 +472,7 @@ def test_to_dataframe(car, spencer):
 
 def test_memory_is_refused_before_work(car, spencer, no_work, monkeypatch):
     monkeypatch.setattr(sim_module, "available_memory", lambda: 1e9)  # a 1 GB machine
-    with pytest.raises(MemoryError, match=r"would need about .* GB.*--dt.*--duration"):
+    with pytest.raises(MemoryError, match=r"would need about .* GB.*larger dt or a shorter duration, or keep only the metrics \(signals=False\)"):
         ms.simulate(car, spencer, ms.bump(), duration=36000.0, dt=1e-3)  # ten hours at 1 kHz: 5.8 GB
     # the same run, metrics only, fits
     assert sim_module.estimate_memory(36_000_001, 20, keep=False) < 0.8e9
