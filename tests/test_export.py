@@ -245,7 +245,7 @@ def test_an_out_that_is_a_file_or_a_full_folder_is_refused(tmp_path, capsys):
     (full / "notes.txt").write_text("mine")
     assert _run(["--controller", "skyhook+sfm", "--out", str(full)]) == 2
     assert "not empty" in capsys.readouterr().err and sorted(os.listdir(full)) == ["notes.txt"]
-    assert _run(["--controller", "skyhook+sfm", "--out", str(full), "--force"]) == 0
+    assert _run(["--controller", "skyhook+sfm", "--out", str(full), "--overwrite"]) == 0
     assert sorted(os.listdir(full)) == sorted(["notes.txt", "harness.c", "README.md", "skyhook_sfm.c",
                                                "skyhook_sfm.h", "skyhook_sfm_law.c", "skyhook_sfm_law.h"])
     assert (full / "notes.txt").read_text() == "mine"
@@ -253,6 +253,11 @@ def test_an_out_that_is_a_file_or_a_full_folder_is_refused(tmp_path, capsys):
     assert "wrote" in capsys.readouterr().out
     assert _run(["--controller", "skyhook+sfm", "--out", str(tmp_path / "p"), "--period", "-1"]) == 2
     assert "--period" in capsys.readouterr().err and not (tmp_path / "p").exists()
+    assert _run(["--controller", "skyhook+sfm", "--out", str(tmp_path / "p"), "--period", "1e9"]) == 2
+    err = capsys.readouterr().err
+    assert "--period must be shorter than" in err and "got 1e+09 s" in err and not (tmp_path / "p").exists()
+    assert _run(["--controller", "skyhook+sfm", "--out", "/proc/exported"]) == 2  # root may write /proc, says access()
+    assert "--out '/proc/exported': cannot create it in '/proc'" in capsys.readouterr().err
     assert _run(["--controller", "skyhook+sfm", "--out", str(tmp_path / "q"), "--damper", "passive"]) == 2
     assert "no command" in capsys.readouterr().err and not (tmp_path / "q").exists()
 

@@ -203,7 +203,7 @@ def build(name: str, car=None, damper=None, *, period: float = 1e-3,
     from ..vehicle import QuarterCarModel, check_car_and_damper
 
     _check_name(name)
-    period = positive_number("period", period, "s")
+    period = check_period(period)
     car = load_vehicle(DEFAULT_VEHICLE) if car is None else car
     damper = load_damper(DEFAULT_DAMPER) if damper is None else damper
     check_car_and_damper(car, damper)
@@ -1007,8 +1007,15 @@ control law alone, as the library simulates it (no sensor delay, no noise).
 
 # -- writing ------------------------------------------------------------------------------
 
-def _check_out(out, force: bool) -> Path:
-    """The output folder: a file there, a non-empty folder without ``force``,
+def check_period(period) -> float:
+    """The control period [s], refused as the closed loop refuses it: a law
+    exported at a period the loop cannot run was never simulated."""
+    from .closed_loop import check_periods
+    return check_periods(period, period)[1]
+
+
+def _check_out(out, overwrite: bool) -> Path:
+    """The output folder: a file there, a non-empty folder without ``overwrite``,
     or an exported file name that is not a plain file are refused."""
     if isinstance(out, bytes):
         out = os.fsdecode(out)
@@ -1022,10 +1029,10 @@ def _check_out(out, force: bool) -> Path:
         raise BadInput(f"out {text!r} exists and is not a folder: give a new or empty folder")
     if folder.is_dir():
         existing = sorted(os.listdir(folder))
-        if existing and not force:
+        if existing and not overwrite:
             shown = ", ".join(existing[:5]) + (", ..." if len(existing) > 5 else "")
             raise BadInput(f"out {text!r} is a folder that is not empty ({shown}): give an empty or new folder, "
-                           f"or --force (force=True) to write into it (the exported files are replaced, "
+                           f"or overwrite (overwrite=True) to write into it (the exported files are replaced, "
                            f"others are left alone)")
         if not os.access(folder, os.W_OK | os.X_OK):
             raise BadInput(f"out {text!r}: the folder is not writable")
@@ -1035,11 +1042,15 @@ def _check_out(out, force: bool) -> Path:
             anc = anc.parent
         if not anc.is_dir() or not os.access(anc, os.W_OK | os.X_OK):
             raise BadInput(f"out {text!r}: cannot create it in {str(anc)!r} (not a writable folder)")
+        try:  # as root, access() says yes to /proc and read-only mounts: try it
+            os.rmdir(tempfile.mkdtemp(prefix=".mrsuspension-probe-", dir=anc))
+        except OSError as exc:
+            raise BadInput(f"out {text!r}: cannot create it in {str(anc)!r} ({exc.strerror})") from None
     return folder
 
 
 def export(name: str, out, *, car=None, damper=None, period: float = 1e-3, parallel_damping: bool | None = None,
-           force: bool = False) -> list[Path]:
+           overwrite: bool = False) -> list[Path]:
     """Write a controller as standalone C99 into the folder ``out``.
 
     Parameters
@@ -1048,12 +1059,13 @@ def export(name: str, out, *, car=None, damper=None, period: float = 1e-3, paral
         One of :func:`exportable`.
     out : str or os.PathLike
         The folder; created (with missing parents) if missing. An existing
-        file, or a non-empty folder without ``force``, is refused before
+        file, or a non-empty folder without ``overwrite``, is refused before
         anything is built or written.
     car, damper, period, parallel_damping
         As for :func:`build`.
-    force : bool
-        Write into a non-empty folder (the exported files are replaced).
+    overwrite : bool
+        Write into a non-empty folder (the exported files are replaced;
+        other files are left alone).
 
     Returns
     -------
@@ -1071,9 +1083,9 @@ def export(name: str, out, *, car=None, damper=None, period: float = 1e-3, paral
     from ..fileio import outputs
 
     _check_name(name)
-    folder = _check_out(out, force)
+    folder = _check_out(out, overwrite)
     made = build(name, car, damper, period=period, parallel_damping=parallel_damping)
-    with outputs(force) as o:
+    with outputs(overwrite) as o:
         o.mkdir(folder)  # removed again, if created, when the files cannot all be placed
         written = [o.write_bytes(folder / fname, data) for fname, data in made.files.items()]
     return written
@@ -1144,8 +1156,8 @@ def add_parser(subparsers):
                          "(default: the vehicle preset's setting)")
     ep.add_argument("--period", type=float, default=1e-3, help="control period [s] (default 0.001)")
     ep.add_argument("--out", required=True, metavar="DIR", help="folder to write the C sources, README and harness")
-    ep.add_argument("--force", action="store_true", help="write into a non-empty folder (replacing the exported "
-                                                         "files)")
+    ep.add_argument("--overwrite", action="store_true", help="write into a non-empty folder (replacing the "
+                                                             "exported files, leaving others alone)")
     return ep
 
 
@@ -1160,11 +1172,19 @@ def run(args) -> int:
         _check_name(args.controller)
         if not (isinstance(args.period, float) and math.isfinite(args.period) and args.period > 0):
             raise BadInput(f"--period must be a positive number of seconds, got {args.period!r}")
-        _check_out(args.out, args.force)
+        try:
+            check_period(args.period)
+        except BadInput as exc:
+            raise BadInput(f"--{exc}".replace("got period = ", "got ")) from None  # it starts with the argument's name
+        try:
+            _check_out(args.out, args.overwrite)
+        except BadInput as exc:
+            raise BadInput(re.sub(r"^out\b", "--out", str(exc)).replace("overwrite (overwrite=True)", "--overwrite")
+                           ) from None
         car, damper = load_vehicle(args.vehicle), load_damper(args.damper)
         parallel = {None: None, "keep": True, "replace": False}[args.passive_damper]
         written = export(args.controller, args.out, car=car, damper=damper, period=args.period,
-                         parallel_damping=parallel, force=args.force)
+                         parallel_damping=parallel, overwrite=args.overwrite)
     except (BadInput, ParameterError, FileExistsError, FileNotFoundError) as exc:
         print(f"mrsuspension export: error: {exc}", file=sys.stderr)
         return 2
