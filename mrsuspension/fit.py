@@ -992,7 +992,8 @@ class FitResult:
         """
         import datetime
 
-        from .fileio import check_output, outputs
+        from .fileio import check_output
+        from .presets import write_preset
         if not self.success:
             raise FitError(self.status, "a fit that did not converge is not written as a preset: raise max_iter, "
                            "start from other values or free fewer parameters, then fit again")
@@ -1003,45 +1004,35 @@ class FitResult:
         files = [_recorded_source(d.source) for d in self.datasets]
         units = {q.name: q.unit for q in self.damper.parameters.values()}
         spec = self.damper.command
-        lines = ['kind = "damper"', f"model = {_toml(self.model)}", f"name = {_toml(name)}",
-                 f"description = {_toml(description or f'{self.model} fitted to {len(files)} measured test(s)')}",
-                 "source = " + _toml(f"fitted with mrsuspension.fit (Ipopt, output-error least squares) to "
-                                     f"{', '.join(Path(f).name for f in files)}; NRMSE overall "
-                                     f"{self.nrmse_overall:.2f} %"), ""]
+        doc = {"kind": "damper", "model": self.model, "name": name,
+               "description": description or f"{self.model} fitted to {len(files)} measured test(s)",
+               "source": f"fitted with mrsuspension.fit (Ipopt, output-error least squares) to "
+                         f"{', '.join(Path(f).name for f in files)}; NRMSE overall {self.nrmse_overall:.2f} %"}
         if spec.kind != "none":
-            lines += ["[command]", f"kind = {_toml(spec.kind)}", f"min = {spec.min!r}", f"max = {spec.max!r}", ""]
-        lines.append("[parameters]")
-        for k, q in self.damper.parameters.items():
-            lines.append(f"{k} = {{ value = {float(q.value)!r}, unit = {_toml(units.get(k, ''))} }}")
+            doc["command"] = {"kind": spec.kind, "min": float(spec.min), "max": float(spec.max)}
+        doc["parameters"] = {k: {"value": float(q.value), "unit": units.get(k, "")}
+                             for k, q in self.damper.parameters.items()}
         (v_lo, v_hi), (x_lo, x_hi) = self.fitted_ranges()
-        lines += ["", "[provenance]", f"fitted = {_toml(datetime.date.today().isoformat())}",
-                  f"model = {_toml(self.model)}", "data = [" + ", ".join(_toml(f) for f in files) + "]",
-                  f"status = {_toml(self.status)}", f"iterations = {self.iterations}",
-                  f"nrmse_overall_percent = {self.nrmse_overall!r}",
-                  "free = [" + ", ".join(_toml(k) for k in self.free) + "]",
-                  "fixed = [" + ", ".join(_toml(k) for k in self.fixed) + "]",
-                  f"velocity_range = [{v_lo!r}, {v_hi!r}]  # m/s, the fitted samples': outside it the force is "
-                  f"an extrapolation",
-                  f"stroke_range = [{x_lo!r}, {x_hi!r}]  # m"]
+        prov = {"fitted": datetime.date.today().isoformat(), "model": self.model, "data": files,
+                "status": self.status, "iterations": int(self.iterations),
+                "nrmse_overall_percent": float(self.nrmse_overall), "free": list(self.free),
+                "fixed": list(self.fixed), "velocity_range": [float(v_lo), float(v_hi)],
+                "stroke_range": [float(x_lo), float(x_hi)]}
         if held_out is not None:
-            lines += ["held_out_data = [" + ", ".join(_toml(_recorded_source(d.source)) for d in held_out.datasets)
-                      + "]", f"held_out_median_percent = {held_out.median_nrmse!r}"]
-        lines += ["", "[provenance.nrmse_percent]"]
-        lines += [f"{_toml(k)} = {float(v)!r}" for k, v in self.nrmse.items()]
+            prov["held_out_data"] = [_recorded_source(d.source) for d in held_out.datasets]
+            prov["held_out_median_percent"] = float(held_out.median_nrmse)
+        prov["nrmse_percent"] = {k: float(v) for k, v in self.nrmse.items()}
         if self.held:
-            lines += ["", "[provenance.held]"]
-            lines += [f"{_toml(k)} = {_toml(v)}" for k, v in self.held.items()]
-        lines += ["", "[provenance.stderr]"]
-        lines += [f"{k} = {float(v)!r}" for k, v in self.stderr.items()]
+            prov["held"] = dict(self.held)
+        prov["stderr"] = {k: float(v) for k, v in self.stderr.items()}
         if held_out is not None:
-            lines += ["", "[provenance.held_out_nrmse_percent]"]
-            lines += [f"{_toml(k)} = {float(v)!r}" for k, v in held_out.nrmse.items()]
-        data = ("\n".join(lines) + "\n").encode()
-        if out is not None:
-            return out.write_bytes(target, data)
-        with outputs(overwrite) as own:
-            own.write_bytes(target, data)
-        return target
+            prov["held_out_nrmse_percent"] = {k: float(v) for k, v in held_out.nrmse.items()}
+        doc["provenance"] = prov
+        header = ("A damper preset written by FitResult.to_preset (mrsuspension identify --out).\n"
+                  "provenance.velocity_range [m/s] and stroke_range [m]: the fitted samples' ranges;\n"
+                  "outside them the force is an extrapolation. provenance.stderr: standard errors in\n"
+                  "the parameters' units (inf: a direction the data do not constrain).")
+        return write_preset(target, doc, header=header, overwrite=overwrite, out=out)
 
     def plot(self, datasets=None, prediction: "Prediction | None" = None):
         """Measured against fitted loops: force-velocity and force-displacement,
@@ -1132,12 +1123,6 @@ def _recorded_source(source) -> str:
         return (_SINE_FOLDER / path.resolve().relative_to(shipped.resolve())).as_posix()
     except ValueError:
         return str(source)
-
-
-def _toml(text: str) -> str:
-    """A TOML basic string (JSON's escapes are TOML's)."""
-    import json
-    return json.dumps(str(text), ensure_ascii=False)
 
 
 def _unit(datasets) -> str:

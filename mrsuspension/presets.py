@@ -52,7 +52,7 @@ from .parameters import (Parameter, ParameterError, Parameters, ParameterSpec, a
 from .vehicle import TYRES, VEHICLE_SPECS, QuarterCar
 
 __all__ = ["PresetError", "Preset", "load_vehicle", "load_damper", "list_presets", "models_dir",
-           "read_preset", "quarter_car"]
+           "read_preset", "write_preset", "quarter_car"]
 
 
 class PresetError(ParameterError, BadInput):
@@ -357,6 +357,59 @@ def read_preset(path) -> Preset:
         else:
             raise PresetError(f"{path}: kind must be 'vehicle' or 'damper', got {kind!r}")
         return _header(data, path, kind)
+
+
+def write_preset(path, data, *, header: str = "", overwrite: bool = False, out=None) -> Path:
+    """Write a preset file: ``data`` as TOML, checked to load first.
+
+    Parameters
+    ----------
+    path : str or path
+        The ``.toml`` file to write.
+    data : dict
+        The preset's document as the loader reads it (``kind``, ``model``,
+        ``name``, ``description``, ``source``, ``[command]``,
+        ``[parameters]``, ``[provenance]``...).
+    header : str
+        Comment lines put before the document (each prefixed ``# ``): what
+        a reader of the file should know that its keys cannot say.
+    overwrite : bool
+        Replace an existing file.
+    out : mrsuspension.fileio.Outputs, optional
+        A transaction of other files to write the preset in (placed all or
+        none with them when it commits); by default its own.
+
+    Returns
+    -------
+    pathlib.Path
+
+    Raises
+    ------
+    PresetError
+        ``data`` does not make a preset :func:`read_preset` accepts (the
+        message names the key); nothing is written.
+    """
+    import tomli_w
+
+    from .fileio import outputs
+    target = Path(path)
+    comments = "".join(f"# {line}".rstrip() + "\n" for line in header.splitlines())
+    text = comments + tomli_w.dumps(data)
+    with _in_file(target):  # the document as the loader will read it back
+        back = tomllib.loads(text)
+        kind = _string(back, "kind", target)
+        if kind == "vehicle":
+            _vehicle(back, target)
+        elif kind == "damper":
+            _damper(back, target, {})
+        else:
+            raise PresetError(f"{target}: kind must be 'vehicle' or 'damper', got {kind!r}")
+        _header(back, target, kind)
+    if out is not None:
+        return out.write_bytes(target, text.encode())
+    with outputs(overwrite) as own:
+        own.write_bytes(target, text.encode())
+    return target
 
 
 def load_vehicle(name_or_path="thesis") -> QuarterCar:
