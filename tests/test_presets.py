@@ -457,3 +457,23 @@ def test_presets_quarter_car():
     with pytest.raises(PresetError, match="no vehicle preset named 'nope'"):
         quarter_car("nope")
     assert "quarter_car" in presets.__all__
+
+
+def test_write_preset_writes_what_loads_and_refuses_what_would_not(tmp_path):
+    """A preset document is checked as the loader reads it before any file
+    is written; the file it writes loads back to the same damper."""
+    import tomllib
+
+    from mrsuspension.presets import PresetError, write_preset
+    src = ms.presets.models_dir() / "dampers" / "spencer1997.toml"
+    doc = tomllib.loads(src.read_text())
+    path = write_preset(tmp_path / "copy.toml", doc, header="a copy\nof spencer1997")
+    assert path.read_text().startswith("# a copy\n# of spencer1997\n")
+    a, b = ms.load_damper(src), ms.load_damper(path)
+    assert {k: q.value for k, q in a.parameters.items()} == {k: q.value for k, q in b.parameters.items()}
+    with pytest.raises(FileExistsError):
+        write_preset(path, doc)
+    broken = {**doc, "parameters": {k: v for k, v in doc["parameters"].items() if k != "c0a"}}
+    with pytest.raises(PresetError, match="c0a"):
+        write_preset(tmp_path / "broken.toml", broken)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["copy.toml"]
