@@ -181,10 +181,13 @@ def plot_loops(loops, title: str = ""):
     return fig
 
 
-def figure_bytes(fig, fmt: str = "png") -> bytes:
-    """Render a figure to bytes (for atomic writing) and close it."""
-    plt = _plt()
+def figure_bytes(fig, fmt: str = "png", dpi: float = 120) -> bytes:
+    """Render a figure to bytes (for atomic writing), closing it if pyplot
+    manages it. A figure made without pyplot (``Figure()``, as the report
+    and thesis draw theirs, free of pyplot's global state) renders the
+    same way: ``savefig`` picks the canvas for the format."""
     buf = io.BytesIO()
-    fig.savefig(buf, format=fmt, dpi=120)
-    plt.close(fig)
+    fig.savefig(buf, format=fmt, dpi=dpi)
+    if getattr(fig.canvas, "manager", None) is not None:
+        _plt().close(fig)
     return buf.getvalue()

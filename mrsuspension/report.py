@@ -34,7 +34,6 @@ pyplot's global state.
 
 from __future__ import annotations
 
-import io
 import json
 import math
 import os
@@ -44,6 +43,7 @@ import numpy as np
 
 from .compare import TABLE_METRICS, Comparison, Run
 from .fileio import OutputPathError, check_output, outputs
+from .plotting import figure_bytes
 
 __all__ = ["write_report", "check_report", "REPORT_FILES"]
 
@@ -68,7 +68,6 @@ _LEGEND = {"body_acceleration_rms": "body acc. RMS", "body_acceleration_wk_rms":
            "suspension_travel_rms": "travel RMS", "tyre_load_rms_ratio": "tyre load RMS",
            "damping_energy": "damping energy"}
 
-_DPI = 120  # as plotting.figure_bytes
 
 
 # --------------------------------------------------------------------------
@@ -195,12 +194,12 @@ def write_report(comparison: Comparison, directory, *, title: str | None = None,
     traced = _traced_runs(comparison)
     if traced:
         colours = _colours(_names(comparison))
-        figures["time-responses.png"] = _png(_time_responses(traced, colours))
+        figures["time-responses.png"] = figure_bytes(_time_responses(traced, colours))
         controlled = [r for r in traced if r.controller != "passive"]
         if controlled:
-            figures["commands.png"] = _png(_commands(controlled, colours))
-    figures["relative-metrics.png"] = _png(_relative_metrics(comparison))
-    figures["trade-off.png"] = _png(_trade_off(comparison))
+            figures["commands.png"] = figure_bytes(_commands(controlled, colours))
+    figures["relative-metrics.png"] = figure_bytes(_relative_metrics(comparison))
+    figures["trade-off.png"] = figure_bytes(_trade_off(comparison))
     stale = [n for n in ("time-responses.png", "commands.png") if n not in figures and (folder / n).exists()]
     text = _markdown(comparison, title, traced, list(figures), stale).encode("utf-8")
 
@@ -533,14 +532,6 @@ def _checks(comparison, names) -> list[str]:
 def _figure(**kw):
     from matplotlib.figure import Figure
     return Figure(layout="constrained", **kw)
-
-
-def _png(fig) -> bytes:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    FigureCanvasAgg(fig)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=_DPI)
-    return buf.getvalue()
 
 
 def _traced_runs(comparison: Comparison) -> list[Run]:

@@ -50,7 +50,6 @@ figures numbers them one higher from the acceleration figure on).
 
 from __future__ import annotations
 
-import io
 import json
 import math
 import os
@@ -70,6 +69,7 @@ from .control.laws import constant, controller, modified_skyhook, no_force, sfm,
 from .fileio import OutputPathError, check_outputs, outputs
 from .loops import loop
 from .metrics import settling_time, transient_reference
+from .plotting import figure_bytes
 from .presets import list_presets, load_damper, load_vehicle
 from .roads import Road, bump, random_road, step
 from .simulation import simulate
@@ -489,7 +489,7 @@ class ThesisReport:
         does not draw again.
         """
         if set(self._pngs) != set(_DRAW):
-            self._pngs = {name: _png(draw(self.series)) for name, draw in _DRAW.items()}
+            self._pngs = {name: figure_bytes(draw(self.series), dpi=110) for name, draw in _DRAW.items()}
         return dict(self._pngs)
 
     def write(self, directory, overwrite: bool = False, *, before_commit: Callable[[], None] | None = None
@@ -1775,9 +1775,3 @@ _DRAW = {
     "fig5-9.png": _closed_fig("command", ("sfm", "sfm-thesis"), stacked=True),
     "fig5-10.png": _closed_fig("force", ("sfm", "sfm-thesis"), stacked=True),
 }
-
-
-def _png(fig) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    return buf.getvalue()
