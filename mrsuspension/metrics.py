@@ -1158,9 +1158,8 @@ def lift_off_load(car) -> float:
 
 def _static_tyre_load(result) -> float:
     # the masses actually simulated (parameter overrides included), not the preset's
-    from .vehicle import GRAVITY
-    p = getattr(result, "parameters", None) or result.model.car.parameters.valuesdict()
-    return (p["m_b"] + p["m_w"]) * GRAVITY
+    from .vehicle import static_tyre_load
+    return static_tyre_load(getattr(result, "parameters", None) or result.model.car.parameters.valuesdict())
 
 
 def metrics(result, *, label: str = "") -> dict[str, float]:

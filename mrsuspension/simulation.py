@@ -670,9 +670,8 @@ class _Store:
 
 
 def _static_load(model, parameters) -> float:
-    from .vehicle import GRAVITY
-    p = {**model.car.parameters.valuesdict(), **(parameters or {})}
-    return (p["m_b"] + p["m_w"]) * GRAVITY
+    from .vehicle import static_tyre_load
+    return static_tyre_load({**model.car.parameters.valuesdict(), **(parameters or {})})
 
 
 def _edges(grid: np.ndarray, cmd: np.ndarray, road: Road):

@@ -48,7 +48,7 @@ from .dampers.base import Damper
 from .checks import BadType, is_number
 from .parameters import Parameter, ParameterError, Parameters, ParameterSpec, as_number
 
-__all__ = ["QuarterCar", "QuarterCarModel", "GRAVITY", "TYRES", "SIGNALS", "ALGEBRAIC_SIGNALS",
+__all__ = ["QuarterCar", "QuarterCarModel", "GRAVITY", "static_tyre_load", "TYRES", "SIGNALS", "ALGEBRAIC_SIGNALS",
            "OUTPUT_SIGNALS", "ROAD_SIGNALS"]
 
 GRAVITY = 9.80665  # m/s^2, standard gravity (static tyre load)
@@ -95,6 +95,13 @@ ROAD_SIGNALS = (
 )
 #: Every named signal of a quarter-car result.
 SIGNALS = ALGEBRAIC_SIGNALS + OUTPUT_SIGNALS + ROAD_SIGNALS
+
+
+def static_tyre_load(values) -> float:
+    """Static tyre load ``(m_b + m_w) g`` [N] of the masses in ``values``
+    (a mapping with ``m_b`` and ``m_w`` [kg]: a car's parameters with any
+    overrides a run used; numbers or CasADi expressions)."""
+    return (values["m_b"] + values["m_w"]) * GRAVITY
 
 
 @dataclass(frozen=True)
@@ -178,7 +185,7 @@ class QuarterCar:
 
     def static_tyre_load(self) -> float:
         """Static tyre load ``(m_b + m_w) g`` [N]."""
-        return (self.m_b + self.m_w) * GRAVITY
+        return static_tyre_load({"m_b": self.m_b, "m_w": self.m_w})
 
     def natural_frequencies(self) -> tuple[float, float]:
         """Undamped body and wheel-hop frequencies of the linear car [Hz]."""
@@ -265,7 +272,7 @@ class QuarterCarModel:
         f_mr = f + (P["c_b"] * rate if self.parallel_damping else 0)
         tyre = P["k_w"] * (zr - zw) + P["c_w"] * (zr_dot - vw)
         if car.tyre == "unilateral":
-            static = (P["m_b"] + P["m_w"]) * GRAVITY
+            static = static_tyre_load(P)
             tyre = _ramp(static + tyre, car.tyre_smoothing) - static
         body_acc = (-P["k_b"] * deflection - f_mr) / P["m_b"]
         wheel_acc = (P["k_b"] * deflection + f_mr + tyre) / P["m_w"]
