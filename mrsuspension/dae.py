@@ -265,6 +265,23 @@ class DAE:
         # a constant Jacobian makes alg affine in z: alg = z - g exactly
         return -ca.substitute(self.alg, self.z, ca.SX.zeros(nz))
 
+    def eliminate_algebraic(self, expr) -> ca.SX:
+        """``expr`` with the algebraic variables replaced by their explicit
+        values ``z = g(t, x, p, u)`` (:meth:`explicit_algebraic`): what a
+        fixed step, the fit and the NMPC integrate instead of the DAE.
+
+        Raises
+        ------
+        ValueError
+            The algebraic variables are implicit (no ``g`` is known).
+        """
+        if self.z.numel() == 0:
+            return expr
+        g = self.explicit_algebraic()
+        if g is None:
+            raise ValueError("the DAE's algebraic variables are implicit: they cannot be eliminated")
+        return ca.substitute(expr, self.z, g)
+
     # -- CasADi views ------------------------------------------------------
     def casadi_dict(self) -> dict:
         """The ``dae`` dictionary :func:`casadi.integrator` takes."""

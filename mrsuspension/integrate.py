@@ -343,14 +343,12 @@ class Kernel:
         s = ca.SX.sym("s", self.nx)
         t = ta + tau
         if self.solver == "cvodes":
-            ode = ca.substitute(d.ode, d.z, self._g)
-            rhs = ca.substitute(ode, ca.vertcat(d.t, d.x), ca.vertcat(t, s))
+            rhs = ca.substitute(d.eliminate_algebraic(d.ode), ca.vertcat(d.t, d.x), ca.vertcat(t, s))
             return {"t": tau, "x": s, "p": ca.vertcat(d.p, ta, d.u), "ode": rhs}
         v0, w0 = ca.SX.sym("v0", self.nx), ca.SX.sym("w0", self.nz)
         if not self._solver_z:
             th = ca.tanh(tau / delta)
-            ode = ca.substitute(d.ode, d.z, self._g) if self.nz else d.ode
-            rhs = ca.substitute(ode, ca.vertcat(d.t, d.x), ca.vertcat(t, s + delta * th * v0))
+            rhs = ca.substitute(d.eliminate_algebraic(d.ode), ca.vertcat(d.t, d.x), ca.vertcat(t, s + delta * th * v0))
             return {"t": tau, "x": s, "p": ca.vertcat(d.p, ta, d.u, v0, w0, delta), "ode": rhs - (1 - th * th) * v0}
         th = ca.tanh(tau / delta)
         # the solver's unknowns are the shifted s and w (see the module notes)
@@ -722,7 +720,7 @@ def fixed_step(dae: DAE, period: float | None, substeps: int = DEFAULT_SUBSTEPS,
     if g is None:
         raise ValueError("the model has implicit algebraic variables, which a fixed step does not solve: "
                          "integrate it with the adaptive kernel (integration='adaptive')")
-    ode = ca.substitute(dae.ode, dae.z, g) if dae.z.numel() else dae.ode
+    ode = dae.eliminate_algebraic(dae.ode)
     nx, nu, npar = dae.x.numel(), dae.u.numel(), dae.p.numel()
     # States nothing depends on (quadratures such as an energy integral) are
     # left out of the Newton iteration: their stage values follow from the

@@ -201,8 +201,7 @@ class NMPC:
             raise BadInput(f"damper {self.damper.name!r} has implicit algebraic variables, which the NMPC's "
                            f"fixed step does not solve")
         p = ca.DM(dae.parameter_vector(None))
-        ode = ca.substitute(dae.ode, dae.z, g) if dae.z.numel() else dae.ode
-        out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
+        ode, out = dae.eliminate_algebraic(dae.ode), dae.eliminate_algebraic(dae.output)
         self.nx = nx = dae.x.numel()
         self.state_names = tuple(dae.state_names)
         x, u, zr = ca.SX.sym("x", nx), ca.SX.sym("u"), ca.SX.sym("z_r")
