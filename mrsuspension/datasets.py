@@ -89,7 +89,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .checks import BadInput, BadType, finite_number, is_number, positive_integer, positive_number
+from .checks import BadInput, finite_number, is_number, positive_integer, positive_number
 
 __all__ = ["DatasetError", "DataWarning", "Dataset", "UNITS", "COMMAND_UNITS", "MIN_SAMPLES", "RANDOM_MIN_LINES",
            "STEADY_TOLERANCE", "read",
@@ -1156,15 +1156,8 @@ def read(path, **kw) -> Dataset:
 
 
 def _as_damper(damper):
-    """A :class:`~mrsuspension.dampers.base.Damper`, or one loaded from a preset name."""
-    from .dampers.base import Damper
-    if isinstance(damper, str):
-        from .presets import load_damper
-        return load_damper(damper)
-    if not isinstance(damper, Damper):
-        raise BadType(f"damper must be a Damper or a damper preset name (for example 'spencer1997'), "
-                        f"got {type(damper).__name__}")
-    return damper
+    from .presets import as_damper  # presets reads the catalogue, which reading data does not need
+    return as_damper(damper)
 
 
 #: Largest force magnitude a test may hold [N]: ten times a 1 MN civil

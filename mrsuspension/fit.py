@@ -1697,11 +1697,8 @@ def predict(damper: Damper | str, datasets, *, skip: float = 0.0, max_step: floa
     -------
     Prediction
     """
-    from .presets import load_damper
-    if isinstance(damper, str):
-        damper = load_damper(damper)
-    if not isinstance(damper, Damper):
-        raise BadType(f"damper must be a Damper or a damper preset name, got {type(damper).__name__}")
+    from .presets import as_damper
+    damper = as_damper(damper)
     sets = _datasets(datasets)
     max_step = positive_number("max_step", max_step, "s")
     skip = _skip(skip)

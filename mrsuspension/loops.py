@@ -121,13 +121,8 @@ def run_from_rest(damper: Damper, kernel: Kernel, grid, command: float, stats: d
 
 
 def _damper(damper) -> Damper:
-    if isinstance(damper, str):
-        from .presets import load_damper
-        return load_damper(damper)
-    if not isinstance(damper, Damper):
-        raise TypeError(f"damper must be a Damper or a damper preset name (for example 'spencer1997'), "
-                        f"got {type(damper).__name__}")
-    return damper
+    from .presets import as_damper
+    return as_damper(damper)
 
 
 @dataclass

@@ -52,7 +52,7 @@ from .parameters import (Parameter, ParameterError, Parameters, ParameterSpec, a
 from .vehicle import TYRES, VEHICLE_SPECS, QuarterCar
 
 __all__ = ["PresetError", "Preset", "load_vehicle", "load_damper", "list_presets", "models_dir",
-           "read_preset", "write_preset", "quarter_car"]
+           "read_preset", "write_preset", "quarter_car", "as_damper", "as_vehicle"]
 
 
 class PresetError(ParameterError, BadInput):
@@ -410,6 +410,48 @@ def write_preset(path, data, *, header: str = "", overwrite: bool = False, out=N
     with outputs(overwrite) as own:
         own.write_bytes(target, text.encode())
     return target
+
+
+def as_damper(damper, argument: str = "damper") -> Damper:
+    """``damper`` itself if it is a :class:`~mrsuspension.dampers.base.Damper`,
+    else the damper of the preset it names (a name from ``models/dampers``
+    or a ``.toml`` path): how every library call that takes a damper reads it.
+
+    Raises
+    ------
+    BadType
+        Neither a Damper nor a name or path (``argument`` names it).
+    PresetError
+        No such preset, or an invalid one.
+    """
+    import os
+    if isinstance(damper, Damper):
+        return damper
+    if isinstance(damper, (str, os.PathLike)):
+        return load_damper(damper)
+    raise BadType(f"{argument} must be a Damper or a damper preset name (for example 'spencer1997'), "
+                  f"got {type(damper).__name__}")
+
+
+def as_vehicle(car, argument: str = "car") -> QuarterCar:
+    """``car`` itself if it is a :class:`~mrsuspension.vehicle.QuarterCar`,
+    else the car of the vehicle preset it names (a name from
+    ``models/vehicles`` or a ``.toml`` path).
+
+    Raises
+    ------
+    BadType
+        Neither a QuarterCar nor a name or path (``argument`` names it).
+    PresetError
+        No such preset, or an invalid one.
+    """
+    import os
+    if isinstance(car, QuarterCar):
+        return car
+    if isinstance(car, (str, os.PathLike)):
+        return load_vehicle(car)
+    raise BadType(f"{argument} must be a QuarterCar or a vehicle preset name (for example 'passenger-car'), "
+                  f"got {type(car).__name__}")
 
 
 def load_vehicle(name_or_path="thesis") -> QuarterCar:

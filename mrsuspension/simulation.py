@@ -439,9 +439,9 @@ def _resolve(model, damper, road, parallel_damping) -> tuple[QuarterCarModel, Ro
         raise TypeError(f"road must be a Road (for example mrsuspension.bump()) or a road name, "
                         f"got {type(road).__name__}")
     if isinstance(model, QuarterCar):
-        if isinstance(damper, str):
-            from .presets import load_damper
-            damper = load_damper(damper)
+        if damper is not None:
+            from .presets import as_damper
+            damper = as_damper(damper)
         if damper is None or road is None:
             raise ValueError("simulate(car, damper, road): give a damper and a road with a car")
         return QuarterCarModel(model, damper, road, parallel_damping=parallel_damping), road

@@ -477,3 +477,21 @@ def test_write_preset_writes_what_loads_and_refuses_what_would_not(tmp_path):
     with pytest.raises(PresetError, match="c0a"):
         write_preset(tmp_path / "broken.toml", broken)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["copy.toml"]
+
+
+@pytest.mark.parametrize("given", ["spencer1997", "PATH"])
+def test_every_call_that_takes_a_damper_takes_its_preset_name_or_path(given, tmp_path):
+    """as_damper is how simulate, loops, predict and the synthetic data read
+    a damper: a name or a path gives the preset's damper, anything else is
+    refused naming the argument."""
+    from mrsuspension.presets import as_damper, as_vehicle
+    path = ms.presets.models_dir() / "dampers" / "spencer1997.toml"
+    d = as_damper(path if given == "PATH" else given)
+    assert d.name == "spencer1997" and as_damper(d) is d
+    assert ms.loops.loop(given if given != "PATH" else path, amplitude=0.01, frequency=1.0, cycles=2).force.size
+    car = as_vehicle("passenger-car")
+    assert as_vehicle(car) is car
+    with pytest.raises(ms.BadInput, match="damper must be a Damper or a damper preset name"):
+        as_damper(3.0)
+    with pytest.raises(TypeError, match="car must be a QuarterCar or a vehicle preset name"):
+        as_vehicle(None)
