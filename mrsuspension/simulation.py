@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
 import time
 import warnings
 import weakref
@@ -438,6 +439,9 @@ def _resolve(model, damper, road, parallel_damping) -> tuple[QuarterCarModel, Ro
     if road is not None and not isinstance(road, Road):
         raise TypeError(f"road must be a Road (for example mrsuspension.bump()) or a road name, "
                         f"got {type(road).__name__}")
+    if isinstance(model, (str, os.PathLike)):  # a vehicle preset's name or path
+        from .presets import as_vehicle
+        model = as_vehicle(model, "model")
     if isinstance(model, QuarterCar):
         if damper is not None:
             from .presets import as_damper
@@ -446,8 +450,8 @@ def _resolve(model, damper, road, parallel_damping) -> tuple[QuarterCarModel, Ro
             raise ValueError("simulate(car, damper, road): give a damper and a road with a car")
         return QuarterCarModel(model, damper, road, parallel_damping=parallel_damping), road
     if not isinstance(model, QuarterCarModel):
-        raise TypeError(f"model must be a QuarterCarModel or a QuarterCar (for example "
-                        f"load_vehicle('thesis')), got {type(model).__name__}")
+        raise TypeError(f"model must be a QuarterCarModel, a QuarterCar or a vehicle preset name (for example "
+                        f"'thesis'), got {type(model).__name__}")
     if damper is not None:
         raise ValueError("give a damper and road only with a QuarterCar, not with a QuarterCarModel")
     if road is not None and model.road is not None:

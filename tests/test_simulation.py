@@ -496,3 +496,12 @@ def test_solver_options_reach_idas_and_bad_ones_are_refused_first():
                              ({"reltol": 1e-3}, BadInput, "give rtol="), ("max_order=1", BadType, "dict")]:
         with pytest.raises(kind, match=words):
             ms.simulate(car, mr, ms.bump(), duration=1.0, command=1.0, solver_options=bad)
+
+
+def test_a_car_and_a_damper_may_be_given_by_preset_name(car, spencer):
+    """simulate('thesis', 'spencer1997', 'bump') is the run of the loaded presets."""
+    by_name = ms.simulate("thesis", "spencer1997", "bump", duration=0.5)
+    loaded = ms.simulate(car, spencer, ms.bump(), duration=0.5)
+    assert by_name.metrics == loaded.metrics
+    with pytest.raises(ms.PresetError, match="no vehicle preset named 'nope'"):
+        ms.simulate("nope", "spencer1997", "bump", duration=0.5)
