@@ -16,7 +16,7 @@ import numbers
 import numpy as np
 
 __all__ = ["MRSuspensionError", "BadInput", "BadType", "is_number", "finite_number", "positive_number", "positive_integer",
-           "bounded_integer", "available_memory", "refuse_memory", "MEMORY_SHARE"]
+           "bounded_integer", "available_memory", "refuse_memory", "MEMORY_SHARE", "as_float", "shown"]
 
 
 class MRSuspensionError(Exception):
@@ -73,7 +73,7 @@ def is_number(value) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
 
 
-def _float(value) -> float | None:
+def as_float(value) -> float | None:
     """``value`` as a float, or ``None`` if it is no number or does not fit
     one (an integer past 1.8e308)."""
     if not is_number(value):
@@ -84,31 +84,31 @@ def _float(value) -> float | None:
         return None
 
 
-def _shown(value) -> str:
+def shown(value) -> str:
     text = repr(value) if not isinstance(value, int) or abs(value) < 10 ** 30 else "an integer too large for a float"
     return text if len(text) <= 60 else text[:57] + "..."
 
 
 def finite_number(name: str, value, unit: str) -> float:
     """``value`` as a float; ``ValueError`` unless a finite number."""
-    x = _float(value)
+    x = as_float(value)
     if x is None or not math.isfinite(x):
-        raise BadInput(f"{name} must be a finite number in {unit}, got {_shown(value)}")
+        raise BadInput(f"{name} must be a finite number in {unit}, got {shown(value)}")
     return x
 
 
 def positive_number(name: str, value, unit: str) -> float:
     """``value`` as a float; ``ValueError`` unless a finite number > 0."""
-    x = _float(value)
+    x = as_float(value)
     if x is None or not math.isfinite(x) or x <= 0:
-        raise BadInput(f"{name} must be a positive number of {unit}, got {_shown(value)}")
+        raise BadInput(f"{name} must be a positive number of {unit}, got {shown(value)}")
     return x
 
 
 def positive_integer(name: str, value, minimum: int = 1) -> int:
     """``value`` as an int; ``ValueError`` unless an integer >= ``minimum``."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) or value < minimum:
-        raise BadInput(f"{name} must be an integer >= {minimum}, got {_shown(value)}")
+        raise BadInput(f"{name} must be an integer >= {minimum}, got {shown(value)}")
     return int(value)
 
 
@@ -117,5 +117,5 @@ def bounded_integer(name: str, value, minimum: int, maximum: int, why: str) -> i
     otherwise, saying ``why`` the bound is there."""
     n = positive_integer(name, value, minimum)
     if n > maximum:
-        raise BadInput(f"{name} must be an integer from {minimum} to {maximum:g} ({why}), got {_shown(value)}")
+        raise BadInput(f"{name} must be an integer from {minimum} to {maximum:g} ({why}), got {shown(value)}")
     return n

@@ -308,7 +308,7 @@ def _simulate(args) -> int:
     from .plotting import Envelope, figure_bytes, plot_simulation
     from .presets import load_damper, load_vehicle
     from .roads import road as make_road
-    from .simulation import _steps, signal_units, simulate
+    from .simulation import output_steps, signal_units, simulate
     from .vehicle import QuarterCarModel
 
     car = load_vehicle(args.vehicle)
@@ -318,7 +318,7 @@ def _simulate(args) -> int:
     road = make_road(args.road, speed=args.speed, seed=args.seed)
     command = _default_command(damper) if args.command is None else args.command
     duration = args.duration or (10.0 if args.road.startswith("iso") else 5.0)
-    samples = _steps(duration, args.dt) + 1
+    samples = output_steps(duration, args.dt) + 1
     paths = _outputs(args, "simulate")
     _check_disk(paths, samples)
     table = paths.get("--signals")

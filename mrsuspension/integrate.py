@@ -67,7 +67,7 @@ from collections import OrderedDict
 import casadi as ca
 import numpy as np
 
-from .checks import BadInput, BadType, MRSuspensionError, _float, _shown, positive_integer, positive_number
+from .checks import BadInput, BadType, MRSuspensionError, as_float, positive_integer, positive_number, shown
 from .dae import DAE
 
 __all__ = ["Kernel", "SimulationError", "SOLVERS", "check_tolerances", "RESTART_SCALE", "fixed_step",
@@ -149,15 +149,15 @@ def check_tolerances(rtol, atol, max_steps) -> tuple[float, float, int]:
     """
     out = []
     for name, tol, low in (("rtol", rtol, RTOL_MIN), ("atol", atol, ATOL_MIN)):
-        x = _float(tol)
+        x = as_float(tol)
         if x is None or not (math.isfinite(x) and low <= x < 1):
-            raise ValueError(f"{name} must be a number in [{low:g}, 1), got {_shown(tol)}"
+            raise ValueError(f"{name} must be a number in [{low:g}, 1), got {shown(tol)}"
                              + (": tolerances below double precision cannot be met" if x is not None and 0 < x < low
                                 else ""))
         out.append(x)
     if isinstance(max_steps, (bool, np.bool_)) or not isinstance(max_steps, numbers.Integral) or \
             not 1 <= max_steps <= MAX_STEPS:
-        raise ValueError(f"max_steps must be an integer in [1, {MAX_STEPS}], got {_shown(max_steps)}")
+        raise ValueError(f"max_steps must be an integer in [1, {MAX_STEPS}], got {shown(max_steps)}")
     return out[0], out[1], int(max_steps)
 
 

@@ -35,7 +35,7 @@ from .roads import road as road_by_name
 from .vehicle import QuarterCar, QuarterCarModel
 
 __all__ = ["simulate", "SimulationResult", "SimulationError", "time_grid", "command_samples", "command_at",
-           "estimate_memory", "signal_units"]
+           "estimate_memory", "signal_units", "output_steps"]
 
 #: Output samples per kernel call: bounds the temporary arrays of a call.
 CHUNK = 2048
@@ -180,7 +180,7 @@ def _jsonable(v):
 
 # -- grids and commands ---------------------------------------------------------
 
-def _steps(duration, dt) -> int:
+def output_steps(duration, dt) -> int:
     """Number of output steps of ``duration`` at ``dt``, checked, without building anything.
 
     ``duration`` must be a whole number of steps to the precision of the
@@ -203,7 +203,7 @@ def _steps(duration, dt) -> int:
 
 def time_grid(duration: float, dt: float = 1e-3, t0: float = 0.0) -> np.ndarray:
     """Uniform output grid ``t0, t0 + dt, ..., t0 + duration`` [s]."""
-    n = _steps(duration, dt)
+    n = output_steps(duration, dt)
     return finite_number("t0", t0, "s") + float(dt) * np.arange(n + 1)
 
 
@@ -477,7 +477,7 @@ def _validate(model, road, *, duration, dt, t, command, rtol, atol, solver, max_
     if not (road_step is None or (isinstance(road_step, str) and road_step == "auto")):
         positive_number("road_step", road_step, "s")
     # the size of the run before its grid exists
-    samples = (_steps(5.0 if duration is None else duration, dt) + 1) if t is None else None
+    samples = (output_steps(5.0 if duration is None else duration, dt) + 1) if t is None else None
     if samples is not None:
         _refuse_if_too_large(samples, len(model.dae.state_names) + len(model.dae.algebraic_names)
                              + len(model.dae.output_names) + 4, bool(keep))

@@ -53,7 +53,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..checks import BadInput, BadType, positive_number
+from ..checks import BadInput, BadType
 from .laws import MEASUREMENTS, Controller, LawContext
 
 __all__ = ["export", "build", "exportable", "measurements", "write_measurements", "c_name", "ExportedController",

@@ -142,7 +142,7 @@ _TERMINALS = ("riccati", "none")
 #: Largest accepted natural KKT residual ``|x - clip(x - grad)|`` of the normalised QP [kN].
 _KKT_TOL = 1e-5
 
-_SOLVER_OPTIONS = {
+SOLVER_OPTIONS = {
     "daqp": {},
     "qpoases": {"printLevel": "none", "sparse": False, "schur": False},
     "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "polish": False,
@@ -437,7 +437,7 @@ class SemiActiveMPC(_MPCBase):
             raise BadInput(f"solver_options must be a dict, got {type(solver_options).__name__}")
         super().__init__(design_or_car, horizon, period, force_max, constraint, terminal)
         self.solver = solver
-        opts = {"error_on_fail": False, **_SOLVER_OPTIONS.get(solver, {}), **(solver_options or {})}
+        opts = {"error_on_fail": False, **SOLVER_OPTIONS.get(solver, {}), **(solver_options or {})}
         N = self.horizon
         H = ca.DM(self._H)
         self._qp = ca.conic("semi_active_mpc_qp", solver, {"h": H.sparsity(), "a": ca.Sparsity(0, N)}, opts)

@@ -92,7 +92,7 @@ from ..native import native
 from ..vehicle import QuarterCar, QuarterCarModel, check_car_and_damper
 from .laws import Controller, DamperLaw, SystemLaw
 from .linear import DEFAULT_FORCE_WEIGHT, lqr
-from .mpc import _SOLVER_OPTIONS, SOLVER_PREFERENCE, MPCError, available_solvers, discretize
+from .mpc import SOLVER_OPTIONS, SOLVER_PREFERENCE, MPCError, available_solvers, discretize
 
 __all__ = ["NMPC", "nmpc", "NMPCController", "nmpc_controller", "DEFAULT_HORIZON", "MAX_HORIZON",
            "OBSERVERS", "EKF_MEASUREMENTS"]
@@ -336,7 +336,7 @@ class NMPC:
         self._prepare_mx = prep
         self._prepare = native(prep) if compile_native else prep
         self.native = self._prepare.is_a("External")
-        opts = {"error_on_fail": False, **_SOLVER_OPTIONS.get(self.solver, {})}
+        opts = {"error_on_fail": False, **SOLVER_OPTIONS.get(self.solver, {})}
         hs = ca.Sparsity.dense(N, N)
         self._qp = ca.conic("nmpc_qp", self.solver, {"h": hs, "a": ca.Sparsity(0, N)}, opts)
         # the RTI step: (x0, z_r, memory) -> (command, memory, planned commands, predicted force, cost, worst)
