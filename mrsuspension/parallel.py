@@ -25,7 +25,7 @@ import warnings
 from concurrent.futures import ProcessPoolExecutor
 from typing import Callable, Sequence
 
-from .checks import BadInput, BadType, positive_integer, refuse_memory
+from .checks import BadInput, positive_integer, refuse_memory
 
 __all__ = ["run_tasks", "check_parallel", "client_for", "check_scheduler_address", "cores", "ClusterUnavailable",
            "CONNECT_TIMEOUT", "WORKER_MEMORY"]

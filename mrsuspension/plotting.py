@@ -24,7 +24,7 @@ def _plt():
     import matplotlib
     if matplotlib.get_backend().lower() not in ("agg", "module://matplotlib_inline.backend_inline"):
         try:
-            import matplotlib.pyplot as plt  # noqa: F401
+            import matplotlib.pyplot
         except Exception:  # pragma: no cover - headless without a usable backend
             matplotlib.use("Agg")
     import matplotlib.pyplot as plt
