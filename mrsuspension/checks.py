@@ -16,7 +16,8 @@ import numbers
 import numpy as np
 
 __all__ = ["MRSuspensionError", "BadInput", "BadType", "is_number", "finite_number", "positive_number", "positive_integer",
-           "bounded_integer", "available_memory", "refuse_memory", "MEMORY_SHARE", "as_float", "shown"]
+           "bounded_integer", "available_memory", "refuse_memory", "MEMORY_SHARE", "as_float", "shown",
+           "import_pandas"]
 
 
 class MRSuspensionError(Exception):
@@ -36,6 +37,17 @@ class BadInput(MRSuspensionError, ValueError):
 class BadType(BadInput, TypeError):
     """An argument of the wrong type altogether (a string where a list of
     names is expected, say)."""
+
+
+def import_pandas(what: str):
+    """pandas, for a result's ``to_dataframe`` (``what`` names it); an
+    ImportError saying how to install it where it is missing (the library
+    itself does not need pandas)."""
+    try:
+        import pandas
+    except ImportError:
+        raise ImportError(f"{what} needs pandas: pip install 'mrsuspension[tables]' (or pip install pandas)") from None
+    return pandas
 
 
 #: A run is refused when its estimate exceeds this share of the available memory.

@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import trapezoid
 
-from .checks import finite_number, is_number, positive_integer, positive_number
+from .checks import finite_number, import_pandas, is_number, positive_integer, positive_number
 from .dae import DAE
 from .dampers.base import Damper
 from .integrate import Kernel, check_tolerances
@@ -167,9 +167,30 @@ class Loop:
         return float(trapezoid(self.force * self.v, self.t))
 
     def to_dict(self) -> dict:
+        """The cycle as JSON-ready data (what ``mrsuspension loops --json`` holds per command)."""
         return {"command": float(self.command), "force_max": self.force_max, "force_min": self.force_min,
                 "t": self.t.tolist(), "x": self.x.tolist(), "v": self.v.tolist(),
                 "force": self.force.tolist()}
+
+    def to_dataframe(self):
+        """The cycle as a pandas DataFrame indexed by time [s]: ``x`` [m],
+        ``v`` [m/s], ``force`` [N] and the internal states; units in
+        ``df.attrs['units']``. Needs pandas."""
+        pd = import_pandas("Loop.to_dataframe")
+        df = pd.DataFrame({"x": self.x, "v": self.v, "force": self.force, **self.states},
+                          index=pd.Index(self.t, name="t"))
+        df.attrs["units"] = {"t": "s", "x": "m", "v": "m/s", "force": "N"}
+        return df
+
+    def report(self) -> str:
+        """One line: the command, the force range [N] and the energy per cycle [J]."""
+        return (f"command {self.command:g} {self.unit}".rstrip() + f": force {self.force_min:.1f} .. "
+                f"{self.force_max:.1f} N, {self.energy():.3g} J dissipated per cycle")
+
+    def plot(self):
+        """Its force-velocity and force-displacement loops (matplotlib Figure)."""
+        from .plotting import plot_loops
+        return plot_loops([self])
 
 
 def loop(damper: Damper | str, amplitude: float = 0.015, frequency: float = 2.5, command: float = 0.0, *,

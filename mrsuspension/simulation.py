@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .checks import MEMORY_SHARE, available_memory, finite_number, positive_number
+from .checks import MEMORY_SHARE, available_memory, finite_number, import_pandas, positive_number
 from .dampers.base import Damper
 from .integrate import SOLVERS, Kernel, SimulationError, check_solver_options, check_tolerances
 from .roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, check_road_step, sampled, tabulation_error
@@ -147,17 +147,36 @@ class SimulationResult:
         Columns are the states and signals; ``df.attrs['units']`` maps each
         to its unit. Needs pandas (``pip install 'mrsuspension[tables]'``).
         """
-        try:
-            import pandas as pd
-        except ImportError:
-            raise ImportError("to_dataframe needs pandas: pip install 'mrsuspension[tables]' "
-                              "(or pip install pandas)") from None
+        pd = import_pandas("to_dataframe")
         if self.t is None:
             raise ValueError("this run kept only its metrics: simulate(..., signals=True) keeps the time series")
         df = pd.DataFrame({k: v for k, v in {**self.states, **self.signals}.items()},
                           index=pd.Index(self.t, name="t"))
         df.attrs["units"] = {"t": "s", **self.units}
         return df
+
+    def report(self) -> str:
+        """The run in a few lines: car, damper, road, solver, then every
+        metric with its unit (what ``mrsuspension simulate`` prints for one run)."""
+        from .metrics import METRIC_UNITS
+        m = self.model
+        head = (f"vehicle {m.car.name} ({m.car.tyre} tyre), damper {m.damper.name} ({m.damper.model}), "
+                f"road {self.road.describe()}, {self.stats.get('solver', '').upper()} "
+                f"{self.stats.get('nsteps', 0)} steps in {self.stats.get('wall_time', 0.0):.3f} s")
+        units = {**METRIC_UNITS, **{k: "" for k in self.metrics if k not in METRIC_UNITS}}
+        rows = [f"{k:28s} {units[k]:8s} {v:12.5g}" for k, v in self.metrics.items() if isinstance(v, (int, float))]
+        return "\n".join([head, f"{'metric':28s} {'unit':8s} {'value':>12s}", *rows])
+
+    def plot(self, label: str | None = None):
+        """Body displacement (from equilibrium) and acceleration, suspension
+        travel and damper force against time, with the road; needs the
+        signals (``simulate(..., signals=True)``, the default). Returns the
+        matplotlib Figure."""
+        if self.t is None:
+            raise ValueError("this run kept only its metrics: simulate(..., signals=True) keeps the time series")
+        from .plotting import plot_simulation
+        label = label or self.model.damper.name
+        return plot_simulation({label: self}, f"{self.model.car.name} quarter car, {self.road.describe()}")
 
 
 def signal_units(model: QuarterCarModel) -> dict[str, str]:

@@ -122,9 +122,22 @@ class Validation:
                          + ("" if s["converged"] else "  (a fit did not converge)"))
         return "\n".join(lines)
 
+    def report(self) -> str:
+        """The comparison as text: :meth:`table`."""
+        return self.table()
+
     def to_dict(self) -> dict:
         """The fits and scores as plain JSON-able data."""
         return {"groups": self.groups, "fits": self.fits, "scores": self.scores()}
+
+    def to_dataframe(self):
+        """One row per fit and test: ``model`` (the candidate), ``train``
+        (the group fitted), ``test``, ``nrmse`` [%], ``held_out`` (whether
+        the test was not fitted: the rows that count). Needs pandas."""
+        from .checks import import_pandas
+        pd = import_pandas("Validation.to_dataframe")
+        return pd.DataFrame([{"model": f["label"], "train": f["train"], "test": t, "nrmse": float(v),
+                              "held_out": t in f["held_out"]} for f in self.fits for t, v in f["nrmse"].items()])
 
 
 def held_out(candidates, groups: dict, *, skip=0.0, max_iter: int = 200, max_step: float | None = None,

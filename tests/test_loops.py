@@ -75,3 +75,14 @@ def test_a_stroke_far_faster_than_any_damper_test_is_refused_before_work():
     assert time.perf_counter() - t < 1.0
     ok = loop("spencer1997", amplitude=0.01, frequency=0.99 * MAX_STROKE_VELOCITY / (2 * math.pi * 0.01), cycles=2)
     assert np.isfinite(ok.force_max)
+
+
+def test_a_loop_reports_tabulates_and_plots_itself():
+    import matplotlib
+    matplotlib.use("Agg")
+    lp = ms.loops.loop("spencer1997", amplitude=0.01, frequency=1.0, command=1.0, cycles=2)
+    df = lp.to_dataframe()
+    assert list(df.columns[:3]) == ["x", "v", "force"] and df.attrs["units"]["force"] == "N"
+    np.testing.assert_array_equal(df["force"].to_numpy(), lp.force)
+    assert f"{lp.force_max:.1f} N" in lp.report() and "J dissipated per cycle" in lp.report()
+    assert len(lp.plot().axes) == 2

@@ -505,3 +505,19 @@ def test_a_car_and_a_damper_may_be_given_by_preset_name(car, spencer):
     assert by_name.metrics == loaded.metrics
     with pytest.raises(ms.PresetError, match="no vehicle preset named 'nope'"):
         ms.simulate("nope", "spencer1997", "bump", duration=0.5)
+
+
+def test_a_result_reports_and_plots_itself(car, spencer):
+    """report() lists every metric with its unit, plot() draws the run;
+    a metrics-only run says it has no series to plot."""
+    import matplotlib
+    matplotlib.use("Agg")
+    r = ms.simulate(car, spencer, ms.bump(), duration=0.5)
+    text = r.report()
+    assert "damper spencer1997" in text and "body_acceleration_wk_rms     m/s^2" in text
+    assert f"{r.metrics['suspension_travel_rms']:12.5g}" in text
+    fig = r.plot()
+    assert len(fig.axes) == 4 and fig.axes[0].lines
+    lean = ms.simulate(car, spencer, ms.bump(), duration=0.5, signals=False)
+    with pytest.raises(ValueError, match="kept only its metrics"):
+        lean.plot()

@@ -58,6 +58,11 @@ def test_the_table_marks_fitted_tests_and_ranks_by_held_out_error(validation):
     assert ranking == ["modified-bouc-wen", "bingham"]
     d = validation.to_dict()
     assert set(d) == {"groups", "fits", "scores"}
+    assert validation.report() == text
+    df = validation.to_dataframe()
+    held = df[df.held_out].groupby("model")["nrmse"].median()
+    for label, s in validation.scores().items():
+        assert held[label] == pytest.approx(s["held_out"])
 
 
 def test_each_fit_and_its_held_out_prediction_come_back_to_write_a_preset(validation, groups, tmp_path):
