@@ -916,8 +916,11 @@ def _tune(args) -> int:
     return run(args)
 
 
-def main(argv=None) -> int:
-    """Entry point of the ``mrsuspension`` command."""
+def main(argv=None, *, early=None) -> int:
+    """Entry point of the ``mrsuspension`` command (``argv``: its words,
+    by default the process's). ``early``: a list the caller's own signal
+    handler appended signal numbers to until this one took over
+    (:func:`mrsuspension.__main__.run`); one there ends the command at once."""
     _SIGNALLED["signal"] = None
     # the handlers first: the parser and the imports below take a second or
     # more on a loaded machine, and a Ctrl-C in them must end as any other
@@ -930,6 +933,9 @@ def main(argv=None) -> int:
     hook = sys.unraisablehook
     sys.unraisablehook = lambda info: _unraisable(info, hook)
     try:
+        if early:
+            _SIGNALLED["signal"] = early[0]
+            return _interrupted(_command_word(argv))
         return _run(argv)
     finally:
         sys.unraisablehook = hook

@@ -778,3 +778,26 @@ def test_a_tls_scheduler_runs_a_comparison_as_the_serial_run(tmp_path):
     for a, b in zip(remote.runs, serial.runs):
         assert a.controller == b.controller and a.seed == b.seed
         assert {k: v for k, v in a.metrics.items() if v == v} == {k: v for k, v in b.metrics.items() if v == v}
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_before_the_commands_handlers_ends_it_at_once(sig, code, capsys):
+    """The entry records a signal during the command's imports (before
+    cli.main's handlers); main then ends with its status, running nothing."""
+    from mrsuspension import cli
+    assert cli.main(["compare", "--duration", "1"], early=[sig]) == code
+    err = capsys.readouterr().err
+    assert "mrsuspension compare:" in err and "no file written" in err, err
+
+
+def test_the_command_is_the_entry_that_catches_signals_first():
+    """The installed ``mrsuspension`` runs ``mrsuspension.__main__:run``,
+    which puts its handlers in place before importing the command."""
+    import tomllib
+    with open(os.path.join(ROOT, "pyproject.toml"), "rb") as fh:
+        scripts = tomllib.load(fh)["project"]["scripts"]
+    assert scripts["mrsuspension"] == "mrsuspension.__main__:run"
+    code = ("import signal, sys; import mrsuspension.__main__ as m; "
+            "print('mrsuspension.cli' in sys.modules, signal.getsignal(signal.SIGTERM) is signal.SIG_DFL)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["False", "True"], out  # importing the entry changes nothing; run() does it
