@@ -801,3 +801,54 @@ def test_the_command_is_the_entry_that_catches_signals_first():
             "print('mrsuspension.cli' in sys.modules, signal.getsignal(signal.SIGTERM) is signal.SIG_DFL)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["False", "True"], out  # importing the entry changes nothing; run() does it
+
+
+#: Values a user would type for export's flags, good and bad.
+EXPORT_TEXT = {
+    "--controller": ["skyhook+sfm", "lqr+hsf", "mpc+sfm", "nmpc", "skyhook+ideal", "skyhook", "nope", ""],
+    "--vehicle": ["passenger-car", "thesis", "nope", ""],
+    "--damper": ["spencer1997-passenger-car", "spencer1997", "passive", "thesis-bingham", "nope"],
+    "--passive-damper": ["keep", "replace", "maybe"],
+    "--period": ["0.001", "0.002", "0", "-1", "1e9", "1e-12", "nan", "x"],
+    "--out": ["c", "deep/er/c", "", "/proc/exported", "taken.txt", "full"],
+}
+
+
+@settings(max_examples=40, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_property_cli_export_is_refused_before_work_or_reaches_it(sandbox, data, monkeypatch):
+    """export: every flag drawn from good and bad values. An accepted input
+    reaches the build (stubbed) with nothing created; a refused one ends
+    with exit 2 and one line, leaving the sandbox as it was."""
+    from mrsuspension.control import export as export_module
+
+    def stub(*args, **kwargs):
+        assert sorted(listing(sandbox)) == ["full", "taken.txt"], listing(sandbox)
+        raise _WorkStarted
+    monkeypatch.setattr(export_module, "build", stub)
+    (sandbox / "taken.txt").write_text("mine")
+    (sandbox / "full").mkdir(exist_ok=True)
+    (sandbox / "full" / "notes.txt").write_text("mine")
+    fields = data.draw(st.lists(st.sampled_from(sorted(EXPORT_TEXT)), max_size=5, unique=True), label="flags")
+    values = {k: data.draw(st.sampled_from(EXPORT_TEXT[k]), label=k) for k in fields}
+    values.setdefault("--controller", "skyhook+sfm")
+    values.setdefault("--out", "c")
+    argv = ["export"] + [w for k, v in values.items() for w in (f"{k}={v}",)]
+    try:
+        with deadline(20, repr(argv)):
+            try:
+                code, _, err = run_cli(argv)
+            except _WorkStarted:
+                event("reached the build")
+                return
+        event(f"status {code}")
+        assert code in (2, ("exit", 2)), (argv, code, err)
+        assert "Traceback" not in err, (argv, err)
+        if code == 2:
+            error_line(err, "export")
+        assert sorted(listing(sandbox)) == ["full", "taken.txt"], (argv, listing(sandbox))
+        assert (sandbox / "taken.txt").read_text() == "mine" and os.listdir(sandbox / "full") == ["notes.txt"]
+    finally:
+        os.remove(sandbox / "taken.txt")
+        (sandbox / "full" / "notes.txt").unlink()
+        (sandbox / "full").rmdir()
