@@ -56,7 +56,7 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["native", "native_available", "cache_dir"]
+__all__ = ["native", "native_many", "native_available", "cache_dir"]
 
 #: Optimisation flags: -O2 compiles the closed loop's period in about 0.5 s
 #: and runs it 4 % faster than -O1 (measured); -O3 is no faster. No
@@ -126,7 +126,7 @@ def _folder_for(folder: Path) -> Path:
         warnings.warn(f"the native-code cache {folder} {why}: its libraries could have been planted by another "
                       f"user, so none is loaded from it; compiling into the private folder {private} instead "
                       f"(not kept). Make the cache yours and private (chmod 700) or set MRSUSPENSION_CACHE to "
-                      f"a private folder", RuntimeWarning, stacklevel=4)
+                      f"a private folder", RuntimeWarning, stacklevel=4 + depth)
     return private
 
 
@@ -149,24 +149,78 @@ def native(function: ca.Function) -> ca.Function:
     compiler may contract ``a*b + c``), and can be called, mapped and
     composed like the original.
     """
+    return _native([function], 1)[0]
+
+
+def native_many(functions, names: list[str] | None = None, identity: str | None = None) -> list[ca.Function]:
+    """Several functions compiled into one library, each loaded back by its
+    name; or the functions themselves when that is not possible, as
+    :func:`native` says.
+
+    One library, not one per function: what they share (the closed loop's
+    blocks of 1024, 128, 16 and 1 periods all call the same period) is
+    generated and compiled once.
+
+    Parameters
+    ----------
+    functions : list of casadi.Function, or a callable returning it
+        A callable is called only when the library has to be built (or
+        cannot be): building the functions can cost more than loading them
+        (a ``mapaccum`` of a thousand periods takes 0.4 s to build, its
+        library milliseconds to load).
+    names : list of str, optional
+        The functions' names, which must differ; required with a callable.
+    identity : str, optional
+        Text that determines the generated C entirely (with CasADi's
+        version, which is in the key anyway), hashed instead of the source;
+        required with a callable.
+    """
+    return _native(functions, 1, names, identity)
+
+
+def _native(functions, depth: int, names=None, identity=None) -> list[ca.Function]:
+    """:func:`native_many`; ``depth``: the caller's frames above it, for the
+    warnings to name the user's line."""
     global _failed_once
+    lazy = callable(functions)
+    if lazy and (names is None or identity is None):
+        raise ValueError("native_many: a callable needs the functions' names and an identity")
+    made: list = [] if lazy else list(functions)
+
+    def build() -> list[ca.Function]:
+        if not made:
+            made.extend(functions())
+            if [f.name() for f in made] != list(names):
+                raise ValueError(f"native_many: the functions are named {[f.name() for f in made]}, "
+                                 f"not {list(names)}")
+        return made
     if not native_available():
-        return function
+        return build()
+    if names is None:
+        names = [f.name() for f in made]
+    names = list(names)
+    if len(set(names)) != len(names):
+        raise ValueError(f"native_many: the functions' names must differ, got {names}")
     cc = _compiler()
-    name = function.name()
-    gen = ca.CodeGenerator(name, {"with_header": False})
-    gen.add(function)
-    source = gen.dump()
+    name = names[0]
+
+    def generate() -> str:
+        gen = ca.CodeGenerator(name, {"with_header": False})
+        for f in build():
+            gen.add(f)
+        return gen.dump()
+    source = None if lazy else generate()
     # the machine is in the key: a cache in a home folder shared by several
     # machines must not hand one's library to another
-    key = hashlib.sha256("\0".join([source, *cc, *_FLAGS, ca.__version__, sys.platform, platform.machine()])
+    head = source if identity is None else "\0".join(["identity", identity, *names])
+    key = hashlib.sha256("\0".join([head, *cc, *_FLAGS, ca.__version__, sys.platform, platform.machine()])
                          .encode()).hexdigest()[:24]
     with _lock:
         hit = _loaded.get(key)
         if hit is not None:
-            return hit
+            return list(hit)
         if key in _failed:
-            return function
+            return build()
         folder = _folder_for(cache_dir())
         lib = folder / f"{name}-{key}.so"
         try:
@@ -179,25 +233,25 @@ def native(function: ca.Function) -> ca.Function:
                     _private["warned"] = True
                     warnings.warn(f"the cached library {cache_dir() / lib.name} {why}: not loaded; compiling "
                                   f"into the private folder {folder} instead (not kept)", RuntimeWarning,
-                                  stacklevel=3)
+                                  stacklevel=3 + depth)
             if not lib.exists():
                 folder.mkdir(parents=True, exist_ok=True, mode=0o700)
-                _build(cc, source, lib)
+                _build(cc, source if source is not None else generate(), lib)
             try:
-                loaded = ca.external(name, str(lib))
+                loaded = [ca.external(nm, str(lib)) for nm in names]
             except RuntimeError:  # a damaged library in the cache: build it again, once
-                _build(cc, source, lib)
-                loaded = ca.external(name, str(lib))
+                _build(cc, source if source is not None else generate(), lib)
+                loaded = [ca.external(nm, str(lib)) for nm in names]
         except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
             _failed.add(key)
             if not _failed_once:
                 _failed_once = True
                 warnings.warn(f"compiling {name} to native code failed ({exc}); it runs in CasADi's virtual "
                               f"machine instead (slower, the same numbers). Set MRSUSPENSION_NATIVE=0 to "
-                              f"silence this.", RuntimeWarning, stacklevel=3)
-            return function
+                              f"silence this.", RuntimeWarning, stacklevel=3 + depth)
+            return build()
         _loaded[key] = loaded
-        return loaded
+        return list(loaded)
 
 
 def _build(cc: list[str], source: str, lib: Path) -> None:

@@ -77,6 +77,7 @@ the extension rate) and its positive part returned to the car,
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass, replace
 
@@ -90,7 +91,7 @@ from ..dampers import Damper, damper as make_damper
 from ..integrate import (DEFAULT_SUBSTEPS, NEWTON_TOLERANCE, SDIRK_GAMMA, Kernel, SimulationError,
                          check_tolerances, fixed_step)
 from ..metrics import WK_PARAMETERS, MetricsAccumulator, lift_off_load
-from ..native import native
+from ..native import native, native_available, native_many
 from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled
 from ..vehicle import GRAVITY, QuarterCar, QuarterCarModel
 from .laws import MEASUREMENTS, Controller, LawContext
@@ -791,8 +792,7 @@ class _FixedLoop:
 
     @property
     def native(self) -> bool:
-        one = self._graph.get("one")
-        return one is not None and self._graph.get("native", False)
+        return bool(self._graph.get("native", False))
 
     def parameters(self, p_model, piece) -> np.ndarray:
         return p_model
@@ -854,6 +854,25 @@ class _FixedLoop:
         hit = self._graph.get(m)
         if hit is not None:
             return hit
+        if m in _BLOCKS and not self._mx and native_available() and "blocks" not in self._graph:
+            # every block size compiled whole, into one library: a block is
+            # then one call of machine code, its loop over the periods in C,
+            # not CasADi's interpreter stepping a mapaccum around a compiled
+            # period (and the mapaccum of 1024 periods, 0.4 s to build, is
+            # built only when the library is)
+            self._graph["blocks"] = True
+            one = self.period_function()
+            gen = ca.CodeGenerator("closed_loop_period", {"with_header": False})
+            gen.add(one)
+            names = [f"closed_loop_block_{b}" for b in _BLOCKS]
+            def build():  # (a mapaccum of 1 is the period itself, under its own name)
+                return [one.mapaccum(nm, b) if b > 1 else ca.Function(nm, one.mx_in(), one.call(one.mx_in()))
+                        for nm, b in zip(names, _BLOCKS)]
+            blocks = native_many(build, names=names,
+                                 identity="\0".join(["mapaccum", *map(str, _BLOCKS), gen.dump()]))
+            self._graph["native"] = all(f.is_a("External") for f in blocks)
+            self._graph.update(zip(_BLOCKS, blocks))
+            return self._graph[m]
         one = self._graph.get("one")
         if one is None:
             one = self._period()
@@ -909,11 +928,57 @@ class _FixedLoop:
         times = grid[:-1]
         R = self.nodes(float(times[0]), m, piece)
         ahead = _preview(self.road, float(times[0]), self.period, m, self.n_preview)
-        X, out, sig = F(X0, times.reshape(1, -1), p, theta, eta, R, self._rest, ahead)
-        X, out, sig = np.asarray(X), np.asarray(out), np.asarray(sig)
+        X, out, sig = _call(F, (X0, times, p, theta, eta, R, self._rest, ahead))
         bad = ~np.all(np.isfinite(X), axis=0) | ~(out[2] <= NEWTON_TOLERANCE)
         good = int(np.argmax(bad)) if bad.any() else m
         return X, out[:2], sig, good
+
+
+def _call(F: ca.Function, args) -> list[np.ndarray]:
+    """``F(*args)`` as numpy arrays, through a call buffer: the arguments'
+    memory is handed to ``F`` as it is and the results written into numpy
+    arrays, with no conversion to and from CasADi's matrices (15-25 % of a
+    run, measured). Dense inputs and outputs only (a sparse one: the plain
+    call)."""
+    mine = _BUFFERS.__dict__.setdefault("by_function", {})  # a buffer is one call's memory: one per thread
+    hit = mine.get(id(F))
+    if hit is None or hit[0] is not F:
+        dense = all(F.sparsity_in(i).is_dense() for i in range(F.n_in())) and \
+            all(F.sparsity_out(i).is_dense() for i in range(F.n_out()))
+        hit = (F, *(F.buffer() if dense else (None, None)),
+               [F.size_in(i) for i in range(F.n_in())], [F.size_out(i) for i in range(F.n_out())])
+        mine[id(F)] = hit
+        while len(mine) > 64:
+            mine.pop(next(iter(mine)))
+    _, buf, trigger, shapes_in, shapes_out = hit
+    if buf is None:
+        return [np.asarray(r, dtype=float) for r in F(*args)]
+    keep = []
+    for i, (a, (r, c)) in enumerate(zip(args, shapes_in)):
+        a = np.asarray(a, dtype=float)
+        if a.size == r and c > 1:  # one column for all (as the plain call repeats it)
+            a = np.broadcast_to(a.reshape(-1), (c, r))
+        elif a.size != r * c:
+            raise ValueError(f"{F.name()}: input {i} has {a.size} values, not {r} x {c}")
+        else:
+            # CasADi's matrices are column-major: the memory of a C-ordered c x r array
+            a = a.reshape(r, c).T if a.ndim == 2 else a
+        a = np.ascontiguousarray(a)
+        keep.append(a)
+        buf.set_arg(i, memoryview(a))
+    outs = []
+    for i, (r, c) in enumerate(shapes_out):
+        o = np.empty((c, r))
+        outs.append(o)
+        buf.set_res(i, memoryview(o))
+    trigger()
+    if buf.ret():
+        raise RuntimeError(f"{F.name()} failed (return flag {buf.ret()})")
+    return [o.T for o in outs]
+
+
+#: Call buffers by thread and function.
+_BUFFERS = threading.local()
 
 
 #: Built period graphs (and their blocks) by structure: model, laws, period,
