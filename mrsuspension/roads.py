@@ -28,6 +28,7 @@ or custom profiles).
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -299,6 +300,68 @@ class SumOfSines(Road):
         z = out[:, :nb].T.ravel()[:n]
         v = out[:, nb:].T.ravel()[:n]
         return z, v
+
+    def sample_uniform(self, t0: float, step: float, n: int):
+        """``(z_r, z_r')`` at the ``n`` uniform times ``t0 + k step`` [s], as
+        :meth:`sample` gives them (to rounding), by one inverse FFT where the
+        frequencies are a uniform grid (an ISO 8608 road's are) and
+        :meth:`sample` otherwise.
+
+        With ``w_i = w_0 + i dw`` and ``dw step / (2 pi) = q / N`` (``q``,
+        ``N`` whole: ``N`` = 10 000 for an ISO road at 20 m/s sampled every
+        1 ms), ``sum_i c_i exp(i w_i (t0 + k step))`` is ``exp(i w_0 k step)``
+        times the inverse DFT of the ``c_i = a_i exp(i (w_i t0 + phi_i))``
+        at bin ``q k mod N``: ``O(N log N + n)`` instead of ``n x waves``
+        products. The phases at ``t0`` are evaluated exactly from each
+        ``w_i``; within the call, a wave's phase departs from ``w_i t`` by its
+        frequency's distance from the grid (rounding: 1e-13 rad/s for an ISO
+        road) times ``k step``, so long runs are sampled in pieces.
+        """
+        plan = self._fft_plan(step)
+        if plan is None or n < 1:
+            return self.sample(t0, step, n)
+        q, N, w0 = plan
+        a, w, ph = (np.asarray(v, dtype=float) for v in (self.amplitudes, self.frequencies, self.phases))
+        c = a * np.exp(1j * (w * t0 + ph))
+        bins = np.arange(w.size) % N
+        # waves that share a bin (more waves than N) add: exp(2 pi i N k / N) = 1
+        spec = np.zeros((2, N), dtype=complex)
+        np.add.at(spec[0], bins, c)
+        np.add.at(spec[1], bins, c * w)
+        table = np.fft.ifft(spec, axis=1, norm="forward")     # sum_i spec_i exp(+2 pi i i j / N)
+        k = np.arange(n)
+        carrier = np.exp(1j * (w0 * step) * k)
+        j = (q * k) % N
+        z = (carrier * table[0, j]).imag
+        v = (carrier * table[1, j]).real
+        return z, v
+
+    #: Largest inverse DFT :meth:`sample_uniform` uses; beyond, :meth:`sample`.
+    FFT_MAX = 2 ** 17
+
+    def _fft_plan(self, step: float):
+        """``(q, N, w_0)`` of :meth:`sample_uniform` at ``step``, or ``None``
+        when the frequencies are not a uniform grid, or its step over a
+        sample is not ``q / N`` cycles to rounding with ``N <= FFT_MAX``."""
+        cached = getattr(self, "_fft_plans", None)
+        if cached is None:
+            cached = {}
+            object.__setattr__(self, "_fft_plans", cached)
+        if step in cached:
+            return cached[step]
+        plan = None
+        w = np.asarray(self.frequencies, dtype=float)
+        dw = (w[-1] - w[0]) / (w.size - 1) if w.size > 1 else 0.0
+        grid = w[0] + dw * np.arange(w.size)
+        if np.max(np.abs(w - grid)) <= 1e-13 * max(1.0, float(np.max(np.abs(w)))):
+            cycles = dw * step / (2 * math.pi)
+            ratio = Fraction(cycles).limit_denominator(self.FFT_MAX)
+            # the rational must be the step to rounding: its error, times the
+            # samples and the waves, is then a rounding of each phase
+            if abs(float(ratio) - cycles) <= 1e-14 * abs(cycles):
+                plan = (ratio.numerator, ratio.denominator, float(w[0]))
+        cached[step] = plan
+        return plan
 
     def max_frequency(self) -> float:
         """Highest frequency in the profile [Hz]."""

@@ -108,6 +108,10 @@ INTEGRATIONS = ("fixed", "adaptive")
 #: Periods per CasADi call: fixed sizes, so a run builds few graphs.
 _BLOCKS = (1024, 128, 16, 1)
 
+#: Periods of road nodes computed at once (a sum of sines: one inverse FFT
+#: each): 16 s at 1 kHz, 0.8 MB per substep.
+_ROAD_PAGE = 16384
+
 #: Most fixed steps per period: the period's graph (and its compile) grows
 #: with them, 11 s to build at 100 (measured), minutes beyond.
 MAX_SUBSTEPS = 100
@@ -464,6 +468,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
     fixed = integration == "fixed"
     if fixed:
         built = _FixedLoop(model, road, controller, period, int(substeps), lo, hi, delay)
+        built.horizon = float(grid[-1])
     # the adaptive kernel's road (also the fixed loop's fallback)
     solver_road = (sampled(road) if isinstance(road, SumOfSines) and len(road.amplitudes) > SAMPLE_ABOVE_WAVES
                    else road)
@@ -752,6 +757,8 @@ class _FixedLoop:
         self._signals = ca.Function("signals", [t, x, p, u], [ca.vertcat(g, out, u[road_in])])
         self._t, self._x, self._p = t, x, p
         self._rest = np.zeros(len(controller.needs))
+        self.horizon = None  # the run's end [s], if known: how far a page of road nodes reaches
+        self._page = None
         # how the road is read at the nodes: a sum of sines by its fast uniform
         # sampler, a smooth road (a sampled or tabulated one too) by its own
         # numeric evaluation, a road of pieces with the piece chosen explicitly
@@ -836,19 +843,39 @@ class _FixedLoop:
         h = self.period / ns
         n_end = m * ns + 1  # t_start + i h: samples and stage ends
         if isinstance(self.road, SumOfSines):
-            za, va = self.road.sample(t_start, h, n_end)
-            zg, vg = self.road.sample(t_start + SDIRK_GAMMA * h, h, m * ns)
+            za, va = self.road.sample_uniform(t_start, h, n_end)
+            zg, vg = self.road.sample_uniform(t_start + SDIRK_GAMMA * h, h, m * ns)
         else:
             tt = t_start + h * np.arange(n_end)
             za, va = self._road_many(tt, piece)
             zg, vg = self._road_many(tt[:-1] + SDIRK_GAMMA * h, piece)
-        out = np.empty((2 * (2 * ns + 1), m))
+        # filled as m x rows and returned transposed: a block's columns are
+        # then one piece of memory, what the compiled block reads
+        out = np.empty((m, 2 * (2 * ns + 1)))
         first = np.arange(m) * ns
-        out[0], out[1] = za[first], va[first]
+        out[:, 0], out[:, 1] = za[first], va[first]
         for j in range(ns):
-            out[2 + 4 * j], out[3 + 4 * j] = zg[first + j], vg[first + j]
-            out[4 + 4 * j], out[5 + 4 * j] = za[first + j + 1], va[first + j + 1]
-        return out
+            out[:, 2 + 4 * j], out[:, 3 + 4 * j] = zg[first + j], vg[first + j]
+            out[:, 4 + 4 * j], out[:, 5 + 4 * j] = za[first + j + 1], va[first + j + 1]
+        return out.T
+
+    def _block_nodes(self, t_start: float, m: int, piece: int) -> np.ndarray:
+        """:meth:`nodes` of a block, for a sum of sines from a page of
+        :data:`_ROAD_PAGE` periods computed at once (the run's end, ``horizon``,
+        bounds it): one inverse FFT per page instead of a road evaluation
+        per block."""
+        if not isinstance(self.road, SumOfSines):
+            return self.nodes(t_start, m, piece)
+        page = self._page
+        if page is not None:
+            at = (t_start - page[0]) / self.period
+            k = int(round(at))
+            if abs(at - k) < 1e-6 and 0 <= k and k + m <= page[1].shape[1]:
+                return page[1][:, k:k + m]
+        left = m if self.horizon is None else int(round((self.horizon - t_start) / self.period))
+        R = self.nodes(t_start, max(m, min(_ROAD_PAGE, left)), piece)
+        self._page = (t_start, R)
+        return R[:, :m]
 
     def _block(self, m: int) -> ca.Function:
         hit = self._graph.get(m)
@@ -926,7 +953,7 @@ class _FixedLoop:
         """``m`` periods from ``grid[0]`` (``grid``: the ``m + 1`` samples)."""
         F = self._block(m)
         times = grid[:-1]
-        R = self.nodes(float(times[0]), m, piece)
+        R = self._block_nodes(float(times[0]), m, piece)
         ahead = _preview(self.road, float(times[0]), self.period, m, self.n_preview)
         X, out, sig = _call(F, (X0, times, p, theta, eta, R, self._rest, ahead))
         bad = ~np.all(np.isfinite(X), axis=0) | ~(out[2] <= NEWTON_TOLERANCE)
