@@ -657,8 +657,62 @@ NEWTON_TOLERANCE = 1e-8
 _NEWTON_OPTIONS = {"max_iter": 50, "abstol": 1e-12, "abstolStep": 1e-15, "error_on_fail": False}
 
 
+def _lu_solve(A: ca.SX, b: ca.SX) -> ca.SX:
+    """``A^-1 b`` by Gaussian elimination on ``A``'s sparsity pattern, without
+    pivoting (``A``'s diagonal must be structurally nonzero): the operations
+    on structural zeros and the generic solver's bookkeeping are not
+    generated at all."""
+    n = A.size1()
+    sp = A.sparsity()
+    M = [[A[i, j] if sp.has_nz(i, j) else None for j in range(n)] for i in range(n)]
+    for k in range(n):
+        if M[k][k] is None:
+            raise ValueError("_lu_solve: a structurally zero diagonal")
+        for i in range(k + 1, n):
+            if M[i][k] is None:
+                continue
+            f = M[i][k] / M[k][k]
+            M[i][k] = f
+            for j in range(k + 1, n):
+                if M[k][j] is not None:
+                    M[i][j] = -f * M[k][j] if M[i][j] is None else M[i][j] - f * M[k][j]
+    y = [b[i] for i in range(n)]
+    for i in range(n):
+        for k in range(i):
+            if M[i][k] is not None:
+                y[i] = y[i] - M[i][k] * y[k]
+    x = [None] * n
+    for i in reversed(range(n)):
+        acc = y[i]
+        for j in range(i + 1, n):
+            if M[i][j] is not None:
+                acc = acc - M[i][j] * x[j]
+        x[i] = acc / M[i][i]
+    return ca.vertcat(*x)
+
+
+def _unrolled_stage(Y, c, ts, p, u, gh, G, residual: ca.Function, fallback: ca.Function, steps: int) -> ca.Function:
+    """A stage solve with ``fast_newton``'s signature: ``steps`` Newton steps
+    unrolled with :func:`_lu_solve`, then, only where the residual is not yet
+    within ``fast_newton``'s ``abstol``, ``fallback`` (``fast_newton``)
+    from their last iterate (or from the guess, if that is not finite)."""
+    J = ca.jacobian(G, Y)
+    newton = ca.Function("newton_step", [Y, c, ts, p, u, gh], [Y - _lu_solve(J, G)])
+    Yk = Y
+    for _ in range(steps):
+        Yk = newton(Yk, c, ts, p, u, gh)
+    unrolled = ca.Function("stage_unrolled", [Y, c, ts, p, u, gh], [Yk])
+    args = [ca.MX.sym(nm, v.sparsity()) for nm, v in zip(("Y", "c", "t_s", "p", "u", "gamma_h"),
+                                                      (Y, c, ts, p, u, gh))]
+    Y1 = unrolled(*args)
+    done = ca.norm_inf(residual(Y1, *args[1:])) <= _NEWTON_OPTIONS["abstol"]
+    start = ca.if_else(ca.norm_inf(Y1 - Y1) == 0, Y1, args[0])  # a NaN or inf iterate: from the guess
+    solved = ca.if_else(done, Y1, fallback(start, *args[1:]), True)
+    return ca.Function("stage_lu", args, [solved])
+
+
 def fixed_step(dae: DAE, period: float | None, substeps: int = DEFAULT_SUBSTEPS,
-               sensitivities: Sequence[int] | None = None) -> ca.Function:
+               sensitivities: Sequence[int] | None = None, newton_steps: int | None = None) -> ca.Function:
     """One interval of a fixed-step, L-stable, implicit Runge-Kutta method.
 
     ``step(x, p, t_a, U) -> (x_end, residual)``: the states after ``period``
@@ -700,6 +754,16 @@ def fixed_step(dae: DAE, period: float | None, substeps: int = DEFAULT_SUBSTEPS,
         that are not uniform).
     substeps : int
         Steps per interval (``h = period / substeps``).
+    newton_steps : int, optional
+        ``None`` (default): each stage is solved by CasADi's ``fast_newton``
+        (a generic sparse QR per iteration). A number: that many Newton
+        steps unrolled, each solving with an LU that follows the stage
+        Jacobian's sparsity pattern (no pivoting: the Jacobian is
+        ``I - gamma h f_Y``), and ``fast_newton`` from there only where
+        their residual is not yet within its tolerance (so a hard stage is
+        solved as before, and one it cannot solve is still reported by
+        ``residual``). The same root to the iteration's tolerance, at
+        about half the cost of a period (measured on the closed loop).
     sensitivities : sequence of int, optional
         Indices of parameters whose forward sensitivities the step carries:
         ``step(x, S, p, t_a, U[, period]) -> (x_end, S_end, residual)`` with
@@ -743,6 +807,9 @@ def fixed_step(dae: DAE, period: float | None, substeps: int = DEFAULT_SUBSTEPS,
     scaled = ca.Function("stage_error", [Y, c, ts, p, u, gh], [ca.norm_inf(G / (1 + ca.fabs(Y)))])
     quad_rate = ca.Function("quadrature_rate", [Y, ts, p, u], [rate[quad] if quad else ca.SX(0, 1)])
     stage = ca.rootfinder("stage", "fast_newton", residual, dict(_NEWTON_OPTIONS))
+    if newton_steps is not None:
+        stage = _unrolled_stage(Y, c, ts, p, u, gh, G, residual, stage,
+                                positive_integer("newton_steps", newton_steps))
     sens = None if sensitivities is None else [int(i) for i in sensitivities]
     if sens is not None:
         ns = len(sens)

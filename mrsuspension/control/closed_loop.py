@@ -108,6 +108,11 @@ INTEGRATIONS = ("fixed", "adaptive")
 #: Periods per CasADi call: fixed sizes, so a run builds few graphs.
 _BLOCKS = (1024, 128, 16, 1)
 
+#: Newton steps of a stage unrolled in the compiled blocks, with an LU on the
+#: stage Jacobian's pattern (:func:`~mrsuspension.integrate.fixed_step`'s
+#: ``newton_steps``); ``fast_newton`` continues where they are not enough.
+_NEWTON_STEPS = 2
+
 #: Periods of road nodes computed at once (a sum of sines: one inverse FFT
 #: each): 16 s at 1 kHz, 0.8 MB per substep.
 _ROAD_PAGE = 16384
@@ -888,7 +893,7 @@ class _FixedLoop:
             # period (and the mapaccum of 1024 periods, 0.4 s to build, is
             # built only when the library is)
             self._graph["blocks"] = True
-            one = self.period_function()
+            one = self.period_function(_NEWTON_STEPS)
             gen = ca.CodeGenerator("closed_loop_period", {"with_header": False})
             gen.add(one)
             names = [f"closed_loop_block_{b}" for b in _BLOCKS]
@@ -917,7 +922,7 @@ class _FixedLoop:
             self._graph["native"] = one.is_a("External")
         return one
 
-    def period_function(self) -> ca.Function:
+    def period_function(self, newton_steps: int | None = None) -> ca.Function:
         """One period as a symbolic CasADi function (not compiled):
         ``(X, t, p, theta, eta, R, rest, preview[, smoothing]) -> (X_next,
         (command, F_d, residual), signals at the period's end)``, ``X`` the
@@ -925,7 +930,7 @@ class _FixedLoop:
         line, the last command) and ``theta`` the controller's parameters,
         so derivatives with respect to them follow by CasADi's AD."""
         dae, ns, d = self.dae, self.substeps, self.delay
-        step = fixed_step(dae, self.period, ns)
+        step = fixed_step(dae, self.period, ns, newton_steps=newton_steps)
         nx, nsl = dae.x.numel(), self.controller.n_state
         X = ca.MX.sym("X", nx + nsl + d + 1)
         t = ca.MX.sym("t")
