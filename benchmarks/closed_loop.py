@@ -25,6 +25,17 @@ of the fixed-step metrics with the adaptive ones over 10 s. Targets (the
 control issue): >= 100x real time through the CLI, >= 10x faster than the
 reference, and accurate against it.
 
+With ``--stages`` it measures instead, interleaved in one process, what each
+change of the loop's speed work gave (each stage adds one to the one before):
+``before`` (the period compiled alone, CasADi's interpreter stepping a
+``mapaccum`` of it, DM conversions, the road sampled per block),
+``+block`` (every block compiled whole, called through a buffer into numpy
+arrays), ``+road`` (the road's nodes a page at a time by one inverse FFT)
+and ``+lu`` (the stage's Newton steps unrolled with an LU on the Jacobian's
+pattern); the metrics of each against ``before``, and ``mrsuspension
+compare`` on its defaults with ``--json`` (the whole command, its 60 runs)
+as a CPU-time check.
+
 With ``--accuracy`` it measures instead how far the default fixed step is
 from an exact run, for every controller ``compare`` runs by default, on the
 default setting (``passenger-car``, ``spencer1997-passenger-car``) and the
@@ -43,6 +54,7 @@ Run::
 
     python benchmarks/closed_loop.py
     python benchmarks/closed_loop.py --seconds 20 --reference-seconds 1
+    python benchmarks/closed_loop.py --stages                # about a minute
     python benchmarks/closed_loop.py --accuracy              # about half an hour on 2 cores
     python benchmarks/closed_loop.py --accuracy --scipy-seconds 1
 """
@@ -258,10 +270,87 @@ def scipy_check(seconds: float) -> None:
                       f"state difference {err:.1e} of its range, commands within {du:.1e}", flush=True)
 
 
+#: The loop's speed changes, in the order they were made (``--stages``).
+STAGES = ("before", "+block", "+road", "+lu")
+
+
+def _stage(name: str):
+    """Set the closed loop's module to ``name`` of :data:`STAGES` (each stage
+    keeps the changes before it); returns a function that restores it."""
+    import mrsuspension.control.closed_loop as cl
+    from mrsuspension.roads import SumOfSines
+    saved = (cl.native_available, cl._call, cl._FixedLoop._block_nodes, cl._NEWTON_STEPS,
+             SumOfSines.sample_uniform, cl._GRAPHS)
+    k = STAGES.index(name)
+    # each stage its own built graphs: they share the structure key
+    cl._GRAPHS = _STAGE_GRAPHS.setdefault(name, {})
+    if k < 1:
+        cl.native_available = lambda: False  # the loop's own check only: the period alone still compiles
+
+        def plain(F, args):
+            return [np.asarray(r, dtype=float) for r in F(*[np.reshape(a, (1, -1)) if np.ndim(a) == 1 and
+                                                            i == 1 else a for i, a in enumerate(args)])]
+        cl._call = plain
+    if k < 2:
+        cl._FixedLoop._block_nodes = lambda self, t, m, piece: self.nodes(t, m, piece)
+        SumOfSines.sample_uniform = SumOfSines.sample
+    if k < 3:
+        cl._NEWTON_STEPS = None
+
+    def restore():
+        (cl.native_available, cl._call, cl._FixedLoop._block_nodes, cl._NEWTON_STEPS,
+         SumOfSines.sample_uniform, cl._GRAPHS) = saved
+    return restore
+
+
+_STAGE_GRAPHS: dict = {}
+
+
+def stages(seconds: float, repeats: int) -> None:
+    """Interleaved in-process timing of :data:`STAGES`, and their metrics against the first."""
+    car, damper = ms.load_vehicle("thesis"), ms.load_damper("spencer1997")
+    road = ms.iso8608("C", 20.0, seed=1)
+    c = controller("modified-skyhook", "sfm")
+
+    def run(name, T):
+        restore = _stage(name)
+        try:
+            w, cpu = time.perf_counter(), time.process_time()
+            r = closed_loop(car, damper, c, road, duration=T)
+            return r, time.perf_counter() - w, time.process_time() - cpu
+        finally:
+            restore()
+    first = {nm: run(nm, 1.0)[1] for nm in STAGES}  # builds (and compiles once per machine) each stage's graph
+    wall = {nm: [] for nm in STAGES}
+    cpu = {nm: [] for nm in STAGES}
+    res = {}
+    for _ in range(repeats):
+        for nm in STAGES:
+            res[nm], w, c_ = run(nm, seconds)
+            wall[nm].append(w)
+            cpu[nm].append(c_)
+    print(f"library closed_loop, thesis car + spencer1997, modified-skyhook+sfm, {seconds:g} s of ISO C (seed 1), "
+          f"median of {repeats} interleaved rounds (load at end {os.getloadavg()[0]:.2f}):")
+    base = res[STAGES[0]]
+    prev = None
+    for nm in STAGES:
+        w, cp = np.median(wall[nm]) / seconds, np.median(cpu[nm]) / seconds
+        per_round = [a / b for a, b in zip(wall[STAGES[0]], wall[nm])]
+        step = "" if prev is None else f", {np.median([a / b for a, b in zip(wall[prev], wall[nm])]):.2f}x the stage before"
+        worst = max(abs(res[nm].metrics[k] / base.metrics[k] - 1) for k in base.metrics
+                    if isinstance(base.metrics[k], float) and base.metrics[k] != 0)
+        print(f"  {nm:7s}: {w * 1e3:6.2f} ms per simulated second wall ({1 / w:5.0f}x real time), CPU {cp * 1e3:6.2f} "
+              f"ms/s; {np.median(per_round):.2f}x before{step}; first call in the process {first[nm]:.2f} s "
+              f"(1 s); metrics within {worst:.1e} of before; {res[nm].stats['adaptive_periods']} adaptive periods")
+        prev = nm
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--accuracy", action="store_true",
                     help="measure the fixed step's error per default controller instead of the speed")
+    ap.add_argument("--stages", action="store_true",
+                    help="time what each speed change of the loop gave, interleaved in this process")
     ap.add_argument("--scipy-seconds", type=float, default=0.0,
                     help="with --accuracy: also check the reference against the scipy loop over this many s")
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds of the library loop")
@@ -273,6 +362,9 @@ def main() -> int:
     print(machine())
     if args.accuracy:
         accuracy(scipy_seconds=args.scipy_seconds)
+        return 0
+    if args.stages:
+        stages(args.seconds, max(args.repeats, 3))
         return 0
     car, damper = ms.load_vehicle("thesis"), ms.load_damper("spencer1997")
     road = ms.iso8608("C", 20.0, seed=1)

@@ -978,18 +978,24 @@ def _call(F: ca.Function, args) -> list[np.ndarray]:
         dense = all(F.sparsity_in(i).is_dense() for i in range(F.n_in())) and \
             all(F.sparsity_out(i).is_dense() for i in range(F.n_out()))
         hit = (F, *(F.buffer() if dense else (None, None)),
-               [F.size_in(i) for i in range(F.n_in())], [F.size_out(i) for i in range(F.n_out())])
+               [F.size_in(i) for i in range(F.n_in())], [F.size_out(i) for i in range(F.n_out())], {})
         mine[id(F)] = hit
         while len(mine) > 64:
             mine.pop(next(iter(mine)))
-    _, buf, trigger, shapes_in, shapes_out = hit
+    _, buf, trigger, shapes_in, shapes_out, tiled = hit
     if buf is None:
         return [np.asarray(r, dtype=float) for r in F(*args)]
     keep = []
     for i, (a, (r, c)) in enumerate(zip(args, shapes_in)):
         a = np.asarray(a, dtype=float)
         if a.size == r and c > 1:  # one column for all (as the plain call repeats it)
-            a = np.broadcast_to(a.reshape(-1), (c, r))
+            # the parameters, the same at every call of a run: repeated once
+            last = tiled.get(i)
+            if last is None or not np.array_equal(last[0], a.reshape(-1)):
+                last = tiled[i] = (a.reshape(-1).copy(), np.ascontiguousarray(np.broadcast_to(a.reshape(-1), (c, r))))
+            keep.append(last[1])
+            buf.set_arg(i, memoryview(last[1]))
+            continue
         elif a.size != r * c:
             raise ValueError(f"{F.name()}: input {i} has {a.size} values, not {r} x {c}")
         else:
@@ -1004,8 +1010,9 @@ def _call(F: ca.Function, args) -> list[np.ndarray]:
         outs.append(o)
         buf.set_res(i, memoryview(o))
     trigger()
-    if buf.ret():
-        raise RuntimeError(f"{F.name()} failed (return flag {buf.ret()})")
+    flag = buf.ret()
+    if flag:
+        raise RuntimeError(f"{F.name()} failed (return flag {flag})")
     return [o.T for o in outs]
 
 
