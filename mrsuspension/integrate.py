@@ -692,23 +692,43 @@ def _lu_solve(A: ca.SX, b: ca.SX) -> ca.SX:
 
 
 def _unrolled_stage(Y, c, ts, p, u, gh, G, residual: ca.Function, fallback: ca.Function, steps: int) -> ca.Function:
-    """A stage solve with ``fast_newton``'s signature: ``steps`` Newton steps
-    unrolled with :func:`_lu_solve`, then, only where the residual is not yet
-    within ``fast_newton``'s ``abstol``, ``fallback`` (``fast_newton``)
-    from their last iterate (or from the guess, if that is not finite)."""
+    """A stage solve with ``fast_newton``'s signature and stopping rule (the
+    first iterate whose residual is within its ``abstol``): Newton steps
+    solved with :func:`_lu_solve`, one always and up to ``steps``, each
+    after the first only where the residual is not yet within the
+    tolerance (a branch in the generated code), then ``fallback``
+    (``fast_newton``) from the last iterate (from the guess, if that is not
+    finite) where they were not enough."""
+    g = ca.SX.sym("g", G.sparsity())
     J = ca.jacobian(G, Y)
-    newton = ca.Function("newton_step", [Y, c, ts, p, u, gh], [Y - _lu_solve(J, G)])
-    Yk = Y
-    for _ in range(steps):
-        Yk = newton(Yk, c, ts, p, u, gh)
-    unrolled = ca.Function("stage_unrolled", [Y, c, ts, p, u, gh], [Yk])
-    args = [ca.MX.sym(nm, v.sparsity()) for nm, v in zip(("Y", "c", "t_s", "p", "u", "gamma_h"),
-                                                      (Y, c, ts, p, u, gh))]
-    Y1 = unrolled(*args)
-    done = ca.norm_inf(residual(Y1, *args[1:])) <= _NEWTON_OPTIONS["abstol"]
-    start = ca.if_else(ca.norm_inf(Y1 - Y1) == 0, Y1, args[0])  # a NaN or inf iterate: from the guess
-    solved = ca.if_else(done, Y1, fallback(start, *args[1:]), True)
-    return ca.Function("stage_lu", args, [solved])
+    newton = ca.Function("newton_step", [Y, g, c, ts, p, u, gh], [Y - _lu_solve(J, g)])
+    tol = _NEWTON_OPTIONS["abstol"]
+
+    def syms():
+        return [ca.MX.sym(nm, v.sparsity()) for nm, v in zip(("Y", "Y0", "c", "t_s", "p", "u", "gamma_h"),
+                                                             (Y, Y, c, ts, p, u, gh))]
+    # built from the last step back: each level a function of the iterate,
+    # the guess and the stage's data, and a branch between returning the
+    # iterate and the next level (each branch a function of its inputs, so
+    # taking one computes nothing of the other)
+    a = syms()
+    start = ca.if_else(ca.norm_inf(a[0] - a[0]) == 0, a[0], a[1])  # a NaN or inf iterate: from the guess
+    tail = ca.Function("stage_rescue", a, [fallback(start, *a[2:])])
+    for k in range(steps, 0, -1):
+        a = syms()
+        keep = ca.Function(f"stage_done_{k}", a, [a[0]])
+        if k == steps:
+            more = tail
+        else:
+            b = syms()
+            gb = residual(b[0], *b[2:])
+            more = ca.Function(f"stage_step_{k}", b, [level(newton(b[0], gb, *b[2:]), *b[1:])])
+        branch = ca.Function.if_else(f"stage_branch_{k}", keep, more)
+        gk = residual(a[0], *a[2:])
+        level = ca.Function(f"stage_level_{k}", a, [branch(ca.norm_inf(gk) <= tol, *a)])
+    a = syms()[:1] + syms()[2:]
+    first = newton(a[0], residual(a[0], *a[1:]), *a[1:])
+    return ca.Function("stage_lu", a, [level(first, a[0], *a[1:])])
 
 
 def fixed_step(dae: DAE, period: float | None, substeps: int = DEFAULT_SUBSTEPS,
@@ -756,14 +776,14 @@ def fixed_step(dae: DAE, period: float | None, substeps: int = DEFAULT_SUBSTEPS,
         Steps per interval (``h = period / substeps``).
     newton_steps : int, optional
         ``None`` (default): each stage is solved by CasADi's ``fast_newton``
-        (a generic sparse QR per iteration). A number: that many Newton
-        steps unrolled, each solving with an LU that follows the stage
+        (a generic sparse QR per iteration). A number: up to that many
+        Newton steps, each solved with an LU that follows the stage
         Jacobian's sparsity pattern (no pivoting: the Jacobian is
-        ``I - gamma h f_Y``), and ``fast_newton`` from there only where
-        their residual is not yet within its tolerance (so a hard stage is
-        solved as before, and one it cannot solve is still reported by
-        ``residual``). The same root to the iteration's tolerance, at
-        about half the cost of a period (measured on the closed loop).
+        ``I - gamma h f_Y``), stopping where ``fast_newton`` would (the
+        residual within its ``abstol``), and ``fast_newton`` from there
+        only where they were not enough (so a hard stage is solved as
+        before, and one it cannot solve is still reported by
+        ``residual``). The same root to the iteration's tolerance.
     sensitivities : sequence of int, optional
         Indices of parameters whose forward sensitivities the step carries:
         ``step(x, S, p, t_a, U[, period]) -> (x_end, S_end, residual)`` with

@@ -16,9 +16,16 @@ Two ways to integrate a period (``integration=``):
     ``substeps`` steps of an L-stable, second-order implicit Runge-Kutta
     method (:func:`~mrsuspension.integrate.fixed_step`), its Newton
     iteration solved to convergence inside the graph, the road entering as
-    its exact values at the stages. The period's graph is compiled to
-    machine code where a C compiler is available (:mod:`~mrsuspension.native`)
-    and shared by every run of the same model and controller. What it gives
+    its exact values at the stages (a sum of sines sampled a page at a time,
+    by one inverse FFT where its frequencies are a uniform grid). Where a C
+    compiler is available (:mod:`~mrsuspension.native`) each block of
+    periods is compiled whole, the loop over its periods in machine code,
+    and called on numpy arrays without conversions; each stage's Newton
+    steps solve with an LU on its Jacobian's sparsity pattern (up to four,
+    with ``fast_newton``'s stopping rule, and ``fast_newton`` after them
+    where they are not enough). The compiled
+    blocks are cached and shared by every run of the same model and
+    controller. What it gives
     up: the error is not controlled. Measured against the adaptive loop at
     rtol 1e-10 (itself within 1e-6 of the states' ranges of an independent
     scipy loop written from the equations), for every controller of
@@ -108,10 +115,12 @@ INTEGRATIONS = ("fixed", "adaptive")
 #: Periods per CasADi call: fixed sizes, so a run builds few graphs.
 _BLOCKS = (1024, 128, 16, 1)
 
-#: Newton steps of a stage unrolled in the compiled blocks, with an LU on the
-#: stage Jacobian's pattern (:func:`~mrsuspension.integrate.fixed_step`'s
-#: ``newton_steps``); ``fast_newton`` continues where they are not enough.
-_NEWTON_STEPS = 2
+#: Most Newton steps of a stage in the compiled blocks, each with an LU on the
+#: stage Jacobian's pattern, stopping where fast_newton would
+#: (:func:`~mrsuspension.integrate.fixed_step`'s ``newton_steps``);
+#: ``fast_newton`` continues where they are not enough. A period measured
+#: 2.48, 2.37 and 2.35 us at 2, 3 and 5 steps, 4.13 us by fast_newton alone.
+_NEWTON_STEPS = 4
 
 #: Periods of road nodes computed at once (a sum of sines: one inverse FFT
 #: each): 16 s at 1 kHz, 0.8 MB per substep.
