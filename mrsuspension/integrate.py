@@ -692,43 +692,47 @@ def _lu_solve(A: ca.SX, b: ca.SX) -> ca.SX:
 
 
 def _unrolled_stage(Y, c, ts, p, u, gh, G, residual: ca.Function, fallback: ca.Function, steps: int) -> ca.Function:
-    """A stage solve with ``fast_newton``'s signature and stopping rule (the
-    first iterate whose residual is within its ``abstol``): Newton steps
-    solved with :func:`_lu_solve`, one always and up to ``steps``, each
-    after the first only where the residual is not yet within the
-    tolerance (a branch in the generated code), then ``fallback``
-    (``fast_newton``) from the last iterate (from the guess, if that is not
-    finite) where they were not enough."""
+    """A stage solve with ``fast_newton``'s stopping rule (the first iterate
+    whose residual is within its ``abstol``), ``(guess, c, t_s, p, u,
+    gamma_h) -> (Y, |G(Y)| / (1 + |Y|))`` (the scaled residual, from the
+    residual the rule evaluated): Newton steps solved with :func:`_lu_solve`,
+    one always and up to ``steps``, each after the first only where the
+    residual is not yet within the tolerance (a branch in the generated
+    code), then ``fallback`` (``fast_newton``) from the last iterate (from
+    the guess, if that is not finite) where they were not enough."""
     g = ca.SX.sym("g", G.sparsity())
     J = ca.jacobian(G, Y)
     newton = ca.Function("newton_step", [Y, g, c, ts, p, u, gh], [Y - _lu_solve(J, g)])
+    error = ca.Function("stage_scaled", [Y, g], [ca.norm_inf(g / (1 + ca.fabs(Y)))])
     tol = _NEWTON_OPTIONS["abstol"]
 
     def syms():
-        return [ca.MX.sym(nm, v.sparsity()) for nm, v in zip(("Y", "Y0", "c", "t_s", "p", "u", "gamma_h"),
-                                                             (Y, Y, c, ts, p, u, gh))]
+        return [ca.MX.sym(nm, v.sparsity()) for nm, v in zip(("Y", "Y0", "c", "t_s", "p", "u", "gamma_h", "G"),
+                                                             (Y, Y, c, ts, p, u, gh, G))]
     # built from the last step back: each level a function of the iterate,
-    # the guess and the stage's data, and a branch between returning the
-    # iterate and the next level (each branch a function of its inputs, so
-    # taking one computes nothing of the other)
+    # the guess, the stage's data and the iterate's residual, and a branch
+    # between returning the iterate and the next level (each branch a
+    # function of its inputs, so taking one computes nothing of the other)
     a = syms()
     start = ca.if_else(ca.norm_inf(a[0] - a[0]) == 0, a[0], a[1])  # a NaN or inf iterate: from the guess
-    tail = ca.Function("stage_rescue", a, [fallback(start, *a[2:])])
+    Yr = fallback(start, *a[2:7])
+    tail = ca.Function("stage_rescue", a, [Yr, error(Yr, residual(Yr, *a[2:7]))])
     for k in range(steps, 0, -1):
         a = syms()
-        keep = ca.Function(f"stage_done_{k}", a, [a[0]])
+        keep = ca.Function(f"stage_done_{k}", a, [a[0], error(a[0], a[7])])
         if k == steps:
             more = tail
         else:
             b = syms()
-            gb = residual(b[0], *b[2:])
-            more = ca.Function(f"stage_step_{k}", b, [level(newton(b[0], gb, *b[2:]), *b[1:])])
+            Yn = newton(b[0], b[7], *b[2:7])
+            more = ca.Function(f"stage_step_{k}", b, level(Yn, b[1], *b[2:7]))
         branch = ca.Function.if_else(f"stage_branch_{k}", keep, more)
+        a = syms()[:7]
         gk = residual(a[0], *a[2:])
-        level = ca.Function(f"stage_level_{k}", a, [branch(ca.norm_inf(gk) <= tol, *a)])
-    a = syms()[:1] + syms()[2:]
+        level = ca.Function(f"stage_level_{k}", a, branch(ca.norm_inf(gk) <= tol, *a, gk))
+    a = syms()[:1] + syms()[2:7]
     first = newton(a[0], residual(a[0], *a[1:]), *a[1:])
-    return ca.Function("stage_lu", a, [level(first, a[0], *a[1:])])
+    return ca.Function("stage_lu", a, level(first, a[0], *a[1:]))
 
 
 def fixed_step(dae: DAE, period: float | None, substeps: int = DEFAULT_SUBSTEPS,
@@ -861,11 +865,18 @@ def fixed_step(dae: DAE, period: float | None, substeps: int = DEFAULT_SUBSTEPS,
     for j in range(substeps):
         t1, t2 = ta + (j + SDIRK_GAMMA) * h, ta + (j + 1) * h
         u1, u2 = U[:, 2 * j], U[:, 2 * j + 1]
-        Y1 = stage(xf, xf, t1, P, u1, g1)
+        if newton_steps is None:
+            Y1 = stage(xf, xf, t1, P, u1, g1)
+        else:  # (the scaled residual from the stopping rule's own evaluation)
+            Y1, e1 = stage(xf, xf, t1, P, u1, g1)
         c2 = xf + w * (Y1 - xf)  # x + (1 - gamma) h f(Y1)
         # start stage 2 from the first stage's rate carried over the whole step
-        Y2 = stage(c2 + (Y1 - xf), c2, t2, P, u2, g1)
-        worst = ca.fmax(worst, ca.fmax(scaled(Y1, xf, t1, P, u1, g1), scaled(Y2, c2, t2, P, u2, g1)))
+        if newton_steps is None:
+            Y2 = stage(c2 + (Y1 - xf), c2, t2, P, u2, g1)
+            e1, e2 = scaled(Y1, xf, t1, P, u1, g1), scaled(Y2, c2, t2, P, u2, g1)
+        else:
+            Y2, e2 = stage(c2 + (Y1 - xf), c2, t2, P, u2, g1)
+        worst = ca.fmax(worst, ca.fmax(e1, e2))
         if sens is not None:
             dY1 = stage_sens(Y1, sf, t1, P, u1, g1)
             dY2 = stage_sens(Y2, sf + w * (dY1 - sf), t2, P, u2, g1)

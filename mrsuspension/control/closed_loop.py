@@ -119,7 +119,9 @@ _BLOCKS = (1024, 128, 16, 1)
 #: stage Jacobian's pattern, stopping where fast_newton would
 #: (:func:`~mrsuspension.integrate.fixed_step`'s ``newton_steps``);
 #: ``fast_newton`` continues where they are not enough. A period measured
-#: 2.48, 2.37 and 2.35 us at 2, 3 and 5 steps, 4.13 us by fast_newton alone.
+#: 2.48, 2.37 and 2.35 us at 2, 3 and 5 steps, 4.13 us by fast_newton alone
+#: (CPU time at load 10), 2.24 us at 4 with the stopping rule's residual
+#: reused for the step's.
 _NEWTON_STEPS = 4
 
 #: Periods of road nodes computed at once (a sum of sines: one inverse FFT
