@@ -31,9 +31,18 @@ Wall clock is the measure; CPU time (user + sys of the process, or
 ``time.process_time`` in this process) is shown beside it, as it is less
 sensitive to a busy machine.
 
+With ``--compare`` it times instead the comparison command on its defaults
+(``mrsuspension compare --json out.json``: the passenger car, twelve
+controllers over five seeds of ISO 8608 class C, the passive row included)
+at two durations (5 s and 20 s of each run), in fresh processes, and gives
+the slope per simulated second of all its runs (60 runs: 60 simulated
+seconds per second of ``--duration``), as wall and CPU time, and the
+intercept: the fixed cost of the command.
+
 Run::
 
     python benchmarks/cli_speed.py                 # 3 rounds, about 3 min
+    python benchmarks/cli_speed.py --compare       # 3 rounds, about 2 min
     python benchmarks/cli_speed.py --repeats 5
     python benchmarks/cli_speed.py --quick         # 1 repeat, 5 s and 20 s: a smoke test
 """
@@ -94,13 +103,55 @@ def run_in_process(fn) -> dict:
     return {"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0}
 
 
+def run_compare(duration: float, folder: str) -> dict:
+    """One ``mrsuspension compare`` process on its defaults with ``--json``: wall and CPU time [s]."""
+    cmd = [sys.executable, "-m", "mrsuspension", "compare", "--duration", f"{duration:g}", "--json", "out.json",
+           "--overwrite"]
+    with open(os.path.join(folder, "stderr"), "wb") as err:
+        t0 = time.perf_counter()
+        p = subprocess.Popen(cmd, cwd=folder, stdout=subprocess.DEVNULL, stderr=err, stdin=subprocess.DEVNULL)
+        _, status, ru = os.wait4(p.pid, 0)
+        wall = time.perf_counter() - t0
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise RuntimeError(f"{' '.join(cmd[1:])} failed: {Path(folder, 'stderr').read_text()[-500:]}")
+    return {"wall": wall, "cpu": ru.ru_utime + ru.ru_stime}
+
+
+def compare_speed(repeats: int, durations=(5.0, 20.0), runs: int = 60) -> int:
+    """The comparison command's cost per simulated second (see the module's docstring)."""
+    print("\n".join(machine_facts()))
+    folder = tempfile.mkdtemp(prefix="mrs-compare-speed-")
+    d1, d2 = durations
+    times = {d: [] for d in durations}
+    try:
+        run_compare(1.0, folder)  # the compiled loops into the cache, if they are not yet (not timed)
+        for rep in range(repeats):
+            for d in durations:
+                times[d].append(run_compare(d, folder))
+            print(f"  round {rep + 1}/{repeats} done (load {load_average()})", flush=True)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    for what in ("wall", "cpu"):
+        slope = statistics.median((b[what] - a[what]) / ((d2 - d1) * runs) for a, b in zip(times[d1], times[d2]))
+        fixed = statistics.median(a[what] for a in times[d1]) - slope * d1 * runs
+        total = statistics.median(b[what] for b in times[d2])
+        print(f"compare defaults --json, {what}: {slope * 1e3:.2f} ms per simulated second = {1 / slope:.0f}x real "
+              f"time (slope between {d1:g} s and {d2:g} s, {runs} runs); fixed {fixed:.2f} s; the {d2:g} s command "
+              f"{total:.2f} s for {runs * d2:g} simulated s = {runs * d2 / total:.0f}x")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--compare", action="store_true",
+                    help="time the compare command on its defaults instead (its cost per simulated second)")
     ap.add_argument("--repeats", type=int, default=3, help="rounds over every method (medians reported; >= 3)")
     ap.add_argument("--durations", type=float, nargs=2, default=DURATIONS, metavar=("D1", "D2"),
                     help="the two CLI / library durations [s] (default 20 120)")
     ap.add_argument("--quick", action="store_true", help="1 repeat at 5 s and 20 s (a smoke test, not a result)")
     args = ap.parse_args(argv)
+    if args.compare:
+        return compare_speed(max(1, args.repeats))
     d1, d2 = (5.0, 20.0) if args.quick else sorted(args.durations)
     repeats = 1 if args.quick else max(1, args.repeats)
     if not d2 > d1:

@@ -21,9 +21,10 @@ Compares, in one process:
 
 It reports the time per simulated second of each, the real-time factors,
 the ratios, and the agreement of each with the reference over its span and
-of the fixed-step metrics with the adaptive ones over 10 s. Targets (the
-control issue): >= 100x real time through the CLI, >= 10x faster than the
-reference, and accurate against it.
+of the fixed-step metrics with the adaptive ones over 10 s. Targets: >= 300x
+real time through the CLI (the command, its passive row included) and for
+the library's controlled loop alone, >= 10x faster than the reference, and
+accurate against it.
 
 With ``--stages`` it measures instead, interleaved in one process, what each
 change of the loop's speed work gave (each stage adds one to the one before):
@@ -406,8 +407,9 @@ def main() -> int:
           f"{1 / lib_ada:.1f}x real time")
     print(f"CLI compare --controllers modified-skyhook+sfm (with its passive row): {c1:.2f} s at {d1:g} s, "
           f"{c2:.2f} s at {d2:g} s; --controllers passive: {p1:.2f} s, {p2:.2f} s (medians of {args.repeats})")
-    print(f"CLI: the controlled loop costs {cli_row * 1e3:.1f} ms per simulated second = {1 / cli_row:.0f}x real "
-          f"time (the passive row {alone * 1e3:.1f} ms/s); the whole command at {d2:g} s: {c2:.2f} s for "
+    print(f"CLI: the command (its controlled and passive rows) costs {both * 1e3:.1f} ms per simulated second = "
+          f"{1 / both:.0f}x real time; the controlled loop alone {cli_row * 1e3:.1f} ms/s = {1 / cli_row:.0f}x (the "
+          f"passive row {alone * 1e3:.1f} ms/s); the whole command at {d2:g} s: {c2:.2f} s for "
           f"{2 * d2:g} simulated s = {2 * d2 / c2:.0f}x, start-up included")
     print(f"reference (Python loop of scipy LSODA steps): {ref * 1e3:.1f} ms per simulated second "
           f"({args.reference_seconds:g} s)")
@@ -420,8 +422,9 @@ def main() -> int:
             "energy_dissipated", "positive_work")
     diff = ", ".join(f"{k} {100 * (res.metrics[k] / ada.metrics[k] - 1):+.3f} %" for k in keys)
     print(f"fixed against adaptive over {T:g} s: {diff}")
-    ok_rt, ok_ratio = 1 / cli_row >= 100, ref / lib >= 10
-    print(f"targets: >= 100x real time through the CLI: {'MET' if ok_rt else 'NOT met'}; >= 10x the reference: "
+    ok_rt, ok_ratio, ok_lib = 1 / both >= 300, ref / lib >= 10, 1 / lib >= 300
+    print(f"targets: >= 300x real time through the CLI, the passive row included: {'MET' if ok_rt else 'NOT met'}; "
+          f">= 300x for the library's controlled loop: {'MET' if ok_lib else 'NOT met'}; >= 10x the reference: "
           f"{'MET' if ok_ratio else 'NOT met'}")
     return 0
 
