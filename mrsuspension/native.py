@@ -109,7 +109,7 @@ def _private_folder() -> Path:
     return _private["folder"]
 
 
-def _folder_for(folder: Path) -> Path:
+def _folder_for(folder: Path, depth: int = 0) -> Path:
     """``folder``, created private if missing, or this process's private
     folder if ``folder`` is not safe to load from (warned once)."""
     if not folder.exists():
@@ -221,7 +221,7 @@ def _native(functions, depth: int, names=None, identity=None) -> list[ca.Functio
             return list(hit)
         if key in _failed:
             return build()
-        folder = _folder_for(cache_dir())
+        folder = _folder_for(cache_dir(), depth)
         lib = folder / f"{name}-{key}.so"
         try:
             if os.path.lexists(lib) and (os.path.islink(lib) or unsafe_reason(lib) is not None):
