@@ -16,9 +16,16 @@ Two ways to integrate a period (``integration=``):
     ``substeps`` steps of an L-stable, second-order implicit Runge-Kutta
     method (:func:`~mrsuspension.integrate.fixed_step`), its Newton
     iteration solved to convergence inside the graph, the road entering as
-    its exact values at the stages. The period's graph is compiled to
-    machine code where a C compiler is available (:mod:`~mrsuspension.native`)
-    and shared by every run of the same model and controller. What it gives
+    its exact values at the stages (a sum of sines sampled a page at a time,
+    by one inverse FFT where its frequencies are a uniform grid). Where a C
+    compiler is available (:mod:`~mrsuspension.native`) each block of
+    periods is compiled whole, the loop over its periods in machine code,
+    and called on numpy arrays without conversions; each stage's Newton
+    steps solve with an LU on its Jacobian's sparsity pattern (up to four,
+    with ``fast_newton``'s stopping rule, and ``fast_newton`` after them
+    where they are not enough). The compiled
+    blocks are cached and shared by every run of the same model and
+    controller. What it gives
     up: the error is not controlled. Measured against the adaptive loop at
     rtol 1e-10 (itself within 1e-6 of the states' ranges of an independent
     scipy loop written from the equations), for every controller of
@@ -77,6 +84,7 @@ the extension rate) and its positive part returned to the car,
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass, replace
 
@@ -90,7 +98,7 @@ from ..dampers import Damper, damper as make_damper
 from ..integrate import (DEFAULT_SUBSTEPS, NEWTON_TOLERANCE, SDIRK_GAMMA, Kernel, SimulationError,
                          check_tolerances, fixed_step)
 from ..metrics import WK_PARAMETERS, MetricsAccumulator, lift_off_load
-from ..native import native
+from ..native import native, native_available, native_many
 from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled
 from ..vehicle import GRAVITY, QuarterCar, QuarterCarModel
 from .laws import MEASUREMENTS, Controller, LawContext
@@ -106,6 +114,19 @@ INTEGRATIONS = ("fixed", "adaptive")
 
 #: Periods per CasADi call: fixed sizes, so a run builds few graphs.
 _BLOCKS = (1024, 128, 16, 1)
+
+#: Most Newton steps of a stage in the compiled blocks, each with an LU on the
+#: stage Jacobian's pattern, stopping where fast_newton would
+#: (:func:`~mrsuspension.integrate.fixed_step`'s ``newton_steps``);
+#: ``fast_newton`` continues where they are not enough. A period measured
+#: 2.48, 2.37 and 2.35 us at 2, 3 and 5 steps, 4.13 us by fast_newton alone
+#: (CPU time at load 10), 2.24 us at 4 with the stopping rule's residual
+#: reused for the step's.
+_NEWTON_STEPS = 4
+
+#: Periods of road nodes computed at once (a sum of sines: one inverse FFT
+#: each): 16 s at 1 kHz, 0.8 MB per substep.
+_ROAD_PAGE = 16384
 
 #: Most fixed steps per period: the period's graph (and its compile) grows
 #: with them, 11 s to build at 100 (measured), minutes beyond.
@@ -463,6 +484,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
     fixed = integration == "fixed"
     if fixed:
         built = _FixedLoop(model, road, controller, period, int(substeps), lo, hi, delay)
+        built.horizon = float(grid[-1])
     # the adaptive kernel's road (also the fixed loop's fallback)
     solver_road = (sampled(road) if isinstance(road, SumOfSines) and len(road.amplitudes) > SAMPLE_ABOVE_WAVES
                    else road)
@@ -751,6 +773,8 @@ class _FixedLoop:
         self._signals = ca.Function("signals", [t, x, p, u], [ca.vertcat(g, out, u[road_in])])
         self._t, self._x, self._p = t, x, p
         self._rest = np.zeros(len(controller.needs))
+        self.horizon = None  # the run's end [s], if known: how far a page of road nodes reaches
+        self._page = None
         # how the road is read at the nodes: a sum of sines by its fast uniform
         # sampler, a smooth road (a sampled or tabulated one too) by its own
         # numeric evaluation, a road of pieces with the piece chosen explicitly
@@ -791,8 +815,7 @@ class _FixedLoop:
 
     @property
     def native(self) -> bool:
-        one = self._graph.get("one")
-        return one is not None and self._graph.get("native", False)
+        return bool(self._graph.get("native", False))
 
     def parameters(self, p_model, piece) -> np.ndarray:
         return p_model
@@ -836,24 +859,63 @@ class _FixedLoop:
         h = self.period / ns
         n_end = m * ns + 1  # t_start + i h: samples and stage ends
         if isinstance(self.road, SumOfSines):
-            za, va = self.road.sample(t_start, h, n_end)
-            zg, vg = self.road.sample(t_start + SDIRK_GAMMA * h, h, m * ns)
+            za, va = self.road.sample_uniform(t_start, h, n_end)
+            zg, vg = self.road.sample_uniform(t_start + SDIRK_GAMMA * h, h, m * ns)
         else:
             tt = t_start + h * np.arange(n_end)
             za, va = self._road_many(tt, piece)
             zg, vg = self._road_many(tt[:-1] + SDIRK_GAMMA * h, piece)
-        out = np.empty((2 * (2 * ns + 1), m))
+        # filled as m x rows and returned transposed: a block's columns are
+        # then one piece of memory, what the compiled block reads
+        out = np.empty((m, 2 * (2 * ns + 1)))
         first = np.arange(m) * ns
-        out[0], out[1] = za[first], va[first]
+        out[:, 0], out[:, 1] = za[first], va[first]
         for j in range(ns):
-            out[2 + 4 * j], out[3 + 4 * j] = zg[first + j], vg[first + j]
-            out[4 + 4 * j], out[5 + 4 * j] = za[first + j + 1], va[first + j + 1]
-        return out
+            out[:, 2 + 4 * j], out[:, 3 + 4 * j] = zg[first + j], vg[first + j]
+            out[:, 4 + 4 * j], out[:, 5 + 4 * j] = za[first + j + 1], va[first + j + 1]
+        return out.T
+
+    def _block_nodes(self, t_start: float, m: int, piece: int) -> np.ndarray:
+        """:meth:`nodes` of a block, for a sum of sines from a page of
+        :data:`_ROAD_PAGE` periods computed at once (the run's end, ``horizon``,
+        bounds it): one inverse FFT per page instead of a road evaluation
+        per block."""
+        if not isinstance(self.road, SumOfSines):
+            return self.nodes(t_start, m, piece)
+        page = self._page
+        if page is not None:
+            at = (t_start - page[0]) / self.period
+            k = int(round(at))
+            if abs(at - k) < 1e-6 and 0 <= k and k + m <= page[1].shape[1]:
+                return page[1][:, k:k + m]
+        left = m if self.horizon is None else int(round((self.horizon - t_start) / self.period))
+        R = self.nodes(t_start, max(m, min(_ROAD_PAGE, left)), piece)
+        self._page = (t_start, R)
+        return R[:, :m]
 
     def _block(self, m: int) -> ca.Function:
         hit = self._graph.get(m)
         if hit is not None:
             return hit
+        if m in _BLOCKS and not self._mx and native_available() and "blocks" not in self._graph:
+            # every block size compiled whole, into one library: a block is
+            # then one call of machine code, its loop over the periods in C,
+            # not CasADi's interpreter stepping a mapaccum around a compiled
+            # period (and the mapaccum of 1024 periods, 0.4 s to build, is
+            # built only when the library is)
+            self._graph["blocks"] = True
+            one = self.period_function(_NEWTON_STEPS)
+            gen = ca.CodeGenerator("closed_loop_period", {"with_header": False})
+            gen.add(one)
+            names = [f"closed_loop_block_{b}" for b in _BLOCKS]
+            def build():  # (a mapaccum of 1 is the period itself, under its own name)
+                return [one.mapaccum(nm, b) if b > 1 else ca.Function(nm, one.mx_in(), one.call(one.mx_in()))
+                        for nm, b in zip(names, _BLOCKS)]
+            blocks = native_many(build, names=names,
+                                 identity="\0".join(["mapaccum", *map(str, _BLOCKS), gen.dump()]))
+            self._graph["native"] = all(f.is_a("External") for f in blocks)
+            self._graph.update(zip(_BLOCKS, blocks))
+            return self._graph[m]
         one = self._graph.get("one")
         if one is None:
             one = self._period()
@@ -871,7 +933,7 @@ class _FixedLoop:
             self._graph["native"] = one.is_a("External")
         return one
 
-    def period_function(self) -> ca.Function:
+    def period_function(self, newton_steps: int | None = None) -> ca.Function:
         """One period as a symbolic CasADi function (not compiled):
         ``(X, t, p, theta, eta, R, rest, preview[, smoothing]) -> (X_next,
         (command, F_d, residual), signals at the period's end)``, ``X`` the
@@ -879,7 +941,7 @@ class _FixedLoop:
         line, the last command) and ``theta`` the controller's parameters,
         so derivatives with respect to them follow by CasADi's AD."""
         dae, ns, d = self.dae, self.substeps, self.delay
-        step = fixed_step(dae, self.period, ns)
+        step = fixed_step(dae, self.period, ns, newton_steps=newton_steps)
         nx, nsl = dae.x.numel(), self.controller.n_state
         X = ca.MX.sym("X", nx + nsl + d + 1)
         t = ca.MX.sym("t")
@@ -907,13 +969,66 @@ class _FixedLoop:
         """``m`` periods from ``grid[0]`` (``grid``: the ``m + 1`` samples)."""
         F = self._block(m)
         times = grid[:-1]
-        R = self.nodes(float(times[0]), m, piece)
+        R = self._block_nodes(float(times[0]), m, piece)
         ahead = _preview(self.road, float(times[0]), self.period, m, self.n_preview)
-        X, out, sig = F(X0, times.reshape(1, -1), p, theta, eta, R, self._rest, ahead)
-        X, out, sig = np.asarray(X), np.asarray(out), np.asarray(sig)
+        X, out, sig = _call(F, (X0, times, p, theta, eta, R, self._rest, ahead))
         bad = ~np.all(np.isfinite(X), axis=0) | ~(out[2] <= NEWTON_TOLERANCE)
         good = int(np.argmax(bad)) if bad.any() else m
         return X, out[:2], sig, good
+
+
+def _call(F: ca.Function, args) -> list[np.ndarray]:
+    """``F(*args)`` as numpy arrays, through a call buffer: the arguments'
+    memory is handed to ``F`` as it is and the results written into numpy
+    arrays, with no conversion to and from CasADi's matrices (15-25 % of a
+    run, measured). Dense inputs and outputs only (a sparse one: the plain
+    call)."""
+    mine = _BUFFERS.__dict__.setdefault("by_function", {})  # a buffer is one call's memory: one per thread
+    hit = mine.get(id(F))
+    if hit is None or hit[0] is not F:
+        dense = all(F.sparsity_in(i).is_dense() for i in range(F.n_in())) and \
+            all(F.sparsity_out(i).is_dense() for i in range(F.n_out()))
+        hit = (F, *(F.buffer() if dense else (None, None)),
+               [F.size_in(i) for i in range(F.n_in())], [F.size_out(i) for i in range(F.n_out())], {})
+        mine[id(F)] = hit
+        while len(mine) > 64:
+            mine.pop(next(iter(mine)))
+    _, buf, trigger, shapes_in, shapes_out, tiled = hit
+    if buf is None:
+        return [np.asarray(r, dtype=float) for r in F(*args)]
+    keep = []
+    for i, (a, (r, c)) in enumerate(zip(args, shapes_in)):
+        a = np.asarray(a, dtype=float)
+        if a.size == r and c > 1:  # one column for all (as the plain call repeats it)
+            # the parameters, the same at every call of a run: repeated once
+            last = tiled.get(i)
+            if last is None or not np.array_equal(last[0], a.reshape(-1)):
+                last = tiled[i] = (a.reshape(-1).copy(), np.ascontiguousarray(np.broadcast_to(a.reshape(-1), (c, r))))
+            keep.append(last[1])
+            buf.set_arg(i, memoryview(last[1]))
+            continue
+        elif a.size != r * c:
+            raise ValueError(f"{F.name()}: input {i} has {a.size} values, not {r} x {c}")
+        else:
+            # CasADi's matrices are column-major: the memory of a C-ordered c x r array
+            a = a.reshape(r, c).T if a.ndim == 2 else a
+        a = np.ascontiguousarray(a)
+        keep.append(a)
+        buf.set_arg(i, memoryview(a))
+    outs = []
+    for i, (r, c) in enumerate(shapes_out):
+        o = np.empty((c, r))
+        outs.append(o)
+        buf.set_res(i, memoryview(o))
+    trigger()
+    flag = buf.ret()
+    if flag:
+        raise RuntimeError(f"{F.name()} failed (return flag {flag})")
+    return [o.T for o in outs]
+
+
+#: Call buffers by thread and function.
+_BUFFERS = threading.local()
 
 
 #: Built period graphs (and their blocks) by structure: model, laws, period,
