@@ -30,6 +30,7 @@ _LAZY = {
     "lqr": ".control.linear", "mpc": ".control.mpc", "predict": ".fit", "read": ".datasets",
     "sine_tests": ".datasets", "random_test": ".datasets", "held_out": ".validation",
     "held_out_in_time": ".validation", "tune": ".control.tuning", "nmpc": ".control.nmpc",
+    "front": ".control.front", "FrontResult": ".control.front",
 }
 
 

@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..checks import BadInput, BadType, bounded_integer, positive_number
+from ..checks import BadInput, BadType, bounded_integer, positive_integer, positive_number
 from ..dampers import Damper, damper as make_damper
 from ..integrate import DEFAULT_SUBSTEPS, NEWTON_TOLERANCE
 from ..metrics import wk_filter
@@ -58,7 +58,7 @@ from .closed_loop import (DEFAULT_PERIOD, ENERGY_STATES, _BLOCKS, _FixedLoop, _L
 from .laws import TUNING_RANGES, Controller
 
 __all__ = ["tune", "TuneResult", "parse_constraint", "OBJECTIVES", "TUNABLE_METRICS", "DEFAULT_SMOOTHING",
-           "loop_gradient", "add_parser", "run"]
+           "MAX_POINTS", "loop_gradient", "add_parser", "run"]
 
 #: Objective names and the metric each stands for.
 OBJECTIVES = {"comfort": "body_acceleration_wk_rms", "road-holding": "tyre_load_rms_ratio",
@@ -707,6 +707,62 @@ def _resolve(controller, car, damper):
     return controller, damper
 
 
+def _checked(car, damper, controller, roads, objective, constraints, parameters, duration, period, max_iter,
+             tol, smoothing):
+    """Every argument of :func:`tune` checked and normalised, before any
+    run (shared with :mod:`~mrsuspension.control.front`, which checks all
+    its points' arguments before the first one runs)."""
+    if not isinstance(car, QuarterCar):
+        raise BadType(f"car must be a QuarterCar (mrsuspension.load_vehicle('passenger-car')), got "
+                      f"{type(car).__name__}")
+    controller, damper = _resolve(controller, car, damper)
+    _check_law(controller)
+    if controller.plant is None and not isinstance(damper, Damper):
+        raise BadType(f"damper must be a Damper (mrsuspension.load_damper('spencer1997-passenger-car')) for "
+                      f"{controller.name}, got {type(damper).__name__}")
+    if isinstance(roads, Road):
+        roads = [roads]
+    try:
+        roads = list(roads)
+    except TypeError:
+        raise BadType(f"roads must be a Road or a list of Roads, got {type(roads).__name__}") from None
+    if not roads or not all(isinstance(r, Road) for r in roads):
+        raise BadType("roads must be a non-empty list of Roads, for example "
+                      "[mrsuspension.iso8608('C', 20.0, seed=k) for k in range(3)]")
+    for r in roads:
+        if r.breakpoints:
+            raise BadInput(f"roads: tuning runs on roads without breakpoints (random and ISO 8608 roads); "
+                           f"{r.describe()} has some")
+    weights = _objective_weights(objective)
+    cons = _constraint_list(constraints)
+    clash = [m for m, _ in cons if m in weights]
+    if clash:
+        raise BadInput(f"constraints: {', '.join(clash)} is also in the objective; constrain the others")
+    names = _parameter_names(controller, parameters)
+    lo, hi = _bounds(controller, names, parameters)
+    n, period = check_periods(duration, period)
+    duration = float(duration)
+    for r in roads:
+        check_road_content(r, period)
+    max_iter = bounded_integer("max_iter", max_iter, 1, 10_000, "iterations of each Ipopt solve")
+    tol = positive_number("tol", tol, "1")
+    switching = controller.damper.name in _SWITCHING or controller.system.dissipative_clip
+    if smoothing is None:
+        widths = list(DEFAULT_SMOOTHING)
+    else:
+        try:
+            widths = [positive_number("smoothing", w, "N") for w in smoothing]
+        except TypeError:
+            raise BadType(f"smoothing must be a sequence of widths [N], got {smoothing!r}"[:200]) from None
+        if not widths or any(b >= a for a, b in zip(widths, widths[1:])):
+            raise BadInput(f"smoothing must be widths [N] that shrink from stage to stage, got {list(smoothing)}")
+    widths = widths if switching else [None]
+    plant = make_damper(controller.plant) if controller.plant is not None else damper
+    refuse_if_too_large(n, loop_values(QuarterCarModel(car, plant)) + 3 * len(names), 0, runs=len(roads) + 1)
+    return (controller, damper, roads, weights, cons, names, lo, hi, n, period, duration, max_iter, tol, switching,
+            widths)
+
+
 def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, roads, objective="comfort",
          constraints=None, parameters=None, *, duration: float = 3.0, period: float = DEFAULT_PERIOD,
          substeps: int = DEFAULT_SUBSTEPS, smoothing: Sequence[float] | None = None, max_iter: int = 50,
@@ -780,53 +836,9 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     >>> print(r.summary())                                       # doctest: +SKIP
     """
     wall = time.perf_counter()
-    if not isinstance(car, QuarterCar):
-        raise BadType(f"car must be a QuarterCar (mrsuspension.load_vehicle('passenger-car')), got "
-                      f"{type(car).__name__}")
-    controller, damper = _resolve(controller, car, damper)
-    _check_law(controller)
-    if controller.plant is None and not isinstance(damper, Damper):
-        raise BadType(f"damper must be a Damper (mrsuspension.load_damper('spencer1997-passenger-car')) for "
-                      f"{controller.name}, got {type(damper).__name__}")
-    if isinstance(roads, Road):
-        roads = [roads]
-    try:
-        roads = list(roads)
-    except TypeError:
-        raise BadType(f"roads must be a Road or a list of Roads, got {type(roads).__name__}") from None
-    if not roads or not all(isinstance(r, Road) for r in roads):
-        raise BadType("roads must be a non-empty list of Roads, for example "
-                      "[mrsuspension.iso8608('C', 20.0, seed=k) for k in range(3)]")
-    for r in roads:
-        if r.breakpoints:
-            raise BadInput(f"roads: tuning runs on roads without breakpoints (random and ISO 8608 roads); "
-                           f"{r.describe()} has some")
-    weights = _objective_weights(objective)
-    cons = _constraint_list(constraints)
-    clash = [m for m, _ in cons if m in weights]
-    if clash:
-        raise BadInput(f"constraints: {', '.join(clash)} is also in the objective; constrain the others")
-    names = _parameter_names(controller, parameters)
-    lo, hi = _bounds(controller, names, parameters)
-    n, period = check_periods(duration, period)
-    duration = float(duration)
-    for r in roads:
-        check_road_content(r, period)
-    max_iter = bounded_integer("max_iter", max_iter, 1, 10_000, "iterations of each Ipopt solve")
-    tol = positive_number("tol", tol, "1")
-    switching = controller.damper.name in _SWITCHING or controller.system.dissipative_clip
-    if smoothing is None:
-        widths = list(DEFAULT_SMOOTHING)
-    else:
-        try:
-            widths = [positive_number("smoothing", w, "N") for w in smoothing]
-        except TypeError:
-            raise BadType(f"smoothing must be a sequence of widths [N], got {smoothing!r}"[:200]) from None
-        if not widths or any(b >= a for a, b in zip(widths, widths[1:])):
-            raise BadInput(f"smoothing must be widths [N] that shrink from stage to stage, got {list(smoothing)}")
-    widths = widths if switching else [None]
-    plant = make_damper(controller.plant) if controller.plant is not None else damper
-    refuse_if_too_large(n, loop_values(QuarterCarModel(car, plant)) + 3 * len(names), 0, runs=len(roads) + 1)
+    (controller, damper, roads, weights, cons, names, lo, hi, n, period, duration, max_iter, tol, switching,
+     widths) = _checked(car, damper, controller, roads, objective, constraints, parameters, duration, period,
+                        max_iter, tol, smoothing)
 
     all_names = [p.name for p in controller.parameters]
     index = [all_names.index(nm) for nm in names]
@@ -965,22 +977,37 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
 #: Most seeds of a tuning: each is a run per evaluation.
 MAX_SEEDS = 100
 
+#: Most points of one Pareto front (:mod:`~mrsuspension.control.front`): each is a whole tuning.
+MAX_POINTS = 50
+
 
 def add_parser(subparsers):
     """Add ``mrsuspension tune`` to the command line's subparsers."""
-    tp = subparsers.add_parser("tune", help="tune a controller's parameters by exact gradients through the loop")
-    tp.add_argument("--controller", required=True,
+    tp = subparsers.add_parser("tune", help="tune a controller's parameters by exact gradients through the loop, "
+                                            "or trace Pareto fronts of controller families (--front)")
+    tp.add_argument("--controller", action="append", required=True, metavar="NAME",
                     help="controller name, for example skyhook+sfm, hybrid+hsf, skyhook+ideal (see "
-                         "'mrsuspension controllers'; not mpc)")
-    tp.add_argument("--objective", default="comfort",
+                         "'mrsuspension controllers'; not mpc); with --front repeatable, one front per family")
+    tp.add_argument("--objective", default=None,
                     help="comfort (Wk-weighted body acceleration), road-holding (dynamic tyre load ratio), "
                          f"travel, or a metric: {', '.join(TUNABLE_METRICS)} (default comfort)")
     tp.add_argument("--constraint", action="append", default=[], metavar="METRIC<=VALUE",
                     help="a limit on the mean of another metric over the seeds, VALUE in SI or 'passive' (the "
-                         "passive car's value on the same roads); repeatable")
+                         "passive car's value on the same roads); repeatable; with --front, every point meets it")
     tp.add_argument("--parameter", action="append", default=None, metavar="NAME[=MIN:MAX]",
                     help="a parameter to tune, with its range (default: the controller's tunable parameters "
                          "in their default ranges); repeatable")
+    tp.add_argument("--front", metavar="A:B",
+                    help="trace the Pareto front between two objectives instead (comfort:road-holding, "
+                         "comfort:travel, or metrics), by epsilon-constraints: minimise A with B at levels "
+                         "between the two single-objective optima")
+    tp.add_argument("--points", type=int, default=None,
+                    help=f"points of each front, its ends included, 2 to {MAX_POINTS} (default 15; each is a "
+                         f"whole tuning)")
+    tp.add_argument("--workers", type=int, default=1,
+                    help="with --front: local processes to run the points in (default 1)")
+    tp.add_argument("--scheduler", metavar="ADDRESS",
+                    help="with --front: run the points on this Dask scheduler (tcp://HOST:PORT) instead")
     tp.add_argument("--vehicle", default="passenger-car", help="vehicle preset name or .toml path "
                                                                 "(default: passenger-car)")
     tp.add_argument("--damper", default="spencer1997-passenger-car",
@@ -991,8 +1018,19 @@ def add_parser(subparsers):
     tp.add_argument("--duration", type=float, default=3.0, help="length of each run [s] (default 3)")
     tp.add_argument("--max-iter", type=int, default=50, help="most Ipopt iterations per stage (default 50)")
     tp.add_argument("--json", metavar="PATH", help="write the result as JSON")
+    tp.add_argument("--plot", metavar="PATH", help="with --front: draw the fronts (.png, .pdf or .svg)")
+    tp.add_argument("--report", metavar="DIR",
+                    help=f"with --front: write {', '.join(FRONT_REPORT_FILES)} into this folder (created if "
+                         f"missing)")
     tp.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     return tp
+
+
+#: The files ``tune --front --report DIR`` writes.
+FRONT_REPORT_FILES = ("front.md", "front.json", "front.png")
+
+#: Figure formats of ``--plot``.
+_FIGURES = (".png", ".pdf", ".svg")
 
 
 def _parameter_flags(flags):
@@ -1017,18 +1055,43 @@ def _parameter_flags(flags):
 
 
 def run(args) -> int:
-    """``mrsuspension tune``: 0 done, 1 the optimiser did not converge (the
-    result is still printed and written); bad input raises before any run."""
+    """``mrsuspension tune``: 0 done, 1 the optimiser did not converge (for
+    a front: at some point; the results are still printed and written); bad
+    input raises before any run."""
     import json
     import sys
 
+    from ..cli import _stop_if_signalled
     from ..fileio import check_outputs, outputs
     from ..presets import load_damper, load_vehicle
     from ..roads import road as road_by_name
 
-    if args.json == "":
-        raise BadInput("--json: give a file path (an empty path names no file)")
-    paths = check_outputs({"--json": args.json}, args.overwrite)
+    for flag, value in (("--json", args.json), ("--plot", args.plot), ("--report", args.report)):
+        if value == "":
+            raise BadInput(f"{flag}: give a {'folder' if flag == '--report' else 'file'} path (an empty path "
+                           f"names none)")
+    if args.front is None:
+        for flag, given in (("--points", args.points is not None), ("--workers", args.workers != 1),
+                            ("--scheduler", args.scheduler is not None), ("--plot", args.plot is not None),
+                            ("--report", args.report is not None)):
+            if given:
+                raise BadInput(f"{flag} belongs to --front A:B (a Pareto front); a single tuning takes none")
+        if len(args.controller) > 1:
+            raise BadInput(f"--controller given {len(args.controller)} times: a tuning takes one controller; "
+                           f"several are for --front A:B (a front per family)")
+    else:
+        from .front import _objectives
+        if args.objective is not None:
+            raise BadInput("--objective: with --front A:B the front's two objectives are A and B; give one or "
+                           "the other")
+        pair = _objectives(args.front)
+        points = bounded_integer("--points", 15 if args.points is None else args.points, 2, MAX_POINTS,
+                                 "each point is a whole tuning")
+        from ..parallel import check_parallel
+        check_parallel(positive_integer("--workers", args.workers), args.scheduler)
+    paths = check_outputs({"--json": args.json, "--plot": args.plot}, args.overwrite,
+                          suffixes={"--plot": _FIGURES})
+    report_dir = _check_report_folder(args.report, args.overwrite) if args.report is not None else None
     seeds = bounded_integer("--seeds", args.seeds, 1, MAX_SEEDS, "each seed is a run per evaluation")
     speed = positive_number("--speed", args.speed, "m/s")
     key = args.road
@@ -1039,15 +1102,126 @@ def run(args) -> int:
     roads = [road_by_name(key, speed=speed, seed=k) for k in range(seeds)]
     params = _parameter_flags(args.parameter)  # a name without a range keeps its default range
     positive_number("--duration", args.duration, "s")
-    result = tune(car, damper, args.controller, roads, args.objective, constraints=args.constraint or None,
-                  parameters=params, duration=args.duration, max_iter=args.max_iter)
-    print(f"vehicle {car.name}, damper {damper.name}; {key} at {speed:g} m/s, seeds 0-{seeds - 1}, "
-          f"{args.duration:g} s each")
+    scenario = (f"vehicle {car.name}, damper {damper.name}; {key} at {speed:g} m/s, seeds 0-{seeds - 1}, "
+                f"{args.duration:g} s each")
+    if args.front is not None:
+        return _run_front(args, car, damper, roads, pair, points, params, paths, report_dir, scenario)
+    result = tune(car, damper, args.controller[0], roads, args.objective or "comfort",
+                  constraints=args.constraint or None, parameters=params, duration=args.duration,
+                  max_iter=args.max_iter)
+    _stop_if_signalled()
+    print(scenario)
     print(result.summary())
     if not result.success:
         print(f"mrsuspension tune: {result.message}", file=sys.stderr)
     if "--json" in paths:
-        with outputs(args.overwrite) as out:
+        with outputs(args.overwrite, before_commit=_stop_if_signalled) as out:
             out.write_bytes(paths["--json"], json.dumps(result.to_dict(), allow_nan=False).encode())
         print(f"wrote {paths['--json']}")
     return 0 if result.success else 1
+
+
+def _check_report_folder(directory, overwrite):
+    """The ``--report`` folder: an existing folder whose report files may be
+    written, or a new one whose nearest existing parent is a writable folder."""
+    import os
+    from pathlib import Path
+
+    from ..fileio import OutputPathError, check_output
+    folder = Path(directory)
+    if folder.is_dir():
+        for name in FRONT_REPORT_FILES:
+            check_output(folder / name, "--report", overwrite)
+        return folder
+    if os.path.lexists(folder):
+        raise OutputPathError(f"--report {folder}: is an existing file, not a folder; give a folder path")
+    parent = Path(os.path.abspath(folder))
+    while not os.path.lexists(parent) and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputPathError(f"--report {folder}: cannot create a folder in {parent}")
+    return folder
+
+
+def _run_front(args, car, damper, roads, pair, points, params, paths, report_dir, scenario) -> int:
+    import json
+    import sys
+
+    from ..cli import _stop_if_signalled
+    from ..fileio import outputs
+    from .front import fronts, plot_fronts
+
+    started = time.perf_counter()
+    live = sys.stderr.isatty()
+
+    def progress(done, total):
+        # as compare: a counter redrawn in place on a terminal, one line at the end in a log
+        _stop_if_signalled()
+        if live:
+            print(f"\r{done}/{total} points", end="" if done < total else "\n", file=sys.stderr, flush=True)
+        elif done == total:
+            print(f"{total} points in {time.perf_counter() - started:.1f} s", file=sys.stderr, flush=True)
+
+    results = fronts(car, damper, args.controller, roads, [p[0] for p in pair], points,
+                     constraints=args.constraint or None, parameters=params, duration=args.duration,
+                     max_iter=args.max_iter, workers=args.workers, scheduler=args.scheduler, progress=progress)
+    _stop_if_signalled()
+    print(scenario)
+    for r in results:
+        print(r.report())
+    bad = [(r.name, i) for r in results for i, p in enumerate(r.points) if not p["success"]]
+    if bad:
+        print(f"mrsuspension tune: the optimiser did not converge at {len(bad)} point(s) "
+              f"({', '.join(f'{n} #{i}' for n, i in bad)}); they are kept, flagged", file=sys.stderr)
+    if len(results) == 1:
+        payload = results[0].to_dict()
+    else:
+        payload = {"objectives": results[0].objectives, "references": results[0].references,
+                   "fronts": [r.to_dict() for r in results], "seconds": time.perf_counter() - started}
+    text = json.dumps(_json_ready(payload), allow_nan=False).encode()
+    images = {}
+    if "--plot" in paths or report_dir is not None:
+        fig = plot_fronts(results)
+        formats = {paths["--plot"].suffix.lstrip(".").lower()} if "--plot" in paths else set()
+        images = {fmt: _figure(fig, fmt) for fmt in formats | ({"png"} if report_dir is not None else set())}
+        from ..plotting import _plt
+        _plt().close(fig)
+    with outputs(args.overwrite, before_commit=_stop_if_signalled) as out:
+        if "--json" in paths:
+            out.write_bytes(paths["--json"], text)
+        if "--plot" in paths:
+            out.write_bytes(paths["--plot"], images[paths["--plot"].suffix.lstrip(".").lower()])
+        if report_dir is not None:
+            import os
+            os.makedirs(report_dir, exist_ok=True)
+            out.write_bytes(report_dir / "front.json", text)
+            out.write_bytes(report_dir / "front.png", images["png"])
+            out.write_bytes(report_dir / "front.md", _front_markdown(results, scenario).encode())
+    for flag in ("--json", "--plot"):
+        if flag in paths:
+            print(f"wrote {paths[flag]}")
+    if report_dir is not None:
+        print(f"wrote {report_dir}: {', '.join(FRONT_REPORT_FILES)}")
+    return 1 if bad else 0
+
+
+def _figure(fig, fmt) -> bytes:
+    """The figure in format ``fmt``, as bytes (it may be needed in two formats)."""
+    import io
+    buf = io.BytesIO()
+    fig.savefig(buf, format=fmt, dpi=120)
+    return buf.getvalue()
+
+
+def _front_markdown(results, scenario) -> str:
+    a, b = results[0].labels
+    lines = [f"# Pareto fronts: {a} against {b}", "", scenario + ".", "",
+             "Each point is a tuning (epsilon-constraint: minimise the first objective with the second at a "
+             "level between the two single-objective optima), evaluated on the exact law; a dominated point is "
+             "kept in the tables and left out of the figure.", "", "![fronts](front.png)", ""]
+    for r in results:
+        lines += [f"## {r.name}", "", "```", r.report(), "```", ""]
+    return "\n".join(lines)
+
+
+
