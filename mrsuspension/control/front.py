@@ -7,8 +7,16 @@ improved without making the other worse, by ε-constraints:
 1. the two ends: :func:`~mrsuspension.control.tuning.tune` for objective A
    alone and for objective B alone;
 2. between them, ``points - 2`` levels of B spread evenly from the A-end's
-   value of B to the B-end's, and at each level A minimised under
-   ``B <= level`` (each tune starting from the A-end's parameters).
+   value of B to the B-end's, and at each level A minimised with B held
+   at the level (each tune starting from the A-end's parameters).
+
+Below the A-end's value the limit on B binds wherever A has one minimum,
+so B is held *at* each level (an equality, ``tune(..., equal=[B])``): as an
+inequality, on the objective's flat stretch near the A-end, the solve
+stopped short of the limit once A changed by less than ``tol`` (one seed of
+1 s, skyhook on the ideal device: c_sky 5220 instead of 4720 N s/m). A
+level where the constrained optimum lies off the level gives a point that
+another dominates, and is flagged so.
 
 Every point is a whole tuning, with the homotopy over smoothing widths for
 a switching law, and its values are those of the *exact* law at the tuned
@@ -109,6 +117,10 @@ def dominated(values: np.ndarray) -> np.ndarray:
 
 def _point(task) -> dict:
     """One tuning of a front; what the front keeps of it (picklable)."""
+    from .. import cli
+    from . import tuning
+    tuning._STOP = cli._stop_if_signalled  # a signal ends a worker's tuning at its next evaluation
+    cli._stop_if_signalled()
     ctrl = task["controller"]
     if isinstance(ctrl, str):
         from .tuning import _resolve
@@ -119,11 +131,13 @@ def _point(task) -> dict:
     if task["level"] is not None:
         cons[task["bound"]] = task["level"]
     r = tune(task["car"], task["damper"], ctrl, task["roads"], task["objective"], constraints=cons or None,
-             parameters=task["parameters"], **task["options"])
+             parameters=task["parameters"], equal=[task["bound"]] if task["level"] is not None else (),
+             **task["options"])
+    cli._stop_if_signalled()
     d = r.to_dict()
     runs = [p["tuned_exact"] for p in r.per_road]
     values = {k: float(np.mean([m[k] for m in runs])) for k in TUNABLE_METRICS}
-    met = all(c["satisfied"] for c in r.constraints)
+    met = all(c["satisfied"] for c in r.constraints if not c["equal"])
     return {"parameters": {k: v["tuned"] for k, v in r.parameters.items()}, "values": values,
             "success": bool(r.success), "status": r.status, "constraints_met": bool(met),
             "iterations": r.iterations, "evaluations": r.evaluations,
@@ -159,8 +173,11 @@ class FrontResult:
         limit on B [its unit], ``None`` at the ends), ``parameters``
         (``{name: value}``), the two objectives' exact values under their
         names, ``values`` (every tunable metric, mean over the roads, exact
-        law), ``success`` and ``status`` (Ipopt's), ``constraints_met``
-        (the exact law within every limit), ``dominated`` (another point of
+        law), ``success`` and ``status`` (Ipopt's), ``level_error``
+        (B's exact value over the level, minus 1; a switching law is
+        tuned smoothed, so its exact B is off the level by up to about
+        1 %), ``constraints_met`` (the exact law within the other limits
+        given), ``dominated`` (another point of
         this front is no worse in both objectives and better in one), and
         the tuning's cost (``iterations``, ``evaluations``,
         ``simulated_seconds``, ``seconds``).
@@ -462,11 +479,9 @@ def fronts(car, damper, controllers=FRONT_FAMILIES, roads=(), objectives=("comfo
             conflict = top > bottom * (1 + 1e-6)
             levels = [bottom + (top - bottom) * (1 - i / (points - 1)) for i in range(1, points - 1)] \
                 if conflict else []
-            # every level starts at the A-end, where only the new limit is
-            # violated: Ipopt then stops on it. From a feasible start between
-            # the ends (interpolated) the barrier kept it off the limit until
-            # the objective's change fell below tol (1-D skyhook, one seed:
-            # c_sky 5224 instead of 5099 N s/m at the limit)
+            # every level starts at the A-end, the nearest optimum the
+            # level moves away from (a start interpolated between the ends
+            # was no better)
             starts = [dict(pa["parameters"]) for _ in levels]
             plans.append((conflict, levels, len(interior)))
             interior += [task(f, ma, lv, st) for lv, st in zip(levels, starts)]
@@ -486,7 +501,7 @@ def fronts(car, damper, controllers=FRONT_FAMILIES, roads=(), objectives=("comfo
         pts = []
         for kind, level, r in raw:
             p = {"kind": kind, "level": level, "parameters": r["parameters"], la: r["values"][ma],
-                 lb: r["values"][mb]}
+                 lb: r["values"][mb], "level_error": None if level is None else r["values"][mb] / level - 1}
             p.update({k: r[k] for k in ("values", "success", "status", "constraints_met", "iterations",
                                         "evaluations", "gradient_evaluations", "simulated_seconds", "seconds")})
             pts.append(p)

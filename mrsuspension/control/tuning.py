@@ -279,6 +279,11 @@ class _Case:
         return out
 
 
+#: Called before every evaluation (``None``: nothing): the command line's
+#: check for a signal, set in a front's worker processes, where a
+#: KeyboardInterrupt inside Ipopt's callbacks is turned into a warning.
+_STOP = None
+
 #: Compiled sensitivity periods by structure (model, laws, period, parameters).
 _SENSITIVITY_GRAPHS: dict = {}
 
@@ -442,6 +447,13 @@ class _Problem:
         #: the constraints (to ``feasible``), and where
         self.best = None
         self.feasible = 0.0
+        #: which constraints are equalities (held at their limit)
+        self.equal = np.zeros(len(constraints), dtype=bool)
+
+    def meets(self, g, tol) -> bool:
+        """Whether the scaled constraint values ``g`` are met to ``tol``."""
+        g = np.asarray(g, dtype=float)
+        return bool(np.all(np.where(self.equal, np.abs(g), g) <= tol))
 
     def theta(self, y):
         th = self.theta0.copy()
@@ -460,6 +472,8 @@ class _Problem:
         key = y.tobytes()
         if self._last is not None and self._last[0] == key:
             return self._last[1]
+        if _STOP is not None:
+            _STOP()  # a signal in a worker process ends its tuning here, not at its end
         mean, _ = self.evaluate(self.theta(y))
         f = sum(w * mean[k][0] for k, w in self.objective.items())
         df = sum(w * mean[k][1] for k, w in self.objective.items())
@@ -470,7 +484,7 @@ class _Problem:
             rows.append(mean[metric][1] * self.span / limit)
         out = (np.array(vals), np.vstack(rows))
         self._last = (key, out)
-        if all(v <= self.feasible for v in vals[1:]) and (self.best is None or vals[0] < self.best[0]):
+        if self.meets(vals[1:], self.feasible) and (self.best is None or vals[0] < self.best[0]):
             self.best = (vals[0], y.copy())
         return out
 
@@ -496,8 +510,9 @@ class TuneResult:
     parameters : dict
         ``{name: {"initial", "tuned", "min", "max", "unit"}}``.
     constraints : list of dict
-        ``{"metric", "limit", "limit_from", "initial", "tuned", "tuned_exact", "satisfied"}``
-        (``limit_from``: ``'passive'`` or ``'value'``); ``satisfied``
+        ``{"metric", "limit", "limit_from", "initial", "tuned", "tuned_exact", "equal", "satisfied"}``
+        (``limit_from``: ``'passive'`` or ``'value'``; ``equal``: held at
+        the limit, within ``tol``, not below it); ``satisfied``
         judges the exact value.
     per_road : list of dict
         ``{"road", "seed", "initial": {metric: value}, "tuned_exact": {metric: value}}``
@@ -563,7 +578,7 @@ class TuneResult:
             lines.append(f"  {n} = {p['tuned']:.6g} {p['unit']} (from {p['initial']:.6g}; range "
                          f"{p['min']:g} to {p['max']:g})")
         for c in self.constraints:
-            lines.append(f"  {c['metric']} <= {c['limit']:.5g} ({c['limit_from']}): {c['tuned_exact']:.5g} "
+            lines.append(f"  {c['metric']} {'==' if c.get('equal') else '<='} {c['limit']:.5g} ({c['limit_from']}): {c['tuned_exact']:.5g} "
                          f"{'met' if c['satisfied'] else 'NOT met'}")
         lines.append(f"  {self.iterations} iterations, {self.evaluations} evaluations, {self.gradient_evaluations} "
                      f"gradients, {self.simulated_seconds:.4g} s simulated, {self.seconds:.3g} s")
@@ -766,7 +781,7 @@ def _checked(car, damper, controller, roads, objective, constraints, parameters,
 def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, roads, objective="comfort",
          constraints=None, parameters=None, *, duration: float = 3.0, period: float = DEFAULT_PERIOD,
          substeps: int = DEFAULT_SUBSTEPS, smoothing: Sequence[float] | None = None, max_iter: int = 50,
-         tol: float = 1e-5, parallel_damping: bool | None = None) -> TuneResult:
+         tol: float = 1e-5, parallel_damping: bool | None = None, equal: Sequence[str] = ()) -> TuneResult:
     """Tune a controller's parameters by exact gradients through the closed loop.
 
     Parameters
@@ -812,6 +827,12 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         A stage ends when the objective changes by less than ``tol``
         (relative) over three iterations with the constraints met to
         ``tol`` of their limits, or at Ipopt's own optimality test.
+    equal : sequence of str
+        Constrained metrics held *at* their limit (within ``tol``,
+        relative) instead of below it: the ε-constraint of a Pareto front
+        (:mod:`~mrsuspension.control.front`), where a limit below the
+        unconstrained optimum's value binds, and an inequality lets the
+        solve stop short of it where the objective is flat.
 
     Returns
     -------
@@ -853,6 +874,12 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         simulated += duration * len(roads)
         return out
 
+    if isinstance(equal, str) or not all(isinstance(m, str) for m in equal):
+        raise BadType(f"equal must be a list of constrained metrics, got {equal!r}"[:200])
+    equal = [OBJECTIVES.get(m, m) for m in equal]
+    loose = [m for m in equal if m not in [c for c, _ in cons]]
+    if loose:
+        raise BadInput(f"equal: {', '.join(loose)} has no limit in constraints; give one there")
     limits = []
     passive_values = None
     for metric, limit in cons:
@@ -877,6 +904,8 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     f0 = weighted(initial_exact)
     problem = _Problem(cases, theta0, np.array(index), lo, hi, weights, [(m, v) for m, v, _ in limits],
                        f0 if f0 > 0 else 1.0)
+    fixed = np.array([m in equal for m, _, _ in limits], dtype=bool)
+    problem.equal = fixed
     y = (theta0[index] - lo) / (hi - lo)
     fn = _Values(problem, len(index), len(limits))
     ysym = ca.MX.sym("y", len(index))
@@ -903,7 +932,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         problem._last = None
         problem.best = None
         try:
-            sol = solver(x0=y, lbx=0.0, ubx=1.0, lbg=-np.inf, ubg=0.0)
+            sol = solver(x0=y, lbx=0.0, ubx=1.0, lbg=np.where(fixed, 0.0, -np.inf), ubg=0.0)
         except RuntimeError as exc:
             status, success = f"evaluation failed: {exc}", False
             stages.append({"smoothing": width, "status": status, "iterations": 0, "objective": math.nan,
@@ -915,7 +944,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         iterations += it
         y_new = np.clip(np.asarray(sol["x"], dtype=float).ravel(), 0.0, 1.0)
         values = problem(y_new)[0]
-        f_new, met = values[0], bool(np.all(values[1:] <= tol))
+        f_new, met = values[0], problem.meets(values[1:], tol)
         # On a rough objective an interior-point solve can end above a point
         # it has already evaluated (its barrier still large where the
         # objective stalled): a stage then ends at the best point it met
@@ -944,7 +973,9 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         ex = float(np.mean([m[metric] for m in tuned_exact]))
         cons_out.append({"metric": metric, "limit": limit, "limit_from": src, "initial": ini,
                          "tuned": float(smoothed[metric][0]) if smoothed is not None else ex, "tuned_exact": ex,
-                         "satisfied": bool(ex <= limit * (1 + 1e-6))})
+                         "equal": metric in equal,
+                         "satisfied": bool(abs(ex / limit - 1) <= max(tol, 1e-6) if metric in equal
+                                           else ex <= limit * (1 + 1e-6))})
     if ok:
         message = (f"converged in {iterations} iterations ({len(stages)} stage{'s' if len(stages) > 1 else ''})")
         if any(not c["satisfied"] for c in cons_out):
