@@ -114,12 +114,12 @@ def test_command_line_writes_the_fronts(tmp_path, capsys):
     ap = argparse.ArgumentParser()
     tuning.add_parser(ap.add_subparsers(dest="cmd"))
     out, png, rep = tmp_path / "front.json", tmp_path / "front.png", tmp_path / "rep"
-    args = ap.parse_args(["tune", "--controller", "skyhook+ideal", "--controller", "groundhook+ideal",
+    args = ap.parse_args(["tune", "--controller", "skyhook+ideal", "--controller", "hybrid+ideal",
                           "--front", "comfort:road-holding", "--points", "2", "--seeds", "1", "--duration", "1",
                           "--json", str(out), "--plot", str(png), "--report", str(rep)])
     code = tuning.run(args)
     d = json.loads(out.read_text())
-    assert [f["controller"] for f in d["fronts"]] == ["skyhook+ideal", "groundhook+ideal"]
+    assert [f["controller"] for f in d["fronts"]] == ["skyhook+ideal", "hybrid+ideal"]
     assert code == (0 if all(p["success"] for f in d["fronts"] for p in f["points"]) else 1)
     for f in d["fronts"]:
         for key in ("controller", "objective", "parameters", "evaluations", "gradient_evaluations", "seconds"):
@@ -129,7 +129,7 @@ def test_command_line_writes_the_fronts(tmp_path, capsys):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(p.name for p in rep.iterdir()) == ["front.json", "front.md", "front.png"]
     assert json.loads((rep / "front.json").read_text()) == d
-    assert "groundhook+ideal: front comfort vs road-holding" in capsys.readouterr().out
+    assert "hybrid+ideal: front comfort vs road-holding" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("kwargs, words", [

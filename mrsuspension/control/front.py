@@ -36,7 +36,6 @@ kept in :attr:`FrontResult.points`, marked ``dominated``, and left out of
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field, replace
 
@@ -390,15 +389,28 @@ def front(car, damper, controller, roads, objectives=("comfort", "road-holding")
                   workers=workers, scheduler=scheduler, progress=progress)[0]
 
 
-def fronts(car, damper, controllers=FRONT_FAMILIES, roads=(), objectives=("comfort", "road-holding"),
+def fronts(car, damper, controllers, roads, objectives=("comfort", "road-holding"),
            points: int = 15, *, constraints=None, parameters=None, duration: float = 3.0,
            period: float = DEFAULT_PERIOD, substeps: int = DEFAULT_SUBSTEPS, smoothing=None, max_iter: int = 50,
            tol: float = 1e-5, parallel_damping: bool | None = None, references: bool = True, workers: int = 1,
            scheduler=None, progress=None) -> list[FrontResult]:
-    """The fronts of several families (default :data:`FRONT_FAMILIES`), as
+    """The fronts of several families (:data:`FRONT_FAMILIES`, say), as
     :func:`front` traces one, with the reference points run once and every
     family's points in the same two batches (the ends, then the levels
-    between them). Returns one :class:`FrontResult` per family, in order.
+    between them), so that workers stay busy across families.
+
+    Parameters
+    ----------
+    controllers : sequence of Controller or str
+        The families, each at most once.
+    car, damper, roads, objectives, points, ...
+        As for :func:`front`.
+
+    Returns
+    -------
+    list of FrontResult
+        One per family, in order; each one's ``seconds`` is the wall time
+        of all of them.
     """
     wall = time.perf_counter()
     pair = _objectives(objectives)
@@ -445,10 +457,10 @@ def fronts(car, damper, controllers=FRONT_FAMILIES, roads=(), objectives=("comfo
     # the same arguments, with B's level as one constraint more)
     families = []
     for c in controllers:
-        (ctrl, plant, rds, _, _, names, lo, hi, _, per, dur, _, _, switching, widths) = _checked(
+        ctrl, _, rds, _, _, names, _, _, _, per, dur, *_ = _checked(
             car, damper, c, roads, ma, [*extra, (mb, 1.0)], parameters, duration, period, max_iter, tol,
             smoothing)
-        families.append({"given": c, "controller": ctrl, "damper": plant, "names": names})
+        families.append({"given": c, "controller": ctrl, "names": names})
     roads, period, duration = rds, per, dur
     options = {"duration": duration, "period": period, "substeps": substeps, "smoothing": smoothing,
                "max_iter": max_iter, "tol": tol}
