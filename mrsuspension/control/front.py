@@ -191,7 +191,8 @@ class FrontResult:
         it at a point's parameters).
     conflict : bool
         Whether the objectives conflict for this family (the A-end's B is
-        above the B-end's); if not, the front is the A-end alone.
+        above the B-end's); if not, no level lies between the ends, and the
+        B-end is dominated by the A-end or equal to it.
     seconds, simulated_seconds : float
         Wall time of the whole front and simulated time of all its runs [s].
     settings : dict
