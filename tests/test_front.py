@@ -110,13 +110,13 @@ def test_references_and_json(setting, skyhook_front):
     plt.close(fig)
 
 
-def test_command_line_writes_the_fronts(tmp_path, capsys):
+def test_command_line_writes_the_fronts(tmp_path, capsys, skyhook_front):
     ap = argparse.ArgumentParser()
     tuning.add_parser(ap.add_subparsers(dest="cmd"))
     out, png, rep = tmp_path / "front.json", tmp_path / "front.png", tmp_path / "rep"
     args = ap.parse_args(["tune", "--controller", "skyhook+ideal", "--controller", "hybrid+ideal",
                           "--front", "comfort:road-holding", "--points", "2", "--seeds", "1", "--duration", "1",
-                          "--json", str(out), "--plot", str(png), "--report", str(rep)])
+                          "--workers", "2", "--json", str(out), "--plot", str(png), "--report", str(rep)])
     code = tuning.run(args)
     d = json.loads(out.read_text())
     assert [f["controller"] for f in d["fronts"]] == ["skyhook+ideal", "hybrid+ideal"]
@@ -130,6 +130,12 @@ def test_command_line_writes_the_fronts(tmp_path, capsys):
     assert sorted(p.name for p in rep.iterdir()) == ["front.json", "front.md", "front.png"]
     assert json.loads((rep / "front.json").read_text()) == d
     assert "hybrid+ideal: front comfort vs road-holding" in capsys.readouterr().out
+    # the same road as the fixture's: the ends run on two processes equal the serial ones
+    f, _, _ = skyhook_front
+    ends = d["fronts"][0]["points"]
+    for k in (0, -1):
+        assert ends[k]["parameters"] == f.points[k]["parameters"]
+        assert ends[k]["comfort"] == f.points[k]["comfort"]
 
 
 @pytest.mark.parametrize("kwargs, words", [
