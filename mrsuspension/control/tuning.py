@@ -34,6 +34,9 @@ the last one's optimum), and the answer is evaluated on the exact law by
 The optimiser is Ipopt (through CasADi) with a limited-memory (L-BFGS)
 approximation of the Hessian, on parameters scaled by their ranges and
 the objective scaled by its starting value.
+
+Pareto fronts between two of these metrics, each point a tuning, are
+traced by :mod:`~mrsuspension.control.front` (``tune --front A:B``).
 """
 
 from __future__ import annotations
