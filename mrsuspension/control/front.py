@@ -8,7 +8,8 @@ improved without making the other worse, by ε-constraints:
    alone and for objective B alone;
 2. between them, ``points - 2`` levels of B spread evenly from the A-end's
    value of B to the B-end's, and at each level A minimised with B held
-   at the level (each tune starting from the A-end's parameters).
+   at the level (each tune starting from the parameters interpolated
+   between the two ends, where B takes the level somewhere).
 
 Below the A-end's value the limit on B binds wherever A has one minimum,
 so B is held *at* each level (an equality, ``tune(..., equal=[B])``): as an
@@ -492,10 +493,13 @@ def fronts(car, damper, controllers, roads, objectives=("comfort", "road-holding
             conflict = top > bottom * (1 + 1e-6)
             levels = [bottom + (top - bottom) * (1 - i / (points - 1)) for i in range(1, points - 1)] \
                 if conflict else []
-            # every level starts at the A-end, the nearest optimum the
-            # level moves away from (a start interpolated between the ends
-            # was no better)
-            starts = [dict(pa["parameters"]) for _ in levels]
+            # each level starts on the segment between the ends, as far
+            # along it as the level lies between their values of B: B takes
+            # every level somewhere on that segment, so the start is near
+            # the level set (from the A-end, where B(k) is not monotone, the
+            # solve of lqr+sfm's levels went the other way, to k's bound)
+            starts = [{n: pa["parameters"][n] + i / (points - 1) * (pb["parameters"][n] - pa["parameters"][n])
+                       for n in f["names"]} for i in range(1, len(levels) + 1)]
             plans.append((conflict, levels, len(interior)))
             interior += [task(f, ma, lv, st) for lv, st in zip(levels, starts)]
             if not conflict:
