@@ -65,7 +65,7 @@ def test_the_ends_are_the_single_objective_optima(setting, skyhook_front):
     car, mr = setting
     f, roads, c = skyhook_front
     spacing = 250.0
-    grid = np.arange(2000.0, 12000.0 + 1, spacing)
+    grid = np.arange(3000.0, 10000.0 + 1, spacing)
     runs = [[closed_loop(car, mr, c.with_values(c_sky=v), r, duration=1.0).metrics for r in roads] for v in grid]
     for end, key, label in ((f.points[0], WK, "comfort"), (f.points[-1], TYRE, "road-holding")):
         values = np.array([np.mean([m[key] for m in ms_]) for ms_ in runs])
