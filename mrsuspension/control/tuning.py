@@ -34,6 +34,9 @@ the last one's optimum), and the answer is evaluated on the exact law by
 The optimiser is Ipopt (through CasADi) with a limited-memory (L-BFGS)
 approximation of the Hessian, on parameters scaled by their ranges and
 the objective scaled by its starting value.
+
+Pareto fronts between two of these metrics, each point a tuning, are
+traced by :mod:`~mrsuspension.control.front` (``tune --front A:B``).
 """
 
 from __future__ import annotations
@@ -46,7 +49,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..checks import BadInput, BadType, bounded_integer, positive_number
+from ..checks import BadInput, BadType, bounded_integer, positive_integer, positive_number
 from ..dampers import Damper, damper as make_damper
 from ..integrate import DEFAULT_SUBSTEPS, NEWTON_TOLERANCE
 from ..metrics import wk_filter
@@ -58,7 +61,7 @@ from .closed_loop import (DEFAULT_PERIOD, ENERGY_STATES, _BLOCKS, _FixedLoop, _L
 from .laws import TUNING_RANGES, Controller
 
 __all__ = ["tune", "TuneResult", "parse_constraint", "OBJECTIVES", "TUNABLE_METRICS", "DEFAULT_SMOOTHING",
-           "loop_gradient", "add_parser", "run"]
+           "MAX_POINTS", "loop_gradient", "add_parser", "run"]
 
 #: Objective names and the metric each stands for.
 OBJECTIVES = {"comfort": "body_acceleration_wk_rms", "road-holding": "tyre_load_rms_ratio",
@@ -279,6 +282,11 @@ class _Case:
         return out
 
 
+#: Called before every evaluation (``None``: nothing): the command line's
+#: check for a signal, set in a front's worker processes, where a
+#: KeyboardInterrupt inside Ipopt's callbacks is turned into a warning.
+_STOP = None
+
 #: Compiled sensitivity periods by structure (model, laws, period, parameters).
 _SENSITIVITY_GRAPHS: dict = {}
 
@@ -442,6 +450,13 @@ class _Problem:
         #: the constraints (to ``feasible``), and where
         self.best = None
         self.feasible = 0.0
+        #: which constraints are equalities (held at their limit)
+        self.equal = np.zeros(len(constraints), dtype=bool)
+
+    def meets(self, g, tol) -> bool:
+        """Whether the scaled constraint values ``g`` are met to ``tol``."""
+        g = np.asarray(g, dtype=float)
+        return bool(np.all(np.where(self.equal, np.abs(g), g) <= tol))
 
     def theta(self, y):
         th = self.theta0.copy()
@@ -460,6 +475,8 @@ class _Problem:
         key = y.tobytes()
         if self._last is not None and self._last[0] == key:
             return self._last[1]
+        if _STOP is not None:
+            _STOP()  # a signal in a worker process ends its tuning here, not at its end
         mean, _ = self.evaluate(self.theta(y))
         f = sum(w * mean[k][0] for k, w in self.objective.items())
         df = sum(w * mean[k][1] for k, w in self.objective.items())
@@ -470,7 +487,7 @@ class _Problem:
             rows.append(mean[metric][1] * self.span / limit)
         out = (np.array(vals), np.vstack(rows))
         self._last = (key, out)
-        if all(v <= self.feasible for v in vals[1:]) and (self.best is None or vals[0] < self.best[0]):
+        if self.meets(vals[1:], self.feasible) and (self.best is None or vals[0] < self.best[0]):
             self.best = (vals[0], y.copy())
         return out
 
@@ -496,8 +513,9 @@ class TuneResult:
     parameters : dict
         ``{name: {"initial", "tuned", "min", "max", "unit"}}``.
     constraints : list of dict
-        ``{"metric", "limit", "limit_from", "initial", "tuned", "tuned_exact", "satisfied"}``
-        (``limit_from``: ``'passive'`` or ``'value'``); ``satisfied``
+        ``{"metric", "limit", "limit_from", "initial", "tuned", "tuned_exact", "equal", "satisfied"}``
+        (``limit_from``: ``'passive'`` or ``'value'``; ``equal``: held at
+        the limit, within ``tol``, not below it); ``satisfied``
         judges the exact value.
     per_road : list of dict
         ``{"road", "seed", "initial": {metric: value}, "tuned_exact": {metric: value}}``
@@ -563,7 +581,7 @@ class TuneResult:
             lines.append(f"  {n} = {p['tuned']:.6g} {p['unit']} (from {p['initial']:.6g}; range "
                          f"{p['min']:g} to {p['max']:g})")
         for c in self.constraints:
-            lines.append(f"  {c['metric']} <= {c['limit']:.5g} ({c['limit_from']}): {c['tuned_exact']:.5g} "
+            lines.append(f"  {c['metric']} {'==' if c.get('equal') else '<='} {c['limit']:.5g} ({c['limit_from']}): {c['tuned_exact']:.5g} "
                          f"{'met' if c['satisfied'] else 'NOT met'}")
         lines.append(f"  {self.iterations} iterations, {self.evaluations} evaluations, {self.gradient_evaluations} "
                      f"gradients, {self.simulated_seconds:.4g} s simulated, {self.seconds:.3g} s")
@@ -707,79 +725,11 @@ def _resolve(controller, car, damper):
     return controller, damper
 
 
-def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, roads, objective="comfort",
-         constraints=None, parameters=None, *, duration: float = 3.0, period: float = DEFAULT_PERIOD,
-         substeps: int = DEFAULT_SUBSTEPS, smoothing: Sequence[float] | None = None, max_iter: int = 50,
-         tol: float = 1e-5, parallel_damping: bool | None = None) -> TuneResult:
-    """Tune a controller's parameters by exact gradients through the closed loop.
-
-    Parameters
-    ----------
-    car : QuarterCar
-    damper : Damper or None
-        The controlled damper (ignored for an ideal device's controller).
-    controller : Controller or str
-        A controller (:func:`~mrsuspension.control.laws.controller`) or a
-        comparison name (``'skyhook+sfm'``); its parameter values are the
-        start.
-    roads : Road or sequence of Road
-        The objective is the mean over them (seeds of one ISO road, say:
-        ``[ms.iso8608('C', 20.0, seed=k) for k in range(3)]``). Roads
-        without breakpoints.
-    objective : str or dict
-        ``'comfort'`` (``body_acceleration_wk_rms``), ``'road-holding'``
-        (``tyre_load_rms_ratio``), ``'travel'`` (``suspension_travel_rms``),
-        one of :data:`TUNABLE_METRICS`, or ``{metric: weight}`` for a
-        weighted sum (weights in 1 per the metric's unit).
-    constraints : dict, str or list, optional
-        Limits on the mean of other metrics over the roads: ``{metric:
-        limit}`` or ``['suspension_travel_rms<=passive', ...]``; a limit is a
-        number in the metric's SI unit or ``'passive'``, the passive car's
-        value on the same roads.
-    parameters : list of str or dict, optional
-        The parameters to tune (default: the controller's parameters that
-        are not fixed), or ``{name: (min, max)}`` with their ranges; by
-        default each parameter's declared bounds, narrowed to
-        :data:`~mrsuspension.control.laws.TUNING_RANGES` where those are
-        unbounded.
-    duration : float
-        Length of each run [s] (default 3).
-    period, substeps, parallel_damping
-        As for :func:`~mrsuspension.control.closed_loop.closed_loop`.
-    smoothing : sequence of float, optional
-        Widths [N] of the smoothed switching laws, one Ipopt solve each,
-        shrinking (default :data:`DEFAULT_SMOOTHING`); ignored for a law
-        that does not switch.
-    max_iter : int
-        Most Ipopt iterations per stage.
-    tol : float
-        A stage ends when the objective changes by less than ``tol``
-        (relative) over three iterations with the constraints met to
-        ``tol`` of their limits, or at Ipopt's own optimality test.
-
-    Returns
-    -------
-    TuneResult
-        Failure to converge is reported in it (``success``, ``status`` and
-        what to try), not raised.
-
-    Raises
-    ------
-    ValueError, TypeError
-        Bad arguments, before any run.
-
-    Examples
-    --------
-    >>> import mrsuspension as ms
-    >>> from mrsuspension.control.tuning import tune
-    >>> car = ms.load_vehicle("passenger-car")
-    >>> mr = ms.load_damper("spencer1997-passenger-car")
-    >>> roads = [ms.iso8608("C", 20.0, seed=k) for k in range(3)]
-    >>> r = tune(car, mr, "skyhook+sfm", roads, "comfort",
-    ...          constraints=["suspension_travel_rms<=passive"])   # doctest: +SKIP
-    >>> print(r.summary())                                       # doctest: +SKIP
-    """
-    wall = time.perf_counter()
+def _checked(car, damper, controller, roads, objective, constraints, parameters, duration, period, max_iter,
+             tol, smoothing):
+    """Every argument of :func:`tune` checked and normalised, before any
+    run (shared with :mod:`~mrsuspension.control.front`, which checks all
+    its points' arguments before the first one runs)."""
     if not isinstance(car, QuarterCar):
         raise BadType(f"car must be a QuarterCar (mrsuspension.load_vehicle('passenger-car')), got "
                       f"{type(car).__name__}")
@@ -827,6 +777,92 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     widths = widths if switching else [None]
     plant = make_damper(controller.plant) if controller.plant is not None else damper
     refuse_if_too_large(n, loop_values(QuarterCarModel(car, plant)) + 3 * len(names), 0, runs=len(roads) + 1)
+    return (controller, damper, roads, weights, cons, names, lo, hi, n, period, duration, max_iter, tol, switching,
+            widths)
+
+
+def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, roads, objective="comfort",
+         constraints=None, parameters=None, *, duration: float = 3.0, period: float = DEFAULT_PERIOD,
+         substeps: int = DEFAULT_SUBSTEPS, smoothing: Sequence[float] | None = None, max_iter: int = 50,
+         tol: float = 1e-5, parallel_damping: bool | None = None, equal: Sequence[str] = ()) -> TuneResult:
+    """Tune a controller's parameters by exact gradients through the closed loop.
+
+    Parameters
+    ----------
+    car : QuarterCar
+    damper : Damper or None
+        The controlled damper (ignored for an ideal device's controller).
+    controller : Controller or str
+        A controller (:func:`~mrsuspension.control.laws.controller`) or a
+        comparison name (``'skyhook+sfm'``); its parameter values are the
+        start.
+    roads : Road or sequence of Road
+        The objective is the mean over them (seeds of one ISO road, say:
+        ``[ms.iso8608('C', 20.0, seed=k) for k in range(3)]``). Roads
+        without breakpoints.
+    objective : str or dict
+        ``'comfort'`` (``body_acceleration_wk_rms``), ``'road-holding'``
+        (``tyre_load_rms_ratio``), ``'travel'`` (``suspension_travel_rms``),
+        one of :data:`TUNABLE_METRICS`, or ``{metric: weight}`` for a
+        weighted sum (weights in 1 per the metric's unit).
+    constraints : dict, str or list, optional
+        Limits on the mean of other metrics over the roads: ``{metric:
+        limit}`` or ``['suspension_travel_rms<=passive', ...]``; a limit is a
+        number in the metric's SI unit or ``'passive'``, the passive car's
+        value on the same roads.
+    parameters : list of str or dict, optional
+        The parameters to tune (default: the controller's parameters that
+        are not fixed), or ``{name: (min, max)}`` with their ranges; by
+        default each parameter's declared bounds, narrowed to
+        :data:`~mrsuspension.control.laws.TUNING_RANGES` where those are
+        unbounded.
+    duration : float
+        Length of each run [s] (default 3).
+    period, substeps, parallel_damping
+        As for :func:`~mrsuspension.control.closed_loop.closed_loop`.
+    smoothing : sequence of float, optional
+        Widths [N] of the smoothed switching laws, one Ipopt solve each,
+        shrinking (default :data:`DEFAULT_SMOOTHING`); ignored for a law
+        that does not switch.
+    max_iter : int
+        Most Ipopt iterations per stage.
+    tol : float
+        A stage ends when the objective changes by less than ``tol``
+        (relative) over three iterations with the constraints met to
+        ``tol`` of their limits, or at Ipopt's own optimality test.
+    equal : sequence of str
+        Constrained metrics held *at* their limit (within ``tol``,
+        relative) instead of below it: the ε-constraint of a Pareto front
+        (:mod:`~mrsuspension.control.front`), where a limit below the
+        unconstrained optimum's value binds, and an inequality lets the
+        solve stop short of it where the objective is flat.
+
+    Returns
+    -------
+    TuneResult
+        Failure to converge is reported in it (``success``, ``status`` and
+        what to try), not raised.
+
+    Raises
+    ------
+    ValueError, TypeError
+        Bad arguments, before any run.
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> from mrsuspension.control.tuning import tune
+    >>> car = ms.load_vehicle("passenger-car")
+    >>> mr = ms.load_damper("spencer1997-passenger-car")
+    >>> roads = [ms.iso8608("C", 20.0, seed=k) for k in range(3)]
+    >>> r = tune(car, mr, "skyhook+sfm", roads, "comfort",
+    ...          constraints=["suspension_travel_rms<=passive"])   # doctest: +SKIP
+    >>> print(r.summary())                                       # doctest: +SKIP
+    """
+    wall = time.perf_counter()
+    (controller, damper, roads, weights, cons, names, lo, hi, n, period, duration, max_iter, tol, switching,
+     widths) = _checked(car, damper, controller, roads, objective, constraints, parameters, duration, period,
+                        max_iter, tol, smoothing)
 
     all_names = [p.name for p in controller.parameters]
     index = [all_names.index(nm) for nm in names]
@@ -841,6 +877,12 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         simulated += duration * len(roads)
         return out
 
+    if isinstance(equal, str) or not all(isinstance(m, str) for m in equal):
+        raise BadType(f"equal must be a list of constrained metrics, got {equal!r}"[:200])
+    equal = [OBJECTIVES.get(m, m) for m in equal]
+    loose = [m for m in equal if m not in [c for c, _ in cons]]
+    if loose:
+        raise BadInput(f"equal: {', '.join(loose)} has no limit in constraints; give one there")
     limits = []
     passive_values = None
     for metric, limit in cons:
@@ -865,6 +907,8 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     f0 = weighted(initial_exact)
     problem = _Problem(cases, theta0, np.array(index), lo, hi, weights, [(m, v) for m, v, _ in limits],
                        f0 if f0 > 0 else 1.0)
+    fixed = np.array([m in equal for m, _, _ in limits], dtype=bool)
+    problem.equal = fixed
     y = (theta0[index] - lo) / (hi - lo)
     fn = _Values(problem, len(index), len(limits))
     ysym = ca.MX.sym("y", len(index))
@@ -891,7 +935,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         problem._last = None
         problem.best = None
         try:
-            sol = solver(x0=y, lbx=0.0, ubx=1.0, lbg=-np.inf, ubg=0.0)
+            sol = solver(x0=y, lbx=0.0, ubx=1.0, lbg=np.where(fixed, 0.0, -np.inf), ubg=0.0)
         except RuntimeError as exc:
             status, success = f"evaluation failed: {exc}", False
             stages.append({"smoothing": width, "status": status, "iterations": 0, "objective": math.nan,
@@ -903,7 +947,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         iterations += it
         y_new = np.clip(np.asarray(sol["x"], dtype=float).ravel(), 0.0, 1.0)
         values = problem(y_new)[0]
-        f_new, met = values[0], bool(np.all(values[1:] <= tol))
+        f_new, met = values[0], problem.meets(values[1:], tol)
         # On a rough objective an interior-point solve can end above a point
         # it has already evaluated (its barrier still large where the
         # objective stalled): a stage then ends at the best point it met
@@ -932,7 +976,9 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         ex = float(np.mean([m[metric] for m in tuned_exact]))
         cons_out.append({"metric": metric, "limit": limit, "limit_from": src, "initial": ini,
                          "tuned": float(smoothed[metric][0]) if smoothed is not None else ex, "tuned_exact": ex,
-                         "satisfied": bool(ex <= limit * (1 + 1e-6))})
+                         "equal": metric in equal,
+                         "satisfied": bool(abs(ex / limit - 1) <= max(tol, 1e-6) if metric in equal
+                                           else ex <= limit * (1 + 1e-6))})
     if ok:
         message = (f"converged in {iterations} iterations ({len(stages)} stage{'s' if len(stages) > 1 else ''})")
         if any(not c["satisfied"] for c in cons_out):
@@ -965,22 +1011,37 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
 #: Most seeds of a tuning: each is a run per evaluation.
 MAX_SEEDS = 100
 
+#: Most points of one Pareto front (:mod:`~mrsuspension.control.front`): each is a whole tuning.
+MAX_POINTS = 50
+
 
 def add_parser(subparsers):
     """Add ``mrsuspension tune`` to the command line's subparsers."""
-    tp = subparsers.add_parser("tune", help="tune a controller's parameters by exact gradients through the loop")
-    tp.add_argument("--controller", required=True,
+    tp = subparsers.add_parser("tune", help="tune a controller's parameters by exact gradients through the loop, "
+                                            "or trace Pareto fronts of controller families (--front)")
+    tp.add_argument("--controller", action="append", required=True, metavar="NAME",
                     help="controller name, for example skyhook+sfm, hybrid+hsf, skyhook+ideal (see "
-                         "'mrsuspension controllers'; not mpc)")
-    tp.add_argument("--objective", default="comfort",
+                         "'mrsuspension controllers'; not mpc); with --front repeatable, one front per family")
+    tp.add_argument("--objective", default=None,
                     help="comfort (Wk-weighted body acceleration), road-holding (dynamic tyre load ratio), "
                          f"travel, or a metric: {', '.join(TUNABLE_METRICS)} (default comfort)")
     tp.add_argument("--constraint", action="append", default=[], metavar="METRIC<=VALUE",
                     help="a limit on the mean of another metric over the seeds, VALUE in SI or 'passive' (the "
-                         "passive car's value on the same roads); repeatable")
+                         "passive car's value on the same roads); repeatable; with --front, every point meets it")
     tp.add_argument("--parameter", action="append", default=None, metavar="NAME[=MIN:MAX]",
                     help="a parameter to tune, with its range (default: the controller's tunable parameters "
                          "in their default ranges); repeatable")
+    tp.add_argument("--front", metavar="A:B",
+                    help="trace the Pareto front between two objectives instead (comfort:road-holding, "
+                         "comfort:travel, or metrics), by epsilon-constraints: minimise A with B at levels "
+                         "between the two single-objective optima")
+    tp.add_argument("--points", type=int, default=None,
+                    help=f"points of each front, its ends included, 2 to {MAX_POINTS} (default 15; each is a "
+                         f"whole tuning)")
+    tp.add_argument("--workers", type=int, default=1,
+                    help="with --front: local processes to run the points in (default 1)")
+    tp.add_argument("--scheduler", metavar="ADDRESS",
+                    help="with --front: run the points on this Dask scheduler (tcp://HOST:PORT) instead")
     tp.add_argument("--vehicle", default="passenger-car", help="vehicle preset name or .toml path "
                                                                 "(default: passenger-car)")
     tp.add_argument("--damper", default="spencer1997-passenger-car",
@@ -991,8 +1052,19 @@ def add_parser(subparsers):
     tp.add_argument("--duration", type=float, default=3.0, help="length of each run [s] (default 3)")
     tp.add_argument("--max-iter", type=int, default=50, help="most Ipopt iterations per stage (default 50)")
     tp.add_argument("--json", metavar="PATH", help="write the result as JSON")
+    tp.add_argument("--plot", metavar="PATH", help="with --front: draw the fronts (.png, .pdf or .svg)")
+    tp.add_argument("--report", metavar="DIR",
+                    help=f"with --front: write {', '.join(FRONT_REPORT_FILES)} into this folder (created if "
+                         f"missing)")
     tp.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     return tp
+
+
+#: The files ``tune --front --report DIR`` writes.
+FRONT_REPORT_FILES = ("front.md", "front.json", "front.png")
+
+#: Figure formats of ``--plot``.
+_FIGURES = (".png", ".pdf", ".svg")
 
 
 def _parameter_flags(flags):
@@ -1017,18 +1089,43 @@ def _parameter_flags(flags):
 
 
 def run(args) -> int:
-    """``mrsuspension tune``: 0 done, 1 the optimiser did not converge (the
-    result is still printed and written); bad input raises before any run."""
+    """``mrsuspension tune``: 0 done, 1 the optimiser did not converge (for
+    a front: at some point; the results are still printed and written); bad
+    input raises before any run."""
     import json
     import sys
 
+    from ..cli import _stop_if_signalled
     from ..fileio import check_outputs, outputs
     from ..presets import load_damper, load_vehicle
     from ..roads import road as road_by_name
 
-    if args.json == "":
-        raise BadInput("--json: give a file path (an empty path names no file)")
-    paths = check_outputs({"--json": args.json}, args.overwrite)
+    for flag, value in (("--json", args.json), ("--plot", args.plot), ("--report", args.report)):
+        if value == "":
+            raise BadInput(f"{flag}: give a {'folder' if flag == '--report' else 'file'} path (an empty path "
+                           f"names none)")
+    if args.front is None:
+        for flag, given in (("--points", args.points is not None), ("--workers", args.workers != 1),
+                            ("--scheduler", args.scheduler is not None), ("--plot", args.plot is not None),
+                            ("--report", args.report is not None)):
+            if given:
+                raise BadInput(f"{flag} belongs to --front A:B (a Pareto front); a single tuning takes none")
+        if len(args.controller) > 1:
+            raise BadInput(f"--controller given {len(args.controller)} times: a tuning takes one controller; "
+                           f"several are for --front A:B (a front per family)")
+    else:
+        from .front import _objectives
+        if args.objective is not None:
+            raise BadInput("--objective: with --front A:B the front's two objectives are A and B; give one or "
+                           "the other")
+        pair = _objectives(args.front)
+        points = bounded_integer("--points", 15 if args.points is None else args.points, 2, MAX_POINTS,
+                                 "each point is a whole tuning")
+        from ..parallel import check_parallel
+        check_parallel(positive_integer("--workers", args.workers), args.scheduler)
+    paths = check_outputs({"--json": args.json, "--plot": args.plot}, args.overwrite,
+                          suffixes={"--plot": _FIGURES})
+    report_dir = _check_report_folder(args.report, args.overwrite) if args.report is not None else None
     seeds = bounded_integer("--seeds", args.seeds, 1, MAX_SEEDS, "each seed is a run per evaluation")
     speed = positive_number("--speed", args.speed, "m/s")
     key = args.road
@@ -1039,15 +1136,126 @@ def run(args) -> int:
     roads = [road_by_name(key, speed=speed, seed=k) for k in range(seeds)]
     params = _parameter_flags(args.parameter)  # a name without a range keeps its default range
     positive_number("--duration", args.duration, "s")
-    result = tune(car, damper, args.controller, roads, args.objective, constraints=args.constraint or None,
-                  parameters=params, duration=args.duration, max_iter=args.max_iter)
-    print(f"vehicle {car.name}, damper {damper.name}; {key} at {speed:g} m/s, seeds 0-{seeds - 1}, "
-          f"{args.duration:g} s each")
+    scenario = (f"vehicle {car.name}, damper {damper.name}; {key} at {speed:g} m/s, seeds 0-{seeds - 1}, "
+                f"{args.duration:g} s each")
+    if args.front is not None:
+        return _run_front(args, car, damper, roads, pair, points, params, paths, report_dir, scenario)
+    result = tune(car, damper, args.controller[0], roads, args.objective or "comfort",
+                  constraints=args.constraint or None, parameters=params, duration=args.duration,
+                  max_iter=args.max_iter)
+    _stop_if_signalled()
+    print(scenario)
     print(result.summary())
     if not result.success:
         print(f"mrsuspension tune: {result.message}", file=sys.stderr)
     if "--json" in paths:
-        with outputs(args.overwrite) as out:
+        with outputs(args.overwrite, before_commit=_stop_if_signalled) as out:
             out.write_bytes(paths["--json"], json.dumps(result.to_dict(), allow_nan=False).encode())
         print(f"wrote {paths['--json']}")
     return 0 if result.success else 1
+
+
+def _check_report_folder(directory, overwrite):
+    """The ``--report`` folder: an existing folder whose report files may be
+    written, or a new one whose nearest existing parent is a writable folder."""
+    import os
+    from pathlib import Path
+
+    from ..fileio import OutputPathError, check_output
+    folder = Path(directory)
+    if folder.is_dir():
+        for name in FRONT_REPORT_FILES:
+            check_output(folder / name, "--report", overwrite)
+        return folder
+    if os.path.lexists(folder):
+        raise OutputPathError(f"--report {folder}: is an existing file, not a folder; give a folder path")
+    parent = Path(os.path.abspath(folder))
+    while not os.path.lexists(parent) and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputPathError(f"--report {folder}: cannot create a folder in {parent}")
+    return folder
+
+
+def _run_front(args, car, damper, roads, pair, points, params, paths, report_dir, scenario) -> int:
+    import json
+    import sys
+
+    from ..cli import _stop_if_signalled
+    from ..fileio import outputs
+    from .front import fronts, plot_fronts
+
+    started = time.perf_counter()
+    live = sys.stderr.isatty()
+
+    def progress(done, total):
+        # as compare: a counter redrawn in place on a terminal, one line at the end in a log
+        _stop_if_signalled()
+        if live:
+            print(f"\r{done}/{total} points", end="" if done < total else "\n", file=sys.stderr, flush=True)
+        elif done == total:
+            print(f"{total} points in {time.perf_counter() - started:.1f} s", file=sys.stderr, flush=True)
+
+    results = fronts(car, damper, args.controller, roads, [p[0] for p in pair], points,
+                     constraints=args.constraint or None, parameters=params, duration=args.duration,
+                     max_iter=args.max_iter, workers=args.workers, scheduler=args.scheduler, progress=progress)
+    _stop_if_signalled()
+    print(scenario)
+    for r in results:
+        print(r.report())
+    bad = [(r.name, i) for r in results for i, p in enumerate(r.points) if not p["success"]]
+    if bad:
+        print(f"mrsuspension tune: the optimiser did not converge at {len(bad)} point(s) "
+              f"({', '.join(f'{n} #{i}' for n, i in bad)}); they are kept, flagged", file=sys.stderr)
+    if len(results) == 1:
+        payload = results[0].to_dict()
+    else:
+        payload = {"objectives": results[0].objectives, "references": results[0].references,
+                   "fronts": [r.to_dict() for r in results], "seconds": time.perf_counter() - started}
+    text = json.dumps(_json_ready(payload), allow_nan=False).encode()
+    images = {}
+    if "--plot" in paths or report_dir is not None:
+        fig = plot_fronts(results)
+        formats = {paths["--plot"].suffix.lstrip(".").lower()} if "--plot" in paths else set()
+        images = {fmt: _figure(fig, fmt) for fmt in formats | ({"png"} if report_dir is not None else set())}
+        from ..plotting import _plt
+        _plt().close(fig)
+    with outputs(args.overwrite, before_commit=_stop_if_signalled) as out:
+        if "--json" in paths:
+            out.write_bytes(paths["--json"], text)
+        if "--plot" in paths:
+            out.write_bytes(paths["--plot"], images[paths["--plot"].suffix.lstrip(".").lower()])
+        if report_dir is not None:
+            import os
+            os.makedirs(report_dir, exist_ok=True)
+            out.write_bytes(report_dir / "front.json", text)
+            out.write_bytes(report_dir / "front.png", images["png"])
+            out.write_bytes(report_dir / "front.md", _front_markdown(results, scenario).encode())
+    for flag in ("--json", "--plot"):
+        if flag in paths:
+            print(f"wrote {paths[flag]}")
+    if report_dir is not None:
+        print(f"wrote {report_dir}: {', '.join(FRONT_REPORT_FILES)}")
+    return 1 if bad else 0
+
+
+def _figure(fig, fmt) -> bytes:
+    """The figure in format ``fmt``, as bytes (it may be needed in two formats)."""
+    import io
+    buf = io.BytesIO()
+    fig.savefig(buf, format=fmt, dpi=120)
+    return buf.getvalue()
+
+
+def _front_markdown(results, scenario) -> str:
+    a, b = results[0].labels
+    lines = [f"# Pareto fronts: {a} against {b}", "", scenario + ".", "",
+             "Each point is a tuning (epsilon-constraint: minimise the first objective with the second at a "
+             "level between the two single-objective optima), evaluated on the exact law; a dominated point is "
+             "kept in the tables and left out of the figure.", "", "![fronts](front.png)", ""]
+    for r in results:
+        lines += [f"## {r.name}", "", "```", r.report(), "```", ""]
+    return "\n".join(lines)
+
+
+
