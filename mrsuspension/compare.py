@@ -44,6 +44,14 @@ Controller names
     The same, its plan starting from an extended Kalman filter's estimate
     on the same model, from what a car measures (damper force and
     deflection, body acceleration and velocity, wheel velocity).
+``SYSTEM+DAMPER+kalman``
+    ``SYSTEM+DAMPER`` reading a steady-state Kalman filter's estimates
+    instead of the model's states (:mod:`~mrsuspension.control.estimation`):
+    the filter, designed on the linear car for the run's ISO class and
+    speed, reads simulated production sensors (body and wheel
+    accelerometers, ride height, damper force: noise, offset, bandwidth;
+    ``compare(..., sensors=...)`` for others), their noise seeded by the
+    run's seed. For example ``skyhook+sfm+kalman`` beside ``skyhook+sfm``.
 
 Runs are independent: with ``workers > 1`` they run in parallel processes on
 this machine, and with ``scheduler`` on a Dask cluster (``dask.distributed``,
@@ -65,6 +73,7 @@ import numpy as np
 from .checks import BadInput, BadType, bounded_integer, finite_number, positive_integer, positive_number
 from .control.closed_loop import (DEFAULT_PERIOD, INTEGRATIONS, check_periods, check_road_content, check_substeps,
                                   closed_loop, loop_values, refuse_if_too_large, warn_commandless)
+from .control.estimation import ESTIMATED_SUFFIX
 from .control.laws import (DAMPER_LAWS, SYSTEM_LAWS, Controller, constant, controller, direct, lqr_law,
                            no_force)
 from .dampers import Damper, damper as make_damper
@@ -131,7 +140,8 @@ def _controller_list(controllers) -> list[str]:
 
 
 def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: float = 0.0,
-                       period: float = DEFAULT_PERIOD, *, check_only: bool = False) -> tuple[Controller, Damper]:
+                       period: float = DEFAULT_PERIOD, *, check_only: bool = False, sensors=None,
+                       road_class: str = "C", speed: float = 20.0) -> tuple[Controller, Damper]:
     """The controller and the damper a comparison name runs.
 
     Returns
@@ -145,10 +155,22 @@ def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: floa
         An unknown name, saying which exist.
 
     With ``check_only`` the name is checked and nothing is built (no LQR
-    or MPC design): ``(None, None)``.
+    or MPC design): ``(None, None)``. ``sensors``, ``road_class`` and
+    ``speed`` are the Kalman filter's design of a ``...+kalman`` name
+    (:func:`~mrsuspension.control.estimation.estimated`).
     """
     if not isinstance(name, str):
         raise BadType(f"a controller name must be a str, got {type(name).__name__}")
+    if name.endswith(ESTIMATED_SUFFIX):
+        base = name[:-len(ESTIMATED_SUFFIX)]
+        if base.count("+") != 1 or base.endswith(ESTIMATED_SUFFIX):
+            raise BadInput(f"unknown controller {name!r}: {ESTIMATED_SUFFIX} follows a SYSTEM+DAMPER name, for "
+                           f"example skyhook+sfm{ESTIMATED_SUFFIX}")
+        ctrl, plant = controller_by_name(base, car, damper, command, period, check_only=check_only)
+        if check_only:
+            return None, None
+        from .control.estimation import estimated
+        return estimated(ctrl, car, sensors, period=period, road_class=road_class, speed=speed), plant
     if check_only:
         if name in ("passive", "mr-constant", "active-lqr", *_NMPC_NAMES):
             return None, None
@@ -208,6 +230,10 @@ def controller_names() -> list[tuple[str, str]]:
             if layer == "active":
                 continue
             out.append((f"{sysname}+{layer}", f"{sysdesc}; {layers.get(layer, layer)}"))
+    # any SYSTEM+DAMPER takes the suffix; the default MR rows are listed
+    for name in DEFAULT_CONTROLLERS:
+        if "+" in name:
+            out.append((name + ESTIMATED_SUFFIX, f"{name} on a Kalman filter's estimates from production sensors"))
     return out
 
 
@@ -668,8 +694,12 @@ def _run(task) -> Run:
     """One run, in this process or a worker."""
     (name, car, damper, road, road_label, seed, duration, period, command, options, keep) = task
     wall = time.perf_counter()
+    options = dict(options)
+    design = options.pop("estimator", {})
     try:
-        ctrl, plant = controller_by_name(name, car, damper, command, period)
+        ctrl, plant = controller_by_name(name, car, damper, command, period, **design)
+        if name.endswith(ESTIMATED_SUFFIX):
+            ctrl = ctrl.with_values(sensor_seed=seed)  # each seed its own sensor noise
         res = closed_loop(car, plant, ctrl, road, duration=duration, period=period, **options)
         traces = {"t": res.t, **{k: res[k] for k in TRACE_SIGNALS}} if keep else None
         stats = {k: v for k, v in res.stats.items() if k != "wall_time"}
@@ -684,7 +714,7 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
             duration: float | None = None, seeds: int = 1, controllers=None, command: float = 0.0,
             period: float = DEFAULT_PERIOD, integration: str = "fixed", substeps: int = DEFAULT_SUBSTEPS,
             rtol: float = 1e-6, atol: float = 1e-9, workers: int = 1, scheduler=None, traces: bool = False,
-            progress=None, parallel_damping: bool | None = None) -> Comparison:
+            progress=None, parallel_damping: bool | None = None, sensors=None) -> Comparison:
     """Run controllers on the same roads and compare them.
 
     Parameters
@@ -736,6 +766,11 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
         :attr:`~mrsuspension.vehicle.QuarterCar.parallel_damping`. The LQR
         and MPC designs use the same setting; the ``passive`` row is always
         the car with its ``c_b`` alone.
+    sensors : optional
+        The sensors of the ``...+kalman`` rows (see
+        :func:`~mrsuspension.control.estimation.sensors`; default the
+        production set). Their filter is designed for the road's ISO class
+        (class C for other roads) at ``speed``.
 
     Returns
     -------
@@ -801,6 +836,10 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
     else:
         roads = [(road, 0)]
     options = {"integration": integration, "substeps": int(substeps), "rtol": rtol, "atol": atol}
+    if any(nm.endswith(ESTIMATED_SUFFIX) for nm in names):
+        from .control.estimation import sensors as check_sensors
+        iso = key[-1].upper() if key is not None and key.lower().startswith("iso-") else "C"
+        options["estimator"] = {"sensors": check_sensors(sensors), "road_class": iso, "speed": float(speed)}
     first = roads[0][1]
     # the seed is the run's own field: one road label for all seeds, so the
     # table's means run over them

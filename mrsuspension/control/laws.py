@@ -22,7 +22,7 @@ body, ``-c_sky v_b``, is then ``F_d = c_sky v_b``.
 
 Measurements are what a car's sensors give, sampled at the control period:
 ``body_velocity``, ``body_acceleration``, ``wheel_velocity``,
-``suspension_deflection``, ``suspension_velocity`` and ``damper_force``
+``wheel_acceleration``, ``suspension_deflection``, ``suspension_velocity`` and ``damper_force``
 (the force of the controllable device, from a force sensor in series with
 it). Two laws read more than a car measures, and say so: LQR reads the tyre
 deflection (``tyre_deflection``), and the inverse controller reads the
@@ -51,6 +51,7 @@ MEASUREMENTS: dict[str, tuple[str, str]] = {
     "body_velocity": ("m/s", "absolute vertical velocity of the body, z_b'"),
     "body_acceleration": ("m/s^2", "absolute vertical acceleration of the body, z_b''"),
     "wheel_velocity": ("m/s", "absolute vertical velocity of the wheel, z_w'"),
+    "wheel_acceleration": ("m/s^2", "absolute vertical acceleration of the wheel, z_w''"),
     "suspension_deflection": ("m", "z_b - z_w, positive in extension"),
     "suspension_velocity": ("m/s", "z_b' - z_w'"),
     "damper_force": ("N", "force of the controllable damper (force sensor), positive resisting extension"),
