@@ -10,7 +10,7 @@ import pytest
 import mrsuspension as ms
 from mrsuspension.compare import compare
 from mrsuspension.control.closed_loop import closed_loop
-from mrsuspension.control.estimation import (PRODUCTION, Sensor, estimated, kalman, noise_function, replay,
+from mrsuspension.control.estimation import (CAR_STATES, PRODUCTION, Sensor, estimated, kalman, noise_function, replay,
                                              road_velocity_intensity, road_velocity_rms, sensors)
 from mrsuspension.control.laws import controller
 
@@ -61,61 +61,68 @@ def test_linear_model_is_the_cars_equations(car):
     d = kalman(car)
     mb, mw, kb, kw, cw = car.m_b, car.m_w, car.k_b, car.k_w, car.c_w
     assert not car.parallel_damping
-    C_expected = np.array([[-kb / mb, 0, 0, 0], [kb / mw, 0, -kw / mw, -cw / mw], [1, 0, 0, 0]])
+    alpha = 2 * np.pi * 0.011 * 20.0  # the road's corner: z_r' = -alpha z_r + w, seen by the tyre's damping
+    C_expected = np.array([[-kb / mb, 0, 0, 0, 0], [kb / mw, 0, -kw / mw, -cw / mw, -alpha * cw / mw],
+                           [1, 0, 0, 0, 0]])
     np.testing.assert_allclose(d.C, C_expected, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(d.D_force, [-1 / mb, 1 / mw, 0], rtol=1e-12)
 
 
-def _simulate_model(d, N, seed):
-    """The filter's own model with seeded noises (a CasADi loop, for speed):
-    the true states and the readings."""
+def _errors(d, filt, chains, steps, seed):
+    """Estimation errors of ``filt`` (a design's gains, the recursion its
+    step function is: see the test above) on ``d``'s
+    own model, simulated with seeded noises in ``chains`` independent
+    chains started in the stationary state (true state drawn from ``P``
+    about a zero prediction): ``(now, pred)``, each ``n x chains x steps``."""
     nm = d.noise_model
-    n, p = d.Phi.shape[0], d.H.shape[0]
+    n, W = d.Phi.shape[0], nm["W"]
+    nq = len(CAR_STATES)
     rng = np.random.default_rng(seed)
-    w = rng.multivariate_normal(np.zeros(4), nm["Qd"], N).T
-    r = rng.normal(size=(1, N)) * d.road_rms
-    v = rng.normal(size=(p, N)) * nm["sigma"][:, None]
-    force = 400.0 * np.sin(2 * np.pi * 1.3 * 1e-3 * np.arange(N)).reshape(1, -1)  # any force: it is measured
-    measured = force + rng.normal(size=(1, N)) * nm["sigma_force"]
-    xi, f, wk, rk, vk = (ca.SX.sym(k, m) for k, m in (("xi", n), ("f", 1), ("w", 4), ("r", 1), ("v", p)))
-    y = ca.mtimes(ca.DM(d.H), xi) + ca.DM(d.J) * f + ca.DM(nm["Jr"]) * rk + vk
-    nxt = ca.mtimes(ca.DM(d.Phi), xi) + ca.DM(d.Gamma) * f + ca.mtimes(ca.DM(nm["Gx"]), wk) + ca.DM(nm["Gr"]) * rk
-    sim = ca.Function("model", [xi, f, wk, rk, vk], [nxt, y, xi]).mapaccum("model", N, [0], [0])
-    _, Y, XI = sim(np.zeros(n), force, w, r, v)
-    return np.asarray(XI), np.asarray(Y), measured
 
+    def factor(cov):  # a square root of a covariance that may be singular
+        w, v = np.linalg.eigh(cov)
+        return v * np.sqrt(np.clip(w, 0, None))
 
-def _within(err, P, batches=40):
-    """Sample variances of ``err`` (rows: states) and their standard errors
-    by batch means (the errors are correlated over the filter's slowest pole)."""
-    var = np.mean(err ** 2, axis=1)
-    parts = np.array_split(err ** 2, batches, axis=1)
-    se = np.std([q.mean(axis=1) for q in parts], axis=0, ddof=1) / math.sqrt(batches)
-    return var, se
+    xi = factor(d.P) @ rng.normal(size=(n, chains))
+    car_noise = factor(W[:nq, :nq])
+    scale = np.sqrt(np.diag(W)[nq:])[:, None]
+    est = np.zeros((n, chains))
+    now_err, pred_err = np.empty((n, chains, steps)), np.empty((n, chains, steps))
+    t = 1e-3 * np.arange(steps)
+    phase = rng.uniform(0, 2 * np.pi, chains)
+    for k in range(steps):
+        # W is block diagonal: the car's process noise, then independent scalars
+        nu = np.vstack([car_noise @ rng.normal(size=(nq, chains)), rng.normal(size=(W.shape[0] - nq, chains)) * scale])
+        reading = 400.0 * np.sin(2 * np.pi * 1.3 * t[k] + phase) + nu[nq]  # any force: it is measured
+        y = d.H @ xi + d.J[:, None] * reading + nm["J"] @ nu
+        e = y - filt.H @ est - filt.J[:, None] * reading
+        now, nxt = est + filt.M @ e, filt.Phi @ est + filt.Gamma[:, None] * reading + filt.L @ e
+        now_err[:, :, k], pred_err[:, :, k] = xi - now, xi - est
+        xi = d.Phi @ xi + d.Gamma[:, None] * reading + nm["G"] @ nu
+        est = nxt
+    return now_err, pred_err
 
 
 def test_error_covariance_matches_simulated_errors(car):
     """The filter on its own model, simulated with seeded noise: the error
     covariances are P (prediction) and P_filtered (the estimate the law
-    reads), within four standard errors of the simulated statistics."""
-    d = kalman(car, heave_drift=1e-3)  # its slowest pole at 0.57 s: 200 000 samples hold 350 of it
-    N, skip = 200_000, 5000
-    xi, y, measured = _simulate_model(d, N, seed=11)
-    n = d.Phi.shape[0]
-    run = d.step_function().mapaccum("filter", N, [0], [1])
-    now, pred = run(np.zeros(n), y, measured)
-    now = np.asarray(now)
-    pred = np.hstack([np.zeros((n, 1)), np.asarray(pred)[:, :-1]])
-    for est, P in ((now, d.P_filtered), (pred, d.P)):
-        var, se = _within((xi - est)[:4, skip:], P)
-        assert np.all(se < 0.1 * var)  # long enough to mean something
-        assert np.all(np.abs(var - np.diag(P)[:4]) < 4 * se), (var / np.diag(P)[:4], se / var)
+    reads), within four standard errors of the simulated statistics (the
+    chains are independent: the errors' standard errors follow from them)."""
+    d = kalman(car)
+    k = len(CAR_STATES) + len(d.channels)  # the car and the offsets
+    chains = 1500
+    now, pred = _errors(d, d, chains, 600, seed=11)
+    for err, P in ((now, d.P_filtered), (pred, d.P)):
+        per_chain = np.mean(err[:k] ** 2, axis=2)  # k x chains
+        var = per_chain.mean(axis=1)
+        se = per_chain.std(axis=1, ddof=1) / np.sqrt(chains)
+        assert np.all(se < 0.06 * var)  # enough chains to mean something
+        assert np.all(np.abs(var - np.diag(P)[:k]) < 4 * se), (var / np.diag(P)[:k], se / var)
     # the test tells a wrong gain: the filter designed for a 30x noisier ride-height sensor
-    wrong = kalman(car, [*PRODUCTION[:2], Sensor("suspension_deflection", 6e-3, 5e-4, 100.0), PRODUCTION[3]],
-                   heave_drift=1e-3)
-    now_w, _ = wrong.step_function().mapaccum("filter", N, [0], [1])(np.zeros(n), y, measured)
-    var_w, se_w = _within((xi - np.asarray(now_w))[:4, skip:], d.P_filtered)
-    assert var_w[0] - d.P_filtered[0, 0] > 4 * se_w[0]
+    wrong = kalman(car, [*PRODUCTION[:2], Sensor("suspension_deflection", 6e-3, 5e-4, 100.0), PRODUCTION[3]])
+    now_w, _ = _errors(d, wrong, chains, 600, seed=11)
+    per_chain = np.mean(now_w[0, :, 100:] ** 2, axis=1)
+    assert per_chain.mean() - d.P_filtered[0, 0] > 4 * per_chain.std(ddof=1) / np.sqrt(chains)
 
 
 def _mrg32k3a_reference(state, count):
@@ -163,15 +170,20 @@ def test_closed_loop_estimates_and_cost(car):
     mr = ms.load_damper("spencer1997-passenger-car")
     road = ms.iso8608("C", 20.0, seed=1)
     c = controller("skyhook+sfm")
+    # without offsets (the filter's offset states start at zero, the truth):
+    # the nonlinear loop's estimates, near the filter's own figure
+    calibrated = [Sensor(s.measurement, s.noise, 0.0, s.bandwidth) for s in PRODUCTION]
+    ce0 = estimated(c, car, calibrated)
+    rp = replay(closed_loop(car, mr, ce0, road, duration=8.0))
+    sd = np.sqrt(np.diag(ce0.design.P_filtered))
+    for k, name in enumerate(("suspension_deflection", "body_velocity", "tyre_deflection", "wheel_velocity")):
+        # after the start's transient (the road moves at t = 0, the filter starts at rest); measured 0.98-1.36
+        err = rp["estimate"][name][3000:] - rp["true"][name][3000:]
+        assert 0.8 * sd[k] < np.sqrt(np.mean(err ** 2)) < 1.6 * sd[k], name
     ce = estimated(c, car)
     r = closed_loop(car, mr, ce, road, duration=3.0)
     assert r.controller.name == "skyhook+sfm+kalman"
     rp = replay(r)
-    sd = np.sqrt(np.diag(ce.design.P_filtered))
-    for k, name in enumerate(("suspension_deflection", "body_velocity")):
-        err = rp["estimate"][name][500:] - rp["true"][name][500:]
-        # the nonlinear loop on a smooth road: near the filter's own figure, not far beyond it
-        assert np.sqrt(np.mean(err ** 2)) < 4 * sd[k]
     # the readings are the sensors' (noise and offset on the deflection)
     dev = rp["readings"]["suspension_deflection"] - r["suspension_deflection"][:-1]
     assert abs(dev.mean() - 5e-4) < 1e-4 and 1e-4 < dev.std() < 5e-4

@@ -33,9 +33,9 @@ discrete filter with the continuous filter's pole, ``exp(-2 pi f_c T)``),
 so the content above half the sample rate is not aliased as a real
 sensor's would be; the force sensor's reading is the filter's input as if
 it were the force (its bias and bandwidth, if given, are errors the filter
-does not know of); the biases are unknown to the filter (it is designed for
-zero-mean noise), so they show as offsets of the estimates, which is what a
-car's uncalibrated offset does.
+does not know of). The motion sensors' offsets are states of the filter
+(random walks it learns over a few seconds, :data:`OFFSET_TIME`), started
+at zero: the value of each sensor's bias is not told to it.
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ from .laws import MEASUREMENTS, Controller
 
 __all__ = ["Sensor", "SENSED", "PRODUCTION", "sensors", "road_velocity_intensity", "road_velocity_rms",
            "KalmanDesign", "kalman", "EstimatedController", "estimated", "replay", "sensing_function",
-           "noise_function", "HEAVE_DRIFT", "ESTIMATED_SUFFIX", "CAR_STATES"]
+           "noise_function", "HEAVE_DRIFT", "ROAD_CORNER", "OFFSET_TIME", "ESTIMATED_SUFFIX", "CAR_STATES"]
 
 # The loop reads the wheel's acceleration from the model's output of that
 # name; closed_loop's table of sources does not list it yet.
@@ -66,27 +66,41 @@ _closed_loop._SOURCES.setdefault("wheel_acceleration", ("output", "wheel_acceler
 SENSED = ("body_acceleration", "wheel_acceleration", "suspension_deflection", "damper_force")
 
 #: The filter's car states, deviations from the run's rest: the LQR's
-#: relative coordinates ``q = (z_b - z_w, z_b', z_w - z_r, z_w')`` [m, m/s, m, m/s].
-CAR_STATES = ("suspension_deflection", "body_velocity", "tyre_deflection", "wheel_velocity")
+#: relative coordinates ``(z_b - z_w, z_b', z_w - z_r, z_w')`` [m, m/s, m,
+#: m/s], and the road's height ``z_r`` [m].
+CAR_STATES = ("suspension_deflection", "body_velocity", "tyre_deflection", "wheel_velocity", "road_displacement")
+
+#: Spatial frequency [cycles/m] below which the filter's road stops
+#: rising as ISO 8608's ``n^-2``: the lower edge of the band the library's
+#: ISO roads are made of (see :func:`kalman`). It makes the road's height,
+#: and so the car's absolute heave, a stationary quantity the filter can pin
+#: down; as a random walk (no corner) the sensors' offsets could not be told
+#: from a hill.
+ROAD_CORNER = 0.011
+
+#: Time [s] over which the filter lets each motion sensor's offset wander
+#: by the sensor's noise level (a random walk; see :func:`kalman`): it learns
+#: the offsets over a few seconds. On ISO C (skyhook+sfm, seeds 1 and 2,
+#: 10 s) the estimated rows' Wk acceleration is within 0.3-0.4 % of the true
+#: states' at 10 s, 0.5-0.9 % at 1 s, 0.1-0.3 % at 100 s; without offset
+#: states, +8.3 % (the offsets unknown to the filter).
+OFFSET_TIME = 10.0
 
 #: The name suffix :func:`~mrsuspension.compare.compare` reads as "with
 #: estimated states": ``'skyhook+sfm+kalman'``.
 ESTIMATED_SUFFIX = "+kalman"
 
-#: Intensity [m^2/s^3] of a white acceleration the filter assumes on the
-#: car's heave (both masses alike), besides the road. Why: a constant
-#: accelerometer offset looks like a hill (a constant road velocity lifts the
-#: whole car at a constant rate), which only the tyre's deflection could tell
-#: apart, and the road's random walk masks it. Without this term the
-#: filter's slowest pole is at 30 s (measured on the passenger car) and the
-#: default sensors' offsets become a steady 1.2 m/s error of the body
-#: velocity; with 1e-5 the pole is at 5.6 s and the error 0.19 m/s; with
-#: 1e-3 it is at 0.57 s and 7 mm/s, but then the filter also discards the
-#: car's true low-frequency heave (it follows the road's longest waves, 0.22 Hz
-#: at 20 m/s, and the filter reads a constant tyre deflection as no motion):
-#: on ISO C, skyhook+sfm's Wk acceleration (seed 1, 10 s) is 0.786 m/s^2 on
-#: true states, 0.855 at 0, 0.788 at 1e-5, 0.848 at 1e-4 and 0.905 at 1e-3.
-HEAVE_DRIFT = 1.0e-5
+#: Intensity [m^2/s^3] of a white acceleration the filter may assume on
+#: the car's heave (both masses alike), besides the road: 0, none. A
+#: constant accelerometer offset looks like a hill (a constant road velocity
+#: lifts the whole car at a constant rate); before the filter's road had its
+#: corner (:data:`ROAD_CORNER`) and the offsets were states, its slowest pole
+#: was at 30 s and the default sensors' offsets became a 1.2 m/s error of
+#: the body velocity, and this term was the cure a production skyhook's
+#: high-pass filter is; it also discards the car's true heave on the road's
+#: longest waves (skyhook+sfm +15 % Wk at 1e-3, seed 1 of ISO C). Kept for
+#: filters designed without offset states.
+HEAVE_DRIFT = 0.0
 
 #: Largest sensor seed: the generator's seeding arithmetic is exact below it.
 MAX_SENSOR_SEED = 2 ** 31 - 1
@@ -110,7 +124,8 @@ class Sensor:
         Standard deviation of the white noise at each sample [the
         measurement's unit: m/s^2, m or N].
     bias : float
-        Constant offset [the measurement's unit]; unknown to the filter.
+        Constant offset [the measurement's unit]; the filter estimates it
+        (a motion sensor's) without being told its value.
     bandwidth : float
         Corner frequency of the sensor's first-order filter [Hz]; ``inf``
         (the default) for none.
@@ -259,9 +274,9 @@ class KalmanDesign:
     """A steady-state Kalman filter of the sampled quarter car (from :func:`kalman`).
 
     The filter's model, at the control period ``T``, for the state
-    ``xi_k = (q_k, f_{k-1})`` (``q`` the car's :data:`CAR_STATES`,
-    deviations from rest; ``f`` the previous outputs of the filtered
-    motion sensors, deviations)::
+    ``xi_k = (q_k, b_k, f_{k-1})`` (``q`` the car's :data:`CAR_STATES`,
+    deviations from rest; ``b`` the motion sensors' offsets; ``f`` the
+    previous outputs of the filtered motion sensors, deviations)::
 
         xi_k+1 = Phi xi_k + Gamma F_k + process noise   (covariance Q)
         y_k    = H xi_k   + J F_k     + sensor noise    (covariance R)
@@ -277,7 +292,8 @@ class KalmanDesign:
     channels : tuple of str
         The motion sensors, the order of ``y``.
     state_names : tuple of str
-        :data:`CAR_STATES`, then ``filter_<measurement>`` per filtered channel.
+        :data:`CAR_STATES`, ``offset_<measurement>`` per motion sensor,
+        then ``filter_<measurement>`` per filtered channel.
     Phi, Gamma, H, J, Q, R, S : ndarray
     L : ndarray
         Predictor gain, ``xi_k+1|k = Phi xi_k|k-1 + Gamma F_k + L e_k``
@@ -299,6 +315,12 @@ class KalmanDesign:
     road_intensity, road_rms : float
         ``q`` [m^2/s] of :func:`road_velocity_intensity` and the RMS road
         velocity [m/s] used for the tyre damping's direct term.
+    noise_model : dict
+        ``G``, ``J``, ``W``: the noises stacked as ``nu ~ N(0, W)`` (the
+        car's process noise, the force sensor's, the road velocity's direct
+        term, the sensors', the offsets' increments), entering ``xi_k+1``
+        by ``G nu`` and ``y_k`` by ``J nu``: ``Q = G W G'``, ``R = J W J'``,
+        ``S = G W J'``.
     """
 
     sensors: tuple
@@ -334,10 +356,11 @@ class KalmanDesign:
         return ca.Function("kalman_step", [xi, y, f], [now, nxt], ["xi_pred", "y", "F"], ["xi_now", "xi_next"])
 
 
-def _car_model(car: QuarterCar, parallel_damping):
+def _car_model(car: QuarterCar, parallel_damping, alpha: float):
     """Continuous model of the car with the damper force as an input, in
-    :data:`CAR_STATES`: ``q' = A q + B F + G z_r'``, and the sensed
-    signals ``s = C q + D F + D_w z_r'`` for :data:`SENSED` minus the force."""
+    :data:`CAR_STATES`: ``q' = A q + B F + G w``, and the sensed signals
+    ``s = C q + D F + D_w w`` for :data:`SENSED` minus the force; the road
+    ``z_r' = -alpha z_r + w``, ``w`` white."""
     from ..dampers import damper as make_damper
     from ..vehicle import QuarterCarModel
     from .linear import _E, _T, linearize
@@ -347,10 +370,14 @@ def _car_model(car: QuarterCar, parallel_damping):
     absolute = linearize(model, 0.0, outputs=outs)
     A, B, C, D = (np.asarray(m, dtype=float) for m in (absolute.A, absolute.B, absolute.C, absolute.D))
     Ti = np.linalg.inv(_T)
-    Aq = _T @ A @ Ti
-    Bq = _T @ B[:, 0]
-    Gq = _T @ B[:, 2] - _E
-    return Aq, Bq, Gq, C @ Ti, D[:, 0], D[:, 2]
+    Aq, Bq, Gq = _T @ A @ Ti, _T @ B[:, 0], _T @ B[:, 2] - _E  # the road velocity's column
+    A5 = np.zeros((5, 5))
+    A5[:4, :4] = Aq
+    A5[:4, 4] = -alpha * Gq
+    A5[4, 4] = -alpha
+    Cq, Dw = C @ Ti, D[:, 2]
+    C5 = np.column_stack([Cq, -alpha * Dw])
+    return A5, np.r_[Bq, 0.0], np.r_[Gq, 1.0], C5, D[:, 0], Dw
 
 
 def _expm(a):
@@ -360,7 +387,8 @@ def _expm(a):
 
 def kalman(car: QuarterCar, sensors_=None, *, period: float = DEFAULT_PERIOD, road_class: str = "C",
            speed: float = 20.0, parallel_damping: bool | None = None,
-           heave_drift: float = HEAVE_DRIFT) -> KalmanDesign:
+           heave_drift: float = HEAVE_DRIFT, road_corner: float = ROAD_CORNER,
+           offset_time: float | None = OFFSET_TIME) -> KalmanDesign:
     """Design the steady-state Kalman filter of the sampled quarter car.
 
     The car is linear in its states and the damper force (the MR damper's
@@ -392,6 +420,20 @@ def kalman(car: QuarterCar, sensors_=None, *, period: float = DEFAULT_PERIOD, ro
     parallel_damping : bool, optional
         Whether the MR damper acts beside the car's ``c_b`` (default the
         car's setting; as :func:`~mrsuspension.control.closed_loop.closed_loop`).
+    heave_drift : float
+        Intensity [m^2/s^3] of a white acceleration the filter assumes on
+        the car's heave besides the road (default 0; :data:`HEAVE_DRIFT`
+        says when it helps).
+    road_corner : float
+        Spatial frequency [cycles/m] of the road model's corner (default
+        :data:`ROAD_CORNER`): the road's height is ``z_r' = -2 pi n_c V z_r
+        + w``, ``w`` the white road velocity, whose spectrum is ISO 8608's
+        ``n^-2`` above ``n_c`` and flat below.
+    offset_time : float or None
+        The motion sensors' offsets are random-walk states that wander by
+        the sensor's noise level in this time [s] (default
+        :data:`OFFSET_TIME`); ``None``: no offset states (the filter then
+        takes the sensors as unbiased).
 
     Returns
     -------
@@ -407,7 +449,11 @@ def kalman(car: QuarterCar, sensors_=None, *, period: float = DEFAULT_PERIOD, ro
     T = positive_number("period", period, "s")
     q_road = road_velocity_intensity(road_class, speed)
     v_rms = road_velocity_rms(road_class, speed)
-    A, B, G, C_all, D_all, Dw_all = _car_model(car, parallel_damping)
+    v = positive_number("speed", speed, "m/s")
+    alpha = 2 * math.pi * positive_number("road_corner", road_corner, "cycles/m") * v
+    if offset_time is not None:
+        offset_time = positive_number("offset_time", offset_time, "s")
+    A, B, G, C_all, D_all, Dw_all = _car_model(car, parallel_damping, alpha)
     by = {s.measurement: s for s in sens}
     channels = tuple(n for n in SENSED[:-1] if n in by)
     rows = [SENSED.index(n) for n in channels]
@@ -416,40 +462,58 @@ def kalman(car: QuarterCar, sensors_=None, *, period: float = DEFAULT_PERIOD, ro
     sigma = np.array([by[n].noise for n in channels])
     sigma_f = by["damper_force"].noise
     filt = [i for i, ai in enumerate(a) if ai > 0]
-    nq, nf, p = 4, len(filt), len(channels)
+    nq, nf, p = len(CAR_STATES), len(filt), len(channels)
     n = nq + nf
     # the car over one period: force held (ZOH), road velocity white (Van Loan)
     zoh = _expm(np.block([[A, B[:, None]], [np.zeros((1, nq + 1))]]) * T)
     Ad, Bd = zoh[:nq, :nq], zoh[:nq, nq]
     vl = _expm(np.block([[-A, q_road * np.outer(G, G)], [np.zeros((nq, nq)), A.T]]) * T)
     Qd = vl[nq:, nq:].T @ vl[:nq, nq:]
-    heave = positive_number("heave_drift", heave_drift, "m^2/s^3") if heave_drift != 0 else 0.0
-    gh = np.array([0.0, 1.0, 0.0, 1.0])  # both masses accelerated alike: the car's heave
+    heave = 0.0 if is_number(heave_drift) and heave_drift == 0 else positive_number("heave_drift", heave_drift,
+                                                                                       "m^2/s^3")
+    gh = np.array([0.0, 1.0, 0.0, 1.0, 0.0])  # both masses accelerated alike: the car's heave
     vh = _expm(np.block([[-A, heave * np.outer(gh, gh)], [np.zeros((nq, nq)), A.T]]) * T)
     Qd = Qd + vh[nq:, nq:].T @ vh[:nq, nq:]
     Qd = 0.5 * (Qd + Qd.T)
-    # the filtered channels' states: f_k = a f_k-1 + (1 - a) s_k, s_k = C q_k + D F_k + Dw z_r'(t_k)
+    # xi = (car, the motion sensors' offsets, the filtered channels' last outputs):
+    # f_k = a f_k-1 + (1 - a) s_k, s_k = C q_k + D F_k + Dw z_r'(t_k); y_k = a f_k-1 + ... + offset + noise
+    nb = p if offset_time is not None else 0
+    n = nq + nb + nf
+    ib, i_f = nq, nq + nb
     Phi = np.zeros((n, n))
     Phi[:nq, :nq] = Ad
+    Phi[ib:ib + nb, ib:ib + nb] = np.eye(nb)
     Gamma = np.zeros(n)
     Gamma[:nq] = Bd
     H = np.zeros((p, n))
     H[:, :nq] = (1 - a)[:, None] * C
+    H[:, ib:ib + nb] = np.eye(p)[:, :nb]
     J = (1 - a) * D
     Jr = (1 - a) * Dw  # the road velocity's direct term, in the readings
     Gr = np.zeros(n)   # and in the filter states it passes through
     for j, i in enumerate(filt):
-        Phi[nq + j, :nq] = (1 - a[i]) * C[i]
-        Phi[nq + j, nq + j] = a[i]
-        Gamma[nq + j] = (1 - a[i]) * D[i]
-        Gr[nq + j] = Jr[i]
-        H[i, nq + j] = a[i]
-    Gx = np.zeros((n, nq))
-    Gx[:nq] = np.eye(nq)
-    # the true force is the reading minus its noise e_k: -Gamma e_k and -J e_k
-    Q = Gx @ Qd @ Gx.T + sigma_f ** 2 * np.outer(Gamma, Gamma) + v_rms ** 2 * np.outer(Gr, Gr)
-    R = np.diag(sigma ** 2) + sigma_f ** 2 * np.outer(J, J) + v_rms ** 2 * np.outer(Jr, Jr)
-    S = sigma_f ** 2 * np.outer(Gamma, J) + v_rms ** 2 * np.outer(Gr, Jr)
+        Phi[i_f + j, :nq] = (1 - a[i]) * C[i]
+        Phi[i_f + j, i_f + j] = a[i]
+        Gamma[i_f + j] = (1 - a[i]) * D[i]
+        Gr[i_f + j] = Jr[i]
+        H[i, i_f + j] = a[i]
+    # the noises, stacked: nu = (car's process noise, force sensor's noise e,
+    # road velocity's direct term r, sensors' noise v, offsets' increments)
+    # xi+ = ... + Gn nu, y = ... + Jn nu; the true force is the reading minus e
+    Gn = np.zeros((n, nq + 2 + 2 * p))
+    Jn = np.zeros((p, nq + 2 + 2 * p))
+    Gn[:nq, :nq] = np.eye(nq)
+    Gn[:, nq], Jn[:, nq] = -Gamma, -J
+    Gn[:, nq + 1], Jn[:, nq + 1] = Gr, Jr
+    Jn[:, nq + 2:nq + 2 + p] = np.eye(p)
+    drift = sigma ** 2 * T / offset_time if nb else np.zeros(p)
+    Gn[ib:ib + nb, nq + 2 + p:] = np.eye(p)[:nb]
+    W = np.zeros((nq + 2 + 2 * p,) * 2)
+    W[:nq, :nq] = Qd
+    W[nq, nq], W[nq + 1, nq + 1] = sigma_f ** 2, v_rms ** 2
+    W[nq + 2:nq + 2 + p, nq + 2:nq + 2 + p] = np.diag(sigma ** 2)
+    W[nq + 2 + p:, nq + 2 + p:] = np.diag(drift)
+    Q, R, S = Gn @ W @ Gn.T, Jn @ W @ Jn.T, Gn @ W @ Jn.T
     zero = [channels[i] for i in range(p) if not R[i, i] > 0]
     if zero:
         raise BadInput(f"sensors: the filter needs noise > 0 on every motion sensor (its measurement noise "
@@ -460,10 +524,10 @@ def kalman(car: QuarterCar, sensors_=None, *, period: float = DEFAULT_PERIOD, ro
     Re = H @ P @ H.T + R
     M = np.linalg.solve(Re, H @ P).T
     Pf = P - M @ Re @ M.T
-    names = CAR_STATES + tuple(f"filter_{channels[i]}" for i in filt)
+    names = (CAR_STATES + tuple(f"offset_{c}" for c in channels[:nb])
+             + tuple(f"filter_{channels[i]}" for i in filt))
     return KalmanDesign(sens, channels, names, Phi, Gamma, H, J, Q, R, S, L, M, P, 0.5 * (Pf + Pf.T),
-                        np.asarray(poles), C, D, T, q_road, v_rms,
-                        {"Qd": Qd, "Gx": Gx, "Gr": Gr, "Jr": Jr, "sigma": sigma, "sigma_force": sigma_f, "a": a})
+                        np.asarray(poles), C, D, T, q_road, v_rms, {"G": Gn, "J": Jn, "W": W})
 
 
 # -- the sensors' noise inside the graph -------------------------------------------
@@ -569,13 +633,14 @@ def replay(result) -> dict:
     xi = np.zeros(design.Phi.shape[0])
     many = sense.mapaccum("replay", n, [1, 2, 3], [0, 1, 3])
     F, G, XI_NOW, XI, Y = many(m, f, g, xi, ca.repmat(ca.DM(rest), 1, n))
-    est = np.asarray(XI_NOW)[:4]
+    est = np.asarray(XI_NOW)[:len(CAR_STATES)]
     ys = np.asarray(Y)
     st, sg = result.states, result.signals
     k = slice(0, n)
     d = np.asarray(sg["suspension_deflection"])[k]
     zt = np.asarray(st["z_w"])[k] - np.asarray(sg["road_displacement"])[k]
-    true = np.vstack([d - d[0], np.asarray(st["v_b"])[k], zt - zt[0], np.asarray(st["v_w"])[k]])
+    zr = np.asarray(sg["road_displacement"])[k]
+    true = np.vstack([d - d[0], np.asarray(st["v_b"])[k], zt - zt[0], np.asarray(st["v_w"])[k], zr - zr[0]])
     return {"estimate": dict(zip(CAR_STATES, est)), "true": dict(zip(CAR_STATES, true)),
             "readings": dict(zip(names, ys))}
 
@@ -630,7 +695,7 @@ class EstimatedController(Controller):
         C, D = ca.DM(design.C), ca.DM(design.D_force)
 
         def inner_measurements(xi, y_force, f_dev):
-            q = xi[:4]
+            q = xi[:len(CAR_STATES)]
             sig = ca.mtimes(C, q) + D * f_dev  # the sensed signals the model gives for the estimate
             by = {"suspension_deflection": q[0], "body_velocity": q[1], "tyre_deflection": q[2],
                   "wheel_velocity": q[3], "suspension_velocity": q[1] - q[3], "damper_force": y_force}
