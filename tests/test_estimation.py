@@ -237,3 +237,22 @@ def test_bad_sensor_input_is_refused(car):
         kalman(car, road_class="Z")
     with pytest.raises(ValueError, match="follows a SYSTEM\\+DAMPER name"):
         compare(car, ms.load_damper("spencer1997-passenger-car"), "bump", controllers=["passive+kalman"])
+
+
+def test_gradient_through_the_filter_is_the_finite_difference(car):
+    """Exact derivative of the Wk acceleration by c_sky through sensors, filter
+    and a smoothed SFM, against central differences (their error falls as h^2)."""
+    from mrsuspension.control.tuning import loop_gradient
+    mr = ms.load_damper("spencer1997-passenger-car")
+    road = ms.iso8608("C", 20.0, seed=0)
+    ce = estimated(controller("skyhook+sfm"), car)
+    m = "body_acceleration_wk_rms"
+
+    def value(c):
+        return loop_gradient(car, mr, ce.with_values(c_sky=c), road, duration=0.3, parameters=["c_sky"],
+                             smoothing=100.0)[m]
+
+    exact = value(5000.0)[1][0]
+    errors = [abs((value(5000.0 + h)[0] - value(5000.0 - h)[0]) / (2 * h) / exact - 1) for h in (10.0, 2.0)]
+    assert errors[1] < 1e-5  # measured 2.6e-8
+    assert errors[1] < errors[0]
