@@ -768,7 +768,7 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
         the car with its ``c_b`` alone.
     sensors : optional
         The sensors of the ``...+kalman`` rows (see
-        :func:`~mrsuspension.control.estimation.sensors`; default the
+        :func:`~mrsuspension.control.estimation.sensor_set`; default the
         production set). Their filter is designed for the road's ISO class
         (class C for other roads) at ``speed``.
 
@@ -837,9 +837,9 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
         roads = [(road, 0)]
     options = {"integration": integration, "substeps": int(substeps), "rtol": rtol, "atol": atol}
     if any(nm.endswith(ESTIMATED_SUFFIX) for nm in names):
-        from .control.estimation import sensors as check_sensors
+        from .control.estimation import sensor_set
         iso = key[-1].upper() if key is not None and key.lower().startswith("iso-") else "C"
-        options["estimator"] = {"sensors": check_sensors(sensors), "road_class": iso, "speed": float(speed)}
+        options["estimator"] = {"sensors": sensor_set(sensors), "road_class": iso, "speed": float(speed)}
     first = roads[0][1]
     # the seed is the run's own field: one road label for all seeds, so the
     # table's means run over them

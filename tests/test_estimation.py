@@ -2,7 +2,6 @@
 
 import math
 
-import casadi as ca
 import control
 import numpy as np
 import pytest
@@ -11,7 +10,7 @@ import mrsuspension as ms
 from mrsuspension.compare import compare
 from mrsuspension.control.closed_loop import closed_loop
 from mrsuspension.control.estimation import (CAR_STATES, PRODUCTION, Sensor, estimated, kalman, noise_function, replay,
-                                             road_velocity_intensity, road_velocity_rms, sensors)
+                                             road_velocity_intensity, road_velocity_rms, sensor_set)
 from mrsuspension.control.laws import controller
 
 
@@ -224,13 +223,13 @@ def test_bad_sensor_input_is_refused(car):
     with pytest.raises(ValueError, match="bias must be a finite offset in m"):
         Sensor("suspension_deflection", 1e-4, bias=float("nan"))
     with pytest.raises(ValueError, match="damper force sensor is needed"):
-        sensors([Sensor("body_acceleration", 0.02)])
+        sensor_set([Sensor("body_acceleration", 0.02)])
     with pytest.raises(ValueError, match="more than once"):
-        sensors([Sensor("damper_force", 1.0), Sensor("damper_force", 2.0), Sensor("body_acceleration", 0.1)])
+        sensor_set([Sensor("damper_force", 1.0), Sensor("damper_force", 2.0), Sensor("body_acceleration", 0.1)])
     with pytest.raises(ValueError, match="'noise'"):
-        sensors({"damper_force": {"noise": 1.0}, "body_acceleration": {"sigma": 0.1}})
+        sensor_set({"damper_force": {"noise": 1.0}, "body_acceleration": {"sigma": 0.1}})
     with pytest.raises(TypeError, match="Sensor or a dict"):
-        sensors({"damper_force": 20.0})
+        sensor_set({"damper_force": 20.0})
     with pytest.raises(ValueError, match="suspension_deflection has none"):
         kalman(car, [Sensor("suspension_deflection", 0.0), Sensor("damper_force", 20.0)])
     with pytest.raises(ValueError, match="road_class"):
@@ -256,3 +255,11 @@ def test_gradient_through_the_filter_is_the_finite_difference(car):
     errors = [abs((value(5000.0 + h)[0] - value(5000.0 - h)[0]) / (2 * h) / exact - 1) for h in (10.0, 2.0)]
     assert errors[1] < 1e-5  # measured 2.6e-8
     assert errors[1] < errors[0]
+
+
+def test_docstring_examples_run():
+    import doctest
+
+    import mrsuspension.control.estimation as module
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted > 0 and result.failed == 0

@@ -54,7 +54,7 @@ from . import closed_loop as _closed_loop
 from .closed_loop import DEFAULT_PERIOD
 from .laws import MEASUREMENTS, Controller
 
-__all__ = ["Sensor", "SENSED", "PRODUCTION", "sensors", "road_velocity_intensity", "road_velocity_rms",
+__all__ = ["Sensor", "SENSED", "PRODUCTION", "sensor_set", "road_velocity_intensity", "road_velocity_rms",
            "KalmanDesign", "kalman", "EstimatedController", "estimated", "replay", "sensing_function",
            "noise_function", "HEAVE_DRIFT", "ROAD_CORNER", "OFFSET_TIME", "ESTIMATED_SUFFIX", "CAR_STATES"]
 
@@ -175,7 +175,7 @@ PRODUCTION = (Sensor("body_acceleration", 0.02, 0.05, 100.0),
               Sensor("damper_force", 20.0))
 
 
-def sensors(spec=None) -> tuple[Sensor, ...]:
+def sensor_set(spec=None) -> tuple[Sensor, ...]:
     """A checked set of sensors, in :data:`SENSED` order.
 
     Parameters
@@ -385,7 +385,7 @@ def _expm(a):
     return expm(a)
 
 
-def kalman(car: QuarterCar, sensors_=None, *, period: float = DEFAULT_PERIOD, road_class: str = "C",
+def kalman(car: QuarterCar, sensors=None, *, period: float = DEFAULT_PERIOD, road_class: str = "C",
            speed: float = 20.0, parallel_damping: bool | None = None,
            heave_drift: float = HEAVE_DRIFT, road_corner: float = ROAD_CORNER,
            offset_time: float | None = OFFSET_TIME) -> KalmanDesign:
@@ -409,7 +409,7 @@ def kalman(car: QuarterCar, sensors_=None, *, period: float = DEFAULT_PERIOD, ro
     Parameters
     ----------
     car : QuarterCar
-    sensors_ : see :func:`sensors`
+    sensors : see :func:`sensor_set`
         Default :data:`PRODUCTION`.
     period : float
         Control period [s].
@@ -445,7 +445,7 @@ def kalman(car: QuarterCar, sensors_=None, *, period: float = DEFAULT_PERIOD, ro
                       f"{type(car).__name__}")
     if parallel_damping is not None and not isinstance(parallel_damping, (bool, np.bool_)):
         raise BadType(f"parallel_damping must be True, False or None, got {parallel_damping!r}"[:200])
-    sens = sensors(sensors_)
+    sens = sensor_set(sensors)
     T = positive_number("period", period, "s")
     q_road = road_velocity_intensity(road_class, speed)
     v_rms = road_velocity_rms(road_class, speed)
@@ -725,7 +725,7 @@ class EstimatedController(Controller):
         return step, init
 
 
-def estimated(controller: Controller, car: QuarterCar, sensors_=None, *, period: float = DEFAULT_PERIOD,
+def estimated(controller: Controller, car: QuarterCar, sensors=None, *, period: float = DEFAULT_PERIOD,
               road_class: str = "C", speed: float = 20.0, parallel_damping: bool | None = None,
               seed: int = 0) -> EstimatedController:
     """``controller`` reading a Kalman filter's estimates instead of the model's states.
@@ -738,7 +738,7 @@ def estimated(controller: Controller, car: QuarterCar, sensors_=None, *, period:
         ``controller('skyhook+sfm')``.
     car : QuarterCar
         The car the filter is designed on (the loop's car).
-    sensors_ : see :func:`sensors`
+    sensors : see :func:`sensor_set`
         Default :data:`PRODUCTION`.
     period, road_class, speed, parallel_damping
         As for :func:`kalman`: the loop's period and the road the filter
@@ -770,7 +770,7 @@ def estimated(controller: Controller, car: QuarterCar, sensors_=None, *, period:
     seed = positive_integer("seed", seed, 0)
     if seed > MAX_SENSOR_SEED:
         raise BadInput(f"seed must be an integer from 0 to {MAX_SENSOR_SEED}, got {seed}")
-    design = kalman(car, sensors_, period=period, road_class=road_class, speed=speed,
+    design = kalman(car, sensors, period=period, road_class=road_class, speed=speed,
                     parallel_damping=parallel_damping)
     names = [q.name for q in controller.parameters]
     if "sensor_seed" in names:
