@@ -84,7 +84,7 @@ from .roads import Road, road as road_by_name
 from .vehicle import QuarterCar, check_car_and_damper
 
 __all__ = ["compare", "Comparison", "Run", "Stat", "interval", "DEFAULT_CONTROLLERS", "TABLE_METRICS", "PEAK_METRICS",
-           "TRACE_SIGNALS", "OBJECTIVES", "CONFIDENCE", "controller_by_name", "controller_names"]
+           "TRACE_SIGNALS", "OBJECTIVES", "CONFIDENCE", "controller_by_name", "controller_names", "with_estimated"]
 
 #: Most seeds of one comparison: the interval over 10 000 seeds is already 70
 #: times narrower than over 2; more is a typing error, not a study.
@@ -311,7 +311,23 @@ _MR_LAYERS = ("sfm", "sfm-thesis", "hsf", "inverse")
 
 
 def _is_mr(name: str) -> bool:
+    if name.endswith(ESTIMATED_SUFFIX):  # the same controller on estimated states
+        name = name[:-len(ESTIMATED_SUFFIX)]
     return name == "mr-constant" or name in _NMPC_NAMES or name.partition("+")[2] in _MR_LAYERS
+
+
+def with_estimated(names) -> list[str]:
+    """``names`` with each MR controller of a system and a damper law
+    (``skyhook+sfm``...) followed by the same on estimated states
+    (``skyhook+sfm+kalman``), for a table of the cost of estimation; the
+    default set for ``None``."""
+    names = _controller_list(names)
+    out = []
+    for n in names:
+        out.append(n)
+        if n.count("+") == 1 and n.partition("+")[2] in _MR_LAYERS and n + ESTIMATED_SUFFIX not in names:
+            out.append(n + ESTIMATED_SUFFIX)
+    return out
 
 
 def interval(values, confidence: float = CONFIDENCE) -> tuple[float, float]:

@@ -202,6 +202,13 @@ def test_compare_runs_estimated_rows(car):
         runs["skyhook+sfm"].metrics["body_acceleration_wk_rms"]
 
 
+def test_with_estimated_pairs_each_mr_controller():
+    from mrsuspension.compare import _is_mr, with_estimated
+    names = with_estimated(["passive", "skyhook+sfm", "skyhook+ideal", "mpc+sfm"])
+    assert names == ["passive", "skyhook+sfm", "skyhook+sfm+kalman", "skyhook+ideal", "mpc+sfm", "mpc+sfm+kalman"]
+    assert _is_mr("skyhook+sfm+kalman") and not _is_mr("skyhook+ideal+kalman")
+
+
 def test_tuning_with_estimated_states_runs(car):
     mr = ms.load_damper("spencer1997-passenger-car")
     ce = estimated(controller("skyhook", "sfm"), car)

@@ -20,7 +20,38 @@ of the damper. This module gives
   derivatives (tuning works through it, :func:`~mrsuspension.tune`).
 
 ``compare`` runs it by name: ``'skyhook+sfm+kalman'`` is ``skyhook+sfm``
-reading the estimates of the :data:`PRODUCTION` sensors.
+reading the estimates of the :data:`PRODUCTION` sensors
+(:func:`~mrsuspension.compare.with_estimated` adds such a row after each
+MR controller).
+
+The cost of estimation, measured on the default scenario (passenger car,
+its MR damper, five seeds of 10 s of ISO 8608 class C at 20 m/s; the
+filter designed for that road; the production sensors, offsets included):
+each MR controller on the model's states and on the filter's estimates,
+the means over the seeds and the change, paired by seed, with its 95 %
+interval::
+
+    controller                 Wk accel. [m/s^2]      travel rms [mm]        tyre load ratio
+                               true   est.  change    true   est.  change    true    est.    change
+    skyhook+sfm                0.775  0.781 +0.7±0.5% 11.78  11.87 +0.7±0.6% 0.2462  0.2463  +0.0±0.4%
+    modified-skyhook+sfm       0.925  0.937 +1.2±0.1% 10.46  10.54 +0.8±0.6% 0.2027  0.2019  -0.4±0.1%
+    groundhook+hsf             1.479  1.494 +1.0±0.4% 11.84  11.27 -4.8±2.3% 0.2064  0.2065  +0.0±0.5%
+    hybrid+sfm                 0.964  0.971 +0.8±0.1% 12.19  12.21 +0.1±0.3% 0.2073  0.2067  -0.3±0.1%
+    lqr+sfm                    0.781  0.787 +0.7±0.6% 12.53  12.63 +0.7±0.9% 0.2431  0.2425  -0.3±0.3%
+    modified-skyhook+inverse   1.235  1.271 +2.9±0.3%  7.49   7.69 +2.6±2.2% 0.1799  0.1816  +1.0±0.3%
+    mpc+sfm                    0.781  0.786 +0.6±0.6% 12.56  12.64 +0.6±0.8% 0.2434  0.2427  -0.3±0.2%
+
+Estimation costs 0.6-1.2 % of comfort with SFM and HSF, 2.9 % with the
+inverse controller (whose damper model still reads the true internal
+states: only its system law's inputs are estimated); travel and tyre load
+move by less than their intervals or by under 1 %, but groundhook+hsf's
+travel (-4.8 %). The filter's errors in the loop (skyhook+sfm, seeds 1 and
+2), after the first 3 s (the start, where the road already moves and the
+offsets are learned): 0.98 to 1.42 times its own standard deviations for
+the deflections and the velocities (``sqrt(diag(P_filtered))``: 0.12 mm,
+10 mm/s body, 0.18 mm tyre, 14 mm/s wheel), its model's road being white
+where the ISO road is a sum of 564 waves. :func:`replay` gives a run's
+estimates.
 
 Timing at sample ``k``: each sensor filters the true signal sampled at
 ``t_k``, adds its bias and noise; the filter updates its prediction with
@@ -396,12 +427,16 @@ def kalman(car: QuarterCar, sensors=None, *, period: float = DEFAULT_PERIOD, roa
     model is exact but for the force held over a period. Its process noise
     is the road velocity, white with the intensity of
     :func:`road_velocity_intensity` (ISO 8608's velocity spectrum is flat:
-    see there), discretised exactly (Van Loan); the tyre's damping passes
+    see there), which moves the road's height through a first-order corner
+    at ``road_corner`` (the height is then stationary, as the band-limited
+    ISO road is, so the car's absolute heave and the sensors' offsets can be
+    told apart), discretised exactly (Van Loan); the tyre's damping passes
     the road velocity straight to the wheel's acceleration, where the
     white-noise idealisation would have infinite variance, so that term is
     taken with the band's RMS road velocity (:func:`road_velocity_rms`) and
     as white at the samples. The sensors' noise is the measurement noise;
-    the force sensor's noise enters through the input. The gains come from
+    the force sensor's noise enters through the input; the motion sensors'
+    offsets are random walks (``offset_time``). The gains come from
     python-control's discrete Riccati solver (``control.dare``, the
     solver of ``control.dlqe``, with the noises' cross-covariance, which
     ``dlqe`` does not take).
