@@ -712,6 +712,11 @@ class EstimatedController(Controller):
     def n_state(self) -> int:
         return len(self.design.sensors) + 6 + self.design.Phi.shape[0] + self.inner.n_state
 
+    def with_values(self, **values) -> "EstimatedController":
+        """The same controller with other parameter values (the wrapped law's too)."""
+        new = super().with_values(**values)
+        return replace(new, inner=replace(self.inner, parameters=new.parameters[:len(self.inner.parameters)]))
+
     def function(self, ctx, extra=()):
         inner, design = self.inner, self.design
         if abs(ctx.period - design.period) > 1e-12 * design.period:
