@@ -91,7 +91,8 @@ __all__ = ["Sensor", "SENSED", "PRODUCTION", "sensor_set", "road_velocity_intens
 
 # The loop reads the wheel's acceleration from the model's output of that
 # name; closed_loop's table of sources does not list it yet.
-_closed_loop._SOURCES.setdefault("wheel_acceleration", ("output", "wheel_acceleration"))
+if isinstance(getattr(_closed_loop, "_SOURCES", None), dict):
+    _closed_loop._SOURCES.setdefault("wheel_acceleration", ("output", "wheel_acceleration"))
 
 #: What the sensors can measure (names of the loop's measurements).
 SENSED = ("body_acceleration", "wheel_acceleration", "suspension_deflection", "damper_force")
@@ -694,6 +695,13 @@ class EstimatedController(Controller):
     ``damper_force``. Its memory is the sensors' filters, the noise
     generator, the filter's prediction, then the wrapped law's memory. Its
     parameters are the wrapped law's and ``sensor_seed`` (fixed).
+
+    Attributes
+    ----------
+    inner : Controller
+        The wrapped controller.
+    design : KalmanDesign
+        The filter, with its sensors.
     """
 
     inner: Controller = field(default=None, repr=False)
