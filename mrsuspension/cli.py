@@ -167,6 +167,10 @@ def _parser() -> argparse.ArgumentParser:
                          "(about 10x slower, for checking)")
     cp.add_argument("--substeps", type=_count(1), default=1,
                     help="fixed steps per control period (default 1)")
+    cp.add_argument("--estimated", action="store_true",
+                    help="also run each MR controller (SYSTEM+DAMPER with sfm, hsf or inverse) on a Kalman "
+                         "filter's estimates from production sensors, as SYSTEM+DAMPER+kalman beside it: the "
+                         "cost of estimation")
     cp.add_argument("--workers", type=_count(1), default=1, help="processes to run in (default 1)")
     cp.add_argument("--scheduler", metavar="ADDRESS", default=None,
                     help="run on a Dask cluster at this scheduler address (pip install 'mrsuspension[cluster]')")
@@ -477,7 +481,7 @@ def _loops(args) -> int:
 def _compare(args) -> int:
     import json
 
-    from .compare import compare
+    from .compare import compare, with_estimated
     from .fileio import check_outputs, outputs
     from .presets import load_damper, load_vehicle
 
@@ -507,8 +511,9 @@ def _compare(args) -> int:
         seeds = 5 if args.road == "random" or args.road.startswith("iso-") else 1
     with _as_flags("duration", "period", "speed", "seeds", "substeps", "workers", "controllers", "scheduler",
                    "integration", "command"):
+        names = with_estimated(args.controllers) if args.estimated else args.controllers
         result = compare(car, damper, args.road, speed=args.speed, duration=args.duration, seeds=seeds,
-                         controllers=args.controllers, command=args.command, period=args.period,
+                         controllers=names, command=args.command, period=args.period,
                          integration=args.integration, substeps=args.substeps, workers=args.workers,
                          scheduler=args.scheduler, traces=args.report is not None, progress=progress,
                          parallel_damping=parallel)
@@ -766,7 +771,7 @@ def _controllers(args) -> int:
 
     print("controller names for mrsuspension compare --controllers (* in the default set)")
     for name, what in controller_names():
-        print(f"  {'*' if name in DEFAULT_CONTROLLERS else ' '} {name:28s} {what}")
+        print(f"  {'*' if name in DEFAULT_CONTROLLERS else ' '} {name:32s} {what}")
     return 0
 
 

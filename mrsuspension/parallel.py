@@ -122,11 +122,22 @@ def run_tasks(fn: Callable, tasks: Sequence, *, workers: int = 1, scheduler=None
             if progress is not None:
                 progress(len(out), len(tasks))
         return out
-    with ProcessPoolExecutor(max_workers=int(workers)) as pool:
+    pool = ProcessPoolExecutor(max_workers=int(workers))
+    try:
         for result in pool.map(fn, tasks):
             out.append(result)
             if progress is not None:
                 progress(len(out), len(tasks))
+    except BaseException:
+        # Ctrl-C, SIGTERM or a failed task: the running tasks (a tuning can
+        # take minutes) are abandoned, not waited for, and their processes
+        # end with the command (a signal to the parent alone never reaches them)
+        processes = list((getattr(pool, "_processes", None) or {}).values())  # shutdown forgets them
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            process.terminate()
+        raise
+    pool.shutdown()
     return out
 
 

@@ -12,7 +12,8 @@ FACE = {"closed_loop": "mrsuspension.control.closed_loop", "controller": "mrsusp
         "mpc": "mrsuspension.control.mpc", "predict": "mrsuspension.fit", "read": "mrsuspension.datasets",
         "sine_tests": "mrsuspension.datasets", "random_test": "mrsuspension.datasets",
         "held_out": "mrsuspension.validation", "held_out_in_time": "mrsuspension.validation",
-        "tune": "mrsuspension.control.tuning", "nmpc": "mrsuspension.control.nmpc"}
+        "tune": "mrsuspension.control.tuning", "nmpc": "mrsuspension.control.nmpc",
+        "front": "mrsuspension.control.front", "FrontResult": "mrsuspension.control.front"}
 
 
 @pytest.mark.parametrize("name", sorted(FACE))

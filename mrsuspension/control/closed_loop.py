@@ -155,6 +155,7 @@ _SOURCES = {
     "suspension_deflection": ("algebraic", "suspension_deflection"),
     "suspension_velocity": ("output", "suspension_velocity"),
     "damper_force": ("output", "mr_force"),
+    "wheel_acceleration": ("output", "wheel_acceleration"),
 }
 
 

@@ -81,18 +81,12 @@ from ..checks import BadInput, BadType, is_number, positive_integer, positive_nu
 from ..parameters import Parameter
 from ..roads import ISO8608_CLASSES, ISO8608_N0
 from ..vehicle import QuarterCar
-from . import closed_loop as _closed_loop
 from .closed_loop import DEFAULT_PERIOD
 from .laws import MEASUREMENTS, Controller
 
 __all__ = ["Sensor", "SENSED", "PRODUCTION", "sensor_set", "road_velocity_intensity", "road_velocity_rms",
            "KalmanDesign", "kalman", "EstimatedController", "estimated", "replay", "sensing_function",
            "noise_function", "HEAVE_DRIFT", "ROAD_CORNER", "OFFSET_TIME", "ESTIMATED_SUFFIX", "CAR_STATES"]
-
-# The loop reads the wheel's acceleration from the model's output of that
-# name; closed_loop's table of sources does not list it yet.
-if isinstance(getattr(_closed_loop, "_SOURCES", None), dict):
-    _closed_loop._SOURCES.setdefault("wheel_acceleration", ("output", "wheel_acceleration"))
 
 #: What the sensors can measure (names of the loop's measurements).
 SENSED = ("body_acceleration", "wheel_acceleration", "suspension_deflection", "damper_force")

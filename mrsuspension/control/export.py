@@ -104,6 +104,7 @@ _SIGNS = {
     "suspension_deflection": "positive in extension (body moves away from wheel)",
     "suspension_velocity": "positive in extension",
     "damper_force": "positive when the damper resists extension (it pulls the body down)",
+    "wheel_acceleration": "positive upward (no gravity: 0 at rest)",
     "tyre_deflection": "positive when the tyre is less compressed (the wheel rises from the road)",
 }
 
@@ -116,6 +117,11 @@ def exportable() -> list[str]:
 def _check_name(name) -> tuple[str, str]:
     if not isinstance(name, str):
         raise BadType(f"controller must be a name such as 'skyhook+sfm', got {type(name).__name__}")
+    if name.endswith("+kalman"):
+        raise BadInput(f"controller {name!r} cannot be exported as it is: its Kalman filter and law would "
+                       f"export, but its simulated sensors (seeded noise, offsets) must not run on an ECU; "
+                       f"export the law without +kalman ({name[:-len('+kalman')]!r}) and filter the real "
+                       f"sensors beside it")
     system, sep, layer = name.partition("+")
     for part in (name, system, layer):
         if part in _REFUSED:
@@ -1119,6 +1125,7 @@ def measurements(result) -> dict:
               "suspension_deflection": lambda: result["suspension_deflection"],
               "suspension_velocity": lambda: result["suspension_velocity"],
               "damper_force": lambda: result["mr_force"],
+              "wheel_acceleration": lambda: result["wheel_acceleration"],
               "tyre_deflection": lambda: result["z_w"] - result["road_displacement"]}
     return {nm: np.asarray(source[nm](), dtype=float)[:n].copy() for nm in result.controller.needs}
 
