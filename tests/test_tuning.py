@@ -207,3 +207,17 @@ def test_a_failed_solve_is_reported_with_its_status(setting):
     assert r.status == "Maximum_Iterations_Exceeded"
     assert "max_iter" in r.message and "Maximum_Iterations_Exceeded" in r.message
     assert r.to_dict()["success"] is False
+
+
+def test_a_damper_without_a_command_or_a_parameter_given_twice_is_refused(capsys):
+    """Nothing to tune on a damper the command does not change; a flag
+    given twice is a mistake, not a choice: both refused before any run."""
+    import mrsuspension as ms
+    from mrsuspension.cli import main
+    car = ms.load_vehicle("passenger-car")
+    with pytest.raises(ms.BadInput, match="takes no command"):
+        ms.tune(car, ms.load_damper("thesis-bingham"), "skyhook+sfm", [ms.iso8608("C", 20.0, seed=0)])
+    assert main(["tune", "--controller", "skyhook+sfm", "--damper", "passive"]) == 2
+    assert "takes no command" in capsys.readouterr().err
+    assert main(["tune", "--controller", "skyhook+sfm", "--parameter", "c_sky", "--parameter", "c_sky=1:2"]) == 2
+    assert "--parameter c_sky is given twice" in capsys.readouterr().err

@@ -100,7 +100,7 @@ from ..integrate import (DEFAULT_SUBSTEPS, NEWTON_TOLERANCE, SDIRK_GAMMA, Kernel
 from ..metrics import WK_PARAMETERS, MetricsAccumulator, lift_off_load
 from ..native import native, native_available, native_many
 from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled
-from ..vehicle import GRAVITY, QuarterCar, QuarterCarModel
+from ..vehicle import QuarterCar, QuarterCarModel, static_tyre_load
 from .laws import MEASUREMENTS, Controller, LawContext
 
 __all__ = ["closed_loop", "ClosedLoopResult", "DEFAULT_PERIOD", "INTEGRATIONS"]
@@ -1147,7 +1147,7 @@ def _metrics(model, road, grid, states, signals, eq, parameters, atol) -> dict:
     acc = MetricsAccumulator(
         z_b_eq=float(eq["states"]["z_b"]), d_eq=float(eq["signals"]["suspension_deflection"]), road=road,
         z_r0=float(road.height_before(float(grid[0]))), t0=float(grid[0]),
-        static_load=(values["m_b"] + values["m_w"]) * GRAVITY, atol=atol,
+        static_load=static_tyre_load(values), atol=atol,
         label=f"damper {model.damper.name!r}", lift_off_load=lift_off_load(model.car))
     acc.add(grid, states["z_b"], states["v_b"], signals["body_acceleration"], signals["suspension_deflection"],
             signals["tyre_force"])

@@ -55,8 +55,8 @@ from ..integrate import DEFAULT_SUBSTEPS, NEWTON_TOLERANCE
 from ..metrics import wk_filter
 from ..native import native
 from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled
-from ..vehicle import GRAVITY, QuarterCar, QuarterCarModel
-from .closed_loop import (DEFAULT_PERIOD, ENERGY_STATES, _BLOCKS, _FixedLoop, _Loop, check_periods,
+from ..vehicle import QuarterCar, QuarterCarModel, static_tyre_load
+from .closed_loop import (DEFAULT_PERIOD, ENERGY_STATES, _BLOCKS, _FixedLoop, _Loop, check_periods, takes_command,
                           check_road_content, closed_loop, refuse_if_too_large, loop_values)
 from .laws import TUNING_RANGES, Controller
 
@@ -114,7 +114,7 @@ class _Case:
         self.eq = eq
         self.d_eq = float(eq["signals"]["suspension_deflection"])
         values = car.parameters.valuesdict()
-        self.static_load = (values["m_b"] + values["m_w"]) * GRAVITY
+        self.static_load = static_tyre_load(values)
         self.p = np.asarray(model.dae.parameter_vector(None), dtype=float)
         self.x0 = np.r_[eq["x"], np.zeros(len(ENERGY_STATES))]
         self.grid = period * np.arange(self.n + 1)
@@ -738,6 +738,10 @@ def _checked(car, damper, controller, roads, objective, constraints, parameters,
     if controller.plant is None and not isinstance(damper, Damper):
         raise BadType(f"damper must be a Damper (mrsuspension.load_damper('spencer1997-passenger-car')) for "
                       f"{controller.name}, got {type(damper).__name__}")
+    if controller.plant is None and not takes_command(damper):
+        raise BadInput(f"damper {damper.name!r} ({damper.model}) takes no command: {controller.name} runs it as "
+                       f"a passive damper whatever its parameters, so there is nothing to tune; give a "
+                       f"controllable damper (spencer1997-passenger-car)")
     if isinstance(roads, Road):
         roads = [roads]
     try:
@@ -1076,6 +1080,8 @@ def _parameter_flags(flags):
         name = name.strip()
         if not name:
             raise BadInput(f"--parameter: give NAME or NAME=MIN:MAX, got {text!r}")
+        if name in out:
+            raise BadInput(f"--parameter {name} is given twice; give each parameter once")
         if sep:
             try:
                 a, b = (float(v) for v in rng.split(":"))
