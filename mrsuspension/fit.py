@@ -442,18 +442,44 @@ def _dp_dtheta(theta, scales) -> np.ndarray:
 
 class _LeastSquares:
     """The fit's residual ``r(theta)`` and Jacobian, computed once per point
-    and shared by Ipopt's objective, gradient and Hessian callbacks."""
+    and shared by Ipopt's objective, gradient and Hessian callbacks, the
+    stopping test, the statistics and the fit's prediction.
+
+    The simulation is kept by the parameters it ran (SI), not by ``theta``:
+    the Jacobian by ``theta`` is the simulation's by the parameters times
+    ``dp/dtheta``, so when the scales change and the parameters do not (the
+    start, once :func:`_scale_zero_starts` has scaled the parameters that
+    start at 0), the point is not simulated again."""
 
     def __init__(self, sims, masks, p0, free_idx, scales):
         self.sims, self.masks, self.p0, self.free, self.scales = sims, masks, p0, free_idx, scales
         self.sigma = [float(np.std(s.dataset.force[1:][m])) for s, m in zip(sims, masks)]
-        self._at = None
+        self._sim = None  # (parameters' bytes, r, J by the parameters, worst, each test's forces)
+        self._at = None  # (theta's and scales' bytes, J by theta)
         self.evaluations = 0
 
     def params(self, theta) -> np.ndarray:
         p = self.p0.copy()
         p[self.free] = _from_theta(theta, self.scales)
         return p
+
+    def _simulate(self, p):
+        """``(r, J_p, worst, forces)`` at the parameters ``p`` [SI]: ``J_p``
+        the residual's Jacobian by the free parameters, ``forces`` each
+        test's at ``t_1 .. t_n`` [N]."""
+        key = p.tobytes()
+        if self._sim is None or self._sim[0] != key:
+            rs, Js, forces, worst = [], [], [], 0.0
+            for sim, mask, sig, (f, df, w) in zip(self.sims, self.masks, self.sigma,
+                                                  _run_all(self.sims, p, tuple(self.free))):
+                worst = max(worst, w)
+                rs.append((f[mask] - sim.dataset.force[1:][mask]) / sig)
+                Js.append(df[mask] / sig)
+                forces.append(f)
+            self._sim = (key, np.concatenate(rs), np.vstack(Js), worst, forces)
+            self._at = None
+            self.evaluations += 1
+        return self._sim[1:]
 
     def at(self, theta):
         """``(r, J, worst)`` at ``theta``. The Jacobian is computed with every
@@ -462,22 +488,16 @@ class _LeastSquares:
         (0.72 s against 0.45 s on the five 10 mm tests), so simulating once
         per point is cheaper than twice unless most trial points are
         rejected."""
-        key = np.asarray(theta, dtype=float).ravel().tobytes()
-        if self._at is not None and self._at[0] == key:
-            return self._at[1], self._at[2], self._at[3]
-        p = self.params(theta)
-        dp = _dp_dtheta(theta, self.scales)
-        rs, Js, worst = [], [], 0.0
-        for sim, mask, sig, (f, df, w) in zip(self.sims, self.masks, self.sigma,
-                                              _run_all(self.sims, p, tuple(self.free))):
-            worst = max(worst, w)
-            rs.append((f[mask] - sim.dataset.force[1:][mask]) / sig)
-            Js.append(df[mask] * dp / sig)
-        r = np.concatenate(rs)
-        J = np.vstack(Js)
-        self._at = (key, r, J, worst)
-        self.evaluations += 1
-        return r, J, worst
+        theta = np.asarray(theta, dtype=float).ravel()
+        r, Jp, worst, _ = self._simulate(self.params(theta))
+        key = theta.tobytes() + self.scales.tobytes()
+        if self._at is None or self._at[0] != key:
+            self._at = (key, Jp * _dp_dtheta(theta, self.scales))
+        return r, self._at[1], worst
+
+    def forces(self, theta) -> list:
+        """Each test's simulated force at ``t_1 .. t_n`` [N] at ``theta``."""
+        return self._simulate(self.params(theta))[3]
 
 
 #: the fit has converged when its Gauss-Newton step is shorter than this many standard errors
@@ -1229,8 +1249,8 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
     ipopt_options : dict, optional
         Further Ipopt options, ``{name: value}`` as Ipopt's documentation
         names them (``{"linear_solver": "mumps", "acceptable_tol": 1e-6}``),
-        applied over the fit's own (``mu_strategy`` adaptive, and
-        ``max_iter``, ``tol``, which the arguments above set). Checked by
+        applied over the fit's own (``mu_strategy`` adaptive, ``max_soc``
+        0, and ``max_iter``, ``tol``, which the arguments above set). Checked by
         Ipopt on a one-variable problem before the fit: an unknown name or a
         wrong value is refused first.
     max_iter, tol
@@ -1326,8 +1346,12 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
     masks = [d.t[1:] - d.t[0] >= skip for d in sets]
     scales = np.array([LINEAR_SHARE * max(abs(p0[i]), 1e-12) if p0[i] != 0 else _magnitude(lo[i], hi[i])
                        for i in free_idx])
+    # no second-order corrections: they restore constraints, and the fit has
+    # only bounds; after each rejected trial point Ipopt computed the same
+    # point again (to rounding, 1e-15) and the fit simulated it again (7 of
+    # the benchmark case's 51 simulations)
     opts = {"ipopt": {"max_iter": int(max_iter), "tol": float(tol), "print_level": 5 if verbose else 0,
-                      "sb": "yes", "mu_strategy": "adaptive"} | extra_ipopt, "print_time": False}
+                      "sb": "yes", "mu_strategy": "adaptive", "max_soc": 0} | extra_ipopt, "print_time": False}
     lbx = _to_theta(np.array([lo[i] for i in free_idx]), scales)
     ubx = _to_theta(np.array([hi[i] for i in free_idx]), scales)
     problem = _Problem(model, dict(damper.parameters.valuesdict()), damper.command, damper.smoothing, sets, masks,
@@ -1440,7 +1464,12 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
                       + ", ".join(f"{k} {w:+.2f}" for k, w in d["direction"].items())
                       + f" (singular value {d['singular_value']:.1e} of the largest): consider fixing one of them",
                       RuntimeWarning, stacklevel=2)
-    pred = predict(fitted, sets, skip=skip, max_step=max_step)
+    # the fit's own simulation at the optimum, not a new one of the fitted
+    # damper: the same force (the Bouc-Wen family's |z| smoothing scale, a
+    # millionth of z's range, is the start's here and the fitted values'
+    # there), without a simulation, and without building and compiling
+    # blocks for a smoothing scale no other fit uses
+    pred = _prediction(ls.sims, p_fit, ls.forces(th), skip)
     return FitResult(
         damper=fitted, model=model, values={k: float(p_fit[names.index(k)]) for k in free_names},
         stderr={k: float(sd[j]) for j, k in enumerate(free_names)},
@@ -1581,7 +1610,6 @@ def _scale_zero_starts(ls, p0, free_idx, scales, lo, hi, lbx, ubx) -> None:
             scales[j] *= target / norms[j]
     lbx[:] = _to_theta(np.array([lo[i] for i in free_idx]), scales)
     ubx[:] = _to_theta(np.array([hi[i] for i in free_idx]), scales)
-    ls._at, ls.evaluations = None, 0
 
 
 def _magnitude(lo: float, hi: float) -> float:
@@ -1707,11 +1735,18 @@ def predict(damper: Damper | str, datasets, *, skip: float = 0.0, max_step: floa
         if np.count_nonzero(d.t - d.t[0] >= skip) < 2:
             raise DatasetError(f"{d.where}: skip = {skip:g} s leaves fewer than 2 of its {d.duration:g} s to score")
     p = np.asarray(damper.dae().parameter_vector(), dtype=float)
-    forces, scores = [], {}
     sims = [_Simulation(damper, d, max_step) for d in sets]
-    for d, sim, (f, _, _) in zip(sets, sims, _run_all(sims, p, None)):
+    return _prediction(sims, p, [f for f, _, _ in _run_all(sims, p, None)], skip)
+
+
+def _prediction(sims, p, forces, skip: float) -> Prediction:
+    """The :class:`Prediction` of simulated ``forces`` (each test's at
+    ``t_1 .. t_n`` [N], by ``sims`` at the parameters ``p``)."""
+    sets = [s.dataset for s in sims]
+    out, scores = [], {}
+    for d, sim, f in zip(sets, sims, forces):
         force = np.r_[sim.first_force(p), f]
         keep = d.t - d.t[0] >= skip
-        forces.append(force)
+        out.append(force)
         scores[d.name] = nrmse(force[keep], d.force[keep])
-    return Prediction(sets, forces, scores, float(skip))
+    return Prediction(sets, out, scores, float(skip))
