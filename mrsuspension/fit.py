@@ -542,17 +542,19 @@ def _range_basis(J: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     N, beside ``alpha`` in N/m at 1e4). The range of ``J``, and so ``c``, is
     the same either way.
 
-    From a QR factorisation and the SVD of the small ``R``, on one BLAS
-    thread: ``J`` is tall (tens of thousands of residuals, a dozen
+    From a QR factorisation of ``[J / norms, r]`` and the SVD of the small
+    ``R``: ``J`` is tall (tens of thousands of residuals, a dozen
     parameters), where the SVD of ``J`` itself took 160 ms a call under
-    load with two BLAS threads fighting, and this takes about 5 ms."""
-    from threadpoolctl import threadpool_limits
+    load with two BLAS threads fighting. The residual's column gives
+    ``Q' r`` without ``Q`` being formed (half the work of the reduced QR,
+    which built the tall ``Q`` only to multiply it by ``r``). :func:`fit`
+    runs on one BLAS thread."""
     norms = np.linalg.norm(J, axis=0)
     norms = np.where(norms > 0, norms, 1.0)
-    with threadpool_limits(1, user_api="blas"):
-        Q, R = np.linalg.qr(J / norms, mode="reduced")
-        Ur, sv, Vt = np.linalg.svd(R)
-        c = Ur.T @ (Q.T @ r)
+    n = J.shape[1]
+    R = np.linalg.qr(np.column_stack([J / norms, r]), mode="r")
+    Ur, sv, Vt = np.linalg.svd(R[:n, :n])
+    c = Ur.T @ R[:n, n]
     return sv, Vt, c, norms
 
 
@@ -643,6 +645,7 @@ class _Damping:
     quadrupling instead of doubling, 65 and 105."""
 
     START, LOWEST, HIGHEST = 1e-3, 1e-9, 1e6
+    SHRINK, GROW = 3.0, 2.0
 
     def __init__(self):
         self.lam = self.START
@@ -655,14 +658,14 @@ class _Damping:
         cost = 0.5 * float(r @ r)
         rejected = trials - 1
         if self._last is not None and rejected > 0:
-            self.lam = min(max(self.lam, self.LOWEST) * 2.0 ** rejected, self.HIGHEST)
+            self.lam = min(max(self.lam, self.LOWEST) * self.GROW ** rejected, self.HIGHEST)
         elif self._last is not None and not np.array_equal(theta, self._last[0]):
             t0, c0, g0, H0 = self._last
             step = theta - t0
             predicted = -(float(g0 @ step) + 0.5 * float(step @ H0 @ step))
             ratio = (c0 - cost) / predicted if predicted > 0 else -1.0
             if ratio > 0.75:
-                self.lam = max(self.lam / 3.0, self.LOWEST)
+                self.lam = max(self.lam / self.SHRINK, self.LOWEST)
             elif ratio < 0.25:
                 self.lam = min(self.lam * 2.0, self.HIGHEST)
         H = JJ + self.lam * max(float(np.trace(JJ)) / JJ.shape[0], 1e-300) * np.eye(JJ.shape[0])
@@ -1201,6 +1204,26 @@ def _start(model: str, initial, spec: CommandSpec) -> Damper:
     return make_damper(model, dict(initial), command=spec)
 
 
+def _on_one_blas_thread(f):
+    """``f`` run with the BLAS libraries limited to one thread.
+
+    Why: the fit's linear algebra is on tall, thin matrices (``J`` is tens of
+    thousands by a dozen: ``J' J``, ``J' r``, the QR of the stopping test),
+    milliseconds each on one thread, and on a shared machine two BLAS
+    threads wait for each other (measured on the five 10 mm tests at load
+    7 to 8: 7.6 s of a 45 s fit outside the simulation, 75 ms a QR). The
+    simulation runs in CasADi's own threads, which this does not limit."""
+    import functools
+
+    @functools.wraps(f)
+    def limited(*args, **kwargs):
+        from threadpoolctl import threadpool_limits
+        with threadpool_limits(1, user_api="blas"):
+            return f(*args, **kwargs)
+    return limited
+
+
+@_on_one_blas_thread
 def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, skip: float = 0.0,
         max_step: float = DEFAULT_MAX_STEP, starts: int = 1, seed: int = 0, max_iter: int = 200,
         tol: float = 1e-10, verbose: bool = False, progress=None, workers: int = 1,
