@@ -61,6 +61,73 @@ def test_the_result_carries_statistics_and_a_report(recovered):
     assert r.damper.command.unit == "V"  # the data's unit
 
 
+def test_a_fit_simulates_each_point_once_and_predicts_from_its_own_simulation(spencer, tests_v, monkeypatch):
+    """Each simulation of a fit is at a point no other simulation of it was
+    at (to 1e-12), and the fit's prediction needs no simulation of its own.
+    Before: Ipopt's second-order correction recomputed every first rejected
+    trial point to within rounding (1e-15: the fit has no constraints to
+    correct) and the fit simulated it again, and the prediction at the
+    optimum was one more simulation. The prediction is still the fitted
+    damper's: predict() of it gives the same force. The case has rejected
+    trial points (more simulations than iterations), so the line search's
+    path is exercised."""
+    from mrsuspension import fit as mfit
+    points, plain = [], []
+    run_all = mfit._run_all
+
+    def counted(sims, p, free):
+        (points if free is not None else plain).append(np.array(p, dtype=float))
+        return run_all(sims, p, free)
+
+    monkeypatch.setattr(mfit, "_run_all", counted)
+    true = spencer.parameters.valuesdict()
+    start = {k: v * (1.3 if k in ("c0a", "c0b", "alpha_a", "alpha_b", "gamma") else 1.0) for k, v in true.items()}
+    r = fit("modified-bouc-wen", tests_v, start=start)
+    assert r.success
+    assert len(points) > r.iterations + 2  # the start, every iterate, the optimum on its bounds, and rejected trials
+    P = np.array(points)
+    for i in range(len(P)):
+        same = np.all(np.abs(P[i + 1:] - P[i]) <= 1e-12 * np.abs(P[i]), axis=1)
+        assert not np.any(same), f"simulation {i} repeated as {i + 1 + np.flatnonzero(same)}"
+    assert not plain
+    monkeypatch.setattr(mfit, "_run_all", run_all)
+    again = predict(r.damper, tests_v)
+    for k, d in enumerate(tests_v):
+        assert np.max(np.abs(r.prediction.force[k] - again.force[k])) < 1e-6 * np.std(d.force)
+        assert r.nrmse[d.name] == pytest.approx(again.nrmse[d.name], rel=1e-6)
+
+
+def test_the_starts_scaling_simulation_serves_the_first_iterate(spencer, tests_v, monkeypatch):
+    """A parameter starting at 0 is scaled by its column at the start
+    (_scale_zero_starts), which changes the coordinates but not the point:
+    the residual and Jacobian the fit then uses at the start are, bit for
+    bit, those of a new simulation in the new scaling, without one."""
+    from mrsuspension import fit as mfit
+    seen, runs = {}, []
+    scale, run_all = mfit._scale_zero_starts, mfit._run_all
+
+    def counted(sims, p, free):
+        runs.append(1)
+        return run_all(sims, p, free)
+
+    def kept(ls, p0, free_idx, scales, *rest):
+        before = scales.copy()
+        scale(ls, p0, free_idx, scales, *rest)
+        theta = mfit._to_theta(p0[free_idx], scales)
+        r, J, _ = ls.at(theta)
+        seen.update(before=before, after=scales.copy(), runs=len(runs), r=r.copy(), J=J.copy())
+        fresh = mfit._LeastSquares(ls.sims, ls.masks, ls.p0, ls.free, scales.copy())
+        seen["fresh"] = fresh.at(theta)
+
+    monkeypatch.setattr(mfit, "_run_all", counted)
+    monkeypatch.setattr(mfit, "_scale_zero_starts", kept)
+    fit("bingham", tests_v, start={"c0": 3000.0, "fc": 500.0, "f0": 0.0}, max_iter=1)
+    assert not np.array_equal(seen["before"], seen["after"])  # f0 was rescaled
+    assert seen["runs"] == 1  # the scaling's own simulation, and no other
+    r, J, _ = seen["fresh"]
+    assert np.array_equal(seen["r"], r) and np.array_equal(seen["J"], J)
+
+
 def test_a_parameter_its_bound_holds_is_put_on_it():
     """Ipopt ends a parameter pressed on its bound a little inside it (k0 =
     1.4e-11 N/m was seen in a preset; f0 = 0.0013 N for a bound at 0 with a
