@@ -642,7 +642,15 @@ class _Damping:
     about a tenth (four trials an iteration) for 17 iterations; with the
     doubling too, 53 iterations and 92 residuals to the same optimum (cost
     equal to 9 digits, with the stopping test of :func:`_step_in_stderr`);
-    quadrupling instead of doubling, 65 and 105."""
+    quadrupling instead of doubling, 65 and 105. Those counts, in the
+    coordinates of the time, had every first rejected trial twice (Ipopt's
+    second-order correction, now off: see :func:`fit`), and so counted
+    twice in ``trials``: the doubling was a quadrupling per rejected trial.
+    Counted once, on the same case in today's coordinates (:func:`_to_theta`),
+    doubling takes 30 iterations and 41 simulations, quadrupling 34 and 43,
+    doubling with ``lam`` shrunk by 2 instead of 3 31 and 39 but the
+    catalogue's convergence tests 385 iterations instead of 362, shrunk by
+    5 31 and 46, a start of 1e-2 39 and 53, of 1e-4 30 and 44."""
 
     START, LOWEST, HIGHEST = 1e-3, 1e-9, 1e6
     SHRINK, GROW = 3.0, 2.0
@@ -955,7 +963,9 @@ class FitResult:
         fit found (held at its start value; ``free=`` frees it).
     datasets : list of Dataset
     prediction : Prediction
-        The fitted damper's force on the fitted tests.
+        The fitted damper's force on the fitted tests: the fit's own
+        simulation at the optimum (:func:`predict` of :attr:`damper` gives
+        the same force, to about 1e-13 of its spread).
     """
 
     damper: Damper

@@ -93,8 +93,8 @@ def test_a_fit_simulates_each_point_once_and_predicts_from_its_own_simulation(sp
     monkeypatch.setattr(mfit, "_run_all", run_all)
     again = predict(r.damper, tests_v)
     for k, d in enumerate(tests_v):
-        assert np.max(np.abs(r.prediction.force[k] - again.force[k])) < 1e-6 * np.std(d.force)
-        assert r.nrmse[d.name] == pytest.approx(again.nrmse[d.name], rel=1e-6)
+        assert np.max(np.abs(r.prediction.force[k] - again.force[k])) < 1e-9 * np.std(d.force)
+        assert r.nrmse[d.name] == pytest.approx(again.nrmse[d.name], rel=1e-9)
 
 
 def test_the_starts_scaling_simulation_serves_the_first_iterate(spencer, tests_v, monkeypatch):
