@@ -293,7 +293,7 @@ def main() -> int:
     trace = []
 
     def progress(i, c, s):
-        trace.append((i, c, s))
+        trace.append((i, c, s, evals["n"]))  # the simulations so far: where each iteration's went
         if i % 10 == 0:
             print(f"  ours: iteration {i}, cost {c:.6g}, {s:.1f} s", flush=True)
 
@@ -329,6 +329,13 @@ def main() -> int:
           f"{0.5 * sum(int(s.mask.sum()) * (e / 100.0) ** 2 for s, e in zip(sims, per_py)):.6g})")
     print(f"ours: {evals['n']} residuals with their Jacobians, {1e3 * evals['seconds'] / max(1, evals['n']):.0f} ms "
           f"each ({evals['seconds']:.1f} s of the {t_ours:.1f} s)")
+    # each iteration's simulations beyond its accepted point are trial points the line search rejected
+    per = np.diff([0] + [n for *_, n in trace])
+    rejected = {i: int(k) - 1 for (i, *_), k in zip(trace[1:], per[1:]) if k > 1}
+    print(f"ours: {per[0]} to the start (its scaling included), {len(trace) - 1} accepted iterates, "
+          f"{sum(rejected.values())} rejected trial points (iterations "
+          + (", ".join(f"{i}" + (f" x{k}" if k > 1 else "") for i, k in rejected.items()) or "none")
+          + f"), {evals['n'] - trace[-1][3]} after Ipopt (the optimum on its bounds, the statistics)")
     print(f"load {tuple(round(x, 2) for x in os.getloadavg())}")
 
     base = run_baseline(sims, p0, free, lo, hi, scales, cost_ours, cap, args.max_nfev)
@@ -339,7 +346,7 @@ def main() -> int:
         print(f"baseline did not reach ours in {base['seconds']:.0f} s: its cost then {base['best']:.6g} "
               f"({base['best'] / cost_ours:.2f}x ours)")
         # the other way round: when ours first got to the baseline's best cost
-        first = next(((i, c, sec) for i, c, sec in trace if c <= base["best"]), None)
+        first = next(((i, c, sec) for i, c, sec, _ in trace if c <= base["best"]), None)
         if first is not None:
             print(f"ours reached the baseline's best cost {base['best']:.6g} at iteration {first[0]}, "
                   f"{first[2]:.1f} s: {base['seconds'] / max(first[2], 1e-9):.1f}x faster to the same cost")
