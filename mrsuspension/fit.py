@@ -1555,8 +1555,10 @@ class _Problem:
                 "iterations": int(st["iter_count"])}
 
 
+@_on_one_blas_thread
 def _solve_start(task) -> dict:
-    """One start of a fit, in a worker process."""
+    """One start of a fit, in a worker process (on one BLAS thread, as
+    :func:`fit`)."""
     problem, x0 = task
     ls = problem.least_squares()
     return problem.solve(_ipopt(ls, len(problem.free), problem.lbx, problem.ubx, problem.options), x0)
