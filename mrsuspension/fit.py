@@ -148,13 +148,14 @@ class _Blocks:
     gives ``df/dp`` of its force; the block accumulates them over its
     intervals, and blocks chain in Python."""
 
-    def __init__(self, damper: Damper, substeps: int):
+    def __init__(self, damper: Damper, substeps: int, newton_steps: int | None = None):
         dae = damper.dae()
         if dae.explicit_algebraic() is None:
             raise BadInput(f"damper model {damper.model!r} has implicit algebraic variables, which the fit's "
                              f"fixed step does not solve")
         self.substeps = ns = substeps
-        step = fixed_step(dae, None, ns)
+        self.newton_steps = newton_steps
+        step = fixed_step(dae, None, ns, newton_steps=newton_steps)
         g = dae.explicit_algebraic()
         out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
         self.force = ca.Function("force", [dae.t, dae.x, dae.p, dae.u], [out[0]])
@@ -181,7 +182,7 @@ class _Blocks:
         X, P, t, dt, S, c, *_ = self._step
         ns, nx, nf = self.substeps, self.nx, len(free)
         dae = self._dae
-        step = fixed_step(dae, None, ns, sensitivities=free)
+        step = fixed_step(dae, None, ns, sensitivities=free, newton_steps=self.newton_steps)
         Sm = ca.reshape(S, 2, 2 * ns)
         Sx = ca.MX.sym("dx_dp", nx, nf)
         x_end, Sx_end, res = step(X, Sx, P, t, ca.vertcat(ca.repmat(c, 1, 2 * ns), Sm), dt)
@@ -225,7 +226,7 @@ def _blocks_for(damper: Damper, substeps: int) -> _Blocks:
     key = (_structure(damper), substeps)  # parameter values are inputs
     hit = _BLOCK_CACHE.get(key)
     if hit is None:
-        hit = _Blocks(damper, substeps)
+        hit = _Blocks(damper, substeps, _NEWTON_STEPS)
         _BLOCK_CACHE[key] = hit
         while len(_BLOCK_CACHE) > 16:
             _BLOCK_CACHE.pop(next(iter(_BLOCK_CACHE)))
@@ -238,6 +239,15 @@ def _structure(damper: Damper) -> str:
 
 
 _BLOCK_CACHE: dict = {}
+
+#: Newton steps of a stage solved by an LU on the stage Jacobian's pattern
+#: before ``fast_newton`` (:func:`~mrsuspension.integrate.fixed_step`'s
+#: ``newton_steps``; the closed loop's choice). Interleaved in one process on
+#: the five 10 mm tests with sensitivities (load 5): 499 ms wall and 328 ms
+#: CPU an evaluation against 607 and 399 by ``fast_newton`` alone; the
+#: forces agree to 7e-11 of the measured spread, the Jacobians to 4e-10
+#: (each stage's root to the iteration's tolerance).
+_NEWTON_STEPS = 4
 
 
 class _Simulation:
