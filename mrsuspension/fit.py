@@ -148,13 +148,14 @@ class _Blocks:
     gives ``df/dp`` of its force; the block accumulates them over its
     intervals, and blocks chain in Python."""
 
-    def __init__(self, damper: Damper, substeps: int):
+    def __init__(self, damper: Damper, substeps: int, newton_steps: int | None = None):
         dae = damper.dae()
         if dae.explicit_algebraic() is None:
             raise BadInput(f"damper model {damper.model!r} has implicit algebraic variables, which the fit's "
                              f"fixed step does not solve")
         self.substeps = ns = substeps
-        step = fixed_step(dae, None, ns)
+        self.newton_steps = newton_steps
+        step = fixed_step(dae, None, ns, newton_steps=newton_steps)
         g = dae.explicit_algebraic()
         out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
         self.force = ca.Function("force", [dae.t, dae.x, dae.p, dae.u], [out[0]])
@@ -181,7 +182,7 @@ class _Blocks:
         X, P, t, dt, S, c, *_ = self._step
         ns, nx, nf = self.substeps, self.nx, len(free)
         dae = self._dae
-        step = fixed_step(dae, None, ns, sensitivities=free)
+        step = fixed_step(dae, None, ns, sensitivities=free, newton_steps=self.newton_steps)
         Sm = ca.reshape(S, 2, 2 * ns)
         Sx = ca.MX.sym("dx_dp", nx, nf)
         x_end, Sx_end, res = step(X, Sx, P, t, ca.vertcat(ca.repmat(c, 1, 2 * ns), Sm), dt)
@@ -225,7 +226,7 @@ def _blocks_for(damper: Damper, substeps: int) -> _Blocks:
     key = (_structure(damper), substeps)  # parameter values are inputs
     hit = _BLOCK_CACHE.get(key)
     if hit is None:
-        hit = _Blocks(damper, substeps)
+        hit = _Blocks(damper, substeps, _NEWTON_STEPS)
         _BLOCK_CACHE[key] = hit
         while len(_BLOCK_CACHE) > 16:
             _BLOCK_CACHE.pop(next(iter(_BLOCK_CACHE)))
@@ -238,6 +239,15 @@ def _structure(damper: Damper) -> str:
 
 
 _BLOCK_CACHE: dict = {}
+
+#: Newton steps of a stage solved by an LU on the stage Jacobian's pattern
+#: before ``fast_newton`` (:func:`~mrsuspension.integrate.fixed_step`'s
+#: ``newton_steps``; the closed loop's choice). Interleaved in one process on
+#: the five 10 mm tests with sensitivities (load 5): 499 ms wall and 328 ms
+#: CPU an evaluation against 607 and 399 by ``fast_newton`` alone; the
+#: forces agree to 7e-11 of the measured spread, the Jacobians to 4e-10
+#: (each stage's root to the iteration's tolerance).
+_NEWTON_STEPS = 4
 
 
 class _Simulation:
@@ -442,18 +452,44 @@ def _dp_dtheta(theta, scales) -> np.ndarray:
 
 class _LeastSquares:
     """The fit's residual ``r(theta)`` and Jacobian, computed once per point
-    and shared by Ipopt's objective, gradient and Hessian callbacks."""
+    and shared by Ipopt's objective, gradient and Hessian callbacks, the
+    stopping test, the statistics and the fit's prediction.
+
+    The simulation is kept by the parameters it ran (SI), not by ``theta``:
+    the Jacobian by ``theta`` is the simulation's by the parameters times
+    ``dp/dtheta``, so when the scales change and the parameters do not (the
+    start, once :func:`_scale_zero_starts` has scaled the parameters that
+    start at 0), the point is not simulated again."""
 
     def __init__(self, sims, masks, p0, free_idx, scales):
         self.sims, self.masks, self.p0, self.free, self.scales = sims, masks, p0, free_idx, scales
         self.sigma = [float(np.std(s.dataset.force[1:][m])) for s, m in zip(sims, masks)]
-        self._at = None
+        self._sim = None  # (parameters' bytes, r, J by the parameters, worst, each test's forces)
+        self._at = None  # (theta's and scales' bytes, J by theta)
         self.evaluations = 0
 
     def params(self, theta) -> np.ndarray:
         p = self.p0.copy()
         p[self.free] = _from_theta(theta, self.scales)
         return p
+
+    def _simulate(self, p):
+        """``(r, J_p, worst, forces)`` at the parameters ``p`` [SI]: ``J_p``
+        the residual's Jacobian by the free parameters, ``forces`` each
+        test's at ``t_1 .. t_n`` [N]."""
+        key = p.tobytes()
+        if self._sim is None or self._sim[0] != key:
+            rs, Js, forces, worst = [], [], [], 0.0
+            for sim, mask, sig, (f, df, w) in zip(self.sims, self.masks, self.sigma,
+                                                  _run_all(self.sims, p, tuple(self.free))):
+                worst = max(worst, w)
+                rs.append((f[mask] - sim.dataset.force[1:][mask]) / sig)
+                Js.append(df[mask] / sig)
+                forces.append(f)
+            self._sim = (key, np.concatenate(rs), np.vstack(Js), worst, forces)
+            self._at = None
+            self.evaluations += 1
+        return self._sim[1:]
 
     def at(self, theta):
         """``(r, J, worst)`` at ``theta``. The Jacobian is computed with every
@@ -462,22 +498,16 @@ class _LeastSquares:
         (0.72 s against 0.45 s on the five 10 mm tests), so simulating once
         per point is cheaper than twice unless most trial points are
         rejected."""
-        key = np.asarray(theta, dtype=float).ravel().tobytes()
-        if self._at is not None and self._at[0] == key:
-            return self._at[1], self._at[2], self._at[3]
-        p = self.params(theta)
-        dp = _dp_dtheta(theta, self.scales)
-        rs, Js, worst = [], [], 0.0
-        for sim, mask, sig, (f, df, w) in zip(self.sims, self.masks, self.sigma,
-                                              _run_all(self.sims, p, tuple(self.free))):
-            worst = max(worst, w)
-            rs.append((f[mask] - sim.dataset.force[1:][mask]) / sig)
-            Js.append(df[mask] * dp / sig)
-        r = np.concatenate(rs)
-        J = np.vstack(Js)
-        self._at = (key, r, J, worst)
-        self.evaluations += 1
-        return r, J, worst
+        theta = np.asarray(theta, dtype=float).ravel()
+        r, Jp, worst, _ = self._simulate(self.params(theta))
+        key = theta.tobytes() + self.scales.tobytes()
+        if self._at is None or self._at[0] != key:
+            self._at = (key, Jp * _dp_dtheta(theta, self.scales))
+        return r, self._at[1], worst
+
+    def forces(self, theta) -> list:
+        """Each test's simulated force at ``t_1 .. t_n`` [N] at ``theta``."""
+        return self._simulate(self.params(theta))[3]
 
 
 #: the fit has converged when its Gauss-Newton step is shorter than this many standard errors
@@ -522,17 +552,19 @@ def _range_basis(J: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     N, beside ``alpha`` in N/m at 1e4). The range of ``J``, and so ``c``, is
     the same either way.
 
-    From a QR factorisation and the SVD of the small ``R``, on one BLAS
-    thread: ``J`` is tall (tens of thousands of residuals, a dozen
+    From a QR factorisation of ``[J / norms, r]`` and the SVD of the small
+    ``R``: ``J`` is tall (tens of thousands of residuals, a dozen
     parameters), where the SVD of ``J`` itself took 160 ms a call under
-    load with two BLAS threads fighting, and this takes about 5 ms."""
-    from threadpoolctl import threadpool_limits
+    load with two BLAS threads fighting. The residual's column gives
+    ``Q' r`` without ``Q`` being formed (half the work of the reduced QR,
+    which built the tall ``Q`` only to multiply it by ``r``). :func:`fit`
+    runs on one BLAS thread."""
     norms = np.linalg.norm(J, axis=0)
     norms = np.where(norms > 0, norms, 1.0)
-    with threadpool_limits(1, user_api="blas"):
-        Q, R = np.linalg.qr(J / norms, mode="reduced")
-        Ur, sv, Vt = np.linalg.svd(R)
-        c = Ur.T @ (Q.T @ r)
+    n = J.shape[1]
+    R = np.linalg.qr(np.column_stack([J / norms, r]), mode="r")
+    Ur, sv, Vt = np.linalg.svd(R[:n, :n])
+    c = Ur.T @ R[:n, n]
     return sv, Vt, c, norms
 
 
@@ -620,9 +652,18 @@ class _Damping:
     about a tenth (four trials an iteration) for 17 iterations; with the
     doubling too, 53 iterations and 92 residuals to the same optimum (cost
     equal to 9 digits, with the stopping test of :func:`_step_in_stderr`);
-    quadrupling instead of doubling, 65 and 105."""
+    quadrupling instead of doubling, 65 and 105. Those counts, in the
+    coordinates of the time, had every first rejected trial twice (Ipopt's
+    second-order correction, now off: see :func:`fit`), and so counted
+    twice in ``trials``: the doubling was a quadrupling per rejected trial.
+    Counted once, on the same case in today's coordinates (:func:`_to_theta`),
+    doubling takes 30 iterations and 41 simulations, quadrupling 34 and 43,
+    doubling with ``lam`` shrunk by 2 instead of 3 31 and 39 but the
+    catalogue's convergence tests 385 iterations instead of 362, shrunk by
+    5 31 and 46, a start of 1e-2 39 and 53, of 1e-4 30 and 44."""
 
     START, LOWEST, HIGHEST = 1e-3, 1e-9, 1e6
+    SHRINK, GROW = 3.0, 2.0
 
     def __init__(self):
         self.lam = self.START
@@ -635,14 +676,14 @@ class _Damping:
         cost = 0.5 * float(r @ r)
         rejected = trials - 1
         if self._last is not None and rejected > 0:
-            self.lam = min(max(self.lam, self.LOWEST) * 2.0 ** rejected, self.HIGHEST)
+            self.lam = min(max(self.lam, self.LOWEST) * self.GROW ** rejected, self.HIGHEST)
         elif self._last is not None and not np.array_equal(theta, self._last[0]):
             t0, c0, g0, H0 = self._last
             step = theta - t0
             predicted = -(float(g0 @ step) + 0.5 * float(step @ H0 @ step))
             ratio = (c0 - cost) / predicted if predicted > 0 else -1.0
             if ratio > 0.75:
-                self.lam = max(self.lam / 3.0, self.LOWEST)
+                self.lam = max(self.lam / self.SHRINK, self.LOWEST)
             elif ratio < 0.25:
                 self.lam = min(self.lam * 2.0, self.HIGHEST)
         H = JJ + self.lam * max(float(np.trace(JJ)) / JJ.shape[0], 1e-300) * np.eye(JJ.shape[0])
@@ -932,7 +973,9 @@ class FitResult:
         fit found (held at its start value; ``free=`` frees it).
     datasets : list of Dataset
     prediction : Prediction
-        The fitted damper's force on the fitted tests.
+        The fitted damper's force on the fitted tests: the fit's own
+        simulation at the optimum (:func:`predict` of :attr:`damper` gives
+        the same force, to about 1e-13 of its spread).
     """
 
     damper: Damper
@@ -1181,6 +1224,26 @@ def _start(model: str, initial, spec: CommandSpec) -> Damper:
     return make_damper(model, dict(initial), command=spec)
 
 
+def _on_one_blas_thread(f):
+    """``f`` run with the BLAS libraries limited to one thread.
+
+    Why: the fit's linear algebra is on tall, thin matrices (``J`` is tens of
+    thousands by a dozen: ``J' J``, ``J' r``, the QR of the stopping test),
+    milliseconds each on one thread, and on a shared machine two BLAS
+    threads wait for each other (measured on the five 10 mm tests at load
+    7 to 8: 7.6 s of a 45 s fit outside the simulation, 75 ms a QR). The
+    simulation runs in CasADi's own threads, which this does not limit."""
+    import functools
+
+    @functools.wraps(f)
+    def limited(*args, **kwargs):
+        from threadpoolctl import threadpool_limits
+        with threadpool_limits(1, user_api="blas"):
+            return f(*args, **kwargs)
+    return limited
+
+
+@_on_one_blas_thread
 def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, skip: float = 0.0,
         max_step: float = DEFAULT_MAX_STEP, starts: int = 1, seed: int = 0, max_iter: int = 200,
         tol: float = 1e-10, verbose: bool = False, progress=None, workers: int = 1,
@@ -1229,8 +1292,8 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
     ipopt_options : dict, optional
         Further Ipopt options, ``{name: value}`` as Ipopt's documentation
         names them (``{"linear_solver": "mumps", "acceptable_tol": 1e-6}``),
-        applied over the fit's own (``mu_strategy`` adaptive, and
-        ``max_iter``, ``tol``, which the arguments above set). Checked by
+        applied over the fit's own (``mu_strategy`` adaptive, ``max_soc``
+        0, and ``max_iter``, ``tol``, which the arguments above set). Checked by
         Ipopt on a one-variable problem before the fit: an unknown name or a
         wrong value is refused first.
     max_iter, tol
@@ -1326,8 +1389,12 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
     masks = [d.t[1:] - d.t[0] >= skip for d in sets]
     scales = np.array([LINEAR_SHARE * max(abs(p0[i]), 1e-12) if p0[i] != 0 else _magnitude(lo[i], hi[i])
                        for i in free_idx])
+    # no second-order corrections: they restore constraints, and the fit has
+    # only bounds; after each rejected trial point Ipopt computed the same
+    # point again (to rounding, 1e-15) and the fit simulated it again (7 of
+    # the benchmark case's 51 simulations)
     opts = {"ipopt": {"max_iter": int(max_iter), "tol": float(tol), "print_level": 5 if verbose else 0,
-                      "sb": "yes", "mu_strategy": "adaptive"} | extra_ipopt, "print_time": False}
+                      "sb": "yes", "mu_strategy": "adaptive", "max_soc": 0} | extra_ipopt, "print_time": False}
     lbx = _to_theta(np.array([lo[i] for i in free_idx]), scales)
     ubx = _to_theta(np.array([hi[i] for i in free_idx]), scales)
     problem = _Problem(model, dict(damper.parameters.valuesdict()), damper.command, damper.smoothing, sets, masks,
@@ -1440,7 +1507,12 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
                       + ", ".join(f"{k} {w:+.2f}" for k, w in d["direction"].items())
                       + f" (singular value {d['singular_value']:.1e} of the largest): consider fixing one of them",
                       RuntimeWarning, stacklevel=2)
-    pred = predict(fitted, sets, skip=skip, max_step=max_step)
+    # the fit's own simulation at the optimum, not a new one of the fitted
+    # damper: the same force (the Bouc-Wen family's |z| smoothing scale, a
+    # millionth of z's range, is the start's here and the fitted values'
+    # there), without a simulation, and without building and compiling
+    # blocks for a smoothing scale no other fit uses
+    pred = _prediction(ls.sims, p_fit, ls.forces(th), skip)
     return FitResult(
         damper=fitted, model=model, values={k: float(p_fit[names.index(k)]) for k in free_names},
         stderr={k: float(sd[j]) for j, k in enumerate(free_names)},
@@ -1493,8 +1565,10 @@ class _Problem:
                 "iterations": int(st["iter_count"])}
 
 
+@_on_one_blas_thread
 def _solve_start(task) -> dict:
-    """One start of a fit, in a worker process."""
+    """One start of a fit, in a worker process (on one BLAS thread, as
+    :func:`fit`)."""
     problem, x0 = task
     ls = problem.least_squares()
     return problem.solve(_ipopt(ls, len(problem.free), problem.lbx, problem.ubx, problem.options), x0)
@@ -1581,7 +1655,6 @@ def _scale_zero_starts(ls, p0, free_idx, scales, lo, hi, lbx, ubx) -> None:
             scales[j] *= target / norms[j]
     lbx[:] = _to_theta(np.array([lo[i] for i in free_idx]), scales)
     ubx[:] = _to_theta(np.array([hi[i] for i in free_idx]), scales)
-    ls._at, ls.evaluations = None, 0
 
 
 def _magnitude(lo: float, hi: float) -> float:
@@ -1707,11 +1780,18 @@ def predict(damper: Damper | str, datasets, *, skip: float = 0.0, max_step: floa
         if np.count_nonzero(d.t - d.t[0] >= skip) < 2:
             raise DatasetError(f"{d.where}: skip = {skip:g} s leaves fewer than 2 of its {d.duration:g} s to score")
     p = np.asarray(damper.dae().parameter_vector(), dtype=float)
-    forces, scores = [], {}
     sims = [_Simulation(damper, d, max_step) for d in sets]
-    for d, sim, (f, _, _) in zip(sets, sims, _run_all(sims, p, None)):
+    return _prediction(sims, p, [f for f, _, _ in _run_all(sims, p, None)], skip)
+
+
+def _prediction(sims, p, forces, skip: float) -> Prediction:
+    """The :class:`Prediction` of simulated ``forces`` (each test's at
+    ``t_1 .. t_n`` [N], by ``sims`` at the parameters ``p``)."""
+    sets = [s.dataset for s in sims]
+    out, scores = [], {}
+    for d, sim, f in zip(sets, sims, forces):
         force = np.r_[sim.first_force(p), f]
         keep = d.t - d.t[0] >= skip
-        forces.append(force)
+        out.append(force)
         scores[d.name] = nrmse(force[keep], d.force[keep])
-    return Prediction(sets, forces, scores, float(skip))
+    return Prediction(sets, out, scores, float(skip))
