@@ -17,7 +17,7 @@ import numpy as np
 
 __all__ = ["MRSuspensionError", "BadInput", "BadType", "is_number", "finite_number", "positive_number", "positive_integer",
            "bounded_integer", "available_memory", "refuse_memory", "MEMORY_SHARE", "as_float", "shown",
-           "import_pandas"]
+           "import_pandas", "renamed"]
 
 
 class MRSuspensionError(Exception):
@@ -37,6 +37,18 @@ class BadInput(MRSuspensionError, ValueError):
 class BadType(BadInput, TypeError):
     """An argument of the wrong type altogether (a string where a list of
     names is expected, say)."""
+
+
+def renamed(value, old_value, name: str, old: str):
+    """``value``, or ``old_value`` given under the argument's former name
+    ``old`` (with a DeprecationWarning); both given is refused."""
+    if old_value is None:
+        return value
+    if value is not None:
+        raise BadType(f"give {name}= only ({old}= is its former name)")
+    import warnings
+    warnings.warn(f"{old}= is now {name}=", DeprecationWarning, stacklevel=3)
+    return old_value
 
 
 def import_pandas(what: str):

@@ -89,11 +89,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .checks import BadInput, finite_number, is_number, positive_integer, positive_number
+from .checks import BadInput, BadType, finite_number, is_number, positive_integer, positive_number
 
 __all__ = ["DatasetError", "DataWarning", "Dataset", "UNITS", "COMMAND_UNITS", "MIN_SAMPLES", "RANDOM_MIN_LINES",
            "STEADY_TOLERANCE", "read",
-           "read_csv", "read_sine_test", "check", "synthetic", "random_test", "sine_tests", "sine_tests_folder"]
+           "read_csv", "read_sine_test", "check", "synthetic", "random_test", "sine_tests", "sine_tests_folder",
+           "as_datasets", "SINE_FOLDER"]
 
 #: Units each CSV column may be given in, and the factor to SI.
 UNITS: dict[str, dict[str, float]] = {
@@ -175,7 +176,8 @@ _SINE_COLUMNS = ("t", "x", "v", "force")
 _SINE_UNITS = ("s", "mm", "mm/s", "N")
 
 #: Where the shipped sine tests are, relative to the repository.
-_SINE_FOLDER = Path("identification") / "data" / "mr-damper-sine-tests"
+#: Where the shipped sine tests live in a clone of the repository.
+SINE_FOLDER = Path("identification") / "data" / "mr-damper-sine-tests"
 
 _HEADER_CELL = re.compile(r"^\s*(?P<name>[^\[\]]*?)\s*(?:\[\s*(?P<unit>[^\[\]]*?)\s*\])?\s*$")
 
@@ -1155,6 +1157,16 @@ def read(path, **kw) -> Dataset:
 # checks that need a model
 
 
+def as_datasets(datasets) -> list:
+    """``datasets`` as a non-empty list of :class:`Dataset` (one Dataset or
+    a list or tuple of them); :class:`~mrsuspension.checks.BadType` otherwise."""
+    sets = [datasets] if isinstance(datasets, Dataset) else (
+        list(datasets) if isinstance(datasets, (list, tuple)) else None)
+    if not sets or not all(isinstance(d, Dataset) for d in sets):
+        raise BadType("datasets must be a Dataset or a non-empty list of them (mrsuspension.datasets.read(...))")
+    return sets
+
+
 def _as_damper(damper):
     from .presets import as_damper  # presets reads the catalogue, which reading data does not need
     return as_damper(damper)
@@ -1591,14 +1603,14 @@ def sine_tests_folder() -> Path:
         It is neither in the clone nor in the installed package.
     """
     here = Path(__file__).resolve().parent
-    folder = here.parent / _SINE_FOLDER
+    folder = here.parent / SINE_FOLDER
     if folder.is_dir():  # a clone: the repository's copy
         return folder
     shipped = here / "_sine_tests"  # an installed package: the wheel's copy
     if shipped.is_dir():
         return shipped
     raise DatasetError(f"{folder}: the measured sine tests are not there (nor in {shipped}); they are in "
-                       f"{_SINE_FOLDER.as_posix()}/ of a clone of the repository: pass folder= to point at a copy")
+                       f"{SINE_FOLDER.as_posix()}/ of a clone of the repository: pass folder= to point at a copy")
 
 
 def sine_tests(folder=None) -> list[Dataset]:

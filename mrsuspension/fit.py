@@ -63,10 +63,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .checks import BadInput, BadType, MRSuspensionError, positive_integer, positive_number
+from .checks import BadInput, BadType, MRSuspensionError, positive_integer, positive_number, renamed
 from .dampers import Damper, damper as make_damper
 from .dampers.base import CommandSpec
-from .datasets import Dataset, DatasetError, check as check_dataset
+from .datasets import Dataset, DatasetError, as_datasets, check as check_dataset
 from .integrate import SDIRK_GAMMA, fixed_step
 from .native import native
 from .parallel import check_parallel, run_tasks
@@ -156,8 +156,7 @@ class _Blocks:
         self.substeps = ns = substeps
         self.newton_steps = newton_steps
         step = fixed_step(dae, None, ns, newton_steps=newton_steps)
-        g = dae.explicit_algebraic()
-        out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
+        out = dae.eliminate_algebraic(dae.output)
         self.force = ca.Function("force", [dae.t, dae.x, dae.p, dae.u], [out[0]])
         self._force_jacobian = ca.Function("force_jacobian", [dae.t, dae.x, dae.p, dae.u],
                                            [ca.jacobian(out[0], dae.x), ca.jacobian(out[0], dae.p)])
@@ -1156,14 +1155,14 @@ class FitResult:
 def _recorded_source(source) -> str:
     """A test's file as a preset records it: the shipped sine tests by their
     place in the repository (not this machine's path), others as given."""
-    from .datasets import _SINE_FOLDER, sine_tests_folder
+    from .datasets import SINE_FOLDER, sine_tests_folder
     path = Path(str(source))
     try:
         shipped = sine_tests_folder()
     except DatasetError:
         return str(source)
     try:
-        return (_SINE_FOLDER / path.resolve().relative_to(shipped.resolve())).as_posix()
+        return (SINE_FOLDER / path.resolve().relative_to(shipped.resolve())).as_posix()
     except ValueError:
         return str(source)
 
@@ -1340,10 +1339,10 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
     >>> print(f"c0a = {r.values['c0a']:.0f} +- {r.stderr['c0a']:.0f} N s/m (made with 2100)")
     c0a = 2106 +- 4 N s/m (made with 2100)
     """
-    initial, fixed = _renamed(start, initial, "start", "initial"), _renamed(fix, fixed, "fix", "fixed")
+    initial, fixed = renamed(start, initial, "start", "initial"), renamed(fix, fixed, "fix", "fixed")
     wall = time.perf_counter()
     _check_model(model)
-    sets = _datasets(datasets)
+    sets = as_datasets(datasets)
     max_step = positive_number("max_step", max_step, "s")
     starts = positive_integer("starts", starts)
     if starts > MAX_STARTS:
@@ -1588,14 +1587,6 @@ def _check_model(model) -> None:
         raise BadInput(f"unknown model {model!r}; the catalogue has: {', '.join(catalogue())}")
 
 
-def _datasets(datasets) -> list:
-    sets = [datasets] if isinstance(datasets, Dataset) else (
-        list(datasets) if isinstance(datasets, (list, tuple)) else None)
-    if not sets or not all(isinstance(d, Dataset) for d in sets):
-        raise BadType("datasets must be a Dataset or a non-empty list of them (mrsuspension.datasets.read(...))")
-    return sets
-
-
 def _skip(skip) -> float:
     from .checks import is_number
     if not is_number(skip) or not (math.isfinite(float(skip)) and float(skip) >= 0):
@@ -1611,16 +1602,6 @@ def _check_free_and_fix(fixed, free) -> None:
     both = sorted(set(free) & set(fixed or ()))
     if both:
         raise BadInput(f"{', '.join(both)}: both in fix and in free; name each parameter in one of them")
-
-
-def _renamed(value, old_value, name: str, old: str):
-    """``value``, or ``old_value`` given under the argument's former name."""
-    if old_value is None:
-        return value
-    if value is not None:
-        raise BadType(f"give {name}= only ({old}= is its former name)")
-    warnings.warn(f"{old}= is now {name}=", DeprecationWarning, stacklevel=3)
-    return old_value
 
 
 def _onto_bounds(theta, lower, upper, lbx, ubx) -> np.ndarray:
@@ -1772,7 +1753,7 @@ def predict(damper: Damper | str, datasets, *, skip: float = 0.0, max_step: floa
     """
     from .presets import as_damper
     damper = as_damper(damper)
-    sets = _datasets(datasets)
+    sets = as_datasets(datasets)
     max_step = positive_number("max_step", max_step, "s")
     skip = _skip(skip)
     for d in sets:

@@ -43,9 +43,9 @@ class Candidate:
     fixed: object = field(default=None, repr=False)
 
     def __post_init__(self):
-        from .fit import _renamed
-        self.start = _renamed(self.start, self.initial, "start", "initial")
-        self.fix = _renamed(self.fix, self.fixed, "fix", "fixed")
+        from .checks import renamed
+        self.start = renamed(self.start, self.initial, "start", "initial")
+        self.fix = renamed(self.fix, self.fixed, "fix", "fixed")
         self.initial = self.fixed = None
 
 
@@ -268,8 +268,9 @@ def held_out_in_time(model: str, datasets, fraction: float = 0.7, **fit_argument
         The fitted damper on the whole tests, its NRMSE over each test's
         rest only (``prediction.nrmse``, :attr:`Prediction.median_nrmse`).
     """
-    from .fit import Prediction, _datasets, fit, predict
-    sets = _datasets(datasets)
+    from .datasets import as_datasets
+    from .fit import Prediction, fit, predict
+    sets = as_datasets(datasets)
     parts = [d.split(fraction) for d in sets]
     result = fit(model, [first for first, _ in parts], **fit_arguments)
     forces, scores = [], {}

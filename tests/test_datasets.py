@@ -115,7 +115,7 @@ def test_sine_tests_folder_errors(tmp_path, monkeypatch):
         ds.sine_tests(tmp_path)
     with pytest.raises(DatasetError, match="no such folder"):
         ds.sine_tests(tmp_path / "absent")
-    monkeypatch.setattr(ds, "_SINE_FOLDER", Path("no") / "such" / "folder")
+    monkeypatch.setattr(ds, "SINE_FOLDER", Path("no") / "such" / "folder")
     with pytest.raises(DatasetError, match="not there.*pass folder="):
         ds.sine_tests()
 
