@@ -25,6 +25,7 @@ from pathlib import Path
 
 from . import __version__
 from .checks import BadInput
+from .interrupt import SIGNALLED, check
 
 __all__ = ["main"]
 
@@ -812,8 +813,9 @@ def _show_warnings(caught, cmd: str = "") -> None:
         print(f"warning: {text}", file=sys.stderr)
 
 
-#: The signal that stopped the run (SIGINT or SIGTERM), or None.
-_SIGNALLED = {"signal": None}
+#: The signal that stopped the run (SIGINT or SIGTERM), or None: shared with
+#: the library's long loops (:mod:`mrsuspension.interrupt`).
+_SIGNALLED = SIGNALLED
 
 
 def _interrupt_in(exc: BaseException) -> bool:
@@ -855,9 +857,7 @@ def _in_code_from_text(frame) -> bool:
     return False  # not below main: raise as usual
 
 
-def _stop_if_signalled() -> None:
-    if _SIGNALLED["signal"] is not None:
-        raise KeyboardInterrupt
+_stop_if_signalled = check
 
 
 def _interrupted(cmd: str) -> int:

@@ -117,10 +117,10 @@ def dominated(values: np.ndarray) -> np.ndarray:
 
 def _point(task) -> dict:
     """One tuning of a front; what the front keeps of it (picklable)."""
-    from .. import cli
+    from ..interrupt import check
     from . import tuning
-    tuning._STOP = cli._stop_if_signalled  # a signal ends a worker's tuning at its next evaluation
-    cli._stop_if_signalled()
+    tuning._STOP = check  # a signal ends a worker's tuning at its next evaluation
+    check()
     ctrl = task["controller"]
     if isinstance(ctrl, str):
         from .tuning import _resolve
@@ -133,7 +133,7 @@ def _point(task) -> dict:
     r = tune(task["car"], task["damper"], ctrl, task["roads"], task["objective"], constraints=cons or None,
              parameters=task["parameters"], equal=[task["bound"]] if task["level"] is not None else (),
              **task["options"])
-    cli._stop_if_signalled()
+    check()
     d = r.to_dict()
     runs = [p["tuned_exact"] for p in r.per_road]
     values = {k: float(np.mean([m[k] for m in runs])) for k in TUNABLE_METRICS}

@@ -1101,7 +1101,7 @@ def run(args) -> int:
     import json
     import sys
 
-    from ..cli import _stop_if_signalled
+    from ..interrupt import check as _stop_if_signalled
     from ..fileio import check_outputs, outputs
     from ..presets import load_damper, load_vehicle
     from ..roads import road as road_by_name
@@ -1187,7 +1187,7 @@ def _run_front(args, car, damper, roads, pair, points, params, paths, report_dir
     import json
     import sys
 
-    from ..cli import _stop_if_signalled
+    from ..interrupt import check as _stop_if_signalled
     from ..fileio import outputs
     from .front import fronts, plot_fronts
 
