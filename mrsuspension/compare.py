@@ -192,7 +192,8 @@ def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: floa
     if not sep or system not in systems or layer not in DAMPER_LAWS or layer == "active":
         raise BadInput(f"unknown controller {name!r}: give passive, mr-constant, active-lqr, "
                          f"{', '.join(_NMPC_NAMES)} or SYSTEM+DAMPER with SYSTEM one of {', '.join(systems)} and DAMPER "
-                         f"one of {', '.join(k for k in DAMPER_LAWS if k != 'active')}")
+                         f"one of {', '.join(k for k in DAMPER_LAWS if k != 'active')} (with {ESTIMATED_SUFFIX} after "
+                         f"it: on a Kalman filter's estimates)")
     if check_only:
         return None, None
     if system == "lqr":
