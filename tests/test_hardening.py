@@ -142,6 +142,9 @@ class _Pool:
     def map(self, fn, tasks):
         return map(fn, tasks)
 
+    def shutdown(self, wait=True, cancel_futures=False):
+        pass
+
 
 def test_workers_are_capped_at_the_tasks_and_warned_above_the_cores(monkeypatch):
     monkeypatch.setattr(parallel, "ProcessPoolExecutor", _Pool)

@@ -260,8 +260,10 @@ def test_bad_model_arguments(car, passive, spencer_bump):
         ms.simulate(car, passive)
     with pytest.raises(ValueError, match="only with a QuarterCar"):
         ms.simulate(spencer_bump, passive, ms.flat())
+    with pytest.raises(ValueError, match="damper and a road"):
+        ms.simulate("thesis")  # a vehicle preset's name is a car: it still needs a damper and a road
     with pytest.raises(TypeError, match="QuarterCarModel"):
-        ms.simulate("thesis")
+        ms.simulate(3.0)
     with pytest.raises(ms.ParameterError, match="no_such"):
         ms.simulate(spencer_bump, duration=0.1, parameters={"no_such": 1.0})
 
