@@ -19,11 +19,13 @@ and, for the models with no shipped preset of their own, a preset fitted to the
 ``--write --presets-only`` writes the presets of the models given and leaves
 the results alone::
 
-    python identification/recipes/compare_models.py --models modified-bouc-wen-dahl/fd_b=0 --write --presets-only
+    python identification/recipes/compare_models.py --models modified-bouc-wen-dahl --write --presets-only
 
-A label ``model/variant`` is the model fitted another way (the friction
-variant with its level held independent of the current); it writes the
-model's preset where :data:`PRESETS` lists it.
+Every candidate is a catalogue model fitted on its defaults (what it holds,
+it declares, with its reason); a staged candidate frees its hard parameters
+in later stages, and its last stage is the defaults. A label
+``model/variant`` (none at present) would be the model fitted another way;
+it writes the model's preset where :data:`PRESETS` lists it.
 
 Starting values (SI, command in amperes) come from the data, not from the
 held-out group:
@@ -84,19 +86,28 @@ CANDIDATES = {
         # the command laws first, with the thinning held at its start; then the thinning too
         fix=["v_c", "m"], then=([],)),
     # the shear-thinning start with a small friction element (a quarter of the
-    # 0 A yield force), fitted first with its build-up stroke and current
-    # law held, the dashpot's thinning held too; then everything
+    # 0 A yield force): first with its build-up stroke, its current law and the
+    # dashpot's thinning held; then with the current law alone held; then
+    # everything. Freeing the current law with the rest at once, the 10 mm fit
+    # ran down a valley where the Bouc-Wen element turns rigid-plastic (gamma
+    # 8.2e6 m^-2, 800 times the converged fits', a pre-yield stroke of 20 um:
+    # z sits at its bound, so holding A no longer fixes the Bouc-Wen scale)
+    # and the friction takes the rounding: 400 iterations, not converged. From
+    # the fit with the law held (the model's default start is that fit) it
+    # converges in 16.
     "modified-bouc-wen-dahl": Candidate(
         "modified-bouc-wen-dahl",
         start={**SPENCER_A, "c0c": -78.75, "c1c": -66.375, "alpha_c": -15637.5, "v_c": 0.03, "m": 0.5,
                "fd_a": FA / 4, "fd_b": 0.0, "rho_d": K},
-        fix=["v_c", "m", "rho_d", "fd_b"], then=([],)),
-    # the same with the friction's level held independent of the current
-    "modified-bouc-wen-dahl/fd_b=0": Candidate(
-        "modified-bouc-wen-dahl",
+        fix=["v_c", "m", "rho_d", "fd_b"], then=(["fd_b"], [])),
+    # the shear-thinning start with a structure that breaks down at about the
+    # tests' mean speed (40-60 mm/s) and settles over a few cycles; the
+    # thinning and the structure's speed held in the first stage
+    "modified-bouc-wen-thixotropic": Candidate(
+        "modified-bouc-wen-thixotropic",
         start={**SPENCER_A, "c0c": -78.75, "c1c": -66.375, "alpha_c": -15637.5, "v_c": 0.03, "m": 0.5,
-               "fd_a": FA / 4, "fd_b": 0.0, "rho_d": K},
-        fix=["v_c", "m", "rho_d", "fd_b"], then=(["fd_b"],)),
+               "tau": 2.0, "v_s": 0.05},
+        fix=["v_c", "m", "v_s"], then=([],)),
     "dahl": Candidate("dahl", start={"rho": K, "fc_a": 161.0, "fc_b": 1219.0}),
     "modified-dahl": Candidate(
         "modified-dahl", start={"c0a": CA, "c0b": CB, "fc_a": FA, "fc_b": FB, "k0": K0, "sigma": K, "f0": 0.0,
@@ -121,10 +132,9 @@ CANDIDATES = {
 #: Models with no shipped preset of their own (the thesis prints no parameters
 #: for them, or none the models/ folder holds): their fits become presets, and
 #: so the starting values a fit of that model takes by default.
-#: A label ``model/variant`` writes the model's preset (the friction
-#: variant's: the fit with its level held independent of the current, the
-#: one whose 10 mm fit converged and the better held out).
-PRESETS = ("bouc-wen", "bingham-extended", "dahl", "modified-bouc-wen-shear-thinning", "modified-bouc-wen-dahl/fd_b=0",
+#: A label ``model/variant`` writes the model's preset.
+PRESETS = ("bouc-wen", "bingham-extended", "dahl", "modified-bouc-wen-shear-thinning", "modified-bouc-wen-dahl",
+           "modified-bouc-wen-thixotropic",
            "modified-dahl", "lugre",
            "modified-lugre-1", "modified-lugre-2",
            "modified-lugre-3")
