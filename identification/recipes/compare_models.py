@@ -100,14 +100,6 @@ CANDIDATES = {
         start={**SPENCER_A, "c0c": -78.75, "c1c": -66.375, "alpha_c": -15637.5, "v_c": 0.03, "m": 0.5,
                "fd_a": FA / 4, "fd_b": 0.0, "rho_d": K},
         fix=["v_c", "m", "rho_d", "fd_b"], then=(["fd_b"], [])),
-    # the shear-thinning start with a structure that breaks down at about the
-    # tests' mean speed (40-60 mm/s) and settles over a few cycles; the
-    # thinning and the structure's speed held in the first stage
-    "modified-bouc-wen-thixotropic": Candidate(
-        "modified-bouc-wen-thixotropic",
-        start={**SPENCER_A, "c0c": -78.75, "c1c": -66.375, "alpha_c": -15637.5, "v_c": 0.03, "m": 0.5,
-               "tau": 2.0, "v_s": 0.05},
-        fix=["v_c", "m", "v_s"], then=([],)),
     "dahl": Candidate("dahl", start={"rho": K, "fc_a": 161.0, "fc_b": 1219.0}),
     "modified-dahl": Candidate(
         "modified-dahl", start={"c0a": CA, "c0b": CB, "fc_a": FA, "fc_b": FB, "k0": K0, "sigma": K, "f0": 0.0,
@@ -134,7 +126,6 @@ CANDIDATES = {
 #: so the starting values a fit of that model takes by default.
 #: A label ``model/variant`` writes the model's preset.
 PRESETS = ("bouc-wen", "bingham-extended", "dahl", "modified-bouc-wen-shear-thinning", "modified-bouc-wen-dahl",
-           "modified-bouc-wen-thixotropic",
            "modified-dahl", "lugre",
            "modified-lugre-1", "modified-lugre-2",
            "modified-lugre-3")

@@ -15,9 +15,6 @@ catalogue name         class                                       thesis equati
 shear-thinning``                                                   command laws, thinning c0
 ``modified-bouc-wen-   :class:`~.boucwen.DahlBoucWen`              the above with Dahl
 dahl``                                                             friction (3.24) in parallel
-``modified-bouc-wen-   :class:`~.boucwen.ThixotropicBoucWen`       the shear-thinning variant,
-thixotropic``                                                      its dashpot thinning with a
-                                                                   structural state too
 ``dahl``               :class:`~.dahl.Dahl`                        3.24-3.25
 ``modified-dahl``      :class:`~.dahl.ModifiedDahl`                3.26-3.27
 ``lugre``              :class:`~.lugre.LuGre`                      3.28-3.31
@@ -52,7 +49,6 @@ CATALOGUE: dict[str, tuple[str, str]] = {
     "modified-bouc-wen": ("boucwen", "ModifiedBoucWen"),
     "modified-bouc-wen-shear-thinning": ("boucwen", "ShearThinningBoucWen"),
     "modified-bouc-wen-dahl": ("boucwen", "DahlBoucWen"),
-    "modified-bouc-wen-thixotropic": ("boucwen", "ThixotropicBoucWen"),
     "dahl": ("dahl", "Dahl"),
     "modified-dahl": ("dahl", "ModifiedDahl"),
     "lugre": ("lugre", "LuGre"),

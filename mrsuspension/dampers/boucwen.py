@@ -20,7 +20,7 @@ from ..parameters import ParameterError, ParameterSpec
 from .base import CommandSpec, Damper, DamperEquations, positive_abs, smooth_abs
 from .dahl import dahl_rate
 
-__all__ = ["BoucWen", "ModifiedBoucWen", "ShearThinningBoucWen", "DahlBoucWen", "ThixotropicBoucWen", "bouc_wen_rate", "z_bound"]
+__all__ = ["BoucWen", "ModifiedBoucWen", "ShearThinningBoucWen", "DahlBoucWen", "bouc_wen_rate", "z_bound"]
 
 INF = math.inf
 
@@ -207,15 +207,14 @@ class ModifiedBoucWen(Damper):
         if p["c0a"] + p["c1a"] <= 0:
             raise ParameterError(f"damper {self.name}: c0a + c1a must be positive (y' divides by c0 + c1)")
 
-    def _coefficients(self, p, uf, v, s):
-        """``alpha``, ``c0`` and ``c1`` at the filtered command ``uf``, the
-        stroke velocity ``v`` and the states ``s``: Spencer's linear laws
-        (eq. 3.18)."""
+    def _coefficients(self, p, uf, v):
+        """``alpha``, ``c0`` and ``c1`` at the filtered command ``uf`` and the
+        stroke velocity ``v``: Spencer's linear laws (eq. 3.18)."""
         return (p["alpha_a"] + p["alpha_b"] * uf, p["c0a"] + p["c0b"] * uf, p["c1a"] + p["c1b"] * uf)
 
     def equations(self, x, v, u, s, w, p):
         uf = s["u_filtered"]
-        alpha, c0, c1 = self._coefficients(p, uf, v, s)
+        alpha, c0, c1 = self._coefficients(p, uf, v)
         z, y = s["z"], s["y"]
         ydot = (alpha * z + c0 * v + p["k0"] * (x - y)) / (c0 + c1)
         vals = self.parameters.valuesdict()
@@ -327,7 +326,7 @@ class ShearThinningBoucWen(ModifiedBoucWen):
     def _law(p, name, u):
         return p[f"{name}a"] + p[f"{name}b"] * u + p[f"{name}c"] * u * u
 
-    def _coefficients(self, p, uf, v, s):
+    def _coefficients(self, p, uf, v):
         # Spencer's equations with these laws; only c0 depends on the velocity
         c0 = self._law(p, "c0", uf) * (1 + (v / p["v_c"]) ** 2) ** ((p["m"] - 1) / 2)
         return self._law(p, "alpha_", uf), c0, self._law(p, "c1", uf)
@@ -403,80 +402,3 @@ class DahlBoucWen(ShearThinningBoucWen):
     def rest_state(self, x, command):
         # the virgin friction state, as the Bouc-Wen z
         return {**super().rest_state(x, command), "zd": 0.0}
-
-
-class ThixotropicBoucWen(ShearThinningBoucWen):
-    """The shear-thinning modified Bouc-Wen damper whose high-velocity
-    dashpot also thins with the stroke's recent speed: a structural
-    (thixotropic) state of the MR fluid.
-
-    With the filtered command ``u`` and ``alpha, c0, c1`` as in
-    :class:`ShearThinningBoucWen`::
-
-        lam' = ((1 - lam) - lam |x'| / v_s) / tau      (structure, 0 < lam <= 1)
-        c0e  = lam c0 (1 + (x' / v_c)**2) ** ((m - 1) / 2)
-        y'   = (alpha z + c0e x' + k0 (x - y)) / (c0e + c1)
-        z'   = Bouc-Wen(z, x' - y')
-        F    = c1 y' + k1 (x - x0) + f0
-
-    ``lam`` is the share of the fluid's structure intact: 1 at rest, broken
-    down by flow at a rate ``|x'| / (v_s tau)`` and rebuilt at ``1 / tau``
-    (the kinetic equation of structural thixotropy models, Moore 1959, with
-    the stroke's speed for the shear rate). Over a steady test it settles
-    about ``1 / (1 + mean|x'| / v_s)``, so a faster test has a thinner
-    dashpot: where ``mean|x'| >> v_s`` the dashpot's force at a given phase of
-    the stroke no longer grows with the test's speed.
-
-    Why: on the measured sine tests (``identification/``) the force averaged
-    over both branches, as a function of ``x' / max|x'|``, is the same in the
-    10 mm / 1 Hz and 5 mm / 3 Hz groups within 1-4 % at 0-0.75 A, where as a
-    function of ``x'`` the 5 mm tests are 9-23 % lower at the same speed: the
-    force follows the speed relative to the test's, which no memoryless
-    dashpot gives. ``tau -> 0`` with ``v_s -> inf`` is
-    :class:`ShearThinningBoucWen`.
-
-    Physics: ``lam`` stays in ``(0, 1]`` from the rest state (at ``lam = 1``
-    its rate is ``-|x'| / (v_s tau) <= 0``, at ``lam = 0`` it is ``1 / tau``),
-    so ``c0e`` lies between 0 and the shear-thinning model's, ``c0e + c1 > 0``
-    and the dashpots dissipate. The thixotropy changes no force at rest.
-
-    A default fit holds ``A``, ``x0``, ``n`` and (on constant-command tests)
-    ``eta`` for the shear-thinning model's reasons, and ``tau``: on tests of
-    steady amplitude the structure sits at its settled level, which only
-    ``v_s`` sets; ``tau`` shows only while a test's amplitude changes (its
-    ramps), too little to fit (freed, it trades against ``v_s``). Its default
-    2 s is several cycles of the slowest test; free it with ``free=``.
-
-    States: ``z`` [m], ``y`` [m], ``u_filtered`` [command unit], ``lam`` [-].
-    """
-
-    model = "modified-bouc-wen-thixotropic"
-    title = "Modified Bouc-Wen, quadratic command laws, shear-thinning and thixotropic dashpot"
-    reference = (ShearThinningBoucWen.reference + "; structural kinetics after Moore, Trans. Brit. Ceram. Soc. "
-                 "58 1959 (thixotropy), as reviewed by Mewis and Wagner, Adv. Colloid Interface Sci. 147-148 2009")
-    parameter_specs = (
-        *ShearThinningBoucWen.parameter_specs,
-        ParameterSpec("tau", "s", "time constant of the fluid structure's build-up and breakdown", min=1e-3,
-                      default=2.0),
-        ParameterSpec("v_s", "m/s", "stroke speed at which flow breaks the structure as fast as it rebuilds",
-                      min=1e-4, default=0.05),
-    )
-    states = (*ShearThinningBoucWen.states,
-              Variable("lam", "", "intact share of the fluid's structure, 0 < lam <= 1"))
-    fit_holds = {**ShearThinningBoucWen.fit_holds,
-                 "tau": "the structure's time constant: on tests of steady amplitude the structure sits at its "
-                        "settled level, set by v_s alone, and tau shows only in the ramps; free it with free="}
-
-    def equations(self, x, v, u, s, w, p):
-        eq = super().equations(x, v, u, s, w, p)
-        lam = s["lam"]
-        rate = ((1 - lam) - lam * smooth_abs(v, self.smoothing) / p["v_s"]) / p["tau"]
-        return DamperEquations(force=eq.force, rates=[*eq.rates, rate], residuals=eq.residuals)
-
-    def _coefficients(self, p, uf, v, s):
-        alpha, c0, c1 = super()._coefficients(p, uf, v, s)
-        return alpha, s["lam"] * c0, c1
-
-    def rest_state(self, x, command):
-        # at rest the structure is whole
-        return {**super().rest_state(x, command), "lam": 1.0}
