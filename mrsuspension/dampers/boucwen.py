@@ -361,19 +361,32 @@ class DahlBoucWen(ShearThinningBoucWen):
 
     Measured on the shipped sine tests (``identification/results/``: fitted
     to the 10 mm / 1 Hz group and predicting the 5 mm / 3 Hz one, and the
-    reverse): the friction element does not lower the held-out error. The
-    fits give it little of the force: ``fd_a`` 26 N at 10 mm and 0 at 5 mm
-    with ``fd_b`` held at 0 (held-out median 8.1 %, max 16.4 %, against the
-    shear-thinning model's 8.1 % and 16.7 %); with ``fd_b`` free, 16 N +
-    363 N/A and 7 N + 239 N/A (8.7 %, 16.3 %; the 10 mm fit had not
-    converged after 400 iterations). The shear-thinning dashpot fitted to
-    these tests (flow index 0.14-0.34 above 9-10 mm/s) is already nearly
-    rate-independent, a friction force in all but name. The shipped preset
-    ``sine-tests-modified-bouc-wen-dahl`` is the fit with ``fd_b`` held.
-    A default fit of all ten tests from it (``mrsuspension identify ...
-    --model modified-bouc-wen-dahl``) converges in 25 iterations (127 s
-    under a load of 5) with ``fd_a`` 28 N, ``fd_b`` 289 N/A, ``rho_d`` 4590
-    1/m, NRMSE 7.7 % over the ten.
+    reverse, each fit on these defaults): the friction element does not
+    lower the held-out error (median 8.8 %, worst 18.5 %, against the
+    shear-thinning model's 7.9 % and 18.6 %). The fits give it 29 N + 145 N/A
+    built up over 26 um (10 mm) and 22 N + 248 N/A over 140 um (5 mm): a
+    second, faster copy of the Bouc-Wen element's rate-independent force.
+
+    Why a fit can run away, and how the comparison avoids it: freeing the
+    friction's current law together with its build-up stroke and the
+    dashpot's thinning, from a start where the friction is independent of
+    the current, the 10 mm fit ran down a valley where the Bouc-Wen element
+    turns rigid-plastic (``gamma`` 8.2e6 m^-2, 800 times the converged fits',
+    a pre-yield stroke of 20 um) while the friction takes over the rounding
+    after each reversal. There ``z`` sits at its bound, so holding ``A`` no
+    longer fixes the Bouc-Wen scale: ``alpha``, ``gamma`` and ``beta`` move
+    together along a direction of relative singular value 1.8e-5, just above
+    what the fit holds as flat, and the fit crept along it to its iteration
+    limit. Fitted first with ``fd_b`` held, then from that fit with
+    everything the defaults free (the model's default start, the preset
+    ``sine-tests-modified-bouc-wen-dahl``, is such a fit), it converges:
+    on the 10 mm tests in 16 iterations from the ``fd_b``-held optimum.
+
+    A slow second element was tried too (``rho_d`` held at 200 1/m, a 5 mm
+    build-up, so that a test's force would depend on its stroke): the fits
+    gave it 0-14 N, and held out it was worse (worst 18.4 % against 16.7 %
+    on the fit before). A slow element at constant amplitude looks like a
+    spring, and these tests want none (``k1`` ends at its bound 0).
 
     States: ``z`` [m], ``y`` [m], ``u_filtered`` [command unit], ``zd`` [-].
     """
