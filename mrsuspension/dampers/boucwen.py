@@ -378,15 +378,20 @@ class DahlBoucWen(ShearThinningBoucWen):
     together along a direction of relative singular value 1.8e-5, just above
     what the fit holds as flat, and the fit crept along it to its iteration
     limit. Fitted first with ``fd_b`` held, then from that fit with
-    everything the defaults free (the model's default start, the preset
-    ``sine-tests-modified-bouc-wen-dahl``, is such a fit), it converges:
-    on the 10 mm tests in 16 iterations from the ``fd_b``-held optimum.
+    everything the defaults free, it converges (117 iterations in all on
+    the 10 mm tests; the last stage alone, from the ``fd_b``-held optimum,
+    took 16). The preset ``sine-tests-modified-bouc-wen-dahl``, the model's
+    default start, is the 10 mm fit made so.
 
-    A slow second element was tried too (``rho_d`` held at 200 1/m, a 5 mm
-    build-up, so that a test's force would depend on its stroke): the fits
-    gave it 0-14 N, and held out it was worse (worst 18.4 % against 16.7 %
-    on the fit before). A slow element at constant amplitude looks like a
-    spring, and these tests want none (``k1`` ends at its bound 0).
+    A slow element was tried too, fitted and scored the same way, so that a
+    test's force would depend on its stroke: ``rho_d`` held at 200 1/m (a
+    5 mm build-up) left the friction 0-14 N (held out: median 7.9 %, worst
+    18.4 %); ``rho_d`` free below 1000 1/m went to that bound (8.0 %,
+    16.7 %). Neither is clearly better than the shear-thinning model beside
+    it (the worst test moves by two points between optima of one model: the
+    shear-thinning model's was 16.7 % at the optimum an earlier fit found):
+    at constant amplitude a slow element acts as a spring, and these tests
+    want none (``k1`` ends at its bound 0).
 
     States: ``z`` [m], ``y`` [m], ``u_filtered`` [command unit], ``zd`` [-].
     """
