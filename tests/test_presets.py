@@ -45,15 +45,11 @@ def _preset_of_each_model() -> dict:
     return found
 
 
-def _parameter_lines(text: str) -> dict:
-    """``{name: line}`` of the one-line entries of a preset's [parameters] table."""
-    out = {}
-    for ln in text.split("\n[parameters]\n", 1)[1].splitlines():
-        if ln.startswith("["):
-            break  # the next table
-        if "=" in ln and not ln.lstrip().startswith("#"):
-            out[ln.split("=", 1)[0].strip()] = ln
-    return out
+def _parameters_of(text: str) -> dict:
+    """The [parameters] table of a preset's text, as TOML reads it (inline
+    entries or one sub-table each: the loader takes both)."""
+    import tomllib
+    return tomllib.loads(text)["parameters"]
 
 
 def _model_parameters():
@@ -66,10 +62,13 @@ def _model_parameters():
 def test_a_damper_preset_missing_any_parameter_is_refused(tmp_path, model, name, has_default):
     """Every catalogue model, every parameter, with a library default (fc_b
     of a Bingham damper, which loaded as 0) or without."""
-    text = _preset_of_each_model()[model].read_text()
-    line = _parameter_lines(text)[name]
+    import tomllib
+
+    import tomli_w
+    doc = tomllib.loads(_preset_of_each_model()[model].read_text())
+    del doc["parameters"][name]
     f = tmp_path / "incomplete.toml"
-    f.write_text(text.replace("\n" + line + "\n", "\n", 1))
+    f.write_text(tomli_w.dumps(doc))
     with pytest.raises(PresetError) as info:
         load_damper(f)
     message = str(info.value)
@@ -82,7 +81,7 @@ def test_every_shipped_damper_preset_gives_every_parameter():
     from mrsuspension.dampers import damper_class
     for p in list_presets():
         if p.kind == "damper":
-            given = set(_parameter_lines(p.path.read_text()))
+            given = set(_parameters_of(p.path.read_text()))
             assert given == {s.name for s in damper_class(p.model).parameter_specs}, p.path
 
 
