@@ -576,7 +576,7 @@ class TuneResult:
         """A few lines: parameters, objective, constraints, cost."""
         o = self.objective
         lines = [f"{self.name}: {o['metric']} {o['initial']:.5g} -> {o['tuned_exact']:.5g} (exact law; "
-                 f"optimiser's value {o['tuned']:.5g}), {self.status}"]
+                 f"optimiser's value {o['tuned']:.5g})", f"  Ipopt: {self.status}"]
         for n, p in self.parameters.items():
             lines.append(f"  {n} = {p['tuned']:.6g} {p['unit']} (from {p['initial']:.6g}; range "
                          f"{p['min']:g} to {p['max']:g})")
