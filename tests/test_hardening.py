@@ -383,16 +383,22 @@ sys.exit(cli.main(["controllers"]))
 """
 
 
+def _run_as_main(folder, package: str, source: str):
+    """``python -m package`` of a package whose ``__main__`` is ``source``,
+    with the project importable: the finished process."""
+    (folder / package).mkdir()
+    (folder / package / "__main__.py").write_text(source)
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-m", package], cwd=folder, env=env, capture_output=True, text=True,
+                          timeout=120)
+
+
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_inside_code_compiled_from_text_ends_with_the_signals_status(tmp_path, sig, code):
     """A KeyboardInterrupt leaving code that exec compiled from text makes
     ``python -m`` end by SIGINT (status -2) even when caught and turned into
     130 (the flaky thesis run): there the signal is recorded, not raised."""
-    (tmp_path / "signal_in_text").mkdir()
-    (tmp_path / "signal_in_text" / "__main__.py").write_text(_SIGNAL_IN_TEXT.format(sig=sig.name))
-    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    p = subprocess.run([sys.executable, "-m", "signal_in_text"], cwd=tmp_path, env=env, capture_output=True,
-                       text=True, timeout=120)
+    p = _run_as_main(tmp_path, "signal_in_text", _SIGNAL_IN_TEXT.format(sig=sig.name))
     assert p.returncode == code, (p.returncode, p.stderr)
     assert "the text ran to its end" in p.stderr and "no file written" in p.stderr, p.stderr
     assert "Traceback" not in p.stderr, p.stderr
@@ -426,14 +432,11 @@ def test_a_signal_inside_a_finaliser_ends_the_run_without_noise(tmp_path, sig, c
     """A signal that lands in a finaliser cannot raise there; the run still
     ends at its next check, with the signal's status and no "Exception
     ignored" traceback."""
-    (tmp_path / "signal_in_finaliser").mkdir()
-    (tmp_path / "signal_in_finaliser" / "__main__.py").write_text(_SIGNAL_IN_FINALISER.format(sig=sig.name))
-    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    p = subprocess.run([sys.executable, "-m", "signal_in_finaliser"], cwd=tmp_path, env=env, capture_output=True,
-                       text=True, timeout=120)
+    p = _run_as_main(tmp_path, "signal_in_finaliser", _SIGNAL_IN_FINALISER.format(sig=sig.name))
     assert p.returncode == code, (p.returncode, p.stderr)
     assert "the run went on after the finaliser" in p.stderr and "no file written" in p.stderr, p.stderr
     assert "Traceback" not in p.stderr and "Exception ignored" not in p.stderr, p.stderr
+
 
 # --- property: each input runs or is refused before work with a message --------------------
 
