@@ -74,7 +74,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 import mrsuspension as ms
-from mrsuspension.control.closed_loop import closed_loop
+from mrsuspension.control.feedback import closed_loop
 from mrsuspension.control.laws import controller
 
 
@@ -192,8 +192,8 @@ def _roads():
 
 def accuracy(substeps=(1, 2, 4, 8), scipy_seconds=0.0) -> None:
     """The default fixed step against a tight reference, per default controller of compare."""
-    import mrsuspension.control.closed_loop as loop_module
-    from mrsuspension.compare import DEFAULT_CONTROLLERS, controller_by_name
+    import mrsuspension.control.feedback as loop_module
+    from mrsuspension.control.comparison import DEFAULT_CONTROLLERS, controller_by_name
     from mrsuspension.dampers import damper as make_damper
     worst: dict = {}
     for setting, (car, damper) in _settings().items():
@@ -253,7 +253,7 @@ def scipy_check(seconds: float) -> None:
     sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
     from reference import closed_loop_scipy
 
-    from mrsuspension.compare import controller_by_name
+    from mrsuspension.control.comparison import controller_by_name
     from mrsuspension.control.linear import lqr
     for setting, (car, damper) in _settings().items():
         for road_name, (road, _) in _roads().items():
@@ -278,7 +278,7 @@ STAGES = ("before", "+block", "+road", "+lu")
 def _stage(name: str):
     """Set the closed loop's module to ``name`` of :data:`STAGES` (each stage
     keeps the changes before it); returns a function that restores it."""
-    import mrsuspension.control.closed_loop as cl
+    import mrsuspension.control.feedback as cl
     from mrsuspension.roads import SumOfSines
     saved = (cl.native_available, cl._call, cl._FixedLoop._block_nodes, cl._NEWTON_STEPS,
              SumOfSines.sample_uniform, cl._GRAPHS)

@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 
 import mrsuspension as ms
-from mrsuspension.compare import controller_by_name
+from mrsuspension.control.comparison import controller_by_name
 from mrsuspension.control import export as ex
-from mrsuspension.control.closed_loop import closed_loop
+from mrsuspension.control.feedback import closed_loop
 
 CONTROLLERS = ("skyhook+sfm", "modified-skyhook+hsf", "lqr+sfm", "mpc+sfm")
 BUDGET = 10e-6  # s per step, the skyhook family on an MCU

@@ -12,7 +12,7 @@ squares.
 
 Compares, in one process:
 
-* ours: ``mrsuspension.fit.fit('modified-bouc-wen', tests, start='spencer1997',
+* ours: ``mrsuspension.identify.fitting.fit('modified-bouc-wen', tests, start='spencer1997',
   skip=1.5, fix=['A', 'n', 'x0', 'eta'])``: Ipopt with the exact gradient
   and the Gauss-Newton Hessian, the residual's Jacobian from forward
   sensitivities through a compiled CasADi simulation (the tests on threads).
@@ -67,10 +67,10 @@ import time
 import numpy as np
 from scipy.optimize import least_squares
 
-from mrsuspension import fit as mfit
-from mrsuspension.datasets import sine_tests
-from mrsuspension.integrate import SDIRK_GAMMA
-from mrsuspension.parameters import ParameterError
+from mrsuspension.identify import fitting as mfit
+from mrsuspension.identify.data import sine_tests
+from mrsuspension.simulation.stepper import SDIRK_GAMMA
+from mrsuspension.model.parameters import ParameterError
 
 MODEL = "modified-bouc-wen"
 SKIP = 1.5

@@ -106,9 +106,9 @@ NMPC_MEDIAN, NMPC_P90, NMPC_RATIO = 1e-3, 2e-3, 20.0
 
 def nmpc_timings() -> list:
     """The nonlinear MPC's per-step times: RTI against Ipopt on the same states."""
-    from mrsuspension.control.closed_loop import closed_loop as run_loop
+    from mrsuspension.control.feedback import closed_loop as run_loop
     from mrsuspension.control.nmpc import nmpc, nmpc_controller
-    from mrsuspension.compare import controller_by_name
+    from mrsuspension.control.comparison import controller_by_name
     car, damper = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
     road = ms.iso8608("C", 20.0, seed=1)
     t0 = time.perf_counter()
@@ -197,7 +197,7 @@ def nmpc_timings() -> list:
 
 def pays(seeds: int = 5) -> None:
     """The nonlinear MPC against the linear MPC, clipped LQR and skyhook, all with the MR damper."""
-    from mrsuspension.compare import compare
+    from mrsuspension.control.comparison import compare
     car, damper = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
     names = ["nmpc", "nmpc-predicted", "nmpc-ekf", "mpc+sfm", "lqr+sfm", "skyhook+sfm"]
     t0 = time.perf_counter()

@@ -21,7 +21,7 @@ import sys
 import time
 
 import mrsuspension as ms
-from mrsuspension.compare import compare
+from mrsuspension.control.comparison import compare
 
 CONTROLLERS = ["passive", "skyhook+sfm", "modified-skyhook+sfm", "groundhook+hsf", "hybrid+sfm"]
 

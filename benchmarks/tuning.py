@@ -36,7 +36,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 import mrsuspension as ms
-from mrsuspension.control.closed_loop import closed_loop
+from mrsuspension.control.feedback import closed_loop
 from mrsuspension.control.laws import TUNING_RANGES, controller
 from mrsuspension.control.tuning import tune
 

@@ -23,8 +23,8 @@ __all__ = ["MRSuspensionError", "BadInput", "BadType", "is_number", "finite_numb
 class MRSuspensionError(Exception):
     """The base of every error the library raises on purpose: refused input
     (:class:`BadInput`, a ``ValueError``), a failed solver
-    (:class:`~mrsuspension.integrate.SimulationError`,
-    :class:`~mrsuspension.fit.FitError`, :class:`~mrsuspension.control.mpc.MPCError`,
+    (:class:`~mrsuspension.simulation.stepper.SimulationError`,
+    :class:`~mrsuspension.identify.fitting.FitError`, :class:`~mrsuspension.control.mpc.MPCError`,
     each a ``RuntimeError``). ``except MRSuspensionError`` tells them from
     a bug, which raises anything else."""
 

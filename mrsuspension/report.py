@@ -1,6 +1,6 @@
 """A controller comparison as a report folder: Markdown, JSON and figures.
 
-:func:`write_report` writes what :func:`~mrsuspension.compare.compare`
+:func:`write_report` writes what :func:`~mrsuspension.control.comparison.compare`
 returns (best run with ``traces=True``) into a folder, for
 ``mrsuspension compare --report DIR``:
 
@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .compare import TABLE_METRICS, Comparison, Run
+from .control.comparison import TABLE_METRICS, Comparison, Run
 from .fileio import OutputPathError, check_output, outputs
 from .plotting import figure_bytes
 
@@ -147,7 +147,7 @@ def write_report(comparison: Comparison, directory, *, title: str | None = None,
     Parameters
     ----------
     comparison : Comparison
-        From :func:`~mrsuspension.compare.compare`; with ``traces=True`` the
+        From :func:`~mrsuspension.control.comparison.compare`; with ``traces=True`` the
         report has the time responses and commands too.
     directory : str or os.PathLike
         The folder; created (with missing parents) if missing.
@@ -181,7 +181,7 @@ def write_report(comparison: Comparison, directory, *, title: str | None = None,
         A report file exists and ``overwrite`` is false. Nothing is written.
     """
     if not isinstance(comparison, Comparison):
-        raise TypeError(f"comparison must be a Comparison (from mrsuspension.compare.compare), "
+        raise TypeError(f"comparison must be a Comparison (from mrsuspension.control.comparison.compare), "
                         f"got {type(comparison).__name__}")
     if not comparison.runs:
         raise ValueError("comparison has no runs: nothing to report")
@@ -621,7 +621,7 @@ def _commands(runs: list[Run], colours):
 
 
 def _relative_metrics(comparison: Comparison):
-    from .compare import _NO_CHANGE
+    from .control.comparison import _NO_CHANGE
     metrics = [m for m in TABLE_METRICS if m not in _NO_CHANGE]
     families = _families(comparison)
     names = [n for n in _names(comparison) if n != "passive"]

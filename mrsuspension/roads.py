@@ -5,7 +5,7 @@ tyre as a function of time [s]. It is made of smooth *pieces* between
 *breakpoints* (the bump's start and end, the step's instant): the simulator
 integrates piece by piece so IDAS never sees a kink or a jump, and applies
 the physics of a jump in ``z_r`` at the breakpoint (see
-:meth:`mrsuspension.vehicle.QuarterCarModel.jump`).
+:meth:`mrsuspension.model.vehicle.QuarterCarModel.jump`).
 
 The same road evaluates numerically (``road(t)``, numpy arrays) and
 symbolically (``road.symbolic(t)``, CasADi), so controllers and optimisers

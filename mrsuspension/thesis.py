@@ -17,7 +17,7 @@ thesis car (Table 3-1), the thesis's roads (section 4.2), its constant
 1.5 V, its modified skyhook (``C_sky`` = 5000 N s/m, ``alpha`` = 0.5) and its
 SFM (both as it set it, 12 V, and within the damper's identified 0-2.25 V),
 computes the three tables with the library's metrics
-(:mod:`mrsuspension.metrics`) and puts each value beside the thesis's, with
+(:mod:`mrsuspension.simulation.metrics`) and puts each value beside the thesis's, with
 one sentence saying why they differ where they do. Nothing is tuned toward
 the thesis's numbers. The random road is run over several seeds (five by
 default): its column is the mean of each seed's paired decrease with its
@@ -63,17 +63,17 @@ import numpy as np
 
 from . import __version__
 from .checks import BadInput, BadType, bounded_integer, finite_number, positive_number, refuse_memory
-from .compare import interval
-from .control.closed_loop import DEFAULT_PERIOD, MAX_PERIODS, closed_loop, estimate_memory
+from .control.comparison import interval
+from .control.feedback import DEFAULT_PERIOD, MAX_PERIODS, closed_loop, estimate_memory
 from .control.laws import constant, controller, modified_skyhook, no_force, sfm, sfm_thesis
 from .fileio import OutputPathError, check_outputs, outputs
-from .loops import loop
-from .metrics import settling_time, transient_reference
+from .simulation.hysteresis import loop
+from .simulation.metrics import settling_time, transient_reference
 from .plotting import figure_bytes
-from .presets import list_presets, load_damper, load_vehicle
+from .model.presets import list_presets, load_damper, load_vehicle
 from .roads import Road, bump, random_road, step
-from .simulation import simulate
-from .vehicle import QuarterCar
+from .simulation.simulator import simulate
+from .model.vehicle import QuarterCar
 
 __all__ = ["reproduce", "run", "check_directory", "ThesisReport", "Table", "Row", "Cell", "ThesisModel",
            "MissingModel", "THESIS", "THESIS_MODELS", "FIGURES", "OUTPUT_FILES", "DEFAULT_DURATION",
@@ -623,11 +623,11 @@ def reproduce(*, car: QuarterCar | None = None, duration: float | None = None,
     In memory, no files. The runs: each thesis model with a preset at a
     constant 1.5 V and the passive car on the bump and the step
     (:func:`~mrsuspension.simulate`); each model's force-velocity loop at
-    1.5 V and at :data:`LOOP_COMMANDS` (:func:`~mrsuspension.loops.loop`);
+    1.5 V and at :data:`LOOP_COMMANDS` (:func:`~mrsuspension.simulation.hysteresis.loop`);
     the modified Bouc-Wen damper under modified skyhook with SFM at 12 V
     (the thesis's setting) and at 2.25 V (the damper's range), and the
     passive car, on the bump, the step and ``seeds`` random roads
-    (:func:`~mrsuspension.control.closed_loop.closed_loop`).
+    (:func:`~mrsuspension.control.feedback.closed_loop`).
 
     Parameters
     ----------

@@ -65,8 +65,10 @@ def no_work(monkeypatch):
     refusal under it proves the check came before the work."""
     import casadi
 
-    from mrsuspension import compare, simulation, thesis
-    from mrsuspension.vehicle import QuarterCarModel
+    from mrsuspension import thesis
+    from mrsuspension.control import comparison as compare
+    from mrsuspension.simulation.simulator import simulator as simulation
+    from mrsuspension.model.vehicle import QuarterCarModel
 
     def boom(*args, **kwargs):
         raise AssertionError("work started before the input was checked")

@@ -38,13 +38,13 @@ from hypothesis import strategies as st
 
 import mrsuspension as ms
 from mrsuspension.cli import main
-from mrsuspension.integrate import SimulationError
-from mrsuspension.loops import Loop, loop, loops
-from mrsuspension.parameters import ParameterError
+from mrsuspension.simulation.stepper import SimulationError
+from mrsuspension.simulation.hysteresis import Loop, loop, loops
+from mrsuspension.model.parameters import ParameterError
 from mrsuspension.roads import check_road_step, sampled
-from mrsuspension.vehicle import QuarterCarModel
+from mrsuspension.model.vehicle import QuarterCarModel
 
-from mrsuspension import simulation as sim_module
+from mrsuspension.simulation.simulator import simulator as sim_module
 
 from conftest import MACHINE  # what available_memory says where a test needs a known machine
 
@@ -229,7 +229,7 @@ def test_a_nan_tolerance_does_not_hang_a_real_loop(spencer):
 
 
 @pytest.mark.parametrize("code, expect", [
-    ("from mrsuspension.loops import loop\n"
+    ("from mrsuspension.simulation.hysteresis import loop\n"
      "try:\n"
      "    loop('spencer1997', frequency=5e-324, cycles=2, points_per_cycle=20)\n"
      "except ValueError as exc:\n"

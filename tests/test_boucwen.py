@@ -6,7 +6,7 @@ in plain numpy, from the equations in the module docstring (Spencer et al.
 smooth forms the library documents (``|q| -> q tanh(q / eps)``,
 ``|z| -> sqrt(z**2 + eps_z**2)`` with ``eps_z = 1e-6 * z_bound``) and the
 same smoothing, initial state (virgin ``z = 0``, relaxed ``y = x(0) = 0``,
-filter at the command) and sample times as :func:`mrsuspension.loops.loop`.
+filter at the command) and sample times as :func:`mrsuspension.simulation.hysteresis.loop`.
 They are integrated with scipy's LSODA at tolerances two orders tighter
 than the library's IDAS run.
 """
@@ -22,8 +22,8 @@ from scipy.integrate import solve_ivp
 import mrsuspension as ms
 from mrsuspension.dampers.base import CommandSpec
 from mrsuspension.dampers.boucwen import BoucWen, ModifiedBoucWen
-from mrsuspension.loops import loop
-from mrsuspension.parameters import ParameterError
+from mrsuspension.simulation.hysteresis import loop
+from mrsuspension.model.parameters import ParameterError
 from reference import library_and_scipy_over_bump
 
 AMPLITUDE = 0.015  # m, Spencer's 1.5 cm test stroke
@@ -376,7 +376,7 @@ def test_n_below_one_rejected():
 
 
 def test_bad_preset_names_file_and_key(tmp_path):
-    src = (ms.presets.models_dir() / "dampers" / "spencer1997.toml").read_text()
+    src = (ms.model.presets.models_dir() / "dampers" / "spencer1997.toml").read_text()
     bad = tmp_path / "bad.toml"
     bad.write_text(src.replace('c0a = { value = 2100.0', 'c0a = { value = -2100.0'))
     with pytest.raises(ms.PresetError, match="c0a") as info:
@@ -624,8 +624,8 @@ def test_friction_variant_fits_a_random_excitation_test_from_its_default_start()
     field values: a default fit from that preset frees eta (the command
     varies) and the three friction parameters, converges, and lands within
     four standard errors of the values that made the data."""
-    from mrsuspension.datasets import random_test
-    from mrsuspension.fit import fit
+    from mrsuspension.identify.data import random_test
+    from mrsuspension.identify.fitting import fit
     start = ms.load_damper("sine-tests-modified-bouc-wen-dahl")
     p = start.parameters.valuesdict()
     true = start.with_values(eta=120.0, fd_a=1.3 * p["fd_a"] + 10.0, fd_b=0.8 * p["fd_b"] + 20.0,

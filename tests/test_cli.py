@@ -55,7 +55,7 @@ def test_loops_json_contract(in_tmp):
     data = json.loads((in_tmp / "loops.json").read_text())
     assert [lp["command"] for lp in data["loops"]] == [0.0, 2.0]
     from mrsuspension import load_damper
-    from mrsuspension.loops import loop
+    from mrsuspension.simulation.hysteresis import loop
     for lp in data["loops"]:
         assert {"command", "force_max", "force_min", "t", "x", "v", "force"} <= set(lp)
         # the CLI is a thin shell: the same numbers as the library call
@@ -160,7 +160,7 @@ def test_an_interrupt_swallowed_inside_the_solver_still_stops_the_run(in_tmp, ca
     import signal
 
     from mrsuspension import cli
-    from mrsuspension.integrate import Kernel
+    from mrsuspension.simulation.stepper import Kernel
     calls = {"n": 0}
     real = Kernel.integrate
 
@@ -190,7 +190,7 @@ def test_wk_warning_is_shown_once_naming_both_runs(in_tmp, capsys):
 
 
 def test_the_wk_filters_library_message_names_only_its_argument():
-    from mrsuspension.metrics import wk_sos
+    from mrsuspension.simulation.metrics import wk_sos
     with pytest.raises(ValueError) as info:
         wk_sos(0.01)
     assert "dt = 0.01 s" in str(info.value) and "simulate" not in str(info.value), str(info.value)
@@ -199,7 +199,7 @@ def test_the_wk_filters_library_message_names_only_its_argument():
 @pytest.mark.parametrize("argv", [["simulate", "--duration", "1", "--json", "out.json"],
                                   ["loops", "--cycles", "2", "--json", "out.json"]])
 def test_a_solver_failure_exits_1_with_its_status(in_tmp, capsys, monkeypatch, argv):
-    from mrsuspension.integrate import Kernel, SimulationError
+    from mrsuspension.simulation.stepper import Kernel, SimulationError
 
     def fail(self, *args, **kwargs):
         raise SimulationError("IDA_TOO_MUCH_WORK", 0.25, "the solver hit max_steps: raise max_steps")
@@ -216,7 +216,7 @@ def test_a_solver_failure_exits_1_with_its_status(in_tmp, capsys, monkeypatch, a
 def test_a_real_solver_failure_from_a_preset_exits_1(in_tmp, capsys):
     import re
 
-    from mrsuspension.presets import models_dir
+    from mrsuspension.model.presets import models_dir
     # a wheel of a microgram: stiff beyond what IDAS can step at rtol 1e-6
     text = (models_dir() / "vehicles" / "thesis.toml").read_text()
     (in_tmp / "feather.toml").write_text(re.sub(r"m_w = \{ value = [0-9.]+", "m_w = { value = 1e-9", text))
@@ -242,14 +242,14 @@ def test_a_solver_failure_names_only_the_commands_own_flags(monkeypatch, capsys)
     """The integrator's advice speaks the library's names (max_steps,
     rtol/atol): compare, which has none of them as flags, says they are
     library arguments; simulate names its --rtol and --atol as flags."""
-    import mrsuspension.compare
+    import mrsuspension.control.comparison
     from mrsuspension.cli import main
-    from mrsuspension import simulation as sim_module
-    from mrsuspension.integrate import _ADVICE as ADVICE, SimulationError
+    from mrsuspension.simulation.simulator import simulator as sim_module
+    from mrsuspension.simulation.stepper import _ADVICE as ADVICE, SimulationError
 
     def fails(*args, **kwargs):
         raise SimulationError("TOO_MUCH_WORK", 1.25, ADVICE["TOO_MUCH_WORK"])
-    monkeypatch.setattr(mrsuspension.compare, "compare", fails)
+    monkeypatch.setattr(mrsuspension.control.comparison, "compare", fails)
     assert main(["compare", "--duration", "1"]) == 1
     err = capsys.readouterr().err
     assert "TOO_MUCH_WORK" in err and "--rtol" not in err

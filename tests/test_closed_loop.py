@@ -1,4 +1,4 @@
-"""Tests of mrsuspension.control.closed_loop: the sampled-data loop as one graph."""
+"""Tests of mrsuspension.control.feedback: the sampled-data loop as one graph."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import mrsuspension as ms
-from mrsuspension.control.closed_loop import closed_loop
+from mrsuspension.control.feedback import closed_loop
 from mrsuspension.control.laws import controller
 
 
@@ -291,7 +291,7 @@ def test_damping_energy_adds_the_cars_parallel_damping(car, spencer):
     it is the damper's energy_dissipated; with the MR damper it exceeds the
     device's by the work of the car's C_b, the integral of C_b v^2 (checked
     against the trapezoid of the sampled v to 1 %)."""
-    from mrsuspension.compare import controller_by_name
+    from mrsuspension.control.comparison import controller_by_name
     road = ms.iso8608("C", 20.0, seed=2)
     held, passive_damper = controller_by_name("passive", car, spencer)
     p = closed_loop(car, passive_damper, held, road, duration=1.0)
@@ -401,7 +401,7 @@ _REFERENCES: dict = {}
 def _reference_and_default(car, damper, name, road_name, substeps=1):
     """The adaptive loop at rtol 1e-9 (100 times tighter moves the metrics by 1e-6 relative,
     measured) and the fixed step, over 2 s of the road, kept across the tests of a module."""
-    from mrsuspension.compare import controller_by_name
+    from mrsuspension.control.comparison import controller_by_name
     make_road, duration = _ACCURACY_ROADS[road_name]
     c, plant = controller_by_name(name, car, damper)
     key = (name, road_name)
@@ -412,7 +412,7 @@ def _reference_and_default(car, damper, name, road_name, substeps=1):
 
 
 @pytest.mark.parametrize("road_name", list(_ACCURACY_ROADS))
-@pytest.mark.parametrize("name", __import__("mrsuspension.compare", fromlist=["x"]).DEFAULT_CONTROLLERS)
+@pytest.mark.parametrize("name", __import__("mrsuspension.control.comparison", fromlist=["x"]).DEFAULT_CONTROLLERS)
 def test_the_default_fixed_step_meets_the_stated_accuracy(default_scenario, name, road_name):
     """Each default controller of compare, on the default car and damper, over 2 s of ISO C
     (20 m/s, seed 1) and of the bump: the default fixed step against the tight adaptive loop
@@ -458,7 +458,7 @@ def test_the_mpc_acts_beyond_the_lqr_gain_but_sfm_hides_it(default_scenario):
     cost-to-go); elsewhere it is not the clipped LQR force (more than 1 N from sat(-K_d q) at
     about 12 % of the samples, measured over 10 s). SFM then maps both forces to the same
     command at most samples (about 95 %): why lqr+sfm and mpc+sfm nearly agree."""
-    from mrsuspension.compare import controller_by_name
+    from mrsuspension.control.comparison import controller_by_name
     from mrsuspension.control.mpc import mpc
     car, damper = default_scenario
     c, plant = controller_by_name("mpc+sfm", car, damper)
@@ -493,7 +493,7 @@ def test_the_tight_reference_is_the_independent_scipy_loop(default_scenario, nam
     their range) and states within 1e-5 of their range (9e-7 measured over 1 s)."""
     from reference import closed_loop_scipy
 
-    from mrsuspension.compare import controller_by_name
+    from mrsuspension.control.comparison import controller_by_name
     car, damper = default_scenario
     road = ms.iso8608("C", 20.0, seed=1)
     c, plant = controller_by_name(name, car, damper)

@@ -1,4 +1,4 @@
-"""Tests of mrsuspension.compare and the `compare` command."""
+"""Tests of mrsuspension.control.comparison and the `compare` command."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ import math
 import pytest
 
 import mrsuspension as ms
-from mrsuspension import compare as compare_module
+from mrsuspension.control import comparison as compare_module
 from mrsuspension.cli import main
-from mrsuspension.compare import DEFAULT_CONTROLLERS, Comparison, Run, compare
-from mrsuspension.integrate import SimulationError
+from mrsuspension.control.comparison import DEFAULT_CONTROLLERS, Comparison, Run, compare
+from mrsuspension.simulation.stepper import SimulationError
 
 
 @pytest.fixture(scope="module")
@@ -191,7 +191,7 @@ def _force_at_peak_velocity(damper, command, peak, frequency=1.5):
     """Half the difference of the forces at the peak extension and
     compression velocities of a sine stroke (the static offset, Spencer's
     accumulator force, drops out) [N]."""
-    from mrsuspension.loops import loop
+    from mrsuspension.simulation.hysteresis import loop
     lp = loop(damper, amplitude=peak / (2 * math.pi * frequency), frequency=frequency, command=command, cycles=3)
     return 0.5 * (lp.force[lp.v.argmax()] - lp.force[lp.v.argmin()])
 
@@ -235,7 +235,7 @@ def test_replacing_or_keeping_c_b_is_the_only_difference_from_the_thesis_car():
     # the passive row is the same car either way; the MR rows are not
     assert replaced.runs[0].metrics == kept.runs[0].metrics
     assert replaced.runs[1].metrics["damping_energy"] != kept.runs[1].metrics["damping_energy"]
-    from mrsuspension.control.closed_loop import closed_loop
+    from mrsuspension.control.feedback import closed_loop
     from mrsuspension.control.laws import controller
     road = ms.iso8608("C", 20.0, seed=1)
     a = closed_loop(thesis, mr, controller("skyhook", "sfm"), road, duration=0.3, parallel_damping=False)
@@ -249,7 +249,7 @@ def test_replacing_or_keeping_c_b_is_the_only_difference_from_the_thesis_car():
 
 def test_the_passive_row_is_the_cars_own_damper():
     import dataclasses
-    from mrsuspension.control.closed_loop import closed_loop
+    from mrsuspension.control.feedback import closed_loop
     from mrsuspension.control.laws import constant, controller, no_force
     base = ms.load_vehicle(DEFAULT_VEHICLE)
     car = dataclasses.replace(base, parameters=base.parameters.with_values(c_b=2500.0))
@@ -263,10 +263,10 @@ def test_the_passive_row_is_the_cars_own_damper():
 
 
 def test_a_vehicle_preset_says_whether_the_damper_replaces_c_b(tmp_path):
-    text = (ms.presets.models_dir() / "vehicles" / "passenger-car.toml").read_text()
+    text = (ms.model.presets.models_dir() / "vehicles" / "passenger-car.toml").read_text()
     bad = tmp_path / "car.toml"
     bad.write_text(text.replace("\nparallel_damping = false\n", '\nparallel_damping = "no"\n'))
-    with pytest.raises(ms.presets.PresetError, match="parallel_damping"):
+    with pytest.raises(ms.PresetError, match="parallel_damping"):
         ms.load_vehicle(bad)
     kept = tmp_path / "kept.toml"
     kept.write_text(text.replace("\nparallel_damping = false\n", "\nparallel_damping = true\n"))
@@ -381,7 +381,7 @@ def test_the_table_shows_the_mean_over_seeds_not_the_first_seed():
 
 
 def test_interval_is_the_t_interval():
-    from mrsuspension.compare import interval
+    from mrsuspension.control.comparison import interval
     mean, hw = interval([1.0, 2.0, 3.0, 4.0, 5.0])
     assert mean == 3.0 and hw == pytest.approx(2.776445105 * math.sqrt(2.5) / math.sqrt(5), rel=1e-9)
     assert math.isnan(interval([1.0])[1]) and interval([1.0])[0] == 1.0

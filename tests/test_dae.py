@@ -1,4 +1,4 @@
-"""Tests of mrsuspension.dae: the model container and its composition."""
+"""Tests of mrsuspension.model.dae: the model container and its composition."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 import mrsuspension as ms
-from mrsuspension.dae import DAE, Variable
-from mrsuspension.parameters import Parameter, ParameterError
-from mrsuspension.vehicle import QuarterCarModel
+from mrsuspension.model.dae import DAE, Variable
+from mrsuspension.model.parameters import Parameter, ParameterError
+from mrsuspension.model.vehicle import QuarterCarModel
 
 
 def test_damper_dae_is_the_one_symbolic_setup():

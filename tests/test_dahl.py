@@ -24,9 +24,9 @@ import mrsuspension as ms
 from mrsuspension.dampers import damper
 from mrsuspension.dampers.base import CommandSpec
 from mrsuspension.dampers.dahl import Dahl, ModifiedDahl
-from mrsuspension.loops import loop
-from mrsuspension.parameters import ParameterError
-from mrsuspension.vehicle import QuarterCarModel
+from mrsuspension.simulation.hysteresis import loop
+from mrsuspension.model.parameters import ParameterError
+from mrsuspension.model.vehicle import QuarterCarModel
 from reference import library_and_scipy_over_bump
 
 VOLTAGE = CommandSpec("voltage", 0.0, 2.25)

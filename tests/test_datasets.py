@@ -1,4 +1,4 @@
-"""Reading, checking and making damper test data (mrsuspension.datasets)."""
+"""Reading, checking and making damper test data (mrsuspension.identify.data)."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mrsuspension import datasets as ds
-from mrsuspension.datasets import Dataset, DatasetError
+from mrsuspension.identify import data as ds
+from mrsuspension.identify.data import Dataset, DatasetError
 from mrsuspension.fileio import OutputExistsError
-from mrsuspension.loops import loop
-from mrsuspension.presets import load_damper
+from mrsuspension.simulation.hysteresis import loop
+from mrsuspension.model.presets import load_damper
 
 SHIPPED = Path(__file__).resolve().parent.parent / "identification" / "data" / "mr-damper-sine-tests"
 
@@ -161,7 +161,7 @@ def test_to_csv_refuses_to_overwrite(tmp_path, passive):
     assert ds.read_csv(p).amplitude == pytest.approx(0.005, rel=1e-6)
 
 
-@pytest.mark.filterwarnings("ignore::mrsuspension.datasets.DataWarning")  # made-up rows: v is not dx/dt
+@pytest.mark.filterwarnings("ignore::mrsuspension.identify.data.DataWarning")  # made-up rows: v is not dx/dt
 def test_unit_conversion(tmp_path):
     rows = [(0.0, 1.0, 10.0, 0.5, 2.0), (0.005, 2.0, 20.0, 1.5, 2.0), (0.010, 3.0, 30.0, -2.0, 2.0)]
     cm = ds.read_csv(write(tmp_path / "cm.csv", csv_text("t [s],x [cm],v [cm/s],force [kN],command [V]", rows)))
@@ -222,7 +222,7 @@ def test_velocity_derived_when_absent(tmp_path):
     assert np.max(np.abs(e.v - a * w * np.cos(w * t))) < 1e-4 * a * w
 
 
-@pytest.mark.filterwarnings("ignore::mrsuspension.datasets.DataWarning")  # made-up rows: v is not dx/dt
+@pytest.mark.filterwarnings("ignore::mrsuspension.identify.data.DataWarning")  # made-up rows: v is not dx/dt
 def test_non_uniform_times_are_kept_and_flagged(tmp_path):
     t = [0.0, 0.001, 0.003, 0.004, 0.0075, 0.01]
     rows = [(ti, 1000 * ti, 1.0, 100 * math.sin(300 * ti), 0.0) for ti in t]
@@ -287,7 +287,7 @@ def test_bad_csv_is_refused_naming_the_file_and_the_problem(tmp_path, case):
         ds.read(p)  # the same through the dispatcher
 
 
-@pytest.mark.filterwarnings("ignore::mrsuspension.datasets.DataWarning")  # made-up rows: v is not dx/dt
+@pytest.mark.filterwarnings("ignore::mrsuspension.identify.data.DataWarning")  # made-up rows: v is not dx/dt
 def test_the_good_rows_are_good(tmp_path):
     d = ds.read_csv(write(tmp_path / "good.csv", HEADER + "\n" + "".join(",".join(r) + "\n" for r in _rows(0))))
     assert d.n == 5 and d.command_unit == "A"
@@ -327,7 +327,7 @@ def test_missing_and_empty_files(tmp_path):
         ds.read_csv(tmp_path)
 
 
-@pytest.mark.filterwarnings("ignore::mrsuspension.datasets.DataWarning")  # made-up rows: v is not dx/dt
+@pytest.mark.filterwarnings("ignore::mrsuspension.identify.data.DataWarning")  # made-up rows: v is not dx/dt
 def test_too_few_samples_for_the_model(tmp_path, passive):
     p = write(tmp_path / "few.csv", HEADER + "\n" + "".join(",".join(r) + "\n" for r in _rows(0)))
     d = ds.read_csv(p)
@@ -645,7 +645,7 @@ def test_split_recipe_scores_the_rest_simulated_from_the_start():
     """Fit the first part, predict the rest: the prediction runs over the whole test and
     scores only the rest's samples (skip), so the damper's state at the cut is the one the
     motion before it left, not a rest state."""
-    from mrsuspension.fit import nrmse, predict
+    from mrsuspension.identify.fitting import nrmse, predict
     d = ds.random_test("spencer1997", duration=1.0, step=1e-3, stroke_band=(1.0, 5.0),
                        command_band=(1.0, 20.0), noise=5.0)
     first, rest = d.split(0.6)

@@ -8,7 +8,7 @@ import warnings
 
 import pytest
 
-MODULES = ["mrsuspension.simulation", "mrsuspension.fit", "mrsuspension.control.laws"]
+MODULES = ["mrsuspension.simulation.simulator", "mrsuspension.identify.fitting", "mrsuspension.control.laws"]
 
 
 @pytest.mark.parametrize("name", MODULES)

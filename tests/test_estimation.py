@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import mrsuspension as ms
-from mrsuspension.compare import compare
-from mrsuspension.control.closed_loop import closed_loop
+from mrsuspension.control.comparison import compare
+from mrsuspension.control.feedback import closed_loop
 from mrsuspension.control.estimation import (CAR_STATES, PRODUCTION, Sensor, estimated, kalman, noise_function, replay,
                                              road_velocity_intensity, road_velocity_rms, sensor_set)
 from mrsuspension.control.laws import controller
@@ -203,7 +203,7 @@ def test_compare_runs_estimated_rows(car):
 
 
 def test_with_estimated_pairs_each_mr_controller():
-    from mrsuspension.compare import _is_mr, with_estimated
+    from mrsuspension.control.comparison import _is_mr, with_estimated
     names = with_estimated(["passive", "skyhook+sfm", "skyhook+ideal", "mpc+sfm"])
     assert names == ["passive", "skyhook+sfm", "skyhook+sfm+kalman", "skyhook+ideal", "mpc+sfm", "mpc+sfm+kalman"]
     assert _is_mr("skyhook+sfm+kalman") and not _is_mr("skyhook+ideal+kalman")

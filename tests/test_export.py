@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 import mrsuspension as ms
-from mrsuspension.compare import controller_by_name
+from mrsuspension.control.comparison import controller_by_name
 from mrsuspension.control import export as ex
-from mrsuspension.control.closed_loop import closed_loop
+from mrsuspension.control.feedback import closed_loop
 
 _CC = shlex.split(os.environ.get("CC", "cc"))
 

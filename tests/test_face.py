@@ -7,13 +7,13 @@ import pytest
 
 import mrsuspension as ms
 
-FACE = {"closed_loop": "mrsuspension.control.closed_loop", "controller": "mrsuspension.control.laws",
+FACE = {"closed_loop": "mrsuspension.control.feedback", "controller": "mrsuspension.control.laws",
         "linearize": "mrsuspension.control.linear", "lqr": "mrsuspension.control.linear",
-        "mpc": "mrsuspension.control.mpc", "predict": "mrsuspension.fit", "read": "mrsuspension.datasets",
-        "sine_tests": "mrsuspension.datasets", "random_test": "mrsuspension.datasets",
-        "held_out": "mrsuspension.validation", "held_out_in_time": "mrsuspension.validation",
+        "mpc": "mrsuspension.control.mpc", "predict": "mrsuspension.identify.fitting", "read": "mrsuspension.identify.data",
+        "sine_tests": "mrsuspension.identify.data", "random_test": "mrsuspension.identify.data",
+        "held_out": "mrsuspension.identify.validation", "held_out_in_time": "mrsuspension.identify.validation",
         "tune": "mrsuspension.control.tuning", "nmpc": "mrsuspension.control.nmpc",
-        "front": "mrsuspension.control.front", "FrontResult": "mrsuspension.control.front"}
+        "front": "mrsuspension.control.pareto", "FrontResult": "mrsuspension.control.pareto"}
 
 
 @pytest.mark.parametrize("name", sorted(FACE))
@@ -25,8 +25,8 @@ def test_each_job_is_on_the_face_and_is_the_modules_own(name):
 
 def test_the_face_costs_nothing_at_import_and_unknown_names_are_refused():
     code = ("import sys, mrsuspension as ms; "
-            "print(any(m in sys.modules for m in ('mrsuspension.fit', 'mrsuspension.control.mpc', "
-            "'mrsuspension.validation')))")
+            "print(any(m in sys.modules for m in ('mrsuspension.identify.fitting', 'mrsuspension.control.mpc', "
+            "'mrsuspension.identify.validation')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
@@ -34,7 +34,7 @@ def test_the_face_costs_nothing_at_import_and_unknown_names_are_refused():
 
 
 def test_a_module_import_still_gives_the_module():
-    import mrsuspension.fit as fit_module
+    import mrsuspension.identify.fitting as fit_module
     assert hasattr(fit_module, "FitResult") and callable(ms.predict)
 
 
@@ -46,7 +46,7 @@ def test_the_command_line_starts_without_casadi_and_the_face_still_has_everythin
             "import mrsuspension as ms; print(ms.roads.Bump.__name__, callable(ms.simulate), "
             "ms.simulate.__module__, ms.DAE.__name__)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    assert out == ["False", "Bump", "True", "mrsuspension.simulation", "DAE"], out
+    assert out == ["False", "Bump", "True", "mrsuspension.simulation.simulator", "DAE"], out
 
 
 def test_every_error_the_library_raises_on_purpose_has_one_base():

@@ -1,4 +1,4 @@
-"""Tests of mrsuspension.fit: damper parameters fitted to measured force."""
+"""Tests of mrsuspension.identify.fitting: damper parameters fitted to measured force."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 import mrsuspension as ms
-from mrsuspension.datasets import DatasetError, sine_tests, synthetic
-from mrsuspension.fit import CONVERGED, FitError, FitResult, _held_by_bounds, _onto_bounds, _step_in_stderr, fit, nrmse, predict
-from mrsuspension.parameters import ParameterError
+from mrsuspension.identify.data import DatasetError, sine_tests, synthetic
+from mrsuspension.identify.fitting import CONVERGED, FitError, FitResult, _held_by_bounds, _onto_bounds, _step_in_stderr, fit, nrmse, predict
+from mrsuspension.model.parameters import ParameterError
 
 SHAPE = ["A", "n", "eta", "x0", "f0", "gamma", "beta", "k0", "c1a", "c1b", "k1"]
 SUCCEEDED = {"Solve_Succeeded", "Solved_To_Acceptable_Level", CONVERGED}
@@ -71,7 +71,7 @@ def test_a_fit_simulates_each_point_once_and_predicts_from_its_own_simulation(sp
     damper's: predict() of it gives the same force. The case has rejected
     trial points (more simulations than iterations), so the line search's
     path is exercised."""
-    from mrsuspension import fit as mfit
+    from mrsuspension.identify import fitting as mfit
     points, plain = [], []
     run_all = mfit._run_all
 
@@ -102,7 +102,7 @@ def test_the_starts_scaling_simulation_serves_the_first_iterate(spencer, tests_v
     (_scale_zero_starts), which changes the coordinates but not the point:
     the residual and Jacobian the fit then uses at the start are, bit for
     bit, those of a new simulation in the new scaling, without one."""
-    from mrsuspension import fit as mfit
+    from mrsuspension.identify import fitting as mfit
     seen, runs = {}, []
     scale, run_all = mfit._scale_zero_starts, mfit._run_all
 
@@ -218,7 +218,7 @@ def test_the_fits_own_stopping_test_ends_at_ipopts_optimum(spencer, tests_v, rec
     """The stopping test ends the fit where Ipopt's own tolerance would have
     (it is switched off here): the parameters agree within a twentieth of a
     standard error, the cost to 1e-6."""
-    import mrsuspension.fit as mfit
+    import mrsuspension.identify.fitting as mfit
     true = spencer.parameters.valuesdict()
     start = {k: v * (1.3 if k in ("c0a", "alpha_a", "alpha_b", "c0b") else 1.0) for k, v in true.items()}
     monkeypatch.setattr(mfit, "STEP_TOLERANCE", 0.0)
@@ -317,7 +317,7 @@ def test_a_random_excitation_test_identifies_eta_and_the_shape_from_spencers_val
     eta and the Bouc-Wen shape (gamma, beta, n) included. (Measured: 11
     iterations, 1.2 s; eta 120.01 +- 0.18 1/s; the largest deviation 3.3
     standard errors, along the c0a - c0b pair, correlated -0.94.)"""
-    from mrsuspension.datasets import random_test
+    from mrsuspension.identify.data import random_test
     true = spencer.with_values(c0a=2500.0, c1a=25000.0, alpha_a=12000.0, alpha_b=80000.0, eta=120.0, k1=600.0)
     data = random_test(true, duration=3.0, step=1e-3, noise=5.0, seed=3)
     assert data.constant_command is None
@@ -380,7 +380,7 @@ def test_bad_arguments_are_refused_before_the_fit(spencer, tests_v):
         fit("modified-bouc-wen", tests_v, start=spencer, fix={"nope": 1.0})
     with pytest.raises(ValueError, match="cannot start"):
         fit("bingham", tests_v, start=spencer)
-    import mrsuspension.fit as fit_module
+    import mrsuspension.identify.fitting as fit_module
     with pytest.MonkeyPatch.context() as mp:  # a model with no starting preset at all
         mp.setattr(fit_module, "_default_start", lambda model: None)
         with pytest.raises(ValueError, match="start="):
@@ -408,7 +408,7 @@ def test_bad_arguments_are_refused_before_the_fit(spencer, tests_v):
     with pytest.raises(TypeError, match="non-empty list"):
         fit("modified-bouc-wen", [], start=spencer)
     still = tests_v[0]
-    from mrsuspension.datasets import Dataset
+    from mrsuspension.identify.data import Dataset
     for where, arrays in {"does not move": dict(x=np.zeros(still.n), v=np.zeros(still.n)),
                           "beyond any damper": dict(force=still.force * 1e300)}.items():
         bad = Dataset("bad", still.t, arrays.get("x", still.x), arrays.get("v", still.v), arrays.get("force", still.force),
@@ -449,7 +449,7 @@ def test_a_fit_is_written_as_a_preset_that_loads_and_runs(recovered, tmp_path):
     assert prov["model"] == "modified-bouc-wen" and set(prov["nrmse_percent"]) == set(recovered.nrmse)
     assert set(prov["stderr"]) == set(recovered.free)
     assert prov["held_out_median_percent"] == pytest.approx(recovered.nrmse[recovered.datasets[0].name])
-    from mrsuspension.presets import read_preset
+    from mrsuspension.model.presets import read_preset
     assert "held out" in read_preset(path).fit_quality()
     # its loop (the sine rig, integrated by IDAS from rest) is the fitted prediction
     for k, (c, test) in enumerate(zip([0.0, 2.0], recovered.datasets)):
@@ -593,7 +593,7 @@ def test_cli_identify_split_fits_the_start_and_predicts_the_rest(tmp_path, capsy
     import tomllib
 
     from mrsuspension.cli import main
-    from mrsuspension.datasets import random_test
+    from mrsuspension.identify.data import random_test
     true = ms.load_damper("spencer1997").with_values(eta=120.0)
     csv = str(random_test(true, duration=3.0, step=1e-3, noise=5.0, seed=7).to_csv(tmp_path / "random.csv"))
     js, preset = tmp_path / "fit.json", tmp_path / "fit.toml"
@@ -647,8 +647,8 @@ def test_every_catalogue_model_converges_on_its_defaults_on_a_random_excitation_
     (a local minimum, or a wrong covariance, fails one of the two).
     Measured: 2-16 iterations, 0.1-3 s a model, except modified-bouc-wen
     (about 140 iterations, 7 s); worst deviation 2.3 standard errors."""
-    from mrsuspension.datasets import random_test
-    from mrsuspension.fit import _default_start
+    from mrsuspension.identify.data import random_test
+    from mrsuspension.identify.fitting import _default_start
     start = ms.load_damper(_default_start(model))
     free = fit(model, random_test(start, duration=1.0, step=1e-3, seed=1), max_iter=1).free
     moved = {}

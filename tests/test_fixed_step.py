@@ -1,4 +1,4 @@
-"""Tests of mrsuspension.integrate.fixed_step: one interval of the two-stage,
+"""Tests of mrsuspension.simulation.stepper.fixed_step: one interval of the two-stage,
 second-order, L-stable SDIRK method (Alexander 1977) the closed loop runs."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import mrsuspension as ms
-from mrsuspension.integrate import NEWTON_TOLERANCE, SDIRK_GAMMA, fixed_step
+from mrsuspension.simulation.stepper import NEWTON_TOLERANCE, SDIRK_GAMMA, fixed_step
 
 _NONE = ca.SX(0, 1)
 
@@ -206,11 +206,11 @@ def _arctan_decay():
 
 
 def test_a_compiled_step_flags_a_failed_newton_iteration_in_its_residual(monkeypatch, tmp_path):
-    """Compiled (mrsuspension.native), a stage whose Newton iteration
+    """Compiled (mrsuspension.simulation.native), a stage whose Newton iteration
     diverges returns a residual above NEWTON_TOLERANCE (measured 1.96 at
     k = 1e6 from x = 10), which the closed loop reads to integrate that
     period with the adaptive kernel; a converging one (k = 1) stays below."""
-    from mrsuspension import native as nat
+    from mrsuspension.simulation.simulator import native as nat
     monkeypatch.setenv("MRSUSPENSION_CACHE", str(tmp_path))
     monkeypatch.setattr(nat, "_loaded", {})
     monkeypatch.setattr(nat, "_failed_once", False)

@@ -1,4 +1,4 @@
-"""Pareto fronts of controller families (mrsuspension.control.front)."""
+"""Pareto fronts of controller families (mrsuspension.control.pareto)."""
 
 import argparse
 import json
@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import mrsuspension as ms
-from mrsuspension.control import front as front_module
+from mrsuspension.control import pareto as front_module
 from mrsuspension.control import tuning
-from mrsuspension.control.closed_loop import closed_loop
-from mrsuspension.control.front import dominated, front
+from mrsuspension.control.feedback import closed_loop
+from mrsuspension.control.pareto import dominated, front
 from mrsuspension.control.laws import controller
 from mrsuspension.control.tuning import tune
 
@@ -89,7 +89,7 @@ def test_the_ends_are_the_single_objective_optima(setting, skyhook_front):
 def test_references_and_json(setting, skyhook_front):
     car, mr = setting
     f, roads, _ = skyhook_front
-    from mrsuspension.compare import controller_by_name
+    from mrsuspension.control.comparison import controller_by_name
     pc, pd = controller_by_name("passive", car, mr)
     passive = [closed_loop(car, pd, pc, r, duration=1.0).metrics for r in roads]
     assert f.references["passive"]["comfort"] == pytest.approx(np.mean([m[WK] for m in passive]), rel=1e-12)

@@ -28,16 +28,16 @@ from hypothesis import strategies as st
 
 import mrsuspension as ms
 from mrsuspension import checks, parallel, thesis
-from mrsuspension import compare as compare_module
+from mrsuspension.control import comparison as compare_module
 from mrsuspension.checks import BadInput
-from mrsuspension.compare import compare
-from mrsuspension.control import closed_loop as closed_loop_module
-from mrsuspension.control.closed_loop import closed_loop
+from mrsuspension.control.comparison import compare
+from mrsuspension.control import feedback as closed_loop_module
+from mrsuspension.control.feedback import closed_loop
 from mrsuspension.control.laws import controller
 from mrsuspension.control.mpc import MPCError, mpc
-from mrsuspension.integrate import SimulationError
-from mrsuspension.parameters import ParameterError
-from mrsuspension.vehicle import QuarterCarModel
+from mrsuspension.simulation.stepper import SimulationError
+from mrsuspension.model.parameters import ParameterError
+from mrsuspension.model.vehicle import QuarterCarModel
 
 from test_bad_input import MACHINE, REFUSALS, WEIRD, deadline, error_line, listing, run_cli
 
@@ -639,7 +639,7 @@ def fit_data(tmp_path_factory):
     """Short tests outside the sandbox (whose listing must stay empty): a
     Bingham damper without a command, one stroke cycle at 5 ms steps, a
     file with a NaN, a folder of the good one and an empty folder."""
-    from mrsuspension.datasets import synthetic
+    from mrsuspension.identify.data import synthetic
     folder = tmp_path_factory.mktemp("fit-data")
     good = synthetic("thesis-bingham", amplitude=0.01, frequency=2.0, cycles=2, step=5e-3, noise=2.0, seed=1)
     good.to_csv(folder / "good.csv")
@@ -709,7 +709,7 @@ def test_property_cli_identify_is_refused_before_work_or_reaches_it(sandbox, fit
     input reaches the fit's work (stubbed: the property is about refusals)
     with nothing created; a refused one ends with exit 2 and one line,
     nothing written, no traceback."""
-    from mrsuspension import fit as fit_module
+    from mrsuspension.identify import fitting as fit_module
 
     def stub(*args, **kwargs):
         assert listing(sandbox) == [], listing(sandbox)
@@ -769,7 +769,7 @@ def test_a_tls_scheduler_runs_a_comparison_as_the_serial_run(tmp_path):
                    tls_scheduler_cert=str(cert), tls_scheduler_key=str(key), tls_worker_cert=str(cert),
                    tls_worker_key=str(key), require_encryption=True)
     import mrsuspension as ms
-    from mrsuspension.compare import compare
+    from mrsuspension.control.comparison import compare
     car, mr = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
     kw = dict(duration=1.0, seeds=2, controllers=["passive", "skyhook+sfm"])
     with warnings.catch_warnings():

@@ -60,7 +60,7 @@ def test_the_wheel_ships_every_preset(installed):
 
 def test_the_installed_copy_finds_its_own_presets(installed):
     _, site, tmp = installed
-    code = ("import mrsuspension as ms, mrsuspension.presets as p; "
+    code = ("import mrsuspension as ms, mrsuspension.model.presets as p; "
             "print(ms.__file__); print(p.models_dir()); "
             "print(sorted(x.name for x in ms.list_presets()))")
     out = _run(site, tmp, "-c", code)
@@ -87,7 +87,7 @@ def test_the_installed_copy_reads_its_own_sine_tests(installed):
     wheel, site, tmp = installed
     names = set(zipfile.ZipFile(wheel).namelist())
     assert "mrsuspension/_sine_tests/LICENSE" in names and "mrsuspension/_sine_tests/README.md" in names
-    code = ("from mrsuspension.datasets import sine_tests, sine_tests_folder; "
+    code = ("from mrsuspension.identify.data import sine_tests, sine_tests_folder; "
             "print(sine_tests_folder()); print(len(sine_tests()))")
     out = _run(site, tmp, "-c", code)
     assert out.returncode == 0, out.stderr

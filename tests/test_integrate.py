@@ -1,4 +1,4 @@
-"""Tests of mrsuspension.integrate: the one kernel every consumer integrates with."""
+"""Tests of mrsuspension.simulation.stepper: the one kernel every consumer integrates with."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import mrsuspension as ms
-from mrsuspension.integrate import Kernel, SimulationError, check_tolerances
-from mrsuspension.simulation import time_grid
-from mrsuspension.vehicle import QuarterCarModel
+from mrsuspension.simulation.stepper import Kernel, SimulationError, check_tolerances
+from mrsuspension.simulation.simulator import time_grid
+from mrsuspension.model.vehicle import QuarterCarModel
 
 
 def _oscillator(omega=2 * math.pi, zeta=0.1):
@@ -170,7 +170,7 @@ def test_check_tolerances_takes_numpy_numbers():
 
 def test_memoryless_model_is_evaluated():
     d = ms.damper("passive", {"c": 1000.0})
-    from mrsuspension.loops import damper_dae, sine_stroke
+    from mrsuspension.simulation.hysteresis import damper_dae, sine_stroke
     k = Kernel(damper_dae(d, sine_stroke(0.01, 1.0)))
     t = np.linspace(0, 1, 11)
     _, z, _ = k.integrate(t, [], [1000.0], [0.0])
@@ -259,7 +259,7 @@ def test_chunked_run_matches_an_independent_scipy_integration(car, spencer):
 def test_batched_one_sample_segments_equal_one_by_one(car, spencer, monkeypatch):
     """A command changing at every sample runs in blocks inside CasADi; the
     numbers are those of integrating each interval on its own."""
-    from mrsuspension import simulation as sim
+    from mrsuspension.simulation.simulator import simulator as sim
 
     model = QuarterCarModel(car, spencer, ms.bump(start=0.1))
     t = time_grid(0.6, 1e-3)

@@ -9,7 +9,7 @@ import pytest
 
 from mrsuspension.control.laws import (LawContext, controller, direct, groundhook, hsf, hybrid, lqr_law,
                                        modified_skyhook, sfm, sfm_thesis, skyhook)
-from mrsuspension.parameters import ParameterError
+from mrsuspension.model.parameters import ParameterError
 
 CTX = LawContext(period=1e-3, command_min=0.0, command_max=2.25)
 

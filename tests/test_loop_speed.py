@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 import mrsuspension as ms
-from mrsuspension import native as nat
-from mrsuspension.integrate import NEWTON_TOLERANCE, fixed_step
+from mrsuspension.simulation.simulator import native as nat
+from mrsuspension.simulation.stepper import NEWTON_TOLERANCE, fixed_step
 from mrsuspension.roads import SumOfSines
 
 from test_fixed_step import BW_A, BW_B, BW_ZMAX, _arctan_decay, _bouc_wen
@@ -158,9 +158,9 @@ def test_the_closed_loop_through_buffers_equals_its_plain_calls():
     """A short run's compiled blocks, called through Function.buffer() into
     numpy arrays, give the bits the plain call gives (one block of 128
     periods of the run's own inputs, the parameters given as one column)."""
-    from mrsuspension.control import closed_loop as cl
+    from mrsuspension.control import feedback as cl
     from mrsuspension.control.laws import controller
-    from mrsuspension.vehicle import QuarterCarModel
+    from mrsuspension.model.vehicle import QuarterCarModel
     car, damper = ms.load_vehicle("thesis"), ms.load_damper("spencer1997")
     road = ms.iso8608("C", 20.0, seed=1)
     c = controller("modified-skyhook", "sfm")

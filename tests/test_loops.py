@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import mrsuspension as ms
-from mrsuspension.loops import damper_dae, loop, loops
+from mrsuspension.simulation.hysteresis import damper_dae, loop, loops
 
 
 def test_passive_loop_is_the_dashpot_law():
@@ -68,7 +68,7 @@ def test_a_stroke_far_faster_than_any_damper_test_is_refused_before_work():
     refused at once, naming the velocity; 100 m/s is still run."""
     import time
 
-    from mrsuspension.loops import MAX_STROKE_VELOCITY, loop
+    from mrsuspension.simulation.hysteresis import MAX_STROKE_VELOCITY, loop
     t = time.perf_counter()
     with pytest.raises(ValueError, match="peak stroke velocity"):
         loop("spencer1997", amplitude=521.0, frequency=530.0)
@@ -80,7 +80,7 @@ def test_a_stroke_far_faster_than_any_damper_test_is_refused_before_work():
 def test_a_loop_reports_tabulates_and_plots_itself():
     import matplotlib
     matplotlib.use("Agg")
-    lp = ms.loops.loop("spencer1997", amplitude=0.01, frequency=1.0, command=1.0, cycles=2)
+    lp = ms.loop("spencer1997", amplitude=0.01, frequency=1.0, command=1.0, cycles=2)
     df = lp.to_dataframe()
     assert list(df.columns[:3]) == ["x", "v", "force"] and df.attrs["units"]["force"] == "N"
     np.testing.assert_array_equal(df["force"].to_numpy(), lp.force)

@@ -20,8 +20,8 @@ from scipy.integrate import solve_ivp
 import mrsuspension as ms
 from mrsuspension.dampers.base import CommandSpec
 from mrsuspension.dampers.lugre import LuGre, ModifiedLuGre1, ModifiedLuGre2, ModifiedLuGre3
-from mrsuspension.loops import damper_dae, loop
-from mrsuspension.parameters import ParameterError
+from mrsuspension.simulation.hysteresis import damper_dae, loop
+from mrsuspension.model.parameters import ParameterError
 from reference import library_and_scipy_over_bump
 
 A, FREQ = 0.015, 2.5           # stroke amplitude [m] and frequency [Hz] of the loop tests

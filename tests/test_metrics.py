@@ -1,4 +1,4 @@
-"""Tests of mrsuspension.metrics: pure functions on signals with known answers,
+"""Tests of mrsuspension.simulation.metrics: pure functions on signals with known answers,
 the ISO 2631-1 Wk weighting and its discrete filter, and metrics of real runs
 checked against an independent linear quarter-car solution."""
 
@@ -11,8 +11,8 @@ from scipy.integrate import solve_ivp, trapezoid
 from scipy.optimize import brentq
 
 import mrsuspension as ms
-from mrsuspension import metrics as M
-from mrsuspension.simulation import time_grid
+from mrsuspension.simulation.simulator import metrics as M
+from mrsuspension.simulation.simulator import time_grid
 
 
 # -- elementary statistics ------------------------------------------------------
@@ -369,7 +369,7 @@ def test_metric_table():
 
 def test_tyre_load_ratio_uses_overridden_masses():
     import mrsuspension as ms
-    from mrsuspension.vehicle import GRAVITY
+    from mrsuspension.model.vehicle import GRAVITY
 
     car, dmp = ms.load_vehicle("thesis"), ms.load_damper("passive")
     res = ms.simulate(car, dmp, ms.bump(), duration=1.0, parameters={"m_b": 500.0})

@@ -1,4 +1,4 @@
-"""Tests of the streaming side of mrsuspension.metrics: the numpy SOS filter
+"""Tests of the streaming side of mrsuspension.simulation.metrics: the numpy SOS filter
 behind the Wk weighting (against scipy.signal.sosfilt and an extended-precision
 reference), MetricsAccumulator (any chunking gives the one-shot numbers, which
 are the documented definitions), and the tyre_contact_loss metric."""
@@ -16,9 +16,9 @@ from hypothesis import strategies as st
 from scipy import signal
 
 import mrsuspension as ms
-from mrsuspension import metrics as M
-from mrsuspension.simulation import time_grid
-from mrsuspension.vehicle import GRAVITY
+from mrsuspension.simulation.simulator import metrics as M
+from mrsuspension.simulation.simulator import time_grid
+from mrsuspension.model.vehicle import GRAVITY
 
 # -- the numpy SOS filter -----------------------------------------------------------
 
@@ -141,7 +141,7 @@ def test_metrics_module_needs_no_scipy():
     code = """if True:
         import sys
         import numpy as np
-        import mrsuspension.metrics as M
+        import mrsuspension.simulation.metrics as M
         import mrsuspension as ms
         t = np.arange(3001) * 1e-3
         acc = M.MetricsAccumulator(0.0, 0.0, ms.bump(), 0.0, 0.0, 3000.0)

@@ -1,4 +1,4 @@
-"""Tests of mrsuspension.native: CasADi functions compiled to machine code,
+"""Tests of mrsuspension.simulation.native: CasADi functions compiled to machine code,
 cached on disk, loaded back as ``casadi.external``."""
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from mrsuspension import native as nat
-from mrsuspension.native import cache_dir, native, native_available
+from mrsuspension.simulation.simulator import native as nat
+from mrsuspension.simulation.native import cache_dir, native, native_available
 
 _AMBIENT_CC = os.environ.get("CC", "cc")
 
@@ -156,7 +156,7 @@ def test_a_fresh_process_loads_the_cached_library_without_compiling(counted):
     child = textwrap.dedent(f"""
         import json
         import casadi as ca
-        from mrsuspension.native import native
+        from mrsuspension.simulation.native import native
         {textwrap.indent(_SX_SOURCE, '        ').strip()}
         f = native(build())
         out = [o.full().tolist() for o in f.call([ca.DM(a) for a in {args!r}])]

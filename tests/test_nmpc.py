@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 
 import mrsuspension as ms
-from mrsuspension.compare import compare, controller_by_name
-from mrsuspension.control.closed_loop import closed_loop
+from mrsuspension.control.comparison import compare, controller_by_name
+from mrsuspension.control.feedback import closed_loop
 from mrsuspension.control.mpc import mpc
 from mrsuspension.control.nmpc import NMPCController, nmpc, nmpc_controller
 from mrsuspension.dampers.base import CommandSpec
-from mrsuspension.integrate import fixed_step
+from mrsuspension.simulation.stepper import fixed_step
 from mrsuspension.roads import SumOfSines
 
 F_MAX = 1600.0  # N, the linear MPC's default and the frictionless Bingham's top force

@@ -8,7 +8,7 @@ import pytest
 import nbclient  # test dependencies: a missing one must fail, not skip, the notebook tests
 import nbformat
 
-from mrsuspension.presets import list_presets
+from mrsuspension.model.presets import list_presets
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parent.parent / "notebooks").glob("*.ipynb"))
 BY_STEM = {p.stem.split("-")[0]: p for p in NOTEBOOKS}

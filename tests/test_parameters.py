@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from mrsuspension.parameters import (Parameter, ParameterError, Parameters, ParameterSpec, as_number,
+from mrsuspension.model.parameters import (Parameter, ParameterError, Parameters, ParameterSpec, as_number,
                                      check_value)
 
 SPECS = (ParameterSpec("m", "kg", "mass", min=1e-9), ParameterSpec("c", "N s/m", "damping"),

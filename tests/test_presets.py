@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 import mrsuspension as ms
-from mrsuspension import presets
-from mrsuspension.presets import (PresetError, list_presets, load_damper, load_vehicle, models_dir, quarter_car,
+from mrsuspension.model import presets
+from mrsuspension.model.presets import (PresetError, list_presets, load_damper, load_vehicle, models_dir, quarter_car,
                                   read_preset)
 
 THESIS_VEHICLE = {"m_b": 380.0, "m_w": 31.0, "k_b": 29000.0, "k_w": 228000.0, "c_b": 1500.0, "c_w": 110.0}
@@ -463,8 +463,8 @@ def test_write_preset_writes_what_loads_and_refuses_what_would_not(tmp_path):
     is written; the file it writes loads back to the same damper."""
     import tomllib
 
-    from mrsuspension.presets import PresetError, write_preset
-    src = ms.presets.models_dir() / "dampers" / "spencer1997.toml"
+    from mrsuspension.model.presets import PresetError, write_preset
+    src = ms.model.presets.models_dir() / "dampers" / "spencer1997.toml"
     doc = tomllib.loads(src.read_text())
     path = write_preset(tmp_path / "copy.toml", doc, header="a copy\nof spencer1997")
     assert path.read_text().startswith("# a copy\n# of spencer1997\n")
@@ -483,11 +483,11 @@ def test_every_call_that_takes_a_damper_takes_its_preset_name_or_path(given, tmp
     """as_damper is how simulate, loops, predict and the synthetic data read
     a damper: a name or a path gives the preset's damper, anything else is
     refused naming the argument."""
-    from mrsuspension.presets import as_damper, as_vehicle
-    path = ms.presets.models_dir() / "dampers" / "spencer1997.toml"
+    from mrsuspension.model.presets import as_damper, as_vehicle
+    path = ms.model.presets.models_dir() / "dampers" / "spencer1997.toml"
     d = as_damper(path if given == "PATH" else given)
     assert d.name == "spencer1997" and as_damper(d) is d
-    assert ms.loops.loop(given if given != "PATH" else path, amplitude=0.01, frequency=1.0, cycles=2).force.size
+    assert ms.loop(given if given != "PATH" else path, amplitude=0.01, frequency=1.0, cycles=2).force.size
     car = as_vehicle("passenger-car")
     assert as_vehicle(car) is car
     with pytest.raises(ms.BadInput, match="damper must be a Damper or a damper preset name"):

@@ -27,9 +27,9 @@ from hypothesis.extra import numpy as hnp
 
 from mrsuspension.dampers import CATALOGUE
 from mrsuspension.dampers.base import Damper
-from mrsuspension.parameters import Parameter, ParameterError, Parameters, ParameterSpec
-from mrsuspension.presets import PresetError, load_damper, load_vehicle, models_dir, read_preset
-from mrsuspension.vehicle import VEHICLE_SPECS, QuarterCar
+from mrsuspension.model.parameters import Parameter, ParameterError, Parameters, ParameterSpec
+from mrsuspension.model.presets import PresetError, load_damper, load_vehicle, models_dir, read_preset
+from mrsuspension.model.vehicle import VEHICLE_SPECS, QuarterCar
 
 # Generous per example (the first one imports a damper module), small in count: the
 # file runs in a few seconds; no example database, so nothing is written to the clone.

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import mrsuspension as ms
-from mrsuspension.compare import TABLE_METRICS, Comparison, Run, compare
+from mrsuspension.control.comparison import TABLE_METRICS, Comparison, Run, compare
 from mrsuspension.report import REPORT_FILES, check_report, write_report
 
 CONTROLLERS = ["passive", "skyhook+sfm", "active-lqr"]

@@ -1,4 +1,4 @@
-"""Tests of mrsuspension.simulation: IDAS/CVODES runs, commands, errors, results."""
+"""Tests of mrsuspension.simulation.simulator: IDAS/CVODES runs, commands, errors, results."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ import pytest
 
 import mrsuspension as ms
 from mrsuspension.dampers.base import CommandSpec
-from mrsuspension.simulation import command_samples, time_grid
-from mrsuspension.vehicle import SIGNALS, QuarterCarModel
+from mrsuspension.simulation.simulator import command_samples, time_grid
+from mrsuspension.model.vehicle import SIGNALS, QuarterCarModel
 
-from mrsuspension import simulation as sim_module
+from mrsuspension.simulation.simulator import simulator as sim_module
 
 
 @pytest.fixture(scope="module")
@@ -429,7 +429,7 @@ def test_metrics_only_run_has_the_same_metrics(car, spencer):
     with pytest.raises(KeyError, match="signals=True"):
         lean["z_b"]
     # and the metrics of the kept signals, computed afresh, agree
-    from mrsuspension.metrics import metrics
+    from mrsuspension.simulation.metrics import metrics
     again = metrics(full)
     for k, v in full.metrics.items():
         assert v == pytest.approx(again[k], rel=1e-12, nan_ok=True), k

@@ -9,7 +9,7 @@ import pytest
 
 import mrsuspension as ms
 from mrsuspension import thesis
-from mrsuspension.control.closed_loop import closed_loop
+from mrsuspension.control.feedback import closed_loop
 from mrsuspension.control.laws import constant, controller, modified_skyhook, no_force, sfm, sfm_thesis
 from mrsuspension.fileio import OutputExistsError, OutputPathError
 

@@ -8,7 +8,7 @@ import pytest
 
 import mrsuspension as ms
 from mrsuspension.control import tuning
-from mrsuspension.control.closed_loop import closed_loop
+from mrsuspension.control.feedback import closed_loop
 from mrsuspension.control.laws import controller, direct, lqr_law
 from mrsuspension.control.tuning import TUNABLE_METRICS, loop_gradient, tune
 

@@ -1,4 +1,4 @@
-"""Tests of mrsuspension.validation: group-held-out model comparison."""
+"""Tests of mrsuspension.identify.validation: group-held-out model comparison."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import pytest
 
 import mrsuspension as ms
-from mrsuspension.datasets import synthetic
-from mrsuspension.validation import Candidate, held_out
+from mrsuspension.identify.data import synthetic
+from mrsuspension.identify.validation import Candidate, held_out
 
 SHAPE = ["A", "n", "eta", "x0", "f0", "gamma", "beta", "k0", "c1a", "c1b", "k1"]
 
@@ -134,9 +134,9 @@ def test_one_long_test_is_fitted_on_its_start_and_scored_on_the_rest():
     190 against 120, everything else as fitted) scores worse there."""
     import numpy as np
 
-    from mrsuspension.datasets import random_test
-    from mrsuspension.fit import predict
-    from mrsuspension.validation import held_out_in_time
+    from mrsuspension.identify.data import random_test
+    from mrsuspension.identify.fitting import predict
+    from mrsuspension.identify.validation import held_out_in_time
     true = ms.load_damper("spencer1997").with_values(eta=120.0)
     data = random_test(true, duration=3.0, step=1e-3, noise=5.0, seed=7)
     result, later = held_out_in_time("modified-bouc-wen", data, 0.7, start="spencer1997")

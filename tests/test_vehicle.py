@@ -1,4 +1,4 @@
-"""Tests of mrsuspension.vehicle: the quarter car (thesis eq. 3.1, 3.2) and its DAE.
+"""Tests of mrsuspension.model.vehicle: the quarter car (thesis eq. 3.1, 3.2) and its DAE.
 
 The passive car is linear, so its exact response is known: the references
 below are python-control state-space models built here from eq. 3.1
@@ -18,8 +18,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import mrsuspension as ms
-import mrsuspension.presets  # noqa: F401  (ms.presets.models_dir)
-from mrsuspension.vehicle import GRAVITY, QuarterCarModel
+import mrsuspension.model.presets  # noqa: F401  (ms.model.presets.models_dir)
+from mrsuspension.model.vehicle import GRAVITY, QuarterCarModel
 
 STATES = ["z_b", "v_b", "z_w", "v_w"]
 
@@ -423,7 +423,7 @@ def test_tyre_option_is_checked(car):
 
 
 def test_tyre_from_a_preset_file(tmp_path):
-    text = (Path(ms.presets.models_dir()) / "vehicles" / "thesis.toml").read_text()
+    text = (Path(ms.model.presets.models_dir()) / "vehicles" / "thesis.toml").read_text()
     f = tmp_path / "v.toml"
     f.write_text('tyre = "unilateral"\ntyre_smoothing = 5.0\n' + text)
     car = ms.load_vehicle(f)

@@ -51,8 +51,8 @@ import sys
 import time
 from pathlib import Path
 
-from mrsuspension.datasets import sine_tests
-from mrsuspension.validation import Candidate, held_out
+from mrsuspension.identify.data import sine_tests
+from mrsuspension.identify.validation import Candidate, held_out
 
 ROOT = Path(__file__).resolve().parents[2]
 #: Seconds left out at each test's start: the stroke ramps up over about

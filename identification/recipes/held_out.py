@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mrsuspension.datasets import sine_tests
-from mrsuspension.fit import fit, predict
+from mrsuspension.identify.data import sine_tests
+from mrsuspension.identify.fitting import fit, predict
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Seconds left out at each test's start: the stroke ramps up over about

@@ -5,7 +5,7 @@
   force, damper controllers (HSF, SFM, inverse) turn it into a command.
 * :mod:`~mrsuspension.control.linear`: exact linearisation of the symbolic
   quarter car into a ``control.StateSpace``, and LQR design on it.
-* :mod:`~mrsuspension.control.closed_loop`: the sampled-data closed loop as
+* :mod:`~mrsuspension.control.feedback`: the sampled-data closed loop as
   one CasADi graph (an integrator step per control period, repeated with
   ``mapaccum``).
 * :mod:`~mrsuspension.control.mpc`: model predictive control on the linear

@@ -21,7 +21,7 @@ of the damper. This module gives
 
 ``compare`` runs it by name: ``'skyhook+sfm+kalman'`` is ``skyhook+sfm``
 reading the estimates of the :data:`PRODUCTION` sensors
-(:func:`~mrsuspension.compare.with_estimated` adds such a row after each
+(:func:`~mrsuspension.control.comparison.with_estimated` adds such a row after each
 MR controller).
 
 The cost of estimation, measured on the default scenario (passenger car,
@@ -78,10 +78,10 @@ import casadi as ca
 import numpy as np
 
 from ..checks import BadInput, BadType, is_number, positive_integer, positive_number
-from ..parameters import Parameter
+from ..model.parameters import Parameter
 from ..roads import ISO8608_CLASSES, ISO8608_N0
-from ..vehicle import QuarterCar
-from .closed_loop import DEFAULT_PERIOD
+from ..model.vehicle import QuarterCar
+from .feedback import DEFAULT_PERIOD
 from .laws import MEASUREMENTS, Controller
 
 __all__ = ["Sensor", "SENSED", "PRODUCTION", "sensor_set", "road_velocity_intensity", "road_velocity_rms",
@@ -112,7 +112,7 @@ ROAD_CORNER = 0.011
 #: states, +8.3 % (the offsets unknown to the filter).
 OFFSET_TIME = 10.0
 
-#: The name suffix :func:`~mrsuspension.compare.compare` reads as "with
+#: The name suffix :func:`~mrsuspension.control.comparison.compare` reads as "with
 #: estimated states": ``'skyhook+sfm+kalman'``.
 ESTIMATED_SUFFIX = "+kalman"
 
@@ -388,7 +388,7 @@ def _car_model(car: QuarterCar, parallel_damping, alpha: float):
     ``s = C q + D F + D_w w`` for :data:`SENSED` minus the force; the road
     ``z_r' = -alpha z_r + w``, ``w`` white."""
     from ..dampers import damper as make_damper
-    from ..vehicle import QuarterCarModel
+    from ..model.vehicle import QuarterCarModel
     from .linear import _E, _T, linearize
     pd = car.parallel_damping if parallel_damping is None else bool(parallel_damping)
     model = QuarterCarModel(car, make_damper("ideal-active"), parallel_damping=pd)
@@ -449,7 +449,7 @@ def kalman(car: QuarterCar, sensors=None, *, period: float = DEFAULT_PERIOD, roa
         Vehicle speed [m/s] (default 20).
     parallel_damping : bool, optional
         Whether the MR damper acts beside the car's ``c_b`` (default the
-        car's setting; as :func:`~mrsuspension.control.closed_loop.closed_loop`).
+        car's setting; as :func:`~mrsuspension.control.feedback.closed_loop`).
     heave_drift : float
         Intensity [m^2/s^3] of a white acceleration the filter assumes on
         the car's heave besides the road (default 0; :data:`HEAVE_DRIFT`
@@ -640,7 +640,7 @@ def sensing_function(design: KalmanDesign, names, period: float) -> ca.Function:
 def replay(result) -> dict:
     """The estimates an estimated controller's law computed in a run, and
     the true values: the same sensors, noise and filter replayed on the
-    run's measurements (:attr:`~mrsuspension.control.closed_loop.ClosedLoopResult.measurements`).
+    run's measurements (:attr:`~mrsuspension.control.feedback.ClosedLoopResult.measurements`).
 
     Returns
     -------
@@ -776,7 +776,7 @@ def estimated(controller: Controller, car: QuarterCar, sensors=None, *, period: 
     ----------
     controller : Controller
         Any controller of :func:`~mrsuspension.control.laws.controller`
-        (or :func:`~mrsuspension.compare.controller_by_name`), for example
+        (or :func:`~mrsuspension.control.comparison.controller_by_name`), for example
         ``controller('skyhook+sfm')``.
     car : QuarterCar
         The car the filter is designed on (the loop's car).

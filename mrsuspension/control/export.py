@@ -35,7 +35,7 @@ ahead), ``mpc-control`` (python-control's optimiser), the inverse
 controller (it reads the damper model's internal states, which no sensor
 gives), the ideal devices (not a damper an ECU commands).
 
-:func:`measurements` gives a :func:`~mrsuspension.control.closed_loop.closed_loop`
+:func:`measurements` gives a :func:`~mrsuspension.control.feedback.closed_loop`
 run's measurements by name, as the controller saw them, so the exported C
 can be checked against the library sample by sample.
 """
@@ -192,7 +192,7 @@ def build(name: str, car=None, damper=None, *, period: float = 1e-3,
         Control period [s] (SFM's force rate uses it).
     parallel_damping : bool, optional
         Whether the damper acts beside the car's ``c_b`` (as
-        :func:`~mrsuspension.compare.compare`); default the car's setting.
+        :func:`~mrsuspension.control.comparison.compare`); default the car's setting.
 
     Returns
     -------
@@ -204,9 +204,9 @@ def build(name: str, car=None, damper=None, *, period: float = 1e-3,
         An unknown or non-exportable controller (with the reason), a damper
         without an identified command range, a bad period.
     """
-    from ..compare import controller_by_name
-    from ..presets import load_damper, load_vehicle
-    from ..vehicle import QuarterCarModel, check_car_and_damper
+    from .comparison import controller_by_name
+    from ..model.presets import load_damper, load_vehicle
+    from ..model.vehicle import QuarterCarModel, check_car_and_damper
 
     _check_name(name)
     period = check_period(period)
@@ -1016,7 +1016,7 @@ control law alone, as the library simulates it (no sensor delay, no noise).
 def check_period(period) -> float:
     """The control period [s], refused as the closed loop refuses it: a law
     exported at a period the loop cannot run was never simulated."""
-    from .closed_loop import check_periods
+    from .feedback import check_periods
     return check_periods(period, period)[1]
 
 
@@ -1103,7 +1103,7 @@ def measurements(result) -> dict:
     Parameters
     ----------
     result : ClosedLoopResult
-        From :func:`~mrsuspension.control.closed_loop.closed_loop`. A run
+        From :func:`~mrsuspension.control.feedback.closed_loop`. A run
         with sensor noise is not reproduced: the values here are the
         noise-free ones (the noise is not kept). With a delay of ``d``
         samples the loop applies at sample ``k`` the command computed from
@@ -1116,7 +1116,7 @@ def measurements(result) -> dict:
         its value at the samples ``t_0 .. t_{n-1}`` (SI), the values the law
         was evaluated on: ``command[k]`` was computed from row ``k``.
     """
-    from .closed_loop import ClosedLoopResult
+    from .feedback import ClosedLoopResult
     if not isinstance(result, ClosedLoopResult):
         raise BadType(f"result must be a ClosedLoopResult (from closed_loop), got {type(result).__name__}")
     n = len(result.t) - 1
@@ -1173,8 +1173,8 @@ def run(args) -> int:
     (0 written, 2 bad input with one line naming it)."""
     import sys
 
-    from ..parameters import ParameterError
-    from ..presets import load_damper, load_vehicle
+    from ..model.parameters import ParameterError
+    from ..model.presets import load_damper, load_vehicle
     try:
         _check_name(args.controller)
         if not (isinstance(args.period, float) and math.isfinite(args.period) and args.period > 0):

@@ -13,7 +13,7 @@ Two layers, as in the thesis (section 3.6):
 :func:`controller` composes one of each into a :class:`Controller`: its
 parameters (value, bounds, fixed flag) and one CasADi function from the
 sampled measurements to the command. The closed loop
-(:mod:`~mrsuspension.control.closed_loop`) calls that function inside its
+(:mod:`~mrsuspension.control.feedback`) calls that function inside its
 graph, so a whole run is one symbolic expression.
 
 Sign convention (the library's): a damper force is positive when it resists
@@ -38,7 +38,7 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 
 from ..checks import BadInput, BadType
-from ..parameters import Parameter, ParameterError, as_number
+from ..model.parameters import Parameter, ParameterError, as_number
 
 __all__ = ["MEASUREMENTS", "TUNING_RANGES", "SMOOTHING_DAMPING", "SMOOTHING_TIME",
            "SystemLaw", "DamperLaw", "Controller", "LawContext", "controller",

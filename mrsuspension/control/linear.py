@@ -10,7 +10,7 @@
 
 Everything is SI: displacements [m], velocities [m/s], accelerations
 [m/s^2], forces [N]. Signs follow the library's conventions (see
-:mod:`mrsuspension.vehicle`): displacements upward from the static
+:mod:`mrsuspension.model.vehicle`): displacements upward from the static
 equilibrium, suspension deflection ``z_b - z_w`` positive in extension, the
 damper force positive when it resists extension (the body feels ``-F``).
 """
@@ -28,7 +28,7 @@ import numpy as np
 
 from ..checks import BadInput, BadType, finite_number
 from ..dampers import damper as make_damper
-from ..vehicle import QuarterCar, QuarterCarModel
+from ..model.vehicle import QuarterCar, QuarterCarModel
 
 __all__ = ["linearize", "lqr", "LQRDesign", "DEFAULT_OUTPUTS", "DEFAULT_WEIGHTS", "DEFAULT_FORCE_WEIGHT",
            "TYPICAL_VALUES", "RELATIVE_STATES"]
@@ -114,7 +114,7 @@ def linearize(model: QuarterCarModel, command: float = 0.0, *, outputs=None,
     catalogue model has explicit algebraic variables) is reduced to the ODE
     ``x' = f(t, x, g(t, x, p, u), p, u)``, and its Jacobians are taken
     exactly with CasADi (``casadi.jacobian``) at the static equilibrium
-    ``x0`` of :meth:`~mrsuspension.vehicle.QuarterCarModel.equilibrium` for
+    ``x0`` of :meth:`~mrsuspension.model.vehicle.QuarterCarModel.equilibrium` for
     the constant ``command``, road at rest at height 0 (``u0 = (command, 0,
     0)``)::
 
@@ -154,11 +154,11 @@ def linearize(model: QuarterCarModel, command: float = 0.0, *, outputs=None,
     Raises
     ------
     TypeError
-        ``model`` is not a :class:`~mrsuspension.vehicle.QuarterCarModel`.
+        ``model`` is not a :class:`~mrsuspension.model.vehicle.QuarterCarModel`.
     ValueError
         A non-finite ``command``, an unknown, repeated or empty ``outputs``
         (the message lists the valid names), bad ``parameters``
-        (:class:`~mrsuspension.parameters.ParameterError`, a ValueError).
+        (:class:`~mrsuspension.model.parameters.ParameterError`, a ValueError).
     RuntimeError
         The static equilibrium does not converge.
 
@@ -374,7 +374,7 @@ def lqr(car: QuarterCar, weights: Mapping[str, float] | None = None,
     Raises
     ------
     TypeError
-        ``car`` is not a :class:`~mrsuspension.vehicle.QuarterCar`.
+        ``car`` is not a :class:`~mrsuspension.model.vehicle.QuarterCar`.
     ValueError
         Unknown weight names (the message lists the valid ones), negative
         or non-finite weights, a zero effective force weight ``R`` (both

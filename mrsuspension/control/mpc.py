@@ -52,7 +52,7 @@ velocity over the horizon as a known disturbance; without it the road
 velocity is predicted to be zero.
 
 **Against clipped LQR in the loop** (``mpc+sfm`` and ``lqr+sfm`` of
-:func:`~mrsuspension.compare.compare`, which nearly agree). The MPC is
+:func:`~mrsuspension.control.comparison.compare`, which nearly agree). The MPC is
 active beyond the LQR gain, but not by much, and by design: with the
 Riccati terminal cost its first move is the discrete LQR's ``-K_d q``
 wherever no bound binds over the horizon, and the semi-active box, taken
@@ -94,7 +94,7 @@ import scipy.linalg
 import scipy.optimize
 
 from ..checks import BadInput, BadType, MRSuspensionError, finite_number, positive_integer, positive_number, refuse_memory
-from ..vehicle import QuarterCar
+from ..model.vehicle import QuarterCar
 from .linear import LQRDesign, lqr
 
 __all__ = ["MPCError", "mpc", "mpc_control", "mpc_law", "SemiActiveMPC", "ControlMPC", "discretize", "DiscreteModel",

@@ -9,7 +9,7 @@ damper's identified range. No force is planned and no damper controller
 
 **Prediction.** Multiple shooting over ``horizon`` intervals of the control
 period ``T``; each interval is integrated by the step the closed loop uses
-(:func:`~mrsuspension.integrate.fixed_step`: ``substeps`` steps of
+(:func:`~mrsuspension.simulation.stepper.fixed_step`: ``substeps`` steps of
 Alexander's two-stage L-stable SDIRK method, its stages solved by Newton's
 method to convergence), with the command held and the road held at its
 present height (no preview: the road ahead is taken as flat).
@@ -35,7 +35,7 @@ sample: the intervals are integrated and linearised at the shifted nodes
 condensed into a dense QP in the ``horizon`` command changes, solved by a
 CasADi conic solver (daqp by default), and the first command applied. The
 integration, linearisation and condensing are one CasADi function compiled
-to machine code (:mod:`~mrsuspension.native`); the QP is a node after it.
+to machine code (:mod:`~mrsuspension.simulation.native`); the QP is a node after it.
 :meth:`NMPC.solve` solves the same problem to convergence with Ipopt (the
 stage equations as constraints, exact Hessian), for checking.
 
@@ -55,7 +55,7 @@ states (Bouc-Wen ``z``, Spencer's ``y`` and filtered command), which no
 sensor measures, and the road height (from the tyre deflection, which LQR
 reads too). That is an idealised observer. ``nmpc_controller(...,
 observer='predicted')`` (``nmpc-predicted`` in
-:func:`~mrsuspension.compare.compare`) takes the damper's states from its
+:func:`~mrsuspension.control.comparison.compare`) takes the damper's states from its
 own one-step prediction with the applied command instead, and gives the same
 ride metrics to 0.02 % (five seeds of ISO C): the hysteresis is driven by
 the car's motion and forgets its start quickly. ``observer='ekf'``
@@ -87,9 +87,9 @@ import numpy as np
 
 from ..checks import BadInput, BadType, finite_number, positive_integer, positive_number
 from ..dampers import Damper
-from ..integrate import _NEWTON_OPTIONS, SDIRK_GAMMA
-from ..native import native
-from ..vehicle import QuarterCar, QuarterCarModel, check_car_and_damper
+from ..simulation.stepper import _NEWTON_OPTIONS, SDIRK_GAMMA
+from ..simulation.native import native
+from ..model.vehicle import QuarterCar, QuarterCarModel, check_car_and_damper
 from .laws import Controller, DamperLaw, SystemLaw
 from .linear import DEFAULT_FORCE_WEIGHT, lqr
 from .mpc import SOLVER_OPTIONS, SOLVER_PREFERENCE, MPCError, available_solvers, discretize
@@ -700,7 +700,7 @@ class NMPCController(Controller):
                            f"loop's damper")
         if len(extra) < 2 or extra[1].numel() < ctrl.nx:
             raise BadInput("the NMPC reads the plant's states, which this loop does not pass")
-        from .closed_loop import ENERGY_STATES
+        from .feedback import ENERGY_STATES
         if extra[1].numel() != ctrl.nx + len(ENERGY_STATES):
             raise BadInput(f"the NMPC was built for a model of {ctrl.nx} states ({', '.join(ctrl.state_names)}), "
                            f"the loop's has {extra[1].numel() - len(ENERGY_STATES)}: run it with the car and "

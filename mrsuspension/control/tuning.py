@@ -8,7 +8,7 @@ travel no worse than the passive car's, for example).
 
 How the gradient is computed: the closed loop's period (measure, control,
 one implicit Runge-Kutta step with its Newton iteration) is the same
-CasADi graph :func:`~mrsuspension.control.closed_loop.closed_loop` runs.
+CasADi graph :func:`~mrsuspension.control.feedback.closed_loop` runs.
 CasADi's forward AD of that graph gives, per period, the derivative of the
 next loop state and of the sampled signals with respect to the state and to
 the law's parameters; the period repeated with ``mapaccum`` and compiled to
@@ -36,7 +36,7 @@ approximation of the Hessian, on parameters scaled by their ranges and
 the objective scaled by its starting value.
 
 Pareto fronts between two of these metrics, each point a tuning, are
-traced by :mod:`~mrsuspension.control.front` (``tune --front A:B``).
+traced by :mod:`~mrsuspension.control.pareto` (``tune --front A:B``).
 """
 
 from __future__ import annotations
@@ -51,12 +51,12 @@ import numpy as np
 
 from ..checks import BadInput, BadType, bounded_integer, positive_integer, positive_number
 from ..dampers import Damper, damper as make_damper
-from ..integrate import DEFAULT_SUBSTEPS, NEWTON_TOLERANCE
-from ..metrics import wk_filter
-from ..native import native
+from ..simulation.stepper import DEFAULT_SUBSTEPS, NEWTON_TOLERANCE
+from ..simulation.metrics import wk_filter
+from ..simulation.native import native
 from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled
-from ..vehicle import QuarterCar, QuarterCarModel, static_tyre_load
-from .closed_loop import (DEFAULT_PERIOD, ENERGY_STATES, _BLOCKS, _FixedLoop, _Loop, check_periods, takes_command,
+from ..model.vehicle import QuarterCar, QuarterCarModel, static_tyre_load
+from .feedback import (DEFAULT_PERIOD, ENERGY_STATES, _BLOCKS, _FixedLoop, _Loop, check_periods, takes_command,
                           check_road_content, closed_loop, refuse_if_too_large, loop_values)
 from .laws import TUNING_RANGES, Controller
 
@@ -316,7 +316,7 @@ def loop_gradient(car: QuarterCar, damper: Damper | None, controller: Controller
     Parameters
     ----------
     car, damper, controller, road, duration, period, substeps, parallel_damping
-        As for :func:`~mrsuspension.control.closed_loop.closed_loop` (no
+        As for :func:`~mrsuspension.control.feedback.closed_loop` (no
         delay, no sensor noise).
     parameters : sequence of str, optional
         The controller's parameters to differentiate by (default: every
@@ -716,7 +716,7 @@ def _resolve(controller, car, damper):
         if controller.startswith("mpc"):
             raise BadInput(f"{controller}: an MPC is not tuned here (its law solves a QP, not an expression); "
                            f"tune skyhook, groundhook, hybrid, modified-skyhook or lqr")
-        from ..compare import controller_by_name
+        from .comparison import controller_by_name
         ctrl, plant = controller_by_name(controller, car, damper)
         return ctrl, plant
     if not isinstance(controller, Controller):
@@ -728,7 +728,7 @@ def _resolve(controller, car, damper):
 def _checked(car, damper, controller, roads, objective, constraints, parameters, duration, period, max_iter,
              tol, smoothing):
     """Every argument of :func:`tune` checked and normalised, before any
-    run (shared with :mod:`~mrsuspension.control.front`, which checks all
+    run (shared with :mod:`~mrsuspension.control.pareto`, which checks all
     its points' arguments before the first one runs)."""
     if not isinstance(car, QuarterCar):
         raise BadType(f"car must be a QuarterCar (mrsuspension.load_vehicle('passenger-car')), got "
@@ -823,7 +823,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     duration : float
         Length of each run [s] (default 3).
     period, substeps, parallel_damping
-        As for :func:`~mrsuspension.control.closed_loop.closed_loop`.
+        As for :func:`~mrsuspension.control.feedback.closed_loop`.
     smoothing : sequence of float, optional
         Widths [N] of the smoothed switching laws, one Ipopt solve each,
         shrinking (default :data:`DEFAULT_SMOOTHING`); ignored for a law
@@ -837,7 +837,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     equal : sequence of str
         Constrained metrics held *at* their limit (within ``tol``,
         relative) instead of below it: the ε-constraint of a Pareto front
-        (:mod:`~mrsuspension.control.front`), where a limit below the
+        (:mod:`~mrsuspension.control.pareto`), where a limit below the
         unconstrained optimum's value binds, and an inequality lets the
         solve stop short of it where the objective is flat.
 
@@ -892,7 +892,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     for metric, limit in cons:
         if limit == "passive":
             if passive_values is None:
-                from ..compare import controller_by_name
+                from .comparison import controller_by_name
                 pc, pd = controller_by_name("passive", car, damper)
                 passive_values = [closed_loop(car, pd, pc, r, duration=duration, period=period,
                                               substeps=substeps).metrics for r in roads]
@@ -1015,7 +1015,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
 #: Most seeds of a tuning: each is a run per evaluation.
 MAX_SEEDS = 100
 
-#: Most points of one Pareto front (:mod:`~mrsuspension.control.front`): each is a whole tuning.
+#: Most points of one Pareto front (:mod:`~mrsuspension.control.pareto`): each is a whole tuning.
 MAX_POINTS = 50
 
 
@@ -1103,7 +1103,7 @@ def run(args) -> int:
 
     from ..interrupt import check as _stop_if_signalled
     from ..fileio import check_outputs, outputs
-    from ..presets import load_damper, load_vehicle
+    from ..model.presets import load_damper, load_vehicle
     from ..roads import road as road_by_name
 
     for flag, value in (("--json", args.json), ("--plot", args.plot), ("--report", args.report)):
@@ -1120,7 +1120,7 @@ def run(args) -> int:
             raise BadInput(f"--controller given {len(args.controller)} times: a tuning takes one controller; "
                            f"several are for --front A:B (a front per family)")
     else:
-        from .front import _objectives
+        from .pareto import _objectives
         if args.objective is not None:
             raise BadInput("--objective: with --front A:B the front's two objectives are A and B; give one or "
                            "the other")
@@ -1189,7 +1189,7 @@ def _run_front(args, car, damper, roads, pair, points, params, paths, report_dir
 
     from ..interrupt import check as _stop_if_signalled
     from ..fileio import outputs
-    from .front import fronts, plot_fronts
+    from .pareto import fronts, plot_fronts
 
     started = time.perf_counter()
     live = sys.stderr.isatty()

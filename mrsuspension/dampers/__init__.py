@@ -28,7 +28,7 @@ Two reference devices for control comparisons, built by :func:`damper` too
 and ``ideal-semi-active`` (:class:`~.ideal.IdealSemiActive`).
 
 Use :func:`damper` to build one by catalogue name, or a preset with
-:func:`mrsuspension.presets.load_damper`.
+:func:`mrsuspension.model.presets.load_damper`.
 """
 
 from __future__ import annotations

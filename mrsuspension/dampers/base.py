@@ -2,7 +2,7 @@
 
 A damper is a component, not a simulation. It declares
 
-* its parameters (:class:`~mrsuspension.parameters.ParameterSpec`, SI units),
+* its parameters (:class:`~mrsuspension.model.parameters.ParameterSpec`, SI units),
 * its internal states and internal algebraic variables (:class:`Variable`),
 * the command it takes (:class:`CommandSpec`: a voltage *or* a current, with
   the range the model is valid in),
@@ -43,8 +43,8 @@ from typing import ClassVar, Mapping
 
 import casadi as ca
 
-from ..dae import DAE, Variable
-from ..parameters import Parameter, ParameterError, Parameters, ParameterSpec, as_number
+from ..model.dae import DAE, Variable
+from ..model.parameters import Parameter, ParameterError, Parameters, ParameterSpec, as_number
 
 __all__ = ["CommandSpec", "Damper", "DamperEquations", "smooth_sign", "smooth_abs",
            "positive_abs", "DEFAULT_SMOOTHING"]
@@ -85,7 +85,7 @@ class CommandSpec:
         no identified range, as for a model without published values; then
         nothing is flagged). Commands outside
         it are extrapolation: allowed, but :meth:`outside` lists them and
-        :func:`~mrsuspension.simulate` and :func:`~mrsuspension.loops.loop`
+        :func:`~mrsuspension.simulate` and :func:`~mrsuspension.simulation.hysteresis.loop`
         warn (``RuntimeWarning``) and record them.
     """
 
@@ -199,7 +199,7 @@ class Damper:
     #: True where the model promises ``F v >= 0`` at every instant (a
     #: memoryless dissipative law); hysteretic models only dissipate per cycle.
     instantaneously_dissipative: ClassVar[bool] = False
-    #: Parameters a default fit (:func:`mrsuspension.fit.fit`) holds at their
+    #: Parameters a default fit (:func:`mrsuspension.identify.fitting.fit`) holds at their
     #: starting values, each with the reason: those the force cannot tell
     #: apart from others, whatever the data.
     fit_holds: ClassVar[Mapping[str, str]] = {}

@@ -52,8 +52,8 @@ from __future__ import annotations
 
 import math
 
-from ..dae import Variable
-from ..parameters import ParameterError, ParameterSpec
+from ..model.dae import Variable
+from ..model.parameters import ParameterError, ParameterSpec
 from .base import CommandSpec, Damper, DamperEquations, positive_abs, smooth_sign
 
 __all__ = ["Bingham", "ExtendedBingham", "bingham_velocity"]

@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import math
 
-from ..dae import Variable
-from ..parameters import ParameterError, ParameterSpec
+from ..model.dae import Variable
+from ..model.parameters import ParameterError, ParameterSpec
 from .base import CommandSpec, Damper, DamperEquations, positive_abs, smooth_abs
 from .dahl import dahl_rate
 

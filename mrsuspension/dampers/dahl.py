@@ -27,8 +27,8 @@ from __future__ import annotations
 
 import math
 
-from ..dae import Variable
-from ..parameters import ParameterSpec
+from ..model.dae import Variable
+from ..model.parameters import ParameterSpec
 from .base import CommandSpec, Damper, DamperEquations, smooth_abs
 
 __all__ = ["Dahl", "ModifiedDahl", "dahl_rate"]

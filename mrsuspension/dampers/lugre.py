@@ -100,8 +100,8 @@ import math
 import casadi as ca
 import numpy as np
 
-from ..dae import Variable
-from ..parameters import ParameterSpec
+from ..model.dae import Variable
+from ..model.parameters import ParameterSpec
 from .base import CommandSpec, Damper, DamperEquations, smooth_abs
 
 __all__ = ["LuGre", "ModifiedLuGre1", "ModifiedLuGre2", "ModifiedLuGre3", "bristle_rate"]

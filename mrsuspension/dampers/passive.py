@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..parameters import ParameterSpec
+from ..model.parameters import ParameterSpec
 from .base import CommandSpec, Damper, DamperEquations
 
 __all__ = ["Passive"]
@@ -13,7 +13,7 @@ class Passive(Damper):
 
     ``F = c v`` [N] with ``c`` [N s/m]. It has no command and no states. In a
     quarter car it *is* the suspension damping: the car adds no second
-    ``C_b`` in parallel (see :class:`~mrsuspension.vehicle.QuarterCar`).
+    ``C_b`` in parallel (see :class:`~mrsuspension.model.vehicle.QuarterCar`).
     """
 
     model = "passive"

@@ -1,12 +1,12 @@
 """The integration kernel: one IDAS/CVODES integrator per DAE, built once, reused.
 
 The adaptive integrator of :func:`~mrsuspension.simulate`,
-:func:`~mrsuspension.loops.loop`, synthetic tests and the closed loop's
+:func:`~mrsuspension.simulation.hysteresis.loop`, synthetic tests and the closed loop's
 ``integration='adaptive'`` is a :class:`Kernel`; the closed loop's default
 and the fit step with :func:`fixed_step` (a compiled L-stable SDIRK, whose
 steps, unlike an error-controlled solver's, do not move with the
 parameters, so the fit's sensitivities are those of one smooth function).
-A kernel takes a :class:`~mrsuspension.dae.DAE` whose inputs
+A kernel takes a :class:`~mrsuspension.model.dae.DAE` whose inputs
 are held constant over each call (a damper command, sampled and held) and
 integrates it from any start time over any interval, with the start time,
 the held inputs and the parameters (the road piece included) passed as
@@ -43,7 +43,7 @@ Only implicit ones are IDAS unknowns. CVODES needs no derivative to restart.
 
 A restart costs about 15 solver steps (a BDF method starts at first order
 with small steps); a command that changes at every 1 ms sample therefore
-costs about 15 times a constant one (see :func:`~mrsuspension.simulation.simulate`).
+costs about 15 times a constant one (see :func:`~mrsuspension.simulation.simulator.simulate`).
 Each restart's error is within the tolerance, but a thousand of them add
 up to more than one uninterrupted run's (measured: 17 times on the wheel
 velocity of a Bingham car at rtol 1e-9), still at the tolerance's order,
@@ -67,8 +67,8 @@ from collections import OrderedDict
 import casadi as ca
 import numpy as np
 
-from .checks import BadInput, BadType, MRSuspensionError, as_float, positive_integer, positive_number, shown
-from .dae import DAE
+from ..checks import BadInput, BadType, MRSuspensionError, as_float, positive_integer, positive_number, shown
+from ..model.dae import DAE
 
 __all__ = ["Kernel", "SimulationError", "SOLVERS", "check_tolerances", "RESTART_SCALE", "fixed_step",
            "DEFAULT_SUBSTEPS", "SDIRK_GAMMA", "NEWTON_TOLERANCE"]
@@ -760,7 +760,7 @@ def fixed_step(dae: DAE, period: float | None, substeps: int = DEFAULT_SUBSTEPS,
     bound by orders of magnitude and the run diverges on rough roads
     (measured on ISO 8608 classes D to H at 0.5 ms). L-stability damps the fast directions
     at any step. The Newton iteration is CasADi's ``fast_newton``, which
-    generates C, so the whole step compiles (:mod:`~mrsuspension.native`).
+    generates C, so the whole step compiles (:mod:`~mrsuspension.simulation.native`).
 
     Its error is not controlled: it is second order in ``h`` and is measured
     against the adaptive :class:`Kernel` in the tests and the benchmark.

@@ -29,7 +29,7 @@ default ``"linear"``, the thesis's), ``tyre_smoothing`` [N] and
 ``parallel_damping`` (``true``, the default and the thesis's eq. 3.2c: a
 controllable damper adds to the car's ``c_b``; ``false``: it replaces it,
 as in a production semi-active car; see
-:class:`~mrsuspension.vehicle.QuarterCar`).
+:class:`~mrsuspension.model.vehicle.QuarterCar`).
 
 The loader rejects unknown and missing keys, wrong types and non-physical
 values with a :class:`PresetError` naming the file and the key, before any
@@ -44,9 +44,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from .checks import BadInput, BadType
-from .dampers import CATALOGUE, damper_class
-from .dampers.base import CommandSpec, Damper
+from ..checks import BadInput, BadType
+from ..dampers import CATALOGUE, damper_class
+from ..dampers.base import CommandSpec, Damper
 from .parameters import (Parameter, ParameterError, Parameters, ParameterSpec, as_number,
                          check_bounds, check_value)
 from .vehicle import TYRES, VEHICLE_SPECS, QuarterCar
@@ -72,7 +72,7 @@ _DAMPER_OVERRIDES = {"smoothing", "command"}
 def models_dir() -> Path:
     """Folder holding the shipped presets: ``models/`` of a clone, or the
     copy installed inside the package as ``mrsuspension/_models``."""
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parent.parent  # mrsuspension/
     for candidate in (here.parent / "models", here / "_models"):
         if (candidate / "vehicles").is_dir():
             return candidate
@@ -167,7 +167,7 @@ def _read(path: Path) -> dict:
 def _in_file(path: Path):
     """Raise every ParameterError of building from ``path`` as a PresetError naming it.
 
-    The checks of :mod:`~mrsuspension.parameters`, the damper classes and
+    The checks of :mod:`~mrsuspension.model.parameters`, the damper classes and
     :class:`~mrsuspension.dampers.base.CommandSpec` raise ParameterError;
     a caller of the loader catches one type and always learns the file.
     """
@@ -391,7 +391,7 @@ def write_preset(path, data, *, header: str = "", overwrite: bool = False, out=N
     """
     import tomli_w
 
-    from .fileio import outputs
+    from ..fileio import outputs
     target = Path(path)
     comments = "".join(f"# {line}".rstrip() + "\n" for line in header.splitlines())
     text = comments + tomli_w.dumps(data)
@@ -434,7 +434,7 @@ def as_damper(damper, argument: str = "damper") -> Damper:
 
 
 def as_vehicle(car, argument: str = "car") -> QuarterCar:
-    """``car`` itself if it is a :class:`~mrsuspension.vehicle.QuarterCar`,
+    """``car`` itself if it is a :class:`~mrsuspension.model.vehicle.QuarterCar`,
     else the car of the vehicle preset it names (a name from
     ``models/vehicles`` or a ``.toml`` path).
 

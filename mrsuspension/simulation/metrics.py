@@ -6,7 +6,7 @@ The building blocks are small pure functions on numpy arrays (:func:`peak`,
 :func:`steady_state_error`, :func:`comfort_class`). :class:`MetricsAccumulator`
 computes every metric from consecutive chunks of a run in bounded memory (an
 hour at 1 kHz need not be kept), and :func:`metrics` feeds it a whole
-:class:`~mrsuspension.simulation.SimulationResult` as one chunk, so both give
+:class:`~mrsuspension.simulation.simulator.SimulationResult` as one chunk, so both give
 the same numbers. :class:`SosFilter` is the numpy filter behind the Wk
 weighting (no scipy import: the command-line tool starts faster). Everything
 is SI.
@@ -40,7 +40,7 @@ compression, so the total load ``(m_b + m_w) g + tyre_force`` falls below
 zero when the dynamic load exceeds the static load in unloading: the linear
 tyre of the thesis then pulls the wheel down, where a real wheel would leave
 the road (wheel hop). A tyre that cannot pull (the unilateral tyre of
-:class:`~mrsuspension.vehicle.QuarterCar`) carries a total load of its
+:class:`~mrsuspension.model.vehicle.QuarterCar`) carries a total load of its
 smooth ramp instead, which is below ``s ln 2`` (``s`` its force scale)
 exactly when the linear load would be negative: the wheel is in the air.
 So the metric is the time share with the total load below ``lift_off_load``
@@ -81,7 +81,7 @@ import warnings
 
 import numpy as np
 
-from .dae import Variable
+from ..model.dae import Variable
 
 __all__ = ["metrics", "MetricsAccumulator", "METRICS", "METRIC_UNITS", "describe_metrics", "peak", "rms",
            "uniform_step", "WK_PARAMETERS", "wk_weighting", "wk_sos", "wk_filter", "wk_rms", "SosFilter",
@@ -1158,7 +1158,7 @@ def lift_off_load(car) -> float:
 
 def _static_tyre_load(result) -> float:
     # the masses actually simulated (parameter overrides included), not the preset's
-    from .vehicle import static_tyre_load
+    from ..model.vehicle import static_tyre_load
     return static_tyre_load(getattr(result, "parameters", None) or result.model.car.parameters.valuesdict())
 
 

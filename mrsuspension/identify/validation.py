@@ -5,7 +5,7 @@ A model that fits its own tests but predicts other strokes and frequencies
 poorly is not a good model, so :func:`held_out` scores each candidate by
 its NRMSE on the groups it was not fitted to. The fits are independent: they
 run serially, on local processes or on a Dask cluster (``workers``,
-``scheduler``, as :func:`~mrsuspension.compare.compare`), with the serial
+``scheduler``, as :func:`~mrsuspension.control.comparison.compare`), with the serial
 run's results.
 """
 
@@ -17,16 +17,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .checks import BadInput, BadType
-from .datasets import Dataset
-from .parallel import check_parallel, run_tasks
+from ..checks import BadInput, BadType
+from .data import Dataset
+from ..parallel import check_parallel, run_tasks
 
 __all__ = ["held_out", "held_out_in_time", "Validation", "Candidate"]
 
 
 @dataclass
 class Candidate:
-    """A model and how to fit it: the arguments of :func:`~mrsuspension.fit.fit`
+    """A model and how to fit it: the arguments of :func:`~mrsuspension.identify.fitting.fit`
     (``start``, ``fix``, ``free``, ``bounds``), and optional later stages
     (``then``). ``initial`` and ``fixed`` are the former names of ``start``
     and ``fix``."""
@@ -43,7 +43,7 @@ class Candidate:
     fixed: object = field(default=None, repr=False)
 
     def __post_init__(self):
-        from .checks import renamed
+        from ..checks import renamed
         self.start = renamed(self.start, self.initial, "start", "initial")
         self.fix = renamed(self.fix, self.fixed, "fix", "fixed")
         self.initial = self.fixed = None
@@ -73,8 +73,8 @@ class Validation:
     results: list = field(default_factory=list, repr=False)
 
     def result(self, label: str, train: str):
-        """The :class:`~mrsuspension.fit.FitResult` of ``label`` fitted to the
-        group ``train``, and the :class:`~mrsuspension.fit.Prediction` of the
+        """The :class:`~mrsuspension.identify.fitting.FitResult` of ``label`` fitted to the
+        group ``train``, and the :class:`~mrsuspension.identify.fitting.Prediction` of the
         tests held out from it (None, None when that fit failed)."""
         for f, r in zip(self.fits, self.results):
             if f["label"] == label and f["train"] == train:
@@ -134,7 +134,7 @@ class Validation:
         """One row per fit and test: ``model`` (the candidate), ``train``
         (the group fitted), ``test``, ``nrmse`` [%], ``held_out`` (whether
         the test was not fitted: the rows that count). Needs pandas."""
-        from .checks import import_pandas
+        from ..checks import import_pandas
         pd = import_pandas("Validation.to_dataframe")
         return pd.DataFrame([{"model": f["label"], "train": f["train"], "test": t, "nrmse": float(v),
                               "held_out": t in f["held_out"]} for f in self.fits for t, v in f["nrmse"].items()])
@@ -148,9 +148,9 @@ def held_out(candidates, groups: dict, *, skip=0.0, max_iter: int = 200, max_ste
     ----------
     candidates : dict
         Label -> :class:`Candidate`, or a catalogue model name (fitted from
-        its starting preset, :data:`mrsuspension.fit.STARTS`).
+        its starting preset, :data:`mrsuspension.identify.fitting.STARTS`).
     groups : dict
-        Group name -> list of :class:`~mrsuspension.datasets.Dataset`, for
+        Group name -> list of :class:`~mrsuspension.identify.data.Dataset`, for
         example the 10 mm / 1 Hz tests and the 5 mm / 3 Hz tests.
     skip : float or dict
         Seconds at each test's start left out, fitted or predicted [s]; a
@@ -158,7 +158,7 @@ def held_out(candidates, groups: dict, *, skip=0.0, max_iter: int = 200, max_ste
     max_iter : int
         Ipopt's iteration limit per fit.
     max_step : float, optional
-        Largest internal step [s] (default :data:`~mrsuspension.fit.DEFAULT_MAX_STEP`).
+        Largest internal step [s] (default :data:`~mrsuspension.identify.fitting.DEFAULT_MAX_STEP`).
     workers, scheduler
         Local processes, or a Dask cluster, to run the fits in.
     progress : callable, optional
@@ -168,7 +168,7 @@ def held_out(candidates, groups: dict, *, skip=0.0, max_iter: int = 200, max_ste
     -------
     Validation
     """
-    from .fit import DEFAULT_MAX_STEP
+    from .fitting import DEFAULT_MAX_STEP
     check_parallel(workers, scheduler)
     if not isinstance(groups, dict) or len(groups) < 2:
         raise BadInput("groups must be a dict of at least two named groups of tests (name -> list of Dataset)")
@@ -199,7 +199,7 @@ def held_out(candidates, groups: dict, *, skip=0.0, max_iter: int = 200, max_ste
 
 def _fit_group(task) -> dict:
     """One candidate fitted to one group and scored on every test."""
-    from .fit import FitError, fit, predict
+    from .fitting import FitError, fit, predict
     label, c, train, groups, skips, max_iter, max_step = task
     others = [d for g, sets in groups.items() if g != train for d in sets]
     held = [d.name for d in others]
@@ -228,7 +228,7 @@ def _fit_group(task) -> dict:
                 p = predict(r.damper, sets, skip=skips[g], max_step=max_step)
                 scores.update(p.nrmse)
                 forces += p.force
-    from .fit import Prediction
+    from .fitting import Prediction
     prediction = Prediction(others, forces, {k: scores[k] for k in held},
                             min(skips[g] for g in groups if g != train))
     return ({"label": label, "model": c.model, "train": train, "status": r.status, "success": r.success,
@@ -242,7 +242,7 @@ def held_out_in_time(model: str, datasets, fraction: float = 0.7, **fit_argument
     group to hold out.
 
     Each test is cut at ``fraction`` of its duration
-    (:meth:`~mrsuspension.datasets.Dataset.split`); the fit sees the first
+    (:meth:`~mrsuspension.identify.data.Dataset.split`); the fit sees the first
     parts only. The rest of each test is scored on the whole test simulated
     from its start (the rest begins in mid-motion, where the damper's state
     is not its rest state), so the held-out error is that of the samples the
@@ -257,7 +257,7 @@ def held_out_in_time(model: str, datasets, fraction: float = 0.7, **fit_argument
         Share of each test's duration fitted, ``0 < fraction < 1`` (default
         0.7).
     **fit_arguments
-        Passed to :func:`~mrsuspension.fit.fit` (``start``, ``fix``, ``free``,
+        Passed to :func:`~mrsuspension.identify.fitting.fit` (``start``, ``fix``, ``free``,
         ``skip``, ...).
 
     Returns
@@ -268,8 +268,8 @@ def held_out_in_time(model: str, datasets, fraction: float = 0.7, **fit_argument
         The fitted damper on the whole tests, its NRMSE over each test's
         rest only (``prediction.nrmse``, :attr:`Prediction.median_nrmse`).
     """
-    from .datasets import as_datasets
-    from .fit import Prediction, fit, predict
+    from .data import as_datasets
+    from .fitting import Prediction, fit, predict
     sets = as_datasets(datasets)
     parts = [d.split(fraction) for d in sets]
     result = fit(model, [first for first, _ in parts], **fit_arguments)

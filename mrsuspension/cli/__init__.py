@@ -23,9 +23,9 @@ import warnings
 from dataclasses import replace
 from pathlib import Path
 
-from . import __version__
-from .checks import BadInput
-from .interrupt import SIGNALLED, check
+from .. import __version__
+from ..checks import BadInput
+from ..interrupt import SIGNALLED, check
 
 __all__ = ["main"]
 
@@ -98,8 +98,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
-    from .roads import ROAD_NAMES
-    from .vehicle import TYRES
+    from ..roads import ROAD_NAMES
+    from ..model.vehicle import TYRES
 
     ap = _Parser(prog="mrsuspension", description=(
         "Semi-active suspensions with MR dampers. All values are SI: metres, seconds, "
@@ -247,7 +247,7 @@ def _parser() -> argparse.ArgumentParser:
     tp.add_argument("--overwrite", action="store_true", help="replace existing report files")
 
     sub.add_parser("presets", help="list the vehicle and damper presets in models/")
-    from .control import export, tuning
+    from ..control import export, tuning
     export.add_parser(sub)
     tuning.add_parser(sub)
     return ap
@@ -255,7 +255,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _outputs(args, stem) -> dict:
     """Check every output path before any work: writable, suffix, no clobbering, no clashes."""
-    from .fileio import TABLE_SUFFIXES, check_outputs, free_path
+    from ..fileio import TABLE_SUFFIXES, check_outputs, free_path
 
     paths = {"--json": args.json, "--signals": getattr(args, "signals", None)}
     suffixes = {"--signals": TABLE_SUFFIXES, "--plot": _FIGURE_FORMATS}
@@ -308,13 +308,13 @@ def _label(damper, command) -> str:
 
 
 def _simulate(args) -> int:
-    from .fileio import outputs, write_csv, write_simulation_json, write_table
-    from .metrics import METRIC_UNITS
-    from .plotting import Envelope, figure_bytes, plot_simulation
-    from .presets import load_damper, load_vehicle
-    from .roads import road as make_road
-    from .simulation import output_steps, signal_units, simulate
-    from .vehicle import QuarterCarModel
+    from ..fileio import outputs, write_csv, write_simulation_json, write_table
+    from ..simulation.metrics import METRIC_UNITS
+    from ..plotting import Envelope, figure_bytes, plot_simulation
+    from ..model.presets import load_damper, load_vehicle
+    from ..roads import road as make_road
+    from ..simulation.simulator import output_steps, signal_units, simulate
+    from ..model.vehicle import QuarterCarModel
 
     car = load_vehicle(args.vehicle)
     if args.tyre is not None:
@@ -433,10 +433,10 @@ def _print_table(car, damper, road, duration, main, runs, units) -> None:
 def _loops(args) -> int:
     import numpy as np
 
-    from .fileio import outputs
-    from .loops import loops
-    from .plotting import figure_bytes, plot_loops
-    from .presets import load_damper
+    from ..fileio import outputs
+    from ..simulation.hysteresis import loops
+    from ..plotting import figure_bytes, plot_loops
+    from ..model.presets import load_damper
 
     damper = load_damper(args.damper)
     if args.cycles < 2:
@@ -449,7 +449,7 @@ def _loops(args) -> int:
         commands = [0.0] if c.kind == "none" else np.linspace(c.min, c.max, 4).round(6).tolist()
     import inspect
 
-    from .loops import loop
+    from ..simulation.hysteresis import loop
     per_cycle = inspect.signature(loop).parameters["points_per_cycle"].default
     if args.cycles * per_cycle > 10_000_000:
         raise BadInput(f"--cycles {args.cycles}: {args.cycles * per_cycle:.4g} samples ({per_cycle} per cycle) is "
@@ -482,9 +482,9 @@ def _loops(args) -> int:
 def _compare(args) -> int:
     import json
 
-    from .compare import compare, with_estimated
-    from .fileio import check_outputs, outputs
-    from .presets import load_damper, load_vehicle
+    from ..control.comparison import compare, with_estimated
+    from ..fileio import check_outputs, outputs
+    from ..model.presets import load_damper, load_vehicle
 
     car, damper = load_vehicle(args.vehicle), load_damper(args.damper)
     if args.json == "":
@@ -504,7 +504,7 @@ def _compare(args) -> int:
     if args.report == "":
         raise BadInput("--report: give a folder path (an empty path names no folder)")
     if args.report is not None:
-        from .report import check_report
+        from ..report import check_report
         check_report(args.report, args.overwrite)
     parallel = {None: None, "keep": True, "replace": False}[args.passive_damper]
     seeds = args.seeds
@@ -531,7 +531,7 @@ def _compare(args) -> int:
         if "--json" in paths:
             out.write_bytes(paths["--json"], json.dumps(result.to_dict(summary=True), allow_nan=False).encode())
         if args.report is not None:
-            from .report import write_report
+            from ..report import write_report
             _stop_if_signalled()
             written = write_report(result, args.report, title=f"vehicle {car.name}, damper {damper.name} "
                                                               f"({damper.model})", overwrite=args.overwrite, out=out)
@@ -580,7 +580,7 @@ def _flag_words(text: str, names) -> str:
 
 
 def _thesis(args) -> int:
-    from . import thesis
+    from .. import thesis
 
     if args.out == "":
         raise BadInput("--out: give a folder path (an empty path names no folder)")
@@ -615,7 +615,7 @@ def _thesis(args) -> int:
 
 
 def _datasets(paths) -> list:
-    from .datasets import DatasetError, read
+    from ..identify.data import DatasetError, read
 
     out = []
     for item in paths:
@@ -632,7 +632,7 @@ def _datasets(paths) -> list:
 
 def _fit_outputs(args) -> dict:
     """The identify/predict output paths, checked before any work."""
-    from .fileio import check_outputs
+    from ..fileio import check_outputs
     paths = {"--json": args.json, "--plot": args.plot, "--out": getattr(args, "out", None)}
     for flag, path in paths.items():
         if path == "":
@@ -685,7 +685,7 @@ def _held_flags(fix) -> dict | None:
 
 def _write_fit_outputs(out, paths, payload, figure) -> None:
     import json
-    from .plotting import figure_bytes
+    from ..plotting import figure_bytes
     if "--json" in paths:
         out.write_bytes(paths["--json"], (json.dumps(payload, indent=2) + "\n").encode())
     if "--plot" in paths:
@@ -693,8 +693,8 @@ def _write_fit_outputs(out, paths, payload, figure) -> None:
 
 
 def _fit(args) -> int:
-    from .fileio import outputs
-    from .fit import fit
+    from ..fileio import outputs
+    from ..identify.fitting import fit
 
     paths = _fit_outputs(args)
     data = _datasets(args.data)
@@ -720,7 +720,7 @@ def _fit(args) -> int:
     if args.split is None:
         result, later = fit(args.model, data, **kw), None
     else:
-        from .validation import held_out_in_time
+        from ..identify.validation import held_out_in_time
         for d in data:  # refused before any fitting
             d.split(args.split)
         result, later = held_out_in_time(args.model, data, args.split, **kw)
@@ -750,9 +750,9 @@ def _fit(args) -> int:
 
 
 def _predict(args) -> int:
-    from .fileio import outputs
-    from .fit import Prediction, predict
-    from .presets import load_damper
+    from ..fileio import outputs
+    from ..identify.fitting import Prediction, predict
+    from ..model.presets import load_damper
 
     paths = _fit_outputs(args)
     damper = load_damper(args.damper)
@@ -768,7 +768,7 @@ def _predict(args) -> int:
 
 
 def _controllers(args) -> int:
-    from .compare import DEFAULT_CONTROLLERS, controller_names
+    from ..control.comparison import DEFAULT_CONTROLLERS, controller_names
 
     print("controller names for mrsuspension compare --controllers (* in the default set)")
     for name, what in controller_names():
@@ -777,7 +777,7 @@ def _controllers(args) -> int:
 
 
 def _presets(args) -> int:
-    from .presets import list_presets, models_dir
+    from ..model.presets import list_presets, models_dir
 
     print(f"presets in {models_dir()}")
     presets = list_presets()
@@ -883,8 +883,8 @@ def _is_refusal(exc: BaseException) -> bool:
     """
     import linecache
 
-    from .checks import BadInput
-    from .parameters import ParameterError
+    from ..checks import BadInput
+    from ..model.parameters import ParameterError
     if isinstance(exc, (BadInput, ParameterError, FileExistsError, FileNotFoundError, MemoryError)):
         return True
     if not isinstance(exc, (ValueError, TypeError)):
@@ -912,12 +912,12 @@ _VALIDATING = frozenset({"checks.py", "cli.py", "datasets.py", "fileio.py", "pre
 
 
 def _export(args) -> int:
-    from .control.export import run
+    from ..control.export import run
     return run(args)
 
 
 def _tune(args) -> int:
-    from .control.tuning import run
+    from ..control.tuning import run
     return run(args)
 
 
@@ -964,9 +964,9 @@ def _run(argv) -> int:
     try:
         args = _parser().parse_args(argv)
         _stop_if_signalled()
-        from .fit import FitError
-        from .integrate import SimulationError
-        from .parameters import ParameterError
+        from ..identify.fitting import FitError
+        from ..simulation.stepper import SimulationError
+        from ..model.parameters import ParameterError
         _stop_if_signalled()
     except KeyboardInterrupt:
         return _interrupted(args.cmd if args is not None else _command_word(argv))

@@ -15,10 +15,10 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import trapezoid
 
-from .checks import finite_number, import_pandas, is_number, positive_integer, positive_number
-from .dae import DAE
-from .dampers.base import Damper
-from .integrate import Kernel, check_tolerances
+from ..checks import finite_number, import_pandas, is_number, positive_integer, positive_number
+from ..model.dae import DAE
+from ..dampers.base import Damper
+from .stepper import Kernel, check_tolerances
 
 __all__ = ["damper_dae", "loop", "loops", "Loop", "sine_stroke"]
 
@@ -121,7 +121,7 @@ def run_from_rest(damper: Damper, kernel: Kernel, grid, command: float, stats: d
 
 
 def _damper(damper) -> Damper:
-    from .presets import as_damper
+    from ..model.presets import as_damper
     return as_damper(damper)
 
 
@@ -189,7 +189,7 @@ class Loop:
 
     def plot(self):
         """Its force-velocity and force-displacement loops (matplotlib Figure)."""
-        from .plotting import plot_loops
+        from ..plotting import plot_loops
         return plot_loops([self])
 
 
@@ -213,7 +213,7 @@ def loop(damper: Damper | str, amplitude: float = 0.015, frequency: float = 2.5,
     points_per_cycle : int
         Output samples per cycle.
     rtol, atol : float
-        Solver tolerances (see :func:`mrsuspension.integrate.check_tolerances`).
+        Solver tolerances (see :func:`mrsuspension.simulation.stepper.check_tolerances`).
     max_steps : int
         Maximum solver steps between two output times.
 

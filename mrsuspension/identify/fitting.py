@@ -1,7 +1,7 @@
 """Identification: damper parameters fitted to measured force with Ipopt.
 
 :func:`fit` takes a damper model of the catalogue (``'modified-bouc-wen'``,
-``'bingham'``, ...) and measured tests (:mod:`~mrsuspension.datasets`), and
+``'bingham'``, ...) and measured tests (:mod:`~mrsuspension.identify.data`), and
 finds the parameters whose simulated force best matches the measured one:
 output-error least squares. The damper's internal states are simulated
 along each measured stroke and command; several tests at different commands
@@ -12,9 +12,9 @@ How
 ---
 The model is the damper's own symbolic DAE (:meth:`Damper.dae`), with the
 command and the stroke as inputs: the same equations :func:`~mrsuspension.simulate`
-and :func:`~mrsuspension.loops.loop` integrate, not a copy. Each test is
+and :func:`~mrsuspension.simulation.hysteresis.loop` integrate, not a copy. Each test is
 simulated by the fixed-step implicit method of the closed loop
-(:func:`~mrsuspension.integrate.fixed_step`), one CasADi graph per test
+(:func:`~mrsuspension.simulation.stepper.fixed_step`), one CasADi graph per test
 (``mapaccum`` over the measured intervals), on an internal step of at most
 ``max_step`` whatever the data's sampling step: the stroke is interpolated
 between samples (a cubic from the measured displacement and velocity), and
@@ -63,14 +63,14 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .checks import BadInput, BadType, MRSuspensionError, positive_integer, positive_number, renamed
-from .dampers import Damper, damper as make_damper
-from .dampers.base import CommandSpec
-from .datasets import Dataset, DatasetError, as_datasets, check as check_dataset
-from .integrate import SDIRK_GAMMA, fixed_step
-from .native import native
-from .parallel import check_parallel, run_tasks
-from .parameters import ParameterError
+from ..checks import BadInput, BadType, MRSuspensionError, positive_integer, positive_number, renamed
+from ..dampers import Damper, damper as make_damper
+from ..dampers.base import CommandSpec
+from .data import Dataset, DatasetError, as_datasets, check as check_dataset
+from ..simulation.stepper import SDIRK_GAMMA, fixed_step
+from ..simulation.native import native
+from ..parallel import check_parallel, run_tasks
+from ..model.parameters import ParameterError
 
 __all__ = ["fit", "predict", "FitResult", "Prediction", "nrmse", "FitError", "DEFAULT_MAX_STEP", "STARTS"]
 
@@ -141,7 +141,7 @@ class _Blocks:
     """The simulation of a damper along measured intervals, in compiled
     blocks that do not depend on the data: the stroke, the times and the
     command are inputs, so one model's blocks serve every test (and are
-    cached on disk by :mod:`~mrsuspension.native`).
+    cached on disk by :mod:`~mrsuspension.simulation.native`).
 
     With sensitivities each interval also carries ``dx/dp`` forward
     (``S' = (dx_end/dx) S + dx_end/dp``, exact derivatives of the step) and
@@ -240,7 +240,7 @@ def _structure(damper: Damper) -> str:
 _BLOCK_CACHE: dict = {}
 
 #: Newton steps of a stage solved by an LU on the stage Jacobian's pattern
-#: before ``fast_newton`` (:func:`~mrsuspension.integrate.fixed_step`'s
+#: before ``fast_newton`` (:func:`~mrsuspension.simulation.stepper.fixed_step`'s
 #: ``newton_steps``; the closed loop's choice). Interleaved in one process on
 #: the five 10 mm tests with sensitivities (load 5): 499 ms wall and 328 ms
 #: CPU an evaluation against 607 and 399 by ``fast_newton`` alone; the
@@ -1034,8 +1034,8 @@ class FitResult:
         """
         import datetime
 
-        from .fileio import check_output
-        from .presets import write_preset
+        from ..fileio import check_output
+        from ..model.presets import write_preset
         if not self.success:
             raise FitError(self.status, "a fit that did not converge is not written as a preset: raise max_iter, "
                            "start from other values or free fewer parameters, then fit again")
@@ -1155,7 +1155,7 @@ class FitResult:
 def _recorded_source(source) -> str:
     """A test's file as a preset records it: the shipped sine tests by their
     place in the repository (not this machine's path), others as given."""
-    from .datasets import SINE_FOLDER, sine_tests_folder
+    from .data import SINE_FOLDER, sine_tests_folder
     path = Path(str(source))
     try:
         shipped = sine_tests_folder()
@@ -1190,7 +1190,7 @@ def _default_start(model: str) -> str | None:
     else the shipped preset fitted to the measured sine tests."""
     if model in STARTS:
         return STARTS[model]
-    from .presets import models_dir
+    from ..model.presets import models_dir
     fitted = f"sine-tests-{model}"
     return fitted if (models_dir() / "dampers" / f"{fitted}.toml").is_file() else None
 
@@ -1198,7 +1198,7 @@ def _default_start(model: str) -> str | None:
 def _start(model: str, initial, spec: CommandSpec) -> Damper:
     """The damper the fit starts from: ``initial`` (a Damper, a preset name
     or a dict of values) on the data's command."""
-    from .presets import load_damper
+    from ..model.presets import load_damper
     if isinstance(initial, str):
         initial = load_damper(initial)
     if isinstance(initial, Damper):
@@ -1328,7 +1328,7 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
     fitted from a start 40 % off in ``c0a`` with the shape held:
 
     >>> import mrsuspension as ms
-    >>> from mrsuspension.datasets import synthetic
+    >>> from mrsuspension.identify.data import synthetic
     >>> mr = ms.load_damper("spencer1997")
     >>> tests = [synthetic(mr, amplitude=0.01, frequency=2.0, command=c, cycles=2, noise=5.0, seed=k)
     ...          for k, c in enumerate([0.0, 2.0])]
@@ -1582,13 +1582,13 @@ MAX_STAGES = 1e8
 
 
 def _check_model(model) -> None:
-    from .dampers import catalogue
+    from ..dampers import catalogue
     if not isinstance(model, str) or model not in catalogue():
         raise BadInput(f"unknown model {model!r}; the catalogue has: {', '.join(catalogue())}")
 
 
 def _skip(skip) -> float:
-    from .checks import is_number
+    from ..checks import is_number
     if not is_number(skip) or not (math.isfinite(float(skip)) and float(skip) >= 0):
         raise BadInput(f"skip must be a number of seconds >= 0, got {skip!r}")
     return float(skip)
@@ -1751,7 +1751,7 @@ def predict(damper: Damper | str, datasets, *, skip: float = 0.0, max_step: floa
     -------
     Prediction
     """
-    from .presets import as_damper
+    from ..model.presets import as_damper
     damper = as_damper(damper)
     sets = as_datasets(datasets)
     max_step = positive_number("max_step", max_step, "s")

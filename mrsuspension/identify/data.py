@@ -89,7 +89,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .checks import BadInput, BadType, finite_number, is_number, positive_integer, positive_number
+from ..checks import BadInput, BadType, finite_number, is_number, positive_integer, positive_number
 
 __all__ = ["DatasetError", "DataWarning", "Dataset", "UNITS", "COMMAND_UNITS", "MIN_SAMPLES", "RANDOM_MIN_LINES",
            "STEADY_TOLERANCE", "read",
@@ -557,7 +557,7 @@ class Dataset:
         not its rest state, so do not simulate the rest from rest. Predict
         the whole test and score the rest's samples only, e.g.
         ``predict(fitted, test, skip=rest.t[0] - test.t[0])``
-        (:func:`mrsuspension.fit.predict` simulates from the test's start
+        (:func:`mrsuspension.identify.fitting.predict` simulates from the test's start
         and leaves the first ``skip`` seconds out of the score).
 
         Parameters
@@ -610,7 +610,7 @@ class Dataset:
         OutputPathError
             The path cannot be written (its folder is missing, ...).
         """
-        from .fileio import check_output, outputs, write_csv
+        from ..fileio import check_output, outputs, write_csv
         p = check_output(path, "Dataset.to_csv", overwrite)
         cols = [("t", "s", self.t), ("x", "m", self.x), ("v", "m/s", self.v), ("force", "N", self.force),
                 ("command", self.command_unit, self.command)]
@@ -840,7 +840,7 @@ def _numbers(p: Path, skip: int, names, sep: str | None, form: str) -> np.ndarra
     the estimate, when the values would not fit the memory
     (:data:`READ_BYTES_PER_VALUE`).
     """
-    from .checks import refuse_memory
+    from ..checks import refuse_memory
 
     ncol = len(names)
     rows = _scan(p)
@@ -1163,12 +1163,12 @@ def as_datasets(datasets) -> list:
     sets = [datasets] if isinstance(datasets, Dataset) else (
         list(datasets) if isinstance(datasets, (list, tuple)) else None)
     if not sets or not all(isinstance(d, Dataset) for d in sets):
-        raise BadType("datasets must be a Dataset or a non-empty list of them (mrsuspension.datasets.read(...))")
+        raise BadType("datasets must be a Dataset or a non-empty list of them (mrsuspension.identify.data.read(...))")
     return sets
 
 
 def _as_damper(damper):
-    from .presets import as_damper  # presets reads the catalogue, which reading data does not need
+    from ..model.presets import as_damper  # presets reads the catalogue, which reading data does not need
     return as_damper(damper)
 
 
@@ -1235,7 +1235,7 @@ def _simulated_test_arguments(noise, seed, name, rtol, atol) -> tuple:
     """The checks :func:`synthetic` and :func:`random_test` share: noise [N]
     a standard deviation >= 0, a seed >= 0, a non-empty name or None, and the
     solver tolerances; returns ``(noise, seed, rtol, atol, max_steps)``."""
-    from .integrate import check_tolerances
+    from ..simulation.stepper import check_tolerances
     noise = finite_number("noise", noise, "N")
     if noise < 0:
         raise BadInput(f"noise must be a standard deviation >= 0 in N, got {noise!r}")
@@ -1252,8 +1252,8 @@ def synthetic(damper, *, amplitude: float = 0.01, frequency: float = 1.0, comman
     """A test simulated from a damper model: sine stroke, force plus seeded noise.
 
     The damper is driven from rest at ``t = 0`` by ``x = a sin(2 pi f t)``
-    (the DAE of :func:`mrsuspension.loops.damper_dae`, integrated with IDAS
-    as :func:`mrsuspension.loops.loop` does) for ``cycles`` cycles, sampled
+    (the DAE of :func:`mrsuspension.simulation.hysteresis.damper_dae`, integrated with IDAS
+    as :func:`mrsuspension.simulation.hysteresis.loop` does) for ``cycles`` cycles, sampled
     every ``step``; all cycles are kept, the first one with its transient
     from the virgin state, as in a measured test.
 
@@ -1292,13 +1292,13 @@ def synthetic(damper, *, amplitude: float = 0.01, frequency: float = 1.0, comman
     Raises
     ------
     ValueError
-        A bad argument (as :func:`mrsuspension.loops.loop`), or a damper
+        A bad argument (as :func:`mrsuspension.simulation.hysteresis.loop`), or a damper
         whose command is a force (an ideal device, not a damper on a rig).
     SimulationError
         The solver failed.
     """
-    from .integrate import Kernel
-    from .loops import check_peak_velocity, damper_dae, run_from_rest, sine_stroke
+    from ..simulation.stepper import Kernel
+    from ..simulation.hysteresis import check_peak_velocity, damper_dae, run_from_rest, sine_stroke
 
     d = _as_damper(damper)
     if d.command.kind == "force":
@@ -1421,13 +1421,13 @@ def random_test(damper, *, duration: float = 8.0, step: float = 1 / 3000, stroke
         times and mapped affinely onto ``command_range``, so it spans the
         range and reaches both ends. It is held from each sample to the next
         (zero-order hold, as a rig's DAC and :func:`mrsuspension.simulate`
-        do, and as :mod:`mrsuspension.fit` models a test): ``command[k]``
+        do, and as :mod:`mrsuspension.identify.fitting` models a test): ``command[k]``
         acts on ``(t[k], t[k+1]]``; the last sample's value acts on nothing.
     Force
         Integrated with IDAS from the damper's rest state at ``t = 0``
-        (:func:`mrsuspension.loops.damper_dae` on the stroke above), each
+        (:func:`mrsuspension.simulation.hysteresis.damper_dae` on the stroke above), each
         sample interval an exact restart with its own held command
-        (:meth:`mrsuspension.integrate.Kernel.steps`), sampled every
+        (:meth:`mrsuspension.simulation.stepper.Kernel.steps`), sampled every
         ``step``, plus seeded Gaussian noise. For a model whose force depends
         on the command directly (no filter), sample ``k`` is the force under
         ``command[k - 1]``, the command that produced it.
@@ -1477,7 +1477,7 @@ def random_test(damper, *, duration: float = 8.0, step: float = 1 / 3000, stroke
     ------
     ValueError
         A bad argument (named, with the form expected), a peak stroke
-        velocity above :data:`mrsuspension.loops.MAX_STROKE_VELOCITY`, or a
+        velocity above :data:`mrsuspension.simulation.hysteresis.MAX_STROKE_VELOCITY`, or a
         damper whose command is a force (an ideal device).
     SimulationError
         The solver failed.
@@ -1492,8 +1492,8 @@ def random_test(damper, *, duration: float = 8.0, step: float = 1 / 3000, stroke
     """
     import casadi as ca
 
-    from .integrate import Kernel
-    from .loops import MAX_STROKE_VELOCITY, damper_dae
+    from ..simulation.stepper import Kernel
+    from ..simulation.hysteresis import MAX_STROKE_VELOCITY, damper_dae
 
     d = _as_damper(damper)
     if d.command.kind == "force":
@@ -1602,11 +1602,11 @@ def sine_tests_folder() -> Path:
     DatasetError
         It is neither in the clone nor in the installed package.
     """
-    here = Path(__file__).resolve().parent
-    folder = here.parent / SINE_FOLDER
+    package = Path(__file__).resolve().parent.parent  # mrsuspension/
+    folder = package.parent / SINE_FOLDER
     if folder.is_dir():  # a clone: the repository's copy
         return folder
-    shipped = here / "_sine_tests"  # an installed package: the wheel's copy
+    shipped = package / "_sine_tests"  # an installed package: the wheel's copy
     if shipped.is_dir():
         return shipped
     raise DatasetError(f"{folder}: the measured sine tests are not there (nor in {shipped}); they are in "

@@ -24,7 +24,7 @@ a switching law, and its values are those of the *exact* law at the tuned
 parameters (what :func:`tune` reports as ``tuned_exact``). The points of
 one stage are independent: they run serially, on local processes
 (``workers``) or on a Dask cluster (``scheduler``), as
-:func:`~mrsuspension.compare.compare`'s runs do. :func:`fronts` traces
+:func:`~mrsuspension.control.comparison.compare`'s runs do. :func:`fronts` traces
 several families at once, all their points in the same two batches, and
 the passive car and the ideal active LQR on the same roads are the
 reference points.
@@ -43,10 +43,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..checks import BadInput, BadType, bounded_integer, positive_integer
-from ..integrate import DEFAULT_SUBSTEPS
+from ..simulation.stepper import DEFAULT_SUBSTEPS
 from ..parallel import check_parallel, client_for, run_tasks
-from .closed_loop import DEFAULT_PERIOD, closed_loop
-from ..vehicle import QuarterCar
+from .feedback import DEFAULT_PERIOD, closed_loop
+from ..model.vehicle import QuarterCar
 from .laws import Controller
 from .tuning import MAX_POINTS, OBJECTIVES, TUNABLE_METRICS, _checked, _json_ready, tune
 
@@ -148,7 +148,7 @@ def _point(task) -> dict:
 def _portable(task) -> dict:
     """The task with fresh copies of its damper and roads (no cached CasADi
     objects, which do not pickle), as compare sends its runs."""
-    from ..compare import _fresh_road as fresh_road, _portable as fresh
+    from .comparison import _fresh_road as fresh_road, _portable as fresh
     damper = task["damper"]
     copies = [fresh((None, task["car"], damper, r)) if damper is not None else (None, None, None, fresh_road(r))
               for r in task["roads"]]
@@ -540,7 +540,7 @@ def fronts(car, damper, controllers, roads, objectives=("comfort", "road-holding
 def _references(car, damper, roads, pair, duration, period, substeps) -> dict:
     """The passive car and the ideal active LQR on the same roads: ``{name:
     {A: value, B: value, "values": {metric: mean}}}``."""
-    from ..compare import controller_by_name
+    from .comparison import controller_by_name
     out = {}
     for name in REFERENCES:
         c, d = controller_by_name(name, car, damper)

@@ -2,7 +2,7 @@
 
 :func:`compare` runs each named controller on a quarter car over the same
 road (and, for random roads, the same seeds) with
-:func:`~mrsuspension.control.closed_loop.closed_loop`, and returns a
+:func:`~mrsuspension.control.feedback.closed_loop`, and returns a
 :class:`Comparison`: one run per (controller, road, seed) with its metrics,
 and the change of each metric relative to the passive car on the same road
 and seed.
@@ -70,18 +70,18 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .checks import BadInput, BadType, bounded_integer, finite_number, positive_integer, positive_number
-from .control.closed_loop import (DEFAULT_PERIOD, INTEGRATIONS, check_periods, check_road_content, check_substeps,
+from ..checks import BadInput, BadType, bounded_integer, finite_number, positive_integer, positive_number
+from .feedback import (DEFAULT_PERIOD, INTEGRATIONS, check_periods, check_road_content, check_substeps,
                                   closed_loop, loop_values, refuse_if_too_large, warn_commandless)
-from .control.estimation import ESTIMATED_SUFFIX
-from .control.laws import (DAMPER_LAWS, SYSTEM_LAWS, Controller, constant, controller, direct, lqr_law,
+from .estimation import ESTIMATED_SUFFIX
+from .laws import (DAMPER_LAWS, SYSTEM_LAWS, Controller, constant, controller, direct, lqr_law,
                            no_force)
-from .dampers import Damper, damper as make_damper
-from .integrate import DEFAULT_SUBSTEPS, SimulationError, check_tolerances
-from .parallel import WORKER_MEMORY, check_parallel, client_for, run_tasks
-from .parameters import ParameterError
-from .roads import Road, road as road_by_name
-from .vehicle import QuarterCar, check_car_and_damper
+from ..dampers import Damper, damper as make_damper
+from ..simulation.stepper import DEFAULT_SUBSTEPS, SimulationError, check_tolerances
+from ..parallel import WORKER_MEMORY, check_parallel, client_for, run_tasks
+from ..model.parameters import ParameterError
+from ..roads import Road, road as road_by_name
+from ..model.vehicle import QuarterCar, check_car_and_damper
 
 __all__ = ["compare", "Comparison", "Run", "Stat", "interval", "DEFAULT_CONTROLLERS", "TABLE_METRICS", "PEAK_METRICS",
            "TRACE_SIGNALS", "OBJECTIVES", "CONFIDENCE", "controller_by_name", "controller_names", "with_estimated"]
@@ -169,7 +169,7 @@ def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: floa
         ctrl, plant = controller_by_name(base, car, damper, command, period, check_only=check_only)
         if check_only:
             return None, None
-        from .control.estimation import estimated
+        from .estimation import estimated
         return estimated(ctrl, car, sensors, period=period, road_class=road_class, speed=speed), plant
     if check_only:
         if name in ("passive", "mr-constant", "active-lqr", *_NMPC_NAMES):
@@ -181,11 +181,11 @@ def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: floa
     if name == "mr-constant":
         return controller(no_force(), constant(command)), damper
     if name == "active-lqr":
-        from .control.linear import lqr  # python-control's import costs a second: only for the rows using it
+        from .linear import lqr  # python-control's import costs a second: only for the rows using it
         return controller(lqr_law(lqr(car).K, name="lqr"), direct("ideal-active")), None
     if name in _NMPC_NAMES:
         # its output is the damper's command: no damper controller is paired with it
-        from .control.nmpc import nmpc, nmpc_controller
+        from .nmpc import nmpc, nmpc_controller
         return nmpc_controller(nmpc(car, damper, period=period), _NMPC_NAMES[name]), damper
     system, sep, layer = name.partition("+")
     systems = [*SYSTEM_LAWS, "lqr", "mpc", "mpc-preview", "mpc-control"]
@@ -197,13 +197,13 @@ def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: floa
     if check_only:
         return None, None
     if system == "lqr":
-        from .control.linear import lqr
+        from .linear import lqr
         law = lqr_law(lqr(car).K, clip=True)
     elif system in ("mpc", "mpc-preview"):
-        from .control.mpc import mpc, mpc_law
+        from .mpc import mpc, mpc_law
         law = mpc_law(mpc(car, period=period), preview=system == "mpc-preview")
     elif system == "mpc-control":
-        from .control.mpc import mpc_control, mpc_control_law
+        from .mpc import mpc_control, mpc_control_law
         law = mpc_control_law(mpc_control(car, period=period))
     else:
         law = SYSTEM_LAWS[system]()
@@ -212,7 +212,7 @@ def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: floa
 
 def controller_names() -> list[tuple[str, str]]:
     """Every controller name :func:`compare` runs, with what it is."""
-    from .control.laws import DAMPER_LAWS as dl, SYSTEM_LAWS as sl
+    from .laws import DAMPER_LAWS as dl, SYSTEM_LAWS as sl
     out = [("passive", "the passive suspension of eq. 3.1 (the reference row)"),
            ("mr-constant", "the MR damper held at --command (default 0)"),
            ("active-lqr", "ideal active actuator with the LQR law (reads the tyre deflection)"),
@@ -757,7 +757,7 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
         Control period [s].
     integration, substeps, rtol, atol
         How each period is integrated (see
-        :func:`~mrsuspension.control.closed_loop.closed_loop`). The default,
+        :func:`~mrsuspension.control.feedback.closed_loop`). The default,
         one fixed step per period, gives each run's RMS ride metrics within
         0.5 % of an exact run for the semi-active controllers (they switch)
         and 0.1 % for passive, a constant command and active LQR, far inside
@@ -780,7 +780,7 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
         the car's ``c_b`` (thesis eq. 3.2c), so they can only add damping to
         the passive car; ``False``: they replace it, as in a production
         semi-active car. Default: the car's own
-        :attr:`~mrsuspension.vehicle.QuarterCar.parallel_damping`. The LQR
+        :attr:`~mrsuspension.model.vehicle.QuarterCar.parallel_damping`. The LQR
         and MPC designs use the same setting; the ``passive`` row is always
         the car with its ``c_b`` alone.
     sensors : optional
@@ -836,7 +836,7 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
     else:
         first_road = road
     check_road_content(first_road, period)
-    from .vehicle import QuarterCarModel
+    from ..model.vehicle import QuarterCarModel
     total = len(names) * seeds
     at_once = 1 if scheduler is not None else min(workers, total)
     # each worker process is an interpreter of its own; traces keep the first
@@ -854,7 +854,7 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
         roads = [(road, 0)]
     options = {"integration": integration, "substeps": int(substeps), "rtol": rtol, "atol": atol}
     if any(nm.endswith(ESTIMATED_SUFFIX) for nm in names):
-        from .control.estimation import sensor_set
+        from .estimation import sensor_set
         iso = key[-1].upper() if key is not None and key.lower().startswith("iso-") else "C"
         options["estimator"] = {"sensors": sensor_set(sensors), "road_class": iso, "speed": float(speed)}
     first = roads[0][1]

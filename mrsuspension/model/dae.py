@@ -9,7 +9,7 @@ with named states ``x``, algebraic variables ``z``, parameters ``p`` and
 inputs ``u``, each carrying an SI unit, and named *outputs*: explicit
 expressions ``y = output(t, x, z, p, u)`` evaluated after integration (signals
 that need no solver unknown of their own). Each parameter is a
-:class:`~mrsuspension.parameters.Parameter`: its nominal value, bounds
+:class:`~mrsuspension.model.parameters.Parameter`: its nominal value, bounds
 (``min``, ``max``) and ``fixed`` flag travel with the model, so a fit reads
 them from here.
 

@@ -44,8 +44,8 @@ import casadi as ca
 import numpy as np
 
 from .dae import DAE, Variable
-from .dampers.base import Damper
-from .checks import BadType, is_number
+from ..dampers.base import Damper
+from ..checks import BadType, is_number
 from .parameters import Parameter, ParameterError, Parameters, ParameterSpec, as_number
 
 __all__ = ["QuarterCar", "QuarterCarModel", "GRAVITY", "static_tyre_load", "TYRES", "SIGNALS", "ALGEBRAIC_SIGNALS",

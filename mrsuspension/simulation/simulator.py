@@ -2,11 +2,11 @@
 
 :func:`simulate` runs in a few steps: validate every argument (before any
 work), build the model on its road, start from static equilibrium, integrate
-segment by segment with the one :class:`~mrsuspension.integrate.Kernel`
+segment by segment with the one :class:`~mrsuspension.simulation.stepper.Kernel`
 (restarting exactly at road breakpoints and command changes, in chunks of
 bounded size), and assemble a :class:`SimulationResult` with every named
 state and signal, the solver's statistics and the metrics of
-:mod:`mrsuspension.metrics`, which are accumulated while the run goes.
+:mod:`mrsuspension.simulation.metrics`, which are accumulated while the run goes.
 
 Memory is proportional to what is returned: about 150 bytes per output
 sample when the signals are kept, a few bytes when only metrics are asked
@@ -27,12 +27,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .checks import MEMORY_SHARE, available_memory, finite_number, import_pandas, positive_number
-from .dampers.base import Damper
-from .integrate import SOLVERS, Kernel, SimulationError, check_solver_options, check_tolerances
-from .roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, check_road_step, sampled, tabulation_error
-from .roads import road as road_by_name
-from .vehicle import QuarterCar, QuarterCarModel
+from ..checks import MEMORY_SHARE, available_memory, finite_number, import_pandas, positive_number
+from ..dampers.base import Damper
+from .stepper import SOLVERS, Kernel, SimulationError, check_solver_options, check_tolerances
+from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, check_road_step, sampled, tabulation_error
+from ..roads import road as road_by_name
+from ..model.vehicle import QuarterCar, QuarterCarModel
 
 __all__ = ["simulate", "SimulationResult", "SimulationError", "time_grid", "command_samples", "command_at",
            "estimate_memory", "signal_units", "output_steps"]
@@ -90,7 +90,7 @@ class SimulationResult:
         Every parameter value used (SI), overrides included.
     metrics : dict
         Ride, handling and transient metrics (SI), see
-        :mod:`mrsuspension.metrics`, accumulated during the run.
+        :mod:`mrsuspension.simulation.metrics`, accumulated during the run.
     status : str
         ``'success'``.
     """
@@ -174,7 +174,7 @@ class SimulationResult:
         matplotlib Figure."""
         if self.t is None:
             raise ValueError("this run kept only its metrics: simulate(..., signals=True) keeps the time series")
-        from .plotting import plot_simulation
+        from ..plotting import plot_simulation
         label = label or self.model.damper.name
         return plot_simulation({label: self}, f"{self.model.car.name} quarter car, {self.road.describe()}")
 
@@ -182,7 +182,7 @@ class SimulationResult:
 def signal_units(model: QuarterCarModel) -> dict[str, str]:
     """``{name: unit}`` of every state and signal a run of ``model`` returns
     (the keys of ``on_chunk``'s values and of a result's time series)."""
-    from .vehicle import ROAD_SIGNALS
+    from ..model.vehicle import ROAD_SIGNALS
 
     units = model.dae.units()
     names = model.dae.state_names + model.dae.algebraic_names + model.dae.output_names
@@ -375,7 +375,7 @@ def simulate(model, damper: Damper | None = None, road=None, *, duration: float 
         takes about 15 times as long as a constant one. Each restart's error
         is within the tolerance; a thousand of them add up to more than one
         uninterrupted run's, still of the tolerance's order (see
-        :mod:`mrsuspension.integrate`). Runs of such one-sample segments are
+        :mod:`mrsuspension.simulation.stepper`). Runs of such one-sample segments are
         integrated inside CasADi, a block at a time.
     rtol, atol : float
         Solver tolerances (states are in m and m/s).
@@ -396,7 +396,7 @@ def simulate(model, damper: Damper | None = None, road=None, *, duration: float 
         Initial states by name; default is the static equilibrium at the
         first command value.
     parallel_damping : bool, optional
-        See :class:`~mrsuspension.vehicle.QuarterCarModel`.
+        See :class:`~mrsuspension.model.vehicle.QuarterCarModel`.
     road_step : 'auto', float or None
         When the road is a sum of many sines (random and ISO roads), sample
         it (:func:`mrsuspension.roads.sampled`) with this knot step [s]
@@ -459,11 +459,11 @@ def _resolve(model, damper, road, parallel_damping) -> tuple[QuarterCarModel, Ro
         raise TypeError(f"road must be a Road (for example mrsuspension.bump()) or a road name, "
                         f"got {type(road).__name__}")
     if isinstance(model, (str, os.PathLike)):  # a vehicle preset's name or path
-        from .presets import as_vehicle
+        from ..model.presets import as_vehicle
         model = as_vehicle(model, "model")
     if isinstance(model, QuarterCar):
         if damper is not None:
-            from .presets import as_damper
+            from ..model.presets import as_damper
             damper = as_damper(damper)
         if damper is None or road is None:
             raise ValueError("simulate(car, damper, road): give a damper and a road with a car")
@@ -693,7 +693,7 @@ class _Store:
 
 
 def _static_load(model, parameters) -> float:
-    from .vehicle import static_tyre_load
+    from ..model.vehicle import static_tyre_load
     return static_tyre_load({**model.car.parameters.valuesdict(), **(parameters or {})})
 
 

@@ -14,11 +14,11 @@ Two ways to integrate a period (``integration=``):
 
 ``'fixed'`` (default)
     ``substeps`` steps of an L-stable, second-order implicit Runge-Kutta
-    method (:func:`~mrsuspension.integrate.fixed_step`), its Newton
+    method (:func:`~mrsuspension.simulation.stepper.fixed_step`), its Newton
     iteration solved to convergence inside the graph, the road entering as
     its exact values at the stages (a sum of sines sampled a page at a time,
     by one inverse FFT where its frequencies are a uniform grid). Where a C
-    compiler is available (:mod:`~mrsuspension.native`) each block of
+    compiler is available (:mod:`~mrsuspension.simulation.native`) each block of
     periods is compiled whole, the loop over its periods in machine code,
     and called on numpy arrays without conversions; each stage's Newton
     steps solve with an LU on its Jacobian's sparsity pattern (up to four,
@@ -29,7 +29,7 @@ Two ways to integrate a period (``integration=``):
     up: the error is not controlled. Measured against the adaptive loop at
     rtol 1e-10 (itself within 1e-6 of the states' ranges of an independent
     scipy loop written from the equations), for every controller of
-    :data:`~mrsuspension.compare.DEFAULT_CONTROLLERS`, on the default
+    :data:`~mrsuspension.control.comparison.DEFAULT_CONTROLLERS`, on the default
     setting (``passenger-car``, ``spencer1997-passenger-car``) and the
     thesis's (``thesis``, ``spencer1997``), over 10 s of ISO 8608 class C
     at 20 m/s and 5 s of the bump, at one step per 1 ms period, without
@@ -71,7 +71,7 @@ Two ways to integrate a period (``integration=``):
     adaptive kernel: the run's ``stats['adaptive_periods']`` counts them.
 ``'adaptive'``
     The kernel's IDAS, restarted exactly at every sample
-    (:meth:`~mrsuspension.integrate.Kernel.step_function`): each period is
+    (:meth:`~mrsuspension.simulation.stepper.Kernel.step_function`): each period is
     integrated to ``rtol``/``atol``, at about a tenth of the speed. For
     checking a result.
 
@@ -93,14 +93,14 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ..checks import (BadInput, BadType, bounded_integer, positive_integer, positive_number, refuse_memory)
-from ..dae import DAE, Variable
+from ..model.dae import DAE, Variable
 from ..dampers import Damper, damper as make_damper
-from ..integrate import (DEFAULT_SUBSTEPS, NEWTON_TOLERANCE, SDIRK_GAMMA, Kernel, SimulationError,
+from ..simulation.stepper import (DEFAULT_SUBSTEPS, NEWTON_TOLERANCE, SDIRK_GAMMA, Kernel, SimulationError,
                          check_tolerances, fixed_step)
-from ..metrics import WK_PARAMETERS, MetricsAccumulator, lift_off_load
-from ..native import native, native_available, native_many
+from ..simulation.metrics import WK_PARAMETERS, MetricsAccumulator, lift_off_load
+from ..simulation.native import native, native_available, native_many
 from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled
-from ..vehicle import QuarterCar, QuarterCarModel, static_tyre_load
+from ..model.vehicle import QuarterCar, QuarterCarModel, static_tyre_load
 from .laws import MEASUREMENTS, Controller, LawContext
 
 __all__ = ["closed_loop", "ClosedLoopResult", "DEFAULT_PERIOD", "INTEGRATIONS"]
@@ -117,7 +117,7 @@ _BLOCKS = (1024, 128, 16, 1)
 
 #: Most Newton steps of a stage in the compiled blocks, each with an LU on the
 #: stage Jacobian's pattern, stopping where fast_newton would
-#: (:func:`~mrsuspension.integrate.fixed_step`'s ``newton_steps``);
+#: (:func:`~mrsuspension.simulation.stepper.fixed_step`'s ``newton_steps``);
 #: ``fast_newton`` continues where they are not enough. A period measured
 #: 2.48, 2.37 and 2.35 us at 2, 3 and 5 steps, 4.13 us by fast_newton alone
 #: (CPU time at load 10), 2.24 us at 4 with the stopping rule's residual
@@ -176,7 +176,7 @@ class ClosedLoopResult:
         ``desired_force`` [N] (the system controller's ``F_d``).
     units : dict of str
     metrics : dict of float
-        The ride metrics of :func:`~mrsuspension.metrics.metrics`, and
+        The ride metrics of :func:`~mrsuspension.simulation.metrics.metrics`, and
         ``command_min``, ``command_max``, ``command_range_violations``
         (samples outside the damper's identified range), ``energy_dissipated``
         [J] (net work absorbed by the controllable damper), ``damping_energy``
@@ -398,9 +398,9 @@ def closed_loop(car: QuarterCar, damper: Damper | None, controller: Controller, 
         equilibrium (default: the damper's lowest, or 0).
     integration : {'fixed', 'adaptive'}
         ``'fixed'`` (default): ``substeps`` steps of an L-stable implicit
-        Runge-Kutta method per period (:func:`~mrsuspension.integrate.fixed_step`),
+        Runge-Kutta method per period (:func:`~mrsuspension.simulation.stepper.fixed_step`),
         compiled to native code where a C compiler is available
-        (:mod:`~mrsuspension.native`); second order, not error-controlled:
+        (:mod:`~mrsuspension.simulation.native`); second order, not error-controlled:
         with a semi-active controller (they switch) the RMS ride metrics
         within 0.5 % of an exact run, the peaks within 1 %; passive, a
         constant command and active LQR within 0.1 % (the module's
@@ -420,10 +420,10 @@ def closed_loop(car: QuarterCar, damper: Damper | None, controller: Controller, 
         ``...+ideal``/``...+active`` controller) acts in parallel with the
         car's ``c_b`` (``True``, thesis eq. 3.2c) or replaces it
         (``False``). Default: the car's own
-        :attr:`~mrsuspension.vehicle.QuarterCar.parallel_damping`. It sets
+        :attr:`~mrsuspension.model.vehicle.QuarterCar.parallel_damping`. It sets
         the plant only: a controller designed on the car (LQR, MPC) should
         be designed on the same setting (``dataclasses.replace(car,
-        parallel_damping=...)``, as :func:`~mrsuspension.compare.compare`
+        parallel_damping=...)``, as :func:`~mrsuspension.control.comparison.compare`
         does).
 
     Returns

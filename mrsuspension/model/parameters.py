@@ -25,7 +25,7 @@ import reprlib
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, replace
 
-from .checks import BadInput, is_number
+from ..checks import BadInput, is_number
 
 __all__ = ["Parameter", "ParameterSpec", "Parameters", "ParameterError", "as_number",
            "check_value", "check_bounds"]
