@@ -37,6 +37,7 @@ import math
 import os
 import secrets
 import stat
+import tempfile
 import zipfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from itertools import chain
@@ -53,7 +54,7 @@ except ImportError:  # pragma: no cover - a dependency, absent only in a broken 
 
 __all__ = [
     "OutputPathError", "OutputExistsError", "OutputFolderError",
-    "check_output", "check_outputs", "check_writable", "free_path",
+    "check_output", "check_outputs", "check_folder", "check_writable", "free_path", "json_ready",
     "Outputs", "outputs", "write_atomic", "write_json",
     "TABLE_SUFFIXES", "table_format", "write_table", "write_csv", "write_npz",
     "write_simulation_json",
@@ -172,6 +173,96 @@ def check_outputs(paths: Mapping[str, object], overwrite: bool = False,
             if _same_file(pa, pb):
                 raise OutputPathError(f"{la} {pa} and {lb} {pb} name the same file; give each its own")
     return checked
+
+
+def check_folder(directory, label: str = "folder", overwrite: bool = False, files: Sequence[str] | None = None
+                 ) -> Path:
+    """Check, before any work, that a folder of outputs can be written.
+
+    Parameters
+    ----------
+    directory : str or os.PathLike
+        The folder; it may be missing (with missing parents), and is then
+        created when the files are placed.
+    label : str
+        How messages name it (a flag such as ``--report``, or an argument).
+    overwrite : bool
+        Whether existing files may be replaced.
+    files : sequence of str, optional
+        The names written into it: each one that exists is refused without
+        ``overwrite``. ``None``: the folder's files are not known in advance
+        (an export), so an existing folder must be empty without ``overwrite``.
+
+    Returns
+    -------
+    pathlib.Path
+        ``directory`` as a path.
+
+    Raises
+    ------
+    OutputPathError
+        The path is empty, not a path, an existing file, lies under a file,
+        or a folder cannot be created or written there (tried, not only
+        asked: as root, ``access()`` says yes to ``/proc`` and to read-only
+        mounts).
+    OutputExistsError
+        A file to be written exists (or the folder is not empty) and
+        ``overwrite`` is false.
+    """
+    if isinstance(directory, bytes):
+        directory = os.fsdecode(directory)
+    if not isinstance(directory, (str, os.PathLike)):
+        raise OutputPathError(f"{label}: expected a folder path (str or os.PathLike), got {type(directory).__name__}")
+    text = os.fspath(directory)
+    text = os.fsdecode(text) if isinstance(text, bytes) else text
+    if text == "":
+        raise OutputPathError(f"{label}: the path is empty; give a folder path")
+    if "\0" in text:
+        raise OutputPathError(f"{label} {text!r}: the path contains a NUL character")
+    folder = Path(text)
+    if os.path.isdir(folder):
+        if files is not None:
+            for name in files:
+                check_output(folder / name, label, overwrite)
+        elif not overwrite and os.listdir(folder):
+            existing = sorted(os.listdir(folder))
+            shown = ", ".join(existing[:5]) + (", ..." if len(existing) > 5 else "")
+            raise OutputExistsError(f"{label} {text!r} is a folder that is not empty ({shown}): give an empty or "
+                                    f"new folder, or {'--overwrite' if label.startswith('--') else 'overwrite=True'} to write "
+                                    f"into it (its files of the same names are replaced, others are left alone)")
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise OutputPathError(f"{label} {text!r}: the folder is not writable")
+        return folder
+    if os.path.lexists(folder):
+        what = "a dangling symbolic link" if os.path.islink(folder) else "an existing file"
+        raise OutputPathError(f"{label} {text}: is {what}, not a folder; give a folder path")
+    parent = Path(os.path.abspath(folder))
+    while not os.path.lexists(parent) and parent != parent.parent:
+        parent = parent.parent
+    if not os.path.isdir(parent):
+        raise OutputPathError(f"{label} {text}: {parent} is a file, not a folder")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".mrsuspension-probe-", dir=parent))
+    except OSError as exc:
+        raise OutputPathError(f"{label} {text}: cannot create a folder in {parent} ({exc.strerror})") from None
+    return folder
+
+
+def json_ready(obj):
+    """``obj`` as strict JSON takes it: numpy scalars as Python numbers,
+    tuples as lists, keys as strings, and NaN or infinity as ``None``."""
+    if isinstance(obj, dict):
+        return {str(k): json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_ready(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    return obj
 
 
 def check_writable(path, overwrite: bool = False) -> Path:

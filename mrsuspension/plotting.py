@@ -20,7 +20,8 @@ __all__ = ["Envelope", "plot_simulation", "plot_loops", "figure_bytes", "PLOTTED
 PLOTTED = ("z_b", "body_acceleration", "suspension_deflection", "damper_force", "road_displacement")
 
 
-def _plt():
+def pyplot():
+    """matplotlib.pyplot, on a headless backend where no display can be used."""
     import matplotlib
     if matplotlib.get_backend().lower() not in ("agg", "module://matplotlib_inline.backend_inline"):
         try:
@@ -125,7 +126,7 @@ def plot_simulation(results: dict, title: str = "", equilibria: dict | None = No
     -------
     matplotlib.figure.Figure
     """
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
 
     def offset(label, run, group, name):
@@ -163,7 +164,7 @@ def plot_loops(loops, title: str = ""):
     loops : list of Loop
     title : str
     """
-    plt = _plt()
+    plt = pyplot()
     fig, (ax_v, ax_x) = plt.subplots(1, 2, figsize=(11, 4.5))
     for lp in loops:
         label = f"{lp.command:g} {lp.unit}".strip() if hasattr(lp, "unit") else f"{lp.command:g}"
@@ -181,13 +182,21 @@ def plot_loops(loops, title: str = ""):
     return fig
 
 
-def figure_bytes(fig, fmt: str = "png", dpi: float = 120) -> bytes:
+def figure_bytes(fig, fmt: str = "png", dpi: float = 120, keep_open: bool = False) -> bytes:
     """Render a figure to bytes (for atomic writing), closing it if pyplot
-    manages it. A figure made without pyplot (``Figure()``, as the report
-    and thesis draw theirs, free of pyplot's global state) renders the
-    same way: ``savefig`` picks the canvas for the format."""
+    manages it (unless ``keep_open``: the same figure in another format
+    next). A figure made without pyplot (``Figure()``, as the report and
+    thesis draw theirs, free of pyplot's global state) renders the same way:
+    ``savefig`` picks the canvas for the format."""
     buf = io.BytesIO()
     fig.savefig(buf, format=fmt, dpi=dpi)
-    if getattr(fig.canvas, "manager", None) is not None:
-        _plt().close(fig)
+    if not keep_open:
+        close(fig)
     return buf.getvalue()
+
+
+def close(fig) -> None:
+    """Close ``fig`` if pyplot manages it (a figure made without pyplot has
+    nothing to close)."""
+    if getattr(fig.canvas, "manager", None) is not None:
+        pyplot().close(fig)

@@ -36,13 +36,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 
 from .control.comparison import TABLE_METRICS, Comparison, Run
-from .fileio import OutputPathError, check_output, outputs
+from .fileio import check_folder, outputs
 from .plotting import figure_bytes
 
 __all__ = ["write_report", "check_report", "REPORT_FILES"]
@@ -98,42 +97,7 @@ def check_report(directory, overwrite: bool = False) -> Path:
         (an :class:`~mrsuspension.fileio.OutputExistsError`) a report file
         exists there and ``overwrite`` is false.
     """
-    folder = _folder(directory)
-    if os.path.isdir(folder):
-        for name in REPORT_FILES:
-            check_output(folder / name, _LABEL, overwrite)
-        return folder
-    if os.path.lexists(folder):
-        what = "a dangling symbolic link" if os.path.islink(folder) else "an existing file"
-        raise OutputPathError(f"{_LABEL} {folder}: is {what}, not a folder; give a folder path")
-    parent = _existing_ancestor(folder)
-    if not os.path.isdir(parent):
-        raise OutputPathError(f"{_LABEL} {folder}: {parent} is a file, not a folder")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise OutputPathError(f"{_LABEL} {folder}: cannot create a folder in {parent} (permission denied)")
-    return folder
-
-
-def _folder(directory) -> Path:
-    if isinstance(directory, bytes):
-        directory = os.fsdecode(directory)
-    if not isinstance(directory, (str, os.PathLike)):
-        raise OutputPathError(f"{_LABEL}: expected a folder path (str or os.PathLike), got "
-                              f"{type(directory).__name__}")
-    text = os.fspath(directory)
-    text = os.fsdecode(text) if isinstance(text, bytes) else text
-    if text == "":
-        raise OutputPathError(f"{_LABEL}: the path is empty; give a folder path")
-    if "\0" in text:
-        raise OutputPathError(f"{_LABEL} {text!r}: the path contains a NUL character")
-    return Path(text)
-
-
-def _existing_ancestor(folder: Path) -> Path:
-    p = Path(os.path.abspath(folder))
-    while not os.path.lexists(p) and p != p.parent:
-        p = p.parent
-    return p
+    return check_folder(directory, _LABEL, overwrite, REPORT_FILES)
 
 
 # --------------------------------------------------------------------------

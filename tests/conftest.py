@@ -67,7 +67,7 @@ def no_work(monkeypatch):
 
     from mrsuspension import thesis
     from mrsuspension.control import comparison as compare
-    from mrsuspension.simulation.simulator import simulator as simulation
+    from mrsuspension.simulation import simulator as simulation
     from mrsuspension.model.vehicle import QuarterCarModel
 
     def boom(*args, **kwargs):

@@ -44,7 +44,7 @@ from mrsuspension.model.parameters import ParameterError
 from mrsuspension.roads import check_road_step, sampled
 from mrsuspension.model.vehicle import QuarterCarModel
 
-from mrsuspension.simulation.simulator import simulator as sim_module
+from mrsuspension.simulation import simulator as sim_module
 
 from conftest import MACHINE  # what available_memory says where a test needs a known machine
 

@@ -159,7 +159,7 @@ def test_an_interrupt_swallowed_inside_the_solver_still_stops_the_run(in_tmp, ca
     handler stops the run anyway, before any file is written."""
     import signal
 
-    from mrsuspension import cli
+    from mrsuspension import interrupt
     from mrsuspension.simulation.stepper import Kernel
     calls = {"n": 0}
     real = Kernel.integrate
@@ -167,7 +167,7 @@ def test_an_interrupt_swallowed_inside_the_solver_still_stops_the_run(in_tmp, ca
     def swallowed(self, *a, **kw):
         calls["n"] += 1
         if calls["n"] == 2:
-            cli._SIGNALLED["signal"] = signal.SIGINT  # the handler ran; its exception did not arrive
+            interrupt.SIGNALLED["signal"] = signal.SIGINT  # the handler ran; its exception did not arrive
         return real(self, *a, **kw)
     monkeypatch.setattr(Kernel, "integrate", swallowed)
     assert main(argv + ["--no-plot"]) == 130
@@ -244,7 +244,7 @@ def test_a_solver_failure_names_only_the_commands_own_flags(monkeypatch, capsys)
     library arguments; simulate names its --rtol and --atol as flags."""
     import mrsuspension.control.comparison
     from mrsuspension.cli import main
-    from mrsuspension.simulation.simulator import simulator as sim_module
+    from mrsuspension.simulation import simulator as sim_module
     from mrsuspension.simulation.stepper import _ADVICE as ADVICE, SimulationError
 
     def fails(*args, **kwargs):

@@ -7,7 +7,6 @@ loop's at every sample, and its desired force the loop's to the last bits.
 
 from __future__ import annotations
 
-import argparse
 import os
 import shlex
 import shutil
@@ -215,9 +214,8 @@ def test_the_harness_refuses_bad_csv_naming_it(tmp_path, default_setting):
 # -- the command line and the files -------------------------------------------------------
 
 def _run(argv):
-    ap = argparse.ArgumentParser()
-    ex.add_parser(ap.add_subparsers(dest="cmd"))
-    return ex.run(ap.parse_args(["export", *argv]))
+    from mrsuspension.cli import main
+    return main(["export", *argv])
 
 
 @pytest.mark.parametrize("name, reason", [("nosuch+sfm", "unknown controller"),

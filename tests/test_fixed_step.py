@@ -210,7 +210,7 @@ def test_a_compiled_step_flags_a_failed_newton_iteration_in_its_residual(monkeyp
     diverges returns a residual above NEWTON_TOLERANCE (measured 1.96 at
     k = 1e6 from x = 10), which the closed loop reads to integrate that
     period with the adaptive kernel; a converging one (k = 1) stays below."""
-    from mrsuspension.simulation.simulator import native as nat
+    from mrsuspension.simulation import native as nat
     monkeypatch.setenv("MRSUSPENSION_CACHE", str(tmp_path))
     monkeypatch.setattr(nat, "_loaded", {})
     monkeypatch.setattr(nat, "_failed_once", False)

@@ -1,7 +1,8 @@
 """Pareto fronts of controller families (mrsuspension.control.pareto)."""
 
-import argparse
 import json
+import os
+import re
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from mrsuspension.control.feedback import closed_loop
 from mrsuspension.control.pareto import dominated, front
 from mrsuspension.control.laws import controller
 from mrsuspension.control.tuning import tune
+from mrsuspension.cli import main
 
 WK, TYRE = "body_acceleration_wk_rms", "tyre_load_rms_ratio"
 
@@ -111,13 +113,10 @@ def test_references_and_json(setting, skyhook_front):
 
 
 def test_command_line_writes_the_fronts(tmp_path, capsys, skyhook_front):
-    ap = argparse.ArgumentParser()
-    tuning.add_parser(ap.add_subparsers(dest="cmd"))
     out, png, rep = tmp_path / "front.json", tmp_path / "front.png", tmp_path / "rep"
-    args = ap.parse_args(["tune", "--controller", "skyhook+ideal", "--controller", "hybrid+ideal",
+    code = main(["tune", "--controller", "skyhook+ideal", "--controller", "hybrid+ideal",
                           "--front", "comfort:road-holding", "--points", "2", "--seeds", "1", "--duration", "1",
                           "--workers", "2", "--json", str(out), "--plot", str(png), "--report", str(rep)])
-    code = tuning.run(args)
     d = json.loads(out.read_text())
     assert [f["controller"] for f in d["fronts"]] == ["skyhook+ideal", "hybrid+ideal"]
     assert code == (0 if all(p["success"] for f in d["fronts"] for p in f["points"]) else 1)
@@ -179,12 +178,11 @@ def test_bad_input_is_refused_before_any_run(setting, monkeypatch, kwargs, words
     (["--front", "comfort:road-holding", "--plot", "x.txt"], "--plot"),
     (["--front", "comfort:road-holding", "--controller", "mpc+sfm"], "MPC"),
 ])
-def test_command_line_refuses_bad_input_before_any_run(monkeypatch, tmp_path, argv, words):
+def test_command_line_refuses_bad_input_before_any_run(monkeypatch, tmp_path, capsys, argv, words):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(front_module, "_point", lambda *a, **k: pytest.fail("ran"))
     monkeypatch.setattr(tuning, "tune", lambda *a, **k: pytest.fail("ran"))
-    ap = argparse.ArgumentParser()
-    tuning.add_parser(ap.add_subparsers(dest="cmd"))
-    args = ap.parse_args(["tune", "--controller", "skyhook+sfm", *argv])
-    with pytest.raises((ValueError, TypeError), match=words):
-        tuning.run(args)
+    assert main(["tune", "--controller", "skyhook+sfm", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("mrsuspension tune: error:") and re.search(words, err), err
+    assert os.listdir(tmp_path) == []

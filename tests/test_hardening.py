@@ -369,16 +369,16 @@ def test_a_signal_ends_the_command_with_nothing_written(tmp_path, argv, after, s
 
 _SIGNAL_IN_TEXT = """
 import os, signal, sys, time
-from mrsuspension import cli
+from mrsuspension import cli, interrupt
 
 def command(args):
     # as an import that runs exec("from numpy import *"), or a dataclass being made
     exec("os.kill(os.getpid(), signal.{sig})\\nfor _ in range(200): time.sleep(0.001)")
     print("the text ran to its end", file=sys.stderr)
-    cli._stop_if_signalled()
+    interrupt.check()
     return 0
 
-cli._controllers = command
+cli.COMMANDS["controllers"] = command
 sys.exit(cli.main(["controllers"]))
 """
 
@@ -406,7 +406,7 @@ def test_a_signal_inside_code_compiled_from_text_ends_with_the_signals_status(tm
 
 _SIGNAL_IN_FINALISER = """
 import gc, os, signal, sys, time, weakref
-from mrsuspension import cli
+from mrsuspension import cli, interrupt
 
 class Thing:
     pass
@@ -419,10 +419,10 @@ def command(args):
     del thing
     gc.collect()
     print("the run went on after the finaliser", file=sys.stderr)
-    cli._stop_if_signalled()
+    interrupt.check()
     return 0
 
-cli._controllers = command
+cli.COMMANDS["controllers"] = command
 sys.exit(cli.main(["controllers"]))
 """
 

@@ -259,7 +259,7 @@ def test_chunked_run_matches_an_independent_scipy_integration(car, spencer):
 def test_batched_one_sample_segments_equal_one_by_one(car, spencer, monkeypatch):
     """A command changing at every sample runs in blocks inside CasADi; the
     numbers are those of integrating each interval on its own."""
-    from mrsuspension.simulation.simulator import simulator as sim
+    from mrsuspension.simulation import simulator as sim
 
     model = QuarterCarModel(car, spencer, ms.bump(start=0.1))
     t = time_grid(0.6, 1e-3)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import mrsuspension as ms
-from mrsuspension.simulation.simulator import native as nat
+from mrsuspension.simulation import native as nat
 from mrsuspension.simulation.stepper import NEWTON_TOLERANCE, fixed_step
 from mrsuspension.roads import SumOfSines
 

@@ -11,7 +11,7 @@ from scipy.integrate import solve_ivp, trapezoid
 from scipy.optimize import brentq
 
 import mrsuspension as ms
-from mrsuspension.simulation.simulator import metrics as M
+from mrsuspension.simulation import metrics as M
 from mrsuspension.simulation.simulator import time_grid
 
 

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from scipy import signal
 
 import mrsuspension as ms
-from mrsuspension.simulation.simulator import metrics as M
+from mrsuspension.simulation import metrics as M
 from mrsuspension.simulation.simulator import time_grid
 from mrsuspension.model.vehicle import GRAVITY
 

@@ -14,7 +14,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from mrsuspension.simulation.simulator import native as nat
+from mrsuspension.simulation import native as nat
 from mrsuspension.simulation.native import cache_dir, native, native_available
 
 _AMBIENT_CC = os.environ.get("CC", "cc")

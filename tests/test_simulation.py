@@ -13,7 +13,7 @@ from mrsuspension.dampers.base import CommandSpec
 from mrsuspension.simulation.simulator import command_samples, time_grid
 from mrsuspension.model.vehicle import SIGNALS, QuarterCarModel
 
-from mrsuspension.simulation.simulator import simulator as sim_module
+from mrsuspension.simulation import simulator as sim_module
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,5 @@
 """Tuning by exact gradients through the closed loop (mrsuspension.control.tuning)."""
 
-import argparse
 import json
 
 import numpy as np
@@ -150,12 +149,10 @@ def test_parameters_without_a_range_are_refused(setting, monkeypatch):
 
 
 def test_command_line_writes_the_contract(tmp_path, capsys):
-    ap = argparse.ArgumentParser()
-    tuning.add_parser(ap.add_subparsers(dest="cmd"))
+    from mrsuspension.cli import main
     out = tmp_path / "tune.json"
-    args = ap.parse_args(["tune", "--controller", "skyhook+ideal", "--seeds", "1", "--duration", "1",
-                          "--constraint", "suspension_travel_rms<=passive", "--json", str(out)])
-    code = tuning.run(args)
+    code = main(["tune", "--controller", "skyhook+ideal", "--seeds", "1", "--duration", "1",
+                 "--constraint", "suspension_travel_rms<=passive", "--json", str(out)])
     d = json.loads(out.read_text())
     assert code == (0 if d["success"] else 1)
     for key in ("controller", "objective", "parameters", "constraints", "evaluations", "gradient_evaluations",
@@ -166,9 +163,9 @@ def test_command_line_writes_the_contract(tmp_path, capsys):
     assert set(d["parameters"]["c_sky"]) >= {"initial", "tuned"}
     assert d["constraints"][0]["limit_from"] == "passive"
     assert "c_sky" in capsys.readouterr().out
-    bad = ap.parse_args(["tune", "--controller", "skyhook+ideal", "--constraint", "travel<<1"])
-    with pytest.raises(ValueError, match="METRIC<=VALUE"):
-        tuning.run(bad)
+    capsys.readouterr()
+    assert main(["tune", "--controller", "skyhook+ideal", "--constraint", "travel<<1"]) == 2
+    assert "METRIC<=VALUE" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("layers", [("skyhook", "sfm"), ("skyhook", "hsf"), ("hybrid", "sfm"), ("lqr", "ideal")])

@@ -43,7 +43,6 @@ can be checked against the library sample by sample.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import re
 import tempfile
@@ -54,10 +53,11 @@ import casadi as ca
 import numpy as np
 
 from ..checks import BadInput, BadType
+from ..fileio import check_folder
 from .laws import MEASUREMENTS, Controller, LawContext
 
 __all__ = ["export", "build", "exportable", "measurements", "write_measurements", "c_name", "ExportedController",
-           "add_parser", "run",
+           "check_controller", "check_period",
            "EXPORTABLE_SYSTEMS", "EXPORTABLE_DAMPERS", "DEFAULT_VEHICLE", "DEFAULT_DAMPER"]
 
 #: System controllers whose law exports (symbolic, no solver inside).
@@ -114,7 +114,8 @@ def exportable() -> list[str]:
     return [f"{s}+{d}" for s in EXPORTABLE_SYSTEMS for d in EXPORTABLE_DAMPERS]
 
 
-def _check_name(name) -> tuple[str, str]:
+def check_controller(name) -> tuple[str, str]:
+    """``name`` as (system, damper layer) if it exports, else a refusal saying why."""
     if not isinstance(name, str):
         raise BadType(f"controller must be a name such as 'skyhook+sfm', got {type(name).__name__}")
     if name.endswith("+kalman"):
@@ -208,7 +209,7 @@ def build(name: str, car=None, damper=None, *, period: float = 1e-3,
     from ..model.presets import load_damper, load_vehicle
     from ..model.vehicle import QuarterCarModel, check_car_and_damper
 
-    _check_name(name)
+    check_controller(name)
     period = check_period(period)
     car = load_vehicle(DEFAULT_VEHICLE) if car is None else car
     damper = load_damper(DEFAULT_DAMPER) if damper is None else damper
@@ -1020,41 +1021,6 @@ def check_period(period) -> float:
     return check_periods(period, period)[1]
 
 
-def _check_out(out, overwrite: bool) -> Path:
-    """The output folder: a file there, a non-empty folder without ``overwrite``,
-    or an exported file name that is not a plain file are refused."""
-    if isinstance(out, bytes):
-        out = os.fsdecode(out)
-    if not isinstance(out, (str, os.PathLike)):
-        raise BadType(f"out must be a folder path (str or os.PathLike), got {type(out).__name__}")
-    text = os.fspath(out)
-    if text == "" or "\0" in text:
-        raise BadInput("out: give a folder path (the path is empty or holds a NUL character)")
-    folder = Path(text)
-    if os.path.lexists(folder) and not folder.is_dir():
-        raise BadInput(f"out {text!r} exists and is not a folder: give a new or empty folder")
-    if folder.is_dir():
-        existing = sorted(os.listdir(folder))
-        if existing and not overwrite:
-            shown = ", ".join(existing[:5]) + (", ..." if len(existing) > 5 else "")
-            raise BadInput(f"out {text!r} is a folder that is not empty ({shown}): give an empty or new folder, "
-                           f"or overwrite (overwrite=True) to write into it (the exported files are replaced, "
-                           f"others are left alone)")
-        if not os.access(folder, os.W_OK | os.X_OK):
-            raise BadInput(f"out {text!r}: the folder is not writable")
-    else:
-        anc = Path(os.path.abspath(folder))
-        while not os.path.lexists(anc) and anc != anc.parent:
-            anc = anc.parent
-        if not anc.is_dir() or not os.access(anc, os.W_OK | os.X_OK):
-            raise BadInput(f"out {text!r}: cannot create it in {str(anc)!r} (not a writable folder)")
-        try:  # as root, access() says yes to /proc and read-only mounts: try it
-            os.rmdir(tempfile.mkdtemp(prefix=".mrsuspension-probe-", dir=anc))
-        except OSError as exc:
-            raise BadInput(f"out {text!r}: cannot create it in {str(anc)!r} ({exc.strerror})") from None
-    return folder
-
-
 def export(name: str, out, *, car=None, damper=None, period: float = 1e-3, parallel_damping: bool | None = None,
            overwrite: bool = False) -> list[Path]:
     """Write a controller as standalone C99 into the folder ``out``.
@@ -1088,8 +1054,8 @@ def export(name: str, out, *, car=None, damper=None, period: float = 1e-3, paral
     """
     from ..fileio import outputs
 
-    _check_name(name)
-    folder = _check_out(out, overwrite)
+    check_controller(name)
+    folder = check_folder(out, "out", overwrite)
     made = build(name, car, damper, period=period, parallel_damping=parallel_damping)
     with outputs(overwrite) as o:
         o.mkdir(folder)  # removed again, if created, when the files cannot all be placed
@@ -1141,59 +1107,3 @@ def write_measurements(path_or_fh, values: dict) -> None:
         path_or_fh.write(text)
     else:
         Path(path_or_fh).write_text(text)
-
-
-# -- command line -------------------------------------------------------------------------
-
-def add_parser(subparsers):
-    """Register ``export`` on an argparse sub-parser set; returns its parser."""
-    ep = subparsers.add_parser("export", help="a controller as standalone C99 for a vehicle ECU")
-    ep.add_argument("--controller", required=True, metavar="NAME",
-                    help=f"controller to export: SYSTEM+DAMPER, SYSTEM one of {', '.join(EXPORTABLE_SYSTEMS)}, "
-                         f"DAMPER one of {', '.join(EXPORTABLE_DAMPERS)} (the inverse controller, "
-                         f"mpc-preview and the ideal devices do not export, and say why)")
-    ep.add_argument("--vehicle", default=DEFAULT_VEHICLE,
-                    help=f"vehicle preset name or .toml path (default: {DEFAULT_VEHICLE}): LQR's design, the rest "
-                         f"values")
-    ep.add_argument("--damper", default=DEFAULT_DAMPER,
-                    help=f"damper preset name or .toml path (default: {DEFAULT_DAMPER}): the command's range "
-                         f"and unit")
-    ep.add_argument("--passive-damper", choices=("keep", "replace"), default=None,
-                    help="keep: the car's c_b stays beside the MR damper; replace: the MR damper replaces it "
-                         "(default: the vehicle preset's setting)")
-    ep.add_argument("--period", type=float, default=1e-3, help="control period [s] (default 0.001)")
-    ep.add_argument("--out", required=True, metavar="DIR", help="folder to write the C sources, README and harness")
-    ep.add_argument("--overwrite", action="store_true", help="write into a non-empty folder (replacing the "
-                                                             "exported files, leaving others alone)")
-    return ep
-
-
-def run(args) -> int:
-    """Run ``mrsuspension export`` from parsed arguments; the exit status
-    (0 written, 2 bad input with one line naming it)."""
-    import sys
-
-    from ..model.parameters import ParameterError
-    from ..model.presets import load_damper, load_vehicle
-    try:
-        _check_name(args.controller)
-        if not (isinstance(args.period, float) and math.isfinite(args.period) and args.period > 0):
-            raise BadInput(f"--period must be a positive number of seconds, got {args.period!r}")
-        try:
-            check_period(args.period)
-        except BadInput as exc:
-            raise BadInput(f"--{exc}".replace("got period = ", "got ")) from None  # it starts with the argument's name
-        try:
-            _check_out(args.out, args.overwrite)
-        except BadInput as exc:
-            raise BadInput(re.sub(r"^out\b", "--out", str(exc)).replace("overwrite (overwrite=True)", "--overwrite")
-                           ) from None
-        car, damper = load_vehicle(args.vehicle), load_damper(args.damper)
-        parallel = {None: None, "keep": True, "replace": False}[args.passive_damper]
-        written = export(args.controller, args.out, car=car, damper=damper, period=args.period,
-                         parallel_damping=parallel, overwrite=args.overwrite)
-    except (BadInput, ParameterError, FileExistsError, FileNotFoundError) as exc:
-        print(f"mrsuspension export: error: {exc}", file=sys.stderr)
-        return 2
-    print(f"wrote {args.out}: {', '.join(p.name for p in written)}")
-    return 0

@@ -73,7 +73,10 @@ def _objective(spec) -> tuple[str, str]:
     return spec, metric
 
 
-def _objectives(objectives) -> list[tuple[str, str]]:
+def objective_pair(objectives) -> list[tuple[str, str]]:
+    """A front's two objectives (``"comfort:road-holding"`` or two names)
+    as ``[(name, metric), (name, metric)]``, refused unless they are two
+    different tunable metrics."""
     if isinstance(objectives, str):
         if objectives.count(":") != 1:
             raise BadInput(f"objectives must read 'A:B' (two of {', '.join([*OBJECTIVES, *TUNABLE_METRICS])}), "
@@ -296,7 +299,7 @@ def plot_fronts(results, ax=None, references: bool = True):
     -------
     matplotlib.figure.Figure
     """
-    from ..plotting import _plt
+    from ..plotting import pyplot
     from ..report import _HEADINGS
     results = [results] if isinstance(results, FrontResult) else list(results)
     if not results or not all(isinstance(r, FrontResult) for r in results):
@@ -304,7 +307,7 @@ def plot_fronts(results, ax=None, references: bool = True):
     if len({tuple(r.labels) for r in results}) != 1:
         raise BadInput("plot_fronts: the fronts must be between the same two objectives")
     if ax is None:
-        fig, ax = _plt().subplots(figsize=(7.0, 5.0))
+        fig, ax = pyplot().subplots(figsize=(7.0, 5.0))
     else:
         fig = ax.figure
     a, b = results[0].labels
@@ -415,7 +418,7 @@ def fronts(car, damper, controllers, roads, objectives=("comfort", "road-holding
         of all of them.
     """
     wall = time.perf_counter()
-    pair = _objectives(objectives)
+    pair = objective_pair(objectives)
     (la, ma), (lb, mb) = pair
     points = bounded_integer("points", points, 2, MAX_POINTS, "each point is a whole tuning")
     if isinstance(controllers, (str, Controller)):
