@@ -280,7 +280,7 @@ def _stage(name: str):
     keeps the changes before it); returns a function that restores it."""
     import mrsuspension.control.feedback as cl
     from mrsuspension.roads import SumOfSines
-    saved = (cl.native_available, cl._call, cl._FixedLoop._block_nodes, cl._NEWTON_STEPS,
+    saved = (cl.native_available, cl._call, cl.FixedLoop._block_nodes, cl._NEWTON_STEPS,
              SumOfSines.sample_uniform, cl._GRAPHS)
     k = STAGES.index(name)
     # each stage its own built graphs: they share the structure key
@@ -293,13 +293,13 @@ def _stage(name: str):
                                                             i == 1 else a for i, a in enumerate(args)])]
         cl._call = plain
     if k < 2:
-        cl._FixedLoop._block_nodes = lambda self, t, m, piece: self.nodes(t, m, piece)
+        cl.FixedLoop._block_nodes = lambda self, t, m, piece: self.nodes(t, m, piece)
         SumOfSines.sample_uniform = SumOfSines.sample
     if k < 3:
         cl._NEWTON_STEPS = None
 
     def restore():
-        (cl.native_available, cl._call, cl._FixedLoop._block_nodes, cl._NEWTON_STEPS,
+        (cl.native_available, cl._call, cl.FixedLoop._block_nodes, cl._NEWTON_STEPS,
          SumOfSines.sample_uniform, cl._GRAPHS) = saved
     return restore
 

@@ -68,6 +68,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from mrsuspension.identify import fitting as mfit
+from mrsuspension.identify import problem
 from mrsuspension.identify.data import sine_tests
 from mrsuspension.simulation.stepper import SDIRK_GAMMA
 from mrsuspension.model.parameters import ParameterError
@@ -100,7 +101,7 @@ class PythonSimulation:
         self.dataset = dataset
         self.names = names
         self.ns = ns = max(1, int(math.ceil(float(np.max(np.diff(dataset.t))) / max_step - 1e-9)))
-        stroke = mfit._stroke_at(dataset, ns)            # 2 x 2ns x intervals
+        stroke = problem.stroke_at(dataset, ns)            # 2 x 2ns x intervals
         # interval-major Python floats: the loop reads them one by one
         self.xs = stroke[0].T.ravel().tolist()
         self.vs = stroke[1].T.ravel().tolist()
@@ -299,7 +300,7 @@ def main() -> int:
 
     # count ours' residual evaluations (each with its Jacobian) and their time, as the baseline's are counted
     evals = {"n": 0, "seconds": 0.0}
-    at = mfit._LeastSquares.at
+    at = problem.LeastSquares.at
 
     def counted(self, theta):
         before, t0 = self.evaluations, time.perf_counter()
@@ -309,7 +310,7 @@ def main() -> int:
             evals["seconds"] += time.perf_counter() - t0
         return out
 
-    mfit._LeastSquares.at = counted
+    problem.LeastSquares.at = counted
     t = time.perf_counter()
     try:
         ours = mfit.fit(MODEL, tests, start="spencer1997", skip=SKIP, fix=FIXED, max_iter=max_iter,

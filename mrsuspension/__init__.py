@@ -40,8 +40,8 @@ _LAZY = {
     "simulate": ".simulation.simulator", "SimulationResult": ".simulation.simulator",
     "time_grid": ".simulation.simulator", "loops": ".simulation.hysteresis", "loop": ".simulation.hysteresis",
     # identification
-    "read": ".identify.data", "sine_tests": ".identify.data", "random_test": ".identify.data",
-    "synthetic": ".identify.data", "fit": ".identify.fitting", "predict": ".identify.fitting",
+    "read": ".identify.data", "sine_tests": ".identify.data", "random_test": ".identify.synthetic",
+    "synthetic": ".identify.synthetic", "fit": ".identify.fitting", "predict": ".identify.fitting",
     "FitResult": ".identify.fitting", "held_out": ".identify.validation",
     "held_out_in_time": ".identify.validation",
     # control

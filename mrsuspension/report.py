@@ -43,6 +43,7 @@ import numpy as np
 from .control.comparison import TABLE_METRICS, Comparison, Run
 from .fileio import check_folder, outputs
 from .plotting import figure_bytes
+from .simulation.metrics import METRIC_LABELS
 
 __all__ = ["write_report", "check_report", "REPORT_FILES"]
 
@@ -52,15 +53,6 @@ REPORT_FILES = ("report.md", "comparison.json", "time-responses.png", "commands.
 
 _LABEL = "report"
 
-#: Column headings of the metrics table (SI, as in the JSON).
-_HEADINGS = {"body_acceleration_rms": "body acc. RMS [m/s²]",
-             "body_acceleration_wk_rms": "Wk-weighted acc. RMS [m/s²]",
-             "suspension_travel_rms": "travel RMS [m]",
-             "tyre_load_rms_ratio": "dyn. tyre load RMS / static [-]",
-             "damping_energy": "damping energy [J]",
-             "energy_dissipated": "device energy [J]",
-             "positive_work": "work returned [J]",
-             "command_range_violations": "commands out of range [samples]"}
 
 #: Short names for the bar chart's legend.
 _LEGEND = {"body_acceleration_rms": "body acc. RMS", "body_acceleration_wk_rms": "Wk acc. RMS",
@@ -406,7 +398,7 @@ def _integration(runs) -> str:
 
 
 def _metrics_table(comparison, family, names) -> list[str]:
-    cols = ["controller", "seeds", *(_HEADINGS.get(m, m) for m in TABLE_METRICS), "notes"]
+    cols = ["controller", "seeds", *(METRIC_LABELS.get(m, m) for m in TABLE_METRICS), "notes"]
     out = ["| " + " | ".join(cols) + " |", "|" + "|".join([":---", "---:", *["---:"] * len(TABLE_METRICS), ":---"])
            + "|"]
     for name in names:
@@ -585,8 +577,8 @@ def _commands(runs: list[Run], colours):
 
 
 def _relative_metrics(comparison: Comparison):
-    from .control.comparison import _NO_CHANGE
-    metrics = [m for m in TABLE_METRICS if m not in _NO_CHANGE]
+    from .control.comparison import NO_CHANGE
+    metrics = [m for m in TABLE_METRICS if m not in NO_CHANGE]
     families = _families(comparison)
     names = [n for n in _names(comparison) if n != "passive"]
     fig = _figure(figsize=(max(8.0, 3.0 + 0.8 * len(names)), 4.2 * len(families)))

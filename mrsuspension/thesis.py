@@ -66,7 +66,7 @@ from .checks import BadInput, BadType, bounded_integer, finite_number, positive_
 from .control.comparison import interval
 from .control.feedback import DEFAULT_PERIOD, MAX_PERIODS, closed_loop, estimate_memory
 from .control.laws import constant, controller, modified_skyhook, no_force, sfm, sfm_thesis
-from .fileio import OutputPathError, check_outputs, outputs
+from .fileio import OutputPathError, check_outputs, json_ready, outputs
 from .simulation.hysteresis import loop
 from .simulation.metrics import settling_time, transient_reference
 from .plotting import figure_bytes
@@ -476,10 +476,10 @@ class ThesisReport:
     def to_dict(self) -> dict:
         """Everything but the time series, JSON-ready (no NaN: missing values are ``None``)."""
         return {"source": THESIS, "version": __version__, "wall_time": self.wall_time,
-                "settings": _jsonable(self.settings), "models": _jsonable(self.models),
+                "settings": json_ready(self.settings), "models": json_ready(self.models),
                 "missing": [m.to_dict() for m in self.missing], "flags": list(self.flags),
-                "tables": [t.to_dict() for t in self.tables], "runs": _jsonable(self.runs),
-                "sensitivity": _jsonable(self.sensitivity),
+                "tables": [t.to_dict() for t in self.tables], "runs": json_ready(self.runs),
+                "sensitivity": json_ready(self.sensitivity),
                 "figures": dict(FIGURES)}
 
     def figures(self) -> dict[str, bytes]:
@@ -1539,21 +1539,6 @@ def _series(ctx: _Context, loops: dict) -> dict:
 
 def _finite(v):
     return None if v is None or not math.isfinite(v) else float(v)
-
-
-def _jsonable(obj):
-    """``obj`` with numpy scalars as Python numbers and NaN/inf as ``None`` (strict JSON)."""
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return _finite(float(obj))
-    return obj
 
 
 # -- text and Markdown -------------------------------------------------------------------

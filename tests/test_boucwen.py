@@ -624,7 +624,7 @@ def test_friction_variant_fits_a_random_excitation_test_from_its_default_start()
     field values: a default fit from that preset frees eta (the command
     varies) and the three friction parameters, converges, and lands within
     four standard errors of the values that made the data."""
-    from mrsuspension.identify.data import random_test
+    from mrsuspension.identify.synthetic import random_test
     from mrsuspension.identify.fitting import fit
     start = ms.load_damper("sine-tests-modified-bouc-wen-dahl")
     p = start.parameters.valuesdict()

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from mrsuspension.identify import data as ds
+from mrsuspension.identify import synthetic as syn
 from mrsuspension.identify.data import Dataset, DatasetError
 from mrsuspension.fileio import OutputExistsError
 from mrsuspension.simulation.hysteresis import loop
@@ -24,7 +25,7 @@ def tests():
 
 @pytest.fixture(scope="module")
 def passive():
-    return ds.synthetic("passive", amplitude=0.01, frequency=1.0, cycles=2, step=1e-3)
+    return syn.synthetic("passive", amplitude=0.01, frequency=1.0, cycles=2, step=1e-3)
 
 
 def write(path: Path, text: str) -> Path:
@@ -131,7 +132,7 @@ def test_sine_tests_from_a_folder_leave_other_files_out(tmp_path):
 
 
 def test_csv_round_trip(tmp_path, tests):
-    for d in (tests[6], ds.synthetic("spencer1997", command=1.0, cycles=2, step=2e-3, noise=3.0, seed=4)):
+    for d in (tests[6], syn.synthetic("spencer1997", command=1.0, cycles=2, step=2e-3, noise=3.0, seed=4)):
         p = d.to_csv(tmp_path / f"{d.name}.csv")
         assert p.read_text().splitlines()[0] == f"t [s],x [m],v [m/s],force [N],command [{d.command_unit}]"
         back = ds.read_csv(p)
@@ -153,7 +154,7 @@ def test_csv_round_trip_without_a_command(tmp_path, passive):
 def test_to_csv_refuses_to_overwrite(tmp_path, passive):
     p = passive.to_csv(tmp_path / "a.csv")
     before = p.read_bytes()
-    other = ds.synthetic("passive", amplitude=0.005, cycles=2)
+    other = syn.synthetic("passive", amplitude=0.005, cycles=2)
     with pytest.raises(OutputExistsError, match="a.csv: the file exists"):
         other.to_csv(p)
     assert p.read_bytes() == before
@@ -203,7 +204,7 @@ def test_constant_command_argument(tmp_path):
 def test_velocity_derived_when_absent(tmp_path):
     a, f = 0.01, 1.0
     w = 2 * math.pi * f
-    syn = ds.synthetic("passive", amplitude=a, frequency=f, cycles=2, step=1e-3)
+    syn = syn.synthetic("passive", amplitude=a, frequency=f, cycles=2, step=1e-3)
     np.testing.assert_allclose(syn.v, a * w * np.cos(w * syn.t), atol=1e-12)  # the exact stroke
     rows = zip(syn.t, syn.x, syn.force, syn.command)
     p = write(tmp_path / "nov.csv", csv_text("t [s],x [m],force [N],command", rows))
@@ -343,7 +344,7 @@ def test_check_against_the_damper_command(tests, passive):
     with pytest.raises(DatasetError, match=r"5mm3Hz0A\.txt: the command is a current \[A\], but damper "
                                            r"'spencer1997' takes voltage \[V\]"):
         ds.check(tests[0], damper="spencer1997")
-    ds.check(ds.synthetic("spencer1997", cycles=1, step=5e-3), damper="spencer1997")
+    ds.check(syn.synthetic("spencer1997", cycles=1, step=5e-3), damper="spencer1997")
 
 
 def test_dataset_constructor_checks(passive):
@@ -366,10 +367,10 @@ def test_dataset_constructor_checks(passive):
 
 def test_synthetic_is_deterministic_per_seed_with_the_noise_asked():
     kw = dict(amplitude=0.01, frequency=2.0, cycles=3, step=1e-3)
-    clean = ds.synthetic("passive", **kw)
-    a = ds.synthetic("passive", noise=5.0, seed=7, **kw)
-    b = ds.synthetic("passive", noise=5.0, seed=7, **kw)
-    c = ds.synthetic("passive", noise=5.0, seed=8, **kw)
+    clean = syn.synthetic("passive", **kw)
+    a = syn.synthetic("passive", noise=5.0, seed=7, **kw)
+    b = syn.synthetic("passive", noise=5.0, seed=7, **kw)
+    c = syn.synthetic("passive", noise=5.0, seed=8, **kw)
     np.testing.assert_array_equal(a.force, b.force)
     assert not np.allclose(a.force, c.force)
     np.testing.assert_array_equal(a.x, c.x)
@@ -383,7 +384,7 @@ def test_synthetic_is_deterministic_per_seed_with_the_noise_asked():
 
 
 def test_synthetic_follows_the_loop_and_the_command_unit():
-    d = ds.synthetic("spencer1997", amplitude=0.01, frequency=1.0, command=1.0, cycles=3, step=1e-3)
+    d = syn.synthetic("spencer1997", amplitude=0.01, frequency=1.0, command=1.0, cycles=3, step=1e-3)
     assert d.command_unit == "V" and np.all(d.command == 1.0)
     assert d.name == "synthetic-spencer1997-1V" and d.source.startswith("synthetic: damper 'spencer1997'")
     assert d.amplitude == pytest.approx(0.01, rel=1e-4) and d.frequency == pytest.approx(1.0, rel=1e-6)
@@ -398,15 +399,15 @@ def test_synthetic_follows_the_loop_and_the_command_unit():
 
 def test_synthetic_bad_arguments():
     with pytest.raises(ValueError, match="amplitude must be a positive number"):
-        ds.synthetic("passive", amplitude=0.0)
+        syn.synthetic("passive", amplitude=0.0)
     with pytest.raises(ValueError, match="at least 8 per cycle"):
-        ds.synthetic("passive", step=0.5)
+        syn.synthetic("passive", step=0.5)
     with pytest.raises(ValueError, match="noise must be a standard deviation"):
-        ds.synthetic("passive", noise=-1.0)
+        syn.synthetic("passive", noise=-1.0)
     with pytest.raises(ValueError, match="seed must be an integer"):
-        ds.synthetic("passive", seed=1.5)
+        syn.synthetic("passive", seed=1.5)
     with pytest.raises(TypeError, match="damper must be a Damper"):
-        ds.synthetic(3)
+        syn.synthetic(3)
 
 
 # -- sampling ---------------------------------------------------------------------------
@@ -495,7 +496,7 @@ def _spencer_held_command_scipy(d: Dataset, p: dict, eps: float = 1e-3) -> np.nd
 
 
 def test_random_test_force_matches_an_independent_scipy_integration():
-    d = ds.random_test("spencer1997", duration=1.0, step=1e-3, stroke_band=(1.0, 5.0),
+    d = syn.random_test("spencer1997", duration=1.0, step=1e-3, stroke_band=(1.0, 5.0),
                        command_band=(1.0, 40.0), rtol=1e-10, atol=1e-12)
     x, v = _random_stroke_reference(d.t, d.provenance)
     np.testing.assert_allclose(d.x, x, rtol=0, atol=1e-13)
@@ -512,15 +513,15 @@ def test_random_test_force_matches_an_independent_scipy_integration():
 
 @pytest.fixture(scope="module")
 def random_passive():
-    return ds.random_test("passive", duration=4.0, step=1e-3, noise=5.0, seed=3)
+    return syn.random_test("passive", duration=4.0, step=1e-3, noise=5.0, seed=3)
 
 
 def test_random_test_is_deterministic_per_seed():
     kw = dict(duration=2.0, step=1e-3, stroke_band=(1.0, 8.0), command_band=(1.0, 30.0))
-    a = ds.random_test("spencer1997", noise=5.0, seed=11, **kw)
-    b = ds.random_test("spencer1997", noise=5.0, seed=11, **kw)
-    c = ds.random_test("spencer1997", noise=5.0, seed=12, **kw)
-    clean = ds.random_test("spencer1997", seed=11, **kw)
+    a = syn.random_test("spencer1997", noise=5.0, seed=11, **kw)
+    b = syn.random_test("spencer1997", noise=5.0, seed=11, **kw)
+    c = syn.random_test("spencer1997", noise=5.0, seed=12, **kw)
+    clean = syn.random_test("spencer1997", seed=11, **kw)
     for k in ("t", "x", "v", "force", "command"):
         np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
     assert not np.allclose(a.x, c.x) and not np.allclose(a.command, c.command)
@@ -535,12 +536,12 @@ def test_random_test_is_deterministic_per_seed():
 
 
 def test_random_test_command_spans_the_damper_range_within_its_band():
-    d = ds.random_test("spencer1997", duration=4.0, step=1e-3, seed=5)
+    d = syn.random_test("spencer1997", duration=4.0, step=1e-3, seed=5)
     assert d.command_unit == "V"
     # the damper's identified range, 0-2.25 V, reached at both ends and never left
     assert d.command.min() == 0.0 and d.command.max() == pytest.approx(2.25, rel=1e-15)
     assert np.all((d.command >= 0.0) & (d.command <= 2.25))
-    e = ds.random_test("spencer1997", duration=4.0, step=1e-3, seed=5, command_range=(0.5, 1.0))
+    e = syn.random_test("spencer1997", duration=4.0, step=1e-3, seed=5, command_range=(0.5, 1.0))
     assert e.command.min() == pytest.approx(0.5) and e.command.max() == pytest.approx(1.0)
     assert e.provenance["command_range"] == (0.5, 1.0)
     _assert_in_band(d.command, d.step, (0.2, 20.0), 0.999)
@@ -575,7 +576,7 @@ def test_random_test_stroke_band_rms_and_rest_start(random_passive):
 
 
 def test_random_test_default_is_three_kilohertz_for_eight_seconds():
-    d = ds.random_test("passive")
+    d = syn.random_test("passive")
     assert d.n == 24001 and d.step == pytest.approx(1 / 3000, rel=1e-9) and d.duration == pytest.approx(8.0)
     assert d.provenance["stroke_band"] == (0.5, 5.0) and d.provenance["command_band"] == (0.2, 20.0)
 
@@ -601,19 +602,19 @@ def test_random_test_default_is_three_kilohertz_for_eight_seconds():
 ])
 def test_random_test_bad_arguments(kw, match):
     with pytest.raises(ValueError, match=match):
-        ds.random_test("spencer1997", **kw)
+        syn.random_test("spencer1997", **kw)
 
 
 def test_random_test_bad_dampers():
     with pytest.raises(TypeError, match="damper must be a Damper"):
-        ds.random_test(3)
+        syn.random_test(3)
     with pytest.raises(ValueError, match="takes no command: leave command_range out"):
-        ds.random_test("passive", command_range=(0.0, 1.0))
+        syn.random_test("passive", command_range=(0.0, 1.0))
     from mrsuspension.dampers.ideal import IdealActive
     with pytest.raises(ValueError, match="takes a force command"):
-        ds.random_test(IdealActive())
+        syn.random_test(IdealActive())
     with pytest.warns(RuntimeWarning, match="extrapolation"):
-        ds.random_test("spencer1997", duration=0.5, step=1e-3, stroke_band=(2.0, 10.0),
+        syn.random_test("spencer1997", duration=0.5, step=1e-3, stroke_band=(2.0, 10.0),
                        command_band=(2.0, 20.0), command_range=(0.0, 3.0))
 
 
@@ -646,7 +647,7 @@ def test_split_recipe_scores_the_rest_simulated_from_the_start():
     scores only the rest's samples (skip), so the damper's state at the cut is the one the
     motion before it left, not a rest state."""
     from mrsuspension.identify.fitting import nrmse, predict
-    d = ds.random_test("spencer1997", duration=1.0, step=1e-3, stroke_band=(1.0, 5.0),
+    d = syn.random_test("spencer1997", duration=1.0, step=1e-3, stroke_band=(1.0, 5.0),
                        command_band=(1.0, 20.0), noise=5.0)
     first, rest = d.split(0.6)
     whole = predict("spencer1997", d, skip=rest.t[0] - d.t[0])
@@ -657,7 +658,7 @@ def test_split_recipe_scores_the_rest_simulated_from_the_start():
     assert alone.nrmse[rest.name] > 1.5 * whole.nrmse[d.name]
     # the fit's model of a test holds the command as random_test does: without
     # noise its prediction is the test's force (measured 0.0016 % here)
-    clean = ds.random_test("spencer1997", duration=1.0, step=1e-3, stroke_band=(1.0, 5.0),
+    clean = syn.random_test("spencer1997", duration=1.0, step=1e-3, stroke_band=(1.0, 5.0),
                            command_band=(1.0, 20.0))
     assert predict("spencer1997", clean).nrmse[clean.name] < 0.01
 
@@ -726,7 +727,7 @@ def test_steady_part_of_a_synthetic_ramped_stroke():
     assert e.steady[0] == pytest.approx(2.25, abs=0.02)
     assert e.steady_window(0.001).t[0] == pytest.approx(2.75, abs=1e-9)
     # a stroke with no ramp: steady from its first reversal to its last
-    s = ds.synthetic("passive", amplitude=0.01, frequency=1.0, cycles=4, step=1e-3)
+    s = syn.synthetic("passive", amplitude=0.01, frequency=1.0, cycles=4, step=1e-3)
     assert s.steady == pytest.approx((0.25, 3.75), abs=1e-9)
 
 
@@ -738,7 +739,7 @@ def test_no_steady_part():
                                            r"its amplitude \(within 1 %\) over 3 consecutive reversals"):
         growing.steady_window()
     # a random stroke has no steady amplitude either
-    assert ds.random_test("passive", duration=4.0, step=1e-3).steady is None
+    assert syn.random_test("passive", duration=4.0, step=1e-3).steady is None
     # less than a cycle
     short = _ramped(t[:801], ramp=1e-9)
     assert short.steady is None
@@ -778,7 +779,7 @@ def test_true_units_raise_no_warning(tmp_path, measured, tests):
     assert _data_warnings(_written(tmp_path / "mm.csv", "t [s],x [mm],v [mm/s],force [kN]",
                                    [d.t, 1e3 * d.x, 1e3 * d.v, 1e-3 * d.force])) == []
     # a random-excitation test (no single frequency) and a derived v
-    r = ds.random_test("spencer1997", noise=5.0, seed=1, duration=2.0)
+    r = syn.random_test("spencer1997", noise=5.0, seed=1, duration=2.0)
     assert _data_warnings(_written(tmp_path / "random.csv", "t [s],x [m],force [N]", [r.t, r.x, r.force])) == []
     import warnings
     with warnings.catch_warnings():

@@ -237,7 +237,7 @@ def test_an_out_that_is_a_file_or_a_full_folder_is_refused(tmp_path, capsys):
     f = tmp_path / "file.c"
     f.write_text("mine")
     assert _run(["--controller", "skyhook+sfm", "--out", str(f)]) == 2
-    assert "is not a folder" in capsys.readouterr().err and f.read_text() == "mine"
+    assert "not a folder" in capsys.readouterr().err and f.read_text() == "mine"
     full = tmp_path / "full"
     full.mkdir()
     (full / "notes.txt").write_text("mine")
@@ -255,7 +255,7 @@ def test_an_out_that_is_a_file_or_a_full_folder_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--period must be shorter than" in err and "got 1e+09 s" in err and not (tmp_path / "p").exists()
     assert _run(["--controller", "skyhook+sfm", "--out", "/proc/exported"]) == 2  # root may write /proc, says access()
-    assert "--out '/proc/exported': cannot create it in '/proc'" in capsys.readouterr().err
+    assert "--out /proc/exported: cannot create a folder in /proc" in capsys.readouterr().err
     assert _run(["--controller", "skyhook+sfm", "--out", str(tmp_path / "q"), "--damper", "passive"]) == 2
     assert "no command" in capsys.readouterr().err and not (tmp_path / "q").exists()
 

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import mrsuspension as ms
-from mrsuspension.identify.data import DatasetError, sine_tests, synthetic
+from mrsuspension.identify.data import DatasetError, sine_tests
+from mrsuspension.identify.synthetic import synthetic
 from mrsuspension.identify.fitting import CONVERGED, FitError, FitResult, _held_by_bounds, _onto_bounds, _step_in_stderr, fit, nrmse, predict
 from mrsuspension.model.parameters import ParameterError
 
@@ -73,13 +74,13 @@ def test_a_fit_simulates_each_point_once_and_predicts_from_its_own_simulation(sp
     path is exercised."""
     from mrsuspension.identify import fitting as mfit
     points, plain = [], []
-    run_all = mfit._run_all
+    run_all = mfit.run_all
 
     def counted(sims, p, free):
         (points if free is not None else plain).append(np.array(p, dtype=float))
         return run_all(sims, p, free)
 
-    monkeypatch.setattr(mfit, "_run_all", counted)
+    monkeypatch.setattr(mfit, "run_all", counted)
     true = spencer.parameters.valuesdict()
     start = {k: v * (1.3 if k in ("c0a", "c0b", "alpha_a", "alpha_b", "gamma") else 1.0) for k, v in true.items()}
     r = fit("modified-bouc-wen", tests_v, start=start)
@@ -90,7 +91,7 @@ def test_a_fit_simulates_each_point_once_and_predicts_from_its_own_simulation(sp
         same = np.all(np.abs(P[i + 1:] - P[i]) <= 1e-12 * np.abs(P[i]), axis=1)
         assert not np.any(same), f"simulation {i} repeated as {i + 1 + np.flatnonzero(same)}"
     assert not plain
-    monkeypatch.setattr(mfit, "_run_all", run_all)
+    monkeypatch.setattr(mfit, "run_all", run_all)
     again = predict(r.damper, tests_v)
     for k, d in enumerate(tests_v):
         assert np.max(np.abs(r.prediction.force[k] - again.force[k])) < 1e-9 * np.std(d.force)
@@ -103,8 +104,9 @@ def test_the_starts_scaling_simulation_serves_the_first_iterate(spencer, tests_v
     the residual and Jacobian the fit then uses at the start are, bit for
     bit, those of a new simulation in the new scaling, without one."""
     from mrsuspension.identify import fitting as mfit
+    from mrsuspension.identify import problem
     seen, runs = {}, []
-    scale, run_all = mfit._scale_zero_starts, mfit._run_all
+    scale, run_all = mfit._scale_zero_starts, mfit.run_all
 
     def counted(sims, p, free):
         runs.append(1)
@@ -113,13 +115,13 @@ def test_the_starts_scaling_simulation_serves_the_first_iterate(spencer, tests_v
     def kept(ls, p0, free_idx, scales, *rest):
         before = scales.copy()
         scale(ls, p0, free_idx, scales, *rest)
-        theta = mfit._to_theta(p0[free_idx], scales)
+        theta = problem.to_theta(p0[free_idx], scales)
         r, J, _ = ls.at(theta)
         seen.update(before=before, after=scales.copy(), runs=len(runs), r=r.copy(), J=J.copy())
-        fresh = mfit._LeastSquares(ls.sims, ls.masks, ls.p0, ls.free, scales.copy())
+        fresh = problem.LeastSquares(ls.sims, ls.masks, ls.p0, ls.free, scales.copy())
         seen["fresh"] = fresh.at(theta)
 
-    monkeypatch.setattr(mfit, "_run_all", counted)
+    monkeypatch.setattr(mfit, "run_all", counted)
     monkeypatch.setattr(mfit, "_scale_zero_starts", kept)
     fit("bingham", tests_v, start={"c0": 3000.0, "fc": 500.0, "f0": 0.0}, max_iter=1)
     assert not np.array_equal(seen["before"], seen["after"])  # f0 was rescaled
@@ -317,7 +319,7 @@ def test_a_random_excitation_test_identifies_eta_and_the_shape_from_spencers_val
     eta and the Bouc-Wen shape (gamma, beta, n) included. (Measured: 11
     iterations, 1.2 s; eta 120.01 +- 0.18 1/s; the largest deviation 3.3
     standard errors, along the c0a - c0b pair, correlated -0.94.)"""
-    from mrsuspension.identify.data import random_test
+    from mrsuspension.identify.synthetic import random_test
     true = spencer.with_values(c0a=2500.0, c1a=25000.0, alpha_a=12000.0, alpha_b=80000.0, eta=120.0, k1=600.0)
     data = random_test(true, duration=3.0, step=1e-3, noise=5.0, seed=3)
     assert data.constant_command is None
@@ -593,7 +595,7 @@ def test_cli_identify_split_fits_the_start_and_predicts_the_rest(tmp_path, capsy
     import tomllib
 
     from mrsuspension.cli import main
-    from mrsuspension.identify.data import random_test
+    from mrsuspension.identify.synthetic import random_test
     true = ms.load_damper("spencer1997").with_values(eta=120.0)
     csv = str(random_test(true, duration=3.0, step=1e-3, noise=5.0, seed=7).to_csv(tmp_path / "random.csv"))
     js, preset = tmp_path / "fit.json", tmp_path / "fit.toml"
@@ -647,7 +649,7 @@ def test_every_catalogue_model_converges_on_its_defaults_on_a_random_excitation_
     (a local minimum, or a wrong covariance, fails one of the two).
     Measured: 2-16 iterations, 0.1-3 s a model, except modified-bouc-wen
     (about 140 iterations, 7 s); worst deviation 2.3 standard errors."""
-    from mrsuspension.identify.data import random_test
+    from mrsuspension.identify.synthetic import random_test
     from mrsuspension.identify.fitting import _default_start
     start = ms.load_damper(_default_start(model))
     free = fit(model, random_test(start, duration=1.0, step=1e-3, seed=1), max_iter=1).free

@@ -296,19 +296,19 @@ def test_cli_a_bug_is_not_reported_as_bad_input(in_tmp, monkeypatch):
 
     def buggy(args):
         return None + 1
-    monkeypatch.setattr(cli, "_controllers", buggy)
+    monkeypatch.setitem(cli.COMMANDS, "controllers", buggy)
     with pytest.raises(TypeError):
         run_cli(["controllers"])
 
     def refusing(args):
         raise BadInput("--thing must be 3, got 4")
-    monkeypatch.setattr(cli, "_controllers", refusing)
+    monkeypatch.setitem(cli.COMMANDS, "controllers", refusing)
     code, _, err = run_cli(["controllers"])
     assert code == 2 and error_line(err, "controllers").endswith("--thing must be 3, got 4")
 
     def numpy_bug(args):
         np.zeros(3).reshape(2)
-    monkeypatch.setattr(cli, "_controllers", numpy_bug)
+    monkeypatch.setitem(cli.COMMANDS, "controllers", numpy_bug)
     with pytest.raises(ValueError):
         run_cli(["controllers"])
 
@@ -639,7 +639,7 @@ def fit_data(tmp_path_factory):
     """Short tests outside the sandbox (whose listing must stay empty): a
     Bingham damper without a command, one stroke cycle at 5 ms steps, a
     file with a NaN, a folder of the good one and an empty folder."""
-    from mrsuspension.identify.data import synthetic
+    from mrsuspension.identify.synthetic import synthetic
     folder = tmp_path_factory.mktemp("fit-data")
     good = synthetic("thesis-bingham", amplitude=0.01, frequency=2.0, cycles=2, step=5e-3, noise=2.0, seed=1)
     good.to_csv(folder / "good.csv")

@@ -164,7 +164,7 @@ def test_the_closed_loop_through_buffers_equals_its_plain_calls():
     car, damper = ms.load_vehicle("thesis"), ms.load_damper("spencer1997")
     road = ms.iso8608("C", 20.0, seed=1)
     c = controller("modified-skyhook", "sfm")
-    loop = cl._FixedLoop(QuarterCarModel(car, damper), road, c, 1e-3, 1, 0.0, 2.25, 0)
+    loop = cl.FixedLoop(QuarterCarModel(car, damper), road, c, 1e-3, 1, 0.0, 2.25, 0)
     model = QuarterCarModel(car, damper)
     p = np.asarray(model.dae.parameter_vector(None), float)
     x0 = np.r_[model.equilibrium(0.0, 0.0, None)["x"], np.zeros(3)]

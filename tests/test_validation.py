@@ -7,7 +7,7 @@ import math
 import pytest
 
 import mrsuspension as ms
-from mrsuspension.identify.data import synthetic
+from mrsuspension.identify.synthetic import synthetic
 from mrsuspension.identify.validation import Candidate, held_out
 
 SHAPE = ["A", "n", "eta", "x0", "f0", "gamma", "beta", "k0", "c1a", "c1b", "k1"]
@@ -134,7 +134,7 @@ def test_one_long_test_is_fitted_on_its_start_and_scored_on_the_rest():
     190 against 120, everything else as fitted) scores worse there."""
     import numpy as np
 
-    from mrsuspension.identify.data import random_test
+    from mrsuspension.identify.synthetic import random_test
     from mrsuspension.identify.fitting import predict
     from mrsuspension.identify.validation import held_out_in_time
     true = ms.load_damper("spencer1997").with_values(eta=120.0)

@@ -108,7 +108,7 @@ PEAK_METRICS = ("body_acceleration_peak", "suspension_travel_peak", "settling_ti
 #: energy_dissipated is the controllable device's alone: on the passive row
 #: that device is the whole damper, on the others the car's C_b is beside it,
 #: so its change would compare different things (damping_energy compares).
-_NO_CHANGE = {"steady_state_error", "command_min", "command_max", "command_range_violations", "positive_work",
+NO_CHANGE = {"steady_state_error", "command_min", "command_max", "command_range_violations", "positive_work",
               "energy_dissipated"}
 
 
@@ -415,7 +415,7 @@ class Comparison:
         out = {}
         for k, v in run.metrics.items():
             b = ref.metrics.get(k, math.nan) if ref is not None else math.nan
-            ok = k not in _NO_CHANGE and math.isfinite(v) and math.isfinite(b) and b != 0
+            ok = k not in NO_CHANGE and math.isfinite(v) and math.isfinite(b) and b != 0
             out[k] = 100.0 * (v - b) / abs(b) if ok else math.nan
         return out
 
@@ -866,7 +866,7 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
         with warnings.catch_warnings():
             # said once above, not once per run
             warnings.filterwarnings("ignore", message=".*takes no command.*", category=RuntimeWarning)
-            runs = run_tasks(_run, tasks if client is None and workers == 1 else [_portable(t) for t in tasks],
+            runs = run_tasks(_run, tasks if client is None and workers == 1 else [portable(t) for t in tasks],
                              workers=workers, scheduler=client, progress=progress)
     finally:
         if client is not None and client is not scheduler:
@@ -878,16 +878,16 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
     return Comparison(runs, settings)
 
 
-def _portable(task):
+def portable(task):
     """The task with fresh copies of its objects (no cached CasADi symbols,
     which do not pickle)."""
     name, car, damper, road, *rest = task
     fresh = type(damper)(dict(damper.parameters.items()), command=damper.command, smoothing=damper.smoothing,
                          name=damper.name, source=damper.source)
-    return (name, car, fresh, _fresh_road(road), *rest)
+    return (name, car, fresh, fresh_road(road), *rest)
 
 
-def _fresh_road(road):
+def fresh_road(road):
     import copy
     new = copy.copy(road)
     for attr in ("_cached_function", "_block_phasors"):

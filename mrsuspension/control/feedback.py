@@ -113,7 +113,7 @@ DEFAULT_PERIOD = 1e-3
 INTEGRATIONS = ("fixed", "adaptive")
 
 #: Periods per CasADi call: fixed sizes, so a run builds few graphs.
-_BLOCKS = (1024, 128, 16, 1)
+BLOCK_SIZES = (1024, 128, 16, 1)
 
 #: Most Newton steps of a stage in the compiled blocks, each with an LU on the
 #: stage Jacobian's pattern, stopping where fast_newton would
@@ -341,7 +341,7 @@ def estimate_memory(n: int, values: int, delay: int = 0) -> float:
     """Bytes a run of ``n`` periods keeps: ``values`` float64 per sample
     (states, signals, command, desired force) and the metrics' temporaries,
     and a block's worth of the loop's state with its delay line."""
-    return float(n + 1) * (8 * values + _PER_SAMPLE_EXTRA) + 3 * 8 * _BLOCKS[0] * (values + delay) + 50e6
+    return float(n + 1) * (8 * values + _PER_SAMPLE_EXTRA) + 3 * 8 * BLOCK_SIZES[0] * (values + delay) + 50e6
 
 
 def loop_values(model) -> int:
@@ -484,7 +484,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
         bp_samples.append(k)
     fixed = integration == "fixed"
     if fixed:
-        built = _FixedLoop(model, road, controller, period, int(substeps), lo, hi, delay)
+        built = FixedLoop(model, road, controller, period, int(substeps), lo, hi, delay)
         built.horizon = float(grid[-1])
     # the adaptive kernel's road (also the fixed loop's fallback)
     solver_road = (sampled(road) if isinstance(road, SumOfSines) and len(road.amplitudes) > SAMPLE_ABOVE_WAVES
@@ -518,7 +518,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
     rest = None
     k = 0
     fallbacks = 0
-    cap = _BLOCKS[0]  # largest block: smaller for a while after a fallback, so little is recomputed
+    cap = BLOCK_SIZES[0]  # largest block: smaller for a while after a fallback, so little is recomputed
     page, page_end = ((road, math.inf) if fixed or not hasattr(solver_road, "page")
                       else solver_road.page(t0, float(grid[-1])))
 
@@ -533,7 +533,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
             start = getattr(pg, "start", -math.inf)
         else:
             pg, start, end = solver_road, -math.inf, math.inf
-        made = _Loop(model, pg, controller, period, rtol, atol, max_steps, lo, hi, delay, road)
+        made = AdaptiveLoop(model, pg, controller, period, rtol, atol, max_steps, lo, hi, delay, road)
         loops["page"] = (made, start, end)
         return made
 
@@ -549,7 +549,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
                 page, page_end = solver_road.page(ta, float(grid[-1]))
             built = loops.get(id(page))
             if built is None:
-                built = _Loop(model, page, controller, period, rtol, atol, max_steps, lo, hi, delay, road)
+                built = AdaptiveLoop(model, page, controller, period, rtol, atol, max_steps, lo, hi, delay, road)
                 loops.clear()  # one page at a time
                 loops[id(page)] = built
         p = built.parameters(p_model, piece)
@@ -568,7 +568,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
             stop = min(stop, min(nxt))
         if math.isfinite(page_end):
             stop = min(stop, max(k + 1, int(math.floor((page_end - t0) / period + 1e-9))))
-        m = next(b for b in _BLOCKS if b <= min(stop - k, cap))
+        m = next(b for b in BLOCK_SIZES if b <= min(stop - k, cap))
         eta = noise_at(k, m)
         X0 = np.r_[x, s, buf, u_prev]
         X, out, sig_block, good = built.run(m, X0, grid[k:k + m + 1], p, theta, eta, piece)
@@ -590,9 +590,9 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
             m = good + 1
             fallbacks += 1
             calls += 1
-            cap = _BLOCKS[-2]
-        elif cap < _BLOCKS[0]:
-            cap = _BLOCKS[_BLOCKS.index(cap) - 1]
+            cap = BLOCK_SIZES[-2]
+        elif cap < BLOCK_SIZES[0]:
+            cap = BLOCK_SIZES[BLOCK_SIZES.index(cap) - 1]
         xs[:, k + 1:k + m + 1] = X[:x.size]
         applied[k:k + m] = out[0]
         desired[k:k + m] = out[1]
@@ -746,7 +746,7 @@ def _force_at(dae: DAE):
     return at
 
 
-class _FixedLoop:
+class FixedLoop:
     """The closed loop's graph with fixed implicit steps: the road enters as
     its values at the substep nodes, computed in numpy per block, so one
     graph serves the whole run (no road pages, no lookup tables).
@@ -898,7 +898,7 @@ class _FixedLoop:
         hit = self._graph.get(m)
         if hit is not None:
             return hit
-        if m in _BLOCKS and not self._mx and native_available() and "blocks" not in self._graph:
+        if m in BLOCK_SIZES and not self._mx and native_available() and "blocks" not in self._graph:
             # every block size compiled whole, into one library: a block is
             # then one call of machine code, its loop over the periods in C,
             # not CasADi's interpreter stepping a mapaccum around a compiled
@@ -908,14 +908,14 @@ class _FixedLoop:
             one = self.period_function(_NEWTON_STEPS)
             gen = ca.CodeGenerator("closed_loop_period", {"with_header": False})
             gen.add(one)
-            names = [f"closed_loop_block_{b}" for b in _BLOCKS]
+            names = [f"closed_loop_block_{b}" for b in BLOCK_SIZES]
             def build():  # (a mapaccum of 1 is the period itself, under its own name)
                 return [one.mapaccum(nm, b) if b > 1 else ca.Function(nm, one.mx_in(), one.call(one.mx_in()))
-                        for nm, b in zip(names, _BLOCKS)]
+                        for nm, b in zip(names, BLOCK_SIZES)]
             blocks = native_many(build, names=names,
-                                 identity="\0".join(["mapaccum", *map(str, _BLOCKS), gen.dump()]))
+                                 identity="\0".join(["mapaccum", *map(str, BLOCK_SIZES), gen.dump()]))
             self._graph["native"] = all(f.is_a("External") for f in blocks)
-            self._graph.update(zip(_BLOCKS, blocks))
+            self._graph.update(zip(BLOCK_SIZES, blocks))
             return self._graph[m]
         one = self._graph.get("one")
         if one is None:
@@ -1037,7 +1037,7 @@ _BUFFERS = threading.local()
 _GRAPHS: dict = {}
 
 
-class _Loop:
+class AdaptiveLoop:
     """The closed loop's graph on one road page: a period as a CasADi
     function, repeated with ``mapaccum`` in blocks."""
 

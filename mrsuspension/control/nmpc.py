@@ -87,7 +87,7 @@ import numpy as np
 
 from ..checks import BadInput, BadType, finite_number, positive_integer, positive_number
 from ..dampers import Damper
-from ..simulation.stepper import _NEWTON_OPTIONS, SDIRK_GAMMA
+from ..simulation.stepper import NEWTON_OPTIONS, SDIRK_GAMMA
 from ..simulation.native import native
 from ..model.vehicle import QuarterCar, QuarterCarModel, check_car_and_damper
 from .laws import Controller, DamperLaw, SystemLaw
@@ -245,7 +245,7 @@ class NMPC:
         Y, c = ca.SX.sym("Y", nx), ca.SX.sym("c", nx)
         G = Y - c - gh * ca.substitute(f, x, Y)
         residual = ca.Function("nmpc_stage_residual", [Y, c, u, zr], [G])
-        self._stage = ca.rootfinder("nmpc_stage", "fast_newton", residual, dict(_NEWTON_OPTIONS))
+        self._stage = ca.rootfinder("nmpc_stage", "fast_newton", residual, dict(NEWTON_OPTIONS))
         self._stage_error = ca.Function("nmpc_stage_error", [Y, c, u, zr], [ca.norm_inf(G / (1 + ca.fabs(Y)))])
         # exact derivative of one SDIRK step at its converged stages (the implicit function theorem):
         # (I - gh f_x(Y)) dY = dc + gh f_u(Y) du

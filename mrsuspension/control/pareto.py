@@ -44,11 +44,12 @@ import numpy as np
 
 from ..checks import BadInput, BadType, bounded_integer, positive_integer
 from ..simulation.stepper import DEFAULT_SUBSTEPS
+from ..fileio import json_ready
 from ..parallel import check_parallel, client_for, run_tasks
 from .feedback import DEFAULT_PERIOD, closed_loop
 from ..model.vehicle import QuarterCar
 from .laws import Controller
-from .tuning import MAX_POINTS, OBJECTIVES, TUNABLE_METRICS, _checked, _json_ready, tune
+from .tuning import MAX_POINTS, OBJECTIVES, TUNABLE_METRICS, check_tuning, tune
 
 __all__ = ["front", "fronts", "FrontResult", "plot_fronts", "FRONT_FAMILIES", "REFERENCES", "MAX_POINTS",
            "dominated"]
@@ -126,8 +127,8 @@ def _point(task) -> dict:
     check()
     ctrl = task["controller"]
     if isinstance(ctrl, str):
-        from .tuning import _resolve
-        ctrl, _ = _resolve(ctrl, task["car"], task["damper"])
+        from .tuning import resolve_controller
+        ctrl, _ = resolve_controller(ctrl, task["car"], task["damper"])
     if task["start"]:
         ctrl = ctrl.with_values(**task["start"])
     cons = dict(task["constraints"])
@@ -148,10 +149,10 @@ def _point(task) -> dict:
             "seconds": r.seconds, "tune": d}
 
 
-def _portable(task) -> dict:
+def portable(task) -> dict:
     """The task with fresh copies of its damper and roads (no cached CasADi
     objects, which do not pickle), as compare sends its runs."""
-    from .comparison import _fresh_road as fresh_road, _portable as fresh
+    from .comparison import fresh_road, portable as fresh
     damper = task["damper"]
     copies = [fresh((None, task["car"], damper, r)) if damper is not None else (None, None, None, fresh_road(r))
               for r in task["roads"]]
@@ -250,7 +251,7 @@ class FrontResult:
             "points": [{k: v for k, v in p.items()} for p in self.points],
             "references": {k: dict(v) for k, v in self.references.items()},
             "conflict": self.conflict, "ends": dict(self.ends), "front_settings": dict(self.settings)})
-        return _json_ready(out)
+        return json_ready(out)
 
     def report(self) -> str:
         """A table of the traced points: parameters, both objectives and
@@ -300,7 +301,7 @@ def plot_fronts(results, ax=None, references: bool = True):
     matplotlib.figure.Figure
     """
     from ..plotting import pyplot
-    from ..report import _HEADINGS
+    from ..simulation.metrics import METRIC_LABELS
     results = [results] if isinstance(results, FrontResult) else list(results)
     if not results or not all(isinstance(r, FrontResult) for r in results):
         raise BadType("plot_fronts takes a FrontResult or a list of them")
@@ -320,8 +321,8 @@ def plot_fronts(results, ax=None, references: bool = True):
             ax.plot([v[a]], [v[b]], marker, color="black", mfc="none" if name == "passive" else "black", ms=8,
                     ls="none", label=name)
     oa, ob = results[0].objectives
-    ax.set_xlabel(_HEADINGS.get(oa["metric"], f"{oa['metric']} [{oa['unit']}]"))
-    ax.set_ylabel(_HEADINGS.get(ob["metric"], f"{ob['metric']} [{ob['unit']}]"))
+    ax.set_xlabel(METRIC_LABELS.get(oa["metric"], f"{oa['metric']} [{oa['unit']}]"))
+    ax.set_ylabel(METRIC_LABELS.get(ob["metric"], f"{ob['metric']} [{ob['unit']}]"))
     ax.set_title(f"Pareto fronts: {a} against {b} (exact laws)")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
@@ -453,8 +454,8 @@ def fronts(car, damper, controllers, roads, objectives=("comfort", "road-holding
         car = replace(car, parallel_damping=bool(parallel_damping))
     if not isinstance(references, bool):
         raise BadType(f"references must be True or False, got {references!r}")
-    from .tuning import _constraint_list
-    extra = _constraint_list(constraints)
+    from .tuning import constraint_list
+    extra = constraint_list(constraints)
     clash = [m for m, _ in extra if m in (ma, mb)]
     if clash:
         raise BadInput(f"constraints: {', '.join(clash)} is one of the front's objectives; constrain the others")
@@ -462,7 +463,7 @@ def fronts(car, damper, controllers, roads, objectives=("comfort", "road-holding
     # the same arguments, with B's level as one constraint more)
     families = []
     for c in controllers:
-        ctrl, _, rds, _, _, names, _, _, _, per, dur, *_ = _checked(
+        ctrl, _, rds, _, _, names, _, _, _, per, dur, *_ = check_tuning(
             car, damper, c, roads, ma, [*extra, (mb, 1.0)], parameters, duration, period, max_iter, tol,
             smoothing)
         families.append({"given": c, "controller": ctrl, "names": names})
@@ -478,7 +479,7 @@ def fronts(car, damper, controllers, roads, objectives=("comfort", "road-holding
             done[0] += 1
             if progress is not None:
                 progress(done[0], total)
-        sent = [_portable(t) for t in tasks] if remote else tasks
+        sent = [portable(t) for t in tasks] if remote else tasks
         return run_tasks(_point, sent, workers=workers, scheduler=client, progress=step)
 
     try:

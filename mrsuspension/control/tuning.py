@@ -51,12 +51,13 @@ import numpy as np
 
 from ..checks import BadInput, BadType, bounded_integer, positive_number
 from ..dampers import Damper, damper as make_damper
+from ..fileio import json_ready
 from ..simulation.stepper import DEFAULT_SUBSTEPS, NEWTON_TOLERANCE
 from ..simulation.metrics import wk_filter
 from ..simulation.native import native
 from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled
 from ..model.vehicle import QuarterCar, QuarterCarModel, static_tyre_load
-from .feedback import (DEFAULT_PERIOD, ENERGY_STATES, _BLOCKS, _FixedLoop, _Loop, check_periods, takes_command,
+from .feedback import (DEFAULT_PERIOD, ENERGY_STATES, BLOCK_SIZES, FixedLoop, AdaptiveLoop, check_periods, takes_command,
                           check_road_content, closed_loop, refuse_if_too_large, loop_values)
 from .laws import TUNING_RANGES, Controller
 
@@ -107,7 +108,7 @@ class _Case:
         if road.breakpoints:
             raise BadInput("roads: tuning runs on roads without breakpoints (random and ISO 8608 roads); "
                            f"{road.describe()} has some")
-        self.loop = loop = _FixedLoop(model, road, controller, period, substeps, lo, hi, 0, smoothing=smooth)
+        self.loop = loop = FixedLoop(model, road, controller, period, substeps, lo, hi, 0, smoothing=smooth)
         u0 = lo if math.isfinite(lo) else 0.0
         self.u0 = u0
         eq = model.equilibrium(u0, 0.0, None, road_height=road.height_before(0.0))
@@ -190,9 +191,9 @@ class _Case:
         sig[:, 0] = self.sig0
         i = 0
         fallbacks = 0
-        eta0 = np.zeros((len(self.controller.needs), _BLOCKS[0]))
+        eta0 = np.zeros((len(self.controller.needs), BLOCK_SIZES[0]))
         while i < n:
-            m = next(b for b in _BLOCKS if b <= n - i)
+            m = next(b for b in BLOCK_SIZES if b <= n - i)
             F = self._block(m)
             Xs, Ss, out, sg, dsg = F(X, S, self.grid[i:i + m].reshape(1, -1), self.p, theta, eta0[:, :m],
                                      self.nodes[:, i:i + m], loop._rest, np.zeros((0, m)), *wargs)
@@ -231,7 +232,7 @@ class _Case:
                 start = getattr(pg, "start", -math.inf)
             else:
                 pg, start, end = sr, -math.inf, math.inf
-            lp = _Loop(self.model, pg, self.controller, self.period, 1e-6, 1e-9, 200_000, self.lo, self.hi, 0,
+            lp = AdaptiveLoop(self.model, pg, self.controller, self.period, 1e-6, 1e-9, 200_000, self.lo, self.hi, 0,
                        self.road, None if width is None else float(width))
             lp.set_rest(self.rest)
             # forward sensitivities through IDAS, one direction per parameter
@@ -564,7 +565,7 @@ class TuneResult:
         ``gradient_evaluations``, ``seconds``) and the rest; a metric that
         is undefined on a run (``settling_time`` on a random road) is
         ``None``."""
-        return _json_ready({"controller": self.name, "objective": dict(self.objective),
+        return json_ready({"controller": self.name, "objective": dict(self.objective),
                 "parameters": {k: dict(v) for k, v in self.parameters.items()},
                 "constraints": [dict(c) for c in self.constraints], "evaluations": self.evaluations,
                 "gradient_evaluations": self.gradient_evaluations, "iterations": self.iterations,
@@ -593,16 +594,6 @@ def _seed_of(road):
     import re
     found = re.search(r"\bseed (\d+)", getattr(road, "info", "") or road.describe())
     return int(found.group(1)) if found else None
-
-
-def _json_ready(value):
-    if isinstance(value, dict):
-        return {k: _json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_ready(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 # -- tune ----------------------------------------------------------------------
@@ -653,7 +644,7 @@ def parse_constraint(text: str) -> tuple[str, float | str]:
     return metric, v
 
 
-def _constraint_list(constraints) -> list[tuple[str, float | str]]:
+def constraint_list(constraints) -> list[tuple[str, float | str]]:
     if constraints is None:
         return []
     if isinstance(constraints, str):
@@ -711,7 +702,7 @@ def _bounds(controller, names, parameters) -> tuple[np.ndarray, np.ndarray]:
     return np.array(lo), np.array(hi)
 
 
-def _resolve(controller, car, damper):
+def resolve_controller(controller, car, damper):
     if isinstance(controller, str):
         if controller.startswith("mpc"):
             raise BadInput(f"{controller}: an MPC is not tuned here (its law solves a QP, not an expression); "
@@ -725,7 +716,7 @@ def _resolve(controller, car, damper):
     return controller, damper
 
 
-def _checked(car, damper, controller, roads, objective, constraints, parameters, duration, period, max_iter,
+def check_tuning(car, damper, controller, roads, objective, constraints, parameters, duration, period, max_iter,
              tol, smoothing):
     """Every argument of :func:`tune` checked and normalised, before any
     run (shared with :mod:`~mrsuspension.control.pareto`, which checks all
@@ -733,7 +724,7 @@ def _checked(car, damper, controller, roads, objective, constraints, parameters,
     if not isinstance(car, QuarterCar):
         raise BadType(f"car must be a QuarterCar (mrsuspension.load_vehicle('passenger-car')), got "
                       f"{type(car).__name__}")
-    controller, damper = _resolve(controller, car, damper)
+    controller, damper = resolve_controller(controller, car, damper)
     _check_law(controller)
     if controller.plant is None and not isinstance(damper, Damper):
         raise BadType(f"damper must be a Damper (mrsuspension.load_damper('spencer1997-passenger-car')) for "
@@ -756,7 +747,7 @@ def _checked(car, damper, controller, roads, objective, constraints, parameters,
             raise BadInput(f"roads: tuning runs on roads without breakpoints (random and ISO 8608 roads); "
                            f"{r.describe()} has some")
     weights = _objective_weights(objective)
-    cons = _constraint_list(constraints)
+    cons = constraint_list(constraints)
     clash = [m for m, _ in cons if m in weights]
     if clash:
         raise BadInput(f"constraints: {', '.join(clash)} is also in the objective; constrain the others")
@@ -865,7 +856,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     """
     wall = time.perf_counter()
     (controller, damper, roads, weights, cons, names, lo, hi, n, period, duration, max_iter, tol, switching,
-     widths) = _checked(car, damper, controller, roads, objective, constraints, parameters, duration, period,
+     widths) = check_tuning(car, damper, controller, roads, objective, constraints, parameters, duration, period,
                         max_iter, tol, smoothing)
 
     all_names = [p.name for p in controller.parameters]

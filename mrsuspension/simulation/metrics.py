@@ -111,6 +111,16 @@ METRICS = (
 #: ``{metric name: SI unit}`` ("" = dimensionless).
 METRIC_UNITS = {m.name: m.unit for m in METRICS}
 
+#: Each ride metric's label with its unit, for tables and figure axes.
+METRIC_LABELS = {"body_acceleration_rms": "body acc. RMS [m/s²]",
+                 "body_acceleration_wk_rms": "Wk-weighted acc. RMS [m/s²]",
+                 "suspension_travel_rms": "travel RMS [m]",
+                 "tyre_load_rms_ratio": "dyn. tyre load RMS / static [-]",
+                 "damping_energy": "damping energy [J]",
+                 "energy_dissipated": "device energy [J]",
+                 "positive_work": "work returned [J]",
+                 "command_range_violations": "commands out of range [samples]"}
+
 #: Settling band as a fraction of the reference amplitude.
 SETTLING_BAND = 0.02
 

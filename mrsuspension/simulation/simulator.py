@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..checks import MEMORY_SHARE, available_memory, finite_number, import_pandas, positive_number
+from ..fileio import json_ready
 from ..dampers.base import Damper
 from .stepper import SOLVERS, Kernel, SimulationError, check_solver_options, check_tolerances
 from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, check_road_step, sampled, tabulation_error
@@ -138,7 +139,7 @@ class SimulationResult:
         from the arrays without building lists.
         """
         signals = {k: np.asarray(v).tolist() for k, v in {**self.states, **self.signals}.items()}
-        return {"metrics": {k: _jsonable(v) for k, v in self.metrics.items()},
+        return {"metrics": {k: json_ready(float(v)) for k, v in self.metrics.items()},
                 "units": dict(self.units), "t": [] if self.t is None else self.t.tolist(), "signals": signals}
 
     def to_dataframe(self):
@@ -190,11 +191,6 @@ def signal_units(model: QuarterCarModel) -> dict[str, str]:
     out.update({v.name: v.unit for v in ROAD_SIGNALS})
     out["command"] = out["command_applied"] = model.damper.command.unit
     return out
-
-
-def _jsonable(v):
-    v = float(v)
-    return v if math.isfinite(v) else None
 
 
 # -- grids and commands ---------------------------------------------------------

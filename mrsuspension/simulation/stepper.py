@@ -652,7 +652,7 @@ NEWTON_TOLERANCE = 1e-8
 #: fast_newton's own stopping rule (absolute, in the states' units). A solve
 #: that does not converge returns its last iterate (``error_on_fail`` off,
 #: as compiled code does anyway): the step's ``residual`` output says so.
-_NEWTON_OPTIONS = {"max_iter": 50, "abstol": 1e-12, "abstolStep": 1e-15, "error_on_fail": False}
+NEWTON_OPTIONS = {"max_iter": 50, "abstol": 1e-12, "abstolStep": 1e-15, "error_on_fail": False}
 
 
 def _lu_solve(A: ca.SX, b: ca.SX) -> ca.SX:
@@ -702,7 +702,7 @@ def _unrolled_stage(Y, c, ts, p, u, gh, G, residual: ca.Function, fallback: ca.F
     J = ca.jacobian(G, Y)
     newton = ca.Function("newton_step", [Y, g, c, ts, p, u, gh], [Y - _lu_solve(J, g)])
     error = ca.Function("stage_scaled", [Y, g], [ca.norm_inf(g / (1 + ca.fabs(Y)))])
-    tol = _NEWTON_OPTIONS["abstol"]
+    tol = NEWTON_OPTIONS["abstol"]
 
     def syms():
         return [ca.MX.sym(nm, v.sparsity()) for nm, v in zip(("Y", "Y0", "c", "t_s", "p", "u", "gamma_h", "G"),
@@ -828,7 +828,7 @@ def fixed_step(dae: DAE, period: float | None, substeps: int = DEFAULT_SUBSTEPS,
     residual = ca.Function("stage_residual", [Y, c, ts, p, u, gh], [G])
     scaled = ca.Function("stage_error", [Y, c, ts, p, u, gh], [ca.norm_inf(G / (1 + ca.fabs(Y)))])
     quad_rate = ca.Function("quadrature_rate", [Y, ts, p, u], [rate[quad] if quad else ca.SX(0, 1)])
-    stage = ca.rootfinder("stage", "fast_newton", residual, dict(_NEWTON_OPTIONS))
+    stage = ca.rootfinder("stage", "fast_newton", residual, dict(NEWTON_OPTIONS))
     if newton_steps is not None:
         stage = _unrolled_stage(Y, c, ts, p, u, gh, G, residual, stage,
                                 positive_integer("newton_steps", newton_steps))
