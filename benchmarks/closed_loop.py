@@ -193,7 +193,7 @@ def _roads():
 def accuracy(substeps=(1, 2, 4, 8), scipy_seconds=0.0) -> None:
     """The default fixed step against a tight reference, per default controller of compare."""
     import mrsuspension.control.feedback as loop_module
-    from mrsuspension.control.comparison import DEFAULT_CONTROLLERS, controller_by_name
+    from mrsuspension.control.registry import DEFAULT_CONTROLLERS, controller_by_name
     from mrsuspension.dampers import damper as make_damper
     worst: dict = {}
     for setting, (car, damper) in _settings().items():
@@ -253,7 +253,7 @@ def scipy_check(seconds: float) -> None:
     sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
     from reference import closed_loop_scipy
 
-    from mrsuspension.control.comparison import controller_by_name
+    from mrsuspension.control.registry import controller_by_name
     from mrsuspension.control.linear import lqr
     for setting, (car, damper) in _settings().items():
         for road_name, (road, _) in _roads().items():

@@ -108,7 +108,7 @@ def nmpc_timings() -> list:
     """The nonlinear MPC's per-step times: RTI against Ipopt on the same states."""
     from mrsuspension.control.feedback import closed_loop as run_loop
     from mrsuspension.control.nmpc import nmpc, nmpc_controller
-    from mrsuspension.control.comparison import controller_by_name
+    from mrsuspension.control.registry import controller_by_name
     car, damper = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
     road = ms.iso8608("C", 20.0, seed=1)
     t0 = time.perf_counter()

@@ -45,7 +45,7 @@ _LAZY = {
     "FitResult": ".identify.fitting", "held_out": ".identify.validation",
     "held_out_in_time": ".identify.validation",
     # control
-    "controller": ".control.laws", "linearize": ".control.linear", "lqr": ".control.linear",
+    "controller": ".control.registry", "linearize": ".control.linear", "lqr": ".control.linear",
     "mpc": ".control.mpc", "nmpc": ".control.nmpc", "closed_loop": ".control.feedback",
     "ClosedLoopResult": ".control.feedback", "compare": ".control.comparison",
     "Comparison": ".control.comparison", "tune": ".control.tuning", "TuneResult": ".control.tuning",

@@ -291,7 +291,7 @@ def test_damping_energy_adds_the_cars_parallel_damping(car, spencer):
     it is the damper's energy_dissipated; with the MR damper it exceeds the
     device's by the work of the car's C_b, the integral of C_b v^2 (checked
     against the trapezoid of the sampled v to 1 %)."""
-    from mrsuspension.control.comparison import controller_by_name
+    from mrsuspension.control.registry import controller_by_name
     road = ms.iso8608("C", 20.0, seed=2)
     held, passive_damper = controller_by_name("passive", car, spencer)
     p = closed_loop(car, passive_damper, held, road, duration=1.0)
@@ -401,7 +401,7 @@ _REFERENCES: dict = {}
 def _reference_and_default(car, damper, name, road_name, substeps=1):
     """The adaptive loop at rtol 1e-9 (100 times tighter moves the metrics by 1e-6 relative,
     measured) and the fixed step, over 2 s of the road, kept across the tests of a module."""
-    from mrsuspension.control.comparison import controller_by_name
+    from mrsuspension.control.registry import controller_by_name
     make_road, duration = _ACCURACY_ROADS[road_name]
     c, plant = controller_by_name(name, car, damper)
     key = (name, road_name)
@@ -458,7 +458,7 @@ def test_the_mpc_acts_beyond_the_lqr_gain_but_sfm_hides_it(default_scenario):
     cost-to-go); elsewhere it is not the clipped LQR force (more than 1 N from sat(-K_d q) at
     about 12 % of the samples, measured over 10 s). SFM then maps both forces to the same
     command at most samples (about 95 %): why lqr+sfm and mpc+sfm nearly agree."""
-    from mrsuspension.control.comparison import controller_by_name
+    from mrsuspension.control.registry import controller_by_name
     from mrsuspension.control.mpc import mpc
     car, damper = default_scenario
     c, plant = controller_by_name("mpc+sfm", car, damper)
@@ -493,7 +493,7 @@ def test_the_tight_reference_is_the_independent_scipy_loop(default_scenario, nam
     their range) and states within 1e-5 of their range (9e-7 measured over 1 s)."""
     from reference import closed_loop_scipy
 
-    from mrsuspension.control.comparison import controller_by_name
+    from mrsuspension.control.registry import controller_by_name
     car, damper = default_scenario
     road = ms.iso8608("C", 20.0, seed=1)
     c, plant = controller_by_name(name, car, damper)

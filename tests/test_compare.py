@@ -10,7 +10,8 @@ import pytest
 import mrsuspension as ms
 from mrsuspension.control import comparison as compare_module
 from mrsuspension.cli import main
-from mrsuspension.control.comparison import DEFAULT_CONTROLLERS, Comparison, Run, compare
+from mrsuspension.control.comparison import Comparison, Run, compare
+from mrsuspension.control.registry import DEFAULT_CONTROLLERS
 from mrsuspension.simulation.stepper import SimulationError
 
 

@@ -204,9 +204,9 @@ def test_constant_command_argument(tmp_path):
 def test_velocity_derived_when_absent(tmp_path):
     a, f = 0.01, 1.0
     w = 2 * math.pi * f
-    syn = syn.synthetic("passive", amplitude=a, frequency=f, cycles=2, step=1e-3)
-    np.testing.assert_allclose(syn.v, a * w * np.cos(w * syn.t), atol=1e-12)  # the exact stroke
-    rows = zip(syn.t, syn.x, syn.force, syn.command)
+    made = syn.synthetic("passive", amplitude=a, frequency=f, cycles=2, step=1e-3)
+    np.testing.assert_allclose(made.v, a * w * np.cos(w * made.t), atol=1e-12)  # the exact stroke
+    rows = zip(made.t, made.x, made.force, made.command)
     p = write(tmp_path / "nov.csv", csv_text("t [s],x [m],force [N],command", rows))
     d = ds.read_csv(p)
     assert d.provenance["velocity"] == "derived"

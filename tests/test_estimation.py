@@ -203,10 +203,10 @@ def test_compare_runs_estimated_rows(car):
 
 
 def test_with_estimated_pairs_each_mr_controller():
-    from mrsuspension.control.comparison import _is_mr, with_estimated
+    from mrsuspension.control.registry import is_mr, with_estimated
     names = with_estimated(["passive", "skyhook+sfm", "skyhook+ideal", "mpc+sfm"])
     assert names == ["passive", "skyhook+sfm", "skyhook+sfm+kalman", "skyhook+ideal", "mpc+sfm", "mpc+sfm+kalman"]
-    assert _is_mr("skyhook+sfm+kalman") and not _is_mr("skyhook+ideal+kalman")
+    assert is_mr("skyhook+sfm+kalman") and not is_mr("skyhook+ideal+kalman")
 
 
 def test_tuning_with_estimated_states_runs(car):

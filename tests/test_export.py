@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import mrsuspension as ms
-from mrsuspension.control.comparison import controller_by_name
+from mrsuspension.control.registry import controller_by_name
 from mrsuspension.control import export as ex
 from mrsuspension.control.feedback import closed_loop
 

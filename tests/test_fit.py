@@ -11,7 +11,8 @@ import pytest
 import mrsuspension as ms
 from mrsuspension.identify.data import DatasetError, sine_tests
 from mrsuspension.identify.synthetic import synthetic
-from mrsuspension.identify.fitting import CONVERGED, FitError, FitResult, _held_by_bounds, _onto_bounds, _step_in_stderr, fit, nrmse, predict
+from mrsuspension.identify.fitting import FitError, FitResult, _onto_bounds, fit, nrmse, predict
+from mrsuspension.identify.solver import CONVERGED, held_by_bounds, step_in_stderr
 from mrsuspension.model.parameters import ParameterError
 
 SHAPE = ["A", "n", "eta", "x0", "f0", "gamma", "beta", "k0", "c1a", "c1b", "k1"]
@@ -153,7 +154,7 @@ def test_a_parameter_its_bound_holds_is_put_on_it():
             lbx[i] = theta[i] - d * near[i]
         else:
             ubx[i] = theta[i] + d * near[i]
-    lower, upper = _held_by_bounds(theta, r, J, lbx, ubx)
+    lower, upper = held_by_bounds(theta, r, J, lbx, ubx)
     np.testing.assert_array_equal(lower | upper, [True, False, False, False])
     np.testing.assert_array_equal(lower[0], g[0] > 0)  # held by the bound it is pressed on
     snapped = _onto_bounds(theta, lower, upper, lbx, ubx)
@@ -200,12 +201,12 @@ def test_the_stopping_test_measures_the_gauss_newton_step_in_standard_errors():
     best = np.linalg.lstsq(J, y, rcond=None)[0]
     inf = np.full(3, np.inf)
     s2 = float(np.sum((J @ best - y) ** 2)) / (200 - 3)
-    assert _step_in_stderr(best, J @ best - y, J, -inf, inf) < 1e-9
+    assert step_in_stderr(best, J @ best - y, J, -inf, inf) < 1e-9
     d = np.array([0.01, 0.0, -0.02])
     off = best + d
     r = J @ off - y
     dof_s2 = float(r @ r) / (200 - 3)
-    assert _step_in_stderr(off, r, J, -inf, inf) == pytest.approx(math.sqrt(d @ J.T @ J @ d / dof_s2), rel=1e-9)
+    assert step_in_stderr(off, r, J, -inf, inf) == pytest.approx(math.sqrt(d @ J.T @ J @ d / dof_s2), rel=1e-9)
     assert dof_s2 > s2
     # the first parameter on its lower bound, the gradient pushing it down: not counted
     lb = np.array([off[0], -np.inf, -np.inf])
@@ -213,7 +214,7 @@ def test_the_stopping_test_measures_the_gauss_newton_step_in_standard_errors():
     assert g[0] > 0
     J2 = J[:, 1:]
     U = np.linalg.svd(J2, full_matrices=False)[0]
-    assert _step_in_stderr(off, r, J, lb, inf) == pytest.approx(math.sqrt(np.sum((U.T @ r) ** 2) / dof_s2), rel=1e-9)
+    assert step_in_stderr(off, r, J, lb, inf) == pytest.approx(math.sqrt(np.sum((U.T @ r) ** 2) / dof_s2), rel=1e-9)
 
 
 def test_the_fits_own_stopping_test_ends_at_ipopts_optimum(spencer, tests_v, recovered, monkeypatch):

@@ -91,7 +91,7 @@ def test_the_ends_are_the_single_objective_optima(setting, skyhook_front):
 def test_references_and_json(setting, skyhook_front):
     car, mr = setting
     f, roads, _ = skyhook_front
-    from mrsuspension.control.comparison import controller_by_name
+    from mrsuspension.control.registry import controller_by_name
     pc, pd = controller_by_name("passive", car, mr)
     passive = [closed_loop(car, pd, pc, r, duration=1.0).metrics for r in roads]
     assert f.references["passive"]["comfort"] == pytest.approx(np.mean([m[WK] for m in passive]), rel=1e-12)

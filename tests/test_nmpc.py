@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 import mrsuspension as ms
-from mrsuspension.control.comparison import compare, controller_by_name
+from mrsuspension.control.comparison import compare
+from mrsuspension.control.registry import controller_by_name
 from mrsuspension.control.feedback import closed_loop
 from mrsuspension.control.mpc import mpc
 from mrsuspension.control.nmpc import NMPCController, nmpc, nmpc_controller

@@ -58,7 +58,8 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     import json
 
-    from ..control.comparison import compare, with_estimated
+    from ..control.comparison import compare
+    from ..control.registry import with_estimated
     from ..fileio import check_outputs, outputs
     from ..model.presets import load_damper, load_vehicle
 
@@ -114,7 +115,7 @@ def run(args) -> int:
 
 
 def run_controllers(args) -> int:
-    from ..control.comparison import DEFAULT_CONTROLLERS, controller_names
+    from ..control.registry import DEFAULT_CONTROLLERS, controller_names
 
     print("controller names for mrsuspension compare --controllers (* in the default set)")
     for name, what in controller_names():

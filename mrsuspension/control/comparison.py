@@ -74,26 +74,21 @@ from ..checks import BadInput, BadType, bounded_integer, finite_number, positive
 from .feedback import (DEFAULT_PERIOD, INTEGRATIONS, check_periods, check_road_content, check_substeps,
                                   closed_loop, loop_values, refuse_if_too_large, warn_commandless)
 from .estimation import ESTIMATED_SUFFIX
-from .laws import (DAMPER_LAWS, SYSTEM_LAWS, Controller, constant, controller, direct, lqr_law,
-                           no_force)
-from ..dampers import Damper, damper as make_damper
+from ..dampers import Damper
 from ..simulation.stepper import DEFAULT_SUBSTEPS, SimulationError, check_tolerances
 from ..parallel import WORKER_MEMORY, check_parallel, client_for, run_tasks
 from ..model.parameters import ParameterError
 from ..roads import Road, road as road_by_name
 from ..model.vehicle import QuarterCar, check_car_and_damper
+from .registry import controller_by_name, controller_list, is_mr
 
-__all__ = ["compare", "Comparison", "Run", "Stat", "interval", "DEFAULT_CONTROLLERS", "TABLE_METRICS", "PEAK_METRICS",
-           "TRACE_SIGNALS", "OBJECTIVES", "CONFIDENCE", "controller_by_name", "controller_names", "with_estimated"]
+__all__ = ["compare", "Comparison", "Run", "Stat", "interval", "TABLE_METRICS", "PEAK_METRICS", "TRACE_SIGNALS",
+           "OBJECTIVES", "CONFIDENCE", "NO_CHANGE"]
 
 #: Most seeds of one comparison: the interval over 10 000 seeds is already 70
 #: times narrower than over 2; more is a typing error, not a study.
 MAX_SEEDS = 10_000
 
-#: What :func:`compare` runs when no controllers are named.
-DEFAULT_CONTROLLERS = ("passive", "mr-constant", "active-lqr", "skyhook+sfm", "modified-skyhook+sfm",
-                       "groundhook+hsf", "hybrid+sfm", "lqr+sfm", "skyhook+ideal", "lqr+ideal",
-                       "modified-skyhook+inverse", "mpc+sfm")
 
 #: Metrics shown in the table (every metric is in the runs and the JSON).
 TABLE_METRICS = ("body_acceleration_wk_rms", "suspension_travel_rms", "tyre_load_rms_ratio",
@@ -110,132 +105,6 @@ PEAK_METRICS = ("body_acceleration_peak", "suspension_travel_peak", "settling_ti
 #: so its change would compare different things (damping_energy compares).
 NO_CHANGE = {"steady_state_error", "command_min", "command_max", "command_range_violations", "positive_work",
               "energy_dissipated"}
-
-
-#: The nonlinear MPC's names and their observers (control.nmpc.nmpc_controller).
-_NMPC_NAMES = {"nmpc": "model", "nmpc-predicted": "predicted", "nmpc-ekf": "ekf"}
-
-
-def _controller_list(controllers) -> list[str]:
-    """``controllers`` as a list of distinct names (the default set for
-    None); a string, a non-sequence, a non-name or a repeated name is
-    refused, naming it."""
-    if controllers is None:
-        return list(DEFAULT_CONTROLLERS)
-    if isinstance(controllers, (str, bytes)):
-        raise BadType(f"controllers must be a list of names, got the string {controllers!r}: give "
-                      f"[{controllers!r}] for one controller"[:300])
-    try:
-        names = list(controllers)
-    except TypeError:
-        raise BadType(f"controllers must be a list of names such as ['passive', 'skyhook+sfm'], "
-                      f"got {type(controllers).__name__}") from None
-    if not names or not all(isinstance(n, str) for n in names):
-        raise BadInput(f"controllers must be a non-empty list of names, got {controllers!r}"[:300])
-    repeated = sorted({n for n in names if names.count(n) > 1})
-    if repeated:
-        raise BadInput(f"controllers: {', '.join(map(repr, repeated))} given more than once; each controller "
-                       f"runs once per road and seed")
-    return names
-
-
-def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: float = 0.0,
-                       period: float = DEFAULT_PERIOD, *, check_only: bool = False, sensors=None,
-                       road_class: str = "C", speed: float = 20.0) -> tuple[Controller, Damper]:
-    """The controller and the damper a comparison name runs.
-
-    Returns
-    -------
-    (Controller, Damper)
-        The damper is the given one, the passive car's, or an ideal device.
-
-    Raises
-    ------
-    ValueError
-        An unknown name, saying which exist.
-
-    With ``check_only`` the name is checked and nothing is built (no LQR
-    or MPC design): ``(None, None)``. ``sensors``, ``road_class`` and
-    ``speed`` are the Kalman filter's design of a ``...+kalman`` name
-    (:func:`~mrsuspension.control.estimation.estimated`).
-    """
-    if not isinstance(name, str):
-        raise BadType(f"a controller name must be a str, got {type(name).__name__}")
-    if name.endswith(ESTIMATED_SUFFIX):
-        base = name[:-len(ESTIMATED_SUFFIX)]
-        if base.count("+") != 1 or base.endswith(ESTIMATED_SUFFIX):
-            raise BadInput(f"unknown controller {name!r}: {ESTIMATED_SUFFIX} follows a SYSTEM+DAMPER name, for "
-                           f"example skyhook+sfm{ESTIMATED_SUFFIX}")
-        ctrl, plant = controller_by_name(base, car, damper, command, period, check_only=check_only)
-        if check_only:
-            return None, None
-        from .estimation import estimated
-        return estimated(ctrl, car, sensors, period=period, road_class=road_class, speed=speed), plant
-    if check_only:
-        if name in ("passive", "mr-constant", "active-lqr", *_NMPC_NAMES):
-            return None, None
-    if name == "passive":
-        # the car's own damper: the passive car the semi-active one is compared with
-        return controller(no_force(), constant(0.0)), make_damper(
-            "passive", {"c": car.c_b}, name="passive", source=f"c_b of vehicle {car.name}")
-    if name == "mr-constant":
-        return controller(no_force(), constant(command)), damper
-    if name == "active-lqr":
-        from .linear import lqr  # python-control's import costs a second: only for the rows using it
-        return controller(lqr_law(lqr(car).K, name="lqr"), direct("ideal-active")), None
-    if name in _NMPC_NAMES:
-        # its output is the damper's command: no damper controller is paired with it
-        from .nmpc import nmpc, nmpc_controller
-        return nmpc_controller(nmpc(car, damper, period=period), _NMPC_NAMES[name]), damper
-    system, sep, layer = name.partition("+")
-    systems = [*SYSTEM_LAWS, "lqr", "mpc", "mpc-preview", "mpc-control"]
-    if not sep or system not in systems or layer not in DAMPER_LAWS or layer == "active":
-        raise BadInput(f"unknown controller {name!r}: give passive, mr-constant, active-lqr, "
-                         f"{', '.join(_NMPC_NAMES)} or SYSTEM+DAMPER with SYSTEM one of {', '.join(systems)} and DAMPER "
-                         f"one of {', '.join(k for k in DAMPER_LAWS if k != 'active')} (with {ESTIMATED_SUFFIX} after "
-                         f"it: on a Kalman filter's estimates)")
-    if check_only:
-        return None, None
-    if system == "lqr":
-        from .linear import lqr
-        law = lqr_law(lqr(car).K, clip=True)
-    elif system in ("mpc", "mpc-preview"):
-        from .mpc import mpc, mpc_law
-        law = mpc_law(mpc(car, period=period), preview=system == "mpc-preview")
-    elif system == "mpc-control":
-        from .mpc import mpc_control, mpc_control_law
-        law = mpc_control_law(mpc_control(car, period=period))
-    else:
-        law = SYSTEM_LAWS[system]()
-    return controller(law, DAMPER_LAWS[layer]()), damper
-
-
-def controller_names() -> list[tuple[str, str]]:
-    """Every controller name :func:`compare` runs, with what it is."""
-    from .laws import DAMPER_LAWS as dl, SYSTEM_LAWS as sl
-    out = [("passive", "the passive suspension of eq. 3.1 (the reference row)"),
-           ("mr-constant", "the MR damper held at --command (default 0)"),
-           ("active-lqr", "ideal active actuator with the LQR law (reads the tyre deflection)"),
-           ("nmpc", "nonlinear MPC on the damper model, the command planned directly (reads the model's states)"),
-           ("nmpc-predicted", "the same, the damper's internal states from its own prediction (no estimator)"),
-           ("nmpc-ekf", "the same from an extended Kalman filter on what a car measures")]
-    systems = {**{k: f"{k} (system law)" for k in sl}, "lqr": "LQR clipped to the dissipative set",
-               "mpc": "the CasADi semi-active MPC (dense QP, daqp)",
-               "mpc-preview": "the CasADi MPC with an ideal preview of the road velocity over its horizon",
-               "mpc-control": "python-control's MPC (control.optimal; slow: a baseline for short runs)"}
-    layers = {"hsf": "HSF, eq. 3.38", "sfm": "SFM, eq. 3.39-3.40, V_max = the damper's top",
-              "sfm-thesis": "SFM as the thesis set it (12 V: outside Spencer's 0-2.25 V)",
-              "inverse": "inverse of the damper model", "ideal": "the ideal semi-active device (no MR dynamics)"}
-    for sysname, sysdesc in systems.items():
-        for layer in dl:
-            if layer == "active":
-                continue
-            out.append((f"{sysname}+{layer}", f"{sysdesc}; {layers.get(layer, layer)}"))
-    # any SYSTEM+DAMPER takes the suffix; the default MR rows are listed
-    for name in DEFAULT_CONTROLLERS:
-        if "+" in name:
-            out.append((name + ESTIMATED_SUFFIX, f"{name} on a Kalman filter's estimates from production sensors"))
-    return out
 
 
 @dataclass
@@ -306,29 +175,6 @@ _SPECS = {
     "command_min": ("command min", "{u}", 1.0, "info"),
     "command_max": ("command max", "{u}", 1.0, "info"),
 }
-
-#: Controllers that drive the real MR damper (not a reference device).
-_MR_LAYERS = ("sfm", "sfm-thesis", "hsf", "inverse")
-
-
-def _is_mr(name: str) -> bool:
-    if name.endswith(ESTIMATED_SUFFIX):  # the same controller on estimated states
-        name = name[:-len(ESTIMATED_SUFFIX)]
-    return name == "mr-constant" or name in _NMPC_NAMES or name.partition("+")[2] in _MR_LAYERS
-
-
-def with_estimated(names) -> list[str]:
-    """``names`` with each MR controller of a system and a damper law
-    (``skyhook+sfm``...) followed by the same on estimated states
-    (``skyhook+sfm+kalman``), for a table of the cost of estimation; the
-    default set for ``None``."""
-    names = _controller_list(names)
-    out = []
-    for n in names:
-        out.append(n)
-        if n.count("+") == 1 and n.partition("+")[2] in _MR_LAYERS and n + ESTIMATED_SUFFIX not in names:
-            out.append(n + ESTIMATED_SUFFIX)
-    return out
 
 
 def interval(values, confidence: float = CONFIDENCE) -> tuple[float, float]:
@@ -471,7 +317,7 @@ class Comparison:
             ranked = sorted((n for n in names if math.isfinite(means[n])), key=lambda n: means[n])
             if not ranked:
                 continue
-            mr = [n for n in ranked if _is_mr(n)]
+            mr = [n for n in ranked if is_mr(n)]
             seeds = min(len(self._good(n, road)) for n in ranked)
 
             def tied(ref):
@@ -648,7 +494,7 @@ class Comparison:
             if v["best_mr"] is not None and v["best_mr"] != v["best"]:
                 text += f"; best with the MR damper {v['best_mr']}"
                 if v["tied_with_best_mr"]:
-                    mr_tied = [n for n in v["tied_with_best_mr"] if _is_mr(n)]
+                    mr_tied = [n for n in v["tied_with_best_mr"] if is_mr(n)]
                     if mr_tied:
                         text += f" (tied: {', '.join(mr_tied)})"
             if v["within_noise_of_passive"]:
@@ -799,7 +645,7 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
             raise BadType(f"parallel_damping must be True (the MR damper adds to the car's c_b), False (it "
                           f"replaces c_b) or None (the car's setting), got {parallel_damping!r}")
         car = replace(car, parallel_damping=bool(parallel_damping))
-    names = _controller_list(controllers)
+    names = controller_list(controllers)
     # every size and number before any work (no design, no road, no run)
     seeds = bounded_integer("seeds", seeds, 1, MAX_SEEDS, "each seed is a run of every controller")
     workers = positive_integer("workers", workers)

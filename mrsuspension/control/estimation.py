@@ -389,14 +389,14 @@ def _car_model(car: QuarterCar, parallel_damping, alpha: float):
     ``z_r' = -alpha z_r + w``, ``w`` white."""
     from ..dampers import damper as make_damper
     from ..model.vehicle import QuarterCarModel
-    from .linear import ROAD_COLUMN, RELATIVE_STATES, linearize
+    from .linear import RELATIVE_TRANSFORM as T, ROAD_COLUMN, linearize
     pd = car.parallel_damping if parallel_damping is None else bool(parallel_damping)
     model = QuarterCarModel(car, make_damper("ideal-active"), parallel_damping=pd)
     outs = SENSED[:-1]
     absolute = linearize(model, 0.0, outputs=outs)
     A, B, C, D = (np.asarray(m, dtype=float) for m in (absolute.A, absolute.B, absolute.C, absolute.D))
-    Ti = np.linalg.inv(RELATIVE_STATES)
-    Aq, Bq, Gq = RELATIVE_STATES @ A @ Ti, RELATIVE_STATES @ B[:, 0], RELATIVE_STATES @ B[:, 2] - ROAD_COLUMN  # the road velocity's column
+    Ti = np.linalg.inv(T)
+    Aq, Bq, Gq = T @ A @ Ti, T @ B[:, 0], T @ B[:, 2] - ROAD_COLUMN  # the road velocity's column
     A5 = np.zeros((5, 5))
     A5[:4, :4] = Aq
     A5[:4, 4] = -alpha * Gq

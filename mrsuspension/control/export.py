@@ -205,7 +205,7 @@ def build(name: str, car=None, damper=None, *, period: float = 1e-3,
         An unknown or non-exportable controller (with the reason), a damper
         without an identified command range, a bad period.
     """
-    from .comparison import controller_by_name
+    from .registry import controller_by_name
     from ..model.presets import load_damper, load_vehicle
     from ..model.vehicle import QuarterCarModel, check_car_and_damper
 

@@ -210,8 +210,8 @@ def _weights(weights) -> dict[str, float]:
     return out
 
 
-#: ``q = T x - e z_r`` with ``x = (z_b, v_b, z_w, v_w)``.
-RELATIVE_STATES = np.array([[1.0, 0.0, -1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+#: ``q = T x - e z_r`` with ``x = (z_b, v_b, z_w, v_w)``: T, and e the road's column.
+RELATIVE_TRANSFORM = np.array([[1.0, 0.0, -1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
 ROAD_COLUMN = np.array([0.0, 0.0, 1.0, 0.0])
 
 
@@ -221,7 +221,7 @@ def _relative_model(model: QuarterCarModel, parameters) -> control.StateSpace:
     A, B, C, D = (np.asarray(m, dtype=float) for m in (absolute.A, absolute.B, absolute.C, absolute.D))
     b_f, b_r, b_v = B[:, 0], B[:, 1], B[:, 2]
     d_f, d_r, d_v = D[:, 0], D[:, 1], D[:, 2]
-    Ti = np.linalg.inv(RELATIVE_STATES)
+    Ti = np.linalg.inv(RELATIVE_TRANSFORM)
     lift = Ti @ ROAD_COLUMN  # (1, 0, 1, 0): car lifted with the road
     # translation invariance: a lifted car on a lifted road is at rest, with the same outputs
     for name, resid, scale in (("dynamics", A @ lift + b_r, np.abs(A).max() + np.abs(b_r).max()),
@@ -229,8 +229,8 @@ def _relative_model(model: QuarterCarModel, parameters) -> control.StateSpace:
         if np.abs(resid).max() > 1e-12 * scale:
             raise RuntimeError(f"the ideal active car's linear {name} are not invariant under a road lift "
                                f"(residual {np.abs(resid).max():.3g}); cannot use relative coordinates")
-    Aq = RELATIVE_STATES @ A @ Ti
-    Bq = np.column_stack([RELATIVE_STATES @ b_f, RELATIVE_STATES @ b_v - ROAD_COLUMN])
+    Aq = RELATIVE_TRANSFORM @ A @ Ti
+    Bq = np.column_stack([RELATIVE_TRANSFORM @ b_f, RELATIVE_TRANSFORM @ b_v - ROAD_COLUMN])
     Cq = C @ Ti
     Dq = np.column_stack([d_f, d_v])
     return control.ss(Aq, Bq, Cq, Dq, states=list(RELATIVE_STATES), inputs=["force", "road_velocity"],

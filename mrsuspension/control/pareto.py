@@ -544,7 +544,7 @@ def fronts(car, damper, controllers, roads, objectives=("comfort", "road-holding
 def _references(car, damper, roads, pair, duration, period, substeps) -> dict:
     """The passive car and the ideal active LQR on the same roads: ``{name:
     {A: value, B: value, "values": {metric: mean}}}``."""
-    from .comparison import controller_by_name
+    from .registry import controller_by_name
     out = {}
     for name in REFERENCES:
         c, d = controller_by_name(name, car, damper)

@@ -707,7 +707,7 @@ def resolve_controller(controller, car, damper):
         if controller.startswith("mpc"):
             raise BadInput(f"{controller}: an MPC is not tuned here (its law solves a QP, not an expression); "
                            f"tune skyhook, groundhook, hybrid, modified-skyhook or lqr")
-        from .comparison import controller_by_name
+        from .registry import controller_by_name
         ctrl, plant = controller_by_name(controller, car, damper)
         return ctrl, plant
     if not isinstance(controller, Controller):
@@ -883,7 +883,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     for metric, limit in cons:
         if limit == "passive":
             if passive_values is None:
-                from .comparison import controller_by_name
+                from .registry import controller_by_name
                 pc, pd = controller_by_name("passive", car, damper)
                 passive_values = [closed_loop(car, pd, pc, r, duration=duration, period=period,
                                               substeps=substeps).metrics for r in roads]
