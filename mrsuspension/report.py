@@ -155,7 +155,7 @@ def write_report(comparison: Comparison, directory, *, title: str | None = None,
         if controlled:
             figures["commands.png"] = figure_bytes(_commands(controlled, colours))
     figures["relative-metrics.png"] = figure_bytes(_relative_metrics(comparison))
-    figures["trade-off.png"] = figure_bytes(_trade_off(comparison))
+    figures["trade-off.png"] = figure_bytes(trade_off_figure(comparison))
     stale = [n for n in ("time-responses.png", "commands.png") if n not in figures and (folder / n).exists()]
     text = _markdown(comparison, title, traced, list(figures), stale).encode("utf-8")
 
@@ -624,7 +624,7 @@ _TRADE_OFF_X = (("tyre_load_rms_ratio", "dynamic tyre load RMS / static [-] (roa
                 ("suspension_travel_rms", "suspension travel RMS [mm]"))
 
 
-def _trade_off(comparison: Comparison):
+def trade_off_figure(comparison: Comparison):
     """Wk-weighted body acceleration against dynamic tyre load and against
     travel, a point per controller and road: the mean over seeds, with bars
     from the lowest to the highest seed's value on each axis."""

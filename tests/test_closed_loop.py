@@ -412,7 +412,7 @@ def _reference_and_default(car, damper, name, road_name, substeps=1):
 
 
 @pytest.mark.parametrize("road_name", list(_ACCURACY_ROADS))
-@pytest.mark.parametrize("name", __import__("mrsuspension.control.comparison", fromlist=["x"]).DEFAULT_CONTROLLERS)
+@pytest.mark.parametrize("name", __import__("mrsuspension.control.registry", fromlist=["x"]).DEFAULT_CONTROLLERS)
 def test_the_default_fixed_step_meets_the_stated_accuracy(default_scenario, name, road_name):
     """Each default controller of compare, on the default car and damper, over 2 s of ISO C
     (20 m/s, seed 1) and of the bump: the default fixed step against the tight adaptive loop

@@ -9,6 +9,7 @@ import pytest
 
 import mrsuspension as ms
 from mrsuspension.control import comparison as compare_module
+from mrsuspension.control import registry
 from mrsuspension.cli import main
 from mrsuspension.control.comparison import Comparison, Run, compare
 from mrsuspension.control.registry import DEFAULT_CONTROLLERS
@@ -127,13 +128,13 @@ def test_bad_names_are_refused_before_any_run(car, spencer):
 def test_every_listed_name_is_accepted():
     """`mrsuspension controllers` lists only names compare accepts."""
     car, damper = ms.load_vehicle("thesis"), ms.load_damper("spencer1997")
-    names = [n for n, _ in compare_module.controller_names()]
+    names = [n for n, _ in registry.controller_names()]
     assert set(DEFAULT_CONTROLLERS) <= set(names)
     for n in names:
         if n.startswith("mpc-control"):  # builds python-control's problem: checked once below
             continue
-        compare_module.controller_by_name(n, car, damper)
-    compare_module.controller_by_name("mpc-control+sfm", car, damper)
+        registry.controller_by_name(n, car, damper)
+    registry.controller_by_name("mpc-control+sfm", car, damper)
 
 
 def test_cli_compare_writes_json(tmp_path, monkeypatch, capsys):

@@ -19,3 +19,23 @@ def test_the_docstring_examples_run_as_written(name):
         result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
     assert result.attempted > 0, f"{name} has no examples"
     assert result.failed == 0
+
+
+#: The library's face (``ms.<name>``): each has an Example that runs.
+FACE = ["simulate", "loops", "closed_loop", "controller", "compare", "linearize", "lqr", "mpc", "fit", "predict",
+        "read", "sine_tests", "load_damper", "load_vehicle"]
+
+
+@pytest.mark.parametrize("name", FACE)
+def test_each_function_of_the_face_has_an_example_that_runs(name):
+    import mrsuspension as ms
+    function = getattr(ms, name)
+    tests = doctest.DocTestFinder(recurse=False).find(function, name, globs={"ms": ms})
+    runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for test in tests:
+            runner.run(test)
+    result = runner.summarize(verbose=False)
+    assert result.attempted > 0, f"ms.{name} has no example that runs"
+    assert result.failed == 0

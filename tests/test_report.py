@@ -258,10 +258,10 @@ def test_the_trade_off_figure_places_each_controller_at_its_mean_over_seeds():
     (y) against their mean tyre-load ratio and travel in mm (x), and its bars
     span the seeds' lowest and highest values; passive is there as the
     reference. (Showing seed 0's value, or the travel in m, fails.)"""
-    from mrsuspension.report import _trade_off
+    from mrsuspension.report import trade_off_figure
     c = compare(ms.load_vehicle("thesis"), ms.load_damper("spencer1997"), "iso-C", duration=0.3, seeds=2,
                 controllers=["passive", "skyhook+ideal"])
-    fig = _trade_off(c)
+    fig = trade_off_figure(c)
     left, right = fig.axes[:2]
     for ax, metric, scale in ((left, "tyre_load_rms_ratio", 1.0), (right, "suspension_travel_rms", 1e3)):
         points = {}

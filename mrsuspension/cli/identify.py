@@ -179,9 +179,7 @@ def run_predict(args) -> int:
     damper = load_damper(args.damper)
     data = _datasets(args.data)
     pred: Prediction = predict(damper, data, skip=args.skip)
-    for name, v in pred.nrmse.items():
-        print(f"{name:28s} NRMSE {v:7.2f} %")
-    print(f"{'median':28s} NRMSE {pred.median_nrmse:7.2f} %")
+    print(pred.report())
     payload = pred.to_dict(damper.name)
     with outputs(args.overwrite, before_commit=interrupt.check) as out:
         _write_fit_outputs(out, paths, payload, pred.plot)

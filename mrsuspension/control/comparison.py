@@ -385,6 +385,17 @@ class Comparison:
         return pd.DataFrame(rows)
 
     # -- the text table -------------------------------------------------------
+    def report(self) -> str:
+        """The comparison as text (:meth:`table`): what ``mrsuspension compare`` prints."""
+        return self.table()
+
+    def plot(self):
+        """Comfort against road holding and against suspension travel, a
+        point per controller at its mean over seeds with the seeds' range
+        (the report's ``trade-off.png``). Returns the matplotlib Figure."""
+        from ..report import trade_off_figure
+        return trade_off_figure(self)
+
     def table(self, metrics=TABLE_METRICS, more=PEAK_METRICS, width: int = 120) -> str:
         """The comparison as text, at most ``width`` characters a line.
 
@@ -638,7 +649,19 @@ def compare(car: QuarterCar, damper: Damper, road: str | Road = "iso-C", *, spee
     Returns
     -------
     Comparison
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> c = ms.compare("passenger-car", "spencer1997-passenger-car", "bump",
+    ...                controllers=["passive", "skyhook+sfm"], duration=1.0)
+    >>> passive, sky = (run.metrics["body_acceleration_wk_rms"] for run in c.runs)
+    >>> round(100 * (sky / passive - 1))   # % change of Wk comfort against passive
+    -8
     """
+    from ..model.presets import as_damper, as_vehicle  # a preset's name is read
+    car = as_vehicle(car, "car")
+    damper = as_damper(damper, "damper")
     check_car_and_damper(car, damper)
     if parallel_damping is not None:
         if not isinstance(parallel_damping, (bool, np.bool_)):

@@ -803,6 +803,8 @@ def estimated(controller: Controller, car: QuarterCar, sensors=None, *, period: 
     >>> c.name, c.needs
     ('skyhook+sfm+kalman', ('body_acceleration', 'wheel_acceleration', 'suspension_deflection', 'damper_force'))
     """
+    from ..model.presets import as_vehicle  # a preset's name is read
+    car = as_vehicle(car, "car")
     if not isinstance(controller, Controller):
         raise BadType(f"controller must be a Controller (controller('skyhook+sfm')), got {type(controller).__name__}")
     if isinstance(controller, EstimatedController):

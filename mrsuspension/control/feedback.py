@@ -99,6 +99,7 @@ from ..simulation.stepper import (DEFAULT_SUBSTEPS, NEWTON_TOLERANCE, SDIRK_GAMM
                          check_tolerances, fixed_step)
 from ..simulation.metrics import WK_PARAMETERS, MetricsAccumulator, lift_off_load
 from ..simulation.native import native, native_available, native_many
+from ..simulation.series import TimeSeries
 from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled
 from ..model.vehicle import QuarterCar, QuarterCarModel, static_tyre_load
 from .laws import MEASUREMENTS, Controller, LawContext
@@ -160,7 +161,7 @@ _SOURCES = {
 
 
 @dataclass
-class ClosedLoopResult:
+class ClosedLoopResult(TimeSeries):
     """What :func:`closed_loop` returns.
 
     Attributes
@@ -192,6 +193,12 @@ class ClosedLoopResult:
         ``adaptive_periods`` (periods the adaptive kernel integrated because
         the Newton iteration did not converge); for ``'adaptive'``: ``rtol``,
         ``atol``.
+    equilibrium : dict or None
+        The static equilibrium the run starts from (``states``,
+        ``signals``), at the first command.
+
+    ``r["name"]``, :meth:`to_dict`, :meth:`to_dataframe` read the samples as
+    a simulation's result does (:class:`~mrsuspension.simulation.series.TimeSeries`).
     """
 
     t: np.ndarray
@@ -202,14 +209,24 @@ class ClosedLoopResult:
     controller: Controller
     model: QuarterCarModel
     stats: dict
+    equilibrium: dict | None = None
 
-    def __getitem__(self, name: str) -> np.ndarray:
-        if name in self.states:
-            return self.states[name]
-        if name in self.signals:
-            return self.signals[name]
-        raise KeyError(f"{name!r}: not a state or signal of this run; it has "
-                       f"{', '.join([*self.states, *self.signals])}")
+    def report(self) -> str:
+        """The run in a few lines: controller, car, damper, period and
+        integration, then every metric with its unit."""
+        m, s = self.model, self.stats
+        head = (f"{self.controller.name} on vehicle {m.car.name}, damper {m.damper.name} ({m.damper.model}): "
+                f"{len(self.t) - 1} periods of {s.get('period', 0.0) * 1e3:g} ms, {s.get('integration', '')} "
+                f"integration, {s.get('wall_time', 0.0):.3f} s")
+        return "\n".join([head, *self.metrics_rows()])
+
+    def plot(self, label: str | None = None):
+        """Body displacement (from the equilibrium) and acceleration,
+        suspension travel and damper force against time, with the road.
+        Returns the matplotlib Figure."""
+        from ..plotting import plot_simulation
+        return plot_simulation({label or self.controller.name: self},
+                               f"{self.model.car.name} quarter car, {self.controller.name}")
 
     @property
     def measurements(self) -> dict:
@@ -437,7 +454,18 @@ def closed_loop(car: QuarterCar, damper: Damper | None, controller: Controller, 
     SimulationError
         The solver failed (with its status and the time), or the fixed-step
         states became NaN or infinite.
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> r = ms.closed_loop("passenger-car", "spencer1997-passenger-car", ms.controller("skyhook+sfm"),
+    ...                    ms.bump(), duration=1.0)
+    >>> round(r.metrics["body_acceleration_wk_rms"], 3)   # m/s^2
+    0.973
     """
+    from ..model.presets import as_damper, as_vehicle  # a preset's name is read
+    car = as_vehicle(car, "car")
+    damper = as_damper(damper, "damper") if damper is not None else None
     # The loop's only BLAS work (the road's block products, the Wk filter) is
     # too small to gain from threads, and idle BLAS threads spin on the second
     # core after each product, taking it from the integration: one thread here
@@ -621,7 +649,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
         stats.update(substeps=int(substeps), native=built.native, adaptive_periods=fallbacks)
     else:
         stats.update(rtol=rtol, atol=atol)
-    return ClosedLoopResult(grid, states, signals, units, metrics, controller, model, stats)
+    return ClosedLoopResult(grid, states, signals, units, metrics, controller, model, stats, equilibrium=eq)
 
 
 #: Damper controllers that command the real damper (not an ideal device).

@@ -387,7 +387,16 @@ def lqr(car: QuarterCar, weights: Mapping[str, float] | None = None,
     roads), the rms body acceleration is about 0.69 times the passive car's,
     the suspension travel 0.88 times and the dynamic tyre deflection 1.05
     times, with an rms force 0.59 times that of the passive ``c_b``.
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> design = ms.lqr("passenger-car")
+    >>> design.K.shape, design.state_names[0]
+    ((1, 4), 'suspension_deflection')
     """
+    from ..model.presets import as_vehicle  # a preset's name is read
+    car = as_vehicle(car, "car")
     if not isinstance(car, QuarterCar):
         raise BadType(f"car must be a QuarterCar (for example load_vehicle('thesis')), got {type(car).__name__}")
     w = _weights(weights)

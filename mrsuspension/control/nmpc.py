@@ -596,6 +596,9 @@ def nmpc(car: QuarterCar, damper: Damper, horizon: int = DEFAULT_HORIZON, period
     >>> 0.0 <= u <= 2.25
     True
     """
+    from ..model.presets import as_damper, as_vehicle  # a preset's name is read
+    car = as_vehicle(car, "car")
+    damper = as_damper(damper, "damper")
     return NMPC(car, damper, horizon, period, substeps=substeps, weights=weights, force_weight=force_weight,
                 parallel_damping=parallel_damping, solver=solver, regularisation=regularisation)
 

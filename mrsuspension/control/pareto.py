@@ -389,6 +389,9 @@ def front(car, damper, controller, roads, objectives=("comfort", "road-holding")
     >>> f = ms.front(car, mr, "skyhook+sfm", roads, ("comfort", "road-holding"), points=7)  # doctest: +SKIP
     >>> print(f.report()); f.plot()                                                          # doctest: +SKIP
     """
+    from ..model.presets import as_damper, as_vehicle  # a preset's name is read
+    car = as_vehicle(car, "car")
+    damper = as_damper(damper, "damper") if damper is not None else None
     return fronts(car, damper, [controller], roads, objectives, points, constraints=constraints,
                   parameters=parameters, duration=duration, period=period, substeps=substeps, smoothing=smoothing,
                   max_iter=max_iter, tol=tol, parallel_damping=parallel_damping, references=references,
@@ -418,6 +421,9 @@ def fronts(car, damper, controllers, roads, objectives=("comfort", "road-holding
         One per family, in order; each one's ``seconds`` is the wall time
         of all of them.
     """
+    from ..model.presets import as_damper, as_vehicle  # a preset's name is read
+    car = as_vehicle(car, "car")
+    damper = as_damper(damper, "damper") if damper is not None else None
     wall = time.perf_counter()
     pair = objective_pair(objectives)
     (la, ma), (lb, mb) = pair

@@ -588,6 +588,18 @@ class TuneResult:
                      f"gradients, {self.simulated_seconds:.4g} s simulated, {self.seconds:.3g} s")
         return "\n".join(lines)
 
+    def report(self) -> str:
+        """The tuning as text (:meth:`summary`): what ``mrsuspension tune`` prints."""
+        return self.summary()
+
+    def to_dataframe(self):
+        """The parameters as a pandas DataFrame: ``initial``, ``tuned``,
+        ``unit``, ``min``, ``max`` per parameter (SI). Needs pandas."""
+        from ..checks import import_pandas
+        pd = import_pandas("to_dataframe")
+        return pd.DataFrame({n: {k: p.get(k) for k in ("initial", "tuned", "unit", "min", "max")}
+                             for n, p in self.parameters.items()}).T.rename_axis("parameter")
+
 
 def _seed_of(road):
     """The seed a random road was drawn with (from its description), or None."""
@@ -854,6 +866,9 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     ...          constraints=["suspension_travel_rms<=passive"])   # doctest: +SKIP
     >>> print(r.summary())                                       # doctest: +SKIP
     """
+    from ..model.presets import as_damper, as_vehicle  # a preset's name is read
+    car = as_vehicle(car, "car")
+    damper = as_damper(damper, "damper") if damper is not None else None
     wall = time.perf_counter()
     (controller, damper, roads, weights, cons, names, lo, hi, n, period, duration, max_iter, tol, switching,
      widths) = check_tuning(car, damper, controller, roads, objective, constraints, parameters, duration, period,

@@ -1132,6 +1132,14 @@ def read(path, **kw) -> Dataset:
     ------
     DatasetError
         As the reader picked; keywords given for a sine-test file.
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> from mrsuspension.identify.data import sine_tests_folder
+    >>> d = ms.read(sine_tests_folder() / "10mm1Hz0x5A.txt")
+    >>> d.name, d.constant_command, d.command_unit
+    ('10mm1Hz0x5A', 0.5, 'A')
     """
     p = _path(path)
     if _looks_like_header(_first_line(p)):
@@ -1259,6 +1267,13 @@ def sine_tests(folder=None) -> list[Dataset]:
     ------
     DatasetError
         The folder is missing or holds no sine test; a test is bad.
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> tests = ms.sine_tests()
+    >>> len(tests), tests[0].name
+    (10, '5mm3Hz0A')
     """
     base = sine_tests_folder() if folder is None else _path(folder)
     if not base.is_dir():

@@ -240,12 +240,11 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
     fitted from a start 40 % off in ``c0a`` with the shape held:
 
     >>> import mrsuspension as ms
-    >>> from mrsuspension.identify.synthetic import synthetic
     >>> mr = ms.load_damper("spencer1997")
-    >>> tests = [synthetic(mr, amplitude=0.01, frequency=2.0, command=c, cycles=2, noise=5.0, seed=k)
+    >>> tests = [ms.synthetic(mr, amplitude=0.01, frequency=2.0, command=c, cycles=2, noise=5.0, seed=k)
     ...          for k, c in enumerate([0.0, 2.0])]
     >>> shape = ["gamma", "beta", "n", "A", "x0", "eta", "k0", "k1", "c1a", "c1b", "f0"]
-    >>> r = fit("modified-bouc-wen", tests, start={**mr.parameters.valuesdict(), "c0a": 3000.0}, fix=shape)
+    >>> r = ms.fit("modified-bouc-wen", tests, start={**mr.parameters.valuesdict(), "c0a": 3000.0}, fix=shape)
     >>> r.success, r.free
     (True, ['c0a', 'c0b', 'alpha_a', 'alpha_b'])
     >>> print(f"c0a = {r.values['c0a']:.0f} +- {r.stderr['c0a']:.0f} N s/m (made with 2100)")
@@ -662,6 +661,14 @@ def predict(damper: Damper | str, datasets, *, skip: float = 0.0, max_step: floa
     Returns
     -------
     Prediction
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> tests = ms.sine_tests()
+    >>> p = ms.predict("sine-tests-modified-bouc-wen-shear-thinning", tests[:1])
+    >>> round(p.median_nrmse, 1)   # %
+    18.4
     """
     from ..model.presets import as_damper
     damper = as_damper(damper)

@@ -69,6 +69,11 @@ class Prediction:
         return {"damper": damper, "tests": dataset_rows(self.datasets, self.nrmse), "nrmse": self.median_nrmse,
                 "skip": self.skip}
 
+    def report(self) -> str:
+        """Each test's NRMSE [%] and the median: what ``mrsuspension predict`` prints."""
+        lines = [f"{name:28s} NRMSE {v:7.2f} %" for name, v in self.nrmse.items()]
+        return "\n".join([*lines, f"{'median':28s} NRMSE {self.median_nrmse:7.2f} %"])
+
     def plot(self, label: str = "predicted", title: str | None = None):
         """Measured against predicted loops: force-velocity and
         force-displacement, one row per test. Returns a matplotlib Figure
@@ -279,6 +284,19 @@ class FitResult:
                 "nrmse": self.nrmse_overall, "tests": dataset_rows(self.datasets, self.nrmse),
                 "status": self.status, "success": self.success, "iterations": self.iterations,
                 "seconds": self.wall_time}
+
+    def to_dataframe(self):
+        """The parameters as a pandas DataFrame: ``value``, ``stderr`` (NaN
+        where the data give none), ``unit`` and ``held`` (why it was held,
+        empty when free) per parameter, SI. Needs pandas."""
+        from ..checks import import_pandas
+        pd = import_pandas("to_dataframe")
+        units = {k: p.unit for k, p in self.damper.parameters.items()}
+        rows = {k: {"value": self.values[k], "stderr": self.stderr[k], "unit": units.get(k, ""), "held": ""}
+                for k in self.free}
+        rows |= {k: {"value": v, "stderr": math.nan, "unit": units.get(k, ""), "held": self.held.get(k, "fixed")}
+                 for k, v in self.fixed.items()}
+        return pd.DataFrame(rows).T.rename_axis("parameter")
 
     def report(self) -> str:
         """The fit as text: values with standard errors, strong correlations,

@@ -473,6 +473,12 @@ def load_vehicle(name_or_path="thesis") -> QuarterCar:
     PresetError
         Unknown name, or a file that is missing, unreadable or malformed;
         the message names the file and the key.
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> ms.load_vehicle("passenger-car").m_b   # kg
+    380.0
     """
     path = _resolve(name_or_path, "vehicles")
     with _in_file(path):
@@ -504,6 +510,12 @@ def load_damper(name_or_path="spencer1997", **overrides) -> Damper:
     TypeError
         An override other than ``smoothing`` and ``command``, or a
         ``command`` that is not a :class:`CommandSpec`.
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> ms.load_damper("spencer1997").model
+    'modified-bouc-wen'
     """
     unexpected = set(overrides) - _DAMPER_OVERRIDES
     if unexpected:

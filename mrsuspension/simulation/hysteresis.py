@@ -254,6 +254,12 @@ def loops(damper: Damper | str, amplitude: float = 0.015, frequency: float = 2.5
     """:func:`loop` at several commands; returns a list of :class:`Loop`.
 
     Every argument is checked for every command before the first loop runs.
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> [round(lp.force_max) for lp in ms.loops("spencer1997", 0.01, 1.0, [0.0, 2.25])]   # N
+    [143, 1092]
     """
     damper = _damper(damper)
     if isinstance(commands, (str, bytes)) or not hasattr(commands, "__iter__") or np.ndim(commands) == 0:

@@ -27,8 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..checks import MEMORY_SHARE, available_memory, finite_number, import_pandas, positive_number
-from ..fileio import json_ready
+from ..checks import MEMORY_SHARE, available_memory, finite_number, positive_number
+from .series import TimeSeries
 from ..dampers.base import Damper
 from .stepper import SOLVERS, Kernel, SimulationError, check_solver_options, check_tolerances
 from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, check_road_step, sampled, tabulation_error
@@ -49,7 +49,7 @@ CONTACT_LOSS_WARNING = 0.01
 
 
 @dataclass
-class SimulationResult:
+class SimulationResult(TimeSeries):
     """What :func:`simulate` returns.
 
     Attributes
@@ -113,60 +113,16 @@ class SimulationResult:
         """Whether the time series were kept (``simulate(..., signals=True)``)."""
         return self.t is not None
 
-    def __getitem__(self, name: str) -> np.ndarray:
-        if self.t is None:
-            raise KeyError(f"no signal {name!r}: this run kept only its metrics "
-                           f"(simulate(..., signals=True) keeps the time series)")
-        if name == "t":
-            return self.t
-        if name in self.states:
-            return self.states[name]
-        if name in self.signals:
-            return self.signals[name]
-        raise KeyError(f"no signal {name!r}; available: {', '.join(['t', *self.states, *self.signals])}")
-
-    def columns(self) -> list[tuple[str, str, np.ndarray]]:
-        """``[(name, unit, values), ...]``: time, then every state and signal."""
-        if self.t is None:
-            return []
-        return [("t", "s", self.t)] + [(k, self.units.get(k, ""), v) for k, v in {**self.states, **self.signals}.items()]
-
-    def to_dict(self) -> dict:
-        """``{"metrics", "units", "t", "signals"}`` with lists (JSON-ready).
-
-        ``signals`` holds the states too. For long runs write the file with
-        :func:`mrsuspension.fileio.write_result_json` instead, which streams
-        from the arrays without building lists.
-        """
-        signals = {k: np.asarray(v).tolist() for k, v in {**self.states, **self.signals}.items()}
-        return {"metrics": {k: json_ready(float(v)) for k, v in self.metrics.items()},
-                "units": dict(self.units), "t": [] if self.t is None else self.t.tolist(), "signals": signals}
-
-    def to_dataframe(self):
-        """The time series as a pandas DataFrame indexed by time [s].
-
-        Columns are the states and signals; ``df.attrs['units']`` maps each
-        to its unit. Needs pandas (``pip install 'mrsuspension[tables]'``).
-        """
-        pd = import_pandas("to_dataframe")
-        if self.t is None:
-            raise ValueError("this run kept only its metrics: simulate(..., signals=True) keeps the time series")
-        df = pd.DataFrame({k: v for k, v in {**self.states, **self.signals}.items()},
-                          index=pd.Index(self.t, name="t"))
-        df.attrs["units"] = {"t": "s", **self.units}
-        return df
+    KEEP_HINT = "this run kept only its metrics: simulate(..., signals=True) keeps the time series"
 
     def report(self) -> str:
         """The run in a few lines: car, damper, road, solver, then every
         metric with its unit (what ``mrsuspension simulate`` prints for one run)."""
-        from .metrics import METRIC_UNITS
         m = self.model
         head = (f"vehicle {m.car.name} ({m.car.tyre} tyre), damper {m.damper.name} ({m.damper.model}), "
                 f"road {self.road.describe()}, {self.stats.get('solver', '').upper()} "
                 f"{self.stats.get('nsteps', 0)} steps in {self.stats.get('wall_time', 0.0):.3f} s")
-        units = {**METRIC_UNITS, **{k: "" for k in self.metrics if k not in METRIC_UNITS}}
-        rows = [f"{k:28s} {units[k]:8s} {v:12.5g}" for k, v in self.metrics.items() if isinstance(v, (int, float))]
-        return "\n".join([head, f"{'metric':28s} {'unit':8s} {'value':>12s}", *rows])
+        return "\n".join([head, *self.metrics_rows()])
 
     def plot(self, label: str | None = None):
         """Body displacement (from equilibrium) and acceleration, suspension
@@ -174,7 +130,7 @@ class SimulationResult:
         signals (``simulate(..., signals=True)``, the default). Returns the
         matplotlib Figure."""
         if self.t is None:
-            raise ValueError("this run kept only its metrics: simulate(..., signals=True) keeps the time series")
+            raise ValueError(self.KEEP_HINT)
         from ..plotting import plot_simulation
         label = label or self.model.damper.name
         return plot_simulation({label: self}, f"{self.model.car.name} quarter car, {self.road.describe()}")
