@@ -457,16 +457,6 @@ class Tabulated(Road):
         return self.info or self.name
 
 
-def _hermite(s, z0, d0, z1, d1, h):
-    """Cubic Hermite height and rate on ``[0, 1]`` (``d`` are slopes times ``h``);
-    works on numbers, numpy arrays and CasADi expressions alike."""
-    s2 = s * s
-    s3 = s2 * s
-    z = (2 * s3 - 3 * s2 + 1) * z0 + (s3 - 2 * s2 + s) * d0 + (3 * s2 - 2 * s3) * z1 + (s3 - s2) * d1
-    v = ((6 * s2 - 6 * s) * (z0 - z1) + (3 * s2 - 4 * s + 1) * d0 + (3 * s2 - 2 * s) * d1) / h
-    return z, v
-
-
 class Sampled(Road):
     """A smooth road as a cubic Hermite interpolant of its exact samples.
 
@@ -559,20 +549,20 @@ class Sampled(Road):
         k = np.floor(tt / h)
         z0, v0 = self.source(k * h)
         z1, v1 = self.source((k + 1) * h)
-        c = _hermite_coefficients(z0, v0 * h, z1, v1 * h)
-        zr, zv = _cubic(c, tt / h - k, h)
+        c = hermite_coefficients(z0, v0 * h, z1, v1 * h)
+        zr, zv = cubic(c, tt / h - k, h)
         if np.ndim(t) == 0:
             return float(zr), float(zv)
         return zr, zv
 
 
-def _hermite_coefficients(z0, d0, z1, d1):
+def hermite_coefficients(z0, d0, z1, d1):
     """Coefficients ``c0 + c1 s + c2 s^2 + c3 s^3`` on ``s in [0, 1]`` of the cubic
     with heights ``z0``, ``z1`` and slopes (times the step) ``d0``, ``d1`` at the ends."""
     return z0, d0, 3 * (z1 - z0) - 2 * d0 - d1, 2 * (z0 - z1) + d0 + d1
 
 
-def _cubic(c, s, h):
+def cubic(c, s, h):
     """Height and rate of the cubic ``c`` at ``s`` on an interval of length ``h``;
     works on numbers, numpy arrays and CasADi expressions alike."""
     c0, c1, c2, c3 = c
@@ -590,7 +580,7 @@ class _SampledPage(Road):
         parts = [road.source.sample((k0 + a) * h, h, min(4096, n + 1 - a)) for a in range(0, n + 1, 4096)]
         z, v = np.concatenate([q[0] for q in parts]), np.concatenate([q[1] for q in parts])
         d = v * h
-        coef = np.column_stack(_hermite_coefficients(z[:-1], d[:-1], z[1:], d[1:]))  # n x 4
+        coef = np.column_stack(hermite_coefficients(z[:-1], d[:-1], z[1:], d[1:]))  # n x 4
         # a linear interpolant read at whole indices returns the stored rows exactly;
         # lists, because CasADi converts them about four times faster than numpy
         # arrays (the list's 2 MB are freed at once)
@@ -603,7 +593,7 @@ class _SampledPage(Road):
         x = t / h - self.k0
         j = ca.fmin(ca.fmax(ca.floor(x), 0), self._n - 1)
         c = self._table(j)
-        return [_cubic((c[0], c[1], c[2], c[3]), x - j, h)]
+        return [cubic((c[0], c[1], c[2], c[3]), x - j, h)]
 
     def __call__(self, t):
         return self.sampled(t)
@@ -643,7 +633,7 @@ def tabulation_error(exact: Road, approx: Road, t0: float, t1: float, count: int
         ez, ev = exact.sample(first, stride, n)
         z0, v0 = exact.sample(first - h / 2, stride, n)
         z1, v1 = exact.sample(first + h / 2, stride, n)
-        az, av = _cubic(_hermite_coefficients(z0, v0 * h, z1, v1 * h), 0.5, h)
+        az, av = cubic(hermite_coefficients(z0, v0 * h, z1, v1 * h), 0.5, h)
     else:
         tm = np.linspace(t0, t1, count)
         (ez, ev), (az, av) = exact(tm), approx(tm)

@@ -92,6 +92,7 @@ import casadi as ca
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from ..cache import BoundedCache
 from ..checks import (BadInput, BadType, bounded_integer, positive_integer, positive_number, refuse_memory)
 from ..model.dae import DAE, Variable
 from ..dampers import Damper, damper as make_damper
@@ -839,8 +840,6 @@ class FixedLoop:
             self._graph = {}
             if self._key is not None:
                 _GRAPHS[self._key] = self._graph
-                while len(_GRAPHS) > 32:
-                    _GRAPHS.pop(next(iter(_GRAPHS)))
 
     @property
     def native(self) -> bool:
@@ -1012,7 +1011,7 @@ def _call(F: ca.Function, args) -> list[np.ndarray]:
     arrays, with no conversion to and from CasADi's matrices (15-25 % of a
     run, measured). Dense inputs and outputs only (a sparse one: the plain
     call)."""
-    mine = _BUFFERS.__dict__.setdefault("by_function", {})  # a buffer is one call's memory: one per thread
+    mine = _BUFFERS.__dict__.setdefault("by_function", BoundedCache(64))  # a buffer is one call's memory: one per thread
     hit = mine.get(id(F))
     if hit is None or hit[0] is not F:
         dense = all(F.sparsity_in(i).is_dense() for i in range(F.n_in())) and \
@@ -1020,8 +1019,6 @@ def _call(F: ca.Function, args) -> list[np.ndarray]:
         hit = (F, *(F.buffer() if dense else (None, None)),
                [F.size_in(i) for i in range(F.n_in())], [F.size_out(i) for i in range(F.n_out())], {})
         mine[id(F)] = hit
-        while len(mine) > 64:
-            mine.pop(next(iter(mine)))
     _, buf, trigger, shapes_in, shapes_out, tiled = hit
     if buf is None:
         return [np.asarray(r, dtype=float) for r in F(*args)]
@@ -1062,7 +1059,7 @@ _BUFFERS = threading.local()
 
 #: Built period graphs (and their blocks) by structure: model, laws, period,
 #: substeps, delay. Runs of a sweep share them.
-_GRAPHS: dict = {}
+_GRAPHS = BoundedCache(32)
 
 
 class AdaptiveLoop:

@@ -49,6 +49,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ..cache import BoundedCache
 from ..checks import BadInput, BadType, bounded_integer, positive_number
 from ..dampers import Damper, damper as make_damper
 from ..fileio import json_ready
@@ -157,13 +158,7 @@ class _Case:
         if hit is None:
             if self._sens is None:
                 key = ("tuning", self.loop._key, tuple(self.index))
-                cached = _SENSITIVITY_GRAPHS.get(key)
-                if cached is None:
-                    cached = native(self._sensitivity_period())
-                    _SENSITIVITY_GRAPHS[key] = cached
-                    while len(_SENSITIVITY_GRAPHS) > 32:  # a long session's sweep keeps the latest
-                        _SENSITIVITY_GRAPHS.pop(next(iter(_SENSITIVITY_GRAPHS)))
-                self._sens = cached
+                self._sens = _SENSITIVITY_GRAPHS.get_or_make(key, lambda: native(self._sensitivity_period()))
             hit = self._blocks[m] = self._sens.mapaccum("tuning_periods", m, 2)
         return hit
 
@@ -289,7 +284,7 @@ class _Case:
 _STOP = None
 
 #: Compiled sensitivity periods by structure (model, laws, period, parameters).
-_SENSITIVITY_GRAPHS: dict = {}
+_SENSITIVITY_GRAPHS = BoundedCache(32)
 
 
 def _init_jacobian(loop, index, smooth):

@@ -14,6 +14,8 @@ import casadi as ca
 import numpy as np
 
 from .data import Dataset
+from ..cache import BoundedCache
+from ..roads import cubic, hermite_coefficients
 from ..checks import BadInput
 from ..dampers import Damper
 from ..simulation.native import native
@@ -33,11 +35,7 @@ def stroke_at(dataset: Dataset, substeps: int) -> np.ndarray:
     dt = np.diff(t)
     frac = np.array([(j + off) / substeps for j in range(substeps) for off in (SDIRK_GAMMA, 1.0)])
     s = frac[:, None]                                    # stages x intervals
-    x0, x1, v0, v1 = x[:-1], x[1:], v[:-1] * dt, v[1:] * dt
-    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
-    xs = h00 * x0 + h10 * v0 + h01 * x1 + h11 * v1
-    d00, d10, d01, d11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
-    vs = (d00 * x0 + d10 * v0 + d01 * x1 + d11 * v1) / dt
+    xs, vs = cubic(hermite_coefficients(x[:-1], v[:-1] * dt, x[1:], v[1:] * dt), s, dt)
     return np.stack([xs, vs])
 
 
@@ -133,13 +131,7 @@ def blocks_for(damper: Damper, substeps: int) -> Blocks:
     """One :class:`Blocks` per model structure and substep count (parameter
     values are inputs), kept for the process."""
     key = (_structure(damper), substeps)  # parameter values are inputs
-    hit = _BLOCK_CACHE.get(key)
-    if hit is None:
-        hit = Blocks(damper, substeps, _NEWTON_STEPS)
-        _BLOCK_CACHE[key] = hit
-        while len(_BLOCK_CACHE) > 16:
-            _BLOCK_CACHE.pop(next(iter(_BLOCK_CACHE)))
-    return hit
+    return _BLOCK_CACHE.get_or_make(key, lambda: Blocks(damper, substeps, _NEWTON_STEPS))
 
 
 def _structure(damper: Damper) -> str:
@@ -417,4 +409,4 @@ class LeastSquares:
         return self._simulate(self.params(theta))[3]
 
 
-_BLOCK_CACHE: dict = {}
+_BLOCK_CACHE = BoundedCache(16)

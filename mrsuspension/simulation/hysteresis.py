@@ -15,6 +15,7 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import trapezoid
 
+from ..cache import BoundedCache
 from ..checks import finite_number, import_pandas, is_number, positive_integer, positive_number
 from ..model.dae import DAE
 from ..dampers.base import Damper
@@ -66,11 +67,9 @@ def damper_dae(damper: Damper, stroke) -> DAE:
 def _rig(damper, amplitude, frequency, rtol, atol, max_steps) -> Kernel:
     """The kernel of ``damper`` on a sine stroke, kept with the damper: the
     command is an input, so loops at several commands share it."""
-    cache = damper.__dict__.setdefault("_rigs", {})
+    cache = damper.__dict__.setdefault("_rigs", BoundedCache(4))
     key = (amplitude, frequency, rtol, atol, max_steps)
     if key not in cache:
-        if len(cache) >= 4:
-            cache.pop(next(iter(cache)))
         dae = damper_dae(damper, sine_stroke(amplitude, frequency))
         # the force is the loop's result: were a damper's algebraic variables
         # implicit (IDAS unknowns), keep them in the error test

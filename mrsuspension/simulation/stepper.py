@@ -62,11 +62,11 @@ import numbers
 import re
 import sys
 from typing import Sequence
-from collections import OrderedDict
 
 import casadi as ca
 import numpy as np
 
+from ..cache import BoundedCache
 from ..checks import BadInput, BadType, MRSuspensionError, as_float, positive_integer, positive_number, shown
 from ..model.dae import DAE
 
@@ -308,7 +308,7 @@ class Kernel:
         self._solver_z = solver == "idas" and g is None and self.nz > 0
         self._t_scale = 0.0
         self.max_step = None if max_step is None else positive_number("max_step", max_step, "s")
-        self._integrators: OrderedDict = OrderedDict()
+        self._integrators = BoundedCache(8)  # a non-uniform grid would build one per chunk
         self._build_functions()
 
     # -- symbolic pieces ------------------------------------------------------
@@ -375,10 +375,8 @@ class Kernel:
                     * abs(self._t_scale))
         uniform = m == 1 or float(np.max(np.abs(offsets - step * np.arange(1, m + 1)))) <= slack
         key = (m, float(f"{step:.12g}")) if uniform else tuple(float(f"{o:.12g}") for o in offsets)
-        hit = self._integrators.get(key)
-        if hit is not None:
-            self._integrators.move_to_end(key)
-            return hit
+        if key in self._integrators:
+            return self._integrators.get_or_make(key, None)
         grid = key[1] * np.arange(1, m + 1) if uniform else np.asarray(key, dtype=float)
         opts = {"abstol": self.atol, "reltol": self.rtol, "max_num_steps": self.max_steps}
         if self.max_step is not None:
@@ -393,8 +391,6 @@ class Kernel:
             self._dict = self._shifted()
         hit = (ca.integrator("kernel", self.solver, self._dict, 0.0, grid.tolist(), opts), grid)
         self._integrators[key] = hit
-        while len(self._integrators) > 8:  # a non-uniform grid would build one per chunk
-            self._integrators.popitem(last=False)
         return hit
 
     # -- numeric use ----------------------------------------------------------
