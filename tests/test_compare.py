@@ -149,6 +149,16 @@ def test_cli_compare_writes_json(tmp_path, monkeypatch, capsys):
     assert math.isfinite(runs[1]["metrics"]["body_acceleration_rms"])
 
 
+def test_cli_compare_takes_names_separated_by_commas_or_spaces(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    for names in (["skyhook+sfm,groundhook+hsf"], ["skyhook+sfm", "groundhook+hsf"]):
+        assert main(["compare", "--road", "bump", "--duration", "0.2", "--controllers", *names,
+                     "--json", "c.json", "--overwrite"]) == 0
+        runs = json.loads((tmp_path / "c.json").read_text())["runs"]
+        assert [r["controller"] for r in runs] == ["passive", "skyhook+sfm", "groundhook+hsf"]
+    capsys.readouterr()
+
+
 def test_cli_compare_writes_a_report_and_refuses_to_overwrite_it(tmp_path, monkeypatch, capsys):
     """--report DIR: the Markdown report, its figures and the JSON; a second
     run into the same folder is refused before any run (exit 2) and leaves
@@ -380,6 +390,17 @@ def test_the_table_shows_the_mean_over_seeds_not_the_first_seed():
     # mean 2, half-width t(0.975, 2) * 1 / sqrt(3) = 2.48; the first seed is 1
     assert row.split()[1] == "2+-2", row
     assert "(+100+-248%)" in row.replace(" ", "")
+
+
+def test_a_controller_tied_with_a_best_passive_is_within_its_noise():
+    """The verdict's two lists judge by one statistic (the paired
+    difference): here the relative changes (+30 %, +31 %, +29 %) exclude 0
+    but the paired differences (0.3, 0.31, 29) do not, and the table said
+    'tied with the best, passive' and 'told apart from passive' at once."""
+    c = _runs({"passive": [1.0, 1.0, 100.0], "a": [1.3, 1.31, 129.0]})
+    (comfort,) = [v for v in c.verdict(_road(c)) if v["objective"] == "comfort"]
+    assert comfort["best"] == "passive" and comfort["tied_with_best"] == ["a"]
+    assert comfort["within_noise_of_passive"] == ["a"]
 
 
 def test_interval_is_the_t_interval():

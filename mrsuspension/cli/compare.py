@@ -32,7 +32,8 @@ def add_parser(sub) -> None:
                     help="seeds of a random road: 0 .. N-1 (default 5 for a random road, the table gives 95 %% "
                          "intervals over them; bump and step are not seeded: 1)")
     cp.add_argument("--controllers", nargs="+", default=None, metavar="NAME",
-                    help="controllers to run (default: passive, mr-constant, active-lqr and the semi-active pairs)")
+                    help="controllers to run, separated by spaces or commas (default: passive, mr-constant, "
+                         "active-lqr and the semi-active pairs; 'mrsuspension controllers' lists the names)")
     cp.add_argument("--command", type=finite("V or A"), default=0.0,
                     help="command of mr-constant, in the damper's unit (default 0)")
     cp.add_argument("--period", type=positive("s"), default=1e-3, help="control period [s] (default 0.001)")
@@ -80,7 +81,8 @@ def run(args) -> int:
         seeds = 5 if args.road == "random" or args.road.startswith("iso-") else 1
     with as_flags("duration", "period", "speed", "seeds", "substeps", "workers", "controllers", "scheduler",
                    "integration", "command"):
-        names = with_estimated(args.controllers) if args.estimated else args.controllers
+        given = None if args.controllers is None else [n for item in args.controllers for n in item.split(",") if n]
+        names = with_estimated(given) if args.estimated else given
         result = compare(car, damper, args.road, speed=args.speed, duration=args.duration, seeds=seeds,
                          controllers=names, command=args.command, period=args.period,
                          integration=args.integration, substeps=args.substeps, workers=args.workers,

@@ -17,7 +17,8 @@ def add_parser(sub) -> None:
     ep.add_argument("--controller", required=True, metavar="NAME",
                     help=f"controller to export: SYSTEM+DAMPER, SYSTEM one of {', '.join(EXPORTABLE_SYSTEMS)}, "
                          f"DAMPER one of {', '.join(EXPORTABLE_DAMPERS)} (the inverse controller, "
-                         f"mpc-preview and the ideal devices do not export, and say why)")
+                         f"mpc-preview, the ideal devices, +kalman and the nonlinear MPC do not export, "
+                         f"and say why)")
     ep.add_argument("--vehicle", default=DEFAULT_VEHICLE,
                     help=f"vehicle preset name or .toml path (default: {DEFAULT_VEHICLE}): LQR's design, the rest "
                          f"values")

@@ -306,9 +306,10 @@ class Comparison:
             damper), ``tied_with_best`` (controllers whose paired difference
             to ``best`` has a 95 % interval containing 0: not told apart by
             these seeds), ``tied_with_best_mr`` (the same for ``best_mr``)
-            and ``within_noise_of_passive`` (controllers whose paired change
-            against passive has an interval containing 0). With one seed no
-            interval exists: the tie lists are then ``None``.
+            and ``within_noise_of_passive`` (controllers whose paired
+            difference to passive has an interval containing 0: the same
+            test as the ties). With one seed no interval exists: the tie
+            lists are then ``None``.
         """
         names = [n for n in self.controllers() if self._good(n, road)]
         out = []
@@ -332,13 +333,9 @@ class Comparison:
                         out.append(n)
                 return out
 
-            noise = None
-            if seeds >= 2:
-                noise = []
-                for n in ranked:
-                    st = self.stat(n, road, metric)
-                    if n != "passive" and math.isfinite(st.change_half_width) and abs(st.change) <= st.change_half_width:
-                        noise.append(n)
+            # the same statistic as the ties (the paired difference), so a
+            # controller tied with a best passive is within its noise too
+            noise = tied("passive") if "passive" in ranked else None
             out.append({"objective": objective, "metric": metric, "best": ranked[0],
                         "best_mr": mr[0] if mr else None, "tied_with_best": tied(ranked[0]),
                         "tied_with_best_mr": tied(mr[0] if mr else None), "within_noise_of_passive": noise})
