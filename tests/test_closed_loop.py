@@ -427,6 +427,10 @@ def test_the_default_fixed_step_meets_the_stated_accuracy(default_scenario, name
     got = _accuracy(r, ref)
     assert all(got[k] <= bound[k] for k in bound), (name, road_name, got)
     assert got["rms"] > 0  # two different integrations, not the reference compared with itself
+    if name.endswith(("+hsf", "+sfm")):  # their commands equal the exact run's at 93 % of the samples or more
+        lo, hi = damper.command.min, damper.command.max
+        same = np.abs(r["command"] - ref["command"]) <= 1e-9 * (hi - lo)
+        assert same.mean() >= 0.93, (name, road_name, same.mean())
 
 
 @pytest.mark.parametrize("name", ["groundhook+hsf", "modified-skyhook+sfm"])

@@ -38,10 +38,11 @@ Two ways to integrate a period (``integration=``):
     * the semi-active controllers, each of which switches (HSF and SFM
       between command levels, the ideal device and clipped LQR at the edge
       of what dissipates, the inverse at the ends of the range): the RMS
-      ride metrics and the dissipated energies within 0.5 % (at most 0.29 %
-      measured), the peaks within 1 % (0.60 %), the car's states within
-      5e-2 of their range (2.6e-2); HSF's and SFM's commands equal the
-      reference's at 93 % of the samples or more;
+      ride metrics and the dissipated energies within 0.5 % (at most 0.237 %
+      measured over 10 s, 0.29 % over 2 s), the peaks within 1 % (0.60 %),
+      the car's states within 5e-2 of their range (2.6e-2); HSF's and SFM's
+      commands equal the reference's at 93 % of the samples or more (94.4 %
+      over 10 s, 93.7 % over 2 s);
     * the rows without a switch (passive, a constant command, active
       LQR): within 0.1 % (0.07 %), 0.1 % (0.06 %) and 2e-3 (1.2e-3);
     * the Bouc-Wen state ``z`` only to a large share of its range (up to
