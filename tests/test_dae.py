@@ -11,6 +11,7 @@ import pytest
 import mrsuspension as ms
 from mrsuspension.model.dae import DAE, Variable
 from mrsuspension.model.parameters import Parameter, ParameterError
+from mrsuspension.simulation.stepper import Kernel
 from mrsuspension.model.vehicle import QuarterCarModel
 
 
@@ -99,11 +100,11 @@ def test_explicit_algebraic_refuses_an_implicit_residual():
     dae = DAE(t=t, x=x, z=z, p=ca.SX(0, 1), u=ca.SX(0, 1), ode=-x, alg=z * z * z + z - x,
               states=(Variable("x", ""),), algebraic=(Variable("z", ""),), parameters=(), inputs=())
     assert dae.explicit_algebraic() is None
-    k = ms.Kernel(dae)  # IDAS handles it, the start by Newton
+    k = Kernel(dae)  # IDAS handles it, the start by Newton
     xs, zs, _ = k.integrate(np.linspace(0, 1, 5), [2.0], [], [], z0=[0.5])
     np.testing.assert_allclose(zs[0] ** 3 + zs[0], xs[0], rtol=1e-5)
     with pytest.raises(ValueError, match="cvodes"):
-        ms.Kernel(dae, solver="cvodes")
+        Kernel(dae, solver="cvodes")
 
 
 def test_names_must_be_unique_and_sizes_match():

@@ -7,13 +7,28 @@ import pytest
 
 import mrsuspension as ms
 
-FACE = {"closed_loop": "mrsuspension.control.feedback", "controller": "mrsuspension.control.laws",
+FACE = {"closed_loop": "mrsuspension.control.feedback", "controller": "mrsuspension.control.registry",
         "linearize": "mrsuspension.control.linear", "lqr": "mrsuspension.control.linear",
         "mpc": "mrsuspension.control.mpc", "predict": "mrsuspension.identify.fitting", "read": "mrsuspension.identify.data",
-        "sine_tests": "mrsuspension.identify.data", "random_test": "mrsuspension.identify.data",
+        "sine_tests": "mrsuspension.identify.data", "random_test": "mrsuspension.identify.synthetic",
         "held_out": "mrsuspension.identify.validation", "held_out_in_time": "mrsuspension.identify.validation",
         "tune": "mrsuspension.control.tuning", "nmpc": "mrsuspension.control.nmpc",
-        "front": "mrsuspension.control.pareto", "FrontResult": "mrsuspension.control.pareto"}
+        "front": "mrsuspension.control.pareto", "FrontResult": "mrsuspension.control.pareto",
+        "simulate": "mrsuspension.simulation.simulator", "loops": "mrsuspension.simulation.hysteresis",
+        "compare": "mrsuspension.control.comparison", "fit": "mrsuspension.identify.fitting",
+        "load_damper": "mrsuspension.model.presets", "load_vehicle": "mrsuspension.model.presets",
+        "synthetic": "mrsuspension.identify.synthetic"}
+
+
+def test_the_machinery_is_not_on_the_face():
+    """The steppers and compiled blocks are the library's own business:
+    ``ms.Kernel`` was on the face and is not; a submodule still is
+    reachable by its path."""
+    for name in ("Kernel", "fixed_step", "FixedLoop", "BLOCK_SIZES"):
+        assert name not in ms.__all__
+        with pytest.raises(AttributeError):
+            getattr(ms, name)
+    assert ms.simulation.stepper.Kernel.__name__ == "Kernel"
 
 
 @pytest.mark.parametrize("name", sorted(FACE))

@@ -74,6 +74,7 @@ def test_a_fit_simulates_each_point_once_and_predicts_from_its_own_simulation(sp
     trial points (more simulations than iterations), so the line search's
     path is exercised."""
     from mrsuspension.identify import fitting as mfit
+    from mrsuspension.identify import problem
     points, plain = [], []
     run_all = mfit.run_all
 
@@ -82,6 +83,7 @@ def test_a_fit_simulates_each_point_once_and_predicts_from_its_own_simulation(sp
         return run_all(sims, p, free)
 
     monkeypatch.setattr(mfit, "run_all", counted)
+    monkeypatch.setattr(problem, "run_all", counted)
     true = spencer.parameters.valuesdict()
     start = {k: v * (1.3 if k in ("c0a", "c0b", "alpha_a", "alpha_b", "gamma") else 1.0) for k, v in true.items()}
     r = fit("modified-bouc-wen", tests_v, start=start)
@@ -93,6 +95,7 @@ def test_a_fit_simulates_each_point_once_and_predicts_from_its_own_simulation(sp
         assert not np.any(same), f"simulation {i} repeated as {i + 1 + np.flatnonzero(same)}"
     assert not plain
     monkeypatch.setattr(mfit, "run_all", run_all)
+    monkeypatch.setattr(problem, "run_all", run_all)
     again = predict(r.damper, tests_v)
     for k, d in enumerate(tests_v):
         assert np.max(np.abs(r.prediction.force[k] - again.force[k])) < 1e-9 * np.std(d.force)
@@ -123,6 +126,7 @@ def test_the_starts_scaling_simulation_serves_the_first_iterate(spencer, tests_v
         seen["fresh"] = fresh.at(theta)
 
     monkeypatch.setattr(mfit, "run_all", counted)
+    monkeypatch.setattr(problem, "run_all", counted)
     monkeypatch.setattr(mfit, "_scale_zero_starts", kept)
     fit("bingham", tests_v, start={"c0": 3000.0, "fc": 500.0, "f0": 0.0}, max_iter=1)
     assert not np.array_equal(seen["before"], seen["after"])  # f0 was rescaled
@@ -221,10 +225,10 @@ def test_the_fits_own_stopping_test_ends_at_ipopts_optimum(spencer, tests_v, rec
     """The stopping test ends the fit where Ipopt's own tolerance would have
     (it is switched off here): the parameters agree within a twentieth of a
     standard error, the cost to 1e-6."""
-    import mrsuspension.identify.fitting as mfit
+    import mrsuspension.identify.solver as solver
     true = spencer.parameters.valuesdict()
     start = {k: v * (1.3 if k in ("c0a", "alpha_a", "alpha_b", "c0b") else 1.0) for k, v in true.items()}
-    monkeypatch.setattr(mfit, "STEP_TOLERANCE", 0.0)
+    monkeypatch.setattr(solver, "STEP_TOLERANCE", 0.0)
     tight = fit("modified-bouc-wen", tests_v, start=start, fix=SHAPE)
     assert tight.status != CONVERGED and tight.success
     assert recovered.iterations <= tight.iterations
