@@ -99,11 +99,11 @@ from ..model.dae import DAE, Variable
 from ..dampers import Damper, damper as make_damper
 from ..simulation.stepper import (DEFAULT_SUBSTEPS, NEWTON_TOLERANCE, SDIRK_GAMMA, Kernel, SimulationError,
                          check_tolerances, fixed_step)
-from ..simulation.metrics import WK_PARAMETERS, MetricsAccumulator, lift_off_load
+from ..simulation.metrics import WK_PARAMETERS, MetricsAccumulator
 from ..simulation.native import native, native_available, native_many
 from ..simulation.series import TimeSeries
 from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled
-from ..model.vehicle import QuarterCar, QuarterCarModel, static_tyre_load
+from ..model.vehicle import QuarterCar, QuarterCarModel
 from .laws import MEASUREMENTS, Controller, LawContext
 
 __all__ = ["closed_loop", "ClosedLoopResult", "DEFAULT_PERIOD", "INTEGRATIONS"]
@@ -1169,12 +1169,7 @@ class AdaptiveLoop:
 
 
 def _metrics(model, road, grid, states, signals, eq, parameters, atol) -> dict:
-    values = {**model.car.parameters.valuesdict(), **(parameters or {})}
-    acc = MetricsAccumulator(
-        z_b_eq=float(eq["states"]["z_b"]), d_eq=float(eq["signals"]["suspension_deflection"]), road=road,
-        z_r0=float(road.height_before(float(grid[0]))), t0=float(grid[0]),
-        static_load=static_tyre_load(values), atol=atol,
-        label=f"damper {model.damper.name!r}", lift_off_load=lift_off_load(model.car))
+    acc = MetricsAccumulator.of_run(model, road, eq, float(grid[0]), parameters, atol=atol)
     acc.add(grid, states["z_b"], states["v_b"], signals["body_acceleration"], signals["suspension_deflection"],
             signals["tyre_force"])
     return acc.result(stacklevel=4)

@@ -968,6 +968,22 @@ class MetricsAccumulator:
     >>> acc.result()["body_acceleration_wk_rms"]                             # doctest: +SKIP
     """
 
+    @classmethod
+    def of_run(cls, model, road, equilibrium: dict, t0: float, parameters: dict | None = None, *,
+               atol: float = 0.0, z_r0: float | None = None) -> "MetricsAccumulator":
+        """The accumulator of a run of ``model`` (a QuarterCarModel) on
+        ``road`` from ``equilibrium`` (``{"states", "signals"}``) at ``t0``
+        [s]: the static tyre load of the masses simulated (``parameters``,
+        the run's overrides, over the car's), the road height before ``t0``
+        (or ``z_r0`` [m]), and the car's lift-off load. What the simulation,
+        the closed loop and :func:`metrics` set up alike."""
+        from ..model.vehicle import static_tyre_load
+        values = {**model.car.parameters.valuesdict(), **(parameters or {})}
+        return cls(float(equilibrium["states"]["z_b"]), float(equilibrium["signals"]["suspension_deflection"]), road,
+                   float(road.height_before(float(t0))) if z_r0 is None else float(z_r0), float(t0),
+                   static_tyre_load(values), atol=atol, label=f"damper {model.damper.name!r}",
+                   lift_off_load=lift_off_load(model.car))
+
     def __init__(self, z_b_eq: float, d_eq: float, road, z_r0: float, t0: float, static_load: float, *,
                  atol: float = 0.0, label: str = "", lift_off_load: float = 0.0):
         for name, v in (("z_b_eq", z_b_eq), ("d_eq", d_eq), ("z_r0", z_r0), ("t0", t0)):

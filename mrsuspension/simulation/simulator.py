@@ -576,7 +576,7 @@ class _Store:
     caller's ``on_chunk``."""
 
     def __init__(self, model, road, run, start):
-        from .metrics import MetricsAccumulator, lift_off_load
+        from .metrics import MetricsAccumulator
 
         dae = model.on_road(road.page(float(run.grid[0]), float(run.grid[-1]))[0])
         self.model, self.road, self.run, self.start = model, road, run, start
@@ -586,11 +586,7 @@ class _Store:
         self.data = np.empty((len(self.names) + 1, n)) if run.keep else None
         self.idx = {name: k for k, name in enumerate(self.names)}
         eq = start.equilibrium
-        self.metrics = MetricsAccumulator(
-            z_b_eq=float(eq["states"]["z_b"]), d_eq=float(eq["signals"]["suspension_deflection"]), road=road,
-            z_r0=float(road.height_before(float(run.grid[0]))), t0=float(run.grid[0]),
-            static_load=_static_load(model, run.parameters), atol=run.atol, label=f"damper {model.damper.name!r}",
-            lift_off_load=lift_off_load(model.car))
+        self.metrics = MetricsAccumulator.of_run(model, road, eq, float(run.grid[0]), run.parameters, atol=run.atol)
 
     def put(self, i0: int, x, z, y) -> None:
         """Samples ``i0 .. i0 + n - 1`` (columns of ``x``, ``z``, ``y``)."""
@@ -642,11 +638,6 @@ class _Store:
                 RuntimeWarning, stacklevel=3)
         return SimulationResult(run.grid if self.data is not None else None, states, signals, units, stats, model,
                                 self.road, self.start.equilibrium, used, metrics)
-
-
-def _static_load(model, parameters) -> float:
-    from ..model.vehicle import static_tyre_load
-    return static_tyre_load({**model.car.parameters.valuesdict(), **(parameters or {})})
 
 
 def _edges(grid: np.ndarray, cmd: np.ndarray, road: Road):
