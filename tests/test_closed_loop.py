@@ -510,3 +510,19 @@ def test_the_tight_reference_is_the_independent_scipy_loop(default_scenario, nam
     for j, k in enumerate(names):
         if np.ptp(Y[j]) > 0:
             assert np.max(np.abs(ref[k] - Y[j])) < 1e-5 * np.ptp(Y[j]), k
+
+
+def test_solver_options_reach_the_adaptive_integrator_and_bad_ones_are_refused(car, spencer):
+    """IDAS options pass through (as simulate's solver_options): a lower
+    maximum order changes the steps IDAS takes (the result is not the same
+    to the bit) but not the result beyond its global error (order 2 at
+    rtol 1e-8: 3e-6 of the range of z_b, measured, where the Bouc-Wen state
+    turns); an unknown option is refused, naming it."""
+    c = ms.controller("mr-constant", car=car)
+    kw = dict(duration=0.2, integration="adaptive", rtol=1e-8, atol=1e-11)
+    a = closed_loop(car, spencer, c, ms.bump(), **kw)
+    b = closed_loop(car, spencer, c, ms.bump(), solver_options={"max_order": 2}, **kw)
+    assert not np.array_equal(b["z_b"], a["z_b"])
+    np.testing.assert_allclose(b["z_b"], a["z_b"], rtol=0, atol=1e-5 * np.ptp(a["z_b"]))
+    with pytest.raises(ValueError, match="no_such_option"):
+        closed_loop(car, spencer, c, ms.bump(), solver_options={"no_such_option": 1}, **kw)

@@ -98,7 +98,7 @@ from ..checks import (BadInput, BadType, bounded_integer, positive_integer, posi
 from ..model.dae import DAE, Variable
 from ..dampers import Damper, damper as make_damper
 from ..simulation.stepper import (DEFAULT_SUBSTEPS, NEWTON_TOLERANCE, SDIRK_GAMMA, Kernel, SimulationError,
-                         check_tolerances, fixed_step)
+                                  check_solver_options, check_tolerances, fixed_step)
 from ..simulation.metrics import WK_PARAMETERS, MetricsAccumulator
 from ..simulation.native import native, native_available, native_many
 from ..simulation.series import TimeSeries
@@ -387,7 +387,7 @@ def closed_loop(car: QuarterCar, damper: Damper | None, controller: Controller, 
                 seed: int = 0, command0: float | None = None, integration: str = "fixed",
                 substeps: int = DEFAULT_SUBSTEPS, rtol: float = 1e-6, atol: float = 1e-9,
                 max_steps: int = 200_000, parameters: dict | None = None,
-                parallel_damping: bool | None = None) -> ClosedLoopResult:
+                parallel_damping: bool | None = None, solver_options: dict | None = None) -> ClosedLoopResult:
     """Run a sampled-data closed loop: car, damper, controller, road.
 
     Parameters
@@ -432,6 +432,11 @@ def closed_loop(car: QuarterCar, damper: Damper | None, controller: Controller, 
     rtol, atol, max_steps
         Solver settings of ``'adaptive'`` (see :func:`~mrsuspension.simulate`);
         ``atol`` also sets the metrics' rounding floor.
+    solver_options : dict, optional
+        More options of the adaptive integrator (IDAS, as CasADi's
+        ``integrator`` names them: ``max_order``, ``linear_solver``...), for
+        ``'adaptive'`` and for the periods the fixed step hands to it;
+        checked before any work as :func:`~mrsuspension.simulate` checks them.
     parameters : dict, optional
         Overrides of car and damper parameters [SI].
     parallel_damping : bool, optional
@@ -474,17 +479,19 @@ def closed_loop(car: QuarterCar, damper: Damper | None, controller: Controller, 
     # (restored on return) measured 10 % less wall time and half the CPU.
     with threadpool_limits(1, user_api="blas"):
         return _closed_loop(car, damper, controller, road, duration, period, delay, noise, seed, command0,
-                            integration, substeps, rtol, atol, max_steps, parameters, parallel_damping)
+                            integration, substeps, rtol, atol, max_steps, parameters, parallel_damping,
+                            solver_options)
 
 
 def _closed_loop(car, damper, controller, road, duration, period, delay, noise, seed, command0, integration,
-                 substeps, rtol, atol, max_steps, parameters, parallel_damping) -> ClosedLoopResult:
+                 substeps, rtol, atol, max_steps, parameters, parallel_damping, solver_options) -> ClosedLoopResult:
     wall = time.perf_counter()
     n, period, delay, noise = _check(controller, car, damper, road, duration, period, delay, noise, seed, substeps)
     if parallel_damping is not None and not isinstance(parallel_damping, (bool, np.bool_)):
         raise BadType(f"parallel_damping must be True (the device adds to the car's c_b), False (it replaces "
                         f"c_b) or None (the car's setting), got {parallel_damping!r}")
     rtol, atol, max_steps = check_tolerances(rtol, atol, max_steps)
+    options = check_solver_options("idas", solver_options)
     if not isinstance(integration, str) or integration not in INTEGRATIONS:
         raise BadInput(f"integration must be one of {', '.join(INTEGRATIONS)}, got {integration!r}")
     substeps = check_substeps(substeps)
@@ -563,7 +570,8 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
             start = getattr(pg, "start", -math.inf)
         else:
             pg, start, end = solver_road, -math.inf, math.inf
-        made = AdaptiveLoop(model, pg, controller, period, rtol, atol, max_steps, lo, hi, delay, road)
+        made = AdaptiveLoop(model, pg, controller, period, rtol, atol, max_steps, lo, hi, delay, road,
+                            options=options)
         loops["page"] = (made, start, end)
         return made
 
@@ -579,7 +587,8 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
                 page, page_end = solver_road.page(ta, float(grid[-1]))
             built = loops.get(id(page))
             if built is None:
-                built = AdaptiveLoop(model, page, controller, period, rtol, atol, max_steps, lo, hi, delay, road)
+                built = AdaptiveLoop(model, page, controller, period, rtol, atol, max_steps, lo, hi, delay, road,
+                                     options=options)
                 loops.clear()  # one page at a time
                 loops[id(page)] = built
         p = built.parameters(p_model, piece)
@@ -1068,11 +1077,12 @@ class AdaptiveLoop:
     function, repeated with ``mapaccum`` in blocks."""
 
     def __init__(self, model, page, controller: Controller, period, rtol, atol, max_steps, lo, hi, delay,
-                 road=None, smoothing=None):
+                 road=None, smoothing=None, options=None):
         dae = _energy_dae(model.on_road(page))
         self.road = page if road is None else road  # the exact road, for a preview law
         self.dae, self.controller, self.period, self.delay = dae, controller, period, delay
-        self.kernel = Kernel(dae, rtol=rtol, atol=atol, max_steps=max_steps, max_step=model.car.max_step)
+        self.kernel = Kernel(dae, rtol=rtol, atol=atol, max_steps=max_steps, max_step=model.car.max_step,
+                             options=options or {})
         self.lo, self.hi = lo, hi
         t, x, p, u = dae.t, dae.x, dae.p, dae.u
         self.measure = _measurements(dae, controller, t, x, p, u)
