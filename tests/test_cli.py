@@ -1,5 +1,7 @@
+import io
 import json
 import os
+import re
 
 import pytest
 
@@ -292,3 +294,38 @@ def test_identify_writes_its_preset_with_its_other_outputs_all_or_none(in_tmp, m
     assert main(["identify", data, "--model", "bingham", "--out", "b.toml", "--json", "b.json"]) == 1
     assert "none was written" in capsys.readouterr().err
     assert sorted(os.listdir(".")) == [], os.listdir(".")
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_is_a_bar_on_a_terminal_a_counter_without_rich_and_one_line_in_a_log(monkeypatch):
+    """The runs' progress: rich's bar (count, elapsed, time left) on a
+    terminal; without rich, the count redrawn in place; in a log, one line
+    at the end."""
+    from mrsuspension.cli.flags import counter
+    term = _Terminal()
+    progress = counter("runs", term)
+    for k in range(1, 4):
+        progress(k, 3)
+    assert "3/3" in term.getvalue() and "left" in term.getvalue()
+    import builtins
+    real = builtins.__import__
+
+    def no_rich(name, *a, **kw):
+        if name.startswith("rich"):
+            raise ImportError(name)
+        return real(name, *a, **kw)
+    monkeypatch.setattr(builtins, "__import__", no_rich)
+    plain = _Terminal()
+    progress = counter("runs", plain)
+    for k in range(1, 4):
+        progress(k, 3, "bump")
+    assert plain.getvalue().startswith("\r1/3 runs (bump)") and plain.getvalue().endswith("3/3 runs (bump)\x1b[K\n")
+    log = io.StringIO()
+    progress = counter("points", log)
+    progress(1, 2)
+    progress(2, 2)
+    assert re.fullmatch(r"2 points in \d+\.\d s\n", log.getvalue())

@@ -121,18 +121,50 @@ def figure_outputs(args, stem) -> dict:
     return check_outputs(paths, args.overwrite, suffixes=suffixes)
 
 
-def counter(what: str):
-    """A progress callback ``(done, total)`` for a command's runs: a counter
-    redrawn in place on a terminal, one line with the time at the end in a
-    log. It stops the command first if a signal came."""
+def counter(what: str, stream=None):
+    """A progress callback ``(done, total[, detail])`` for a command's runs.
+
+    On a terminal, a bar with the count, the rate and the time left, drawn
+    by rich when it is installed (``pip install 'mrsuspension[cli]'``), else
+    a count redrawn in place; in a log (not a terminal), one line with the
+    time at the end. It stops the command first if a signal came.
+    """
+    stream = sys.stderr if stream is None else stream
     started = time.perf_counter()
-    live = sys.stderr.isatty()
+    live = stream.isatty()
+    bar = _rich_bar(what, stream) if live else None
 
     def progress(done, total, detail=None):
         interrupt.check()
-        if live:
+        if bar is not None:
+            bar(done, total, detail)
+        elif live:
             more = f" ({detail})\x1b[K" if detail else ""
-            print(f"\r{done}/{total} {what}{more}", end="" if done < total else "\n", file=sys.stderr, flush=True)
+            print(f"\r{done}/{total} {what}{more}", end="" if done < total else "\n", file=stream, flush=True)
         elif done == total:
-            print(f"{total} {what} in {time.perf_counter() - started:.1f} s", file=sys.stderr, flush=True)
+            print(f"{total} {what} in {time.perf_counter() - started:.1f} s", file=stream, flush=True)
     return progress
+
+
+def _rich_bar(what: str, stream):
+    """rich's progress bar as a ``(done, total, detail)`` callback, or None
+    without rich (an optional dependency: the library does not need it)."""
+    try:
+        from rich.console import Console
+        from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
+                                   TimeRemainingColumn)
+    except ImportError:
+        return None
+    state = {"bar": None, "task": None}
+
+    def update(done, total, detail):
+        if state["bar"] is None:
+            state["bar"] = Progress(TextColumn(f"{what} {{task.description}}"), BarColumn(), MofNCompleteColumn(),
+                                    TimeElapsedColumn(), TextColumn("left"), TimeRemainingColumn(),
+                                    console=Console(file=stream), transient=False)
+            state["bar"].start()
+            state["task"] = state["bar"].add_task("", total=total)
+        state["bar"].update(state["task"], completed=done, total=total, description=detail or "")
+        if done >= total:
+            state["bar"].stop()
+    return update
