@@ -160,6 +160,28 @@ def test_command_range_and_dissipation_in_the_loop(ctrl, car, spencer):
     assert np.mean(F[moving] * v[moving] >= 0) > 0.99
 
 
+
+@pytest.mark.parametrize("preset", ["sine-tests-modified-bouc-wen-shear-thinning", "sine-tests-lugre"])
+def test_the_nmpc_plans_on_a_fitted_preset_in_amperes(car, preset):
+    """Fit, then control: the NMPC built on a damper fitted to the measured
+    sine tests (commanded in amperes, 0-1 A; Bouc-Wen with shear thinning, 7
+    states with the car's, and LuGre, 5) plans on that model's own states,
+    keeps to its range and uses it, and the damper stays dissipative. The
+    other tests use Spencer's model alone, so a plan hard-wired to its
+    states or its 0-2.25 V would pass them."""
+    fitted = ms.load_damper(preset)
+    assert fitted.command.unit == "A" and (fitted.command.min, fitted.command.max) == (0.0, 1.0)
+    ctrl = nmpc(car, fitted)
+    assert ctrl.nx == len(ms.QuarterCarModel(car, fitted).dae.state_names)
+    r = closed_loop(car, fitted, nmpc_controller(ctrl), ms.iso8608("C", 20.0, seed=2), duration=1.0)
+    u = r["command"]
+    assert r.metrics["command_range_violations"] == 0 and r.stats["adaptive_periods"] == 0
+    assert u.min() >= 0.0 and u.max() <= 1.0
+    # measured: both reach 0 and 1 A, with over a hundred distinct commands in between
+    assert u.max() - u.min() > 0.9 and len(np.unique(np.round(u, 3))) > 20
+    assert r.metrics["energy_dissipated"] > 0
+    assert r.metrics["positive_work"] < 1e-2 * r.metrics["energy_dissipated"]
+
 def test_ekf_tracks_the_plants_states(ctrl, car, spencer):
     """The NMPC's extended Kalman filter, fed what a car measures from a run of
     another controller, follows that run's states and road height."""
