@@ -1,4 +1,6 @@
-"""The integration kernel: one IDAS/CVODES integrator per DAE, built once, reused.
+"""The two steppers: the adaptive kernel (:class:`Kernel`, one IDAS/CVODES
+integrator per DAE, built once, reused) and the fixed implicit step
+(:func:`fixed_step`, a compiled two-stage SDIRK).
 
 The adaptive integrator of :func:`~mrsuspension.simulate`,
 :func:`~mrsuspension.simulation.hysteresis.loop`, synthetic tests and the closed loop's
