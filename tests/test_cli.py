@@ -329,3 +329,16 @@ def test_progress_is_a_bar_on_a_terminal_a_counter_without_rich_and_one_line_in_
     progress(1, 2)
     progress(2, 2)
     assert re.fullmatch(r"2 points in \d+\.\d s\n", log.getvalue())
+
+
+def test_a_reader_that_goes_away_ends_the_command_quietly():
+    """``mrsuspension presets | head -1``: the pipe closes before the listing
+    ends; the command ends as a Unix tool does on SIGPIPE (141), without a
+    message that says outputs could not be written."""
+    import subprocess
+    import sys
+    p = subprocess.Popen([sys.executable, "-m", "mrsuspension", "presets"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE)
+    p.stdout.close()  # before its first line (Python's start takes longer): its print finds no reader
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=60) == 141 and err == "", err

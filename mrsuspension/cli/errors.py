@@ -6,6 +6,7 @@ into the command's flags."""
 from __future__ import annotations
 
 import contextlib
+import os
 import re
 import sys
 from pathlib import Path
@@ -99,6 +100,12 @@ def failed(cmd: str, exc: Exception, failures: tuple, refusals: tuple) -> int:
             raise exc  # a bug, shown as one: not every ValueError is the user's
         print(f"mrsuspension {cmd}: error: {exc}", file=sys.stderr)
         return 2
+    if isinstance(exc, BrokenPipeError):
+        # the reader of the printout went away (| head): as a Unix tool ends
+        # on SIGPIPE, quietly; stdout is pointed at /dev/null so that Python's
+        # own flush at exit does not complain again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + 13
     if isinstance(exc, OSError):  # writing failed after the checks (disk full, a folder removed...)
         print(f"mrsuspension {cmd}: error: could not write the outputs, none was written: {exc}", file=sys.stderr)
         return 1
