@@ -52,7 +52,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -66,7 +65,7 @@ from .checks import BadInput, BadType, bounded_integer, finite_number, positive_
 from .control.comparison import interval
 from .control.feedback import DEFAULT_PERIOD, MAX_PERIODS, closed_loop, estimate_memory
 from .control.laws import constant, controller, modified_skyhook, no_force, sfm, sfm_thesis
-from .fileio import OutputPathError, check_outputs, json_ready, outputs
+from .fileio import check_folder, json_ready, outputs
 from .simulation.hysteresis import loop
 from .simulation.metrics import settling_time, transient_reference
 from .plotting import figure_bytes
@@ -537,12 +536,12 @@ class ThesisReport:
 
 # -- entry points ----------------------------------------------------------------------
 
-def check_directory(directory, overwrite: bool = False) -> dict[str, Path]:
+def check_directory(directory, overwrite: bool = False, label: str = "directory") -> dict[str, Path]:
     """Check, before any work, that the report can be written into ``directory``.
 
     Creates nothing: a folder that does not exist is made when the report
-    is written (:meth:`ThesisReport.write`); its parent must exist and be
-    writable.
+    is written (:meth:`ThesisReport.write`), in the nearest folder that
+    exists, which must be writable (:func:`~mrsuspension.fileio.check_folder`).
 
     Parameters
     ----------
@@ -551,6 +550,8 @@ def check_directory(directory, overwrite: bool = False) -> dict[str, Path]:
     overwrite : bool
         Whether files named as the report's (:data:`OUTPUT_FILES`) may be
         replaced; other files in the folder are never touched.
+    label : str
+        How messages name the folder (the command line: ``--out``).
 
     Returns
     -------
@@ -563,21 +564,8 @@ def check_directory(directory, overwrite: bool = False) -> dict[str, Path]:
         Not a folder, cannot be created or written, or a report file exists
         and ``overwrite`` is false (``OutputExistsError``).
     """
-    if not isinstance(directory, (str, os.PathLike)) or os.fspath(directory) in ("", b""):
-        raise OutputPathError(f"--out: expected a folder path, got {directory!r}")
-    folder = Path(os.fsdecode(os.fspath(directory)))
-    if folder.exists() and not folder.is_dir():
-        raise OutputPathError(f"--out {folder}: is a file, not a folder")
-    if not folder.exists():
-        parent = folder.parent
-        if os.path.lexists(folder):
-            raise OutputPathError(f"--out {folder}: is a dangling symbolic link, not a folder")
-        if not parent.is_dir():
-            raise OutputPathError(f"--out {folder}: cannot create the folder ({parent} is not an existing folder)")
-        if not os.access(parent, os.W_OK | os.X_OK):
-            raise OutputPathError(f"--out {folder}: cannot create the folder in {parent} (permission denied)")
-        return {name: folder / name for name in OUTPUT_FILES}
-    return check_outputs({name: folder / name for name in OUTPUT_FILES}, overwrite=overwrite)
+    folder = check_folder(directory, label, overwrite, OUTPUT_FILES)
+    return {name: folder / name for name in OUTPUT_FILES}
 
 
 def run(directory=None, *, overwrite: bool = False, duration: float | None = None,

@@ -380,7 +380,7 @@ def test_run_refuses_before_any_work(tmp_path, monkeypatch):
     with pytest.raises(OutputPathError):
         thesis.run(tmp_path / "notes.txt")          # a file, not a folder
     with pytest.raises(OutputPathError):
-        thesis.run(tmp_path / "no" / "such" / "dir")  # its parent is missing
+        thesis.run(tmp_path / "notes.txt" / "dir")    # under a file (missing parents are made, as --report's)
     assert calls == []
 
 

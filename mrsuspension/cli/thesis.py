@@ -46,7 +46,7 @@ def run(args) -> int:
         duration = thesis.check_duration(args.duration)
         thesis.check_switches(**switches)
     if args.out is not None:
-        thesis.check_directory(args.out, args.overwrite)
+        thesis.check_directory(args.out, args.overwrite, "--out")
     report = thesis.reproduce(duration=duration, progress=progress, sensitivity=args.sensitivity, **switches)
     interrupt.check()
     if args.out is not None:
