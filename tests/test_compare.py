@@ -118,7 +118,7 @@ def test_bad_names_are_refused_before_any_run(car, spencer):
     with pytest.raises(ValueError, match="seeds"):
         compare(car, spencer, "bump", seeds=0)
     with pytest.raises(TypeError, match="damper"):
-        compare(car, "spencer1997", "bump")
+        compare(car, 3.0, "bump")  # a damper preset's name is read, as everywhere
     with pytest.raises(ValueError, match="integration"):
         compare(car, spencer, "bump", integration="rk4")
     with pytest.raises(ValueError, match="substeps"):

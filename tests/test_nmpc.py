@@ -242,7 +242,7 @@ def test_bad_input(car, spencer, ctrl):
     with pytest.raises(ValueError, match="horizon"):
         nmpc(car, spencer, horizon=0)
     with pytest.raises(TypeError, match="car must be a QuarterCar"):
-        nmpc("passenger-car", spencer)
+        nmpc(3.0, spencer)  # a vehicle preset's name is read (the test below runs one)
     with pytest.raises(ValueError, match="x must be 7 finite numbers"):
         ctrl.step(np.zeros(4))
     with pytest.raises(ValueError, match="period"):
