@@ -737,18 +737,37 @@ class _NoiseSequence:
         return self.buf[k0 - self.start:k0 - self.start + m].T
 
 
-def _preview(road: Road, t_start: float, period: float, m: int, n: int) -> np.ndarray:
+def _preview(road: Road, t_start: float, period: float, m: int, n: int, stages=None) -> np.ndarray:
     """The road velocity a preview law sees at each of ``m`` samples from
     ``t_start``: ``n x m``, column ``k`` the velocity at ``t_k + j period``,
-    ``j = 0 .. n - 1`` [m/s] (``0 x m`` for a law without preview)."""
+    ``j = 0 .. n - 1`` [m/s] (``0 x m`` for a law without preview).
+
+    With ``stages = (offsets, count)`` (a controller's ``preview_stages``,
+    the nonlinear MPC's), column ``k`` is instead the road's heights [m],
+    then its velocities [m/s], at ``t_k + i period + o`` for ``i = 0 ..
+    count - 1`` and each offset ``o`` [s] in turn (``n = 2 count
+    len(offsets)``)."""
     if n == 0:
         return np.zeros((0, m))
-    if isinstance(road, SumOfSines):
-        _, v = road.sample(t_start, period, m + n - 1)
-    else:
-        _, v = road(t_start + period * np.arange(m + n - 1))
-    v = np.asarray(v, dtype=float).reshape(-1)
-    return v[np.arange(n)[:, None] + np.arange(m)[None, :]]
+
+    def grid(t0, count):
+        if isinstance(road, SumOfSines):
+            z, v = road.sample(t0, period, count)
+        else:
+            z, v = road(t0 + period * np.arange(count))
+        return np.asarray(z, dtype=float).reshape(-1), np.asarray(v, dtype=float).reshape(-1)
+    if stages is None:
+        _, v = grid(t_start, m + n - 1)
+        return v[np.arange(n)[:, None] + np.arange(m)[None, :]]
+    offsets, count = stages
+    if n != 2 * count * len(offsets):
+        raise ValueError(f"a preview of {n} numbers cannot hold {count} x {len(offsets)} heights and velocities")
+    ahead = np.empty((2, count, len(offsets), m))
+    at = np.arange(count)[:, None] + np.arange(m)[None, :]
+    for j, o in enumerate(offsets):
+        z, v = grid(t_start + o, m + count - 1)
+        ahead[0, :, j], ahead[1, :, j] = z[at], v[at]
+    return ahead.reshape(n, m)
 
 
 def _measurements(dae: DAE, controller: Controller, t, x, p, u) -> ca.Function:
@@ -802,6 +821,7 @@ class FixedLoop:
             raise BadInput(f"damper {model.damper.name!r} has implicit algebraic variables: use "
                              f"integration='adaptive'")
         self.dae, self.road, self.controller = dae, road, controller
+        self._stages = getattr(controller, "preview_stages", None)  # a law's own preview layout
         self.period, self.substeps, self.delay, self.lo, self.hi = period, substeps, delay, lo, hi
         t, x, p, u = dae.t, dae.x, dae.p, dae.u
         self.measure = _measurements(dae, controller, t, x, p, u)
@@ -881,7 +901,7 @@ class FixedLoop:
     def init_state(self, t, x, p, u, theta, piece) -> np.ndarray:
         m = self.measure(t, x, p, [u, *self._road_at(t, piece)])
         return np.asarray(self._init(m, theta, t, x, p, self._rest, _preview(self.road, t, self.period, 1,
-                                                                            self.n_preview))).ravel()
+                                                                            self.n_preview, self._stages))).ravel()
 
     def first_signals(self, t, x, p, u, piece):
         sig = np.asarray(self._signals(t, x, p, [u, *self._road_at(t, piece)])).ravel()
@@ -1008,7 +1028,7 @@ class FixedLoop:
         F = self._block(m)
         times = grid[:-1]
         R = self._block_nodes(float(times[0]), m, piece)
-        ahead = _preview(self.road, float(times[0]), self.period, m, self.n_preview)
+        ahead = _preview(self.road, float(times[0]), self.period, m, self.n_preview, self._stages)
         X, out, sig = _call(F, (X0, times, p, theta, eta, R, self._rest, ahead))
         bad = ~np.all(np.isfinite(X), axis=0) | ~(out[2] <= NEWTON_TOLERANCE)
         good = int(np.argmax(bad)) if bad.any() else m
@@ -1081,6 +1101,7 @@ class AdaptiveLoop:
         dae = _energy_dae(model.on_road(page))
         self.road = page if road is None else road  # the exact road, for a preview law
         self.dae, self.controller, self.period, self.delay = dae, controller, period, delay
+        self._stages = getattr(controller, "preview_stages", None)  # a law's own preview layout
         self.kernel = Kernel(dae, rtol=rtol, atol=atol, max_steps=max_steps, max_step=model.car.max_step,
                              options=options or {})
         self.lo, self.hi = lo, hi
@@ -1124,7 +1145,7 @@ class AdaptiveLoop:
         _, init = self._law()
         m = self.measure(t, x, p, [u])
         n = self.controller.system.preview
-        return np.asarray(init(m, theta, t, x, p, _preview(self.road, t, self.period, 1, n))).ravel()
+        return np.asarray(init(m, theta, t, x, p, _preview(self.road, t, self.period, 1, n, self._stages))).ravel()
 
     def _block(self, m: int) -> ca.Function:
         hit = self._built.get(m)
@@ -1157,7 +1178,8 @@ class AdaptiveLoop:
         F = self._block(m)
         times = grid[:-1]
         try:
-            ahead = _preview(self.road, float(times[0]), self.period, m, self.controller.system.preview)
+            ahead = _preview(self.road, float(times[0]), self.period, m, self.controller.system.preview,
+                              self._stages)
             X, out = self.kernel.call(F, (X0, times.reshape(1, -1), p, theta, eta, ahead), float(times[0]))
         except SimulationError:
             if m == 1:
