@@ -151,7 +151,7 @@ class NMPC:
 
     def __init__(self, car, damper, horizon=DEFAULT_HORIZON, period=1e-3, *, substeps=1, weights=None,
                  force_weight=DEFAULT_FORCE_WEIGHT, parallel_damping=None, solver=None, regularisation=None,
-                 native_code=True):
+                 native_code=True, preview=False):
         check_car_and_damper(car, damper)
         spec = damper.command
         if not spec.identified or spec.kind == "none" or not spec.max > spec.min:
@@ -178,12 +178,20 @@ class NMPC:
         elif solver not in SOLVER_PREFERENCE or solver not in avail:
             raise BadInput(f"solver must be one of the CasADi QP plugins that load here "
                            f"({', '.join(avail) or 'none'}), got {solver!r}")
+        if not isinstance(preview, (bool, np.bool_)):
+            raise BadType(f"preview must be True (the road ahead known at the prediction's stages) or False "
+                          f"(the road ahead taken as flat), got {type(preview).__name__}")
         if parallel_damping is not None:
             car = replace(car, parallel_damping=bool(parallel_damping))
         self.car, self.damper = car, damper
+        self.preview = bool(preview)
         self.horizon, self.period, self.substeps, self.solver = N, T, ns, solver
         self.command_min, self.command_max = float(spec.min), float(spec.max)
         self.regularisation = rho
+        h = T / ns
+        within = np.ravel([[(j + SDIRK_GAMMA) * h, (j + 1) * h] for j in range(ns)])
+        self._within = tuple(within.tolist())
+        self.stage_offsets = (T * np.arange(N)[:, None] + within[None, :]).ravel()
         self.model = QuarterCarModel(car, damper)
         self.design = lqr(car, weights, force_weight)
         self._terminal = discretize(self.design, T).P
@@ -204,8 +212,10 @@ class NMPC:
         ode, out = dae.eliminate_algebraic(dae.ode), dae.eliminate_algebraic(dae.output)
         self.nx = nx = dae.x.numel()
         self.state_names = tuple(dae.state_names)
-        x, u, zr = ca.SX.sym("x", nx), ca.SX.sym("u"), ca.SX.sym("z_r")
-        inputs = {"command": u, "road_displacement": zr, "road_velocity": ca.SX(0)}
+        x, u, zr, vr = ca.SX.sym("x", nx), ca.SX.sym("u"), ca.SX.sym("z_r"), ca.SX.sym("v_r")
+        # without preview the road's velocity is the constant 0 in the graph, as it was before the
+        # preview existed, so the flat NMPC's compiled arithmetic (and every command) stays the same
+        inputs = {"command": u, "road_displacement": zr, "road_velocity": vr if self.preview else ca.SX(0)}
         uvec = ca.vertcat(*[inputs[n] for n in dae.input_names])
 
         def closed(e):
@@ -235,77 +245,91 @@ class NMPC:
                        x[iz_w] - zr - self.rest["tyre_deflection"], x[iv_w])
         L = np.linalg.cholesky(0.5 * (self._terminal + self._terminal.T)).T  # L' L = P
         rN = ca.mtimes(ca.DM(L), q)
-        self._f = ca.Function("nmpc_rate", [x, u, zr], [f])
-        self._y = ca.Function("nmpc_residual", [x, u, zr], [y])
-        self._force = ca.Function("nmpc_force", [x, u, zr], [force])
+        self._f = ca.Function("nmpc_rate", [x, u, zr, vr], [f])
+        self._y = ca.Function("nmpc_residual", [x, u, zr, vr], [y])
+        self._force = ca.Function("nmpc_force", [x, u, zr, vr], [force])
         self._terminal_residual = ca.Function("nmpc_terminal", [x, zr], [rN, ca.jacobian(rN, x)])
-        self._q = ca.Function("nmpc_q", [x, zr], [q])
         h = self.period / self.substeps
         gh = SDIRK_GAMMA * h
         Y, c = ca.SX.sym("Y", nx), ca.SX.sym("c", nx)
         G = Y - c - gh * ca.substitute(f, x, Y)
-        residual = ca.Function("nmpc_stage_residual", [Y, c, u, zr], [G])
+        residual = ca.Function("nmpc_stage_residual", [Y, c, u, zr, vr], [G])
         self._stage = ca.rootfinder("nmpc_stage", "fast_newton", residual, dict(NEWTON_OPTIONS))
-        self._stage_error = ca.Function("nmpc_stage_error", [Y, c, u, zr], [ca.norm_inf(G / (1 + ca.fabs(Y)))])
+        self._stage_error = ca.Function("nmpc_stage_error", [Y, c, u, zr, vr],
+                                        [ca.norm_inf(G / (1 + ca.fabs(Y)))])
         # exact derivative of one SDIRK step at its converged stages (the implicit function theorem):
         # (I - gh f_x(Y)) dY = dc + gh f_u(Y) du
         Y1, Y2 = ca.SX.sym("Y1", nx), ca.SX.sym("Y2", nx)
+        R1, R2 = ca.SX.sym("R1", 2), ca.SX.sym("R2", 2)  # the road's height and velocity at each stage
         Sx, Su = ca.SX.sym("Sx", nx, nx), ca.SX.sym("Su", nx)
         wgt = (1.0 - SDIRK_GAMMA) / SDIRK_GAMMA
         fx, fu, I = ca.jacobian(f, x), ca.jacobian(f, u), ca.SX.eye(nx)
         yx, yu = ca.jacobian(y, x), ca.jacobian(y, u)
 
-        def at(e, Yv):
-            return ca.substitute(e, x, Yv)
-        M1 = I - gh * at(fx, Y1)
+        def at(e, Yv, Rv):
+            return ca.substitute(e, ca.vertcat(x, zr, vr), ca.vertcat(Yv, Rv))
+        M1 = I - gh * at(fx, Y1, R1)
         D1x = ca.solve(M1, Sx)
-        D1u = ca.solve(M1, Su + gh * at(fu, Y1))
-        M2 = I - gh * at(fx, Y2)
+        D1u = ca.solve(M1, Su + gh * at(fu, Y1, R1))
+        M2 = I - gh * at(fx, Y2, R2)
         D2x = ca.solve(M2, (1 - wgt) * Sx + wgt * D1x)
-        D2u = ca.solve(M2, (1 - wgt) * Su + wgt * D1u + gh * at(fu, Y2))
+        D2u = ca.solve(M2, (1 - wgt) * Su + wgt * D1u + gh * at(fu, Y2, R2))
         b1, b2 = math.sqrt(h * (1.0 - SDIRK_GAMMA)), math.sqrt(h * SDIRK_GAMMA)
-        r = ca.vertcat(b1 * at(y, Y1), b2 * at(y, Y2))
-        Jx = ca.vertcat(b1 * ca.mtimes(at(yx, Y1), D1x), b2 * ca.mtimes(at(yx, Y2), D2x))
-        Ju = ca.vertcat(b1 * (ca.mtimes(at(yx, Y1), D1u) + at(yu, Y1)),
-                        b2 * (ca.mtimes(at(yx, Y2), D2u) + at(yu, Y2)))
-        self._substep_sens = ca.Function("nmpc_substep_sensitivity", [Y1, Y2, u, zr, Sx, Su],
+        r = ca.vertcat(b1 * at(y, Y1, R1), b2 * at(y, Y2, R2))
+        Jx = ca.vertcat(b1 * ca.mtimes(at(yx, Y1, R1), D1x), b2 * ca.mtimes(at(yx, Y2, R2), D2x))
+        Ju = ca.vertcat(b1 * (ca.mtimes(at(yx, Y1, R1), D1u) + at(yu, Y1, R1)),
+                        b2 * (ca.mtimes(at(yx, Y2, R2), D2u) + at(yu, Y2, R2)))
+        self._substep_sens = ca.Function("nmpc_substep_sensitivity", [Y1, Y2, u, R1, R2, Sx, Su],
                                          [D2x, D2u, r, Jx, Ju])
         self._h, self._gh, self._wgt = h, gh, wgt
 
     def _interval(self) -> ca.Function:
-        """One shooting interval: ``(x, u, z_r) -> (x_end, A, B, r, Jx, Ju, worst)``.
+        """One shooting interval: ``(x, u, R) -> (x_end, A, B, r, Jx, Ju, worst)``.
 
-        ``A = dx_end/dx``, ``B = dx_end/du``; ``r`` the cost residuals at the
+        ``R`` is ``2 x 2 substeps``: the road's height [m] and velocity
+        [m/s] at each stage, in time order (:attr:`stage_offsets`; a flat
+        road is its height with velocity 0 in every column). ``A =
+        dx_end/dx``, ``B = dx_end/du``; ``r`` the cost residuals at the
         stages (``||r||^2`` is the interval's cost) and ``Jx, Ju`` their
         derivatives; ``worst`` the largest scaled Newton residual left."""
         nx = self.nx
-        x, u, zr = ca.MX.sym("x", nx), ca.MX.sym("u"), ca.MX.sym("z_r")
+        x, u, R = ca.MX.sym("x", nx), ca.MX.sym("u"), ca.MX.sym("R", 2, 2 * self.substeps)
         xf, Sx, Su = x, ca.MX.eye(nx), ca.MX.zeros(nx)
         rs, Jxs, Jus, worst = [], [], [], ca.MX(0)
         wgt = self._wgt
-        for _ in range(self.substeps):
-            Y1 = self._stage(xf, xf, u, zr)
+        for j in range(self.substeps):
+            (z1, v1), (z2, v2) = (R[0, 2 * j], R[1, 2 * j]), (R[0, 2 * j + 1], R[1, 2 * j + 1])
+            Y1 = self._stage(xf, xf, u, z1, v1)
             c2 = xf + wgt * (Y1 - xf)
-            Y2 = self._stage(c2 + (Y1 - xf), c2, u, zr)
-            worst = ca.fmax(worst, ca.fmax(self._stage_error(Y1, xf, u, zr), self._stage_error(Y2, c2, u, zr)))
-            Sx_n, Su_n, r, Jx, Ju = self._substep_sens(Y1, Y2, u, zr, Sx, Su)
+            Y2 = self._stage(c2 + (Y1 - xf), c2, u, z2, v2)
+            worst = ca.fmax(worst, ca.fmax(self._stage_error(Y1, xf, u, z1, v1),
+                                           self._stage_error(Y2, c2, u, z2, v2)))
+            Sx_n, Su_n, r, Jx, Ju = self._substep_sens(Y1, Y2, u, R[:, 2 * j], R[:, 2 * j + 1], Sx, Su)
             rs.append(r)
             Jxs.append(Jx)
             Jus.append(Ju)
             xf, Sx, Su = Y2, Sx_n, Su_n
-        return ca.Function("nmpc_interval", [x, u, zr],
+        return ca.Function("nmpc_interval", [x, u, R],
                            [xf, Sx, Su, ca.vertcat(*rs), ca.vertcat(*Jxs), ca.vertcat(*Jus), worst])
+
+    def _flat(self, z_r, stages: int):
+        """The road matrix of a flat road at height ``z_r`` over ``stages`` stages."""
+        return ca.repmat(ca.vertcat(z_r, 0), 1, stages)
 
     # -- the real-time iteration ----------------------------------------------------------
 
     def _build_rti(self, compile_native: bool):
         N, nx = self.horizon, self.nx
+        nst = 2 * self.substeps * N
         interval = self._interval().map(N)
-        x0, zr = ca.MX.sym("x0", nx), ca.MX.sym("z_r")
+        x0 = ca.MX.sym("x0", nx)
+        # the road input: its height now (flat ahead), or the heights then the velocities at every stage
+        zr = ca.MX.sym("road", 2 * nst) if self.preview else ca.MX.sym("z_r")
+        Z = ca.reshape(zr, nst, 2).T if self.preview else self._flat(zr, nst)
         Xn = ca.MX.sym("X", nx, N)  # the guessed nodes 1 .. N
         U = ca.MX.sym("U", 1, N)    # the guessed commands
         starts = ca.horzcat(x0, Xn[:, :N - 1])
-        xe, A, B, r, Jx, Ju, worst = interval(starts, U, ca.repmat(zr, 1, N))
+        xe, A, B, r, Jx, Ju, worst = interval(starts, U, Z)
         nr = r.shape[0]
         defect = xe - Xn
         # condensing: dx_k = G_k du + s_k (dx_0 = 0: the first interval starts at the measured state)
@@ -320,7 +344,7 @@ class NMPC:
             sk = ca.mtimes(Ak, sk) + defect[:, k]
             Gs.append(ca.horzcat(Gk, ca.MX(nx, N - k - 1)))
             ss.append(sk)
-        rN, JN = self._terminal_residual(Xn[:, N - 1], zr)
+        rN, JN = self._terminal_residual(Xn[:, N - 1], Z[0, nst - 1])
         Jrows.append(ca.mtimes(JN, Gk))
         rrows.append(rN + ca.mtimes(JN, sk))
         J, rv = ca.vertcat(*Jrows), ca.vertcat(*rrows)
@@ -330,9 +354,10 @@ class NMPC:
         Hn = sigma * H + self.regularisation * ca.MX.eye(N)
         Gstack, sstack = ca.vertcat(*Gs), ca.vertcat(*ss)
         cost = ca.sumsqr(rv)
+        road = "road" if self.preview else "z_r"
         prep = ca.Function("nmpc_rti_prepare", [x0, zr, Xn, U],
                            [Hn, sigma * gvec, Gstack, sstack, cost, ca.mmax(worst), xe],
-                           ["x0", "z_r", "X", "U"], ["H", "g", "G", "s", "cost", "worst", "x_end"])
+                           ["x0", road, "X", "U"], ["H", "g", "G", "s", "cost", "worst", "x_end"])
         self._prepare_mx = prep
         self._prepare = native(prep) if compile_native else prep
         self.native = self._prepare.is_a("External")
@@ -363,14 +388,18 @@ class NMPC:
         fallback = ca.vertcat(ca.MX.ones(N) * lo, ca.repmat(x0, N, 1))
         shifted = ca.if_else(ok, shifted, fallback)
         Unew = ca.if_else(ok, Unew, ca.repmat(Ug[0], N, 1))
-        f_next = self._force(ca.if_else(ok, Xnew[:, 0], x0), Unew[0], zr)
+        # the road at the next sample: the end of the first interval
+        f_next = self._force(ca.if_else(ok, Xnew[:, 0], x0), Unew[0], Z[0, nst // N - 1], Z[1, nst // N - 1])
         self._rti = ca.Function("nmpc_rti", [x0, zr, s], [Unew[0], shifted, Unew, f_next, cost_, worst_, ok],
-                                ["x0", "z_r", "s"], ["command", "s_next", "plan", "force", "cost", "worst", "ok"])
-        # one interval with the applied command: the damper's internal states at the next sample, for a
-        # plan that does not read them from the model (observer 'predicted')
-        xp, up = ca.MX.sym("x", nx), ca.MX.sym("u")
-        pred = ca.Function("nmpc_predict", [xp, up, zr], [self._interval()(xp, up, zr)[0]])
-        self._predict = native(pred) if compile_native else pred
+                                ["x0", road, "s"], ["command", "s_next", "plan", "force", "cost", "worst", "ok"])
+        self._predict = None
+        if not self.preview:
+            # one interval with the applied command: the damper's internal states at the next sample, for
+            # a plan that does not read them from the model (observer 'predicted')
+            xp, up = ca.MX.sym("x", nx), ca.MX.sym("u")
+            pred = ca.Function("nmpc_predict", [xp, up, zr],
+                               [self._interval()(xp, up, self._flat(zr, 2 * self.substeps))[0]])
+            self._predict = native(pred) if compile_native else pred
         self._car_mask = np.array([1.0 if n in ("z_b", "v_b", "z_w", "v_w") else 0.0 for n in self.state_names])
         x_init = ca.MX.sym("x", nx)
         self._init = ca.Function("nmpc_init", [x_init],
@@ -385,14 +414,54 @@ class NMPC:
         """Forget the previous solution (the next :meth:`step` starts cold)."""
         self._last = None
 
-    def _check_state(self, x, z_r):
+    def road_ahead(self, road, t) -> np.ndarray:
+        """The road ahead as a preview NMPC reads it (an ideal preview sensor).
+
+        Parameters
+        ----------
+        road : Road
+            Any road of :mod:`mrsuspension.roads`.
+        t : float
+            The sample's time [s].
+
+        Returns
+        -------
+        ndarray, shape (2, 2 substeps horizon)
+            The road's height [m] (row 0) and velocity [m/s] (row 1) at the
+            prediction's stages, ``t +`` :attr:`stage_offsets`: the ``ahead``
+            of :meth:`step`, :meth:`solve` and :meth:`plan_cost`.
+        """
+        from ..roads import Road
+        if not isinstance(road, Road):
+            raise BadType(f"road must be a road of mrsuspension.roads (ms.iso8608(...), ms.bump()...), "
+                          f"got {type(road).__name__}")
+        t = finite_number("t", t, "s")
+        z, v = road(t + self.stage_offsets)
+        return np.vstack([np.asarray(z, dtype=float).ravel(), np.asarray(v, dtype=float).ravel()])
+
+    def _check_state(self, x, z_r, ahead=None):
+        """``(x, the RTI's road input, the road at the stages as 2 x stages)``."""
         x = np.asarray(x, dtype=float).ravel()
         if x.shape != (self.nx,) or not np.all(np.isfinite(x)):
             raise BadInput(f"x must be {self.nx} finite numbers, the model's states "
                            f"{', '.join(self.state_names)} [SI], got shape {np.shape(x)}")
-        return x, finite_number("z_r", z_r, "m")
+        n = self.stage_offsets.size
+        if not self.preview:
+            if ahead is not None:
+                raise BadInput("ahead: this NMPC takes the road ahead as flat; build it with "
+                               "nmpc(..., preview=True) to give it the road ahead")
+            z = finite_number("z_r", z_r, "m")
+            return x, z, np.vstack([np.full(n, z), np.zeros(n)])
+        if ahead is None:
+            raise BadInput(f"ahead is required by a preview NMPC: the road's heights [m] and velocities [m/s] "
+                           f"at its {n} stages, shape (2, {n}) (NMPC.road_ahead(road, t) gives them)")
+        R = np.asarray(ahead, dtype=float)
+        if R.shape != (2, n) or not np.all(np.isfinite(R)):
+            raise BadInput(f"ahead must be the road's heights [m] and velocities [m/s] at the NMPC's {n} stages, "
+                           f"finite numbers of shape (2, {n}), got shape {R.shape}")
+        return x, R.ravel(), R
 
-    def step(self, x, z_r=0.0):
+    def step(self, x, z_r=0.0, ahead=None):
         """One real-time iteration at the state ``x``: the command to apply.
 
         Parameters
@@ -402,7 +471,13 @@ class NMPC:
             velocities [m/s] from the static equilibrium, the damper's
             internal states).
         z_r : float
-            Road height under the tyre now [m].
+            Road height under the tyre now [m], taken as the road ahead by
+            an NMPC without preview (a preview NMPC does not read it: its
+            first stage is after the sample).
+        ahead : array_like, shape (2, 2 substeps horizon), optional
+            For a preview NMPC, and only for it: the road's heights [m] and
+            velocities [m/s] at the prediction's stages
+            (:meth:`road_ahead`).
 
         Returns
         -------
@@ -419,14 +494,15 @@ class NMPC:
         Raises
         ------
         ValueError
-            ``x`` not ``nx`` finite numbers, or ``z_r`` not finite.
+            ``x`` not ``nx`` finite numbers, ``z_r`` not finite, or
+            ``ahead`` missing, misshapen or given to an NMPC without preview.
         MPCError
             No finite command at all.
         """
-        x, z_r = self._check_state(x, z_r)
+        x, road, _ = self._check_state(x, z_r, ahead)
         s = self.initial_memory(x) if self._last is None else self._last
         t0 = time.perf_counter()
-        u, s_next, plan, force, cost, worst, ok = self._rti(x, z_r, s)
+        u, s_next, plan, force, cost, worst, ok = self._rti(x, road, s)
         dt = time.perf_counter() - t0
         plan = np.asarray(plan).ravel()
         if not np.all(np.isfinite(plan)):
@@ -445,44 +521,48 @@ class NMPC:
         gh, wgt = self._gh, self._wgt
         h = self._h
         b1, b2 = math.sqrt(h * (1.0 - SDIRK_GAMMA)), math.sqrt(h * SDIRK_GAMMA)
-        x0, zr = ca.SX.sym("x0", nx), ca.SX.sym("z_r")
+        nst = 2 * ns * N
+        x0, R = ca.SX.sym("x0", nx), ca.SX.sym("R", 2, nst)
         U = ca.SX.sym("U", N)
-        Y = ca.SX.sym("Y", nx, 2 * ns * N)  # stage values; the last of each interval is its end node
+        Y = ca.SX.sym("Y", nx, nst)  # stage values; the last of each interval is its end node
         f, yf = self._f, self._y
         cons, cost = [], 0
         xk = x0
         for k in range(N):
             for j in range(ns):
-                Y1, Y2 = Y[:, 2 * (k * ns + j)], Y[:, 2 * (k * ns + j) + 1]
-                cons.append(Y1 - xk - gh * f(Y1, U[k], zr))
+                i = 2 * (k * ns + j)
+                Y1, Y2 = Y[:, i], Y[:, i + 1]
+                r1, r2 = (R[0, i], R[1, i]), (R[0, i + 1], R[1, i + 1])
+                cons.append(Y1 - xk - gh * f(Y1, U[k], *r1))
                 c2 = xk + wgt * (Y1 - xk)
-                cons.append(Y2 - c2 - gh * f(Y2, U[k], zr))
-                cost += ca.sumsqr(b1 * yf(Y1, U[k], zr)) + ca.sumsqr(b2 * yf(Y2, U[k], zr))
+                cons.append(Y2 - c2 - gh * f(Y2, U[k], *r2))
+                cost += ca.sumsqr(b1 * yf(Y1, U[k], *r1)) + ca.sumsqr(b2 * yf(Y2, U[k], *r2))
                 xk = Y2
-        rN, _ = self._terminal_residual(xk, zr)
+        rN, _ = self._terminal_residual(xk, R[0, nst - 1])
         cost += ca.sumsqr(rN)
         w = ca.vertcat(U, ca.vec(Y))
-        nlp = {"x": w, "p": ca.vertcat(x0, zr), "f": cost, "g": ca.vertcat(*cons)}
+        nlp = {"x": w, "p": ca.vertcat(x0, ca.vec(R)), "f": cost, "g": ca.vertcat(*cons)}
         self._nlp = ca.nlpsol("nmpc_ipopt", "ipopt", nlp, dict(_IPOPT))
         # a forward simulation of the guess, to start Ipopt on the model's trajectory
         Ug = ca.MX.sym("U", N)
-        x0m, zrm = ca.MX.sym("x0", nx), ca.MX.sym("z_r")
+        x0m, Rm = ca.MX.sym("x0", nx), ca.MX.sym("R", 2, nst)
         xs, stages = x0m, []
         for k in range(N):
-            for _ in range(ns):
-                Y1 = self._stage(xs, xs, Ug[k], zrm)
+            for j in range(ns):
+                i = 2 * (k * ns + j)
+                Y1 = self._stage(xs, xs, Ug[k], Rm[0, i], Rm[1, i])
                 c2 = xs + wgt * (Y1 - xs)
-                Y2 = self._stage(c2 + (Y1 - xs), c2, Ug[k], zrm)
+                Y2 = self._stage(c2 + (Y1 - xs), c2, Ug[k], Rm[0, i + 1], Rm[1, i + 1])
                 stages += [Y1, Y2]
                 xs = Y2
-        self._simulate = ca.Function("nmpc_simulate", [x0m, zrm, Ug], [ca.horzcat(*stages)])
+        self._simulate = ca.Function("nmpc_simulate", [x0m, Rm, Ug], [ca.horzcat(*stages)])
 
-    def solve(self, x, z_r=0.0, guess=None):
+    def solve(self, x, z_r=0.0, guess=None, ahead=None):
         """The same horizon problem solved to convergence with Ipopt (for checking).
 
         Parameters
         ----------
-        x, z_r
+        x, z_r, ahead
             As for :meth:`step`.
         guess : array_like, shape (horizon,), optional
             Starting commands (default: the lowest command).
@@ -499,7 +579,7 @@ class NMPC:
         MPCError
             Ipopt did not converge.
         """
-        x, z_r = self._check_state(x, z_r)
+        x, _, R = self._check_state(x, z_r, ahead)
         if self._nlp is None:
             self._build_nlp()
         N = self.horizon
@@ -507,13 +587,13 @@ class NMPC:
                                                                         self.command_min, self.command_max)
         if U0.shape != (N,):
             raise BadInput(f"guess must be {N} commands, got shape {np.shape(guess)}")
-        Y0 = np.asarray(self._simulate(x, z_r, U0))
+        Y0 = np.asarray(self._simulate(x, R, U0))
         w0 = np.r_[U0, Y0.ravel(order="F")]
         nY = Y0.size
         lbx = np.r_[np.full(N, self.command_min), np.full(nY, -np.inf)]
         ubx = np.r_[np.full(N, self.command_max), np.full(nY, np.inf)]
         t0 = time.perf_counter()
-        sol = self._nlp(x0=w0, p=np.r_[x, z_r], lbx=lbx, ubx=ubx, lbg=0, ubg=0)
+        sol = self._nlp(x0=w0, p=np.r_[x, R.ravel(order="F")], lbx=lbx, ubx=ubx, lbg=0, ubg=0)
         dt = time.perf_counter() - t0
         st = self._nlp.stats()
         if not st.get("success", False):
@@ -522,12 +602,12 @@ class NMPC:
         return plan, {"cost": float(sol["f"]), "status": st.get("return_status"),
                       "iterations": st.get("iter_count"), "solve_time": dt}
 
-    def plan_cost(self, x, z_r, plan) -> float:
+    def plan_cost(self, x, z_r, plan, ahead=None) -> float:
         """The horizon cost of a command sequence, by simulating the model (no linearisation).
 
         Parameters
         ----------
-        x, z_r
+        x, z_r, ahead
             As for :meth:`step`.
         plan : array_like, shape (horizon,)
             Commands [the damper's unit].
@@ -537,28 +617,29 @@ class NMPC:
         float
             The cost the QP and Ipopt minimise (the unit of the LQR cost times s).
         """
-        x, z_r = self._check_state(x, z_r)
+        x, _, R = self._check_state(x, z_r, ahead)
         if self._nlp is None:
             self._build_nlp()
         U = np.asarray(plan, dtype=float).ravel()
         if U.shape != (self.horizon,) or not np.all(np.isfinite(U)):
             raise BadInput(f"plan must be {self.horizon} finite commands, got shape {np.shape(plan)}")
-        Y = np.asarray(self._simulate(x, z_r, U))
+        Y = np.asarray(self._simulate(x, R, U))
         b1, b2 = math.sqrt(self._h * (1.0 - SDIRK_GAMMA)), math.sqrt(self._h * SDIRK_GAMMA)
         J = 0.0
         ns = self.substeps
         for k in range(self.horizon):
             for j in range(ns):
-                J += float(ca.sumsqr(b1 * self._y(Y[:, 2 * (k * ns + j)], U[k], z_r)))
-                J += float(ca.sumsqr(b2 * self._y(Y[:, 2 * (k * ns + j) + 1], U[k], z_r)))
-        rN, _ = self._terminal_residual(Y[:, -1], z_r)
+                i = 2 * (k * ns + j)
+                J += float(ca.sumsqr(b1 * self._y(Y[:, i], U[k], R[0, i], R[1, i])))
+                J += float(ca.sumsqr(b2 * self._y(Y[:, i + 1], U[k], R[0, i + 1], R[1, i + 1])))
+        rN, _ = self._terminal_residual(Y[:, -1], R[0, -1])
         return J + float(ca.sumsqr(rN))
 
 
 def nmpc(car: QuarterCar, damper: Damper, horizon: int = DEFAULT_HORIZON, period: float = 1e-3, *,
          substeps: int = 1, weights: dict | None = None, force_weight: float = DEFAULT_FORCE_WEIGHT,
          parallel_damping: bool | None = None, solver: str | None = None,
-         regularisation: float | None = None) -> NMPC:
+         regularisation: float | None = None, preview: bool = False) -> NMPC:
     """Nonlinear semi-active MPC of ``car`` with ``damper`` (see :class:`NMPC` and the module notes).
 
     Parameters
@@ -581,6 +662,12 @@ def nmpc(car: QuarterCar, damper: Damper, horizon: int = DEFAULT_HORIZON, period
         :data:`~mrsuspension.control.mpc.SOLVER_PREFERENCE` that loads).
     regularisation : float, optional
         Added to the normalised Hessian's diagonal (default 1e-8).
+    preview : bool
+        False (default): the road ahead is taken as flat, at its height
+        now. True: the prediction reads the road's height and velocity at
+        each of its stages over the horizon (an ideal preview, given to
+        :meth:`NMPC.step` as ``ahead``, and by the closed loop to
+        ``nmpc-preview``).
 
     Returns
     -------
@@ -600,7 +687,7 @@ def nmpc(car: QuarterCar, damper: Damper, horizon: int = DEFAULT_HORIZON, period
     car = as_vehicle(car, "car")
     damper = as_damper(damper, "damper")
     return NMPC(car, damper, horizon, period, substeps=substeps, weights=weights, force_weight=force_weight,
-                parallel_damping=parallel_damping, solver=solver, regularisation=regularisation)
+                parallel_damping=parallel_damping, solver=solver, regularisation=regularisation, preview=preview)
 
 
 # -- in the closed loop ----------------------------------------------------------------
@@ -658,7 +745,7 @@ def _ekf(ctrl: NMPC, needs: tuple[str, ...]) -> ca.Function:
     lift = np.array([1.0 if n in ("z_b", "z_w") else 0.0 for n in ctrl.state_names])
     interval = ctrl._interval()
     Xi, Pm, up, m = ca.MX.sym("xi", nx + 1), ca.MX.sym("P", nx + 1, nx + 1), ca.MX.sym("u"), ca.MX.sym("m", len(needs))
-    x_pred, A, *_ = interval(Xi[:nx], up, Xi[nx])
+    x_pred, A, *_ = interval(Xi[:nx], up, ctrl._flat(Xi[nx], 2 * ctrl.substeps))
     Aa = ca.blockcat([[A, ca.DM(lift) - ca.mtimes(A, ca.DM(lift))], [ca.DM.zeros(1, nx), ca.DM.ones(1, 1)]])
     xi_pred = ca.vertcat(x_pred, Xi[nx])
     P_pred = ca.mtimes([Aa, Pm, Aa.T]) + Q
@@ -674,15 +761,18 @@ def _ekf(ctrl: NMPC, needs: tuple[str, ...]) -> ca.Function:
 
 @dataclass(frozen=True)
 class NMPCController(Controller):
-    """The NMPC as a controller of the closed loop (named ``'nmpc'``, ``'nmpc-predicted'``, ``'nmpc-ekf'``).
+    """The NMPC as a controller of the closed loop (named ``'nmpc'``, ``'nmpc-predicted'``, ``'nmpc-ekf'``,
+    ``'nmpc-preview'``).
 
     The loop hands a controller's function the plant's states as its extra
     inputs (:meth:`~mrsuspension.control.laws.Controller.function`); with
     ``observer='model'`` the NMPC's plan starts from the model's states read
     there (an idealised observer, see the module notes) and the road height
-    from the tyre deflection. Its memory is the shifted warm start (and the
-    observer's state). Run it with the car and damper it was built for: the
-    loop checks the state's size and the command range.
+    from the tyre deflection. A preview NMPC is handed the road's height and
+    velocity at its stages by the loop (:attr:`preview_stages`). Its memory
+    is the shifted warm start (and the observer's state). Run it with the car
+    and damper it was built for: the loop checks the state's size and the
+    command range.
     """
 
     nmpc: NMPC = field(default=None, repr=False, compare=False)
@@ -690,7 +780,17 @@ class NMPCController(Controller):
 
     @property
     def name(self) -> str:
-        return "nmpc" if self.observer == "model" else f"nmpc-{self.observer}"
+        base = "nmpc" if self.observer == "model" else f"nmpc-{self.observer}"
+        return base + "-preview" if self.nmpc is not None and self.nmpc.preview else base
+
+    @property
+    def preview_stages(self):
+        """What the closed loop hands a preview NMPC: ``(offsets, count)``,
+        the road's heights then its velocities at ``t_k + i T + o`` for ``i <
+        count`` intervals and each stage offset ``o`` [s] within a period;
+        ``None`` without preview."""
+        ctrl = self.nmpc
+        return (ctrl._within, ctrl.horizon) if ctrl is not None and ctrl.preview else None
 
     def function(self, ctx, extra=()):
         ctrl = self.nmpc
@@ -708,6 +808,10 @@ class NMPCController(Controller):
             raise BadInput(f"the NMPC was built for a model of {ctrl.nx} states ({', '.join(ctrl.state_names)}), "
                            f"the loop's has {extra[1].numel() - len(ENERGY_STATES)}: run it with the car and "
                            f"damper it was built for")
+        if ctrl.preview:
+            n = 2 * ctrl.stage_offsets.size
+            if ctx.preview is None or ctx.preview.numel() != n:
+                raise BadInput(f"{self.name} reads the road ahead ({n} numbers), which this loop does not pass")
         needs = self.needs
         m = ca.MX.sym("m", len(needs))
         s = ca.MX.sym("s", self.n_state)
@@ -731,7 +835,7 @@ class NMPCController(Controller):
                 # the car's states from the plant, the damper's from the last sample's one-step prediction
                 car = ca.DM(ctrl._car_mask)
                 x = car * x_plant + (1 - car) * s[n0:]
-        u, s_next, _, force, _, _, _ = ctrl._rti(x, z_r, mem)
+        u, s_next, _, force, _, _, _ = ctrl._rti(x, ctx.preview if ctrl.preview else z_r, mem)
         if self.observer == "predicted":
             s_next = ca.vertcat(s_next, ctrl._predict(x, u, z_r))
         elif self.observer == "ekf":
@@ -769,6 +873,10 @@ def nmpc_controller(ctrl: NMPC, observer: str = "model") -> NMPCController:
         the body's acceleration and velocity, the wheel's velocity),
         started at the run's rest state.
 
+    An NMPC built with ``preview=True`` (named ``'nmpc-preview'``) takes
+    observer ``'model'`` only; the loop hands it the road's height and
+    velocity at its stages (an ideal preview).
+
     ``desired_force`` in the loop's results is the damper force the model
     predicts at the next sample under the planned command.
     """
@@ -776,10 +884,18 @@ def nmpc_controller(ctrl: NMPC, observer: str = "model") -> NMPCController:
         raise BadType(f"nmpc_controller takes the NMPC of nmpc(car, damper), got {type(ctrl).__name__}")
     if observer not in OBSERVERS:
         raise BadInput(f"observer must be one of {', '.join(map(repr, OBSERVERS))}, got {observer!r}"[:200])
+    if ctrl.preview and observer != "model":
+        # the filter and the one-step prediction run on the flat road's model (the filter estimates the
+        # road height as a random walk); a preview of the road is not wired into either
+        raise BadInput(f"observer must be 'model' for an NMPC with preview (nmpc-preview), got {observer!r}; "
+                       f"build the NMPC without preview for observer {observer!r}")
     nx = ctrl.nx
     extra = {"model": 0, "predicted": nx, "ekf": nx + 2 + (nx + 1) ** 2}[observer]
     needs = tuple(EKF_MEASUREMENTS) if observer == "ekf" else ("tyre_deflection",)
-    system = SystemLaw("nmpc", (), needs, _unused_law, n_state=ctrl.n_state + extra, symbolic="MX",
-                       description=f"nonlinear MPC on the damper model, horizon {ctrl.horizon}")
+    preview = 2 * ctrl.stage_offsets.size if ctrl.preview else 0
+    system = SystemLaw("nmpc-preview" if ctrl.preview else "nmpc", (), needs, _unused_law,
+                       n_state=ctrl.n_state + extra, symbolic="MX", preview=preview,
+                       description=f"nonlinear MPC on the damper model, horizon {ctrl.horizon}"
+                                   + (", road preview" if ctrl.preview else ""))
     layer = DamperLaw("command", (), (), 0, _unused_law, description="the NMPC's command")
     return NMPCController(system, layer, (), nmpc=ctrl, observer=observer)

@@ -24,8 +24,9 @@ DEFAULT_CONTROLLERS = ("passive", "mr-constant", "active-lqr", "skyhook+sfm", "m
                        "modified-skyhook+inverse", "mpc+sfm")
 
 
-#: The nonlinear MPC's names and their observers (control.nmpc.nmpc_controller).
-NMPC_NAMES = {"nmpc": "model", "nmpc-predicted": "predicted", "nmpc-ekf": "ekf"}
+#: The nonlinear MPC's names and their observers (control.nmpc.nmpc_controller); a name ending in
+#: ``-preview`` is the NMPC with the road ahead known (control.nmpc.nmpc(..., preview=True)).
+NMPC_NAMES = {"nmpc": "model", "nmpc-predicted": "predicted", "nmpc-ekf": "ekf", "nmpc-preview": "model"}
 
 
 def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: float = 0.0,
@@ -75,7 +76,8 @@ def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: floa
     if name in NMPC_NAMES:
         # its output is the damper's command: no damper controller is paired with it
         from .nmpc import nmpc, nmpc_controller
-        return nmpc_controller(nmpc(car, damper, period=period), NMPC_NAMES[name]), damper
+        return nmpc_controller(nmpc(car, damper, period=period, preview=name.endswith("-preview")),
+                               NMPC_NAMES[name]), damper
     system, sep, layer = name.partition("+")
     systems = [*SYSTEM_LAWS, "lqr", "mpc", "mpc-preview", "mpc-control"]
     if not sep or system not in systems or layer not in DAMPER_LAWS or layer == "active":
@@ -107,7 +109,8 @@ def controller_names() -> list[tuple[str, str]]:
            ("active-lqr", "ideal active actuator with the LQR law (reads the tyre deflection)"),
            ("nmpc", "nonlinear MPC on the damper model, the command planned directly (reads the model's states)"),
            ("nmpc-predicted", "the same, the damper's internal states from its own prediction (no estimator)"),
-           ("nmpc-ekf", "the same from an extended Kalman filter on what a car measures")]
+           ("nmpc-ekf", "the same from an extended Kalman filter on what a car measures"),
+           ("nmpc-preview", "nmpc with an ideal preview of the road's height and velocity over its horizon")]
     systems = {**{k: f"{k} (system law)" for k in sl}, "lqr": "LQR clipped to the dissipative set",
                "mpc": "the CasADi semi-active MPC (dense QP, daqp)",
                "mpc-preview": "the CasADi MPC with an ideal preview of the road velocity over its horizon",
