@@ -10,6 +10,7 @@ Ipopt on the stage equations for the converged plan.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,6 +26,9 @@ from mrsuspension.simulation.stepper import fixed_step
 from mrsuspension.roads import SumOfSines
 
 F_MAX = 1600.0  # N, the linear MPC's default and the frictionless Bingham's top force
+#: nmpc's commands over 1 s of ms.iso8608("C", 20.0, seed=1) on the default car and damper, recorded
+#: before the road preview was added (compiled with the system's C compiler, x86-64, -O2)
+FLAT_COMMANDS = Path(__file__).parent / "data" / "nmpc_commands_iso_c_seed1_1s.npy"
 
 
 @pytest.fixture(scope="module")
@@ -42,6 +46,11 @@ def ctrl(car, spencer):
     return nmpc(car, spencer)
 
 
+@pytest.fixture(scope="module")
+def ahead_ctrl(car, spencer):
+    return nmpc(car, spencer, preview=True)
+
+
 def _linear_damper():
     """Bingham without friction at zero command and no dashpot: ``F = fc_b u sign(v)``,
     so the car is the linear MPC's, with the force set by the command."""
@@ -56,28 +65,38 @@ def _states(ctrl, n, seed):
     return x
 
 
-def test_prediction_is_the_loops_step_and_its_derivative(ctrl, car, spencer):
-    """The shooting interval is integrate.fixed_step on the same DAE; its
+@pytest.mark.parametrize("preview", [False, True])
+def test_prediction_is_the_loops_step_and_its_derivative(ctrl, ahead_ctrl, car, spencer, preview):
+    """The shooting interval is integrate.fixed_step on the same DAE, with the
+    road held (flat) or its height and velocity at each stage (preview); its
     sensitivities match central differences."""
+    c = ahead_ctrl if preview else ctrl
     dae = ms.QuarterCarModel(car, spencer).dae
-    ref = fixed_step(dae, ctrl.period, 1)
+    ref = fixed_step(dae, c.period, 1)
     p = np.asarray(dae.parameter_vector(None), dtype=float)
-    interval = ctrl._interval()
-    for k, x in enumerate(_states(ctrl, 6, seed=3)):
+    interval = c._interval()
+    for k, x in enumerate(_states(c, 6, seed=3)):
         u, zr = 0.4 * k % 2.25, 0.003 * k
-        U = np.tile(np.array([[u], [zr], [0.0]]), (1, 2))
+        # the stages' road: a flat NMPC ignores a road velocity, so it is given none
+        R = np.array([[zr, zr + 0.002], [0.3 - 0.1 * k, 0.25]]) if preview else np.array([[zr, zr], [0.0, 0.0]])
+        U = np.vstack([[u, u], R])  # rows: the DAE's inputs command, road_displacement, road_velocity
         x_ref = np.asarray(ref(x, p, 0.0, U)[0]).ravel()
-        x_end, A, B, *_ = (np.asarray(v) for v in interval(x, u, zr))
+        x_end, A, B, *_ = (np.asarray(v) for v in interval(x, u, R))
         scale = np.maximum(np.abs(x_ref), 1e-6)
         assert np.max(np.abs(x_end.ravel() - x_ref) / scale) < 1e-10
         h = 1e-7
-        fd_B = (np.asarray(interval(x, u + h, zr)[0]) - np.asarray(interval(x, u - h, zr)[0])).ravel() / (2 * h)
+        fd_B = (np.asarray(interval(x, u + h, R)[0]) - np.asarray(interval(x, u - h, R)[0])).ravel() / (2 * h)
         np.testing.assert_allclose(B.ravel(), fd_B, rtol=1e-4, atol=1e-6 * np.abs(fd_B).max())
         for j in (1, 3):  # the velocities: the damper's fast states react most
-            e = np.zeros(ctrl.nx)
+            e = np.zeros(c.nx)
             e[j] = 1e-6
-            fd = (np.asarray(interval(x + e, u, zr)[0]) - np.asarray(interval(x - e, u, zr)[0])).ravel() / 2e-6
+            fd = (np.asarray(interval(x + e, u, R)[0]) - np.asarray(interval(x - e, u, R)[0])).ravel() / 2e-6
             np.testing.assert_allclose(A[:, j], fd, rtol=1e-4, atol=1e-6 * np.abs(fd).max())
+    if preview:  # the road's velocity reaches the prediction (through the tyre's damping)
+        x = c.x_rest
+        R = np.array([[0.0, 0.0], [0.0, 0.0]])
+        moved = np.asarray(interval(x, 0.0, R + [[0, 0], [0.5, 0.5]])[0]) - np.asarray(interval(x, 0.0, R)[0])
+        assert abs(moved[c.state_names.index("v_w")]) > 1e-4
 
 
 def test_plan_on_a_linear_damper_equals_the_linear_mpc(car):
@@ -118,17 +137,21 @@ def test_plan_on_a_linear_damper_equals_the_linear_mpc(car):
     assert errors[1] < errors[0] / 10, errors
 
 
-def test_rti_tracks_the_converged_nmpc_on_a_smooth_road(ctrl, car, spencer):
+@pytest.mark.parametrize("preview", [False, True])
+def test_rti_tracks_the_converged_nmpc_on_a_smooth_road(ctrl, ahead_ctrl, car, spencer, preview):
+    c = ahead_ctrl if preview else ctrl
     road = SumOfSines((0.02, 0.01), (2 * math.pi * 1.2, 2 * math.pi * 3.1), (0.0, 1.0))
-    r = closed_loop(car, spencer, nmpc_controller(ctrl), road, duration=1.0)
+    r = closed_loop(car, spencer, nmpc_controller(c), road, duration=1.0)
     assert r.stats["adaptive_periods"] == 0
-    names = ctrl.state_names
-    # the RTI's own plans along the run (the standalone step is the loop's node: same commands)
-    ctrl.reset()
+    names = c.state_names
+    # the RTI's own plans along the run (the standalone step is the loop's node: same commands; with
+    # preview, from the road ahead evaluated here, so the loop handed it the same road at the same times)
+    c.reset()
     plans = []
+    ahead = [c.road_ahead(road, r.t[k]) if preview else None for k in range(1000)]
     for k in range(1000):
         x = np.array([r.states[n][k] for n in names])
-        u, info = ctrl.step(x, r["road_displacement"][k])
+        u, info = c.step(x, r["road_displacement"][k], ahead=ahead[k])
         plans.append(info["plan"])
         assert abs(u - r["command"][k]) < 1e-5
     close, gaps = 0, []
@@ -136,18 +159,22 @@ def test_rti_tracks_the_converged_nmpc_on_a_smooth_road(ctrl, car, spencer):
     for k in checked:
         x = np.array([r.states[n][k] for n in names])
         zr = r["road_displacement"][k]
-        best, info = ctrl.solve(x, zr)
-        gaps.append(ctrl.plan_cost(x, zr, plans[k]) / info["cost"] - 1.0)
+        best, info = c.solve(x, zr, ahead=ahead[k])
+        gaps.append(c.plan_cost(x, zr, plans[k], ahead=ahead[k]) / info["cost"] - 1.0)
         close += abs(best[0] - r["command"][k]) <= 0.02 * 2.25
-    # measured: the RTI's plan within 2.8 % of the optimal cost at every checked sample, its
-    # command within 2 % of the range at 16 of 20 (it lags where the optimum leaves a bound)
+    # measured without preview: the RTI's plan within 2.8 % of the optimal cost at every checked
+    # sample, its command within 2 % of the range at 16 of 20 (it lags where the optimum leaves a
+    # bound); with preview: within 0.11 % of the optimal cost, its command within 2 % at 19 of 20
+    # (a road known ahead is a smaller change between samples than a road that jumps from flat)
     assert min(gaps) > -1e-6, gaps  # Ipopt's optimum is no worse than the RTI's plan
     assert max(gaps) < 0.05, gaps
     assert close >= 0.7 * len(checked), close
 
 
-def test_command_range_and_dissipation_in_the_loop(ctrl, car, spencer):
-    r = closed_loop(car, spencer, nmpc_controller(ctrl), ms.iso8608("C", 20.0, seed=2), duration=1.0)
+@pytest.mark.parametrize("preview", [False, True])
+def test_command_range_and_dissipation_in_the_loop(ctrl, ahead_ctrl, car, spencer, preview):
+    c = ahead_ctrl if preview else ctrl
+    r = closed_loop(car, spencer, nmpc_controller(c), ms.iso8608("C", 20.0, seed=2), duration=1.0)
     u = r["command"]
     assert r.metrics["command_range_violations"] == 0
     assert np.all(u >= 0.0) and np.all(u <= 2.25)
@@ -159,6 +186,77 @@ def test_command_range_and_dissipation_in_the_loop(ctrl, car, spencer):
     F, v = r["mr_force"], r["suspension_velocity"]
     moving = np.abs(v) > 0.02  # away from the reversals, where the hysteresis lags
     assert np.mean(F[moving] * v[moving] >= 0) > 0.99
+
+
+def test_flat_nmpc_commands_are_unchanged(ctrl, car, spencer):
+    """nmpc (no preview) gives, to the last bit, the commands it gave before the preview existed."""
+    ref = np.load(FLAT_COMMANDS)
+    r = closed_loop(car, spencer, nmpc_controller(ctrl), ms.iso8608("C", 20.0, seed=1), duration=1.0)
+    u = np.asarray(r["command"])
+    assert u.shape == ref.shape
+    moved = np.nonzero(u != ref)[0]
+    assert moved.size == 0, (moved[:5], (u - ref)[moved[:5]])
+
+
+def test_preview_prediction_is_the_plants_road(ctrl, ahead_ctrl, car, spencer):
+    """With the road ahead, the plan's next-sample damper force is the plant's wherever the plan did
+    not move (the same step on the same road, at the same times); without, the held road misses."""
+    road = ms.iso8608("C", 20.0, seed=4)
+    err = {}
+    for c in (ctrl, ahead_ctrl):
+        r = closed_loop(car, spencer, nmpc_controller(c), road, duration=0.5)
+        err[c.preview] = np.abs(np.asarray(r["desired_force"])[:-1] - np.asarray(r["mr_force"])[1:])
+    # measured (seed 1, 1.5 s): median 4e-13 N with preview, 0.95 N without (forces of 1-2 kN)
+    assert np.median(err[True]) < 1e-8, np.median(err[True])
+    assert np.median(err[False]) > 1e-2, np.median(err[False])
+
+
+def test_preview_plans_for_a_bump_before_it_arrives(ctrl, ahead_ctrl, car, spencer):
+    """A bump at 0.3 s: the preview plan is nmpc's until the horizon reaches the bump and departs from
+    it within a horizon before the bump; over the bump, a lower ride cost and no worse comfort."""
+    road = ms.bump(0.05, 0.1, start=0.3)  # 5 cm over 2 m at 20 m/s
+    N, T = ahead_ctrl.horizon, ahead_ctrl.period
+    x = ahead_ctrl.x_rest.copy()
+    x[ahead_ctrl.state_names.index("v_b")] = -0.2  # the body moving down as the bump comes
+    plans = {}
+    for label, t in (("beyond", 0.3 - N * T - 0.01), ("within", 0.3 - 0.01)):
+        ahead_ctrl.reset()
+        plans[label] = ahead_ctrl.step(x, ahead=ahead_ctrl.road_ahead(road, t))[1]["plan"]
+    ctrl.reset()
+    flat = ctrl.step(x, 0.0)[1]["plan"]
+    # measured: equal to 1e-12 V beyond the horizon; within it, 0.5 V then 0.05-1 V against 2.25 V
+    # then 1.3-0.9 V: the preview softens the damper before the bump pushes the wheel up
+    np.testing.assert_allclose(plans["beyond"], flat, rtol=0, atol=1e-9)
+    assert np.max(np.abs(plans["within"] - flat)) > 0.5 * 2.25, plans["within"]
+    assert plans["within"][0] < flat[0] - 1.0
+    runs = {c.preview: closed_loop(car, spencer, nmpc_controller(c), road, duration=1.5) for c in (ctrl, ahead_ctrl)}
+    u0, u1 = (np.asarray(runs[p]["command"]) for p in (False, True))
+    k0 = 300  # the bump's first sample
+    # in the loop the car is at rest until the bump, and both stay at the lowest command: the same
+    # commands to the last bit until the horizon's last stage (t + N T) reaches the bump (measured: the
+    # first difference at sample 281, of 1e-10 V: at rest the optimum stays on the bound)
+    assert np.array_equal(u0[:k0 - N], u1[:k0 - N])
+    for r in runs.values():
+        assert r.metrics["command_range_violations"] == 0 and r.stats["adaptive_periods"] == 0
+        assert np.all((r["command"] >= 0.0) & (r["command"] <= 2.25))
+    # the ride cost the NMPC minimises (weighted body acceleration, travel, tyre deflection and
+    # force), from the plant's signals over the run
+    d = ahead_ctrl.design
+    w, rest = d.weights, ahead_ctrl.rest
+
+    def ride_cost(r):
+        y = (w["body_acceleration"] * (r["body_acceleration"] - rest["body_acceleration"]) ** 2
+             + w["suspension_deflection"] * (r["suspension_deflection"] - rest["suspension_deflection"]) ** 2
+             + w["tyre_deflection"] * (r.states["z_w"] - r["road_displacement"] - rest["tyre_deflection"]) ** 2
+             + d.force_weight * (r["mr_force"] - rest["mr_force"]) ** 2)
+        return float(np.sum(y[:-1]) * ahead_ctrl.period)
+    m0, m1 = runs[False].metrics, runs[True].metrics
+    # measured: ride cost -4.8 %, Wk-weighted acceleration -1.9 %, dynamic tyre load -5.0 %, peak
+    # travel -0.1 %; RMS travel +4.6 % (the cost weighs the tyre deflection 25 times the travel)
+    assert ride_cost(runs[True]) < 0.98 * ride_cost(runs[False])
+    assert m1["body_acceleration_wk_rms"] < m0["body_acceleration_wk_rms"]
+    assert m1["suspension_travel_peak"] <= 1.005 * m0["suspension_travel_peak"]
+    assert m1["tyre_load_rms_ratio"] < m0["tyre_load_rms_ratio"]
 
 
 def test_ekf_tracks_the_plants_states(ctrl, car, spencer):
@@ -214,13 +312,25 @@ def test_compare_runs_nmpc(car, spencer):
     assert isinstance(c, NMPCController) and c.name == "nmpc" and d is spencer
 
 
+def test_compare_runs_nmpc_preview(car, spencer):
+    from mrsuspension.control.registry import controller_names
+    assert "nmpc-preview" in dict(controller_names())
+    c, d = controller_by_name("nmpc-preview", car, spencer)
+    assert isinstance(c, NMPCController) and c.name == "nmpc-preview" and c.nmpc.preview and d is spencer
+    table = compare(car, spencer, "iso-C", duration=0.3, seeds=1, controllers=["nmpc-preview"])
+    run, = [r for r in table.runs if r.controller == "nmpc-preview"]
+    assert run.error is None, run.error
+    assert run.metrics["command_range_violations"] == 0
+    assert "nmpc-preview" in table.table()
+
+
 def test_bad_input(car, spencer, ctrl):
     with pytest.raises(ValueError, match="command range"):
         nmpc(car, ms.load_damper("thesis-bingham"))
     with pytest.raises(ValueError, match="horizon"):
         nmpc(car, spencer, horizon=0)
     with pytest.raises(TypeError, match="car must be a QuarterCar"):
-        nmpc("passenger-car", spencer)
+        nmpc(42, spencer)  # a preset's name is read, a number is refused
     with pytest.raises(ValueError, match="x must be 7 finite numbers"):
         ctrl.step(np.zeros(4))
     with pytest.raises(ValueError, match="period"):
@@ -231,3 +341,21 @@ def test_bad_input(car, spencer, ctrl):
         nmpc_controller(mpc(car))
     with pytest.raises(ValueError, match="observer"):
         nmpc_controller(ctrl, "estimated")
+
+
+def test_bad_preview_input(car, spencer, ctrl, ahead_ctrl):
+    n = 2 * ahead_ctrl.horizon  # two stages per interval
+    with pytest.raises(TypeError, match="preview must be True"):
+        nmpc(car, spencer, preview="yes")
+    with pytest.raises(ValueError, match="ahead is required"):
+        ahead_ctrl.step(ahead_ctrl.x_rest)
+    with pytest.raises(ValueError, match=rf"ahead must be .* shape \(2, {n}\)"):
+        ahead_ctrl.step(ahead_ctrl.x_rest, ahead=np.zeros((2, n - 1)))
+    with pytest.raises(ValueError, match="ahead must be"):
+        ahead_ctrl.solve(ahead_ctrl.x_rest, ahead=np.full((2, n), np.nan))
+    with pytest.raises(ValueError, match="takes the road ahead as flat"):
+        ctrl.step(ctrl.x_rest, ahead=np.zeros((2, n)))
+    with pytest.raises(ValueError, match="observer must be 'model'"):
+        nmpc_controller(ahead_ctrl, "ekf")
+    with pytest.raises(TypeError, match="road must be a road"):
+        ahead_ctrl.road_ahead("iso-C", 0.0)
