@@ -4,7 +4,11 @@
 Usage: ``python benchmarks/mpc.py`` (both), ``python benchmarks/mpc.py --nmpc`` (the
 nonlinear MPC's timings only), ``python benchmarks/mpc.py --pays`` (the nonlinear MPC against
 ``mpc+sfm``, ``lqr+sfm`` and ``skyhook+sfm`` in ``compare`` over five seeds of the default
-scenario, with ``nmpc-predicted`` and ``nmpc-ekf`` beside it; about two minutes).
+scenario, with ``nmpc-predicted`` and ``nmpc-ekf`` beside it; about two minutes),
+``python benchmarks/mpc.py --nmpc-preview`` (``nmpc-preview``, the nonlinear MPC with the road
+ahead known over its horizon, against ``nmpc``, ``mpc-preview+sfm`` and ``mpc+sfm`` in ``compare``
+over three seeds of 5 s of the default scenario, and the per-step times of the preview and flat
+real-time iterations along one run; about two minutes).
 
 Both controllers solve the same problem (same discrete model, horizon, cost
 and semi-active bounds) at the same states: a sequence of relative states
@@ -216,10 +220,64 @@ def pays(seeds: int = 5) -> None:
               f"(run, build included)")
 
 
+def preview_pays(seeds: int = 3, duration: float = 5.0) -> None:
+    """The nonlinear MPC with the road ahead against the one without and the linear MPC with and without."""
+    from mrsuspension.control.comparison import compare
+    from mrsuspension.control.feedback import closed_loop as run_loop
+    from mrsuspension.control.nmpc import nmpc, nmpc_controller
+    from mrsuspension.control.registry import controller_by_name
+    car, damper = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
+    names = ["nmpc-preview", "nmpc", "mpc-preview+sfm", "mpc+sfm"]
+    t0 = time.perf_counter()
+    table = compare(car, damper, "iso-C", duration=duration, seeds=seeds, controllers=names)
+    print(f"\ncompare, ISO C at 20 m/s, {duration:g} s, seeds 0-{seeds - 1}: {time.perf_counter() - t0:.0f} s")
+    print(table.table())
+    road = table.roads()[0]
+    for m in ("body_acceleration_wk_rms", "suspension_travel_rms", "tyre_load_rms_ratio"):
+        for other in names[1:]:
+            d, hw, n = table.difference("nmpc-preview", other, road, m)
+            base = table.stat(other, road, m).mean
+            print(f"  nmpc-preview - {other:16s} {m:26s} {d:+.4g} +- {hw:.2g} ({100 * d / base:+.2f} %, "
+                  f"{n} seeds)")
+    samples = round(duration / PERIOD)
+    for name in names:
+        runs = [r for r in table.runs if r.controller == name and r.error is None]
+        print(f"  {name:16s} wall per sample {1e3 * np.mean([r.wall_time for r in runs]) / samples:.3f} ms "
+              f"(run, build included)")
+    # per step, after each loop's graph is built: the loop (plant step included) and the RTI alone
+    road = ms.iso8608("C", 20.0, seed=1)
+    steps = 2000
+    for name in names:
+        c = controller_by_name(name, car, damper)[0]
+        run_loop(car, damper, c, road, duration=0.05)
+        t0 = time.perf_counter()
+        res = run_loop(car, damper, c, road, duration=steps * PERIOD)
+        per = (time.perf_counter() - t0) / steps
+        line = f"  {name:16s} closed loop per sample {fmt(per)}"
+        if name.startswith("nmpc"):
+            ctrl = c.nmpc
+            xs = np.array([res.states[n][:steps] for n in ctrl.state_names]).T
+            zs = np.asarray(res["road_displacement"][:steps])
+            ctrl.reset()
+            t_rti, t_road = [], []
+            for k in range(steps):
+                ta = time.perf_counter()
+                ahead = ctrl.road_ahead(road, k * PERIOD) if ctrl.preview else None
+                t_road.append(time.perf_counter() - ta)
+                t_rti.append(ctrl.step(xs[k], zs[k], ahead=ahead)[1]["solve_time"])
+            line += (f"; RTI step median {fmt(np.median(t_rti))}, p90 {fmt(np.percentile(t_rti, 90))}"
+                     + (f" (the road ahead evaluated in Python beside it: median {fmt(np.median(t_road))})"
+                        if ctrl.preview else ""))
+        print(line)
+
+
 def main() -> int:
     print(machine())
     if "--pays" in sys.argv:
         pays()
+        return 0
+    if "--nmpc-preview" in sys.argv:
+        preview_pays()
         return 0
     if "--nmpc" in sys.argv:
         verdicts = nmpc_timings()

@@ -11,8 +11,11 @@ damper's identified range. No force is planned and no damper controller
 period ``T``; each interval is integrated by the step the closed loop uses
 (:func:`~mrsuspension.simulation.stepper.fixed_step`: ``substeps`` steps of
 Alexander's two-stage L-stable SDIRK method, its stages solved by Newton's
-method to convergence), with the command held and the road held at its
-present height (no preview: the road ahead is taken as flat).
+method to convergence), with the command held. Without preview the road is
+held at its present height with no velocity (the road ahead taken as flat);
+with ``preview=True`` (``nmpc-preview``) every stage reads the road's height
+and velocity at its own time over the horizon, as an ideal preview sensor or
+a road map would give them (see **Road preview**).
 
 **Cost.** The LQR's ride cost (:func:`~mrsuspension.control.linear.lqr`):
 ``integral of y' W y + r F^2 dt`` with ``y = (body_acceleration,
@@ -65,6 +68,31 @@ walk) from the measured damper force and deflection, body acceleration and
 velocity and wheel velocity (:data:`EKF_MEASUREMENTS`); over the same five
 seeds it loses 0.3 % of Wk-weighted acceleration against the model's states
 and nothing measurable on travel and tyre load.
+
+**Road preview.** The closed loop hands ``nmpc-preview`` the road at the
+stage times ``t_k + i T + (j + gamma) h`` and ``t_k + i T + (j + 1) h``
+(:attr:`NMPCController.preview_stages`), the times its own step reads the
+road; :meth:`NMPC.road_ahead` gives the same outside the loop. Its
+prediction of the next sample is then the plant's to rounding (the
+predicted damper force, median 4e-13 N off on ISO C, against 0.95 N with the
+road held), and its real-time iteration comes closer to Ipopt's optimum
+(within 0.11 % of the optimal cost on a smooth road, against 2.8 %). What
+it pays, measured (``benchmarks/mpc.py --nmpc-preview``; three seeds of 5 s
+of ISO C at 20 m/s, load 9 on 2 cores): against ``nmpc``, dynamic tyre load
+-5.6 +- 2.4 %, Wk-weighted acceleration +0.3 +- 0.9 % and suspension travel
++0.5 +- 2.2 % (tied); against ``mpc-preview+sfm``, -5.3 +- 13 % Wk, -14 +-
+31 % travel, -6.5 +- 7 % tyre load. The gain is small because 20 samples
+see 20 ms ahead (0.4 m of road at 20 m/s) against the body's 0.8 s period,
+and it goes to the tyre because the cost weighs the tyre deflection 25 times
+the travel. On single bumps (1-5 cm over 0.03-0.5 s, from rest) the preview
+lowers the ride cost the plan minimises, measured from the plant's signals,
+on 9 of 15 at N = 20 (by up to 28 %; within 0.01 % on one; higher by
+0.8-1.7 % on the 0.2 s bumps and the 0.5 s bumps of 3-5 cm) and on all 15
+at N = 50; its RMS travel is 4-13 %
+higher on the 0.1-0.2 s bumps. From rest a bump ahead does not move the
+plan off the lowest command (the soft damper is already the best for a
+wheel pushed up under a still body); from a moving body it does, within the
+horizon before the bump.
 
 **Measured** (``benchmarks/mpc.py``; the default car and damper, N = 20 at
 1 ms, a 2-core machine shared with other work, load 4.6-7.1): the RTI step
