@@ -88,11 +88,10 @@ the travel. On single bumps (1-5 cm over 0.03-0.5 s, from rest) the preview
 lowers the ride cost the plan minimises, measured from the plant's signals,
 on 9 of 15 at N = 20 (by up to 28 %; within 0.01 % on one; higher by
 0.8-1.7 % on the 0.2 s bumps and the 0.5 s bumps of 3-5 cm) and on all 15
-at N = 50; its RMS travel is 4-13 %
-higher on the 0.1-0.2 s bumps. From rest a bump ahead does not move the
-plan off the lowest command (the soft damper is already the best for a
-wheel pushed up under a still body); from a moving body it does, within the
-horizon before the bump.
+at N = 50; its RMS travel is 4-13 % higher on the 0.1-0.2 s bumps. From
+rest a bump ahead does not move the plan off the lowest command (the soft
+damper is already the best for a wheel pushed up under a still body); from
+a moving body it does, within the horizon before the bump.
 
 **Measured** (``benchmarks/mpc.py``; the default car and damper, N = 20 at
 1 ms, a 2-core machine shared with other work, load 4.6-7.1): the RTI step
@@ -175,6 +174,12 @@ class NMPC:
     native : bool
         Whether the integration, linearisation and condensing run as
         compiled machine code.
+    preview : bool
+        Whether the prediction reads the road ahead (else: flat at its
+        height now).
+    stage_offsets : ndarray, shape (2 substeps horizon,)
+        Times after the sample [s] of the prediction's stages, where a
+        preview NMPC reads the road (:meth:`road_ahead`).
     """
 
     def __init__(self, car, damper, horizon=DEFAULT_HORIZON, period=1e-3, *, substeps=1, weights=None,
