@@ -82,8 +82,15 @@ terminal cost.
 
 from __future__ import annotations
 
+import atexit
+import hashlib
 import math
+import os
+import shlex
+import shutil
+import tempfile
 import time
+import warnings
 from dataclasses import dataclass
 
 import casadi as ca
@@ -94,6 +101,7 @@ import scipy.linalg
 import scipy.optimize
 
 from ..checks import BadInput, BadType, MRSuspensionError, finite_number, positive_integer, positive_number, refuse_memory
+from ..native import native_available
 from ..vehicle import QuarterCar
 from .linear import LQRDesign, lqr
 
@@ -708,11 +716,21 @@ def mpc_law(controller: SemiActiveMPC, *, preview: bool = False):
     semi-active bound). With ``preview=True`` the loop hands it the road
     velocity at this sample and the next ``horizon - 1`` (an ideal preview
     sensor), as :meth:`SemiActiveMPC.step`'s ``road_preview``; without, the
-    road ahead is taken as flat (zero velocity). Its warm start (the shifted
-    previous solution, clipped into the new bounds, as :meth:`SemiActiveMPC.step`
-    does) is the law's memory, so the QP solve is a node of the loop's graph.
-    The closed loop's period must be the MPC's. The tyre deflection is read
-    from the model (as for LQR).
+    road ahead is taken as flat (zero velocity). The QP solve is a node of
+    the loop's graph, and the law's memory is the last plan (the forces of
+    the horizon [kN]). The closed loop's period must be the MPC's. The tyre
+    deflection is read from the model (as for LQR).
+
+    Where a C compiler is available (:func:`~mrsuspension.native.native_available`)
+    the node is the QP solved in C by a primal active-set method
+    (:func:`box_qp_source`, the solver of the exported controller, started
+    from the unconstrained minimiser), so the loop's blocks compile whole to
+    machine code. Elsewhere it is the MPC's own conic solver (daqp), warm
+    started from the last plan shifted and clipped into the new bounds (as
+    :meth:`SemiActiveMPC.step` is), in CasADi's interpreter. The QP is
+    strictly convex, so both find its one solution: the C's to rounding
+    (optimality residual below 1e-15 kN), daqp's to its tolerance (measured:
+    up to 5e-7 kN, 0.5 mN of the first force, on the thesis car).
 
     Returns
     -------
@@ -720,14 +738,15 @@ def mpc_law(controller: SemiActiveMPC, *, preview: bool = False):
         Named ``'mpc'``; compose it with a damper controller
         (``controller(mpc_law(m), sfm())``).
     """
-    import casadi as ca
-
     from .laws import SystemLaw
     if not isinstance(controller, SemiActiveMPC):
         raise BadType(f"mpc_law takes the CasADi MPC of mpc(...), got {type(controller).__name__}")
     N = controller.horizon
     order = ("suspension_deflection", "body_velocity", "tyre_deflection", "wheel_velocity")
     f_max = controller.force_max / FORCE_SCALE
+    node = _qp_node(controller)
+    sym = ca.MX if node is None else ca.SX
+    Gq, Gw = ca.DM(controller._Gq), ca.DM(controller._Gw)
 
     def law(m, p, ctx, s):
         if abs(ctx.period - controller.period) > 1e-12 * controller.period:
@@ -739,13 +758,191 @@ def mpc_law(controller: SemiActiveMPC, *, preview: bool = False):
             lo, hi = -f_max, f_max
         else:
             lo, hi = ca.if_else(v >= 0, 0, -f_max), ca.if_else(v >= 0, f_max, 0)
-        guess = ca.fmin(ca.fmax(ca.vertcat(s[1:], s[N - 1]), lo), hi)
-        w = ctx.preview if preview else ca.MX.zeros(N)
-        x = controller._fun(ca.vertcat(q, w, lo, hi, guess))
+        w = ctx.preview if preview else sym.zeros(N)
+        if node is None:
+            guess = ca.fmin(ca.fmax(ca.vertcat(s[1:], s[N - 1]), lo), hi)
+            x = controller._fun(ca.vertcat(q, w, lo, hi, guess))
+        else:
+            g = ca.mtimes(Gq, q) + (ca.mtimes(Gw, w) if preview else 0)
+            x = node(g, ca.vertcat(lo, hi))
         return x[0] * FORCE_SCALE, x
     return SystemLaw("mpc-preview" if preview else "mpc", (), (*order, "suspension_velocity"), law, n_state=N,
-                     init=lambda m, p, ctx: ca.MX.zeros(N), symbolic="MX", preview=N if preview else 0,
+                     init=lambda m, p, ctx: sym.zeros(N), symbolic="MX" if node is None else "SX",
+                     preview=N if preview else 0,
                      description=f"semi-active MPC, horizon {N}" + (", road preview" if preview else ""))
+
+
+def box_qp_source(H: np.ndarray) -> str:
+    """C of the dense box QP ``min 0.5 x' H x + g' x, lo <= x <= hi``, as the
+    body of a CasADi ``Function.jit`` with inputs ``g`` (N) and ``b``
+    (``lo, hi``) and output ``x`` (N).
+
+    First the unconstrained minimiser ``-H^-1 g`` (by the constant Cholesky
+    factor of ``H``): where it lies in the box it is the answer (about half
+    the samples of ``mpc+sfm`` on ISO C). Otherwise a primal active-set
+    method, the one of the exported MPC (:mod:`~mrsuspension.control.export`),
+    starts from it clipped into the box (the clipped variables its working
+    set: after the suspension velocity changes sign, the last plan shifted
+    puts every force on the bound 0, and freeing them one per iteration took
+    3.9 iterations a sample on average against 0.6 from here). Each iteration holds
+    the working set's variables on their bounds and minimises over the
+    others by a Cholesky solve of the free block; a step that leaves the box
+    stops at the first bound it meets, which joins the set; otherwise the held
+    variable whose gradient points furthest into the box is freed, and when
+    none does, ``x`` is the minimiser. ``H`` must be positive definite, so the
+    minimiser is unique. Where the method does not finish in ``4 N + 20``
+    iterations (or a pivot is not positive) every ``x`` is NaN, which the
+    closed loop treats as a failed period.
+
+    Parameters
+    ----------
+    H : ndarray, shape (N, N)
+        The Hessian (symmetric positive definite; the MPC's is normalised so
+        that its largest diagonal is 1).
+
+    Returns
+    -------
+    str
+    """
+    H = np.asarray(H, dtype=float)
+    N = H.shape[0]
+    L = np.linalg.cholesky(H)
+
+    def table(a):
+        return ", ".join(repr(float(v)) for v in a.reshape(-1))
+    # every loop bound a literal: the compiler unrolls and vectorises the short ones
+    return f"""{{
+  static const casadi_real H[{N * N}] = {{{table(H)}}};
+  static const casadi_real LH[{N * N}] = {{{table(L)}}};
+  casadi_real L[{N * N}], y[{N}], r[{N}], lo = b[0], hi = b[1];
+  int held[{N}], f[{N}], it, a, c, k, nf, done = 0;
+  /* the unconstrained minimiser -H^-1 g by the constant factor: where it
+     is inside the box, it is the answer */
+  for (a = 0; a < {N}; ++a) {{
+    casadi_real sum = -g[a];
+    for (k = 0; k < a; ++k) sum -= LH[a * {N} + k] * y[k];
+    y[a] = sum / LH[a * {N} + a];
+  }}
+  for (a = {N} - 1; a >= 0; --a) {{
+    casadi_real sum = y[a];
+    for (k = a + 1; k < {N}; ++k) sum -= LH[k * {N} + a] * y[k];
+    y[a] = sum / LH[a * {N} + a];
+    if (y[a] < lo || y[a] > hi) done = -1;
+  }}
+  if (!done) {{ for (k = 0; k < {N}; ++k) x[k] = y[k]; done = 1; }}
+  else done = 0;
+  if (!done) for (k = 0; k < {N}; ++k) {{
+    x[k] = y[k];
+    if (x[k] <= lo) {{ x[k] = lo; held[k] = -1; }}
+    else if (x[k] >= hi) {{ x[k] = hi; held[k] = 1; }}
+    else held[k] = 0;
+  }}
+  for (it = 1; it <= {4 * N + 20} && !done; ++it) {{
+    casadi_real alpha = 1.0, worst = 1e-12;
+    int block = -1, side = 0, freed = -1, pivot = 1;
+    nf = 0;
+    for (k = 0; k < {N}; ++k) if (!held[k]) f[nf++] = k;
+    for (a = 0; a < nf; ++a) {{
+      r[a] = -g[f[a]];
+      for (k = 0; k < {N}; ++k) if (held[k]) r[a] -= H[f[a] * {N} + k] * x[k];
+    }}
+    if (nf == {N}) for (k = 0; k < {N * N}; ++k) L[k] = LH[k];
+    else for (a = 0; a < nf && pivot; ++a) {{
+      for (c = 0; c <= a; ++c) {{
+        casadi_real sum = H[f[a] * {N} + f[c]];
+        for (k = 0; k < c; ++k) sum -= L[a * {N} + k] * L[c * {N} + k];
+        if (a == c) {{
+          if (!(sum > 0.0)) {{ pivot = 0; break; }}
+          L[a * {N} + a] = sqrt(sum);
+        }} else {{
+          L[a * {N} + c] = sum / L[c * {N} + c];
+        }}
+      }}
+    }}
+    if (!pivot) break;
+    for (a = 0; a < nf; ++a) {{
+      casadi_real sum = r[a];
+      for (k = 0; k < a; ++k) sum -= L[a * {N} + k] * y[k];
+      y[a] = sum / L[a * {N} + a];
+    }}
+    for (a = nf - 1; a >= 0; --a) {{
+      casadi_real sum = y[a];
+      for (k = a + 1; k < nf; ++k) sum -= L[k * {N} + a] * y[k];
+      y[a] = sum / L[a * {N} + a];
+    }}
+    for (a = 0; a < nf; ++a) {{
+      casadi_real d = y[a] - x[f[a]], t;
+      if (y[a] < lo && d < 0.0) {{
+        t = (lo - x[f[a]]) / d;
+        if (t < alpha) {{ alpha = t; block = a; side = -1; }}
+      }} else if (y[a] > hi && d > 0.0) {{
+        t = (hi - x[f[a]]) / d;
+        if (t < alpha) {{ alpha = t; block = a; side = 1; }}
+      }}
+    }}
+    if (block >= 0) {{
+      for (a = 0; a < nf; ++a) x[f[a]] += alpha * (y[a] - x[f[a]]);
+      x[f[block]] = side < 0 ? lo : hi;
+      held[f[block]] = side;
+      continue;
+    }}
+    for (a = 0; a < nf; ++a) x[f[a]] = y[a];
+    for (k = 0; k < {N}; ++k) {{
+      casadi_real grad, wrong;
+      if (!held[k]) continue;
+      grad = g[k];
+      for (c = 0; c < {N}; ++c) grad += H[k * {N} + c] * x[c];
+      wrong = held[k] < 0 ? -grad : grad;
+      if (wrong > worst) {{ worst = wrong; freed = k; }}
+    }}
+    if (freed < 0) done = 1;
+    else held[freed] = 0;
+  }}
+  if (!done) for (k = 0; k < {N}; ++k) x[k] = NAN;
+}}
+"""
+
+
+#: The QP nodes built in this process, by their C: one compile each.
+_QP_NODES: dict = {}
+
+
+def _qp_node(controller: SemiActiveMPC):
+    """The controller's QP as a C node (:func:`box_qp_source`) a compiled
+    graph embeds, or ``None`` where no C compiler is available (or building
+    it failed: then the conic solver's node, with a warning)."""
+    if not native_available():
+        return None
+    body = box_qp_source(controller._H)
+    # the name carries the C's hash: graphs are cached by their serialisation,
+    # which names the node but does not hold its C
+    name = "mpc_box_qp_" + hashlib.sha256(body.encode()).hexdigest()[:16]
+    hit = _QP_NODES.get(name)
+    if hit is not None:
+        return hit or None
+    N = controller.horizon
+    cc = shlex.split(os.environ.get("CC", "cc"))
+    folder = _QP_NODES.get("folder")
+    if folder is None:
+        folder = _QP_NODES["folder"] = tempfile.mkdtemp(prefix="mrsuspension-qp-")  # private (0700)
+        atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    # compiled here as well, so that a graph evaluated outside machine code
+    # (the adaptive integration) can run it
+    # (the folder is removed at exit, so CasADi is not asked to: it would
+    # try after the folder is gone)
+    opts = {"compiler": "shell", "enable_fd": False, "jit_name": name, "jit_cleanup": False,
+            "jit_options": {"compiler": shlex.join(cc), "linker": shlex.join(cc), "flags": ["-O2"],
+                            "directory": folder + os.sep, "cleanup": False}}
+    dense = ca.Sparsity.dense
+    try:
+        node = ca.Function.jit(name, body, ["g", "b"], ["x"], [dense(N, 1), dense(2, 1)], [dense(N, 1)], opts)
+    except RuntimeError as exc:
+        warnings.warn(f"compiling the MPC's QP solver failed ({str(exc)[-300:]}); the loop runs the conic "
+                      f"solver {controller.solver!r} instead (slower, the same forces to its tolerance)",
+                      RuntimeWarning, stacklevel=3)
+        node = False
+    _QP_NODES[name] = node
+    return node or None
 
 
 class _ControlMPCStep:
