@@ -208,3 +208,108 @@ def test_car_factory_and_warm_start(design):
     ctrl.reset()
     f3, _ = ctrl.step(q, 0.3)
     assert f1 == pytest.approx(f2, abs=1e-9) and f1 == pytest.approx(f3, abs=1e-9)
+
+
+# -- the QP in C, the loop's node where a compiler is -----------------------------------
+
+def _c_node(ctrl):
+    from mrsuspension.control import mpc as mpc_module
+    from mrsuspension.native import native_available
+    if not native_available():
+        pytest.skip("no C compiler: the loop uses the conic solver's node")
+    node = mpc_module._qp_node(ctrl)
+    assert node is not None
+    return lambda g, lo, hi: np.asarray(node(g, [lo, hi])).ravel()
+
+
+def _box_qp_by_enumeration(H, g, lo, hi):
+    """The minimiser of 0.5 x'Hx + g'x over lo <= x <= hi by trying every
+    working set (each variable free, on lo or on hi): the feasible
+    stationary point whose held gradients point out of the box."""
+    import itertools
+    n = len(g)
+    for sides in itertools.product((0, -1, 1), repeat=n):
+        s = np.array(sides)
+        x = np.where(s < 0, lo, np.where(s > 0, hi, 0.0))
+        free = s == 0
+        if free.any():
+            x[free] = np.linalg.solve(H[np.ix_(free, free)], -(g[free] + H[np.ix_(free, ~free)] @ x[~free]))
+        grad = H @ x + g
+        if (np.all(x >= lo - 1e-12) and np.all(x <= hi + 1e-12) and np.all(grad[s < 0] >= -1e-12)
+                and np.all(grad[s > 0] <= 1e-12)):
+            return x
+    raise AssertionError("no working set is optimal")
+
+
+@pytest.mark.parametrize("constraint", ["semi-active", "box"])
+def test_the_c_qp_is_the_minimiser_found_by_enumeration(design, constraint):
+    """Horizon 6 (3^6 working sets): the C solver's answer equals the
+    enumerated minimiser to rounding, for states that leave it free, on
+    one bound or on both (a force limit of 300 N is reached)."""
+    ctrl = mpc(design, horizon=6, force_max=300.0, constraint=constraint)
+    solve = _c_node(ctrl)
+    held = 0
+    for k, q in enumerate(_states(60, seed=3)):
+        q = q * (1.0 + 4.0 * (k % 3))  # larger states press the forces onto the limit
+        v = 0.2 if k % 2 else -0.2
+        lo, hi = (b / 1000.0 for b in ctrl.bounds(v))
+        g = ctrl._Gq @ q
+        x = solve(g, lo, hi)
+        ref = _box_qp_by_enumeration(ctrl._H, g, lo, hi)
+        np.testing.assert_allclose(x, ref, rtol=0, atol=1e-12)
+        held += int(np.any(np.isclose(ref, lo) | np.isclose(ref, hi)))
+    assert held >= 20  # the bounds were exercised
+
+
+def test_the_c_qp_agrees_with_daqp_over_a_closed_loop_run(design):
+    """The default horizon on the states of a closed-loop run (thesis car,
+    1 s of ISO C): the C node's first force equals SemiActiveMPC.step's
+    (daqp) within daqp's tolerance, and its optimality residual is rounding."""
+    from mrsuspension.control.closed_loop import closed_loop
+    from mrsuspension.control.laws import controller, direct
+    from mrsuspension.control.mpc import mpc_law
+    car = ms.load_vehicle("thesis")
+    ctrl = mpc(car)
+    solve = _c_node(ctrl)
+    r = closed_loop(car, None, controller(mpc_law(ctrl), direct()), ms.iso8608("C", 20.0, seed=2), duration=1.0)
+    ctrl.reset()
+    d0, t0 = r["suspension_deflection"][0], r["z_w"][0] - r["road_displacement"][0]
+    diff, kkt = [], []
+    for k in range(r.t.size - 1):
+        q = np.array([r["suspension_deflection"][k] - d0, r["v_b"][k], r["z_w"][k] - r["road_displacement"][k] - t0,
+                      r["v_w"][k]])
+        v = r["suspension_velocity"][k]
+        f_daqp, info = ctrl.step(q, v)
+        lo, hi = (b / 1000.0 for b in info["bounds"])
+        g = ctrl._Gq @ q
+        x = solve(g, lo, hi)
+        diff.append(abs(1000.0 * x[0] - f_daqp))
+        kkt.append(np.max(np.abs(x - np.clip(x - (ctrl._H @ x + g), lo, hi))))
+        # the loop's own force at this sample is the C's (the same inputs)
+        assert r["desired_force"][k] == pytest.approx(1000.0 * x[0], abs=1e-9)
+    assert max(kkt) < 1e-14
+    assert max(diff) < 1e-2  # daqp's answer is accepted at a residual of 1e-5 kN
+
+
+def test_mpc_sfm_compiles_whole_and_matches_the_daqp_loop(monkeypatch):
+    """mpc+sfm on the default car, 1 s of ISO C: with the C node the law is
+    symbolic SX and the blocks native; the same run with daqp's node (as
+    without a compiler) gives the same commands and ride metrics to 1e-9."""
+    from mrsuspension.compare import controller_by_name
+    from mrsuspension.control import mpc as mpc_module
+    from mrsuspension.control.closed_loop import closed_loop
+    car, damper = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
+    _c_node(mpc(car))
+    road = ms.iso8608("C", 20.0, seed=4)
+    c, plant = controller_by_name("mpc+sfm", car, damper)
+    assert c.system.symbolic == "SX"
+    fast = closed_loop(car, plant, c, road, duration=1.0)
+    assert fast.stats["native"]
+    monkeypatch.setattr(mpc_module, "_qp_node", lambda controller: None)
+    c, plant = controller_by_name("mpc+sfm", car, damper)
+    assert c.system.symbolic == "MX"
+    slow = closed_loop(car, plant, c, road, duration=1.0)
+    np.testing.assert_array_equal(fast["command"], slow["command"])
+    assert np.max(np.abs(fast["desired_force"] - slow["desired_force"])) < 1e-2
+    for k, v in slow.metrics.items():
+        assert fast.metrics[k] == pytest.approx(v, rel=1e-9, abs=1e-12, nan_ok=True), k
