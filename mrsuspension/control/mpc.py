@@ -294,6 +294,30 @@ def _condense(dm: DiscreteModel, N: int, terminal: str):
     return 0.5 * (G + G.T)
 
 
+#: Sampled models and condensed costs built in this process (see :func:`_sampled`).
+_SAMPLED: dict = {}
+
+
+def _sampled(design: LQRDesign, period: float, N: int, terminal: str):
+    """:func:`discretize` and :func:`_condense`, kept by the design's numbers:
+    a comparison builds the same MPC for every run, and these small matrix
+    products, through a multithreaded BLAS on a busy machine, took 20 to 70
+    ms a build (measured), against about 2 ms for the rest of it."""
+    P_ = design.plant
+    key = (*(np.asarray(m, dtype=float).tobytes() for m in (P_.A, P_.B, P_.C, P_.D)),
+           tuple(sorted(design.weights.items())), tuple(P_.output_labels), float(design.force_weight),
+           float(period), int(N), terminal)
+    hit = _SAMPLED.get(key)
+    if hit is None:
+        model = discretize(design, period)
+        G = _condense(model, N, terminal)
+        G.setflags(write=False)  # shared by every MPC built on these numbers
+        hit = _SAMPLED[key] = (model, G)
+        while len(_SAMPLED) > 16:
+            _SAMPLED.pop(next(iter(_SAMPLED)))
+    return hit
+
+
 def _check_common(horizon, period, force_max, constraint, terminal):
     N = positive_integer("horizon", horizon, 1)
     refuse_memory(estimate_memory(N), f"an MPC of horizon {N} steps (a dense QP of {N} forces)",
@@ -318,8 +342,7 @@ class _MPCBase:
                                                                   terminal)
         self.constraint, self.terminal = constraint, terminal
         self.design = _design(design_or_car)
-        self.model = discretize(self.design, self.period)
-        G = _condense(self.model, self.horizon, terminal)
+        self.model, G = _sampled(self.design, self.period, self.horizon, terminal)
         N, s = self.horizon, FORCE_SCALE
         iF, iqw = slice(4, 4 + N), np.r_[0:4, 4 + N:4 + 2 * N]
         self._G = G
