@@ -37,12 +37,16 @@ controllers over five seeds of ISO 8608 class C, the passive row included)
 at two durations (5 s and 20 s of each run), in fresh processes, and gives
 the slope per simulated second of all its runs (60 runs: 60 simulated
 seconds per second of ``--duration``), as wall and CPU time, and the
-intercept: the fixed cost of the command.
+intercept: the fixed cost of the command. With ``--against DIR`` it times the
+package in the source folder ``DIR`` too (a checkout of another commit, run
+with ``PYTHONPATH=DIR``), round by round interleaved with this one, and gives
+the ratio of the slopes.
 
 Run::
 
     python benchmarks/cli_speed.py                 # 3 rounds, about 3 min
     python benchmarks/cli_speed.py --compare       # 3 rounds, about 2 min
+    python benchmarks/cli_speed.py --compare --against ../other-checkout   # both, interleaved
     python benchmarks/cli_speed.py --repeats 5
     python benchmarks/cli_speed.py --quick         # 1 repeat, 5 s and 20 s: a smoke test
 """
@@ -103,13 +107,17 @@ def run_in_process(fn) -> dict:
     return {"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0}
 
 
-def run_compare(duration: float, folder: str) -> dict:
-    """One ``mrsuspension compare`` process on its defaults with ``--json``: wall and CPU time [s]."""
+def run_compare(duration: float, folder: str, tree: str | None = None) -> dict:
+    """One ``mrsuspension compare`` process on its defaults with ``--json``: wall and CPU time [s]
+    (user + sys of the process and the children it waited for: a compiler it ran, say). ``tree``:
+    the source folder whose package runs (default: the one this script imported)."""
     cmd = [sys.executable, "-m", "mrsuspension", "compare", "--duration", f"{duration:g}", "--json", "out.json",
            "--overwrite"]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([tree or _own_tree(), os.environ.get("PYTHONPATH", "")]))
     with open(os.path.join(folder, "stderr"), "wb") as err:
         t0 = time.perf_counter()
-        p = subprocess.Popen(cmd, cwd=folder, stdout=subprocess.DEVNULL, stderr=err, stdin=subprocess.DEVNULL)
+        p = subprocess.Popen(cmd, cwd=folder, stdout=subprocess.DEVNULL, stderr=err, stdin=subprocess.DEVNULL,
+                             env=env)
         _, status, ru = os.wait4(p.pid, 0)
         wall = time.perf_counter() - t0
     if os.waitstatus_to_exitcode(status) != 0:
@@ -117,27 +125,53 @@ def run_compare(duration: float, folder: str) -> dict:
     return {"wall": wall, "cpu": ru.ru_utime + ru.ru_stime}
 
 
-def compare_speed(repeats: int, durations=(5.0, 20.0), runs: int = 60) -> int:
-    """The comparison command's cost per simulated second (see the module's docstring)."""
+def _own_tree() -> str:
+    """The folder holding the package this script imported."""
+    return str(Path(ms.__file__).resolve().parents[1])
+
+
+def compare_speed(repeats: int, durations=(5.0, 20.0), runs: int = 60, against: str | None = None) -> int:
+    """The comparison command's cost per simulated second (see the module's docstring); with
+    ``against`` (another source folder of the package), that one's too, interleaved round by round."""
     print("\n".join(machine_facts()))
+    trees = {"this": _own_tree()}
+    if against is not None:
+        if not Path(against, "mrsuspension", "__init__.py").is_file():
+            raise SystemExit(f"--against must be a source folder holding the mrsuspension package, got {against!r}")
+        trees = {"against": str(Path(against).resolve()), **trees}
+    for label, tree in trees.items():
+        print(f"{label}: {tree}")
     folder = tempfile.mkdtemp(prefix="mrs-compare-speed-")
     d1, d2 = durations
-    times = {d: [] for d in durations}
+    times = {(t, d): [] for t in trees for d in durations}
     try:
-        run_compare(1.0, folder)  # the compiled loops into the cache, if they are not yet (not timed)
+        for tree in trees.values():
+            run_compare(1.0, folder, tree)  # the compiled loops into the cache, if they are not yet (not timed)
         for rep in range(repeats):
-            for d in durations:
-                times[d].append(run_compare(d, folder))
+            for label, tree in trees.items():
+                for d in durations:
+                    times[label, d].append(run_compare(d, folder, tree))
             print(f"  round {rep + 1}/{repeats} done (load {load_average()})", flush=True)
     finally:
         shutil.rmtree(folder, ignore_errors=True)
-    for what in ("wall", "cpu"):
-        slope = statistics.median((b[what] - a[what]) / ((d2 - d1) * runs) for a, b in zip(times[d1], times[d2]))
-        fixed = statistics.median(a[what] for a in times[d1]) - slope * d1 * runs
-        total = statistics.median(b[what] for b in times[d2])
-        print(f"compare defaults --json, {what}: {slope * 1e3:.2f} ms per simulated second = {1 / slope:.0f}x real "
-              f"time (slope between {d1:g} s and {d2:g} s, {runs} runs); fixed {fixed:.2f} s; the {d2:g} s command "
-              f"{total:.2f} s for {runs * d2:g} simulated s = {runs * d2 / total:.0f}x")
+    slopes = {}
+    for label in trees:
+        for what in ("wall", "cpu"):
+            per_round = [(b[what] - a[what]) / ((d2 - d1) * runs) for a, b in zip(times[label, d1], times[label, d2])]
+            slope = slopes[label, what] = statistics.median(per_round)
+            fixed = statistics.median(a[what] for a in times[label, d1]) - slope * d1 * runs
+            total = statistics.median(b[what] for b in times[label, d2])
+            print(f"{label}: compare defaults --json, {what}: {slope * 1e3:.2f} ms per simulated second = "
+                  f"{1 / slope:.0f}x real time (slope between {d1:g} s and {d2:g} s, {runs} runs; per round "
+                  f"{', '.join(f'{x * 1e3:.2f}' for x in per_round)}); fixed {fixed:.2f} s; the {d2:g} s command "
+                  f"{total:.2f} s for {runs * d2:g} simulated s = {runs * d2 / total:.0f}x")
+    if against is not None:
+        for what in ("wall", "cpu"):
+            ratio = statistics.median(
+                ((b0[what] - a0[what]) / (b1[what] - a1[what]))
+                for a0, b0, a1, b1 in zip(times["against", d1], times["against", d2], times["this", d1],
+                                          times["this", d2]))
+            print(f"against / this, {what} slope: {ratio:.2f}x (median of the per-round ratios)")
     return 0
 
 
@@ -145,13 +179,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--compare", action="store_true",
                     help="time the compare command on its defaults instead (its cost per simulated second)")
+    ap.add_argument("--against", metavar="DIR",
+                    help="with --compare: also time the package in source folder DIR (a checkout of another "
+                         "commit), interleaved round by round, and give the ratio")
     ap.add_argument("--repeats", type=int, default=3, help="rounds over every method (medians reported; >= 3)")
     ap.add_argument("--durations", type=float, nargs=2, default=DURATIONS, metavar=("D1", "D2"),
                     help="the two CLI / library durations [s] (default 20 120)")
     ap.add_argument("--quick", action="store_true", help="1 repeat at 5 s and 20 s (a smoke test, not a result)")
     args = ap.parse_args(argv)
     if args.compare:
-        return compare_speed(max(1, args.repeats))
+        return compare_speed(max(1, args.repeats), against=args.against)
     d1, d2 = (5.0, 20.0) if args.quick else sorted(args.durations)
     repeats = 1 if args.quick else max(1, args.repeats)
     if not d2 > d1:

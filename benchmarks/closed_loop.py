@@ -37,6 +37,15 @@ pattern); the metrics of each against ``before``, and ``mrsuspension
 compare`` on its defaults with ``--json`` (the whole command, its 60 runs)
 as a CPU-time check.
 
+With ``--mpc`` it times instead ``mpc+sfm`` on ``compare``'s default setting
+(``passenger-car``, ``spencer1997-passenger-car``, 10 s of ISO C) with the
+MPC's QP solved in C inside the compiled blocks (the default where a C
+compiler is) against the same run with daqp's node (CasADi's interpreter
+stepping a ``mapaccum`` around it and the compiled plant step: the loop
+before, and without a compiler), interleaved, by CPU time, the run and its
+blocks apart; then the two over five seeds: the first force's largest
+difference, the ride metrics', and the samples whose commands are equal.
+
 With ``--accuracy`` it measures instead how far the default fixed step is
 from an exact run, for every controller ``compare`` runs by default, on the
 default setting (``passenger-car``, ``spencer1997-passenger-car``) and the
@@ -56,6 +65,7 @@ Run::
     python benchmarks/closed_loop.py
     python benchmarks/closed_loop.py --seconds 20 --reference-seconds 1
     python benchmarks/closed_loop.py --stages                # about a minute
+    python benchmarks/closed_loop.py --mpc                   # about a minute
     python benchmarks/closed_loop.py --accuracy              # about half an hour on 2 cores
     python benchmarks/closed_loop.py --accuracy --scipy-seconds 1
 """
@@ -346,12 +356,86 @@ def stages(seconds: float, repeats: int) -> None:
         prev = nm
 
 
+def _on_bound(f: np.ndarray, f_max: float) -> np.ndarray:
+    """Samples whose first force is on a semi-active bound (0 or +-F_max, within 1e-6 F_max)."""
+    return (np.abs(f) <= 1e-6 * f_max) | (np.abs(f) >= f_max * (1 - 1e-6))
+
+
+def mpc_row(seconds: float, repeats: int, seeds: int) -> None:
+    """``mpc+sfm`` on ``compare``'s default setting with the QP node in C
+    (now) against daqp's node (before; what runs without a C compiler),
+    interleaved in one process: CPU per simulated second of the run and of
+    its compiled blocks, then their agreement over ``seeds`` seeds."""
+    import mrsuspension.control.closed_loop as cl
+    import mrsuspension.control.mpc as mpc_module
+    from mrsuspension.compare import controller_by_name
+    car, damper = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
+    real_node, real_call = mpc_module._qp_node, cl._call
+    spent = {"blocks": 0.0}
+
+    def timed(F, args):
+        c0 = time.process_time()
+        try:
+            return real_call(F, args)
+        finally:
+            spent["blocks"] += time.process_time() - c0
+
+    def run(node, seed, T):
+        mpc_module._qp_node = real_node if node == "C" else (lambda controller: None)
+        cl._call = timed
+        spent["blocks"] = 0.0
+        try:
+            c, plant = controller_by_name("mpc+sfm", car, damper)
+            c0 = time.process_time()
+            r = closed_loop(car, plant, c, ms.iso8608("C", 20.0, seed=seed), duration=T)
+            return r, time.process_time() - c0, spent["blocks"]
+        finally:
+            mpc_module._qp_node, cl._call = real_node, real_call
+    for node in ("daqp", "C"):
+        run(node, 0, 1.0)  # graphs built, libraries compiled (once per machine) or loaded
+    cpu = {"daqp": [], "C": []}
+    blocks = {"daqp": [], "C": []}
+    for _ in range(repeats):
+        for node in ("daqp", "C"):
+            _, c_, b_ = run(node, 1, seconds)
+            cpu[node].append(c_ / seconds)
+            blocks[node].append(b_ / seconds)
+    print(f"mpc+sfm, passenger-car + spencer1997-passenger-car, {seconds:g} s of ISO C at 20 m/s (seed 1), CPU time, "
+          f"medians of {repeats} interleaved rounds (load at end {os.getloadavg()[0]:.2f}):")
+    for node, label in (("daqp", "before: daqp's node, interpreted"), ("C", "now: the QP in C, compiled whole")):
+        t, b = np.median(cpu[node]), np.median(blocks[node])
+        print(f"  {label:34s}: {t * 1e3:6.2f} ms per simulated second ({1 / t:4.0f}x real time); in the blocks "
+              f"{b * 1e3:6.2f} ms/s ({b * 1e3:.2f} us per period), outside them {(t - b) * 1e3:.2f} ms/s")
+    print(f"  ratio before / now: {np.median([a / b for a, b in zip(cpu['daqp'], cpu['C'])]):.2f}x the run, "
+          f"{np.median([a / b for a, b in zip(blocks['daqp'], blocks['C'])]):.2f}x its blocks")
+    f_max = mpc_module.DEFAULT_FORCE_MAX
+    worst_f = worst_m = 0.0
+    same = free_same = free = total = 0
+    for seed in range(seeds):
+        a, _, _ = run("C", seed, seconds)
+        b, _, _ = run("daqp", seed, seconds)
+        worst_f = max(worst_f, float(np.max(np.abs(a["desired_force"] - b["desired_force"]))))
+        worst_m = max(worst_m, max(abs(a.metrics[k] / b.metrics[k] - 1) for k in b.metrics
+                                   if isinstance(b.metrics[k], float) and math.isfinite(b.metrics[k]) and b.metrics[k]))
+        eq = a["command"] == b["command"]
+        off = ~_on_bound(b["desired_force"], f_max)
+        same, total = same + int(eq.sum()), total + eq.size
+        free_same, free = free_same + int(eq[off].sum()), free + int(off.sum())
+    print(f"  agreement over {seeds} seeds x {seconds:g} s: first force within {worst_f:.2g} N (daqp's answers are "
+          f"accepted at an optimality residual of {mpc_module._KKT_TOL:g} kN), ride metrics within {worst_m:.2g} "
+          f"relative; commands equal at {same}/{total} samples, {free_same}/{free} of those with the first force "
+          f"off its bounds")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--accuracy", action="store_true",
                     help="measure the fixed step's error per default controller instead of the speed")
     ap.add_argument("--stages", action="store_true",
                     help="time what each speed change of the loop gave, interleaved in this process")
+    ap.add_argument("--mpc", action="store_true",
+                    help="time mpc+sfm with its QP in C against daqp's node, interleaved, and their agreement")
+    ap.add_argument("--seeds", type=int, default=5, help="with --mpc: seeds of the agreement check (default 5)")
     ap.add_argument("--scipy-seconds", type=float, default=0.0,
                     help="with --accuracy: also check the reference against the scipy loop over this many s")
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds of the library loop")
@@ -366,6 +450,9 @@ def main() -> int:
         return 0
     if args.stages:
         stages(args.seconds, max(args.repeats, 3))
+        return 0
+    if args.mpc:
+        mpc_row(args.seconds, max(args.repeats, 3), max(args.seeds, 1))
         return 0
     car, damper = ms.load_vehicle("thesis"), ms.load_damper("spencer1997")
     road = ms.iso8608("C", 20.0, seed=1)
