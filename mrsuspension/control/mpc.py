@@ -7,7 +7,9 @@ Two controllers solve the *same* finite-horizon problem:
   a CasADi conic solver (``casadi.conic``, default the first available of
   :data:`SOLVER_PREFERENCE`); per control step only numbers change (the
   linear term from the measured state and road preview, the bounds, the
-  warm start).
+  warm start). In the closed loop (:func:`mpc_law`) the same QP is solved in
+  C by a primal active-set method (:func:`box_qp_source`), so the loop's
+  blocks compile whole to machine code.
 * :class:`ControlMPC` (factory :func:`mpc_control`): the python-control
   baseline (``control.optimal.OptimalControlProblem`` solved by scipy's
   SLSQP), as users have it, made fair: the problem is built once, solved with
@@ -105,7 +107,8 @@ from ..native import native_available
 from ..vehicle import QuarterCar
 from .linear import LQRDesign, lqr
 
-__all__ = ["MPCError", "mpc", "mpc_control", "mpc_law", "SemiActiveMPC", "ControlMPC", "discretize", "DiscreteModel",
+__all__ = ["MPCError", "mpc", "mpc_control", "mpc_law", "box_qp_source", "SemiActiveMPC", "ControlMPC", "discretize",
+           "DiscreteModel",
            "available_solvers", "SOLVER_PREFERENCE", "CONSTRAINTS", "DEFAULT_HORIZON", "DEFAULT_PERIOD",
            "DEFAULT_FORCE_MAX", "FORCE_SCALE"]
 
@@ -802,12 +805,14 @@ def box_qp_source(H: np.ndarray) -> str:
 
     First the unconstrained minimiser ``-H^-1 g`` (by the constant Cholesky
     factor of ``H``): where it lies in the box it is the answer (about half
-    the samples of ``mpc+sfm`` on ISO C). Otherwise a primal active-set
-    method, the one of the exported MPC (:mod:`~mrsuspension.control.export`),
-    starts from it clipped into the box (the clipped variables its working
-    set: after the suspension velocity changes sign, the last plan shifted
-    puts every force on the bound 0, and freeing them one per iteration took
-    3.9 iterations a sample on average against 0.6 from here). Each iteration holds
+    the samples of ``mpc+sfm`` on ISO C: 52 % over 5 s of the default
+    setting). Otherwise a primal active-set method, the one of the exported
+    MPC (:mod:`~mrsuspension.control.export`), starts from it clipped into
+    the box, the clipped variables its working set (36 % of the samples then
+    take one iteration, 9.5 % two, 2.2 % more, at most 7; from the last plan
+    shifted instead, as the export starts, 3.9 iterations a sample on
+    average against 0.6: after the suspension velocity changes sign that
+    plan puts every force on the bound 0, freed one per iteration). Each iteration holds
     the working set's variables on their bounds and minimises over the
     others by a Cholesky solve of the free block; a step that leaves the box
     stops at the first bound it meets, which joins the set; otherwise the held
