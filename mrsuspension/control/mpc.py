@@ -931,7 +931,7 @@ def box_qp_source(H: np.ndarray) -> str:
 """
 
 
-#: The QP nodes built in this process, by their C: one compile each.
+#: The QP nodes built in this process, by their Hessian's bytes: one compile each.
 _QP_NODES: dict = {}
 
 
@@ -941,13 +941,14 @@ def _qp_node(controller: SemiActiveMPC):
     it failed: then the conic solver's node, with a warning)."""
     if not native_available():
         return None
-    body = box_qp_source(controller._H)
+    H = np.ascontiguousarray(controller._H, dtype=float)
+    hit = _QP_NODES.get(H.tobytes())  # the C is a function of H alone (writing it takes 13 ms)
+    if hit is not None:
+        return hit or None
+    body = box_qp_source(H)
     # the name carries the C's hash: graphs are cached by their serialisation,
     # which names the node but does not hold its C
     name = "mpc_box_qp_" + hashlib.sha256(body.encode()).hexdigest()[:16]
-    hit = _QP_NODES.get(name)
-    if hit is not None:
-        return hit or None
     N = controller.horizon
     cc = shlex.split(os.environ.get("CC", "cc"))
     folder = _QP_NODES.get("folder")
@@ -969,7 +970,7 @@ def _qp_node(controller: SemiActiveMPC):
                       f"solver {controller.solver!r} instead (slower, the same forces to its tolerance)",
                       RuntimeWarning, stacklevel=3)
         node = False
-    _QP_NODES[name] = node
+    _QP_NODES[H.tobytes()] = node
     return node or None
 
 
