@@ -84,12 +84,10 @@ terminal cost.
 
 from __future__ import annotations
 
-import atexit
 import hashlib
 import math
 import os
 import shlex
-import shutil
 import tempfile
 import time
 import warnings
@@ -951,25 +949,22 @@ def _qp_node(controller: SemiActiveMPC):
     name = "mpc_box_qp_" + hashlib.sha256(body.encode()).hexdigest()[:16]
     N = controller.horizon
     cc = shlex.split(os.environ.get("CC", "cc"))
-    folder = _QP_NODES.get("folder")
-    if folder is None:
-        folder = _QP_NODES["folder"] = tempfile.mkdtemp(prefix="mrsuspension-qp-")  # private (0700)
-        atexit.register(shutil.rmtree, folder, ignore_errors=True)
-    # compiled here as well, so that a graph evaluated outside machine code
-    # (the adaptive integration) can run it
-    # (the folder is removed at exit, so CasADi is not asked to: it would
-    # try after the folder is gone)
-    opts = {"compiler": "shell", "enable_fd": False, "jit_name": name, "jit_cleanup": False,
-            "jit_options": {"compiler": shlex.join(cc), "linker": shlex.join(cc), "flags": ["-O2"],
-                            "directory": folder + os.sep, "cleanup": False}}
     dense = ca.Sparsity.dense
-    try:
-        node = ca.Function.jit(name, body, ["g", "b"], ["x"], [dense(N, 1), dense(2, 1)], [dense(N, 1)], opts)
-    except RuntimeError as exc:
-        warnings.warn(f"compiling the MPC's QP solver failed ({str(exc)[-300:]}); the loop runs the conic "
-                      f"solver {controller.solver!r} instead (slower, the same forces to its tolerance)",
-                      RuntimeWarning, stacklevel=3)
-        node = False
+    # compiled here as well, so that a graph evaluated outside machine code
+    # (the adaptive integration) can run it; in a private folder (0700),
+    # removed once the library is loaded (a worker process ends without
+    # running exit handlers, so none is left to clean up after it)
+    with tempfile.TemporaryDirectory(prefix="mrsuspension-qp-") as folder:
+        opts = {"compiler": "shell", "enable_fd": False, "jit_name": name, "jit_cleanup": False,
+                "jit_options": {"compiler": shlex.join(cc), "linker": shlex.join(cc), "flags": ["-O2"],
+                                "directory": folder + os.sep, "cleanup": False}}
+        try:
+            node = ca.Function.jit(name, body, ["g", "b"], ["x"], [dense(N, 1), dense(2, 1)], [dense(N, 1)], opts)
+        except RuntimeError as exc:
+            warnings.warn(f"compiling the MPC's QP solver failed ({str(exc)[-300:]}); the loop runs the conic "
+                          f"solver {controller.solver!r} instead (slower, the same forces to its tolerance)",
+                          RuntimeWarning, stacklevel=3)
+            node = False
     _QP_NODES[H.tobytes()] = node
     return node or None
 
