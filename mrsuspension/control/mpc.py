@@ -817,8 +817,10 @@ def box_qp_source(H: np.ndarray) -> str:
     variable whose gradient points furthest into the box is freed, and when
     none does, ``x`` is the minimiser. ``H`` must be positive definite, so the
     minimiser is unique. Where the method does not finish in ``4 N + 20``
-    iterations (or a pivot is not positive) every ``x`` is NaN, which the
-    closed loop treats as a failed period.
+    iterations (or a pivot is not positive) every ``x`` is NaN: the loop
+    hands that period to its adaptive integration, which stops with a
+    :class:`~mrsuspension.SimulationError` at it (not seen: at most 7
+    iterations were measured).
 
     Parameters
     ----------
