@@ -46,6 +46,12 @@ before, and without a compiler), interleaved, by CPU time, the run and its
 blocks apart; then the two over five seeds: the first force's largest
 difference, the ride metrics', and the samples whose commands are equal.
 
+With ``--rows`` it gives instead, for each of ``compare``'s default
+controllers on its default setting, the CPU time per simulated second of a
+run in this process (the slope between 5 s and 20 s runs), the part in the
+compiled blocks, and the periods handed to the adaptive kernel: where the
+comparison's time goes, row by row.
+
 With ``--accuracy`` it measures instead how far the default fixed step is
 from an exact run, for every controller ``compare`` runs by default, on the
 default setting (``passenger-car``, ``spencer1997-passenger-car``) and the
@@ -66,6 +72,7 @@ Run::
     python benchmarks/closed_loop.py --seconds 20 --reference-seconds 1
     python benchmarks/closed_loop.py --stages                # about a minute
     python benchmarks/closed_loop.py --mpc                   # about a minute
+    python benchmarks/closed_loop.py --rows                  # about a minute
     python benchmarks/closed_loop.py --accuracy              # about half an hour on 2 cores
     python benchmarks/closed_loop.py --accuracy --scipy-seconds 1
 """
@@ -427,6 +434,55 @@ def mpc_row(seconds: float, repeats: int, seeds: int) -> None:
           f"off its bounds")
 
 
+def rows(repeats: int, durations=(5.0, 20.0)) -> None:
+    """Each of ``compare``'s default controllers on its default setting, in
+    this process: the CPU time per simulated second of a run (the slope
+    between two durations, so a run's set-up does not count), the part in the
+    compiled blocks, and the periods handed to the adaptive kernel."""
+    import mrsuspension.control.closed_loop as cl
+    from mrsuspension.compare import DEFAULT_CONTROLLERS, controller_by_name
+    car, damper = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
+    real_call = cl._call
+    spent = {"blocks": 0.0}
+
+    def timed(F, args):
+        c0 = time.process_time()
+        try:
+            return real_call(F, args)
+        finally:
+            spent["blocks"] += time.process_time() - c0
+
+    def run(name, T):
+        c, plant = controller_by_name(name, car, damper)
+        cl._call, spent["blocks"] = timed, 0.0
+        try:
+            c0 = time.process_time()
+            r = closed_loop(car, plant, c, ms.iso8608("C", 20.0, seed=1), duration=T)
+            return time.process_time() - c0, spent["blocks"], r.stats.get("adaptive_periods", 0)
+        finally:
+            cl._call = real_call
+    for name in DEFAULT_CONTROLLERS:
+        run(name, 1.0)  # graphs built, libraries loaded
+    d1, d2 = durations
+    got = {name: [] for name in DEFAULT_CONTROLLERS}
+    for _ in range(repeats):
+        for name in DEFAULT_CONTROLLERS:
+            got[name].append((run(name, d1), run(name, d2)))
+    print(f"compare's default controllers, passenger-car + spencer1997-passenger-car, ISO C at 20 m/s (seed 1), CPU "
+          f"per simulated second as the slope between {d1:g} s and {d2:g} s runs, medians of {repeats} interleaved "
+          f"rounds (load at end {os.getloadavg()[0]:.2f}):")
+    total = 0.0
+    for name in DEFAULT_CONTROLLERS:
+        slope = np.median([(b[0] - a[0]) / (d2 - d1) for a, b in got[name]])
+        inside = np.median([(b[1] - a[1]) / (d2 - d1) for a, b in got[name]])
+        total += slope
+        print(f"  {name:26s} {slope * 1e3:6.2f} ms/s ({1 / slope:5.0f}x), in the blocks {inside * 1e3:5.2f} ms/s; "
+              f"{got[name][0][1][2]} adaptive periods in {d2:g} s")
+    n = len(DEFAULT_CONTROLLERS)
+    print(f"  mean over the {n} rows (compare's runs, without its process): {total / n * 1e3:.2f} ms per simulated "
+          f"second = {n / total:.0f}x real time")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--accuracy", action="store_true",
@@ -435,6 +491,8 @@ def main() -> int:
                     help="time what each speed change of the loop gave, interleaved in this process")
     ap.add_argument("--mpc", action="store_true",
                     help="time mpc+sfm with its QP in C against daqp's node, interleaved, and their agreement")
+    ap.add_argument("--rows", action="store_true",
+                    help="the CPU per simulated second of each of compare's default controllers, in this process")
     ap.add_argument("--seeds", type=int, default=5, help="with --mpc: seeds of the agreement check (default 5)")
     ap.add_argument("--scipy-seconds", type=float, default=0.0,
                     help="with --accuracy: also check the reference against the scipy loop over this many s")
@@ -453,6 +511,9 @@ def main() -> int:
         return 0
     if args.mpc:
         mpc_row(args.seconds, max(args.repeats, 3), max(args.seeds, 1))
+        return 0
+    if args.rows:
+        rows(max(args.repeats, 1))
         return 0
     car, damper = ms.load_vehicle("thesis"), ms.load_damper("spencer1997")
     road = ms.iso8608("C", 20.0, seed=1)
