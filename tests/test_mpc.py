@@ -313,3 +313,23 @@ def test_mpc_sfm_compiles_whole_and_matches_the_daqp_loop(monkeypatch):
     assert np.max(np.abs(fast["desired_force"] - slow["desired_force"])) < 1e-2
     for k, v in slow.metrics.items():
         assert fast.metrics[k] == pytest.approx(v, rel=1e-9, abs=1e-12, nan_ok=True), k
+
+
+def test_the_c_qp_runs_in_the_adaptive_integration(monkeypatch):
+    """integration='adaptive' evaluates the law outside machine code: the C
+    node runs there too, and gives daqp's forces and commands (0.2 s)."""
+    from mrsuspension.compare import controller_by_name
+    from mrsuspension.control import mpc as mpc_module
+    from mrsuspension.control.closed_loop import closed_loop
+    car, damper = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
+    _c_node(mpc(car))
+    road = ms.iso8608("C", 20.0, seed=5)
+    runs = []
+    for node in (mpc_module._qp_node, lambda controller: None):
+        monkeypatch.setattr(mpc_module, "_qp_node", node)
+        c, plant = controller_by_name("mpc+sfm", car, damper)
+        runs.append(closed_loop(car, plant, c, road, duration=0.2, integration="adaptive"))
+    fast, slow = runs
+    np.testing.assert_array_equal(fast["command"], slow["command"])
+    assert np.max(np.abs(fast["desired_force"] - slow["desired_force"])) < 1e-2
+    assert np.ptp(fast["desired_force"]) > 10.0  # the law acted
