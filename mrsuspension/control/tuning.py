@@ -7,14 +7,18 @@ their bounds to minimise a ride metric averaged over roads (seeds of an ISO
 travel no worse than the passive car's, for example).
 
 How the gradient is computed: the closed loop's period (measure, control,
-one implicit Runge-Kutta step with its Newton iteration) is the same
-CasADi graph :func:`~mrsuspension.control.closed_loop.closed_loop` runs.
-CasADi's forward AD of that graph gives, per period, the derivative of the
-next loop state and of the sampled signals with respect to the state and to
-the law's parameters; the period repeated with ``mapaccum`` and compiled to
-machine code carries ``dX/dtheta`` along the run (forward sensitivities,
-one direction per parameter, the exact derivative of the discrete loop:
-the Newton stage enters through the implicit function theorem). The RMS
+one implicit Runge-Kutta step with its Newton iteration) is the one
+:func:`~mrsuspension.control.closed_loop.closed_loop` runs, with the same
+LU Newton iteration, so the values are the plain run's. Its derivative
+with respect to the state and to the law's parameters comes from CasADi's
+AD of the law and, for the plant's step, from the implicit function
+theorem at each converged stage (one small linear solve per stage, not a
+derivative of the Newton iteration); the period repeated in blocks,
+compiled whole to machine code, carries ``dX/dtheta`` along the run
+(forward sensitivities, one direction per parameter, the exact derivative
+of the discrete loop). A run with sensitivities costs about 1.3 plain runs
+(hybrid+SFM, 3 s, one to three parameters; it cost 4-4.5 when the
+period's Newton iteration itself was differentiated). The RMS
 metrics are trapezoidal integrals of the sampled signals and the ISO 2631-1
 Wk weighting is a linear filter from a zero state, so their derivatives
 follow exactly from the signals' sensitivities (the filter applied to
@@ -44,19 +48,21 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
 
 from ..checks import BadInput, BadType, bounded_integer, positive_integer, positive_number
 from ..dampers import Damper, damper as make_damper
-from ..integrate import DEFAULT_SUBSTEPS, NEWTON_TOLERANCE
+from ..integrate import DEFAULT_SUBSTEPS, NEWTON_TOLERANCE, fixed_step
+from ..parameters import Parameter
 from ..metrics import wk_filter
-from ..native import native
+from ..native import native_available, native_many
 from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled
 from ..vehicle import QuarterCar, QuarterCarModel, static_tyre_load
-from .closed_loop import (DEFAULT_PERIOD, ENERGY_STATES, _BLOCKS, _FixedLoop, _Loop, check_periods, takes_command,
+from .closed_loop import (DEFAULT_PERIOD, ENERGY_STATES, _BLOCKS, _NEWTON_STEPS, _FixedLoop, _Loop, _call, check_periods,
+                          takes_command,
                           check_road_content, closed_loop, refuse_if_too_large, loop_values)
 from .laws import TUNING_RANGES, Controller
 
@@ -136,20 +142,67 @@ class _Case:
     def _sensitivity_period(self) -> ca.Function:
         """The period with ``dX/dtheta`` carried: ``(X, S, t, p, theta, eta,
         R, rest, preview[, width]) -> (X_next, S_next, out, signals,
-        dsignals)``."""
-        one = self.loop.period_function()
-        ins = one.mx_in()
-        X, theta = ins[0], ins[3]
-        X_next, out, sig = one.call(ins)
-        k = len(self.index)
+        dsignals)``.
+
+        The law is differentiated by CasADi's AD (an SX expression); the
+        plant's step by the implicit function theorem at its converged
+        stages, ``dY = (I - gamma h f_Y)^-1 (dc + gamma h f_u du)``
+        (:func:`~mrsuspension.integrate.fixed_step`'s sensitivities), with
+        the step's values from the same LU Newton iteration as the plain
+        loop's. The command's derivative ``du`` enters the step as the
+        direction of a shift ``u + sum_j delta_j du_j`` of the command,
+        ``delta = 0``, whose sensitivities the step carries. Differentiating
+        the period's Newton iteration itself (``fast_newton``, a sparse QR)
+        instead cost 3.5 times the arithmetic (hybrid+sfm, 3 s, measured)."""
+        loop, k = self.loop, len(self.index)
+        dae = loop.dae
+        if loop.delay:
+            raise BadInput("tuning runs without a command delay")
+        nx, nsl, npar = dae.x.numel(), self.controller.n_state, dae.p.numel()
+        a, delta = ca.SX.sym("du", k), ca.SX.sym("delta", k)
+        iu = dae.input_names.index("command")
+        u = dae.u
+        shifted = ca.vertcat(*[u[i] + (ca.dot(delta, a) if i == iu else 0) for i in range(u.numel())])
+
+        def sub(e):
+            return ca.substitute(e, u, shifted) if e is not None and e.numel() else e
+        extra = tuple(Parameter(f"_{nm}{j}", 0.0) for nm in ("du", "delta") for j in range(k))
+        aug = replace(dae, p=ca.vertcat(dae.p, a, delta), parameters=dae.parameters + extra, ode=sub(dae.ode),
+                      alg=sub(dae.alg), output=sub(dae.output), explicit=sub(dae.explicit))
+        step = fixed_step(aug, loop.period, loop.substeps, sensitivities=range(npar + k, npar + 2 * k),
+                          newton_steps=_NEWTON_STEPS)
+        ns = loop.substeps
+        X = ca.MX.sym("X", nx + nsl + 1)
         S = ca.MX.sym("S", X.numel(), k)
+        t, p = ca.MX.sym("t"), ca.MX.sym("p", npar)
+        theta = ca.MX.sym("theta", len(self.controller.parameters))
+        eta = ca.MX.sym("eta", len(self.controller.needs))
+        R = ca.MX.sym("R", 2 * (2 * ns + 1))
+        rest = ca.MX.sym("rest", len(self.controller.needs))
+        ahead = ca.MX.sym("preview", loop.n_preview)
+        width = [ca.MX.sym("smoothing")] if loop.smoothing else []
+        x, sl, u_prev = X[:nx], X[nx:nx + nsl], X[-1]
+        meas = loop.measure(t, x, p, ca.vertcat(u_prev, R[0], R[1])) + eta
+        cmd, s_next, f_d = loop._law(meas, sl, theta, t, x, p, rest, ahead, *width)
         E = ca.DM.zeros(theta.numel(), k)
         for j, i in enumerate(self.index):
             E[i, j] = 1.0
         z, seed = ca.vertcat(X, theta), ca.vertcat(S, E)
-        rows = self.rows
-        return ca.Function("tuning_period", [X, S, *ins[1:]],
-                           [X_next, ca.jtimes(X_next, z, seed), out, sig[rows], ca.jtimes(sig[rows], z, seed)])
+        dcmd = ca.jtimes(cmd, z, seed)  # 1 x k
+        ds = ca.jtimes(s_next, z, seed) if nsl else ca.MX(0, k)
+        U = ca.vertcat(ca.repmat(cmd, 1, 2 * ns), ca.reshape(R[2:], 2, 2 * ns))
+        x_end, Sx_end, residual = step(x, S[:nx, :], ca.vertcat(p, dcmd.T, ca.DM.zeros(k)), t, U)
+        # the signals at the period's end and their derivatives, by the
+        # end state and the held command
+        ts, xs, ps, us = (ca.SX.sym(nm, v.sparsity()) for nm, v in zip("txpu", (loop._t, loop._x, loop._p, u)))
+        sx, su = ca.SX.sym("Sx", nx, k), ca.SX.sym("Su", 1, k)
+        y = loop._signals(ts, xs, ps, us)[self.rows]
+        dy = ca.jtimes(y, ca.vertcat(xs, us[iu]), ca.vertcat(sx, su))
+        sig_fn = ca.Function("tuning_signals", [ts, xs, ps, us, sx, su], [y, dy])
+        sig, dsig = sig_fn(t + loop.period, x_end, p, ca.vertcat(cmd, R[-2], R[-1]), Sx_end, dcmd)
+        return ca.Function("tuning_period", [X, S, t, p, theta, eta, R, rest, ahead, *width],
+                           [ca.vertcat(x_end, s_next, cmd), ca.vertcat(Sx_end, ds, dcmd),
+                            ca.vertcat(cmd, f_d, residual), sig, dsig])
 
     def _block(self, m: int) -> ca.Function:
         hit = self._blocks.get(m)
@@ -158,13 +211,35 @@ class _Case:
                 key = ("tuning", self.loop._key, tuple(self.index))
                 cached = _SENSITIVITY_GRAPHS.get(key)
                 if cached is None:
-                    cached = native(self._sensitivity_period())
+                    cached = self._compiled_blocks()
                     _SENSITIVITY_GRAPHS[key] = cached
                     while len(_SENSITIVITY_GRAPHS) > 32:  # a long session's sweep keeps the latest
                         _SENSITIVITY_GRAPHS.pop(next(iter(_SENSITIVITY_GRAPHS)))
                 self._sens = cached
-            hit = self._blocks[m] = self._sens.mapaccum("tuning_periods", m, 2)
+            hit = self._sens.get(m)
+            if hit is None:
+                hit = self._sens["one"].mapaccum("tuning_periods", m, 2)
+            self._blocks[m] = hit
         return hit
+
+    def _compiled_blocks(self) -> dict:
+        """The sensitivity period's blocks of :data:`_BLOCKS` periods, each
+        compiled whole into one library, as the plain loop's are: a block is
+        one call of machine code (through a call buffer, no conversion to
+        CasADi's matrices), its loop over the periods in C."""
+        one = self._sensitivity_period()
+        if not native_available():
+            return {"one": one}
+        gen = ca.CodeGenerator("tuning_period", {"with_header": False})
+        gen.add(one)
+        names = [f"tuning_block_{b}" for b in _BLOCKS]
+
+        def build():  # (a mapaccum of 1 is the period itself, under its own name)
+            return [one.mapaccum(nm, b, 2) if b > 1 else ca.Function(nm, one.mx_in(), one.call(one.mx_in()))
+                    for nm, b in zip(names, _BLOCKS)]
+        blocks = native_many(build, names=names,
+                             identity="\0".join(["tuning-mapaccum", *map(str, _BLOCKS), gen.dump()]))
+        return {"one": one, **dict(zip(_BLOCKS, blocks))}
 
     # evaluation -----------------------------------------------------------
 
@@ -194,9 +269,8 @@ class _Case:
         while i < n:
             m = next(b for b in _BLOCKS if b <= n - i)
             F = self._block(m)
-            Xs, Ss, out, sg, dsg = F(X, S, self.grid[i:i + m].reshape(1, -1), self.p, theta, eta0[:, :m],
-                                     self.nodes[:, i:i + m], loop._rest, np.zeros((0, m)), *wargs)
-            Xs, Ss, out = np.asarray(Xs), np.asarray(Ss), np.asarray(out)
+            Xs, Ss, out, sg, dsg = _call(F, (X, S, self.grid[i:i + m].reshape(1, -1), self.p, theta, eta0[:, :m],
+                                             self.nodes[:, i:i + m], loop._rest, np.zeros((0, m)), *wargs))
             bad = ~np.all(np.isfinite(Xs), axis=0) | ~(out[2] <= NEWTON_TOLERANCE) | \
                 ~np.all(np.isfinite(Ss.reshape(nX, k, m)), axis=(0, 1))
             good = int(np.argmax(bad)) if bad.any() else m
