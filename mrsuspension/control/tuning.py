@@ -394,7 +394,10 @@ def loop_gradient(car: QuarterCar, damper: Damper | None, controller: Controller
         delay, no sensor noise).
     parameters : sequence of str, optional
         The controller's parameters to differentiate by (default: every
-        parameter that is not fixed).
+        parameter that is not fixed); for an LQR law also its output
+        weights (:data:`LQR_WEIGHTS`), at their defaults (the controller's
+        gain must be their design, ``lqr(car).K``): the loop's derivative
+        by the gain chained with the gain's by the weights (:func:`lqr_gain`).
     smoothing : float, optional
         Width [N] of the smoothed switching laws (``None``: the exact law).
 
@@ -407,13 +410,26 @@ def loop_gradient(car: QuarterCar, damper: Damper | None, controller: Controller
     """
     _check_law(controller)
     names = _parameter_names(controller, parameters)
-    index = [[p.name for p in controller.parameters].index(n) for n in names]
+    _check_lqr_start(controller, car, names)
     if smoothing is not None:
         smoothing = positive_number("smoothing", smoothing, "N")
-    case = _Case(car, damper, controller, road, duration, period, substeps, smoothing is not None, index,
+    # y = the parameters themselves: a range of width 1 from the value (a
+    # weight's log range e wide, from the weight), so dtheta/dy is the
+    # chain's inner derivative per unit of each parameter
+    pz = _Parameters(controller, car, names, np.zeros(len(names)), np.ones(len(names)))
+    for j, i in pz.direct:
+        pz.lo[j], pz.hi[j] = pz.theta0[i], pz.theta0[i] + 1.0
+    for j, out in pz.weights:
+        pz.lo[j], pz.hi[j] = pz.w0[out], pz.w0[out] * math.e
+    y = np.zeros(len(names))
+    case = _Case(car, damper, controller, road, duration, period, substeps, smoothing is not None, pz.index,
                  parallel_damping)
-    theta = np.array([p.value for p in controller.parameters], dtype=float)
-    return case.metrics(theta, smoothing)
+    J = pz.jacobian(y)
+    # per unit of a weight, not of its log
+    scale = np.ones(len(names))
+    for j, out in pz.weights:
+        scale[j] = 1.0 / pz.w0[out]
+    return {k: (v, (g @ J) * scale) for k, (v, g) in case.metrics(pz.theta(y), smoothing).items()}
 
 
 def _check_law(controller) -> None:
@@ -436,14 +452,191 @@ def _parameter_names(controller, parameters) -> list[str]:
         raise BadType(f"parameters must be a list of names or a dict name -> (min, max), got the string "
                       f"{parameters!r}: give [{parameters!r}]")
     names = list(parameters)
+    lqr = _is_lqr(controller)
     for n in names:
-        if n not in known:
+        if n not in known and not (lqr and n in LQR_WEIGHTS):
+            extra = f" (and the LQR weights {', '.join(LQR_WEIGHTS)})" if lqr else ""
             raise BadInput(f"parameters: {n!r} is not a parameter of {controller.name}; it has "
-                           f"{', '.join(known) or 'none'}")
+                           f"{', '.join(known) or 'none'}{extra}")
+    if any(n in LQR_WEIGHTS for n in names) and any(n in _GAINS for n in names):
+        raise BadInput(f"parameters: tune {controller.name}'s LQR weights or its gains, not both (the weights "
+                       f"set the gains); got {names}")
     if len(set(names)) != len(names) or not names:
         raise BadInput(f"parameters must name each of {controller.name}'s parameters at most once, and at least "
                        f"one; got {names}")
     return names
+
+
+# -- LQR weights ----------------------------------------------------------------
+
+#: The LQR's output weights a tuning may move, by parameter name: the
+#: output of :func:`~mrsuspension.control.linear.lqr` each weighs and its
+#: unit. The force weight ``r`` stays at its default: the gain depends on
+#: the weights' ratios only, so with it free the problem would have a flat
+#: direction.
+LQR_WEIGHTS = {"w_body_acceleration": ("body_acceleration", "s^4/m^2"),
+               "w_suspension_deflection": ("suspension_deflection", "1/m^2"),
+               "w_tyre_deflection": ("tyre_deflection", "1/m^2")}
+
+#: A weight's default range: its start divided and multiplied by this.
+WEIGHT_SPAN = 100.0
+
+#: The LQR law's gains, in the order of ``lqr(car).K``.
+_GAINS = tuple(f"k_{n}" for n in ("suspension_deflection", "body_velocity", "tyre_deflection", "wheel_velocity"))
+
+
+def _is_lqr(controller) -> bool:
+    names = {p.name for p in controller.parameters}
+    return all(g in names for g in _GAINS)
+
+
+class _LQRDesign:
+    """The ideal active car's LQR gain as a function of the output weights,
+    with its derivative: the plant linearised once (as
+    :func:`~mrsuspension.control.linear.lqr` does), the Riccati equation
+    solved by python-control at each weight."""
+
+    def __init__(self, car, force_weight=None):
+        from .linear import DEFAULT_FORCE_WEIGHT, DEFAULT_OUTPUTS, lqr
+        self.outputs = DEFAULT_OUTPUTS
+        self.r = DEFAULT_FORCE_WEIGHT if force_weight is None else float(force_weight)
+        design = lqr(car, force_weight=self.r)
+        P = design.plant
+        A, B, C, D = (np.asarray(m, dtype=float) for m in (P.A, P.B, P.C, P.D))
+        self.A, self.b, self.C, self.d = A, B[:, :1], C, D[:, :1]
+        self.default = dict(design.weights)
+
+    def gain(self, weights: Mapping[str, float]) -> tuple[np.ndarray, np.ndarray]:
+        """``(K, dK)``: the gain ``(4,)`` [N/m, N s/m, N/m, N s/m] at the
+        output weights ``{output: weight}`` (the others at their defaults),
+        and its derivative by the log of each output's weight, ``(4, 3)``
+        in :data:`~mrsuspension.control.linear.DEFAULT_OUTPUTS` order.
+
+        The derivative by implicit differentiation of the Riccati equation
+        ``A'P + PA - K'RK + Q = 0``, ``K = R^-1 (b'P + N')``: with ``A_c = A
+        - b K``, ``dP`` solves the Lyapunov equation ``A_c' dP + dP A_c + dQ
+        - dN K - K' dN' + K' dR K = 0`` and ``dK = R^-1 (b' dP + dN' - dR
+        K)``; ``Q = C'WC``, ``R = d'Wd + r``, ``N = C'Wd``, so the log of
+        weight ``i`` moves them by ``w_i`` times row ``i``'s terms."""
+        import control
+        from scipy.linalg import solve_continuous_lyapunov
+        w = np.array([float(weights.get(n, self.default[n])) for n in self.outputs])
+        A, b, C, d = self.A, self.b, self.C, self.d
+        W = np.diag(w)
+        Q, R, N = C.T @ W @ C, d.T @ W @ d + self.r, C.T @ W @ d
+        K = np.asarray(control.lqr(A, b, Q, R, N)[0], dtype=float).reshape(1, 4)
+        Ac = A - b @ K
+        dK = np.empty((4, len(w)))
+        for i in range(len(w)):
+            ci, di = C[i:i + 1, :], d[i:i + 1, :]
+            dQ, dR, dN = w[i] * ci.T @ ci, w[i] * di.T @ di, w[i] * ci.T @ di
+            M = dQ - dN @ K - K.T @ dN.T + K.T @ dR @ K
+            dP = solve_continuous_lyapunov(Ac.T, -M)
+            dK[:, i] = np.linalg.solve(R, b.T @ dP + dN.T - dR @ K).ravel()
+        return K.ravel(), dK
+
+
+def lqr_gain(car: QuarterCar, weights: Mapping[str, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The LQR gain of :func:`~mrsuspension.control.linear.lqr` and its
+    derivative by the logs of the output weights.
+
+    Parameters
+    ----------
+    car : QuarterCar
+    weights : dict, optional
+        ``{output: weight}`` for ``body_acceleration`` [s^4/m^2],
+        ``suspension_deflection`` [1/m^2], ``tyre_deflection`` [1/m^2]
+        (the others at :data:`~mrsuspension.control.linear.DEFAULT_WEIGHTS`);
+        the force weight at its default.
+
+    Returns
+    -------
+    K : ndarray, shape (4,)
+        ``lqr(car, weights).K`` [N/m, N s/m, N/m, N s/m].
+    dK : ndarray, shape (4, 3)
+        ``dK / d log(weight)`` for the three outputs in that order [the gain's unit].
+    """
+    if not isinstance(car, QuarterCar):
+        raise BadType(f"car must be a QuarterCar, got {type(car).__name__}")
+    design = _LQRDesign(car)
+    given = dict(weights or {})
+    for k, v in given.items():
+        if k not in design.default:
+            raise BadInput(f"weights: {k!r} is not one of {', '.join(design.default)}")
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not (math.isfinite(v) and v > 0):
+            raise BadInput(f"weights[{k!r}] must be a positive number, got {v!r}")
+    return design.gain(given)
+
+
+class _Parameters:
+    """The tuned parameters as the optimiser sees them, ``y`` in ``[0, 1]``
+    each: a controller parameter over its range, an LQR weight by its log
+    over the log of its range (a weight is positive and acts by ratios).
+    Maps ``y`` to the controller's parameter vector and gives the
+    derivative of the parameters the loop differentiates by (:attr:`index`)
+    with respect to ``y``."""
+
+    def __init__(self, controller, car, names, lo, hi):
+        all_names = [p.name for p in controller.parameters]
+        self.names, self.lo, self.hi = list(names), np.asarray(lo, float), np.asarray(hi, float)
+        self.theta0 = np.array([p.value for p in controller.parameters], dtype=float)
+        self.direct = [(j, all_names.index(n)) for j, n in enumerate(names) if n not in LQR_WEIGHTS]
+        self.weights = [(j, LQR_WEIGHTS[n][0]) for j, n in enumerate(names) if n in LQR_WEIGHTS]
+        self.index = [i for _, i in self.direct]
+        self.design = None
+        if self.weights:
+            self.design = _LQRDesign(car)
+            self.gains = [all_names.index(g) for g in _GAINS]
+            self.index += self.gains
+            self.w0 = dict(self.design.default)
+        self._memo = None
+
+    def start(self) -> np.ndarray:
+        y = np.empty(len(self.names))
+        for j, i in self.direct:
+            y[j] = (self.theta0[i] - self.lo[j]) / (self.hi[j] - self.lo[j])
+        for j, out in self.weights:
+            y[j] = math.log(self.w0[out] / self.lo[j]) / math.log(self.hi[j] / self.lo[j])
+        return y
+
+    def _weights(self, y):
+        return {out: self.lo[j] * (self.hi[j] / self.lo[j]) ** float(np.clip(y[j], 0.0, 1.0))
+                for j, out in self.weights}
+
+    def _design(self, y):
+        key = y.tobytes()
+        if self._memo is None or self._memo[0] != key:
+            self._memo = (key, self.design.gain(self._weights(y)))
+        return self._memo[1]
+
+    def theta(self, y) -> np.ndarray:
+        th = self.theta0.copy()
+        for j, i in self.direct:
+            th[i] = self.lo[j] + (self.hi[j] - self.lo[j]) * float(np.clip(y[j], 0.0, 1.0))
+        if self.weights:
+            th[self.gains] = self._design(y)[0]
+        return th
+
+    def jacobian(self, y) -> np.ndarray:
+        """``d theta[index] / d y``, ``len(index) x len(y)``."""
+        J = np.zeros((len(self.index), len(self.names)))
+        for r, (j, _) in enumerate(self.direct):
+            J[r, j] = self.hi[j] - self.lo[j]
+        if self.weights:
+            dK = self._design(y)[1]
+            col = {out: c for c, out in enumerate(self.design.outputs)}
+            for j, out in self.weights:
+                J[len(self.direct):, j] = dK[:, col[out]] * math.log(self.hi[j] / self.lo[j])
+        return J
+
+    def values(self, y) -> np.ndarray:
+        """The tuned parameters' values at ``y``, in :attr:`names` order (weights in their units)."""
+        v = np.empty(len(self.names))
+        for j, i in self.direct:
+            v[j] = self.lo[j] + (self.hi[j] - self.lo[j]) * float(np.clip(y[j], 0.0, 1.0))
+        for j, out in self.weights:
+            v[j] = self._weights(y)[out]
+        return v
 
 
 # -- the problem as Ipopt sees it ----------------------------------------------
@@ -511,10 +704,8 @@ class _Problem:
     their ranges, ``f`` the objective over its starting value, ``g`` each
     constraint's metric over its limit, minus 1 (``g <= 0``)."""
 
-    def __init__(self, cases, theta0, index, lo, hi, objective, constraints, f_scale):
-        self.cases, self.theta0, self.index = cases, theta0, index
-        self.lo, self.hi = lo, hi
-        self.span = hi - lo
+    def __init__(self, cases, parameters: _Parameters, objective, constraints, f_scale):
+        self.cases, self.parameters = cases, parameters
         self.objective, self.constraints, self.f_scale = objective, constraints, f_scale
         self.width = None
         self.runs = 0
@@ -533,9 +724,7 @@ class _Problem:
         return bool(np.all(np.where(self.equal, np.abs(g), g) <= tol))
 
     def theta(self, y):
-        th = self.theta0.copy()
-        th[self.index] = self.lo + self.span * np.clip(y, 0.0, 1.0)
-        return th
+        return self.parameters.theta(y)
 
     def evaluate(self, theta):
         """Means over the roads: ``{metric: (value, gradient by theta[index])}``, and per road."""
@@ -552,13 +741,14 @@ class _Problem:
         if _STOP is not None:
             _STOP()  # a signal in a worker process ends its tuning here, not at its end
         mean, _ = self.evaluate(self.theta(y))
+        J = self.parameters.jacobian(y)  # the loop's parameters by y
         f = sum(w * mean[k][0] for k, w in self.objective.items())
         df = sum(w * mean[k][1] for k, w in self.objective.items())
         vals = [f / self.f_scale]
-        rows = [df * self.span / self.f_scale]
+        rows = [df @ J / self.f_scale]
         for metric, limit in self.constraints:
             vals.append(mean[metric][0] / limit - 1.0)
-            rows.append(mean[metric][1] * self.span / limit)
+            rows.append(mean[metric][1] @ J / limit)
         out = (np.array(vals), np.vstack(rows))
         self._last = (key, out)
         if self.meets(vals[1:], self.feasible) and (self.best is None or vals[0] < self.best[0]):
@@ -758,6 +948,11 @@ def _bounds(controller, names, parameters) -> tuple[np.ndarray, np.ndarray]:
     given = parameters if isinstance(parameters, Mapping) else {}
     lo, hi = [], []
     for n in names:
+        if n in LQR_WEIGHTS:
+            a, c = _weight_range(n, given.get(n))
+            lo.append(a)
+            hi.append(c)
+            continue
         p = next(q for q in controller.parameters if q.name == n)
         if n in given and given[n] is not None:
             b = given[n]
@@ -783,6 +978,39 @@ def _bounds(controller, names, parameters) -> tuple[np.ndarray, np.ndarray]:
         lo.append(a)
         hi.append(c)
     return np.array(lo), np.array(hi)
+
+
+def _weight_range(name, given) -> tuple[float, float]:
+    """An LQR weight's range: given, or its start (the default, Bryson's
+    rule) divided and multiplied by :data:`WEIGHT_SPAN`; the start inside."""
+    from .linear import DEFAULT_WEIGHTS
+    out, unit = LQR_WEIGHTS[name]
+    w0 = DEFAULT_WEIGHTS[out]
+    if given is None:
+        return w0 / WEIGHT_SPAN, w0 * WEIGHT_SPAN
+    try:
+        a, c = (float(v) for v in given)
+    except (TypeError, ValueError):
+        raise BadInput(f"parameters[{name!r}] must be (min, max) in {unit}, got {given!r}") from None
+    if not (math.isfinite(a) and math.isfinite(c) and 0 < a < c):
+        raise BadInput(f"parameters[{name!r}]: (min, max) must be finite with 0 < min < max [{unit}] (a weight is "
+                       f"tuned by its log), got {given!r}")
+    if not a <= w0 <= c:
+        raise BadInput(f"parameter {name!r} starts at the default weight {w0:g} {unit}, outside its range "
+                       f"[{a:g}, {c:g}]: widen the range")
+    return a, c
+
+
+def _check_lqr_start(controller, car, names) -> None:
+    """Tuned LQR weights start at the defaults: the controller's gain must be their design."""
+    if not any(n in LQR_WEIGHTS for n in names):
+        return
+    K0 = _LQRDesign(car).gain({})[0]
+    K = np.array([controller.parameter_values()[g] for g in _GAINS])
+    if not np.allclose(K, K0, rtol=1e-9, atol=0.0):
+        raise BadInput(f"{controller.name}: its LQR weights are tuned from the default (Bryson) weights, but its "
+                       f"gain {np.round(K, 6).tolist()} is not their design {np.round(K0, 6).tolist()}: build it "
+                       f"with lqr_law(lqr(car).K, clip=True) (or tune its gains instead)")
 
 
 def _resolve(controller, car, damper):
@@ -836,6 +1064,7 @@ def _checked(car, damper, controller, roads, objective, constraints, parameters,
         raise BadInput(f"constraints: {', '.join(clash)} is also in the objective; constrain the others")
     names = _parameter_names(controller, parameters)
     lo, hi = _bounds(controller, names, parameters)
+    _check_lqr_start(controller, car, names)
     n, period = check_periods(duration, period)
     duration = float(duration)
     for r in roads:
@@ -854,7 +1083,8 @@ def _checked(car, damper, controller, roads, objective, constraints, parameters,
             raise BadInput(f"smoothing must be widths [N] that shrink from stage to stage, got {list(smoothing)}")
     widths = widths if switching else [None]
     plant = make_damper(controller.plant) if controller.plant is not None else damper
-    refuse_if_too_large(n, loop_values(QuarterCarModel(car, plant)) + 3 * len(names), 0, runs=len(roads) + 1)
+    sensitivities = len(names) + (len(_GAINS) if any(nm in LQR_WEIGHTS for nm in names) else 0)
+    refuse_if_too_large(n, loop_values(QuarterCarModel(car, plant)) + 3 * sensitivities, 0, runs=len(roads) + 1)
     return (controller, damper, roads, weights, cons, names, lo, hi, n, period, duration, max_iter, tol, switching,
             widths)
 
@@ -943,8 +1173,8 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
                         max_iter, tol, smoothing)
 
     all_names = [p.name for p in controller.parameters]
-    index = [all_names.index(nm) for nm in names]
-    theta0 = np.array([p.value for p in controller.parameters], dtype=float)
+    pz = _Parameters(controller, car, names, lo, hi)
+    index = pz.index  # the controller's parameters the loop differentiates by
     simulated = 0.0
 
     def exact(theta):
@@ -977,19 +1207,19 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
 
     cases = [_Case(car, damper, controller, r, duration, period, substeps, switching, index, parallel_damping)
              for r in roads]
-    initial_exact = exact(theta0)
+    y0 = pz.start()
+    initial_exact = exact(pz.theta(y0))
 
     def weighted(ms_):
         return float(sum(w * np.mean([m[k] for m in ms_]) for k, w in weights.items()))
 
     f0 = weighted(initial_exact)
-    problem = _Problem(cases, theta0, np.array(index), lo, hi, weights, [(m, v) for m, v, _ in limits],
-                       f0 if f0 > 0 else 1.0)
+    problem = _Problem(cases, pz, weights, [(m, v) for m, v, _ in limits], f0 if f0 > 0 else 1.0)
     fixed = np.array([m in equal for m, _, _ in limits], dtype=bool)
     problem.equal = fixed
-    y = (theta0[index] - lo) / (hi - lo)
-    fn = _Values(problem, len(index), len(limits))
-    ysym = ca.MX.sym("y", len(index))
+    y = y0
+    fn = _Values(problem, len(names), len(limits))
+    ysym = ca.MX.sym("y", len(names))
     fg = fn(ysym)
     nlp = {"x": ysym, "f": fg[0], "g": fg[1:] if limits else ca.MX(0, 1)}
     # A sampled loop's metric is not smooth at the finest scale (a command
@@ -1017,7 +1247,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         except RuntimeError as exc:
             status, success = f"evaluation failed: {exc}", False
             stages.append({"smoothing": width, "status": status, "iterations": 0, "objective": math.nan,
-                           "parameters": dict(zip(names, problem.theta(y)[index].tolist()))})
+                           "parameters": dict(zip(names, pz.values(y).tolist()))})
             break
         st = solver.stats()
         status, success = st.get("return_status", "unknown"), bool(st.get("success", False))
@@ -1037,7 +1267,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         f_last = float(f_new) * problem.f_scale
         stages.append({"smoothing": width, "status": status, "iterations": it, "objective": f_last,
                        "best_evaluated": bool(best_seen),
-                       "parameters": dict(zip(names, problem.theta(y_new)[index].tolist()))})
+                       "parameters": dict(zip(names, pz.values(y_new).tolist()))})
         if not success and status not in ("Solved_To_Acceptable_Level",):
             y = y_new
             break
@@ -1069,10 +1299,12 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     label = " + ".join(f"{w:g}*{k}" if w != 1 else k for k, w in weights.items())
     per_road = [{"road": r.describe(), "seed": _seed_of(r),
                  "initial": dict(a), "tuned_exact": dict(b)} for r, a, b in zip(roads, initial_exact, tuned_exact)]
-    params = {nm: {"initial": float(theta0[i]), "tuned": float(theta[i]), "min": float(lo[j]),
-                   "max": float(hi[j]), "unit": controller.parameters[i].unit}
-              for j, (nm, i) in enumerate(zip(names, index))}
-    tuned_ctrl = controller.with_values(**{nm: float(theta[i]) for nm, i in zip(names, index)})
+    start_values, tuned_values = pz.values(y0), pz.values(y)
+    params = {nm: {"initial": float(start_values[j]), "tuned": float(tuned_values[j]), "min": float(lo[j]),
+                   "max": float(hi[j]),
+                   "unit": LQR_WEIGHTS[nm][1] if nm in LQR_WEIGHTS else controller.parameters[all_names.index(nm)].unit}
+              for j, nm in enumerate(names)}
+    tuned_ctrl = controller.with_values(**{all_names[i]: float(theta[i]) for i in index})
     return TuneResult(
         controller=tuned_ctrl, name=controller.name,
         objective={"metric": label, "weights": weights, "initial": f0,
@@ -1081,7 +1313,8 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         evaluations=problem.runs, gradient_evaluations=len(problem.gradient_points), simulated_seconds=simulated,
         seconds=time.perf_counter() - wall, success=ok, status=status, message=message,
         settings={"duration": duration, "period": period, "substeps": int(substeps), "roads": len(roads),
-                  "smoothing": widths if switching else None})
+                  "smoothing": widths if switching else None,
+                  **({"lqr_gain": {g: float(theta[all_names.index(g)]) for g in _GAINS}} if pz.weights else {})})
 
 
 # -- command line --------------------------------------------------------------
