@@ -4,7 +4,11 @@
 the groundhook and hybrid gains, SFM's force-ratio step ``k``...) within
 their bounds to minimise a ride metric averaged over roads (seeds of an ISO
 8608 road, say), optionally under limits on other metrics (suspension
-travel no worse than the passive car's, for example).
+travel no worse than the passive car's, for example). An LQR law's output
+weights (:data:`LQR_WEIGHTS`) are parameters too: its gain is a Riccati
+solution, so the loop's derivative by the gain is chained with the gain's
+derivative by the weights (:func:`lqr_gain`, by implicit differentiation of
+the Riccati equation), and the weights, positive, are tuned by their logs.
 
 How the gradient is computed: the closed loop's period (measure, control,
 one implicit Runge-Kutta step with its Newton iteration) is the one
@@ -31,8 +35,9 @@ piecewise constant in their arguments: their derivative is zero almost
 everywhere and the metric jumps where a switch moves from one sample to
 the next. They are tuned on smoothed laws (each sign and step function a
 ``tanh`` over a force width, :class:`~mrsuspension.control.laws.LawContext`),
-the width shrunk from stage to stage (a homotopy, each stage starting from
-the last one's optimum), and the answer is evaluated on the exact law by
+the width shrunk from stage to stage (a homotopy, each stage starting warm
+from the last one's optimum and multipliers; the stages before the last
+end at a looser :data:`STAGE_TOL`), and the answer is evaluated on the exact law by
 ``closed_loop``: both values are reported, and the exact one is the result.
 
 The optimiser is Ipopt (through CasADi) with a limited-memory (L-BFGS)
@@ -67,7 +72,7 @@ from .closed_loop import (DEFAULT_PERIOD, ENERGY_STATES, _BLOCKS, _NEWTON_STEPS,
 from .laws import TUNING_RANGES, Controller
 
 __all__ = ["tune", "TuneResult", "parse_constraint", "OBJECTIVES", "TUNABLE_METRICS", "DEFAULT_SMOOTHING",
-           "MAX_POINTS", "loop_gradient", "add_parser", "run"]
+           "MAX_POINTS", "LQR_WEIGHTS", "WEIGHT_SPAN", "loop_gradient", "lqr_gain", "add_parser", "run"]
 
 #: Objective names and the metric each stands for.
 OBJECTIVES = {"comfort": "body_acceleration_wk_rms", "road-holding": "tyre_load_rms_ratio",
@@ -84,6 +89,15 @@ TUNABLE_METRICS = {"body_acceleration_wk_rms": "m/s^2", "body_acceleration_rms":
 #: (measured at c_sky 3000-7000 N s/m, two seeds of 2 s of ISO C); narrower
 #: widths make the objective nearly as rough as the exact law's.
 DEFAULT_SMOOTHING = (100.0, 30.0, 10.0)
+
+#: Relative objective change over three iterations at which a homotopy
+#: stage before the last ends (the last ends at ``tune``'s ``tol``): such a
+#: stage only gives the next width its start.
+STAGE_TOL = 1e-3
+
+#: Ipopt's barrier parameter at the start of a warm homotopy stage (its
+#: default start, 0.1, is a cold one's).
+WARM_BARRIER = 1e-4
 
 #: Signals the metrics read, by their names in the loop.
 _SIGNALS = ("body_acceleration", "suspension_deflection", "tyre_force")
@@ -1123,7 +1137,15 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         are not fixed), or ``{name: (min, max)}`` with their ranges; by
         default each parameter's declared bounds, narrowed to
         :data:`~mrsuspension.control.laws.TUNING_RANGES` where those are
-        unbounded.
+        unbounded. For an LQR law (``lqr+sfm``, ``lqr+ideal``) also the
+        output weights of :data:`LQR_WEIGHTS` (``w_body_acceleration``
+        [s^4/m^2], ``w_suspension_deflection``, ``w_tyre_deflection``
+        [1/m^2]; the force weight stays at its default, as only ratios
+        act), tuned by their logs from the defaults of
+        :func:`~mrsuspension.control.linear.lqr` (the controller's gain
+        must be their design, as ``compare``'s is), by default over the
+        start divided and multiplied by :data:`WEIGHT_SPAN`; the tuned
+        controller carries the tuned weights' gain.
     duration : float
         Length of each run [s] (default 3).
     period, substeps, parallel_damping
@@ -1233,17 +1255,34 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
             "ipopt.acceptable_tol": 1e20, "ipopt.acceptable_dual_inf_tol": 1e20, "ipopt.acceptable_iter": 3,
             "ipopt.acceptable_obj_change_tol": tol, "ipopt.acceptable_constr_viol_tol": tol,
             "ipopt.acceptable_compl_inf_tol": tol, "error_on_fail": False}
-    solver = ca.nlpsol("tune", "ipopt", nlp, opts)
     stages = []
     iterations = 0
     status, success, f_last = "not run", False, math.nan
     problem.feasible = tol
-    for width in widths:
+    sol = None
+    for stage, width in enumerate(widths):
         problem.width = width
         problem._last = None
         problem.best = None
+        # A stage before the last only leads the homotopy to the next width:
+        # it stops at STAGE_TOL, and every later stage starts warm, from the
+        # last one's point and multipliers with a small barrier. Started
+        # cold (a barrier of 0.1) at a bound the last stage's optimum leans
+        # on, Ipopt walked back into the interior and took 47 iterations and
+        # 377 evaluations (lqr+ideal's weights, two seeds of 2 s) where the
+        # warm stages took 30 evaluations in all, to the same exact
+        # objective within 0.06 %.
+        o = dict(opts)
+        if stage < len(widths) - 1:
+            o["ipopt.acceptable_obj_change_tol"] = max(tol, STAGE_TOL)
+        warm = {}
+        if sol is not None:
+            o.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": WARM_BARRIER,
+                      "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6})
+            warm = {"lam_x0": sol["lam_x"], "lam_g0": sol["lam_g"]}
+        solver = ca.nlpsol("tune", "ipopt", nlp, o)
         try:
-            sol = solver(x0=y, lbx=0.0, ubx=1.0, lbg=np.where(fixed, 0.0, -np.inf), ubg=0.0)
+            sol = solver(x0=y, lbx=0.0, ubx=1.0, lbg=np.where(fixed, 0.0, -np.inf), ubg=0.0, **warm)
         except RuntimeError as exc:
             status, success = f"evaluation failed: {exc}", False
             stages.append({"smoothing": width, "status": status, "iterations": 0, "objective": math.nan,
