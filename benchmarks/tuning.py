@@ -49,16 +49,35 @@ from mrsuspension.control.tuning import LQR_WEIGHTS, tune
 
 WEIGHTS = list(LQR_WEIGHTS)
 
-#: name -> (the controller's start values, the parameters tuned)
+#: The LQR law's gains, tuned directly (``lqr+sfm gains``): each over
+#: its Bryson design's value plus and minus twice its magnitude.
+GAINS = ("k_suspension_deflection", "k_body_velocity", "k_tyre_deflection", "k_wheel_velocity")
+
+#: problem -> (controller, its start values, the parameters tuned: names,
+#: or {name: (min, max) or None for the default range}; ``"gains"`` for the
+#: LQR gains' ranges above)
 PROBLEMS = {
-    "skyhook+ideal": ({"c_sky": 8000.0}, ["c_sky"]),
-    "modified-skyhook+ideal": ({"c_sky": 8000.0, "alpha": 0.2}, ["c_sky", "alpha"]),
-    "skyhook+sfm": ({"c_sky": 2000.0}, ["c_sky"]),
-    "hybrid+sfm": ({"c_hyb": 5000.0, "alpha": 0.5, "k": 1.0}, ["c_hyb", "alpha", "k"]),
-    "modified-skyhook+sfm": ({"c_sky": 5000.0, "alpha": 0.5, "k": 1.0}, ["c_sky", "alpha", "k"]),
-    "lqr+ideal": ({}, WEIGHTS),
-    "lqr+sfm": ({"k": 1.0}, [*WEIGHTS, "k"]),
+    "skyhook+ideal": ("skyhook+ideal", {"c_sky": 8000.0}, ["c_sky"]),
+    "modified-skyhook+ideal": ("modified-skyhook+ideal", {"c_sky": 8000.0, "alpha": 0.2}, ["c_sky", "alpha"]),
+    "skyhook+sfm": ("skyhook+sfm", {"c_sky": 2000.0}, ["c_sky"]),
+    "hybrid+sfm": ("hybrid+sfm", {"c_hyb": 5000.0, "alpha": 0.5, "k": 1.0}, ["c_hyb", "alpha", "k"]),
+    "modified-skyhook+sfm": ("modified-skyhook+sfm", {"c_sky": 5000.0, "alpha": 0.5, "k": 1.0},
+                             ["c_sky", "alpha", "k"]),
+    "lqr+ideal": ("lqr+ideal", {}, WEIGHTS),
+    "lqr+sfm": ("lqr+sfm", {"k": 1.0}, [*WEIGHTS, "k"]),
+    "lqr+ideal gains": ("lqr+ideal", {}, "gains"),
+    "lqr+sfm gains": ("lqr+sfm", {"k": 1.0}, "gains"),
 }
+
+
+def parameter_spec(ctrl, spec):
+    if spec != "gains":
+        return spec
+    values = ctrl.parameter_values()
+    out = {g: (values[g] - 2 * abs(values[g]), values[g] + 2 * abs(values[g])) for g in GAINS}
+    if "k" in values:
+        out["k"] = None
+    return out
 
 METRIC = "body_acceleration_wk_rms"
 
@@ -78,7 +97,7 @@ def with_theta(ctrl, pz, theta):
     return ctrl.with_values(**{names[i]: float(theta[i]) for i in pz.index})
 
 
-def gradient_run(car, mr, plant, ctrl, names, roads, duration, max_iter):
+def gradient_run(car, mr, plant, ctrl, spec, roads, duration, max_iter):
     """``tune`` with every point it evaluated recorded: ``(result, wall, trace)``,
     ``trace`` the ``(theta, seconds since the start)`` of each evaluation."""
     trace = []
@@ -91,7 +110,7 @@ def gradient_run(car, mr, plant, ctrl, names, roads, duration, max_iter):
         return out
     tuning._Problem.evaluate = recording
     try:
-        r = tune(car, mr, ctrl, roads, "comfort", parameters=names, duration=duration, max_iter=max_iter)
+        r = tune(car, mr, ctrl, roads, "comfort", parameters=spec, duration=duration, max_iter=max_iter)
     finally:
         tuning._Problem.evaluate = original
     wall = time.perf_counter() - t0
@@ -134,15 +153,17 @@ def main() -> int:
           f"{args.duration:g} s of ISO C at 20 m/s; reached = within {args.match:g} of the other's final value")
     out = {}
     for name in args.problems:
-        start, names = PROBLEMS[name]
-        ctrl, plant = controller_for(name, car, mr, start)
-        lo, hi = tuning._bounds(ctrl, names, None)
+        family, start, spec = PROBLEMS[name]
+        ctrl, plant = controller_for(family, car, mr, start)
+        spec = parameter_spec(ctrl, spec)
+        names = list(spec)
+        lo, hi = tuning._bounds(ctrl, names, spec)
         pz = tuning._Parameters(ctrl, car, names, lo, hi)
         # a first call compiles (or loads) both graphs: not counted for either
-        tune(car, mr, ctrl, roads[:1], "comfort", parameters=names, duration=0.1, max_iter=1)
+        tune(car, mr, ctrl, roads[:1], "comfort", parameters=spec, duration=0.1, max_iter=1)
         closed_loop(car, plant, ctrl, roads[0], duration=0.1)
 
-        r, g_wall, g_trace = gradient_run(car, mr, plant, ctrl, names, roads, args.duration, args.max_iter)
+        r, g_wall, g_trace = gradient_run(car, mr, plant, ctrl, spec, roads, args.duration, args.max_iter)
         g_final = r.objective["tuned_exact"]
         res, nm_trace = nelder_mead(car, plant, ctrl, pz, roads, args.duration, args.budget)
         nm_best = np.minimum.accumulate([v for v, _ in nm_trace])
