@@ -99,6 +99,17 @@ STAGE_TOL = 1e-3
 #: default start, 0.1, is a cold one's).
 WARM_BARRIER = 1e-4
 
+#: Backtracking steps of Ipopt's line search after which it takes the
+#: trial point anyway. Where the smoothed objective is rough at the step's
+#: scale, a backtracking search finds no descent and halves the step some
+#: 30 times, a loop run each: lqr+sfm's weights and k (three seeds of 3 s)
+#: took 2014 evaluations in 63 iterations, ending at the iteration limit;
+#: with 4, 81 evaluations to a lower exact objective (0.70113 against
+#: 0.70177). The best feasible point a stage evaluated is kept, so an
+#: accepted worse step is not its end. (2 took lqr+sfm to 25 evaluations but
+#: skyhook+ideal from 21 to 84.)
+LINE_SEARCH_TRIALS = 4
+
 #: Signals the metrics read, by their names in the loop.
 _SIGNALS = ("body_acceleration", "suspension_deflection", "tyre_force")
 
@@ -1254,7 +1265,8 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.acceptable_tol": 1e20, "ipopt.acceptable_dual_inf_tol": 1e20, "ipopt.acceptable_iter": 3,
             "ipopt.acceptable_obj_change_tol": tol, "ipopt.acceptable_constr_viol_tol": tol,
-            "ipopt.acceptable_compl_inf_tol": tol, "error_on_fail": False}
+            "ipopt.acceptable_compl_inf_tol": tol, "ipopt.accept_after_max_steps": LINE_SEARCH_TRIALS,
+            "error_on_fail": False}
     stages = []
     iterations = 0
     status, success, f_last = "not run", False, math.nan
