@@ -297,7 +297,7 @@ def _stage(name: str):
     keeps the changes before it); returns a function that restores it."""
     import mrsuspension.control.feedback as cl
     from mrsuspension.roads import SumOfSines
-    saved = (cl.native_available, cl._call, cl.FixedLoop._block_nodes, cl._NEWTON_STEPS,
+    saved = (cl.native_available, cl.buffered_call, cl.FixedLoop._block_nodes, cl.NEWTON_STEPS,
              SumOfSines.sample_uniform, cl._GRAPHS)
     k = STAGES.index(name)
     # each stage its own built graphs: they share the structure key
@@ -308,15 +308,15 @@ def _stage(name: str):
         def plain(F, args):
             return [np.asarray(r, dtype=float) for r in F(*[np.reshape(a, (1, -1)) if np.ndim(a) == 1 and
                                                             i == 1 else a for i, a in enumerate(args)])]
-        cl._call = plain
+        cl.buffered_call = plain
     if k < 2:
         cl.FixedLoop._block_nodes = lambda self, t, m, piece: self.nodes(t, m, piece)
         SumOfSines.sample_uniform = SumOfSines.sample
     if k < 3:
-        cl._NEWTON_STEPS = None
+        cl.NEWTON_STEPS = None
 
     def restore():
-        (cl.native_available, cl._call, cl.FixedLoop._block_nodes, cl._NEWTON_STEPS,
+        (cl.native_available, cl.buffered_call, cl.FixedLoop._block_nodes, cl.NEWTON_STEPS,
          SumOfSines.sample_uniform, cl._GRAPHS) = saved
     return restore
 
@@ -377,7 +377,7 @@ def mpc_row(seconds: float, repeats: int, seeds: int) -> None:
     import mrsuspension.control.mpc as mpc_module
     from mrsuspension.control.registry import controller_by_name
     car, damper = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
-    real_node, real_call = mpc_module._qp_node, cl._call
+    real_node, real_call = mpc_module._qp_node, cl.buffered_call
     spent = {"blocks": 0.0}
 
     def timed(F, args):
@@ -389,7 +389,7 @@ def mpc_row(seconds: float, repeats: int, seeds: int) -> None:
 
     def run(node, seed, T):
         mpc_module._qp_node = real_node if node == "C" else (lambda controller: None)
-        cl._call = timed
+        cl.buffered_call = timed
         spent["blocks"] = 0.0
         try:
             c, plant = controller_by_name("mpc+sfm", car, damper)
@@ -397,7 +397,7 @@ def mpc_row(seconds: float, repeats: int, seeds: int) -> None:
             r = closed_loop(car, plant, c, ms.iso8608("C", 20.0, seed=seed), duration=T)
             return r, time.process_time() - c0, spent["blocks"]
         finally:
-            mpc_module._qp_node, cl._call = real_node, real_call
+            mpc_module._qp_node, cl.buffered_call = real_node, real_call
     for node in ("daqp", "C"):
         run(node, 0, 1.0)  # graphs built, libraries compiled (once per machine) or loaded
     cpu = {"daqp": [], "C": []}
@@ -442,7 +442,7 @@ def rows(repeats: int, durations=(5.0, 20.0)) -> None:
     import mrsuspension.control.feedback as cl
     from mrsuspension.control.registry import DEFAULT_CONTROLLERS, controller_by_name
     car, damper = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
-    real_call = cl._call
+    real_call = cl.buffered_call
     spent = {"blocks": 0.0}
 
     def timed(F, args):
@@ -454,13 +454,13 @@ def rows(repeats: int, durations=(5.0, 20.0)) -> None:
 
     def run(name, T):
         c, plant = controller_by_name(name, car, damper)
-        cl._call, spent["blocks"] = timed, 0.0
+        cl.buffered_call, spent["blocks"] = timed, 0.0
         try:
             c0 = time.process_time()
             r = closed_loop(car, plant, c, ms.iso8608("C", 20.0, seed=1), duration=T)
             return time.process_time() - c0, spent["blocks"], r.stats.get("adaptive_periods", 0)
         finally:
-            cl._call = real_call
+            cl.buffered_call = real_call
     for name in DEFAULT_CONTROLLERS:
         run(name, 1.0)  # graphs built, libraries loaded
     d1, d2 = durations

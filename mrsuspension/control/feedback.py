@@ -125,7 +125,7 @@ BLOCK_SIZES = (1024, 128, 16, 1)
 #: 2.48, 2.37 and 2.35 us at 2, 3 and 5 steps, 4.13 us by fast_newton alone
 #: (CPU time at load 10), 2.24 us at 4 with the stopping rule's residual
 #: reused for the step's.
-_NEWTON_STEPS = 4
+NEWTON_STEPS = 4
 
 #: Periods of road nodes computed at once (a sum of sines: one inverse FFT
 #: each): 16 s at 1 kHz, 0.8 MB per substep.
@@ -962,7 +962,7 @@ class FixedLoop:
             # period (and the mapaccum of 1024 periods, 0.4 s to build, is
             # built only when the library is)
             self._graph["blocks"] = True
-            one = self.period_function(_NEWTON_STEPS)
+            one = self.period_function(NEWTON_STEPS)
             gen = ca.CodeGenerator("closed_loop_period", {"with_header": False})
             gen.add(one)
             names = [f"closed_loop_block_{b}" for b in BLOCK_SIZES]
@@ -1029,13 +1029,13 @@ class FixedLoop:
         times = grid[:-1]
         R = self._block_nodes(float(times[0]), m, piece)
         ahead = _preview(self.road, float(times[0]), self.period, m, self.n_preview, self._stages)
-        X, out, sig = _call(F, (X0, times, p, theta, eta, R, self._rest, ahead))
+        X, out, sig = buffered_call(F, (X0, times, p, theta, eta, R, self._rest, ahead))
         bad = ~np.all(np.isfinite(X), axis=0) | ~(out[2] <= NEWTON_TOLERANCE)
         good = int(np.argmax(bad)) if bad.any() else m
         return X, out[:2], sig, good
 
 
-def _call(F: ca.Function, args) -> list[np.ndarray]:
+def buffered_call(F: ca.Function, args) -> list[np.ndarray]:
     """``F(*args)`` as numpy arrays, through a call buffer: the arguments'
     memory is handed to ``F`` as it is and the results written into numpy
     arrays, with no conversion to and from CasADi's matrices (15-25 % of a

@@ -4,17 +4,25 @@
 the groundhook and hybrid gains, SFM's force-ratio step ``k``...) within
 their bounds to minimise a ride metric averaged over roads (seeds of an ISO
 8608 road, say), optionally under limits on other metrics (suspension
-travel no worse than the passive car's, for example).
+travel no worse than the passive car's, for example). An LQR law's output
+weights (:data:`LQR_WEIGHTS`) are parameters too: its gain is a Riccati
+solution, so the loop's derivative by the gain is chained with the gain's
+derivative by the weights (:func:`lqr_gain`, by implicit differentiation of
+the Riccati equation), and the weights, positive, are tuned by their logs.
 
 How the gradient is computed: the closed loop's period (measure, control,
-one implicit Runge-Kutta step with its Newton iteration) is the same
-CasADi graph :func:`~mrsuspension.control.feedback.closed_loop` runs.
-CasADi's forward AD of that graph gives, per period, the derivative of the
-next loop state and of the sampled signals with respect to the state and to
-the law's parameters; the period repeated with ``mapaccum`` and compiled to
-machine code carries ``dX/dtheta`` along the run (forward sensitivities,
-one direction per parameter, the exact derivative of the discrete loop:
-the Newton stage enters through the implicit function theorem). The RMS
+one implicit Runge-Kutta step with its Newton iteration) is the one
+:func:`~mrsuspension.control.feedback.closed_loop` runs, with the same
+LU Newton iteration, so the values are the plain run's. Its derivative
+with respect to the state and to the law's parameters comes from CasADi's
+AD of the law and, for the plant's step, from the implicit function
+theorem at each converged stage (one small linear solve per stage, not a
+derivative of the Newton iteration); the period repeated in blocks,
+compiled whole to machine code, carries ``dX/dtheta`` along the run
+(forward sensitivities, one direction per parameter, the exact derivative
+of the discrete loop). A run with sensitivities costs about 1.3 plain runs
+(hybrid+SFM, 3 s, one to three parameters; it cost 4-4.5 when the
+period's Newton iteration itself was differentiated). The RMS
 metrics are trapezoidal integrals of the sampled signals and the ISO 2631-1
 Wk weighting is a linear filter from a zero state, so their derivatives
 follow exactly from the signals' sensitivities (the filter applied to
@@ -27,8 +35,9 @@ piecewise constant in their arguments: their derivative is zero almost
 everywhere and the metric jumps where a switch moves from one sample to
 the next. They are tuned on smoothed laws (each sign and step function a
 ``tanh`` over a force width, :class:`~mrsuspension.control.laws.LawContext`),
-the width shrunk from stage to stage (a homotopy, each stage starting from
-the last one's optimum), and the answer is evaluated on the exact law by
+the width shrunk from stage to stage (a homotopy, each stage starting warm
+from the last one's optimum and multipliers; the stages before the last
+end at a looser :data:`STAGE_TOL`), and the answer is evaluated on the exact law by
 ``closed_loop``: both values are reported, and the exact one is the result.
 
 The optimiser is Ipopt (through CasADi) with a limited-memory (L-BFGS)
@@ -44,7 +53,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -53,17 +62,18 @@ from ..cache import BoundedCache
 from ..checks import BadInput, BadType, bounded_integer, positive_number
 from ..dampers import Damper, damper as make_damper
 from ..fileio import json_ready
-from ..simulation.stepper import DEFAULT_SUBSTEPS, NEWTON_TOLERANCE
-from ..simulation.metrics import wk_filter
-from ..simulation.native import native
-from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled
+from ..model.parameters import Parameter
 from ..model.vehicle import QuarterCar, QuarterCarModel, static_tyre_load
-from .feedback import (DEFAULT_PERIOD, ENERGY_STATES, BLOCK_SIZES, FixedLoop, AdaptiveLoop, check_periods, takes_command,
-                          check_road_content, closed_loop, refuse_if_too_large, loop_values)
+from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled
+from ..simulation.metrics import wk_filter
+from ..simulation.native import native_available, native_many
+from ..simulation.stepper import DEFAULT_SUBSTEPS, NEWTON_TOLERANCE, fixed_step
+from .feedback import (BLOCK_SIZES, DEFAULT_PERIOD, ENERGY_STATES, NEWTON_STEPS, AdaptiveLoop, FixedLoop, buffered_call,
+                       check_periods, check_road_content, closed_loop, loop_values, refuse_if_too_large, takes_command)
 from .laws import TUNING_RANGES, Controller
 
 __all__ = ["tune", "TuneResult", "parse_constraint", "OBJECTIVES", "TUNABLE_METRICS", "DEFAULT_SMOOTHING",
-           "MAX_POINTS", "MAX_SEEDS", "loop_gradient"]
+           "MAX_POINTS", "MAX_SEEDS", "LQR_WEIGHTS", "WEIGHT_SPAN", "loop_gradient", "lqr_gain"]
 
 #: Objective names and the metric each stands for.
 OBJECTIVES = {"comfort": "body_acceleration_wk_rms", "road-holding": "tyre_load_rms_ratio",
@@ -80,6 +90,26 @@ TUNABLE_METRICS = {"body_acceleration_wk_rms": "m/s^2", "body_acceleration_rms":
 #: (measured at c_sky 3000-7000 N s/m, two seeds of 2 s of ISO C); narrower
 #: widths make the objective nearly as rough as the exact law's.
 DEFAULT_SMOOTHING = (100.0, 30.0, 10.0)
+
+#: Relative objective change over three iterations at which a homotopy
+#: stage before the last ends (the last ends at ``tune``'s ``tol``): such a
+#: stage only gives the next width its start.
+STAGE_TOL = 1e-3
+
+#: Ipopt's barrier parameter at the start of a warm homotopy stage (its
+#: default start, 0.1, is a cold one's).
+WARM_BARRIER = 1e-4
+
+#: Backtracking steps of Ipopt's line search after which it takes the
+#: trial point anyway. Where the smoothed objective is rough at the step's
+#: scale, a backtracking search finds no descent and halves the step some
+#: 30 times, a loop run each: lqr+sfm's weights and k (three seeds of 3 s)
+#: took 2014 evaluations in 63 iterations, ending at the iteration limit;
+#: with 4, 81 evaluations to a lower exact objective (0.70113 against
+#: 0.70177). The best feasible point a stage evaluated is kept, so an
+#: accepted worse step is not its end. (2 took lqr+sfm to 25 evaluations but
+#: skyhook+ideal from 21 to 84.)
+LINE_SEARCH_TRIALS = 4
 
 #: Signals the metrics read, by their names in the loop.
 _SIGNALS = ("body_acceleration", "suspension_deflection", "tyre_force")
@@ -138,29 +168,98 @@ class _Case:
     def _sensitivity_period(self) -> ca.Function:
         """The period with ``dX/dtheta`` carried: ``(X, S, t, p, theta, eta,
         R, rest, preview[, width]) -> (X_next, S_next, out, signals,
-        dsignals)``."""
-        one = self.loop.period_function()
-        ins = one.mx_in()
-        X, theta = ins[0], ins[3]
-        X_next, out, sig = one.call(ins)
-        k = len(self.index)
+        dsignals)``.
+
+        The law is differentiated by CasADi's AD (an SX expression); the
+        plant's step by the implicit function theorem at its converged
+        stages, ``dY = (I - gamma h f_Y)^-1 (dc + gamma h f_u du)``
+        (:func:`~mrsuspension.simulation.stepper.fixed_step`'s sensitivities), with
+        the step's values from the same LU Newton iteration as the plain
+        loop's. The command's derivative ``du`` enters the step as the
+        direction of a shift ``u + sum_j delta_j du_j`` of the command,
+        ``delta = 0``, whose sensitivities the step carries. Differentiating
+        the period's Newton iteration itself (``fast_newton``, a sparse QR)
+        instead cost 3.5 times the arithmetic (hybrid+sfm, 3 s, measured)."""
+        loop, k = self.loop, len(self.index)
+        dae = loop.dae
+        if loop.delay:
+            raise BadInput("tuning runs without a command delay")
+        nx, nsl, npar = dae.x.numel(), self.controller.n_state, dae.p.numel()
+        a, delta = ca.SX.sym("du", k), ca.SX.sym("delta", k)
+        iu = dae.input_names.index("command")
+        u = dae.u
+        shifted = ca.vertcat(*[u[i] + (ca.dot(delta, a) if i == iu else 0) for i in range(u.numel())])
+
+        def sub(e):
+            return ca.substitute(e, u, shifted) if e is not None and e.numel() else e
+        extra = tuple(Parameter(f"_{nm}{j}", 0.0) for nm in ("du", "delta") for j in range(k))
+        aug = replace(dae, p=ca.vertcat(dae.p, a, delta), parameters=dae.parameters + extra, ode=sub(dae.ode),
+                      alg=sub(dae.alg), output=sub(dae.output), explicit=sub(dae.explicit))
+        step = fixed_step(aug, loop.period, loop.substeps, sensitivities=range(npar + k, npar + 2 * k),
+                          newton_steps=NEWTON_STEPS)
+        ns = loop.substeps
+        X = ca.MX.sym("X", nx + nsl + 1)
         S = ca.MX.sym("S", X.numel(), k)
+        t, p = ca.MX.sym("t"), ca.MX.sym("p", npar)
+        theta = ca.MX.sym("theta", len(self.controller.parameters))
+        eta = ca.MX.sym("eta", len(self.controller.needs))
+        R = ca.MX.sym("R", 2 * (2 * ns + 1))
+        rest = ca.MX.sym("rest", len(self.controller.needs))
+        ahead = ca.MX.sym("preview", loop.n_preview)
+        width = [ca.MX.sym("smoothing")] if loop.smoothing else []
+        x, sl, u_prev = X[:nx], X[nx:nx + nsl], X[-1]
+        meas = loop.measure(t, x, p, ca.vertcat(u_prev, R[0], R[1])) + eta
+        cmd, s_next, f_d = loop._law(meas, sl, theta, t, x, p, rest, ahead, *width)
         E = ca.DM.zeros(theta.numel(), k)
         for j, i in enumerate(self.index):
             E[i, j] = 1.0
         z, seed = ca.vertcat(X, theta), ca.vertcat(S, E)
-        rows = self.rows
-        return ca.Function("tuning_period", [X, S, *ins[1:]],
-                           [X_next, ca.jtimes(X_next, z, seed), out, sig[rows], ca.jtimes(sig[rows], z, seed)])
+        dcmd = ca.jtimes(cmd, z, seed)  # 1 x k
+        ds = ca.jtimes(s_next, z, seed) if nsl else ca.MX(0, k)
+        U = ca.vertcat(ca.repmat(cmd, 1, 2 * ns), ca.reshape(R[2:], 2, 2 * ns))
+        x_end, Sx_end, residual = step(x, S[:nx, :], ca.vertcat(p, dcmd.T, ca.DM.zeros(k)), t, U)
+        # the signals at the period's end and their derivatives, by the
+        # end state and the held command
+        ts, xs, ps, us = (ca.SX.sym(nm, v.sparsity()) for nm, v in zip("txpu", (loop._t, loop._x, loop._p, u)))
+        sx, su = ca.SX.sym("Sx", nx, k), ca.SX.sym("Su", 1, k)
+        y = loop._signals(ts, xs, ps, us)[self.rows]
+        dy = ca.jtimes(y, ca.vertcat(xs, us[iu]), ca.vertcat(sx, su))
+        sig_fn = ca.Function("tuning_signals", [ts, xs, ps, us, sx, su], [y, dy])
+        sig, dsig = sig_fn(t + loop.period, x_end, p, ca.vertcat(cmd, R[-2], R[-1]), Sx_end, dcmd)
+        return ca.Function("tuning_period", [X, S, t, p, theta, eta, R, rest, ahead, *width],
+                           [ca.vertcat(x_end, s_next, cmd), ca.vertcat(Sx_end, ds, dcmd),
+                            ca.vertcat(cmd, f_d, residual), sig, dsig])
 
     def _block(self, m: int) -> ca.Function:
         hit = self._blocks.get(m)
         if hit is None:
             if self._sens is None:
                 key = ("tuning", self.loop._key, tuple(self.index))
-                self._sens = _SENSITIVITY_GRAPHS.get_or_make(key, lambda: native(self._sensitivity_period()))
-            hit = self._blocks[m] = self._sens.mapaccum("tuning_periods", m, 2)
+                self._sens = _SENSITIVITY_GRAPHS.get_or_make(key, self._compiled_blocks)
+            hit = self._sens.get(m)
+            if hit is None:
+                hit = self._sens["one"].mapaccum("tuning_periods", m, 2)
+            self._blocks[m] = hit
         return hit
+
+    def _compiled_blocks(self) -> dict:
+        """The sensitivity period's blocks of :data:`BLOCK_SIZES` periods, each
+        compiled whole into one library, as the plain loop's are: a block is
+        one call of machine code (through a call buffer, no conversion to
+        CasADi's matrices), its loop over the periods in C."""
+        one = self._sensitivity_period()
+        if not native_available():
+            return {"one": one}
+        gen = ca.CodeGenerator("tuning_period", {"with_header": False})
+        gen.add(one)
+        names = [f"tuning_block_{b}" for b in BLOCK_SIZES]
+
+        def build():  # (a mapaccum of 1 is the period itself, under its own name)
+            return [one.mapaccum(nm, b, 2) if b > 1 else ca.Function(nm, one.mx_in(), one.call(one.mx_in()))
+                    for nm, b in zip(names, BLOCK_SIZES)]
+        blocks = native_many(build, names=names,
+                             identity="\0".join(["tuning-mapaccum", *map(str, BLOCK_SIZES), gen.dump()]))
+        return {"one": one, **dict(zip(BLOCK_SIZES, blocks))}
 
     # evaluation -----------------------------------------------------------
 
@@ -190,9 +289,8 @@ class _Case:
         while i < n:
             m = next(b for b in BLOCK_SIZES if b <= n - i)
             F = self._block(m)
-            Xs, Ss, out, sg, dsg = F(X, S, self.grid[i:i + m].reshape(1, -1), self.p, theta, eta0[:, :m],
-                                     self.nodes[:, i:i + m], loop._rest, np.zeros((0, m)), *wargs)
-            Xs, Ss, out = np.asarray(Xs), np.asarray(Ss), np.asarray(out)
+            Xs, Ss, out, sg, dsg = buffered_call(F, (X, S, self.grid[i:i + m].reshape(1, -1), self.p, theta, eta0[:, :m],
+                                             self.nodes[:, i:i + m], loop._rest, np.zeros((0, m)), *wargs))
             bad = ~np.all(np.isfinite(Xs), axis=0) | ~(out[2] <= NEWTON_TOLERANCE) | \
                 ~np.all(np.isfinite(Ss.reshape(nX, k, m)), axis=(0, 1))
             good = int(np.argmax(bad)) if bad.any() else m
@@ -316,7 +414,10 @@ def loop_gradient(car: QuarterCar, damper: Damper | None, controller: Controller
         delay, no sensor noise).
     parameters : sequence of str, optional
         The controller's parameters to differentiate by (default: every
-        parameter that is not fixed).
+        parameter that is not fixed); for an LQR law also its output
+        weights (:data:`LQR_WEIGHTS`), at their defaults (the controller's
+        gain must be their design, ``lqr(car).K``): the loop's derivative
+        by the gain chained with the gain's by the weights (:func:`lqr_gain`).
     smoothing : float, optional
         Width [N] of the smoothed switching laws (``None``: the exact law).
 
@@ -329,13 +430,26 @@ def loop_gradient(car: QuarterCar, damper: Damper | None, controller: Controller
     """
     _check_law(controller)
     names = _parameter_names(controller, parameters)
-    index = [[p.name for p in controller.parameters].index(n) for n in names]
+    _check_lqr_start(controller, car, names)
     if smoothing is not None:
         smoothing = positive_number("smoothing", smoothing, "N")
-    case = _Case(car, damper, controller, road, duration, period, substeps, smoothing is not None, index,
+    # y = the parameters themselves: a range of width 1 from the value (a
+    # weight's log range e wide, from the weight), so dtheta/dy is the
+    # chain's inner derivative per unit of each parameter
+    pz = _Parameters(controller, car, names, np.zeros(len(names)), np.ones(len(names)))
+    for j, i in pz.direct:
+        pz.lo[j], pz.hi[j] = pz.theta0[i], pz.theta0[i] + 1.0
+    for j, out in pz.weights:
+        pz.lo[j], pz.hi[j] = pz.w0[out], pz.w0[out] * math.e
+    y = np.zeros(len(names))
+    case = _Case(car, damper, controller, road, duration, period, substeps, smoothing is not None, pz.index,
                  parallel_damping)
-    theta = np.array([p.value for p in controller.parameters], dtype=float)
-    return case.metrics(theta, smoothing)
+    J = pz.jacobian(y)
+    # per unit of a weight, not of its log
+    scale = np.ones(len(names))
+    for j, out in pz.weights:
+        scale[j] = 1.0 / pz.w0[out]
+    return {k: (v, (g @ J) * scale) for k, (v, g) in case.metrics(pz.theta(y), smoothing).items()}
 
 
 def _check_law(controller) -> None:
@@ -358,14 +472,191 @@ def _parameter_names(controller, parameters) -> list[str]:
         raise BadType(f"parameters must be a list of names or a dict name -> (min, max), got the string "
                       f"{parameters!r}: give [{parameters!r}]")
     names = list(parameters)
+    lqr = _is_lqr(controller)
     for n in names:
-        if n not in known:
+        if n not in known and not (lqr and n in LQR_WEIGHTS):
+            extra = f" (and the LQR weights {', '.join(LQR_WEIGHTS)})" if lqr else ""
             raise BadInput(f"parameters: {n!r} is not a parameter of {controller.name}; it has "
-                           f"{', '.join(known) or 'none'}")
+                           f"{', '.join(known) or 'none'}{extra}")
+    if any(n in LQR_WEIGHTS for n in names) and any(n in _GAINS for n in names):
+        raise BadInput(f"parameters: tune {controller.name}'s LQR weights or its gains, not both (the weights "
+                       f"set the gains); got {names}")
     if len(set(names)) != len(names) or not names:
         raise BadInput(f"parameters must name each of {controller.name}'s parameters at most once, and at least "
                        f"one; got {names}")
     return names
+
+
+# -- LQR weights ----------------------------------------------------------------
+
+#: The LQR's output weights a tuning may move, by parameter name: the
+#: output of :func:`~mrsuspension.control.linear.lqr` each weighs and its
+#: unit. The force weight ``r`` stays at its default: the gain depends on
+#: the weights' ratios only, so with it free the problem would have a flat
+#: direction.
+LQR_WEIGHTS = {"w_body_acceleration": ("body_acceleration", "s^4/m^2"),
+               "w_suspension_deflection": ("suspension_deflection", "1/m^2"),
+               "w_tyre_deflection": ("tyre_deflection", "1/m^2")}
+
+#: A weight's default range: its start divided and multiplied by this.
+WEIGHT_SPAN = 100.0
+
+#: The LQR law's gains, in the order of ``lqr(car).K``.
+_GAINS = tuple(f"k_{n}" for n in ("suspension_deflection", "body_velocity", "tyre_deflection", "wheel_velocity"))
+
+
+def _is_lqr(controller) -> bool:
+    names = {p.name for p in controller.parameters}
+    return all(g in names for g in _GAINS)
+
+
+class _LQRDesign:
+    """The ideal active car's LQR gain as a function of the output weights,
+    with its derivative: the plant linearised once (as
+    :func:`~mrsuspension.control.linear.lqr` does), the Riccati equation
+    solved by python-control at each weight."""
+
+    def __init__(self, car, force_weight=None):
+        from .linear import DEFAULT_FORCE_WEIGHT, DEFAULT_OUTPUTS, lqr
+        self.outputs = DEFAULT_OUTPUTS
+        self.r = DEFAULT_FORCE_WEIGHT if force_weight is None else float(force_weight)
+        design = lqr(car, force_weight=self.r)
+        P = design.plant
+        A, B, C, D = (np.asarray(m, dtype=float) for m in (P.A, P.B, P.C, P.D))
+        self.A, self.b, self.C, self.d = A, B[:, :1], C, D[:, :1]
+        self.default = dict(design.weights)
+
+    def gain(self, weights: Mapping[str, float]) -> tuple[np.ndarray, np.ndarray]:
+        """``(K, dK)``: the gain ``(4,)`` [N/m, N s/m, N/m, N s/m] at the
+        output weights ``{output: weight}`` (the others at their defaults),
+        and its derivative by the log of each output's weight, ``(4, 3)``
+        in :data:`~mrsuspension.control.linear.DEFAULT_OUTPUTS` order.
+
+        The derivative by implicit differentiation of the Riccati equation
+        ``A'P + PA - K'RK + Q = 0``, ``K = R^-1 (b'P + N')``: with ``A_c = A
+        - b K``, ``dP`` solves the Lyapunov equation ``A_c' dP + dP A_c + dQ
+        - dN K - K' dN' + K' dR K = 0`` and ``dK = R^-1 (b' dP + dN' - dR
+        K)``; ``Q = C'WC``, ``R = d'Wd + r``, ``N = C'Wd``, so the log of
+        weight ``i`` moves them by ``w_i`` times row ``i``'s terms."""
+        import control
+        from scipy.linalg import solve_continuous_lyapunov
+        w = np.array([float(weights.get(n, self.default[n])) for n in self.outputs])
+        A, b, C, d = self.A, self.b, self.C, self.d
+        W = np.diag(w)
+        Q, R, N = C.T @ W @ C, d.T @ W @ d + self.r, C.T @ W @ d
+        K = np.asarray(control.lqr(A, b, Q, R, N)[0], dtype=float).reshape(1, 4)
+        Ac = A - b @ K
+        dK = np.empty((4, len(w)))
+        for i in range(len(w)):
+            ci, di = C[i:i + 1, :], d[i:i + 1, :]
+            dQ, dR, dN = w[i] * ci.T @ ci, w[i] * di.T @ di, w[i] * ci.T @ di
+            M = dQ - dN @ K - K.T @ dN.T + K.T @ dR @ K
+            dP = solve_continuous_lyapunov(Ac.T, -M)
+            dK[:, i] = np.linalg.solve(R, b.T @ dP + dN.T - dR @ K).ravel()
+        return K.ravel(), dK
+
+
+def lqr_gain(car: QuarterCar, weights: Mapping[str, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The LQR gain of :func:`~mrsuspension.control.linear.lqr` and its
+    derivative by the logs of the output weights.
+
+    Parameters
+    ----------
+    car : QuarterCar
+    weights : dict, optional
+        ``{output: weight}`` for ``body_acceleration`` [s^4/m^2],
+        ``suspension_deflection`` [1/m^2], ``tyre_deflection`` [1/m^2]
+        (the others at :data:`~mrsuspension.control.linear.DEFAULT_WEIGHTS`);
+        the force weight at its default.
+
+    Returns
+    -------
+    K : ndarray, shape (4,)
+        ``lqr(car, weights).K`` [N/m, N s/m, N/m, N s/m].
+    dK : ndarray, shape (4, 3)
+        ``dK / d log(weight)`` for the three outputs in that order [the gain's unit].
+    """
+    if not isinstance(car, QuarterCar):
+        raise BadType(f"car must be a QuarterCar, got {type(car).__name__}")
+    design = _LQRDesign(car)
+    given = dict(weights or {})
+    for k, v in given.items():
+        if k not in design.default:
+            raise BadInput(f"weights: {k!r} is not one of {', '.join(design.default)}")
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not (math.isfinite(v) and v > 0):
+            raise BadInput(f"weights[{k!r}] must be a positive number, got {v!r}")
+    return design.gain(given)
+
+
+class _Parameters:
+    """The tuned parameters as the optimiser sees them, ``y`` in ``[0, 1]``
+    each: a controller parameter over its range, an LQR weight by its log
+    over the log of its range (a weight is positive and acts by ratios).
+    Maps ``y`` to the controller's parameter vector and gives the
+    derivative of the parameters the loop differentiates by (:attr:`index`)
+    with respect to ``y``."""
+
+    def __init__(self, controller, car, names, lo, hi):
+        all_names = [p.name for p in controller.parameters]
+        self.names, self.lo, self.hi = list(names), np.asarray(lo, float), np.asarray(hi, float)
+        self.theta0 = np.array([p.value for p in controller.parameters], dtype=float)
+        self.direct = [(j, all_names.index(n)) for j, n in enumerate(names) if n not in LQR_WEIGHTS]
+        self.weights = [(j, LQR_WEIGHTS[n][0]) for j, n in enumerate(names) if n in LQR_WEIGHTS]
+        self.index = [i for _, i in self.direct]
+        self.design = None
+        if self.weights:
+            self.design = _LQRDesign(car)
+            self.gains = [all_names.index(g) for g in _GAINS]
+            self.index += self.gains
+            self.w0 = dict(self.design.default)
+        self._memo = None
+
+    def start(self) -> np.ndarray:
+        y = np.empty(len(self.names))
+        for j, i in self.direct:
+            y[j] = (self.theta0[i] - self.lo[j]) / (self.hi[j] - self.lo[j])
+        for j, out in self.weights:
+            y[j] = math.log(self.w0[out] / self.lo[j]) / math.log(self.hi[j] / self.lo[j])
+        return y
+
+    def _weights(self, y):
+        return {out: self.lo[j] * (self.hi[j] / self.lo[j]) ** float(np.clip(y[j], 0.0, 1.0))
+                for j, out in self.weights}
+
+    def _design(self, y):
+        key = y.tobytes()
+        if self._memo is None or self._memo[0] != key:
+            self._memo = (key, self.design.gain(self._weights(y)))
+        return self._memo[1]
+
+    def theta(self, y) -> np.ndarray:
+        th = self.theta0.copy()
+        for j, i in self.direct:
+            th[i] = self.lo[j] + (self.hi[j] - self.lo[j]) * float(np.clip(y[j], 0.0, 1.0))
+        if self.weights:
+            th[self.gains] = self._design(y)[0]
+        return th
+
+    def jacobian(self, y) -> np.ndarray:
+        """``d theta[index] / d y``, ``len(index) x len(y)``."""
+        J = np.zeros((len(self.index), len(self.names)))
+        for r, (j, _) in enumerate(self.direct):
+            J[r, j] = self.hi[j] - self.lo[j]
+        if self.weights:
+            dK = self._design(y)[1]
+            col = {out: c for c, out in enumerate(self.design.outputs)}
+            for j, out in self.weights:
+                J[len(self.direct):, j] = dK[:, col[out]] * math.log(self.hi[j] / self.lo[j])
+        return J
+
+    def values(self, y) -> np.ndarray:
+        """The tuned parameters' values at ``y``, in :attr:`names` order (weights in their units)."""
+        v = np.empty(len(self.names))
+        for j, i in self.direct:
+            v[j] = self.lo[j] + (self.hi[j] - self.lo[j]) * float(np.clip(y[j], 0.0, 1.0))
+        for j, out in self.weights:
+            v[j] = self._weights(y)[out]
+        return v
 
 
 # -- the problem as Ipopt sees it ----------------------------------------------
@@ -433,10 +724,8 @@ class _Problem:
     their ranges, ``f`` the objective over its starting value, ``g`` each
     constraint's metric over its limit, minus 1 (``g <= 0``)."""
 
-    def __init__(self, cases, theta0, index, lo, hi, objective, constraints, f_scale):
-        self.cases, self.theta0, self.index = cases, theta0, index
-        self.lo, self.hi = lo, hi
-        self.span = hi - lo
+    def __init__(self, cases, parameters: _Parameters, objective, constraints, f_scale):
+        self.cases, self.parameters = cases, parameters
         self.objective, self.constraints, self.f_scale = objective, constraints, f_scale
         self.width = None
         self.runs = 0
@@ -455,9 +744,7 @@ class _Problem:
         return bool(np.all(np.where(self.equal, np.abs(g), g) <= tol))
 
     def theta(self, y):
-        th = self.theta0.copy()
-        th[self.index] = self.lo + self.span * np.clip(y, 0.0, 1.0)
-        return th
+        return self.parameters.theta(y)
 
     def evaluate(self, theta):
         """Means over the roads: ``{metric: (value, gradient by theta[index])}``, and per road."""
@@ -474,13 +761,14 @@ class _Problem:
         if _STOP is not None:
             _STOP()  # a signal in a worker process ends its tuning here, not at its end
         mean, _ = self.evaluate(self.theta(y))
+        J = self.parameters.jacobian(y)  # the loop's parameters by y
         f = sum(w * mean[k][0] for k, w in self.objective.items())
         df = sum(w * mean[k][1] for k, w in self.objective.items())
         vals = [f / self.f_scale]
-        rows = [df * self.span / self.f_scale]
+        rows = [df @ J / self.f_scale]
         for metric, limit in self.constraints:
             vals.append(mean[metric][0] / limit - 1.0)
-            rows.append(mean[metric][1] * self.span / limit)
+            rows.append(mean[metric][1] @ J / limit)
         out = (np.array(vals), np.vstack(rows))
         self._last = (key, out)
         if self.meets(vals[1:], self.feasible) and (self.best is None or vals[0] < self.best[0]):
@@ -682,6 +970,11 @@ def _bounds(controller, names, parameters) -> tuple[np.ndarray, np.ndarray]:
     given = parameters if isinstance(parameters, Mapping) else {}
     lo, hi = [], []
     for n in names:
+        if n in LQR_WEIGHTS:
+            a, c = _weight_range(n, given.get(n))
+            lo.append(a)
+            hi.append(c)
+            continue
         p = next(q for q in controller.parameters if q.name == n)
         if n in given and given[n] is not None:
             b = given[n]
@@ -707,6 +1000,39 @@ def _bounds(controller, names, parameters) -> tuple[np.ndarray, np.ndarray]:
         lo.append(a)
         hi.append(c)
     return np.array(lo), np.array(hi)
+
+
+def _weight_range(name, given) -> tuple[float, float]:
+    """An LQR weight's range: given, or its start (the default, Bryson's
+    rule) divided and multiplied by :data:`WEIGHT_SPAN`; the start inside."""
+    from .linear import DEFAULT_WEIGHTS
+    out, unit = LQR_WEIGHTS[name]
+    w0 = DEFAULT_WEIGHTS[out]
+    if given is None:
+        return w0 / WEIGHT_SPAN, w0 * WEIGHT_SPAN
+    try:
+        a, c = (float(v) for v in given)
+    except (TypeError, ValueError):
+        raise BadInput(f"parameters[{name!r}] must be (min, max) in {unit}, got {given!r}") from None
+    if not (math.isfinite(a) and math.isfinite(c) and 0 < a < c):
+        raise BadInput(f"parameters[{name!r}]: (min, max) must be finite with 0 < min < max [{unit}] (a weight is "
+                       f"tuned by its log), got {given!r}")
+    if not a <= w0 <= c:
+        raise BadInput(f"parameter {name!r} starts at the default weight {w0:g} {unit}, outside its range "
+                       f"[{a:g}, {c:g}]: widen the range")
+    return a, c
+
+
+def _check_lqr_start(controller, car, names) -> None:
+    """Tuned LQR weights start at the defaults: the controller's gain must be their design."""
+    if not any(n in LQR_WEIGHTS for n in names):
+        return
+    K0 = _LQRDesign(car).gain({})[0]
+    K = np.array([controller.parameter_values()[g] for g in _GAINS])
+    if not np.allclose(K, K0, rtol=1e-9, atol=0.0):
+        raise BadInput(f"{controller.name}: its LQR weights are tuned from the default (Bryson) weights, but its "
+                       f"gain {np.round(K, 6).tolist()} is not their design {np.round(K0, 6).tolist()}: build it "
+                       f"with lqr_law(lqr(car).K, clip=True) (or tune its gains instead)")
 
 
 def resolve_controller(controller, car, damper):
@@ -760,6 +1086,7 @@ def check_tuning(car, damper, controller, roads, objective, constraints, paramet
         raise BadInput(f"constraints: {', '.join(clash)} is also in the objective; constrain the others")
     names = _parameter_names(controller, parameters)
     lo, hi = _bounds(controller, names, parameters)
+    _check_lqr_start(controller, car, names)
     n, period = check_periods(duration, period)
     duration = float(duration)
     for r in roads:
@@ -778,7 +1105,8 @@ def check_tuning(car, damper, controller, roads, objective, constraints, paramet
             raise BadInput(f"smoothing must be widths [N] that shrink from stage to stage, got {list(smoothing)}")
     widths = widths if switching else [None]
     plant = make_damper(controller.plant) if controller.plant is not None else damper
-    refuse_if_too_large(n, loop_values(QuarterCarModel(car, plant)) + 3 * len(names), 0, runs=len(roads) + 1)
+    sensitivities = len(names) + (len(_GAINS) if any(nm in LQR_WEIGHTS for nm in names) else 0)
+    refuse_if_too_large(n, loop_values(QuarterCarModel(car, plant)) + 3 * sensitivities, 0, runs=len(roads) + 1)
     return (controller, damper, roads, weights, cons, names, lo, hi, n, period, duration, max_iter, tol, switching,
             widths)
 
@@ -817,7 +1145,15 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         are not fixed), or ``{name: (min, max)}`` with their ranges; by
         default each parameter's declared bounds, narrowed to
         :data:`~mrsuspension.control.laws.TUNING_RANGES` where those are
-        unbounded.
+        unbounded. For an LQR law (``lqr+sfm``, ``lqr+ideal``) also the
+        output weights of :data:`LQR_WEIGHTS` (``w_body_acceleration``
+        [s^4/m^2], ``w_suspension_deflection``, ``w_tyre_deflection``
+        [1/m^2]; the force weight stays at its default, as only ratios
+        act), tuned by their logs from the defaults of
+        :func:`~mrsuspension.control.linear.lqr` (the controller's gain
+        must be their design, as ``compare``'s is), by default over the
+        start divided and multiplied by :data:`WEIGHT_SPAN`; the tuned
+        controller carries the tuned weights' gain.
     duration : float
         Length of each run [s] (default 3).
     period, substeps, parallel_damping
@@ -870,8 +1206,8 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
                         max_iter, tol, smoothing)
 
     all_names = [p.name for p in controller.parameters]
-    index = [all_names.index(nm) for nm in names]
-    theta0 = np.array([p.value for p in controller.parameters], dtype=float)
+    pz = _Parameters(controller, car, names, lo, hi)
+    index = pz.index  # the controller's parameters the loop differentiates by
     simulated = 0.0
 
     def exact(theta):
@@ -904,19 +1240,19 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
 
     cases = [_Case(car, damper, controller, r, duration, period, substeps, switching, index, parallel_damping)
              for r in roads]
-    initial_exact = exact(theta0)
+    y0 = pz.start()
+    initial_exact = exact(pz.theta(y0))
 
     def weighted(ms_):
         return float(sum(w * np.mean([m[k] for m in ms_]) for k, w in weights.items()))
 
     f0 = weighted(initial_exact)
-    problem = _Problem(cases, theta0, np.array(index), lo, hi, weights, [(m, v) for m, v, _ in limits],
-                       f0 if f0 > 0 else 1.0)
+    problem = _Problem(cases, pz, weights, [(m, v) for m, v, _ in limits], f0 if f0 > 0 else 1.0)
     fixed = np.array([m in equal for m, _, _ in limits], dtype=bool)
     problem.equal = fixed
-    y = (theta0[index] - lo) / (hi - lo)
-    fn = _Values(problem, len(index), len(limits))
-    ysym = ca.MX.sym("y", len(index))
+    y = y0
+    fn = _Values(problem, len(names), len(limits))
+    ysym = ca.MX.sym("y", len(names))
     fg = fn(ysym)
     nlp = {"x": ysym, "f": fg[0], "g": fg[1:] if limits else ca.MX(0, 1)}
     # A sampled loop's metric is not smooth at the finest scale (a command
@@ -929,22 +1265,40 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.acceptable_tol": 1e20, "ipopt.acceptable_dual_inf_tol": 1e20, "ipopt.acceptable_iter": 3,
             "ipopt.acceptable_obj_change_tol": tol, "ipopt.acceptable_constr_viol_tol": tol,
-            "ipopt.acceptable_compl_inf_tol": tol, "error_on_fail": False}
-    solver = ca.nlpsol("tune", "ipopt", nlp, opts)
+            "ipopt.acceptable_compl_inf_tol": tol, "ipopt.accept_after_max_steps": LINE_SEARCH_TRIALS,
+            "error_on_fail": False}
     stages = []
     iterations = 0
     status, success, f_last = "not run", False, math.nan
     problem.feasible = tol
-    for width in widths:
+    sol = None
+    for stage, width in enumerate(widths):
         problem.width = width
         problem._last = None
         problem.best = None
+        # A stage before the last only leads the homotopy to the next width:
+        # it stops at STAGE_TOL, and every later stage starts warm, from the
+        # last one's point and multipliers with a small barrier. Started
+        # cold (a barrier of 0.1) at a bound the last stage's optimum leans
+        # on, Ipopt walked back into the interior and took 47 iterations and
+        # 377 evaluations (lqr+ideal's weights, two seeds of 2 s) where the
+        # warm stages took 30 evaluations in all, to the same exact
+        # objective within 0.06 %.
+        o = dict(opts)
+        if stage < len(widths) - 1:
+            o["ipopt.acceptable_obj_change_tol"] = max(tol, STAGE_TOL)
+        warm = {}
+        if sol is not None:
+            o.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": WARM_BARRIER,
+                      "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6})
+            warm = {"lam_x0": sol["lam_x"], "lam_g0": sol["lam_g"]}
+        solver = ca.nlpsol("tune", "ipopt", nlp, o)
         try:
-            sol = solver(x0=y, lbx=0.0, ubx=1.0, lbg=np.where(fixed, 0.0, -np.inf), ubg=0.0)
+            sol = solver(x0=y, lbx=0.0, ubx=1.0, lbg=np.where(fixed, 0.0, -np.inf), ubg=0.0, **warm)
         except RuntimeError as exc:
             status, success = f"evaluation failed: {exc}", False
             stages.append({"smoothing": width, "status": status, "iterations": 0, "objective": math.nan,
-                           "parameters": dict(zip(names, problem.theta(y)[index].tolist()))})
+                           "parameters": dict(zip(names, pz.values(y).tolist()))})
             break
         st = solver.stats()
         status, success = st.get("return_status", "unknown"), bool(st.get("success", False))
@@ -964,7 +1318,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         f_last = float(f_new) * problem.f_scale
         stages.append({"smoothing": width, "status": status, "iterations": it, "objective": f_last,
                        "best_evaluated": bool(best_seen),
-                       "parameters": dict(zip(names, problem.theta(y_new)[index].tolist()))})
+                       "parameters": dict(zip(names, pz.values(y_new).tolist()))})
         if not success and status not in ("Solved_To_Acceptable_Level",):
             y = y_new
             break
@@ -996,10 +1350,12 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     label = " + ".join(f"{w:g}*{k}" if w != 1 else k for k, w in weights.items())
     per_road = [{"road": r.describe(), "seed": _seed_of(r),
                  "initial": dict(a), "tuned_exact": dict(b)} for r, a, b in zip(roads, initial_exact, tuned_exact)]
-    params = {nm: {"initial": float(theta0[i]), "tuned": float(theta[i]), "min": float(lo[j]),
-                   "max": float(hi[j]), "unit": controller.parameters[i].unit}
-              for j, (nm, i) in enumerate(zip(names, index))}
-    tuned_ctrl = controller.with_values(**{nm: float(theta[i]) for nm, i in zip(names, index)})
+    start_values, tuned_values = pz.values(y0), pz.values(y)
+    params = {nm: {"initial": float(start_values[j]), "tuned": float(tuned_values[j]), "min": float(lo[j]),
+                   "max": float(hi[j]),
+                   "unit": LQR_WEIGHTS[nm][1] if nm in LQR_WEIGHTS else controller.parameters[all_names.index(nm)].unit}
+              for j, nm in enumerate(names)}
+    tuned_ctrl = controller.with_values(**{all_names[i]: float(theta[i]) for i in index})
     return TuneResult(
         controller=tuned_ctrl, name=controller.name,
         objective={"metric": label, "weights": weights, "initial": f0,
@@ -1008,7 +1364,8 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         evaluations=problem.runs, gradient_evaluations=len(problem.gradient_points), simulated_seconds=simulated,
         seconds=time.perf_counter() - wall, success=ok, status=status, message=message,
         settings={"duration": duration, "period": period, "substeps": int(substeps), "roads": len(roads),
-                  "smoothing": widths if switching else None})
+                  "smoothing": widths if switching else None,
+                  **({"lqr_gain": {g: float(theta[all_names.index(g)]) for g in _GAINS}} if pz.weights else {})})
 
 
 # -- command line --------------------------------------------------------------
