@@ -41,6 +41,13 @@ held-out group:
   deflection scale ``K ~ ln 3 / 0.3 mm ~ 4000 1/m``;
 * Spencer's preset (``spencer1997``, volts rescaled to amperes by the fit) for
   the Bouc-Wen variants.
+
+A fit may take further starts (:data:`EXTRA_STARTS`), each an earlier fit of
+the same group, never of the group it predicts. Of a candidate's fits to one
+group the recipe keeps the one with the lowest training cost (half the sum of
+the fitted samples' squared residuals, each test's scaled by its force's
+standard deviation: what the fit minimises), never the one that predicts best,
+and the comparison says which start won and what each cost.
 """
 
 from __future__ import annotations
@@ -49,9 +56,13 @@ import argparse
 import json
 import sys
 import time
+import warnings
 from pathlib import Path
 
+import numpy as np
+
 from mrsuspension.datasets import sine_tests
+from mrsuspension.parallel import run_tasks
 from mrsuspension.validation import Candidate, held_out
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -85,6 +96,11 @@ CANDIDATES = {
         start={**SPENCER_A, "c0c": -78.75, "c1c": -66.375, "alpha_c": -15637.5, "v_c": 0.03, "m": 0.5},
         # the command laws first, with the thinning held at its start; then the thinning too
         fix=["v_c", "m"], then=([],)),
+    # the shear-thinning start with the field saturating at 1 A, held with the thinning in the first stage
+    "modified-bouc-wen-saturating": Candidate(
+        "modified-bouc-wen-saturating",
+        start={**SPENCER_A, "c0c": -78.75, "c1c": -66.375, "alpha_c": -15637.5, "v_c": 0.03, "m": 0.5, "u_s": 1.0},
+        fix=["v_c", "m", "u_s"], then=([],)),
     # the shear-thinning start with a small friction element (a quarter of the
     # 0 A yield force): first with its build-up stroke, its current law and the
     # dashpot's thinning held; then with the current law alone held; then
@@ -121,11 +137,36 @@ CANDIDATES = {
                                      "epsilon_b": 500.0}),
 }
 
+#: The shear-thinning model's fit of the 10 mm group as the fit of commit
+#: e82b5d4 found it (training cost 66.2, NRMSE 4.2-6.7 %): from the
+#: recipe's start the fit since ends at cost 78.3 (4.4-6.9 %), and four
+#: seeded starts spread a factor of three either way about that start
+#: ended there too. Its other values are the model's defaults (A = 301,
+#: n = 2, eta = 190 1/s, x0 = 0), as the recipe's start has them.
+SHEAR_THINNING_10MM_E82B5D4 = {
+    **SPENCER_A, "c0a": 14287.982797218743, "c0b": 103135.38192482675, "c0c": -40169.52866252484,
+    "c1a": 20727.78045767334, "c1b": 0.0, "c1c": 538569.9945632392, "k0": 904.1669243344292, "k1": 0.0,
+    "x0": 0.0, "f0": 0.4818881701886917, "alpha_a": 219.55122354910267, "alpha_b": 2608.9483576973967,
+    "alpha_c": 1297.8973141492654, "v_c": 0.009051043813707867, "m": 0.15882705525597593,
+    "gamma": 14167.49530557196, "beta": 4456.397779642078}
+
+#: Further starts: label -> group -> [(name, starting values)], each an
+#: earlier fit of that group (a fit of the other group would carry the
+#: held-out tests into the start). Fitted on the candidate's defaults (its
+#: last stage) and kept only if its training cost is lower.
+EXTRA_STARTS = {
+    "modified-bouc-wen-shear-thinning": {"10mm": [("earlier fit (e82b5d4)", SHEAR_THINNING_10MM_E82B5D4)]},
+}
+
+#: The name of a fit's own start in the comparison
+OWN_START = "recipe's start"
+
 #: Models with no shipped preset of their own (the thesis prints no parameters
 #: for them, or none the models/ folder holds): their fits become presets, and
 #: so the starting values a fit of that model takes by default.
 #: A label ``model/variant`` writes the model's preset.
-PRESETS = ("bouc-wen", "bingham-extended", "dahl", "modified-bouc-wen-shear-thinning", "modified-bouc-wen-dahl",
+PRESETS = ("bouc-wen", "bingham-extended", "dahl", "modified-bouc-wen-shear-thinning",
+           "modified-bouc-wen-saturating", "modified-bouc-wen-dahl",
            "modified-dahl", "lugre",
            "modified-lugre-1", "modified-lugre-2",
            "modified-lugre-3")
@@ -149,12 +190,95 @@ def main() -> int:
                  workers=args.workers, scheduler=args.scheduler,
                  progress=lambda done, total: print(f"  {done}/{total} fits done, {time.perf_counter() - wall:.0f} s",
                                                     file=sys.stderr, flush=True))
+    extra = [(label, train, name, start) for label in args.models
+             for train, named in EXTRA_STARTS.get(label, {}).items() for name, start in named]
+    if extra:
+        tasks = [(CANDIDATES[label], train, name, start, groups, SKIP, args.max_iter)
+                 for label, train, name, start in extra]
+        done = run_tasks(_fit_from, tasks, workers=args.workers, scheduler=args.scheduler)
+    else:
+        done = []
+    keep_cheapest(v, groups, [(label, train, name, row, result)
+                              for (label, train, name, _), (row, result) in zip(extra, done)])
     table = v.table()
     print(table)
+    for line in start_lines(v):
+        print(line)
     print(f"\nbest by held-out median: {v.best()}; {time.perf_counter() - wall:.0f} s in all")
     if args.write:
         write(v, table, args.overwrite, results=not args.presets_only)
     return 0
+
+
+def training_cost(row: dict, groups: dict) -> float:
+    """What the fit minimises, from a fit's row: half the sum over its
+    fitted samples of the squared residual scaled by the test's force's
+    standard deviation, ``0.5 sum_i n_i (NRMSE_i / 100)**2``, ``n_i`` the
+    samples after the group's skip (the fit's residual runs from the
+    second sample)."""
+    n = {d.name: int(np.count_nonzero(d.t[1:] - d.t[0] >= SKIP[g])) for g, sets in groups.items() for d in sets}
+    return 0.5 * sum(n[k] * (e / 100.0) ** 2 for k, e in row["nrmse"].items() if k not in row["held_out"])
+
+
+def _fit_from(task):
+    """A candidate's fit to one group from a further start, on its defaults
+    (its last stage), scored on every test as :func:`held_out` scores it:
+    ``(row, (FitResult, Prediction of the held-out tests))``."""
+    c, train, name, start, groups, skip, max_iter = task
+    last = c.then[-1] if c.then else c.fix
+    from mrsuspension.fit import FitError, Prediction, fit, predict
+    others = [d for g, sets in groups.items() if g != train for d in sets]
+    row = {"label": None, "model": c.model, "train": train, "held_out": [d.name for d in others]}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        try:
+            r = fit(c.model, groups[train], start=start, fix=last, free=c.free, bounds=c.bounds, skip=skip[train],
+                    max_iter=max_iter)
+        except FitError as exc:
+            return ({**row, "status": exc.status, "success": False, "iterations": 0, "seconds": 0.0, "values": {},
+                     "nrmse": {}}, (None, None))
+        scores, forces = dict(r.nrmse), []
+        for g, sets in groups.items():
+            if g != train:
+                p = predict(r.damper, sets, skip=skip[g])
+                scores.update(p.nrmse)
+                forces += p.force
+    prediction = Prediction(others, forces, {k: scores[k] for k in row["held_out"]},
+                            min(skip[g] for g in groups if g != train))
+    return ({**row, "status": r.status, "success": r.success, "iterations": r.iterations, "seconds": r.wall_time,
+             "values": dict(r.damper.parameters.valuesdict()), "nrmse": scores}, (r, prediction))
+
+
+def keep_cheapest(v, groups: dict, extra: list) -> None:
+    """Give every fit in ``v`` its ``start`` and training ``cost``, and put
+    in place of a fit each further start's fit of the same candidate and
+    group that converged at a lower training cost (in place, so the table,
+    the scores and the presets are the kept fits'). Each kept row's
+    ``starts`` lists every start tried with its status and cost."""
+    for f in v.fits:
+        f["start"] = OWN_START
+        f["cost"] = training_cost(f, groups) if f["success"] else None
+        f["starts"] = [{"start": OWN_START, "status": f["status"], "success": f["success"], "cost": f["cost"]}]
+    for label, train, name, row, result in extra:
+        i = next(k for k, f in enumerate(v.fits) if f["label"] == label and f["train"] == train)
+        row = {**row, "label": label, "start": name,
+               "cost": training_cost(row, groups) if row["success"] else None}
+        tried = v.fits[i]["starts"] + [{"start": name, "status": row["status"], "success": row["success"],
+                                        "cost": row["cost"]}]
+        if row["success"] and (v.fits[i]["cost"] is None or row["cost"] < v.fits[i]["cost"]):
+            v.fits[i], v.results[i] = row, result
+        v.fits[i]["starts"] = tried
+
+
+def start_lines(v) -> list:
+    """One line per fit that had more than one start: each start's cost, and which was kept."""
+    out = []
+    for f in v.fits:
+        if len(f.get("starts", ())) > 1:
+            each = "; ".join(f"{s['start']}: " + (f"{s['cost']:.2f}" if s["success"] else f"not converged ({s['status']})")
+                             for s in f["starts"])
+            out.append(f"{f['label']} fitted to {f['train']}: training cost from the {each}; kept: {f['start']}")
+    return out
 
 
 def write(v, table: str, overwrite: bool, results: bool = True) -> None:
@@ -165,9 +289,11 @@ def write(v, table: str, overwrite: bool, results: bool = True) -> None:
              "Written by `python identification/recipes/compare_models.py --write`. Each model is fitted to one",
              "group of tests and predicts the other; NRMSE [%] per test, the fitted tests in brackets. The",
              "held-out error is what counts.", "", "```", table, "```", "",
-             "| model | fitted to | status | iterations | seconds |", "|---|---|---|---|---|"]
-    lines += [f"| {f['label']} | {f['train']} | {f['status']} | {f['iterations']} | {f['seconds']:.0f} |"
-              for f in v.fits]
+             *[f"{line}." for line in start_lines(v)], "",
+             "| model | fitted to | start | status | iterations | seconds | training cost |",
+             "|---|---|---|---|---|---|---|"]
+    lines += [f"| {f['label']} | {f['train']} | {f['start']} | {f['status']} | {f['iterations']} | {f['seconds']:.0f} "
+              f"| {'' if f['cost'] is None else format(f['cost'], '.2f')} |" for f in v.fits]
     if results:
         with outputs(overwrite) as out:
             out.write_bytes(out_dir / "comparison.md", ("\n".join(lines) + "\n").encode())

@@ -13,6 +13,8 @@ catalogue name         class                                       thesis equati
 ``modified-bouc-wen``  :class:`~.boucwen.ModifiedBoucWen`          3.15-3.19
 ``modified-bouc-wen-   :class:`~.boucwen.ShearThinningBoucWen`     3.15-3.19, quadratic
 shear-thinning``                                                   command laws, thinning c0
+``modified-bouc-wen-   :class:`~.boucwen.SaturatingBoucWen`        the above, laws in a
+saturating``                                                       saturating field
 ``modified-bouc-wen-   :class:`~.boucwen.DahlBoucWen`              the above with Dahl
 dahl``                                                             friction (3.24) in parallel
 ``dahl``               :class:`~.dahl.Dahl`                        3.24-3.25
@@ -48,6 +50,7 @@ CATALOGUE: dict[str, tuple[str, str]] = {
     "bouc-wen": ("boucwen", "BoucWen"),
     "modified-bouc-wen": ("boucwen", "ModifiedBoucWen"),
     "modified-bouc-wen-shear-thinning": ("boucwen", "ShearThinningBoucWen"),
+    "modified-bouc-wen-saturating": ("boucwen", "SaturatingBoucWen"),
     "modified-bouc-wen-dahl": ("boucwen", "DahlBoucWen"),
     "dahl": ("dahl", "Dahl"),
     "modified-dahl": ("dahl", "ModifiedDahl"),

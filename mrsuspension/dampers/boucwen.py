@@ -15,12 +15,14 @@ from __future__ import annotations
 
 import math
 
+import casadi as ca
+
 from ..dae import Variable
 from ..parameters import ParameterError, ParameterSpec
 from .base import CommandSpec, Damper, DamperEquations, positive_abs, smooth_abs
 from .dahl import dahl_rate
 
-__all__ = ["BoucWen", "ModifiedBoucWen", "ShearThinningBoucWen", "DahlBoucWen", "bouc_wen_rate", "z_bound"]
+__all__ = ["BoucWen", "ModifiedBoucWen", "ShearThinningBoucWen", "SaturatingBoucWen", "DahlBoucWen", "bouc_wen_rate", "z_bound"]
 
 INF = math.inf
 
@@ -330,6 +332,59 @@ class ShearThinningBoucWen(ModifiedBoucWen):
         # Spencer's equations with these laws; only c0 depends on the velocity
         c0 = self._law(p, "c0", uf) * (1 + (v / p["v_c"]) ** 2) ** ((p["m"] - 1) / 2)
         return self._law(p, "alpha_", uf), c0, self._law(p, "c1", uf)
+
+
+class SaturatingBoucWen(ShearThinningBoucWen):
+    """The shear-thinning modified Bouc-Wen damper with its command laws in
+    the coil's saturating field rather than in the current.
+
+    With the filtered command ``u`` and ``c0e, y', z', F`` as in
+    :class:`ShearThinningBoucWen`::
+
+        g(u)          = u_s tanh(u / u_s)              [command unit]
+        alpha, c0, c1 = X_a + X_b g(u) + X_c g(u)**2
+
+    Why: the MR effect follows the field in the fluid gap, and the field
+    follows the coil current only until the magnetic circuit's steel
+    saturates; ``g`` is the current the field would take in an unsaturated
+    circuit (linear, ``g ~ u``, for ``u << u_s``; ``u_s`` at most as
+    ``u -> inf``), and the laws are quadratic in it as the shear-thinning
+    model's are in ``u``. ``u_s -> inf`` is :class:`ShearThinningBoucWen`;
+    the parameters keep its names and units. ``u_s`` [command unit, at
+    least 0.05] is the current at which the field falls a quarter below the
+    unsaturated line (``tanh(1) = 0.76``). No state is added, so ``z`` keeps
+    its bound and the model dissipates as its parent.
+
+    A default fit holds what the shear-thinning model's holds, for its
+    reasons, and frees ``u_s``: it is resolved by the force's level at the
+    five currents, which a quadratic in ``u`` leaves off by up to 50 N
+    (0.25 A and 0.75 A of the measured 10 mm / 1 Hz tests, where the
+    shear-thinning model's fit over-predicts the post-yield force at 0.25 A
+    and under-predicts it at 0.75 A).
+
+    States: ``z`` [m], ``y`` [m], ``u_filtered`` [command unit].
+    """
+
+    model = "modified-bouc-wen-saturating"
+    title = "Modified Bouc-Wen, quadratic laws in a saturating field, shear-thinning dashpot"
+    reference = ShearThinningBoucWen.reference + "; the field's saturation with the coil current as a tanh law"
+    parameter_specs = (
+        *ShearThinningBoucWen.parameter_specs,
+        ParameterSpec("u_s", "{u}", "command at which the field saturates (laws in u_s tanh(u / u_s))",
+                      min=0.05, default=10.0),
+    )
+
+    @staticmethod
+    def _field(p, u):
+        us = p["u_s"]
+        if isinstance(u, (int, float)) and isinstance(us, (int, float)):
+            return us * math.tanh(u / us)
+        return us * ca.tanh(u / us)
+
+    @classmethod
+    def _law(cls, p, name, u):
+        g = cls._field(p, u)
+        return p[f"{name}a"] + p[f"{name}b"] * g + p[f"{name}c"] * g * g
 
 
 class DahlBoucWen(ShearThinningBoucWen):
