@@ -346,21 +346,26 @@ class SaturatingBoucWen(ShearThinningBoucWen):
 
     Why: the MR effect follows the field in the fluid gap, and the field
     follows the coil current only until the magnetic circuit's steel
-    saturates; ``g`` is the current the field would take in an unsaturated
-    circuit (linear, ``g ~ u``, for ``u << u_s``; ``u_s`` at most as
-    ``u -> inf``), and the laws are quadratic in it as the shear-thinning
-    model's are in ``u``. ``u_s -> inf`` is :class:`ShearThinningBoucWen`;
+    saturates; ``g`` is the current that would make the same field in a
+    circuit that does not saturate (``g ~ u`` for ``u << u_s``, tending to
+    ``u_s`` as ``u`` grows), and the laws are quadratic in it as the
+    shear-thinning model's are in ``u``. ``u_s -> inf`` is :class:`ShearThinningBoucWen`;
     the parameters keep its names and units. ``u_s`` [command unit, at
     least 0.05] is the current at which the field falls a quarter below the
     unsaturated line (``tanh(1) = 0.76``). No state is added, so ``z`` keeps
     its bound and the model dissipates as its parent.
 
     A default fit holds what the shear-thinning model's holds, for its
-    reasons, and frees ``u_s``: it is resolved by the force's level at the
-    five currents, which a quadratic in ``u`` leaves off by up to 50 N
-    (0.25 A and 0.75 A of the measured 10 mm / 1 Hz tests, where the
-    shear-thinning model's fit over-predicts the post-yield force at 0.25 A
-    and under-predicts it at 0.75 A).
+    reasons, and frees ``u_s``: the force's level at the tests' currents
+    resolves it. Fitted to the measured 10 mm / 1 Hz tests, the
+    shear-thinning model's quadratic in the current leaves the post-yield
+    force off by +26 N at 0.25 A and -50 N at 0.75 A (its best optimum,
+    speeds above half the peak), and at 0.25 A that error grows to +71 N on
+    the faster 5 mm / 3 Hz tests, its worst held-out test.
+
+    Measured on the shipped sine tests (``identification/results/``: fitted
+    to one group, predicting the other, each fit on these defaults from the
+    comparison recipe's start): FITTED_AND_HELD_OUT
 
     States: ``z`` [m], ``y`` [m], ``u_filtered`` [command unit].
     """
