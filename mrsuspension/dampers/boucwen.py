@@ -15,12 +15,14 @@ from __future__ import annotations
 
 import math
 
+import casadi as ca
+
 from ..model.dae import Variable
 from ..model.parameters import ParameterError, ParameterSpec
 from .base import CommandSpec, Damper, DamperEquations, positive_abs, smooth_abs
 from .dahl import dahl_rate
 
-__all__ = ["BoucWen", "ModifiedBoucWen", "ShearThinningBoucWen", "DahlBoucWen", "bouc_wen_rate", "z_bound"]
+__all__ = ["BoucWen", "ModifiedBoucWen", "ShearThinningBoucWen", "SaturatingBoucWen", "DahlBoucWen", "bouc_wen_rate", "z_bound"]
 
 INF = math.inf
 
@@ -332,6 +334,68 @@ class ShearThinningBoucWen(ModifiedBoucWen):
         return self._law(p, "alpha_", uf), c0, self._law(p, "c1", uf)
 
 
+class SaturatingBoucWen(ShearThinningBoucWen):
+    """The shear-thinning modified Bouc-Wen damper with its command laws in
+    the coil's saturating field rather than in the current.
+
+    With the filtered command ``u`` and ``c0e, y', z', F`` as in
+    :class:`ShearThinningBoucWen`::
+
+        g(u)          = u_s tanh(u / u_s)              [command unit]
+        alpha, c0, c1 = X_a + X_b g(u) + X_c g(u)**2
+
+    Why: the MR effect follows the field in the fluid gap, and the field
+    follows the coil current only until the magnetic circuit's steel
+    saturates; ``g`` is the current that would make the same field in a
+    circuit that does not saturate (``g ~ u`` for ``u << u_s``, tending to
+    ``u_s`` as ``u`` grows), and the laws are quadratic in it as the
+    shear-thinning model's are in ``u``. ``u_s -> inf`` is :class:`ShearThinningBoucWen`;
+    the parameters keep its names and units. ``u_s`` [command unit, at
+    least 0.05] is the current at which the field falls a quarter below the
+    unsaturated line (``tanh(1) = 0.76``). No state is added, so ``z`` keeps
+    its bound and the model dissipates as its parent.
+
+    A default fit holds what the shear-thinning model's holds, for its
+    reasons, and frees ``u_s``: the force's level at the tests' currents
+    resolves it. Fitted to the measured 10 mm / 1 Hz tests, the
+    shear-thinning model's quadratic in the current leaves the post-yield
+    force off by +26 N at 0.25 A and -50 N at 0.75 A (its best optimum,
+    speeds above half the peak), and at 0.25 A that error grows to +71 N on
+    the faster 5 mm / 3 Hz tests, its worst held-out test.
+
+    Measured on the shipped sine tests (``identification/results/``: fitted
+    to one group, predicting the other, each fit on these defaults from the
+    comparison recipe's start): training median NRMSE 3.9 %, held out
+    median 7.7 % and worst 12.3 % (``5mm3Hz0A`` from the 10 mm fit), against
+    the shear-thinning model's 5.0, 7.9 and 16.7 %; the 10 mm fit puts
+    ``u_s`` at 0.75 A, so the field is 35 % below the unsaturated line at
+    the tests' 1 A.
+
+    States: ``z`` [m], ``y`` [m], ``u_filtered`` [command unit].
+    """
+
+    model = "modified-bouc-wen-saturating"
+    title = "Modified Bouc-Wen, quadratic laws in a saturating field, shear-thinning dashpot"
+    reference = ShearThinningBoucWen.reference + "; the field's saturation with the coil current as a tanh law"
+    parameter_specs = (
+        *ShearThinningBoucWen.parameter_specs,
+        ParameterSpec("u_s", "{u}", "command at which the field saturates (laws in u_s tanh(u / u_s))",
+                      min=0.05, default=10.0),
+    )
+
+    @staticmethod
+    def _field(p, u):
+        us = p["u_s"]
+        if isinstance(u, (int, float)) and isinstance(us, (int, float)):
+            return us * math.tanh(u / us)
+        return us * ca.tanh(u / us)
+
+    @classmethod
+    def _law(cls, p, name, u):
+        g = cls._field(p, u)
+        return p[f"{name}a"] + p[f"{name}b"] * g + p[f"{name}c"] * g * g
+
+
 class DahlBoucWen(ShearThinningBoucWen):
     """The shear-thinning modified Bouc-Wen damper with a Dahl friction
     element in parallel whose Coulomb force depends on the command.
@@ -363,7 +427,7 @@ class DahlBoucWen(ShearThinningBoucWen):
     to the 10 mm / 1 Hz group and predicting the 5 mm / 3 Hz one, and the
     reverse, each fit on these defaults): the friction element does not
     lower the held-out error (median 8.8 %, worst 18.5 %, against the
-    shear-thinning model's 7.9 % and 18.6 %). The fits give it 29 N + 145 N/A
+    shear-thinning model's 7.9 % and 16.7 %). The fits give it 29 N + 145 N/A
     built up over 26 um (10 mm) and 22 N + 248 N/A over 140 um (5 mm): a
     second, faster copy of the Bouc-Wen element's rate-independent force.
 

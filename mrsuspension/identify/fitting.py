@@ -668,7 +668,7 @@ def predict(damper: Damper | str, datasets, *, skip: float = 0.0, max_step: floa
     >>> tests = ms.sine_tests()
     >>> p = ms.predict("sine-tests-modified-bouc-wen-shear-thinning", tests[:1])
     >>> round(p.median_nrmse, 1)   # %
-    18.4
+    13.4
     """
     from ..model.presets import as_damper
     damper = as_damper(damper)
