@@ -175,6 +175,10 @@ def test_an_interrupt_swallowed_inside_the_solver_still_stops_the_run(in_tmp, ca
     assert main(argv + ["--no-plot"]) == 130
     assert "interrupted; no file written" in capsys.readouterr().err
     assert os.listdir(in_tmp) == []
+    # the command spent the signal: the same process's next run is not stopped by it (a test
+    # runner's worker once took it into an unrelated tuning test as a KeyboardInterrupt)
+    assert interrupt.SIGNALLED["signal"] is None
+    interrupt.check()
 
 
 def test_wk_warning_is_shown_once_naming_both_runs(in_tmp, capsys):

@@ -70,6 +70,10 @@ def main(argv=None, *, early=None) -> int:
             return _interrupted(_command_word(argv))
         return _run(argv)
     finally:
+        # the signal is spent once the command has ended by it: left recorded,
+        # it would stop the next library call of the same process (a notebook,
+        # a test runner's worker) at its first check
+        interrupt.SIGNALLED["signal"] = None
         sys.unraisablehook = hook
         for sig, handler in previous.items():
             signal.signal(sig, handler)
