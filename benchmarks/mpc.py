@@ -38,6 +38,7 @@ Ipopt (ratio of medians on the same states).
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
 import sys
@@ -272,14 +273,22 @@ def preview_pays(seeds: int = 3, duration: float = 5.0) -> None:
 
 
 def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    which = ap.add_mutually_exclusive_group()
+    which.add_argument("--nmpc", action="store_true", help="the nonlinear MPC's timings only (about 30 s)")
+    which.add_argument("--pays", action="store_true",
+                       help="the nonlinear MPC against mpc+sfm, lqr+sfm and skyhook+sfm in compare (about 2 min)")
+    which.add_argument("--nmpc-preview", action="store_true",
+                       help="nmpc-preview against nmpc, mpc-preview+sfm and mpc+sfm in compare (about 2 min)")
+    args = ap.parse_args()
     print(machine())
-    if "--pays" in sys.argv:
+    if args.pays:
         pays()
         return 0
-    if "--nmpc-preview" in sys.argv:
+    if args.nmpc_preview:
         preview_pays()
         return 0
-    if "--nmpc" in sys.argv:
+    if args.nmpc:
         verdicts = nmpc_timings()
         for name, ok in verdicts:
             print(f"  target {name}: {'MET' if ok else 'NOT met'}")
