@@ -648,7 +648,8 @@ def test_every_catalogue_model_converges_on_its_defaults_on_a_random_excitation_
     """A synthetic random-excitation test (datasets.random_test: 3 s at
     1 kHz, random stroke and command, 5 N of noise) of the model itself,
     made with every parameter a default fit frees moved 25 % from the
-    model's default start (20 % down where up would leave the bounds).
+    model's default start (20 % down where up would leave the bounds or
+    make an invalid damper).
     fit(model, data) from that start converges to the noise floor and
     lands within four standard errors of every value that made the data
     (a local minimum, or a wrong covariance, fails one of the two).
@@ -661,7 +662,20 @@ def test_every_catalogue_model_converges_on_its_defaults_on_a_random_excitation_
     moved = {}
     for k in free:
         p = start.parameters[k]
-        moved[k] = p.value * 1.25 if p.max is None or p.value * 1.25 <= p.max else p.value * 0.8
+        # 25 % up, else 20 % down: within the bounds and leaving a valid damper (the saturating
+        # model's quadratic laws in its field have large coefficients of opposite signs, where
+        # 25 % more of c1c makes c1 negative at 1 A)
+        for factor in (1.25, 0.8):
+            trial = {**moved, k: p.value * factor}
+            if p.max is not None and trial[k] > p.max:
+                continue
+            try:
+                start.with_values(**trial)
+            except ParameterError:
+                continue
+            moved = trial
+            break
+        assert k in moved, (model, k)
     true = start.with_values(**moved)
     data = random_test(true, duration=3.0, step=1e-3, noise=5.0, seed=2)
     assert data.constant_command is None or not data.command_unit  # thesis-bingham takes no command
