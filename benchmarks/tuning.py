@@ -83,7 +83,7 @@ METRIC = "body_acceleration_wk_rms"
 
 
 def controller_for(name, car, mr, start):
-    from mrsuspension.compare import controller_by_name
+    from mrsuspension.control.registry import controller_by_name
     ctrl, plant = controller_by_name(name, car, mr)
     return (ctrl.with_values(**start) if start else ctrl), plant
 

@@ -226,7 +226,9 @@ def _fit_from(task):
     ``(row, (FitResult, Prediction of the held-out tests))``."""
     c, train, name, start, groups, skip, max_iter = task
     last = c.then[-1] if c.then else c.fix
-    from mrsuspension.fit import FitError, Prediction, fit, predict
+    from mrsuspension.identify.fitting import fit, predict
+    from mrsuspension.identify.result import Prediction
+    from mrsuspension.identify.solver import FitError
     others = [d for g, sets in groups.items() if g != train for d in sets]
     row = {"label": None, "model": c.model, "train": train, "held_out": [d.name for d in others]}
     with warnings.catch_warnings():
