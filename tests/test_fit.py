@@ -301,6 +301,34 @@ def test_a_flat_direction_the_user_keeps_free_is_said_and_has_no_standard_error(
     assert "unresolved" in r.report()
 
 
+def test_a_settled_cost_with_a_free_flat_direction_ends_the_fit_as_converged(spencer, tests_v, monkeypatch):
+    """The stopping test for a fit whose cost has settled while a flat
+    direction the user freed is left: with the step test disabled (a step
+    tolerance of 0 standard errors, which no step meets), the fit still ends
+    as converged, within a few iterations of its cost settling (relative
+    change below SETTLED over SETTLED_ITERATIONS), and not at its iteration
+    limit. Fails if the settled rule is removed (Ipopt then runs on to its
+    own tolerance)."""
+    from mrsuspension.identify import solver
+    monkeypatch.setattr(solver, "STEP_TOLERANCE", 0.0)
+    names = ["A", "beta", "gamma", "alpha_a", "alpha_b"]
+    fix = [k for k in SHAPE if k not in names]
+    costs = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the flat direction, said as in the test above
+        r = fit("modified-bouc-wen", tests_v, start=spencer, fix=fix, free=names, max_iter=80, max_step=1e-3,
+                progress=lambda it, cost, seconds: costs.append(cost))
+    assert r.success and r.status == solver.SETTLED_STATUS, (r.status, r.iterations)
+    assert r.flat_directions  # the direction was left free
+    w = solver.SETTLED_ITERATIONS
+    settled = next(i for i in range(w, len(costs))
+                   if max(costs[i - w:i + 1]) - min(costs[i - w:i + 1]) <= solver.SETTLED * abs(costs[i]))
+    # the fit ends at the iterate where the window first settles, or a few later (the step must also
+    # be under one standard error there)
+    assert len(costs) - 1 - settled <= 3, (len(costs), settled)
+    assert len(costs) < 80
+
+
 def test_default_holds_are_the_models_own_with_reasons(spencer, tests_v):
     """On constant-command tests a default fit of Spencer's model holds A
     (the Bouc-Wen scale), x0 (the offset is fitted as f0) and eta (no
