@@ -8,7 +8,9 @@ scenario, with ``nmpc-predicted`` and ``nmpc-ekf`` beside it; about two minutes)
 ``python benchmarks/mpc.py --nmpc-preview`` (``nmpc-preview``, the nonlinear MPC with the road
 ahead known over its horizon, against ``nmpc``, ``mpc-preview+sfm`` and ``mpc+sfm`` in ``compare``
 over three seeds of 5 s of the default scenario, and the per-step times of the preview and flat
-real-time iterations along one run; about two minutes).
+real-time iterations along one run; about two minutes), ``python benchmarks/mpc.py --nmpc-loop``
+(each control period of ``nmpc`` inside the loop ``compare`` runs, timed one period at a time,
+Python included, against the issue's median and p90 targets; about a minute).
 
 Both controllers solve the same problem (same discrete model, horizon, cost
 and semi-active bounds) at the same states: a sequence of relative states
@@ -272,6 +274,55 @@ def preview_pays(seeds: int = 3, duration: float = 5.0) -> None:
         print(line)
 
 
+def loop_periods(seeds: int = 3, duration: float = 5.0) -> list:
+    """Each control period's time inside the closed loop ``compare`` runs, for ``nmpc`` (with
+    ``nmpc-preview`` and ``mpc+sfm`` beside it): the default scenario, ISO C at 20 m/s, the loop
+    stepped one period per call of its compiled graph (its blocks are otherwise many periods, whose
+    calls show only averages) and timed from call to call, so the Python around each call is
+    counted too. The metrics equal the blocked run's (checked here)."""
+    import mrsuspension.control.feedback as fb
+    car, damper = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
+    names = ("nmpc", "nmpc-preview", "mpc+sfm")
+    ctrls = {name: ms.controller(name, car=car, mr=damper) for name in names}
+    starts, cpu, real, blocks = [], [], fb.buffered_call, fb.BLOCK_SIZES
+    per = {name: [] for name in names}
+    per_cpu = {name: [] for name in names}
+    same = True
+
+    def stamped(F, args):
+        starts.append(time.perf_counter())
+        cpu.append(time.thread_time())
+        return real(F, args)
+    for seed in range(seeds):
+        road = ms.iso8608("C", 20.0, seed=seed)
+        for name in names:
+            blocked = ms.closed_loop(car, damper, ctrls[name], road, duration=duration).metrics
+            starts.clear()
+            cpu.clear()
+            fb.BLOCK_SIZES, fb.buffered_call = (1,), stamped
+            try:
+                one = ms.closed_loop(car, damper, ctrls[name], road, duration=duration).metrics
+            finally:
+                fb.BLOCK_SIZES, fb.buffered_call = blocks, real
+            per[name].extend(np.diff(starts))
+            per_cpu[name].extend(np.diff(cpu))
+            same &= all(abs(one[k] - blocked[k]) <= 1e-12 * max(1.0, abs(blocked[k]))
+                        or (np.isnan(one[k]) and np.isnan(blocked[k])) for k in blocked)  # nan: no step
+    print(f"\neach control period in compare's loop, {seeds} seeds x {duration:g} s of ISO C at 20 m/s, default "
+          f"car and damper, one period per call, call to call (load at end {os.getloadavg()[0]:.2f}):")
+    for name in names:
+        d, c = np.asarray(per[name]), np.asarray(per_cpu[name])
+        print(f"  {name:14s} wall: median {fmt(np.median(d))}, p90 {fmt(np.percentile(d, 90))}, "
+              f"p99 {fmt(np.percentile(d, 99))}, max {fmt(d.max())} over {d.size} periods")
+        print(f"  {'':14s} CPU:  median {fmt(np.median(c))}, p90 {fmt(np.percentile(c, 90))}, "
+              f"p99 {fmt(np.percentile(c, 99))} (the thread's own time: what waiting for a core adds is not in it)")
+    print(f"  metrics of the one-period runs equal the blocked runs' to 1e-12: {same}")
+    d = np.asarray(per["nmpc"])
+    return [("nmpc median <= 1 ms per period in the loop", np.median(d) <= 1e-3),
+            ("nmpc p90 <= 2 ms per period in the loop", np.percentile(d, 90) <= 2e-3),
+            ("one-period runs equal the blocked runs", same)]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     which = ap.add_mutually_exclusive_group()
@@ -280,6 +331,8 @@ def main() -> int:
                        help="the nonlinear MPC against mpc+sfm, lqr+sfm and skyhook+sfm in compare (about 2 min)")
     which.add_argument("--nmpc-preview", action="store_true",
                        help="nmpc-preview against nmpc, mpc-preview+sfm and mpc+sfm in compare (about 2 min)")
+    which.add_argument("--nmpc-loop", action="store_true",
+                       help="each control period of nmpc (and nmpc-preview, mpc+sfm) inside compare's loop (about 1 min)")
     args = ap.parse_args()
     print(machine())
     if args.pays:
@@ -287,6 +340,10 @@ def main() -> int:
         return 0
     if args.nmpc_preview:
         preview_pays()
+        return 0
+    if args.nmpc_loop:
+        for name, ok in loop_periods():
+            print(f"  target {name}: {'MET' if ok else 'NOT met'}")
         return 0
     if args.nmpc:
         verdicts = nmpc_timings()
