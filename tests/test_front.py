@@ -15,6 +15,7 @@ from mrsuspension.control.pareto import dominated, front
 from mrsuspension.control.laws import controller
 from mrsuspension.control.tuning import tune
 from mrsuspension.cli import main
+from mrsuspension.checks import BadInput, BadType
 
 WK, TYRE = "body_acceleration_wk_rms", "tyre_load_rms_ratio"
 
@@ -61,6 +62,35 @@ def test_the_front_is_monotone(skyhook_front):
     assert levels == pytest.approx(np.linspace(b[0], b[-1], 4)[1:-1], rel=1e-12)
     c_sky = [p["parameters"]["c_sky"] for p in f.points]
     assert np.all(np.diff(c_sky) > 0)
+
+
+def test_the_gap_to_a_front_is_read_at_equal_road_holding(skyhook_front):
+    """A front's gap to itself is zero at every point; to a copy whose
+    comfort is 10 % better everywhere, +1/0.9 - 1 at every point (the
+    interpolation is exact on a front scaled in A alone); a B outside the
+    reference's range has no gap; other objectives are refused."""
+    import copy
+    from mrsuspension.control.pareto import FrontResult
+    f, _, _ = skyhook_front
+    assert all(g["gap"] == pytest.approx(0.0, abs=1e-15) for g in f.gap(f))
+    better = copy.deepcopy(f)
+    better.controller = None
+    for p in better.points:
+        p["comfort"] *= 0.9
+    gaps = f.gap(better)
+    assert [g["comfort"] for g in gaps] == [p["comfort"] for p in f.front]
+    assert all(g["gap"] == pytest.approx(1 / 0.9 - 1, rel=1e-12) for g in gaps), gaps
+    narrow = copy.deepcopy(better)
+    narrow.points = [p for p in narrow.points if p["kind"] == "epsilon"]
+    outside = [g for g in f.gap(narrow) if g["gap"] is None]
+    assert len(outside) == 2 and all(g["reference"] is None for g in outside)  # the two ends
+    other = copy.deepcopy(f)
+    other.objectives = [f.objectives[0], {"name": "travel", "metric": "suspension_travel_rms", "unit": "m"}]
+    with pytest.raises(BadInput, match="objectives"):
+        f.gap(other)
+    with pytest.raises(BadType, match="FrontResult"):
+        f.gap("skyhook+ideal")
+    assert isinstance(better, FrontResult)
 
 
 def test_the_ends_are_the_single_objective_optima(setting, skyhook_front):
