@@ -255,6 +255,43 @@ def test_the_prediction_of_the_true_model_is_the_data(spencer):
     assert predict(spencer, d).nrmse[d.name] < 0.5
 
 
+def test_a_prediction_splits_its_nrmse_into_the_steady_part_and_the_ramps():
+    """On a measured sine test, which ramps its amplitude at both ends, the
+    prediction's NRMSE on the steady part and on the ramps are those of the
+    samples inside and outside Dataset.steady (after skip), each over the
+    spread of the whole compared force, so they split the test's NRMSE
+    (its square is their sample-weighted mean square). They reach the
+    report and the JSON; a test without a steady part has None for both."""
+    import json
+    d = sine_tests()[0]
+    skip = 0.3
+    p = predict("sine-tests-modified-bouc-wen-saturating", d, skip=skip)
+    f = p.force[0]
+    keep = d.t - d.t[0] >= skip
+    inside = (d.t >= d.steady[0]) & (d.t <= d.steady[1])
+    spread = np.std(d.force[keep])
+    def part(m):
+        return 100 * np.sqrt(np.mean((f[m] - d.force[m]) ** 2)) / spread
+    steady, ramps = p.nrmse_steady[d.name], p.nrmse_ramps[d.name]
+    assert steady == pytest.approx(part(keep & inside), rel=1e-12)
+    assert ramps == pytest.approx(part(keep & ~inside), rel=1e-12)
+    share = np.count_nonzero(keep & inside) / np.count_nonzero(keep)
+    assert p.nrmse[d.name] ** 2 == pytest.approx(share * steady ** 2 + (1 - share) * ramps ** 2, rel=1e-10)
+    assert 0.6 < share < 0.8 and ramps > steady  # the ramps: about 30 % of the test, and predicted worse
+    row = json.loads(json.dumps(p.to_dict("x"), allow_nan=False))["tests"][0]
+    assert (row["nrmse"], row["nrmse_steady"], row["nrmse_ramps"]) == (p.nrmse[d.name], steady, ramps)
+    assert row["steady"] == list(d.steady)
+    text = p.report()
+    assert "steady" in text and "ramps" in text and f"{steady:.2f} %" in text and f"{ramps:.2f} %" in text
+    # less than a cycle: no steady part, so neither is given
+    short = d.window(d.t[0], d.t[0] + 0.25)
+    q = predict("sine-tests-modified-bouc-wen-saturating", short)
+    assert short.steady is None and q.nrmse_steady[short.name] is None and q.nrmse_ramps[short.name] is None
+    row = q.to_dict()["tests"][0]
+    assert row["nrmse_steady"] is None and row["nrmse_ramps"] is None and row["steady"] is None
+    assert "-" in q.report().splitlines()[1]
+
+
 def test_a_preset_in_another_command_unit_is_refused(spencer):
     """Spencer's model takes volts; the measured tests are in amperes."""
     measured = sine_tests()[:1]
@@ -377,6 +414,12 @@ def test_the_result_as_a_dict_is_the_json_the_command_writes(recovered):
     assert d["parameters"]["A"] == {"value": recovered.fixed["A"], "stderr": None, "fixed": True}
     assert d["parameters"]["c0a"] == {"value": recovered.values["c0a"], "stderr": recovered.stderr["c0a"]}
     assert [t["nrmse"] for t in d["tests"]] == [recovered.nrmse[x.name] for x in recovered.datasets]
+    # the steady part and the rest of each test, from the fit's own prediction
+    assert [t["nrmse_steady"] for t in d["tests"]] == [recovered.nrmse_steady[x.name] for x in recovered.datasets]
+    assert [t["nrmse_ramps"] for t in d["tests"]] == [recovered.nrmse_ramps[x.name] for x in recovered.datasets]
+    assert all(t["nrmse_steady"] > 0 and t["nrmse_ramps"] > 0 for t in d["tests"])
+    assert recovered.nrmse_steady == recovered.prediction.nrmse_steady
+    assert "NRMSE steady part / ramps" in recovered.report()
     p = json.loads(json.dumps(recovered.prediction.to_dict("fitted"), allow_nan=False))
     assert p["damper"] == "fitted" and p["nrmse"] == recovered.prediction.median_nrmse
 
@@ -529,6 +572,9 @@ def test_cli_identify_writes_a_preset_and_predict_scores_it(spencer, tests_v, tm
     assert "t0" in out and "median" in out
     scores = json.loads(pj.read_text())
     assert [t["nrmse"] for t in scores["tests"]] == pytest.approx([t["nrmse"] for t in data["tests"]], rel=1e-9)
+    for key in ("nrmse_steady", "nrmse_ramps"):
+        assert [t[key] for t in scores["tests"]] == pytest.approx([t[key] for t in data["tests"]], rel=1e-9)
+    assert "steady" in out and "ramps" in out
     assert main(["predict", str(sine_tests()[0].source), "--damper", "spencer1997"]) == 2
     assert "current" in capsys.readouterr().err
 

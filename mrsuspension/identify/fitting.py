@@ -66,7 +66,7 @@ from ..parallel import check_parallel, run_tasks
 from ..model.parameters import ParameterError
 from .problem import LINEAR_SHARE, LeastSquares, StrokeSimulation, dp_dtheta, run_all, substeps_for, to_theta
 from .solver import CONVERGED, FLAT_DIRECTION, SETTLED_STATUS, free_directions, held_by_bounds, ipopt_solver, check_ipopt_options, range_basis
-from .result import FitResult, Prediction, command_unit, nrmse
+from .result import FitResult, Prediction, command_unit, nrmse, steady_and_ramps
 from .solver import FitError
 
 __all__ = ["fit", "predict", "FitResult", "Prediction", "nrmse", "FitError", "DEFAULT_MAX_STEP", "STARTS"]
@@ -688,10 +688,11 @@ def _prediction(sims, p, forces, skip: float) -> Prediction:
     """The :class:`Prediction` of simulated ``forces`` (each test's at
     ``t_1 .. t_n`` [N], by ``sims`` at the parameters ``p``)."""
     sets = [s.dataset for s in sims]
-    out, scores = [], {}
+    out, scores, steady, ramps = [], {}, {}, {}
     for d, sim, f in zip(sets, sims, forces):
         force = np.r_[sim.first_force(p), f]
         keep = d.t - d.t[0] >= skip
         out.append(force)
         scores[d.name] = nrmse(force[keep], d.force[keep])
-    return Prediction(sets, out, scores, float(skip))
+        steady[d.name], ramps[d.name] = steady_and_ramps(d, force, keep)
+    return Prediction(sets, out, scores, float(skip), steady, ramps)

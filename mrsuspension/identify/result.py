@@ -23,19 +23,66 @@ def nrmse(predicted, measured) -> float:
     return float(100.0 * np.sqrt(np.mean((p - m) ** 2)) / np.std(m))
 
 
-def dataset_rows(datasets, scores: dict) -> list:
+def steady_and_ramps(dataset, predicted, keep) -> tuple[float | None, float | None]:
+    """NRMSE [%] of ``predicted`` force over the compared samples (``keep``)
+    of ``dataset`` inside its steady part (:attr:`Dataset.steady`) and
+    outside it (the amplitude ramps, and any part cycle before the first
+    steady reversal or after the last one).
+
+    Both are scaled by the standard deviation of the measured force over
+    all compared samples, as the test's :func:`nrmse` is, so that
+    ``nrmse**2 == s * steady**2 + (1 - s) * ramps**2`` with ``s`` the share
+    of the compared samples in the steady part: each says how much of the
+    test's error the part carries, in the same unit. ``None`` for a part
+    with no compared sample, both ``None`` for a test with no steady part
+    (a random excitation, a stroke shorter than a cycle). From the force
+    already predicted: no simulation.
+    """
+    span = dataset.steady
+    if span is None:
+        return None, None
+    predicted, keep = np.asarray(predicted, dtype=float), np.asarray(keep, dtype=bool)
+    measured = dataset.force
+    scale = float(np.std(measured[keep]))
+    inside = (dataset.t >= span[0]) & (dataset.t <= span[1])
+
+    def part(mask):
+        mask = mask & keep
+        if not mask.any():
+            return None
+        return float(100.0 * np.sqrt(np.mean((predicted[mask] - measured[mask]) ** 2)) / scale)
+    return part(inside), part(~inside)
+
+
+def dataset_rows(datasets, scores: dict, steady: dict | None = None, ramps: dict | None = None) -> list:
     """One JSON row per test: ``{"file"`` (the path it was read from, or
     its name), ``"command"`` (constant, else None, with ``"command_range"``),
-    ``"command_unit"``, ``"nrmse"`` [%]``}``."""
+    ``"command_unit"``, ``"nrmse"`` [%]``}``, and, when ``steady`` and
+    ``ramps`` are given (test name -> NRMSE [%] or None,
+    :func:`steady_and_ramps`), ``"nrmse_steady"``, ``"nrmse_ramps"`` [%]
+    (None where the test has no such part) and ``"steady"`` (``[t0, t1]``
+    [s] of :attr:`Dataset.steady`, or None)."""
     rows = []
     for d in datasets:
         c = d.constant_command
         row = {"file": str(d.source) if d.source else d.name, "command": c, "command_unit": d.command_unit,
                "nrmse": scores[d.name]}
+        if steady is not None and ramps is not None:
+            row |= {"nrmse_steady": steady.get(d.name), "nrmse_ramps": ramps.get(d.name),
+                    "steady": list(d.steady) if d.steady is not None else None}
         if c is None:
             row["command_range"] = [float(d.command.min()), float(d.command.max())]
         rows.append(row)
     return rows
+
+
+def _percent(v) -> str:
+    return f"{v:7.2f} %" if v is not None else f"{'-':>7s}  "
+
+
+def _median(values) -> float | None:
+    known = [v for v in values if v is not None]
+    return float(np.median(known)) if known else None
 
 
 @dataclass
@@ -51,12 +98,52 @@ class Prediction:
         Test name -> NRMSE [%] over the compared samples.
     skip : float
         Seconds at each test's start left out of the comparison.
+    nrmse_steady, nrmse_ramps : dict, optional
+        Test name -> NRMSE [%] over the compared samples inside the test's
+        steady part and over those outside it, its amplitude ramps
+        (:func:`steady_and_ramps`: both scaled as :attr:`nrmse`, so they
+        split it); None for a part a test does not have. Given by
+        :func:`predict` and :func:`fit`; None (not computed) for a
+        prediction made otherwise.
+
+    Notes
+    -----
+    The shipped preset ``sine-tests-modified-bouc-wen-saturating`` (fitted
+    to the five 10 mm / 1 Hz tests, the 5 mm / 3 Hz ones held out) on the
+    ten shipped sine tests, no ``--skip`` (``mrsuspension predict --damper
+    sine-tests-modified-bouc-wen-saturating
+    identification/data/mr-damper-sine-tests/*.txt``; measured, 3 s for the
+    ten):
+
+    ============  =======  ======  =====
+    NRMSE [%]     overall  steady  ramps
+    ============  =======  ======  =====
+    10mm1Hz0A        5.22    3.52   8.62
+    10mm1Hz0x25A     4.47    2.87   7.97
+    10mm1Hz0x5A      4.10    2.07   7.91
+    10mm1Hz0x75A     4.19    2.19   7.77
+    10mm1Hz1A        4.45    2.46   8.44
+    5mm3Hz0A        13.71   11.78  17.26
+    5mm3Hz0x25A     11.71   11.72  11.69
+    5mm3Hz0x5A       8.26    6.52  11.25
+    5mm3Hz0x75A      8.02    7.54   9.04
+    5mm3Hz1A         8.12    6.10  11.87
+    median           6.62    4.81   8.83
+    ============  =======  ======  =====
+
+    On the fitted 10 mm tests the ramps' error is 2.4-3.8 times the steady
+    part's, on the held-out 5 mm ones 1.0-2.0 times: per sample the model
+    errs more while the amplitude changes (and from rest) than on the
+    steady loops. The ramps hold 21-31 % of the samples, so the overall
+    NRMSE mostly reflects the steady part.
     """
 
     datasets: list
     force: list
     nrmse: dict
     skip: float
+    nrmse_steady: dict | None = None
+    nrmse_ramps: dict | None = None
 
     @property
     def median_nrmse(self) -> float:
@@ -65,14 +152,26 @@ class Prediction:
     def to_dict(self, damper: str | None = None) -> dict:
         """What ``mrsuspension predict --json`` writes: ``{"damper", "tests",
         "nrmse" (the median, %), "skip" [s]}``, each test as
-        :func:`dataset_rows` gives it."""
-        return {"damper": damper, "tests": dataset_rows(self.datasets, self.nrmse), "nrmse": self.median_nrmse,
-                "skip": self.skip}
+        :func:`dataset_rows` gives it (with ``nrmse_steady`` and
+        ``nrmse_ramps`` when they were computed)."""
+        return {"damper": damper, "tests": dataset_rows(self.datasets, self.nrmse, self.nrmse_steady,
+                                                        self.nrmse_ramps),
+                "nrmse": self.median_nrmse, "skip": self.skip}
 
     def report(self) -> str:
-        """Each test's NRMSE [%] and the median: what ``mrsuspension predict`` prints."""
-        lines = [f"{name:28s} NRMSE {v:7.2f} %" for name, v in self.nrmse.items()]
-        return "\n".join([*lines, f"{'median':28s} NRMSE {self.median_nrmse:7.2f} %"])
+        """Each test's NRMSE [%] and the median, overall and, when computed,
+        on the steady part and on the ramps (``-``: a test without that
+        part): what ``mrsuspension predict`` prints."""
+        if self.nrmse_steady is None or self.nrmse_ramps is None:
+            lines = [f"{name:28s} NRMSE {v:7.2f} %" for name, v in self.nrmse.items()]
+            return "\n".join([*lines, f"{'median':28s} NRMSE {self.median_nrmse:7.2f} %"])
+        lines = [f"{'':28s}       {'overall':>9s} {'steady':>9s} {'ramps':>9s}"]
+        for name, v in self.nrmse.items():
+            lines.append(f"{name:28s} NRMSE {v:7.2f} % {_percent(self.nrmse_steady.get(name))} "
+                         f"{_percent(self.nrmse_ramps.get(name))}")
+        lines.append(f"{'median':28s} NRMSE {self.median_nrmse:7.2f} % "
+                     f"{_percent(_median(self.nrmse_steady.values()))} {_percent(_median(self.nrmse_ramps.values()))}")
+        return "\n".join(lines)
 
     def plot(self, label: str = "predicted", title: str | None = None):
         """Measured against predicted loops: force-velocity and
@@ -166,6 +265,20 @@ class FitResult:
     datasets: list = field(default_factory=list, repr=False)
     prediction: Prediction | None = field(default=None, repr=False)
 
+    @property
+    def nrmse_steady(self) -> dict:
+        """NRMSE [%] per test over the fitted samples inside its steady part
+        (None for a test without one): :attr:`Prediction.nrmse_steady` of
+        :attr:`prediction`."""
+        return dict((self.prediction.nrmse_steady or {}) if self.prediction is not None else {})
+
+    @property
+    def nrmse_ramps(self) -> dict:
+        """NRMSE [%] per test over the fitted samples outside its steady
+        part, the amplitude ramps (None for a test without them), scaled as
+        :attr:`nrmse`: :attr:`Prediction.nrmse_ramps` of :attr:`prediction`."""
+        return dict((self.prediction.nrmse_ramps or {}) if self.prediction is not None else {})
+
     def fitted_ranges(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """``((v_min, v_max), (x_min, x_max))``: the piston velocity [m/s]
         and stroke [m] the fitted samples span (after ``skip``). Outside
@@ -255,6 +368,17 @@ class FitResult:
         pred = prediction or self.prediction
         return pred.plot(label="fitted" if pred is self.prediction else "predicted", title=self.model)
 
+    def _steady_and_ramps_line(self) -> list:
+        """The NRMSE per test on its steady part and on its ramps, as one
+        line of the report (none when no test has a steady part)."""
+        steady, ramps = self.nrmse_steady, self.nrmse_ramps
+        if not any(v is not None for v in (*steady.values(), *ramps.values())):
+            return []
+        def pc(v):
+            return "-" if v is None else f"{v:.2f}"
+        return ["NRMSE steady part / ramps (per test, %): "
+                + ", ".join(f"{k} {pc(steady.get(k))} / {pc(ramps.get(k))}" for k in self.nrmse)]
+
     def _fitted_samples(self) -> str:
         """Which samples the residual took: the tests' steady parts and ramps
         are said, so a reader knows whether the ramps were fitted."""
@@ -273,7 +397,8 @@ class FitResult:
         ``parameters`` (``{name: {"value", "stderr"}}`` in SI, ``stderr``
         None where the data give none; held ones with ``"fixed": True``),
         ``held`` (name -> reason), ``at_bound``, ``nrmse`` (overall, %),
-        ``tests`` (:func:`dataset_rows`), ``status``, ``success``,
+        ``tests`` (:func:`dataset_rows`: each test's ``nrmse``, and its
+        ``nrmse_steady`` and ``nrmse_ramps``), ``status``, ``success``,
         ``iterations``, ``seconds``."""
         return {"model": self.model,
                 "parameters": {k: {"value": self.values[k],
@@ -281,9 +406,15 @@ class FitResult:
                                for k in self.free}
                 | {k: {"value": v, "stderr": None, "fixed": True} for k, v in self.fixed.items()},
                 "held": dict(self.held), "at_bound": list(self.at_bound),
-                "nrmse": self.nrmse_overall, "tests": dataset_rows(self.datasets, self.nrmse),
+                "nrmse": self.nrmse_overall, "tests": dataset_rows(self.datasets, self.nrmse, *self._parts()),
                 "status": self.status, "success": self.success, "iterations": self.iterations,
                 "seconds": self.wall_time}
+
+    def _parts(self) -> tuple:
+        pred = self.prediction
+        if pred is None or pred.nrmse_steady is None or pred.nrmse_ramps is None:
+            return None, None
+        return pred.nrmse_steady, pred.nrmse_ramps
 
     def to_dataframe(self):
         """The parameters as a pandas DataFrame: ``value``, ``stderr`` (NaN
@@ -306,7 +437,7 @@ class FitResult:
                  f"iterations, {self.wall_time:.1f} s",
                  f"NRMSE overall {self.nrmse_overall:.2f} % (per test: "
                  + ", ".join(f"{k} {v:.2f} %" for k, v in self.nrmse.items()) + ")",
-                 self._fitted_samples(), "",
+                 *self._steady_and_ramps_line(), self._fitted_samples(), "",
                  f"{'parameter':12s} {'value':>14s} {'std error':>12s} {'rel':>8s}  unit"]
         for k in self.free:
             v, e = self.values[k], self.stderr[k]
