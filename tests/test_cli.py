@@ -346,3 +346,94 @@ def test_a_reader_that_goes_away_ends_the_command_quietly():
     p.stdout.close()  # before its first line (Python's start takes longer): its print finds no reader
     err = p.stderr.read().decode()
     assert p.wait(timeout=60) == 141 and err == "", err
+
+
+def _sine_test(name):
+    return os.path.join(os.path.dirname(__file__), "..", "identification", "data", "mr-damper-sine-tests",
+                        f"{name}.txt")
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["--fix", "k0", "--free", "k0"], "k0: both in --fix and in --free"),
+    (["--fix", "q"], "--fix: q not parameters of modified-bouc-wen"),
+    (["--free", "q"], "--free: 'q' is not a parameter"),
+    (["--starts", "5000"], "--starts must be at most 1000"),
+    (["--max-step", "1e-9"], "--max-step 1e-09 s gives"),
+    (["--skip", "100"], "--skip 100 s leaves too few samples"),
+    (["--split", "0.99999"], "--split 0.99999 at t ="),
+    (["--start", "spencer1997", "--model", "bingham"], "--start: a 'modified-bouc-wen' damper cannot start"),
+])
+def test_identify_refusals_name_its_flags_not_the_librarys_arguments(in_tmp, capsys, argv, says):
+    """One vocabulary: a refusal of identify's input, before any fitting,
+    names the command's flags (--fix, --free, --starts, --max-step, --skip,
+    --split, --start), not fit()'s arguments (fix=, free=, starts,
+    max_step, skip, split(), start)."""
+    args = ["identify", _sine_test("5mm3Hz1A"), "--model", "modified-bouc-wen", *argv]
+    if "bingham" in argv:
+        args.remove("modified-bouc-wen"), args.remove("--model")
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert says in err, err
+    assert not re.search(r"(?<![-\w])(start|starts|fix|free|skip|max_step|split)\b(=| =|\()", err), err
+
+
+def test_predict_refusals_name_its_flags(in_tmp, capsys):
+    assert main(["predict", _sine_test("5mm3Hz1A"), "--damper", "sine-tests-modified-bouc-wen-saturating",
+                 "--skip", "100"]) == 2
+    assert "--skip 100 s leaves fewer than 2" in capsys.readouterr().err
+
+
+def test_a_failed_fit_advises_identifys_flags(monkeypatch, capsys):
+    """A fit that fails from every start advises its flags (--start,
+    --starts, --fix) and says that bounds= is the library's alone."""
+    import ast
+    import inspect
+    import textwrap
+
+    import mrsuspension.identify.fitting as fitting
+    from mrsuspension.identify.solver import FitError
+    # the library's own advice, read from where fit() raises it (an f-string's values as a 0)
+    tree = ast.parse(textwrap.dedent(inspect.getsource(fitting.fit)))
+    advice = ["".join(v.value if isinstance(v, ast.Constant) else "0" for v in a.values)
+              if isinstance(a, ast.JoinedStr) else a.value
+              for node in ast.walk(tree) if isinstance(node, ast.Call) and getattr(node.func, "id", "") == "FitError"
+              for a in node.args[1:2]]
+    assert len(advice) == 2 and all("start=" in a and "fix=" in a for a in advice), advice
+    for a in advice:
+        def fails(*args, _a=a, **kwargs):
+            raise FitError("Invalid_Number_Detected", _a)
+        monkeypatch.setattr(fitting, "fit", fails)
+        assert main(["identify", _sine_test("5mm3Hz1A"), "--model", "bingham"]) == 1
+        err = capsys.readouterr().err
+        assert "(--start)" in err and "(--fix)" in err and "start=" not in err and "fix=" not in err, err
+        if "bounds=" in a:
+            assert "bounds: an argument of the library call" in err
+        else:
+            assert "more starts (--starts)" in err
+
+
+def test_every_argument_a_fit_message_names_becomes_a_flag():
+    """Every message of the identification and the dampers that names one
+    of fit()'s arguments as an argument (name=, name = value), read from
+    their source, comes out of the command's translation with the flag and
+    without the argument."""
+    import ast
+    from pathlib import Path
+
+    import mrsuspension
+    from mrsuspension.cli.errors import FIT_FLAGS, flag_words
+    root = Path(mrsuspension.__file__).parent
+    texts = []
+    for f in [*sorted((root / "identify").glob("*.py")), *sorted((root / "dampers").glob("*.py"))]:
+        tree = ast.parse(f.read_text())
+        parts = {id(v) for node in ast.walk(tree) if isinstance(node, ast.JoinedStr) for v in node.values}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.JoinedStr):  # an f-string: its values as a 0
+                texts.append((f.name, "".join(v.value if isinstance(v, ast.Constant) else "0" for v in node.values)))
+            elif isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in parts:
+                texts.append((f.name, node.value))
+    pattern = re.compile(rf"(?<![-\w'\"./])({'|'.join(FIT_FLAGS)})(=| = )(?!=)")
+    named = [(f, t) for f, t in texts if pattern.search(t) and "``" not in t and ">>>" not in t]
+    assert len(named) >= 6, named  # free it with free=, (start=), fix=, ...
+    for f, t in named:
+        assert not pattern.search(flag_words(t, FIT_FLAGS)), (f, t, flag_words(t, FIT_FLAGS))

@@ -411,7 +411,9 @@ def test_the_result_as_a_dict_is_the_json_the_command_writes(recovered):
     d = json.loads(json.dumps(recovered.to_dict(), allow_nan=False))
     assert set(d) == {"model", "parameters", "held", "at_bound", "nrmse", "tests", "status", "success",
                       "iterations", "seconds"}
-    assert d["parameters"]["A"] == {"value": recovered.fixed["A"], "stderr": None, "fixed": True}
+    assert d["parameters"]["A"] == {"value": recovered.fixed["A"], "stderr": None, "held": True, "fixed": True}
+    # "held" the per-parameter word as well as the reasons' key, for the same parameters
+    assert {k for k, q in d["parameters"].items() if q.get("held")} == set(d["held"]) == set(recovered.fixed)
     assert d["parameters"]["c0a"] == {"value": recovered.values["c0a"], "stderr": recovered.stderr["c0a"]}
     assert [t["nrmse"] for t in d["tests"]] == [recovered.nrmse[x.name] for x in recovered.datasets]
     # the steady part and the rest of each test, from the fit's own prediction
@@ -475,7 +477,7 @@ def test_bad_arguments_are_refused_before_the_fit(spencer, tests_v):
         fit("foo", tests_v)
     with pytest.raises(ParameterError, match="outside its bounds"):
         fit("modified-bouc-wen", tests_v, start=spencer, fix={"c0a": -5.0})
-    with pytest.raises(ValueError, match="both in fix and in free"):
+    with pytest.raises(ValueError, match="both in fix= and in free="):
         fit("modified-bouc-wen", tests_v, start=spencer, fix=["c0a"], free=["c0a"])
     with pytest.raises(ParameterError, match="inverted"):
         fit("modified-bouc-wen", tests_v, start=spencer, bounds={"c0a": (1e4, 1.0)})
@@ -557,7 +559,7 @@ def test_cli_identify_writes_a_preset_and_predict_scores_it(spencer, tests_v, tm
     assert preset.exists() and "NRMSE overall" in captured.out and "iteration" in captured.err
     data = json.loads(js.read_text())
     assert data["model"] == "modified-bouc-wen" and data["status"] in SUCCEEDED
-    assert data["parameters"]["k1"] == {"value": k1, "stderr": None, "fixed": True}
+    assert data["parameters"]["k1"] == {"value": k1, "stderr": None, "held": True, "fixed": True}
     assert {"value", "stderr"} <= set(data["parameters"]["alpha_a"]) and data["parameters"]["alpha_a"]["stderr"] > 0
     assert [t["file"] for t in data["tests"]] == files
     assert [t["command"] for t in data["tests"]] == [d.constant_command for d in tests_v]
@@ -577,6 +579,37 @@ def test_cli_identify_writes_a_preset_and_predict_scores_it(spencer, tests_v, tm
     assert "steady" in out and "ramps" in out
     assert main(["predict", str(sine_tests()[0].source), "--damper", "spencer1997"]) == 2
     assert "current" in capsys.readouterr().err
+
+
+def test_cli_identify_says_its_holds_and_warnings_in_flags(spencer, tests_v, tmp_path, capsys):
+    """One vocabulary: what the fit says through the command (the reasons
+    of its holds, in the report, the --json and the preset's provenance,
+    and its warnings) names the command's flags (--free, --fix), where the
+    library says free= and fix=."""
+    import json
+    import tomllib
+
+    from mrsuspension.cli import main
+    files = [str(d.to_csv(tmp_path / f"t{k}.csv")) for k, d in enumerate(tests_v)]
+    fix = [k for k in SHAPE if k not in ("A", "beta", "gamma")]
+    common = ["--model", "modified-bouc-wen", "--start", "spencer1997", "--max-step", "1e-3"]
+    js, preset = tmp_path / "fit.json", tmp_path / "fit.toml"
+    # a flat direction held: its reason says how to free it
+    assert main(["identify", *files, *common, "--fix", ",".join(fix), "--free", "A", "--max-iter", "60",
+                 "--json", str(js), "--out", str(preset)]) == 0
+    out = capsys.readouterr().out
+    flat = {k: why for k, why in json.loads(js.read_text())["held"].items() if "flat direction" in why}
+    assert len(flat) == 1 and all(why.endswith("free it with --free") for why in flat.values()), flat
+    assert "free it with --free" in out and "free=" not in out
+    provenance = tomllib.loads(preset.read_text())["provenance"]["held"]
+    assert {k: provenance[k] for k in flat} == flat
+    # the library's own words for the same hold
+    r = fit("modified-bouc-wen", tests_v, start=spencer, fix=fix, free=["A"], max_iter=60, max_step=1e-3)
+    assert all(r.held[k].endswith("free it with free=") for k in flat)
+    # a flat direction the user freed: the warning says how to hold it
+    assert main(["identify", *files, *common, "--free", "eta", "--max-iter", "1"]) == 1
+    err = capsys.readouterr().err
+    assert "hardly constrain the direction eta" in err and "hold one of them (--fix)" in err and "fix=" not in err
 
 
 def test_cli_identify_that_does_not_converge_exits_non_zero_and_writes_no_preset(tests_v, tmp_path, capsys):

@@ -34,16 +34,45 @@ def as_flags(*names):
         raise new from None
 
 
+#: Argument names that are plain words as well ("free fewer parameters",
+#: "start elsewhere", "skip the first second"): a message names them as
+#: arguments by writing ``name=`` (or ``name = value``), or by opening a
+#: clause with ``name:`` or ``name must``, and only there do they become flags.
+KEYWORD_ONLY = frozenset({"start", "starts", "fix", "free", "skip", "split", "bounds"})
+
+#: ``fit``'s arguments that are flags of ``mrsuspension identify`` (``starts``
+#: is ``--starts``, also spelt ``--multistart``).
+FIT_FLAGS = ("start", "starts", "fix", "free", "max_step", "max_iter", "skip", "split", "seed", "workers",
+             "scheduler")
+
+
 def flag_words(text: str, names) -> str:
+    """``text`` with the library's argument ``names`` written as the
+    command's flags (``max_step`` -> ``--max-step``, ``max_step = 1e-06 s``
+    -> ``--max-step 1e-06 s``, ``(start=)`` -> ``(--start)``); the names of
+    :data:`KEYWORD_ONLY` only where written as arguments."""
     text = re.sub(r"\bintegration='(\w+)'", r"--integration \1", text)
     text = text.replace("QuarterCar(..., tyre='unilateral')", "--tyre unilateral")
     if "dt" in names:  # simulate: its signals are kept only for --json or an .npz --signals
         text = text.replace("keep only the metrics (signals=False)", "keep only the metrics (no --json)")
+    if "split" in names:  # Dataset.split(fraction) is identify's --split FRACTION
+        text = re.sub(r"(?<![-\w'\"./])split\(([^()\s]+)\)", r"--split \1", text)
     for name in names:
-        flag = "--" + name.replace("_", "-")
-        text = re.sub(rf"(?<![-\w'\"./])(?<![Dd]ask ){re.escape(name)}(?![\w'\"(\[])( = |=)?",
-                      lambda m: flag + (" " if m.group(1) else ""), text)
+        text = _as_flag(text, name)
     return text
+
+
+def _as_flag(text: str, name: str) -> str:
+    flag = "--" + name.replace("_", "-")
+    if name in KEYWORD_ONLY:
+        word = rf"(?<![-\w'\"./]){re.escape(name)}"
+        # name= with a value after it (k0=800) or none (start=), name = value
+        text = re.sub(rf"{word}(?: = |=)(?=[^\s),;\]])", flag + " ", text)
+        text = re.sub(rf"{word}=", flag, text)
+        # a clause about the argument: "fix: ...", "starts must be ..."
+        return re.sub(rf"(?:(?<=^)|(?<=: )){re.escape(name)}(?=: | must\b)", flag, text)
+    return re.sub(rf"(?<![-\w'\"./])(?<![Dd]ask ){re.escape(name)}(?![\w'\"(\[])( = |=)?",
+                  lambda m: flag + (" " if m.group(1) else ""), text)
 
 
 def is_refusal(exc: BaseException) -> bool:
@@ -113,7 +142,9 @@ def failed(cmd: str, exc: Exception, failures: tuple, refusals: tuple) -> int:
 
 
 #: the solver settings a failure's advice may name, and the commands that have them as flags
-SOLVER_SETTINGS = {"rtol": ("simulate",), "atol": ("simulate",), "max_steps": ()}
+SOLVER_SETTINGS = {"rtol": ("simulate",), "atol": ("simulate",), "max_steps": (), "max_step": ("identify",),
+                   "max_iter": ("identify",), "start": ("identify",), "starts": ("identify",),
+                   "fix": ("identify",), "free": ("identify",), "bounds": ()}
 
 
 def solver_advice(cmd: str, text: str) -> str:
@@ -122,7 +153,7 @@ def solver_advice(cmd: str, text: str) -> str:
     arguments of the library call (the integrator's advice speaks the
     library's names; ``compare`` has no ``--rtol``)."""
     text = text.replace("rtol/atol", "rtol and atol")
-    named = [k for k in SOLVER_SETTINGS if re.search(rf"\b{k}\b", text)]
+    named = [k for k in SOLVER_SETTINGS if _as_flag(text, k) != text]
     flags = [k for k in named if cmd in SOLVER_SETTINGS[k]]
     text = flag_words(text, flags)
     others = [k for k in named if k not in flags]
@@ -134,7 +165,7 @@ def solver_advice(cmd: str, text: str) -> str:
 
 
 #: Library argument names in each command's warnings that are its flags.
-WARNING_FLAGS = {"simulate": ("dt",)}
+WARNING_FLAGS = {"simulate": ("dt",), "identify": FIT_FLAGS, "predict": ("skip",)}
 
 
 def show_warnings(caught, cmd: str = "") -> None:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from .. import interrupt
 from ..checks import BadInput
+from .errors import FIT_FLAGS, as_flags, flag_words
 from .flags import FIGURE_FORMATS, count, flat, fraction, names, nonnegative, positive, seed
 
 def add_parser(sub) -> None:
@@ -114,6 +115,19 @@ def _write_fit_outputs(out, paths, payload, figure) -> None:
 
 
 def run(args) -> int:
+    with as_flags(*FIT_FLAGS):
+        return _run(args)
+
+
+def _in_flags(result):
+    """``result`` with the reasons of its holds in the command's words
+    (``free it with --free``, not ``free=``): they are printed, and written
+    to --json and the preset's provenance."""
+    import dataclasses
+    return dataclasses.replace(result, held={k: flag_words(why, FIT_FLAGS) for k, why in result.held.items()})
+
+
+def _run(args) -> int:
     from ..fileio import outputs
     from ..identify.fitting import fit
 
@@ -146,6 +160,7 @@ def run(args) -> int:
             d.split(args.split)
         result, later = held_out_in_time(args.model, data, args.split, **kw)
     interrupt.check()  # interrupted: exit 130/143, and no file written
+    result = _in_flags(result)
     if verbose:
         print(file=sys.stderr)
     print(result.report())
@@ -171,6 +186,11 @@ def run(args) -> int:
 
 
 def run_predict(args) -> int:
+    with as_flags("skip"):
+        return _run_predict(args)
+
+
+def _run_predict(args) -> int:
     from ..fileio import outputs
     from ..identify.fitting import Prediction, predict
     from ..model.presets import load_damper

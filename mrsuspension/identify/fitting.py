@@ -323,8 +323,8 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
             best = t
     ok = {"Solve_Succeeded", "Solved_To_Acceptable_Level", CONVERGED, SETTLED_STATUS}
     if best is None:
-        raise FitError(tried[-1]["status"], "start from other values (start=), use starts > 1, free fewer "
-                       "parameters, or check the data's units and sign convention")
+        raise FitError(tried[-1]["status"], "start from other values (start=), use more starts (starts=), free "
+                       "fewer parameters (fix=), or check the data's units and sign convention")
     th = best["theta"]
     # flat directions: hold the parameter that leads each at its start value
     # and fit again from here, until none is left (each round is short: the
@@ -379,7 +379,7 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
         fitted = damper.with_values(**{k: float(p_fit[i]) for i, k in enumerate(names)})
     except ParameterError as exc:  # a condition no bound expresses (Bouc-Wen's beta + gamma > 0)
         raise FitError(best["status"], f"it ended at parameters the model does not accept ({exc}); bound the "
-                       f"parameters involved (bounds=), fix some of them or start elsewhere") from None
+                       f"parameters involved (bounds=), hold some of them (fix=) or start elsewhere (start=)") from None
     # statistics from the Gauss-Newton matrix at the optimum
     rv, Jv, worst = ls.at(th)
     if worst > 1e-6:
@@ -415,7 +415,7 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
     for d in flat:
         warnings.warn(f"fit of {model}: the data hardly constrain the direction "
                       + ", ".join(f"{k} {w:+.2f}" for k, w in d["direction"].items())
-                      + f" (singular value {d['singular_value']:.1e} of the largest): consider fixing one of them",
+                      + f" (singular value {d['singular_value']:.1e} of the largest): hold one of them (fix=)",
                       RuntimeWarning, stacklevel=2)
     # the fit's own simulation at the optimum, not a new one of the fitted
     # damper: the same force (the Bouc-Wen family's |z| smoothing scale, a
@@ -512,7 +512,7 @@ def _check_free_and_fix(fixed, free) -> None:
         raise BadType(f"free must be a list of parameter names, got {free!r}")
     both = sorted(set(free) & set(fixed or ()))
     if both:
-        raise BadInput(f"{', '.join(both)}: both in fix and in free; name each parameter in one of them")
+        raise BadInput(f"{', '.join(both)}: both in fix= and in free=; name each parameter in one of them")
 
 
 def _onto_bounds(theta, lower, upper, lbx, ubx) -> np.ndarray:

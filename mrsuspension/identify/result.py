@@ -320,7 +320,7 @@ class FitResult:
         from ..model.presets import write_preset
         if not self.success:
             raise FitError(self.status, "a fit that did not converge is not written as a preset: raise max_iter, "
-                           "start from other values or free fewer parameters, then fit again")
+                           "start from other values (start=) or free fewer parameters (fix=), then fit again")
         target = check_output(path, "preset", overwrite)
         if target.suffix.lower() != ".toml":
             raise BadInput(f"preset {target}: a preset is a .toml file")
@@ -395,8 +395,9 @@ class FitResult:
     def to_dict(self) -> dict:
         """What ``mrsuspension identify --json`` writes: ``model``,
         ``parameters`` (``{name: {"value", "stderr"}}`` in SI, ``stderr``
-        None where the data give none; held ones with ``"fixed": True``),
-        ``held`` (name -> reason), ``at_bound``, ``nrmse`` (overall, %),
+        None where the data give none; held ones with ``"held": True``,
+        and ``"fixed": True``, its former name, kept for readers of it),
+        ``held`` (name -> reason, for the same parameters), ``at_bound``, ``nrmse`` (overall, %),
         ``tests`` (:func:`dataset_rows`: each test's ``nrmse``, and its
         ``nrmse_steady`` and ``nrmse_ramps``), ``status``, ``success``,
         ``iterations``, ``seconds``."""
@@ -404,7 +405,7 @@ class FitResult:
                 "parameters": {k: {"value": self.values[k],
                                    "stderr": self.stderr[k] if math.isfinite(self.stderr[k]) else None}
                                for k in self.free}
-                | {k: {"value": v, "stderr": None, "fixed": True} for k, v in self.fixed.items()},
+                | {k: {"value": v, "stderr": None, "held": True, "fixed": True} for k, v in self.fixed.items()},
                 "held": dict(self.held), "at_bound": list(self.at_bound),
                 "nrmse": self.nrmse_overall, "tests": dataset_rows(self.datasets, self.nrmse, *self._parts()),
                 "status": self.status, "success": self.success, "iterations": self.iterations,
