@@ -1,6 +1,7 @@
 """Pareto fronts of controller families (mrsuspension.control.pareto)."""
 
 import json
+import math
 import os
 import re
 
@@ -80,6 +81,14 @@ def test_the_gap_to_a_front_is_read_at_equal_road_holding(skyhook_front):
     gaps = f.gap(better)
     assert [g["comfort"] for g in gaps] == [p["comfort"] for p in f.front]
     assert all(g["gap"] == pytest.approx(1 / 0.9 - 1, rel=1e-12) for g in gaps), gaps
+    # at equal comfort: road holding compared, the copy's front scaled in A alone lies at 0.9 A,
+    # so its B at this front's A is read further along it (no longer an exact ratio, but no gap
+    # is None inside its range and every gap is finite)
+    along_a = f.gap(better, at="A")
+    assert [g["road-holding"] for g in along_a] == [p["road-holding"] for p in f.front]
+    assert all(g["gap"] is None or math.isfinite(g["gap"]) for g in along_a)
+    with pytest.raises(BadInput, match="at must"):
+        f.gap(better, at="comfort")
     narrow = copy.deepcopy(better)
     narrow.points = [p for p in narrow.points if p["kind"] == "epsilon"]
     outside = [g for g in f.gap(narrow) if g["gap"] is None]

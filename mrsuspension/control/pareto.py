@@ -253,42 +253,50 @@ class FrontResult:
             "conflict": self.conflict, "ends": dict(self.ends), "front_settings": dict(self.settings)})
         return json_ready(out)
 
-    def gap(self, reference: "FrontResult") -> list[dict]:
+    def gap(self, reference: "FrontResult", at: str = "B") -> list[dict]:
         """How far this front lies from ``reference`` (the ideal semi-active
         device's, say: the price of the real damper), point by point.
 
-        For each non-dominated point of this front, ``reference``'s A at the
-        same B, read off its non-dominated points by linear interpolation in
-        B (a front of few points is a coarse curve; the gap is as coarse),
-        and this point's A over it, minus 1: ``+0.10`` is 10 % worse in A
-        than the reference at equal B. ``None`` where B lies outside the
-        reference's range (nothing to compare with).
+        With ``at='B'``, for each non-dominated point of this front,
+        ``reference``'s A at the same B, read off its non-dominated points
+        by linear interpolation in B (a front of few points is a coarse
+        curve; the gap is as coarse), and this point's A over it, minus 1:
+        ``+0.10`` is 10 % worse in A than the reference at equal B. With
+        ``at='A'`` the same with the objectives' roles swapped (B compared
+        at equal A). ``None`` where the point lies outside the reference's
+        range (two fronts in different regions have nothing to compare).
 
         Parameters
         ----------
         reference : FrontResult
             A front of the same two objectives.
+        at : {'B', 'A'}
+            The objective held equal.
 
         Returns
         -------
         list of dict
-            ``{B: value, A: value, "reference": A of the reference or None,
-            "gap": relative or None}``, by increasing A, with A and B the
+            ``{A: value, B: value, "reference": the reference's value of the
+            compared objective or None, "gap": relative or None}`` for each
+            non-dominated point, by increasing A, with A and B the
             objectives' names.
         """
         if not isinstance(reference, FrontResult):
             raise BadType(f"reference must be a FrontResult (of front()), got {type(reference).__name__}")
+        if at not in ("A", "B"):
+            raise BadInput(f"at must be 'A' or 'B' (the objective held equal), got {at!r}"[:200])
         if [o["metric"] for o in reference.objectives] != [o["metric"] for o in self.objectives]:
             raise BadInput(f"reference: its objectives {reference.labels} are not this front's {self.labels}")
         a, b = self.labels
-        ref = sorted(((p[b], p[a]) for p in reference.front), key=lambda q: q[0])
-        rb, ra = (np.array([q[i] for q in ref]) for i in (0, 1))
+        held, compared = (b, a) if at == "B" else (a, b)
+        ref = sorted(((p[held], p[compared]) for p in reference.front), key=lambda q: q[0])
+        rh, rc = (np.array([q[i] for q in ref]) for i in (0, 1))
         out = []
         for p in self.front:
-            inside = rb.size > 0 and rb[0] <= p[b] <= rb[-1]
-            ref_a = float(np.interp(p[b], rb, ra)) if inside else None
-            out.append({b: p[b], a: p[a], "reference": ref_a,
-                        "gap": None if ref_a is None else p[a] / ref_a - 1.0})
+            inside = rh.size > 0 and rh[0] <= p[held] <= rh[-1]
+            value = float(np.interp(p[held], rh, rc)) if inside else None
+            out.append({a: p[a], b: p[b], "reference": value,
+                        "gap": None if value is None else p[compared] / value - 1.0})
         return out
 
     def report(self) -> str:
