@@ -12,7 +12,12 @@ tuning ranges, from the same start:
   exact law;
 * scipy's ``minimize(method="Nelder-Mead")`` on ``closed_loop`` (the same
   compiled period, without sensitivities), on the exact law, on the same
-  scaled parameters (each over its range; an LQR weight by its log).
+  scaled parameters (each over its range; an LQR weight by its log);
+* scipy's ``differential_evolution`` on the same function over the unit
+  box (``--popsize`` 10 per parameter, the start in its first population,
+  seeded, not polished), its generations capped so that it makes at most
+  ``--budget`` evaluations (400: 39 generations on one parameter, 9 on
+  four), as Nelder-Mead's ``maxfev`` caps it.
 
 Cost is counted two ways: simulated seconds (every run of the loop, its
 duration times the seeds: line-search trials and the gradient tuning's
@@ -29,23 +34,34 @@ Nelder-Mead's whole cost; and both stopped by the oracle at the better of
 the two final values. Wall times are noisy on a shared machine: the load
 average is printed, and the ratios are within one process.
 
-Run: ``python benchmarks/tuning.py`` (about 15 minutes; ``--problems`` for some).
+Each problem ends with a verdict against each baseline on the issue's
+target (at least 10 times fewer simulated seconds, and less wall time, to
+the same objective value): MET one way when the ratios above meet it, or
+when the baseline never reached the gradient's value and stopped at its
+own tolerances; "undecided" when the baseline's budget ran out first and
+its whole cost is below the target; NOT met when the gradient tuning never
+reached the baseline's value. A problem meets the target against a
+baseline when both ways do.
+
+Run: ``python benchmarks/tuning.py`` (about 25 minutes; ``--problems`` for some,
+``--baselines nelder-mead`` for one arm).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
+import subprocess
 import time
 
 import numpy as np
-from scipy.optimize import minimize
+from scipy.optimize import differential_evolution, minimize
 
 import mrsuspension as ms
 from mrsuspension.control import tuning
 from mrsuspension.control.feedback import closed_loop
 from mrsuspension.control.tuning import LQR_WEIGHTS, tune
+from mrsuspension.fileio import json_ready, write_json
 
 WEIGHTS = list(LQR_WEIGHTS)
 
@@ -80,6 +96,17 @@ def parameter_spec(ctrl, spec):
     return out
 
 METRIC = "body_acceleration_wk_rms"
+
+#: The derivative-free arms, by their flag names.
+BASELINES = {"nelder-mead": "Nelder-Mead", "differential-evolution": "DE"}
+
+
+def commit():
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=os.path.dirname(os.path.abspath(__file__)), timeout=10).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
 
 
 def controller_for(name, car, mr, start):
@@ -120,6 +147,8 @@ def gradient_run(car, mr, plant, ctrl, spec, roads, duration, max_iter):
 
 
 def nelder_mead(car, plant, ctrl, pz, roads, duration, budget):
+    """scipy's Nelder-Mead from the start: ``(trace, iterations, message, y)``,
+    ``trace`` the ``(exact value, seconds since the start)`` of each evaluation."""
     trace = []
     t0 = time.perf_counter()
 
@@ -128,11 +157,119 @@ def nelder_mead(car, plant, ctrl, pz, roads, duration, budget):
         trace.append((v, time.perf_counter() - t0))
         return v
     res = minimize(f, pz.start(), method="Nelder-Mead", options={"maxfev": budget, "xatol": 1e-4, "fatol": 1e-6})
-    return res, trace
+    # scipy's own stop (its tolerances) rather than the evaluation budget
+    return trace, int(res.nit), str(res.message), np.clip(res.x, 0.0, 1.0), bool(res.success)
+
+
+def evolution(car, plant, ctrl, pz, roads, duration, budget, popsize):
+    """scipy's differential_evolution over the unit box, the start in its
+    first population, not polished: at most ``budget`` evaluations (the
+    population, ``popsize`` per parameter, times the generations plus one)."""
+    trace = []
+    t0 = time.perf_counter()
+
+    def f(y):
+        v = mean_exact(car, plant, with_theta(ctrl, pz, pz.theta(np.clip(y, 0.0, 1.0))), roads, duration)
+        trace.append((v, time.perf_counter() - t0))
+        return v
+    n = len(pz.names)
+    generations = max(budget // (popsize * n) - 1, 0)
+    res = differential_evolution(f, [(0.0, 1.0)] * n, maxiter=generations, popsize=popsize, x0=pz.start(),
+                                 polish=False, rng=0)
+    return trace, int(res.nit), str(res.message), np.clip(res.x, 0.0, 1.0), bool(res.success)
 
 
 def first_within(best, target, tol):
     return next((k for k, v in enumerate(best) if v <= target * (1 + tol)), None)
+
+
+#: The issue's target: the gradient tuning reaches the same objective value
+#: with at least this many times fewer simulated seconds, and in less wall time.
+TARGET_SIMULATED = 10.0
+
+
+def meets(sim_ratio, wall_ratio):
+    return sim_ratio >= TARGET_SIMULATED and (wall_ratio is None or wall_ratio > 1.0)
+
+
+def compare(label, base, grad, per_eval, match):
+    """One baseline arm against the gradient tuning, both ways, with a verdict each way.
+
+    ``base``: ``trace`` [(value, wall)], ``converged`` (stopped by its own
+    tolerances, not its budget); ``grad``: ``best`` (best exact value so far,
+    index 0 the start), ``trace`` [(theta, wall)], ``simulated``, ``wall``, ``final``."""
+    best = np.minimum.accumulate([v for v, _ in base["trace"]])
+    final, sim, wall = float(best[-1]), len(base["trace"]) * per_eval, base["trace"][-1][1]
+    g_sim, g_wall, g_final, g_best = grad["simulated"], grad["wall"], grad["final"], grad["best"]
+    out = {"evaluations": len(base["trace"]), "simulated_seconds": sim, "wall": wall, "objective": final}
+
+    # the baseline's cost to the gradient tuning's value, against the gradient tuning's whole cost
+    hit = first_within(best, g_final, match)
+    if hit is not None:
+        fw = {"evaluations": hit + 1, "simulated_seconds": (hit + 1) * per_eval, "wall": base["trace"][hit][1]}
+        fw.update(simulated_ratio=fw["simulated_seconds"] / g_sim, wall_ratio=fw["wall"] / g_wall)
+        fw["verdict"] = "MET" if meets(fw["simulated_ratio"], fw["wall_ratio"]) else "NOT met"
+    else:
+        # never got there: its whole cost is a lower bound on the ratio
+        fw = {"evaluations": None, "simulated_ratio_at_least": sim / g_sim, "wall_ratio_at_least": wall / g_wall}
+        if base["converged"]:
+            fw["verdict"] = "MET"  # it stopped at its own tolerances above the gradient's value
+        else:
+            fw["verdict"] = ("MET" if meets(fw["simulated_ratio_at_least"], fw["wall_ratio_at_least"])
+                             else "undecided")  # its budget ran out first
+    out["reached_gradient"] = fw
+
+    # the gradient tuning's cost to the baseline's value, against the baseline's whole cost
+    hit = first_within(g_best, final, match)  # index 0: the start, before any evaluation
+    if hit is not None:
+        rv = {"evaluations": hit, "simulated_seconds": (hit + 1) * per_eval,
+              "wall": grad["trace"][hit - 1][1] if hit else 0.0}
+        rv.update(simulated_ratio=sim / rv["simulated_seconds"], wall_ratio=wall / rv["wall"] if rv["wall"] > 0 else None)
+        rv["verdict"] = "MET" if meets(rv["simulated_ratio"], rv["wall_ratio"]) else "NOT met"
+    else:
+        rv = {"evaluations": None, "verdict": "NOT met"}
+    out["gradient_reached"] = rv
+
+    # both stopped by the oracle at the same value: the better final one
+    common = min(g_final, final)
+    hn, hg = first_within(best, common, match), first_within(g_best, common, match)
+    out["both_to_the_better_value"] = None if hn is None or hg is None else {
+        "target": common, "baseline_evaluations": hn + 1, "gradient_evaluations": hg,
+        "simulated_ratio": (hn + 1) / (hg + 1),
+        "wall_ratio": base["trace"][hn][1] / grad["trace"][hg - 1][1] if hg else None}
+    out["verdict"] = "MET" if fw["verdict"] == rv["verdict"] == "MET" else (
+        "undecided" if "undecided" in (fw["verdict"], rv["verdict"]) and "NOT met" not in (fw["verdict"], rv["verdict"])
+        else "NOT met")
+
+    def wr(x):
+        return "-" if x is None else f"{x:.2f}"
+    lines = []
+    if fw["evaluations"] is None:
+        lines.append(f"{label} never within {match:g} of the gradient's {g_final:.6f} "
+                     f"({'stopped at its tolerances' if base['converged'] else 'its budget ran out'}; "
+                     f"its whole cost {fw['simulated_ratio_at_least']:.2f} x / {fw['wall_ratio_at_least']:.2f} x "
+                     f"the gradient tuning's)")
+    else:
+        lines.append(f"{label} within {match:g} of the gradient's value after {fw['evaluations']} evaluations: "
+                     f"{fw['simulated_seconds']:.1f} s simulated, {fw['wall']:.1f} s wall = "
+                     f"{fw['simulated_ratio']:.2f} x / {fw['wall_ratio']:.2f} x the gradient tuning's whole cost")
+    if rv["evaluations"] is None:
+        lines.append(f"gradient never within {match:g} of {label}'s {final:.6f} (best exact seen {g_best[-1]:.6f})")
+    else:
+        lines.append(f"gradient within {match:g} of {label}'s value after {rv['evaluations']} evaluations: "
+                     f"{rv['simulated_seconds']:.1f} s simulated, {rv['wall']:.1f} s wall; {label}'s whole cost "
+                     f"is {rv['simulated_ratio']:.2f} x / {wr(rv['wall_ratio'])} x that")
+    b = out["both_to_the_better_value"]
+    if b is None:
+        lines.append(f"to within {match:g} of the better final value {common:.6f}: one never got there")
+    else:
+        lines.append(f"to within {match:g} of the better final value {common:.6f}: {label} "
+                     f"{b['baseline_evaluations']} evaluations, gradient {b['gradient_evaluations']}; "
+                     f"{label} / gradient {b['simulated_ratio']:.2f} x simulated, {wr(b['wall_ratio'])} x wall")
+    lines.append(f"verdict against {label} (>= {TARGET_SIMULATED:g} x simulated and > 1 x wall, each way): "
+                 f"{label} to the gradient's value {fw['verdict']}, gradient to {label}'s value "
+                 f"{rv['verdict']}: {out['verdict']}")
+    return out, lines
 
 
 def main() -> int:
@@ -140,18 +277,33 @@ def main() -> int:
     ap.add_argument("--problems", nargs="+", default=list(PROBLEMS), choices=list(PROBLEMS))
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--duration", type=float, default=3.0)
-    ap.add_argument("--budget", type=int, default=400, help="most Nelder-Mead evaluations")
+    ap.add_argument("--budget", type=int, default=400, help="most evaluations of each derivative-free method")
+    ap.add_argument("--baselines", nargs="+", default=list(BASELINES), choices=list(BASELINES),
+                    help="the derivative-free methods run (default: both)")
+    ap.add_argument("--popsize", type=int, default=10,
+                    help="differential evolution's population per tuned parameter")
     ap.add_argument("--max-iter", type=int, default=50, help="most Ipopt iterations per stage (tune's default)")
     ap.add_argument("--match", type=float, default=1e-3,
                     help="relative distance to the other method's final value that counts as reached")
     ap.add_argument("--json", help="write the results here")
     args = ap.parse_args()
+    for flag, v in (("--seeds", args.seeds), ("--budget", args.budget), ("--popsize", args.popsize),
+                    ("--max-iter", args.max_iter)):
+        if v < 1:
+            ap.error(f"{flag} must be a positive whole number, got {v}")
+    if not (args.duration > 0 and np.isfinite(args.duration)):
+        ap.error(f"--duration must be a positive number of seconds, got {args.duration:g}")
+    if not (0 < args.match < 1):
+        ap.error(f"--match must be a relative distance in (0, 1), got {args.match:g}")
     car, mr = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
     roads = [ms.iso8608("C", 20.0, seed=k) for k in range(args.seeds)]
     per_eval = args.duration * len(roads)
-    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; {args.seeds} seeds x "
-          f"{args.duration:g} s of ISO C at 20 m/s; reached = within {args.match:g} of the other's final value")
+    print(f"load average {tuple(round(x, 2) for x in os.getloadavg())} on {os.cpu_count()} cores; commit "
+          f"{commit()}; {args.seeds} seeds x {args.duration:g} s of ISO C at 20 m/s; reached = within "
+          f"{args.match:g} of the other's final value; baselines {', '.join(args.baselines)} (budget "
+          f"{args.budget} evaluations each; differential evolution's population {args.popsize} per parameter)")
     out = {}
+    verdicts = {b: {} for b in args.baselines}
     for name in args.problems:
         family, start, spec = PROBLEMS[name]
         ctrl, plant = controller_for(family, car, mr, start)
@@ -165,86 +317,64 @@ def main() -> int:
 
         r, g_wall, g_trace = gradient_run(car, mr, plant, ctrl, spec, roads, args.duration, args.max_iter)
         g_final = r.objective["tuned_exact"]
-        res, nm_trace = nelder_mead(car, plant, ctrl, pz, roads, args.duration, args.budget)
-        nm_best = np.minimum.accumulate([v for v, _ in nm_trace])
-        nm_final = float(nm_best[-1])
+        runs = {}
+        for b in args.baselines:
+            if b == "nelder-mead":
+                runs[b] = nelder_mead(car, plant, ctrl, pz, roads, args.duration, args.budget)
+            else:
+                runs[b] = evolution(car, plant, ctrl, pz, roads, args.duration, args.budget, args.popsize)
         # the exact law at every point the gradient tuning evaluated (not its cost)
         g_exact = [mean_exact(car, plant, with_theta(ctrl, pz, th), roads, args.duration) for th, _ in g_trace]
         g_best = np.minimum.accumulate([r.objective["initial"], *g_exact])
         g_sim = r.simulated_seconds
-        nm_sim = len(nm_trace) * per_eval
-        nm_wall = nm_trace[-1][1]
-
-        hit = first_within(nm_best, g_final, args.match)
-        forward = None if hit is None else {
-            "evaluations": hit + 1, "simulated_seconds": (hit + 1) * per_eval, "wall": nm_trace[hit][1],
-            "simulated_ratio": (hit + 1) * per_eval / g_sim, "wall_ratio": nm_trace[hit][1] / g_wall}
-        hit = first_within(g_best, nm_final, args.match)  # index 0: the start, before any evaluation
-        reverse = None if hit is None else {
-            "evaluations": hit, "simulated_seconds": (hit + 1) * per_eval,
-            "wall": g_trace[hit - 1][1] if hit else 0.0}
-        if reverse is not None:
-            reverse.update(simulated_ratio=nm_sim / reverse["simulated_seconds"],
-                           wall_ratio=nm_wall / reverse["wall"] if reverse["wall"] > 0 else None)
-        # both stopped by the oracle at the same value: the better final one
-        common = min(g_final, nm_final)
-        hn, hg = first_within(nm_best, common, args.match), first_within(g_best, common, args.match)
-        both = None if hn is None or hg is None else {
-            "target": common, "nelder_mead_evaluations": hn + 1, "gradient_evaluations": hg,
-            "simulated_ratio": (hn + 1) / (hg + 1),
-            "wall_ratio": nm_trace[hn][1] / g_trace[hg - 1][1] if hg else None}
+        grad = {"best": g_best, "trace": g_trace, "simulated": g_sim, "wall": g_wall, "final": g_final}
         tuned = {n: r.parameters[n]["tuned"] for n in names}
         row = {
-            "parameters": names, "both_to_the_better_value": both, "start": {n: r.parameters[n]["initial"] for n in names},
+            "parameters": names, "start": {n: r.parameters[n]["initial"] for n in names},
             "initial_objective": r.objective["initial"],
             "gradient": {"iterations": r.iterations, "evaluations": r.evaluations,
                          "gradient_evaluations": r.gradient_evaluations, "simulated_seconds": g_sim,
                          "wall": g_wall, "objective": g_final, "objective_smoothed": r.objective["tuned"],
                          "best_exact_seen": float(g_best[-1]), "status": r.status,
                          "stages": [{k: s[k] for k in ("smoothing", "status", "iterations", "objective")}
-                                    for s in r.stages], "parameters": tuned,
-                         "reached_nelder_mead": reverse},
-            "nelder_mead": {"iterations": int(res.nit), "evaluations": len(nm_trace), "simulated_seconds": nm_sim,
-                            "wall": nm_wall, "objective": nm_final, "message": str(res.message),
-                            "parameters": dict(zip(names, pz.values(np.clip(res.x, 0, 1)).tolist())),
-                            "reached_gradient": forward, "trace": [[v, w] for v, w in nm_trace]},
+                                    for s in r.stages], "parameters": tuned},
         }
-        g, nm = row["gradient"], row["nelder_mead"]
+        g = row["gradient"]
         print(f"\n{name}: {', '.join(names)} from {row['start']}, objective {row['initial_objective']:.6f} m/s^2")
         print(f"  gradient:    {g['iterations']:3d} iterations, {g['evaluations']:3d} evaluations "
-              f"({g['gradient_evaluations']} gradients), {g_sim:7.1f} s simulated, {g_wall:6.1f} s wall, "
+              f"({g['gradient_evaluations']} gradients), {g_sim:7.1f} s simulated, {g_wall:6.1f} s wall "
+              f"({1e3 * g_wall / max(g['evaluations'], 1):.0f} ms an evaluation), "
               f"objective {g_final:.6f} ({g['status']}; stages "
               f"{', '.join(str(s['iterations']) for s in r.stages)} iterations)")
-        print(f"  Nelder-Mead: {nm['iterations']:3d} iterations, {nm['evaluations']:3d} evaluations, "
-              f"{nm_sim:7.1f} s simulated, {nm_wall:6.1f} s wall, objective {nm_final:.6f} ({nm['message']})")
-        if forward is None:
-            print(f"  Nelder-Mead never within {args.match:g} of the gradient's {g_final:.6f}")
-        else:
-            print(f"  Nelder-Mead within {args.match:g} of the gradient's value after {forward['evaluations']} "
-                  f"evaluations: {forward['simulated_seconds']:.1f} s simulated, {forward['wall']:.1f} s wall = "
-                  f"{forward['simulated_ratio']:.2f} x / {forward['wall_ratio']:.2f} x the gradient tuning's whole cost")
-        if reverse is None:
-            print(f"  gradient never within {args.match:g} of Nelder-Mead's {nm_final:.6f} (best exact seen "
-                  f"{g['best_exact_seen']:.6f})")
-        else:
-            wr = reverse["wall_ratio"]
-            print(f"  gradient within {args.match:g} of Nelder-Mead's value after {reverse['evaluations']} "
-                  f"evaluations: {reverse['simulated_seconds']:.1f} s simulated, {reverse['wall']:.1f} s wall; "
-                  f"Nelder-Mead's whole cost is {reverse['simulated_ratio']:.2f} x / "
-                  f"{'-' if wr is None else f'{wr:.2f}'} x that")
-        if both is None:
-            print(f"  to within {args.match:g} of the better final value {common:.6f}: one never got there")
-        else:
-            wr = both["wall_ratio"]
-            print(f"  to within {args.match:g} of the better final value {common:.6f}: Nelder-Mead "
-                  f"{both['nelder_mead_evaluations']} evaluations, gradient {both['gradient_evaluations']}; "
-                  f"Nelder-Mead / gradient {both['simulated_ratio']:.2f} x simulated, "
-                  f"{'-' if wr is None else f'{wr:.2f}'} x wall")
-        print(f"  tuned: gradient {tuned}; Nelder-Mead {nm['parameters']}", flush=True)
+        lines = []
+        for b, (trace, nit, message, y, converged) in runs.items():
+            label = BASELINES[b]
+            cmp, more = compare(label, {"trace": trace, "converged": converged}, grad, per_eval, args.match)
+            cmp.update(iterations=nit, message=message, stopped_by_tolerance=converged,
+                       parameters=dict(zip(names, pz.values(y).tolist())), trace=[[v, w] for v, w in trace])
+            row[b] = cmp
+            verdicts[b][name] = cmp["verdict"]
+            print(f"  {label + ':':12s} {nit:3d} iterations, {cmp['evaluations']:3d} evaluations, "
+                  f"{cmp['simulated_seconds']:7.1f} s simulated, {cmp['wall']:6.1f} s wall "
+                  f"({1e3 * cmp['wall'] / cmp['evaluations']:.0f} ms an evaluation), "
+                  f"objective {cmp['objective']:.6f} ({message})")
+            lines += more
+        for line in lines:
+            print(f"  {line}")
+        print(f"  tuned: gradient {tuned}; " + "; ".join(f"{BASELINES[b]} {row[b]['parameters']}" for b in runs),
+              flush=True)
         out[name] = row
+    print(f"\nverdict (>= {TARGET_SIMULATED:g} x fewer simulated seconds and less wall time to the same value, "
+          f"both ways):")
+    for b, per in verdicts.items():
+        met = [n for n, v in per.items() if v == "MET"]
+        print(f"  against {BASELINES[b]}: {len(met)} of {len(per)} met"
+              + "".join(f"\n    {n:24s} {v}" for n, v in per.items()))
+    overall = all(v == "MET" for per in verdicts.values() for v in per.values())
+    print(f"  overall: {'MET' if overall else 'NOT met'}")
+    print(f"load average at the end {tuple(round(x, 2) for x in os.getloadavg())}")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(out, fh, indent=1)
+        write_json(args.json, json_ready(out), overwrite=True)
     return 0
 
 
