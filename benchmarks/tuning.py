@@ -43,7 +43,7 @@ its whole cost is below the target; NOT met when the gradient tuning never
 reached the baseline's value. A problem meets the target against a
 baseline when both ways do.
 
-Run: ``python benchmarks/tuning.py`` (about 25 minutes; ``--problems`` for some,
+Run: ``python benchmarks/tuning.py`` (about 10 minutes; ``--problems`` for some,
 ``--baselines nelder-mead`` for one arm).
 """
 
@@ -272,6 +272,40 @@ def compare(label, base, grad, per_eval, match):
     return out, lines
 
 
+def summary(out):
+    """The results as two tables: each method's run, then each baseline's
+    ratios both ways and the verdict (``out`` as the JSON holds it)."""
+    def ratio(d, key):
+        if d.get("evaluations") is None:
+            low = d.get(f"{key}_at_least")
+            return "never" if low is None else f">{low:.2f}"
+        v = d[key]
+        return "-" if v is None else f"{v:.2f}"
+    lines = [f"{'problem':24s} {'method':12s} {'iter':>5s} {'evals':>5s} {'grads':>5s} {'sim s':>7s} {'wall s':>7s} "
+             f"{'objective':>9s}"]
+    for name, row in out.items():
+        g = row["gradient"]
+        lines.append(f"{name:24s} {'gradient':12s} {g['iterations']:5d} {g['evaluations']:5d} "
+                     f"{g['gradient_evaluations']:5d} {g['simulated_seconds']:7.0f} {g['wall']:7.1f} {g['objective']:9.6f}")
+        for b, label in BASELINES.items():
+            if b in row:
+                d = row[b]
+                lines.append(f"{'':24s} {label:12s} {d['iterations']:5d} {d['evaluations']:5d} {'':5s} "
+                             f"{d['simulated_seconds']:7.0f} {d['wall']:7.1f} {d['objective']:9.6f}")
+    lines += ["", "ratios baseline / gradient (sim, wall): the baseline to the gradient's value against the gradient's "
+              "whole run; the baseline's whole run against the gradient to the baseline's value (>x: the baseline never "
+              "got there, its whole run x the gradient's; never: the gradient never got there)",
+              f"{'problem':24s} {'baseline':12s} {'to grad sim':>11s} {'wall':>6s} {'grad to sim':>11s} "
+              f"{'wall':>6s}  verdict"]
+    for name, row in out.items():
+        for b, label in BASELINES.items():
+            if b in row:
+                fw, rv = row[b]["reached_gradient"], row[b]["gradient_reached"]
+                lines.append(f"{name:24s} {label:12s} {ratio(fw, 'simulated_ratio'):>11s} {ratio(fw, 'wall_ratio'):>6s} "
+                             f"{ratio(rv, 'simulated_ratio'):>11s} {ratio(rv, 'wall_ratio'):>6s}  {row[b]['verdict']}")
+    return lines
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--problems", nargs="+", default=list(PROBLEMS), choices=list(PROBLEMS))
@@ -364,6 +398,7 @@ def main() -> int:
         print(f"  tuned: gradient {tuned}; " + "; ".join(f"{BASELINES[b]} {row[b]['parameters']}" for b in runs),
               flush=True)
         out[name] = row
+    print("\n" + "\n".join(summary(out)))
     print(f"\nverdict (>= {TARGET_SIMULATED:g} x fewer simulated seconds and less wall time to the same value, "
           f"both ways):")
     for b, per in verdicts.items():
