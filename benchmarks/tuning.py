@@ -224,7 +224,8 @@ def compare(label, base, grad, per_eval, match):
     if hit is not None:
         rv = {"evaluations": hit, "simulated_seconds": (hit + 1) * per_eval,
               "wall": grad["trace"][hit - 1][1] if hit else 0.0}
-        rv.update(simulated_ratio=sim / rv["simulated_seconds"], wall_ratio=wall / rv["wall"] if rv["wall"] > 0 else None)
+        rv.update(simulated_ratio=sim / rv["simulated_seconds"],
+                  wall_ratio=wall / rv["wall"] if rv["wall"] > 0 else None)
         rv["verdict"] = "MET" if meets(rv["simulated_ratio"], rv["wall_ratio"]) else "NOT met"
     else:
         rv = {"evaluations": None, "verdict": "NOT met"}
@@ -286,22 +287,24 @@ def summary(out):
     for name, row in out.items():
         g = row["gradient"]
         lines.append(f"{name:24s} {'gradient':12s} {g['iterations']:5d} {g['evaluations']:5d} "
-                     f"{g['gradient_evaluations']:5d} {g['simulated_seconds']:7.0f} {g['wall']:7.1f} {g['objective']:9.6f}")
+                     f"{g['gradient_evaluations']:5d} {g['simulated_seconds']:7.0f} {g['wall']:7.1f} "
+                     f"{g['objective']:9.6f}")
         for b, label in BASELINES.items():
             if b in row:
                 d = row[b]
                 lines.append(f"{'':24s} {label:12s} {d['iterations']:5d} {d['evaluations']:5d} {'':5s} "
                              f"{d['simulated_seconds']:7.0f} {d['wall']:7.1f} {d['objective']:9.6f}")
     lines += ["", "ratios baseline / gradient (sim, wall): the baseline to the gradient's value against the gradient's "
-              "whole run; the baseline's whole run against the gradient to the baseline's value (>x: the baseline never "
-              "got there, its whole run x the gradient's; never: the gradient never got there)",
+              "whole run; the baseline's whole run against the gradient to the baseline's value (>x: the "
+              "baseline never got there, its whole run x the gradient's; never: the gradient never got there)",
               f"{'problem':24s} {'baseline':12s} {'to grad sim':>11s} {'wall':>6s} {'grad to sim':>11s} "
               f"{'wall':>6s}  verdict"]
     for name, row in out.items():
         for b, label in BASELINES.items():
             if b in row:
                 fw, rv = row[b]["reached_gradient"], row[b]["gradient_reached"]
-                lines.append(f"{name:24s} {label:12s} {ratio(fw, 'simulated_ratio'):>11s} {ratio(fw, 'wall_ratio'):>6s} "
+                lines.append(f"{name:24s} {label:12s} {ratio(fw, 'simulated_ratio'):>11s} "
+                             f"{ratio(fw, 'wall_ratio'):>6s} "
                              f"{ratio(rv, 'simulated_ratio'):>11s} {ratio(rv, 'wall_ratio'):>6s}  {row[b]['verdict']}")
     return lines
 
