@@ -218,3 +218,23 @@ def test_a_damper_without_a_command_or_a_parameter_given_twice_is_refused(capsys
     assert "takes no command" in capsys.readouterr().err
     assert main(["tune", "--controller", "skyhook+sfm", "--parameter", "c_sky", "--parameter", "c_sky=1:2"]) == 2
     assert "--parameter c_sky is given twice" in capsys.readouterr().err
+
+
+def test_a_point_whose_gradient_blew_up_is_refused_and_said(setting, capfd):
+    """hybrid+SFM at the 10 N width with k near 0: the smoothed loop is
+    unstable in its derivatives (sensitivities of 1e63 and more after 3 s,
+    the metrics ordinary), and such a gradient handed to L-BFGS made Ipopt's
+    next point NaN, which the loop then failed on, printing a traceback for
+    each. The point is refused as a failed evaluation instead: the stage
+    counts it, the message says so, nothing is printed, and the exact
+    objective stays finite and below the start."""
+    car, mr = setting
+    roads = [ms.iso8608("C", 20.0, seed=k) for k in range(2)]
+    c = controller("hybrid", "sfm", c_hyb=5000.0, alpha=0.5, k=1.0)
+    r = tune(car, mr, c, roads, "comfort", duration=3.0)
+    refused = sum(s.get("rejected", 0) for s in r.stages)
+    assert refused > 0 and r.stages[-1]["rejected"] > 0, r.stages
+    assert "refused" in r.message and f"{tuning.MAX_GRADIENT:g}" in r.message
+    assert np.isfinite(r.objective["tuned_exact"]) and r.objective["tuned_exact"] < r.objective["initial"]
+    err = capfd.readouterr().err
+    assert "Traceback" not in err and "NaN detected" not in err, err[:2000]

@@ -719,6 +719,14 @@ class _Jacobian(ca.Callback):
         return [ca.DM(J)]
 
 
+#: Largest gradient of the scaled problem (the objective over its start,
+#: each constraint over its limit, by parameters over their ranges) taken as
+#: a derivative: a ride metric that changes by 1e6 times itself across a
+#: parameter's range has no useful slope. Measured on the default problems
+#: the gradients are 1e-3 to 1e1.
+MAX_GRADIENT = 1e6
+
+
 class _Problem:
     """The scaled problem at one smoothing width: ``y`` the parameters over
     their ranges, ``f`` the objective over its starting value, ``g`` each
@@ -729,6 +737,8 @@ class _Problem:
         self.objective, self.constraints, self.f_scale = objective, constraints, f_scale
         self.width = None
         self.runs = 0
+        #: points refused: not finite, or a gradient not finite or above MAX_GRADIENT
+        self.rejected = 0
         self.gradient_points: set = set()
         self._last = None
         #: the lowest scaled objective among the points evaluated that met
@@ -760,6 +770,12 @@ class _Problem:
             return self._last[1]
         if _STOP is not None:
             _STOP()  # a signal in a worker process ends its tuning here, not at its end
+        n, m = y.size, len(self.constraints)
+        if not np.all(np.isfinite(y)):
+            # Ipopt's trial point after a step from a bad gradient: refused (a NaN value makes it cut
+            # the step back), not run (the loop would fail on it and print the failure)
+            self.rejected += 1
+            return np.full(1 + m, np.nan), np.full((1 + m, n), np.nan)
         mean, _ = self.evaluate(self.theta(y))
         J = self.parameters.jacobian(y)  # the loop's parameters by y
         f = sum(w * mean[k][0] for k, w in self.objective.items())
@@ -770,6 +786,13 @@ class _Problem:
             vals.append(mean[metric][0] / limit - 1.0)
             rows.append(mean[metric][1] @ J / limit)
         out = (np.array(vals), np.vstack(rows))
+        if not np.all(np.isfinite(out[0])) or not np.all(np.abs(out[1]) <= MAX_GRADIENT):
+            # Where the smoothed loop is unstable in its derivatives (hybrid+SFM at a 10 N width with
+            # k near 0: sensitivities of 1e63-1e130 after 3 s, the metrics themselves ordinary), the
+            # gradient says nothing and, handed to L-BFGS, made its next point NaN: the point is
+            # refused as a failed evaluation, so Ipopt cuts its step back
+            self.rejected += 1
+            out = (np.full(1 + m, np.nan), np.full((1 + m, n), np.nan))
         self._last = (key, out)
         if self.meets(vals[1:], self.feasible) and (self.best is None or vals[0] < self.best[0]):
             self.best = (vals[0], y.copy())
@@ -1262,7 +1285,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     # changed by less than tol (relative) for three iterations, with the
     # constraints met to tol of their limits.
     opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": max_iter, "ipopt.tol": 1e-8,
-            "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "show_eval_warnings": False,
             "ipopt.acceptable_tol": 1e20, "ipopt.acceptable_dual_inf_tol": 1e20, "ipopt.acceptable_iter": 3,
             "ipopt.acceptable_obj_change_tol": tol, "ipopt.acceptable_constr_viol_tol": tol,
             "ipopt.acceptable_compl_inf_tol": tol, "ipopt.accept_after_max_steps": LINE_SEARCH_TRIALS,
@@ -1276,6 +1299,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         problem.width = width
         problem._last = None
         problem.best = None
+        rejected_before = problem.rejected
         # A stage before the last only leads the homotopy to the next width:
         # it stops at STAGE_TOL, and every later stage starts warm, from the
         # last one's point and multipliers with a small barrier. Started
@@ -1317,7 +1341,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
             f_new, y_new = problem.best[0], problem.best[1]
         f_last = float(f_new) * problem.f_scale
         stages.append({"smoothing": width, "status": status, "iterations": it, "objective": f_last,
-                       "best_evaluated": bool(best_seen),
+                       "best_evaluated": bool(best_seen), "rejected": problem.rejected - rejected_before,
                        "parameters": dict(zip(names, pz.values(y_new).tolist()))})
         if not success and status not in ("Solved_To_Acceptable_Level",):
             y = y_new
@@ -1347,6 +1371,10 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         message = (f"Ipopt ended with {status} after {iterations} iterations: try a larger max_iter, another "
                    f"start (controller.with_values), wider or narrower parameter ranges, looser constraints, "
                    f"or longer runs (duration) for a smoother objective")
+    if problem.rejected:
+        message += (f"; {problem.rejected} trial point{'s' if problem.rejected > 1 else ''} refused, whose "
+                    f"gradient was not finite or above {MAX_GRADIENT:g} (the smoothed loop unstable in its "
+                    f"derivatives there; Ipopt stepped back)")
     label = " + ".join(f"{w:g}*{k}" if w != 1 else k for k, w in weights.items())
     per_road = [{"road": r.describe(), "seed": _seed_of(r),
                  "initial": dict(a), "tuned_exact": dict(b)} for r, a, b in zip(roads, initial_exact, tuned_exact)]
