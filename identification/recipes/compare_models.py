@@ -21,9 +21,14 @@ the results alone::
 
     python identification/recipes/compare_models.py --models modified-bouc-wen-dahl --write --presets-only
 
-Every candidate is a catalogue model fitted on its defaults (what it holds,
-it declares, with its reason); a staged candidate frees its hard parameters
-in later stages, and its last stage is the defaults. A label
+Every candidate is a catalogue model, fitted from the recipe's own start
+(below, not the model's default start) with the group's skip (:data:`SKIP`,
+not the default 0). A staged candidate (``fix`` and ``then``) holds its hard
+parameters in its early stages, each stage starting from the last one's
+result; the last stage of every candidate (its only one if not staged) is
+the model's defaults: it holds what the model declares (with its reason)
+and frees everything else. The comparison's header says which candidate
+held what in which stage (:func:`how_fitted`). A label
 ``model/variant`` (none at present) would be the model fitted another way;
 it writes the model's preset where :data:`PRESETS` lists it.
 
@@ -283,6 +288,45 @@ def start_lines(v) -> list:
     return out
 
 
+def how_fitted(v=None) -> list:
+    """The comparison's paragraph on how its fits ran, from :data:`CANDIDATES`
+    and :data:`EXTRA_STARTS` (of the fits in ``v``, or of every candidate),
+    as markdown lines: the recipe's starts, skips and staged holds, not a
+    fit from each model's default start."""
+    labels = list(dict.fromkeys(f["label"] for f in v.fits)) if v is not None else list(CANDIDATES)
+    named = [(k, CANDIDATES[k].start) for k in labels if isinstance(CANDIDATES[k].start, str)]
+    staged = []
+    for k in labels:
+        c = CANDIDATES[k]
+        early = [fix for fix in (c.fix, *c.then[:-1]) if fix] if c.then else ([c.fix] if c.fix else [])
+        if early:
+            staged.append(f"`{k}` first with " + ", then with ".join(
+                ", ".join(f"`{p}`" for p in fix) + " held" for fix in early) + ", then on its defaults")
+    extra = [f"`{k}` fitted to {g} also from the start \"{name}\"" for k in labels for g, starts in EXTRA_STARTS.get(k, {}).items()
+             for name, _ in starts]
+    text = ("These are not fits from the models' default starts on their default settings. Each fit leaves out "
+            + " and ".join(f"the first {s:g} s of each {g} test" for g, s in SKIP.items())
+            + " (the amplitude ramps), and starts from values the recipe derives from the data by hand (its "
+              "docstring gives them)"
+            + ("; " + ", ".join(f"`{k}` from the `{n}` preset" for k, n in named) if named else "") + ". "
+            + ("Some are fitted in stages, each stage from the last one's result: " + "; ".join(staged) + ". "
+               if staged else "")
+            + "The last stage of every fit (the only one of the others) holds only what the model's defaults "
+              "hold (its own holds, such as `A` and `x0`, `eta` where no test's command changes within the "
+              "test, and any flat direction the fit finds) and frees everything the defaults free."
+            + (" Further starts, each an earlier fit of the same group fitted in that last stage alone: "
+               + "; ".join(extra) + "; of a fit's starts the one with the lower training cost is kept."
+               if extra else ""))
+    out, line = [], ""
+    for word in text.split():
+        if line and len(line) + 1 + len(word) > 100:
+            out.append(line)
+            line = word
+        else:
+            line = f"{line} {word}" if line else word
+    return out + [line]
+
+
 def write(v, table: str, overwrite: bool, results: bool = True) -> None:
     from mrsuspension.fileio import outputs
     out_dir = ROOT / "identification" / "results"
@@ -290,7 +334,7 @@ def write(v, table: str, overwrite: bool, results: bool = True) -> None:
     lines = ["# Damper models compared on the measured sine tests", "",
              "Written by `python identification/recipes/compare_models.py --write`. Each model is fitted to one",
              "group of tests and predicts the other; NRMSE [%] per test, the fitted tests in brackets. The",
-             "held-out error is what counts.", "", "```", table, "```", "",
+             "held-out error is what counts.", "", *how_fitted(v), "", "```", table, "```", "",
              *[f"{line}." for line in start_lines(v)], "",
              "| model | fitted to | start | status | iterations | seconds | training cost |",
              "|---|---|---|---|---|---|---|"]
