@@ -749,6 +749,47 @@ def test_every_catalogue_model_converges_on_its_defaults_on_the_shipped_tests(mo
     assert r.nrmse_overall < 50.0
 
 
+@pytest.fixture(scope="module")
+def all_ten():
+    """The ten shipped sine tests, whole."""
+    return sine_tests()
+
+
+@pytest.mark.parametrize("model", [m for m in __import__("mrsuspension.dampers", fromlist=["catalogue"]).catalogue()
+                                   if m != "passive"])
+def test_every_catalogue_model_converges_on_its_defaults_on_all_ten_shipped_tests(model, all_ten):
+    """fit(model, sine_tests()) with nothing else: all ten tests whole, the
+    default start, skip and iteration limit, as the README's first fit. It
+    converges before its iteration limit, with finite values and standard
+    errors and no flat direction left; it lowers the start's cost on the ten
+    tests (what the fit minimises: half the sum over the tests of samples
+    times NRMSE squared) and the start's median NRMSE on the 5 mm tests.
+    The default starts are Spencer's and the thesis's values, or a preset
+    fitted to the 10 mm tests alone from 1.5 s on, so none is the optimum of
+    all ten: a fit that did not move, or moved away from the data, fails.
+    (On the 10 mm tests alone a fit of all ten is mostly a little worse than
+    its sine-tests preset: it trades them for the 5 mm ones.)
+    Measured one fit at a time at load 1.2-4.1 on two cores: every model
+    Converged_Step_Below_Stderr in 6-40 iterations, 0.6-45 s a fit
+    (modified-bouc-wen-saturating and -dahl the slowest), 3 min for the
+    thirteen; as this test with -n 0, 2 min 31 s at load 1.9-3.0. The cost
+    fell 1 % (dahl) to 99 % (bingham, from the thesis's values)."""
+    from mrsuspension.identify.fitting import _command_spec, _default_start, _start
+    r = fit(model, all_ten)
+    assert r.success and r.iterations < 200, (model, r.status, r.iterations)
+    assert not r.flat_directions, r.flat_directions
+    assert all(math.isfinite(v) for v in r.values.values()) and math.isfinite(r.nrmse_overall)
+    assert all(math.isfinite(e) and e >= 0 for e in r.stderr.values())
+    start = predict(_start(model, _default_start(model), _command_spec(all_ten)), all_ten)
+    n = {d.name: len(d.t) for d in all_ten}
+
+    def cost(scores):
+        return 0.5 * sum(n[k] * (e / 100.0) ** 2 for k, e in scores.items())
+    assert cost(r.nrmse) < cost(start.nrmse), (cost(r.nrmse), cost(start.nrmse))
+    five = [d.name for d in all_ten if d.name.startswith("5mm")]
+    assert np.median([r.nrmse[k] for k in five]) < np.median([start.nrmse[k] for k in five])
+
+
 @pytest.mark.parametrize("model", [m for m in __import__("mrsuspension.dampers", fromlist=["catalogue"]).catalogue()
                                    if m != "passive"])
 def test_every_catalogue_model_converges_on_its_defaults_on_a_random_excitation_test(model):
