@@ -295,15 +295,22 @@ def how_fitted(v=None) -> list:
     fit from each model's default start."""
     labels = list(dict.fromkeys(f["label"] for f in v.fits)) if v is not None else list(CANDIDATES)
     named = [(k, CANDIDATES[k].start) for k in labels if isinstance(CANDIDATES[k].start, str)]
-    staged = []
+    staged, beyond = [], []
     for k in labels:
         c = CANDIDATES[k]
-        early = [fix for fix in (c.fix, *c.then[:-1]) if fix] if c.then else ([c.fix] if c.fix else [])
+        *early, last = (c.fix, *c.then)
+        early = [fix for fix in early if fix]
+        off_defaults = bool(last or c.free or c.bounds)
         if early:
             staged.append(f"`{k}` first with " + ", then with ".join(
-                ", ".join(f"`{p}`" for p in fix) + " held" for fix in early) + ", then on its defaults")
-    extra = [f"`{k}` fitted to {g} also from the start \"{name}\"" for k in labels for g, starts in EXTRA_STARTS.get(k, {}).items()
-             for name, _ in starts]
+                ", ".join(f"`{p}`" for p in fix) + " held" for fix in early)
+                + (", then as below" if off_defaults else ", then on its defaults"))
+        if off_defaults:
+            # a candidate whose last stage is not the defaults (none at present) says so
+            beyond.append(f"`{k}` holding {', '.join(last or ()) or 'nothing more'}, freeing "
+                          f"{', '.join(c.free or ()) or 'nothing more'}, bounds {c.bounds or 'the defaults'}")
+    extra = [f"`{k}` fitted to {g} also from the start \"{name}\"" for k in labels
+             for g, starts in EXTRA_STARTS.get(k, {}).items() for name, _ in starts]
     text = ("These are not fits from the models' default starts on their default settings. Each fit leaves out "
             + " and ".join(f"the first {s:g} s of each {g} test" for g, s in SKIP.items())
             + " (the amplitude ramps), and starts from values the recipe derives from the data by hand (its "
@@ -313,7 +320,8 @@ def how_fitted(v=None) -> list:
                if staged else "")
             + "The last stage of every fit (the only one of the others) holds only what the model's defaults "
               "hold (its own holds, such as `A` and `x0`, `eta` where no test's command changes within the "
-              "test, and any flat direction the fit finds) and frees everything the defaults free."
+              "test, and any flat direction the fit finds) and frees everything the defaults free"
+            + (", except " + "; ".join(beyond) if beyond else "") + "."
             + (" Further starts, each an earlier fit of the same group fitted in that last stage alone: "
                + "; ".join(extra) + "; of a fit's starts the one with the lower training cost is kept."
                if extra else ""))
