@@ -804,7 +804,104 @@ def _force_at(dae: DAE):
     return at
 
 
-class FixedLoop:
+class Loop:
+    """The sampled-data loop of one car, damper and controller: what both
+    ways of integrating a period share.
+
+    A loop measures the car (:func:`_measurements`), builds the controller's
+    law on the damper's command range and the run's rest measurements
+    (:meth:`_control_law`), and advances the loop's state ``X`` (car and
+    damper, the energy quadratures, the law's memory, the delay line, the
+    last command) a block of periods per call (:meth:`run`). A subclass
+    integrates the periods: :class:`FixedLoop` by compiled implicit steps,
+    :class:`AdaptiveLoop` by the kernel's IDAS. A run asks, in order,
+    :meth:`parameters`, :meth:`rest_values`, :meth:`set_rest`,
+    :meth:`init_state` and :meth:`first_signals` at its first sample, then
+    :meth:`run` block after block.
+    """
+
+    def __init__(self, dae: DAE, road: Road, controller: Controller, period: float, delay: int, lo, hi):
+        self.dae, self.road, self.controller = dae, road, controller
+        self.period, self.delay, self.lo, self.hi = period, delay, lo, hi
+        self._stages = getattr(controller, "preview_stages", None)  # a law's own preview layout
+        self.n_preview = controller.system.preview
+        t, x, p, u = dae.t, dae.x, dae.p, dae.u
+        self._t, self._x, self._p = t, x, p
+        self.measure = _measurements(dae, controller, t, x, p, u)
+        # a law calling CasADi functions (a QP solver) is built in MX: the
+        # plant's symbols are then MX too, and no model inverse is offered
+        self._mx = controller.system.symbolic == "MX"
+        if self._mx and controller.damper.name == "inverse":
+            raise BadInput(f"{controller.name}: the inverse damper controller works with the "
+                           f"symbolic system laws only; use sfm, hsf or ideal")
+        self._force_at = None if self._mx else _force_at(dae)
+        self.set_rest(None)
+
+    # what the subclasses differ in -------------------------------------------
+    def _inputs(self, t: float, u: float, piece: int) -> list[float]:
+        """The DAE's inputs at ``t`` with command ``u`` held."""
+        raise NotImplementedError
+
+    def _rest_form(self, rest: dict) -> object:
+        """The rest measurements as the law reads them."""
+        raise NotImplementedError
+
+    def _initial(self, m, theta, t, x, p, ahead) -> object:
+        """The law's memory at the first sample (its init function's value)."""
+        raise NotImplementedError
+
+    def _advance(self, m, X0, grid, p, theta, eta, piece, ahead):
+        """:meth:`run` after the preview is read."""
+        raise NotImplementedError
+
+    def first_signals(self, t, x, p, u, piece):
+        """Every signal at the first sample: ``(values, names)``."""
+        raise NotImplementedError
+
+    # what they share ---------------------------------------------------------
+    def parameters(self, p_model, piece) -> np.ndarray:
+        """The DAE's parameter vector on road piece ``piece``: the model's
+        (:class:`AdaptiveLoop`'s DAE, closed on the road, takes the piece
+        as one more)."""
+        return p_model
+
+    def set_rest(self, rest: dict | None) -> None:
+        """The measurements at the run's starting equilibrium (LQR regulates
+        deviations from them), by name; ``None``: not known yet (zeros)."""
+        self._rest = self._rest_form(rest or {})
+
+    def rest_values(self, t, x, p, u, piece) -> dict:
+        """The controller's measurements at state ``x`` with command ``u``,
+        by name: the rest values a run hands to :meth:`set_rest`."""
+        m = np.asarray(self.measure(t, x, p, self._inputs(t, u, piece))).ravel()
+        return dict(zip(self.controller.needs, m.tolist()))
+
+    def init_state(self, t, x, p, u, theta, piece) -> np.ndarray:
+        """The law's memory at the first sample, from its measurements there."""
+        m = self.measure(t, x, p, self._inputs(t, u, piece))
+        ahead = _preview(self.road, t, self.period, 1, self.n_preview, self._stages)
+        return np.asarray(self._initial(m, theta, t, x, p, ahead)).ravel()
+
+    def _control_law(self, rest, preview, smoothing, inputs: tuple) -> tuple[ca.Function, ca.Function]:
+        """The controller's ``(step, init)`` functions on this loop's context,
+        taking ``(t, x, p, *inputs)`` after the measurements, memory and
+        parameters (:meth:`~mrsuspension.control.laws.Controller.function`)."""
+        extra = ((ca.MX.sym("t"), ca.MX.sym("x", self._x.numel()), ca.MX.sym("p", self._p.numel())) if self._mx
+                 else (self._t, self._x, self._p))
+        ctx = LawContext(self.period, self.lo, self.hi, rest, self._force_at, preview, smoothing)
+        return self.controller.function(ctx, (*extra, *inputs))
+
+    def run(self, m, X0, grid, p, theta, eta, piece):
+        """``m`` periods from ``grid[0]`` (``grid``: the ``m + 1`` samples):
+        ``(X, out, signals, good)``, the loop's state after each period, the
+        command applied and ``F_d`` over each, the signals at ``grid[1:]``,
+        and how many periods stand (fewer than ``m`` where the fixed step's
+        Newton iteration did not converge)."""
+        ahead = _preview(self.road, float(grid[0]), self.period, m, self.n_preview, self._stages)
+        return self._advance(m, X0, grid, p, theta, eta, piece, ahead)
+
+
+class FixedLoop(Loop):
     """The closed loop's graph with fixed implicit steps: the road enters as
     its values at the substep nodes, computed in numpy per block, so one
     graph serves the whole run (no road pages, no lookup tables).
@@ -820,19 +917,15 @@ class FixedLoop:
         if dae.explicit_algebraic() is None:
             raise BadInput(f"damper {model.damper.name!r} has implicit algebraic variables: use "
                              f"integration='adaptive'")
-        self.dae, self.road, self.controller = dae, road, controller
-        self._stages = getattr(controller, "preview_stages", None)  # a law's own preview layout
-        self.period, self.substeps, self.delay, self.lo, self.hi = period, substeps, delay, lo, hi
+        super().__init__(dae, road, controller, period, delay, lo, hi)
+        self.substeps = substeps
         t, x, p, u = dae.t, dae.x, dae.p, dae.u
-        self.measure = _measurements(dae, controller, t, x, p, u)
         g = dae.explicit_algebraic()
         out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
         # the road's two inputs last, as the outputs of a model closed on the road
         road_in = [dae.input_names.index("road_displacement"), dae.input_names.index("road_velocity")]
         self.signal_names = dae.algebraic_names + dae.output_names + ["road_displacement", "road_velocity"]
         self._signals = ca.Function("signals", [t, x, p, u], [ca.vertcat(g, out, u[road_in])])
-        self._t, self._x, self._p = t, x, p
-        self._rest = np.zeros(len(controller.needs))
         self.horizon = None  # the run's end [s], if known: how far a page of road nodes reaches
         self._page = None
         # how the road is read at the nodes: a sum of sines by its fast uniform
@@ -843,23 +936,18 @@ class FixedLoop:
         if road.breakpoints and not isinstance(road, SumOfSines):
             ts, pc = ca.SX.sym("t"), ca.SX.sym("piece")
             self._road_fn = ca.Function("road", [ts, pc], [ca.vertcat(*road.symbolic(ts, pc))])
-        self._mx = controller.system.symbolic == "MX"
-        if self._mx and controller.damper.name == "inverse":
-            raise BadInput(f"{controller.name}: the inverse damper controller works with the "
-                             f"symbolic system laws only; use sfm, hsf or ideal")
+        # the rest measurements are an input of the law (one graph for every
+        # run); with smoothing, the switching laws' width [N] is one more input
+        # of the law and the period (a tuner's homotopy changes it between runs
+        # of one compiled graph); without, the exact laws as always
         sym = ca.MX if self._mx else ca.SX
         rest = sym.sym("rest", len(controller.needs))
-        self.n_preview = controller.system.preview
         ahead = sym.sym("preview", self.n_preview)
-        # with smoothing, the switching laws' width [N] is one more input of
-        # the law and the period (a tuner's homotopy changes it between runs
-        # of one compiled graph); without, the exact laws as always
         self.smoothing = bool(smoothing)
         width = sym.sym("smoothing") if self.smoothing else None
-        ctx = LawContext(period, lo, hi, {n: rest[k] for k, n in enumerate(controller.needs)},
-                         None if self._mx else _force_at(dae), ahead if self.n_preview else None, width)
-        extra = ((sym.sym("t"), sym.sym("x", x.numel()), sym.sym("p", p.numel())) if self._mx else (t, x, p))
-        self._law, self._init = controller.function(ctx, (*extra, rest, ahead, *([width] if self.smoothing else [])))
+        self._law, self._init = self._control_law({n: rest[k] for k, n in enumerate(controller.needs)},
+                                                  ahead if self.n_preview else None, width,
+                                                  (rest, ahead, *([width] if self.smoothing else [])))
         self._key = None
         if not self._mx:
             model_fn = ca.Function("m", [t, x, dae.z, p, u], [dae.ode, dae.alg, dae.output, self.measure(t, x, p, u)])
@@ -875,12 +963,16 @@ class FixedLoop:
     def native(self) -> bool:
         return bool(self._graph.get("native", False))
 
-    def parameters(self, p_model, piece) -> np.ndarray:
-        return p_model
+    def _rest_form(self, rest: dict) -> np.ndarray:
+        # an input of the compiled graph, in the controller's order
+        needs = self.controller.needs
+        return np.array([rest[n] for n in needs], dtype=float) if rest else np.zeros(len(needs))
 
-    def set_rest(self, rest: dict | None) -> None:
-        if rest:
-            self._rest = np.array([rest[n] for n in self.controller.needs], dtype=float)
+    def _inputs(self, t, u, piece) -> list[float]:
+        return [u, *self._road_at(t, piece)]
+
+    def _initial(self, m, theta, t, x, p, ahead):
+        return self._init(m, theta, t, x, p, self._rest, ahead)
 
     def _road_at(self, t: float, piece: int) -> list[float]:
         if self._road_fn is None:
@@ -894,17 +986,8 @@ class FixedLoop:
             z, v = np.asarray(self._road_fn(t.reshape(1, -1), piece))
         return np.asarray(z, dtype=float).reshape(-1), np.asarray(v, dtype=float).reshape(-1)
 
-    def rest_values(self, t, x, p, u, piece) -> dict:
-        m = np.asarray(self.measure(t, x, p, [u, *self._road_at(t, piece)])).ravel()
-        return dict(zip(self.controller.needs, m.tolist()))
-
-    def init_state(self, t, x, p, u, theta, piece) -> np.ndarray:
-        m = self.measure(t, x, p, [u, *self._road_at(t, piece)])
-        return np.asarray(self._init(m, theta, t, x, p, self._rest, _preview(self.road, t, self.period, 1,
-                                                                            self.n_preview, self._stages))).ravel()
-
     def first_signals(self, t, x, p, u, piece):
-        sig = np.asarray(self._signals(t, x, p, [u, *self._road_at(t, piece)])).ravel()
+        sig = np.asarray(self._signals(t, x, p, self._inputs(t, u, piece))).ravel()
         return sig, self.signal_names
 
     def nodes(self, t_start: float, m: int, piece: int) -> np.ndarray:
@@ -1023,12 +1106,10 @@ class FixedLoop:
         return ca.Function("closed_loop_period", [X, t, p, theta, eta, R, rest, ahead, *width],
                            [ca.vertcat(x_end, s_next, buf_next, held), ca.vertcat(held, f_d, residual), sig_end])
 
-    def run(self, m, X0, grid, p, theta, eta, piece):
-        """``m`` periods from ``grid[0]`` (``grid``: the ``m + 1`` samples)."""
+    def _advance(self, m, X0, grid, p, theta, eta, piece, ahead):
         F = self._block(m)
         times = grid[:-1]
         R = self._block_nodes(float(times[0]), m, piece)
-        ahead = _preview(self.road, float(times[0]), self.period, m, self.n_preview, self._stages)
         X, out, sig = buffered_call(F, (X0, times, p, theta, eta, R, self._rest, ahead))
         bad = ~np.all(np.isfinite(X), axis=0) | ~(out[2] <= NEWTON_TOLERANCE)
         good = int(np.argmax(bad)) if bad.any() else m
@@ -1092,60 +1173,40 @@ _BUFFERS = threading.local()
 _GRAPHS = BoundedCache(32)
 
 
-class AdaptiveLoop:
+class AdaptiveLoop(Loop):
     """The closed loop's graph on one road page: a period as a CasADi
     function, repeated with ``mapaccum`` in blocks."""
 
     def __init__(self, model, page, controller: Controller, period, rtol, atol, max_steps, lo, hi, delay,
                  road=None, smoothing=None, options=None):
         dae = _energy_dae(model.on_road(page))
-        self.road = page if road is None else road  # the exact road, for a preview law
-        self.dae, self.controller, self.period, self.delay = dae, controller, period, delay
-        self._stages = getattr(controller, "preview_stages", None)  # a law's own preview layout
+        # the exact road (not its page) for a preview law
+        super().__init__(dae, page if road is None else road, controller, period, delay, lo, hi)
         self.kernel = Kernel(dae, rtol=rtol, atol=atol, max_steps=max_steps, max_step=model.car.max_step,
                              options=options or {})
-        self.lo, self.hi = lo, hi
-        t, x, p, u = dae.t, dae.x, dae.p, dae.u
-        self.measure = _measurements(dae, controller, t, x, p, u)
-        self._force_at, self._t, self._x, self._p = _force_at(dae), t, x, p
-        self._rest = {}
         self._built = {}
         self.smoothing = smoothing  # a number: the smoothed switching laws at that width (a tuner's fallback)
 
     def parameters(self, p_model, piece) -> np.ndarray:
         return np.r_[p_model, piece]
 
-    def set_rest(self, rest: dict | None) -> None:
-        self._rest = rest or {}
+    def _rest_form(self, rest: dict) -> dict:
+        return rest  # constants of the law's graph, built with them
+
+    def _inputs(self, t, u, piece) -> list[float]:
+        return [u]  # the road is inside the DAE
 
     def first_signals(self, t, x, p, u, piece):
         z, y = self.kernel.signals([t], x.reshape(-1, 1), np.zeros((self.kernel.nz, 1)), p, [u])
         return np.r_[z[:, 0], y[:, 0]], self.dae.algebraic_names + self.dae.output_names
 
-    def rest_values(self, t, x, p, u, piece) -> dict:
-        m = np.asarray(self.measure(t, x, p, [u])).ravel()
-        return dict(zip(self.controller.needs, m.tolist()))
-
     def _law(self):
-        if self.controller.system.symbolic == "MX":
-            # a law calling CasADi functions is built in MX: the plant's
-            # symbols are then MX too, and no model inverse is offered
-            if self.controller.damper.name == "inverse":
-                raise BadInput(f"{self.controller.name}: the inverse damper controller works with the "
-                                 f"symbolic system laws only; use sfm, hsf or ideal")
-            extra = (ca.MX.sym("t"), ca.MX.sym("x", self._x.numel()), ca.MX.sym("p", self._p.numel()))
-            ahead = ca.MX.sym("preview", self.controller.system.preview)
-            ctx = LawContext(self.period, self.lo, self.hi, self._rest, None, ahead)
-            return self.controller.function(ctx, (*extra, ahead))
-        ahead = ca.SX.sym("preview", self.controller.system.preview)
-        ctx = LawContext(self.period, self.lo, self.hi, self._rest, self._force_at, ahead, self.smoothing)
-        return self.controller.function(ctx, (self._t, self._x, self._p, ahead))
+        ahead = (ca.MX if self._mx else ca.SX).sym("preview", self.n_preview)
+        return self._control_law(self._rest, ahead, None if self._mx else self.smoothing, (ahead,))
 
-    def init_state(self, t, x, p, u, theta, piece) -> np.ndarray:
+    def _initial(self, m, theta, t, x, p, ahead):
         _, init = self._law()
-        m = self.measure(t, x, p, [u])
-        n = self.controller.system.preview
-        return np.asarray(init(m, theta, t, x, p, _preview(self.road, t, self.period, 1, n, self._stages))).ravel()
+        return init(m, theta, t, x, p, ahead)
 
     def _block(self, m: int) -> ca.Function:
         hit = self._built.get(m)
@@ -1163,7 +1224,7 @@ class AdaptiveLoop:
         eta = ca.MX.sym("eta", nm)
         x, s, buf, u_prev = X[:nx], X[nx:nx + ns], X[nx + ns:nx + ns + d], X[-1]
         meas = self.measure(t, x, p, u_prev) + eta
-        ahead = ca.MX.sym("preview", self.controller.system.preview)
+        ahead = ca.MX.sym("preview", self.n_preview)
         u, s_next, f_d = law(meas, s, theta, t, x, p, ahead)
         held, buf_next = _delayed(buf, u, d)
         x_end, _ = step(x, ca.MX.zeros(self.dae.z.numel()), p, t, held)
@@ -1173,13 +1234,10 @@ class AdaptiveLoop:
         self._built[m] = many
         return many
 
-    def run(self, m, X0, grid, p, theta, eta, piece):
-        """``m`` periods from ``grid[0]`` (``grid``: the ``m + 1`` samples)."""
+    def _advance(self, m, X0, grid, p, theta, eta, piece, ahead):
         F = self._block(m)
         times = grid[:-1]
         try:
-            ahead = _preview(self.road, float(times[0]), self.period, m, self.controller.system.preview,
-                              self._stages)
             X, out = self.kernel.call(F, (X0, times.reshape(1, -1), p, theta, eta, ahead), float(times[0]))
         except SimulationError:
             if m == 1:
