@@ -22,13 +22,16 @@ Factories: :func:`bump`, :func:`step`, :func:`random_road` (thesis eq. 4.1),
 :func:`iso8608` (ISO 8608 classes A-H), :func:`flat`, :func:`road` (by name),
 :func:`sampled` (a smooth road as a windowed cubic of samples, for speed) and
 :func:`tabulate` (a spline through samples over a fixed span, for measured
-or custom profiles).
+or custom profiles). :func:`segments` gives a run's smooth stretches between
+the breakpoints, with their pieces and jumps: the simulation and the closed
+loop both restart by it.
 """
 
 from __future__ import annotations
 
 import math
 from fractions import Fraction
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -38,7 +41,7 @@ from .checks import finite_number, positive_integer, positive_number
 
 __all__ = ["Road", "SumOfSines", "Tabulated", "Sampled", "Bump", "Step", "Flat", "bump", "step", "flat",
            "random_road", "iso8608", "iso8608_rms", "road", "tabulate", "sampled", "check_road_step", "tabulation_error", "ISO8608_CLASSES",
-           "ROAD_NAMES"]
+           "ROAD_NAMES", "Segment", "segments"]
 
 #: ISO 8608 geometric-mean displacement PSD Gd(n0) per class, n0 = 0.1 cycles/m [m^3].
 ISO8608_CLASSES = {c: 16e-6 * 4 ** i for i, c in enumerate("ABCDEFGH")}
@@ -135,6 +138,81 @@ class Road:
 
     def describe(self) -> str:
         return self.name
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One smooth stretch of a road in a run (:func:`segments`).
+
+    Attributes
+    ----------
+    start, end : float
+        Where it begins and ends [s]; a run integrates it without a restart
+        for the road.
+    piece : int
+        The road's piece over ``(start, end)`` (:meth:`Road.pieces`).
+    jumps : tuple of float
+        The jump of ``z_r`` [m] (:meth:`Road.jump`) at each of the road's
+        breakpoints at ``start``, in order: one for a segment that starts
+        at a breakpoint (``0.0`` where the road is continuous there), none
+        for the run's first segment when no breakpoint is at its start.
+    """
+
+    start: float
+    end: float
+    piece: int
+    jumps: tuple[float, ...] = ()
+
+
+def segments(road: Road, t0: float, t1: float, at: Callable[[float], float] | None = None) -> Iterator[Segment]:
+    """The road's smooth stretches over a run from ``t0`` to ``t1`` [s].
+
+    A run restarts at each of the road's breakpoints in ``[t0, t1)``, moves
+    to the next piece there and applies the physics of the jump in ``z_r``
+    (:meth:`~mrsuspension.model.vehicle.QuarterCarModel.jump`); this says
+    where, so the simulation and the closed loop do it alike.
+
+    Parameters
+    ----------
+    road : Road
+    t0, t1 : float
+        The run's start and end [s], ``t0 < t1``.
+    at : callable, optional
+        ``at(b) -> float``: the time [s] the run takes breakpoint ``b`` at
+        (the simulation moves one within rounding of an output time onto it;
+        the closed loop refuses one between its samples, by raising);
+        default ``b`` itself. Breakpoints taken at the same time start one
+        segment, with their jumps in order; one taken at ``t1`` or later is
+        past the run.
+
+    Yields
+    ------
+    Segment
+        In time order, covering ``[t0, t1]`` without gaps: the first starts
+        at ``t0`` on the piece in effect just before it
+        (:meth:`Road.piece_before`) advanced past any breakpoint at ``t0``,
+        the last ends at ``t1``.
+
+    Examples
+    --------
+    >>> from mrsuspension.roads import bump, segments
+    >>> [(s.start, s.end, s.piece) for s in segments(bump(duration=0.5, start=0.2), 0.0, 1.0)]
+    [(0.0, 0.2, 0), (0.2, 0.7, 1), (0.7, 1.0, 2)]
+    """
+    start, piece, jumps = float(t0), road.piece_before(t0), ()
+    for k, b in enumerate(road.breakpoints):
+        # one before t0, however close, is behind the run: piece_before counts it
+        if not (t0 <= b < t1):
+            continue
+        tb = float(b) if at is None else float(at(b))
+        if tb >= t1:
+            break
+        if tb > start:
+            yield Segment(start, tb, piece, jumps)
+            start, jumps = tb, ()
+        piece = k + 1
+        jumps = (*jumps, road.jump(k))
+    yield Segment(start, float(t1), piece, jumps)
 
 
 @dataclass(frozen=True, eq=False)

@@ -8,7 +8,8 @@ import warnings
 
 import pytest
 
-MODULES = ["mrsuspension.simulation.simulator", "mrsuspension.identify.fitting", "mrsuspension.control.laws"]
+MODULES = ["mrsuspension.simulation.simulator", "mrsuspension.identify.fitting", "mrsuspension.control.laws",
+           "mrsuspension.roads"]
 
 
 @pytest.mark.parametrize("name", MODULES)

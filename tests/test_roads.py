@@ -294,3 +294,53 @@ def test_a_many_wave_road_prints_in_one_line():
     text = repr(ms.iso8608("C", 20.0, seed=1))
     assert len(text) < 160 and "\n" not in text
     assert "iso-C" in text and "564 waves" in text and "56.5 Hz" in text
+
+
+def test_segments_cover_the_run_between_the_breakpoints():
+    """segments: pieces and jumps of a bump from a start before, at and after
+    its breakpoints, covering [t0, t1] without gaps."""
+    from mrsuspension.roads import segments
+    b = ms.bump(height=0.05, duration=0.5, start=0.2)
+    got = list(segments(b, 0.0, 1.0))
+    assert [(s.start, s.end, s.piece) for s in got] == [(0.0, 0.2, 0), (0.2, 0.7, 1), (0.7, 1.0, 2)]
+    assert got[0].jumps == () and len(got[1].jumps) == len(got[2].jumps) == 1
+    assert got[1].jumps[0] == pytest.approx(0.0, abs=1e-15) and got[2].jumps[0] == pytest.approx(0.0, abs=1e-15)
+    # a run starting on a breakpoint enters the next piece at once; one after
+    # a breakpoint starts on the piece in effect; one ending on it stops before it
+    assert [(s.start, s.end, s.piece, len(s.jumps)) for s in segments(b, 0.2, 0.5)] == [(0.2, 0.5, 1, 1)]
+    assert [(s.start, s.piece, s.jumps) for s in segments(b, 0.3, 1.0)][0] == (0.3, 1, ())
+    assert [(s.start, s.end, s.piece) for s in segments(b, 0.0, 0.2)] == [(0.0, 0.2, 0)]
+    st = list(segments(ms.step(height=0.05, time=0.5), 0.0, 1.0))
+    assert [s.jumps for s in st] == [(), (0.05,)] and st[1].piece == 1
+    assert [(s.start, s.end, s.piece, s.jumps) for s in segments(ms.iso8608("C", 20.0), 0.5, 2.0)] == \
+        [(0.5, 2.0, 0, ())]
+
+
+def test_segments_take_breakpoints_where_the_run_says():
+    """segments(at=...): a breakpoint moved onto a sample; two moved onto the
+    same time start one segment with both jumps in order; one moved onto the
+    end is past the run; an error raised by ``at`` reaches the caller."""
+    from mrsuspension.roads import Road, segments
+
+    class Steps(Road):
+        name = "steps"
+        breakpoints = (0.3004, 0.3006, 0.9996)
+
+        def pieces(self, t):
+            zero = 0 * t
+            return [(zero, zero), (zero + 0.01, zero), (zero + 0.03, zero), (zero + 0.06, zero)]
+
+    def on_ms(b):
+        return round(b * 1000) / 1000
+    got = list(segments(Steps(), 0.0, 1.0, on_ms))
+    # the third, moved onto t1 = 1.0, is past the run: the last piece stays 2
+    assert [(s.start, s.end, s.piece) for s in got] == [(0.0, 0.3, 0), (0.3, 0.301, 1), (0.301, 1.0, 2)]
+    assert [s.jumps for s in got] == [(), pytest.approx((0.01,)), pytest.approx((0.02,))]
+    got = list(segments(Steps(), 0.0, 1.0, lambda b: round(b * 100) / 100))
+    assert [(s.start, s.end, s.piece) for s in got] == [(0.0, 0.3, 0), (0.3, 1.0, 2)]
+    assert got[1].jumps == pytest.approx((0.01, 0.02))
+
+    def refuse(b):
+        raise ValueError(f"breakpoint {b}")
+    with pytest.raises(ValueError, match="breakpoint 0.3004"):
+        list(segments(Steps(), 0.0, 1.0, refuse))

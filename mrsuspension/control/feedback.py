@@ -102,7 +102,7 @@ from ..simulation.stepper import (DEFAULT_SUBSTEPS, NEWTON_TOLERANCE, SDIRK_GAMM
 from ..simulation.metrics import WK_PARAMETERS, MetricsAccumulator
 from ..simulation.native import native, native_available, native_many
 from ..simulation.series import TimeSeries
-from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled
+from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled, segments
 from ..model.vehicle import QuarterCar, QuarterCarModel
 from .laws import MEASUREMENTS, Controller, LawContext
 
@@ -508,17 +508,18 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
     u0 = float(command0) if command0 is not None else (lo if math.isfinite(lo) else 0.0)
     t0 = 0.0
     grid = t0 + period * np.arange(n + 1)
-    # breakpoints from t0 on: one at t0 (the bump starts there) switches piece at once
-    bps = [b for b in road.breakpoints if t0 <= b < grid[-1]]
-    # each breakpoint as the sample it falls on: a time such as 0.7 s is not
-    # bit-equal to 700 * 1e-3, and an exact comparison would skip it
-    bp_samples = []
-    for b in bps:
+
+    def on_sample(b):
+        """A breakpoint as the sample it falls on: a time such as 0.7 s is not
+        bit-equal to 700 * 1e-3, and an exact comparison would skip it."""
         k = int(round((b - t0) / period))
         if abs(grid[k] - b) > 1e-9 * period:
             raise BadInput(f"the road has a breakpoint at t = {b:g} s, between control samples of period "
-                             f"{period:g} s: choose a period that divides it")
-        bp_samples.append(k)
+                           f"{period:g} s: choose a period that divides it")
+        return grid[k]
+    # the road's stretches between its breakpoints, each to the sample it ends
+    # on (the breakpoints checked here, before any work)
+    stretches = [(int(round((s.end - t0) / period)), s) for s in segments(road, t0, float(grid[-1]), on_sample)]
     fixed = integration == "fixed"
     if fixed:
         built = FixedLoop(model, road, controller, period, int(substeps), lo, hi, delay)
@@ -540,7 +541,6 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
 
     nx_plant = len(model.dae.state_names)
     x = np.r_[eq["x"], np.zeros(len(ENERGY_STATES))]  # car and damper, then the energy quadratures
-    piece = road.piece_before(t0) if hasattr(road, "piece_before") else 0
     loops: dict = {}
     calls = 0
     n_law_state = controller.n_state
@@ -575,72 +575,69 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
         loops["page"] = (made, start, end)
         return made
 
-    while k < n:
-        ta = float(grid[k])
-        for _ in range(bp_samples.count(k)):
-            piece += 1
-            jump = road.jump(piece - 1)
+    for k_end, stretch in stretches:
+        piece = stretch.piece  # at a road breakpoint: the next piece, and the physics of a jump
+        for jump in stretch.jumps:
             if jump != 0.0:
                 x[:nx_plant] = model.jump(x[:nx_plant], jump, parameters)
-        if not fixed:
-            if not ta < page_end:
-                page, page_end = solver_road.page(ta, float(grid[-1]))
-            built = loops.get(id(page))
-            if built is None:
-                built = AdaptiveLoop(model, page, controller, period, rtol, atol, max_steps, lo, hi, delay, road,
-                                     options=options)
-                loops.clear()  # one page at a time
-                loops[id(page)] = built
-        p = built.parameters(p_model, piece)
-        built.set_rest(rest)
-        if rest is None:
-            rest = built.rest_values(ta, x, p, u_prev, piece)
+        while k < k_end:
+            ta = float(grid[k])
+            if not fixed:
+                if not ta < page_end:
+                    page, page_end = solver_road.page(ta, float(grid[-1]))
+                built = loops.get(id(page))
+                if built is None:
+                    built = AdaptiveLoop(model, page, controller, period, rtol, atol, max_steps, lo, hi, delay, road,
+                                         options=options)
+                    loops.clear()  # one page at a time
+                    loops[id(page)] = built
+            p = built.parameters(p_model, piece)
             built.set_rest(rest)
-            s = built.init_state(ta, x, p, u_prev, theta, piece)
-            sig0, sig_names = built.first_signals(ta, x, p, u_prev, piece)
-            sig = np.empty((sig0.size, n + 1))
-            sig[:, 0] = sig0
-        # the samples up to the next breakpoint or page end, in fixed-size blocks
-        stop = n
-        nxt = [b for b in bp_samples if b > k]
-        if nxt:
-            stop = min(stop, min(nxt))
-        if math.isfinite(page_end):
-            stop = min(stop, max(k + 1, int(math.floor((page_end - t0) / period + 1e-9))))
-        m = next(b for b in BLOCK_SIZES if b <= min(stop - k, cap))
-        eta = noise_at(k, m)
-        X0 = np.r_[x, s, buf, u_prev]
-        X, out, sig_block, good = built.run(m, X0, grid[k:k + m + 1], p, theta, eta, piece)
-        calls += 1
-        if good < m:
-            # the fixed step's Newton iteration did not converge in period k + good
-            # (a Coulomb-like force switching within the step can make it cycle):
-            # the periods before it stand, and the adaptive kernel integrates that
-            # one period from the same state, with the same controller
-            if good:
-                X0 = X[:, good - 1]
-            slow = adaptive_loop(float(grid[k + good]))
-            slow.set_rest(rest)
-            X1, out1, sig1, _ = slow.run(1, X0, grid[k + good:k + good + 2], np.r_[p_model, piece], theta,
-                                         eta[:, good:good + 1], piece)
-            X = np.hstack([X[:, :good], X1])
-            out = np.hstack([out[:, :good], out1])
-            sig_block = np.hstack([sig_block[:, :good], sig1])
-            m = good + 1
-            fallbacks += 1
+            if rest is None:
+                rest = built.rest_values(ta, x, p, u_prev, piece)
+                built.set_rest(rest)
+                s = built.init_state(ta, x, p, u_prev, theta, piece)
+                sig0, sig_names = built.first_signals(ta, x, p, u_prev, piece)
+                sig = np.empty((sig0.size, n + 1))
+                sig[:, 0] = sig0
+            # the samples up to the stretch's or the page's end, in fixed-size blocks
+            stop = k_end
+            if math.isfinite(page_end):
+                stop = min(stop, max(k + 1, int(math.floor((page_end - t0) / period + 1e-9))))
+            m = next(b for b in BLOCK_SIZES if b <= min(stop - k, cap))
+            eta = noise_at(k, m)
+            X0 = np.r_[x, s, buf, u_prev]
+            X, out, sig_block, good = built.run(m, X0, grid[k:k + m + 1], p, theta, eta, piece)
             calls += 1
-            cap = BLOCK_SIZES[-2]
-        elif cap < BLOCK_SIZES[0]:
-            cap = BLOCK_SIZES[BLOCK_SIZES.index(cap) - 1]
-        xs[:, k + 1:k + m + 1] = X[:x.size]
-        applied[k:k + m] = out[0]
-        desired[k:k + m] = out[1]
-        sig[:, k + 1:k + m + 1] = sig_block
-        x = X[:x.size, -1].copy()
-        s = X[x.size:x.size + n_law_state, -1]
-        buf = X[x.size + n_law_state:x.size + n_law_state + delay, -1]
-        u_prev = float(X[-1, -1])
-        k += m
+            if good < m:
+                # the fixed step's Newton iteration did not converge in period k + good
+                # (a Coulomb-like force switching within the step can make it cycle):
+                # the periods before it stand, and the adaptive kernel integrates that
+                # one period from the same state, with the same controller
+                if good:
+                    X0 = X[:, good - 1]
+                slow = adaptive_loop(float(grid[k + good]))
+                slow.set_rest(rest)
+                X1, out1, sig1, _ = slow.run(1, X0, grid[k + good:k + good + 2], slow.parameters(p_model, piece), theta,
+                                             eta[:, good:good + 1], piece)
+                X = np.hstack([X[:, :good], X1])
+                out = np.hstack([out[:, :good], out1])
+                sig_block = np.hstack([sig_block[:, :good], sig1])
+                m = good + 1
+                fallbacks += 1
+                calls += 1
+                cap = BLOCK_SIZES[-2]
+            elif cap < BLOCK_SIZES[0]:
+                cap = BLOCK_SIZES[BLOCK_SIZES.index(cap) - 1]
+            xs[:, k + 1:k + m + 1] = X[:x.size]
+            applied[k:k + m] = out[0]
+            desired[k:k + m] = out[1]
+            sig[:, k + 1:k + m + 1] = sig_block
+            x = X[:x.size, -1].copy()
+            s = X[x.size:x.size + n_law_state, -1]
+            buf = X[x.size + n_law_state:x.size + n_law_state + delay, -1]
+            u_prev = float(X[-1, -1])
+            k += m
 
     signals = {nm: sig[j] for j, nm in enumerate(sig_names)}
     signals["command"] = np.r_[applied, applied[-1]]

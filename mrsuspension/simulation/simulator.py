@@ -31,7 +31,7 @@ from ..checks import MEMORY_SHARE, available_memory, finite_number, positive_num
 from .series import TimeSeries
 from ..dampers.base import Damper
 from .stepper import SOLVERS, Kernel, SimulationError, check_solver_options, check_tolerances
-from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, check_road_step, sampled, tabulation_error
+from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, check_road_step, sampled, segments, tabulation_error
 from ..roads import road as road_by_name
 from ..model.vehicle import QuarterCar, QuarterCarModel
 
@@ -644,21 +644,20 @@ def _edges(grid: np.ndarray, cmd: np.ndarray, road: Road):
     """Restart times: road breakpoints in ``[t0, t_end)`` and command changes.
 
     A breakpoint within rounding of an output time is taken at that time.
-    Returns the sorted edges (``t0`` and ``t_end`` included) and the set of
-    breakpoint times among them.
+    Returns the sorted edges (``t0`` and ``t_end`` included) and the road's
+    segments (:func:`~mrsuspension.roads.segments`) by their start times,
+    among the edges.
     """
     t0, t1 = grid[0], grid[-1]
-    bps = []
-    for b in road.breakpoints:
-        # one before t0, however close, is behind the run: its start piece counts it
-        if not (t0 <= b < t1):
-            continue
+
+    def at(b):
         k = int(np.clip(np.searchsorted(grid, b), 0, grid.size - 1))
         near = [j for j in (k - 1, k) if 0 <= j < grid.size and abs(grid[j] - b) <= 1e-12 * max(1.0, abs(b))]
-        bps.append(float(grid[near[0]]) if near else float(b))
+        return float(grid[near[0]]) if near else float(b)
+    stretches = {s.start: s for s in segments(road, t0, t1, at)}
     changes = grid[np.flatnonzero(cmd[1:-1] != cmd[:-2]) + 1] if grid.size > 2 else np.zeros(0)
-    edges = np.unique(np.r_[t0, bps, changes, t1])
-    return edges, set(bps)
+    edges = np.unique(np.r_[t0, list(stretches), changes, t1])
+    return edges, stretches
 
 
 class _Pending:
@@ -738,17 +737,19 @@ def _integrate(model, road, run: _Run, start: _Start, store: _Store) -> dict:
     store.put(0, x.reshape(-1, 1), z0, y0)
     z_guess = z0[:, 0]
     pending = _Pending(store)
-    edges, bps = _edges(grid, cmd, road)
+    edges, stretches = _edges(grid, cmd, road)
+    bps = {ta for ta, st in stretches.items() if st.jumps}  # the restarts at a road breakpoint
     segs = [(float(ta), float(tb), int(np.searchsorted(grid, ta, side="right")),
              int(np.searchsorted(grid, tb, side="right"))) for ta, tb in zip(edges[:-1], edges[1:])]
     s = 0
     while s < len(segs):
         ta, tb, i_lo, i_hi = segs[s]
-        if ta in bps:  # a road breakpoint: the next piece, and the physics of a jump
-            piece += 1
-            jump = road.jump(piece - 1)
-            if jump != 0.0:
-                x = model.jump(x, jump, run.parameters)
+        stretch = stretches.get(ta)
+        if stretch is not None:  # the road's next stretch: its piece, and the physics of a jump
+            piece = stretch.piece
+            for jump in stretch.jumps:
+                if jump != 0.0:
+                    x = model.jump(x, jump, run.parameters)
         p = np.append(start.p_model, piece)
         if not ta < page_end:  # the next page of a sampled road, and its kernel
             page, page_end = road.page(ta, float(grid[-1]))
