@@ -526,3 +526,30 @@ def test_solver_options_reach_the_adaptive_integrator_and_bad_ones_are_refused(c
     np.testing.assert_allclose(b["z_b"], a["z_b"], rtol=0, atol=1e-5 * np.ptp(a["z_b"]))
     with pytest.raises(ValueError, match="no_such_option"):
         closed_loop(car, spencer, c, ms.bump(), solver_options={"no_such_option": 1}, **kw)
+
+
+def test_both_loops_clip_to_the_range_they_read_from_the_models_damper(car, spencer):
+    """The command range reaches the loops once, in the model's damper: each
+    loop's law clips to :func:`command_range` of it (an ideal device's too);
+    a range handed besides must be the same, or is refused naming it."""
+    from mrsuspension.control.feedback import AdaptiveLoop, FixedLoop, command_range
+    from mrsuspension.model.vehicle import QuarterCarModel
+    model = QuarterCarModel(car, spencer)
+    c = ms.controller("skyhook+sfm")
+    assert command_range(spencer.command) == (spencer.command.min, spencer.command.max)
+    fixed = FixedLoop(model, ms.bump(), c, 1e-3, 1)
+    slow = AdaptiveLoop(model, ms.bump(), c, 1e-3, 1e-6, 1e-9, 200_000)
+    assert (fixed.lo, fixed.hi) == (slow.lo, slow.hi) == command_range(spencer.command)
+    assert FixedLoop(model, ms.bump(), c, 1e-3, 1, fixed.lo, fixed.hi, 0).hi == fixed.hi
+    with pytest.raises(ValueError, match="hi = 9.0"):
+        FixedLoop(model, ms.bump(), c, 1e-3, 1, fixed.lo, 9.0, 0)
+    with pytest.raises(ValueError, match="lo = -1.0"):
+        AdaptiveLoop(model, ms.bump(), c, 1e-3, 1e-6, 1e-9, 200_000, -1.0, fixed.hi, 0)
+    ci = ms.controller("skyhook+ideal")
+    from mrsuspension.dampers import damper as make_damper
+    device = make_damper(ci.plant)
+    on_ideal = FixedLoop(QuarterCarModel(car, device), ms.bump(), ci, 1e-3, 1)
+    assert (on_ideal.lo, on_ideal.hi) == command_range(device.command) != (fixed.lo, fixed.hi)
+    r = closed_loop(car, spencer, c, ms.bump(), duration=0.6)
+    assert fixed.lo <= r.metrics["command_min"] and r.metrics["command_max"] <= fixed.hi
+    assert r.metrics["command_max"] == fixed.hi  # the bump drives sfm to the top of the range

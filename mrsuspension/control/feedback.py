@@ -370,6 +370,16 @@ def loop_values(model) -> int:
             + 2 + 2)  # the road's two inputs, the command and the desired force
 
 
+def command_range(spec) -> tuple[float, float]:
+    """``(lo, hi)``: the commands a law clips to, in the damper's unit, from
+    its :class:`~mrsuspension.dampers.base.CommandSpec`: the identified range;
+    without one, ``[0, inf)`` (``(-inf, inf)`` for a force command, as an
+    ideal device takes); ``(0, 0)`` for a damper that takes no command."""
+    if spec.identified:
+        return spec.min, spec.max
+    return (0.0 if spec.kind != "force" else -math.inf), (0.0 if spec.kind == "none" else math.inf)
+
+
 def refuse_if_too_large(n: int, values: int, delay: int = 0, runs: int = 1, advice: str | None = None,
                         extra: float = 0.0) -> None:
     """``MemoryError`` before any work if ``runs`` runs at once of ``n``
@@ -503,8 +513,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
     model.check_parameters(dict(parameters) if parameters else None)
     refuse_if_too_large(n, loop_values(model), delay)
     spec = damper.command
-    lo = spec.min if spec.identified else (0.0 if spec.kind != "force" else -math.inf)
-    hi = spec.max if spec.identified else (0.0 if spec.kind == "none" else math.inf)
+    lo, hi = command_range(spec)  # the loops read it from the model's damper too
     u0 = float(command0) if command0 is not None else (lo if math.isfinite(lo) else 0.0)
     t0 = 0.0
     grid = t0 + period * np.arange(n + 1)
@@ -522,7 +531,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
     stretches = [(int(round((s.end - t0) / period)), s) for s in segments(road, t0, float(grid[-1]), on_sample)]
     fixed = integration == "fixed"
     if fixed:
-        built = FixedLoop(model, road, controller, period, int(substeps), lo, hi, delay)
+        built = FixedLoop(model, road, controller, period, int(substeps), delay=delay)
         built.horizon = float(grid[-1])
     # the adaptive kernel's road (also the fixed loop's fallback)
     solver_road = (sampled(road) if isinstance(road, SumOfSines) and len(road.amplitudes) > SAMPLE_ABOVE_WAVES
@@ -570,7 +579,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
             start = getattr(pg, "start", -math.inf)
         else:
             pg, start, end = solver_road, -math.inf, math.inf
-        made = AdaptiveLoop(model, pg, controller, period, rtol, atol, max_steps, lo, hi, delay, road,
+        made = AdaptiveLoop(model, pg, controller, period, rtol, atol, max_steps, delay=delay, road=road,
                             options=options)
         loops["page"] = (made, start, end)
         return made
@@ -587,8 +596,8 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
                     page, page_end = solver_road.page(ta, float(grid[-1]))
                 built = loops.get(id(page))
                 if built is None:
-                    built = AdaptiveLoop(model, page, controller, period, rtol, atol, max_steps, lo, hi, delay, road,
-                                         options=options)
+                    built = AdaptiveLoop(model, page, controller, period, rtol, atol, max_steps, delay=delay,
+                                         road=road, options=options)
                     loops.clear()  # one page at a time
                     loops[id(page)] = built
             p = built.parameters(p_model, piece)
@@ -815,11 +824,23 @@ class Loop:
     :meth:`parameters`, :meth:`rest_values`, :meth:`set_rest`,
     :meth:`init_state` and :meth:`first_signals` at its first sample, then
     :meth:`run` block after block.
+
+    The law clips its command to the damper's range, :func:`command_range`
+    of the model's damper (``lo``, ``hi``). Callers that hand the range
+    as well (``lo, hi`` after the loop's own arguments, as before the loop
+    read it from the model) must hand the same.
     """
 
-    def __init__(self, dae: DAE, road: Road, controller: Controller, period: float, delay: int, lo, hi):
+    def __init__(self, model: QuarterCarModel, dae: DAE, road: Road, controller: Controller, period: float,
+                 delay: int, lo=None, hi=None):
         self.dae, self.road, self.controller = dae, road, controller
-        self.period, self.delay, self.lo, self.hi = period, delay, lo, hi
+        self.period, self.delay = period, delay
+        self.lo, self.hi = command_range(model.damper.command)
+        for name, given, own in (("lo", lo, self.lo), ("hi", hi, self.hi)):
+            if given is not None and given != own:
+                raise BadInput(f"{name} = {given!r} is not the damper's command range [{self.lo:g}, {self.hi:g}] "
+                               f"{model.damper.command.unit}: the loop reads the range from the model's damper; "
+                               f"leave {name} out")
         self._stages = getattr(controller, "preview_stages", None)  # a law's own preview layout
         self.n_preview = controller.system.preview
         t, x, p, u = dae.t, dae.x, dae.p, dae.u
@@ -909,12 +930,13 @@ class FixedLoop(Loop):
     shared by every run with the same structure (:data:`_GRAPHS`).
     """
 
-    def __init__(self, model, road, controller: Controller, period, substeps, lo, hi, delay, smoothing=False):
+    def __init__(self, model, road, controller: Controller, period, substeps, lo=None, hi=None, delay=0,
+                 smoothing=False):
         dae = _energy_dae(model.dae)  # inputs: command, road_displacement, road_velocity
         if dae.explicit_algebraic() is None:
             raise BadInput(f"damper {model.damper.name!r} has implicit algebraic variables: use "
                              f"integration='adaptive'")
-        super().__init__(dae, road, controller, period, delay, lo, hi)
+        super().__init__(model, dae, road, controller, period, delay, lo, hi)
         self.substeps = substeps
         t, x, p, u = dae.t, dae.x, dae.p, dae.u
         g = dae.explicit_algebraic()
@@ -1174,11 +1196,11 @@ class AdaptiveLoop(Loop):
     """The closed loop's graph on one road page: a period as a CasADi
     function, repeated with ``mapaccum`` in blocks."""
 
-    def __init__(self, model, page, controller: Controller, period, rtol, atol, max_steps, lo, hi, delay,
-                 road=None, smoothing=None, options=None):
+    def __init__(self, model, page, controller: Controller, period, rtol, atol, max_steps, lo=None, hi=None,
+                 delay=0, road=None, smoothing=None, options=None):
         dae = _energy_dae(model.on_road(page))
         # the exact road (not its page) for a preview law
-        super().__init__(dae, page if road is None else road, controller, period, delay, lo, hi)
+        super().__init__(model, dae, page if road is None else road, controller, period, delay, lo, hi)
         self.kernel = Kernel(dae, rtol=rtol, atol=atol, max_steps=max_steps, max_step=model.car.max_step,
                              options=options or {})
         self._built = {}
