@@ -550,7 +550,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
 
     nx_plant = len(model.dae.state_names)
     x = np.r_[eq["x"], np.zeros(len(ENERGY_STATES))]  # car and damper, then the energy quadratures
-    loops: dict = {}
+    loops: dict = {}  # the adaptive loop on the page in use
     calls = 0
     n_law_state = controller.n_state
     xs = np.empty((x.size, n + 1))
@@ -565,24 +565,20 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
     k = 0
     fallbacks = 0
     cap = BLOCK_SIZES[0]  # largest block: smaller for a while after a fallback, so little is recomputed
-    page, page_end = ((road, math.inf) if fixed or not hasattr(solver_road, "page")
-                      else solver_road.page(t0, float(grid[-1])))
+    page_end = math.inf  # the fixed loop reads the road itself: no pages
 
     def adaptive_loop(ta):
-        """The adaptive kernel's loop on the road page that holds ``ta``
-        (built once per page: a run with many fallbacks reuses it)."""
+        """The adaptive kernel's loop on the road page that holds ``ta``, and
+        the time [s] the page holds up to (built once per page: the adaptive
+        run and a fixed run with many fallbacks reuse it)."""
         hit = loops.get("page")
         if hit is not None and hit[1] <= ta < hit[2]:
-            return hit[0]
-        if hasattr(solver_road, "page"):
-            pg, end = solver_road.page(ta, float(grid[-1]))
-            start = getattr(pg, "start", -math.inf)
-        else:
-            pg, start, end = solver_road, -math.inf, math.inf
+            return hit[0], hit[2]
+        pg, end = solver_road.page(ta, float(grid[-1]))
         made = AdaptiveLoop(model, pg, controller, period, rtol, atol, max_steps, delay=delay, road=road,
                             options=options)
-        loops["page"] = (made, start, end)
-        return made
+        loops["page"] = (made, getattr(pg, "start", -math.inf), end)
+        return made, end
 
     for k_end, stretch in stretches:
         piece = stretch.piece  # at a road breakpoint: the next piece, and the physics of a jump
@@ -592,14 +588,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
         while k < k_end:
             ta = float(grid[k])
             if not fixed:
-                if not ta < page_end:
-                    page, page_end = solver_road.page(ta, float(grid[-1]))
-                built = loops.get(id(page))
-                if built is None:
-                    built = AdaptiveLoop(model, page, controller, period, rtol, atol, max_steps, delay=delay,
-                                         road=road, options=options)
-                    loops.clear()  # one page at a time
-                    loops[id(page)] = built
+                built, page_end = adaptive_loop(ta)
             p = built.parameters(p_model, piece)
             built.set_rest(rest)
             if rest is None:
@@ -625,7 +614,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
                 # one period from the same state, with the same controller
                 if good:
                     X0 = X[:, good - 1]
-                slow = adaptive_loop(float(grid[k + good]))
+                slow, _ = adaptive_loop(float(grid[k + good]))
                 slow.set_rest(rest)
                 X1, out1, sig1, _ = slow.run(1, X0, grid[k + good:k + good + 2], slow.parameters(p_model, piece), theta,
                                              eta[:, good:good + 1], piece)
@@ -885,7 +874,7 @@ class Loop:
 
     def set_rest(self, rest: dict | None) -> None:
         """The measurements at the run's starting equilibrium (LQR regulates
-        deviations from them), by name; ``None``: not known yet (zeros)."""
+        deviations from them), by name; ``None``: not known yet."""
         self._rest = self._rest_form(rest or {})
 
     def rest_values(self, t, x, p, u, piece) -> dict:
