@@ -69,7 +69,8 @@ from ..simulation.metrics import wk_filter
 from ..simulation.native import native_available, native_many
 from ..simulation.stepper import DEFAULT_SUBSTEPS, NEWTON_TOLERANCE, fixed_step
 from .feedback import (BLOCK_SIZES, DEFAULT_PERIOD, ENERGY_STATES, NEWTON_STEPS, AdaptiveLoop, FixedLoop, buffered_call,
-                       check_periods, check_road_content, closed_loop, loop_values, refuse_if_too_large, takes_command)
+                       check_periods, check_road_content, closed_loop, command_range, loop_values, refuse_if_too_large,
+                       takes_command)
 from .laws import TUNING_RANGES, Controller
 
 __all__ = ["tune", "TuneResult", "parse_constraint", "OBJECTIVES", "TUNABLE_METRICS", "DEFAULT_SMOOTHING",
@@ -131,15 +132,12 @@ class _Case:
         check_road_content(road, period)
         plant = make_damper(controller.plant) if controller.plant is not None else damper
         self.model = model = QuarterCarModel(car, plant, parallel_damping=parallel_damping)
-        spec = plant.command
-        lo = spec.min if spec.identified else (0.0 if spec.kind != "force" else -math.inf)
-        hi = spec.max if spec.identified else (0.0 if spec.kind == "none" else math.inf)
-        self.lo, self.hi = lo, hi
+        lo, _ = command_range(plant.command)
         self.index = list(index)
         if road.breakpoints:
             raise BadInput("roads: tuning runs on roads without breakpoints (random and ISO 8608 roads); "
                            f"{road.describe()} has some")
-        self.loop = loop = FixedLoop(model, road, controller, period, substeps, lo, hi, 0, smoothing=smooth)
+        self.loop = loop = FixedLoop(model, road, controller, period, substeps, delay=0, smoothing=smooth)
         u0 = lo if math.isfinite(lo) else 0.0
         self.u0 = u0
         eq = model.equilibrium(u0, 0.0, None, road_height=road.height_before(0.0))
@@ -325,8 +323,8 @@ class _Case:
                 start = getattr(pg, "start", -math.inf)
             else:
                 pg, start, end = sr, -math.inf, math.inf
-            lp = AdaptiveLoop(self.model, pg, self.controller, self.period, 1e-6, 1e-9, 200_000, self.lo, self.hi, 0,
-                       self.road, None if width is None else float(width))
+            lp = AdaptiveLoop(self.model, pg, self.controller, self.period, 1e-6, 1e-9, 200_000, delay=0,
+                              road=self.road, smoothing=None if width is None else float(width))
             lp.set_rest(self.rest)
             # forward sensitivities through IDAS, one direction per parameter
             F1 = lp._block(1)
