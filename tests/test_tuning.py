@@ -220,21 +220,21 @@ def test_a_damper_without_a_command_or_a_parameter_given_twice_is_refused(capsys
     assert "--parameter c_sky is given twice" in capsys.readouterr().err
 
 
-def test_a_point_whose_gradient_blew_up_is_refused_and_said(setting, capfd):
+def test_a_nan_trial_point_is_refused_quietly(setting, capfd):
     """hybrid+SFM at the 10 N width with k near 0: the smoothed loop is
     unstable in its derivatives (sensitivities of 1e63 and more after 3 s,
-    the metrics ordinary), and such a gradient handed to L-BFGS made Ipopt's
-    next point NaN, which the loop then failed on, printing a traceback for
-    each. The point is refused as a failed evaluation instead: the stage
-    counts it, the message says so, nothing is printed, and the exact
-    objective stays finite and below the start."""
+    the metrics ordinary), and L-BFGS, handed such a gradient, steps to NaN
+    points, which the loop failed on, printing a traceback for each (25
+    here). They are refused as failed evaluations instead: the stage counts
+    them, the message says so, nothing is printed, and the tuning ends where
+    it did (0.7265 m/s2, Solved_To_Acceptable_Level)."""
     car, mr = setting
-    roads = [ms.iso8608("C", 20.0, seed=k) for k in range(2)]
+    roads = [ms.iso8608("C", 20.0, seed=k) for k in range(3)]
     c = controller("hybrid", "sfm", c_hyb=5000.0, alpha=0.5, k=1.0)
     r = tune(car, mr, c, roads, "comfort", duration=3.0)
-    refused = sum(s.get("rejected", 0) for s in r.stages)
-    assert refused > 0 and r.stages[-1]["rejected"] > 0, r.stages
-    assert "refused" in r.message and f"{tuning.MAX_GRADIENT:g}" in r.message
-    assert np.isfinite(r.objective["tuned_exact"]) and r.objective["tuned_exact"] < r.objective["initial"]
+    assert r.stages[-1]["rejected"] > 0, r.stages
+    assert "refused as not finite" in r.message
+    assert r.success and np.isfinite(r.objective["tuned_exact"])
+    assert r.objective["tuned_exact"] < r.objective["initial"]
     err = capfd.readouterr().err
     assert "Traceback" not in err and "NaN detected" not in err, err[:2000]

@@ -717,14 +717,6 @@ class _Jacobian(ca.Callback):
         return [ca.DM(J)]
 
 
-#: Largest gradient of the scaled problem (the objective over its start,
-#: each constraint over its limit, by parameters over their ranges) taken as
-#: a derivative: a ride metric that changes by 1e6 times itself across a
-#: parameter's range has no useful slope. Measured on the default problems
-#: the gradients are 1e-3 to 1e1.
-MAX_GRADIENT = 1e6
-
-
 class _Problem:
     """The scaled problem at one smoothing width: ``y`` the parameters over
     their ranges, ``f`` the objective over its starting value, ``g`` each
@@ -735,7 +727,7 @@ class _Problem:
         self.objective, self.constraints, self.f_scale = objective, constraints, f_scale
         self.width = None
         self.runs = 0
-        #: points refused: not finite, or a gradient not finite or above MAX_GRADIENT
+        #: points refused: not finite, or with a value or gradient not finite
         self.rejected = 0
         self.gradient_points: set = set()
         self._last = None
@@ -770,8 +762,13 @@ class _Problem:
             _STOP()  # a signal in a worker process ends its tuning here, not at its end
         n, m = y.size, len(self.constraints)
         if not np.all(np.isfinite(y)):
-            # Ipopt's trial point after a step from a bad gradient: refused (a NaN value makes it cut
-            # the step back), not run (the loop would fail on it and print the failure)
+            # Where the smoothed loop is unstable in its derivatives (hybrid+SFM at a 10 N width with
+            # k near 0: sensitivities of 1e63-1e130 after 3 s, the metrics themselves ordinary),
+            # L-BFGS steps to a NaN point. Refused (a NaN value makes Ipopt cut the step back), not
+            # run: the loop failed on it and CasADi printed each failure's traceback. Large finite
+            # gradients are kept: refused too, they ended LQR+SFM's weight tuning at its first 10 N
+            # iterate (gradients of 1e21 there) with Invalid_Number_Detected, where Ipopt's line
+            # search, on the values, went on to meet its travel limit
             self.rejected += 1
             return np.full(1 + m, np.nan), np.full((1 + m, n), np.nan)
         mean, _ = self.evaluate(self.theta(y))
@@ -784,12 +781,8 @@ class _Problem:
             vals.append(mean[metric][0] / limit - 1.0)
             rows.append(mean[metric][1] @ J / limit)
         out = (np.array(vals), np.vstack(rows))
-        if not np.all(np.isfinite(out[0])) or not np.all(np.abs(out[1]) <= MAX_GRADIENT):
-            # Where the smoothed loop is unstable in its derivatives (hybrid+SFM at a 10 N width with
-            # k near 0: sensitivities of 1e63-1e130 after 3 s, the metrics themselves ordinary), the
-            # gradient says nothing and, handed to L-BFGS, made its next point NaN: the point is
-            # refused as a failed evaluation, so Ipopt cuts its step back
-            self.rejected += 1
+        if not (np.all(np.isfinite(out[0])) and np.all(np.isfinite(out[1]))):
+            self.rejected += 1  # a failed evaluation for Ipopt, as a point that is not finite
             out = (np.full(1 + m, np.nan), np.full((1 + m, n), np.nan))
         self._last = (key, out)
         if self.meets(vals[1:], self.feasible) and (self.best is None or vals[0] < self.best[0]):
@@ -1370,9 +1363,8 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
                    f"start (controller.with_values), wider or narrower parameter ranges, looser constraints, "
                    f"or longer runs (duration) for a smoother objective")
     if problem.rejected:
-        message += (f"; {problem.rejected} trial point{'s' if problem.rejected > 1 else ''} refused, whose "
-                    f"gradient was not finite or above {MAX_GRADIENT:g} (the smoothed loop unstable in its "
-                    f"derivatives there; Ipopt stepped back)")
+        message += (f"; {problem.rejected} trial point{'s' if problem.rejected > 1 else ''} refused as not finite "
+                    f"(after a step from a gradient the smoothed loop blew up; Ipopt stepped back)")
     label = " + ".join(f"{w:g}*{k}" if w != 1 else k for k, w in weights.items())
     per_road = [{"road": r.describe(), "seed": _seed_of(r),
                  "initial": dict(a), "tuned_exact": dict(b)} for r, a, b in zip(roads, initial_exact, tuned_exact)]
