@@ -121,6 +121,9 @@ def test_constraint_is_met_on_the_exact_law(setting):
     ({"duration": -1.0}, "duration"),
     ({"roads": []}, "non-empty list of Roads"),
     ({"roads": [ms.bump()]}, "without breakpoints"),
+    ({"ipopt_options": {"max_itr": 5}}, "Ipopt refuses"),
+    ({"ipopt_options": {"max_iter": True}}, "number or a string"),
+    ({"ipopt_options": ["max_iter", 5]}, "dict"),
 ])
 def test_bad_input_is_refused_before_any_run(setting, monkeypatch, kwargs, words):
     car, mr = setting
@@ -238,3 +241,15 @@ def test_a_nan_trial_point_is_refused_quietly(setting, capfd):
     assert r.objective["tuned_exact"] < r.objective["initial"]
     err = capfd.readouterr().err
     assert "Traceback" not in err and "NaN detected" not in err, err[:2000]
+
+
+def test_ipopt_options_reach_the_tuning(setting):
+    """An Ipopt option given to tune is applied: a 2-iteration limit over
+    the argument's 50 ends the one-parameter tuning at that limit."""
+    car, mr = setting
+    c = controller("skyhook", "ideal", c_sky=8000.0)
+    roads = [ms.iso8608("C", 20.0, seed=0)]
+    r = tune(car, mr, c, roads, "comfort", duration=1.0, ipopt_options={"max_iter": 2})
+    assert r.status == "Maximum_Iterations_Exceeded" and not r.success, (r.status, r.iterations)
+    assert r.iterations == 2
+    assert tune(car, mr, c, roads, "comfort", duration=1.0).iterations > 2

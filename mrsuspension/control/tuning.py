@@ -62,6 +62,7 @@ from ..cache import BoundedCache
 from ..checks import BadInput, BadType, bounded_integer, positive_number
 from ..dampers import Damper, damper as make_damper
 from ..fileio import json_ready
+from ..ipopt import check_ipopt_options
 from ..model.parameters import Parameter
 from ..model.vehicle import QuarterCar, QuarterCarModel, static_tyre_load
 from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled
@@ -1128,7 +1129,8 @@ def check_tuning(car, damper, controller, roads, objective, constraints, paramet
 def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, roads, objective="comfort",
          constraints=None, parameters=None, *, duration: float = 3.0, period: float = DEFAULT_PERIOD,
          substeps: int = DEFAULT_SUBSTEPS, smoothing: Sequence[float] | None = None, max_iter: int = 50,
-         tol: float = 1e-5, parallel_damping: bool | None = None, equal: Sequence[str] = ()) -> TuneResult:
+         tol: float = 1e-5, parallel_damping: bool | None = None, equal: Sequence[str] = (),
+         ipopt_options: dict | None = None) -> TuneResult:
     """Tune a controller's parameters by exact gradients through the closed loop.
 
     Parameters
@@ -1188,6 +1190,15 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         (:mod:`~mrsuspension.control.pareto`), where a limit below the
         unconstrained optimum's value binds, and an inequality lets the
         solve stop short of it where the objective is flat.
+    ipopt_options : dict, optional
+        Further Ipopt options, ``{name: value}`` as Ipopt's documentation
+        names them (``{"max_cpu_time": 60.0}``), applied over the tuning's
+        own (the L-BFGS Hessian approximation, its acceptable-level stop,
+        and ``max_iter`` and ``tol``, which the arguments above set); the
+        homotopy's per-stage settings (a stage before the last stops at a
+        looser objective change; later stages start warm) are applied over
+        them. Checked by Ipopt on a one-variable problem before any run,
+        as :func:`~mrsuspension.identify.fitting.fit` checks its own.
 
     Returns
     -------
@@ -1218,6 +1229,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     (controller, damper, roads, weights, cons, names, lo, hi, n, period, duration, max_iter, tol, switching,
      widths) = check_tuning(car, damper, controller, roads, objective, constraints, parameters, duration, period,
                         max_iter, tol, smoothing)
+    extra_ipopt = check_ipopt_options(ipopt_options)
 
     all_names = [p.name for p in controller.parameters]
     pz = _Parameters(controller, car, names, lo, hi)
@@ -1280,7 +1292,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
             "ipopt.acceptable_tol": 1e20, "ipopt.acceptable_dual_inf_tol": 1e20, "ipopt.acceptable_iter": 3,
             "ipopt.acceptable_obj_change_tol": tol, "ipopt.acceptable_constr_viol_tol": tol,
             "ipopt.acceptable_compl_inf_tol": tol, "ipopt.accept_after_max_steps": LINE_SEARCH_TRIALS,
-            "error_on_fail": False}
+            "error_on_fail": False} | {f"ipopt.{k}": v for k, v in extra_ipopt.items()}
     stages = []
     iterations = 0
     status, success, f_last = "not run", False, math.nan

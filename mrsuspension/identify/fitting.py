@@ -65,7 +65,8 @@ from .data import DatasetError, as_datasets, check as check_dataset
 from ..parallel import check_parallel, run_tasks
 from ..model.parameters import ParameterError
 from .problem import LINEAR_SHARE, LeastSquares, StrokeSimulation, dp_dtheta, run_all, substeps_for, to_theta
-from .solver import CONVERGED, FLAT_DIRECTION, SETTLED_STATUS, free_directions, held_by_bounds, ipopt_solver, check_ipopt_options, range_basis
+from ..ipopt import check_ipopt_options
+from .solver import CONVERGED, FLAT_DIRECTION, SETTLED_STATUS, free_directions, held_by_bounds, ipopt_solver, range_basis
 from .result import FitResult, Prediction, command_unit, nrmse, steady_and_ramps
 from .solver import FitError
 
