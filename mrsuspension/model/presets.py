@@ -237,8 +237,9 @@ def _entry(entry: dict, spec: ParameterSpec, where: str) -> Parameter:
     return Parameter(spec.name, value, spec.unit, lo, hi, fixed, description)
 
 
-def _parameters(data: dict, path: Path, specs) -> dict:
-    """``{name: float or Parameter}`` of the table [parameters], each checked.
+def _parameters(data: dict, path: Path, specs) -> Parameters:
+    """The table [parameters], each entry checked once against its spec, as
+    :class:`Parameters` in the model's order (what the model is built with).
 
     Every parameter of the model must be there, those with a default in the
     library included: a preset is a record of a damper or car, and one left
@@ -257,14 +258,19 @@ def _parameters(data: dict, path: Path, specs) -> dict:
             raise PresetError(f"{path}: unknown parameter {key!r}; this model takes: "
                               f"{', '.join(by_name)}")
         where = f"{path}: parameters.{key}"
-        out[key] = _entry(entry, spec, where) if isinstance(entry, dict) else _physical(entry, spec, where)
+        if isinstance(entry, dict):
+            out[key] = _entry(entry, spec, where)
+        else:
+            # as Parameters.from_specs makes a bare value: the spec's bounds and description
+            out[key] = Parameter(spec.name, _physical(entry, spec, where), spec.unit, spec.min, spec.max,
+                                 description=spec.description)
     missing = [s for s in specs if s.name not in table]
     if missing:
         listed = "; ".join(f"{s.name!r} ({s.description}, in {s.unit or '1'})" for s in missing)
         raise PresetError(f"{path}: missing parameter{'s' if len(missing) > 1 else ''} {listed}: a preset gives "
                           f"every parameter of its model (write 0 where it is zero, e.g. "
                           f"{missing[0].name} = {{ value = 0.0, unit = \"{missing[0].unit}\" }})")
-    return out
+    return Parameters(out[s.name] for s in specs)
 
 
 def _command(data: dict, path: Path, default: CommandSpec) -> CommandSpec:
@@ -283,18 +289,45 @@ def _command(data: dict, path: Path, default: CommandSpec) -> CommandSpec:
         raise PresetError(f"{where}: {exc}") from None
 
 
-# -- building models -------------------------------------------------------------
+# -- the document read once, and the model built from it --------------------------
 
-def _vehicle(data: dict, path: Path) -> QuarterCar:
-    head = _header(data, path, "vehicle")
+@dataclass(frozen=True)
+class _Document:
+    """A preset file checked whole: its header, its parameters (each checked
+    against its spec) and the keywords of the model's constructor."""
+
+    preset: Preset
+    build: type  # QuarterCar or the damper's catalogue class
+    parameters: Parameters
+    options: dict
+
+    def model(self):
+        """The vehicle or the damper the file describes (built here only)."""
+        return self.build(self.parameters, **self.options)
+
+
+def _document(data: dict, path: Path, kind: str | None = None, overrides: dict | None = None) -> _Document:
+    """Check the whole of ``data`` (a preset of ``kind``, or of the kind it
+    says): every message names ``path`` and the key. ``overrides`` of a
+    damper (``smoothing``, ``command``) replace the file's values, which are
+    checked all the same."""
+    if kind is None:
+        kind = _string(data, "kind", path)
+        if kind not in _TOP_KEYS:
+            raise PresetError(f"{path}: kind must be 'vehicle' or 'damper', got {kind!r}")
+    head = _header(data, path, kind)
+    return (_vehicle(data, path, head) if kind == "vehicle"
+            else _damper(data, path, head, overrides or {}))
+
+
+def _vehicle(data: dict, path: Path, head: Preset) -> _Document:
     if head.model != "quarter-car":
         raise PresetError(f"{path}: vehicle model must be 'quarter-car', got {head.model!r}")
-    values = _parameters(data, path, VEHICLE_SPECS)
-    params = Parameters.from_specs(VEHICLE_SPECS, values, where=str(path))  # missing names
+    params = _parameters(data, path, VEHICLE_SPECS)
     tyre = _string(data, "tyre", path, required=False) or "linear"
     if tyre not in TYRES:
         raise PresetError(f"{path}: tyre must be one of {', '.join(repr(t) for t in TYRES)}, got {tyre!r}")
-    kwargs = {}
+    kwargs = {"name": head.name, "source": head.source, "tyre": tyre}
     if "tyre_smoothing" in data:
         kwargs["tyre_smoothing"] = as_number(data["tyre_smoothing"], f"{path}: tyre_smoothing", unit="N", finite=True)
     if "parallel_damping" in data:
@@ -303,11 +336,10 @@ def _vehicle(data: dict, path: Path) -> QuarterCar:
             raise PresetError(f"{path}: parallel_damping must be true (the controllable damper adds to c_b) or "
                               f"false (it replaces c_b), got {flag!r}")
         kwargs["parallel_damping"] = flag
-    return QuarterCar(params, name=head.name, source=head.source, tyre=tyre, **kwargs)
+    return _Document(head, QuarterCar, params, kwargs)
 
 
-def _damper(data: dict, path: Path, overrides: dict) -> Damper:
-    head = _header(data, path, "damper")
+def _damper(data: dict, path: Path, head: Preset, overrides: dict) -> _Document:
     if head.model not in CATALOGUE:
         raise PresetError(f"{path}: unknown damper model {head.model!r}; the catalogue has: "
                           f"{', '.join(CATALOGUE)}")
@@ -324,7 +356,7 @@ def _damper(data: dict, path: Path, overrides: dict) -> Damper:
     if overrides.get("smoothing") is not None:
         kwargs["smoothing"] = as_number(overrides["smoothing"], "smoothing", unit="m/s", finite=True)
     # units of the specs depend on the command (V or A); the damper checks smoothing > 0
-    return cls(_parameters(data, path, cls.specs_for(kwargs["command"])), **kwargs)
+    return _Document(head, cls, _parameters(data, path, cls.specs_for(kwargs["command"])), kwargs)
 
 
 def read_preset(path) -> Preset:
@@ -348,15 +380,9 @@ def read_preset(path) -> Preset:
     """
     path = Path(path)
     with _in_file(path):
-        data = _read(path)
-        kind = _string(data, "kind", path)
-        if kind == "vehicle":
-            _vehicle(data, path)
-        elif kind == "damper":
-            _damper(data, path, {})
-        else:
-            raise PresetError(f"{path}: kind must be 'vehicle' or 'damper', got {kind!r}")
-        return _header(data, path, kind)
+        doc = _document(_read(path), path)
+        doc.model()  # the relations a model checks between its values (a damper's validate)
+        return doc.preset
 
 
 def write_preset(path, data, *, header: str = "", overwrite: bool = False, out=None) -> Path:
@@ -396,15 +422,7 @@ def write_preset(path, data, *, header: str = "", overwrite: bool = False, out=N
     comments = "".join(f"# {line}".rstrip() + "\n" for line in header.splitlines())
     text = comments + tomli_w.dumps(data)
     with _in_file(target):  # the document as the loader will read it back
-        back = tomllib.loads(text)
-        kind = _string(back, "kind", target)
-        if kind == "vehicle":
-            _vehicle(back, target)
-        elif kind == "damper":
-            _damper(back, target, {})
-        else:
-            raise PresetError(f"{target}: kind must be 'vehicle' or 'damper', got {kind!r}")
-        _header(back, target, kind)
+        _document(tomllib.loads(text), target).model()
     if out is not None:
         return out.write_bytes(target, text.encode())
     with outputs(overwrite) as own:
@@ -482,7 +500,7 @@ def load_vehicle(name_or_path="thesis") -> QuarterCar:
     """
     path = _resolve(name_or_path, "vehicles")
     with _in_file(path):
-        return _vehicle(_read(path), path)
+        return _document(_read(path), path, "vehicle").model()
 
 
 def load_damper(name_or_path="spencer1997", **overrides) -> Damper:
@@ -522,7 +540,7 @@ def load_damper(name_or_path="spencer1997", **overrides) -> Damper:
         raise BadType(f"load_damper: unexpected keyword(s): {', '.join(sorted(unexpected))}")
     path = _resolve(name_or_path, "dampers")
     with _in_file(path):
-        return _damper(_read(path), path, overrides)
+        return _document(_read(path), path, "damper", overrides).model()
 
 
 def quarter_car(name_or_path=None, **values) -> QuarterCar:
