@@ -510,7 +510,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
     else:
         warn_commandless(damper, [controller.name], stacklevel=4)
     model = QuarterCarModel(car, damper, parallel_damping=parallel_damping)
-    model.check_parameters(dict(parameters) if parameters else None)
+    parameters = model.resolve_parameters(parameters)  # checked once; every reader below takes this value
     refuse_if_too_large(n, loop_values(model), delay)
     spec = damper.command
     lo, hi = command_range(spec)  # the loops read it from the model's damper too
@@ -537,7 +537,7 @@ def _closed_loop(car, damper, controller, road, duration, period, delay, noise, 
     solver_road = (sampled(road) if isinstance(road, SumOfSines) and len(road.amplitudes) > SAMPLE_ABOVE_WAVES
                    else road)
     eq = model.equilibrium(u0, t0, parameters, road_height=road.height_before(t0))
-    p_model = np.asarray(model.dae.parameter_vector(parameters), dtype=float)
+    p_model = parameters.vector
 
     needs = controller.needs
     draws = _NoiseSequence(np.random.default_rng(seed), len(needs)) if noise else None

@@ -176,14 +176,14 @@ def linearize(model: QuarterCarModel, command: float = 0.0, *, outputs=None,
     dae = model.dae
     command = finite_number("command", command, model.damper.command.unit or "the damper's command unit")
     names = _output_names(dae, outputs)
-    model.check_parameters(parameters)
+    parameters = model.resolve_parameters(parameters)  # checked once
     model.damper.command.warn_outside([command], f"damper {model.damper.name!r}")
 
     y, f = _signal_expressions(dae, names)
     jac = ca.Function("linearization", [dae.t, dae.x, dae.p, dae.u],
                       [ca.jacobian(f, dae.x), ca.jacobian(f, dae.u), ca.jacobian(y, dae.x), ca.jacobian(y, dae.u)])
     rest = model.equilibrium(command, parameters=parameters, road_height=0.0)
-    p = dae.parameter_vector(parameters)
+    p = parameters.vector
     A, B, C, D = (np.array(m, dtype=float) for m in jac(0.0, rest["x"], p, [command, 0.0, 0.0]))
     return control.ss(A, B, C, D, states=dae.state_names, inputs=dae.input_names, outputs=list(names),
                       name=f"linearized_{model.damper.model}")

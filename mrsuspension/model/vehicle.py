@@ -38,6 +38,7 @@ no second ``C_b`` is put in parallel unless asked for.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 
 import casadi as ca
@@ -48,7 +49,7 @@ from ..dampers.base import Damper
 from ..checks import BadType, is_number
 from .parameters import Parameter, ParameterError, Parameters, ParameterSpec, as_number
 
-__all__ = ["QuarterCar", "QuarterCarModel", "GRAVITY", "static_tyre_load", "TYRES", "SIGNALS", "ALGEBRAIC_SIGNALS",
+__all__ = ["QuarterCar", "QuarterCarModel", "RunParameters", "GRAVITY", "static_tyre_load", "TYRES", "SIGNALS", "ALGEBRAIC_SIGNALS",
            "OUTPUT_SIGNALS", "ROAD_SIGNALS"]
 
 GRAVITY = 9.80665  # m/s^2, standard gravity (static tyre load)
@@ -214,6 +215,45 @@ def check_car_and_damper(car, damper) -> None:
                       f"got {type(damper).__name__}")
 
 
+class RunParameters(Mapping):
+    """The parameter values of one run of a :class:`QuarterCarModel`, as
+    ``{name: value}`` [SI] in the DAE's order: the car's and the damper's,
+    with the run's overrides, checked once.
+
+    Made by :meth:`QuarterCarModel.resolve_parameters`; the equilibrium, the
+    jump at a road step, the kernels' parameter vector and the metrics of a
+    run read this one value instead of each reading the overrides again.
+
+    Attributes
+    ----------
+    overrides : dict
+        ``{name: float}``: the overrides as given, in SI.
+    """
+
+    def __init__(self, model: "QuarterCarModel", overrides: dict[str, float]):
+        self.model = model
+        self.overrides = dict(overrides)
+        self._values = {**model.dae.parameter_values, **self.overrides}
+
+    @property
+    def vector(self) -> np.ndarray:
+        """The values in DAE order (a fresh float array: a caller may keep it)."""
+        return np.array(list(self._values.values()), dtype=float)
+
+    def __getitem__(self, name: str) -> float:
+        return self._values[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._values)
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def __repr__(self) -> str:
+        body = ", ".join(f"{k}={v:g}" for k, v in self.overrides.items())
+        return f"RunParameters({body})"
+
+
 class QuarterCarModel:
     """A quarter car with a damper: one symbolic DAE.
 
@@ -308,17 +348,35 @@ class QuarterCarModel:
         self._closed = [(road, closed)] + self._closed[:1]
         return closed
 
-    def check_parameters(self, overrides: dict | None) -> None:
-        """Check parameter overrides by name and physical bounds.
+    def resolve_parameters(self, overrides: Mapping | RunParameters | None = None) -> RunParameters:
+        """The parameter values of a run with ``overrides``, checked once.
+
+        Parameters
+        ----------
+        overrides : dict, optional
+            ``{name: value}`` of car and damper parameters [SI]; a
+            :class:`RunParameters` of this model is returned as it is.
+
+        Returns
+        -------
+        RunParameters
+            Every parameter value, overrides included, and the vector in
+            DAE order: what the equilibrium, :meth:`jump`, the kernels and
+            the metrics of the run read.
 
         Raises
         ------
         ParameterError
-            An unknown name, a non-number or a non-physical value.
+            An unknown name, a non-number or a non-physical value (outside
+            the parameter's bounds, or against the damper's own relations).
         """
+        if isinstance(overrides, RunParameters):
+            if overrides.model is self:
+                return overrides
+            overrides = overrides.overrides  # another model's: checked on this one
         if not overrides:
-            return
-        if not isinstance(overrides, dict):
+            return RunParameters(self, {})
+        if not isinstance(overrides, Mapping):
             raise ParameterError(f"parameters must be a dict {{name: value in SI}}, got {type(overrides).__name__}")
         car_keys = {k: v for k, v in overrides.items() if k in self.car.parameters}
         dmp_keys = {k: v for k, v in overrides.items() if k in self.damper.parameters}
@@ -332,6 +390,19 @@ class QuarterCarModel:
         self.car.parameters.with_values(**car_keys)
         if dmp_keys:
             self.damper.with_values(**dmp_keys)  # bounds, and the damper's own relations (validate)
+        checked = {**car_keys, **dmp_keys}
+        return RunParameters(self, {k: checked[k] for k in overrides})
+
+    def check_parameters(self, overrides: Mapping | None) -> RunParameters:
+        """Check parameter overrides by name and physical bounds: what
+        :meth:`resolve_parameters` does, whose result it returns.
+
+        Raises
+        ------
+        ParameterError
+            An unknown name, a non-number or a non-physical value.
+        """
+        return self.resolve_parameters(overrides)
 
     # -- equilibrium -----------------------------------------------------------
     def _rest_solver(self):
@@ -366,7 +437,8 @@ class QuarterCarModel:
         self.__dict__["_rest"] = (solver, at_rest)
         return solver, at_rest
 
-    def equilibrium(self, command: float = 0.0, t0: float = 0.0, parameters: dict | None = None, *,
+    def equilibrium(self, command: float = 0.0, t0: float = 0.0,
+                    parameters: Mapping | RunParameters | None = None, *,
                     road_height: float | None = None) -> dict:
         """Static equilibrium: states and algebraic variables.
 
@@ -379,6 +451,18 @@ class QuarterCarModel:
         (Spencer's accumulator ``k1 (x - x0)``, a Bingham offset ``f0``)
         shifts them.
 
+        Parameters
+        ----------
+        command : float
+            The constant command (the damper's unit).
+        t0 : float
+            Start time [s] (the road's height just before it).
+        parameters : dict or RunParameters, optional
+            Overrides of car and damper parameters [SI], or the values a run
+            resolved once (:meth:`resolve_parameters`).
+        road_height : float, optional
+            Road height [m].
+
         Returns
         -------
         dict
@@ -388,6 +472,8 @@ class QuarterCarModel:
 
         Raises
         ------
+        ParameterError
+            Bad overrides (see :meth:`resolve_parameters`).
         RuntimeError
             If the Newton solve does not converge.
         """
@@ -395,7 +481,7 @@ class QuarterCarModel:
             road_height = 0.0 if self.road is None else self.road.height_before(t0)
         road_height = float(road_height)
         solver, at_rest = self._rest_solver()
-        p = self.dae.parameter_vector(parameters)
+        p = self.resolve_parameters(parameters).vector
         guess = np.r_[road_height, road_height, [self.damper.algebraic_guess()[n] for n in self.damper.algebraic_names]]
         sol = solver(guess, np.r_[p, command, road_height])
         if not solver.stats().get("success", False):
@@ -407,14 +493,15 @@ class QuarterCarModel:
                    "road_displacement": float(road_height), "road_velocity": 0.0}
         return {"x": x, "z": z, "states": dict(zip(self.dae.state_names, x.tolist())), "signals": signals}
 
-    def jump(self, x: np.ndarray, delta_road: float, parameters: dict | None = None) -> np.ndarray:
+    def jump(self, x: np.ndarray, delta_road: float, parameters: Mapping | RunParameters | None = None) -> np.ndarray:
         """State after a step ``delta_road`` [m] in the road height.
 
         An ideal step makes ``z_r'`` a Dirac impulse: the tyre damping
         ``C_w`` then gives the wheel an impulse ``C_w * delta_road``, so its
         velocity jumps by ``C_w delta_road / M_w``. Positions do not jump.
+        ``parameters``: the run's overrides or its :class:`RunParameters`.
         """
-        values = {**self.car.parameters.valuesdict(), **(parameters or {})}
+        values = self.resolve_parameters(parameters)
         x = np.array(x, dtype=float)
         x[3] += values["c_w"] * delta_road / values["m_w"]
         return x

@@ -974,7 +974,8 @@ class MetricsAccumulator:
         """The accumulator of a run of ``model`` (a QuarterCarModel) on
         ``road`` from ``equilibrium`` (``{"states", "signals"}``) at ``t0``
         [s]: the static tyre load of the masses simulated (``parameters``,
-        the run's overrides, over the car's), the road height before ``t0``
+        the run's overrides or its
+        :class:`~mrsuspension.model.vehicle.RunParameters`, over the car's), the road height before ``t0``
         (or ``z_r0`` [m]), and the car's lift-off load. What the simulation,
         the closed loop and :func:`metrics` set up alike."""
         from ..model.vehicle import static_tyre_load

@@ -33,7 +33,7 @@ from ..dampers.base import Damper
 from .stepper import SOLVERS, Kernel, SimulationError, check_solver_options, check_tolerances
 from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, check_road_step, sampled, segments, tabulation_error
 from ..roads import road as road_by_name
-from ..model.vehicle import QuarterCar, QuarterCarModel
+from ..model.vehicle import QuarterCar, QuarterCarModel, RunParameters
 
 __all__ = ["simulate", "SimulationResult", "SimulationError", "time_grid", "command_samples", "command_at",
            "estimate_memory", "signal_units", "output_steps"]
@@ -283,7 +283,7 @@ class _Run:
     atol: float
     max_steps: int
     solver: str
-    parameters: dict
+    parameters: RunParameters  # the overrides, checked once
     initial: dict
     road_step: object
     keep: bool
@@ -460,7 +460,7 @@ def _validate(model, road, *, duration, dt, t, command, rtol, atol, solver, max_
     if solver == "cvodes" and model.dae.explicit_algebraic() is None:
         raise ValueError(f"solver 'cvodes' needs a model without implicit algebraic variables; "
                          f"{model.damper.model} has {', '.join(model.damper.algebraic_names)}: use 'idas'")
-    model.check_parameters(parameters)
+    parameters = model.resolve_parameters(parameters)  # checked once; the run reads this value
     if initial is not None and not isinstance(initial, Mapping):
         raise ValueError(f"initial must be a dict {{state name: value}}, got {type(initial).__name__}")
     initial = dict(initial or {})
@@ -472,7 +472,7 @@ def _validate(model, road, *, duration, dt, t, command, rtol, atol, solver, max_
         initial[k] = finite_number(f"initial: state {k!r}", v, model.dae.units()[k] or "1")
     _check_road(road, road_step, grid)
     outside = model.damper.command.warn_outside(np.unique(cmd), f"damper {model.damper.name!r}")
-    return _Run(grid, cmd, rtol, atol, max_steps, solver, dict(parameters or {}), initial, road_step, bool(keep),
+    return _Run(grid, cmd, rtol, atol, max_steps, solver, parameters, initial, road_step, bool(keep),
                 on_chunk, outside, solver_options)
 
 
@@ -567,7 +567,7 @@ def _start(model: QuarterCarModel, road: Road, run: _Run) -> _Start:
     names = model.dae.state_names
     for k, v in run.initial.items():
         x[names.index(k)] = float(v)
-    p_model = np.asarray(model.dae.parameter_vector(run.parameters), dtype=float)
+    p_model = run.parameters.vector
     return _Start(x, eq["z"].copy(), eq, p_model, road.piece_before(t0))
 
 
