@@ -161,6 +161,13 @@ class DamperLaw:
     init: Callable = field(repr=False, default=lambda m, p, ctx: ca.SX(0, 1))
     plant: str | None = None
     description: str = ""
+    #: Parameters the layer declares once its damper's command range is
+    #: known (:meth:`Controller.on_damper`): ``v_max`` of SFM and HSF, at
+    #: the range's top and bounded by the range.
+    command_parameters: tuple[str, ...] = ()
+    #: Integer settings, name -> (value, what it is): fixed when the law is
+    #: built (SFM's number of levels ``n``), so no gradient can move them.
+    integers: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -222,6 +229,50 @@ class Controller:
                 p = replace(p, value=v)
             new.append(p)
         return replace(self, parameters=tuple(new))
+
+    def on_damper(self, command_min: float, command_max: float) -> "Controller":
+        """The controller with the parameters its damper layer declares from
+        the damper's command range (in the damper's unit).
+
+        SFM's and HSF's ``v_max`` (the largest command; the law uses the
+        range's top without it) becomes a parameter at ``command_max``,
+        bounded by ``[command_min, command_max]`` and fixed: the law's
+        numbers do not change, and a tuner moves it only when it is named.
+        A ``v_max`` given to the layer (``sfm(v_max=...)``) is kept as it
+        is, and so is everything for a range that is not finite and
+        non-empty (a damper without an identified range).
+        """
+        lo, hi = float(command_min), float(command_max)
+        have = {p.name for p in self.parameters}
+        add = [n for n in self.damper.command_parameters if n not in have]
+        if not add or not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            return self
+        declared = tuple(Parameter(n, hi, "command unit", min=lo, max=hi, fixed=True, description="largest command")
+                         for n in add)
+        ns = len(self.system.parameters)
+        damper = replace(self.damper, parameters=declared + tuple(self.damper.parameters))
+        # the layer's own parameters keep their values (with_values may have set them)
+        return replace(self, damper=damper, parameters=self.parameters[:ns] + declared + self.parameters[ns:])
+
+    def not_tunable(self, name: str) -> str | None:
+        """Why ``name`` is not a parameter a tuner can move, or ``None`` if
+        this says nothing about it (an unknown name is the caller's to refuse).
+
+        Examples
+        --------
+        >>> print(controller("skyhook", "sfm").not_tunable("n"))
+        n is SFM's number of levels N (here 6), an integer: gradients cannot tune it; tune it by running tune for each N (the layer built with n=N)
+        """
+        if name in self.damper.integers:
+            value, what = self.damper.integers[name]
+            big = name.upper()
+            return (f"{name} is {what} (here {value}), an integer: gradients cannot tune it; tune it by running "
+                    f"tune for each {big} (the layer built with {name}={big})")
+        if name in self.damper.command_parameters and name not in {p.name for p in self.parameters}:
+            return (f"{name} of {self.damper.name} is declared from the damper's command range when the controller "
+                    f"meets a damper: give it a value ({self.damper.name}(v_max=...)) or build the controller with "
+                    f"Controller.on_damper(command_min, command_max)")
+        return None
 
     def function(self, ctx: LawContext, extra: tuple[ca.SX, ...] = ()) -> tuple[ca.Function, ca.Function]:
         """The law as CasADi functions.
@@ -452,7 +503,10 @@ def hsf(v_max: float | None = None) -> DamperLaw:
 
     ``v = V_max H((F_d - F) F)``: full command while the damper's measured
     force ``F`` has the sign of ``F_d`` and is smaller, else the lowest
-    (``H(0) = 0``). ``v_max`` defaults to the damper's identified maximum.
+    (``H(0) = 0``). ``v_max`` defaults to the damper's identified maximum;
+    it is HSF's one continuous setting (the switch is at zero, with no
+    threshold), declared as a parameter bounded by the damper's command
+    range when the controller meets a damper (:meth:`Controller.on_damper`).
     """
     def law(f_d, m, s, p, ctx):
         f = m["damper_force"]
@@ -461,7 +515,7 @@ def hsf(v_max: float | None = None) -> DamperLaw:
             return ctx.command_min + (_top(p, ctx) - ctx.command_min) * on, ca.SX(0, 1)
         return ca.if_else((f_d - f) * f > 0, _top(p, ctx), ctx.command_min), ca.SX(0, 1)
     return DamperLaw("hsf", _v_max_param(v_max), ("damper_force",), 0, law,
-                     description="v = V_max H((F_d - F) F)")
+                     description="v = V_max H((F_d - F) F)", command_parameters=("v_max",))
 
 
 def sfm(v_max: float | None = None, k: float = 1.0, n: int = 6) -> DamperLaw:
@@ -479,11 +533,15 @@ def sfm(v_max: float | None = None, k: float = 1.0, n: int = 6) -> DamperLaw:
     Parameters
     ----------
     v_max : float, optional
-        Largest command (the damper's unit); default its identified maximum.
+        Largest command (the damper's unit); default its identified maximum,
+        declared as a parameter bounded by the damper's command range when
+        the controller meets a damper (:meth:`Controller.on_damper`; the
+        controllers by name do), so that a tuner can move it.
     k : float
         Step of the force ratio between levels (``K``, dimensionless).
     n : int
-        Number of levels ``N``.
+        Number of levels ``N``: an integer fixed when the law is built, not
+        a parameter (no gradient moves it; tune once for each ``N``).
 
     See Also
     --------
@@ -515,7 +573,8 @@ def sfm(v_max: float | None = None, k: float = 1.0, n: int = 6) -> DamperLaw:
         v = ca.if_else(ca.logic_and(at_top, f * rate <= 0), 0, v1)
         return v, f
     return DamperLaw("sfm", params, ("damper_force",), 1, law, init=lambda m, p, ctx: m["damper_force"],
-                     description=f"signum function method, N = {n}")
+                     description=f"signum function method, N = {n}", command_parameters=("v_max",),
+                     integers={"n": (n, "SFM's number of levels N")})
 
 
 def sfm_thesis() -> DamperLaw:

@@ -12,7 +12,7 @@ from ..checks import BadInput, BadType
 from ..dampers import Damper, damper as make_damper
 from ..model.vehicle import QuarterCar
 from .estimation import ESTIMATED_SUFFIX
-from .feedback import DEFAULT_PERIOD
+from .feedback import DEFAULT_PERIOD, command_range
 from .laws import constant, controller as compose_layers, Controller, DAMPER_LAWS, direct, lqr_law, no_force, SYSTEM_LAWS
 
 __all__ = ["controller", "controller_by_name", "controller_names", "controller_list", "with_estimated",
@@ -98,7 +98,17 @@ def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: floa
         law = mpc_control_law(mpc_control(car, period=period))
     else:
         law = SYSTEM_LAWS[system]()
-    return compose_layers(law, DAMPER_LAWS[layer]()), damper
+    return on_damper(compose_layers(law, DAMPER_LAWS[layer]()), damper), damper
+
+
+def on_damper(ctrl: Controller, damper) -> Controller:
+    """``ctrl`` with the parameters its damper layer declares from the
+    damper's command range (SFM's and HSF's ``v_max``, at the range's top:
+    the same law), for a damper that takes a command in an identified range."""
+    spec = getattr(damper, "command", None)
+    if spec is None or not getattr(spec, "identified", False):
+        return ctrl
+    return ctrl.on_damper(*command_range(spec))
 
 
 def controller_names() -> list[tuple[str, str]]:
