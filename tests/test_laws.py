@@ -162,3 +162,41 @@ def test_a_controller_by_its_comparison_name_is_the_two_layers():
     assert [(p.name, p.value) for p in one.parameters] == [(p.name, p.value) for p in two.parameters]
     with pytest.raises(BadInput, match="SYSTEM\\+DAMPER"):
         controller("skyhook")
+
+
+@pytest.mark.parametrize("layer", [sfm, hsf])
+def test_v_max_is_declared_from_the_dampers_range_and_gives_the_same_command(layer):
+    """On a damper, SFM's and HSF's v_max is a parameter at the range's
+    top, bounded by the range and fixed (tuned only when named); the law's
+    command is the one it gave without it, sample by sample."""
+    bare = controller(skyhook(1000.0 / 0.3), layer())
+    c = bare.on_damper(0.0, 2.25)
+    (v,) = [p for p in c.parameters if p.name == "v_max"]
+    assert (v.value, v.min, v.max, v.fixed) == (2.25, 0.0, 2.25, True)
+    assert [p.name for p in c.parameters if not p.fixed] == [p.name for p in bare.parameters]
+    commands = set()
+    for f, f_prev in ((100.0, 90.0), (300.0, 290.0), (-50.0, -40.0), (2000.0, 2100.0)):
+        m = {**MOTION, "damper_force": f}
+        s = [f_prev] if layer is sfm else []
+        (u, s1, f_d), (u0, s0, f_d0) = one_sample(c, m, s), one_sample(bare, m, s)
+        assert (u, f_d) == (u0, f_d0) and np.array_equal(s1, s0)
+        commands.add(u)
+    assert len(commands) > 1  # the samples reach different commands
+    half = c.with_values(v_max=1.125)
+    assert one_sample(half, {**MOTION, "damper_force": 100.0}, [90.0] if layer is sfm else [])[0] == 1.125
+    with pytest.raises(ParameterError, match="outside"):
+        c.with_values(v_max=3.0)  # beyond the damper's range
+    # a v_max given to the layer is kept; no finite range declares nothing
+    t = controller(skyhook(), sfm_thesis()).on_damper(0.0, 2.25)
+    assert t.parameter_values()["v_max"] == 12.0 and [p.max for p in t.parameters if p.name == "v_max"] == [math.inf]
+    assert bare.on_damper(0.0, math.inf) is bare
+
+
+def test_sfm_n_is_an_integer_and_says_so():
+    c = controller(skyhook(), sfm(n=4))
+    why = c.not_tunable("n")
+    assert "integer" in why and "gradients cannot tune it" in why and "for each N" in why and "here 4" in why
+    assert c.not_tunable("c_sky") is None and c.not_tunable("unknown") is None
+    assert "command range" in c.not_tunable("v_max")  # not declared until the controller meets a damper
+    assert c.on_damper(0.0, 2.25).not_tunable("v_max") is None
+    assert controller(skyhook(), hsf()).not_tunable("n") is None  # HSF is on-off: no levels to count

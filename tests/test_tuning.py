@@ -238,3 +238,54 @@ def test_a_nan_trial_point_is_refused_quietly(setting, capfd):
     assert r.objective["tuned_exact"] < r.objective["initial"]
     err = capfd.readouterr().err
     assert "Traceback" not in err and "NaN detected" not in err, err[:2000]
+
+
+def test_sfm_v_max_gradient_equals_central_differences(setting):
+    # SFM's command is V_max times its level's fraction: between switches the
+    # exact law is linear in v_max, so its AD derivative is the loop's slope
+    car, mr = setting
+    road = ms.iso8608("C", 20.0, seed=1)
+    from mrsuspension.control.registry import controller_by_name
+    c, _ = controller_by_name("skyhook+sfm", car, mr)
+    v = 1.8
+    c = c.with_values(v_max=v)
+    g = loop_gradient(car, mr, c, road, duration=1.0, parameters=["v_max"])
+    exact = closed_loop(car, mr, c, road, duration=1.0).metrics
+    for h in (1e-4 * v, 1e-5 * v):
+        up = closed_loop(car, mr, c.with_values(v_max=v + h), road, duration=1.0).metrics
+        down = closed_loop(car, mr, c.with_values(v_max=v - h), road, duration=1.0).metrics
+        for k in TUNABLE_METRICS:
+            assert g[k][0] == pytest.approx(exact[k], rel=1e-12)
+            ad, fd = g[k][1][0], (up[k] - down[k]) / (2 * h)
+            assert ad != 0.0
+            assert abs(fd - ad) <= 1e-5 * abs(ad), (k, h, fd, ad)
+
+
+def test_tuning_sfm_v_max_for_comfort_runs_end_to_end(tmp_path):
+    from mrsuspension.cli import main
+    out = tmp_path / "tune.json"
+    code = main(["tune", "--controller", "skyhook+sfm", "--parameter", "v_max", "--objective", "comfort",
+                 "--seeds", "1", "--duration", "1", "--json", str(out)])
+    d = json.loads(out.read_text())
+    assert code == 0 and d["success"], d["message"]
+    (name,) = d["parameters"]
+    p = d["parameters"]["v_max"]
+    assert name == "v_max"
+    assert (p["initial"], p["min"], p["max"]) == (2.25, 0.0, 2.25)  # the damper's identified range
+    assert 0.0 <= p["tuned"] <= 2.25 and p["tuned"] != p["initial"]
+    assert d["gradient_evaluations"] > 0
+    (road,) = d["per_road"]
+    # the exact run at the tuned point commands up to the tuned v_max, not the damper's top
+    assert road["tuned_exact"]["command_max"] == pytest.approx(p["tuned"], rel=1e-12)
+    assert road["initial"]["command_max"] == 2.25
+    assert d["objective"]["tuned_exact"] == pytest.approx(road["tuned_exact"]["body_acceleration_wk_rms"],
+                                                          rel=1e-12)
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="tuning._parameter_names words the refusal of an unknown name itself; it "
+                                                             "must ask Controller.not_tunable first")
+def test_sfm_n_is_refused_as_an_integer(setting, monkeypatch):
+    car, mr = setting
+    monkeypatch.setattr(tuning, "_Case", lambda *a, **k: pytest.fail("ran"))
+    with pytest.raises(ValueError, match="an integer: gradients cannot tune it; tune it by running tune for each N"):
+        tune(car, mr, "skyhook+sfm", [ms.iso8608("C", 20.0, seed=0)], parameters=["n"])
