@@ -225,3 +225,28 @@ def test_command_line_refuses_bad_input_before_any_run(monkeypatch, tmp_path, ca
     err = capsys.readouterr().err
     assert err.startswith("mrsuspension tune: error:") and re.search(words, err), err
     assert os.listdir(tmp_path) == []
+
+
+def test_a_front_on_a_dask_cluster_gives_the_serial_points(setting):
+    """Three points of skyhook on the ideal device, one seed of 1 s, on a
+    LocalCluster of two single-threaded worker processes on loopback,
+    through the scheduler's address as a user gives it: the same points,
+    bit for bit, in the same order, as the serial front."""
+    distributed = pytest.importorskip("distributed")
+    car, mr = setting
+    roads = [ms.iso8608("C", 20.0, seed=0)]
+    kw = dict(points=3, duration=1.0)
+    serial = front(car, mr, "skyhook+ideal", roads, ("comfort", "road-holding"), **kw)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=":0") as cluster:
+        done = []
+        on_cluster = front(car, mr, "skyhook+ideal", roads, ("comfort", "road-holding"),
+                           scheduler=cluster.scheduler_address, progress=lambda k, n: done.append((k, n)), **kw)
+        ran = cluster.scheduler.task_prefixes.get("point")  # the points ran as the cluster's tasks (_point)
+        assert ran is not None and sum(ran.state_counts.values()) >= len(serial.points), ran
+    assert len(serial.points) == 3 and serial.conflict  # an interior point ran, not only the ends
+    timing = ("seconds",)
+    for a, b in zip(on_cluster.points, serial.points, strict=True):
+        assert {k: v for k, v in a.items() if k not in timing} == {k: v for k, v in b.items() if k not in timing}
+    assert on_cluster.references == serial.references
+    assert done and done[-1][0] == len(serial.points)
