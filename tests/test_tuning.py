@@ -282,8 +282,9 @@ def test_tuning_sfm_v_max_for_comfort_runs_end_to_end(tmp_path):
                                                           rel=1e-12)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="tuning._parameter_names words the refusal of an unknown name itself; it "
-                                                             "must ask Controller.not_tunable first")
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="tuning._parameter_names words the refusal of an unknown name itself; it must ask "
+                          "Controller.not_tunable first")
 def test_sfm_n_is_refused_as_an_integer(setting, monkeypatch):
     car, mr = setting
     monkeypatch.setattr(tuning, "_Case", lambda *a, **k: pytest.fail("ran"))

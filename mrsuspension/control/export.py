@@ -221,7 +221,8 @@ def build(name: str, car=None, damper=None, *, period: float = 1e-3,
                        f"controllable damper such as spencer1997")
     if parallel_damping is not None:
         car = dataclasses.replace(car, parallel_damping=bool(parallel_damping))
-    ctrl, _ = controller_by_name(name, car, damper, period=period)
+    # no v_max parameter: the exported command_max is SFM's and HSF's top already
+    ctrl, _ = controller_by_name(name, car, damper, period=period, command_parameters=False)
     lo, hi = float(spec.min), float(spec.max)
 
     # the rest values the loop's LQR regulates about: the measurements at the

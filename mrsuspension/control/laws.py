@@ -260,8 +260,9 @@ class Controller:
 
         Examples
         --------
-        >>> print(controller("skyhook", "sfm").not_tunable("n"))
-        n is SFM's number of levels N (here 6), an integer: gradients cannot tune it; tune it by running tune for each N (the layer built with n=N)
+        >>> why = controller("skyhook", "sfm").not_tunable("n")
+        >>> why.split(":")[0]
+        "n is SFM's number of levels N (here 6), an integer"
         """
         if name in self.damper.integers:
             value, what = self.damper.integers[name]

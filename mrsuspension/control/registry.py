@@ -31,7 +31,8 @@ NMPC_NAMES = {"nmpc": "model", "nmpc-predicted": "predicted", "nmpc-ekf": "ekf",
 
 def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: float = 0.0,
                        period: float = DEFAULT_PERIOD, *, check_only: bool = False, sensors=None,
-                       road_class: str = "C", speed: float = 20.0) -> tuple[Controller, Damper]:
+                       road_class: str = "C", speed: float = 20.0,
+                       command_parameters: bool = True) -> tuple[Controller, Damper]:
     """The controller and the damper a comparison name runs.
 
     Returns
@@ -47,7 +48,11 @@ def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: floa
     With ``check_only`` the name is checked and nothing is built (no LQR
     or MPC design): ``(None, None)``. ``sensors``, ``road_class`` and
     ``speed`` are the Kalman filter's design of a ``...+kalman`` name
-    (:func:`~mrsuspension.control.estimation.estimated`).
+    (:func:`~mrsuspension.control.estimation.estimated`). With
+    ``command_parameters`` (the default) SFM's and HSF's ``v_max`` is a
+    parameter, at the top of the damper's command range and bounded by it
+    (:meth:`~mrsuspension.control.laws.Controller.on_damper`): the same law,
+    and a tuner can move it; without, the law reads the range's top.
     """
     if not isinstance(name, str):
         raise BadType(f"a controller name must be a str, got {type(name).__name__}")
@@ -56,7 +61,8 @@ def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: floa
         if base.count("+") != 1 or base.endswith(ESTIMATED_SUFFIX):
             raise BadInput(f"unknown controller {name!r}: {ESTIMATED_SUFFIX} follows a SYSTEM+DAMPER name, for "
                            f"example skyhook+sfm{ESTIMATED_SUFFIX}")
-        ctrl, plant = controller_by_name(base, car, damper, command, period, check_only=check_only)
+        ctrl, plant = controller_by_name(base, car, damper, command, period, check_only=check_only,
+                                         command_parameters=command_parameters)
         if check_only:
             return None, None
         from .estimation import estimated
@@ -98,7 +104,8 @@ def controller_by_name(name: str, car: QuarterCar, damper: Damper, command: floa
         law = mpc_control_law(mpc_control(car, period=period))
     else:
         law = SYSTEM_LAWS[system]()
-    return on_damper(compose_layers(law, DAMPER_LAWS[layer]()), damper), damper
+    ctrl = compose_layers(law, DAMPER_LAWS[layer]())
+    return (on_damper(ctrl, damper) if command_parameters else ctrl), damper
 
 
 def on_damper(ctrl: Controller, damper) -> Controller:
