@@ -153,7 +153,10 @@ def test_measurements_are_what_the_law_reads(default_setting):
     m = ex.measurements(r)
     assert list(m) == list(r.controller.needs) == ["body_velocity", "damper_force"]
     assert all(np.array_equal(r.measurements[k], m[k]) for k in m)  # the result gives them by name too
-    law, init = ex._casadi_law(r.controller, 1e-3, "check")
+    # the law as exported, without the loop's v_max parameter (command_max is its top)
+    exported, _ = controller_by_name("skyhook+sfm", car, damper, command_parameters=False)
+    assert [q.name for q in r.controller.parameters] == ["c_sky", "v_max", "k"]
+    law, init = ex._casadi_law(exported, 1e-3, "check")
     p = [5000.0, 1.0, damper.command.min, damper.command.max]
     rows = np.column_stack([m[n] for n in m])
     s = np.asarray(init(rows[0], p)).ravel()
