@@ -473,6 +473,9 @@ def _parameter_names(controller, parameters) -> list[str]:
     names = list(parameters)
     lqr = _is_lqr(controller)
     for n in names:
+        why = controller.not_tunable(n) if n not in known else None
+        if why:
+            raise BadInput(f"parameters: {why}")
         if n not in known and not (lqr and n in LQR_WEIGHTS):
             extra = f" (and the LQR weights {', '.join(LQR_WEIGHTS)})" if lqr else ""
             raise BadInput(f"parameters: {n!r} is not a parameter of {controller.name}; it has "
@@ -1353,6 +1356,21 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     theta = problem.theta(y)
     tuned_exact = exact(theta)
     tuned_value = weighted(tuned_exact)
+
+    def meets_all(ms_):
+        for metric, limit, _ in limits:
+            v = float(np.mean([m[metric] for m in ms_]))
+            if (abs(v / limit - 1) > max(tol, 1e-6)) if metric in equal else (v > limit * (1 + 1e-6)):
+                return False
+        return True
+    # The homotopy tunes the smoothed law; on the exact law its answer can be worse than the start
+    # (measured: SFM's v_max from 2.25 to 1.24 V, Wk 0.7316 -> 0.7350, where a grid of the exact law is
+    # best at 2.25 V). The result is the exact law's, so the start is kept where it is better and
+    # meets every limit
+    worse = tuned_value if tuned_value > f0 and meets_all(initial_exact) else None
+    if worse is not None:
+        y, theta, tuned_exact, tuned_value = y0, problem.theta(y0), initial_exact, f0
+        f_last = f0
     ok = success or status == "Solved_To_Acceptable_Level"
     smoothed = problem.evaluate(theta)[0] if switching and limits else None
     simulated += problem.runs * duration * len(roads)
@@ -1374,6 +1392,9 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         message = (f"Ipopt ended with {status} after {iterations} iterations: try a larger max_iter, another "
                    f"start (controller.with_values), wider or narrower parameter ranges, looser constraints, "
                    f"or longer runs (duration) for a smoother objective")
+    if worse is not None:
+        message += (f"; the tuned point was worse on the exact law than the start ({worse:.6g} against "
+                    f"{f0:.6g}): the start is kept")
     if problem.rejected:
         message += (f"; {problem.rejected} trial point{'s' if problem.rejected > 1 else ''} refused as not finite "
                     f"(after a step from a gradient the smoothed loop blew up; Ipopt stepped back)")
