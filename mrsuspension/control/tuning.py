@@ -1357,12 +1357,14 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     tuned_exact = exact(theta)
     tuned_value = weighted(tuned_exact)
 
+    def met(metric, limit, value) -> bool:
+        # the exact law's value against its limit: at it (an equality) or below it
+        if metric in equal:
+            return abs(value / limit - 1) <= max(tol, 1e-6)
+        return value <= limit * (1 + 1e-6)
+
     def meets_all(ms_):
-        for metric, limit, _ in limits:
-            v = float(np.mean([m[metric] for m in ms_]))
-            if (abs(v / limit - 1) > max(tol, 1e-6)) if metric in equal else (v > limit * (1 + 1e-6)):
-                return False
-        return True
+        return all(met(metric, limit, float(np.mean([m[metric] for m in ms_]))) for metric, limit, _ in limits)
     # The homotopy tunes the smoothed law; on the exact law its answer can be worse than the start
     # (measured: SFM's v_max from 2.25 to 1.24 V, Wk 0.7316 -> 0.7350, where a grid of the exact law is
     # best at 2.25 V). The result is the exact law's, so the start is kept where it is better and
@@ -1381,8 +1383,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         cons_out.append({"metric": metric, "limit": limit, "limit_from": src, "initial": ini,
                          "tuned": float(smoothed[metric][0]) if smoothed is not None else ex, "tuned_exact": ex,
                          "equal": metric in equal,
-                         "satisfied": bool(abs(ex / limit - 1) <= max(tol, 1e-6) if metric in equal
-                                           else ex <= limit * (1 + 1e-6))})
+                         "satisfied": bool(met(metric, limit, ex))})
     if ok:
         message = (f"converged in {iterations} iterations ({len(stages)} stage{'s' if len(stages) > 1 else ''})")
         if any(not c["satisfied"] for c in cons_out):
