@@ -80,6 +80,7 @@ Run::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import platform
@@ -368,36 +369,47 @@ def _on_bound(f: np.ndarray, f_max: float) -> np.ndarray:
     return (np.abs(f) <= 1e-6 * f_max) | (np.abs(f) >= f_max * (1 - 1e-6))
 
 
+@contextlib.contextmanager
+def blocks_timed():
+    """The closed loop's compiled-block calls (``feedback.buffered_call``)
+    timed while the block runs: yields ``{"blocks": CPU seconds}``, summed
+    over every call made inside it."""
+    import mrsuspension.control.feedback as cl
+    real, spent = cl.buffered_call, {"blocks": 0.0}
+
+    def timed(F, args):
+        c0 = time.process_time()
+        try:
+            return real(F, args)
+        finally:
+            spent["blocks"] += time.process_time() - c0
+    cl.buffered_call = timed
+    try:
+        yield spent
+    finally:
+        cl.buffered_call = real
+
+
 def mpc_row(seconds: float, repeats: int, seeds: int) -> None:
     """``mpc+sfm`` on ``compare``'s default setting with the QP node in C
     (now) against daqp's node (before; what runs without a C compiler),
     interleaved in one process: CPU per simulated second of the run and of
     its compiled blocks, then their agreement over ``seeds`` seeds."""
-    import mrsuspension.control.feedback as cl
     import mrsuspension.control.mpc as mpc_module
     from mrsuspension.control.registry import controller_by_name
     car, damper = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
-    real_node, real_call = mpc_module._qp_node, cl.buffered_call
-    spent = {"blocks": 0.0}
-
-    def timed(F, args):
-        c0 = time.process_time()
-        try:
-            return real_call(F, args)
-        finally:
-            spent["blocks"] += time.process_time() - c0
+    real_node = mpc_module._qp_node
 
     def run(node, seed, T):
         mpc_module._qp_node = real_node if node == "C" else (lambda controller: None)
-        cl.buffered_call = timed
-        spent["blocks"] = 0.0
         try:
-            c, plant = controller_by_name("mpc+sfm", car, damper)
-            c0 = time.process_time()
-            r = closed_loop(car, plant, c, ms.iso8608("C", 20.0, seed=seed), duration=T)
-            return r, time.process_time() - c0, spent["blocks"]
+            with blocks_timed() as spent:
+                c, plant = controller_by_name("mpc+sfm", car, damper)
+                c0 = time.process_time()
+                r = closed_loop(car, plant, c, ms.iso8608("C", 20.0, seed=seed), duration=T)
+                return r, time.process_time() - c0, spent["blocks"]
         finally:
-            mpc_module._qp_node, cl.buffered_call = real_node, real_call
+            mpc_module._qp_node = real_node
     for node in ("daqp", "C"):
         run(node, 0, 1.0)  # graphs built, libraries compiled (once per machine) or loaded
     cpu = {"daqp": [], "C": []}
@@ -439,28 +451,14 @@ def rows(repeats: int, durations=(5.0, 20.0)) -> None:
     this process: the CPU time per simulated second of a run (the slope
     between two durations, so a run's set-up does not count), the part in the
     compiled blocks, and the periods handed to the adaptive kernel."""
-    import mrsuspension.control.feedback as cl
     from mrsuspension.control.registry import DEFAULT_CONTROLLERS, controller_by_name
     car, damper = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
-    real_call = cl.buffered_call
-    spent = {"blocks": 0.0}
-
-    def timed(F, args):
-        c0 = time.process_time()
-        try:
-            return real_call(F, args)
-        finally:
-            spent["blocks"] += time.process_time() - c0
-
     def run(name, T):
         c, plant = controller_by_name(name, car, damper)
-        cl.buffered_call, spent["blocks"] = timed, 0.0
-        try:
+        with blocks_timed() as spent:
             c0 = time.process_time()
             r = closed_loop(car, plant, c, ms.iso8608("C", 20.0, seed=1), duration=T)
             return time.process_time() - c0, spent["blocks"], r.stats.get("adaptive_periods", 0)
-        finally:
-            cl.buffered_call = real_call
     for name in DEFAULT_CONTROLLERS:
         run(name, 1.0)  # graphs built, libraries loaded
     d1, d2 = durations
