@@ -250,7 +250,7 @@ def _energy_dae(dae: DAE) -> DAE:
     the suspension's damping (the damper and the car's parallel ``C_b``:
     the figure that compares with the passive car's damper)."""
     g = dae.explicit_algebraic()
-    out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
+    out = dae.eliminate_algebraic(dae.output)
     names = dae.output_names
     force, rate = out[names.index("mr_force")], out[names.index("suspension_velocity")]
     total = g[dae.algebraic_names.index("damper_force")]
@@ -768,7 +768,7 @@ def _preview(road: Road, t_start: float, period: float, m: int, n: int, stages=N
 def _measurements(dae: DAE, controller: Controller, t, x, p, u) -> ca.Function:
     """The controller's measurements as a function of ``(t, x, p, u)``."""
     g = dae.explicit_algebraic()
-    out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
+    out = dae.eliminate_algebraic(dae.output)
     pick = []
     for name in controller.needs:
         if name == "tyre_deflection":
@@ -787,8 +787,7 @@ def _measurements(dae: DAE, controller: Controller, t, x, p, u) -> ca.Function:
 def _force_at(dae: DAE):
     """``c -> SX``: the damper's force at the present state with command ``c``
     (its command filter, if any, set to ``c``), for the inverse controller."""
-    g = dae.explicit_algebraic()
-    out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
+    out = dae.eliminate_algebraic(dae.output)
     force = out[dae.output_names.index("mr_force")]
     command = dae.u[dae.input_names.index("command")]
     filt = [k for k, v in enumerate(dae.state_names) if v == "u_filtered"]
@@ -929,7 +928,7 @@ class FixedLoop(Loop):
         self.substeps = substeps
         t, x, p, u = dae.t, dae.x, dae.p, dae.u
         g = dae.explicit_algebraic()
-        out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
+        out = dae.eliminate_algebraic(dae.output)
         # the road's two inputs last, as the outputs of a model closed on the road
         road_in = [dae.input_names.index("road_displacement"), dae.input_names.index("road_velocity")]
         self.signal_names = dae.algebraic_names + dae.output_names + ["road_displacement", "road_velocity"]

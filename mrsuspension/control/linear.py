@@ -98,12 +98,12 @@ def _signal_expressions(dae, names) -> tuple[ca.SX, ca.SX]:
     if g is None:
         raise BadInput("model: its algebraic variables are not explicit functions of the states, "
                          "so linearize cannot eliminate them")
-    out = ca.substitute(dae.output, dae.z, g)
+    out = dae.eliminate_algebraic(dae.output)
     exprs = {**{n: g[k] for k, n in enumerate(dae.algebraic_names)},
              **{n: out[k] for k, n in enumerate(dae.output_names)},
              **{n: dae.x[k] for k, n in enumerate(dae.state_names)},
              TYRE_DEFLECTION: dae.x[dae.state_names.index("z_w")] - dae.u[dae.input_names.index("road_displacement")]}
-    return ca.vertcat(*[exprs[n] for n in names]), ca.substitute(dae.ode, dae.z, g)
+    return ca.vertcat(*[exprs[n] for n in names]), dae.eliminate_algebraic(dae.ode)
 
 
 def linearize(model: QuarterCarModel, command: float = 0.0, *, outputs=None,

@@ -757,7 +757,7 @@ def _ekf(ctrl: NMPC, needs: tuple[str, ...]) -> ca.Function:
     nx, T = ctrl.nx, ctrl.period
     dae = ctrl.model.dae
     g = dae.explicit_algebraic()
-    out = ca.substitute(dae.output, dae.z, g) if dae.z.numel() else dae.output
+    out = dae.eliminate_algebraic(dae.output)
     x, u, zr = ca.SX.sym("x", nx), ca.SX.sym("u"), ca.SX.sym("z_r")
     inputs = {"command": u, "road_displacement": zr, "road_velocity": ca.SX(0)}
     uvec = ca.vertcat(*[inputs[n] for n in dae.input_names])
