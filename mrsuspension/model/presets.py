@@ -442,13 +442,7 @@ def as_damper(damper, argument: str = "damper") -> Damper:
     PresetError
         No such preset, or an invalid one.
     """
-    import os
-    if isinstance(damper, Damper):
-        return damper
-    if isinstance(damper, (str, os.PathLike)):
-        return load_damper(damper)
-    raise BadType(f"{argument} must be a Damper or a damper preset name (for example 'spencer1997'), "
-                  f"got {type(damper).__name__}")
+    return _as_model(damper, Damper, load_damper, argument, "damper", "spencer1997")
 
 
 def as_vehicle(car, argument: str = "car") -> QuarterCar:
@@ -463,13 +457,19 @@ def as_vehicle(car, argument: str = "car") -> QuarterCar:
     PresetError
         No such preset, or an invalid one.
     """
+    return _as_model(car, QuarterCar, load_vehicle, argument, "vehicle", "passenger-car")
+
+
+def _as_model(value, kind: type, load, argument: str, preset: str, example: str):
+    """``value`` if it is a ``kind``, else ``load(value)`` for a preset name
+    or path: the one reading behind :func:`as_damper` and :func:`as_vehicle`."""
     import os
-    if isinstance(car, QuarterCar):
-        return car
-    if isinstance(car, (str, os.PathLike)):
-        return load_vehicle(car)
-    raise BadType(f"{argument} must be a QuarterCar or a vehicle preset name (for example 'passenger-car'), "
-                  f"got {type(car).__name__}")
+    if isinstance(value, kind):
+        return value
+    if isinstance(value, (str, os.PathLike)):
+        return load(value)
+    raise BadType(f"{argument} must be a {kind.__name__} or a {preset} preset name (for example {example!r}), "
+                  f"got {type(value).__name__}")
 
 
 def load_vehicle(name_or_path="thesis") -> QuarterCar:
