@@ -817,17 +817,43 @@ def tabulate(road: Road, t0: float, t1: float, step: float | None = None) -> Tab
 
 
 def bump(height: float = 0.05, duration: float = 0.5, start: float = 0.0) -> Bump:
-    """Half-sine bump (thesis section 4.2). See :class:`Bump`."""
+    """Half-sine bump (thesis section 4.2): ``height`` [m] over ``duration``
+    [s] from ``start`` [s]. See :class:`Bump`.
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> road = ms.bump(height=0.05, duration=0.5)
+    >>> road.breakpoints
+    (0.0, 0.5)
+    >>> z, v = road(0.25)   # the crest: displacement [m] and its rate [m/s]
+    >>> round(float(z), 6), round(float(v), 6)
+    (0.05, 0.0)
+    """
     return Bump(height, duration, start)
 
 
 def step(height: float = 0.05, time: float = 0.5) -> Step:
-    """Road step (thesis section 4.2). See :class:`Step`."""
+    """Road step (thesis section 4.2): ``height`` [m] at ``time`` [s]. See :class:`Step`.
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> ms.step(height=0.05, time=0.5).breakpoints
+    (0.5,)
+    """
     return Step(height, time)
 
 
 def flat() -> Flat:
-    """Flat road."""
+    """Flat road: zero displacement and rate at every time.
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> ms.flat()(1.0)
+    (0.0, 0.0)
+    """
     return Flat()
 
 
@@ -852,6 +878,12 @@ def random_road(seed: int = 0, *, harmonics: int = 20, fundamental: float = 2 * 
         ``w0`` [rad/s].
     rms : float
         RMS road height [m].
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> ms.random_road(seed=3).info
+    'random (eq. 4.1), 20 harmonics of 0.5 Hz, RMS 10 mm, seed 3'
     """
     if not isinstance(harmonics, int) or harmonics < 1:
         raise ValueError(f"random road: harmonics must be a positive integer, got {harmonics!r}")
@@ -894,6 +926,19 @@ def iso8608(road_class: str = "C", speed: float = 20.0, seed: int = 0, *,
         Phase seed, a non-negative integer.
     n_min, n_max, dn : float
         Spatial frequency band and spacing [cycles/m].
+
+    Examples
+    --------
+    Class C at 20 m/s: its profile over one repeat (1000 m, 50 s) has the
+    class's RMS height over the band, 15.2 mm:
+
+    >>> import numpy as np
+    >>> import mrsuspension as ms
+    >>> from mrsuspension.roads import iso8608_rms
+    >>> road = ms.iso8608("C", 20.0, seed=1)
+    >>> z, v = road(np.linspace(0.0, 50.0, 200001))
+    >>> round(1e3 * float(np.std(z)), 1), round(1e3 * iso8608_rms("C"), 1)
+    (15.2, 15.2)
     """
     cls = str(road_class).upper()
     if cls not in ISO8608_CLASSES:
@@ -941,6 +986,12 @@ def road(name: str, *, speed: float = 20.0, seed: int = 0) -> Road:
     """A road by name: ``bump``, ``step``, ``random``, ``flat`` or ``iso-A`` .. ``iso-H``.
 
     ``speed`` [m/s] applies to ISO roads, ``seed`` to random ones.
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> ms.road("iso-C", speed=20.0, seed=1).info
+    'ISO 8608 class C at 20 m/s, 564 waves, seed 1'
     """
     key = str(name).strip()
     if key == "bump":

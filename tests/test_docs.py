@@ -24,7 +24,9 @@ def test_the_docstring_examples_run_as_written(name):
 
 #: The library's face (``ms.<name>``): each has an Example that runs.
 FACE = ["simulate", "loops", "closed_loop", "controller", "compare", "linearize", "lqr", "mpc", "fit", "predict",
-        "read", "sine_tests", "load_damper", "load_vehicle"]
+        "read", "sine_tests", "load_damper", "load_vehicle", "tune", "front", "nmpc", "held_out", "held_out_in_time",
+        "bump", "step", "flat", "random_road", "iso8608", "road", "catalogue", "damper", "list_presets", "synthetic",
+        "random_test", "quarter_car"]
 
 
 @pytest.mark.parametrize("name", FACE)

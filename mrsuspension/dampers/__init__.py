@@ -70,7 +70,14 @@ REFERENCE_DEVICES: dict[str, tuple[str, str]] = {
 
 
 def catalogue() -> list[str]:
-    """Names of every damper model, in catalogue order."""
+    """Names of every damper model, in catalogue order.
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> ms.catalogue()[:3]
+    ['passive', 'bingham', 'bingham-extended']
+    """
     return list(CATALOGUE)
 
 
@@ -101,5 +108,13 @@ def damper(model: str, parameters=None, **kwargs) -> Damper:
         SI values; see the model class for names and units.
     **kwargs
         ``command``, ``smoothing``, ``name``, ``source``: see :class:`Damper`.
+
+    Examples
+    --------
+    Bingham's model with SI values (the unnamed ones at the model's defaults):
+
+    >>> import mrsuspension as ms
+    >>> ms.damper("bingham", {"c0": 2000.0, "fc": 60.0}).parameters
+    Parameters(c0=2000 N s/m, fc=60 N, fc_b=0 N/1, f0=0 N)
     """
     return damper_class(model)(parameters, **kwargs)

@@ -95,6 +95,16 @@ def synthetic(damper, *, amplitude: float = 0.01, frequency: float = 1.0, comman
         whose command is a force (an ideal device, not a damper on a rig).
     SimulationError
         The solver failed.
+
+    Examples
+    --------
+    Three cycles of a 10 mm, 1 Hz stroke through Spencer's damper at 0 V,
+    sampled every millisecond:
+
+    >>> import mrsuspension as ms
+    >>> test = ms.synthetic("spencer1997", amplitude=0.01, frequency=1.0, command=0.0)
+    >>> test.n, round(float(test.t[-1]), 6)
+    (3001, 3.0)
     """
     from ..simulation.stepper import Kernel
     from ..simulation.hysteresis import check_peak_velocity, damper_dae, run_from_rest, sine_stroke
@@ -288,6 +298,15 @@ def random_test(damper, *, duration: float = 8.0, step: float = 1 / 3000, stroke
     Measured on the project's 2-core machine under a load of 3: the default
     test (8 s at 3 kHz, 24 000 intervals) takes 5.6 s for ``spencer1997``
     and 5.4 s for ``sine-tests-modified-bouc-wen-shear-thinning``.
+
+    Examples
+    --------
+    A 2 s test of Spencer's damper, its command within the damper's range:
+
+    >>> import mrsuspension as ms
+    >>> test = ms.random_test("spencer1997", duration=2.0, seed=0)
+    >>> test.n, float(test.command.min()) >= 0.0, float(test.command.max()) <= 2.25
+    (6001, True, True)
     """
     import casadi as ca
 

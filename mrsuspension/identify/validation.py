@@ -167,6 +167,18 @@ def held_out(candidates, groups: dict, *, skip=0.0, max_iter: int = 200, max_ste
     Returns
     -------
     Validation
+
+    Examples
+    --------
+    Bingham's model fitted to one shipped 10 mm test and to one 5 mm test,
+    each scored on the other (NRMSE in %, a fitted test's own in brackets):
+
+    >>> import mrsuspension as ms
+    >>> tests = {d.name: d for d in ms.sine_tests()}
+    >>> groups = {"10 mm": [tests["10mm1Hz0A"]], "5 mm": [tests["5mm3Hz0A"]]}
+    >>> v = ms.held_out({"Bingham": "bingham"}, groups)
+    >>> [(f["train"], f["success"], round(f["nrmse"][f["held_out"][0]])) for f in v.fits]
+    [('10 mm', True, 26), ('5 mm', True, 20)]
     """
     from .fitting import DEFAULT_MAX_STEP
     check_parallel(workers, scheduler)
@@ -267,6 +279,17 @@ def held_out_in_time(model: str, datasets, fraction: float = 0.7, **fit_argument
     prediction : Prediction
         The fitted damper on the whole tests, its NRMSE over each test's
         rest only (``prediction.nrmse``, :attr:`Prediction.median_nrmse`).
+
+    Examples
+    --------
+    Bingham's model fitted to the first 70 % of a shipped test, scored on
+    the last 30 % (NRMSE in %):
+
+    >>> import mrsuspension as ms
+    >>> test = [d for d in ms.sine_tests() if d.name == "10mm1Hz0A"]
+    >>> result, prediction = ms.held_out_in_time("bingham", test)
+    >>> result.success, round(prediction.nrmse["10mm1Hz0A"])
+    (True, 13)
     """
     from .data import as_datasets
     from .fitting import Prediction, fit, predict

@@ -105,7 +105,14 @@ class Preset:
 
 
 def list_presets() -> list[Preset]:
-    """Every shipped preset, vehicles first, sorted by name."""
+    """Every shipped preset, vehicles first, sorted by name.
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> [p.name for p in ms.list_presets() if p.kind == "vehicle"]
+    ['passenger-car', 'thesis']
+    """
     base = models_dir()
     out = []
     for sub in ("vehicles", "dampers"):
@@ -571,9 +578,10 @@ def quarter_car(name_or_path=None, **values) -> QuarterCar:
 
     Examples
     --------
-    >>> quarter_car().m_b
+    >>> import mrsuspension as ms
+    >>> ms.quarter_car().m_b
     380.0
-    >>> quarter_car(m_b=300.0, m_w=40.0, k_b=2e4, k_w=2e5, c_b=1e3, c_w=0.0).m_w
+    >>> ms.quarter_car(m_b=300.0, m_w=40.0, k_b=2e4, k_w=2e5, c_b=1e3, c_w=0.0).m_w
     40.0
     """
     if not values:
