@@ -253,8 +253,7 @@ def main() -> int:
           f"fixed {', '.join(FIXED)}")
 
     # the start exactly as fit() makes it
-    spec = mfit._command_spec(tests)
-    start = mfit._start(MODEL, "spencer1997", spec)
+    start = mfit.fit_start(MODEL, tests, "spencer1997")
     names = list(start.parameters)
     p0 = np.array([start.parameters[k].value for k in names], dtype=float)
     free = [i for i, k in enumerate(names) if k not in FIXED]

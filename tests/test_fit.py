@@ -11,7 +11,7 @@ import pytest
 import mrsuspension as ms
 from mrsuspension.identify.data import DatasetError, sine_tests
 from mrsuspension.identify.synthetic import synthetic
-from mrsuspension.identify.fitting import FitError, FitResult, _onto_bounds, fit, nrmse, predict
+from mrsuspension.identify.fitting import FitError, FitResult, default_start, fit, fit_start, nrmse, predict
 from mrsuspension.identify.solver import CONVERGED, held_by_bounds, step_in_stderr
 from mrsuspension.model.parameters import ParameterError
 
@@ -135,13 +135,13 @@ def test_the_starts_scaling_simulation_serves_the_first_iterate(spencer, tests_v
     assert np.array_equal(seen["r"], r) and np.array_equal(seen["J"], J)
 
 
-def test_a_parameter_its_bound_holds_is_put_on_it():
+def test_a_parameter_its_bound_holds_is_found():
     """Ipopt ends a parameter pressed on its bound a little inside it (k0 =
     1.4e-11 N/m was seen in a preset; f0 = 0.0013 N for a bound at 0 with a
     3 N standard error). Within a hundredth of its conditional standard error
-    ``s / |J_i|``, with the gradient pressing it on the bound, it is held and
-    put on the bound; farther, or pressed away, or with an infinite bound, it
-    stays."""
+    ``s / |J_i|``, with the gradient pressing it on the bound, it is held (and
+    the fit puts it on the bound: the next test); farther, or pressed away, or
+    with an infinite bound, it is not."""
     rng = np.random.default_rng(5)
     J = rng.normal(size=(400, 4))
     r = rng.normal(scale=0.1, size=400)
@@ -161,24 +161,33 @@ def test_a_parameter_its_bound_holds_is_put_on_it():
     lower, upper = held_by_bounds(theta, r, J, lbx, ubx)
     np.testing.assert_array_equal(lower | upper, [True, False, False, False])
     np.testing.assert_array_equal(lower[0], g[0] > 0)  # held by the bound it is pressed on
-    snapped = _onto_bounds(theta, lower, upper, lbx, ubx)
-    assert snapped[0] == (lbx[0] if g[0] > 0 else ubx[0])
-    np.testing.assert_array_equal(snapped[1:], theta[1:])
 
 
-def test_a_fit_ends_a_weakly_pressed_parameter_on_its_bound():
+@pytest.mark.parametrize("side", [1.0, -1.0], ids=["lower", "upper"])
+def test_a_fit_ends_a_weakly_pressed_parameter_on_its_bound(side):
     """Bingham's offset f0 bounded below by 0 where the data's offset is
-    negative (the reviewer's case: the fit had ended at f0 = 0.0013 N): the
-    fit ends with f0 = 0 exactly, reported as at its bound."""
+    negative (the reviewer's case: the fit had ended at f0 = 0.0013 N), and
+    the mirror case, bounded above by 0 where it is positive: the fit ends
+    with f0 = 0 exactly, reported as at its bound. Without being put on the
+    bound the fits end at f0 = 6.7e-5 N and -5.0e-5 N (measured by skipping
+    that step). The other parameters are left where the fit converged: a fit
+    from the result with f0 held at 0 stops before its first iteration
+    (measured: it moved them by 1e-13 standard errors; with them moved by a
+    relative 1e-5 while f0 was put on its bound, it took two iterations)."""
     from mrsuspension.dampers import CommandSpec, damper
-    true = {"c0": 1300.0, "fc": 100.0, "fc_b": 120.0, "f0": -0.5}
+    true = {"c0": 1300.0, "fc": 100.0, "fc_b": 120.0, "f0": -0.5 * side}
     d = damper("bingham", true, command=CommandSpec("voltage", 0.0, 2.0), name="true-bingham")
     tests = [synthetic(d, amplitude=0.01, frequency=1.5, command=c, cycles=2, noise=5.0, seed=21 + k)
              for k, c in enumerate((0.0, 2.0))]
-    r = fit("bingham", tests, start={**true, "f0": 1.0}, bounds={"f0": (0.0, 10.0)})
+    bounds = (0.0, 10.0) if side > 0 else (-10.0, 0.0)
+    r = fit("bingham", tests, start={**true, "f0": 1.0 * side}, bounds={"f0": bounds})
     assert r.success and r.values["f0"] == 0.0 and r.at_bound == ["f0"]
     line = next(ln for ln in r.report().splitlines() if ln.startswith("f0 "))
     assert "at bound" in line
+    again = fit("bingham", tests, start=r.damper, fix={"f0": 0.0})
+    assert again.success and again.iterations == 0 and again.free == ["c0", "fc", "fc_b"], again.status
+    for k in again.free:
+        assert abs(again.values[k] - r.values[k]) < 1e-9 * r.stderr[k], (k, again.values[k], r.values[k])
 
 
 def test_the_report_marks_a_parameter_on_its_bound(recovered):
@@ -462,7 +471,7 @@ def test_bad_arguments_are_refused_before_the_fit(spencer, tests_v):
         fit("bingham", tests_v, start=spencer)
     import mrsuspension.identify.fitting as fit_module
     with pytest.MonkeyPatch.context() as mp:  # a model with no starting preset at all
-        mp.setattr(fit_module, "_default_start", lambda model: None)
+        mp.setattr(fit_module, "default_start", lambda model: None)
         with pytest.raises(ValueError, match="start="):
             fit("dahl", tests_v)
     with pytest.raises(ParameterError, match="outside"):
@@ -774,13 +783,12 @@ def test_every_catalogue_model_converges_on_its_defaults_on_all_ten_shipped_test
     (modified-bouc-wen-saturating and -dahl the slowest), 3 min for the
     thirteen; as this test with -n 0, 2 min 31 s at load 1.9-3.0. The cost
     fell 1 % (dahl) to 99 % (bingham, from the thesis's values)."""
-    from mrsuspension.identify.fitting import _command_spec, _default_start, _start
     r = fit(model, all_ten)
     assert r.success and r.iterations < 200, (model, r.status, r.iterations)
     assert not r.flat_directions, r.flat_directions
     assert all(math.isfinite(v) for v in r.values.values()) and math.isfinite(r.nrmse_overall)
     assert all(math.isfinite(e) and e >= 0 for e in r.stderr.values())
-    start = predict(_start(model, _default_start(model), _command_spec(all_ten)), all_ten)
+    start = predict(fit_start(model, all_ten), all_ten)
     n = {d.name: len(d.t) for d in all_ten}
 
     def cost(scores):
@@ -804,8 +812,7 @@ def test_every_catalogue_model_converges_on_its_defaults_on_a_random_excitation_
     Measured: 2-16 iterations, 0.1-3 s a model, except modified-bouc-wen
     (about 140 iterations, 7 s); worst deviation 2.3 standard errors."""
     from mrsuspension.identify.synthetic import random_test
-    from mrsuspension.identify.fitting import _default_start
-    start = ms.load_damper(_default_start(model))
+    start = ms.load_damper(default_start(model))
     free = fit(model, random_test(start, duration=1.0, step=1e-3, seed=1), max_iter=1).free
     moved = {}
     for k in free:

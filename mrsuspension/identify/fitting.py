@@ -70,7 +70,8 @@ from .solver import CONVERGED, FLAT_DIRECTION, SETTLED_STATUS, free_directions, 
 from .result import FitResult, Prediction, command_unit, nrmse, steady_and_ramps
 from .solver import FitError
 
-__all__ = ["fit", "predict", "FitResult", "Prediction", "nrmse", "FitError", "DEFAULT_MAX_STEP", "STARTS"]
+__all__ = ["fit", "predict", "fit_start", "default_start", "FitResult", "Prediction", "nrmse", "FitError",
+           "DEFAULT_MAX_STEP", "STARTS"]
 
 #: Largest internal step [s] of the simulation along a measured stroke: the
 #: Bouc-Wen state crosses its range in ``2 z_max / (A |v|)``, about 0.6 ms at
@@ -98,9 +99,33 @@ def _command_spec(datasets) -> CommandSpec:
     return CommandSpec(kind, lo, hi)
 
 
-def _default_start(model: str) -> str | None:
-    """The preset a fit of ``model`` starts from by default: :data:`STARTS`,
-    else the shipped preset fitted to the measured sine tests."""
+def default_start(model: str) -> str | None:
+    """The preset a fit of ``model`` starts from when no ``start`` is given.
+
+    Parameters
+    ----------
+    model : str
+        A catalogue model (``'modified-bouc-wen'``, ``'bingham'``, ...).
+
+    Returns
+    -------
+    str or None
+        The model's preset in :data:`STARTS`, else the shipped preset
+        ``sine-tests-<model>`` fitted to the measured sine tests, else None
+        (a fit of that model needs ``start=``).
+
+    Raises
+    ------
+    ValueError
+        ``model`` is not in the catalogue.
+
+    Examples
+    --------
+    >>> from mrsuspension.identify.fitting import default_start
+    >>> default_start("modified-bouc-wen"), default_start("dahl")
+    ('spencer1997', 'sine-tests-dahl')
+    """
+    _check_model(model)
     if model in STARTS:
         return STARTS[model]
     from ..model.presets import models_dir
@@ -108,9 +133,55 @@ def _default_start(model: str) -> str | None:
     return fitted if (models_dir() / "dampers" / f"{fitted}.toml").is_file() else None
 
 
-def _start(model: str, initial, spec: CommandSpec) -> Damper:
-    """The damper the fit starts from: ``initial`` (a Damper, a preset name
-    or a dict of values) on the data's command."""
+def fit_start(model: str, datasets, start=None) -> Damper:
+    """The damper a fit of ``model`` on ``datasets`` starts from.
+
+    The same damper :func:`fit` starts from with the same ``start``, before
+    it applies its holds (a Bouc-Wen start's preload is then moved into
+    ``f0``, the same force): ``start`` on the data's command, whose kind is
+    the tests' command unit and whose range runs from their lowest to their
+    highest command. A start in another command unit has its
+    per-unit-command terms rescaled so the top of each range gives the same
+    force. :func:`predict` of it scores the start on the tests.
+
+    Parameters
+    ----------
+    model : str
+        A catalogue model (``'modified-bouc-wen'``, ``'bingham'``, ...).
+    datasets : Dataset or list of Dataset
+        The tests the fit would fit.
+    start : str, Damper or dict, optional
+        As :func:`fit`'s: a preset name, a Damper of the model, or
+        ``{name: value}`` [SI]. Default: :func:`default_start`.
+
+    Returns
+    -------
+    Damper
+
+    Raises
+    ------
+    ValueError
+        An unknown model, a Damper of another model, or no ``start`` for a
+        model without a default one.
+    TypeError
+        ``datasets`` not Datasets, or ``start`` of another type.
+
+    Examples
+    --------
+    Spencer's damper, identified in volts, as the start of a fit of the
+    shipped tests (in amperes, 0 to 1 A): its per-volt terms become per
+    ampere, scaled by 2.25 V / 1 A.
+
+    >>> import mrsuspension as ms
+    >>> from mrsuspension.identify.fitting import fit_start
+    >>> d = fit_start("modified-bouc-wen", ms.sine_tests())
+    >>> d.command.kind, d.command.max, d.parameters["c0b"].value   # A, N s/(m A)
+    ('current', 1.0, 787.5)
+    """
+    _check_model(model)
+    sets = as_datasets(datasets)
+    initial = default_start(model) if start is None else start
+    spec = _command_spec(sets)
     from ..model.presets import load_damper
     if isinstance(initial, str):
         initial = load_damper(initial)
@@ -172,9 +243,10 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
         Starting values: a preset name (``'spencer1997'``), a Damper of the
         model, or ``{name: value}`` [SI]. A preset in another command unit
         starts with its per-unit-command terms rescaled to the data's range.
-        Default: the model's preset in :data:`STARTS`, else the shipped
-        preset ``sine-tests-<model>`` fitted to the measured sine tests.
-        (The CLI's ``--start``.)
+        Default (:func:`default_start`): the model's preset in
+        :data:`STARTS`, else the shipped preset ``sine-tests-<model>``
+        fitted to the measured sine tests. :func:`fit_start` gives the
+        damper the fit starts from. (The CLI's ``--start``.)
     fix : dict or sequence, optional
         Parameters to hold besides those held by default (``{"A": 301.0}``
         [SI], or names, or ``None`` values, at their starting value). Held
@@ -267,8 +339,7 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
     extra_ipopt = check_ipopt_options(ipopt_options)
     if progress is not None and not callable(progress):
         raise BadType(f"progress must be a callable progress(iteration, cost, seconds), got {progress!r}")
-    spec = _command_spec(sets)
-    damper = _start(model, _default_start(model) if initial is None else initial, spec)
+    damper = fit_start(model, sets, initial)
     names = list(damper.parameters)
     for d in sets:
         check_dataset(d, min_samples=4 * len(names), damper=damper)
