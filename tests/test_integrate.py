@@ -231,8 +231,9 @@ def test_chunked_run_matches_an_independent_scipy_integration(car, spencer):
     assert res.stats["calls"] >= 3
     p, q = car.parameters.valuesdict(), spencer.parameters.valuesdict()
     eps = spencer.smoothing
-    from mrsuspension.dampers.boucwen import _z_eps
-    eps_z = _z_eps(q["A"], q["beta"], q["gamma"], q["n"])
+    # |z| smoothed as the damper smooths it (sqrt(z^2 + eps_z^2), eps_z 1e-6 of the z bound),
+    # written out: the reference does not take the library's helpers
+    eps_z = 1e-6 * (q["A"] / (q["beta"] + q["gamma"])) ** (1.0 / q["n"])
 
     def rhs(tt, y):
         zb, vb, zw, vw, z, yy, uf = y
