@@ -285,10 +285,10 @@ def test_ekf_tracks_the_plants_states(ctrl, car, spencer):
     """The NMPC's extended Kalman filter, fed what a car measures from a run of
     another controller, follows that run's states and road height."""
     from mrsuspension.control.laws import controller
-    from mrsuspension.control.nmpc import EKF_MEASUREMENTS, _ekf
+    from mrsuspension.control.nmpc import EKF_MEASUREMENTS, nmpc_ekf
     r = closed_loop(car, spencer, controller("skyhook", "sfm"), ms.iso8608("C", 20.0, seed=3), duration=1.0)
     needs = tuple(EKF_MEASUREMENTS)
-    ekf = _ekf(ctrl, needs)
+    ekf = nmpc_ekf(ctrl)  # these measurements, in this order
     source = {"body_velocity": "v_b", "wheel_velocity": "v_w", "body_acceleration": "body_acceleration",
               "suspension_deflection": "suspension_deflection", "damper_force": "mr_force"}
     X = np.array([r.states[n] for n in ctrl.state_names])
@@ -312,6 +312,17 @@ def test_ekf_tracks_the_plants_states(ctrl, car, spencer):
         for n in ("z_b", "v_b", "z_w"):
             assert rel[n] < (0.005 if not noisy else 0.05), (n, rel)
         assert rel["v_w"] < 0.05 and rel["z"] < 0.12 and rel["z_r"] < 0.3, rel
+
+
+def test_the_ekf_refuses_what_it_cannot_filter_before_building(ctrl):
+    from mrsuspension.control.nmpc import nmpc_ekf
+    with pytest.raises(TypeError, match="nmpc_ekf takes the NMPC"):
+        nmpc_ekf("nmpc")
+    with pytest.raises(TypeError, match="needs must be a sequence"):
+        nmpc_ekf(ctrl, "damper_force")
+    for bad in ([], ["tyre_deflection"], ["damper_force", "damper_force"]):
+        with pytest.raises(ValueError, match="needs must name each measurement once, from body_velocity"):
+            nmpc_ekf(ctrl, bad)
 
 
 def test_compare_runs_nmpc(car, spencer):

@@ -63,7 +63,7 @@ own one-step prediction with the applied command instead, and gives the same
 ride metrics to 0.02 % (five seeds of ISO C): the hysteresis is driven by
 the car's motion and forgets its start quickly. ``observer='ekf'``
 (``nmpc-ekf``) is what a car would run: an extended Kalman filter on the same
-model (:func:`_ekf`) estimates every state and the road height (a random
+model (:func:`nmpc_ekf`) estimates every state and the road height (a random
 walk) from the measured damper force and deflection, body acceleration and
 velocity and wheel velocity (:data:`EKF_MEASUREMENTS`); over the same five
 seeds it loses 0.3 % of Wk-weighted acceleration against the model's states
@@ -121,8 +121,8 @@ from .laws import Controller, DamperLaw, SystemLaw
 from .linear import DEFAULT_FORCE_WEIGHT, lqr
 from .mpc import SOLVER_OPTIONS, SOLVER_PREFERENCE, MPCError, available_solvers, discretize
 
-__all__ = ["NMPC", "nmpc", "NMPCController", "nmpc_controller", "DEFAULT_HORIZON", "MAX_HORIZON",
-           "OBSERVERS", "EKF_MEASUREMENTS"]
+__all__ = ["NMPC", "nmpc", "NMPCController", "nmpc_controller", "nmpc_ekf", "DEFAULT_HORIZON", "MAX_HORIZON",
+           "OBSERVERS", "EKF_MEASUREMENTS", "EKF_ROAD_VELOCITY"]
 
 #: Default horizon [intervals of the control period].
 DEFAULT_HORIZON = 20
@@ -745,15 +745,59 @@ def _unused_law(*args, **kwargs):  # pragma: no cover - the NMPC controller buil
     raise RuntimeError("the NMPC's layers are not called on their own")
 
 
-def _ekf(ctrl: NMPC, needs: tuple[str, ...]) -> ca.Function:
-    """One step of an extended Kalman filter on the NMPC's model:
-    ``(xi, P, u_prev, m) -> (xi_next, P_next)`` with ``xi = (x, z_r)``.
+def nmpc_ekf(ctrl: NMPC, needs=None) -> ca.Function:
+    """One step of the extended Kalman filter on an NMPC's model, the one
+    ``nmpc_controller(ctrl, observer='ekf')`` runs in the loop.
 
-    The prediction is the NMPC's own interval with the command held over the
+    ``(xi, P, u_prev, m) -> (xi_next, P_next)``: from the estimate after the
+    last sample and its covariance, the command held over the last period
+    and this sample's measurements, the estimate and covariance now. The
+    prediction is the NMPC's own interval with the command held over the
     last period (its exact derivative ``A``); the road height's column
     follows from the lift invariance (a car lifted with its road moves the
     same: ``dx_end/dz_r = l - A l``, ``l`` the lift of ``z_b`` and ``z_w``).
-    The update is the measurement model's exact Jacobian, in Joseph form."""
+    The update is the measurement model's exact Jacobian, in Joseph form.
+    The sensor noise it assumes is :data:`EKF_MEASUREMENTS`; the road height
+    is a random walk of :data:`EKF_ROAD_VELOCITY` times the period.
+
+    Parameters
+    ----------
+    ctrl : NMPC
+        From :func:`nmpc`: the filter runs on its model and period.
+    needs : sequence of str, optional
+        What ``m`` holds, in this order: names of :data:`EKF_MEASUREMENTS`
+        (body and wheel velocity [m/s], body acceleration [m/s2], suspension
+        deflection [m], damper force [N]). Default: all of them, in that
+        dict's order.
+
+    Returns
+    -------
+    casadi.Function
+        Of ``xi`` (``nx + 1``: the NMPC's states, :attr:`NMPC.state_names`
+        [SI], then the road height [m]), ``P`` (their ``(nx + 1) x (nx + 1)``
+        covariance [SI squared]), ``u_prev`` (the command applied over the
+        last period, in the damper's unit) and ``m``; compiled to machine
+        code where a compiler is available.
+
+    Raises
+    ------
+    TypeError
+        ``ctrl`` is not an NMPC.
+    ValueError
+        ``needs`` is empty, repeats a name or names one the filter assumes
+        no noise for.
+    """
+    if not isinstance(ctrl, NMPC):
+        raise BadType(f"nmpc_ekf takes the NMPC of nmpc(car, damper), got {type(ctrl).__name__}")
+    if needs is None:
+        needs = tuple(EKF_MEASUREMENTS)
+    elif isinstance(needs, str) or not all(isinstance(n, str) for n in needs):
+        raise BadType(f"needs must be a sequence of measurement names, got {needs!r}"[:200])
+    needs = tuple(needs)
+    unknown = [n for n in needs if n not in EKF_MEASUREMENTS]
+    if not needs or unknown or len(set(needs)) != len(needs):
+        raise BadInput(f"needs must name each measurement once, from {', '.join(EKF_MEASUREMENTS)}; got "
+                       f"{needs!r}"[:300])
     nx, T = ctrl.nx, ctrl.period
     dae = ctrl.model.dae
     g = dae.explicit_algebraic()
@@ -855,7 +899,7 @@ class NMPCController(Controller):
         mem = s[:n0]
         if self.observer == "ekf":
             # the filter's state after the last sample, the last command, then its covariance
-            ekf = _ekf(ctrl, needs)
+            ekf = nmpc_ekf(ctrl, needs)
             xi, u_prev = s[n0:n0 + nx + 1], s[n0 + nx + 1]
             P = ca.reshape(s[n0 + nx + 2:], nx + 1, nx + 1)
             xi, P = ekf(xi, P, u_prev, m)
