@@ -247,14 +247,20 @@ def test_negative_numbers_with_an_exponent_are_values(in_tmp, capsys):
 def test_a_solver_failure_names_only_the_commands_own_flags(monkeypatch, capsys):
     """The integrator's advice speaks the library's names (max_steps,
     rtol/atol): compare, which has none of them as flags, says they are
-    library arguments; simulate names its --rtol and --atol as flags."""
+    library arguments; simulate names its --rtol and --atol as flags. The
+    failure is the library's own, a run with too few steps allowed."""
+    import mrsuspension as ms
     import mrsuspension.control.comparison
     from mrsuspension.cli import main
     from mrsuspension.simulation import simulator as sim_module
-    from mrsuspension.simulation.stepper import _ADVICE as ADVICE, SimulationError
+    from mrsuspension.simulation.stepper import SimulationError
+    with pytest.raises(SimulationError) as caught:
+        ms.simulate("thesis", "spencer1997", "bump", duration=0.05, max_steps=1)
+    failure = caught.value
+    assert failure.status.endswith("TOO_MUCH_WORK") and "max_steps" in failure.advice and "rtol/atol" in failure.advice
 
     def fails(*args, **kwargs):
-        raise SimulationError("TOO_MUCH_WORK", 1.25, ADVICE["TOO_MUCH_WORK"])
+        raise failure
     monkeypatch.setattr(mrsuspension.control.comparison, "compare", fails)
     assert main(["compare", "--duration", "1"]) == 1
     err = capsys.readouterr().err
