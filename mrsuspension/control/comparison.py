@@ -67,6 +67,7 @@ import re
 import time
 import warnings
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -83,7 +84,7 @@ from ..model.vehicle import QuarterCar, check_car_and_damper
 from .registry import controller_by_name, controller_list, is_mr
 
 __all__ = ["compare", "Comparison", "Run", "Stat", "interval", "TABLE_METRICS", "PEAK_METRICS", "TRACE_SIGNALS",
-           "OBJECTIVES", "CONFIDENCE", "NO_CHANGE"]
+           "OBJECTIVES", "CONFIDENCE", "NO_CHANGE", "TABLE_NOTE", "RoadTable", "TableBlock", "TableRow"]
 
 #: Most seeds of one comparison: the interval over 10 000 seeds is already 70
 #: times narrower than over 2; more is a typing error, not a study.
@@ -402,13 +403,44 @@ class Comparison:
         after (``()``: none). Each cell is the mean over the
         seeds with its 95 % t-interval, and the paired change against
         passive with its interval; each column says its unit and which
-        direction is better. Then the verdict (:meth:`verdict`).
+        direction is better. Then the verdict (:meth:`verdict`), and
+        :data:`TABLE_NOTE`. It pads the cells of :meth:`table_cells` into
+        columns.
+        """
+        lines = []
+        for part in self.table_cells(metrics, more):
+            lines += part.header
+            for block in part.blocks:
+                lines += _padded(block)
+                lines.append("")
+            lines += part.verdict
+            lines.append("")
+        lines += TABLE_NOTE
+        return "\n".join(_wrap(line, width) for line in lines)
+
+    def table_cells(self, metrics=TABLE_METRICS, more=PEAK_METRICS) -> list[RoadTable]:
+        """What :meth:`table` shows, as text not yet laid out: per road its
+        header lines, its blocks of cells and its verdict lines.
+
+        :meth:`table` pads these cells into columns, and ``mrsuspension
+        compare`` on a terminal lays the same cells out with rich, so both
+        show the same numbers formatted once.
+
+        Parameters
+        ----------
+        metrics, more : sequence of str
+            As for :meth:`table`.
+
+        Returns
+        -------
+        list of RoadTable
+            One per road, in run order.
         """
         names = self.controllers()
-        lines = []
         unit = self.settings.get("command_unit", "")
+        out = []
         for road in self.roads():
-            lines += self._header(road)
+            blocks = []
             for group in (metrics, more):
                 group = [m for m in group if any(math.isfinite(r.metrics.get(m, math.nan)) for r in self.runs
                                                  if r.road == road)]  # none: a random road never settles
@@ -420,17 +452,9 @@ class Comparison:
                 if "command_min" in group and "command_max" in group:
                     group[group.index("command_min")] = _RANGE
                     group.remove("command_max")
-                for k in range(0, len(group), 3):
-                    lines += self._block(road, names, group[k:k + 3], unit)
-                    lines.append("")
-            lines += self._verdict_lines(road)
-            lines.append("")
-        lines.append("cells: mean over the seeds +- half-width of its 95 % t-interval; (change): the mean of "
-                     "(x - passive) / |passive|")
-        lines.append("on the same seed, with its paired 95 % interval; negative is a reduction. One seed: no "
-                     "interval. A metric no run")
-        lines.append("has (a random road never settles) is left out. Every metric of every run: --json.")
-        return "\n".join(_wrap(line, width) for line in lines)
+                blocks += [self._block(road, names, group[k:k + 3], unit) for k in range(0, len(group), 3)]
+            out.append(RoadTable(road, self._header(road), blocks, self._verdict_lines(road)))
+        return out
 
     def _header(self, road: str) -> list[str]:
         st = self.settings
@@ -457,17 +481,13 @@ class Comparison:
                        "the MR damper and the ideal devices replace the car's c_b; passive is the car with c_b alone")
         return out
 
-    def _block(self, road, names, group, unit) -> list[str]:
-        col = 32  # 24 + 3 x 32 = 120 characters
-        heads = [_head(m, unit) for m in group]
-        head1 = f"{'controller':24s}" + "".join(f"{h[0]:>{col}s}" for h in heads)
-        head2 = f"{'':24s}" + "".join(f"{h[1]:>{col}s}" for h in heads)
-        out = [head1, head2, "-" * len(head1)]
+    def _block(self, road, names, group, unit) -> TableBlock:
+        rows = []
         for name in names:
             runs = [r for r in self.runs if r.controller == name and r.road == road]
             bad = [r for r in runs if r.error is not None]
             if len(bad) == len(runs):
-                out.append(f"{name:24s} failed: {bad[0].error if bad else 'no run'}")
+                rows.append(TableRow(name, None, f"failed: {bad[0].error if bad else 'no run'}"))
                 continue
             cells = []
             for m in group:
@@ -477,10 +497,7 @@ class Comparison:
                     hi = max(r.metrics.get("command_max", math.nan) for r in good)
                     # the ideal devices' command is their force
                     u = "N" if name == "active-lqr" or name.endswith("+ideal") else (unit or "")
-                    if name == "passive":
-                        cells.append(f"{'-':>{col}s}")
-                    else:
-                        cells.append(f"{f'{lo:.4g} to {hi:.4g} {u}'.rstrip():>{col}s}")
+                    cells.append(("-",) if name == "passive" else (f"{lo:.4g} to {hi:.4g} {u}".rstrip(),))
                     continue
                 st = self.stat(name, road, m)
                 factor = _SPECS.get(m, ("", "", 1.0))[2]
@@ -488,9 +505,9 @@ class Comparison:
                 change = f"({_pm(st.change, st.change_half_width, signed=True)}%)" if math.isfinite(st.change) else ""
                 if len(value) > 15:  # a tiny mean and interval (0.00003+-0.00008): in powers of ten
                     value = f"{st.mean * factor:.2g}+-{st.half_width * factor:.1g}"
-                cells.append(f" {value:>15s} {change:>15s}")
-            out.append(f"{name:24s}" + "".join(cells) + (f" ({len(bad)} failed)" if bad else ""))
-        return out
+                cells.append((value, change))
+            rows.append(TableRow(name, cells, f"({len(bad)} failed)" if bad else ""))
+        return TableBlock([_head(m, unit) for m in group], rows)
 
     def _verdict_lines(self, road) -> list[str]:
         out = ["verdict (lowest mean is best; tyre load: dynamic tyre load rms / static load; 'tied': the paired "
@@ -511,6 +528,86 @@ class Comparison:
                 text += "; one seed: no interval, nothing is known to be within the noise"
             out.append(text)
         return out
+
+
+class TableRow(NamedTuple):
+    """One controller's row of a :class:`TableBlock`.
+
+    Attributes
+    ----------
+    name : str
+        The controller.
+    cells : list of tuple of str, or None
+        Per column: ``(value, change)`` (the mean +- half-width in the
+        column's unit, and the paired change against passive as
+        ``"(-12+-7%)"``, ``""`` where it means nothing), or ``(text,)`` for
+        the command range. None when every run failed.
+    note : str
+        ``"failed: REASON"`` when every run failed, ``"(K failed)"`` when
+        some did, else ``""``.
+    """
+
+    name: str
+    cells: list | None
+    note: str
+
+
+class TableBlock(NamedTuple):
+    """A block of the table: a few metric columns for every controller.
+
+    Attributes
+    ----------
+    heads : list of tuple of str
+        Per column: its name with the unit (``"travel rms [mm]"``) and which
+        way is better (``"lower is better"``).
+    rows : list of TableRow
+    """
+
+    heads: list
+    rows: list
+
+
+class RoadTable(NamedTuple):
+    """One road of :meth:`Comparison.table_cells`.
+
+    Attributes
+    ----------
+    road : str
+    header : list of str
+        The road, the run's settings and the damping layout, a line each.
+    blocks : list of TableBlock
+        At most three metric columns each.
+    verdict : list of str
+        :meth:`Comparison.verdict` as lines.
+    """
+
+    road: str
+    header: list
+    blocks: list
+    verdict: list
+
+
+#: What the table's cells mean: the lines after the last road.
+TABLE_NOTE = ("cells: mean over the seeds +- half-width of its 95 % t-interval; (change): the mean of "
+              "(x - passive) / |passive|",
+              "on the same seed, with its paired 95 % interval; negative is a reduction. One seed: no "
+              "interval. A metric no run",
+              "has (a random road never settles) is left out. Every metric of every run: --json.")
+
+
+def _padded(block: TableBlock) -> list[str]:
+    """``block`` as padded text columns: 24 + 3 x 32 = 120 characters."""
+    col = 32
+    head1 = f"{'controller':24s}" + "".join(f"{h[0]:>{col}s}" for h in block.heads)
+    head2 = f"{'':24s}" + "".join(f"{h[1]:>{col}s}" for h in block.heads)
+    out = [head1, head2, "-" * len(head1)]
+    for row in block.rows:
+        if row.cells is None:
+            out.append(f"{row.name:24s} {row.note}")
+            continue
+        cells = "".join(f"{c[0]:>{col}s}" if len(c) == 1 else f" {c[0]:>15s} {c[1]:>15s}" for c in row.cells)
+        out.append(f"{row.name:24s}" + cells + (f" {row.note}" if row.note else ""))
+    return out
 
 
 #: The pseudo-metric of the table's command column: command_min to command_max.
