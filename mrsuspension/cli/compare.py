@@ -10,6 +10,7 @@ from .. import interrupt
 from ..checks import BadInput
 from .errors import as_flags
 from .flags import count, counter, finite, positive
+from .tables import print_comparison, print_rows
 
 def add_parser(sub) -> None:
     """Add ``mrsuspension compare`` to the command line's subparsers."""
@@ -92,7 +93,7 @@ def run(args) -> int:
     print(f"vehicle {car.name}, damper {damper.name} ({damper.model}, command {damper.command.min:g}-"
           f"{damper.command.max:g} {damper.command.unit})" if damper.command.identified else
           f"vehicle {car.name}, damper {damper.name} ({damper.model})")
-    print(result.table())
+    print_comparison(result)  # rich tables on a terminal, the padded text elsewhere
     failed = [r for r in result.runs if r.error is not None]
     for r in failed:
         print(f"failed: {r.controller} on {r.road} seed {r.seed}: {r.error}", file=sys.stderr)
@@ -120,6 +121,7 @@ def run_controllers(args) -> int:
     from ..control.registry import DEFAULT_CONTROLLERS, controller_names
 
     print("controller names for mrsuspension compare --controllers (* in the default set)")
-    for name, what in controller_names():
-        print(f"  {'*' if name in DEFAULT_CONTROLLERS else ' '} {name:32s} {what}")
+    rows = [("*" if name in DEFAULT_CONTROLLERS else " ", name, what) for name, what in controller_names()]
+    # the descriptions wrap on a terminal; padded, the longest line is 172 characters
+    print_rows(rows, "\n".join(f"  {mark} {name:32s} {what}" for mark, name, what in rows))
     return 0
