@@ -86,12 +86,15 @@ def print_comparison(result, console=None, stream=None) -> None:
 
 def _hanging(line: str, width: int, indent: str = "    "):
     """``line`` wrapped at ``width`` with its continuations indented, as the
-    padded text wraps its lines."""
+    padded text wraps its lines, but never inside a controller's name (at
+    its hyphens)."""
     import textwrap
 
     from rich.text import Text
 
-    return Text("\n".join(textwrap.wrap(line, width, subsequent_indent=indent)) if len(line) > width else line)
+    if len(line) <= width:
+        return Text(line)
+    return Text("\n".join(textwrap.wrap(line, width, subsequent_indent=indent, break_on_hyphens=False)))
 
 
 def print_rows(rows, plain, console=None, stream=None) -> None:
