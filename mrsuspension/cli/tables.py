@@ -29,6 +29,14 @@ def terminal(stream=None):
     -------
     rich.console.Console or None
         None means: print the plain text.
+
+    Notes
+    -----
+    rich is optional (``pip install 'mrsuspension[cli]'``) because nothing
+    but this layout uses it: the library computes and formats every cell
+    without it, and the padded text it prints instead holds the same
+    numbers. A pipe or a log gets that text even with rich installed, so
+    what scripts read does not depend on what is installed.
     """
     stream = sys.stdout if stream is None else stream
     isatty = getattr(stream, "isatty", None)
