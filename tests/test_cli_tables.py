@@ -177,3 +177,19 @@ def test_the_controller_listing_wraps_on_a_terminal_and_is_padded_in_a_pipe(caps
     plain = io.StringIO()
     print_rows(rows, "\n".join(padded), stream=plain)
     assert plain.getvalue() == "\n".join(padded) + "\n"
+
+
+def test_the_preset_listing_fits_a_terminal_and_is_padded_in_a_pipe(monkeypatch, capsys):
+    from mrsuspension.model.presets import list_presets
+    assert main(["presets"]) == 0
+    piped = capsys.readouterr().out.splitlines()
+    assert max(len(line) for line in piped) > 120  # the listing this was made for
+    monkeypatch.setenv("COLUMNS", "130")
+    term = _Terminal()
+    monkeypatch.setattr("sys.stdout", term)
+    assert main(["presets"]) == 0
+    text = ANSI.sub("", term.getvalue())
+    assert max(len(line) for line in text.splitlines()[1:]) <= 130  # after the folder line
+    words = set(text.split())
+    for p in list_presets():
+        assert p.name in words and p.model in words, p.name
