@@ -12,6 +12,7 @@ import pytest
 
 import mrsuspension as ms
 from mrsuspension.simulation import native as nat
+from mrsuspension.simulation.blocks import buffered_call
 from mrsuspension.simulation.stepper import NEWTON_TOLERANCE, fixed_step
 from mrsuspension.roads import SumOfSines
 
@@ -175,7 +176,7 @@ def test_the_closed_loop_through_buffers_equals_its_plain_calls():
     args = (np.r_[x0, s, 0.0], 1e-3 * np.arange(128), p, theta, np.zeros((len(c.needs), 128)),
             loop.nodes(0.0, 128, 0), loop._rest, np.zeros((0, 128)))
     plain = [np.asarray(r) for r in F(args[0], args[1].reshape(1, -1), *args[2:])]
-    for a, b in zip(cl.buffered_call(F, args), plain):
+    for a, b in zip(buffered_call(F, args), plain):
         np.testing.assert_array_equal(a, b)
     with pytest.raises(ValueError, match="input 5"):
-        cl.buffered_call(F, args[:5] + (np.zeros((6, 127)),) + args[6:])
+        buffered_call(F, args[:5] + (np.zeros((6, 127)),) + args[6:])

@@ -85,7 +85,6 @@ the extension rate) and its positive part returned to the car,
 from __future__ import annotations
 
 import math
-import threading
 import time
 from dataclasses import dataclass, replace
 
@@ -93,14 +92,14 @@ import casadi as ca
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ..cache import BoundedCache
 from ..checks import (BadInput, BadType, bounded_integer, positive_integer, positive_number, refuse_memory)
 from ..model.dae import DAE, Variable
 from ..dampers import Damper, damper as make_damper
-from ..simulation.stepper import (DEFAULT_SUBSTEPS, NEWTON_TOLERANCE, SDIRK_GAMMA, Kernel, SimulationError,
-                                  check_solver_options, check_tolerances, fixed_step)
+from ..simulation.stepper import (DEFAULT_SUBSTEPS, Kernel, SimulationError, check_solver_options, check_tolerances,
+                                  converged, fixed_step, stage_times)
+from ..simulation.blocks import CACHE, buffered_call, compiled_blocks
 from ..simulation.metrics import WK_PARAMETERS, MetricsAccumulator
-from ..simulation.native import native, native_available, native_many
+from ..simulation.native import native, native_available
 from ..simulation.series import TimeSeries
 from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled, segments
 from ..model.vehicle import QuarterCar, QuarterCarModel
@@ -915,7 +914,10 @@ class FixedLoop(Loop):
     Everything that differs between runs of one model and controller (car,
     damper and controller parameters, the rest measurements, the road) is an
     input, so the graph, and its native code, are built once per process and
-    shared by every run with the same structure (:data:`_GRAPHS`).
+    shared by every run with the same structure: its blocks of
+    :data:`BLOCK_SIZES` periods are the simulation layer's
+    (:func:`~mrsuspension.simulation.blocks.compiled_blocks`), kept by the
+    structure key :attr:`_key`.
     """
 
     def __init__(self, model, road, controller: Controller, period, substeps, lo=None, hi=None, delay=0,
@@ -960,15 +962,14 @@ class FixedLoop(Loop):
             model_fn = ca.Function("m", [t, x, dae.z, p, u], [dae.ode, dae.alg, dae.output, self.measure(t, x, p, u)])
             self._key = (model_fn.serialize(), self._law.serialize(), self._init.serialize(), period, substeps, delay,
                          self.smoothing)
-        self._graph = _GRAPHS.get(self._key) if self._key is not None else None
-        if self._graph is None:
-            self._graph = {}
-            if self._key is not None:
-                _GRAPHS[self._key] = self._graph
+        self._blocks = None
+        self._step_native = False  # a law with a QP solver: whether the plant's step alone compiled
 
     @property
     def native(self) -> bool:
-        return bool(self._graph.get("native", False))
+        if self._mx:
+            return self._step_native
+        return self._blocks is not None and self._blocks.native
 
     def _rest_form(self, rest: dict) -> np.ndarray:
         # an input of the compiled graph, in the controller's order
@@ -1007,12 +1008,13 @@ class FixedLoop(Loop):
         h = self.period / ns
         n_end = m * ns + 1  # t_start + i h: samples and stage ends
         if isinstance(self.road, SumOfSines):
+            # two uniform grids of step h: the steps' bounds and their first stages
             za, va = self.road.sample_uniform(t_start, h, n_end)
-            zg, vg = self.road.sample_uniform(t_start + SDIRK_GAMMA * h, h, m * ns)
+            zg, vg = self.road.sample_uniform(float(stage_times(t_start, h, 1)[1][0, 0]), h, m * ns)
         else:
-            tt = t_start + h * np.arange(n_end)
-            za, va = self._road_many(tt, piece)
-            zg, vg = self._road_many(tt[:-1] + SDIRK_GAMMA * h, piece)
+            bounds, stages = stage_times(t_start, h, m * ns)
+            za, va = self._road_many(bounds, piece)
+            zg, vg = self._road_many(np.ascontiguousarray(stages[:, 0]), piece)
         # filled as m x rows and returned transposed: a block's columns are
         # then one piece of memory, what the compiled block reads
         out = np.empty((m, 2 * (2 * ns + 1)))
@@ -1042,44 +1044,20 @@ class FixedLoop(Loop):
         return R[:, :m]
 
     def _block(self, m: int) -> ca.Function:
-        hit = self._graph.get(m)
-        if hit is not None:
-            return hit
-        if m in BLOCK_SIZES and not self._mx and native_available() and "blocks" not in self._graph:
-            # every block size compiled whole, into one library: a block is
-            # then one call of machine code, its loop over the periods in C,
-            # not CasADi's interpreter stepping a mapaccum around a compiled
-            # period (and the mapaccum of 1024 periods, 0.4 s to build, is
-            # built only when the library is)
-            self._graph["blocks"] = True
-            one = self.period_function(NEWTON_STEPS)
-            gen = ca.CodeGenerator("closed_loop_period", {"with_header": False})
-            gen.add(one)
-            names = [f"closed_loop_block_{b}" for b in BLOCK_SIZES]
-            def build():  # (a mapaccum of 1 is the period itself, under its own name)
-                return [one.mapaccum(nm, b) if b > 1 else ca.Function(nm, one.mx_in(), one.call(one.mx_in()))
-                        for nm, b in zip(names, BLOCK_SIZES)]
-            blocks = native_many(build, names=names,
-                                 identity="\0".join(["mapaccum", *map(str, BLOCK_SIZES), gen.dump()]))
-            self._graph["native"] = all(f.is_a("External") for f in blocks)
-            self._graph.update(zip(BLOCK_SIZES, blocks))
-            return self._graph[m]
-        one = self._graph.get("one")
-        if one is None:
-            one = self._period()
-            self._graph["one"] = one
-        many = one.mapaccum("periods", m)
-        self._graph[m] = many
-        return many
-
-    def _period(self) -> ca.Function:
-        """One period: measure, control, ``substeps`` implicit steps, and the
-        signals at the period's end; compiled where possible."""
-        one = self.period_function()
-        if not self._mx:
-            one = native(one)
-            self._graph["native"] = one.is_a("External")
-        return one
+        """The block of ``m`` periods. Where native code is available every
+        size of :data:`BLOCK_SIZES` is compiled whole, into one library: a
+        block is then one call of machine code, its loop over the periods in
+        C, not CasADi's interpreter stepping a ``mapaccum`` around a
+        compiled period (what runs otherwise, and for a law with a QP solver,
+        whose plant step alone compiles)."""
+        if self._blocks is None:
+            whole = not self._mx and native_available()
+            steps = NEWTON_STEPS if whole else None
+            key = None if self._key is None else ("closed-loop", *self._key, steps)
+            self._blocks = compiled_blocks(key, lambda: self.period_function(steps), BLOCK_SIZES,
+                                           [f"closed_loop_block_{b}" for b in BLOCK_SIZES], whole=whole,
+                                           compiled=not self._mx, name="periods", cache=_GRAPHS)
+        return self._blocks[m]
 
     def period_function(self, newton_steps: int | None = None) -> ca.Function:
         """One period as a symbolic CasADi function (not compiled):
@@ -1107,7 +1085,7 @@ class FixedLoop(Loop):
         U = ca.vertcat(ca.repmat(held, 1, 2 * ns), ca.reshape(R[2:], 2, 2 * ns))
         if self._mx:  # a law with a QP solver inside does not compile: the plant's step alone does
             step = native(step)
-            self._graph["native"] = step.is_a("External")
+            self._step_native = step.is_a("External")
         x_end, residual = step(x, p, t, U)
         sig_end = self._signals(t + self.period, x_end, p, ca.vertcat(held, R[-2], R[-1]))
         return ca.Function("closed_loop_period", [X, t, p, theta, eta, R, rest, ahead, *width],
@@ -1118,66 +1096,15 @@ class FixedLoop(Loop):
         times = grid[:-1]
         R = self._block_nodes(float(times[0]), m, piece)
         X, out, sig = buffered_call(F, (X0, times, p, theta, eta, R, self._rest, ahead))
-        bad = ~np.all(np.isfinite(X), axis=0) | ~(out[2] <= NEWTON_TOLERANCE)
+        bad = ~converged(out[2], X)
         good = int(np.argmax(bad)) if bad.any() else m
         return X, out[:2], sig, good
 
 
-def buffered_call(F: ca.Function, args) -> list[np.ndarray]:
-    """``F(*args)`` as numpy arrays, through a call buffer: the arguments'
-    memory is handed to ``F`` as it is and the results written into numpy
-    arrays, with no conversion to and from CasADi's matrices (15-25 % of a
-    run, measured). Dense inputs and outputs only (a sparse one: the plain
-    call)."""
-    mine = _BUFFERS.__dict__.setdefault("by_function", BoundedCache(64))  # a buffer is one call's memory: one per thread
-    hit = mine.get(id(F))
-    if hit is None or hit[0] is not F:
-        dense = all(F.sparsity_in(i).is_dense() for i in range(F.n_in())) and \
-            all(F.sparsity_out(i).is_dense() for i in range(F.n_out()))
-        hit = (F, *(F.buffer() if dense else (None, None)),
-               [F.size_in(i) for i in range(F.n_in())], [F.size_out(i) for i in range(F.n_out())], {})
-        mine[id(F)] = hit
-    _, buf, trigger, shapes_in, shapes_out, tiled = hit
-    if buf is None:
-        return [np.asarray(r, dtype=float) for r in F(*args)]
-    keep = []
-    for i, (a, (r, c)) in enumerate(zip(args, shapes_in)):
-        a = np.asarray(a, dtype=float)
-        if a.size == r and c > 1:  # one column for all (as the plain call repeats it)
-            # the parameters, the same at every call of a run: repeated once
-            last = tiled.get(i)
-            if last is None or not np.array_equal(last[0], a.reshape(-1)):
-                last = tiled[i] = (a.reshape(-1).copy(), np.ascontiguousarray(np.broadcast_to(a.reshape(-1), (c, r))))
-            keep.append(last[1])
-            buf.set_arg(i, memoryview(last[1]))
-            continue
-        elif a.size != r * c:
-            raise ValueError(f"{F.name()}: input {i} has {a.size} values, not {r} x {c}")
-        else:
-            # CasADi's matrices are column-major: the memory of a C-ordered c x r array
-            a = a.reshape(r, c).T if a.ndim == 2 else a
-        a = np.ascontiguousarray(a)
-        keep.append(a)
-        buf.set_arg(i, memoryview(a))
-    outs = []
-    for i, (r, c) in enumerate(shapes_out):
-        o = np.empty((c, r))
-        outs.append(o)
-        buf.set_res(i, memoryview(o))
-    trigger()
-    flag = buf.ret()
-    if flag:
-        raise RuntimeError(f"{F.name()} failed (return flag {flag})")
-    return [o.T for o in outs]
-
-
-#: Call buffers by thread and function.
-_BUFFERS = threading.local()
-
-
-#: Built period graphs (and their blocks) by structure: model, laws, period,
-#: substeps, delay. Runs of a sweep share them.
-_GRAPHS = BoundedCache(32)
+#: Where the compiled blocks are kept: the simulation layer's one cache (a
+#: name of this module so that a benchmark can hand the loop a cache of its
+#: own, to time a first build).
+_GRAPHS = CACHE
 
 
 class AdaptiveLoop(Loop):

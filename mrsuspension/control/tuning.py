@@ -67,9 +67,10 @@ from ..model.parameters import Parameter
 from ..model.vehicle import QuarterCar, QuarterCarModel, static_tyre_load
 from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled
 from ..simulation.metrics import wk_filter
+from ..simulation.blocks import buffered_call
 from ..simulation.native import native_available, native_many
 from ..simulation.stepper import DEFAULT_SUBSTEPS, NEWTON_TOLERANCE, fixed_step
-from .feedback import (BLOCK_SIZES, DEFAULT_PERIOD, ENERGY_STATES, NEWTON_STEPS, AdaptiveLoop, FixedLoop, buffered_call,
+from .feedback import (BLOCK_SIZES, DEFAULT_PERIOD, ENERGY_STATES, NEWTON_STEPS, AdaptiveLoop, FixedLoop,
                        check_periods, check_road_content, closed_loop, command_range, loop_values, refuse_if_too_large,
                        takes_command)
 from .laws import TUNING_RANGES, Controller

@@ -382,8 +382,8 @@ def fit(model: str, datasets, *, start=None, fix=None, free=None, bounds=None, s
         raise FitError(best["status"], f"it ended at parameters the model does not accept ({exc}); bound the "
                        f"parameters involved (bounds=), hold some of them (fix=) or start elsewhere (start=)") from None
     # statistics from the Gauss-Newton matrix at the optimum
-    rv, Jv, worst = ls.at(th)
-    if worst > 1e-6:
+    rv, Jv, steps_converged = ls.at(th)
+    if not steps_converged:
         warnings.warn("the fit's fixed-step simulation had Newton iterations that did not converge at the "
                       "optimum: lower max_step", RuntimeWarning, stacklevel=2)
     # parameters pinned along a flat direction are held, not fitted

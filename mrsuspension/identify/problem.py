@@ -2,7 +2,17 @@
 stroke and command by the fixed implicit step, in compiled blocks, with the
 residual scaled by the test's force spread and its exact Jacobian
 (:class:`LeastSquares`), over parameters scaled to unit magnitude
-(:func:`to_theta`)."""
+(:func:`to_theta`).
+
+Who does what: the simulation layer owns the step
+(:func:`~mrsuspension.simulation.stepper.fixed_step`), its stage times
+(:func:`~mrsuspension.simulation.stepper.stage_times`), the test of a
+converged step (:func:`~mrsuspension.simulation.stepper.converged`) and the
+compiled, cached blocks (:func:`~mrsuspension.simulation.blocks.compiled_blocks`).
+This module writes one measured interval (the stroke interpolated at its
+stages, the force at its end, the sensitivities), pads each test to whole
+blocks of :data:`_BLOCK` intervals and runs several tests' blocks at once
+(:class:`Lanes`)."""
 
 from __future__ import annotations
 
@@ -14,12 +24,11 @@ import casadi as ca
 import numpy as np
 
 from .data import Dataset
-from ..cache import BoundedCache
 from ..roads import cubic, hermite_coefficients
 from ..checks import BadInput
 from ..dampers import Damper
-from ..simulation.native import native
-from ..simulation.stepper import fixed_step, SDIRK_GAMMA
+from ..simulation.blocks import CACHE, compiled_blocks
+from ..simulation.stepper import converged, fixed_step, stage_times
 
 
 def substeps_for(dataset: Dataset, max_step: float) -> int:
@@ -33,7 +42,8 @@ def stroke_at(dataset: Dataset, substeps: int) -> np.ndarray:
     them (``(j + gamma) h``, ``(j + 1) h``)."""
     t, x, v = dataset.t, dataset.x, dataset.v
     dt = np.diff(t)
-    frac = np.array([(j + off) / substeps for j in range(substeps) for off in (SDIRK_GAMMA, 1.0)])
+    _, stages = stage_times(0.0, 1.0, substeps)          # in units of a substep
+    frac = stages.ravel() / substeps
     s = frac[:, None]                                    # stages x intervals
     xs, vs = cubic(hermite_coefficients(x[:-1], v[:-1] * dt, x[1:], v[1:] * dt), s, dt)
     return np.stack([xs, vs])
@@ -56,7 +66,7 @@ class Blocks:
     gives ``df/dp`` of its force; the block accumulates them over its
     intervals, and blocks chain in Python."""
 
-    def __init__(self, damper: Damper, substeps: int, newton_steps: int | None = None):
+    def __init__(self, damper: Damper, substeps: int, newton_steps: int | None = None, key=None):
         dae = damper.dae()
         if dae.explicit_algebraic() is None:
             raise BadInput(f"damper model {damper.model!r} has implicit algebraic variables, which the fit's "
@@ -79,7 +89,8 @@ class Blocks:
         f_end = self.force(t + dt, x_end, P, ca.vertcat(c, Sm[:, -1]))
         self._plain = ca.Function("fit_interval", [X, P, t, dt, S, c], [x_end, ca.vertcat(f_end, res)])
         self._step = (X, P, t, dt, S, c)
-        self._built: dict = {}
+        # what determines the intervals: the model's structure and substeps
+        self.key = ("fit", _structure(damper), ns) if key is None else key
         self.lanes: dict = {}  # free -> LaneChoice
 
     def _sensitivities(self, free: tuple) -> ca.Function:
@@ -100,38 +111,34 @@ class Blocks:
         return ca.Function("fit_interval_sens", [ca.vertcat(X, ca.vec(Sx)), P, t, dt, S, c],
                            [ca.vertcat(x_end, ca.vec(Sx_end)), ca.vertcat(f_end, res, df.T)])
 
+    def _compiled(self, free: tuple | None):
+        """The blocks of :data:`_BLOCK` intervals, plain or with the
+        sensitivities of ``free``, compiled whole and kept by structure
+        (:func:`~mrsuspension.simulation.blocks.compiled_blocks`)."""
+        suffix = "" if free is None else "_sens"
+        return compiled_blocks((*self.key, self.newton_steps, free),
+                               lambda: self._plain if free is None else self._sensitivities(free),
+                               (_BLOCK,), (f"fit_block{suffix}",), name=f"fit_blocks{suffix}")
+
     def block(self, free: tuple | None = None) -> ca.Function:
         """The compiled block: plain (``free`` None), or with the sensitivities
         of the parameters at indices ``free``."""
-        hit = self._built.get(free)
-        if hit is None:
-            one = self._plain if free is None else self._sensitivities(free)
-            hit = native(one.mapaccum(f"fit_block{'' if free is None else '_sens'}", _BLOCK))
-            self._built[free] = hit
-        return hit
+        return self._compiled(free)[_BLOCK]
 
     def dense_block(self, free: tuple | None = None) -> ca.Function:
         """:meth:`block` with every output dense, as :meth:`Function.buffer`
-        writes nonzeros only (a model without states has no Newton residual:
-        Bingham's block gives 3 of its 4 rows); the compiled block itself
-        when it is dense already."""
-        key = ("dense", free)
-        hit = self._built.get(key)
-        if hit is None:
-            F = self.block(free)
-            hit = F
-            if not all(F.sparsity_out(i).is_dense() for i in range(F.n_out())):
-                ins = [ca.MX.sym(F.name_in(i), F.sparsity_in(i)) for i in range(F.n_in())]
-                hit = ca.Function(F.name() + "_dense", ins, [ca.densify(o) for o in F(*ins)])
-            self._built[key] = hit
-        return hit
+        writes nonzeros only (:func:`~mrsuspension.simulation.blocks.dense_outputs`)."""
+        return self._compiled(free).dense(_BLOCK)
 
 
 def blocks_for(damper: Damper, substeps: int) -> Blocks:
     """One :class:`Blocks` per model structure and substep count (parameter
-    values are inputs), kept for the process."""
-    key = (_structure(damper), substeps)  # parameter values are inputs
-    return _BLOCK_CACHE.get_or_make(key, lambda: Blocks(damper, substeps, _NEWTON_STEPS))
+    values are inputs), kept for the process in the simulation layer's
+    cache of compiled blocks (:data:`~mrsuspension.simulation.blocks.CACHE`),
+    beside its blocks: tests of one structure share it, and so its
+    compiled blocks and its choice of lanes."""
+    key = ("fit", _structure(damper), substeps)  # parameter values are inputs
+    return CACHE.get_or_make(("fit-intervals", key), lambda: Blocks(damper, substeps, _NEWTON_STEPS, key))
 
 
 def _structure(damper: Damper) -> str:
@@ -180,8 +187,8 @@ class StrokeSimulation:
 
     def run(self, p: np.ndarray, free: tuple | None = None):
         """Forces at ``t_1 .. t_n`` [N], their derivative by ``p[free]``
-        (``n x len(free)``, or None without ``free``), and the largest Newton
-        residual."""
+        (``n x len(free)``, or None without ``free``), and whether every
+        step's Newton iteration converged (:func:`~mrsuspension.simulation.stepper.converged`)."""
         return run_all([self], p, free)[0]
 
     def first_force(self, p) -> float:
@@ -255,7 +262,7 @@ class LaneChoice:
 
 
 def run_all(sims, p, free: tuple | None) -> list:
-    """Every test's :meth:`StrokeSimulation.run`: ``(f, df, worst)`` per test.
+    """Every test's :meth:`StrokeSimulation.run`: ``(f, df, converged)`` per test.
 
     Block by block, several tests at once (:class:`Lanes`, one lane per
     core), each call taking the next block of the tests with the most blocks
@@ -280,6 +287,7 @@ def run_all(sims, p, free: tuple | None) -> list:
         state = {i: np.r_[sims[i]._x0, np.zeros(nxs - sims[i]._x0.size)] for i in members}
         out = {i: np.empty((sims[i].count * _BLOCK, n_out)) for i in members}
         done = {i: 0 for i in members}
+        ok = {i: True for i in members}
         lanes: dict = {}
         B = _BLOCK
         while True:
@@ -299,14 +307,15 @@ def run_all(sims, p, free: tuple | None) -> list:
                 L.S[j * B:(j + 1) * B] = s._S[a:b]
             L.trigger()
             for j, i in enumerate(ready):
+                real = j * B + min(B, sims[i].n - done[i] * B)  # not the padding
+                ok[i] = ok[i] and bool(np.all(converged(L.out[j * B:real, 1], L.xs[j * B:real].T)))
                 state[i] = L.xs[(j + 1) * B - 1].copy()
                 out[i][done[i] * B:(done[i] + 1) * B] = L.out[j * B:(j + 1) * B]
                 done[i] += 1
         choice.record(width, (time.perf_counter() - started) / sum(sims[i].count for i in members))
         for i in members:
             n, o = sims[i].n, out[i]
-            results[i] = (o[:n, 0].copy(), None if free is None else o[:n, 2:],
-                          float(np.max(o[:n, 1])))
+            results[i] = (o[:n, 0].copy(), None if free is None else o[:n, 2:], ok[i])
     return results
 
 
@@ -363,7 +372,7 @@ class LeastSquares:
     def __init__(self, sims, masks, p0, free_idx, scales):
         self.sims, self.masks, self.p0, self.free, self.scales = sims, masks, p0, free_idx, scales
         self.sigma = [float(np.std(s.dataset.force[1:][m])) for s, m in zip(sims, masks)]
-        self._sim = None  # (parameters' bytes, r, J by the parameters, worst, each test's forces)
+        self._sim = None  # (parameters' bytes, r, J by the parameters, converged, each test's forces)
         self._at = None  # (theta's and scales' bytes, J by theta)
         self.evaluations = 0
 
@@ -373,40 +382,39 @@ class LeastSquares:
         return p
 
     def _simulate(self, p):
-        """``(r, J_p, worst, forces)`` at the parameters ``p`` [SI]: ``J_p``
-        the residual's Jacobian by the free parameters, ``forces`` each
-        test's at ``t_1 .. t_n`` [N]."""
+        """``(r, J_p, converged, forces)`` at the parameters ``p`` [SI]: ``J_p``
+        the residual's Jacobian by the free parameters, ``converged`` whether
+        every step of every test did, ``forces`` each test's at ``t_1 .. t_n``
+        [N]."""
         key = p.tobytes()
         if self._sim is None or self._sim[0] != key:
-            rs, Js, forces, worst = [], [], [], 0.0
-            for sim, mask, sig, (f, df, w) in zip(self.sims, self.masks, self.sigma,
-                                                  run_all(self.sims, p, tuple(self.free))):
-                worst = max(worst, w)
+            rs, Js, forces, every = [], [], [], True
+            for sim, mask, sig, (f, df, ok) in zip(self.sims, self.masks, self.sigma,
+                                                   run_all(self.sims, p, tuple(self.free))):
+                every = every and ok
                 rs.append((f[mask] - sim.dataset.force[1:][mask]) / sig)
                 Js.append(df[mask] / sig)
                 forces.append(f)
-            self._sim = (key, np.concatenate(rs), np.vstack(Js), worst, forces)
+            self._sim = (key, np.concatenate(rs), np.vstack(Js), every, forces)
             self._at = None
             self.evaluations += 1
         return self._sim[1:]
 
     def at(self, theta):
-        """``(r, J, worst)`` at ``theta``. The Jacobian is computed with every
+        """``(r, J, converged)`` at ``theta``. The Jacobian is computed with every
         residual: Ipopt asks for the gradient at every point it accepts, and
         the simulation with sensitivities costs about 1.6 times one without
         (0.72 s against 0.45 s on the five 10 mm tests), so simulating once
         per point is cheaper than twice unless most trial points are
         rejected."""
         theta = np.asarray(theta, dtype=float).ravel()
-        r, Jp, worst, _ = self._simulate(self.params(theta))
+        r, Jp, ok, _ = self._simulate(self.params(theta))
         key = theta.tobytes() + self.scales.tobytes()
         if self._at is None or self._at[0] != key:
             self._at = (key, Jp * dp_dtheta(theta, self.scales))
-        return r, self._at[1], worst
+        return r, self._at[1], ok
 
     def forces(self, theta) -> list:
         """Each test's simulated force at ``t_1 .. t_n`` [N] at ``theta``."""
         return self._simulate(self.params(theta))[3]
 
-
-_BLOCK_CACHE = BoundedCache(16)

@@ -73,7 +73,7 @@ from ..checks import BadInput, BadType, MRSuspensionError, as_float, positive_in
 from ..model.dae import DAE
 
 __all__ = ["Kernel", "SimulationError", "SOLVERS", "check_tolerances", "RESTART_SCALE", "fixed_step",
-           "DEFAULT_SUBSTEPS", "SDIRK_GAMMA", "NEWTON_TOLERANCE"]
+           "DEFAULT_SUBSTEPS", "SDIRK_GAMMA", "NEWTON_TOLERANCE", "stage_times", "converged"]
 
 SOLVERS = ("idas", "cvodes")
 
@@ -651,6 +651,67 @@ NEWTON_TOLERANCE = 1e-8
 #: that does not converge returns its last iterate (``error_on_fail`` off,
 #: as compiled code does anyway): the step's ``residual`` output says so.
 NEWTON_OPTIONS = {"max_iter": 50, "abstol": 1e-12, "abstolStep": 1e-15, "error_on_fail": False}
+
+
+def stage_times(start: float, h: float, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """The times of ``steps`` fixed steps of ``h`` from ``start``, where a
+    :func:`fixed_step` reads its inputs.
+
+    Parameters
+    ----------
+    start : float
+        Time of the first step's start [s] (or 0, in units of a step).
+    h : float
+        Step [s] (or 1: the stages in units of a step).
+    steps : int
+        How many steps.
+
+    Returns
+    -------
+    bounds : numpy.ndarray
+        ``start + i h`` for ``i = 0 .. steps`` [s]: where each step starts
+        and ends.
+    stages : numpy.ndarray
+        ``steps x 2``: step ``j``'s stage times, ``(start + j h) + gamma h``
+        and ``start + (j + 1) h`` [s], row by row in the order of the
+        columns of :func:`fixed_step`'s ``U`` (``stages.ravel()``).
+
+    Notes
+    -----
+    One definition for every consumer, computed always in this order of
+    operations, so a stage time is the same to the last bit wherever it is
+    used: the fit asks for the stages of one interval in units of a step
+    (``start = 0``, ``h = 1``) and divides them by the substeps, the closed
+    loop for the stages of a block of periods in seconds.
+    """
+    bounds = start + h * np.arange(steps + 1)
+    return bounds, np.column_stack([bounds[:-1] + SDIRK_GAMMA * h, bounds[1:]])
+
+
+def converged(residual, states=None):
+    """Whether fixed steps' Newton iterations converged: the step's
+    ``residual`` output (:func:`fixed_step`) within :data:`NEWTON_TOLERANCE`
+    (a NaN residual is not) and, where ``states`` are given, every state
+    after the step finite.
+
+    Parameters
+    ----------
+    residual : float or array_like
+        The steps' scaled Newton residuals, one per step.
+    states : array_like, optional
+        The states after each step, one column per step (rows: states).
+
+    Returns
+    -------
+    bool or numpy.ndarray of bool
+        One per step: ``True`` where the step stands, ``False`` where its
+        Newton iteration did not converge (a closed loop hands that period
+        to the adaptive kernel; a fit warns).
+    """
+    ok = np.asarray(residual) <= NEWTON_TOLERANCE
+    if states is not None:
+        ok = ok & np.all(np.isfinite(states), axis=0)
+    return ok
 
 
 def _lu_solve(A: ca.SX, b: ca.SX) -> ca.SX:
