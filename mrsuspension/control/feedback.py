@@ -25,7 +25,13 @@ Two ways to integrate a period (``integration=``):
     with ``fast_newton``'s stopping rule, and ``fast_newton`` after them
     where they are not enough). The compiled
     blocks are cached and shared by every run of the same model and
-    controller. What it gives
+    controller. This module writes the period (measure, control, step) and
+    reads the road at its stages
+    (:func:`~mrsuspension.simulation.stepper.stage_times`); the simulation
+    layer compiles, keeps and calls its blocks
+    (:mod:`~mrsuspension.simulation.blocks`) and says which periods'
+    Newton iterations converged
+    (:func:`~mrsuspension.simulation.stepper.converged`). What it gives
     up: the error is not controlled. Measured against the adaptive loop at
     rtol 1e-10 (itself within 1e-6 of the states' ranges of an independent
     scipy loop written from the equations), for every controller of

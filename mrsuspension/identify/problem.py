@@ -208,7 +208,16 @@ class Lanes:
     skips the conversion (2.7 ms), holds the GIL for the whole block
     (measured: another Python thread ran during 4 % of its calls against 67 %
     of ``F(...)``'s), so it would run the threads one at a time. CasADi's
-    thread map runs the lanes side by side in C with one buffer call."""
+    thread map runs the lanes side by side in C with one buffer call.
+
+    Why its own buffers, not :func:`~mrsuspension.simulation.blocks.buffered_call`
+    (which the closed loop's blocks go through): they are allocated once per
+    lane count and each lane's slice of every input is written in place,
+    where ``buffered_call`` would need the lanes' inputs stacked into new
+    arrays and allocates its outputs at every call. Measured on one lane,
+    interleaved, the same bits (Spencer's model, 8 sensitivities, a 10 mm
+    test's 46 blocks, load 4.4 on 2 cores): 1.10 ms CPU a block against
+    1.15 ms."""
 
     def __init__(self, F: ca.Function, lanes: int, p: np.ndarray):
         self.F = F if lanes == 1 else F.map(lanes, "thread", lanes)

@@ -8,6 +8,15 @@ The adaptive integrator of :func:`~mrsuspension.simulate`,
 and the fit step with :func:`fixed_step` (a compiled L-stable SDIRK, whose
 steps, unlike an error-controlled solver's, do not move with the
 parameters, so the fit's sensitivities are those of one smooth function).
+Around :func:`fixed_step` this module also gives the times of its stages
+(:func:`stage_times`), where a consumer reads its inputs (the road, the
+measured stroke), and the test of a converged step (:func:`converged`);
+:mod:`~mrsuspension.simulation.blocks` repeats a consumer's interval over
+compiled blocks, keeps them and calls them on numpy arrays. The consumers
+write one interval of their own (the fit a measured interval,
+:mod:`~mrsuspension.identify.problem`; the closed loop a control period,
+:mod:`~mrsuspension.control.feedback`) and hand it to these.
+
 A kernel takes a :class:`~mrsuspension.model.dae.DAE` whose inputs
 are held constant over each call (a damper command, sampled and held) and
 integrates it from any start time over any interval, with the start time,
@@ -801,10 +810,10 @@ def fixed_step(dae: DAE, period: float | None, substeps: int = DEFAULT_SUBSTEPS,
     two-stage, second-order SDIRK method of Alexander (SIAM J. Numer. Anal.
     14, 1977; ``gamma = 1 - 1/sqrt(2)``, stiffly accurate). ``U`` is
     ``nu x 2 substeps``: the inputs at the stage times ``t_a + (j + gamma) h``
-    and ``t_a + (j + 1) h`` (a held command in every column, the road's
-    values). ``residual`` is the largest scaled Newton residual left at a
+    and ``t_a + (j + 1) h`` (:func:`stage_times`; a held command in every
+    column, the road's values). ``residual`` is the largest scaled Newton residual left at a
     stage, ``|G_i| / (1 + |Y_i|)``: above :data:`NEWTON_TOLERANCE` the step
-    did not converge.
+    did not converge (:func:`converged`).
 
     Why this method: a sampled-data loop integrates a thousand short
     intervals per simulated second, and an adaptive solver restarted at each
