@@ -47,7 +47,7 @@ def dense_outputs(F: ca.Function) -> ca.Function:
     if all(F.sparsity_out(i).is_dense() for i in range(F.n_out())):
         return F
     ins = [ca.MX.sym(F.name_in(i), F.sparsity_in(i)) for i in range(F.n_in())]
-    return ca.Function(F.name() + "_dense", ins, [ca.densify(o) for o in F(*ins)])
+    return ca.Function(F.name() + "_dense", ins, [ca.densify(o) for o in F.call(ins)])
 
 
 class CompiledBlocks:
