@@ -719,7 +719,11 @@ def converged(residual, states=None):
     """
     ok = np.asarray(residual) <= NEWTON_TOLERANCE
     if states is not None:
-        ok = ok & np.all(np.isfinite(states), axis=0)
+        finite = np.isfinite(states)
+        # the column by column reduction only where a state is not finite:
+        # it costs three times the whole array's (a fit's block of 256 steps)
+        if not finite.all():
+            ok = ok & finite.all(axis=0)
     return ok
 
 
