@@ -107,7 +107,7 @@ def test_the_fit_and_the_closed_loop_keep_their_blocks_in_the_one_cache():
     damper = ms.load_damper("spencer1997")
     sim = problem.StrokeSimulation(damper, sine_tests()[0], 2.5e-4)
     F = sim.blocks.block(None)
-    assert any(isinstance(v, CompiledBlocks) and v[problem._BLOCK] is F for v in blocks.CACHE.values())
+    assert any(isinstance(v, CompiledBlocks) and v.sizes == (256,) and v[256] is F for v in blocks.CACHE.values())
     assert any(v is sim.blocks for v in blocks.CACHE.values())
     loop = feedback.FixedLoop(QuarterCarModel(ms.load_vehicle("thesis"), damper), ms.iso8608("C", 20.0, seed=1),
                               controller("modified-skyhook", "sfm"), 1e-3, 1)
