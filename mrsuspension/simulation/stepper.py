@@ -8,6 +8,15 @@ The adaptive integrator of :func:`~mrsuspension.simulate`,
 and the fit step with :func:`fixed_step` (a compiled L-stable SDIRK, whose
 steps, unlike an error-controlled solver's, do not move with the
 parameters, so the fit's sensitivities are those of one smooth function).
+Around :func:`fixed_step` this module also gives the times of its stages
+(:func:`stage_times`), where a consumer reads its inputs (the road, the
+measured stroke), and the test of a converged step (:func:`converged`);
+:mod:`~mrsuspension.simulation.blocks` repeats a consumer's interval over
+compiled blocks, keeps them and calls them on numpy arrays. The consumers
+write one interval of their own (the fit a measured interval,
+:mod:`~mrsuspension.identify.problem`; the closed loop a control period,
+:mod:`~mrsuspension.control.feedback`) and hand it to these.
+
 A kernel takes a :class:`~mrsuspension.model.dae.DAE` whose inputs
 are held constant over each call (a damper command, sampled and held) and
 integrates it from any start time over any interval, with the start time,
@@ -73,7 +82,7 @@ from ..checks import BadInput, BadType, MRSuspensionError, as_float, positive_in
 from ..model.dae import DAE
 
 __all__ = ["Kernel", "SimulationError", "SOLVERS", "check_tolerances", "RESTART_SCALE", "fixed_step",
-           "DEFAULT_SUBSTEPS", "SDIRK_GAMMA", "NEWTON_TOLERANCE"]
+           "DEFAULT_SUBSTEPS", "SDIRK_GAMMA", "NEWTON_TOLERANCE", "stage_times", "converged"]
 
 SOLVERS = ("idas", "cvodes")
 
@@ -653,6 +662,71 @@ NEWTON_TOLERANCE = 1e-8
 NEWTON_OPTIONS = {"max_iter": 50, "abstol": 1e-12, "abstolStep": 1e-15, "error_on_fail": False}
 
 
+def stage_times(start: float, h: float, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """The times of ``steps`` fixed steps of ``h`` from ``start``, where a
+    :func:`fixed_step` reads its inputs.
+
+    Parameters
+    ----------
+    start : float
+        Time of the first step's start [s] (or 0, in units of a step).
+    h : float
+        Step [s] (or 1: the stages in units of a step).
+    steps : int
+        How many steps.
+
+    Returns
+    -------
+    bounds : numpy.ndarray
+        ``start + i h`` for ``i = 0 .. steps`` [s]: where each step starts
+        and ends.
+    stages : numpy.ndarray
+        ``steps x 2``: step ``j``'s stage times, ``(start + j h) + gamma h``
+        and ``start + (j + 1) h`` [s], row by row in the order of the
+        columns of :func:`fixed_step`'s ``U`` (``stages.ravel()``).
+
+    Notes
+    -----
+    One definition for every consumer, computed always in this order of
+    operations, so a stage time is the same to the last bit wherever it is
+    used: the fit asks for the stages of one interval in units of a step
+    (``start = 0``, ``h = 1``) and divides them by the substeps, the closed
+    loop for the stages of a block of periods in seconds.
+    """
+    bounds = start + h * np.arange(steps + 1)
+    return bounds, np.column_stack([bounds[:-1] + SDIRK_GAMMA * h, bounds[1:]])
+
+
+def converged(residual, states=None):
+    """Whether fixed steps' Newton iterations converged: the step's
+    ``residual`` output (:func:`fixed_step`) within :data:`NEWTON_TOLERANCE`
+    (a NaN residual is not) and, where ``states`` are given, every state
+    after the step finite.
+
+    Parameters
+    ----------
+    residual : float or array_like
+        The steps' scaled Newton residuals, one per step.
+    states : array_like, optional
+        The states after each step, one column per step (rows: states).
+
+    Returns
+    -------
+    bool or numpy.ndarray of bool
+        One per step: ``True`` where the step stands, ``False`` where its
+        Newton iteration did not converge (a closed loop hands that period
+        to the adaptive kernel; a fit warns).
+    """
+    ok = np.asarray(residual) <= NEWTON_TOLERANCE
+    if states is not None:
+        finite = np.isfinite(states)
+        # the column by column reduction only where a state is not finite:
+        # it costs three times the whole array's (a fit's block of 256 steps)
+        if not finite.all():
+            ok = ok & finite.all(axis=0)
+    return ok
+
+
 def _lu_solve(A: ca.SX, b: ca.SX) -> ca.SX:
     """``A^-1 b`` by Gaussian elimination on ``A``'s sparsity pattern, without
     pivoting (``A``'s diagonal must be structurally nonzero): the operations
@@ -740,10 +814,10 @@ def fixed_step(dae: DAE, period: float | None, substeps: int = DEFAULT_SUBSTEPS,
     two-stage, second-order SDIRK method of Alexander (SIAM J. Numer. Anal.
     14, 1977; ``gamma = 1 - 1/sqrt(2)``, stiffly accurate). ``U`` is
     ``nu x 2 substeps``: the inputs at the stage times ``t_a + (j + gamma) h``
-    and ``t_a + (j + 1) h`` (a held command in every column, the road's
-    values). ``residual`` is the largest scaled Newton residual left at a
+    and ``t_a + (j + 1) h`` (:func:`stage_times`; a held command in every
+    column, the road's values). ``residual`` is the largest scaled Newton residual left at a
     stage, ``|G_i| / (1 + |Y_i|)``: above :data:`NEWTON_TOLERANCE` the step
-    did not converge.
+    did not converge (:func:`converged`).
 
     Why this method: a sampled-data loop integrates a thousand short
     intervals per simulated second, and an adaptive solver restarted at each
