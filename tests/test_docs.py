@@ -26,7 +26,7 @@ def test_the_docstring_examples_run_as_written(name):
 FACE = ["simulate", "loops", "closed_loop", "controller", "compare", "linearize", "lqr", "mpc", "fit", "predict",
         "read", "sine_tests", "load_damper", "load_vehicle", "tune", "front", "nmpc", "held_out", "held_out_in_time",
         "bump", "step", "flat", "random_road", "iso8608", "road", "catalogue", "damper", "list_presets", "synthetic",
-        "random_test", "quarter_car"]
+        "random_test", "quarter_car", "loop", "time_grid", "fronts"]
 
 
 @pytest.mark.parametrize("name", FACE)

@@ -466,6 +466,18 @@ def fronts(car, damper, controllers, roads, objectives=("comfort", "road-holding
     list of FrontResult
         One per family, in order; each one's ``seconds`` is the wall time
         of all of them.
+
+    Examples
+    --------
+    Skyhook on the ideal semi-active device and through SFM on the MR
+    damper, three points each on one second of ISO C (about 6 s):
+
+    >>> import mrsuspension as ms
+    >>> road = ms.iso8608("C", 20.0, seed=0)
+    >>> ideal, mr = ms.fronts("passenger-car", "spencer1997-passenger-car", ["skyhook+ideal", "skyhook+sfm"],
+    ...                       [road], points=3, duration=1.0)
+    >>> len(ideal.points), len(mr.points)
+    (3, 3)
     """
     from ..model.presets import as_damper, as_vehicle  # a preset's name is read
     car = as_vehicle(car, "car")

@@ -223,6 +223,16 @@ def loop(damper: Damper | str, amplitude: float = 0.015, frequency: float = 2.5,
         velocity above :data:`MAX_STROKE_VELOCITY`; bad tolerances.
     SimulationError
         The solver failed; the message says when and what to try.
+
+    Examples
+    --------
+    Spencer's damper at 1 V through a 10 mm, 1 Hz stroke: the force's
+    extremes over the settled cycle [N]:
+
+    >>> import mrsuspension as ms
+    >>> cycle = ms.loop("spencer1997", amplitude=0.01, frequency=1.0, command=1.0)
+    >>> round(cycle.force_min), round(cycle.force_max)
+    (-713, 569)
     """
     damper = _damper(damper)
     amplitude = positive_number("amplitude", amplitude, "m")

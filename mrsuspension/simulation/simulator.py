@@ -173,7 +173,14 @@ def output_steps(duration, dt) -> int:
 
 
 def time_grid(duration: float, dt: float = 1e-3, t0: float = 0.0) -> np.ndarray:
-    """Uniform output grid ``t0, t0 + dt, ..., t0 + duration`` [s]."""
+    """Uniform output grid ``t0, t0 + dt, ..., t0 + duration`` [s].
+
+    Examples
+    --------
+    >>> import mrsuspension as ms
+    >>> ms.time_grid(0.004, dt=1e-3)
+    array([0.   , 0.001, 0.002, 0.003, 0.004])
+    """
     n = output_steps(duration, dt)
     return finite_number("t0", t0, "s") + float(dt) * np.arange(n + 1)
 
