@@ -264,6 +264,21 @@ def test_the_prediction_of_the_true_model_is_the_data(spencer):
     assert predict(spencer, d).nrmse[d.name] < 0.5
 
 
+def test_a_predictions_frame_holds_each_tests_samples_and_the_compared_ones_give_its_nrmse():
+    pytest.importorskip("pandas")
+    tests = sine_tests()[:2]
+    p = predict("sine-tests-modified-bouc-wen-saturating", tests, skip=0.5)
+    df = p.to_dataframe()
+    assert len(df) == sum(d.n for d in tests)
+    for d, f in zip(tests, p.force):
+        rows = df[df.test == d.name]
+        assert np.array_equal(rows.t, d.t) and np.array_equal(rows.force, d.force)
+        assert np.array_equal(rows.predicted, f) and np.array_equal(rows.command, d.command)
+        kept = rows[rows.compared]
+        assert kept.t.iloc[0] - d.t[0] >= 0.5 > rows[~rows.compared].t.iloc[-1] - d.t[0]
+        assert nrmse(kept.predicted, kept.force) == pytest.approx(p.nrmse[d.name], rel=1e-12)
+
+
 def test_a_prediction_splits_its_nrmse_into_the_steady_part_and_the_ramps():
     """On a measured sine test, which ramps its amplitude at both ends, the
     prediction's NRMSE on the steady part and on the ramps are those of the

@@ -127,6 +127,17 @@ def test_the_ends_are_the_single_objective_optima(setting, skyhook_front):
     assert f.points[-1]["parameters"]["c_sky"] == pytest.approx(alone.parameters["c_sky"]["tuned"], rel=1e-9)
 
 
+def test_the_fronts_frame_has_a_row_per_traced_point(skyhook_front):
+    pytest.importorskip("pandas")
+    f, _, _ = skyhook_front
+    df = f.to_dataframe()
+    assert len(df) == len(f.points)
+    for (_, row), p in zip(df.iterrows(), f.points):
+        assert row["kind"] == p["kind"] and row["c_sky"] == p["parameters"]["c_sky"]
+        assert row["comfort"] == p["comfort"] == row[WK] and row["road-holding"] == p["road-holding"] == row[TYRE]
+        assert row["dominated"] == p["dominated"]
+
+
 def test_references_and_json(setting, skyhook_front):
     car, mr = setting
     f, roads, _ = skyhook_front

@@ -230,6 +230,20 @@ class FrontResult:
             raise BadInput(f"{self.name}: this result holds no controller (read from JSON?)")
         return self.controller.with_values(**self.points[i]["parameters"])
 
+    def to_dataframe(self):
+        """Every traced point as a row of a pandas DataFrame, in
+        :attr:`points` order: ``kind``, the controller's parameters [SI],
+        the two objectives (their exact values), every tunable metric
+        [SI], ``dominated``, ``success``, ``iterations`` and
+        ``simulated_seconds`` [s]. Needs pandas."""
+        from ..checks import import_pandas
+        pd = import_pandas("to_dataframe")
+        a, b = self.labels
+        rows = [{"kind": p["kind"], **p["parameters"], a: p[a], b: p[b], **p["values"],
+                 **{k: p[k] for k in ("dominated", "success", "iterations", "simulated_seconds")}}
+                for p in self.points]
+        return pd.DataFrame(rows).rename_axis("point")
+
     def to_dict(self) -> dict:
         """JSON-ready. The A-end's tuning in the command line's ``--json``
         keys (``controller``, ``objective``, ``parameters``, ``constraints``,

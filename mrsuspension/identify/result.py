@@ -158,6 +158,19 @@ class Prediction:
                                                         self.nrmse_ramps),
                 "nrmse": self.median_nrmse, "skip": self.skip}
 
+    def to_dataframe(self):
+        """Measured and predicted force sample by sample, every test one
+        after the other, as a pandas DataFrame: ``test``, ``t`` [s], ``x``
+        [m], ``v`` [m/s], ``command`` (the data's unit), ``force`` (measured)
+        and ``predicted`` [N], and ``compared`` (False for the samples of
+        :attr:`skip` left out of the NRMSE). Needs pandas."""
+        from ..checks import import_pandas
+        pd = import_pandas("to_dataframe")
+        frames = [pd.DataFrame({"test": d.name, "t": d.t, "x": d.x, "v": d.v, "command": d.command,
+                                "force": d.force, "predicted": f, "compared": d.t - d.t[0] >= self.skip})
+                  for d, f in zip(self.datasets, self.force)]
+        return pd.concat(frames, ignore_index=True)
+
     def report(self) -> str:
         """Each test's NRMSE [%] and the median, overall and, when computed,
         on the steady part and on the ramps (``-``: a test without that
