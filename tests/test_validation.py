@@ -65,6 +65,23 @@ def test_the_table_marks_fitted_tests_and_ranks_by_held_out_error(validation):
         assert held[label] == pytest.approx(s["held_out"])
 
 
+def test_the_figure_has_a_panel_per_group_and_a_bar_per_fit_and_test(validation):
+    import numpy as np
+    fig = validation.plot()
+    axes = fig.get_axes()
+    assert len(axes) == len(validation.groups)
+    tests = [t for names in validation.groups.values() for t in names]
+    for ax, train in zip(axes, validation.groups):
+        bars = ax.patches
+        rows = [f for f in validation.fits if f["train"] == train]
+        assert len(bars) == len(rows) * len(tests)
+        heights = sorted(b.get_height() for b in bars)
+        assert np.allclose(heights, sorted(f["nrmse"][t] for f in rows for t in tests))
+        # the held-out bars solid, the fitted ones hatched
+        held = sum(t in f["held_out"] for f in rows for t in tests)
+        assert sum(not b.get_hatch() for b in bars) == held
+
+
 def test_each_fit_and_its_held_out_prediction_come_back_to_write_a_preset(validation, groups, tmp_path):
     r, held = validation.result("modified-bouc-wen", "small")
     assert r.success and [d.name for d in r.datasets] == [d.name for d in groups["small"]]

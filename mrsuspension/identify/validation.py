@@ -126,6 +126,35 @@ class Validation:
         """The comparison as text: :meth:`table`."""
         return self.table()
 
+    def plot(self):
+        """Each candidate's NRMSE [%] per test, one panel per training group:
+        a bar per candidate and test, the held-out tests (the ones that
+        count) solid, the fitted ones hatched. Returns a matplotlib Figure
+        (no pyplot state)."""
+        from matplotlib.figure import Figure
+        labels = list(dict.fromkeys(f["label"] for f in self.fits))
+        tests = [t for names in self.groups.values() for t in names]
+        fig = Figure(figsize=(max(6.0, 0.45 * len(tests) * max(1, len(labels)) + 2), 2.8 * len(self.groups)),
+                     layout="constrained")
+        axes = fig.subplots(len(self.groups), 1, squeeze=False)[:, 0]
+        width = 0.8 / max(1, len(labels))
+        for ax, train in zip(axes, self.groups):
+            for k, label in enumerate(labels):
+                row = next((f for f in self.fits if f["label"] == label and f["train"] == train), None)
+                if row is None:
+                    continue
+                for j, t in enumerate(tests):
+                    held = t in row["held_out"]
+                    ax.bar(j + (k - (len(labels) - 1) / 2) * width, row["nrmse"].get(t, math.nan), width,
+                           color=f"C{k}", alpha=1.0 if held else 0.35, hatch=None if held else "//",
+                           label=label if j == 0 else None)
+            ax.set_xticks(range(len(tests)), tests, rotation=30, ha="right", fontsize=8)
+            ax.set_ylabel("NRMSE [%]")
+            ax.set_title(f"fitted to {train} (hatched: fitted tests; solid: held out)", fontsize=9, loc="left")
+            ax.grid(axis="y", alpha=0.3)
+        axes[0].legend(fontsize=8)
+        return fig
+
     def to_dict(self) -> dict:
         """The fits and scores as plain JSON-able data."""
         return {"groups": self.groups, "fits": self.fits, "scores": self.scores()}
