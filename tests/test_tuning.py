@@ -147,8 +147,8 @@ def test_parameters_without_a_range_are_refused(setting, monkeypatch):
         tune(car, mr, c, [road])
     with pytest.raises(ValueError, match="no finite range"):
         tune(car, mr, c, [road], parameters=["k_body_velocity"])
-    with pytest.raises(ValueError, match="MPC|not mpc|mpc"):
-        tune(car, mr, "mpc+sfm", [road])
+    with pytest.raises(ValueError, match="preview.*not tuned"):
+        tune(car, mr, "mpc-preview+sfm", [road])
 
 
 def test_command_line_writes_the_contract(tmp_path, capsys):

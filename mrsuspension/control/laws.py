@@ -131,6 +131,10 @@ class SystemLaw:
     symbolic: str = "SX"
     #: Samples of road velocity ahead it reads from ``ctx.preview`` (0: none).
     preview: int = 0
+    #: What the law was built from, for a tool that rebuilds or differentiates
+    #: it (an MPC law's :class:`~mrsuspension.control.mpc.SemiActiveMPC`,
+    #: whose weights a tuner moves); ``None`` for the expression laws.
+    source: object = field(default=None, repr=False, compare=False)
 
 
 @dataclass(frozen=True)

@@ -468,7 +468,7 @@ class SemiActiveMPC(_MPCBase):
         if solver_options is not None and not isinstance(solver_options, dict):
             raise BadInput(f"solver_options must be a dict, got {type(solver_options).__name__}")
         super().__init__(design_or_car, horizon, period, force_max, constraint, terminal)
-        self.solver = solver
+        self.solver, self.solver_options = solver, solver_options
         opts = {"error_on_fail": False, **SOLVER_OPTIONS.get(solver, {}), **(solver_options or {})}
         N = self.horizon
         H = ca.DM(self._H)
@@ -793,13 +793,17 @@ def mpc_law(controller: SemiActiveMPC, *, preview: bool = False):
     return SystemLaw("mpc-preview" if preview else "mpc", (), (*order, "suspension_velocity"), law, n_state=N,
                      init=lambda m, p, ctx: sym.zeros(N), symbolic="MX" if node is None else "SX",
                      preview=N if preview else 0,
-                     description=f"semi-active MPC, horizon {N}" + (", road preview" if preview else ""))
+                     description=f"semi-active MPC, horizon {N}" + (", road preview" if preview else ""),
+                     source=controller)
 
 
-def box_qp_source(H: np.ndarray) -> str:
+def box_qp_source(H: np.ndarray | None = None, horizon: int | None = None) -> str:
     """C of the dense box QP ``min 0.5 x' H x + g' x, lo <= x <= hi``, as the
     body of a CasADi ``Function.jit`` with inputs ``g`` (N) and ``b``
-    (``lo, hi``) and output ``x`` (N).
+    (``lo, hi``) and output ``x`` (N); with ``H`` not given, of the QP of
+    any ``H``, an input ``h`` (N x N, before ``g``) factored at each call
+    (the tuner's QP, whose Hessian moves with the MPC's weights; a non
+    positive pivot of that factor gives NaN).
 
     First the unconstrained minimiser ``-H^-1 g`` (by the constant Cholesky
     factor of ``H``): where it lies in the box it is the answer (about half
@@ -824,25 +828,32 @@ def box_qp_source(H: np.ndarray) -> str:
 
     Parameters
     ----------
-    H : ndarray, shape (N, N)
+    H : ndarray, shape (N, N), optional
         The Hessian (symmetric positive definite; the MPC's is normalised so
         that its largest diagonal is 1).
+    horizon : int, optional
+        ``N``, where ``H`` is not given.
 
     Returns
     -------
     str
     """
-    H = np.asarray(H, dtype=float)
-    N = H.shape[0]
-    L = np.linalg.cholesky(H)
+    if H is None:
+        N = positive_integer("horizon", horizon, 1)
+        H_decl = ""
+    else:
+        H = np.asarray(H, dtype=float)
+        N = H.shape[0]
+        L = np.linalg.cholesky(H)
 
-    def table(a):
-        return ", ".join(repr(float(v)) for v in a.reshape(-1))
-    # every loop bound a literal: the compiler unrolls and vectorises the short ones
-    return f"""{{
-  static const casadi_real H[{N * N}] = {{{table(H)}}};
+        def table(a):
+            return ", ".join(repr(float(v)) for v in a.reshape(-1))
+        H_decl = f"""  static const casadi_real H[{N * N}] = {{{table(H)}}};
   static const casadi_real LH[{N * N}] = {{{table(L)}}};
-  casadi_real L[{N * N}], y[{N}], r[{N}], lo = b[0], hi = b[1];
+"""
+    # every loop bound a literal: the compiler unrolls and vectorises the short ones
+    text = f"""{{
+{H_decl}  casadi_real L[{N * N}], y[{N}], r[{N}], lo = b[0], hi = b[1];
   int held[{N}], f[{N}], it, a, c, k, nf, done = 0;
   /* the unconstrained minimiser -H^-1 g by the constant factor: where it
      is inside the box, it is the answer */
@@ -929,6 +940,119 @@ def box_qp_source(H: np.ndarray) -> str:
   if (!done) for (k = 0; k < {N}; ++k) x[k] = NAN;
 }}
 """
+    if H is None:
+        # the factor of the fixed QP's constant H, computed from the input
+        # (symmetric: its row-major and column-major layouts agree); a pivot
+        # that is not positive is taken as 1, so the method runs on numbers,
+        # and its answer is NaN
+        factor = f"""
+  const casadi_real *H = h;
+  casadi_real LH[{N * N}];
+  int bad = 0;
+  for (a = 0; a < {N}; ++a) for (c = 0; c <= a; ++c) {{
+    casadi_real sum = H[a * {N} + c];
+    for (k = 0; k < c; ++k) sum -= LH[a * {N} + k] * LH[c * {N} + k];
+    if (a == c) {{
+      if (!(sum > 0.0)) {{ bad = 1; sum = 1.0; }}
+      LH[a * {N} + a] = sqrt(sum);
+    }} else {{
+      LH[a * {N} + c] = sum / LH[c * {N} + c];
+    }}
+  }}
+  for (a = 0; a < {N}; ++a) for (c = a + 1; c < {N}; ++c) LH[a * {N} + c] = 0.0;"""
+        first = f"  int held[{N}], f[{N}], it, a, c, k, nf, done = 0;"
+        text = text.replace(first, first + factor, 1)
+        text = text.replace(f"  if (!done) for (k = 0; k < {N}; ++k) x[k] = NAN;",
+                            f"  if (!done || bad) for (k = 0; k < {N}; ++k) x[k] = NAN;", 1)
+    return text
+
+
+def box_qp_linearization_source(weights: "MPCWeights") -> str:
+    """C of the MPC's QP as a function of its parameters ``theta``
+    (:class:`MPCWeights`) and the state ``q``, with its derivative: the
+    body of a ``Function.jit`` with inputs ``th`` (13), ``q`` (4), ``b``
+    (``lo, hi``) and outputs ``x`` (N) and ``J`` (``N x 17``, ``dx/dq`` then
+    ``dx/dtheta``).
+
+    ``H(theta)`` and ``g = G_q(theta) q`` from the linear maps of
+    :class:`MPCWeights`, ``x`` by the active-set method of
+    :func:`box_qp_source` on that ``H``; then, with the active set held
+    (the forces on a bound), the free forces ``f`` satisfy ``H_ff x_f +
+    H_fb x_b + g_f = 0``, so ``dx_f = -H_ff^-1 (dH x + dg)_f`` and ``dx_b =
+    0``: one Cholesky factor of ``H_ff`` and 17 solves. The formula is
+    :func:`held_solve`'s derivative, here in loops of C (the same
+    expressions written out, differentiated for each of a tuner's
+    directions, took minutes to compile)."""
+    N = weights.horizon
+    nt = weights._Hb.shape[1]
+
+    def table(a):
+        return ", ".join(repr(float(v)) for v in np.asarray(a).reshape(-1))
+    inner = box_qp_source(horizon=N)
+    return f"""{{
+  static const casadi_real H0[{N * N}] = {{{table(weights._H0)}}};
+  static const casadi_real Hb[{N * N * nt}] = {{{table(weights._Hb.T)}}};
+  static const casadi_real G0[{N * 4}] = {{{table(weights._Gq0)}}};
+  static const casadi_real Gb[{N * 4 * nt}] = {{{table(weights._Gqb.T)}}};
+  casadi_real hbuf[{N * N}], gbuf[{N}], Gq[{N * 4}], Lf[{N * N}], r[{N}], lo = b[0], hi = b[1];
+  const casadi_real *h = hbuf, *g = gbuf;
+  int fr[{N}], nf = 0, i, j, c, k, bad = 0;
+  for (i = 0; i < {N * N}; ++i) {{
+    casadi_real v = H0[i];
+    for (c = 0; c < {nt}; ++c) v += th[c] * Hb[c * {N * N} + i];
+    hbuf[i] = v;
+  }}
+  for (i = 0; i < {N * 4}; ++i) {{
+    casadi_real v = G0[i];
+    for (c = 0; c < {nt}; ++c) v += th[c] * Gb[c * {N * 4} + i];
+    Gq[i] = v;
+  }}
+  for (i = 0; i < {N}; ++i) gbuf[i] = Gq[i * 4] * q[0] + Gq[i * 4 + 1] * q[1] + Gq[i * 4 + 2] * q[2] + Gq[i * 4 + 3] * q[3];
+  /* the QP's solution on this H */
+{inner}
+  /* its derivative on the active set it ends with */
+  for (k = 0; k < {N}; ++k) {{
+    if (!(x[k] == x[k])) bad = 1;
+    if (x[k] > lo && x[k] < hi) fr[nf++] = k;
+  }}
+  for (i = 0; i < nf && !bad; ++i) for (j = 0; j <= i; ++j) {{
+    casadi_real sum = hbuf[fr[i] * {N} + fr[j]];
+    for (k = 0; k < j; ++k) sum -= Lf[i * {N} + k] * Lf[j * {N} + k];
+    if (i == j) {{
+      if (!(sum > 0.0)) {{ bad = 1; break; }}
+      Lf[i * {N} + i] = sqrt(sum);
+    }} else {{
+      Lf[i * {N} + j] = sum / Lf[j * {N} + j];
+    }}
+  }}
+  for (k = 0; k < {N * (4 + nt)}; ++k) J[k] = bad ? NAN : 0.0;
+  for (c = 0; c < {4 + nt} && !bad; ++c) {{
+    /* (dH x + dg)_f for a unit step of q_c or of theta_(c - 4) */
+    for (i = 0; i < nf; ++i) {{
+      int row = fr[i];
+      casadi_real v;
+      if (c < 4) v = Gq[row * 4 + c];
+      else {{
+        const casadi_real *Hc = Hb + (c - 4) * {N * N}, *Gc = Gb + (c - 4) * {N * 4};
+        v = Gc[row * 4] * q[0] + Gc[row * 4 + 1] * q[1] + Gc[row * 4 + 2] * q[2] + Gc[row * 4 + 3] * q[3];
+        for (k = 0; k < {N}; ++k) v += Hc[row * {N} + k] * x[k];
+      }}
+      r[i] = -v;
+    }}
+    for (i = 0; i < nf; ++i) {{
+      casadi_real sum = r[i];
+      for (k = 0; k < i; ++k) sum -= Lf[i * {N} + k] * r[k];
+      r[i] = sum / Lf[i * {N} + i];
+    }}
+    for (i = nf - 1; i >= 0; --i) {{
+      casadi_real sum = r[i];
+      for (k = i + 1; k < nf; ++k) sum -= Lf[k * {N} + i] * r[k];
+      r[i] = sum / Lf[i * {N} + i];
+    }}
+    for (i = 0; i < nf; ++i) J[c * {N} + fr[i]] = r[i];
+  }}
+}}
+"""
 
 
 #: The QP nodes built in this process, by their Hessian's bytes: one compile each.
@@ -945,13 +1069,21 @@ def _qp_node(controller: SemiActiveMPC):
     hit = _QP_NODES.get(H.tobytes())  # the C is a function of H alone (writing it takes 13 ms)
     if hit is not None:
         return hit or None
-    body = box_qp_source(H)
+    N, dense = controller.horizon, ca.Sparsity.dense
+    node = _compiled_qp(box_qp_source(H), "mpc_box_qp_", {"g": dense(N, 1), "b": dense(2, 1)}, {"x": dense(N, 1)},
+                        controller.solver)
+    _QP_NODES[H.tobytes()] = node
+    return node or None
+
+
+def _compiled_qp(body: str, prefix: str, ins: dict, outs: dict, solver: str):
+    """The C of :func:`box_qp_source` as a CasADi node, its inputs and
+    outputs ``{name: sparsity}`` (``False`` where compiling it failed, with a
+    warning)."""
     # the name carries the C's hash: graphs are cached by their serialisation,
     # which names the node but does not hold its C
-    name = "mpc_box_qp_" + hashlib.sha256(body.encode()).hexdigest()[:16]
-    N = controller.horizon
+    name = prefix + hashlib.sha256(body.encode()).hexdigest()[:16]
     cc = shlex.split(os.environ.get("CC", "cc"))
-    dense = ca.Sparsity.dense
     # compiled here as well, so that a graph evaluated outside machine code
     # (the adaptive integration) can run it; in a private folder (0700),
     # removed once the library is loaded (a worker process ends without
@@ -961,14 +1093,12 @@ def _qp_node(controller: SemiActiveMPC):
                 "jit_options": {"compiler": shlex.join(cc), "linker": shlex.join(cc), "flags": ["-O2"],
                                 "directory": folder + os.sep, "cleanup": False}}
         try:
-            node = ca.Function.jit(name, body, ["g", "b"], ["x"], [dense(N, 1), dense(2, 1)], [dense(N, 1)], opts)
+            return ca.Function.jit(name, body, list(ins), list(outs), list(ins.values()), list(outs.values()), opts)
         except RuntimeError as exc:
             warnings.warn(f"compiling the MPC's QP solver failed ({str(exc)[-300:]}); the loop runs the conic "
-                          f"solver {controller.solver!r} instead (slower, the same forces to its tolerance)",
-                          RuntimeWarning, stacklevel=3)
-            node = False
-    _QP_NODES[H.tobytes()] = node
-    return node or None
+                          f"solver {solver!r} instead (slower, the same forces to its tolerance)",
+                          RuntimeWarning, stacklevel=4)
+            return False
 
 
 class _ControlMPCStep:
@@ -1041,3 +1171,346 @@ def mpc_control_law(controller: "ControlMPC"):
         return step.function(q, m["suspension_velocity"])
     return SystemLaw("mpc-control", (), (*order, "suspension_velocity"), law, symbolic="MX",
                      description=f"python-control MPC (control.optimal), horizon {controller.horizon}")
+
+
+# -- the weights as parameters: a tuner's MPC --------------------------------------------
+
+def reweighted(controller: SemiActiveMPC, weights) -> SemiActiveMPC:
+    """The same MPC (plant, horizon, period, bounds, terminal cost, solver)
+    at other output weights of its LQR design's cost.
+
+    Parameters
+    ----------
+    controller : SemiActiveMPC
+    weights : dict
+        ``{output: weight}`` for outputs of its design (``body_acceleration``
+        [s^4/m^2], ``suspension_deflection``, ``tyre_deflection`` [1/m^2]);
+        the others keep the design's, and so does the force weight.
+
+    Returns
+    -------
+    SemiActiveMPC
+    """
+    if not isinstance(controller, SemiActiveMPC):
+        raise BadType(f"reweighted takes the CasADi MPC of mpc(...), got {type(controller).__name__}")
+    design = controller.design
+    w = dict(design.weights)
+    for k, v in dict(weights).items():
+        if k not in w:
+            raise BadInput(f"weights: {k!r} is not an output of the MPC's cost; it has {', '.join(w)}")
+        w[k] = positive_number(f"weights[{k!r}]", v, "its unit")
+    P_ = design.plant
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (P_.A, P_.B, P_.C, P_.D))
+    b_f, d_f = B[:, :1], D[:, :1]
+    W = np.diag([w[n] for n in P_.output_labels])
+    K, _, poles = control.lqr(A, b_f, C.T @ W @ C, d_f.T @ W @ d_f + design.force_weight, C.T @ W @ d_f)
+    K, poles = np.array(K, dtype=float).reshape(1, 4), np.array(poles)
+    K.setflags(write=False)
+    poles.setflags(write=False)
+    new = LQRDesign(K=K, state_names=design.state_names, plant=P_, poles=poles, weights=w,
+                    force_weight=design.force_weight)
+    return SemiActiveMPC(new, controller.horizon, controller.period, controller.force_max,
+                         constraint=controller.constraint, terminal=controller.terminal, solver=controller.solver,
+                         solver_options=controller.solver_options)
+
+
+def _sampled_cost(A, B, Mc, T):
+    """The stage cost ``M`` of :func:`discretize` for the continuous cost
+    matrix ``Mc`` (Van Loan), linear in ``Mc``."""
+    n, m = A.shape[0], B.shape[1]
+    k = n + m
+    Abar = np.zeros((k, k))
+    Abar[:n, :n], Abar[:n, n:] = A, B
+    big = np.zeros((2 * k, 2 * k))
+    big[:k, :k], big[:k, k:], big[k:, k:] = -Abar.T, Mc, Abar
+    E = scipy.linalg.expm(big * T)
+    Md = E[k:, k:].T @ E[:k, k:]
+    return 0.5 * (Md + Md.T)
+
+
+#: The terminal cost's entries a tuner's MPC law takes as parameters, ``(a, b)`` with ``a <= b``.
+_P_ENTRIES = tuple((a, b) for a in range(4) for b in range(a, 4))
+
+
+class MPCWeights:
+    """An MPC's QP as a function of its output weights, with exact
+    derivatives: what :func:`~mrsuspension.control.tuning.tune` needs to move them.
+
+    The sampled stage cost is linear in the weights (Van Loan's integral is
+    linear in the continuous cost), the condensed QP's ``H``, ``G_q``,
+    ``G_w`` linear in the stage cost and the terminal cost ``P``, so the QP
+    is ``H = H_0 + sum_j theta_j H_j`` (the same for ``G_q``) in ``theta =
+    (w_1, w_2, w_3, P_ab for a <= b)``: the three weights and the ten
+    entries of ``P``, the discrete Riccati solution, which depends on the
+    weights nonlinearly (:meth:`terminal`, with its derivative by implicit
+    differentiation). The normalisation is the built MPC's (a constant:
+    the QP's solution does not depend on it).
+
+    :meth:`law` is the MPC's law on ``theta``. Its QP's solution ``x`` has
+    the derivative of the optimality conditions with the active set held
+    (``D`` the free forces' 0/1 diagonal, ``x_b`` the bounds of the others):
+    ``(D H D + I - D) x = -D (g + H (I - D) x_b) + (I - D) x_b``
+    (:func:`held_solve`), exact wherever the active set does not change
+    (almost everywhere: ``x`` is continuous and piecewise smooth in ``theta``
+    and ``q``). Solution and derivative come from :meth:`linearization`
+    (the C of :func:`box_qp_linearization_source`), handed to the law
+    through its ``preview`` input, so that the law's derivative never
+    differentiates the solver.
+    """
+
+    def __init__(self, controller: SemiActiveMPC):
+        if not isinstance(controller, SemiActiveMPC):
+            raise BadType(f"MPCWeights takes the CasADi MPC of mpc(...), got {type(controller).__name__}")
+        if controller.terminal != "riccati":
+            raise BadInput("tuning the MPC's weights needs its Riccati terminal cost (terminal='riccati')")
+        self.controller = c = controller
+        design, dm, N = c.design, c.model, c.horizon
+        self.outputs = tuple(design.plant.output_labels)
+        self.weights0 = {o: float(design.weights[o]) for o in self.outputs}
+        self.force_weight = float(design.force_weight)
+        P_ = design.plant
+        A, B, C, D = (np.asarray(m, dtype=float) for m in (P_.A, P_.B, P_.C, P_.D))
+        CD = np.hstack([C, D])
+        T = c.period
+        parts = []
+        for i in range(len(self.outputs)):
+            parts.append(_sampled_cost(A, B, np.outer(CD[i], CD[i]), T))
+        Mr = np.zeros((6, 6))
+        Mr[4, 4] = 1.0
+        self._M_parts, self._M_force = parts, _sampled_cost(A, B, Mr, T) * self.force_weight
+        self.A, self.bF = dm.A, dm.B[:, :1]
+        s, scale = FORCE_SCALE, c._obj_scale
+        iF = slice(4, 4 + N)
+
+        def qp(M, P):
+            G = _condense(_Parts(dm.A, dm.B, M, P), N, "riccati")
+            return 2.0 * s * s * scale * G[iF, iF], 2.0 * s * scale * G[iF, 0:4]
+        zero4 = np.zeros((4, 4))
+        H0, Gq0 = qp(self._M_force, zero4)
+        Hs, Gqs = [], []
+        for M in parts:
+            H, Gq = qp(M, zero4)
+            Hs.append(H)
+            Gqs.append(Gq)
+        for a, b in _P_ENTRIES:
+            E = np.zeros((4, 4))
+            E[a, b] = E[b, a] = 1.0
+            H, Gq = qp(np.zeros((6, 6)), E)
+            Hs.append(H)
+            Gqs.append(Gq)
+        # H and G_q as linear maps of theta: columns of the flattened parts
+        self._H0, self._Hb = H0.reshape(-1), np.stack([h.reshape(-1) for h in Hs], axis=1)
+        self._Gq0, self._Gqb = Gq0.reshape(-1), np.stack([g.reshape(-1) for g in Gqs], axis=1)
+        self.horizon = N
+        self.names = tuple(f"w_{o}" for o in self.outputs) + tuple(f"_mpc_P{a}{b}" for a, b in _P_ENTRIES)
+        self._node = None
+
+    def stage_cost(self, weights) -> np.ndarray:
+        """The sampled stage cost ``M`` at the weights (``{output: weight}``, the others at the design's)."""
+        w = dict(self.weights0, **dict(weights))
+        return self._M_force + sum(w[o] * M for o, M in zip(self.outputs, self._M_parts))
+
+    def terminal(self, weights) -> tuple[np.ndarray, np.ndarray]:
+        """``(P, dP)``: the discrete Riccati solution of the stage cost at the
+        weights, and its derivative by the log of each output's weight,
+        ``(3, 4, 4)`` in :attr:`outputs` order.
+
+        With ``K = (R + b'Pb)^-1 (b'PA + S')`` and ``A_c = A - b K``, the
+        Riccati equation's derivative is the Stein equation ``dP = A_c' dP
+        A_c + dQ - dS K - K' dS' + K' dR K``, ``(dQ, dS, dR)`` the blocks of
+        ``w_i M_i``."""
+        w = dict(self.weights0, **dict(weights))
+        M = self.stage_cost(w)
+        A, b = self.A, self.bF
+        Q, S, R = M[:4, :4], M[:4, 4:5], M[4:5, 4:5]
+        P = scipy.linalg.solve_discrete_are(A, b, Q, R, s=S)
+        P = 0.5 * (P + P.T)
+        K = np.linalg.solve(R + b.T @ P @ b, b.T @ P @ A + S.T)
+        Ac = A - b @ K
+        dP = np.empty((len(self.outputs), 4, 4))
+        for i, (o, Mi) in enumerate(zip(self.outputs, self._M_parts)):
+            dM = w[o] * Mi
+            dQ, dS, dR = dM[:4, :4], dM[:4, 4:5], dM[4:5, 4:5]
+            rhs = dQ - dS @ K - K.T @ dS.T + K.T @ dR @ K
+            X = scipy.linalg.solve_discrete_lyapunov(Ac.T, rhs)
+            dP[i] = 0.5 * (X + X.T)
+        return P, dP
+
+    def theta(self, weights) -> tuple[np.ndarray, np.ndarray]:
+        """``(theta, dtheta)``: the law's parameters (:attr:`names`) at the
+        weights and their derivative by the logs of the weights, ``(13, 3)``."""
+        w = dict(self.weights0, **dict(weights))
+        P, dP = self.terminal(w)
+        k = len(self.outputs)
+        th = np.r_[[w[o] for o in self.outputs], [P[a, b] for a, b in _P_ENTRIES]]
+        d = np.zeros((th.size, k))
+        for i, o in enumerate(self.outputs):
+            d[i, i] = w[o]
+            d[k:, i] = [dP[i, a, b] for a, b in _P_ENTRIES]
+        return th, d
+
+    def qp(self, th):
+        """``(H, G_q)`` of the normalised QP at ``theta`` (numbers, or CasADi expressions)."""
+        N = self.horizon
+        if isinstance(th, (ca.SX, ca.MX)):
+            H = ca.DM(self._H0) + ca.mtimes(ca.DM(self._Hb), th)
+            Gq = ca.DM(self._Gq0) + ca.mtimes(ca.DM(self._Gqb), th)
+            # flattened row-major: reshape is column-major, so the transposes
+            return ca.reshape(H, N, N).T, ca.reshape(Gq, 4, N).T
+        th = np.asarray(th, dtype=float)
+        return (self._H0 + self._Hb @ th).reshape(N, N), (self._Gq0 + self._Gqb @ th).reshape(N, 4)
+
+    def _bounds(self, v, sym):
+        f_max = self.controller.force_max / FORCE_SCALE
+        if self.controller.constraint == "box":
+            return sym(-f_max), sym(f_max)
+        return ca.if_else(v >= 0, 0, -f_max), ca.if_else(v >= 0, f_max, 0)
+
+    def law(self):
+        """The MPC as a system law on ``theta`` (parameters :attr:`names`,
+        fixed), the QP's solution read from its ``preview`` input with its
+        derivative: ``(x0, J, q0, theta0)`` of :meth:`linearization` at the
+        same measurements and parameters, and ``x = x0 + J [q - q0; theta -
+        theta0]``, whose value is ``x0`` (the differences are exactly zero)
+        and whose derivative is ``J``'s: exact wherever the active set holds
+        (:func:`held_solve`). A NaN there gives NaN forces. Its value is the
+        built MPC's law's at the weights of ``theta`` to rounding; its
+        memory, the plan, as the MPC law's."""
+        from ..model.parameters import Parameter
+        from .laws import SystemLaw
+        N, nt = self.horizon, len(self.names)
+        th0, _ = self.theta({})
+        units = {"body_acceleration": "s^4/m^2"}
+        params = tuple(Parameter(n, float(v), units.get(n[2:], "1/m^2") if n.startswith("w_") else "",
+                                 min=0.0 if n.startswith("w_") else -math.inf, max=math.inf, fixed=True,
+                                 description="output weight of the MPC's cost" if n.startswith("w_") else
+                                 "entry of the MPC's terminal cost (from the weights)")
+                       for n, v in zip(self.names, th0))
+        names = self.names
+
+        def law(m, p, ctx, s):
+            if abs(ctx.period - self.controller.period) > 1e-12 * self.controller.period:
+                raise BadInput(f"the MPC was built for a period of {self.controller.period:g} s, the loop runs "
+                               f"at {ctx.period:g} s")
+            q = ca.vertcat(*[m[n] - ctx.rest.get(n, 0.0) for n in _STATE_ORDER])
+            th = ca.vertcat(*[p[n] for n in names])
+            a = ctx.preview
+            x0, J = a[:N], ca.reshape(a[N:N + N * (4 + nt)], N, 4 + nt)
+            q0, t0 = a[N + N * (4 + nt):N + N * (4 + nt) + 4], a[N + N * (4 + nt) + 4:]
+            x = x0 + ca.mtimes(J, ca.vertcat(q - q0, th - t0))
+            return x[0] * FORCE_SCALE, x
+        return SystemLaw("mpc", params, (*_STATE_ORDER, "suspension_velocity"), law, n_state=N,
+                         init=lambda m, p, ctx: ca.SX.zeros(N), preview=self.size, source=self,
+                         description=f"semi-active MPC, horizon {N}, differentiable in its weights")
+
+    @property
+    def size(self) -> int:
+        """Length of :meth:`linearization`'s output: ``x0``, ``J``, ``q0``, ``theta0``."""
+        return self.horizon * (5 + len(self.names)) + 4 + len(self.names)
+
+    def linearization(self, needs, parameters) -> ca.Function:
+        """``(m, theta, rest) -> (x0, J, q0, theta0)`` stacked: the QP's
+        solution at the measurements ``m`` (in ``needs`` order), the
+        controller's parameters (``parameters``, names, :attr:`names`
+        among them) and the rest values, its derivative ``J`` by ``(q,
+        theta)`` on its active set (``N x 17``, column by column), and the
+        point itself; NaN where the solver failed. Solved by the C of
+        :func:`box_qp_linearization_source`, or without a compiler by daqp
+        and :func:`held_solve`'s derivative."""
+        N, nt = self.horizon, len(self.names)
+        m = ca.SX.sym("m", len(needs))
+        th = ca.SX.sym("theta", len(parameters))
+        rest = ca.SX.sym("rest", len(needs))
+        at = {n: k for k, n in enumerate(needs)}
+        q = ca.vertcat(*[m[at[n]] - rest[at[n]] for n in _STATE_ORDER])
+        t = ca.vertcat(*[th[list(parameters).index(n)] for n in self.names])
+        lo, hi = self._bounds(m[at["suspension_velocity"]], ca.SX)
+        point = ca.Function("mpc_point", [m, th, rest], [q, t, ca.vertcat(lo, hi)])
+        M, TH, R = ca.MX.sym("m", len(needs)), ca.MX.sym("theta", len(parameters)), ca.MX.sym("rest", len(needs))
+        qm, tm, bm = point(M, TH, R)
+        node = self._solver()
+        if node is not None:
+            x, J = node(tm, qm, bm)
+        else:  # daqp's answer, and the held set's derivative written out
+            H, Gq = self.qp(tm)
+            qp = ca.conic("mpc_weights_qp", self.controller.solver,
+                          {"h": ca.Sparsity.dense(N, N), "a": ca.Sparsity(0, N)},
+                          {"error_on_fail": False, **SOLVER_OPTIONS.get(self.controller.solver, {})})
+            x = qp(h=H, g=ca.mtimes(Gq, qm), lbx=ca.repmat(bm[0], N, 1), ubx=ca.repmat(bm[1], N, 1))["x"]
+            xs, bs, qs, ts = ca.SX.sym("x", N), ca.SX.sym("b", 2), ca.SX.sym("q", 4), ca.SX.sym("t", nt)
+            tol = 1e-9 * (1.0 + ca.fmax(ca.fabs(bs[0]), ca.fabs(bs[1])))
+            held = ca.if_else(xs <= bs[0] + tol, -1, ca.if_else(xs >= bs[1] - tol, 1, 0)) + 0 * xs
+            Hs, Gs = self.qp(ts)
+            held_sym = ca.SX.sym("h", N)
+            xh = held_solve(Hs, ca.mtimes(Gs, qs), bs[0], bs[1], held_sym)
+            jac = ca.Function("mpc_held_jacobian", [qs, ts, bs, held_sym], [ca.jacobian(xh, ca.vertcat(qs, ts))])
+            to_held = ca.Function("mpc_held", [xs, bs], [held])
+            J = jac(qm, tm, bm, to_held(x, bm))
+        return ca.Function("mpc_linearization", [M, TH, R], [ca.vertcat(x, ca.vec(J), qm, tm)])
+
+    def _solver(self):
+        """The C node of :func:`box_qp_linearization_source` (``None``
+        without a C compiler, or where building it failed)."""
+        if self._node is None:
+            node = False
+            if native_available():
+                N, nt, dense = self.horizon, len(self.names), ca.Sparsity.dense
+                body = box_qp_linearization_source(self)
+                key = hashlib.sha256(body.encode()).hexdigest()
+                node = _GENERIC_NODES.get(key)
+                if node is None:
+                    node = _GENERIC_NODES[key] = _compiled_qp(
+                        body, "mpc_box_qp_linearized_", {"th": dense(nt, 1), "q": dense(4, 1), "b": dense(2, 1)},
+                        {"x": dense(N, 1), "J": dense(N, 4 + nt)}, self.controller.solver)
+            self._node = node
+        return self._node or None
+
+
+#: The linearised QP nodes built in this process, by their C's hash.
+_STATE_ORDER = ("suspension_deflection", "body_velocity", "tyre_deflection", "wheel_velocity")
+_GENERIC_NODES: dict = {}
+
+
+@dataclass(frozen=True)
+class _Parts:
+    """A sampled model's matrices as :func:`_condense` reads them."""
+    A: np.ndarray
+    B: np.ndarray
+    M: np.ndarray
+    P: np.ndarray
+
+
+def held_solve(H, g, lo, hi, held):
+    """The box QP's solution on a given active set, as a CasADi expression:
+    ``(D H D + I - D) x = -D (g + H (I - D) x_b) + (I - D) x_b`` with ``D =
+    diag(1 - held^2)`` (the free forces) and ``x_b = (lo + hi)/2 + held (hi
+    - lo)/2`` (the bounds of the held ones), solved by an LDL' factor of
+    the (positive definite) matrix written out, so that its derivative is
+    an expression too. Equals the QP's solution where ``held`` is its
+    active set; exact derivatives by ``H``, ``g``."""
+    N = held.numel()
+    free = 1 - held * held
+    xb = (lo + hi) / 2 + held * (hi - lo) / 2
+    fixed = 1 - free
+    Hx = ca.mtimes(H, fixed * xb)
+    rhs = -free * (g + Hx) + fixed * xb
+    K = [[None] * N for _ in range(N)]
+    for i in range(N):
+        for j in range(i + 1):
+            K[i][j] = free[i] * free[j] * H[i, j] + (fixed[i] if i == j else 0)
+    # LDL': K = L diag(d) L'
+    Lf = [[None] * N for _ in range(N)]
+    d = [None] * N
+    for j in range(N):
+        dj = K[j][j] - sum((Lf[j][k] * Lf[j][k] * d[k] for k in range(j)), ca.SX(0) if isinstance(H, ca.SX) else 0)
+        d[j] = dj
+        for i in range(j + 1, N):
+            v = K[i][j] - sum((Lf[i][k] * Lf[j][k] * d[k] for k in range(j)), 0)
+            Lf[i][j] = v / dj
+    y = [None] * N
+    for i in range(N):
+        y[i] = rhs[i] - sum((Lf[i][k] * y[k] for k in range(i)), 0)
+    x = [None] * N
+    for i in reversed(range(N)):
+        x[i] = y[i] / d[i] - sum((Lf[k][i] * x[k] for k in range(i + 1, N)), 0)
+    return ca.vertcat(*x)

@@ -161,6 +161,14 @@ class _Case:
         self._slow = None
         self._sigd = None
         self.fallbacks = 0
+        # an MPC's law on its weights reads its QP's solution and derivative
+        # through its preview input (MPCWeights.law): computed here, in the
+        # period, from the same measurements, not a road ahead
+        src = controller.system.source
+        self._held = None
+        if controller.system.preview and hasattr(src, "linearization"):
+            self._held = src.linearization(controller.needs, [q.name for q in controller.parameters])
+        self._ahead0 = np.zeros((controller.system.preview if self._held is not None else 0, 1))
 
     # graphs ---------------------------------------------------------------
 
@@ -204,11 +212,17 @@ class _Case:
         eta = ca.MX.sym("eta", len(self.controller.needs))
         R = ca.MX.sym("R", 2 * (2 * ns + 1))
         rest = ca.MX.sym("rest", len(self.controller.needs))
-        ahead = ca.MX.sym("preview", loop.n_preview)
+        held = self._held is not None
+        ahead = ca.MX.sym("preview", 0 if held else loop.n_preview)
+        # the law reads the QP's solution and its derivative from a symbol of
+        # its own, so that its derivative never differentiates the QP solver
+        # (which has none); the solver's answer at the same measurements
+        # takes its place after
+        act = ca.MX.sym("qp_linearization", loop.n_preview) if held else ahead
         width = [ca.MX.sym("smoothing")] if loop.smoothing else []
         x, sl, u_prev = X[:nx], X[nx:nx + nsl], X[-1]
         meas = loop.measure(t, x, p, ca.vertcat(u_prev, R[0], R[1])) + eta
-        cmd, s_next, f_d = loop._law(meas, sl, theta, t, x, p, rest, ahead, *width)
+        cmd, s_next, f_d = loop._law(meas, sl, theta, t, x, p, rest, act, *width)
         E = ca.DM.zeros(theta.numel(), k)
         for j, i in enumerate(self.index):
             E[i, j] = 1.0
@@ -225,9 +239,13 @@ class _Case:
         dy = ca.jtimes(y, ca.vertcat(xs, us[iu]), ca.vertcat(sx, su))
         sig_fn = ca.Function("tuning_signals", [ts, xs, ps, us, sx, su], [y, dy])
         sig, dsig = sig_fn(t + loop.period, x_end, p, ca.vertcat(cmd, R[-2], R[-1]), Sx_end, dcmd)
-        return ca.Function("tuning_period", [X, S, t, p, theta, eta, R, rest, ahead, *width],
-                           [ca.vertcat(x_end, s_next, cmd), ca.vertcat(Sx_end, ds, dcmd),
-                            ca.vertcat(cmd, f_d, residual), sig, dsig])
+        outs = [ca.vertcat(x_end, s_next, cmd), ca.vertcat(Sx_end, ds, dcmd), ca.vertcat(cmd, f_d, residual), sig,
+                dsig]
+        ins = [X, S, t, p, theta, eta, R, rest, ahead, *width]
+        if held:
+            inner = ca.Function("tuning_period_linearized_qp", [*ins, act], outs)
+            outs = inner.call([*ins, self._held(meas, theta, rest)])
+        return ca.Function("tuning_period", ins, outs)
 
     def _block(self, m: int) -> ca.Function:
         hit = self._blocks.get(m)
@@ -268,7 +286,7 @@ class _Case:
         n, k = self.n, len(self.index)
         loop = self.loop
         wargs = [float(width)] if self.smooth else []
-        s0 = np.asarray(loop._init(self._m0, theta, 0.0, self.x0, self.p, loop._rest, np.zeros((0, 1)),
+        s0 = np.asarray(loop._init(self._m0, theta, 0.0, self.x0, self.p, loop._rest, self._ahead0,
                                    *wargs)).ravel()
         ns = s0.size
         X = np.r_[self.x0, s0, self.u0]
@@ -278,7 +296,7 @@ class _Case:
         if ns:
             jac = _init_jacobian(loop, self.index, self.smooth)
             S[self.x0.size:self.x0.size + ns] = np.asarray(jac(self._m0, theta, 0.0, self.x0, self.p, loop._rest,
-                                                                np.zeros((0, 1)), *wargs))
+                                                                self._ahead0, *wargs))
         sig = np.empty((3, n + 1))
         dsig = np.zeros((3, k, n + 1))
         sig[:, 0] = self.sig0
@@ -339,8 +357,13 @@ class _Case:
                                [X_next, ca.jtimes(X_next, ca.vertcat(ins[0], ins[3]), ca.vertcat(S_in, E))])
             page = slow["page"] = (lp, start, end, sens)
         lp, _, _, sens = page
+        ahead = np.zeros((0, 1))
+        if self._held is not None:  # the MPC's active set at this sample's measurements
+            nx = self.x0.size
+            m = self.loop.measure(t, X[:nx], self.p, [X[-1], *self.loop._road_at(t, 0)])
+            ahead = np.asarray(self._held(m, theta, self.loop._rest)).reshape(-1, 1)
         args = [X, np.array([[t]]), np.r_[self.p, 0.0], theta, np.zeros((len(self.controller.needs), 1)),
-                np.zeros((0, 1)), S]
+                ahead, S]
         Xn, Sn = lp.kernel.call(sens, args, t)
         Xn, Sn = np.asarray(Xn).ravel(), np.asarray(Sn)
         # the signals at the period's end from its states and the held command
@@ -441,8 +464,8 @@ def loop_gradient(car: QuarterCar, damper: Damper | None, controller: Controller
     for j, out in pz.weights:
         pz.lo[j], pz.hi[j] = pz.w0[out], pz.w0[out] * math.e
     y = np.zeros(len(names))
-    case = _Case(car, damper, controller, road, duration, period, substeps, smoothing is not None, pz.index,
-                 parallel_damping)
+    case = _Case(car, damper, pz.loop_controller, road, duration, period, substeps, smoothing is not None,
+                 pz.index, parallel_damping)
     J = pz.jacobian(y)
     # per unit of a weight, not of its log
     scale = np.ones(len(names))
@@ -454,9 +477,14 @@ def loop_gradient(car: QuarterCar, damper: Damper | None, controller: Controller
 def _check_law(controller) -> None:
     if not isinstance(controller, Controller):
         raise BadType(f"controller must be a Controller, got {type(controller).__name__}")
+    if _mpc_of(controller) is not None:
+        return  # its QP's solution is differentiated on its optimality conditions (MPCWeights)
+    if controller.system.name in ("mpc-preview", "mpc-control"):
+        raise BadInput(f"{controller.name}: tuning runs the MPC without road preview, on its own QP (mpc+...); "
+                       f"{controller.system.name} is not tuned")
     if controller.system.symbolic != "SX" or controller.system.preview or controller.system.n_state:
         raise BadInput(f"{controller.name}: tuning takes a law built of symbolic expressions without memory or "
-                       f"preview (not MPC); use skyhook, groundhook, hybrid, modified-skyhook or lqr")
+                       f"preview; use skyhook, groundhook, hybrid, modified-skyhook, lqr or mpc")
 
 
 def _parameter_names(controller, parameters) -> list[str]:
@@ -471,13 +499,14 @@ def _parameter_names(controller, parameters) -> list[str]:
         raise BadType(f"parameters must be a list of names or a dict name -> (min, max), got the string "
                       f"{parameters!r}: give [{parameters!r}]")
     names = list(parameters)
-    lqr = _is_lqr(controller)
+    lqr = _is_lqr(controller) or _mpc_of(controller) is not None
     for n in names:
         why = controller.not_tunable(n) if n not in known else None
         if why:
             raise BadInput(f"parameters: {why}")
         if n not in known and not (lqr and n in LQR_WEIGHTS):
-            extra = f" (and the LQR weights {', '.join(LQR_WEIGHTS)})" if lqr else ""
+            extra = (f" (and the {'MPC' if _mpc_of(controller) is not None else 'LQR'} weights "
+                     f"{', '.join(LQR_WEIGHTS)})") if lqr else ""
             raise BadInput(f"parameters: {n!r} is not a parameter of {controller.name}; it has "
                            f"{', '.join(known) or 'none'}{extra}")
     if any(n in LQR_WEIGHTS for n in names) and any(n in _GAINS for n in names):
@@ -590,23 +619,62 @@ def lqr_gain(car: QuarterCar, weights: Mapping[str, float] | None = None) -> tup
     return design.gain(given)
 
 
+def _mpc_of(controller):
+    """The :class:`~mrsuspension.control.mpc.SemiActiveMPC` a controller's
+    system law solves (``mpc+...``), or ``None``."""
+    system = getattr(controller, "system", None)
+    if system is None or system.name != "mpc":
+        return None
+    from .mpc import SemiActiveMPC
+    src = system.source
+    return src if isinstance(src, SemiActiveMPC) else None
+
+
 class _Parameters:
     """The tuned parameters as the optimiser sees them, ``y`` in ``[0, 1]``
-    each: a controller parameter over its range, an LQR weight by its log
-    over the log of its range (a weight is positive and acts by ratios).
-    Maps ``y`` to the controller's parameter vector and gives the
+    each: a controller parameter over its range, an LQR's or an MPC's output
+    weight by its log over the log of its range (a weight is positive and
+    acts by ratios). Maps ``y`` to the loop's parameter vector and gives the
     derivative of the parameters the loop differentiates by (:attr:`index`)
-    with respect to ``y``."""
+    with respect to ``y``.
+
+    For an MPC the loop runs :attr:`loop_controller`, the same controller
+    with the MPC's law on its weights and terminal cost
+    (:class:`~mrsuspension.control.mpc.MPCWeights`), whose derivative is
+    exact; :meth:`controller_at` is the controller itself at ``y``, its MPC
+    rebuilt at the weights, which the exact runs use."""
 
     def __init__(self, controller, car, names, lo, hi):
-        all_names = [p.name for p in controller.parameters]
+        self.controller = controller
+        self.mpc = _mpc_of(controller)
+        self.mpc_weights = None
+        loop_ctrl = controller
+        if self.mpc is not None:
+            from .mpc import MPCWeights
+            self.mpc_weights = MPCWeights(self.mpc)
+            law = self.mpc_weights.law()
+            ns = len(controller.system.parameters)
+            loop_ctrl = replace(controller, system=law, parameters=law.parameters + controller.parameters[ns:])
+        self.loop_controller = loop_ctrl
+        all_names = [p.name for p in loop_ctrl.parameters]
+        self.public_names = [p.name for p in controller.parameters]
         self.names, self.lo, self.hi = list(names), np.asarray(lo, float), np.asarray(hi, float)
-        self.theta0 = np.array([p.value for p in controller.parameters], dtype=float)
+        self.theta0 = np.array([p.value for p in loop_ctrl.parameters], dtype=float)
         self.direct = [(j, all_names.index(n)) for j, n in enumerate(names) if n not in LQR_WEIGHTS]
         self.weights = [(j, LQR_WEIGHTS[n][0]) for j, n in enumerate(names) if n in LQR_WEIGHTS]
         self.index = [i for _, i in self.direct]
         self.design = None
-        if self.weights:
+        self.gains = []
+        if self.weights and self.mpc_weights is not None:
+            mw = self.mpc_weights
+            tuned = {out for _, out in self.weights}
+            # the tuned weights and the terminal cost, which every weight moves
+            self.gains = [all_names.index(f"w_{o}") for o in mw.outputs if o in tuned] + \
+                [all_names.index(n) for n in mw.names if not n.startswith("w_")]
+            self.index += self.gains
+            self.w0 = dict(mw.weights0)
+            self.sys_index = [all_names.index(n) for n in mw.names]
+        elif self.weights:
             self.design = _LQRDesign(car)
             self.gains = [all_names.index(g) for g in _GAINS]
             self.index += self.gains
@@ -626,16 +694,22 @@ class _Parameters:
                 for j, out in self.weights}
 
     def _design(self, y):
+        """The weights' design at ``y``: the LQR's ``(K, dK)``, or the MPC's
+        law parameters and their derivative by the logs of the weights."""
         key = y.tobytes()
         if self._memo is None or self._memo[0] != key:
-            self._memo = (key, self.design.gain(self._weights(y)))
+            w = self._weights(y)
+            self._memo = (key, self.mpc_weights.theta(w) if self.mpc_weights is not None else self.design.gain(w))
         return self._memo[1]
 
     def theta(self, y) -> np.ndarray:
+        """The loop's parameter vector at ``y`` (:attr:`loop_controller`'s)."""
         th = self.theta0.copy()
         for j, i in self.direct:
             th[i] = self.lo[j] + (self.hi[j] - self.lo[j]) * float(np.clip(y[j], 0.0, 1.0))
-        if self.weights:
+        if self.weights and self.mpc_weights is not None:
+            th[self.sys_index] = self._design(y)[0]
+        elif self.weights:
             th[self.gains] = self._design(y)[0]
         return th
 
@@ -646,7 +720,13 @@ class _Parameters:
             J[r, j] = self.hi[j] - self.lo[j]
         if self.weights:
             dK = self._design(y)[1]
-            col = {out: c for c, out in enumerate(self.design.outputs)}
+            if self.mpc_weights is not None:
+                outputs = self.mpc_weights.outputs
+                rows = [self.sys_index.index(i) for i in self.gains]
+                dK = dK[rows]  # (the tuned weights and the terminal cost) x outputs
+            else:
+                outputs = self.design.outputs
+            col = {out: c for c, out in enumerate(outputs)}
             for j, out in self.weights:
                 J[len(self.direct):, j] = dK[:, col[out]] * math.log(self.hi[j] / self.lo[j])
         return J
@@ -659,6 +739,22 @@ class _Parameters:
         for j, out in self.weights:
             v[j] = self._weights(y)[out]
         return v
+
+    def controller_at(self, y) -> Controller:
+        """The controller (its exact law) at ``y``: its parameters set, an
+        LQR's gains the weights' design, an MPC rebuilt at the weights."""
+        th = self.theta(y)
+        loop_names = [p.name for p in self.loop_controller.parameters]
+        c = self.controller
+        if self.mpc_weights is not None and self.weights:
+            w = self._weights(y)
+            if any(w[o] != self.w0[o] for o in w):
+                from .mpc import mpc_law, reweighted
+                law = mpc_law(reweighted(self.mpc, w))
+                ns = len(c.system.parameters)
+                c = replace(c, system=law, parameters=law.parameters + c.parameters[ns:])
+            return c.with_values(**{loop_names[i]: float(th[i]) for _, i in self.direct})
+        return c.with_values(**{loop_names[i]: float(th[i]) for i in self.index})
 
 
 # -- the problem as Ipopt sees it ----------------------------------------------
@@ -989,7 +1085,8 @@ def _bounds(controller, names, parameters) -> tuple[np.ndarray, np.ndarray]:
     lo, hi = [], []
     for n in names:
         if n in LQR_WEIGHTS:
-            a, c = _weight_range(n, given.get(n))
+            mpc = _mpc_of(controller)
+            a, c = _weight_range(n, given.get(n), None if mpc is None else mpc.design.weights[LQR_WEIGHTS[n][0]])
             lo.append(a)
             hi.append(c)
             continue
@@ -1020,12 +1117,13 @@ def _bounds(controller, names, parameters) -> tuple[np.ndarray, np.ndarray]:
     return np.array(lo), np.array(hi)
 
 
-def _weight_range(name, given) -> tuple[float, float]:
+def _weight_range(name, given, start=None) -> tuple[float, float]:
     """An LQR weight's range: given, or its start (the default, Bryson's
-    rule) divided and multiplied by :data:`WEIGHT_SPAN`; the start inside."""
+    rule; an MPC's, its design's weight) divided and multiplied by
+    :data:`WEIGHT_SPAN`; the start inside."""
     from .linear import DEFAULT_WEIGHTS
     out, unit = LQR_WEIGHTS[name]
-    w0 = DEFAULT_WEIGHTS[out]
+    w0 = DEFAULT_WEIGHTS[out] if start is None else float(start)
     if given is None:
         return w0 / WEIGHT_SPAN, w0 * WEIGHT_SPAN
     try:
@@ -1036,15 +1134,16 @@ def _weight_range(name, given) -> tuple[float, float]:
         raise BadInput(f"parameters[{name!r}]: (min, max) must be finite with 0 < min < max [{unit}] (a weight is "
                        f"tuned by its log), got {given!r}")
     if not a <= w0 <= c:
-        raise BadInput(f"parameter {name!r} starts at the default weight {w0:g} {unit}, outside its range "
+        raise BadInput(f"parameter {name!r} starts at the {'default' if start is None else 'MPC design'} weight "
+                       f"{w0:g} {unit}, outside its range "
                        f"[{a:g}, {c:g}]: widen the range")
     return a, c
 
 
 def _check_lqr_start(controller, car, names) -> None:
     """Tuned LQR weights start at the defaults: the controller's gain must be their design."""
-    if not any(n in LQR_WEIGHTS for n in names):
-        return
+    if not any(n in LQR_WEIGHTS for n in names) or _mpc_of(controller) is not None:
+        return  # (an MPC's weights start at its own design's)
     K0 = _LQRDesign(car).gain({})[0]
     K = np.array([controller.parameter_values()[g] for g in _GAINS])
     if not np.allclose(K, K0, rtol=1e-9, atol=0.0):
@@ -1055,9 +1154,9 @@ def _check_lqr_start(controller, car, names) -> None:
 
 def resolve_controller(controller, car, damper):
     if isinstance(controller, str):
-        if controller.startswith("mpc"):
-            raise BadInput(f"{controller}: an MPC is not tuned here (its law solves a QP, not an expression); "
-                           f"tune skyhook, groundhook, hybrid, modified-skyhook or lqr")
+        if controller.startswith(("mpc-preview", "mpc-control")):
+            raise BadInput(f"{controller}: tuning runs the MPC without road preview, on its own QP (mpc+sfm, "
+                           f"mpc+ideal...); {controller.partition('+')[0]} is not tuned")
         from .registry import controller_by_name
         ctrl, plant = controller_by_name(controller, car, damper)
         return ctrl, plant
@@ -1123,7 +1222,8 @@ def check_tuning(car, damper, controller, roads, objective, constraints, paramet
             raise BadInput(f"smoothing must be widths [N] that shrink from stage to stage, got {list(smoothing)}")
     widths = widths if switching else [None]
     plant = make_damper(controller.plant) if controller.plant is not None else damper
-    sensitivities = len(names) + (len(_GAINS) if any(nm in LQR_WEIGHTS for nm in names) else 0)
+    weighted = any(nm in LQR_WEIGHTS for nm in names)
+    sensitivities = len(names) + (0 if not weighted else len(_GAINS) if _mpc_of(controller) is None else 10)
     refuse_if_too_large(n, loop_values(QuarterCarModel(car, plant)) + 3 * sensitivities, 0, runs=len(roads) + 1)
     return (controller, damper, roads, weights, cons, names, lo, hi, n, period, duration, max_iter, tol, switching,
             widths)
@@ -1239,9 +1339,9 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     index = pz.index  # the controller's parameters the loop differentiates by
     simulated = 0.0
 
-    def exact(theta):
+    def exact(y_):
         nonlocal simulated
-        c = controller.with_values(**{all_names[i]: float(theta[i]) for i in index})
+        c = pz.controller_at(y_)
         out = [closed_loop(car, damper, c, r, duration=duration, period=period, substeps=substeps,
                            parallel_damping=parallel_damping).metrics for r in roads]
         simulated += duration * len(roads)
@@ -1267,10 +1367,10 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         else:
             limits.append((metric, float(limit), "value"))
 
-    cases = [_Case(car, damper, controller, r, duration, period, substeps, switching, index, parallel_damping)
-             for r in roads]
+    cases = [_Case(car, damper, pz.loop_controller, r, duration, period, substeps, switching, index,
+                   parallel_damping) for r in roads]
     y0 = pz.start()
-    initial_exact = exact(pz.theta(y0))
+    initial_exact = exact(y0)
 
     def weighted(ms_):
         return float(sum(w * np.mean([m[k] for m in ms_]) for k, w in weights.items()))
@@ -1354,7 +1454,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
             break
         y = y_new
     theta = problem.theta(y)
-    tuned_exact = exact(theta)
+    tuned_exact = exact(y)
     tuned_value = weighted(tuned_exact)
 
     def met(metric, limit, value) -> bool:
@@ -1407,7 +1507,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
                    "max": float(hi[j]),
                    "unit": LQR_WEIGHTS[nm][1] if nm in LQR_WEIGHTS else controller.parameters[all_names.index(nm)].unit}
               for j, nm in enumerate(names)}
-    tuned_ctrl = controller.with_values(**{all_names[i]: float(theta[i]) for i in index})
+    tuned_ctrl = pz.controller_at(y)
     return TuneResult(
         controller=tuned_ctrl, name=controller.name,
         objective={"metric": label, "weights": weights, "initial": f0,
@@ -1417,7 +1517,8 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         seconds=time.perf_counter() - wall, success=ok, status=status, message=message,
         settings={"duration": duration, "period": period, "substeps": int(substeps), "roads": len(roads),
                   "smoothing": widths if switching else None,
-                  **({"lqr_gain": {g: float(theta[all_names.index(g)]) for g in _GAINS}} if pz.weights else {})})
+                  **({"lqr_gain": {g: float(theta[all_names.index(g)]) for g in _GAINS}}
+                     if pz.weights and pz.mpc is None else {})})
 
 
 # -- command line --------------------------------------------------------------
