@@ -24,7 +24,8 @@ def add_parser(sub) -> None:
                                             "or trace Pareto fronts of controller families (--front)")
     tp.add_argument("--controller", action="append", required=True, metavar="NAME",
                     help="controller name, for example skyhook+sfm, hybrid+hsf, skyhook+ideal (see "
-                         "'mrsuspension controllers'; not mpc); with --front repeatable, one front per family")
+                         "'mrsuspension controllers'; mpc+sfm, not mpc-preview or mpc-control); with --front "
+                         "repeatable, one front per family")
     tp.add_argument("--objective", default=None,
                     help="comfort (Wk-weighted body acceleration), road-holding (dynamic tyre load ratio), "
                          f"travel, or a metric: {', '.join(TUNABLE_METRICS)} (default comfort)")
@@ -33,7 +34,9 @@ def add_parser(sub) -> None:
                          "passive car's value on the same roads); repeatable; with --front, every point meets it")
     tp.add_argument("--parameter", action="append", default=None, metavar="NAME[=MIN:MAX]",
                     help="a parameter to tune, with its range (default: the controller's tunable parameters "
-                         "in their default ranges); repeatable")
+                         "in their default ranges); for lqr and mpc also the output weights w_body_acceleration, "
+                         "w_suspension_deflection, w_tyre_deflection (tuned by their logs, from the design's "
+                         "weights over 1/100 to 100 times them); repeatable")
     tp.add_argument("--front", metavar="A:B",
                     help="trace the Pareto front between two objectives instead (comfort:road-holding, "
                          "comfort:travel, or metrics), by epsilon-constraints: minimise A with B at levels "

@@ -9,6 +9,16 @@ weights (:data:`LQR_WEIGHTS`) are parameters too: its gain is a Riccati
 solution, so the loop's derivative by the gain is chained with the gain's
 derivative by the weights (:func:`lqr_gain`, by implicit differentiation of
 the Riccati equation), and the weights, positive, are tuned by their logs.
+So are an MPC law's (``mpc+sfm``...), the same three output weights of the
+LQR cost its QP is built from: its condensed QP is linear in the weights
+and the terminal cost ``P`` (a discrete Riccati solution, differentiated
+implicitly), and its solution is differentiated on its optimality
+conditions with the active set held
+(:class:`~mrsuspension.control.mpc.MPCWeights`), exact wherever the
+active set does not change; the solution is continuous with kinks where it
+does, so the MPC needs no smoothing of its own (its damper layer's
+switching is smoothed as any). The exact runs rebuild the MPC at the
+weights (:func:`~mrsuspension.control.mpc.reweighted`).
 
 How the gradient is computed: the closed loop's period (measure, control,
 one implicit Runge-Kutta step with its Newton iteration) is the one
@@ -1272,7 +1282,11 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         :func:`~mrsuspension.control.linear.lqr` (the controller's gain
         must be their design, as ``compare``'s is), by default over the
         start divided and multiplied by :data:`WEIGHT_SPAN`; the tuned
-        controller carries the tuned weights' gain.
+        controller carries the tuned weights' gain. For an MPC law
+        (``mpc+sfm``, ``mpc+ideal``; not ``mpc-preview`` or
+        ``mpc-control``) the same weights of its design, from the design's
+        values; the tuned controller carries the MPC rebuilt at them.
+        Like LQR's, they are tuned only when named.
     duration : float
         Length of each run [s] (default 3).
     period, substeps, parallel_damping
