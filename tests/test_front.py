@@ -215,7 +215,7 @@ def test_bad_input_is_refused_before_any_run(setting, monkeypatch, kwargs, words
     (["--front", "comfort:comfort"], "same metric"),
     (["--front", "comfort:road-holding", "--points", "1"], "--points"),
     (["--front", "comfort:road-holding", "--plot", "x.txt"], "--plot"),
-    (["--front", "comfort:road-holding", "--controller", "mpc+sfm"], "MPC"),
+    (["--front", "comfort:road-holding", "--controller", "mpc-preview+sfm"], "MPC.*preview"),
 ])
 def test_command_line_refuses_bad_input_before_any_run(monkeypatch, tmp_path, capsys, argv, words):
     monkeypatch.chdir(tmp_path)
