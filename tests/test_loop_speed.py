@@ -174,7 +174,7 @@ def test_the_closed_loop_through_buffers_equals_its_plain_calls():
     s = loop.init_state(0.0, x0, p, 0.0, theta, 0)
     F = loop._block(128)
     args = (np.r_[x0, s, 0.0], 1e-3 * np.arange(128), p, theta, np.zeros((len(c.needs), 128)),
-            loop.nodes(0.0, 128, 0), loop._rest, np.zeros((0, 128)))
+            loop.nodes(0.0, 128, 0), loop.rest_input, np.zeros((0, 128)))
     plain = [np.asarray(r) for r in F(args[0], args[1].reshape(1, -1), *args[2:])]
     for a, b in zip(buffered_call(F, args), plain):
         np.testing.assert_array_equal(a, b)

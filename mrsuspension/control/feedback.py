@@ -818,6 +818,16 @@ class Loop:
     :meth:`init_state` and :meth:`first_signals` at its first sample, then
     :meth:`run` block after block.
 
+    What a consumer that builds its own periods on the loop (the tuner's
+    sensitivity periods) reads: :attr:`measure` (the measurements as a
+    function of ``(t, x, p, u)``), ``t_symbol``, ``x_symbol`` and
+    ``p_symbol`` (the model's symbols those functions are in),
+    :attr:`rest_input` (the run's rest measurements as the graph takes
+    them), and on a :class:`FixedLoop` also ``law`` and ``law_init`` (the
+    law and its memory's start as CasADi functions), ``signals`` (the
+    signals at a time), :meth:`FixedLoop.road_at` and ``structure_key``
+    (what identifies its compiled graph).
+
     The law clips its command to the damper's range, :func:`command_range`
     of the model's damper (``lo``, ``hi``). Callers that hand the range
     as well (``lo, hi`` after the loop's own arguments, as before the loop
@@ -837,7 +847,7 @@ class Loop:
         self._stages = getattr(controller, "preview_stages", None)  # a law's own preview layout
         self.n_preview = controller.system.preview
         t, x, p, u = dae.t, dae.x, dae.p, dae.u
-        self._t, self._x, self._p = t, x, p
+        self.t_symbol, self.x_symbol, self.p_symbol = t, x, p
         self.measure = _measurements(dae, controller, t, x, p, u)
         # a law calling CasADi functions (a QP solver) is built in MX: the
         # plant's symbols are then MX too, and no model inverse is offered
@@ -879,7 +889,7 @@ class Loop:
     def set_rest(self, rest: dict | None) -> None:
         """The measurements at the run's starting equilibrium (LQR regulates
         deviations from them), by name; ``None``: not known yet."""
-        self._rest = self._rest_form(rest or {})
+        self.rest_input = self._rest_form(rest or {})
 
     def rest_values(self, t, x, p, u, piece) -> dict:
         """The controller's measurements at state ``x`` with command ``u``,
@@ -897,8 +907,8 @@ class Loop:
         """The controller's ``(step, init)`` functions on this loop's context,
         taking ``(t, x, p, *inputs)`` after the measurements, memory and
         parameters (:meth:`~mrsuspension.control.laws.Controller.function`)."""
-        extra = ((ca.MX.sym("t"), ca.MX.sym("x", self._x.numel()), ca.MX.sym("p", self._p.numel())) if self._mx
-                 else (self._t, self._x, self._p))
+        extra = ((ca.MX.sym("t"), ca.MX.sym("x", self.x_symbol.numel()), ca.MX.sym("p", self.p_symbol.numel())) if self._mx
+                 else (self.t_symbol, self.x_symbol, self.p_symbol))
         ctx = LawContext(self.period, self.lo, self.hi, rest, self._force_at, preview, smoothing)
         return self.controller.function(ctx, (*extra, *inputs))
 
@@ -940,7 +950,7 @@ class FixedLoop(Loop):
         # the road's two inputs last, as the outputs of a model closed on the road
         road_in = [dae.input_names.index("road_displacement"), dae.input_names.index("road_velocity")]
         self.signal_names = dae.algebraic_names + dae.output_names + ["road_displacement", "road_velocity"]
-        self._signals = ca.Function("signals", [t, x, p, u], [ca.vertcat(g, out, u[road_in])])
+        self.signals = ca.Function("signals", [t, x, p, u], [ca.vertcat(g, out, u[road_in])])
         self.horizon = None  # the run's end [s], if known: how far a page of road nodes reaches
         self._page = None
         # how the road is read at the nodes: a sum of sines by its fast uniform
@@ -960,13 +970,13 @@ class FixedLoop(Loop):
         ahead = sym.sym("preview", self.n_preview)
         self.smoothing = bool(smoothing)
         width = sym.sym("smoothing") if self.smoothing else None
-        self._law, self._init = self._control_law({n: rest[k] for k, n in enumerate(controller.needs)},
+        self.law, self.law_init = self._control_law({n: rest[k] for k, n in enumerate(controller.needs)},
                                                   ahead if self.n_preview else None, width,
                                                   (rest, ahead, *([width] if self.smoothing else [])))
-        self._key = None
+        self.structure_key = None
         if not self._mx:
             model_fn = ca.Function("m", [t, x, dae.z, p, u], [dae.ode, dae.alg, dae.output, self.measure(t, x, p, u)])
-            self._key = (model_fn.serialize(), self._law.serialize(), self._init.serialize(), period, substeps, delay,
+            self.structure_key = (model_fn.serialize(), self.law.serialize(), self.law_init.serialize(), period, substeps, delay,
                          self.smoothing)
         self._blocks = None
         self._step_native = False  # a law with a QP solver: whether the plant's step alone compiled
@@ -983,12 +993,12 @@ class FixedLoop(Loop):
         return np.array([rest[n] for n in needs], dtype=float) if rest else np.zeros(len(needs))
 
     def _inputs(self, t, u, piece) -> list[float]:
-        return [u, *self._road_at(t, piece)]
+        return [u, *self.road_at(t, piece)]
 
     def _initial(self, m, theta, t, x, p, ahead):
-        return self._init(m, theta, t, x, p, self._rest, ahead)
+        return self.law_init(m, theta, t, x, p, self.rest_input, ahead)
 
-    def _road_at(self, t: float, piece: int) -> list[float]:
+    def road_at(self, t: float, piece: int) -> list[float]:
         if self._road_fn is None:
             return [float(v) for v in self.road(t)]
         return np.asarray(self._road_fn(t, piece)).ravel().tolist()
@@ -1001,7 +1011,7 @@ class FixedLoop(Loop):
         return np.asarray(z, dtype=float).reshape(-1), np.asarray(v, dtype=float).reshape(-1)
 
     def first_signals(self, t, x, p, u, piece):
-        sig = np.asarray(self._signals(t, x, p, self._inputs(t, u, piece))).ravel()
+        sig = np.asarray(self.signals(t, x, p, self._inputs(t, u, piece))).ravel()
         return sig, self.signal_names
 
     def nodes(self, t_start: float, m: int, piece: int) -> np.ndarray:
@@ -1059,7 +1069,7 @@ class FixedLoop(Loop):
         if self._blocks is None:
             whole = not self._mx and native_available()
             steps = NEWTON_STEPS if whole else None
-            key = None if self._key is None else ("closed-loop", *self._key, steps)
+            key = None if self.structure_key is None else ("closed-loop", *self.structure_key, steps)
             self._blocks = compiled_blocks(key, lambda: self.period_function(steps), BLOCK_SIZES,
                                            [f"closed_loop_block_{b}" for b in BLOCK_SIZES], whole=whole,
                                            compiled=not self._mx, name="periods", cache=_GRAPHS)
@@ -1086,14 +1096,14 @@ class FixedLoop(Loop):
         x, s, buf, u_prev = X[:nx], X[nx:nx + nsl], X[nx + nsl:nx + nsl + d], X[-1]
         meas = self.measure(t, x, p, ca.vertcat(u_prev, R[0], R[1])) + eta
         width = [ca.MX.sym("smoothing")] if self.smoothing else []
-        u, s_next, f_d = self._law(meas, s, theta, t, x, p, rest, ahead, *width)
+        u, s_next, f_d = self.law(meas, s, theta, t, x, p, rest, ahead, *width)
         held, buf_next = _delayed(buf, u, d)
         U = ca.vertcat(ca.repmat(held, 1, 2 * ns), ca.reshape(R[2:], 2, 2 * ns))
         if self._mx:  # a law with a QP solver inside does not compile: the plant's step alone does
             step = native(step)
             self._step_native = step.is_a("External")
         x_end, residual = step(x, p, t, U)
-        sig_end = self._signals(t + self.period, x_end, p, ca.vertcat(held, R[-2], R[-1]))
+        sig_end = self.signals(t + self.period, x_end, p, ca.vertcat(held, R[-2], R[-1]))
         return ca.Function("closed_loop_period", [X, t, p, theta, eta, R, rest, ahead, *width],
                            [ca.vertcat(x_end, s_next, buf_next, held), ca.vertcat(held, f_d, residual), sig_end])
 
@@ -1101,7 +1111,7 @@ class FixedLoop(Loop):
         F = self._block(m)
         times = grid[:-1]
         R = self._block_nodes(float(times[0]), m, piece)
-        X, out, sig = buffered_call(F, (X0, times, p, theta, eta, R, self._rest, ahead))
+        X, out, sig = buffered_call(F, (X0, times, p, theta, eta, R, self.rest_input, ahead))
         bad = ~converged(out[2], X)
         good = int(np.argmax(bad)) if bad.any() else m
         return X, out[:2], sig, good
@@ -1140,19 +1150,19 @@ class AdaptiveLoop(Loop):
         z, y = self.kernel.signals([t], x.reshape(-1, 1), np.zeros((self.kernel.nz, 1)), p, [u])
         return np.r_[z[:, 0], y[:, 0]], self.dae.algebraic_names + self.dae.output_names
 
-    def _law(self):
+    def _law_functions(self):
         ahead = (ca.MX if self._mx else ca.SX).sym("preview", self.n_preview)
-        return self._control_law(self._rest, ahead, None if self._mx else self.smoothing, (ahead,))
+        return self._control_law(self.rest_input, ahead, None if self._mx else self.smoothing, (ahead,))
 
     def _initial(self, m, theta, t, x, p, ahead):
-        _, init = self._law()
+        _, init = self._law_functions()
         return init(m, theta, t, x, p, ahead)
 
     def _block(self, m: int) -> ca.Function:
         hit = self._built.get(m)
         if hit is not None:
             return hit
-        law, _ = self._law()
+        law, _ = self._law_functions()
         step = self.kernel.step_function(self.period)
         nx = self.dae.x.numel()
         ns, d = self.controller.n_state, self.delay

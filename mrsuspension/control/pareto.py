@@ -122,9 +122,7 @@ def dominated(values: np.ndarray) -> np.ndarray:
 def _point(task) -> dict:
     """One tuning of a front; what the front keeps of it (picklable)."""
     from ..interrupt import check
-    from . import tuning
-    tuning._STOP = check  # a signal ends a worker's tuning at its next evaluation
-    check()
+    check()  # (tune checks again at every evaluation)
     ctrl = task["controller"]
     if isinstance(ctrl, str):
         from .tuning import resolve_controller

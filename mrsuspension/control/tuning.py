@@ -68,6 +68,7 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
+from .. import interrupt
 from ..cache import BoundedCache
 from ..checks import BadInput, BadType, bounded_integer, positive_number
 from ..dampers import Damper, damper as make_damper
@@ -77,9 +78,9 @@ from ..model.parameters import Parameter
 from ..model.vehicle import QuarterCar, QuarterCarModel, static_tyre_load
 from ..roads import SAMPLE_ABOVE_WAVES, Road, SumOfSines, sampled
 from ..simulation.metrics import wk_filter
-from ..simulation.blocks import buffered_call
-from ..simulation.native import native_available, native_many
-from ..simulation.stepper import DEFAULT_SUBSTEPS, NEWTON_TOLERANCE, fixed_step
+from ..simulation.blocks import buffered_call, compiled_blocks
+from ..simulation.native import native_available
+from ..simulation.stepper import DEFAULT_SUBSTEPS, converged, fixed_step
 from .feedback import (BLOCK_SIZES, DEFAULT_PERIOD, ENERGY_STATES, NEWTON_STEPS, AdaptiveLoop, FixedLoop,
                        check_periods, check_road_content, closed_loop, command_range, loop_values, refuse_if_too_large,
                        takes_command)
@@ -166,7 +167,7 @@ class _Case:
         self.rows = [names.index(s) for s in _SIGNALS]
         self.sig0 = sig0[self.rows]
         self.nodes = loop.nodes(0.0, self.n, 0)  # the road, once: it does not change with the parameters
-        self._m0 = loop.measure(0.0, self.x0, self.p, [u0, *loop._road_at(0.0, 0)])
+        self._m0 = loop.measure(0.0, self.x0, self.p, [u0, *loop.road_at(0.0, 0)])
         self._blocks = {}
         self._sens = None
         self._slow = None
@@ -233,7 +234,7 @@ class _Case:
         width = [ca.MX.sym("smoothing")] if loop.smoothing else []
         x, sl, u_prev = X[:nx], X[nx:nx + nsl], X[-1]
         meas = loop.measure(t, x, p, ca.vertcat(u_prev, R[0], R[1])) + eta
-        cmd, s_next, f_d = loop._law(meas, sl, theta, t, x, p, rest, act, *width)
+        cmd, s_next, f_d = loop.law(meas, sl, theta, t, x, p, rest, act, *width)
         E = ca.DM.zeros(theta.numel(), k)
         for j, i in enumerate(self.index):
             E[i, j] = 1.0
@@ -244,9 +245,9 @@ class _Case:
         x_end, Sx_end, residual = step(x, S[:nx, :], ca.vertcat(p, dcmd.T, ca.DM.zeros(k)), t, U)
         # the signals at the period's end and their derivatives, by the
         # end state and the held command
-        ts, xs, ps, us = (ca.SX.sym(nm, v.sparsity()) for nm, v in zip("txpu", (loop._t, loop._x, loop._p, u)))
+        ts, xs, ps, us = (ca.SX.sym(nm, v.sparsity()) for nm, v in zip("txpu", (loop.t_symbol, loop.x_symbol, loop.p_symbol, u)))
         sx, su = ca.SX.sym("Sx", nx, k), ca.SX.sym("Su", 1, k)
-        y = loop._signals(ts, xs, ps, us)[self.rows]
+        y = loop.signals(ts, xs, ps, us)[self.rows]
         dy = ca.jtimes(y, ca.vertcat(xs, us[iu]), ca.vertcat(sx, su))
         sig_fn = ca.Function("tuning_signals", [ts, xs, ps, us, sx, su], [y, dy])
         sig, dsig = sig_fn(t + loop.period, x_end, p, ca.vertcat(cmd, R[-2], R[-1]), Sx_end, dcmd)
@@ -262,32 +263,17 @@ class _Case:
         hit = self._blocks.get(m)
         if hit is None:
             if self._sens is None:
-                key = ("tuning", self.loop._key, tuple(self.index))
-                self._sens = _SENSITIVITY_GRAPHS.get_or_make(key, self._compiled_blocks)
-            hit = self._sens.get(m)
-            if hit is None:
-                hit = self._sens["one"].mapaccum("tuning_periods", m, 2)
-            self._blocks[m] = hit
+                # the sensitivity period's blocks of BLOCK_SIZES periods, each compiled
+                # whole into one library, as the plain loop's are: a block is one call
+                # of machine code (through a call buffer), its loop over the periods in C
+                key = None if self.loop.structure_key is None else \
+                    ("tuning", self.loop.structure_key, tuple(self.index))
+                self._sens = compiled_blocks(key, self._sensitivity_period, BLOCK_SIZES,
+                                             [f"tuning_block_{b}" for b in BLOCK_SIZES],
+                                             whole=native_available(), accumulate=2, name="tuning_periods",
+                                             cache=_SENSITIVITY_GRAPHS)
+            hit = self._blocks[m] = self._sens[m]
         return hit
-
-    def _compiled_blocks(self) -> dict:
-        """The sensitivity period's blocks of :data:`BLOCK_SIZES` periods, each
-        compiled whole into one library, as the plain loop's are: a block is
-        one call of machine code (through a call buffer, no conversion to
-        CasADi's matrices), its loop over the periods in C."""
-        one = self._sensitivity_period()
-        if not native_available():
-            return {"one": one}
-        gen = ca.CodeGenerator("tuning_period", {"with_header": False})
-        gen.add(one)
-        names = [f"tuning_block_{b}" for b in BLOCK_SIZES]
-
-        def build():  # (a mapaccum of 1 is the period itself, under its own name)
-            return [one.mapaccum(nm, b, 2) if b > 1 else ca.Function(nm, one.mx_in(), one.call(one.mx_in()))
-                    for nm, b in zip(names, BLOCK_SIZES)]
-        blocks = native_many(build, names=names,
-                             identity="\0".join(["tuning-mapaccum", *map(str, BLOCK_SIZES), gen.dump()]))
-        return {"one": one, **dict(zip(BLOCK_SIZES, blocks))}
 
     # evaluation -----------------------------------------------------------
 
@@ -297,7 +283,7 @@ class _Case:
         n, k = self.n, len(self.index)
         loop = self.loop
         wargs = [float(width)] if self.smooth else []
-        s0 = np.asarray(loop._init(self._m0, theta, 0.0, self.x0, self.p, loop._rest, self._ahead0,
+        s0 = np.asarray(loop.law_init(self._m0, theta, 0.0, self.x0, self.p, loop.rest_input, self._ahead0,
                                    *wargs)).ravel()
         ns = s0.size
         X = np.r_[self.x0, s0, self.u0]
@@ -306,7 +292,7 @@ class _Case:
         S = np.zeros((nX, k))
         if ns:
             jac = _init_jacobian(loop, self.index, self.smooth)
-            S[self.x0.size:self.x0.size + ns] = np.asarray(jac(self._m0, theta, 0.0, self.x0, self.p, loop._rest,
+            S[self.x0.size:self.x0.size + ns] = np.asarray(jac(self._m0, theta, 0.0, self.x0, self.p, loop.rest_input,
                                                                 self._ahead0, *wargs))
         sig = np.empty((3, n + 1))
         dsig = np.zeros((3, k, n + 1))
@@ -318,9 +304,9 @@ class _Case:
             m = next(b for b in BLOCK_SIZES if b <= n - i)
             F = self._block(m)
             Xs, Ss, out, sg, dsg = buffered_call(F, (X, S, self.grid[i:i + m].reshape(1, -1), self.p, theta, eta0[:, :m],
-                                             self.nodes[:, i:i + m], loop._rest, np.zeros((0, m)), *wargs))
-            bad = ~np.all(np.isfinite(Xs), axis=0) | ~(out[2] <= NEWTON_TOLERANCE) | \
-                ~np.all(np.isfinite(Ss.reshape(nX, k, m)), axis=(0, 1))
+                                             self.nodes[:, i:i + m], loop.rest_input, np.zeros((0, m)), *wargs))
+            # a period stands where its step converged and its sensitivities are finite
+            bad = ~converged(out[2], Xs) | ~np.all(np.isfinite(Ss.reshape(nX, k, m)), axis=(0, 1))
             good = int(np.argmax(bad)) if bad.any() else m
             sg, dsg = np.asarray(sg), np.asarray(dsg).reshape(3, m, k).transpose(0, 2, 1)
             sig[:, i + 1:i + good + 1] = sg[:, :good]
@@ -371,8 +357,8 @@ class _Case:
         ahead = np.zeros((0, 1))
         if self._held is not None:  # the MPC's active set at this sample's measurements
             nx = self.x0.size
-            m = self.loop.measure(t, X[:nx], self.p, [X[-1], *self.loop._road_at(t, 0)])
-            ahead = np.asarray(self._held(m, theta, self.loop._rest)).reshape(-1, 1)
+            m = self.loop.measure(t, X[:nx], self.p, [X[-1], *self.loop.road_at(t, 0)])
+            ahead = np.asarray(self._held(m, theta, self.loop.rest_input)).reshape(-1, 1)
         args = [X, np.array([[t]]), np.r_[self.p, 0.0], theta, np.zeros((len(self.controller.needs), 1)),
                 ahead, S]
         Xn, Sn = lp.kernel.call(sens, args, t)
@@ -382,7 +368,7 @@ class _Case:
         if self._sigd is None:
             self._sigd = _signal_derivatives(self.loop, self.rows)
         sig_fn, dsig_x, dsig_u = self._sigd
-        zr, vr = self.loop._road_at(t + self.period, 0)
+        zr, vr = self.loop.road_at(t + self.period, 0)
         u = [Xn[-1], zr, vr]
         sg = np.asarray(sig_fn(t + self.period, Xn[:nx], self.p, u)).ravel()
         dsg = np.asarray(dsig_x(t + self.period, Xn[:nx], self.p, u)) @ Sn[:nx] + \
@@ -409,24 +395,19 @@ class _Case:
         return out
 
 
-#: Called before every evaluation (``None``: nothing): the command line's
-#: check for a signal, set in a front's worker processes, where a
-#: KeyboardInterrupt inside Ipopt's callbacks is turned into a warning.
-_STOP = None
-
 #: Compiled sensitivity periods by structure (model, laws, period, parameters).
 _SENSITIVITY_GRAPHS = BoundedCache(32)
 
 
 def _init_jacobian(loop, index, smooth):
-    init = loop._init
+    init = loop.law_init
     ins = init.mx_in()
     s0 = init.call(ins)[0]
     return ca.Function("init_jacobian", ins, [ca.jacobian(s0, ins[1])[:, index]])
 
 
 def _signal_derivatives(loop, rows):
-    f = loop._signals
+    f = loop.signals
     ins = f.sx_in() if f.is_a("SXFunction") else f.mx_in()
     t, x, p, u = ins
     y = f.call(ins)[0][rows]
@@ -869,8 +850,9 @@ class _Problem:
         key = y.tobytes()
         if self._last is not None and self._last[0] == key:
             return self._last[1]
-        if _STOP is not None:
-            _STOP()  # a signal in a worker process ends its tuning here, not at its end
+        # a recorded signal ends the tuning here, not at its end (in a front's worker
+        # process a KeyboardInterrupt inside Ipopt's callbacks is turned into a warning)
+        interrupt.check()
         n, m = y.size, len(self.constraints)
         if not np.all(np.isfinite(y)):
             # Where the smoothed loop is unstable in its derivatives (hybrid+SFM at a 10 N width with
