@@ -497,7 +497,7 @@ def test_every_call_that_takes_a_damper_takes_its_preset_name_or_path(given, tmp
 
 
 def test_the_control_calls_take_preset_names_as_the_simulation_does():
-    """closed_loop, compare, lqr, nmpc and tune take a vehicle's and a
+    """closed_loop, compare, lqr, mpc, nmpc and tune take a vehicle's and a
     damper's preset names where they take the car and the damper (they
     refused them): the same run as with the loaded presets."""
     car, mr = ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
@@ -509,5 +509,7 @@ def test_the_control_calls_take_preset_names_as_the_simulation_does():
     table = ms.compare("passenger-car", "spencer1997-passenger-car", "bump", controllers=["passive"], duration=0.05)
     assert table.runs[0].metrics == ms.compare(car, mr, "bump", controllers=["passive"], duration=0.05).runs[0].metrics
     assert ms.nmpc("passenger-car", "spencer1997-passenger-car", horizon=2).horizon == 2
+    q = [0.01, 0.2, 0.001, -0.3]
+    assert ms.mpc("passenger-car", horizon=4).step(q, 0.1)[0] == ms.mpc(car, horizon=4).step(q, 0.1)[0]  # the force [N]
     with pytest.raises(TypeError, match="damper must be a Damper or a damper preset name"):
         ms.closed_loop(car, 3.0, c, ms.bump(), duration=0.05)

@@ -264,8 +264,11 @@ def _design(design_or_car) -> LQRDesign:
         return design_or_car
     if isinstance(design_or_car, QuarterCar):
         return lqr(design_or_car)
-    raise BadType("design_or_car must be an LQRDesign (from lqr(car)) or a QuarterCar "
-                    f"(for example load_vehicle('thesis')), got {type(design_or_car).__name__}")
+    if isinstance(design_or_car, (str, os.PathLike)):  # a vehicle preset, as everywhere a car is taken
+        from ..model.presets import load_vehicle
+        return lqr(load_vehicle(design_or_car))
+    raise BadType("design_or_car must be an LQRDesign (from lqr(car)), a QuarterCar or a vehicle preset name "
+                    f"(for example 'passenger-car'), got {type(design_or_car).__name__}")
 
 
 def _condense(dm: DiscreteModel, N: int, terminal: str):
@@ -571,9 +574,9 @@ def mpc(design_or_car, horizon: int = DEFAULT_HORIZON, period: float = DEFAULT_P
 
     Parameters
     ----------
-    design_or_car : LQRDesign or QuarterCar
+    design_or_car : LQRDesign, QuarterCar or str
         An LQR design (its plant, weights and force weight are used), or a car
-        (then ``lqr(car)`` with the default weights).
+        or a vehicle preset name (then ``lqr(car)`` with the default weights).
     horizon : int
         Prediction horizon ``N`` [steps], >= 1.
     period : float
