@@ -86,3 +86,11 @@ def passive():
     """The passive damper (a linear dashpot)."""
     import mrsuspension as ms
     return ms.load_damper("passive")
+
+
+@pytest.fixture(scope="module")
+def setting():
+    """The comparison's and the tuner's default setting: the passenger car
+    and Spencer's damper scaled to it."""
+    import mrsuspension as ms
+    return ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")

@@ -22,11 +22,6 @@ WK, TYRE = "body_acceleration_wk_rms", "tyre_load_rms_ratio"
 
 
 @pytest.fixture(scope="module")
-def setting():
-    return ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
-
-
-@pytest.fixture(scope="module")
 def skyhook_front(setting):
     # skyhook on the ideal device: one parameter and no switch, so each
     # point's optimum is the exact law's; on this road comfort is best near

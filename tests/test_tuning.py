@@ -12,11 +12,6 @@ from mrsuspension.control.laws import controller, direct, lqr_law
 from mrsuspension.control.tuning import TUNABLE_METRICS, loop_gradient, tune
 
 
-@pytest.fixture(scope="module")
-def setting():
-    return ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
-
-
 def test_gradient_equals_central_differences_on_a_smooth_law(setting):
     # hybrid on the ideal active device: no switch anywhere, so the discrete
     # loop is a smooth function of (c_hyb, alpha)

@@ -15,11 +15,6 @@ from mrsuspension.control.tuning import LQR_WEIGHTS, TUNABLE_METRICS, lqr_gain, 
 WEIGHTS = list(LQR_WEIGHTS)
 
 
-@pytest.fixture(scope="module")
-def setting():
-    return ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
-
-
 def _scaled(name, factor):
     out = LQR_WEIGHTS[name][0]
     return {out: DEFAULT_WEIGHTS[out] * factor}

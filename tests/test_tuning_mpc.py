@@ -17,11 +17,6 @@ from mrsuspension.control.tuning import LQR_WEIGHTS, TUNABLE_METRICS, loop_gradi
 WEIGHTS = list(LQR_WEIGHTS)
 
 
-@pytest.fixture(scope="module")
-def setting():
-    return ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
-
-
 def _box_qp(H, g, lo, hi):
     """The box QP's solution by daqp (an active-set solver independent of the C)."""
     n = H.shape[0]

@@ -24,11 +24,6 @@ from mrsuspension.model.vehicle import GRAVITY, QuarterCarModel
 STATES = ["z_b", "v_b", "z_w", "v_w"]
 
 
-@pytest.fixture(scope="module")
-def passive():
-    return ms.load_damper("passive")
-
-
 def linear_car(car, c, accelerations=True):
     """Eq. 3.1 as a state-space model.
 
