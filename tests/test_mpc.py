@@ -181,7 +181,9 @@ def test_bad_arguments(design):
     with pytest.raises(ValueError, match="terminal"):
         mpc_control(design, terminal="lqr")
     with pytest.raises(TypeError, match="design_or_car"):
-        mpc("thesis")
+        mpc(3.0)
+    with pytest.raises(ValueError, match="no vehicle preset named 'nope'"):
+        mpc("nope")  # a name is a vehicle preset's, as everywhere a car is taken
     ctrl = mpc(design, horizon=5)
     with pytest.raises(ValueError, match="q must"):
         ctrl.step([0.0, 0.0, 0.0], 0.0)
