@@ -49,6 +49,13 @@ the width shrunk from stage to stage (a homotopy, each stage starting warm
 from the last one's optimum and multipliers; the stages before the last
 end at a looser :data:`STAGE_TOL`), and the answer is evaluated on the exact law by
 ``closed_loop``: both values are reported, and the exact one is the result.
+A narrow width can make the smoothed loop unstable in its derivatives
+(near SFM's ``k = 0`` all levels switch through one steep ``tanh``, the
+sampled loop's gain per period exceeds 1, and the sensitivities grow
+exponentially over the run while the metric stays ordinary): a stage that
+fails after meeting such a point (:data:`UNSTABLE_GROWTH`) ends the
+homotopy at the width before, and the result is the better, on the exact
+law, of that width's answer and the failed stage's best point.
 
 The optimiser is Ipopt (through CasADi) with a limited-memory (L-BFGS)
 approximation of the Hessian, on parameters scaled by their ranges and
@@ -87,7 +94,8 @@ from .feedback import (BLOCK_SIZES, DEFAULT_PERIOD, ENERGY_STATES, NEWTON_STEPS,
 from .laws import TUNING_RANGES, Controller
 
 __all__ = ["tune", "TuneResult", "parse_constraint", "OBJECTIVES", "TUNABLE_METRICS", "DEFAULT_SMOOTHING",
-           "MAX_POINTS", "MAX_SEEDS", "LQR_WEIGHTS", "WEIGHT_SPAN", "loop_gradient", "lqr_gain"]
+           "MAX_POINTS", "MAX_SEEDS", "LQR_WEIGHTS", "WEIGHT_SPAN", "UNSTABLE_GROWTH", "loop_gradient", "lqr_gain",
+           "sensitivity_growth"]
 
 #: Objective names and the metric each stands for.
 OBJECTIVES = {"comfort": "body_acceleration_wk_rms", "road-holding": "tyre_load_rms_ratio",
@@ -124,6 +132,18 @@ WARM_BARRIER = 1e-4
 #: accepted worse step is not its end. (2 took lqr+sfm to 25 evaluations but
 #: skyhook+ideal from 21 to 84.)
 LINE_SEARCH_TRIALS = 4
+
+#: Growth of a run's sensitivities (:func:`sensitivity_growth`) past which
+#: the smoothed loop is unstable in its derivatives, its gradient not the
+#: slope of anything the optimiser can follow. Measured over the default
+#: tunings' evaluations (three seeds of 3 s of ISO C): at most 10^1.9 where
+#: the loop is stable (skyhook+sfm at every width, mpc+sfm, lqr+sfm,
+#: hybrid+sfm and the HSF laws at 100 and 30 N), 10^6 to 10^113 where it is
+#: not (the 10 N stage of modified-skyhook+hsf, hybrid+hsf, hybrid+sfm and
+#: mpc+sfm near k = 0, where all of SFM's levels switch through one steep
+#: tanh and the sampled loop's gain per period exceeds 1). A stage that
+#: fails after meeting such a point ends the homotopy at the width before.
+UNSTABLE_GROWTH = 1e4
 
 #: Signals the metrics read, by their names in the loop.
 _SIGNALS = ("body_acceleration", "suspension_deflection", "tyre_force")
@@ -321,6 +341,7 @@ class _Case:
                 fallbacks += 1
                 i += 1
         self.fallbacks = fallbacks
+        self.growth = sensitivity_growth(dsig)
         return sig, dsig
 
     def _slow_period(self, i, X, S, theta, width):
@@ -397,6 +418,27 @@ class _Case:
 
 #: Compiled sensitivity periods by structure (model, laws, period, parameters).
 _SENSITIVITY_GRAPHS = BoundedCache(32)
+
+
+def sensitivity_growth(dsig: np.ndarray) -> float:
+    """How much a run's signal sensitivities grew: the largest, over the
+    parameters, of ``max |dsig|`` over the run's last tenth divided by the
+    same over its second tenth (the first is the start from zero); 1 for a
+    run too short to have tenths or sensitivities that are zero there.
+
+    ``dsig`` is ``signals x parameters x samples``. A loop that is stable in
+    its derivatives keeps its sensitivities at the scale the road drives them
+    to; an unstable one multiplies them by its growth per period over
+    thousands of periods (:data:`UNSTABLE_GROWTH`)."""
+    n = dsig.shape[2]
+    q = n // 10
+    if q < 1:
+        return 1.0
+    a = np.abs(dsig)
+    early, late = a[:, :, q:2 * q].max(axis=(0, 2)), a[:, :, -q:].max(axis=(0, 2))
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        ratio = np.where(early > 0, late / np.where(early > 0, early, 1.0), 1.0)
+    return float(np.max(np.nan_to_num(ratio, nan=np.inf), initial=1.0))  # (inf / inf: grown past floats)
 
 
 def _init_jacobian(loop, index, smooth):
@@ -829,6 +871,9 @@ class _Problem:
         self.feasible = 0.0
         #: which constraints are equalities (held at their limit)
         self.equal = np.zeros(len(constraints), dtype=bool)
+        #: the largest sensitivity growth of a run (:func:`sensitivity_growth`)
+        #: since it was last reset (at each stage)
+        self.growth = 1.0
 
     def meets(self, g, tol) -> bool:
         """Whether the scaled constraint values ``g`` are met to ``tol``."""
@@ -842,6 +887,7 @@ class _Problem:
         """Means over the roads: ``{metric: (value, gradient by theta[index])}``, and per road."""
         per = [c.metrics(theta, self.width) for c in self.cases]
         self.runs += 1
+        self.growth = max(self.growth, *(c.growth for c in self.cases))
         mean = {k: (float(np.mean([p[k][0] for p in per])), np.mean([p[k][1] for p in per], axis=0))
                 for k in TUNABLE_METRICS}
         return mean, per
@@ -916,7 +962,13 @@ class TuneResult:
         ``status``, ``iterations``, the ``objective`` (of that stage's law)
         and the parameters it ended at; ``best_evaluated``: Ipopt's last
         point was worse than a feasible point it had evaluated, which the
-        stage ended at instead.
+        stage ended at instead; ``sensitivity_growth``: the largest growth
+        of a run's sensitivities over the stage's evaluations
+        (:func:`sensitivity_growth`); ``unstable_derivatives``: the stage
+        failed after meeting growth past :data:`UNSTABLE_GROWTH`, and the
+        homotopy ended at the stage before; ``point_kept`` (on such a stage
+        only): its best point, not the stage before's answer, is the
+        result, the better of the two on the exact law.
     iterations, evaluations, gradient_evaluations : int
         Ipopt iterations over all stages; loop evaluations (each one run per
         road, values and gradients together); points at which Ipopt asked
@@ -926,8 +978,13 @@ class TuneResult:
     seconds : float
         Wall time [s].
     success : bool
+        Ipopt converged (or stopped at its acceptable level) in the last
+        stage, or in the stage before a last one that failed on unstable
+        derivatives (``stages``), whose answer, or the failed stage's best
+        point where that is better on the exact law, is the result.
     status : str
-        Ipopt's return status of the last stage.
+        Ipopt's return status of the last stage that counts: the last, or
+        the one before a stage that failed on unstable derivatives.
     message : str
         What happened, and on a failure what to try.
     """
@@ -966,8 +1023,15 @@ class TuneResult:
     def summary(self) -> str:
         """A few lines: parameters, objective, constraints, cost."""
         o = self.objective
+        ended = [s for s in self.stages if s.get("unstable_derivatives")]
+        status = self.status
+        if ended:
+            status += (f" (the homotopy ended at {self.stages[-2]['smoothing']:g} N: the {ended[0]['smoothing']:g} "
+                       f"N stage ended with {ended[0]['status']}, its loop unstable in its derivatives; the result is "
+                       f"{'that stage' if ended[0].get('point_kept') else 'the ' + format(self.stages[-2]['smoothing'], 'g') + ' N stage'}'s "
+                       f"point, the better on the exact law)")
         lines = [f"{self.name}: {o['metric']} {o['initial']:.5g} -> {o['tuned_exact']:.5g} (exact law; "
-                 f"optimiser's value {o['tuned']:.5g})", f"  Ipopt: {self.status}"]
+                 f"optimiser's value {o['tuned']:.5g})", f"  Ipopt: {status}"]
         for n, p in self.parameters.items():
             lines.append(f"  {n} = {p['tuned']:.6g} {p['unit']} (from {p['initial']:.6g}; range "
                          f"{p['min']:g} to {p['max']:g})")
@@ -1398,10 +1462,13 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     status, success, f_last = "not run", False, math.nan
     problem.feasible = tol
     sol = None
+    ended = None  # (point, objective, status) of the last converged stage, where the homotopy ended on unstable derivatives
+    f_before = math.nan
     for stage, width in enumerate(widths):
         problem.width = width
         problem._last = None
         problem.best = None
+        problem.growth = 1.0
         rejected_before = problem.rejected
         # A stage before the last only leads the homotopy to the next width:
         # it stops at STAGE_TOL, and every later stage starts warm, from the
@@ -1445,14 +1512,22 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         f_last = float(f_new) * problem.f_scale
         stages.append({"smoothing": width, "status": status, "iterations": it, "objective": f_last,
                        "best_evaluated": bool(best_seen), "rejected": problem.rejected - rejected_before,
+                       "sensitivity_growth": problem.growth, "unstable_derivatives": False,
                        "parameters": dict(zip(names, pz.values(y_new).tolist()))})
         if not success and status not in ("Solved_To_Acceptable_Level",):
+            # A stage after the first that met a loop unstable in its derivatives (growth past
+            # UNSTABLE_GROWTH) failed because its gradients were not slopes: at 10 N, L-BFGS handed
+            # gradients of 1e28-1e60 stepped across the whole range and ended in
+            # Error_In_Step_Computation (mpc+sfm, modified-skyhook+hsf) or at max_iter (hybrid+hsf,
+            # hybrid+sfm), while the previous width had converged. The homotopy ends at that width;
+            # the failed stage's best point is still a candidate, judged on the exact law below
+            if stage > 0 and problem.growth > UNSTABLE_GROWTH:
+                stages[-1]["unstable_derivatives"] = True
+                ended = (y, f_before, stages[-2]["status"])
             y = y_new
             break
         y = y_new
-    theta = problem.theta(y)
-    tuned_exact = exact(y)
-    tuned_value = weighted(tuned_exact)
+        f_before = f_last
 
     def met(metric, limit, value) -> bool:
         # the exact law's value against its limit: at it (an equality) or below it
@@ -1462,6 +1537,22 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
 
     def meets_all(ms_):
         return all(met(metric, limit, float(np.mean([m[metric] for m in ms_]))) for metric, limit, _ in limits)
+    tuned_exact = exact(y)
+    fallback = None
+    if ended is not None:
+        # the better on the exact law of the last converged stage's answer and the failed stage's
+        # point, each meeting every limit there (the exact law is the result, the stages its guides)
+        y_before, f_at, status = ended
+        success = True
+        before_exact = exact(y_before)
+        keep = meets_all(before_exact) and (not meets_all(tuned_exact) or
+                                            weighted(before_exact) <= weighted(tuned_exact))
+        fallback = (weighted(tuned_exact), weighted(before_exact), keep)
+        stages[-1]["point_kept"] = not keep
+        if keep:
+            y, f_last, tuned_exact = y_before, f_at, before_exact
+    theta = problem.theta(y)
+    tuned_value = weighted(tuned_exact)
     # The homotopy tunes the smoothed law; on the exact law its answer can be worse than the start
     # (measured: SFM's v_max from 2.25 to 1.24 V, Wk 0.7316 -> 0.7350, where a grid of the exact law is
     # best at 2.25 V). The result is the exact law's, so the start is kept where it is better and
@@ -1482,7 +1573,9 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
                          "equal": metric in equal,
                          "satisfied": bool(met(metric, limit, ex))})
     if ok:
-        message = (f"converged in {iterations} iterations ({len(stages)} stage{'s' if len(stages) > 1 else ''})")
+        done = len(stages) - (fallback is not None)
+        message = (f"converged in {iterations} iterations ({done}{f' of {len(stages)}' if fallback else ''} "
+                   f"stage{'s' if len(stages) > 1 else ''})")
         if any(not c["satisfied"] for c in cons_out):
             message += ("; the exact law misses a constraint the smoothed law met: tighten the limit a little "
                         "or end the homotopy at a smaller width (smoothing=)")
@@ -1490,6 +1583,14 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         message = (f"Ipopt ended with {status} after {iterations} iterations: try a larger max_iter, another "
                    f"start (controller.with_values), wider or narrower parameter ranges, looser constraints, "
                    f"or longer runs (duration) for a smoother objective")
+    if fallback is not None:
+        bad, good = stages[-1], stages[-2]
+        at_new, at_before, keep = fallback
+        message += (f"; the {bad['smoothing']:g} N stage ended with {bad['status']}: the smoothed loop is unstable "
+                    f"in its derivatives there (sensitivities grown {bad['sensitivity_growth']:.1e}-fold over a run), "
+                    f"so the homotopy ends at {good['smoothing']:g} N; on the exact law its answer gives "
+                    f"{at_before:.6g} and the {bad['smoothing']:g} N stage's best point {at_new:.6g}, which "
+                    f"{'is not kept' if keep else 'is the result'}")
     if worse is not None:
         message += (f"; the tuned point was worse on the exact law than the start ({worse:.6g} against "
                     f"{f0:.6g}): the start is kept")
