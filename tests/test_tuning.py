@@ -307,3 +307,61 @@ def test_sfm_n_is_refused_as_an_integer(setting, monkeypatch):
     monkeypatch.setattr(tuning, "_Case", lambda *a, **k: pytest.fail("ran"))
     with pytest.raises(ValueError, match="an integer: gradients cannot tune it; tune it by running tune for each N"):
         tune(car, mr, "skyhook+sfm", [ms.iso8608("C", 20.0, seed=0)], parameters=["n"])
+
+
+def test_sensitivity_growth_measures_the_runs_last_tenth_against_its_second():
+    """Signals x parameters x samples: a bounded response is not growth, an
+    exponential one is (by its factor from the second tenth to the last), a
+    parameter whose sensitivity is zero early says nothing, an overflow is
+    infinite growth."""
+    t = np.linspace(0.0, 3.0, 3001)
+    bounded = np.sin(40 * t)[None, None, :] * np.ones((3, 1, 1))
+    assert tuning.sensitivity_growth(bounded) == pytest.approx(1.0, rel=1e-3)
+    growing = np.exp(10 * t)[None, None, :] * np.ones((3, 1, 1))  # e^(10 t)
+    q = t.size // 10  # the second tenth's largest at its last sample, the last tenth's at the run's end
+    assert tuning.sensitivity_growth(growing) == pytest.approx(np.exp(10 * (t[-1] - t[2 * q - 1])), rel=1e-12)
+    both = np.concatenate([bounded, growing], axis=1)
+    assert tuning.sensitivity_growth(both) == tuning.sensitivity_growth(growing)
+    late_only = np.zeros((3, 1, t.size))
+    late_only[:, :, -10:] = 5.0
+    assert tuning.sensitivity_growth(late_only) == 1.0
+    over = growing.copy()
+    over[:, :, -5:] = np.inf
+    assert tuning.sensitivity_growth(over) == np.inf
+    assert tuning.sensitivity_growth(np.ones((3, 2, 5))) == 1.0  # no tenths
+
+
+def test_a_stage_failing_on_unstable_derivatives_ends_the_homotopy_at_the_width_before(setting, capsys):
+    """modified-skyhook+HSF on one seed of 2 s: at 10 N the smoothed loop is
+    unstable in its derivatives (sensitivities grown 1e19-fold over a run)
+    and Ipopt, handed such gradients, ended at max_iter, so the tuning
+    failed (exit 1) where the 30 N stage had converged. The homotopy ends
+    there instead: success with the 30 N stage's status, the result the
+    better on the exact law of its answer and the 10 N stage's best point;
+    the stages say why."""
+    from mrsuspension.cli import main
+    car, mr = setting
+    roads = [ms.iso8608("C", 20.0, seed=0)]
+    r = tune(car, mr, "modified-skyhook+hsf", roads, "comfort", duration=2.0)
+    assert r.success, r.message
+    *before, last = r.stages
+    assert [s["smoothing"] for s in r.stages] == list(tuning.DEFAULT_SMOOTHING)
+    assert last["status"] not in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    assert last["unstable_derivatives"] and last["sensitivity_growth"] > tuning.UNSTABLE_GROWTH
+    assert all(s["sensitivity_growth"] < 100 and not s["unstable_derivatives"] for s in before)
+    assert r.status == before[-1]["status"]
+    assert "unstable in its derivatives" in r.message and "unstable in its derivatives" in r.summary()
+
+    def exact(values):
+        c = r.controller.with_values(**values)
+        return np.mean([closed_loop(car, mr, c, road, duration=2.0).metrics["body_acceleration_wk_rms"]
+                        for road in roads])
+    tuned = {n: p["tuned"] for n, p in r.parameters.items()}
+    candidates = [exact(before[-1]["parameters"]), exact(last["parameters"])]
+    assert r.objective["tuned_exact"] == pytest.approx(exact(tuned), rel=1e-12)
+    assert r.objective["tuned_exact"] == pytest.approx(min(candidates), rel=1e-12)
+    assert r.objective["tuned_exact"] < r.objective["initial"]
+    assert last["point_kept"] == (candidates[1] < candidates[0])
+    capsys.readouterr()
+    assert main(["tune", "--controller", "modified-skyhook+hsf", "--seeds", "1", "--duration", "2"]) == 0
+    assert "unstable in its derivatives" in capsys.readouterr().out

@@ -170,3 +170,31 @@ def test_mpc_tuning_refusals(setting):
         tune(car, mr, "mpc+sfm", road, parameters=["c_sky"])
     with pytest.raises(ValueError, match="MPC design weight"):
         tune(car, mr, "mpc+sfm", road, parameters={"w_body_acceleration": (2.0, 10.0)})
+
+
+def test_mpc_sfm_tunes_on_its_defaults(setting):
+    """``tune --controller mpc+sfm`` on its defaults (k, three seeds of 3 s
+    of ISO C) ended with Error_In_Step_Computation, exit 1: near k = 0 all
+    of SFM's levels switch through one steep tanh, and at 10 N the smoothed
+    loop's sensitivities grow 1e50-fold over a run. It now ends at 30 N,
+    converged, and its result is the better on the exact law of that answer
+    and the 10 N stage's best point; the exact law's k = 0, the grid's
+    minimum, beats the start and every k of a coarse grid."""
+    car, mr = setting
+    roads = [ms.iso8608("C", 20.0, seed=k) for k in range(3)]
+    r = tune(car, mr, "mpc+sfm", roads)
+    assert r.success, r.message
+    assert list(r.parameters) == ["k"]
+    *before, last = r.stages
+    assert last["unstable_derivatives"] and before[-1]["smoothing"] == 30.0
+    assert r.status == before[-1]["status"] == "Solved_To_Acceptable_Level"
+    base, _ = controller_by_name("mpc+sfm", car, mr)
+
+    def exact(k):
+        return np.mean([closed_loop(car, mr, base.with_values(k=k), road, duration=3.0)
+                        .metrics["body_acceleration_wk_rms"] for road in roads])
+    k = r.parameters["k"]["tuned"]
+    assert r.objective["tuned_exact"] == pytest.approx(exact(k), rel=1e-12)
+    assert r.objective["tuned_exact"] <= min(exact(before[-1]["parameters"]["k"]), exact(last["parameters"]["k"]))
+    grid = [exact(v) for v in (0.1, 0.3, 0.5, 1.0, 2.0)]
+    assert r.objective["tuned_exact"] < min(grid) and r.objective["tuned_exact"] < r.objective["initial"]

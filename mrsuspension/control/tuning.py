@@ -438,7 +438,7 @@ def sensitivity_growth(dsig: np.ndarray) -> float:
     early, late = a[:, :, q:2 * q].max(axis=(0, 2)), a[:, :, -q:].max(axis=(0, 2))
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         ratio = np.where(early > 0, late / np.where(early > 0, early, 1.0), 1.0)
-    return float(np.max(np.nan_to_num(ratio, nan=np.inf), initial=1.0))  # (inf / inf: grown past floats)
+    return float(np.max(np.nan_to_num(ratio, nan=np.inf, posinf=np.inf), initial=1.0))  # (inf / inf: grown past floats)
 
 
 def _init_jacobian(loop, index, smooth):
