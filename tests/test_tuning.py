@@ -143,7 +143,7 @@ def test_parameters_without_a_range_are_refused(setting, monkeypatch):
     monkeypatch.setattr(tuning, "_Case", lambda *a, **k: pytest.fail("ran"))
     road = ms.iso8608("C", 20.0, seed=0)
     c = controller(lqr_law([1e3, 1e3, 1e3, 1e3], clip=True), direct())
-    with pytest.raises(ValueError, match="declares no tunable parameter"):
+    with pytest.raises(ValueError, match="has no parameter tuned by default"):
         tune(car, mr, c, [road])
     with pytest.raises(ValueError, match="no finite range"):
         tune(car, mr, c, [road], parameters=["k_body_velocity"])
@@ -365,3 +365,39 @@ def test_a_stage_failing_on_unstable_derivatives_ends_the_homotopy_at_the_width_
     capsys.readouterr()
     assert main(["tune", "--controller", "modified-skyhook+hsf", "--seeds", "1", "--duration", "2"]) == 0
     assert "unstable in its derivatives" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name, words", [
+    ("passive", "passive damper .* nothing to tune"),
+    ("lqr+hsf", "no parameter tuned by default .*--parameter w_body_acceleration .*--parameter v_max"),
+    ("mr-constant", "--parameter command=MIN:MAX"),
+    ("mpc+sfm+kalman", "Kalman filter's estimates it is not tuned: tune mpc\\+sfm instead"),
+])
+def test_a_controller_with_nothing_tuned_by_default_is_refused_in_the_commands_words(monkeypatch, capsys, name,
+                                                                                    words):
+    """On its defaults each is refused, exit 2, before any run, saying what
+    could be tuned by the command's own flags (mpc+sfm+kalman ended in a
+    KeyError traceback: the MPC's QP derivative read true states the
+    estimated controller does not measure)."""
+    import re
+    from mrsuspension.cli import main
+    monkeypatch.setattr(tuning, "_Case", lambda *a, **k: pytest.fail("ran"))
+    monkeypatch.setattr(tuning, "closed_loop", lambda *a, **k: pytest.fail("ran"))
+    assert main(["tune", "--controller", name]) == 2
+    err = capsys.readouterr().err
+    assert re.search(words, err) and "parameters=" not in err and "Traceback" not in err, err
+
+
+def test_a_default_parameter_without_a_finite_range_is_held(setting):
+    """The thesis SFM's v_max (12 V, above the damper's identified 2.25 V)
+    has no range to tune in: on the defaults it is held, and said, while
+    c_sky and k are tuned; named without a range it is refused."""
+    car, mr = setting
+    road = [ms.iso8608("C", 20.0, seed=0)]
+    r = tune(car, mr, "skyhook+sfm-thesis", road, duration=0.5, smoothing=[100.0], max_iter=1)
+    assert list(r.parameters) == ["c_sky", "k"]
+    assert r.settings["held"] == {"v_max": 12.0}
+    assert "v_max = 12 held" in r.summary()
+    assert r.controller.parameter_values()["v_max"] == 12.0
+    with pytest.raises(ValueError, match="no finite range"):
+        tune(car, mr, "skyhook+sfm-thesis", road, parameters=["v_max"])

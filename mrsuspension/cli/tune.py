@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import sys
 import time
 
@@ -91,6 +92,20 @@ def _parameter_flags(flags):
     return out
 
 
+def _flag_words(text: str) -> str:
+    """A tuning refusal in the command's words: ``parameters=[a, b]`` and
+    ``parameters={'a': (min, max)}`` as ``--parameter`` flags."""
+    def listed(m):
+        return " ".join(f"--parameter {n.strip()}" for n in m.group(1).split(","))
+
+    def ranged(m):
+        items = re.findall(r"'(\w+)': (\(min, max\)|None)", m.group(1))
+        return " ".join(f"--parameter {n}{'=MIN:MAX' if r != 'None' else ''}" for n, r in items)
+    text = re.sub(r"parameters=\[([^\]]*)\]", listed, text)
+    text = re.sub(r"parameters=\{([^}]*)\}", ranged, text)
+    return text.replace("parameters=", "--parameter")
+
+
 def run(args) -> int:
     """``mrsuspension tune``: 0 done, 1 the optimiser did not converge (for
     a front: at some point; the results are still printed and written); bad
@@ -139,11 +154,17 @@ def run(args) -> int:
     positive_number("--duration", args.duration, "s")
     scenario = (f"vehicle {car.name}, damper {damper.name}; {key} at {speed:g} m/s, seeds 0-{seeds - 1}, "
                 f"{args.duration:g} s each")
-    if args.front is not None:
-        return _run_front(args, car, damper, roads, pair, points, params, paths, report_dir, scenario)
-    result = tune(car, damper, args.controller[0], roads, args.objective or "comfort",
-                  constraints=args.constraint or None, parameters=params, duration=args.duration,
-                  max_iter=args.max_iter)
+    try:
+        if args.front is not None:
+            return _run_front(args, car, damper, roads, pair, points, params, paths, report_dir, scenario)
+        result = tune(car, damper, args.controller[0], roads, args.objective or "comfort",
+                      constraints=args.constraint or None, parameters=params, duration=args.duration,
+                      max_iter=args.max_iter)
+    except BadInput as exc:
+        text = _flag_words(str(exc))
+        if text == str(exc):
+            raise
+        raise BadInput(text) from None
     interrupt.check()
     print(scenario)
     print(result.summary())

@@ -512,6 +512,13 @@ def _check_law(controller) -> None:
     if not isinstance(controller, Controller):
         raise BadType(f"controller must be a Controller, got {type(controller).__name__}")
     if _mpc_of(controller) is not None:
+        from .estimation import EstimatedController
+        if isinstance(controller, EstimatedController):
+            # the QP's derivative is taken at the measurements the loop hands the law, which here
+            # are the sensors', not the states the MPC reads behind the filter
+            raise BadInput(f"{controller.name}: the MPC is tuned through its QP's derivative at the true "
+                           f"states; on a Kalman filter's estimates it is not tuned: tune "
+                           f"{controller.inner.name} instead")
         return  # its QP's solution is differentiated on its optimality conditions (MPCWeights)
     if controller.system.name in ("mpc-preview", "mpc-control"):
         raise BadInput(f"{controller.name}: tuning runs the MPC without road preview, on its own QP (mpc+...); "
@@ -521,14 +528,31 @@ def _check_law(controller) -> None:
                        f"preview; use skyhook, groundhook, hybrid, modified-skyhook, lqr or mpc")
 
 
-def _parameter_names(controller, parameters) -> list[str]:
+def _parameter_names(controller, parameters, ranged: bool = False) -> list[str]:
     known = [p.name for p in controller.parameters]
     if parameters is None:
         names = [p.name for p in controller.parameters if not p.fixed]
         if not names:
-            raise BadInput(f"controller {controller.name} declares no tunable parameter (its parameters "
-                           f"{', '.join(known) or 'none'} are fixed): name some in parameters=")
-        return names
+            weights = _is_lqr(controller) or _mpc_of(controller) is not None
+            fixed = [n for n in known if n not in _GAINS and n != "sensor_seed"]
+            why = []
+            if weights:
+                why.append(f"its gain is its {'MPC' if _mpc_of(controller) is not None else 'LQR'} design's, "
+                           f"whose output weights are tuned when named: parameters=[{', '.join(LQR_WEIGHTS)}]")
+            if fixed:
+                ranged = [n if all(map(math.isfinite, _default_range(controller, n))) else f"{n}: (min, max)"
+                          for n in fixed]
+                named = (f"parameters=[{', '.join(ranged)}]" if ranged == fixed else
+                         "parameters={" + ", ".join(f"{n!r}: (min, max)" if ":" in r else f"{n!r}: None"
+                                                   for n, r in zip(fixed, ranged)) + "}")
+                why.append(f"{', '.join(fixed)} {'is' if len(fixed) == 1 else 'are'} fixed, tuned when named: {named}")
+            raise BadInput(f"controller {controller.name} has no parameter tuned by default"
+                           + (f" ({'; '.join(why)})" if why else ": it has nothing to tune"))
+        # a parameter without a finite range to tune in (the thesis SFM's v_max, 12 V above the
+        # damper's identified 2.25 V) is held at its value unless named with a range; with none
+        # left, _bounds refuses, saying how to give one
+        within = [n for n in names if all(map(math.isfinite, _default_range(controller, n)))] if ranged else names
+        return within or names
     if isinstance(parameters, str):
         raise BadType(f"parameters must be a list of names or a dict name -> (min, max), got the string "
                       f"{parameters!r}: give [{parameters!r}]")
@@ -1035,6 +1059,8 @@ class TuneResult:
         for n, p in self.parameters.items():
             lines.append(f"  {n} = {p['tuned']:.6g} {p['unit']} (from {p['initial']:.6g}; range "
                          f"{p['min']:g} to {p['max']:g})")
+        for n, v in (self.settings.get("held") or {}).items():
+            lines.append(f"  {n} = {v:g} held (no finite range to tune in; name it with one to tune it)")
         for c in self.constraints:
             lines.append(f"  {c['metric']} {'==' if c.get('equal') else '<='} {c['limit']:.5g} ({c['limit_from']}): {c['tuned_exact']:.5g} "
                          f"{'met' if c['satisfied'] else 'NOT met'}")
@@ -1137,6 +1163,16 @@ def constraint_list(constraints) -> list[tuple[str, float | str]]:
     return out
 
 
+def _default_range(controller, name) -> tuple[float, float]:
+    """A controller parameter's default range: its declared bounds, narrowed
+    to :data:`~mrsuspension.control.laws.TUNING_RANGES`."""
+    p = next(q for q in controller.parameters if q.name == name)
+    a, c = p.min, p.max
+    if name in TUNING_RANGES:
+        a, c = max(a, TUNING_RANGES[name][0]), min(c, TUNING_RANGES[name][1])
+    return a, c
+
+
 def _bounds(controller, names, parameters) -> tuple[np.ndarray, np.ndarray]:
     given = parameters if isinstance(parameters, Mapping) else {}
     lo, hi = [], []
@@ -1160,9 +1196,7 @@ def _bounds(controller, names, parameters) -> tuple[np.ndarray, np.ndarray]:
                 raise BadInput(f"parameters[{n!r}]: ({a:g}, {c:g}) leaves the declared bounds [{p.min:g}, "
                                f"{p.max:g}] {p.unit}")
         else:
-            a, c = p.min, p.max
-            if n in TUNING_RANGES:
-                a, c = max(a, TUNING_RANGES[n][0]), min(c, TUNING_RANGES[n][1])
+            a, c = _default_range(controller, n)
             if not (math.isfinite(a) and math.isfinite(c)):
                 raise BadInput(f"parameter {n!r} of {controller.name} has no finite range to tune in "
                                f"([{a:g}, {c:g}] {p.unit}): give parameters={{{n!r}: (min, max)}}")
@@ -1231,7 +1265,13 @@ def check_tuning(car, damper, controller, roads, objective, constraints, paramet
     if not isinstance(car, QuarterCar):
         raise BadType(f"car must be a QuarterCar (mrsuspension.load_vehicle('passenger-car')), got "
                       f"{type(car).__name__}")
+    given = damper
+    controller_name = controller if isinstance(controller, str) else None
     controller, damper = resolve_controller(controller, car, damper)
+    if controller_name is not None and damper is not given and isinstance(damper, Damper) and \
+            not takes_command(damper):
+        raise BadInput(f"{controller_name} runs the car's passive damper ({damper.model}), which takes no command: "
+                       f"there is nothing to tune")
     _check_law(controller)
     if controller.plant is None and not isinstance(damper, Damper):
         raise BadType(f"damper must be a Damper (mrsuspension.load_damper('spencer1997-passenger-car')) for "
@@ -1258,7 +1298,7 @@ def check_tuning(car, damper, controller, roads, objective, constraints, paramet
     clash = [m for m, _ in cons if m in weights]
     if clash:
         raise BadInput(f"constraints: {', '.join(clash)} is also in the objective; constrain the others")
-    names = _parameter_names(controller, parameters)
+    names = _parameter_names(controller, parameters, ranged=True)
     lo, hi = _bounds(controller, names, parameters)
     _check_lqr_start(controller, car, names)
     n, period = check_periods(duration, period)
@@ -1321,7 +1361,9 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         are not fixed), or ``{name: (min, max)}`` with their ranges; by
         default each parameter's declared bounds, narrowed to
         :data:`~mrsuspension.control.laws.TUNING_RANGES` where those are
-        unbounded. For an LQR law (``lqr+sfm``, ``lqr+ideal``) also the
+        unbounded; a parameter with no finite range even so (the thesis
+        SFM's ``v_max``, 12 V) is held at its value unless named, and
+        listed in the result's ``settings['held']``. For an LQR law (``lqr+sfm``, ``lqr+ideal``) also the
         output weights of :data:`LQR_WEIGHTS` (``w_body_acceleration``
         [s^4/m^2], ``w_suspension_deflection``, ``w_tyre_deflection``
         [1/m^2]; the force weight stays at its default, as only ratios
@@ -1396,6 +1438,9 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
     extra_ipopt = check_ipopt_options(ipopt_options)
 
     all_names = [p.name for p in controller.parameters]
+    # tunable by default but without a finite range to tune in: held at their values
+    held = ({p.name: float(p.value) for p in controller.parameters if not p.fixed and p.name not in names}
+            if parameters is None else {})
     pz = _Parameters(controller, car, names, lo, hi)
     index = pz.index  # the controller's parameters the loop differentiates by
     simulated = 0.0
@@ -1614,7 +1659,7 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
         evaluations=problem.runs, gradient_evaluations=len(problem.gradient_points), simulated_seconds=simulated,
         seconds=time.perf_counter() - wall, success=ok, status=status, message=message,
         settings={"duration": duration, "period": period, "substeps": int(substeps), "roads": len(roads),
-                  "smoothing": widths if switching else None,
+                  "smoothing": widths if switching else None, "held": held,
                   **({"lqr_gain": {g: float(theta[all_names.index(g)]) for g in _GAINS}}
                      if pz.weights and pz.mpc is None else {})})
 
