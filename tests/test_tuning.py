@@ -9,6 +9,7 @@ import mrsuspension as ms
 from mrsuspension.control import tuning
 from mrsuspension.control.feedback import closed_loop
 from mrsuspension.control.laws import controller, direct, lqr_law
+from mrsuspension.control.registry import controller_by_name
 from mrsuspension.control.tuning import TUNABLE_METRICS, loop_gradient, tune
 
 
@@ -324,6 +325,26 @@ def test_sensitivity_growth_measures_the_runs_last_tenth_against_its_second():
     over[:, :, -5:] = np.inf
     assert tuning.sensitivity_growth(over) == np.inf
     assert tuning.sensitivity_growth(np.ones((3, 2, 5))) == 1.0  # no tenths
+
+
+def test_an_optimum_near_a_bound_ends_where_the_objective_settles(setting):
+    """Groundhook on the ideal device, on its defaults: its optimum (about
+    200 N s/m) lies 0.7 % of c_gnd's range from the bound at 0. Ipopt's
+    barrier stayed at 8e-5, the complementarity with it, and the solve
+    cycled at the answer to its iteration limit (Maximum_Iterations_Exceeded,
+    178 evaluations, exit 1 from the command line); with a settled objective
+    accepted up to ACCEPTABLE_COMPLEMENTARITY it stops there, as good as a
+    grid's best."""
+    car, mr = setting
+    roads = [ms.iso8608("C", 20.0, seed=k) for k in range(3)]
+    r = tune(car, mr, "groundhook+ideal", roads)
+    assert r.success, r.message
+    assert r.evaluations < 60
+    base, plant = controller_by_name("groundhook+ideal", car, mr)
+    grid = [np.mean([closed_loop(car, plant, base.with_values(c_gnd=c), road, duration=3.0)
+                     .metrics["body_acceleration_wk_rms"] for road in roads]) for c in (150.0, 200.0, 250.0, 300.0)]
+    assert r.objective["tuned_exact"] <= min(grid) * (1 + 1e-4)
+    assert 150.0 < r.parameters["c_gnd"]["tuned"] < 300.0
 
 
 def test_a_stage_failing_on_unstable_derivatives_ends_the_homotopy_at_the_width_before(setting, capsys):

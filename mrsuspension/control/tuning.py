@@ -133,6 +133,18 @@ WARM_BARRIER = 1e-4
 #: skyhook+ideal from 21 to 84.)
 LINE_SEARCH_TRIALS = 4
 
+#: Complementarity (scaled parameters, scaled objective) up to which a
+#: solve whose objective has settled stops as acceptable. Ipopt's barrier
+#: parameter only falls once the barrier problem is solved to its
+#: tolerance, which a rough objective does not allow: groundhook on the
+#: ideal device, whose optimum (about 200 N s/m) lies 0.7 % of its range
+#: from the bound at 0, sat at a barrier of 8e-5 with complementarity of
+#: that size and cycled to the iteration limit at the right answer (211.6 N
+#: s/m, Wk 0.87052 m/s2, against a grid's 0.8705). A settled objective with
+#: a complementarity of 1e-3 is a point whose bound multipliers move the
+#: objective by less than that over the parameter's whole range.
+ACCEPTABLE_COMPLEMENTARITY = 1e-3
+
 #: Growth of a run's sensitivities (:func:`sensitivity_growth`) past which
 #: the smoothed loop is unstable in its derivatives, its gradient not the
 #: slope of anything the optimiser can follow. Measured over the default
@@ -1048,14 +1060,16 @@ class TuneResult:
         """A few lines: parameters, objective, constraints, cost."""
         o = self.objective
         ended = [s for s in self.stages if s.get("unstable_derivatives")]
-        status = self.status
-        if ended:
-            status += (f" (the homotopy ended at {self.stages[-2]['smoothing']:g} N: the {ended[0]['smoothing']:g} "
-                       f"N stage ended with {ended[0]['status']}, its loop unstable in its derivatives; the result is "
-                       f"{'that stage' if ended[0].get('point_kept') else 'the ' + format(self.stages[-2]['smoothing'], 'g') + ' N stage'}'s "
-                       f"point, the better on the exact law)")
         lines = [f"{self.name}: {o['metric']} {o['initial']:.5g} -> {o['tuned_exact']:.5g} (exact law; "
-                 f"optimiser's value {o['tuned']:.5g})", f"  Ipopt: {status}"]
+                 f"optimiser's value {o['tuned']:.5g})", f"  Ipopt: {self.status}"]
+        if ended:
+            import textwrap
+            kept = ("that stage" if ended[0].get("point_kept")
+                    else f"the {self.stages[-2]['smoothing']:g} N stage")
+            why = (f"the homotopy ended at {self.stages[-2]['smoothing']:g} N: the {ended[0]['smoothing']:g} N "
+                   f"stage ended with {ended[0]['status']}, its loop unstable in its derivatives; the result is "
+                   f"{kept}'s point, the better on the exact law")
+            lines += textwrap.wrap(why, 100, initial_indent="    ", subsequent_indent="    ")
         for n, p in self.parameters.items():
             lines.append(f"  {n} = {p['tuned']:.6g} {p['unit']} (from {p['initial']:.6g}; range "
                          f"{p['min']:g} to {p['max']:g})")
@@ -1500,7 +1514,8 @@ def tune(car: QuarterCar, damper: Damper | None, controller: Controller | str, r
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "show_eval_warnings": False,
             "ipopt.acceptable_tol": 1e20, "ipopt.acceptable_dual_inf_tol": 1e20, "ipopt.acceptable_iter": 3,
             "ipopt.acceptable_obj_change_tol": tol, "ipopt.acceptable_constr_viol_tol": tol,
-            "ipopt.acceptable_compl_inf_tol": tol, "ipopt.accept_after_max_steps": LINE_SEARCH_TRIALS,
+            "ipopt.acceptable_compl_inf_tol": max(tol, ACCEPTABLE_COMPLEMENTARITY),
+            "ipopt.accept_after_max_steps": LINE_SEARCH_TRIALS,
             "error_on_fail": False} | {f"ipopt.{k}": v for k, v in extra_ipopt.items()}
     stages = []
     iterations = 0
