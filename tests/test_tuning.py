@@ -272,11 +272,12 @@ def test_sfm_v_max_gradient_equals_central_differences(setting):
             assert abs(fd - ad) <= 1e-5 * abs(ad), (k, h, fd, ad)
 
 
-def test_tuning_sfm_v_max_for_comfort_runs_end_to_end(tmp_path):
+def test_tuning_sfm_v_max_for_comfort_runs_end_to_end(tmp_path, capsys):
     from mrsuspension.cli import main
     out = tmp_path / "tune.json"
     code = main(["tune", "--controller", "skyhook+sfm", "--parameter", "v_max", "--objective", "comfort",
                  "--seeds", "1", "--duration", "1", "--json", str(out)])
+    printed = " ".join(capsys.readouterr().out.split())
     d = json.loads(out.read_text())
     assert code == 0 and d["success"], d["message"]
     (name,) = d["parameters"]
@@ -289,6 +290,7 @@ def test_tuning_sfm_v_max_for_comfort_runs_end_to_end(tmp_path):
     assert d["objective"]["tuned_exact"] <= d["objective"]["initial"]
     if p["tuned"] == p["initial"]:
         assert "the start is kept" in d["message"], d["message"]
+        assert "the start is kept" in printed  # the summary the command prints says so too
     assert d["gradient_evaluations"] > 0
     (road,) = d["per_road"]
     # the exact run at the tuned point commands up to the tuned v_max, not the damper's top

@@ -68,6 +68,7 @@ traced by :mod:`~mrsuspension.control.pareto` (``tune --front A:B``).
 from __future__ import annotations
 
 import math
+import re
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -1070,6 +1071,11 @@ class TuneResult:
                    f"stage ended with {ended[0]['status']}, its loop unstable in its derivatives; the result is "
                    f"{kept}'s point, the better on the exact law")
             lines += textwrap.wrap(why, 100, initial_indent="    ", subsequent_indent="    ")
+        kept = re.search(r"the tuned point was worse on the exact law than the start [^;]*: the start is kept",
+                         self.message or "")
+        if kept:
+            import textwrap
+            lines += textwrap.wrap(kept.group(0), 100, initial_indent="    ", subsequent_indent="    ")
         for n, p in self.parameters.items():
             lines.append(f"  {n} = {p['tuned']:.6g} {p['unit']} (from {p['initial']:.6g}; range "
                          f"{p['min']:g} to {p['max']:g})")
