@@ -388,7 +388,8 @@ def test_a_stage_failing_on_unstable_derivatives_ends_the_homotopy_at_the_width_
 @pytest.mark.parametrize("name, words", [
     ("passive", "passive damper .* nothing to tune"),
     ("lqr+hsf", "no parameter tuned by default .*--parameter w_body_acceleration .*--parameter v_max"),
-    ("mr-constant", "--parameter command=MIN:MAX"),
+    ("mr-constant", "controller mr-constant has .*--parameter command=MIN:MAX"),
+    ("active-lqr", "controller active-lqr has no parameter tuned by default"),
     ("mpc+sfm+kalman", "Kalman filter's estimates it is not tuned: tune mpc\\+sfm instead"),
 ])
 def test_a_controller_with_nothing_tuned_by_default_is_refused_in_the_commands_words(monkeypatch, capsys, name,

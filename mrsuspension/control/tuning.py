@@ -541,7 +541,8 @@ def _check_law(controller) -> None:
                        f"preview; use skyhook, groundhook, hybrid, modified-skyhook, lqr or mpc")
 
 
-def _parameter_names(controller, parameters, ranged: bool = False) -> list[str]:
+def _parameter_names(controller, parameters, ranged: bool = False, label: str | None = None) -> list[str]:
+    # label: the name the user gave the controller by (the registry's, mr-constant say), for the messages
     known = [p.name for p in controller.parameters]
     if parameters is None:
         names = [p.name for p in controller.parameters if not p.fixed]
@@ -559,7 +560,7 @@ def _parameter_names(controller, parameters, ranged: bool = False) -> list[str]:
                          "parameters={" + ", ".join(f"{n!r}: (min, max)" if ":" in r else f"{n!r}: None"
                                                    for n, r in zip(fixed, ranged)) + "}")
                 why.append(f"{', '.join(fixed)} {'is' if len(fixed) == 1 else 'are'} fixed, tuned when named: {named}")
-            raise BadInput(f"controller {controller.name} has no parameter tuned by default"
+            raise BadInput(f"controller {label or controller.name} has no parameter tuned by default"
                            + (f" ({'; '.join(why)})" if why else ": it has nothing to tune"))
         # a parameter without a finite range to tune in (the thesis SFM's v_max, 12 V above the
         # damper's identified 2.25 V) is held at its value unless named with a range; with none
@@ -1318,7 +1319,7 @@ def check_tuning(car, damper, controller, roads, objective, constraints, paramet
     clash = [m for m, _ in cons if m in weights]
     if clash:
         raise BadInput(f"constraints: {', '.join(clash)} is also in the objective; constrain the others")
-    names = _parameter_names(controller, parameters, ranged=True)
+    names = _parameter_names(controller, parameters, ranged=True, label=controller_name)
     lo, hi = _bounds(controller, names, parameters)
     _check_lqr_start(controller, car, names)
     n, period = check_periods(duration, period)
