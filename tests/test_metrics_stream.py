@@ -555,7 +555,7 @@ class FakeResult:
     def __init__(self, res, road=None, model_road=None):
         self.t, self._res = res.t, res
         self.equilibrium, self.stats, self.parameters = res.equilibrium, res.stats, res.parameters
-        self.model = type("Model", (), {"road": model_road})()
+        self.model = type("Model", (), {"road": model_road, "car": res.model.car, "damper": res.model.damper})()
         if road is not None:
             self.road = road
 

@@ -970,19 +970,21 @@ class MetricsAccumulator:
 
     @classmethod
     def of_run(cls, model, road, equilibrium: dict, t0: float, parameters: dict | None = None, *,
-               atol: float = 0.0, z_r0: float | None = None) -> "MetricsAccumulator":
+               atol: float = 0.0, z_r0: float | None = None, label: str | None = None) -> "MetricsAccumulator":
         """The accumulator of a run of ``model`` (a QuarterCarModel) on
         ``road`` from ``equilibrium`` (``{"states", "signals"}``) at ``t0``
         [s]: the static tyre load of the masses simulated (``parameters``,
         the run's overrides or its
         :class:`~mrsuspension.model.vehicle.RunParameters`, over the car's), the road height before ``t0``
-        (or ``z_r0`` [m]), and the car's lift-off load. What the simulation,
-        the closed loop and :func:`metrics` set up alike."""
+        (or ``z_r0`` [m]), and the car's lift-off load; ``label`` names the
+        run in warnings (default: its damper). What the simulation, the
+        closed loop and :func:`metrics` set up alike."""
         from ..model.vehicle import static_tyre_load
         values = {**model.car.parameters.valuesdict(), **(parameters or {})}
         return cls(float(equilibrium["states"]["z_b"]), float(equilibrium["signals"]["suspension_deflection"]), road,
                    float(road.height_before(float(t0))) if z_r0 is None else float(z_r0), float(t0),
-                   static_tyre_load(values), atol=atol, label=f"damper {model.damper.name!r}",
+                   static_tyre_load(values), atol=atol,
+                   label=f"damper {model.damper.name!r}" if label is None else label,
                    lift_off_load=lift_off_load(model.car))
 
     def __init__(self, z_b_eq: float, d_eq: float, road, z_r0: float, t0: float, static_load: float, *,
@@ -1183,12 +1185,6 @@ def lift_off_load(car) -> float:
     return car.tyre_smoothing * math.log(2.0) if getattr(car, "tyre", "linear") == "unilateral" else 0.0
 
 
-def _static_tyre_load(result) -> float:
-    # the masses actually simulated (parameter overrides included), not the preset's
-    from ..model.vehicle import static_tyre_load
-    return static_tyre_load(getattr(result, "parameters", None) or result.model.car.parameters.valuesdict())
-
-
 def metrics(result, *, label: str = "") -> dict[str, float]:
     """All metrics of a simulation, ``{name: value}`` in SI (see :data:`METRIC_UNITS`).
 
@@ -1217,10 +1213,9 @@ def metrics(result, *, label: str = "") -> dict[str, float]:
     if road is None:
         road = result.model.road
     atol = float(result.stats.get("atol", 0.0)) if isinstance(result.stats, dict) else 0.0
-    acc = MetricsAccumulator(float(eq["states"]["z_b"]), float(eq["signals"]["suspension_deflection"]), road,
-                             float(result["road_displacement"][0]), float(t[0]), _static_tyre_load(result),
-                             atol=atol, label=label,
-                             lift_off_load=lift_off_load(getattr(getattr(result, "model", None), "car", None)))
+    # the masses simulated (the run's parameter overrides included), not the preset's
+    acc = MetricsAccumulator.of_run(result.model, road, eq, float(t[0]), getattr(result, "parameters", None),
+                                    atol=atol, z_r0=float(result["road_displacement"][0]), label=label)
     acc.add(t, result["z_b"], result["v_b"], result["body_acceleration"], result["suspension_deflection"],
             result["tyre_force"])
     return acc._result(stacklevel=4)
