@@ -209,16 +209,7 @@ def check_folder(directory, label: str = "folder", overwrite: bool = False, file
         A file to be written exists (or the folder is not empty) and
         ``overwrite`` is false.
     """
-    if isinstance(directory, bytes):
-        directory = os.fsdecode(directory)
-    if not isinstance(directory, (str, os.PathLike)):
-        raise OutputPathError(f"{label}: expected a folder path (str or os.PathLike), got {type(directory).__name__}")
-    text = os.fspath(directory)
-    text = os.fsdecode(text) if isinstance(text, bytes) else text
-    if text == "":
-        raise OutputPathError(f"{label}: the path is empty; give a folder path")
-    if "\0" in text:
-        raise OutputPathError(f"{label} {text!r}: the path contains a NUL character")
+    text = _path_text(directory, label, "folder path", "a folder path")
     folder = Path(text)
     if os.path.isdir(folder):
         if files is not None:
@@ -300,15 +291,17 @@ def table_format(path, label: str = "output") -> str:
     return Path(text).suffix.lower()[1:]
 
 
-def _path_text(path, label: str) -> str:
+def _path_text(path, label: str, kind: str = "file path", give: str = "a file name") -> str:
+    """``path`` (a file's, or with ``kind``/``give`` a folder's) as text,
+    refused naming ``label`` when it is no path, empty or holds a NUL."""
     if isinstance(path, bytes):
         path = os.fsdecode(path)
     if not isinstance(path, (str, os.PathLike)):
-        raise OutputPathError(f"{label}: expected a file path (str or os.PathLike), got {type(path).__name__}")
+        raise OutputPathError(f"{label}: expected a {kind} (str or os.PathLike), got {type(path).__name__}")
     text = os.fspath(path)
     text = os.fsdecode(text) if isinstance(text, bytes) else text
     if text == "":
-        raise OutputPathError(f"{label}: the path is empty; give a file name")
+        raise OutputPathError(f"{label}: the path is empty; give {give}")
     if "\0" in text:
         raise OutputPathError(f"{label} {text!r}: the path contains a NUL character")
     return text

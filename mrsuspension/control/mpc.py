@@ -100,10 +100,11 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
+from ..cache import BoundedCache
 from ..checks import BadInput, BadType, MRSuspensionError, finite_number, positive_integer, positive_number, refuse_memory
 from ..model.vehicle import QuarterCar
 from ..simulation.native import native_available
-from .linear import LQRDesign, lqr
+from .linear import RELATIVE_STATES, LQRDesign, lqr
 
 __all__ = ["MPCError", "mpc", "mpc_control", "mpc_law", "box_qp_source", "SemiActiveMPC", "ControlMPC", "discretize",
            "DiscreteModel",
@@ -299,7 +300,7 @@ def _condense(dm: DiscreteModel, N: int, terminal: str):
 
 
 #: Sampled models and condensed costs built in this process (see :func:`_sampled`).
-_SAMPLED: dict = {}
+_SAMPLED = BoundedCache(16)
 
 
 def _sampled(design: LQRDesign, period: float, N: int, terminal: str):
@@ -317,8 +318,6 @@ def _sampled(design: LQRDesign, period: float, N: int, terminal: str):
         G = _condense(model, N, terminal)
         G.setflags(write=False)  # shared by every MPC built on these numbers
         hit = _SAMPLED[key] = (model, G)
-        while len(_SAMPLED) > 16:
-            _SAMPLED.pop(next(iter(_SAMPLED)))
     return hit
 
 
@@ -769,7 +768,7 @@ def mpc_law(controller: SemiActiveMPC, *, preview: bool = False):
     if not isinstance(controller, SemiActiveMPC):
         raise BadType(f"mpc_law takes the CasADi MPC of mpc(...), got {type(controller).__name__}")
     N = controller.horizon
-    order = ("suspension_deflection", "body_velocity", "tyre_deflection", "wheel_velocity")
+    order = RELATIVE_STATES
     f_max = controller.force_max / FORCE_SCALE
     node = _qp_node(controller)
     sym = ca.MX if node is None else ca.SX
@@ -1059,7 +1058,7 @@ def box_qp_linearization_source(weights: "MPCWeights") -> str:
 
 
 #: The QP nodes built in this process, by their Hessian's bytes: one compile each.
-_QP_NODES: dict = {}
+_QP_NODES = BoundedCache(32)
 
 
 def _qp_node(controller: SemiActiveMPC):
@@ -1163,7 +1162,7 @@ def mpc_control_law(controller: "ControlMPC"):
                         f"got {type(controller).__name__}")
     controller.reset()
     step = _ControlMPCStep(controller)
-    order = ("suspension_deflection", "body_velocity", "tyre_deflection", "wheel_velocity")
+    order = RELATIVE_STATES
 
     def law(m, p, ctx):
         # the closure holds the callback: CasADi keeps only a reference to it
@@ -1405,14 +1404,14 @@ class MPCWeights:
             if abs(ctx.period - self.controller.period) > 1e-12 * self.controller.period:
                 raise BadInput(f"the MPC was built for a period of {self.controller.period:g} s, the loop runs "
                                f"at {ctx.period:g} s")
-            q = ca.vertcat(*[m[n] - ctx.rest.get(n, 0.0) for n in _STATE_ORDER])
+            q = ca.vertcat(*[m[n] - ctx.rest.get(n, 0.0) for n in RELATIVE_STATES])
             th = ca.vertcat(*[p[n] for n in names])
             a = ctx.preview
             x0, J = a[:N], ca.reshape(a[N:N + N * (4 + nt)], N, 4 + nt)
             q0, t0 = a[N + N * (4 + nt):N + N * (4 + nt) + 4], a[N + N * (4 + nt) + 4:]
             x = x0 + ca.mtimes(J, ca.vertcat(q - q0, th - t0))
             return x[0] * FORCE_SCALE, x
-        return SystemLaw("mpc", params, (*_STATE_ORDER, "suspension_velocity"), law, n_state=N,
+        return SystemLaw("mpc", params, (*RELATIVE_STATES, "suspension_velocity"), law, n_state=N,
                          init=lambda m, p, ctx: ca.SX.zeros(N), preview=self.size, source=self,
                          description=f"semi-active MPC, horizon {N}, differentiable in its weights")
 
@@ -1435,7 +1434,7 @@ class MPCWeights:
         th = ca.SX.sym("theta", len(parameters))
         rest = ca.SX.sym("rest", len(needs))
         at = {n: k for k, n in enumerate(needs)}
-        q = ca.vertcat(*[m[at[n]] - rest[at[n]] for n in _STATE_ORDER])
+        q = ca.vertcat(*[m[at[n]] - rest[at[n]] for n in RELATIVE_STATES])
         t = ca.vertcat(*[th[list(parameters).index(n)] for n in self.names])
         lo, hi = self._bounds(m[at["suspension_velocity"]], ca.SX)
         point = ca.Function("mpc_point", [m, th, rest], [q, t, ca.vertcat(lo, hi)])
@@ -1480,8 +1479,7 @@ class MPCWeights:
 
 
 #: The linearised QP nodes built in this process, by their C's hash.
-_STATE_ORDER = ("suspension_deflection", "body_velocity", "tyre_deflection", "wheel_velocity")
-_GENERIC_NODES: dict = {}
+_GENERIC_NODES = BoundedCache(16)
 
 
 @dataclass(frozen=True)

@@ -118,7 +118,7 @@ from ..simulation.stepper import NEWTON_OPTIONS, SDIRK_GAMMA
 from ..simulation.native import native
 from ..model.vehicle import QuarterCar, QuarterCarModel, check_car_and_damper
 from .laws import Controller, DamperLaw, SystemLaw
-from .linear import DEFAULT_FORCE_WEIGHT, lqr
+from .linear import DEFAULT_FORCE_WEIGHT, RELATIVE_STATES, lqr
 from .mpc import SOLVER_OPTIONS, SOLVER_PREFERENCE, MPCError, available_solvers, discretize
 
 __all__ = ["NMPC", "nmpc", "NMPCController", "nmpc_controller", "nmpc_ekf", "DEFAULT_HORIZON", "MAX_HORIZON",
@@ -140,7 +140,7 @@ _IPOPT = {"ipopt.tol": 1e-12, "ipopt.acceptable_tol": 1e-10, "ipopt.print_level"
 #: (the loop's own step refuses above 1e-8; a prediction is looser).
 _NEWTON_LIMIT = 1e-6
 
-_Q_NAMES = ("suspension_deflection", "body_velocity", "tyre_deflection", "wheel_velocity")
+_Q_NAMES = RELATIVE_STATES
 
 
 class NMPC:

@@ -69,6 +69,7 @@ from __future__ import annotations
 
 import math
 import re
+import textwrap
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -1064,19 +1065,19 @@ class TuneResult:
         ended = [s for s in self.stages if s.get("unstable_derivatives")]
         lines = [f"{self.name}: {o['metric']} {o['initial']:.5g} -> {o['tuned_exact']:.5g} (exact law; "
                  f"optimiser's value {o['tuned']:.5g})", f"  Ipopt: {self.status}"]
+        notes = []  # why the result is not simply the last stage's answer, wrapped under the status
         if ended:
-            import textwrap
-            kept = ("that stage" if ended[0].get("point_kept")
-                    else f"the {self.stages[-2]['smoothing']:g} N stage")
-            why = (f"the homotopy ended at {self.stages[-2]['smoothing']:g} N: the {ended[0]['smoothing']:g} N "
-                   f"stage ended with {ended[0]['status']}, its loop unstable in its derivatives; the result is "
-                   f"{kept}'s point, the better on the exact law")
-            lines += textwrap.wrap(why, 100, initial_indent="    ", subsequent_indent="    ")
-        kept = re.search(r"the tuned point was worse on the exact law than the start [^;]*: the start is kept",
-                         self.message or "")
-        if kept:
-            import textwrap
-            lines += textwrap.wrap(kept.group(0), 100, initial_indent="    ", subsequent_indent="    ")
+            which = ("that stage" if ended[0].get("point_kept")
+                     else f"the {self.stages[-2]['smoothing']:g} N stage")
+            notes.append(f"the homotopy ended at {self.stages[-2]['smoothing']:g} N: the {ended[0]['smoothing']:g} N "
+                         f"stage ended with {ended[0]['status']}, its loop unstable in its derivatives; the result "
+                         f"is {which}'s point, the better on the exact law")
+        start_kept = re.search(r"the tuned point was worse on the exact law than the start [^;]*: the start is kept",
+                               self.message or "")
+        if start_kept:
+            notes.append(start_kept.group(0))
+        for note in notes:
+            lines += textwrap.wrap(note, 100, initial_indent="    ", subsequent_indent="    ")
         for n, p in self.parameters.items():
             lines.append(f"  {n} = {p['tuned']:.6g} {p['unit']} (from {p['initial']:.6g}; range "
                          f"{p['min']:g} to {p['max']:g})")
