@@ -94,3 +94,18 @@ def setting():
     and Spencer's damper scaled to it."""
     import mrsuspension as ms
     return ms.load_vehicle("passenger-car"), ms.load_damper("spencer1997-passenger-car")
+
+
+@pytest.fixture
+def hide_rich(monkeypatch):
+    """A call after which ``import rich...`` fails for the rest of the test,
+    as where rich is not installed (the command line's optional tables and
+    progress bar)."""
+    import builtins
+    real = builtins.__import__
+
+    def no_rich(name, *a, **kw):
+        if name.startswith("rich"):
+            raise ImportError(name)
+        return real(name, *a, **kw)
+    return lambda: monkeypatch.setattr(builtins, "__import__", no_rich)

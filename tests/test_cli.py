@@ -311,7 +311,7 @@ class _Terminal(io.StringIO):
         return True
 
 
-def test_progress_is_a_bar_on_a_terminal_a_counter_without_rich_and_one_line_in_a_log(monkeypatch):
+def test_progress_is_a_bar_on_a_terminal_a_counter_without_rich_and_one_line_in_a_log(hide_rich):
     """The runs' progress: rich's bar (count, elapsed, time left) on a
     terminal; without rich, the count redrawn in place; in a log, one line
     at the end."""
@@ -321,14 +321,7 @@ def test_progress_is_a_bar_on_a_terminal_a_counter_without_rich_and_one_line_in_
     for k in range(1, 4):
         progress(k, 3)
     assert "3/3" in term.getvalue() and "left" in term.getvalue()
-    import builtins
-    real = builtins.__import__
-
-    def no_rich(name, *a, **kw):
-        if name.startswith("rich"):
-            raise ImportError(name)
-        return real(name, *a, **kw)
-    monkeypatch.setattr(builtins, "__import__", no_rich)
+    hide_rich()
     plain = _Terminal()
     progress = counter("runs", plain)
     for k in range(1, 4):

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import builtins
 import io
 import re
 
@@ -123,18 +122,8 @@ def test_a_pipe_gets_the_padded_text_byte_for_byte(comparison):
     assert terminal(out) is None and terminal(_Terminal()) is not None
 
 
-def _no_rich(monkeypatch):
-    real = builtins.__import__
-
-    def no_rich(name, *a, **kw):
-        if name.startswith("rich"):
-            raise ImportError(name)
-        return real(name, *a, **kw)
-    monkeypatch.setattr(builtins, "__import__", no_rich)
-
-
-def test_without_rich_a_terminal_gets_the_padded_text(comparison, monkeypatch):
-    _no_rich(monkeypatch)
+def test_without_rich_a_terminal_gets_the_padded_text(comparison, hide_rich):
+    hide_rich()
     term = _Terminal()
     assert terminal(term) is None
     print_comparison(comparison, stream=term)
