@@ -109,10 +109,7 @@ def synthetic(damper, *, amplitude: float = 0.01, frequency: float = 1.0, comman
     from ..simulation.stepper import Kernel
     from ..simulation.hysteresis import check_peak_velocity, damper_dae, run_from_rest, sine_stroke
 
-    d = as_damper(damper)
-    if d.command.kind == "force":
-        raise BadInput(f"damper {d.name!r} takes a force command (an ideal device): synthetic damper tests "
-                         f"need a damper driven by a voltage, a current or nothing")
+    d = _rig_damper(damper)
     amplitude = positive_number("amplitude", amplitude, "m")
     frequency = positive_number("frequency", frequency, "Hz")
     check_peak_velocity(amplitude, frequency)
@@ -313,10 +310,7 @@ def random_test(damper, *, duration: float = 8.0, step: float = 1 / 3000, stroke
     from ..simulation.stepper import Kernel
     from ..simulation.hysteresis import MAX_STROKE_VELOCITY, damper_dae
 
-    d = as_damper(damper)
-    if d.command.kind == "force":
-        raise BadInput(f"damper {d.name!r} takes a force command (an ideal device): synthetic damper tests "
-                         f"need a damper driven by a voltage, a current or nothing")
+    d = _rig_damper(damper)
     duration = positive_number("duration", duration, "s")
     step = positive_number("step", step, "s")
     n = int(round(duration / step))
@@ -406,3 +400,13 @@ def random_test(damper, *, duration: float = 8.0, step: float = 1 / 3000, stroke
             "command_frequencies": f_command.tolist(), "command_phases": phi_command.tolist(),
             "command_hold": "zero-order: command[k] over (t[k], t[k+1]]"}
     return Dataset(label, grid, Z[names.index("x")], Z[names.index("v")], force, command, unit, source, prov)
+
+
+def _rig_damper(damper):
+    """``damper`` (or the preset it names) as a damper a test rig drives:
+    one whose command is a voltage, a current or nothing, not a force."""
+    d = as_damper(damper)
+    if d.command.kind == "force":
+        raise BadInput(f"damper {d.name!r} takes a force command (an ideal device): synthetic damper tests "
+                       f"need a damper driven by a voltage, a current or nothing")
+    return d
