@@ -149,6 +149,15 @@ def gradient_run(car, mr, plant, ctrl, spec, roads, duration, max_iter):
 def nelder_mead(car, plant, ctrl, pz, roads, duration, budget):
     """scipy's Nelder-Mead from the start: ``(trace, iterations, message, y)``,
     ``trace`` the ``(exact value, seconds since the start)`` of each evaluation."""
+    f, trace = traced_objective(car, plant, ctrl, pz, roads, duration)
+    res = minimize(f, pz.start(), method="Nelder-Mead", options={"maxfev": budget, "xatol": 1e-4, "fatol": 1e-6})
+    # scipy's own stop (its tolerances) rather than the evaluation budget
+    return trace, int(res.nit), str(res.message), np.clip(res.x, 0.0, 1.0), bool(res.success)
+
+
+def traced_objective(car, plant, ctrl, pz, roads, duration):
+    """The baselines' objective over the unit box (the exact law's mean Wk),
+    and the ``(value, seconds since now)`` it appends at each evaluation."""
     trace = []
     t0 = time.perf_counter()
 
@@ -156,22 +165,14 @@ def nelder_mead(car, plant, ctrl, pz, roads, duration, budget):
         v = mean_exact(car, plant, with_theta(ctrl, pz, pz.theta(np.clip(y, 0.0, 1.0))), roads, duration)
         trace.append((v, time.perf_counter() - t0))
         return v
-    res = minimize(f, pz.start(), method="Nelder-Mead", options={"maxfev": budget, "xatol": 1e-4, "fatol": 1e-6})
-    # scipy's own stop (its tolerances) rather than the evaluation budget
-    return trace, int(res.nit), str(res.message), np.clip(res.x, 0.0, 1.0), bool(res.success)
+    return f, trace
 
 
 def evolution(car, plant, ctrl, pz, roads, duration, budget, popsize):
     """scipy's differential_evolution over the unit box, the start in its
     first population, not polished: at most ``budget`` evaluations (the
     population, ``popsize`` per parameter, times the generations plus one)."""
-    trace = []
-    t0 = time.perf_counter()
-
-    def f(y):
-        v = mean_exact(car, plant, with_theta(ctrl, pz, pz.theta(np.clip(y, 0.0, 1.0))), roads, duration)
-        trace.append((v, time.perf_counter() - t0))
-        return v
+    f, trace = traced_objective(car, plant, ctrl, pz, roads, duration)
     n = len(pz.names)
     generations = max(budget // (popsize * n) - 1, 0)
     res = differential_evolution(f, [(0.0, 1.0)] * n, maxiter=generations, popsize=popsize, x0=pz.start(),
